@@ -1,0 +1,285 @@
+//! N copies of the world stepped together, as on-policy learners want them.
+//!
+//! The copies write into one contiguous observation buffer (a row per copy),
+//! reset themselves when an episode ends, and draw each new episode's task
+//! from a [`TaskSet`] with their own seeded generator: that is the paper's
+//! multi-task pre-training, with an independent task per copy. Nothing is
+//! allocated per step: rewards and flags live in buffers the env owns,
+//! finished episodes are appended to flat counters that the caller drains,
+//! and the last observation of an ended episode is kept in `final_obs` so a
+//! learner can bootstrap from it on truncation.
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+use crate::config::WorldConfig;
+use crate::env::{Action, Env};
+use crate::error::EnvError;
+use crate::task::TaskSet;
+use crate::world::FruitWorld;
+
+/// Derives an independent seed for stream `stream` of a run seeded `base`
+/// (SplitMix64's finaliser: nearby inputs give unrelated outputs).
+pub fn derive_seed(base: u64, stream: u64) -> u64 {
+    let mut z = base
+        .wrapping_add(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(stream.wrapping_mul(0xD1B5_4A32_D192_ED03));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// One finished episode, as drained from [`VecEnv`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeSummary<'a> {
+    /// Which copy ran it.
+    pub copy: usize,
+    /// Index of its task in the task set.
+    pub task: usize,
+    /// The sum of its rewards.
+    pub episode_return: f64,
+    /// Its number of steps.
+    pub length: u32,
+    /// Whether it ended by truncation (time limit) rather than termination.
+    pub truncated: bool,
+    /// Fruits picked, per type.
+    pub picks: &'a [u32],
+}
+
+/// Finished episodes, kept as flat columns until drained.
+#[derive(Debug, Clone, Default)]
+struct FinishedEpisodes {
+    copy: Vec<u32>,
+    task: Vec<u32>,
+    episode_return: Vec<f64>,
+    length: Vec<u32>,
+    truncated: Vec<bool>,
+    picks: Vec<u32>,
+}
+
+/// N copies of [`FruitWorld`] with a shared observation buffer.
+#[derive(Debug, Clone)]
+pub struct VecEnv {
+    worlds: Vec<FruitWorld>,
+    task_rngs: Vec<Pcg64Mcg>,
+    tasks: TaskSet,
+    task_of: Vec<usize>,
+    obs_len: usize,
+    types: usize,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    picked: Vec<Option<usize>>,
+    finished: FinishedEpisodes,
+    total_episodes: u64,
+    total_steps: u64,
+}
+
+impl VecEnv {
+    /// `copies` worlds of `config`, drawing tasks from `tasks`, seeded from
+    /// `seed`, each already reset.
+    pub fn new(
+        config: &WorldConfig,
+        tasks: TaskSet,
+        copies: usize,
+        seed: u64,
+    ) -> Result<Self, EnvError> {
+        if copies == 0 {
+            return Err(EnvError::NoCopies);
+        }
+        config.validate()?;
+        let types = config.fruit_type_count();
+        let tasks = TaskSet::new(tasks.tasks().to_vec(), types)?;
+        let first = tasks.tasks()[0].clone();
+        let world = FruitWorld::new(config, &first)?;
+        let obs_len = world.observation_len();
+        let mut env = Self {
+            worlds: vec![world; copies],
+            task_rngs: Vec::with_capacity(copies),
+            tasks,
+            task_of: vec![0; copies],
+            obs_len,
+            types,
+            obs: vec![0.0; copies * obs_len],
+            final_obs: vec![0.0; copies * obs_len],
+            rewards: vec![0.0; copies],
+            terminated: vec![false; copies],
+            truncated: vec![false; copies],
+            picked: vec![None; copies],
+            finished: FinishedEpisodes::default(),
+            total_episodes: 0,
+            total_steps: 0,
+        };
+        env.reset(seed)?;
+        Ok(env)
+    }
+
+    /// Resets every copy, reseeding copy i from `derive_seed(seed, i)`, and
+    /// forgets undrained episodes.
+    pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
+        self.task_rngs.clear();
+        for i in 0..self.worlds.len() {
+            self.task_rngs
+                .push(Pcg64Mcg::seed_from_u64(derive_seed(seed, 2 * i as u64 + 1)));
+            let world_seed = derive_seed(seed, 2 * i as u64);
+            self.start_episode(i, Some(world_seed))?;
+        }
+        self.finished = FinishedEpisodes::default();
+        self.rewards.fill(0.0);
+        self.terminated.fill(false);
+        self.truncated.fill(false);
+        self.picked.fill(None);
+        Ok(())
+    }
+
+    fn start_episode(&mut self, i: usize, seed: Option<u64>) -> Result<(), EnvError> {
+        let task = if self.tasks.len() == 1 {
+            0
+        } else {
+            self.task_rngs[i].random_range(0..self.tasks.len())
+        };
+        self.task_of[i] = task;
+        let row = &mut self.obs[i * self.obs_len..(i + 1) * self.obs_len];
+        self.worlds[i].set_task(&self.tasks.tasks()[task])?;
+        self.worlds[i].reset(seed, row)
+    }
+
+    /// Steps every copy with its action. Copies whose episode ended are
+    /// reset (with a newly drawn task) before this returns: their row of
+    /// [`VecEnv::observations`] is the new episode's first observation and
+    /// their row of [`VecEnv::final_observations`] the ended one's last.
+    /// All actions are checked before any copy moves.
+    pub fn step(&mut self, actions: &[usize]) -> Result<(), EnvError> {
+        if actions.len() != self.worlds.len() {
+            return Err(EnvError::ActionsLength {
+                expected: self.worlds.len(),
+                got: actions.len(),
+            });
+        }
+        if let Some(&action) = actions.iter().find(|&&a| a >= Action::COUNT) {
+            return Err(EnvError::ActionOutOfRange {
+                action,
+                count: Action::COUNT,
+            });
+        }
+        let n = self.obs_len;
+        for (i, &action) in actions.iter().enumerate() {
+            let row = &mut self.obs[i * n..(i + 1) * n];
+            let step = self.worlds[i].step(action, row)?;
+            self.rewards[i] = step.reward;
+            self.terminated[i] = step.terminated;
+            self.truncated[i] = step.truncated;
+            self.picked[i] = step.picked;
+            if step.done() {
+                self.final_obs[i * n..(i + 1) * n].copy_from_slice(row);
+                self.record_episode(i, step.truncated);
+                self.start_episode(i, None)?;
+            }
+        }
+        self.total_steps += actions.len() as u64;
+        Ok(())
+    }
+
+    fn record_episode(&mut self, i: usize, truncated: bool) {
+        let episode = self.worlds[i].episode();
+        let f = &mut self.finished;
+        f.copy.push(i as u32);
+        f.task.push(self.task_of[i] as u32);
+        f.episode_return.push(episode.episode_return);
+        f.length.push(episode.length);
+        f.truncated.push(truncated);
+        f.picks.extend_from_slice(episode.picks);
+        self.total_episodes += 1;
+    }
+
+    /// Calls `f` on every episode finished since the last drain, oldest
+    /// first, then forgets them (keeping the memory for the next ones).
+    pub fn drain_episodes(&mut self, mut f: impl FnMut(EpisodeSummary<'_>)) {
+        let e = &self.finished;
+        for j in 0..e.copy.len() {
+            f(EpisodeSummary {
+                copy: e.copy[j] as usize,
+                task: e.task[j] as usize,
+                episode_return: e.episode_return[j],
+                length: e.length[j],
+                truncated: e.truncated[j],
+                picks: &e.picks[j * self.types..(j + 1) * self.types],
+            });
+        }
+        let e = &mut self.finished;
+        e.copy.clear();
+        e.task.clear();
+        e.episode_return.clear();
+        e.length.clear();
+        e.truncated.clear();
+        e.picks.clear();
+    }
+
+    /// The number of copies.
+    pub fn copies(&self) -> usize {
+        self.worlds.len()
+    }
+
+    /// The length of one copy's observation.
+    pub fn observation_len(&self) -> usize {
+        self.obs_len
+    }
+
+    /// All observations, copy after copy.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// For copies whose episode ended in the last step, their last
+    /// observation (other rows hold stale data).
+    pub fn final_observations(&self) -> &[f32] {
+        &self.final_obs
+    }
+
+    /// The rewards of the last step.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+
+    /// Which copies terminated in the last step.
+    pub fn terminated(&self) -> &[bool] {
+        &self.terminated
+    }
+
+    /// Which copies were truncated in the last step.
+    pub fn truncated(&self) -> &[bool] {
+        &self.truncated
+    }
+
+    /// The type picked by each copy in the last step, if any.
+    pub fn picked(&self) -> &[Option<usize>] {
+        &self.picked
+    }
+
+    /// The task index each copy is running now.
+    pub fn current_tasks(&self) -> &[usize] {
+        &self.task_of
+    }
+
+    /// The task set.
+    pub fn tasks(&self) -> &TaskSet {
+        &self.tasks
+    }
+
+    /// Copy `i`'s world, to look at.
+    pub fn world(&self, i: usize) -> Option<&FruitWorld> {
+        self.worlds.get(i)
+    }
+
+    /// Episodes finished (over all copies) since construction.
+    pub fn total_episodes(&self) -> u64 {
+        self.total_episodes
+    }
+
+    /// Environment steps (over all copies) since construction.
+    pub fn total_steps(&self) -> u64 {
+        self.total_steps
+    }
+}

@@ -1,0 +1,141 @@
+//! The configuration of a run: one TOML file, every number a documented field.
+//!
+//! `configs/paper.toml` spells out the `paper` configuration of the spec;
+//! a missing section or field takes that default, an unknown one is an
+//! error (a typo must never fall back silently), and [`Config::validate`]
+//! checks what the types cannot.
+
+use std::path::{Path, PathBuf};
+
+use mirl_env::{EnvError, TasksConfig, WorldConfig};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// Why a configuration could not be used.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    #[error(
+        "cannot read the config file {path}: {reason}; check the path (configs/paper.toml is the default)"
+    )]
+    Read {
+        path: PathBuf,
+        reason: std::io::Error,
+    },
+
+    #[error("{path} is not a valid mirl config: {message}")]
+    Parse { path: PathBuf, message: String },
+
+    #[error("{path}: {problem}")]
+    Invalid { path: PathBuf, problem: EnvError },
+}
+
+/// Everything a run is configured by.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// The Fruit-Picking world (the spec's world table).
+    pub world: WorldConfig,
+    /// The tasks: the user's preferences for personalisation.
+    pub tasks: TasksConfig,
+}
+
+impl Config {
+    /// Parses TOML text; `origin` names it in error messages.
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        config.validate().map_err(|problem| ConfigError::Invalid {
+            path: origin.to_path_buf(),
+            problem,
+        })?;
+        Ok(config)
+    }
+
+    /// Reads and checks a TOML config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|reason| ConfigError::Read {
+            path: path.to_path_buf(),
+            reason,
+        })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Checks every section.
+    pub fn validate(&self) -> Result<(), EnvError> {
+        self.world.validate()?;
+        self.tasks.validate(&self.world)
+    }
+
+    /// The config as TOML, as a run folder records it.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# could not serialise config: {e}\n"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn repo_file(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../..")
+            .join(name)
+    }
+
+    #[test]
+    fn paper_toml_holds_the_spec_defaults() {
+        let config = Config::load(&repo_file("configs/paper.toml")).unwrap();
+        assert_eq!(config, Config::default());
+        // And the file spells every world field out rather than leaning on defaults.
+        let text = std::fs::read_to_string(repo_file("configs/paper.toml")).unwrap();
+        for field in [
+            "width",
+            "height",
+            "fruit_types",
+            "fruits_per_type",
+            "max_steps",
+            "step_reward",
+            "target_pick_reward",
+            "wrong_pick_reward",
+            "walls",
+            "observation",
+            "preferences",
+        ] {
+            assert!(
+                text.contains(&format!("\n{field} = ")),
+                "paper.toml should set {field}"
+            );
+        }
+    }
+
+    #[test]
+    fn unknown_fields_are_rejected_with_their_name() {
+        let err = Config::from_toml("[world]\nwidht = 8\n", Path::new("x.toml")).unwrap_err();
+        let message = err.to_string();
+        assert!(
+            message.contains("widht") && message.contains("x.toml"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn invalid_values_name_the_field() {
+        let err = Config::from_toml("[world]\ncapacity = 0\n", Path::new("x.toml")).unwrap_err();
+        assert!(err.to_string().contains("world.capacity"), "{err}");
+        let err =
+            Config::from_toml("[tasks]\npreferences = [1.0]\n", Path::new("x.toml")).unwrap_err();
+        assert!(err.to_string().contains("tasks.preferences"), "{err}");
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let config = Config::default();
+        assert_eq!(
+            Config::from_toml(&config.to_toml(), Path::new("t")).unwrap(),
+            config
+        );
+    }
+}

@@ -1,0 +1,12 @@
+//! MIRL: multi-task pre-training and personalisation from evaluative
+//! feedback, on the Fruit-Picking world of `mirl-env`.
+//!
+//! This crate owns what a run is made of: its configuration and the
+//! measurements of `mirl bench` today; the agents, teachers and experiments
+//! as they land. It knows nothing of terminals or HTTP: the `mirl` binary
+//! is the only front end.
+
+pub mod bench;
+pub mod config;
+
+pub use config::{Config, ConfigError};
