@@ -170,8 +170,8 @@ impl WorldConfig {
         let mut seen = vec![usize::MAX; cells];
         for (index, &Cell(x, y)) in self.walls.iter().enumerate() {
             if x as usize >= self.width || y as usize >= self.height {
-                return Err(EnvError::WallOutsideGrid {
-                    index,
+                return Err(EnvError::OutsideGrid {
+                    what: format!("world.walls[{index}]"),
                     x,
                     y,
                     width: self.width,

@@ -67,20 +67,6 @@ pub enum EnvError {
     NonFiniteNumber { field: String, value: f32 },
 
     #[error(
-        "world.walls[{index}] = ({x}, {y}) lies outside the {width} x {height} grid; \
-         cells run from (0, 0) to ({max_x}, {max_y})",
-        max_x = width.saturating_sub(1),
-        max_y = height.saturating_sub(1)
-    )]
-    WallOutsideGrid {
-        index: usize,
-        x: u32,
-        y: u32,
-        width: usize,
-        height: usize,
-    },
-
-    #[error(
         "world.walls lists ({x}, {y}) twice (entries {first} and {second}); remove one of them"
     )]
     DuplicateWall {
@@ -104,12 +90,12 @@ pub enum EnvError {
     EmptyTaskSet,
 
     #[error(
-        "layout: {what} at ({x}, {y}) lies outside the {width} x {height} grid; \
+        "{what} at ({x}, {y}) lies outside the {width} x {height} grid; \
          cells run from (0, 0) to ({max_x}, {max_y})",
         max_x = width.saturating_sub(1),
         max_y = height.saturating_sub(1)
     )]
-    LayoutOutsideGrid {
+    OutsideGrid {
         what: String,
         x: u32,
         y: u32,
@@ -117,7 +103,7 @@ pub enum EnvError {
         height: usize,
     },
 
-    #[error("layout: {what} at ({x}, {y}) is on a wall; move it to a free cell")]
+    #[error("{what} at ({x}, {y}) is on a wall; move it to a free cell")]
     LayoutOnWall { what: String, x: u32, y: u32 },
 
     #[error(

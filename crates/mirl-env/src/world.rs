@@ -244,7 +244,7 @@ impl FruitWorld {
     fn check_layout(&self, layout: &Layout) -> Result<(), EnvError> {
         let (width, height) = (self.width, self.config.height);
         let locate = |what: String, Cell(x, y): Cell| -> Result<usize, EnvError> {
-            let cell = self.cell(x, y).ok_or_else(|| EnvError::LayoutOutsideGrid {
+            let cell = self.cell(x, y).ok_or_else(|| EnvError::OutsideGrid {
                 what: what.clone(),
                 x,
                 y,
@@ -258,11 +258,11 @@ impl FruitWorld {
         };
         // A fruit may share the robot's cell here (the golden cases do so);
         // only the random reset keeps them apart, as the spec says.
-        locate("the robot".into(), layout.agent)?;
+        locate("layout: the robot".into(), layout.agent)?;
         let types = self.config.fruit_type_count();
         let mut seen: Vec<(usize, usize)> = Vec::with_capacity(layout.fruits.len());
         for (index, &(at, kind)) in layout.fruits.iter().enumerate() {
-            let cell = locate(format!("fruit {index}"), at)?;
+            let cell = locate(format!("layout: fruit {index}"), at)?;
             if kind >= types {
                 return Err(EnvError::UnknownFruitType { index, kind, types });
             }
