@@ -8,5 +8,6 @@
 
 pub mod bench;
 pub mod config;
+pub mod nn;
 
 pub use config::{Config, ConfigError};

@@ -1,0 +1,336 @@
+//! The few numeric kernels the fused network needs.
+//!
+//! Matrix products go to `matrixmultiply` (BLIS-style kernels with runtime
+//! SIMD dispatch) through one bounds-checked wrapper; everything else here
+//! is elementwise. `tanh` is a branch-free rational approximation (the one
+//! Eigen uses for `float`): on these small layers libm's `tanhf` costs more
+//! than the matrix products, and this one is within a few ulp.
+
+/// A strided matrix view: element (i, j) is `data[i * rs + j * cs]`.
+#[derive(Clone, Copy)]
+pub struct MatRef<'a> {
+    pub data: &'a [f32],
+    pub rows: usize,
+    pub cols: usize,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl<'a> MatRef<'a> {
+    /// A contiguous row-major `rows x cols` matrix.
+    pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        Self {
+            data,
+            rows,
+            cols,
+            rs: cols,
+            cs: 1,
+        }
+    }
+
+    /// The transpose (no copy).
+    pub fn t(self) -> Self {
+        Self {
+            data: self.data,
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+        }
+    }
+
+    /// Columns `start..start + cols` (no copy).
+    pub fn columns(self, start: usize, cols: usize) -> Self {
+        Self {
+            data: &self.data[start * self.cs..],
+            cols,
+            ..self
+        }
+    }
+
+    fn check(&self) {
+        if self.rows > 0 && self.cols > 0 {
+            let last = (self.rows - 1) * self.rs + (self.cols - 1) * self.cs;
+            assert!(last < self.data.len(), "matrix view out of bounds");
+        }
+    }
+}
+
+/// A strided mutable matrix view.
+pub struct MatMut<'a> {
+    pub data: &'a mut [f32],
+    pub rows: usize,
+    pub cols: usize,
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl<'a> MatMut<'a> {
+    /// A contiguous row-major `rows x cols` matrix.
+    pub fn new(data: &'a mut [f32], rows: usize, cols: usize) -> Self {
+        Self {
+            data,
+            rows,
+            cols,
+            rs: cols,
+            cs: 1,
+        }
+    }
+
+    /// A contiguous row-major matrix with row stride `rs`, from column `start`.
+    pub fn strided(data: &'a mut [f32], rows: usize, cols: usize, rs: usize, start: usize) -> Self {
+        Self {
+            data: &mut data[start..],
+            rows,
+            cols,
+            rs,
+            cs: 1,
+        }
+    }
+}
+
+/// `c = alpha * a * b + beta * c`.
+pub fn gemm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: MatMut<'_>) {
+    assert!(
+        a.cols == b.rows && a.rows == c.rows && b.cols == c.cols,
+        "gemm shape mismatch"
+    );
+    a.check();
+    b.check();
+    if c.rows > 0 && c.cols > 0 {
+        let last = (c.rows - 1) * c.rs + (c.cols - 1) * c.cs;
+        assert!(last < c.data.len(), "gemm output out of bounds");
+        assert!(
+            c.rs >= c.cols * c.cs || c.rows == 1,
+            "gemm output rows overlap"
+        );
+    }
+    // SAFETY: every index the kernel touches, (i, j) -> i * rs + j * cs for i
+    // below rows and j below cols, was checked to lie inside its slice above;
+    // the output's rows do not overlap, and it is a distinct &mut borrow.
+    unsafe {
+        matrixmultiply::sgemm(
+            a.rows,
+            a.cols,
+            b.cols,
+            alpha,
+            a.data.as_ptr(),
+            a.rs as isize,
+            a.cs as isize,
+            b.data.as_ptr(),
+            b.rs as isize,
+            b.cs as isize,
+            beta,
+            c.data.as_mut_ptr(),
+            c.rs as isize,
+            c.cs as isize,
+        );
+    }
+}
+
+/// tanh by Eigen's 13/6 rational approximation, clamped where f32 tanh is ±1.
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    const CLAMP: f32 = 7.905_311;
+    const A1: f32 = 4.893_524_6e-3;
+    const A3: f32 = 6.372_619_3e-4;
+    const A5: f32 = 1.485_722_4e-5;
+    const A7: f32 = 5.122_297e-8;
+    const A9: f32 = -8.604_672e-11;
+    const A11: f32 = 2.000_188e-13;
+    const A13: f32 = -2.760_768_5e-16;
+    const B0: f32 = 4.893_525e-3;
+    const B2: f32 = 2.268_434_6e-3;
+    const B4: f32 = 1.185_347_1e-4;
+    const B6: f32 = 1.198_258_4e-6;
+    let x = x.clamp(-CLAMP, CLAMP);
+    let x2 = x * x;
+    let p = x2.mul_add(A13, A11);
+    let p = x2.mul_add(p, A9);
+    let p = x2.mul_add(p, A7);
+    let p = x2.mul_add(p, A5);
+    let p = x2.mul_add(p, A3);
+    let p = x2.mul_add(p, A1);
+    let p = x * p;
+    let q = x2.mul_add(B6, B4);
+    let q = x2.mul_add(q, B2);
+    let q = x2.mul_add(q, B0);
+    p / q
+}
+
+/// Applies `tanh` in place.
+pub fn tanh_in_place(values: &mut [f32]) {
+    for v in values {
+        *v = tanh(*v);
+    }
+}
+
+/// Adds `bias` to every row of a row-major `rows x bias.len()` matrix.
+pub fn add_bias(values: &mut [f32], bias: &[f32]) {
+    for row in values.chunks_exact_mut(bias.len()) {
+        for (v, b) in row.iter_mut().zip(bias) {
+            *v += b;
+        }
+    }
+}
+
+/// `out = sum of the rows` of a strided `rows x out.len()` matrix (a bias gradient).
+pub fn column_sums(values: &[f32], rows: usize, rs: usize, out: &mut [f32]) {
+    out.fill(0.0);
+    for r in 0..rows {
+        let row = &values[r * rs..r * rs + out.len()];
+        for (o, v) in out.iter_mut().zip(row) {
+            *o += v;
+        }
+    }
+}
+
+/// Samples of N(0, 1) by Box-Muller, from uniform draws in (0, 1].
+pub fn gaussian(mut uniform: impl FnMut() -> f64) -> f64 {
+    let u1 = uniform().max(f64::MIN_POSITIVE);
+    let u2 = uniform();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A `fan_in x fan_out` weight (row-major, as the network stores it) that
+/// is orthogonal as PyTorch's `orthogonal_` makes it for its `fan_out x
+/// fan_in` weight: a QR decomposition of a Gaussian matrix, signs fixed so
+/// that R has a positive diagonal, scaled by `gain`.
+pub fn orthogonal(
+    fan_in: usize,
+    fan_out: usize,
+    gain: f64,
+    mut uniform: impl FnMut() -> f64,
+) -> Vec<f32> {
+    // Orthonormalise the columns of a tall n x m Gaussian matrix (n >= m) by
+    // modified Gram-Schmidt, in f64. R's diagonal is then positive by
+    // construction, which is the sign convention of `orthogonal_`.
+    let (n, m) = (fan_in.max(fan_out), fan_in.min(fan_out));
+    let mut q: Vec<f64> = (0..n * m).map(|_| gaussian(&mut uniform)).collect();
+    for j in 0..m {
+        for p in 0..j {
+            let dot: f64 = (0..n).map(|i| q[i * m + j] * q[i * m + p]).sum();
+            for i in 0..n {
+                q[i * m + j] -= dot * q[i * m + p];
+            }
+        }
+        let norm = (0..n)
+            .map(|i| q[i * m + j].powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-300);
+        for i in 0..n {
+            q[i * m + j] /= norm;
+        }
+    }
+    // q is n x m with orthonormal columns. We need W (fan_in x fan_out):
+    // if fan_in >= fan_out, W = q; else W = q^T.
+    let mut w = vec![0.0f32; fan_in * fan_out];
+    for r in 0..fan_in {
+        for c in 0..fan_out {
+            let v = if fan_in >= fan_out {
+                q[r * m + c]
+            } else {
+                q[c * m + r]
+            };
+            w[r * fan_out + c] = (gain * v) as f32;
+        }
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tanh_matches_libm() {
+        let mut worst = 0.0f64;
+        let mut x = -12.0f64;
+        while x < 12.0 {
+            let err = (f64::from(tanh(x as f32)) - x.tanh()).abs();
+            worst = worst.max(err);
+            x += 1e-3;
+        }
+        assert!(worst < 5e-7, "worst error {worst}");
+        assert_eq!(tanh(0.0), 0.0);
+        assert_eq!(tanh(f32::INFINITY), 1.0);
+    }
+
+    #[test]
+    fn gemm_with_transposes_and_strides() {
+        // a = [[1, 2, 3], [4, 5, 6]], b = [[1, 0], [0, 1], [1, 1]]
+        let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let b = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
+        let mut c = [0.0; 4];
+        gemm(
+            1.0,
+            MatRef::new(&a, 2, 3),
+            MatRef::new(&b, 3, 2),
+            0.0,
+            MatMut::new(&mut c, 2, 2),
+        );
+        assert_eq!(c, [4.0, 5.0, 10.0, 11.0]);
+        // a^T a (3 x 3), accumulated twice with beta = 1.
+        let mut d = [0.0; 9];
+        for _ in 0..2 {
+            let at = MatRef::new(&a, 2, 3).t();
+            gemm(
+                1.0,
+                at,
+                MatRef::new(&a, 2, 3),
+                1.0,
+                MatMut::new(&mut d, 3, 3),
+            );
+        }
+        assert_eq!(d, [34.0, 44.0, 54.0, 44.0, 58.0, 72.0, 54.0, 72.0, 90.0]);
+        // A column slice of a: columns 1..3 = [[2, 3], [5, 6]] times I.
+        let eye = [1.0, 0.0, 0.0, 1.0];
+        let mut e = [0.0; 4];
+        let view = MatRef::new(&a, 2, 3).columns(1, 2);
+        gemm(
+            1.0,
+            view,
+            MatRef::new(&eye, 2, 2),
+            0.0,
+            MatMut::new(&mut e, 2, 2),
+        );
+        assert_eq!(e, [2.0, 3.0, 5.0, 6.0]);
+    }
+
+    #[test]
+    fn orthogonal_is_orthogonal_and_scaled() {
+        let mut state = 1u64;
+        let mut uniform = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 + 1.0) / (1u64 << 53) as f64
+        };
+        for (fan_in, fan_out) in [(10, 4), (4, 10), (6, 6)] {
+            let w = orthogonal(fan_in, fan_out, 2.0, &mut uniform);
+            // The smaller side is orthonormal (times gain^2 = 4).
+            let (outer, inner, by_rows) = if fan_in >= fan_out {
+                (fan_out, fan_in, false)
+            } else {
+                (fan_in, fan_out, true)
+            };
+            for p in 0..outer {
+                for q in 0..outer {
+                    let dot: f64 = (0..inner)
+                        .map(|i| {
+                            let (x, y) = if by_rows {
+                                (w[p * fan_out + i], w[q * fan_out + i])
+                            } else {
+                                (w[i * fan_out + p], w[i * fan_out + q])
+                            };
+                            f64::from(x) * f64::from(y)
+                        })
+                        .sum();
+                    let expected = if p == q { 4.0 } else { 0.0 };
+                    assert!((dot - expected).abs() < 1e-5, "{fan_in}x{fan_out}: {dot}");
+                }
+            }
+        }
+    }
+}

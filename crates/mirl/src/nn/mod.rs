@@ -1,0 +1,85 @@
+//! The network engine behind the learners, and the seam it sits behind.
+//!
+//! [`ActorCritic`] is what A2C needs from a network: a batched forward pass
+//! (action logits and state values) and one gradient step on the A2C loss.
+//! The default engine, [`FusedMlp`], is our own: two tanh MLPs (actor and
+//! critic) with an analytic backward pass, gradient clipping and the
+//! optimiser fused into one allocation-free update, because on networks
+//! this small a framework's per-operation overhead costs more than the
+//! arithmetic. An autograd backend (say, candle on a GPU for larger
+//! networks) can implement the same trait without touching the algorithm.
+
+pub mod linalg;
+mod mlp;
+pub mod optim;
+
+pub use mlp::{FusedMlp, MlpShape};
+pub use optim::{Optimizer, OptimizerConfig};
+
+/// One named parameter tensor (row-major), as checkpoints store them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tensor {
+    /// A stable name, e.g. `actor.0.weight`.
+    pub name: String,
+    /// Its shape, e.g. `[259, 64]` (weights are `[fan_in, fan_out]`).
+    pub shape: Vec<usize>,
+    /// Its values, row-major.
+    pub data: Vec<f32>,
+}
+
+/// The loss weights of one A2C update (Stable-Baselines3's names).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossWeights {
+    /// Weight of the entropy bonus.
+    pub ent_coef: f32,
+    /// Weight of the value loss.
+    pub vf_coef: f32,
+    /// Clip the gradient's global L2 norm to this.
+    pub max_grad_norm: f32,
+}
+
+/// A batch for one A2C update.
+#[derive(Debug, Clone, Copy)]
+pub struct UpdateBatch<'a> {
+    /// Observations, `len x obs_len`.
+    pub observations: &'a [f32],
+    /// The action taken at each.
+    pub actions: &'a [u8],
+    /// Advantage estimates.
+    pub advantages: &'a [f32],
+    /// Value targets (advantages + old values).
+    pub returns: &'a [f32],
+}
+
+/// What one update measured (before the step).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateStats {
+    /// `-mean(advantage * log pi(a|s))`.
+    pub policy_loss: f32,
+    /// `mean((return - V(s))^2)`.
+    pub value_loss: f32,
+    /// Mean policy entropy (nats).
+    pub entropy: f32,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f32,
+}
+
+/// What A2C needs from a network.
+pub trait ActorCritic: Send {
+    /// Observation length.
+    fn obs_len(&self) -> usize;
+    /// Number of discrete actions.
+    fn action_count(&self) -> usize;
+    /// Forward pass over `observations.len() / obs_len` rows: the action
+    /// logits (`rows x actions`) and state values (`rows`).
+    fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]);
+    /// One gradient step on the A2C loss, with learning rate `lr`.
+    fn update(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights, lr: f32) -> UpdateStats;
+    /// Forgets the optimiser's state (a new training phase).
+    fn reset_optimizer(&mut self);
+    /// The parameters as named tensors.
+    fn tensors(&self) -> Vec<Tensor>;
+    /// Overwrites the parameters from named tensors of the same names and
+    /// shapes (as [`ActorCritic::tensors`] gives them).
+    fn load_tensors(&mut self, tensors: &[Tensor]) -> Result<(), String>;
+}

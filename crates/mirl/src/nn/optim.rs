@@ -1,0 +1,184 @@
+//! RMSprop and Adam over one flat parameter vector, with PyTorch's update
+//! rules (those Stable-Baselines3 runs): RMSprop adds `eps` outside the
+//! square root, Adam corrects both moments for bias.
+
+use serde::{Deserialize, Serialize};
+
+/// Which optimiser, with its settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum OptimizerConfig {
+    /// `v = alpha v + (1 - alpha) g^2; p -= lr g / (sqrt(v) + eps)`.
+    /// SB3's A2C default: alpha 0.99, eps 1e-5.
+    Rmsprop {
+        /// Smoothing constant of the squared-gradient average.
+        alpha: f32,
+        /// Added to the denominator, outside the square root.
+        eps: f32,
+    },
+    /// Adam with bias correction.
+    Adam {
+        /// First-moment decay.
+        beta1: f32,
+        /// Second-moment decay.
+        beta2: f32,
+        /// Added to the denominator, outside the square root.
+        eps: f32,
+    },
+}
+
+impl Default for OptimizerConfig {
+    fn default() -> Self {
+        Self::Rmsprop {
+            alpha: 0.99,
+            eps: 1e-5,
+        }
+    }
+}
+
+impl OptimizerConfig {
+    /// Checks the settings; `Err` holds the message.
+    pub fn validate(&self) -> Result<(), String> {
+        let in_unit = |name: &str, v: f32| {
+            if (0.0..1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("a2c.optimizer.{name} must be in [0, 1) (got {v})"))
+            }
+        };
+        let positive = |name: &str, v: f32| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!(
+                    "a2c.optimizer.{name} must be a positive number (got {v})"
+                ))
+            }
+        };
+        match *self {
+            Self::Rmsprop { alpha, eps } => {
+                in_unit("alpha", alpha)?;
+                positive("eps", eps)
+            }
+            Self::Adam { beta1, beta2, eps } => {
+                in_unit("beta1", beta1)?;
+                in_unit("beta2", beta2)?;
+                positive("eps", eps)
+            }
+        }
+    }
+}
+
+/// Optimiser state for a flat parameter vector.
+#[derive(Debug, Clone)]
+pub struct Optimizer {
+    config: OptimizerConfig,
+    first: Vec<f32>,
+    second: Vec<f32>,
+    steps: u64,
+}
+
+impl Optimizer {
+    /// Fresh state for `len` parameters.
+    pub fn new(config: OptimizerConfig, len: usize) -> Self {
+        let first = match config {
+            OptimizerConfig::Adam { .. } => vec![0.0; len],
+            OptimizerConfig::Rmsprop { .. } => Vec::new(),
+        };
+        Self {
+            config,
+            first,
+            second: vec![0.0; len],
+            steps: 0,
+        }
+    }
+
+    /// Forgets all state (a new training phase starts).
+    pub fn reset(&mut self) {
+        self.first.fill(0.0);
+        self.second.fill(0.0);
+        self.steps = 0;
+    }
+
+    /// One step: `params -= update(grads)`.
+    pub fn step(&mut self, params: &mut [f32], grads: &[f32], lr: f32) {
+        self.steps += 1;
+        match self.config {
+            OptimizerConfig::Rmsprop { alpha, eps } => {
+                for ((p, &g), v) in params.iter_mut().zip(grads).zip(&mut self.second) {
+                    *v = alpha * *v + (1.0 - alpha) * g * g;
+                    *p -= lr * g / (v.sqrt() + eps);
+                }
+            }
+            OptimizerConfig::Adam { beta1, beta2, eps } => {
+                let t = self.steps as i32;
+                let c1 = 1.0 - beta1.powi(t);
+                let c2 = 1.0 - beta2.powi(t);
+                let step = lr / c1;
+                let c2_sqrt = c2.sqrt();
+                for (((p, &g), m), v) in params
+                    .iter_mut()
+                    .zip(grads)
+                    .zip(&mut self.first)
+                    .zip(&mut self.second)
+                {
+                    *m = beta1 * *m + (1.0 - beta1) * g;
+                    *v = beta2 * *v + (1.0 - beta2) * g * g;
+                    *p -= step * *m / (v.sqrt() / c2_sqrt + eps);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rmsprop_first_step_by_hand() {
+        let mut opt = Optimizer::new(OptimizerConfig::default(), 1);
+        let mut p = [1.0f32];
+        opt.step(&mut p, &[2.0], 0.1);
+        // v = 0.01 * 4 = 0.04; p = 1 - 0.1 * 2 / (0.2 + 1e-5)
+        let expected = 1.0 - 0.1 * 2.0 / (0.04f32.sqrt() + 1e-5);
+        assert!((p[0] - expected).abs() < 1e-6);
+    }
+
+    #[test]
+    fn adam_first_step_moves_by_lr() {
+        let config = OptimizerConfig::Adam {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        };
+        let mut opt = Optimizer::new(config, 2);
+        let mut p = [0.0f32, 0.0];
+        opt.step(&mut p, &[3.0, -0.5], 0.01);
+        // Bias-corrected first step is lr * sign(g).
+        assert!(
+            (p[0] + 0.01).abs() < 1e-6 && (p[1] - 0.01).abs() < 1e-6,
+            "{p:?}"
+        );
+    }
+
+    #[test]
+    fn minimises_a_quadratic() {
+        for config in [
+            OptimizerConfig::default(),
+            OptimizerConfig::Adam {
+                beta1: 0.9,
+                beta2: 0.999,
+                eps: 1e-8,
+            },
+        ] {
+            let mut opt = Optimizer::new(config, 1);
+            let mut p = [5.0f32];
+            for _ in 0..2000 {
+                let g = [2.0 * (p[0] - 1.0)];
+                opt.step(&mut p, &g, 0.01);
+            }
+            assert!((p[0] - 1.0).abs() < 0.05, "{config:?}: {p:?}");
+        }
+    }
+}
