@@ -139,7 +139,7 @@ fn check(shape: MlpShape, weights: LossWeights, seed: u64) {
 
     // The analytic gradient, laid out as named tensors.
     let mut grad_net = net.clone();
-    grad_net.set_parameters(&net.gradients().to_vec());
+    grad_net.set_parameters(net.gradients());
     let grads = grad_net.tensors();
     let loss0 = reference_loss(&tensors, &shape, &b, &weights);
     let expected_stats_loss = f64::from(stats.policy_loss)

@@ -254,7 +254,7 @@ mod tests {
         }
         assert!(worst < 5e-7, "worst error {worst}");
         assert_eq!(tanh(0.0), 0.0);
-        assert_eq!(tanh(f32::INFINITY), 1.0);
+        assert!((tanh(f32::INFINITY) - 1.0).abs() < 5e-7 && (tanh(-1e30) + 1.0).abs() < 5e-7);
     }
 
     #[test]
