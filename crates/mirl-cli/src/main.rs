@@ -1,12 +1,16 @@
 //! `mirl`: the command line. Thin by design: it parses flags, loads the
 //! config, calls the libraries and prints what they return.
 
+mod progress;
+mod runs;
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use mirl::Config;
+use mirl::experiment::phase::Phase;
 use mirl_env::render::{Palette, render};
 use mirl_env::{Action, Env, FruitWorld, Task, TaskSet};
 use rand::{RngExt, SeedableRng};
@@ -38,6 +42,63 @@ impl ConfigArg {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Reproduce the paper's Figure 2: pre-train, fine-tune, baseline, all seeds, plots, summary.
+    Reproduce {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Run this many seeds instead of the config's.
+        #[arg(long)]
+        seeds: Option<usize>,
+        /// Folder under which the run folder is made.
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Multi-task pre-training alone: writes <out>/pretrain.{csv,safetensors}.
+    Pretrain {
+        #[command(flatten)]
+        run: PhaseArgs,
+    },
+    /// Fine-tune a pre-trained checkpoint from the simulated teacher.
+    Finetune {
+        #[command(flatten)]
+        run: PhaseArgs,
+        /// The pre-trained checkpoint.
+        #[arg(long)]
+        model: PathBuf,
+    },
+    /// The baseline alone: A2C from scratch on the personalisation task.
+    Baseline {
+        #[command(flatten)]
+        run: PhaseArgs,
+    },
+    /// Evaluate a checkpoint: returns, picks, collected distribution.
+    Eval {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// The checkpoint.
+        #[arg(long)]
+        model: PathBuf,
+        /// `personalisation` (d = 0) or `pretraining` (each task, descriptor shown).
+        #[arg(long, default_value = "personalisation")]
+        tasks: String,
+        /// Episodes (default: the config's eval_episodes).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// The most probable action instead of sampling.
+        #[arg(long)]
+        greedy: bool,
+        /// Seed of the evaluation episodes.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// List the experiments.
+    Exp {
+        #[command(subcommand)]
+        what: ExpCommand,
+    },
     /// Watch a robot that acts at random for one episode of the world.
     Demo {
         #[command(flatten)]
@@ -68,6 +129,24 @@ enum Command {
     },
 }
 
+#[derive(Args)]
+struct PhaseArgs {
+    #[command(flatten)]
+    config: ConfigArg,
+    /// The run's seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Folder for the metrics CSV and the checkpoint.
+    #[arg(long, default_value = "runs/single")]
+    out: PathBuf,
+}
+
+#[derive(Subcommand)]
+enum ExpCommand {
+    /// Print the experiments mirl can run.
+    List,
+}
+
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Steps per second of one env (grid and egocentric) and of the vectorised env.
@@ -82,6 +161,17 @@ enum BenchCommand {
         seconds: f64,
         /// Timed repeats per figure (the median is reported, with min and max).
         #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
+    /// Env steps per second of A2C training (one thread), and the time of one update.
+    Train {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Seconds timed per repeat.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Timed repeats (the median is reported, with min and max).
+        #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
 }
@@ -112,46 +202,74 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Demo {
-            config,
-            seed,
-            task,
-            every_step,
-            no_colour,
-        } => demo(&config.load()?, seed, &task, every_step, no_colour),
-        Command::Bench {
-            what:
-                BenchCommand::Env {
-                    config,
-                    copies,
-                    seconds,
-                    repeats,
-                },
-        } => {
-            anyhow::ensure!(
-                seconds > 0.0 && seconds.is_finite(),
-                "--seconds must be a positive number of seconds"
-            );
-            anyhow::ensure!(repeats >= 1, "--repeats must be at least 1");
+        Command::Reproduce { config, seeds, out, quiet } => {
+            let mut config = config.load()?;
+            if let Some(n) = seeds {
+                config.experiment.seeds = n;
+                config.validate().map_err(|e| anyhow::anyhow!("--seeds: {e}"))?;
+            }
+            runs::reproduce(&config, &out, quiet)
+        }
+        Command::Pretrain { run } => {
+            runs::single_phase(&run.config.load()?, Phase::Pretrain, run.seed, &run.out, None)
+        }
+        Command::Finetune { run, model } => runs::single_phase(
+            &run.config.load()?,
+            Phase::Finetune,
+            run.seed,
+            &run.out,
+            Some(&model),
+        ),
+        Command::Baseline { run } => {
+            runs::single_phase(&run.config.load()?, Phase::Baseline, run.seed, &run.out, None)
+        }
+        Command::Eval { config, model, tasks, episodes, greedy, seed } => {
+            runs::eval(&config.load()?, &model, &tasks, episodes, greedy, seed)
+        }
+        Command::Exp { what: ExpCommand::List } => {
+            for (name, about) in mirl::experiment::REGISTRY {
+                println!("{name:<10} {about}");
+            }
+            Ok(())
+        }
+        Command::Demo { config, seed, task, every_step, no_colour } => {
+            demo(&config.load()?, seed, &task, every_step, no_colour)
+        }
+        Command::Bench { what: BenchCommand::Env { config, copies, seconds, repeats } } => {
+            check_bench_args(seconds, repeats)?;
             let report =
                 mirl::bench::env_throughput(&config.load()?.world, copies, seconds, repeats)?;
             println!("{}", serde_json::to_string(&report)?);
             Ok(())
         }
-        Command::Config {
-            what: ConfigCommand::Check { path },
-        } => {
+        Command::Bench { what: BenchCommand::Train { config, seconds, repeats } } => {
+            check_bench_args(seconds, repeats)?;
+            let config = config.load()?;
+            let report =
+                mirl::bench::train_throughput(&config.world, &config.a2c, seconds, repeats)
+                    .map_err(anyhow::Error::msg)?;
+            println!("{}", serde_json::to_string(&report)?);
+            Ok(())
+        }
+        Command::Config { what: ConfigCommand::Check { path } } => {
             Config::load(&path)?;
             println!("{}: ok", path.display());
             Ok(())
         }
-        Command::Config {
-            what: ConfigCommand::Show { config },
-        } => {
+        Command::Config { what: ConfigCommand::Show { config } } => {
             print!("{}", config.load()?.to_toml());
             Ok(())
         }
     }
+}
+
+fn check_bench_args(seconds: f64, repeats: usize) -> Result<()> {
+    anyhow::ensure!(
+        seconds > 0.0 && seconds.is_finite(),
+        "--seconds must be a positive number of seconds"
+    );
+    anyhow::ensure!(repeats >= 1, "--repeats must be at least 1");
+    Ok(())
 }
 
 fn pick_task(config: &Config, name: &str) -> Result<Task> {
@@ -160,21 +278,14 @@ fn pick_task(config: &Config, name: &str) -> Result<Task> {
     }
     let types = &config.world.fruit_types;
     let index = types.iter().position(|t| t == name).with_context(|| {
-        format!(
-            "no task {name:?}: use `personalisation` or a fruit type ({})",
-            types.join(", ")
-        )
+        format!("no task {name:?}: use `personalisation` or a fruit type ({})", types.join(", "))
     })?;
     Ok(TaskSet::pretraining(&config.world)?.tasks()[index].clone())
 }
 
 fn demo(config: &Config, seed: u64, task: &str, every_step: bool, no_colour: bool) -> Result<()> {
     let task = pick_task(config, task)?;
-    let palette = if no_colour {
-        Palette::Plain
-    } else {
-        Palette::Ansi
-    };
+    let palette = if no_colour { Palette::Plain } else { Palette::Ansi };
     let mut world = FruitWorld::new(&config.world, &task)?;
     let mut obs = vec![0.0; world.observation_len()];
     world.reset(Some(seed), &mut obs)?;
@@ -198,11 +309,7 @@ fn demo(config: &Config, seed: u64, task: &str, every_step: bool, no_colour: boo
             println!("step {n:>3}: {action:?}\n{}\n", render(&world, palette));
         }
         if step.done() {
-            let why = if step.terminated {
-                "terminated"
-            } else {
-                "truncated"
-            };
+            let why = if step.terminated { "terminated" } else { "truncated" };
             let episode = world.episode();
             println!("\n{}\n", render(&world, palette));
             println!(

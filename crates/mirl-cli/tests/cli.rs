@@ -30,10 +30,7 @@ fn demo_shows_one_episode() {
             || stdout.contains("Episode terminated")
     );
     // Same seed, same episode.
-    assert_eq!(
-        stdout,
-        text(&mirl(&["demo", "--no-colour", "--seed", "3"]).stdout)
-    );
+    assert_eq!(stdout, text(&mirl(&["demo", "--no-colour", "--seed", "3"]).stdout));
 }
 
 #[test]
@@ -43,25 +40,12 @@ fn demo_of_a_pretraining_task() {
     assert!(text(&out.stdout).contains("pick-apple"));
     let out = mirl(&["demo", "--task", "banana"]);
     assert!(!out.status.success());
-    assert!(
-        text(&out.stderr).contains("no task \"banana\""),
-        "{}",
-        text(&out.stderr)
-    );
+    assert!(text(&out.stderr).contains("no task \"banana\""), "{}", text(&out.stderr));
 }
 
 #[test]
 fn bench_env_prints_one_json_line() {
-    let out = mirl(&[
-        "bench",
-        "env",
-        "--seconds",
-        "0.02",
-        "--repeats",
-        "1",
-        "--copies",
-        "4",
-    ]);
+    let out = mirl(&["bench", "env", "--seconds", "0.02", "--repeats", "1", "--copies", "4"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
     assert_eq!(stdout.lines().count(), 1);
@@ -95,10 +79,155 @@ fn bad_configs_get_clear_errors() {
     }
     let out = mirl(&["config", "check", "no/such/file.toml"]);
     assert!(text(&out.stderr).contains("cannot read the config file"));
-    assert!(
-        mirl(&["config", "check", "configs/paper.toml"])
-            .status
-            .success()
-    );
+    assert!(mirl(&["config", "check", "configs/paper.toml"]).status.success());
     std::fs::remove_dir_all(&dir).ok();
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mirl-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn only_run_folder(out: &Path) -> PathBuf {
+    let mut dirs: Vec<PathBuf> =
+        std::fs::read_dir(out).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    dirs.pop().unwrap()
+}
+
+#[test]
+fn reproduce_smoke_writes_every_file_and_is_deterministic() {
+    let config = mirl::Config::load(&repo().join("configs/smoke.toml")).unwrap();
+    let mut runs = Vec::new();
+    for name in ["smoke-a", "smoke-b"] {
+        let out = scratch(name);
+        let result = mirl(&[
+            "reproduce",
+            "--config",
+            "configs/smoke.toml",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert!(result.status.success(), "{}", text(&result.stderr));
+        let stdout = text(&result.stdout);
+        assert!(stdout.contains("steps to  90 %"), "{stdout}");
+        let run = only_run_folder(&out);
+        for file in mirl::experiment::paper::expected_files(&config) {
+            let path = run.join(&file);
+            let len = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 0, "{} is missing or empty", path.display());
+        }
+        runs.push(run);
+    }
+    let (a, b) = (&runs[0], &runs[1]);
+    // Same config and seeds: byte-identical metrics and results.
+    for file in [
+        "results.json",
+        "curves.csv",
+        "summary.md",
+        "seed-0/pretrain.csv",
+        "seed-1/finetune.csv",
+        "seed-1/baseline.csv",
+    ] {
+        assert_eq!(
+            std::fs::read(a.join(file)).unwrap(),
+            std::fs::read(b.join(file)).unwrap(),
+            "{file} differs"
+        );
+    }
+    let results: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("results.json")).unwrap()).unwrap();
+    assert_eq!(results["per_seed"].as_array().unwrap().len(), 2);
+    for key in
+        ["mean_curve_thresholds", "distributions", "tv", "pretrained_target_share", "failed_seeds"]
+    {
+        assert!(!results["aggregate"][key].is_null(), "aggregate.{key}");
+    }
+    let seed = &results["per_seed"][0];
+    for key in ["pretrained_on_tasks", "pretrained_on_user", "finetuned", "baseline_robot"] {
+        for mode in ["stochastic", "greedy"] {
+            let d = seed[key][mode]["distribution"].as_array().unwrap();
+            let total: f64 = d.iter().map(|v| v.as_f64().unwrap()).sum();
+            assert!(total == 0.0 || (total - 1.0).abs() < 1e-9, "{key}.{mode}: {total}");
+        }
+    }
+    assert_eq!(seed["thresholds"].as_array().unwrap().len(), 3);
+    let csv = std::fs::read_to_string(a.join("seed-0/finetune.csv")).unwrap();
+    assert!(csv.starts_with(
+        "env_steps,episodes,smoothed_return,policy_loss,value_loss,entropy,grad_norm\n"
+    ));
+    assert_eq!(csv.lines().count(), 1 + 10, "a row every 2000 of 20000 steps");
+    assert!(std::fs::read(a.join("fig2a_learning_curves.png")).unwrap().starts_with(b"\x89PNG"));
+    assert!(std::fs::read_to_string(a.join("fig2b_distribution.svg")).unwrap().contains("<svg"));
+    let summary = std::fs::read_to_string(a.join("summary.md")).unwrap();
+    assert!(summary.contains("51.4 / 27.3 / 21.3") && summary.contains("## Failed seeds"));
+    for run in runs {
+        std::fs::remove_dir_all(run.parent().unwrap()).ok();
+    }
+}
+
+#[test]
+fn single_phases_and_eval_chain_together() {
+    let out = scratch("phases");
+    let dir = out.to_str().unwrap();
+    let pre = mirl(&["pretrain", "--config", "configs/smoke.toml", "--out", dir]);
+    assert!(pre.status.success(), "{}", text(&pre.stderr));
+    let model = out.join("pretrain.safetensors");
+    let ft = mirl(&[
+        "finetune",
+        "--config",
+        "configs/smoke.toml",
+        "--out",
+        dir,
+        "--model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(ft.status.success(), "{}", text(&ft.stderr));
+    let ev = mirl(&[
+        "eval",
+        "--config",
+        "configs/smoke.toml",
+        "--model",
+        out.join("finetune.safetensors").to_str().unwrap(),
+    ]);
+    assert!(ev.status.success(), "{}", text(&ev.stderr));
+    assert!(text(&ev.stdout).contains("collected: strawberry"), "{}", text(&ev.stdout));
+    let ev = mirl(&[
+        "eval",
+        "--config",
+        "configs/smoke.toml",
+        "--tasks",
+        "pretraining",
+        "--model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(text(&ev.stdout).contains("target share"), "{}", text(&ev.stdout));
+    // A broken checkpoint: a clear error, no panic.
+    std::fs::write(out.join("broken.safetensors"), b"\x10\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
+    let ev = mirl(&[
+        "eval",
+        "--config",
+        "configs/smoke.toml",
+        "--model",
+        out.join("broken.safetensors").to_str().unwrap(),
+    ]);
+    assert!(!ev.status.success());
+    let stderr = text(&ev.stderr);
+    assert!(stderr.starts_with("error: ") && !stderr.contains("panicked"), "{stderr}");
+    // A checkpoint from another world.
+    let other = out.join("other.toml");
+    std::fs::write(&other, "[world]\nwidth = 5\n").unwrap();
+    let ev =
+        mirl(&["eval", "--config", other.to_str().unwrap(), "--model", model.to_str().unwrap()]);
+    assert!(text(&ev.stderr).contains("observation length"), "{}", text(&ev.stderr));
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
+fn exp_list_names_the_paper_experiment() {
+    let out = mirl(&["exp", "list"]);
+    assert!(text(&out.stdout).starts_with("paper"));
 }

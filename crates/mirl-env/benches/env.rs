@@ -9,10 +9,7 @@ use rand_pcg::Pcg64Mcg;
 const STEPS: u64 = 10_000;
 
 fn single(c: &mut Criterion, observation: ObservationKind) {
-    let config = WorldConfig {
-        observation,
-        ..WorldConfig::default()
-    };
+    let config = WorldConfig { observation, ..WorldConfig::default() };
     let tasks = TaskSet::pretraining(&config).unwrap();
     let mut world = FruitWorld::new(&config, &tasks.tasks()[0]).unwrap();
     let mut obs = vec![0.0; world.observation_len()];

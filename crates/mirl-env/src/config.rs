@@ -81,9 +81,7 @@ impl Default for WorldConfig {
         Self {
             width: 8,
             height: 8,
-            fruit_types: ["strawberry", "apple", "blueberry"]
-                .map(String::from)
-                .to_vec(),
+            fruit_types: ["strawberry", "apple", "blueberry"].map(String::from).to_vec(),
             fruits_per_type: 3,
             max_steps: 50,
             capacity: None,
@@ -116,27 +114,18 @@ impl WorldConfig {
     /// walls, finite rewards, room for every fruit.
     pub fn validate(&self) -> Result<(), EnvError> {
         if self.width == 0 || self.height == 0 {
-            return Err(EnvError::EmptyGrid {
-                width: self.width,
-                height: self.height,
-            });
+            return Err(EnvError::EmptyGrid { width: self.width, height: self.height });
         }
         let cells = self.cell_count();
         if cells > MAX_CELLS {
-            return Err(EnvError::GridTooLarge {
-                cells,
-                limit: MAX_CELLS,
-            });
+            return Err(EnvError::GridTooLarge { cells, limit: MAX_CELLS });
         }
         let k = self.fruit_types.len();
         if k == 0 {
             return Err(EnvError::NoFruitTypes);
         }
         if k > MAX_FRUIT_TYPES {
-            return Err(EnvError::TooManyFruitTypes {
-                count: k,
-                limit: MAX_FRUIT_TYPES,
-            });
+            return Err(EnvError::TooManyFruitTypes { count: k, limit: MAX_FRUIT_TYPES });
         }
         for (index, name) in self.fruit_types.iter().enumerate() {
             if name.trim().is_empty() {
@@ -161,10 +150,7 @@ impl WorldConfig {
             ("world.wrong_pick_reward", self.wrong_pick_reward),
         ] {
             if !value.is_finite() {
-                return Err(EnvError::NonFiniteNumber {
-                    field: field.into(),
-                    value,
-                });
+                return Err(EnvError::NonFiniteNumber { field: field.into(), value });
             }
         }
         let mut seen = vec![usize::MAX; cells];
@@ -180,12 +166,7 @@ impl WorldConfig {
             }
             let cell = y as usize * self.width + x as usize;
             if seen[cell] != usize::MAX {
-                return Err(EnvError::DuplicateWall {
-                    x,
-                    y,
-                    first: seen[cell],
-                    second: index,
-                });
+                return Err(EnvError::DuplicateWall { x, y, first: seen[cell], second: index });
             }
             seen[cell] = index;
         }
@@ -228,91 +209,21 @@ mod tests {
     fn each_mistake_has_its_error() {
         let base = WorldConfig::default();
         let cases: Vec<(WorldConfig, &str)> = vec![
-            (
-                WorldConfig {
-                    width: 0,
-                    ..base.clone()
-                },
-                "world.width",
-            ),
-            (
-                WorldConfig {
-                    fruit_types: vec![],
-                    ..base.clone()
-                },
-                "world.fruit_types is empty",
-            ),
-            (
-                WorldConfig {
-                    fruit_types: vec!["a".into(), "a".into()],
-                    ..base.clone()
-                },
-                "twice",
-            ),
-            (
-                WorldConfig {
-                    fruits_per_type: 0,
-                    ..base.clone()
-                },
-                "fruits_per_type is 0",
-            ),
-            (
-                WorldConfig {
-                    fruits_per_type: 22,
-                    ..base.clone()
-                },
-                "free cells",
-            ),
-            (
-                WorldConfig {
-                    max_steps: 0,
-                    ..base.clone()
-                },
-                "max_steps",
-            ),
-            (
-                WorldConfig {
-                    capacity: Some(0),
-                    ..base.clone()
-                },
-                "capacity",
-            ),
-            (
-                WorldConfig {
-                    step_reward: f32::NAN,
-                    ..base.clone()
-                },
-                "world.step_reward",
-            ),
-            (
-                WorldConfig {
-                    walls: vec![Cell(8, 0)],
-                    ..base.clone()
-                },
-                "outside",
-            ),
-            (
-                WorldConfig {
-                    walls: vec![Cell(1, 1), Cell(1, 1)],
-                    ..base.clone()
-                },
-                "twice",
-            ),
-            (
-                WorldConfig {
-                    width: 4096,
-                    height: 4096,
-                    ..base.clone()
-                },
-                "more than",
-            ),
+            (WorldConfig { width: 0, ..base.clone() }, "world.width"),
+            (WorldConfig { fruit_types: vec![], ..base.clone() }, "world.fruit_types is empty"),
+            (WorldConfig { fruit_types: vec!["a".into(), "a".into()], ..base.clone() }, "twice"),
+            (WorldConfig { fruits_per_type: 0, ..base.clone() }, "fruits_per_type is 0"),
+            (WorldConfig { fruits_per_type: 22, ..base.clone() }, "free cells"),
+            (WorldConfig { max_steps: 0, ..base.clone() }, "max_steps"),
+            (WorldConfig { capacity: Some(0), ..base.clone() }, "capacity"),
+            (WorldConfig { step_reward: f32::NAN, ..base.clone() }, "world.step_reward"),
+            (WorldConfig { walls: vec![Cell(8, 0)], ..base.clone() }, "outside"),
+            (WorldConfig { walls: vec![Cell(1, 1), Cell(1, 1)], ..base.clone() }, "twice"),
+            (WorldConfig { width: 4096, height: 4096, ..base.clone() }, "more than"),
         ];
         for (config, needle) in cases {
             let message = config.validate().unwrap_err().to_string();
-            assert!(
-                message.contains(needle),
-                "{message:?} should mention {needle:?}"
-            );
+            assert!(message.contains(needle), "{message:?} should mention {needle:?}");
         }
     }
 
@@ -327,13 +238,7 @@ mod tests {
             ..WorldConfig::default()
         };
         fits.validate().unwrap();
-        let walled = WorldConfig {
-            walls: vec![Cell(0, 0)],
-            ..fits
-        };
-        assert!(matches!(
-            walled.validate(),
-            Err(EnvError::TooManyFruits { .. })
-        ));
+        let walled = WorldConfig { walls: vec![Cell(0, 0)], ..fits };
+        assert!(matches!(walled.validate(), Err(EnvError::TooManyFruits { .. })));
     }
 }

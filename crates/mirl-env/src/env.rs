@@ -33,23 +33,15 @@ impl Action {
     /// The number of actions.
     pub const COUNT: usize = 5;
     /// All actions in index order.
-    pub const ALL: [Action; 5] = [
-        Action::Up,
-        Action::Down,
-        Action::Left,
-        Action::Right,
-        Action::Pick,
-    ];
+    pub const ALL: [Action; 5] =
+        [Action::Up, Action::Down, Action::Left, Action::Right, Action::Pick];
 
     /// The action with this index, or an error naming the valid range.
     pub fn from_index(action: usize) -> Result<Self, EnvError> {
         Self::ALL
             .get(action)
             .copied()
-            .ok_or(EnvError::ActionOutOfRange {
-                action,
-                count: Self::COUNT,
-            })
+            .ok_or(EnvError::ActionOutOfRange { action, count: Self::COUNT })
     }
 
     /// The action's index.

@@ -47,12 +47,7 @@ pub enum EnvError {
          cell for the robot, but has only {free_cells} free cells; lower world.fruits_per_type, \
          remove walls or enlarge the grid"
     )]
-    TooManyFruits {
-        fruits: usize,
-        types: usize,
-        per_type: usize,
-        free_cells: usize,
-    },
+    TooManyFruits { fruits: usize, types: usize, per_type: usize, free_cells: usize },
 
     #[error("world.max_steps is 0; set it to the episode length you want (the paper uses 50)")]
     ZeroMaxSteps,
@@ -69,22 +64,13 @@ pub enum EnvError {
     #[error(
         "world.walls lists ({x}, {y}) twice (entries {first} and {second}); remove one of them"
     )]
-    DuplicateWall {
-        x: u32,
-        y: u32,
-        first: usize,
-        second: usize,
-    },
+    DuplicateWall { x: u32, y: u32, first: usize, second: usize },
 
     #[error(
         "{what} has {got} entries but the world has {expected} fruit types; \
          give exactly one entry per fruit type, in the order of world.fruit_types"
     )]
-    TaskLength {
-        what: String,
-        expected: usize,
-        got: usize,
-    },
+    TaskLength { what: String, expected: usize, got: usize },
 
     #[error("a task set needs at least one task; give the vectorised env one or more tasks")]
     EmptyTaskSet,
@@ -95,13 +81,7 @@ pub enum EnvError {
         max_x = width.saturating_sub(1),
         max_y = height.saturating_sub(1)
     )]
-    OutsideGrid {
-        what: String,
-        x: u32,
-        y: u32,
-        width: usize,
-        height: usize,
-    },
+    OutsideGrid { what: String, x: u32, y: u32, width: usize, height: usize },
 
     #[error("{what} at ({x}, {y}) is on a wall; move it to a free cell")]
     LayoutOnWall { what: String, x: u32, y: u32 },
@@ -111,22 +91,13 @@ pub enum EnvError {
          (0 to {max}); use a type index from world.fruit_types",
         max = types.saturating_sub(1)
     )]
-    UnknownFruitType {
-        index: usize,
-        kind: usize,
-        types: usize,
-    },
+    UnknownFruitType { index: usize, kind: usize, types: usize },
 
     #[error(
         "layout: fruits {first} and {second} are both on cell ({x}, {y}); \
          a cell holds at most one fruit"
     )]
-    TwoFruitsOnCell {
-        first: usize,
-        second: usize,
-        x: u32,
-        y: u32,
-    },
+    TwoFruitsOnCell { first: usize, second: usize, x: u32, y: u32 },
 
     #[error(
         "action {action} is out of range; the world has {count} actions \

@@ -19,10 +19,7 @@ pub fn glyphs(fruit_types: &[String]) -> Vec<char> {
         .iter()
         .map(|name| name.chars().next().map_or('?', |c| c.to_ascii_lowercase()))
         .collect();
-    let distinct = firsts
-        .iter()
-        .enumerate()
-        .all(|(i, c)| !firsts[..i].contains(c));
+    let distinct = firsts.iter().enumerate().all(|(i, c)| !firsts[..i].contains(c));
     if distinct && firsts.iter().all(|c| c.is_alphanumeric() && *c != '@') {
         firsts
     } else {
@@ -61,11 +58,7 @@ pub fn render(world: &FruitWorld, palette: Palette) -> String {
     for y in 0..config.height as u32 {
         for x in 0..config.width as u32 {
             let here = robot.0 == x && robot.1 == y;
-            out.push_str(&if here {
-                paint("@".into(), "1")
-            } else {
-                " ".into()
-            });
+            out.push_str(&if here { paint("@".into(), "1") } else { " ".into() });
             let content = if world.is_wall(x, y) {
                 paint("#".into(), "90")
             } else if let Some(kind) = world.fruit_at(x, y) {
@@ -105,16 +98,10 @@ mod tests {
         let task = Task::new("t", vec![1.0; 3], vec![0.0; 3], 3).unwrap();
         let mut world = FruitWorld::new(&config, &task).unwrap();
         let mut obs = vec![0.0; config.observation_len()];
-        let layout = Layout {
-            agent: Cell(0, 0),
-            fruits: vec![(Cell(2, 0), 0), (Cell(0, 1), 2)],
-        };
+        let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(2, 0), 0), (Cell(0, 1), 2)] };
         world.reset_to(&layout, &mut obs).unwrap();
         let text = render(&world, Palette::Plain);
-        assert_eq!(
-            text,
-            "@. . s\n b # .\n@ robot  # wall  s strawberry  a apple  b blueberry"
-        );
+        assert_eq!(text, "@. . s\n b # .\n@ robot  # wall  s strawberry  a apple  b blueberry");
         assert!(render(&world, Palette::Ansi).contains("\x1b[31ms\x1b[0m"));
     }
 

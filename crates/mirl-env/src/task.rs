@@ -31,11 +31,7 @@ impl Task {
         descriptor: Vec<f32>,
         types: usize,
     ) -> Result<Self, EnvError> {
-        let task = Self {
-            name: name.into(),
-            weights,
-            descriptor,
-        };
+        let task = Self { name: name.into(), weights, descriptor };
         task.check(types)?;
         Ok(task)
     }
@@ -65,30 +61,13 @@ impl Task {
     pub fn pretraining(config: &WorldConfig, target: usize) -> Result<Self, EnvError> {
         let k = config.fruit_type_count();
         if target >= k {
-            return Err(EnvError::UnknownFruitType {
-                index: target,
-                kind: target,
-                types: k,
-            });
+            return Err(EnvError::UnknownFruitType { index: target, kind: target, types: k });
         }
         let weights = (0..k)
-            .map(|j| {
-                if j == target {
-                    config.target_pick_reward
-                } else {
-                    config.wrong_pick_reward
-                }
-            })
+            .map(|j| if j == target { config.target_pick_reward } else { config.wrong_pick_reward })
             .collect();
-        let descriptor = (0..k)
-            .map(|j| if j == target { 1.0 } else { 0.0 })
-            .collect();
-        Self::new(
-            format!("pick-{}", config.fruit_types[target]),
-            weights,
-            descriptor,
-            k,
-        )
+        let descriptor = (0..k).map(|j| if j == target { 1.0 } else { 0.0 }).collect();
+        Self::new(format!("pick-{}", config.fruit_types[target]), weights, descriptor, k)
     }
 
     /// The personalisation task: the user's preferences as weights (the
@@ -122,9 +101,7 @@ pub struct TasksConfig {
 
 impl Default for TasksConfig {
     fn default() -> Self {
-        Self {
-            preferences: vec![0.6, 0.3, 0.1],
-        }
+        Self { preferences: vec![0.6, 0.3, 0.1] }
     }
 }
 
@@ -215,14 +192,8 @@ mod tests {
             ..WorldConfig::default()
         };
         assert_eq!(TaskSet::pretraining(&config).unwrap().len(), 5);
-        let err = TasksConfig::default()
-            .validate(&config)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("tasks.preferences has 3 entries but the world has 5"),
-            "{err}"
-        );
+        let err = TasksConfig::default().validate(&config).unwrap_err().to_string();
+        assert!(err.contains("tasks.preferences has 3 entries but the world has 5"), "{err}");
     }
 
     #[test]

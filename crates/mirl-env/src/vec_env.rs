@@ -121,8 +121,7 @@ impl VecEnv {
     pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
         self.task_rngs.clear();
         for i in 0..self.worlds.len() {
-            self.task_rngs
-                .push(Pcg64Mcg::seed_from_u64(derive_seed(seed, 2 * i as u64 + 1)));
+            self.task_rngs.push(Pcg64Mcg::seed_from_u64(derive_seed(seed, 2 * i as u64 + 1)));
             let world_seed = derive_seed(seed, 2 * i as u64);
             self.start_episode(i, Some(world_seed))?;
         }
@@ -159,10 +158,7 @@ impl VecEnv {
             });
         }
         if let Some(&action) = actions.iter().find(|&&a| a >= Action::COUNT) {
-            return Err(EnvError::ActionOutOfRange {
-                action,
-                count: Action::COUNT,
-            });
+            return Err(EnvError::ActionOutOfRange { action, count: Action::COUNT });
         }
         let n = self.obs_len;
         for (i, &action) in actions.iter().enumerate() {

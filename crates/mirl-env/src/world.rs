@@ -147,12 +147,7 @@ impl FruitWorld {
     pub fn fruits(&self) -> impl Iterator<Item = (Cell, usize)> + '_ {
         (0..self.fruits.len())
             .filter(|&i| self.fruits.alive[i])
-            .map(|i| {
-                (
-                    Cell(self.fruits.x[i], self.fruits.y[i]),
-                    self.fruits.kind[i] as usize,
-                )
-            })
+            .map(|i| (Cell(self.fruits.x[i], self.fruits.y[i]), self.fruits.kind[i] as usize))
     }
 
     /// How many fruits are left.
@@ -162,19 +157,12 @@ impl FruitWorld {
 
     /// The current state as a layout (for recording and replay).
     pub fn layout(&self) -> Layout {
-        Layout {
-            agent: self.agent(),
-            fruits: self.fruits().collect(),
-        }
+        Layout { agent: self.agent(), fruits: self.fruits().collect() }
     }
 
     /// The statistics of the current episode.
     pub fn episode(&self) -> EpisodeView<'_> {
-        EpisodeView {
-            episode_return: self.episode_return,
-            length: self.steps,
-            picks: &self.picks,
-        }
+        EpisodeView { episode_return: self.episode_return, length: self.steps, picks: &self.picks }
     }
 
     /// Whether the episode is over (or has not started): the next step needs a reset.
@@ -191,10 +179,7 @@ impl FruitWorld {
         if obs.len() == self.encoder.len() {
             Ok(())
         } else {
-            Err(EnvError::ObservationLength {
-                expected: self.encoder.len(),
-                got: obs.len(),
-            })
+            Err(EnvError::ObservationLength { expected: self.encoder.len(), got: obs.len() })
         }
     }
 
@@ -213,11 +198,7 @@ impl FruitWorld {
 
     fn place_fruit(&mut self, cell: usize, kind: usize) {
         self.occupant[cell] = self.fruits.len() as u32;
-        self.fruits.push(
-            (cell % self.width) as u32,
-            (cell / self.width) as u32,
-            kind as u8,
-        );
+        self.fruits.push((cell % self.width) as u32, (cell / self.width) as u32, kind as u8);
         self.remaining += 1;
     }
 
@@ -267,12 +248,7 @@ impl FruitWorld {
                 return Err(EnvError::UnknownFruitType { index, kind, types });
             }
             if let Some(&(_, first)) = seen.iter().find(|(c, _)| *c == cell) {
-                return Err(EnvError::TwoFruitsOnCell {
-                    first,
-                    second: index,
-                    x: at.0,
-                    y: at.1,
-                });
+                return Err(EnvError::TwoFruitsOnCell { first, second: index, x: at.0, y: at.1 });
             }
             seen.push((cell, index));
         }
@@ -338,10 +314,7 @@ impl Env for FruitWorld {
     #[inline]
     fn step(&mut self, action: usize, obs: &mut [f32]) -> Result<Step, EnvError> {
         if action >= Action::COUNT {
-            return Err(EnvError::ActionOutOfRange {
-                action,
-                count: Action::COUNT,
-            });
+            return Err(EnvError::ActionOutOfRange { action, count: Action::COUNT });
         }
         self.check_obs(obs)?;
         if self.needs_reset {
@@ -385,11 +358,6 @@ impl Env for FruitWorld {
             self.remaining == 0 || self.config.capacity.is_some_and(|c| self.picked_total >= c);
         let truncated = !terminated && self.steps >= self.config.max_steps;
         self.needs_reset = terminated || truncated;
-        Ok(Step {
-            reward,
-            terminated,
-            truncated,
-            picked,
-        })
+        Ok(Step { reward, terminated, truncated, picked })
     }
 }

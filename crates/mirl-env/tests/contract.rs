@@ -17,12 +17,7 @@ fn world(config: &WorldConfig) -> (FruitWorld, Vec<f32>) {
 }
 
 fn small() -> WorldConfig {
-    WorldConfig {
-        width: 4,
-        height: 3,
-        fruits_per_type: 1,
-        ..WorldConfig::default()
-    }
+    WorldConfig { width: 4, height: 3, fruits_per_type: 1, ..WorldConfig::default() }
 }
 
 #[test]
@@ -66,28 +61,20 @@ fn seeds_are_portable() {
             (Cell(2, 7), 2),
         ],
     };
-    assert_eq!(
-        layout, pinned,
-        "seed 7 must give the same episode on every machine and build"
-    );
+    assert_eq!(layout, pinned, "seed 7 must give the same episode on every machine and build");
     let (mut again, mut obs2) = world(&WorldConfig::default());
     let mut other_seeds = 0;
     for seed in 0..20 {
         again.reset(Some(seed), &mut obs2).unwrap();
         other_seeds += usize::from(again.layout() != layout);
     }
-    assert_eq!(
-        other_seeds, 19,
-        "only seed 7 itself should give seed 7's layout"
-    );
+    assert_eq!(other_seeds, 19, "only seed 7 itself should give seed 7's layout");
 }
 
 #[test]
 fn random_reset_places_everything_as_the_spec_says() {
-    let config = WorldConfig {
-        walls: vec![Cell(1, 1), Cell(2, 2), Cell(5, 0)],
-        ..WorldConfig::default()
-    };
+    let config =
+        WorldConfig { walls: vec![Cell(1, 1), Cell(2, 2), Cell(5, 0)], ..WorldConfig::default() };
     let (mut w, mut obs) = world(&config);
     for seed in 0..500 {
         w.reset(Some(seed), &mut obs).unwrap();
@@ -98,15 +85,8 @@ fn random_reset_places_everything_as_the_spec_says() {
         for (i, &(cell, kind)) in fruits.iter().enumerate() {
             assert_ne!(cell, agent, "fruit on the robot's cell");
             assert!(!w.is_wall(cell.0, cell.1));
-            assert_eq!(
-                kind,
-                i / 3,
-                "first fruits_per_type of type 0, then type 1, ..."
-            );
-            assert!(
-                fruits[..i].iter().all(|(c, _)| *c != cell),
-                "two fruits on one cell"
-            );
+            assert_eq!(kind, i / 3, "first fruits_per_type of type 0, then type 1, ...");
+            assert!(fruits[..i].iter().all(|(c, _)| *c != cell), "two fruits on one cell");
         }
     }
 }
@@ -121,15 +101,9 @@ fn random_reset_is_roughly_uniform() {
         let a = w.agent();
         counts[(a.1 * 8 + a.0) as usize] += 1;
     }
-    let chi2: f64 = counts
-        .iter()
-        .map(|&c| (f64::from(c) - 500.0).powi(2) / 500.0)
-        .sum();
+    let chi2: f64 = counts.iter().map(|&c| (f64::from(c) - 500.0).powi(2) / 500.0).sum();
     // 63 degrees of freedom: the 99.9th percentile is about 103.
-    assert!(
-        chi2 < 103.0,
-        "robot start cells are not uniform: chi2 = {chi2:.1}, {counts:?}"
-    );
+    assert!(chi2 < 103.0, "robot start cells are not uniform: chi2 = {chi2:.1}, {counts:?}");
 }
 
 #[test]
@@ -139,10 +113,7 @@ fn grid_observation_layout() {
     let mut w = FruitWorld::new(&config, &task).unwrap();
     let mut obs = vec![0.0; w.observation_len()];
     assert_eq!(obs.len(), 4 * 12 + 3);
-    let layout = Layout {
-        agent: Cell(1, 2),
-        fruits: vec![(Cell(3, 0), 0), (Cell(0, 1), 2)],
-    };
+    let layout = Layout { agent: Cell(1, 2), fruits: vec![(Cell(3, 0), 0), (Cell(0, 1), 2)] };
     w.reset_to(&layout, &mut obs).unwrap();
     let mut expected = vec![0.0; obs.len()];
     expected[2 * 4 + 1] = 1.0; // robot, plane 0
@@ -162,29 +133,18 @@ fn egocentric_observation_layout() {
     let (mut w, mut obs) = world(&config);
     let (ww, hh) = (7, 5);
     assert_eq!(obs.len(), 4 * ww * hh + 3);
-    let layout = Layout {
-        agent: Cell(3, 2),
-        fruits: vec![(Cell(2, 2), 1)],
-    };
+    let layout = Layout { agent: Cell(3, 2), fruits: vec![(Cell(2, 2), 1)] };
     w.reset_to(&layout, &mut obs).unwrap();
     // Window cell (u, v) shows grid cell (3 + u - 3, 2 + v - 2) = (u, v): only
     // the columns u >= 4 and rows v >= 3 are outside, plus the wall at (0, 0).
     for v in 0..hh {
         for u in 0..ww {
             let outside = u >= 4 || v >= 3 || (u, v) == (0, 0);
-            assert_eq!(
-                obs[v * ww + u],
-                if outside { 1.0 } else { 0.0 },
-                "cell ({u}, {v})"
-            );
+            assert_eq!(obs[v * ww + u], if outside { 1.0 } else { 0.0 }, "cell ({u}, {v})");
         }
     }
     let plane = ww * hh;
-    assert_eq!(
-        obs[2 * plane + 2 * ww + 2],
-        1.0,
-        "apple one cell left of the centre"
-    );
+    assert_eq!(obs[2 * plane + 2 * ww + 2], 1.0, "apple one cell left of the centre");
     // Move left onto the apple: it is now at the centre.
     w.step(Action::Left.index(), &mut obs).unwrap();
     assert_eq!(obs[2 * plane + 2 * ww + 3], 1.0);
@@ -193,28 +153,17 @@ fn egocentric_observation_layout() {
 
 #[test]
 fn terminated_and_truncated_are_apart() {
-    let config = WorldConfig {
-        max_steps: 3,
-        ..small()
-    };
+    let config = WorldConfig { max_steps: 3, ..small() };
     let (mut w, mut obs) = world(&config);
-    let layout = Layout {
-        agent: Cell(0, 0),
-        fruits: vec![(Cell(3, 2), 0)],
-    };
+    let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(3, 2), 0)] };
     w.reset_to(&layout, &mut obs).unwrap();
-    let steps: Vec<_> = (0..3)
-        .map(|_| w.step(Action::Up.index(), &mut obs).unwrap())
-        .collect();
+    let steps: Vec<_> = (0..3).map(|_| w.step(Action::Up.index(), &mut obs).unwrap()).collect();
     assert!(steps[..2].iter().all(|s| !s.done()));
     assert!(steps[2].truncated && !steps[2].terminated);
     assert_eq!(w.step(0, &mut obs), Err(EnvError::NeedsReset));
 
     // The last fruit picked on the last step: terminated wins.
-    let layout = Layout {
-        agent: Cell(0, 0),
-        fruits: vec![(Cell(0, 0), 1)],
-    };
+    let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(0, 0), 1)] };
     w.reset_to(&layout, &mut obs).unwrap();
     w.step(0, &mut obs).unwrap();
     w.step(0, &mut obs).unwrap();
@@ -225,26 +174,16 @@ fn terminated_and_truncated_are_apart() {
 
 #[test]
 fn pick_semantics() {
-    let config = WorldConfig {
-        step_reward: -0.01,
-        ..small()
-    };
+    let config = WorldConfig { step_reward: -0.01, ..small() };
     let (mut w, mut obs) = world(&config);
-    let layout = Layout {
-        agent: Cell(1, 1),
-        fruits: vec![(Cell(1, 1), 0), (Cell(2, 1), 2)],
-    };
+    let layout = Layout { agent: Cell(1, 1), fruits: vec![(Cell(1, 1), 0), (Cell(2, 1), 2)] };
     w.reset_to(&layout, &mut obs).unwrap();
     let first = w.step(4, &mut obs).unwrap();
     assert_eq!(first.picked, Some(0));
     assert!((first.reward - (0.6 - 0.01)).abs() < 1e-6);
     assert_eq!(w.fruit_at(1, 1), None);
     let again = w.step(4, &mut obs).unwrap();
-    assert_eq!(
-        (again.picked, again.reward),
-        (None, -0.01),
-        "a second pick finds nothing"
-    );
+    assert_eq!((again.picked, again.reward), (None, -0.01), "a second pick finds nothing");
     assert_eq!(w.fruits_left(), 1);
     assert_eq!(w.episode().picks, &[1, 0, 0]);
     assert!((w.episode().episode_return - (0.59 - 0.01)).abs() < 1e-6);
@@ -252,19 +191,9 @@ fn pick_semantics() {
 
 #[test]
 fn walls_and_borders_block_moves() {
-    let config = WorldConfig {
-        walls: vec![Cell(1, 0)],
-        ..small()
-    };
+    let config = WorldConfig { walls: vec![Cell(1, 0)], ..small() };
     let (mut w, mut obs) = world(&config);
-    w.reset_to(
-        &Layout {
-            agent: Cell(0, 0),
-            fruits: vec![(Cell(3, 2), 0)],
-        },
-        &mut obs,
-    )
-    .unwrap();
+    w.reset_to(&Layout { agent: Cell(0, 0), fruits: vec![(Cell(3, 2), 0)] }, &mut obs).unwrap();
     for action in [Action::Up, Action::Left, Action::Right] {
         w.step(action.index(), &mut obs).unwrap();
         assert_eq!(w.agent(), Cell(0, 0), "{action:?} should be blocked");
@@ -275,15 +204,9 @@ fn walls_and_borders_block_moves() {
 
 #[test]
 fn capacity_ends_the_episode() {
-    let config = WorldConfig {
-        capacity: Some(1),
-        ..small()
-    };
+    let config = WorldConfig { capacity: Some(1), ..small() };
     let (mut w, mut obs) = world(&config);
-    let layout = Layout {
-        agent: Cell(0, 0),
-        fruits: vec![(Cell(0, 0), 0), (Cell(1, 0), 1)],
-    };
+    let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(0, 0), 0), (Cell(1, 0), 1)] };
     w.reset_to(&layout, &mut obs).unwrap();
     let step = w.step(4, &mut obs).unwrap();
     assert!(step.terminated && w.fruits_left() == 1);
@@ -293,92 +216,35 @@ fn capacity_ends_the_episode() {
 fn bad_input_is_a_typed_error_and_changes_nothing() {
     let config = small();
     let (mut w, mut obs) = world(&config);
-    assert_eq!(
-        w.step(0, &mut obs),
-        Err(EnvError::NeedsReset),
-        "step before reset"
-    );
+    assert_eq!(w.step(0, &mut obs), Err(EnvError::NeedsReset), "step before reset");
     w.reset(Some(1), &mut obs).unwrap();
     let before = (w.layout(), obs.clone());
-    assert_eq!(
-        w.step(5, &mut obs),
-        Err(EnvError::ActionOutOfRange {
-            action: 5,
-            count: 5
-        })
-    );
+    assert_eq!(w.step(5, &mut obs), Err(EnvError::ActionOutOfRange { action: 5, count: 5 }));
     let mut short = vec![0.0; 3];
-    assert!(matches!(
-        w.step(0, &mut short),
-        Err(EnvError::ObservationLength { .. })
-    ));
-    assert!(matches!(
-        w.reset(None, &mut short),
-        Err(EnvError::ObservationLength { .. })
-    ));
+    assert!(matches!(w.step(0, &mut short), Err(EnvError::ObservationLength { .. })));
+    assert!(matches!(w.reset(None, &mut short), Err(EnvError::ObservationLength { .. })));
     let bad_layouts = [
-        (
-            Layout {
-                agent: Cell(4, 0),
-                fruits: vec![],
-            },
-            "outside",
-        ),
-        (
-            Layout {
-                agent: Cell(0, 0),
-                fruits: vec![(Cell(1, 1), 3)],
-            },
-            "type 3",
-        ),
-        (
-            Layout {
-                agent: Cell(0, 0),
-                fruits: vec![(Cell(1, 1), 0), (Cell(1, 1), 1)],
-            },
-            "both on",
-        ),
-        (
-            Layout {
-                agent: Cell(0, 0),
-                fruits: vec![(Cell(0, 9), 0)],
-            },
-            "fruit 0",
-        ),
+        (Layout { agent: Cell(4, 0), fruits: vec![] }, "outside"),
+        (Layout { agent: Cell(0, 0), fruits: vec![(Cell(1, 1), 3)] }, "type 3"),
+        (Layout { agent: Cell(0, 0), fruits: vec![(Cell(1, 1), 0), (Cell(1, 1), 1)] }, "both on"),
+        (Layout { agent: Cell(0, 0), fruits: vec![(Cell(0, 9), 0)] }, "fruit 0"),
     ];
     for (layout, needle) in bad_layouts {
         let err = w.reset_to(&layout, &mut obs).unwrap_err().to_string();
         assert!(err.contains(needle), "{err:?} should mention {needle:?}");
     }
-    let walled = WorldConfig {
-        walls: vec![Cell(2, 2)],
-        ..small()
-    };
+    let walled = WorldConfig { walls: vec![Cell(2, 2)], ..small() };
     let (mut wall_world, mut wobs) = world(&walled);
-    let err = wall_world
-        .reset_to(
-            &Layout {
-                agent: Cell(2, 2),
-                fruits: vec![],
-            },
-            &mut wobs,
-        )
-        .unwrap_err();
+    let err =
+        wall_world.reset_to(&Layout { agent: Cell(2, 2), fruits: vec![] }, &mut wobs).unwrap_err();
     assert!(matches!(err, EnvError::LayoutOnWall { .. }));
-    assert_eq!(
-        (w.layout(), obs),
-        before,
-        "refused input must leave the world as it was"
-    );
+    assert_eq!((w.layout(), obs), before, "refused input must leave the world as it was");
     assert!(Action::from_index(9).is_err());
 }
 
 #[test]
 fn vec_env_is_deterministic_and_resets_itself() {
-    let config = WorldConfig {
-        max_steps: 7,
-        ..WorldConfig::default()
-    };
+    let config = WorldConfig { max_steps: 7, ..WorldConfig::default() };
     let run = |seed| {
         let mut env =
             VecEnv::new(&config, TaskSet::pretraining(&config).unwrap(), 4, seed).unwrap();
@@ -406,10 +272,7 @@ fn vec_env_is_deterministic_and_resets_itself() {
 
 #[test]
 fn vec_env_keeps_the_final_observation_and_draws_tasks_per_copy() {
-    let config = WorldConfig {
-        max_steps: 1,
-        ..WorldConfig::default()
-    };
+    let config = WorldConfig { max_steps: 1, ..WorldConfig::default() };
     let tasks = TaskSet::pretraining(&config).unwrap();
     let mut env = VecEnv::new(&config, tasks, 8, 11).unwrap();
     let n = env.observation_len();
@@ -433,15 +296,9 @@ fn vec_env_keeps_the_final_observation_and_draws_tasks_per_copy() {
             assert_eq!(desc[tasks_now[i]], 1.0);
         }
     }
-    assert!(
-        mixed_steps > 250,
-        "copies should draw their tasks independently"
-    );
+    assert!(mixed_steps > 250, "copies should draw their tasks independently");
     for count in task_counts {
-        assert!(
-            (700..=900).contains(&count),
-            "tasks should be drawn uniformly: {task_counts:?}"
-        );
+        assert!((700..=900).contains(&count), "tasks should be drawn uniformly: {task_counts:?}");
     }
     let mut drained = 0;
     env.drain_episodes(|e| {
@@ -458,17 +315,8 @@ fn vec_env_checks_all_actions_before_moving() {
     let config = WorldConfig::default();
     let mut env = VecEnv::new(&config, TaskSet::pretraining(&config).unwrap(), 3, 0).unwrap();
     let before = env.observations().to_vec();
-    assert!(matches!(
-        env.step(&[0, 1, 7]),
-        Err(EnvError::ActionOutOfRange { action: 7, .. })
-    ));
-    assert!(matches!(
-        env.step(&[0, 1]),
-        Err(EnvError::ActionsLength {
-            expected: 3,
-            got: 2
-        })
-    ));
+    assert!(matches!(env.step(&[0, 1, 7]), Err(EnvError::ActionOutOfRange { action: 7, .. })));
+    assert!(matches!(env.step(&[0, 1]), Err(EnvError::ActionsLength { expected: 3, got: 2 })));
     assert_eq!(env.observations(), &before[..]);
     assert!(matches!(
         VecEnv::new(&config, TaskSet::pretraining(&config).unwrap(), 0, 0),

@@ -44,11 +44,7 @@ fn golden_dir() -> PathBuf {
 }
 
 fn nonzero(obs: &[f32]) -> Vec<usize> {
-    obs.iter()
-        .enumerate()
-        .filter(|(_, v)| **v != 0.0)
-        .map(|(i, _)| i)
-        .collect()
+    obs.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(i, _)| i).collect()
 }
 
 fn replay_file(name: &str) -> usize {
@@ -61,11 +57,7 @@ fn replay_file(name: &str) -> usize {
         )
     });
     let mut cases = 0;
-    for (line_no, line) in text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-    {
+    for (line_no, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let case: GoldenCase = serde_json::from_str(line)
             .unwrap_or_else(|e| panic!("{name} line {}: {e}", line_no + 1));
         let k = case.config.fruit_type_count();
@@ -74,12 +66,7 @@ fn replay_file(name: &str) -> usize {
             FruitWorld::new(&case.config, &task).unwrap_or_else(|e| panic!("{}: {e}", case.name));
         let mut obs = vec![0.0; world.observation_len()];
         world.reset_to(&case.layout, &mut obs).unwrap();
-        assert_eq!(
-            nonzero(&obs),
-            case.initial_obs_nonzero,
-            "{}: initial observation",
-            case.name
-        );
+        assert_eq!(nonzero(&obs), case.initial_obs_nonzero, "{}: initial observation", case.name);
         for (t, expected) in case.steps.iter().enumerate() {
             let step = world.step(expected.action, &mut obs).unwrap();
             let at = format!("{} ({name}) step {t}", case.name);
@@ -95,18 +82,10 @@ fn replay_file(name: &str) -> usize {
             assert_eq!(world.agent(), expected.agent, "{at}: agent");
             assert_eq!(nonzero(&obs), expected.obs_nonzero, "{at}: observation");
             // The incrementally kept observation equals a full rewrite.
-            assert_eq!(
-                obs,
-                world.observation(),
-                "{at}: incremental vs full observation"
-            );
+            assert_eq!(obs, world.observation(), "{at}: incremental vs full observation");
         }
         assert!(
-            world.needs_reset()
-                || case
-                    .steps
-                    .last()
-                    .is_none_or(|s| !s.terminated && !s.truncated)
+            world.needs_reset() || case.steps.last().is_none_or(|s| !s.terminated && !s.truncated)
         );
         cases += 1;
     }

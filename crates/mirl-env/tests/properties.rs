@@ -6,14 +6,7 @@ use proptest::prelude::*;
 
 /// A random valid world: small grids, 1-4 types, some walls, optional capacity.
 fn world_config() -> impl Strategy<Value = WorldConfig> {
-    (
-        1usize..7,
-        1usize..7,
-        1usize..5,
-        any::<bool>(),
-        1u32..40,
-        proptest::option::of(1u32..6),
-    )
+    (1usize..7, 1usize..7, 1usize..5, any::<bool>(), 1u32..40, proptest::option::of(1u32..6))
         .prop_flat_map(|(w, h, k, ego, max_steps, capacity)| {
             let cells = w * h;
             (

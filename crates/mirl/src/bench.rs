@@ -127,14 +127,8 @@ pub fn env_throughput(
     seconds: f64,
     repeats: usize,
 ) -> Result<EnvBench, EnvError> {
-    let grid = WorldConfig {
-        observation: ObservationKind::Grid,
-        ..world.clone()
-    };
-    let ego = WorldConfig {
-        observation: ObservationKind::Egocentric,
-        ..world.clone()
-    };
+    let grid = WorldConfig { observation: ObservationKind::Grid, ..world.clone() };
+    let ego = WorldConfig { observation: ObservationKind::Egocentric, ..world.clone() };
     Ok(EnvBench {
         bench: "env",
         seconds_per_repeat: seconds,
@@ -162,4 +156,88 @@ mod tests {
         assert!(report.vec_grid.median > 1000.0);
         assert_eq!(report.single_egocentric.repeats.len(), 2);
     }
+}
+
+/// The report of `mirl bench train`.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainBench {
+    /// Always "train".
+    pub bench: &'static str,
+    /// Environment copies.
+    pub copies: usize,
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Observation kind.
+    pub observation: ObservationKind,
+    /// Seconds timed per repeat.
+    pub seconds_per_repeat: f64,
+    /// A2C training (multi-task pre-training, one thread): env steps per second.
+    pub train: Throughput,
+    /// One update alone (forward, backward, clip, optimiser step) on a batch
+    /// of `n_steps x copies` rows: microseconds, median over repeats.
+    pub update_micros: Throughput,
+}
+
+/// Measures A2C's training throughput on the pre-training tasks.
+pub fn train_throughput(
+    world: &WorldConfig,
+    a2c: &crate::a2c::A2cConfig,
+    seconds: f64,
+    repeats: usize,
+) -> Result<TrainBench, String> {
+    use crate::a2c::{A2c, TrainOptions};
+    use crate::nn::{ActorCritic, UpdateBatch};
+    use crate::teacher::TaskReward;
+    let tasks = TaskSet::pretraining(world).map_err(|e| e.to_string())?;
+    let mut env = VecEnv::new(world, tasks, a2c.copies, 0).map_err(|e| e.to_string())?;
+    let net = a2c.network(env.observation_len(), mirl_env::Action::COUNT, 0)?;
+    let mut learner = A2c::new(a2c.clone(), net, 0);
+    let chunk = (a2c.copies * a2c.n_steps * 200) as u64;
+    let mut runs = Vec::with_capacity(repeats);
+    for _ in 0..repeats {
+        let start = Instant::now();
+        let mut steps = 0u64;
+        while start.elapsed().as_secs_f64() < seconds {
+            let options = TrainOptions { budget: chunk, log_every: chunk, window: 100 };
+            let log = learner
+                .train(&mut env, &mut TaskReward, options, &mut |_| {})
+                .map_err(|e| e.to_string())?;
+            steps += log.env_steps;
+        }
+        runs.push(steps as f64 / start.elapsed().as_secs_f64());
+    }
+    // The update alone, on a batch like the rollout's.
+    let rows = a2c.copies * a2c.n_steps;
+    let obs: Vec<f32> =
+        env.observations().iter().cycle().take(rows * env.observation_len()).copied().collect();
+    let actions: Vec<u8> = (0..rows).map(|i| (i % 5) as u8).collect();
+    let adv: Vec<f32> = (0..rows).map(|i| (i as f32 * 0.37).sin()).collect();
+    let ret: Vec<f32> = (0..rows).map(|i| (i as f32 * 0.11).cos()).collect();
+    let batch =
+        UpdateBatch { observations: &obs, actions: &actions, advantages: &adv, returns: &ret };
+    let weights = crate::nn::LossWeights {
+        ent_coef: a2c.ent_coef,
+        vf_coef: a2c.vf_coef,
+        max_grad_norm: a2c.max_grad_norm,
+    };
+    let model = learner.model_mut();
+    let mut micros = Vec::with_capacity(repeats);
+    for _ in 0..repeats {
+        let start = Instant::now();
+        let mut n = 0u32;
+        while start.elapsed().as_secs_f64() < seconds.min(0.5) || n == 0 {
+            model.update(&batch, &weights, 1e-9);
+            n += 1;
+        }
+        micros.push(start.elapsed().as_secs_f64() * 1e6 / f64::from(n));
+    }
+    Ok(TrainBench {
+        bench: "train",
+        copies: a2c.copies,
+        hidden: a2c.hidden.clone(),
+        observation: world.observation,
+        seconds_per_repeat: seconds,
+        train: Throughput::from_repeats(runs),
+        update_micros: Throughput::from_repeats(micros),
+    })
 }

@@ -8,6 +8,9 @@
 use std::path::{Path, PathBuf};
 
 use mirl_env::{EnvError, TasksConfig, WorldConfig};
+
+use crate::a2c::A2cConfig;
+use crate::experiment::ExperimentConfig;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -18,16 +21,25 @@ pub enum ConfigError {
     #[error(
         "cannot read the config file {path}: {reason}; check the path (configs/paper.toml is the default)"
     )]
-    Read {
-        path: PathBuf,
-        reason: std::io::Error,
-    },
+    Read { path: PathBuf, reason: std::io::Error },
 
     #[error("{path} is not a valid mirl config: {message}")]
     Parse { path: PathBuf, message: String },
 
     #[error("{path}: {problem}")]
-    Invalid { path: PathBuf, problem: EnvError },
+    Invalid { path: PathBuf, problem: ConfigProblem },
+}
+
+/// What is wrong inside a parsed config.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum ConfigProblem {
+    /// The world or its tasks.
+    #[error(transparent)]
+    World(#[from] EnvError),
+    /// Another section's field; the message names it.
+    #[error("{0}")]
+    Field(String),
 }
 
 /// Everything a run is configured by.
@@ -38,6 +50,10 @@ pub struct Config {
     pub world: WorldConfig,
     /// The tasks: the user's preferences for personalisation.
     pub tasks: TasksConfig,
+    /// The A2C learner (Stable-Baselines3's defaults).
+    pub a2c: A2cConfig,
+    /// Budgets, seeds and measurements of the experiment.
+    pub experiment: ExperimentConfig,
 }
 
 impl Config {
@@ -47,26 +63,25 @@ impl Config {
             path: origin.to_path_buf(),
             message: e.to_string(),
         })?;
-        config.validate().map_err(|problem| ConfigError::Invalid {
-            path: origin.to_path_buf(),
-            problem,
-        })?;
+        config
+            .validate()
+            .map_err(|problem| ConfigError::Invalid { path: origin.to_path_buf(), problem })?;
         Ok(config)
     }
 
     /// Reads and checks a TOML config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|reason| ConfigError::Read {
-            path: path.to_path_buf(),
-            reason,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|reason| ConfigError::Read { path: path.to_path_buf(), reason })?;
         Self::from_toml(&text, path)
     }
 
     /// Checks every section.
-    pub fn validate(&self) -> Result<(), EnvError> {
+    pub fn validate(&self) -> Result<(), ConfigProblem> {
         self.world.validate()?;
-        self.tasks.validate(&self.world)
+        self.tasks.validate(&self.world)?;
+        self.a2c.validate().map_err(ConfigProblem::Field)?;
+        self.experiment.validate().map_err(ConfigProblem::Field)
     }
 
     /// The config as TOML, as a run folder records it.
@@ -80,9 +95,7 @@ mod tests {
     use super::*;
 
     fn repo_file(name: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../..")
-            .join(name)
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(name)
     }
 
     #[test]
@@ -104,10 +117,7 @@ mod tests {
             "observation",
             "preferences",
         ] {
-            assert!(
-                text.contains(&format!("\n{field} = ")),
-                "paper.toml should set {field}"
-            );
+            assert!(text.contains(&format!("\n{field} = ")), "paper.toml should set {field}");
         }
     }
 
@@ -115,10 +125,7 @@ mod tests {
     fn unknown_fields_are_rejected_with_their_name() {
         let err = Config::from_toml("[world]\nwidht = 8\n", Path::new("x.toml")).unwrap_err();
         let message = err.to_string();
-        assert!(
-            message.contains("widht") && message.contains("x.toml"),
-            "{message}"
-        );
+        assert!(message.contains("widht") && message.contains("x.toml"), "{message}");
     }
 
     #[test]
@@ -133,9 +140,6 @@ mod tests {
     #[test]
     fn round_trips_through_toml() {
         let config = Config::default();
-        assert_eq!(
-            Config::from_toml(&config.to_toml(), Path::new("t")).unwrap(),
-            config
-        );
+        assert_eq!(Config::from_toml(&config.to_toml(), Path::new("t")).unwrap(), config);
     }
 }

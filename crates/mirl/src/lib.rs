@@ -6,8 +6,16 @@
 //! as they land. It knows nothing of terminals or HTTP: the `mirl` binary
 //! is the only front end.
 
+pub mod a2c;
 pub mod bench;
+pub mod checkpoint;
 pub mod config;
+pub mod eval;
+pub mod experiment;
+pub mod metrics;
 pub mod nn;
+pub mod report;
+pub mod rollout;
+pub mod teacher;
 
-pub use config::{Config, ConfigError};
+pub use config::{Config, ConfigError, ConfigProblem};

@@ -14,9 +14,7 @@ struct Batch {
 }
 
 fn lcg(state: &mut u64) -> f64 {
-    *state = state
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
+    *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
     ((*state >> 11) as f64) / (1u64 << 53) as f64
 }
 
@@ -35,15 +33,9 @@ fn batch(shape: &MlpShape, rows: usize, seed: u64) -> Batch {
                 }
             })
             .collect(),
-        actions: (0..rows)
-            .map(|_| (lcg(&mut s) * shape.actions as f64) as u8)
-            .collect(),
-        advantages: (0..rows)
-            .map(|_| (lcg(&mut s) * 2.0 - 1.0) as f32)
-            .collect(),
-        returns: (0..rows)
-            .map(|_| (lcg(&mut s) * 3.0 - 1.0) as f32)
-            .collect(),
+        actions: (0..rows).map(|_| (lcg(&mut s) * shape.actions as f64) as u8).collect(),
+        advantages: (0..rows).map(|_| (lcg(&mut s) * 2.0 - 1.0) as f32).collect(),
+        returns: (0..rows).map(|_| (lcg(&mut s) * 3.0 - 1.0) as f32).collect(),
     }
 }
 
@@ -58,9 +50,7 @@ fn dense(x: &[f64], w: &Tensor, b: &Tensor) -> Vec<f64> {
     (0..fan_out)
         .map(|j| {
             f64::from(b.data[j])
-                + (0..fan_in)
-                    .map(|i| x[i] * f64::from(w.data[i * fan_out + j]))
-                    .sum::<f64>()
+                + (0..fan_in).map(|i| x[i] * f64::from(w.data[i * fan_out + j])).sum::<f64>()
         })
         .collect()
 }
@@ -106,11 +96,8 @@ fn check(shape: MlpShape, weights: LossWeights, seed: u64) {
     let mut net = FusedMlp::new(shape.clone(), OptimizerConfig::default(), seed).unwrap();
     // Larger random biases than the init gives, so every path carries gradient.
     let mut s = seed ^ 99;
-    let params: Vec<f32> = net
-        .parameters()
-        .iter()
-        .map(|p| p + (lcg(&mut s) as f32 - 0.5) * 0.4)
-        .collect();
+    let params: Vec<f32> =
+        net.parameters().iter().map(|p| p + (lcg(&mut s) as f32 - 0.5) * 0.4).collect();
     net.set_parameters(&params);
     let b = batch(&shape, 9, seed);
     let ub = UpdateBatch {
@@ -174,66 +161,26 @@ fn check(shape: MlpShape, weights: LossWeights, seed: u64) {
             checked += 1;
         }
     }
-    assert_eq!(
-        checked,
-        net.parameter_count(),
-        "every parameter was checked"
-    );
+    assert_eq!(checked, net.parameter_count(), "every parameter was checked");
     eprintln!("checked {checked} parameters, worst relative error {worst:.2e}");
 }
 
 #[test]
 fn gradients_match_finite_differences_sb3_loss() {
-    let shape = MlpShape {
-        obs_len: 7,
-        hidden: vec![6, 5],
-        actions: 5,
-    };
-    check(
-        shape,
-        LossWeights {
-            ent_coef: 0.0,
-            vf_coef: 0.5,
-            max_grad_norm: 0.5,
-        },
-        1,
-    );
+    let shape = MlpShape { obs_len: 7, hidden: vec![6, 5], actions: 5 };
+    check(shape, LossWeights { ent_coef: 0.0, vf_coef: 0.5, max_grad_norm: 0.5 }, 1);
 }
 
 #[test]
 fn gradients_match_with_entropy_bonus_and_other_depths() {
-    let weights = LossWeights {
-        ent_coef: 0.05,
-        vf_coef: 0.25,
-        max_grad_norm: 0.5,
-    };
-    check(
-        MlpShape {
-            obs_len: 5,
-            hidden: vec![4],
-            actions: 3,
-        },
-        weights,
-        2,
-    );
-    check(
-        MlpShape {
-            obs_len: 6,
-            hidden: vec![5, 4, 3],
-            actions: 4,
-        },
-        weights,
-        3,
-    );
+    let weights = LossWeights { ent_coef: 0.05, vf_coef: 0.25, max_grad_norm: 0.5 };
+    check(MlpShape { obs_len: 5, hidden: vec![4], actions: 3 }, weights, 2);
+    check(MlpShape { obs_len: 6, hidden: vec![5, 4, 3], actions: 4 }, weights, 3);
 }
 
 #[test]
 fn tensors_round_trip_and_mismatches_are_named() {
-    let shape = MlpShape {
-        obs_len: 6,
-        hidden: vec![4, 4],
-        actions: 5,
-    };
+    let shape = MlpShape { obs_len: 6, hidden: vec![4, 4], actions: 5 };
     let a = FusedMlp::new(shape.clone(), OptimizerConfig::default(), 1).unwrap();
     let mut b = FusedMlp::new(shape, OptimizerConfig::default(), 2).unwrap();
     assert_ne!(a.parameters(), b.parameters());
@@ -243,10 +190,7 @@ fn tensors_round_trip_and_mismatches_are_named() {
     wrong[0].shape = vec![7, 4];
     wrong[0].data.push(0.0);
     let err = b.load_tensors(&wrong).unwrap_err();
-    assert!(
-        err.contains("actor.0.weight") && err.contains("[7, 4]"),
-        "{err}"
-    );
+    assert!(err.contains("actor.0.weight") && err.contains("[7, 4]"), "{err}");
     let mut missing = a.tensors();
     missing.pop();
     assert!(b.load_tensors(&missing).unwrap_err().contains("missing"));
@@ -254,21 +198,14 @@ fn tensors_round_trip_and_mismatches_are_named() {
 
 #[test]
 fn orthogonal_init_follows_sb3_gains() {
-    let shape = MlpShape {
-        obs_len: 259,
-        hidden: vec![64, 64],
-        actions: 5,
-    };
+    let shape = MlpShape { obs_len: 259, hidden: vec![64, 64], actions: 5 };
     let net = FusedMlp::new(shape, OptimizerConfig::default(), 0).unwrap();
     let t = net.tensors();
     // A fan_in x fan_out orthogonal matrix with fan_in >= fan_out has columns of norm = gain.
     let column_norm = |name: &str| {
         let w = get(&t, name);
         let (fi, fo) = (w.shape[0], w.shape[1]);
-        ((0..fi)
-            .map(|i| f64::from(w.data[i * fo]).powi(2))
-            .sum::<f64>())
-        .sqrt()
+        ((0..fi).map(|i| f64::from(w.data[i * fo]).powi(2)).sum::<f64>()).sqrt()
     };
     assert!((column_norm("actor.0.weight") - 2f64.sqrt()).abs() < 1e-4);
     assert!((column_norm("critic.1.weight") - 2f64.sqrt()).abs() < 1e-4);

@@ -19,33 +19,17 @@ pub struct MatRef<'a> {
 impl<'a> MatRef<'a> {
     /// A contiguous row-major `rows x cols` matrix.
     pub fn new(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        Self {
-            data,
-            rows,
-            cols,
-            rs: cols,
-            cs: 1,
-        }
+        Self { data, rows, cols, rs: cols, cs: 1 }
     }
 
     /// The transpose (no copy).
     pub fn t(self) -> Self {
-        Self {
-            data: self.data,
-            rows: self.cols,
-            cols: self.rows,
-            rs: self.cs,
-            cs: self.rs,
-        }
+        Self { data: self.data, rows: self.cols, cols: self.rows, rs: self.cs, cs: self.rs }
     }
 
     /// Columns `start..start + cols` (no copy).
     pub fn columns(self, start: usize, cols: usize) -> Self {
-        Self {
-            data: &self.data[start * self.cs..],
-            cols,
-            ..self
-        }
+        Self { data: &self.data[start * self.cs..], cols, ..self }
     }
 
     fn check(&self) {
@@ -68,42 +52,24 @@ pub struct MatMut<'a> {
 impl<'a> MatMut<'a> {
     /// A contiguous row-major `rows x cols` matrix.
     pub fn new(data: &'a mut [f32], rows: usize, cols: usize) -> Self {
-        Self {
-            data,
-            rows,
-            cols,
-            rs: cols,
-            cs: 1,
-        }
+        Self { data, rows, cols, rs: cols, cs: 1 }
     }
 
     /// A contiguous row-major matrix with row stride `rs`, from column `start`.
     pub fn strided(data: &'a mut [f32], rows: usize, cols: usize, rs: usize, start: usize) -> Self {
-        Self {
-            data: &mut data[start..],
-            rows,
-            cols,
-            rs,
-            cs: 1,
-        }
+        Self { data: &mut data[start..], rows, cols, rs, cs: 1 }
     }
 }
 
 /// `c = alpha * a * b + beta * c`.
 pub fn gemm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: MatMut<'_>) {
-    assert!(
-        a.cols == b.rows && a.rows == c.rows && b.cols == c.cols,
-        "gemm shape mismatch"
-    );
+    assert!(a.cols == b.rows && a.rows == c.rows && b.cols == c.cols, "gemm shape mismatch");
     a.check();
     b.check();
     if c.rows > 0 && c.cols > 0 {
         let last = (c.rows - 1) * c.rs + (c.cols - 1) * c.cs;
         assert!(last < c.data.len(), "gemm output out of bounds");
-        assert!(
-            c.rs >= c.cols * c.cs || c.rows == 1,
-            "gemm output rows overlap"
-        );
+        assert!(c.rs >= c.cols * c.cs || c.rows == 1, "gemm output rows overlap");
     }
     // SAFETY: every index the kernel touches, (i, j) -> i * rs + j * cs for i
     // below rows and j below cols, was checked to lie inside its slice above;
@@ -129,6 +95,8 @@ pub fn gemm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: MatMut<'_>) 
 }
 
 /// tanh by Eigen's 13/6 rational approximation, clamped where f32 tanh is ±1.
+/// Plain multiply-adds, not `mul_add`: without FMA in the compile target,
+/// `mul_add` becomes a slow software call.
 #[inline(always)]
 pub fn tanh(x: f32) -> f32 {
     const CLAMP: f32 = 7.905_311;
@@ -145,16 +113,16 @@ pub fn tanh(x: f32) -> f32 {
     const B6: f32 = 1.198_258_4e-6;
     let x = x.clamp(-CLAMP, CLAMP);
     let x2 = x * x;
-    let p = x2.mul_add(A13, A11);
-    let p = x2.mul_add(p, A9);
-    let p = x2.mul_add(p, A7);
-    let p = x2.mul_add(p, A5);
-    let p = x2.mul_add(p, A3);
-    let p = x2.mul_add(p, A1);
+    let p = x2 * A13 + A11;
+    let p = x2 * p + A9;
+    let p = x2 * p + A7;
+    let p = x2 * p + A5;
+    let p = x2 * p + A3;
+    let p = x2 * p + A1;
     let p = x * p;
-    let q = x2.mul_add(B6, B4);
-    let q = x2.mul_add(q, B2);
-    let q = x2.mul_add(q, B0);
+    let q = x2 * B6 + B4;
+    let q = x2 * q + B2;
+    let q = x2 * q + B0;
     p / q
 }
 
@@ -214,11 +182,7 @@ pub fn orthogonal(
                 q[i * m + j] -= dot * q[i * m + p];
             }
         }
-        let norm = (0..n)
-            .map(|i| q[i * m + j].powi(2))
-            .sum::<f64>()
-            .sqrt()
-            .max(1e-300);
+        let norm = (0..n).map(|i| q[i * m + j].powi(2)).sum::<f64>().sqrt().max(1e-300);
         for i in 0..n {
             q[i * m + j] /= norm;
         }
@@ -228,11 +192,7 @@ pub fn orthogonal(
     let mut w = vec![0.0f32; fan_in * fan_out];
     for r in 0..fan_in {
         for c in 0..fan_out {
-            let v = if fan_in >= fan_out {
-                q[r * m + c]
-            } else {
-                q[c * m + r]
-            };
+            let v = if fan_in >= fan_out { q[r * m + c] } else { q[c * m + r] };
             w[r * fan_out + c] = (gain * v) as f32;
         }
     }
@@ -263,38 +223,20 @@ mod tests {
         let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
         let b = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
         let mut c = [0.0; 4];
-        gemm(
-            1.0,
-            MatRef::new(&a, 2, 3),
-            MatRef::new(&b, 3, 2),
-            0.0,
-            MatMut::new(&mut c, 2, 2),
-        );
+        gemm(1.0, MatRef::new(&a, 2, 3), MatRef::new(&b, 3, 2), 0.0, MatMut::new(&mut c, 2, 2));
         assert_eq!(c, [4.0, 5.0, 10.0, 11.0]);
         // a^T a (3 x 3), accumulated twice with beta = 1.
         let mut d = [0.0; 9];
         for _ in 0..2 {
             let at = MatRef::new(&a, 2, 3).t();
-            gemm(
-                1.0,
-                at,
-                MatRef::new(&a, 2, 3),
-                1.0,
-                MatMut::new(&mut d, 3, 3),
-            );
+            gemm(1.0, at, MatRef::new(&a, 2, 3), 1.0, MatMut::new(&mut d, 3, 3));
         }
         assert_eq!(d, [34.0, 44.0, 54.0, 44.0, 58.0, 72.0, 54.0, 72.0, 90.0]);
         // A column slice of a: columns 1..3 = [[2, 3], [5, 6]] times I.
         let eye = [1.0, 0.0, 0.0, 1.0];
         let mut e = [0.0; 4];
         let view = MatRef::new(&a, 2, 3).columns(1, 2);
-        gemm(
-            1.0,
-            view,
-            MatRef::new(&eye, 2, 2),
-            0.0,
-            MatMut::new(&mut e, 2, 2),
-        );
+        gemm(1.0, view, MatRef::new(&eye, 2, 2), 0.0, MatMut::new(&mut e, 2, 2));
         assert_eq!(e, [2.0, 3.0, 5.0, 6.0]);
     }
 
@@ -302,19 +244,14 @@ mod tests {
     fn orthogonal_is_orthogonal_and_scaled() {
         let mut state = 1u64;
         let mut uniform = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
             ((state >> 11) as f64 + 1.0) / (1u64 << 53) as f64
         };
         for (fan_in, fan_out) in [(10, 4), (4, 10), (6, 6)] {
             let w = orthogonal(fan_in, fan_out, 2.0, &mut uniform);
             // The smaller side is orthonormal (times gain^2 = 4).
-            let (outer, inner, by_rows) = if fan_in >= fan_out {
-                (fan_out, fan_in, false)
-            } else {
-                (fan_in, fan_out, true)
-            };
+            let (outer, inner, by_rows) =
+                if fan_in >= fan_out { (fan_out, fan_in, false) } else { (fan_in, fan_out, true) };
             for p in 0..outer {
                 for q in 0..outer {
                     let dot: f64 = (0..inner)

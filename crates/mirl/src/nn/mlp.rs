@@ -38,11 +38,7 @@ struct Dense {
 
 impl Dense {
     fn weight<'a>(&self, params: &'a [f32]) -> MatRef<'a> {
-        MatRef::new(
-            &params[self.w..self.w + self.fan_in * self.fan_out],
-            self.fan_in,
-            self.fan_out,
-        )
+        MatRef::new(&params[self.w..self.w + self.fan_in * self.fan_out], self.fan_in, self.fan_out)
     }
 }
 
@@ -98,22 +94,14 @@ impl FusedMlp {
         let h0 = shape.hidden[0];
         let mut len = 0;
         let mut dense = |fan_in: usize, fan_out: usize| {
-            let d = Dense {
-                w: len,
-                b: len + fan_in * fan_out,
-                fan_in,
-                fan_out,
-            };
+            let d = Dense { w: len, b: len + fan_in * fan_out, fan_in, fan_out };
             len += fan_in * fan_out + fan_out;
             d
         };
         let first = dense(shape.obs_len, 2 * h0);
         let mut branch = |out: usize, first_columns: usize| {
-            let mut layers: Vec<Dense> = shape
-                .hidden
-                .windows(2)
-                .map(|pair| dense(pair[0], pair[1]))
-                .collect();
+            let mut layers: Vec<Dense> =
+                shape.hidden.windows(2).map(|pair| dense(pair[0], pair[1])).collect();
             layers.push(dense(*shape.hidden.last().unwrap_or(&h0), out));
             Branch {
                 outputs: vec![Vec::new(); layers.len()],
@@ -209,11 +197,7 @@ impl FusedMlp {
 
     fn run_forward(&mut self, observations: &[f32]) {
         let d = self.shape.obs_len;
-        assert_eq!(
-            observations.len() % d,
-            0,
-            "observation batch is not a whole number of rows"
-        );
+        assert_eq!(observations.len() % d, 0, "observation batch is not a whole number of rows");
         let rows = observations.len() / d;
         self.ensure_capacity(rows);
         self.rows = rows;
@@ -236,25 +220,13 @@ impl FusedMlp {
                 let layer = branch.layers[i];
                 let (before, after) = branch.outputs.split_at_mut(i);
                 let input = if i == 0 {
-                    MatRef {
-                        data: first_out,
-                        rows,
-                        cols: h0,
-                        rs: width,
-                        cs: 1,
-                    }
-                    .columns(branch.first_columns, h0)
+                    MatRef { data: first_out, rows, cols: h0, rs: width, cs: 1 }
+                        .columns(branch.first_columns, h0)
                 } else {
                     MatRef::new(&before[i - 1][..rows * layer.fan_in], rows, layer.fan_in)
                 };
                 let out = &mut after[0][..rows * layer.fan_out];
-                gemm(
-                    1.0,
-                    input,
-                    layer.weight(params),
-                    0.0,
-                    MatMut::new(out, rows, layer.fan_out),
-                );
+                gemm(1.0, input, layer.weight(params), 0.0, MatMut::new(out, rows, layer.fan_out));
                 add_bias(out, &params[layer.b..layer.b + layer.fan_out]);
                 if i != last {
                     tanh_in_place(out);
@@ -329,11 +301,7 @@ impl FusedMlp {
             }
         }
         self.backward(batch.observations);
-        let norm_sq: f64 = self
-            .grads
-            .iter()
-            .map(|&g| f64::from(g) * f64::from(g))
-            .sum();
+        let norm_sq: f64 = self.grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum();
         stats.grad_norm = norm_sq.sqrt() as f32;
         stats
     }
@@ -352,30 +320,14 @@ impl FusedMlp {
                 let delta = &after[0][..rows * layer.fan_out];
                 let delta_m = MatRef::new(delta, rows, layer.fan_out);
                 let input = if i == 0 {
-                    MatRef {
-                        data: first_out,
-                        rows,
-                        cols: width,
-                        rs: width,
-                        cs: 1,
-                    }
-                    .columns(branch.first_columns, h0)
+                    MatRef { data: first_out, rows, cols: width, rs: width, cs: 1 }
+                        .columns(branch.first_columns, h0)
                 } else {
-                    MatRef::new(
-                        &branch.outputs[i - 1][..rows * layer.fan_in],
-                        rows,
-                        layer.fan_in,
-                    )
+                    MatRef::new(&branch.outputs[i - 1][..rows * layer.fan_in], rows, layer.fan_in)
                 };
                 let (gw, gb) = grads[layer.w..layer.b + layer.fan_out]
                     .split_at_mut(layer.fan_in * layer.fan_out);
-                gemm(
-                    1.0,
-                    input.t(),
-                    delta_m,
-                    0.0,
-                    MatMut::new(gw, layer.fan_in, layer.fan_out),
-                );
+                gemm(1.0, input.t(), delta_m, 0.0, MatMut::new(gw, layer.fan_in, layer.fan_out));
                 column_sums(delta, rows, layer.fan_out, gb);
                 // Gradient into the layer's input, through its tanh.
                 let weight_t = layer.weight(params).t();
@@ -390,13 +342,7 @@ impl FusedMlp {
                     gemm(1.0, delta_m, weight_t, 0.0, out);
                 } else {
                     let prev = &mut before[i - 1][..rows * layer.fan_in];
-                    gemm(
-                        1.0,
-                        delta_m,
-                        weight_t,
-                        0.0,
-                        MatMut::new(prev, rows, layer.fan_in),
-                    );
+                    gemm(1.0, delta_m, weight_t, 0.0, MatMut::new(prev, rows, layer.fan_in));
                     let h = &branch.outputs[i - 1][..rows * layer.fan_in];
                     for (d, &h) in prev.iter_mut().zip(h) {
                         *d *= 1.0 - h * h;
@@ -427,19 +373,12 @@ impl FusedMlp {
         let h0 = self.shape.hidden[0];
         let mut out = Vec::new();
         for (prefix, branch) in [("actor", &self.actor), ("critic", &self.critic)] {
-            out.push((
-                format!("{prefix}.0"),
-                self.first,
-                Some(branch.first_columns),
-            ));
+            out.push((format!("{prefix}.0"), self.first, Some(branch.first_columns)));
             for (i, layer) in branch.layers.iter().enumerate() {
                 out.push((format!("{prefix}.{}", i + 1), *layer, None));
             }
         }
-        debug_assert!(
-            out.iter()
-                .all(|(_, d, c)| c.is_none() || d.fan_out == 2 * h0)
-        );
+        debug_assert!(out.iter().all(|(_, d, c)| c.is_none() || d.fan_out == 2 * h0));
         out
     }
 }
@@ -494,11 +433,7 @@ impl ActorCritic for FusedMlp {
                 shape: vec![layer.fan_in, fan_out],
                 data: weight,
             });
-            out.push(Tensor {
-                name: format!("{name}.bias"),
-                shape: vec![fan_out],
-                data: bias,
-            });
+            out.push(Tensor { name: format!("{name}.bias"), shape: vec![fan_out], data: bias });
         }
         out
     }
@@ -515,14 +450,8 @@ impl ActorCritic for FusedMlp {
                 ));
             }
         }
-        if let Some(extra) = tensors
-            .iter()
-            .find(|t| expected.iter().all(|e| e.name != t.name))
-        {
-            return Err(format!(
-                "tensor {} does not belong to this network",
-                extra.name
-            ));
+        if let Some(extra) = tensors.iter().find(|t| expected.iter().all(|e| e.name != t.name)) {
+            return Err(format!("tensor {} does not belong to this network", extra.name));
         }
         let h0 = self.shape.hidden[0];
         for (name, layer, columns) in self.named_layers() {
@@ -530,10 +459,9 @@ impl ActorCritic for FusedMlp {
                 Some(c) => (h0, c, 2 * h0),
                 None => (layer.fan_out, 0, layer.fan_out),
             };
-            let (Some(weight), Some(bias)) = (
-                find(&format!("{name}.weight")),
-                find(&format!("{name}.bias")),
-            ) else {
+            let (Some(weight), Some(bias)) =
+                (find(&format!("{name}.weight")), find(&format!("{name}.bias")))
+            else {
                 return Err(format!("tensors of layer {name} are missing"));
             };
             for r in 0..layer.fan_in {

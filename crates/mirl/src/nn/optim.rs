@@ -29,10 +29,7 @@ pub enum OptimizerConfig {
 
 impl Default for OptimizerConfig {
     fn default() -> Self {
-        Self::Rmsprop {
-            alpha: 0.99,
-            eps: 1e-5,
-        }
+        Self::Rmsprop { alpha: 0.99, eps: 1e-5 }
     }
 }
 
@@ -50,9 +47,7 @@ impl OptimizerConfig {
             if v > 0.0 && v.is_finite() {
                 Ok(())
             } else {
-                Err(format!(
-                    "a2c.optimizer.{name} must be a positive number (got {v})"
-                ))
+                Err(format!("a2c.optimizer.{name} must be a positive number (got {v})"))
             }
         };
         match *self {
@@ -85,12 +80,7 @@ impl Optimizer {
             OptimizerConfig::Adam { .. } => vec![0.0; len],
             OptimizerConfig::Rmsprop { .. } => Vec::new(),
         };
-        Self {
-            config,
-            first,
-            second: vec![0.0; len],
-            steps: 0,
-        }
+        Self { config, first, second: vec![0.0; len], steps: 0 }
     }
 
     /// Forgets all state (a new training phase starts).
@@ -116,11 +106,8 @@ impl Optimizer {
                 let c2 = 1.0 - beta2.powi(t);
                 let step = lr / c1;
                 let c2_sqrt = c2.sqrt();
-                for (((p, &g), m), v) in params
-                    .iter_mut()
-                    .zip(grads)
-                    .zip(&mut self.first)
-                    .zip(&mut self.second)
+                for (((p, &g), m), v) in
+                    params.iter_mut().zip(grads).zip(&mut self.first).zip(&mut self.second)
                 {
                     *m = beta1 * *m + (1.0 - beta1) * g;
                     *v = beta2 * *v + (1.0 - beta2) * g * g;
@@ -147,30 +134,19 @@ mod tests {
 
     #[test]
     fn adam_first_step_moves_by_lr() {
-        let config = OptimizerConfig::Adam {
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-        };
+        let config = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 };
         let mut opt = Optimizer::new(config, 2);
         let mut p = [0.0f32, 0.0];
         opt.step(&mut p, &[3.0, -0.5], 0.01);
         // Bias-corrected first step is lr * sign(g).
-        assert!(
-            (p[0] + 0.01).abs() < 1e-6 && (p[1] - 0.01).abs() < 1e-6,
-            "{p:?}"
-        );
+        assert!((p[0] + 0.01).abs() < 1e-6 && (p[1] - 0.01).abs() < 1e-6, "{p:?}");
     }
 
     #[test]
     fn minimises_a_quadratic() {
         for config in [
             OptimizerConfig::default(),
-            OptimizerConfig::Adam {
-                beta1: 0.9,
-                beta2: 0.999,
-                eps: 1e-8,
-            },
+            OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
         ] {
             let mut opt = Optimizer::new(config, 1);
             let mut p = [5.0f32];

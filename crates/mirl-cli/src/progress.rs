@@ -1,0 +1,83 @@
+//! Progress bars for long runs: one overall bar with an ETA, one per running seed.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use mirl::experiment::Progress;
+use mirl::experiment::phase::Phase;
+
+/// indicatif bars behind the library's [`Progress`] trait.
+pub struct Bars {
+    multi: MultiProgress,
+    total: ProgressBar,
+    seeds: Mutex<HashMap<u64, (ProgressBar, u64)>>,
+}
+
+impl Bars {
+    /// Bars for a run of `total_steps` env steps in all (hidden when not a terminal).
+    pub fn new(total_steps: u64, quiet: bool) -> Self {
+        let multi = MultiProgress::new();
+        if quiet {
+            multi.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        let total = multi.add(ProgressBar::new(total_steps));
+        total.set_style(
+            ProgressStyle::with_template(
+                "{prefix:>10} [{bar:40.cyan/blue}] {percent:>3}%  {human_pos}/{human_len} steps  {per_sec}  ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        total.set_prefix("all seeds");
+        Self { multi, total, seeds: Mutex::new(HashMap::new()) }
+    }
+
+    /// Closes every bar.
+    pub fn finish(&self) {
+        self.total.finish();
+        if let Ok(mut seeds) = self.seeds.lock() {
+            for (bar, _) in seeds.values() {
+                bar.finish_and_clear();
+            }
+            seeds.clear();
+        }
+    }
+}
+
+impl Progress for Bars {
+    fn phase_started(&self, seed: u64, phase: Phase, budget: u64) {
+        let Ok(mut seeds) = self.seeds.lock() else { return };
+        let (bar, _) = seeds.entry(seed).or_insert_with(|| {
+            let bar = self.multi.add(ProgressBar::new(budget));
+            bar.set_style(
+                ProgressStyle::with_template("{prefix:>10} [{bar:40}] {percent:>3}%  {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            bar.set_prefix(format!("seed {seed}"));
+            (bar, 0)
+        });
+        bar.set_length(budget);
+        bar.set_position(0);
+        bar.set_message(phase.name());
+        seeds.entry(seed).and_modify(|(_, done)| *done = 0);
+    }
+
+    fn advanced(&self, seed: u64, _phase: Phase, steps: u64) {
+        let Ok(mut seeds) = self.seeds.lock() else { return };
+        if let Some((bar, done)) = seeds.get_mut(&seed) {
+            bar.set_position(steps);
+            self.total.inc(steps.saturating_sub(*done));
+            *done = steps;
+        }
+    }
+
+    fn seed_finished(&self, seed: u64) {
+        let Ok(mut seeds) = self.seeds.lock() else { return };
+        if let Some((bar, _)) = seeds.remove(&seed) {
+            bar.finish_and_clear();
+        }
+        let _ = self.multi.println(format!("seed {seed} done"));
+    }
+}

@@ -1,0 +1,174 @@
+//! The long-running commands: `reproduce`, the single phases and `eval`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use mirl::Config;
+use mirl::checkpoint;
+use mirl::eval::PolicyMode;
+use mirl::experiment::paper;
+use mirl::experiment::phase::{self, Phase};
+use mirl::experiment::{Silent, timestamp};
+
+use crate::progress::Bars;
+
+/// A fresh run folder `out/<name>-<timestamp>` (with a suffix if taken).
+fn run_folder(out: &Path, name: &str) -> PathBuf {
+    let base = format!("{name}-{}", timestamp(std::time::SystemTime::now()));
+    let mut dir = out.join(&base);
+    let mut n = 1;
+    while dir.exists() {
+        n += 1;
+        dir = out.join(format!("{base}-{n}"));
+    }
+    dir
+}
+
+pub fn reproduce(config: &Config, out: &Path, quiet: bool) -> Result<()> {
+    let exp = &config.experiment;
+    let dir = run_folder(out, &exp.name);
+    let total = exp.seeds as u64 * (exp.pretrain_steps + 2 * exp.personalise_steps);
+    println!(
+        "mirl reproduce: {} seeds x (pre-train {} + fine-tune {} + baseline {} env steps) into {}",
+        exp.seeds,
+        exp.pretrain_steps,
+        exp.personalise_steps,
+        exp.personalise_steps,
+        dir.display()
+    );
+    let start = Instant::now();
+    let bars = Bars::new(total, quiet);
+    let results = paper::run(config, &dir, &bars);
+    bars.finish();
+    let results = results.with_context(|| format!("the run in {} stopped", dir.display()))?;
+    let a = &results.aggregate;
+    println!("\nDone in {:.1} s. Results in {}:", start.elapsed().as_secs_f64(), dir.display());
+    for file in
+        ["summary.md", "results.json", "fig2a_learning_curves.png", "fig2b_distribution.png"]
+    {
+        println!("  {}", dir.join(file).display());
+    }
+    println!();
+    for t in &a.mean_curve_thresholds {
+        let show =
+            |r: Option<f64>| r.map_or_else(|| "not reached".to_string(), |v| format!("{v:.2}x"));
+        println!(
+            "  steps to {:>3.0} % of the baseline's final return: baseline/fine-tune {} ({} with pre-training counted)",
+            100.0 * t.level,
+            show(t.ratio),
+            show(t.ratio_with_pretraining)
+        );
+    }
+    if let Some((_, d)) = a.distributions.iter().find(|(n, _)| n == "fine-tuned") {
+        let shares: Vec<String> = d.iter().map(|v| format!("{:.1}", 100.0 * v)).collect();
+        println!(
+            "  fine-tuned distribution {} % (paper 51.4 / 27.3 / 21.3, intended 60 / 30 / 10)",
+            shares.join(" / ")
+        );
+    }
+    if !a.failed_seeds.is_empty() {
+        println!("  failed seeds (named in summary.md): {:?}", a.failed_seeds);
+    }
+    Ok(())
+}
+
+pub fn single_phase(
+    config: &Config,
+    phase: Phase,
+    seed: u64,
+    out: &Path,
+    model: Option<&Path>,
+) -> Result<()> {
+    let net = match (phase, model) {
+        (Phase::Finetune, Some(path)) => {
+            let (net, meta) =
+                checkpoint::load(path, &phase::network_shape(config), config.a2c.optimizer)?;
+            println!(
+                "fine-tuning {} ({} after {} steps, seed {})",
+                path.display(),
+                meta.phase,
+                meta.env_steps,
+                meta.seed
+            );
+            net
+        }
+        (Phase::Finetune, None) => bail!("fine-tuning needs --model <pre-trained checkpoint>"),
+        _ => phase::fresh_network(config, seed, phase)?,
+    };
+    let start = Instant::now();
+    let (net, log) = phase::train_phase(config, net, seed, phase, &Silent)?;
+    phase::write_phase(out, config, &net, &log, seed, phase)?;
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "{}: {} env steps in {secs:.1} s ({:.0} steps/s), {} episodes, final smoothed return {}",
+        phase.name(),
+        log.env_steps,
+        log.env_steps as f64 / secs.max(1e-9),
+        log.curve.len(),
+        log.rows
+            .last()
+            .and_then(|r| r.smoothed_return)
+            .map_or_else(|| "—".into(), |v| format!("{v:.3}"))
+    );
+    if let Some(why) = &log.diverged {
+        println!("warning: training stopped early: {why}");
+    }
+    println!("wrote {}/{}.csv and {}.safetensors", out.display(), phase.name(), phase.name());
+    println!("evaluate it with: mirl eval --model {}/{}.safetensors", out.display(), phase.name());
+    Ok(())
+}
+
+pub fn eval(
+    config: &Config,
+    model: &Path,
+    tasks: &str,
+    episodes: Option<usize>,
+    greedy: bool,
+    seed: u64,
+) -> Result<()> {
+    let personalisation = match tasks {
+        "personalisation" => true,
+        "pretraining" => false,
+        other => bail!("--tasks {other:?}: use `personalisation` or `pretraining`"),
+    };
+    let (mut net, meta) =
+        checkpoint::load(model, &phase::network_shape(config), config.a2c.optimizer)?;
+    let mut config = config.clone();
+    if let Some(n) = episodes {
+        anyhow::ensure!(n > 0, "--episodes must be at least 1");
+        config.experiment.eval_episodes = n;
+    }
+    let mode = if greedy { PolicyMode::Greedy } else { PolicyMode::Stochastic };
+    let report = phase::evaluate_on(&config, &mut net, seed, personalisation, mode)?;
+    println!(
+        "{} ({} phase, {} steps): {} episodes, {:?} policy",
+        model.display(),
+        meta.phase,
+        meta.env_steps,
+        report.episodes,
+        mode
+    );
+    println!(
+        "  mean return {:.3}, {:.2} fruits an episode",
+        report.mean_return, report.picks_per_episode
+    );
+    let names = &config.world.fruit_types;
+    let shares: Vec<String> = names
+        .iter()
+        .zip(&report.distribution)
+        .map(|(n, d)| format!("{n} {:.1} %", 100.0 * d))
+        .collect();
+    println!("  collected: {}", shares.join(", "));
+    if !personalisation {
+        for t in &report.per_task {
+            println!(
+                "  {}: {:.2} picks an episode, target share {}",
+                t.task,
+                t.picks_per_episode,
+                t.target_share.map_or_else(|| "—".into(), |s| format!("{:.1} %", 100.0 * s))
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,263 @@
+//! Checkpoints: the network's tensors in a safetensors file, with metadata
+//! that says what they are (format version, phase, steps, seed, sizes, the
+//! run's config).
+//!
+//! Writing is atomic (a temporary file in the same folder, synced, then
+//! renamed), so a crash never leaves half a checkpoint under the real name.
+//! Loading checks the format, the version and every shape against what the
+//! caller needs, and says exactly what does not match.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use thiserror::Error;
+
+use crate::nn::{ActorCritic, FusedMlp, MlpShape, OptimizerConfig, Tensor};
+
+/// The checkpoint format this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+const FORMAT_NAME: &str = "mirl-actor-critic";
+
+/// Why a checkpoint could not be written or used.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum CheckpointError {
+    #[error("cannot {action} checkpoint {path}: {reason}")]
+    Io { action: &'static str, path: PathBuf, reason: std::io::Error },
+
+    #[error(
+        "{path} is not a readable safetensors checkpoint ({reason}); it may be truncated or \
+         corrupted: use another checkpoint or train it again"
+    )]
+    Corrupt { path: PathBuf, reason: String },
+
+    #[error(
+        "{path} is a safetensors file but not a mirl checkpoint: metadata {key:?} is {problem}"
+    )]
+    Metadata { path: PathBuf, key: &'static str, problem: String },
+
+    #[error(
+        "{path} has checkpoint format version {found}, this mirl reads version {supported}; \
+         use the mirl release that wrote it, or train again"
+    )]
+    Version { path: PathBuf, found: u32, supported: u32 },
+
+    #[error("{path} does not fit: {what} is {found} in the checkpoint but {expected} here")]
+    Mismatch { path: PathBuf, what: &'static str, found: String, expected: String },
+
+    #[error("{path}: {problem}")]
+    Tensors { path: PathBuf, problem: String },
+}
+
+/// What a checkpoint says about itself.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointMeta {
+    /// The phase that wrote it (`pretrain`, `finetune`, `baseline`).
+    pub phase: String,
+    /// Environment steps of that phase.
+    pub env_steps: u64,
+    /// The run's seed.
+    pub seed: u64,
+    /// The network's sizes.
+    pub shape: MlpShape,
+    /// The observation kind (`grid` or `egocentric`).
+    pub observation: String,
+    /// The run's full config, as TOML.
+    pub config_toml: String,
+}
+
+fn io<'a>(
+    action: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(std::io::Error) -> CheckpointError + 'a {
+    move |reason| CheckpointError::Io { action, path: path.to_path_buf(), reason }
+}
+
+/// Writes `model`'s tensors and `meta` to `path`, atomically.
+pub fn save(
+    path: &Path,
+    model: &dyn ActorCritic,
+    meta: &CheckpointMeta,
+) -> Result<(), CheckpointError> {
+    let tensors = model.tensors();
+    let bytes: Vec<Vec<u8>> =
+        tensors.iter().map(|t| t.data.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
+    let mut views = Vec::with_capacity(tensors.len());
+    for (t, b) in tensors.iter().zip(&bytes) {
+        let view = TensorView::new(Dtype::F32, t.shape.clone(), b).map_err(|e| {
+            CheckpointError::Tensors { path: path.to_path_buf(), problem: e.to_string() }
+        })?;
+        views.push((t.name.clone(), view));
+    }
+    let info = HashMap::from([
+        ("format".to_string(), FORMAT_NAME.to_string()),
+        ("format_version".to_string(), FORMAT_VERSION.to_string()),
+        ("mirl_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("phase".to_string(), meta.phase.clone()),
+        ("env_steps".to_string(), meta.env_steps.to_string()),
+        ("seed".to_string(), meta.seed.to_string()),
+        ("obs_len".to_string(), meta.shape.obs_len.to_string()),
+        ("actions".to_string(), meta.shape.actions.to_string()),
+        ("hidden".to_string(), serde_json::to_string(&meta.shape.hidden).unwrap_or_default()),
+        ("observation".to_string(), meta.observation.clone()),
+        ("config".to_string(), meta.config_toml.clone()),
+    ]);
+    let data = safetensors::serialize(views, Some(info)).map_err(|e| CheckpointError::Tensors {
+        path: path.to_path_buf(),
+        problem: e.to_string(),
+    })?;
+    write_atomically(path, &data)
+}
+
+/// Writes `data` to a temporary file beside `path`, syncs it, and renames
+/// it over `path`: readers see the old file or the new one, never half.
+pub fn write_atomically(path: &Path, data: &[u8]) -> Result<(), CheckpointError> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(io("create the folder of", path))?;
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    let result = (|| {
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(data)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(io("write", path))
+}
+
+fn meta_field<'a>(
+    path: &Path,
+    info: &'a HashMap<String, String>,
+    key: &'static str,
+) -> Result<&'a str, CheckpointError> {
+    info.get(key).map(String::as_str).ok_or_else(|| CheckpointError::Metadata {
+        path: path.to_path_buf(),
+        key,
+        problem: "missing".into(),
+    })
+}
+
+fn parse_field<T: std::str::FromStr>(
+    path: &Path,
+    info: &HashMap<String, String>,
+    key: &'static str,
+) -> Result<T, CheckpointError> {
+    let text = meta_field(path, info, key)?;
+    text.parse().map_err(|_| CheckpointError::Metadata {
+        path: path.to_path_buf(),
+        key,
+        problem: format!("{text:?}, not a number"),
+    })
+}
+
+/// Reads a checkpoint's metadata and tensors, checking format and version.
+pub fn read(path: &Path) -> Result<(CheckpointMeta, Vec<Tensor>), CheckpointError> {
+    let bytes = std::fs::read(path).map_err(io("read", path))?;
+    let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    };
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
+    let file = SafeTensors::deserialize(&bytes).map_err(corrupt)?;
+    let info = header.metadata().clone().unwrap_or_default();
+    let format = meta_field(path, &info, "format")?;
+    if format != FORMAT_NAME {
+        return Err(CheckpointError::Metadata {
+            path: path.to_path_buf(),
+            key: "format",
+            problem: format!("{format:?}, not {FORMAT_NAME:?}"),
+        });
+    }
+    let version: u32 = parse_field(path, &info, "format_version")?;
+    if version != FORMAT_VERSION {
+        return Err(CheckpointError::Version {
+            path: path.to_path_buf(),
+            found: version,
+            supported: FORMAT_VERSION,
+        });
+    }
+    let hidden_text = meta_field(path, &info, "hidden")?;
+    let hidden: Vec<usize> =
+        serde_json::from_str(hidden_text).map_err(|_| CheckpointError::Metadata {
+            path: path.to_path_buf(),
+            key: "hidden",
+            problem: format!("{hidden_text:?}, not a list of layer widths"),
+        })?;
+    let meta = CheckpointMeta {
+        phase: meta_field(path, &info, "phase")?.to_string(),
+        env_steps: parse_field(path, &info, "env_steps")?,
+        seed: parse_field(path, &info, "seed")?,
+        shape: MlpShape {
+            obs_len: parse_field(path, &info, "obs_len")?,
+            hidden,
+            actions: parse_field(path, &info, "actions")?,
+        },
+        observation: meta_field(path, &info, "observation")?.to_string(),
+        config_toml: meta_field(path, &info, "config")?.to_string(),
+    };
+    let mut tensors = Vec::new();
+    for (name, view) in file.tensors() {
+        if view.dtype() != Dtype::F32 {
+            return Err(CheckpointError::Tensors {
+                path: path.to_path_buf(),
+                problem: format!("tensor {name} is {:?}, mirl stores F32", view.dtype()),
+            });
+        }
+        let data = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        tensors.push(Tensor { name, shape: view.shape().to_vec(), data });
+    }
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok((meta, tensors))
+}
+
+/// Loads a checkpoint as a network of exactly `expected`'s sizes, with a
+/// fresh optimiser of `optimizer`.
+pub fn load(
+    path: &Path,
+    expected: &MlpShape,
+    optimizer: OptimizerConfig,
+) -> Result<(FusedMlp, CheckpointMeta), CheckpointError> {
+    let (obs_len, actions) = (expected.obs_len, expected.actions);
+    let (meta, tensors) = read(path)?;
+    let mismatch = |what, found: String, expected: String| CheckpointError::Mismatch {
+        path: path.to_path_buf(),
+        what,
+        found,
+        expected,
+    };
+    if meta.shape.obs_len != obs_len {
+        return Err(mismatch(
+            "the observation length",
+            meta.shape.obs_len.to_string(),
+            format!("{obs_len} (check world size, fruit types and observation kind)"),
+        ));
+    }
+    if meta.shape.actions != actions {
+        return Err(mismatch(
+            "the number of actions",
+            meta.shape.actions.to_string(),
+            actions.to_string(),
+        ));
+    }
+    if meta.shape.hidden != expected.hidden {
+        return Err(mismatch(
+            "the hidden layers",
+            format!("{:?}", meta.shape.hidden),
+            format!("{:?} (a2c.hidden)", expected.hidden),
+        ));
+    }
+    let mut net = FusedMlp::new(meta.shape.clone(), optimizer, 0)
+        .map_err(|problem| CheckpointError::Tensors { path: path.to_path_buf(), problem })?;
+    net.load_tensors(&tensors)
+        .map_err(|problem| CheckpointError::Tensors { path: path.to_path_buf(), problem })?;
+    Ok((net, meta))
+}

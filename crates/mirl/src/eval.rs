@@ -1,0 +1,150 @@
+//! Evaluation: run a trained robot for N episodes and count what it picks.
+//!
+//! The episodes are split evenly over the environment copies (the first
+//! `N mod copies` copies run one more), each copy's extra episodes are
+//! ignored, and the robot acts either by sampling its policy (stochastic)
+//! or by taking its most probable action (greedy).
+
+use mirl_env::{EnvError, TaskSet, VecEnv, WorldConfig};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::Serialize;
+
+use crate::a2c::{greedy_action, sample_action};
+use crate::metrics::distribution;
+use crate::nn::ActorCritic;
+
+/// How the robot chooses its actions in evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PolicyMode {
+    /// Sample from the policy.
+    Stochastic,
+    /// The most probable action.
+    Greedy,
+}
+
+/// What the robot did on one task.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TaskEval {
+    /// The task's name.
+    pub task: String,
+    /// Episodes run on it.
+    pub episodes: u64,
+    /// Mean episodic return under the task's weights.
+    pub mean_return: f64,
+    /// Mean fruits picked per episode.
+    pub picks_per_episode: f64,
+    /// Fruits picked, per type.
+    pub picks: Vec<u64>,
+    /// Share of each type among the picks.
+    pub distribution: Vec<f64>,
+    /// For a one-hot task (pre-training): the target type's share of picks.
+    pub target_share: Option<f64>,
+}
+
+/// The evaluation of one robot.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    /// Stochastic or greedy.
+    pub mode: PolicyMode,
+    /// Episodes in all.
+    pub episodes: u64,
+    /// Mean episodic return.
+    pub mean_return: f64,
+    /// Mean fruits picked per episode.
+    pub picks_per_episode: f64,
+    /// Fruits picked, per type, over all episodes.
+    pub picks: Vec<u64>,
+    /// The collected-fruit distribution.
+    pub distribution: Vec<f64>,
+    /// Per task (in task-set order).
+    pub per_task: Vec<TaskEval>,
+}
+
+/// The target of a one-hot descriptor.
+fn one_hot_target(descriptor: &[f32]) -> Option<usize> {
+    let ones: Vec<usize> = (0..descriptor.len()).filter(|&i| descriptor[i] == 1.0).collect();
+    (ones.len() == 1 && descriptor.iter().filter(|&&d| d != 0.0).count() == 1).then(|| ones[0])
+}
+
+/// Runs `model` for `episodes` episodes on `copies` copies of `world`,
+/// drawing tasks from `tasks`, seeded from `seed`.
+pub fn evaluate(
+    model: &mut dyn ActorCritic,
+    world: &WorldConfig,
+    tasks: &TaskSet,
+    copies: usize,
+    episodes: usize,
+    mode: PolicyMode,
+    seed: u64,
+) -> Result<EvalReport, EnvError> {
+    let copies = copies.max(1).min(episodes.max(1));
+    let mut env = VecEnv::new(world, tasks.clone(), copies, seed)?;
+    let k = world.fruit_type_count();
+    let quota: Vec<usize> =
+        (0..copies).map(|i| episodes / copies + usize::from(i < episodes % copies)).collect();
+    let mut done = vec![0usize; copies];
+    let mut remaining = episodes;
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5EED_E7A1);
+    let mut actions = vec![0usize; copies];
+    let a = model.action_count();
+    let t = tasks.len();
+    let (mut returns, mut counts) = (vec![0.0f64; t], vec![0u64; t]);
+    let mut picks = vec![vec![0u64; k]; t];
+    while remaining > 0 {
+        let (logits, _) = model.forward(env.observations());
+        for (i, action) in actions.iter_mut().enumerate() {
+            let row = &logits[i * a..(i + 1) * a];
+            *action = match mode {
+                PolicyMode::Greedy => greedy_action(row),
+                PolicyMode::Stochastic => {
+                    sample_action(row, (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32))
+                }
+            };
+        }
+        env.step(&actions)?;
+        env.drain_episodes(|e| {
+            if done[e.copy] < quota[e.copy] {
+                done[e.copy] += 1;
+                remaining -= 1;
+                returns[e.task] += e.episode_return;
+                counts[e.task] += 1;
+                for (p, &n) in picks[e.task].iter_mut().zip(e.picks) {
+                    *p += u64::from(n);
+                }
+            }
+        });
+    }
+    let per_task: Vec<TaskEval> = tasks
+        .tasks()
+        .iter()
+        .enumerate()
+        .map(|(j, task)| {
+            let n = counts[j].max(1) as f64;
+            let total: u64 = picks[j].iter().sum();
+            TaskEval {
+                task: task.name.clone(),
+                episodes: counts[j],
+                mean_return: returns[j] / n,
+                picks_per_episode: total as f64 / n,
+                distribution: distribution(&picks[j]),
+                target_share: one_hot_target(&task.descriptor).map(|target| {
+                    if total == 0 { 0.0 } else { picks[j][target] as f64 / total as f64 }
+                }),
+                picks: picks[j].clone(),
+            }
+        })
+        .collect();
+    let all: Vec<u64> = (0..k).map(|i| picks.iter().map(|p| p[i]).sum()).collect();
+    let n = episodes.max(1) as f64;
+    Ok(EvalReport {
+        mode,
+        episodes: episodes as u64,
+        mean_return: returns.iter().sum::<f64>() / n,
+        picks_per_episode: all.iter().sum::<u64>() as f64 / n,
+        distribution: distribution(&all),
+        picks: all,
+        per_task,
+    })
+}

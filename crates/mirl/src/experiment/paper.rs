@@ -1,0 +1,581 @@
+//! The `paper` experiment: the spec's reproduction of the paper's Figure 2.
+//!
+//! Per seed: pre-train on the K tasks, evaluate the pre-trained robot
+//! (per task with its descriptor, and on the personalisation task with
+//! d = 0), fine-tune it from the simulated teacher, train the baseline from
+//! scratch with the same budget, evaluate both. Seeds run in parallel, one
+//! per worker thread; each seed is single-threaded and deterministic.
+//! Then everything is aggregated into `results.json`, `curves.csv`,
+//! `summary.md` and the two figures.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use serde::Serialize;
+
+use super::phase::{Phase, evaluate_on, fresh_network, train_phase, write_phase};
+use super::{ExperimentError, Progress, write_file};
+use crate::a2c::TrainLog;
+use crate::config::Config;
+use crate::eval::{EvalReport, PolicyMode};
+use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
+use crate::report;
+
+/// What the paper reports, for comparison.
+#[derive(Debug, Clone, Serialize)]
+pub struct PaperFigures {
+    /// "the same performance with ~8x fewer environment steps".
+    pub speedup: f64,
+    /// The collected distribution after fine-tuning (51.4 / 27.3 / 21.3 %).
+    pub distribution: Vec<f64>,
+    /// Its TV distance to the intended distribution, as the spec quotes it.
+    pub tv: f64,
+}
+
+/// The paper's numbers.
+pub fn paper_figures() -> PaperFigures {
+    PaperFigures { speedup: 8.0, distribution: vec![0.514, 0.273, 0.213], tv: 0.114 }
+}
+
+/// Steps-to-threshold at one level.
+#[derive(Debug, Clone, Serialize)]
+pub struct LevelSteps {
+    /// Fraction of the baseline's final performance.
+    pub level: f64,
+    /// The return to reach.
+    pub threshold: Option<f64>,
+    /// Fine-tuning's first env step at the threshold.
+    pub finetune_steps: Option<u64>,
+    /// The baseline's.
+    pub baseline_steps: Option<u64>,
+    /// baseline / fine-tuning steps.
+    pub ratio: Option<f64>,
+    /// baseline / (pre-training + fine-tuning) steps.
+    pub ratio_with_pretraining: Option<f64>,
+}
+
+/// One training phase's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct PhaseResult {
+    /// Env steps taken.
+    pub env_steps: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Smoothed return at the end.
+    pub final_smoothed_return: Option<f64>,
+    /// Mean return over the last `final_fraction` of the run.
+    pub final_return: Option<f64>,
+    /// Why training stopped early, if it did.
+    pub diverged: Option<String>,
+}
+
+/// Stochastic and greedy evaluations of one robot on one task set.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalPair {
+    /// Sampling the policy.
+    pub stochastic: EvalReport,
+    /// Its most probable action.
+    pub greedy: EvalReport,
+    /// TV distance of the stochastic distribution to the intended one.
+    pub tv_stochastic: f64,
+    /// The same for greedy.
+    pub tv_greedy: f64,
+}
+
+/// Everything one seed produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct SeedResult {
+    /// The seed.
+    pub seed: u64,
+    /// Pre-training.
+    pub pretrain: PhaseResult,
+    /// The pre-trained robot on the pre-training tasks, descriptor shown.
+    pub pretrained_on_tasks: EvalPair,
+    /// The pre-trained robot on the personalisation task (d = 0), before fine-tuning.
+    pub pretrained_on_user: EvalPair,
+    /// Fine-tuning.
+    pub finetune: PhaseResult,
+    /// The fine-tuned robot on the personalisation task.
+    pub finetuned: EvalPair,
+    /// The baseline.
+    pub baseline: PhaseResult,
+    /// The baseline robot on the personalisation task.
+    pub baseline_robot: EvalPair,
+    /// Steps-to-threshold per level (threshold from this seed's baseline).
+    pub thresholds: Vec<LevelSteps>,
+    /// What went wrong, named.
+    pub failures: Vec<String>,
+}
+
+/// A seed's training logs, kept for the curves.
+pub struct SeedLogs {
+    /// Fine-tuning.
+    pub finetune: TrainLog,
+    /// Baseline.
+    pub baseline: TrainLog,
+}
+
+/// Mean and band of one curve across seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct CurvePoint {
+    /// Env steps of the phase.
+    pub env_steps: u64,
+    /// Mean smoothed return across the seeds that have one.
+    pub mean: f64,
+    /// 95 % confidence half-width.
+    pub half_width: f64,
+    /// Seeds counted.
+    pub n: usize,
+}
+
+/// The aggregate over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Aggregate {
+    /// Seeds run.
+    pub seeds: usize,
+    /// Seeds with at least one failure.
+    pub failed_seeds: Vec<u64>,
+    /// Steps-to-threshold of the mean curves across seeds (threshold: level
+    /// x the mean of the baselines' final performance), at the resolution of
+    /// one rollout.
+    pub mean_curve_thresholds: Vec<LevelSteps>,
+    /// Per level: the per-seed ratios (seeds where both reached), mean and CI.
+    pub per_seed_ratio: Vec<(f64, Option<MeanCi>)>,
+    /// Final performance of fine-tuning across seeds.
+    pub finetune_final_return: Option<MeanCi>,
+    /// Final performance of the baseline across seeds.
+    pub baseline_final_return: Option<MeanCi>,
+    /// Mean collected distributions (stochastic policy) of the pre-trained
+    /// (d = 0), fine-tuned and baseline robots.
+    pub distributions: Vec<(String, Vec<f64>)>,
+    /// The same, greedy policy.
+    pub distributions_greedy: Vec<(String, Vec<f64>)>,
+    /// TV distance to the intended distribution (stochastic), per robot.
+    pub tv: Vec<(String, Option<MeanCi>)>,
+    /// The pre-trained robot per pre-training task: target-type share of picks.
+    pub pretrained_target_share: Vec<(String, Option<MeanCi>)>,
+    /// The pre-trained robot per pre-training task: picks per episode.
+    pub pretrained_picks_per_episode: Vec<(String, Option<MeanCi>)>,
+    /// The intended distribution.
+    pub intended: Vec<f64>,
+}
+
+/// `results.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Results {
+    /// Always "paper".
+    pub experiment: &'static str,
+    /// The fruit types, in order.
+    pub fruit_types: Vec<String>,
+    /// Pre-training budget.
+    pub pretrain_steps: u64,
+    /// Fine-tuning (and baseline) budget.
+    pub personalise_steps: u64,
+    /// Episodes in the smoothing window of the curves.
+    pub smoothing_window: usize,
+    /// Evaluation episodes per robot and policy mode.
+    pub eval_episodes: usize,
+    /// What the paper reports.
+    pub paper: PaperFigures,
+    /// Per seed.
+    pub per_seed: Vec<SeedResult>,
+    /// Across seeds.
+    pub aggregate: Aggregate,
+    /// Mean curves of fine-tuning.
+    pub finetune_curve: Vec<CurvePoint>,
+    /// Mean curves of the baseline.
+    pub baseline_curve: Vec<CurvePoint>,
+}
+
+fn phase_result(log: &TrainLog, config: &Config, budget: u64) -> PhaseResult {
+    let from = ((1.0 - config.experiment.final_fraction) * budget as f64) as u64;
+    PhaseResult {
+        env_steps: log.env_steps,
+        episodes: log.curve.len() as u64,
+        final_smoothed_return: log.rows.last().and_then(|r| r.smoothed_return),
+        final_return: log.curve.mean_return_after(from),
+        diverged: log.diverged.clone(),
+    }
+}
+
+fn eval_pair(
+    config: &Config,
+    net: &mut crate::nn::FusedMlp,
+    seed: u64,
+    personalisation: bool,
+) -> Result<EvalPair, ExperimentError> {
+    let intended = intended_distribution(&config.tasks.preferences);
+    let stochastic = evaluate_on(config, net, seed, personalisation, PolicyMode::Stochastic)?;
+    let greedy = evaluate_on(config, net, seed, personalisation, PolicyMode::Greedy)?;
+    Ok(EvalPair {
+        tv_stochastic: total_variation(&stochastic.distribution, &intended),
+        tv_greedy: total_variation(&greedy.distribution, &intended),
+        stochastic,
+        greedy,
+    })
+}
+
+fn ratio(baseline: Option<u64>, other: Option<u64>, extra: u64) -> Option<f64> {
+    match (baseline, other) {
+        (Some(b), Some(f)) => Some(b as f64 / (f + extra).max(1) as f64),
+        _ => None,
+    }
+}
+
+/// Runs one seed through every phase, writing `seed-<s>/` under `run_dir`.
+pub fn run_seed(
+    config: &Config,
+    seed: u64,
+    run_dir: &Path,
+    progress: &dyn Progress,
+) -> Result<(SeedResult, SeedLogs), ExperimentError> {
+    let dir = run_dir.join(format!("seed-{seed}"));
+    let exp = &config.experiment;
+    let net = fresh_network(config, seed, Phase::Pretrain)?;
+    let (mut pretrained, pre_log) = train_phase(config, net, seed, Phase::Pretrain, progress)?;
+    write_phase(&dir, config, &pretrained, &pre_log, seed, Phase::Pretrain)?;
+    let pretrained_on_tasks = eval_pair(config, &mut pretrained, seed, false)?;
+    let pretrained_on_user = eval_pair(config, &mut pretrained, seed, true)?;
+
+    let (mut finetuned, ft_log) = train_phase(config, pretrained, seed, Phase::Finetune, progress)?;
+    write_phase(&dir, config, &finetuned, &ft_log, seed, Phase::Finetune)?;
+    let finetuned_eval = eval_pair(config, &mut finetuned, seed, true)?;
+
+    let net = fresh_network(config, seed, Phase::Baseline)?;
+    let (mut baseline, base_log) = train_phase(config, net, seed, Phase::Baseline, progress)?;
+    write_phase(&dir, config, &baseline, &base_log, seed, Phase::Baseline)?;
+    let baseline_eval = eval_pair(config, &mut baseline, seed, true)?;
+
+    let pretrain = phase_result(&pre_log, config, exp.pretrain_steps);
+    let finetune = phase_result(&ft_log, config, exp.personalise_steps);
+    let base = phase_result(&base_log, config, exp.personalise_steps);
+    let window = exp.smoothing_window;
+    let thresholds: Vec<LevelSteps> = exp
+        .threshold_levels
+        .iter()
+        .map(|&level| {
+            let threshold = base.final_return.filter(|v| *v > 0.0).map(|f| level * f);
+            let f = threshold.and_then(|t| ft_log.curve.steps_to_threshold(t, window));
+            let b = threshold.and_then(|t| base_log.curve.steps_to_threshold(t, window));
+            LevelSteps {
+                level,
+                threshold,
+                finetune_steps: f,
+                baseline_steps: b,
+                ratio: ratio(b, f, 0),
+                ratio_with_pretraining: ratio(b, f, pre_log.env_steps),
+            }
+        })
+        .collect();
+
+    let mut failures = Vec::new();
+    for (name, phase) in
+        [("pre-training", &pretrain), ("fine-tuning", &finetune), ("baseline", &base)]
+    {
+        if let Some(why) = &phase.diverged {
+            failures.push(format!("{name} diverged: {why}"));
+        }
+    }
+    for (name, eval) in [
+        ("the pre-trained robot (descriptor shown)", &pretrained_on_tasks),
+        ("the pre-trained robot on the user's task (d = 0)", &pretrained_on_user),
+        ("the fine-tuned robot", &finetuned_eval),
+        ("the baseline robot", &baseline_eval),
+    ] {
+        let picks = eval.stochastic.picks_per_episode;
+        if picks < exp.min_picks_per_episode {
+            failures.push(format!("{name} never picks ({picks:.3} fruits an episode)"));
+        }
+    }
+    if base.final_return.is_none_or(|v| v <= 0.0) {
+        failures.push("the baseline's final performance is not positive: no threshold".into());
+    }
+    for t in &thresholds {
+        let pct = (t.level * 100.0).round();
+        if t.threshold.is_some() && t.finetune_steps.is_none() {
+            failures.push(format!(
+                "fine-tuning never reached {pct} % of the baseline's final performance"
+            ));
+        }
+        if t.threshold.is_some() && t.baseline_steps.is_none() {
+            failures
+                .push(format!("the baseline never reached {pct} % of its own final performance"));
+        }
+    }
+    progress.seed_finished(seed);
+    let result = SeedResult {
+        seed,
+        pretrain,
+        pretrained_on_tasks,
+        pretrained_on_user,
+        finetune,
+        finetuned: finetuned_eval,
+        baseline: base,
+        baseline_robot: baseline_eval,
+        thresholds,
+        failures,
+    };
+    Ok((result, SeedLogs { finetune: ft_log, baseline: base_log }))
+}
+
+/// What one seed's run gives.
+type SeedOutcome = Result<(SeedResult, SeedLogs), ExperimentError>;
+
+/// Picks one robot's evaluations out of a seed's results.
+type RobotOf = fn(&SeedResult) -> &EvalPair;
+
+/// Runs `seeds` on `workers` threads (each seed on one).
+pub fn run_seeds(
+    config: &Config,
+    seeds: &[u64],
+    run_dir: &Path,
+    progress: &dyn Progress,
+) -> Result<Vec<(SeedResult, SeedLogs)>, ExperimentError> {
+    let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
+    let workers = match config.experiment.workers {
+        0 => cores,
+        n => n,
+    }
+    .clamp(1, seeds.len().max(1));
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<SeedOutcome>>> =
+        Mutex::new((0..seeds.len()).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    if i >= seeds.len() {
+                        break;
+                    }
+                    let outcome = run_seed(config, seeds[i], run_dir, progress);
+                    let failed = outcome.is_err();
+                    if let Ok(mut slots) = results.lock() {
+                        slots[i] = Some(outcome);
+                    }
+                    if failed {
+                        // Stop handing out seeds; the error is reported below.
+                        next.store(seeds.len(), Ordering::SeqCst);
+                    }
+                }
+            });
+        }
+    });
+    let slots = results.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let mut out = Vec::with_capacity(seeds.len());
+    for slot in slots.into_iter().flatten() {
+        out.push(slot?);
+    }
+    Ok(out)
+}
+
+fn mean_curve(logs: &[&TrainLog]) -> Vec<CurvePoint> {
+    let longest = logs.iter().map(|l| l.rows.len()).max().unwrap_or(0);
+    (0..longest)
+        .filter_map(|i| {
+            let env_steps = logs.iter().find_map(|l| l.rows.get(i))?.env_steps;
+            let values: Vec<f64> = logs
+                .iter()
+                .filter_map(|l| l.rows.get(i))
+                .filter(|r| r.env_steps == env_steps)
+                .filter_map(|r| r.smoothed_return)
+                .collect();
+            let ci = mean_ci(&values)?;
+            Some(CurvePoint { env_steps, mean: ci.mean, half_width: ci.half_width, n: ci.n })
+        })
+        .collect()
+}
+
+/// The first step (on the grid of `every` steps up to `max`) at which the
+/// mean across seeds of the smoothed return reaches `threshold`, counting
+/// only steps where every seed's smoothed return is defined.
+fn first_mean_crossing(
+    curves: &[&crate::metrics::EpisodeCurve],
+    window: usize,
+    threshold: f64,
+    every: u64,
+    max: u64,
+) -> Option<u64> {
+    let every = every.max(1);
+    let mut step = every;
+    while step <= max {
+        let values: Vec<f64> = curves.iter().filter_map(|c| c.smoothed_at(step, window)).collect();
+        if !values.is_empty()
+            && values.len() == curves.len()
+            && values.iter().sum::<f64>() / values.len() as f64 >= threshold
+        {
+            return Some(step);
+        }
+        step += every;
+    }
+    None
+}
+
+fn ci_of(values: impl Iterator<Item = Option<f64>>) -> Option<MeanCi> {
+    mean_ci(&values.flatten().collect::<Vec<_>>())
+}
+
+fn mean_vec(rows: &[&Vec<f64>]) -> Vec<f64> {
+    let k = rows.first().map_or(0, |r| r.len());
+    (0..k).map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / rows.len().max(1) as f64).collect()
+}
+
+/// Aggregates per-seed results.
+pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
+    let exp = &config.experiment;
+    let ft_logs: Vec<&TrainLog> = seeds.iter().map(|(_, l)| &l.finetune).collect();
+    let base_logs: Vec<&TrainLog> = seeds.iter().map(|(_, l)| &l.baseline).collect();
+    let finetune_curve = mean_curve(&ft_logs);
+    let baseline_curve = mean_curve(&base_logs);
+    let results: Vec<&SeedResult> = seeds.iter().map(|(r, _)| r).collect();
+    let baseline_final = ci_of(results.iter().map(|r| r.baseline.final_return));
+    let mean_pretrain =
+        mean_ci(&results.iter().map(|r| r.pretrain.env_steps as f64).collect::<Vec<_>>())
+            .map_or(0, |c| c.mean as u64);
+    let rollout = (config.a2c.copies * config.a2c.n_steps) as u64;
+    let mean_curve_thresholds = exp
+        .threshold_levels
+        .iter()
+        .map(|&level| {
+            let threshold = baseline_final.filter(|c| c.mean > 0.0).map(|c| level * c.mean);
+            let cross = |logs: &[&TrainLog], t: f64| {
+                let curves: Vec<_> = logs.iter().map(|l| &l.curve).collect();
+                let max = logs.iter().map(|l| l.env_steps).max().unwrap_or(0);
+                first_mean_crossing(&curves, exp.smoothing_window, t, rollout, max)
+            };
+            let f = threshold.and_then(|t| cross(&ft_logs, t));
+            let b = threshold.and_then(|t| cross(&base_logs, t));
+            LevelSteps {
+                level,
+                threshold,
+                finetune_steps: f,
+                baseline_steps: b,
+                ratio: ratio(b, f, 0),
+                ratio_with_pretraining: ratio(b, f, mean_pretrain),
+            }
+        })
+        .collect();
+    let per_seed_ratio = exp
+        .threshold_levels
+        .iter()
+        .enumerate()
+        .map(|(i, &level)| (level, ci_of(results.iter().map(|r| r.thresholds[i].ratio))))
+        .collect();
+    let robots: [(&str, RobotOf); 3] = [
+        ("pre-trained (d = 0)", |r| &r.pretrained_on_user),
+        ("fine-tuned", |r| &r.finetuned),
+        ("baseline", |r| &r.baseline_robot),
+    ];
+    let distributions = robots
+        .iter()
+        .map(|(name, get)| {
+            let rows: Vec<&Vec<f64>> =
+                results.iter().map(|r| &get(r).stochastic.distribution).collect();
+            (name.to_string(), mean_vec(&rows))
+        })
+        .collect();
+    let distributions_greedy = robots
+        .iter()
+        .map(|(name, get)| {
+            let rows: Vec<&Vec<f64>> =
+                results.iter().map(|r| &get(r).greedy.distribution).collect();
+            (name.to_string(), mean_vec(&rows))
+        })
+        .collect();
+    let tv = robots
+        .iter()
+        .map(|(name, get)| {
+            (name.to_string(), ci_of(results.iter().map(|r| Some(get(r).tv_stochastic))))
+        })
+        .collect();
+    let k = config.world.fruit_type_count();
+    let per_task = |f: fn(&crate::eval::TaskEval) -> Option<f64>| -> Vec<(String, Option<MeanCi>)> {
+        (0..k)
+            .map(|j| {
+                let name = results
+                    .first()
+                    .and_then(|r| r.pretrained_on_tasks.stochastic.per_task.get(j))
+                    .map_or_else(|| format!("task {j}"), |t| t.task.clone());
+                (
+                    name,
+                    ci_of(
+                        results
+                            .iter()
+                            .map(|r| r.pretrained_on_tasks.stochastic.per_task.get(j).and_then(f)),
+                    ),
+                )
+            })
+            .collect()
+    };
+    let aggregate = Aggregate {
+        seeds: results.len(),
+        failed_seeds: results.iter().filter(|r| !r.failures.is_empty()).map(|r| r.seed).collect(),
+        mean_curve_thresholds,
+        per_seed_ratio,
+        finetune_final_return: ci_of(results.iter().map(|r| r.finetune.final_return)),
+        baseline_final_return: baseline_final,
+        distributions,
+        distributions_greedy,
+        tv,
+        pretrained_target_share: per_task(|t| t.target_share),
+        pretrained_picks_per_episode: per_task(|t| Some(t.picks_per_episode)),
+        intended: intended_distribution(&config.tasks.preferences),
+    };
+    Results {
+        experiment: "paper",
+        fruit_types: config.world.fruit_types.clone(),
+        pretrain_steps: exp.pretrain_steps,
+        personalise_steps: exp.personalise_steps,
+        smoothing_window: exp.smoothing_window,
+        eval_episodes: exp.eval_episodes,
+        paper: paper_figures(),
+        per_seed: results.into_iter().cloned().collect(),
+        aggregate,
+        finetune_curve,
+        baseline_curve,
+    }
+}
+
+/// Runs the whole experiment into `run_dir` and returns its results.
+pub fn run(
+    config: &Config,
+    run_dir: &Path,
+    progress: &dyn Progress,
+) -> Result<Results, ExperimentError> {
+    write_file(&run_dir.join("config.toml"), config.to_toml())?;
+    let seeds = run_seeds(config, &config.experiment.seed_list(), run_dir, progress)?;
+    let results = aggregate(config, &seeds);
+    let json = serde_json::to_string_pretty(&results)
+        .map_err(|e| ExperimentError::Config(format!("cannot serialise results: {e}")))?;
+    write_file(&run_dir.join("results.json"), json)?;
+    write_file(&run_dir.join("curves.csv"), report::curves_csv(&results))?;
+    write_file(&run_dir.join("summary.md"), report::summary_markdown(&results))?;
+    report::figures(&results, run_dir)?;
+    Ok(results)
+}
+
+/// The files a finished run folder holds (for tests and for the CLI's last words).
+pub fn expected_files(config: &Config) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = [
+        "config.toml",
+        "results.json",
+        "curves.csv",
+        "summary.md",
+        "fig2a_learning_curves.png",
+        "fig2a_learning_curves.svg",
+        "fig2b_distribution.png",
+        "fig2b_distribution.svg",
+    ]
+    .iter()
+    .map(PathBuf::from)
+    .collect();
+    for seed in config.experiment.seed_list() {
+        for phase in ["pretrain", "finetune", "baseline"] {
+            for ext in [".csv", "-timing.csv", ".safetensors"] {
+                files.push(PathBuf::from(format!("seed-{seed}/{phase}{ext}")));
+            }
+        }
+    }
+    files
+}

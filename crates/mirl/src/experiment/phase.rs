@@ -1,0 +1,205 @@
+//! The three training phases of MIRL, each runnable alone.
+//!
+//! - `pretrain`: A2C on the K pre-training tasks, a task drawn per copy per
+//!   episode, rewarded by the task itself.
+//! - `finetune`: from a pre-trained network (fresh optimiser state), on the
+//!   personalisation task, rewarded by the simulated teacher.
+//! - `baseline`: the same as fine-tuning from a random network.
+//!
+//! Seeds of every random stream derive from the run's seed and the phase,
+//! so a phase gives the same numbers alone as inside `reproduce`.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use mirl_env::{Action, TaskSet, VecEnv, derive_seed};
+use serde::Serialize;
+
+use super::{ExperimentError, Progress, write_file};
+use crate::a2c::{A2c, TrainLog, TrainOptions};
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::config::Config;
+use crate::eval::{EvalReport, PolicyMode, evaluate};
+use crate::nn::{ActorCritic, FusedMlp, MlpShape};
+use crate::teacher::{RewardTeacher, TaskReward, Teacher};
+
+/// A training phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// Multi-task pre-training.
+    Pretrain,
+    /// Personalisation of the pre-trained robot from the teacher's feedback.
+    Finetune,
+    /// The same personalisation from a random network.
+    Baseline,
+}
+
+impl Phase {
+    /// Its name in files and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Pretrain => "pretrain",
+            Phase::Finetune => "finetune",
+            Phase::Baseline => "baseline",
+        }
+    }
+
+    fn stream(self) -> u64 {
+        match self {
+            Phase::Pretrain => 1,
+            Phase::Finetune => 2,
+            Phase::Baseline => 3,
+        }
+    }
+}
+
+/// The network shape a config asks for.
+pub fn network_shape(config: &Config) -> MlpShape {
+    MlpShape {
+        obs_len: config.world.observation_len(),
+        hidden: config.a2c.hidden.clone(),
+        actions: Action::COUNT,
+    }
+}
+
+/// A fresh network for `phase` of `seed`.
+pub fn fresh_network(
+    config: &Config,
+    seed: u64,
+    phase: Phase,
+) -> Result<FusedMlp, ExperimentError> {
+    let net_seed = derive_seed(seed, 10 * phase.stream());
+    config
+        .a2c
+        .network(config.world.observation_len(), Action::COUNT, net_seed)
+        .map_err(ExperimentError::Config)
+}
+
+/// The task set and teacher of a phase.
+fn tasks_and_teacher(
+    config: &Config,
+    phase: Phase,
+) -> Result<(TaskSet, Box<dyn Teacher>), ExperimentError> {
+    let k = config.world.fruit_type_count();
+    Ok(match phase {
+        Phase::Pretrain => (TaskSet::pretraining(&config.world)?, Box::new(TaskReward)),
+        Phase::Finetune | Phase::Baseline => (
+            TaskSet::single(config.tasks.personalisation(&config.world)?, k)?,
+            Box::new(RewardTeacher::new(config.tasks.preferences.clone())),
+        ),
+    })
+}
+
+/// Trains `net` for one phase of `seed`.
+pub fn train_phase(
+    config: &Config,
+    net: FusedMlp,
+    seed: u64,
+    phase: Phase,
+    progress: &dyn Progress,
+) -> Result<(FusedMlp, TrainLog), ExperimentError> {
+    let (tasks, mut teacher) = tasks_and_teacher(config, phase)?;
+    // Fine-tuning and baseline see the same episodes and sampling streams:
+    // only the starting network differs.
+    let stream = if phase == Phase::Baseline { Phase::Finetune.stream() } else { phase.stream() };
+    let mut env =
+        VecEnv::new(&config.world, tasks, config.a2c.copies, derive_seed(seed, 10 * stream + 1))?;
+    let mut net = net;
+    net.reset_optimizer();
+    let mut learner = A2c::new(config.a2c.clone(), net, derive_seed(seed, 10 * stream + 2));
+    let budget = match phase {
+        Phase::Pretrain => config.experiment.pretrain_steps,
+        Phase::Finetune | Phase::Baseline => config.experiment.personalise_steps,
+    };
+    progress.phase_started(seed, phase, budget);
+    let options = TrainOptions {
+        budget,
+        log_every: config.experiment.log_every,
+        window: config.experiment.smoothing_window,
+    };
+    let mut last = 0;
+    let log = learner.train(&mut env, teacher.as_mut(), options, &mut |steps| {
+        if steps >= last + 20_000 || steps >= budget {
+            last = steps;
+            progress.advanced(seed, phase, steps);
+        }
+    })?;
+    Ok((learner.into_model(), log))
+}
+
+/// Evaluates `net` on the tasks of `phase`'s evaluation (the pre-training
+/// tasks with their descriptors, or the personalisation task).
+pub fn evaluate_on(
+    config: &Config,
+    net: &mut FusedMlp,
+    seed: u64,
+    personalisation: bool,
+    mode: PolicyMode,
+) -> Result<EvalReport, ExperimentError> {
+    let k = config.world.fruit_type_count();
+    let tasks = if personalisation {
+        TaskSet::single(config.tasks.personalisation(&config.world)?, k)?
+    } else {
+        TaskSet::pretraining(&config.world)?
+    };
+    let stream = 100 + u64::from(personalisation) * 2 + u64::from(mode == PolicyMode::Greedy);
+    Ok(evaluate(
+        net,
+        &config.world,
+        &tasks,
+        config.a2c.copies,
+        config.experiment.eval_episodes,
+        mode,
+        derive_seed(seed, stream),
+    )?)
+}
+
+/// The metrics CSV of a phase (deterministic: no wall-clock column).
+pub fn metrics_csv(log: &TrainLog) -> String {
+    let mut out = String::from(
+        "env_steps,episodes,smoothed_return,policy_loss,value_loss,entropy,grad_norm\n",
+    );
+    for r in &log.rows {
+        let smoothed = r.smoothed_return.map(|v| format!("{v:.6}")).unwrap_or_default();
+        let _ = writeln!(
+            out,
+            "{},{},{smoothed},{:.6e},{:.6e},{:.6},{:.6e}",
+            r.env_steps, r.episodes, r.policy_loss, r.value_loss, r.entropy, r.grad_norm
+        );
+    }
+    out
+}
+
+/// The timing CSV of a phase (steps per second: differs between runs).
+pub fn timing_csv(log: &TrainLog) -> String {
+    let mut out = String::from("env_steps,steps_per_second\n");
+    for r in &log.timing {
+        let _ = writeln!(out, "{},{:.0}", r.env_steps, r.steps_per_second);
+    }
+    out
+}
+
+/// Writes a phase's CSVs and checkpoint into `dir` (as `<phase>.csv`,
+/// `<phase>-timing.csv`, `<phase>.safetensors`).
+pub fn write_phase(
+    dir: &Path,
+    config: &Config,
+    net: &FusedMlp,
+    log: &TrainLog,
+    seed: u64,
+    phase: Phase,
+) -> Result<(), ExperimentError> {
+    write_file(&dir.join(format!("{}.csv", phase.name())), metrics_csv(log))?;
+    write_file(&dir.join(format!("{}-timing.csv", phase.name())), timing_csv(log))?;
+    let meta = CheckpointMeta {
+        phase: phase.name().into(),
+        env_steps: log.env_steps,
+        seed,
+        shape: net.shape().clone(),
+        observation: format!("{:?}", config.world.observation).to_lowercase(),
+        config_toml: config.to_toml(),
+    };
+    checkpoint::save(&dir.join(format!("{}.safetensors", phase.name())), net, &meta)?;
+    Ok(())
+}
