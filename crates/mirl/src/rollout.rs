@@ -77,11 +77,8 @@ impl RolloutBuffer {
             let mut gae = 0.0f32;
             for t in (0..self.n_steps).rev() {
                 let row = t * self.copies + i;
-                let next_value = if t + 1 == self.n_steps {
-                    last_value
-                } else {
-                    self.values[row + self.copies]
-                };
+                let next_value =
+                    if t + 1 == self.n_steps { last_value } else { self.values[row + self.copies] };
                 let not_done = if self.dones[row] { 0.0 } else { 1.0 };
                 let delta = self.rewards[row] + gamma * next_value * not_done - self.values[row];
                 gae = delta + gamma * lambda * not_done * gae;

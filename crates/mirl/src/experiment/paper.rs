@@ -153,6 +153,8 @@ pub struct Aggregate {
     pub distributions_greedy: Vec<(String, Vec<f64>)>,
     /// TV distance to the intended distribution (stochastic), per robot.
     pub tv: Vec<(String, Option<MeanCi>)>,
+    /// Fruits picked per episode (stochastic), per robot.
+    pub picks_per_episode: Vec<(String, Option<MeanCi>)>,
     /// The pre-trained robot per pre-training task: target-type share of picks.
     pub pretrained_target_share: Vec<(String, Option<MeanCi>)>,
     /// The pre-trained robot per pre-training task: picks per episode.
@@ -489,6 +491,15 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
             (name.to_string(), ci_of(results.iter().map(|r| Some(get(r).tv_stochastic))))
         })
         .collect();
+    let picks_per_episode = robots
+        .iter()
+        .map(|(name, get)| {
+            (
+                name.to_string(),
+                ci_of(results.iter().map(|r| Some(get(r).stochastic.picks_per_episode))),
+            )
+        })
+        .collect();
     let k = config.world.fruit_type_count();
     let per_task = |f: fn(&crate::eval::TaskEval) -> Option<f64>| -> Vec<(String, Option<MeanCi>)> {
         (0..k)
@@ -518,6 +529,7 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
         distributions,
         distributions_greedy,
         tv,
+        picks_per_episode,
         pretrained_target_share: per_task(|t| t.target_share),
         pretrained_picks_per_episode: per_task(|t| Some(t.picks_per_episode)),
         intended: intended_distribution(&config.tasks.preferences),
