@@ -285,7 +285,7 @@ impl<M: ActorCritic> A2c<M> {
         while steps < options.budget {
             for t in 0..self.config.n_steps {
                 self.buffer.observations_at(t).copy_from_slice(env.observations());
-                let (logits, values) = self.model.forward(env.observations());
+                let (logits, values) = self.model.forward_step(t, env.observations());
                 let rows = self.buffer.step_rows(t);
                 for i in 0..copies {
                     let u: f32 = (self.rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32);
@@ -347,7 +347,7 @@ impl<M: ActorCritic> A2c<M> {
                 advantages: &self.buffer.advantages,
                 returns: &self.buffer.returns,
             };
-            let stats: UpdateStats = self.model.update(&batch, &weights, lr);
+            let stats: UpdateStats = self.model.update_rollout(&batch, &weights, lr);
             let finite = [stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm]
                 .iter()
                 .all(|v| v.is_finite());

@@ -213,3 +213,32 @@ fn orthogonal_init_follows_sb3_gains() {
     assert!((column_norm("critic.2.weight") - 1.0).abs() < 1e-5);
     assert!(get(&t, "actor.0.bias").data.iter().all(|&b| b == 0.0));
 }
+
+#[test]
+fn an_update_from_the_rollout_cache_equals_a_plain_update() {
+    let shape = MlpShape { obs_len: 12, hidden: vec![8, 6], actions: 5 };
+    let weights = LossWeights { ent_coef: 0.01, vf_coef: 0.5, max_grad_norm: 0.5 };
+    let b = batch(&shape, 12, 5); // 4 steps of 3 copies
+    let ub = UpdateBatch { observations: &b.obs, actions: &b.actions, advantages: &b.advantages, returns: &b.returns };
+    let mut plain = FusedMlp::new(shape.clone(), OptimizerConfig::default(), 9).unwrap();
+    let mut cached = plain.clone();
+    let mut interrupted = plain.clone();
+    for round in 0..3 {
+        let plain_stats = plain.update(&ub, &weights, 1e-2);
+        for t in 0..4 {
+            let rows = &b.obs[t * 3 * 12..(t + 1) * 3 * 12];
+            let via_step: Vec<f32> = cached.forward_step(t, rows).0.to_vec();
+            // Unrelated forward passes between steps (bootstraps) do not disturb the cache.
+            cached.forward(&b.obs[..12]);
+            assert_eq!(via_step.len(), 15);
+            // Steps out of order make the cache fall back to a full forward pass.
+            interrupted.forward_step(if t == 2 { 3 } else { t }, rows);
+        }
+        let cached_stats = cached.update_rollout(&ub, &weights, 1e-2);
+        let interrupted_stats = interrupted.update_rollout(&ub, &weights, 1e-2);
+        assert_eq!(plain_stats, cached_stats, "round {round}");
+        assert_eq!(plain_stats, interrupted_stats, "round {round}");
+        assert_eq!(plain.parameters(), cached.parameters(), "round {round}");
+        assert_eq!(plain.parameters(), interrupted.parameters(), "round {round}");
+    }
+}

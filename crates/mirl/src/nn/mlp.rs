@@ -42,17 +42,94 @@ impl Dense {
     }
 }
 
-/// One branch (actor or critic) after the shared first product.
+/// Layer offsets: the fused first layer, then each branch's layers (the
+/// last of a branch is its head, without tanh).
 #[derive(Debug, Clone)]
-struct Branch {
-    /// Layers after the first; the last is the head (no tanh).
-    layers: Vec<Dense>,
-    /// Each layer's output (after tanh for hidden layers), `rows x fan_out`.
-    outputs: Vec<Vec<f32>>,
-    /// The loss gradient with respect to each layer's pre-activation.
-    deltas: Vec<Vec<f32>>,
-    /// Which columns of the first layer's output feed this branch.
-    first_columns: usize,
+struct Layers {
+    first: Dense,
+    actor: Vec<Dense>,
+    critic: Vec<Dense>,
+    h0: usize,
+    obs_len: usize,
+}
+
+impl Layers {
+    /// A branch's layers and the first-layer columns that feed it.
+    fn branch(&self, critic: bool) -> (&[Dense], usize) {
+        if critic { (&self.critic, self.h0) } else { (&self.actor, 0) }
+    }
+}
+
+/// Per-row values of every layer output (after tanh for hidden layers), or
+/// the loss gradients with respect to them: `rows x width` buffers.
+#[derive(Debug, Clone, Default)]
+struct Activations {
+    capacity: usize,
+    first: Vec<f32>,
+    actor: Vec<Vec<f32>>,
+    critic: Vec<Vec<f32>>,
+}
+
+impl Activations {
+    fn ensure(&mut self, layers: &Layers, rows: usize) {
+        if rows <= self.capacity {
+            return;
+        }
+        self.capacity = rows;
+        self.first.resize(rows * 2 * layers.h0, 0.0);
+        for (out, branch) in [(&mut self.actor, &layers.actor), (&mut self.critic, &layers.critic)] {
+            out.resize(branch.len(), Vec::new());
+            for (buffer, layer) in out.iter_mut().zip(branch) {
+                buffer.resize(rows * layer.fan_out, 0.0);
+            }
+        }
+    }
+}
+
+/// The forward pass of `obs` (whole rows) into rows `offset..` of `acts`.
+fn forward_rows(layers: &Layers, params: &[f32], acts: &mut Activations, obs: &[f32], offset: usize) {
+    let d = layers.obs_len;
+    assert_eq!(obs.len() % d, 0, "observation batch is not a whole number of rows");
+    let rows = obs.len() / d;
+    let (h0, width) = (layers.h0, 2 * layers.h0);
+    acts.ensure(layers, offset + rows);
+    let first_out = &mut acts.first[offset * width..(offset + rows) * width];
+    gemm(
+        1.0,
+        MatRef::new(obs, rows, d),
+        layers.first.weight(params),
+        0.0,
+        MatMut::new(first_out, rows, width),
+    );
+    add_bias(first_out, &params[layers.first.b..layers.first.b + width]);
+    tanh_in_place(first_out);
+    for critic in [false, true] {
+        let (branch, columns) = layers.branch(critic);
+        let outputs = if critic { &mut acts.critic } else { &mut acts.actor };
+        let last = branch.len() - 1;
+        for (i, layer) in branch.iter().enumerate() {
+            let (before, after) = outputs.split_at_mut(i);
+            let input = if i == 0 {
+                MatRef { data: &acts.first[offset * width..], rows, cols: width, rs: width, cs: 1 }
+                    .columns(columns, h0)
+            } else {
+                let prev = &before[i - 1][offset * layer.fan_in..(offset + rows) * layer.fan_in];
+                MatRef::new(prev, rows, layer.fan_in)
+            };
+            let out = &mut after[0][offset * layer.fan_out..(offset + rows) * layer.fan_out];
+            gemm(1.0, input, layer.weight(params), 0.0, MatMut::new(out, rows, layer.fan_out));
+            add_bias(out, &params[layer.b..layer.b + layer.fan_out]);
+            if i != last {
+                tanh_in_place(out);
+            }
+        }
+    }
+}
+
+/// Rows `offset..offset + rows` of the outputs: logits and values.
+fn outputs(acts: &Activations, actions: usize, offset: usize, rows: usize) -> (&[f32], &[f32]) {
+    let (a, c) = (acts.actor.len() - 1, acts.critic.len() - 1);
+    (&acts.actor[a][offset * actions..(offset + rows) * actions], &acts.critic[c][offset..offset + rows])
 }
 
 /// The fused actor-critic MLP. See the module documentation.
@@ -61,14 +138,17 @@ pub struct FusedMlp {
     shape: MlpShape,
     params: Vec<f32>,
     grads: Vec<f32>,
-    first: Dense,
-    actor: Branch,
-    critic: Branch,
+    layers: Layers,
     optimizer: Optimizer,
-    rows: usize,
-    capacity: usize,
-    first_out: Vec<f32>,
-    first_delta: Vec<f32>,
+    /// Activations of plain forward passes, and of updates whose batch was
+    /// not forwarded step by step.
+    scratch: Activations,
+    /// Activations of the rollout being collected: step t at rows `t * n..`.
+    rollout: Activations,
+    /// Rows forwarded for each rollout step since the parameters last changed.
+    rollout_steps: Vec<usize>,
+    /// Loss gradients with respect to each layer output.
+    deltas: Activations,
 }
 
 /// Gains of SB3's orthogonal init.
@@ -99,31 +179,25 @@ impl FusedMlp {
             d
         };
         let first = dense(shape.obs_len, 2 * h0);
-        let mut branch = |out: usize, first_columns: usize| {
+        let mut branch = |out: usize| {
             let mut layers: Vec<Dense> =
                 shape.hidden.windows(2).map(|pair| dense(pair[0], pair[1])).collect();
             layers.push(dense(*shape.hidden.last().unwrap_or(&h0), out));
-            Branch {
-                outputs: vec![Vec::new(); layers.len()],
-                deltas: vec![Vec::new(); layers.len()],
-                layers,
-                first_columns,
-            }
+            layers
         };
-        let actor = branch(shape.actions, 0);
-        let critic = branch(1, h0);
+        let actor = branch(shape.actions);
+        let critic = branch(1);
+        let layers = Layers { first, actor, critic, h0, obs_len: shape.obs_len };
         let mut net = Self {
             params: vec![0.0; len],
             grads: vec![0.0; len],
             optimizer: Optimizer::new(optimizer, len),
             shape,
-            first,
-            actor,
-            critic,
-            rows: 0,
-            capacity: 0,
-            first_out: Vec::new(),
-            first_delta: Vec::new(),
+            layers,
+            scratch: Activations::default(),
+            rollout: Activations::default(),
+            rollout_steps: Vec::new(),
+            deltas: Activations::default(),
         };
         net.initialise(seed);
         Ok(net)
@@ -147,6 +221,7 @@ impl FusedMlp {
     /// Overwrites all parameters, flat.
     pub fn set_parameters(&mut self, values: &[f32]) {
         self.params.copy_from_slice(values);
+        self.rollout_steps.clear();
     }
 
     /// The gradient of the last [`FusedMlp::compute_gradients`] (or update,
@@ -159,19 +234,19 @@ impl FusedMlp {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let mut uniform = move || ((rng.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
         self.params.fill(0.0);
-        let h0 = self.shape.hidden[0];
+        let (h0, d) = (self.layers.h0, self.layers.obs_len);
         // The fused first layer: actor columns then critic columns, each its
         // own orthogonal matrix as if they were separate layers.
         for part in 0..2 {
-            let w = orthogonal(self.shape.obs_len, h0, HIDDEN_GAIN, &mut uniform);
-            for r in 0..self.shape.obs_len {
-                let row = self.first.w + r * 2 * h0 + part * h0;
+            let w = orthogonal(d, h0, HIDDEN_GAIN, &mut uniform);
+            for r in 0..d {
+                let row = self.layers.first.w + r * 2 * h0 + part * h0;
                 self.params[row..row + h0].copy_from_slice(&w[r * h0..(r + 1) * h0]);
             }
         }
-        for (branch, head_gain) in [(&self.actor, POLICY_GAIN), (&self.critic, VALUE_GAIN)] {
-            let last = branch.layers.len() - 1;
-            for (i, layer) in branch.layers.iter().enumerate() {
+        for (branch, head_gain) in [(&self.layers.actor, POLICY_GAIN), (&self.layers.critic, VALUE_GAIN)] {
+            let last = branch.len() - 1;
+            for (i, layer) in branch.iter().enumerate() {
                 let gain = if i == last { head_gain } else { HIDDEN_GAIN };
                 let w = orthogonal(layer.fan_in, layer.fan_out, gain, &mut uniform);
                 self.params[layer.w..layer.w + w.len()].copy_from_slice(&w);
@@ -179,183 +254,112 @@ impl FusedMlp {
         }
     }
 
-    fn ensure_capacity(&mut self, rows: usize) {
-        if rows <= self.capacity {
-            return;
-        }
-        self.capacity = rows;
-        let width = 2 * self.shape.hidden[0];
-        self.first_out.resize(rows * width, 0.0);
-        self.first_delta.resize(rows * width, 0.0);
-        for branch in [&mut self.actor, &mut self.critic] {
-            for (i, layer) in branch.layers.iter().enumerate() {
-                branch.outputs[i].resize(rows * layer.fan_out, 0.0);
-                branch.deltas[i].resize(rows * layer.fan_out, 0.0);
-            }
-        }
-    }
-
-    fn run_forward(&mut self, observations: &[f32]) {
-        let d = self.shape.obs_len;
-        assert_eq!(observations.len() % d, 0, "observation batch is not a whole number of rows");
-        let rows = observations.len() / d;
-        self.ensure_capacity(rows);
-        self.rows = rows;
-        let width = 2 * self.shape.hidden[0];
-        let params = &self.params;
-        let first_out = &mut self.first_out[..rows * width];
-        gemm(
-            1.0,
-            MatRef::new(observations, rows, d),
-            self.first.weight(params),
-            0.0,
-            MatMut::new(first_out, rows, width),
-        );
-        add_bias(first_out, &params[self.first.b..self.first.b + width]);
-        tanh_in_place(first_out);
-        let h0 = self.shape.hidden[0];
-        for branch in [&mut self.actor, &mut self.critic] {
-            let last = branch.layers.len() - 1;
-            for i in 0..branch.layers.len() {
-                let layer = branch.layers[i];
-                let (before, after) = branch.outputs.split_at_mut(i);
-                let input = if i == 0 {
-                    MatRef { data: first_out, rows, cols: h0, rs: width, cs: 1 }
-                        .columns(branch.first_columns, h0)
-                } else {
-                    MatRef::new(&before[i - 1][..rows * layer.fan_in], rows, layer.fan_in)
-                };
-                let out = &mut after[0][..rows * layer.fan_out];
-                gemm(1.0, input, layer.weight(params), 0.0, MatMut::new(out, rows, layer.fan_out));
-                add_bias(out, &params[layer.b..layer.b + layer.fan_out]);
-                if i != last {
-                    tanh_in_place(out);
-                }
-            }
-        }
-    }
-
-    fn logits(&self) -> &[f32] {
-        let last = self.actor.outputs.len() - 1;
-        &self.actor.outputs[last][..self.rows * self.shape.actions]
-    }
-
-    fn values(&self) -> &[f32] {
-        let last = self.critic.outputs.len() - 1;
-        &self.critic.outputs[last][..self.rows]
-    }
-
     /// The A2C loss gradient of `batch` into [`FusedMlp::gradients`]
     /// (unclipped), with the loss statistics; parameters are unchanged.
-    pub fn compute_gradients(
-        &mut self,
-        batch: &UpdateBatch<'_>,
-        weights: &LossWeights,
-    ) -> UpdateStats {
-        self.run_forward(batch.observations);
-        let rows = self.rows;
+    pub fn compute_gradients(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights) -> UpdateStats {
+        forward_rows(&self.layers, &self.params, &mut self.scratch, batch.observations, 0);
+        let acts = std::mem::take(&mut self.scratch);
+        let stats = self.gradients_from(&acts, batch, weights);
+        self.scratch = acts;
+        stats
+    }
+
+    /// The gradient of `batch` given its forward activations in `acts`.
+    fn gradients_from(&mut self, acts: &Activations, batch: &UpdateBatch<'_>, weights: &LossWeights) -> UpdateStats {
+        let rows = batch.actions.len();
         assert!(
-            batch.actions.len() == rows
-                && batch.advantages.len() == rows
-                && batch.returns.len() == rows,
+            batch.advantages.len() == rows
+                && batch.returns.len() == rows
+                && batch.observations.len() == rows * self.layers.obs_len,
             "update batch columns differ in length"
         );
+        self.deltas.ensure(&self.layers, rows);
         let a = self.shape.actions;
         let inv = 1.0 / rows as f32;
         let mut stats = UpdateStats::default();
-        // Output gradients: actor (logits) and critic (value).
-        {
-            let last = self.actor.layers.len() - 1;
-            let (logits, delta) = (&self.actor.outputs[last], &mut self.actor.deltas[last]);
-            for r in 0..rows {
-                let z = &logits[r * a..(r + 1) * a];
-                let g = &mut delta[r * a..(r + 1) * a];
-                let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                let sum: f32 = z.iter().map(|v| (v - max).exp()).sum();
-                let lse = max + sum.ln();
-                let mut entropy = 0.0;
-                for j in 0..a {
-                    let logp = z[j] - lse;
-                    g[j] = logp; // temporarily log-probabilities
-                    entropy -= logp.exp() * logp;
-                }
-                let action = batch.actions[r] as usize;
-                let adv = batch.advantages[r];
-                stats.policy_loss -= adv * g[action] * inv;
-                stats.entropy += entropy * inv;
-                for (j, gj) in g.iter_mut().enumerate() {
-                    let logp = *gj;
-                    let p = logp.exp();
-                    let onehot = if j == action { 1.0 } else { 0.0 };
-                    *gj = -adv * inv * (onehot - p) + weights.ent_coef * inv * p * (logp + entropy);
-                }
+        let (logits, values) = outputs(acts, a, 0, rows);
+        let last = self.layers.actor.len() - 1;
+        let delta = &mut self.deltas.actor[last];
+        for r in 0..rows {
+            let z = &logits[r * a..(r + 1) * a];
+            let g = &mut delta[r * a..(r + 1) * a];
+            let max = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let sum: f32 = z.iter().map(|v| (v - max).exp()).sum();
+            let lse = max + sum.ln();
+            let mut entropy = 0.0;
+            for j in 0..a {
+                let logp = z[j] - lse;
+                g[j] = logp; // temporarily log-probabilities
+                entropy -= logp.exp() * logp;
+            }
+            let action = batch.actions[r] as usize;
+            let adv = batch.advantages[r];
+            stats.policy_loss -= adv * g[action] * inv;
+            stats.entropy += entropy * inv;
+            for (j, gj) in g.iter_mut().enumerate() {
+                let logp = *gj;
+                let p = logp.exp();
+                let onehot = if j == action { 1.0 } else { 0.0 };
+                *gj = -adv * inv * (onehot - p) + weights.ent_coef * inv * p * (logp + entropy);
             }
         }
-        {
-            let last = self.critic.layers.len() - 1;
-            let (values, delta) = (&self.critic.outputs[last], &mut self.critic.deltas[last]);
-            for r in 0..rows {
-                let err = values[r] - batch.returns[r];
-                stats.value_loss += err * err * inv;
-                delta[r] = weights.vf_coef * 2.0 * err * inv;
-            }
+        let last = self.layers.critic.len() - 1;
+        let delta = &mut self.deltas.critic[last];
+        for r in 0..rows {
+            let err = values[r] - batch.returns[r];
+            stats.value_loss += err * err * inv;
+            delta[r] = weights.vf_coef * 2.0 * err * inv;
         }
-        self.backward(batch.observations);
+        self.backward(acts, batch.observations, rows);
         let norm_sq: f64 = self.grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum();
         stats.grad_norm = norm_sq.sqrt() as f32;
         stats
     }
 
     /// Back-propagates the output deltas already in place.
-    fn backward(&mut self, observations: &[f32]) {
-        let rows = self.rows;
-        let h0 = self.shape.hidden[0];
-        let width = 2 * h0;
-        let (params, grads) = (&self.params, &mut self.grads);
-        let first_out = &self.first_out[..rows * width];
-        for branch in [&mut self.actor, &mut self.critic] {
-            for i in (0..branch.layers.len()).rev() {
-                let layer = branch.layers[i];
-                let (before, after) = branch.deltas.split_at_mut(i);
+    fn backward(&mut self, acts: &Activations, observations: &[f32], rows: usize) {
+        let (layers, params, grads, deltas) = (&self.layers, &self.params, &mut self.grads, &mut self.deltas);
+        let (h0, width) = (layers.h0, 2 * layers.h0);
+        let first_out = &acts.first[..rows * width];
+        for critic in [false, true] {
+            let (branch, columns) = layers.branch(critic);
+            let (outs, branch_deltas) =
+                if critic { (&acts.critic, &mut deltas.critic) } else { (&acts.actor, &mut deltas.actor) };
+            for i in (0..branch.len()).rev() {
+                let layer = branch[i];
+                let (before, after) = branch_deltas.split_at_mut(i);
                 let delta = &after[0][..rows * layer.fan_out];
                 let delta_m = MatRef::new(delta, rows, layer.fan_out);
                 let input = if i == 0 {
-                    MatRef { data: first_out, rows, cols: width, rs: width, cs: 1 }
-                        .columns(branch.first_columns, h0)
+                    MatRef { data: first_out, rows, cols: width, rs: width, cs: 1 }.columns(columns, h0)
                 } else {
-                    MatRef::new(&branch.outputs[i - 1][..rows * layer.fan_in], rows, layer.fan_in)
+                    MatRef::new(&outs[i - 1][..rows * layer.fan_in], rows, layer.fan_in)
                 };
-                let (gw, gb) = grads[layer.w..layer.b + layer.fan_out]
-                    .split_at_mut(layer.fan_in * layer.fan_out);
+                let (gw, gb) =
+                    grads[layer.w..layer.b + layer.fan_out].split_at_mut(layer.fan_in * layer.fan_out);
                 gemm(1.0, input.t(), delta_m, 0.0, MatMut::new(gw, layer.fan_in, layer.fan_out));
                 column_sums(delta, rows, layer.fan_out, gb);
                 // Gradient into the layer's input, through its tanh.
                 let weight_t = layer.weight(params).t();
                 if i == 0 {
-                    let out = MatMut::strided(
-                        &mut self.first_delta,
-                        rows,
-                        h0,
-                        width,
-                        branch.first_columns,
-                    );
+                    let out = MatMut::strided(&mut deltas.first, rows, h0, width, columns);
                     gemm(1.0, delta_m, weight_t, 0.0, out);
                 } else {
                     let prev = &mut before[i - 1][..rows * layer.fan_in];
                     gemm(1.0, delta_m, weight_t, 0.0, MatMut::new(prev, rows, layer.fan_in));
-                    let h = &branch.outputs[i - 1][..rows * layer.fan_in];
+                    let h = &outs[i - 1][..rows * layer.fan_in];
                     for (d, &h) in prev.iter_mut().zip(h) {
                         *d *= 1.0 - h * h;
                     }
                 }
             }
         }
-        let first_delta = &mut self.first_delta[..rows * width];
+        let first_delta = &mut deltas.first[..rows * width];
         for (d, &h) in first_delta.iter_mut().zip(first_out) {
             *d *= 1.0 - h * h;
         }
-        let d = self.shape.obs_len;
-        let (gw, gb) = grads[self.first.w..self.first.b + width].split_at_mut(d * width);
+        let d = layers.obs_len;
+        let (gw, gb) = grads[layers.first.w..layers.first.b + width].split_at_mut(d * width);
         gemm(
             1.0,
             MatRef::new(observations, rows, d).t(),
@@ -366,19 +370,32 @@ impl FusedMlp {
         column_sums(first_delta, rows, width, gb);
     }
 
-    /// The layers as (name, dense) pairs in checkpoint order.
+    /// Clips the gradient and takes the optimiser step.
+    fn apply(&mut self, stats: &UpdateStats, weights: &LossWeights, lr: f32) {
+        if weights.max_grad_norm > 0.0 && weights.max_grad_norm.is_finite() {
+            // PyTorch's clip_grad_norm_: scale by max / (norm + 1e-6) when below 1.
+            let coef = weights.max_grad_norm / (stats.grad_norm + 1e-6);
+            if coef < 1.0 {
+                self.grads.iter_mut().for_each(|g| *g *= coef);
+            }
+        }
+        self.optimizer.step(&mut self.params, &self.grads, lr);
+        self.rollout_steps.clear();
+    }
+
+    /// The layers as (name, dense, first-layer columns) in checkpoint order.
     fn named_layers(&self) -> Vec<(String, Dense, Option<usize>)> {
-        // The fused first layer appears as two tensors: actor.0 and critic.0,
-        // each the `first_columns..+h0` column block.
-        let h0 = self.shape.hidden[0];
+        // The fused first layer appears as two tensors, actor.0 and critic.0,
+        // each its block of h0 columns.
         let mut out = Vec::new();
-        for (prefix, branch) in [("actor", &self.actor), ("critic", &self.critic)] {
-            out.push((format!("{prefix}.0"), self.first, Some(branch.first_columns)));
-            for (i, layer) in branch.layers.iter().enumerate() {
+        for critic in [false, true] {
+            let prefix = if critic { "critic" } else { "actor" };
+            let (branch, columns) = self.layers.branch(critic);
+            out.push((format!("{prefix}.0"), self.layers.first, Some(columns)));
+            for (i, layer) in branch.iter().enumerate() {
                 out.push((format!("{prefix}.{}", i + 1), *layer, None));
             }
         }
-        debug_assert!(out.iter().all(|(_, d, c)| c.is_none() || d.fan_out == 2 * h0));
         out
     }
 }
@@ -393,20 +410,45 @@ impl ActorCritic for FusedMlp {
     }
 
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]) {
-        self.run_forward(observations);
-        (self.logits(), self.values())
+        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
+        outputs(&self.scratch, self.shape.actions, 0, observations.len() / self.layers.obs_len)
+    }
+
+    fn forward_step(&mut self, step: usize, observations: &[f32]) -> (&[f32], &[f32]) {
+        let rows = observations.len() / self.layers.obs_len;
+        if step == 0 {
+            self.rollout_steps.clear();
+        }
+        if self.rollout_steps.len() == step && self.rollout_steps.iter().all(|&r| r == rows) {
+            forward_rows(&self.layers, &self.params, &mut self.rollout, observations, step * rows);
+            self.rollout_steps.push(rows);
+            outputs(&self.rollout, self.shape.actions, step * rows, rows)
+        } else {
+            // Out of order: forget the rollout and answer like `forward`.
+            self.rollout_steps.clear();
+            self.rollout_steps.push(usize::MAX);
+            self.forward(observations)
+        }
     }
 
     fn update(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights, lr: f32) -> UpdateStats {
         let stats = self.compute_gradients(batch, weights);
-        if weights.max_grad_norm > 0.0 && weights.max_grad_norm.is_finite() {
-            // PyTorch's clip_grad_norm_: scale by max / (norm + 1e-6) when below 1.
-            let coef = weights.max_grad_norm / (stats.grad_norm + 1e-6);
-            if coef < 1.0 {
-                self.grads.iter_mut().for_each(|g| *g *= coef);
-            }
+        self.apply(&stats, weights, lr);
+        stats
+    }
+
+    fn update_rollout(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights, lr: f32) -> UpdateStats {
+        let forwarded: usize = self.rollout_steps.iter().map(|&r| r.min(usize::MAX / 2)).sum();
+        let whole = !self.rollout_steps.is_empty()
+            && !self.rollout_steps.contains(&usize::MAX)
+            && forwarded == batch.actions.len();
+        if !whole {
+            return self.update(batch, weights, lr);
         }
-        self.optimizer.step(&mut self.params, &self.grads, lr);
+        let acts = std::mem::take(&mut self.rollout);
+        let stats = self.gradients_from(&acts, batch, weights);
+        self.rollout = acts;
+        self.apply(&stats, weights, lr);
         stats
     }
 
@@ -415,7 +457,7 @@ impl ActorCritic for FusedMlp {
     }
 
     fn tensors(&self) -> Vec<Tensor> {
-        let h0 = self.shape.hidden[0];
+        let h0 = self.layers.h0;
         let mut out = Vec::new();
         for (name, layer, columns) in self.named_layers() {
             let (fan_out, start, stride) = match columns {
@@ -453,7 +495,8 @@ impl ActorCritic for FusedMlp {
         if let Some(extra) = tensors.iter().find(|t| expected.iter().all(|e| e.name != t.name)) {
             return Err(format!("tensor {} does not belong to this network", extra.name));
         }
-        let h0 = self.shape.hidden[0];
+        let h0 = self.layers.h0;
+        self.rollout_steps.clear();
         for (name, layer, columns) in self.named_layers() {
             let (fan_out, start, stride) = match columns {
                 Some(c) => (h0, c, 2 * h0),

@@ -73,8 +73,22 @@ pub trait ActorCritic: Send {
     /// Forward pass over `observations.len() / obs_len` rows: the action
     /// logits (`rows x actions`) and state values (`rows`).
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]);
+    /// The forward pass of rollout step `step` (0, 1, ... in order, the same
+    /// number of rows each). An engine may keep its activations so that
+    /// [`ActorCritic::update_rollout`] need not compute them again; by
+    /// default this is [`ActorCritic::forward`].
+    fn forward_step(&mut self, step: usize, observations: &[f32]) -> (&[f32], &[f32]) {
+        let _ = step;
+        self.forward(observations)
+    }
     /// One gradient step on the A2C loss, with learning rate `lr`.
     fn update(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights, lr: f32) -> UpdateStats;
+    /// [`ActorCritic::update`] on a batch whose rows are, in order, exactly
+    /// the observations given to `forward_step` since the last update. The
+    /// result is the same; an engine may reuse the rollout's activations.
+    fn update_rollout(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights, lr: f32) -> UpdateStats {
+        self.update(batch, weights, lr)
+    }
     /// Forgets the optimiser's state (a new training phase).
     fn reset_optimizer(&mut self);
     /// The parameters as named tensors.
