@@ -122,6 +122,20 @@ mod tests {
     }
 
     #[test]
+    fn every_shipped_config_is_valid() {
+        let dir = repo_file("configs");
+        let mut checked = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+                checked += 1;
+            }
+        }
+        assert!(checked >= 3, "paper, smoke and egocentric at least");
+    }
+
+    #[test]
     fn unknown_fields_are_rejected_with_their_name() {
         let err = Config::from_toml("[world]\nwidht = 8\n", Path::new("x.toml")).unwrap_err();
         let message = err.to_string();

@@ -66,9 +66,15 @@ impl EpisodeCurve {
     /// The mean return of the episodes finished after env step `from`
     /// (the spec's final performance: the last 10 % of a run).
     pub fn mean_return_after(&self, from: u64) -> Option<f64> {
+        self.mean_return_between(from, u64::MAX)
+    }
+
+    /// The mean return of the episodes finished after step `from` and by step `to`.
+    pub fn mean_return_between(&self, from: u64, to: u64) -> Option<f64> {
         let start = self.finish_steps.partition_point(|&s| s <= from);
-        let tail = &self.returns[start..];
-        (!tail.is_empty()).then(|| tail.iter().sum::<f64>() / tail.len() as f64)
+        let end = self.finish_steps.partition_point(|&s| s <= to);
+        let part = &self.returns[start..end.max(start)];
+        (!part.is_empty()).then(|| part.iter().sum::<f64>() / part.len() as f64)
     }
 }
 
@@ -142,6 +148,7 @@ mod tests {
         assert_eq!(c.steps_to_threshold(6.0, 3), Some(80));
         assert_eq!(c.steps_to_threshold(100.0, 3), None);
         assert_eq!(c.mean_return_after(80), Some(8.5));
+        assert_eq!(c.mean_return_between(20, 50), Some(3.0));
     }
 
     #[test]

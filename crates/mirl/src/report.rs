@@ -142,20 +142,26 @@ pub fn summary_markdown(r: &Results) -> String {
         "\n## Collected-fruit distributions ({} episodes per seed)\n\n",
         r.eval_episodes
     );
-    out.push_str("| robot | stochastic | greedy | TV (stochastic) |\n|---|---|---|---|\n");
-    for (((name, d), (_, g)), (_, tv)) in
-        a.distributions.iter().zip(&a.distributions_greedy).zip(&a.tv)
+    out.push_str("| robot | stochastic | greedy | TV (stochastic) | fruits picked per episode |\n|---|---|---|---|---|\n");
+    for ((((name, d), (_, g)), (_, tv)), (_, picks)) in
+        a.distributions.iter().zip(&a.distributions_greedy).zip(&a.tv).zip(&a.picks_per_episode)
     {
-        let _ = writeln!(out, "| {name} | {} | {} | {} |", dist(d), dist(g), ci(tv, 3));
+        let _ = writeln!(
+            out,
+            "| {name} | {} | {} | {} | {} |",
+            dist(d),
+            dist(g),
+            ci(tv, 3),
+            ci(picks, 2)
+        );
     }
-    let _ = writeln!(out, "| intended | {} | | |", dist(&a.intended));
+    let _ = writeln!(out, "| intended | {} | | | |", dist(&a.intended));
     let _ = writeln!(
         out,
-        "| paper, after fine-tuning | {} | | {:.3} |\n",
+        "| paper, after fine-tuning | {} | | {:.3} | |\n",
         dist(&r.paper.distribution),
         r.paper.tv
     );
-
     out.push_str("## Failed seeds\n\n");
     let failed: Vec<_> = r.per_seed.iter().filter(|s| !s.failures.is_empty()).collect();
     if failed.is_empty() {
@@ -181,6 +187,26 @@ pub fn summary_markdown(r: &Results) -> String {
         );
     }
     out.push_str("\n## Reading these numbers\n\n");
+    for (name, prev, last) in [
+        ("baseline", &a.baseline_previous_return, &a.baseline_final_return),
+        ("fine-tuning", &a.finetune_previous_return, &a.finetune_final_return),
+    ] {
+        if let (Some(p), Some(l)) = (prev, last) {
+            let rising = l.mean > p.mean * 1.02 + 1e-9;
+            let _ = writeln!(
+                out,
+                "- The {name} curve {} at the end of its budget: mean return {:.3} over the second-last part of the run, {:.3} over the last.{}",
+                if rising { "was still rising" } else { "had levelled off" },
+                p.mean,
+                l.mean,
+                if rising && name == "baseline" {
+                    " Its final performance, and so every threshold, is set by the budget: a longer `personalise_steps` raises both."
+                } else {
+                    ""
+                }
+            );
+        }
+    }
     out.push_str("- With all-positive preferences and enough time, a return-maximising robot picks every fruit, so its collected distribution tends to the *available* one (1/K each), not to the intended one; the paper's distribution is that of a partly trained robot.\n");
     out.push_str("- The ratio measures mostly the general \"find fruit and pick it\" skill the pre-trained robot brings, against a threshold set by a budget-limited baseline; with the pre-training steps counted the comparison is the other column.\n");
     let _ = writeln!(

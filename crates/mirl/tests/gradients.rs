@@ -219,7 +219,12 @@ fn an_update_from_the_rollout_cache_equals_a_plain_update() {
     let shape = MlpShape { obs_len: 12, hidden: vec![8, 6], actions: 5 };
     let weights = LossWeights { ent_coef: 0.01, vf_coef: 0.5, max_grad_norm: 0.5 };
     let b = batch(&shape, 12, 5); // 4 steps of 3 copies
-    let ub = UpdateBatch { observations: &b.obs, actions: &b.actions, advantages: &b.advantages, returns: &b.returns };
+    let ub = UpdateBatch {
+        observations: &b.obs,
+        actions: &b.actions,
+        advantages: &b.advantages,
+        returns: &b.returns,
+    };
     let mut plain = FusedMlp::new(shape.clone(), OptimizerConfig::default(), 9).unwrap();
     let mut cached = plain.clone();
     let mut interrupted = plain.clone();

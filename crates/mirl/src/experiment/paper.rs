@@ -66,6 +66,9 @@ pub struct PhaseResult {
     pub final_smoothed_return: Option<f64>,
     /// Mean return over the last `final_fraction` of the run.
     pub final_return: Option<f64>,
+    /// Mean return over the `final_fraction` of the run before that: a
+    /// curve still rising at its end has `final_return` well above it.
+    pub previous_return: Option<f64>,
     /// Why training stopped early, if it did.
     pub diverged: Option<String>,
 }
@@ -146,6 +149,10 @@ pub struct Aggregate {
     pub finetune_final_return: Option<MeanCi>,
     /// Final performance of the baseline across seeds.
     pub baseline_final_return: Option<MeanCi>,
+    /// The baseline's mean return over the part of its run before the final one.
+    pub baseline_previous_return: Option<MeanCi>,
+    /// The same for fine-tuning.
+    pub finetune_previous_return: Option<MeanCi>,
     /// Mean collected distributions (stochastic policy) of the pre-trained
     /// (d = 0), fine-tuned and baseline robots.
     pub distributions: Vec<(String, Vec<f64>)>,
@@ -191,8 +198,11 @@ pub struct Results {
 }
 
 fn phase_result(log: &TrainLog, config: &Config, budget: u64) -> PhaseResult {
-    let from = ((1.0 - config.experiment.final_fraction) * budget as f64) as u64;
+    let fraction = config.experiment.final_fraction;
+    let from = ((1.0 - fraction) * budget as f64) as u64;
+    let before = ((1.0 - 2.0 * fraction).max(0.0) * budget as f64) as u64;
     PhaseResult {
+        previous_return: log.curve.mean_return_between(before, from),
         env_steps: log.env_steps,
         episodes: log.curve.len() as u64,
         final_smoothed_return: log.rows.last().and_then(|r| r.smoothed_return),
@@ -526,6 +536,8 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
         per_seed_ratio,
         finetune_final_return: ci_of(results.iter().map(|r| r.finetune.final_return)),
         baseline_final_return: baseline_final,
+        baseline_previous_return: ci_of(results.iter().map(|r| r.baseline.previous_return)),
+        finetune_previous_return: ci_of(results.iter().map(|r| r.finetune.previous_return)),
         distributions,
         distributions_greedy,
         tv,

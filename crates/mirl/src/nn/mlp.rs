@@ -77,7 +77,8 @@ impl Activations {
         }
         self.capacity = rows;
         self.first.resize(rows * 2 * layers.h0, 0.0);
-        for (out, branch) in [(&mut self.actor, &layers.actor), (&mut self.critic, &layers.critic)] {
+        for (out, branch) in [(&mut self.actor, &layers.actor), (&mut self.critic, &layers.critic)]
+        {
             out.resize(branch.len(), Vec::new());
             for (buffer, layer) in out.iter_mut().zip(branch) {
                 buffer.resize(rows * layer.fan_out, 0.0);
@@ -87,7 +88,13 @@ impl Activations {
 }
 
 /// The forward pass of `obs` (whole rows) into rows `offset..` of `acts`.
-fn forward_rows(layers: &Layers, params: &[f32], acts: &mut Activations, obs: &[f32], offset: usize) {
+fn forward_rows(
+    layers: &Layers,
+    params: &[f32],
+    acts: &mut Activations,
+    obs: &[f32],
+    offset: usize,
+) {
     let d = layers.obs_len;
     assert_eq!(obs.len() % d, 0, "observation batch is not a whole number of rows");
     let rows = obs.len() / d;
@@ -129,7 +136,10 @@ fn forward_rows(layers: &Layers, params: &[f32], acts: &mut Activations, obs: &[
 /// Rows `offset..offset + rows` of the outputs: logits and values.
 fn outputs(acts: &Activations, actions: usize, offset: usize, rows: usize) -> (&[f32], &[f32]) {
     let (a, c) = (acts.actor.len() - 1, acts.critic.len() - 1);
-    (&acts.actor[a][offset * actions..(offset + rows) * actions], &acts.critic[c][offset..offset + rows])
+    (
+        &acts.actor[a][offset * actions..(offset + rows) * actions],
+        &acts.critic[c][offset..offset + rows],
+    )
 }
 
 /// The fused actor-critic MLP. See the module documentation.
@@ -244,7 +254,9 @@ impl FusedMlp {
                 self.params[row..row + h0].copy_from_slice(&w[r * h0..(r + 1) * h0]);
             }
         }
-        for (branch, head_gain) in [(&self.layers.actor, POLICY_GAIN), (&self.layers.critic, VALUE_GAIN)] {
+        for (branch, head_gain) in
+            [(&self.layers.actor, POLICY_GAIN), (&self.layers.critic, VALUE_GAIN)]
+        {
             let last = branch.len() - 1;
             for (i, layer) in branch.iter().enumerate() {
                 let gain = if i == last { head_gain } else { HIDDEN_GAIN };
@@ -256,7 +268,11 @@ impl FusedMlp {
 
     /// The A2C loss gradient of `batch` into [`FusedMlp::gradients`]
     /// (unclipped), with the loss statistics; parameters are unchanged.
-    pub fn compute_gradients(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights) -> UpdateStats {
+    pub fn compute_gradients(
+        &mut self,
+        batch: &UpdateBatch<'_>,
+        weights: &LossWeights,
+    ) -> UpdateStats {
         forward_rows(&self.layers, &self.params, &mut self.scratch, batch.observations, 0);
         let acts = std::mem::take(&mut self.scratch);
         let stats = self.gradients_from(&acts, batch, weights);
@@ -265,7 +281,12 @@ impl FusedMlp {
     }
 
     /// The gradient of `batch` given its forward activations in `acts`.
-    fn gradients_from(&mut self, acts: &Activations, batch: &UpdateBatch<'_>, weights: &LossWeights) -> UpdateStats {
+    fn gradients_from(
+        &mut self,
+        acts: &Activations,
+        batch: &UpdateBatch<'_>,
+        weights: &LossWeights,
+    ) -> UpdateStats {
         let rows = batch.actions.len();
         assert!(
             batch.advantages.len() == rows
@@ -318,25 +339,30 @@ impl FusedMlp {
 
     /// Back-propagates the output deltas already in place.
     fn backward(&mut self, acts: &Activations, observations: &[f32], rows: usize) {
-        let (layers, params, grads, deltas) = (&self.layers, &self.params, &mut self.grads, &mut self.deltas);
+        let (layers, params, grads, deltas) =
+            (&self.layers, &self.params, &mut self.grads, &mut self.deltas);
         let (h0, width) = (layers.h0, 2 * layers.h0);
         let first_out = &acts.first[..rows * width];
         for critic in [false, true] {
             let (branch, columns) = layers.branch(critic);
-            let (outs, branch_deltas) =
-                if critic { (&acts.critic, &mut deltas.critic) } else { (&acts.actor, &mut deltas.actor) };
+            let (outs, branch_deltas) = if critic {
+                (&acts.critic, &mut deltas.critic)
+            } else {
+                (&acts.actor, &mut deltas.actor)
+            };
             for i in (0..branch.len()).rev() {
                 let layer = branch[i];
                 let (before, after) = branch_deltas.split_at_mut(i);
                 let delta = &after[0][..rows * layer.fan_out];
                 let delta_m = MatRef::new(delta, rows, layer.fan_out);
                 let input = if i == 0 {
-                    MatRef { data: first_out, rows, cols: width, rs: width, cs: 1 }.columns(columns, h0)
+                    MatRef { data: first_out, rows, cols: width, rs: width, cs: 1 }
+                        .columns(columns, h0)
                 } else {
                     MatRef::new(&outs[i - 1][..rows * layer.fan_in], rows, layer.fan_in)
                 };
-                let (gw, gb) =
-                    grads[layer.w..layer.b + layer.fan_out].split_at_mut(layer.fan_in * layer.fan_out);
+                let (gw, gb) = grads[layer.w..layer.b + layer.fan_out]
+                    .split_at_mut(layer.fan_in * layer.fan_out);
                 gemm(1.0, input.t(), delta_m, 0.0, MatMut::new(gw, layer.fan_in, layer.fan_out));
                 column_sums(delta, rows, layer.fan_out, gb);
                 // Gradient into the layer's input, through its tanh.
@@ -437,7 +463,12 @@ impl ActorCritic for FusedMlp {
         stats
     }
 
-    fn update_rollout(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights, lr: f32) -> UpdateStats {
+    fn update_rollout(
+        &mut self,
+        batch: &UpdateBatch<'_>,
+        weights: &LossWeights,
+        lr: f32,
+    ) -> UpdateStats {
         let forwarded: usize = self.rollout_steps.iter().map(|&r| r.min(usize::MAX / 2)).sum();
         let whole = !self.rollout_steps.is_empty()
             && !self.rollout_steps.contains(&usize::MAX)

@@ -86,7 +86,12 @@ pub trait ActorCritic: Send {
     /// [`ActorCritic::update`] on a batch whose rows are, in order, exactly
     /// the observations given to `forward_step` since the last update. The
     /// result is the same; an engine may reuse the rollout's activations.
-    fn update_rollout(&mut self, batch: &UpdateBatch<'_>, weights: &LossWeights, lr: f32) -> UpdateStats {
+    fn update_rollout(
+        &mut self,
+        batch: &UpdateBatch<'_>,
+        weights: &LossWeights,
+        lr: f32,
+    ) -> UpdateStats {
         self.update(batch, weights, lr)
     }
     /// Forgets the optimiser's state (a new training phase).
