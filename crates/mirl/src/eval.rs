@@ -39,7 +39,8 @@ pub struct TaskEval {
     pub picks: Vec<u64>,
     /// Share of each type among the picks.
     pub distribution: Vec<f64>,
-    /// For a one-hot task (pre-training): the target type's share of picks.
+    /// For a one-hot task (pre-training): the target type's share of picks
+    /// (none when nothing was picked).
     pub target_share: Option<f64>,
 }
 
@@ -129,9 +130,9 @@ pub fn evaluate(
                 mean_return: returns[j] / n,
                 picks_per_episode: total as f64 / n,
                 distribution: distribution(&picks[j]),
-                target_share: one_hot_target(&task.descriptor).map(|target| {
-                    if total == 0 { 0.0 } else { picks[j][target] as f64 / total as f64 }
-                }),
+                target_share: one_hot_target(&task.descriptor)
+                    .filter(|_| total > 0)
+                    .map(|target| picks[j][target] as f64 / total as f64),
                 picks: picks[j].clone(),
             }
         })

@@ -154,7 +154,8 @@ pub struct Aggregate {
     /// The same for fine-tuning.
     pub finetune_previous_return: Option<MeanCi>,
     /// Mean collected distributions (stochastic policy) of the pre-trained
-    /// (d = 0), fine-tuned and baseline robots.
+    /// (d = 0), fine-tuned and baseline robots, over the seeds whose robot
+    /// picked anything (the others are named in the failures).
     pub distributions: Vec<(String, Vec<f64>)>,
     /// The same, greedy policy.
     pub distributions_greedy: Vec<(String, Vec<f64>)>,
@@ -428,9 +429,12 @@ fn ci_of(values: impl Iterator<Item = Option<f64>>) -> Option<MeanCi> {
     mean_ci(&values.flatten().collect::<Vec<_>>())
 }
 
+/// The mean of the distributions of robots that picked anything (a robot
+/// that never picks has no distribution; it is named as a failure instead).
 fn mean_vec(rows: &[&Vec<f64>]) -> Vec<f64> {
     let k = rows.first().map_or(0, |r| r.len());
-    (0..k).map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / rows.len().max(1) as f64).collect()
+    let picked: Vec<&&Vec<f64>> = rows.iter().filter(|r| r.iter().sum::<f64>() > 0.0).collect();
+    (0..k).map(|j| picked.iter().map(|r| r[j]).sum::<f64>() / picked.len().max(1) as f64).collect()
 }
 
 /// Aggregates per-seed results.
@@ -498,7 +502,8 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
     let tv = robots
         .iter()
         .map(|(name, get)| {
-            (name.to_string(), ci_of(results.iter().map(|r| Some(get(r).tv_stochastic))))
+            let picked = results.iter().filter(|r| get(r).stochastic.picks_per_episode > 0.0);
+            (name.to_string(), ci_of(picked.map(|r| Some(get(r).tv_stochastic))))
         })
         .collect();
     let picks_per_episode = robots
@@ -602,4 +607,24 @@ pub fn expected_files(config: &Config) -> Vec<PathBuf> {
         }
     }
     files
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robots_that_never_pick_do_not_dilute_the_mean_distribution() {
+        let picked = vec![0.5, 0.3, 0.2];
+        let never = vec![0.0, 0.0, 0.0];
+        assert_eq!(mean_vec(&[&picked, &never]), picked);
+        assert_eq!(mean_vec(&[&never]), never);
+    }
+
+    #[test]
+    fn ratios_need_both_runs_to_reach() {
+        assert_eq!(ratio(Some(100), Some(10), 0), Some(10.0));
+        assert_eq!(ratio(Some(100), Some(10), 40), Some(2.0));
+        assert_eq!(ratio(None, Some(10), 0), None);
+    }
 }
