@@ -1,0 +1,248 @@
+//! A simulated person: a judgement plus the faults of real people.
+//!
+//! Real people give feedback on few steps, sometimes press the wrong key,
+//! and react late. [`HumanFaults`] models the three (after Griffith et al.
+//! 2013, *Policy Shaping*, who simulate a teacher by a feedback likelihood L
+//! and a consistency C, the probability that a given signal is right; and
+//! Warnell et al. 2018, *Deep TAMER*, whose credit window assumes reaction
+//! delays between 0.2 and 4 s). [`SimulatedPerson`] wraps any [`Teacher`]:
+//! it watches step i when it appears on screen (at `i * step_seconds`) and
+//! may answer at `i * step_seconds + delay`.
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+
+use crate::teacher::{Teacher, Transition};
+
+/// A reaction delay, in seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Delay {
+    /// Always the same.
+    Fixed {
+        /// Seconds after the step appeared.
+        seconds: f64,
+    },
+    /// Uniform between two bounds.
+    Uniform {
+        /// Shortest.
+        min: f64,
+        /// Longest.
+        max: f64,
+    },
+}
+
+/// How a person departs from a perfect teacher.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HumanFaults {
+    /// The probability of giving feedback on a step it would judge (L).
+    pub feedback_probability: f64,
+    /// The probability that a signal is flipped (1 - C).
+    pub flip_probability: f64,
+    /// The reaction delay.
+    pub delay: Delay,
+    /// How long each step is shown to the person (s). mirl's default: 0.25.
+    pub step_seconds: f64,
+}
+
+/// Named fault settings, after what they model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// Never silent, never wrong, a steady 0.3 s reaction.
+    Ideal,
+    /// A careful person: feedback on 80 % of steps, 5 % slips, 0.2-1 s reactions.
+    Attentive,
+    /// Feedback on 10 % of steps (Griffith et al.'s low feedback likelihood).
+    Sparse,
+    /// 55 % of signals right (Griffith et al.'s lowest consistency, C = 0.55).
+    Inconsistent,
+    /// Reactions anywhere in 0.2-4 s (the whole Deep TAMER window).
+    Late,
+}
+
+impl Preset {
+    /// Every preset, in order.
+    pub const ALL: [Preset; 5] =
+        [Preset::Ideal, Preset::Attentive, Preset::Sparse, Preset::Inconsistent, Preset::Late];
+
+    /// Its name in configs and results.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Ideal => "ideal",
+            Preset::Attentive => "attentive",
+            Preset::Sparse => "sparse",
+            Preset::Inconsistent => "inconsistent",
+            Preset::Late => "late",
+        }
+    }
+
+    /// The faults it stands for.
+    pub fn faults(self) -> HumanFaults {
+        let quick = Delay::Uniform { min: 0.2, max: 1.0 };
+        let (feedback_probability, flip_probability, delay) = match self {
+            Preset::Ideal => (1.0, 0.0, Delay::Fixed { seconds: 0.3 }),
+            Preset::Attentive => (0.8, 0.05, quick),
+            Preset::Sparse => (0.1, 0.05, quick),
+            Preset::Inconsistent => (0.8, 0.45, quick),
+            Preset::Late => (0.8, 0.05, Delay::Uniform { min: 0.2, max: 4.0 }),
+        };
+        HumanFaults { feedback_probability, flip_probability, delay, step_seconds: 0.25 }
+    }
+}
+
+impl HumanFaults {
+    /// Checks the settings; `Err` names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, p) in [
+            ("feedback_probability", self.feedback_probability),
+            ("flip_probability", self.flip_probability),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("teacher.{name} must be between 0 and 1 (got {p})"));
+            }
+        }
+        if !(self.step_seconds > 0.0 && self.step_seconds.is_finite()) {
+            return Err(format!(
+                "teacher.step_seconds must be positive (got {})",
+                self.step_seconds
+            ));
+        }
+        match self.delay {
+            Delay::Fixed { seconds } if seconds >= 0.0 && seconds.is_finite() => Ok(()),
+            Delay::Uniform { min, max } if min >= 0.0 && max >= min && max.is_finite() => Ok(()),
+            other => Err(format!("teacher.delay {other:?} must be finite, >= 0, with min <= max")),
+        }
+    }
+}
+
+/// A signal a person gave.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Signal {
+    /// What was pressed: +1 approve, -1 disapprove (or a scalar reward).
+    pub value: f32,
+    /// When, in seconds since the session began.
+    pub time: f64,
+    /// The step the person meant (known only for a simulated person).
+    pub about_step: u64,
+}
+
+/// A [`Teacher`] with human faults: silent, wrong or late at the rates of
+/// its [`HumanFaults`], every draw from its own seeded stream.
+#[derive(Debug, Clone)]
+pub struct SimulatedPerson<T: Teacher> {
+    judge: T,
+    faults: HumanFaults,
+    rng: Pcg64Mcg,
+}
+
+impl<T: Teacher> SimulatedPerson<T> {
+    /// A person who judges like `judge`, with `faults`, drawing from `seed`.
+    pub fn new(judge: T, faults: HumanFaults, seed: u64) -> Result<Self, String> {
+        faults.validate()?;
+        Ok(Self { judge, faults, rng: Pcg64Mcg::seed_from_u64(seed) })
+    }
+
+    /// The faults.
+    pub fn faults(&self) -> &HumanFaults {
+        &self.faults
+    }
+
+    /// The person watches step `index` and may react to it.
+    pub fn watch(&mut self, index: u64, step: &Transition) -> Option<Signal> {
+        let judged = self.judge.feedback(step)?;
+        if !self.rng.random_bool(self.faults.feedback_probability) {
+            return None;
+        }
+        let flipped = self.rng.random_bool(self.faults.flip_probability);
+        let delay = match self.faults.delay {
+            Delay::Fixed { seconds } => seconds,
+            Delay::Uniform { min, max } => min + (max - min) * self.rng.random::<f64>(),
+        };
+        Some(Signal {
+            value: if flipped { -judged } else { judged },
+            time: index as f64 * self.faults.step_seconds + delay,
+            about_step: index,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::teacher::RewardTeacher;
+
+    fn pick(kind: usize) -> Transition {
+        Transition { copy: 0, action: 4, picked: Some(kind), env_reward: 0.0 }
+    }
+
+    #[test]
+    fn each_preset_shows_its_rates() {
+        let n = 40_000u64;
+        for preset in Preset::ALL {
+            let faults = preset.faults();
+            // A judge that always approves, so every negative signal is a flip.
+            let judge = RewardTeacher::new(vec![1.0]);
+            let mut person = SimulatedPerson::new(judge, faults, 11).unwrap();
+            let (mut given, mut flipped, mut delays) = (0u64, 0u64, Vec::new());
+            for i in 0..n {
+                if let Some(s) = person.watch(i, &pick(0)) {
+                    given += 1;
+                    flipped += u64::from(s.value < 0.0);
+                    delays.push(s.time - i as f64 * faults.step_seconds);
+                }
+            }
+            let rate = given as f64 / n as f64;
+            let flips = flipped as f64 / given.max(1) as f64;
+            let name = preset.name();
+            assert!(
+                (rate - faults.feedback_probability).abs() < 0.01,
+                "{name}: feedback rate {rate}"
+            );
+            assert!((flips - faults.flip_probability).abs() < 0.015, "{name}: flip rate {flips}");
+            let (lo, hi) = match faults.delay {
+                Delay::Fixed { seconds } => (seconds, seconds),
+                Delay::Uniform { min, max } => (min, max),
+            };
+            assert!(
+                delays.iter().all(|&d| d >= lo - 1e-9 && d <= hi + 1e-9),
+                "{name}: delay out of range"
+            );
+            let mean = delays.iter().sum::<f64>() / delays.len() as f64;
+            assert!((mean - (lo + hi) / 2.0).abs() < 0.05, "{name}: mean delay {mean}");
+        }
+        assert_eq!(Preset::Sparse.faults().feedback_probability, 0.1);
+        assert_eq!(1.0 - Preset::Inconsistent.faults().flip_probability, 0.55);
+    }
+
+    #[test]
+    fn silent_judges_stay_silent_and_seeds_repeat() {
+        let mut person = SimulatedPerson::new(
+            crate::teacher::BinaryTeacher::new(&[0.6, 0.3, 0.1], 1),
+            Preset::Ideal.faults(),
+            2,
+        )
+        .unwrap();
+        let mv = Transition { copy: 0, action: 0, picked: None, env_reward: 0.0 };
+        assert_eq!(person.watch(0, &mv), None);
+        let draw = |seed| {
+            let mut p = SimulatedPerson::new(
+                RewardTeacher::new(vec![0.6, 0.3, 0.1]),
+                Preset::Late.faults(),
+                seed,
+            )
+            .unwrap();
+            (0..50).map(|i| p.watch(i, &pick((i % 3) as usize))).collect::<Vec<_>>()
+        };
+        assert_eq!(draw(4), draw(4));
+        assert_ne!(draw(4), draw(5));
+        let bad = HumanFaults { feedback_probability: 1.5, ..Preset::Ideal.faults() };
+        assert!(
+            SimulatedPerson::new(RewardTeacher::new(vec![1.0]), bad, 0)
+                .unwrap_err()
+                .contains("feedback_probability")
+        );
+    }
+}
