@@ -95,6 +95,77 @@ impl CreditWindow {
     }
 }
 
+/// Per-step rewards built from timed signals, released only once final.
+///
+/// Steps are shown one after another, step `i` from `i * step_seconds`.
+/// Each signal adds `value x weight` to the steps it credits. A step's
+/// reward is final once no later signal can credit it, `max_delay` after
+/// its display ended; [`FeedbackLedger::take_final`] hands out only those,
+/// so a learner never sees feedback "from the future". Signals given after
+/// `now` may be entered early (a simulated person's answer is known when it
+/// is drawn): they cannot change a step that is final at `now`.
+#[derive(Debug, Clone)]
+pub struct FeedbackLedger {
+    window: CreditWindow,
+    step_seconds: f64,
+    /// Rewards of steps `first..first + pending.len()`.
+    pending: std::collections::VecDeque<f64>,
+    first: u64,
+    signals: u64,
+}
+
+impl FeedbackLedger {
+    /// An empty ledger.
+    pub fn new(window: CreditWindow, step_seconds: f64) -> Self {
+        Self { window, step_seconds, pending: Default::default(), first: 0, signals: 0 }
+    }
+
+    /// A new step is shown; returns its index.
+    pub fn show_step(&mut self) -> u64 {
+        self.pending.push_back(0.0);
+        self.first + self.pending.len() as u64 - 1
+    }
+
+    /// Steps shown so far.
+    pub fn steps_shown(&self) -> u64 {
+        self.first + self.pending.len() as u64
+    }
+
+    /// Signals received so far (the person's effort).
+    pub fn signals_received(&self) -> u64 {
+        self.signals
+    }
+
+    /// Enters a signal of `value` given at `time`. Credit that would fall on
+    /// steps already handed out is lost (it cannot arrive that late: see the
+    /// type's documentation).
+    pub fn signal(&mut self, time: f64, value: f64) {
+        self.signals += 1;
+        for c in self.window.credit_uniform(time, self.step_seconds, self.steps_shown()) {
+            if let Some(slot) =
+                c.step.checked_sub(self.first).and_then(|i| self.pending.get_mut(i as usize))
+            {
+                *slot += value * c.weight;
+            }
+        }
+    }
+
+    /// Pops the rewards of the steps that are final at time `now`, oldest first.
+    pub fn take_final(&mut self, now: f64) -> Vec<(u64, f64)> {
+        let mut out = Vec::new();
+        while !self.pending.is_empty() {
+            let shown_until = (self.first + 1) as f64 * self.step_seconds;
+            if self.window.closes_at(shown_until) > now {
+                break;
+            }
+            let reward = self.pending.pop_front().unwrap_or(0.0);
+            out.push((self.first, reward));
+            self.first += 1;
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -147,5 +218,44 @@ mod tests {
         // Window 2.0..4.0: all in step 1.
         assert_eq!(weights(&c), vec![(1, 1.0)]);
         assert!(CreditWindow { min_delay: 1.0, max_delay: 1.0 }.validate().is_err());
+    }
+
+    #[test]
+    fn the_ledger_releases_rewards_only_once_final() {
+        // Window 0.2..1.2 s, steps of 0.25 s.
+        let w = CreditWindow { min_delay: 0.2, max_delay: 1.2 };
+        let mut ledger = FeedbackLedger::new(w, 0.25);
+        for _ in 0..8 {
+            ledger.show_step();
+        }
+        // Approve at 2.0 s: weights 0.2, 0.25, 0.25, 0.25, 0.05 on steps 3..=7.
+        ledger.signal(2.0, 1.0);
+        // Disapprove at 2.1 s: window 0.9..1.9: step 3 0.1, 4-6 0.25, 7 0.15.
+        ledger.signal(2.1, -1.0);
+        assert_eq!(ledger.signals_received(), 2);
+        // At 2.2 s, step 0 (shown until 0.25) closed at 1.45, ..., step 3 (until 1.0) at 2.2.
+        let released = ledger.take_final(2.2);
+        assert_eq!(released.iter().map(|r| r.0).collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+        assert!((released[3].1 - (0.2 - 0.1)).abs() < 1e-12, "{released:?}");
+        assert!(released[..3].iter().all(|r| r.1 == 0.0));
+        // Nothing more until step 4 closes at 2.45.
+        assert!(ledger.take_final(2.4).is_empty());
+        let next = ledger.take_final(3.2);
+        assert_eq!(next.iter().map(|r| r.0).collect::<Vec<_>>(), vec![4, 5, 6, 7]);
+        assert!(next[..3].iter().all(|r| r.1.abs() < 1e-12), "approve and disapprove cancel");
+        assert!((next[3].1 - (0.05 - 0.15)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_early_entered_signal_never_changes_a_final_step() {
+        let w = CreditWindow::default();
+        let mut ledger = FeedbackLedger::new(w, 0.25);
+        for _ in 0..40 {
+            ledger.show_step();
+        }
+        let before = ledger.clone().take_final(5.0);
+        // A signal at 9 s (in the future of now = 5 s) is entered now.
+        ledger.signal(9.0, 1.0);
+        assert_eq!(ledger.take_final(5.0), before);
     }
 }
