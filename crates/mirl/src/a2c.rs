@@ -11,12 +11,15 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
+use crate::credit::{CreditWindow, FeedbackLedger};
 use crate::metrics::EpisodeCurve;
 use crate::nn::{
     ActorCritic, FusedMlp, LossWeights, MlpShape, OptimizerConfig, UpdateBatch, UpdateStats,
 };
+use crate::person::SimulatedPerson;
 use crate::rollout::RolloutBuffer;
 use crate::teacher::{Teacher, Transition};
+use std::collections::VecDeque;
 
 /// How the learning rate changes over a phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -173,6 +176,8 @@ pub struct TrainLog {
     pub env_steps: u64,
     /// Set when training stopped on a non-finite loss.
     pub diverged: Option<String>,
+    /// Signals the teacher gave (the human's effort), when it is a person.
+    pub signals: u64,
 }
 
 /// Options of one call to [`A2c::train`].
@@ -255,6 +260,75 @@ impl<M: ActorCritic> A2c<M> {
         self.model
     }
 
+    /// Samples an action per copy from `logits` into `self.actions`.
+    fn sample_actions(rng: &mut Pcg64Mcg, logits: &[f32], actions_n: usize, out: &mut [usize]) {
+        for (i, action) in out.iter_mut().enumerate() {
+            let u: f32 = (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32);
+            *action = sample_action(&logits[i * actions_n..(i + 1) * actions_n], u);
+        }
+    }
+
+    /// `gamma * V(final observation)` for every copy truncated in the last
+    /// step, as `(copy, value)` pairs in `self.final_rows`/`self.last_values`
+    /// order: truncation is not the end of the task, so its reward bootstraps.
+    fn truncation_bootstraps(&mut self, env: &VecEnv) -> Vec<(usize, f32)> {
+        let obs_len = self.model.obs_len();
+        self.final_rows.clear();
+        self.final_obs.clear();
+        for i in 0..env.copies() {
+            if env.truncated()[i] {
+                self.final_rows.push(i);
+                self.final_obs
+                    .extend_from_slice(&env.final_observations()[i * obs_len..(i + 1) * obs_len]);
+            }
+        }
+        if self.final_rows.is_empty() {
+            return Vec::new();
+        }
+        let (_, values) = self.model.forward(&self.final_obs);
+        self.final_rows.iter().zip(values).map(|(&i, &v)| (i, self.config.gamma * v)).collect()
+    }
+
+    /// GAE over the filled buffer (with `self.last_values`) and one update.
+    fn learn(&mut self, steps: u64, budget: u64, from_rollout_cache: bool) -> UpdateStats {
+        self.buffer.compute_advantages(
+            &self.last_values,
+            self.config.gamma,
+            self.config.gae_lambda,
+        );
+        if self.config.normalize_advantage {
+            normalise(&mut self.buffer.advantages);
+        }
+        let lr = match self.config.lr_schedule {
+            LrSchedule::Constant => self.config.learning_rate,
+            LrSchedule::Linear => {
+                let remaining = 1.0 - (steps as f64 / budget as f64).min(1.0);
+                (f64::from(self.config.learning_rate) * remaining) as f32
+            }
+        };
+        let batch = UpdateBatch {
+            observations: &self.buffer.observations,
+            actions: &self.buffer.actions,
+            advantages: &self.buffer.advantages,
+            returns: &self.buffer.returns,
+        };
+        let weights = self.config.loss_weights();
+        if from_rollout_cache {
+            self.model.update_rollout(&batch, &weights, lr)
+        } else {
+            self.model.update(&batch, &weights, lr)
+        }
+    }
+
+    fn check_env(&self, env: &VecEnv) {
+        assert_eq!(env.copies(), self.config.copies, "the env has a2c.copies copies");
+        assert_eq!(
+            env.observation_len(),
+            self.model.obs_len(),
+            "network and env agree on the observation"
+        );
+    }
+
     /// Trains for `options.budget` env steps on `env`, rewarded by `teacher`.
     /// `progress` is told the steps taken so far after every update.
     pub fn train(
@@ -264,40 +338,25 @@ impl<M: ActorCritic> A2c<M> {
         options: TrainOptions,
         progress: &mut dyn FnMut(u64),
     ) -> Result<TrainLog, EnvError> {
-        assert_eq!(env.copies(), self.config.copies, "the env has a2c.copies copies");
-        assert_eq!(
-            env.observation_len(),
-            self.model.obs_len(),
-            "network and env agree on the observation"
-        );
+        self.check_env(env);
         let copies = self.config.copies;
-        let obs_len = self.model.obs_len();
         let actions_n = self.model.action_count();
-        let weights = self.config.loss_weights();
         let mut log = TrainLog::default();
+        let mut rows_log = RowLogger::new(options);
         let mut steps = 0u64;
-        let mut next_log = options.log_every.max(1);
-        let mut sums = [0.0f64; 4];
-        let mut updates_since = 0u32;
-        let mut last_time = std::time::Instant::now();
-        let mut last_log_steps = 0u64;
         env.drain_episodes(|_| {});
         while steps < options.budget {
             for t in 0..self.config.n_steps {
                 self.buffer.observations_at(t).copy_from_slice(env.observations());
                 let (logits, values) = self.model.forward_step(t, env.observations());
                 let rows = self.buffer.step_rows(t);
-                for i in 0..copies {
-                    let u: f32 = (self.rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32);
-                    let a = sample_action(&logits[i * actions_n..(i + 1) * actions_n], u);
-                    self.actions[i] = a;
-                    self.buffer.actions[rows.start + i] = a as u8;
-                    self.buffer.values[rows.start + i] = values[i];
+                Self::sample_actions(&mut self.rng, logits, actions_n, &mut self.actions);
+                self.buffer.values[rows.clone()].copy_from_slice(values);
+                for (slot, &a) in self.buffer.actions[rows.clone()].iter_mut().zip(&self.actions) {
+                    *slot = a as u8;
                 }
                 env.step(&self.actions)?;
                 steps += copies as u64;
-                self.final_rows.clear();
-                self.final_obs.clear();
                 for i in 0..copies {
                     let step = Transition {
                         copy: i,
@@ -308,95 +367,220 @@ impl<M: ActorCritic> A2c<M> {
                     let row = rows.start + i;
                     self.buffer.rewards[row] = teacher.feedback(&step).unwrap_or(0.0);
                     self.buffer.dones[row] = env.terminated()[i] || env.truncated()[i];
-                    if env.truncated()[i] {
-                        self.final_rows.push(row);
-                        self.final_obs.extend_from_slice(
-                            &env.final_observations()[i * obs_len..(i + 1) * obs_len],
-                        );
-                    }
                 }
-                if !self.final_rows.is_empty() {
-                    // Truncation is not the end of the task: bootstrap from V(final obs).
-                    let (_, final_values) = self.model.forward(&self.final_obs);
-                    for (k, &row) in self.final_rows.iter().enumerate() {
-                        self.buffer.rewards[row] += self.config.gamma * final_values[k];
-                    }
+                for (i, bootstrap) in self.truncation_bootstraps(env) {
+                    self.buffer.rewards[rows.start + i] += bootstrap;
                 }
                 env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
             }
             let (_, last_values) = self.model.forward(env.observations());
             self.last_values.copy_from_slice(last_values);
-            self.buffer.compute_advantages(
-                &self.last_values,
-                self.config.gamma,
-                self.config.gae_lambda,
-            );
-            if self.config.normalize_advantage {
-                normalise(&mut self.buffer.advantages);
-            }
-            let lr = match self.config.lr_schedule {
-                LrSchedule::Constant => self.config.learning_rate,
-                LrSchedule::Linear => {
-                    let remaining = 1.0 - (steps as f64 / options.budget as f64).min(1.0);
-                    (f64::from(self.config.learning_rate) * remaining) as f32
-                }
-            };
-            let batch = UpdateBatch {
-                observations: &self.buffer.observations,
-                actions: &self.buffer.actions,
-                advantages: &self.buffer.advantages,
-                returns: &self.buffer.returns,
-            };
-            let stats: UpdateStats = self.model.update_rollout(&batch, &weights, lr);
-            let finite = [stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm]
-                .iter()
-                .all(|v| v.is_finite());
-            for (s, v) in sums.iter_mut().zip([
-                stats.policy_loss,
-                stats.value_loss,
-                stats.entropy,
-                stats.grad_norm,
-            ]) {
-                *s += f64::from(v);
-            }
-            updates_since += 1;
+            let stats = self.learn(steps, options.budget, true);
             progress(steps);
-            let stop = !finite || steps >= options.budget;
-            if steps >= next_log || stop {
-                let n = f64::from(updates_since.max(1));
-                log.rows.push(MetricsRow {
-                    env_steps: steps,
-                    episodes: log.curve.len() as u64,
-                    smoothed_return: log.curve.smoothed_after(log.curve.len(), options.window),
-                    policy_loss: sums[0] / n,
-                    value_loss: sums[1] / n,
-                    entropy: sums[2] / n,
-                    grad_norm: sums[3] / n,
-                });
-                let now = std::time::Instant::now();
-                let seconds = now.duration_since(last_time).as_secs_f64().max(1e-9);
-                log.timing.push(TimingRow {
-                    env_steps: steps,
-                    steps_per_second: (steps - last_log_steps) as f64 / seconds,
-                });
-                last_time = now;
-                last_log_steps = steps;
-                sums = [0.0; 4];
-                updates_since = 0;
-                while next_log <= steps {
-                    next_log += options.log_every.max(1);
-                }
-            }
-            if !finite {
-                log.diverged = Some(format!(
-                    "non-finite loss at env step {steps} (policy {}, value {}, entropy {}, grad norm {})",
-                    stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm
-                ));
+            if !rows_log.record(&stats, steps, &mut log) {
                 break;
             }
         }
         log.env_steps = steps;
         Ok(log)
+    }
+
+    /// Trains from simulated people, one per copy, through TAMER's credit
+    /// assignment: each copy's steps are shown to its person one every
+    /// `feedback.step_seconds`, the person's timed signals are credited over
+    /// the window, and a step's reward is its credited feedback. A step is
+    /// learnt from only once its reward is final (the window has closed), so
+    /// rollouts are held back by `max_delay / step_seconds` steps; their
+    /// values come from collection time. Counts the signals in the log.
+    pub fn train_from_people<T: Teacher>(
+        &mut self,
+        env: &mut VecEnv,
+        people: &mut [SimulatedPerson<T>],
+        feedback: FeedbackOptions,
+        options: TrainOptions,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<TrainLog, EnvError> {
+        self.check_env(env);
+        let copies = self.config.copies;
+        assert_eq!(people.len(), copies, "one person per copy");
+        let (actions_n, obs_len, n) =
+            (self.model.action_count(), self.model.obs_len(), self.config.n_steps);
+        let mut ledgers: Vec<FeedbackLedger> = (0..copies)
+            .map(|_| FeedbackLedger::new(feedback.window, feedback.step_seconds))
+            .collect();
+        let mut held: VecDeque<HeldStep> = VecDeque::new();
+        let mut pool: Vec<HeldStep> = Vec::new();
+        let (mut base, mut shown) = (0u64, 0u64);
+        let mut log = TrainLog::default();
+        let mut rows_log = RowLogger::new(options);
+        let mut steps = 0u64;
+        env.drain_episodes(|_| {});
+        'training: while steps < options.budget {
+            let mut h = pool.pop().unwrap_or_else(|| HeldStep::new(copies, obs_len));
+            h.observations.copy_from_slice(env.observations());
+            let (logits, values) = self.model.forward(env.observations());
+            Self::sample_actions(&mut self.rng, logits, actions_n, &mut self.actions);
+            h.values.copy_from_slice(values);
+            env.step(&self.actions)?;
+            steps += copies as u64;
+            for i in 0..copies {
+                h.actions[i] = self.actions[i] as u8;
+                h.dones[i] = env.terminated()[i] || env.truncated()[i];
+                h.rewards[i] = 0.0;
+                h.ready[i] = false;
+                let step = Transition {
+                    copy: i,
+                    action: self.actions[i],
+                    picked: env.picked()[i],
+                    env_reward: env.rewards()[i],
+                };
+                let index = ledgers[i].show_step();
+                if let Some(signal) = people[i].watch(index, &step) {
+                    ledgers[i].signal(signal.time, f64::from(signal.value));
+                    log.signals += 1;
+                }
+            }
+            for (i, bootstrap) in self.truncation_bootstraps(env) {
+                h.rewards[i] = bootstrap;
+            }
+            held.push_back(h);
+            shown += 1;
+            env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
+            let now = shown as f64 * feedback.step_seconds;
+            for (i, ledger) in ledgers.iter_mut().enumerate() {
+                for (index, reward) in ledger.take_final(now) {
+                    if let Some(step) =
+                        index.checked_sub(base).and_then(|k| held.get_mut(k as usize))
+                    {
+                        step.rewards[i] += reward as f32;
+                        step.ready[i] = true;
+                    }
+                }
+            }
+            while held.len() > n && held.iter().take(n).all(|h| h.ready.iter().all(|&r| r)) {
+                for (t, h) in held.iter().take(n).enumerate() {
+                    let rows = self.buffer.step_rows(t);
+                    self.buffer.observations_at(t).copy_from_slice(&h.observations);
+                    self.buffer.values[rows.clone()].copy_from_slice(&h.values);
+                    self.buffer.rewards[rows.clone()].copy_from_slice(&h.rewards);
+                    self.buffer.dones[rows.clone()].copy_from_slice(&h.dones);
+                    self.buffer.actions[rows].copy_from_slice(&h.actions);
+                }
+                self.last_values.copy_from_slice(&held[n].values);
+                let stats = self.learn(steps, options.budget, false);
+                for _ in 0..n {
+                    if let Some(h) = held.pop_front() {
+                        pool.push(h);
+                    }
+                }
+                base += n as u64;
+                progress(steps);
+                if !rows_log.record(&stats, steps, &mut log) {
+                    break 'training;
+                }
+            }
+        }
+        log.env_steps = steps;
+        Ok(log)
+    }
+}
+
+/// How feedback from simulated people is timed and credited.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeedbackOptions {
+    /// The credit window.
+    pub window: CreditWindow,
+    /// How long each step is shown (s).
+    pub step_seconds: f64,
+}
+
+/// One vectorised step waiting for its feedback to be final.
+#[derive(Debug, Clone)]
+struct HeldStep {
+    observations: Vec<f32>,
+    actions: Vec<u8>,
+    values: Vec<f32>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+    ready: Vec<bool>,
+}
+
+impl HeldStep {
+    fn new(copies: usize, obs_len: usize) -> Self {
+        Self {
+            observations: vec![0.0; copies * obs_len],
+            actions: vec![0; copies],
+            values: vec![0.0; copies],
+            rewards: vec![0.0; copies],
+            dones: vec![false; copies],
+            ready: vec![false; copies],
+        }
+    }
+}
+
+/// Averages update statistics into metrics rows at the logging interval,
+/// and stops training on a non-finite loss.
+struct RowLogger {
+    options: TrainOptions,
+    next: u64,
+    sums: [f64; 4],
+    updates: u32,
+    last_time: std::time::Instant,
+    last_steps: u64,
+}
+
+impl RowLogger {
+    fn new(options: TrainOptions) -> Self {
+        Self {
+            options,
+            next: options.log_every.max(1),
+            sums: [0.0; 4],
+            updates: 0,
+            last_time: std::time::Instant::now(),
+            last_steps: 0,
+        }
+    }
+
+    /// Records one update; returns false when training must stop (NaN).
+    fn record(&mut self, stats: &UpdateStats, steps: u64, log: &mut TrainLog) -> bool {
+        let values = [stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm];
+        let finite = values.iter().all(|v| v.is_finite());
+        for (s, v) in self.sums.iter_mut().zip(values) {
+            *s += f64::from(v);
+        }
+        self.updates += 1;
+        if steps >= self.next || !finite || steps >= self.options.budget {
+            let n = f64::from(self.updates.max(1));
+            log.rows.push(MetricsRow {
+                env_steps: steps,
+                episodes: log.curve.len() as u64,
+                smoothed_return: log.curve.smoothed_after(log.curve.len(), self.options.window),
+                policy_loss: self.sums[0] / n,
+                value_loss: self.sums[1] / n,
+                entropy: self.sums[2] / n,
+                grad_norm: self.sums[3] / n,
+            });
+            let now = std::time::Instant::now();
+            let seconds = now.duration_since(self.last_time).as_secs_f64().max(1e-9);
+            log.timing.push(TimingRow {
+                env_steps: steps,
+                steps_per_second: (steps - self.last_steps) as f64 / seconds,
+            });
+            self.last_time = now;
+            self.last_steps = steps;
+            self.sums = [0.0; 4];
+            self.updates = 0;
+            while self.next <= steps {
+                self.next += self.options.log_every.max(1);
+            }
+        }
+        if !finite {
+            log.diverged = Some(format!(
+                "non-finite loss at env step {steps} (policy {}, value {}, entropy {}, grad norm {})",
+                stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm
+            ));
+        }
+        finite
     }
 }
 
