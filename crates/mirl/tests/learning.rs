@@ -87,7 +87,9 @@ mod from_people {
         let mut learner = A2c::new(config, net, 3);
         let feedback = FeedbackOptions { window, step_seconds: 0.25 };
         let options = TrainOptions { budget, log_every: 10_000, window: 100 };
-        let log = learner.train_from_people(&mut env, &mut people, feedback, options, &mut |_| {}).unwrap();
+        let log = learner
+            .train_from_people(&mut env, &mut people, feedback, options, &mut |_| {})
+            .unwrap();
         assert!(log.diverged.is_none());
         let mut net = learner.into_model();
         let greedy = evaluate(&mut net, &world, &tasks, 16, 400, PolicyMode::Greedy, 9).unwrap();
