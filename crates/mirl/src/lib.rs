@@ -18,6 +18,7 @@ pub mod nn;
 pub mod person;
 pub mod report;
 pub mod rollout;
+pub mod tamer;
 pub mod teacher;
 
 pub use config::{Config, ConfigError, ConfigProblem};

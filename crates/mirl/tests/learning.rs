@@ -113,3 +113,100 @@ mod from_people {
         assert_eq!(train(window, 6_000), train(window, 6_000));
     }
 }
+
+mod deep_tamer {
+    use super::corridor;
+    use mirl::a2c::{A2cConfig, FeedbackOptions, TrainOptions};
+    use mirl::credit::CreditWindow;
+    use mirl::nn::{ActorCritic, FusedMlp, MlpShape, OptimizerConfig};
+    use mirl::person::{Preset, SimulatedPerson};
+    use mirl::tamer::{DeepTamer, TamerConfig};
+    use mirl::teacher::{Teacher, Transition};
+    use mirl_env::{Action, Cell, FruitWorld, Layout, Task, TaskSet, VecEnv};
+
+    /// Approves a pick that finds a fruit, disapproves one that finds none,
+    /// says nothing about moves: the known answer is "pick on a fruit".
+    struct PickJudge;
+
+    impl Teacher for PickJudge {
+        fn name(&self) -> &str {
+            "pick-judge"
+        }
+        fn feedback(&mut self, step: &Transition) -> Option<f32> {
+            match (step.action == Action::Pick.index(), step.picked) {
+                (true, Some(_)) => Some(1.0),
+                (true, None) => Some(-1.0),
+                _ => None,
+            }
+        }
+    }
+
+    #[test]
+    fn weighted_regression_fits_known_targets() {
+        let shape = MlpShape { obs_len: 4, hidden: vec![16], actions: 3 };
+        let adam = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 };
+        let mut net = FusedMlp::new(shape, adam, 1).unwrap();
+        let obs = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0];
+        let actions = [0u8, 2, 1];
+        let targets = [1.0f32, -1.0, 0.5];
+        // A zero weight leaves a sample out of the loss.
+        let weights = [1.0f32, 1.0, 0.0];
+        let first = net.regression_step(&obs, &actions, &targets, &weights, 1e-2, 10.0);
+        let mut last = first;
+        for _ in 0..500 {
+            last = net.regression_step(&obs, &actions, &targets, &weights, 1e-2, 10.0);
+        }
+        assert!(last < 1e-3 && last < first / 100.0, "loss {first} -> {last}");
+        let (h, _) = net.forward(&obs);
+        assert!((h[0] - 1.0).abs() < 0.05 && (h[3 + 2] + 1.0).abs() < 0.05, "{h:?}");
+    }
+
+    #[test]
+    fn deep_tamer_learns_to_pick_what_the_person_approves() {
+        let world = corridor();
+        let tasks = TaskSet::pretraining(&world).unwrap();
+        let copies = 16;
+        let mut env = VecEnv::new(&world, tasks.clone(), copies, 4).unwrap();
+        let net = A2cConfig::default().network(env.observation_len(), Action::COUNT, 5).unwrap();
+        let untrained = net.clone();
+        let mut people: Vec<_> = (0..copies as u64)
+            .map(|i| SimulatedPerson::new(PickJudge, Preset::Ideal.faults(), 50 + i).unwrap())
+            .collect();
+        let mut tamer = DeepTamer::new(TamerConfig::default(), net, 6).unwrap();
+        // The ideal person answers 0.3 s after a step appears: this window credits that step.
+        let feedback = FeedbackOptions {
+            window: CreditWindow { min_delay: 0.05, max_delay: 0.3 },
+            step_seconds: 0.25,
+        };
+        let options = TrainOptions { budget: 48_000, log_every: 8_000, window: 50 };
+        let log = tamer.train(&mut env, &mut people, feedback, options, &mut |_| {}).unwrap();
+        assert!(log.signals > 100, "{} signals", log.signals);
+        let mut net = tamer.into_network();
+        let mut untrained = untrained;
+        let task: Task = tasks.tasks()[0].clone();
+        let mut world_one = FruitWorld::new(&world, &task).unwrap();
+        let mut obs = vec![0.0; world.observation_len()];
+        let mut picks_trained = 0;
+        let mut picks_untrained = 0;
+        for x in 0..6u32 {
+            let layout = Layout { agent: Cell(x, 0), fruits: vec![(Cell(x, 0), 0)] };
+            world_one.reset_to(&layout, &mut obs).unwrap();
+            let pick = Action::Pick.index();
+            let best = |h: &[f32]| (0..5).max_by(|&a, &b| h[a].total_cmp(&h[b])).unwrap();
+            picks_trained += usize::from(best(net.forward(&obs).0) == pick);
+            picks_untrained += usize::from(best(untrained.forward(&obs).0) == pick);
+        }
+        eprintln!(
+            "on the fruit, H's best action is pick in {picks_trained}/6 cells (untrained {picks_untrained}/6), {} signals",
+            log.signals
+        );
+        assert_eq!(picks_trained, 6, "H(s, pick) should top every other action on a fruit");
+        // Off the fruit a pick was disapproved: H must not prefer it there.
+        for x in 0..6u32 {
+            let layout = Layout { agent: Cell(x, 0), fruits: vec![(Cell((x + 3) % 6, 0), 0)] };
+            world_one.reset_to(&layout, &mut obs).unwrap();
+            let h = net.forward(&obs).0.to_vec();
+            assert!(h[Action::Pick.index()] < 0.0, "cell {x}: H = {h:?}");
+        }
+    }
+}

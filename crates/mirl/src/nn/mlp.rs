@@ -396,6 +396,71 @@ impl FusedMlp {
         column_sums(first_delta, rows, width, gb);
     }
 
+    /// One step of weighted regression of the actor's outputs: row r's
+    /// output for `actions[r]` towards `targets[r]`, with weight
+    /// `weights[r]` (loss: sum of w (z - h)^2 / rows). This is how Deep TAMER
+    /// trains H(s, a), the network's actor outputs read as predicted human
+    /// signals; the critic is left as it is. Returns the loss before the step.
+    pub fn regression_step(
+        &mut self,
+        observations: &[f32],
+        actions: &[u8],
+        targets: &[f32],
+        weights: &[f32],
+        lr: f32,
+        max_grad_norm: f32,
+    ) -> f32 {
+        let rows = actions.len();
+        assert!(
+            targets.len() == rows
+                && weights.len() == rows
+                && observations.len() == rows * self.layers.obs_len,
+            "regression batch columns differ in length"
+        );
+        if rows == 0 {
+            return 0.0;
+        }
+        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
+        let acts = std::mem::take(&mut self.scratch);
+        self.deltas.ensure(&self.layers, rows);
+        let a = self.shape.actions;
+        let (outputs, _) = outputs(&acts, a, 0, rows);
+        let inv = 1.0 / rows as f32;
+        let mut loss = 0.0;
+        let last = self.layers.actor.len() - 1;
+        let delta = &mut self.deltas.actor[last][..rows * a];
+        delta.fill(0.0);
+        for r in 0..rows {
+            let j = r * a + actions[r] as usize;
+            let err = outputs[j] - targets[r];
+            loss += weights[r] * err * err * inv;
+            delta[j] = 2.0 * weights[r] * err * inv;
+        }
+        let last = self.layers.critic.len() - 1;
+        self.deltas.critic[last][..rows].fill(0.0);
+        self.backward(&acts, observations, rows);
+        self.scratch = acts;
+        let norm =
+            self.grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>().sqrt() as f32;
+        let stats = UpdateStats { policy_loss: loss, grad_norm: norm, ..UpdateStats::default() };
+        let clip = LossWeights { ent_coef: 0.0, vf_coef: 0.0, max_grad_norm };
+        self.apply(&stats, &clip, lr);
+        loss
+    }
+
+    /// Draws the actor's head afresh (orthogonal, `gain`, zero bias): a new
+    /// output layer on top of kept hidden layers.
+    pub fn reinitialise_actor_head(&mut self, seed: u64, gain: f64) {
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let mut uniform = move || ((rng.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
+        if let Some(head) = self.layers.actor.last().copied() {
+            let w = orthogonal(head.fan_in, head.fan_out, gain, &mut uniform);
+            self.params[head.w..head.w + w.len()].copy_from_slice(&w);
+            self.params[head.b..head.b + head.fan_out].fill(0.0);
+        }
+        self.rollout_steps.clear();
+    }
+
     /// Clips the gradient and takes the optimiser step.
     fn apply(&mut self, stats: &UpdateStats, weights: &LossWeights, lr: f32) {
         if weights.max_grad_norm > 0.0 && weights.max_grad_norm.is_finite() {

@@ -1,0 +1,301 @@
+//! Deep TAMER (Warnell et al. 2018): learn to predict the person's signal.
+//!
+//! A network H(s, a) (the actor outputs of a [`FusedMlp`], so it can start
+//! from the pre-trained network's hidden layers with a fresh head) predicts
+//! the signal a person would give for action a in state s. Each signal,
+//! once its time has come, is credited over the window to the steps it may
+//! have been about; those (s, a, signal, credit) go into a replay buffer and
+//! H takes one weighted-regression step on them at once, and one on a
+//! minibatch drawn from the buffer every `replay_every` steps. The robot
+//! acts by a softmax over H (greedy as the temperature goes to 0): TAMER is
+//! myopic, it does what the person approves of now.
+
+use std::collections::VecDeque;
+
+use mirl_env::{EnvError, VecEnv};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+
+use crate::a2c::{
+    FeedbackOptions, MetricsRow, TimingRow, TrainLog, TrainOptions, greedy_action, sample_action,
+};
+use crate::nn::{ActorCritic, FusedMlp};
+use crate::person::{Signal, SimulatedPerson};
+use crate::teacher::{Teacher, Transition};
+
+/// Deep TAMER's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TamerConfig {
+    /// Learning rate of H's regression steps.
+    pub learning_rate: f32,
+    /// Gradient-norm clip of each step.
+    pub max_grad_norm: f32,
+    /// Credited samples kept for replay.
+    pub replay_capacity: usize,
+    /// Samples per replay minibatch.
+    pub batch_size: usize,
+    /// A replay minibatch every this many environment steps (per copy).
+    pub replay_every: usize,
+    /// Softmax temperature of the policy over H; 0 acts greedily.
+    pub temperature: f32,
+}
+
+impl Default for TamerConfig {
+    fn default() -> Self {
+        Self {
+            learning_rate: 1e-3,
+            max_grad_norm: 1.0,
+            replay_capacity: 10_000,
+            batch_size: 32,
+            replay_every: 10,
+            temperature: 0.5,
+        }
+    }
+}
+
+impl TamerConfig {
+    /// Checks every field; `Err` names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(format!(
+                "tamer.learning_rate must be positive (got {})",
+                self.learning_rate
+            ));
+        }
+        if self.replay_capacity == 0 || self.batch_size == 0 || self.replay_every == 0 {
+            return Err(
+                "tamer.replay_capacity, batch_size and replay_every must be positive".into()
+            );
+        }
+        if !(self.temperature >= 0.0 && self.temperature.is_finite()) {
+            return Err(format!("tamer.temperature must be >= 0 (got {})", self.temperature));
+        }
+        Ok(())
+    }
+}
+
+/// Credited samples: observation, action, the signal, its credit.
+#[derive(Debug, Clone, Default)]
+struct Replay {
+    obs_len: usize,
+    capacity: usize,
+    observations: Vec<f32>,
+    actions: Vec<u8>,
+    targets: Vec<f32>,
+    weights: Vec<f32>,
+    next: usize,
+}
+
+impl Replay {
+    fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    fn push(&mut self, obs: &[f32], action: u8, target: f32, weight: f32) {
+        if self.len() < self.capacity {
+            self.observations.extend_from_slice(obs);
+            self.actions.push(action);
+            self.targets.push(target);
+            self.weights.push(weight);
+        } else {
+            let i = self.next;
+            self.observations[i * self.obs_len..(i + 1) * self.obs_len].copy_from_slice(obs);
+            self.actions[i] = action;
+            self.targets[i] = target;
+            self.weights[i] = weight;
+        }
+        self.next = (self.next + 1) % self.capacity;
+    }
+}
+
+/// A batch being assembled for one regression step.
+#[derive(Debug, Clone, Default)]
+struct Batch {
+    observations: Vec<f32>,
+    actions: Vec<u8>,
+    targets: Vec<f32>,
+    weights: Vec<f32>,
+}
+
+impl Batch {
+    fn clear(&mut self) {
+        self.observations.clear();
+        self.actions.clear();
+        self.targets.clear();
+        self.weights.clear();
+    }
+}
+
+/// The Deep TAMER learner.
+pub struct DeepTamer {
+    config: TamerConfig,
+    net: FusedMlp,
+    rng: Pcg64Mcg,
+}
+
+impl DeepTamer {
+    /// A learner around `net`, whose actor outputs become H(s, a).
+    pub fn new(config: TamerConfig, net: FusedMlp, seed: u64) -> Result<Self, String> {
+        config.validate()?;
+        Ok(Self { config, net, rng: Pcg64Mcg::seed_from_u64(seed) })
+    }
+
+    /// H's network.
+    pub fn network(&self) -> &FusedMlp {
+        &self.net
+    }
+
+    /// Gives the network back.
+    pub fn into_network(self) -> FusedMlp {
+        self.net
+    }
+
+    /// Learns from one simulated person per copy for `options.budget` env steps.
+    pub fn train<T: Teacher>(
+        &mut self,
+        env: &mut VecEnv,
+        people: &mut [SimulatedPerson<T>],
+        feedback: FeedbackOptions,
+        options: TrainOptions,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<TrainLog, EnvError> {
+        let copies = env.copies();
+        assert_eq!(people.len(), copies, "one person per copy");
+        let (obs_len, actions_n) = (self.net.obs_len(), self.net.action_count());
+        // Steps a signal can still reach: the window's length plus one display.
+        let keep = (feedback.window.max_delay / feedback.step_seconds).ceil() as usize + 2;
+        let mut history: Vec<VecDeque<(Vec<f32>, u8)>> =
+            vec![VecDeque::with_capacity(keep + 1); copies];
+        let mut pending: Vec<(usize, Signal)> = Vec::new();
+        let mut replay =
+            Replay { obs_len, capacity: self.config.replay_capacity, ..Replay::default() };
+        let mut batch = Batch::default();
+        let mut actions = vec![0usize; copies];
+        let mut scaled: Vec<f32> = Vec::with_capacity(actions_n);
+        let mut log = TrainLog::default();
+        let (mut steps, mut shown, mut losses, mut updates) = (0u64, 0u64, 0.0f64, 0u32);
+        let mut next_log = options.log_every.max(1);
+        let mut last_time = std::time::Instant::now();
+        let mut last_steps = 0u64;
+        env.drain_episodes(|_| {});
+        while steps < options.budget {
+            let (h, _) = self.net.forward(env.observations());
+            for (i, action) in actions.iter_mut().enumerate() {
+                let row = &h[i * actions_n..(i + 1) * actions_n];
+                *action = if self.config.temperature == 0.0 {
+                    greedy_action(row)
+                } else {
+                    scaled.clear();
+                    scaled.extend(row.iter().map(|v| v / self.config.temperature));
+                    let u = (self.rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32);
+                    sample_action(&scaled, u)
+                };
+            }
+            for (i, past) in history.iter_mut().enumerate() {
+                // Reuse the oldest entry's memory once the history is full.
+                let mut obs = if past.len() == keep { past.pop_front().map(|e| e.0) } else { None }
+                    .unwrap_or_default();
+                obs.clear();
+                obs.extend_from_slice(&env.observations()[i * obs_len..(i + 1) * obs_len]);
+                past.push_back((obs, actions[i] as u8));
+            }
+            env.step(&actions)?;
+            steps += copies as u64;
+            for (i, person) in people.iter_mut().enumerate() {
+                let step = Transition {
+                    copy: i,
+                    action: actions[i],
+                    picked: env.picked()[i],
+                    env_reward: env.rewards()[i],
+                };
+                if let Some(signal) = person.watch(shown, &step) {
+                    pending.push((i, signal));
+                    log.signals += 1;
+                }
+            }
+            shown += 1;
+            env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
+            // Signals whose time has come: credit them and learn at once.
+            let now = shown as f64 * feedback.step_seconds;
+            batch.clear();
+            pending.retain(|&(i, signal)| {
+                if signal.time > now {
+                    return true;
+                }
+                let first_kept = shown - history[i].len() as u64;
+                for c in feedback.window.credit_uniform(signal.time, feedback.step_seconds, shown) {
+                    if let Some((obs, action)) =
+                        c.step.checked_sub(first_kept).and_then(|k| history[i].get(k as usize))
+                    {
+                        batch.observations.extend_from_slice(obs);
+                        batch.actions.push(*action);
+                        batch.targets.push(signal.value);
+                        batch.weights.push(c.weight as f32);
+                        replay.push(obs, *action, signal.value, c.weight as f32);
+                    }
+                }
+                false
+            });
+            if !batch.actions.is_empty() {
+                losses += f64::from(self.regress(&batch));
+                updates += 1;
+            }
+            if shown % self.config.replay_every as u64 == 0 && replay.len() > 0 {
+                batch.clear();
+                for _ in 0..self.config.batch_size.min(replay.len()) {
+                    let k = self.rng.random_range(0..replay.len());
+                    batch
+                        .observations
+                        .extend_from_slice(&replay.observations[k * obs_len..(k + 1) * obs_len]);
+                    batch.actions.push(replay.actions[k]);
+                    batch.targets.push(replay.targets[k]);
+                    batch.weights.push(replay.weights[k]);
+                }
+                losses += f64::from(self.regress(&batch));
+                updates += 1;
+            }
+            if steps >= next_log || steps >= options.budget {
+                let loss = losses / f64::from(updates.max(1));
+                log.rows.push(MetricsRow {
+                    env_steps: steps,
+                    episodes: log.curve.len() as u64,
+                    smoothed_return: log.curve.smoothed_after(log.curve.len(), options.window),
+                    policy_loss: loss,
+                    value_loss: 0.0,
+                    entropy: 0.0,
+                    grad_norm: 0.0,
+                });
+                let t = std::time::Instant::now();
+                let seconds = t.duration_since(last_time).as_secs_f64().max(1e-9);
+                log.timing.push(TimingRow {
+                    env_steps: steps,
+                    steps_per_second: (steps - last_steps) as f64 / seconds,
+                });
+                (last_time, last_steps, losses, updates) = (t, steps, 0.0, 0);
+                while next_log <= steps {
+                    next_log += options.log_every.max(1);
+                }
+                progress(steps);
+                if !loss.is_finite() {
+                    log.diverged = Some(format!("non-finite regression loss at env step {steps}"));
+                    break;
+                }
+            }
+        }
+        log.env_steps = steps;
+        Ok(log)
+    }
+
+    fn regress(&mut self, batch: &Batch) -> f32 {
+        self.net.regression_step(
+            &batch.observations,
+            &batch.actions,
+            &batch.targets,
+            &batch.weights,
+            self.config.learning_rate,
+            self.config.max_grad_norm,
+        )
+    }
+}
