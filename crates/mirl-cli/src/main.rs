@@ -145,6 +145,18 @@ struct PhaseArgs {
 enum ExpCommand {
     /// Print the experiments mirl can run.
     List,
+    /// The cost of personalisation: learners x starts x simulated people.
+    Teachers {
+        /// The study's config (its [teachers] section).
+        #[arg(long, short, default_value = "configs/teachers.toml")]
+        config: PathBuf,
+        /// Folder under which the run folder is made.
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -225,6 +237,9 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Eval { config, model, tasks, episodes, greedy, seed } => {
             runs::eval(&config.load()?, &model, &tasks, episodes, greedy, seed)
+        }
+        Command::Exp { what: ExpCommand::Teachers { config, out, quiet } } => {
+            runs::teachers(&Config::load(&config)?, &out, quiet)
         }
         Command::Exp { what: ExpCommand::List } => {
             for (name, about) in mirl::experiment::REGISTRY {

@@ -73,6 +73,29 @@ pub fn reproduce(config: &Config, out: &Path, quiet: bool) -> Result<()> {
     Ok(())
 }
 
+pub fn teachers(config: &Config, out: &Path, quiet: bool) -> Result<()> {
+    let t = &config.teachers;
+    let dir = run_folder(out, "teachers");
+    let runs = t.learners.len() * t.starts.len() * t.presets.len() * t.seeds;
+    println!(
+        "mirl exp teachers: pre-training {} seeds x {} steps, then {runs} personalisation runs of {} steps into {}",
+        t.seeds,
+        t.pretrain_steps,
+        t.personalise_steps,
+        dir.display()
+    );
+    let start = Instant::now();
+    let bars = Bars::new(t.seeds as u64 * t.pretrain_steps, quiet);
+    let results = mirl::experiment::teachers::run(config, &dir, &bars);
+    bars.finish();
+    let results = results.with_context(|| format!("the study in {} stopped", dir.display()))?;
+    println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());
+    for file in ["teachers.md", "teachers.json", "fig_signals.png"] {
+        println!("  {}", dir.join(file).display());
+    }
+    Ok(())
+}
+
 pub fn single_phase(
     config: &Config,
     phase: Phase,

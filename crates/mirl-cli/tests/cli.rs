@@ -231,3 +231,46 @@ fn exp_list_names_the_paper_experiment() {
     let out = mirl(&["exp", "list"]);
     assert!(text(&out.stdout).starts_with("paper"));
 }
+
+#[test]
+fn the_teachers_study_smoke_writes_its_table_and_figure() {
+    let out = scratch("teachers");
+    let result = mirl(&[
+        "exp",
+        "teachers",
+        "--config",
+        "configs/teachers-smoke.toml",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(result.status.success(), "{}", text(&result.stderr));
+    let run = only_run_folder(&out);
+    let table = std::fs::read_to_string(run.join("teachers.md")).unwrap();
+    // 2 learners x 2 starts x 5 presets.
+    assert_eq!(
+        table.lines().filter(|l| l.starts_with("| a2c |") || l.starts_with("| tamer |")).count(),
+        20,
+        "{table}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("teachers.json")).unwrap()).unwrap();
+    let runs = json["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 40);
+    assert!(runs.iter().all(|r| r["signals"].as_u64().is_some()));
+    // A sparse person gives fewer signals than an ideal one, on the same learner, start and seed.
+    let signals = |preset: &str| -> u64 {
+        runs.iter()
+            .filter(|r| r["preset"] == preset && r["learner"] == "a2c" && r["start"] == "scratch")
+            .map(|r| r["signals"].as_u64().unwrap())
+            .sum()
+    };
+    assert!(
+        signals("sparse") * 3 < signals("ideal"),
+        "sparse {} vs ideal {}",
+        signals("sparse"),
+        signals("ideal")
+    );
+    assert!(std::fs::read(run.join("fig_signals.png")).unwrap().starts_with(b"\x89PNG"));
+    std::fs::remove_dir_all(out).ok();
+}

@@ -178,6 +178,16 @@ pub struct TrainLog {
     pub diverged: Option<String>,
     /// Signals the teacher gave (the human's effort), when it is a person.
     pub signals: u64,
+    /// `(env steps, signals so far)` after every step, when it is a person.
+    pub signal_curve: Vec<(u64, u64)>,
+}
+
+impl TrainLog {
+    /// Signals given by env step `step` (0 before the first record).
+    pub fn signals_at(&self, step: u64) -> u64 {
+        let n = self.signal_curve.partition_point(|&(s, _)| s <= step);
+        if n == 0 { 0 } else { self.signal_curve[n - 1].1 }
+    }
 }
 
 /// Options of one call to [`A2c::train`].
@@ -445,6 +455,7 @@ impl<M: ActorCritic> A2c<M> {
             }
             held.push_back(h);
             shown += 1;
+            log.signal_curve.push((steps, log.signals));
             env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
             let now = shown as f64 * feedback.step_seconds;
             for (i, ledger) in ledgers.iter_mut().enumerate() {

@@ -11,6 +11,7 @@ use mirl_env::{EnvError, TasksConfig, WorldConfig};
 
 use crate::a2c::A2cConfig;
 use crate::experiment::ExperimentConfig;
+use crate::experiment::teachers::TeachersConfig;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -54,6 +55,8 @@ pub struct Config {
     pub a2c: A2cConfig,
     /// Budgets, seeds and measurements of the experiment.
     pub experiment: ExperimentConfig,
+    /// The `teachers` study.
+    pub teachers: TeachersConfig,
 }
 
 impl Config {
@@ -81,7 +84,8 @@ impl Config {
         self.world.validate()?;
         self.tasks.validate(&self.world)?;
         self.a2c.validate().map_err(ConfigProblem::Field)?;
-        self.experiment.validate().map_err(ConfigProblem::Field)
+        self.experiment.validate().map_err(ConfigProblem::Field)?;
+        self.teachers.validate().map_err(ConfigProblem::Field)
     }
 
     /// The config as TOML, as a run folder records it.

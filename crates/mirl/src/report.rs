@@ -219,7 +219,8 @@ pub fn summary_markdown(r: &Results) -> String {
     out
 }
 
-fn font_setup() {
+/// Registers the embedded DejaVu font for plotters (once).
+pub(crate) fn font_setup() {
     use std::sync::Once;
     static FONT: Once = Once::new();
     FONT.call_once(|| {

@@ -216,6 +216,7 @@ impl DeepTamer {
                 }
             }
             shown += 1;
+            log.signal_curve.push((steps, log.signals));
             env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
             // Signals whose time has come: credit them and learn at once.
             let now = shown as f64 * feedback.step_seconds;

@@ -4,6 +4,7 @@
 
 pub mod paper;
 pub mod phase;
+pub mod teachers;
 
 use std::path::{Path, PathBuf};
 
@@ -13,11 +14,18 @@ use thiserror::Error;
 use crate::checkpoint::CheckpointError;
 
 /// The experiments `mirl exp list` prints.
-pub const REGISTRY: &[(&str, &str)] = &[(
-    "paper",
-    "the paper's Figure 2: multi-task pre-training, fine-tuning from the simulated teacher, \
-     A2C from scratch; learning curves and collected-fruit distributions across seeds",
-)];
+pub const REGISTRY: &[(&str, &str)] = &[
+    (
+        "paper",
+        "the paper's Figure 2: multi-task pre-training, fine-tuning from the simulated teacher, \
+         A2C from scratch; learning curves and collected-fruit distributions across seeds",
+    ),
+    (
+        "teachers",
+        "the cost of personalisation: a2c and Deep TAMER, pre-trained and from scratch, \
+         taught by simulated people with human faults; signals and steps to threshold",
+    ),
+];
 
 /// The `[experiment]` section: budgets, seeds and what the results measure.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -144,6 +152,45 @@ pub fn write_file(path: &Path, contents: impl AsRef<[u8]>) -> Result<(), Experim
         std::fs::write(path, contents)
     };
     write().map_err(|reason| ExperimentError::Write { path: path.to_path_buf(), reason })
+}
+
+/// Runs `job` on every item, on `workers` threads (0: one per core), each
+/// item on one thread, results in the items' order. The first error stops
+/// handing out items and is returned.
+pub fn parallel_map<I: Sync, T: Send>(
+    items: &[I],
+    workers: usize,
+    job: impl Fn(&I) -> Result<T, ExperimentError> + Sync,
+) -> Result<Vec<T>, ExperimentError> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
+    let workers = if workers == 0 { cores } else { workers }.clamp(1, items.len().max(1));
+    let next = AtomicUsize::new(0);
+    let slots: Mutex<Vec<Option<Result<T, ExperimentError>>>> =
+        Mutex::new((0..items.len()).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    if i >= items.len() {
+                        break;
+                    }
+                    let outcome = job(&items[i]);
+                    let failed = outcome.is_err();
+                    if let Ok(mut slots) = slots.lock() {
+                        slots[i] = Some(outcome);
+                    }
+                    if failed {
+                        next.store(items.len(), Ordering::SeqCst);
+                    }
+                }
+            });
+        }
+    });
+    let slots = slots.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner());
+    slots.into_iter().flatten().collect()
 }
 
 /// Hears how a long run is going (the binary draws progress bars).

@@ -9,8 +9,6 @@
 //! `summary.md` and the two figures.
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::Serialize;
 
@@ -332,9 +330,6 @@ pub fn run_seed(
     Ok((result, SeedLogs { finetune: ft_log, baseline: base_log }))
 }
 
-/// What one seed's run gives.
-type SeedOutcome = Result<(SeedResult, SeedLogs), ExperimentError>;
-
 /// Picks one robot's evaluations out of a seed's results.
 type RobotOf = fn(&SeedResult) -> &EvalPair;
 
@@ -345,42 +340,9 @@ pub fn run_seeds(
     run_dir: &Path,
     progress: &dyn Progress,
 ) -> Result<Vec<(SeedResult, SeedLogs)>, ExperimentError> {
-    let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
-    let workers = match config.experiment.workers {
-        0 => cores,
-        n => n,
-    }
-    .clamp(1, seeds.len().max(1));
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<SeedOutcome>>> =
-        Mutex::new((0..seeds.len()).map(|_| None).collect());
-    std::thread::scope(|scope| {
-        for _ in 0..workers {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    if i >= seeds.len() {
-                        break;
-                    }
-                    let outcome = run_seed(config, seeds[i], run_dir, progress);
-                    let failed = outcome.is_err();
-                    if let Ok(mut slots) = results.lock() {
-                        slots[i] = Some(outcome);
-                    }
-                    if failed {
-                        // Stop handing out seeds; the error is reported below.
-                        next.store(seeds.len(), Ordering::SeqCst);
-                    }
-                }
-            });
-        }
-    });
-    let slots = results.into_inner().unwrap_or_else(|poisoned| poisoned.into_inner());
-    let mut out = Vec::with_capacity(seeds.len());
-    for slot in slots.into_iter().flatten() {
-        out.push(slot?);
-    }
-    Ok(out)
+    super::parallel_map(seeds, config.experiment.workers, |&seed| {
+        run_seed(config, seed, run_dir, progress)
+    })
 }
 
 fn mean_curve(logs: &[&TrainLog]) -> Vec<CurvePoint> {
