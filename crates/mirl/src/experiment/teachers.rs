@@ -92,7 +92,7 @@ impl Default for TeachersConfig {
             seeds: 3,
             first_seed: 0,
             pretrain_steps: 10_000_000,
-            personalise_steps: 400_000,
+            personalise_steps: 2_000_000,
             threshold_return: 1.0,
             smoothing_window: 100,
             eval_episodes: 320,
@@ -440,9 +440,9 @@ pub fn table(r: &TeachersResults, config: &Config) -> String {
 fn figure(r: &TeachersResults, png: &Path, svg: &Path) -> Result<(), ExperimentError> {
     crate::report::font_setup();
     let draw = |root: DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>| draw_bars(root, r);
-    draw(BitMapBackend::new(png, (1100, 620)).into_drawing_area())
+    draw(BitMapBackend::new(png, (1000, 760)).into_drawing_area())
         .map_err(|reason| ExperimentError::Figure { path: png.to_path_buf(), reason })?;
-    draw_bars(SVGBackend::new(svg, (1100, 620)).into_drawing_area(), r)
+    draw_bars(SVGBackend::new(svg, (1000, 760)).into_drawing_area(), r)
         .map_err(|reason| ExperimentError::Figure { path: svg.to_path_buf(), reason })
 }
 
@@ -466,32 +466,37 @@ where
             ("sans-serif", 22),
         )
         .margin(15)
-        .x_label_area_size(150)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..n as f64, 0.0..top * 1.1)
+        .x_label_area_size(45)
+        .y_label_area_size(230)
+        .build_cartesian_2d(0.0..top * 1.1, 0.0..n as f64)
         .map_err(|e| e.to_string())?;
     let labels: Vec<String> = r
         .rows
         .iter()
         .map(|row| {
-            format!("{} {} {}", serde_name(&row.learner), serde_name(&row.start), row.preset.name())
+            let reached = if row.signals_to_threshold.is_none() { " (never)" } else { "" };
+            format!(
+                "{} {} {}{reached}",
+                serde_name(&row.learner),
+                serde_name(&row.start),
+                row.preset.name()
+            )
         })
         .collect();
     chart
         .configure_mesh()
-        .disable_x_mesh()
-        .x_labels(n * 2 + 1)
-        .x_label_formatter(&|x| {
-            let i = x.floor() as usize;
-            if (x - x.floor() - 0.5).abs() < 0.26 {
+        .disable_y_mesh()
+        .y_labels(n * 2 + 1)
+        .y_label_formatter(&|y| {
+            let i = n.saturating_sub(1 + y.floor() as usize);
+            if (y - y.floor() - 0.5).abs() < 0.26 {
                 labels.get(i).cloned().unwrap_or_default()
             } else {
                 String::new()
             }
         })
-        .y_desc("signals to threshold (mean, 95 % CI)")
+        .x_desc("signals to threshold (mean, 95 % CI over the seeds that reached it)")
         .label_style(("sans-serif", 14))
-        .x_label_style(("sans-serif", 12).into_font().transform(FontTransform::Rotate90))
         .draw()
         .map_err(|e| e.to_string())?;
     for (i, row) in r.rows.iter().enumerate() {
@@ -506,18 +511,19 @@ where
             colour.mix(0.45).filled()
         };
         if let Some(c) = row.signals_to_threshold {
-            let x = i as f64;
+            // Row 0 at the top.
+            let y = (n - 1 - i) as f64;
             chart
                 .draw_series(std::iter::once(Rectangle::new(
-                    [(x + 0.15, 0.0), (x + 0.85, c.mean)],
+                    [(0.0, y + 0.15), (c.mean, y + 0.85)],
                     fill,
                 )))
                 .map_err(|e| e.to_string())?;
             chart
                 .draw_series(std::iter::once(PathElement::new(
                     vec![
-                        (x + 0.5, (c.mean - c.half_width).max(0.0)),
-                        (x + 0.5, c.mean + c.half_width),
+                        ((c.mean - c.half_width).max(0.0), y + 0.5),
+                        (c.mean + c.half_width, y + 0.5),
                     ],
                     BLACK.stroke_width(2),
                 )))
