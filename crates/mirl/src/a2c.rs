@@ -365,15 +365,15 @@ impl<M: ActorCritic> A2c<M> {
                 for (slot, &a) in self.buffer.actions[rows.clone()].iter_mut().zip(&self.actions) {
                     *slot = a as u8;
                 }
+                for i in 0..copies {
+                    if let Some(world) = env.world(i) {
+                        teacher.before_step(i, world);
+                    }
+                }
                 env.step(&self.actions)?;
                 steps += copies as u64;
                 for i in 0..copies {
-                    let step = Transition {
-                        copy: i,
-                        action: self.actions[i],
-                        picked: env.picked()[i],
-                        env_reward: env.rewards()[i],
-                    };
+                    let step = Transition::from_env(env, i, self.actions[i]);
                     let row = rows.start + i;
                     self.buffer.rewards[row] = teacher.feedback(&step).unwrap_or(0.0);
                     self.buffer.dones[row] = env.terminated()[i] || env.truncated()[i];
@@ -431,6 +431,11 @@ impl<M: ActorCritic> A2c<M> {
             let (logits, values) = self.model.forward(env.observations());
             Self::sample_actions(&mut self.rng, logits, actions_n, &mut self.actions);
             h.values.copy_from_slice(values);
+            for (i, person) in people.iter_mut().enumerate() {
+                if let Some(world) = env.world(i) {
+                    person.before_step(i, world);
+                }
+            }
             env.step(&self.actions)?;
             steps += copies as u64;
             for i in 0..copies {
@@ -438,12 +443,7 @@ impl<M: ActorCritic> A2c<M> {
                 h.dones[i] = env.terminated()[i] || env.truncated()[i];
                 h.rewards[i] = 0.0;
                 h.ready[i] = false;
-                let step = Transition {
-                    copy: i,
-                    action: self.actions[i],
-                    picked: env.picked()[i],
-                    env_reward: env.rewards()[i],
-                };
+                let step = Transition::from_env(env, i, self.actions[i]);
                 let index = ledgers[i].show_step();
                 if let Some(signal) = people[i].watch(index, &step) {
                     ledgers[i].signal(signal.time, f64::from(signal.value));

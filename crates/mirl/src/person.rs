@@ -150,6 +150,11 @@ impl<T: Teacher> SimulatedPerson<T> {
         &self.faults
     }
 
+    /// Shows the person copy `copy`'s world just before the step it will judge.
+    pub fn before_step(&mut self, copy: usize, world: &mirl_env::FruitWorld) {
+        self.judge.before_step(copy, world);
+    }
+
     /// The person watches step `index` and may react to it.
     pub fn watch(&mut self, index: u64, step: &Transition) -> Option<Signal> {
         let judged = self.judge.feedback(step)?;
@@ -175,7 +180,7 @@ mod tests {
     use crate::teacher::RewardTeacher;
 
     fn pick(kind: usize) -> Transition {
-        Transition { copy: 0, action: 4, picked: Some(kind), env_reward: 0.0 }
+        Transition { copy: 0, action: 4, picked: Some(kind), env_reward: 0.0, moved_to: None }
     }
 
     #[test]
@@ -225,7 +230,7 @@ mod tests {
             2,
         )
         .unwrap();
-        let mv = Transition { copy: 0, action: 0, picked: None, env_reward: 0.0 };
+        let mv = Transition { copy: 0, action: 0, picked: None, env_reward: 0.0, moved_to: None };
         assert_eq!(person.watch(0, &mv), None);
         let draw = |seed| {
             let mut p = SimulatedPerson::new(

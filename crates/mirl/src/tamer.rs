@@ -201,15 +201,15 @@ impl DeepTamer {
                 obs.extend_from_slice(&env.observations()[i * obs_len..(i + 1) * obs_len]);
                 past.push_back((obs, actions[i] as u8));
             }
+            for (i, person) in people.iter_mut().enumerate() {
+                if let Some(world) = env.world(i) {
+                    person.before_step(i, world);
+                }
+            }
             env.step(&actions)?;
             steps += copies as u64;
             for (i, person) in people.iter_mut().enumerate() {
-                let step = Transition {
-                    copy: i,
-                    action: actions[i],
-                    picked: env.picked()[i],
-                    env_reward: env.rewards()[i],
-                };
+                let step = Transition::from_env(env, i, actions[i]);
                 if let Some(signal) = person.watch(shown, &step) {
                     pending.push((i, signal));
                     log.signals += 1;

@@ -15,6 +15,23 @@ pub struct Transition {
     pub picked: Option<usize>,
     /// The reward of the env's own task for this step.
     pub env_reward: f32,
+    /// The robot's cell after the step, when the episode goes on (a teacher
+    /// that judges moves compares it with where the robot was).
+    pub moved_to: Option<mirl_env::Cell>,
+}
+
+impl Transition {
+    /// Copy `copy`'s last step in `env`, which took `action`.
+    pub fn from_env(env: &mirl_env::VecEnv, copy: usize, action: usize) -> Self {
+        let done = env.terminated()[copy] || env.truncated()[copy];
+        Self {
+            copy,
+            action,
+            picked: env.picked()[copy],
+            env_reward: env.rewards()[copy],
+            moved_to: if done { None } else { env.world(copy).map(|w| w.agent()) },
+        }
+    }
 }
 
 /// Gives evaluative feedback on steps.
@@ -23,6 +40,11 @@ pub trait Teacher: Send {
     fn name(&self) -> &str;
     /// The feedback for one step, or `None` for silence.
     fn feedback(&mut self, step: &Transition) -> Option<f32>;
+    /// Shown copy `copy`'s world just before its next step (a teacher that
+    /// judges moves notes where the robot should go). Does nothing by default.
+    fn before_step(&mut self, copy: usize, world: &mirl_env::FruitWorld) {
+        let _ = (copy, world);
+    }
 }
 
 /// The env's own task reward: what pre-training learns from.
@@ -68,7 +90,8 @@ mod tests {
     #[test]
     fn equation_one() {
         let mut t = RewardTeacher::new(vec![0.6, 0.3, 0.1]);
-        let step = |picked| Transition { copy: 0, action: 4, picked, env_reward: -5.0 };
+        let step =
+            |picked| Transition { copy: 0, action: 4, picked, env_reward: -5.0, moved_to: None };
         assert_eq!(t.feedback(&step(Some(0))), Some(0.6));
         assert_eq!(t.feedback(&step(Some(2))), Some(0.1));
         assert_eq!(t.feedback(&step(None)), Some(0.0));
@@ -76,18 +99,30 @@ mod tests {
     }
 }
 
-/// A simulated person pressing approve (+1) or disapprove (-1) on picks.
+/// A simulated person pressing approve (+1) or disapprove (-1).
 ///
 /// On a pick of type k it approves with probability `w[k] / max(w)`
 /// (clamped to [0, 1]) and disapproves otherwise, so its expected signal,
 /// `2 w[k] / max(w) - 1`, keeps the order of the preferences: with 0.6 /
 /// 0.3 / 0.1 a strawberry is always approved, an apple half the time, a
-/// blueberry one time in six. Moves are not judged (it stays silent); the
-/// faults of a real person (silence, mistakes, delay) are added by
+/// blueberry one time in six. A pick that finds no fruit gets no signal.
+///
+/// With [`BinaryTeacher::judging_moves`] it also judges moves: before each
+/// step it picks the fruit the robot should go for (the nearest, by
+/// Manhattan distance, of the most preferred type still on the grid; the
+/// first such on ties) and approves a move that brings the robot closer to
+/// it, disapproves one that leads away, and says nothing about a move that
+/// was blocked or that ended the episode. Without it, moves get no signal.
+/// The faults of a real person (silence, mistakes, delay) are added by
 /// [`crate::person::SimulatedPerson`].
 #[derive(Debug, Clone)]
 pub struct BinaryTeacher {
     approve: Vec<f64>,
+    /// Preference rank of each type (0 = most preferred).
+    rank: Vec<usize>,
+    judge_moves: bool,
+    /// Per copy: where the robot was and the fruit it should go for.
+    aims: Vec<Option<(mirl_env::Cell, mirl_env::Cell)>>,
     rng: rand_pcg::Pcg64Mcg,
 }
 
@@ -100,7 +135,25 @@ impl BinaryTeacher {
             .iter()
             .map(|&w| if max > 0.0 { f64::from(w / max).clamp(0.0, 1.0) } else { 0.0 })
             .collect();
-        Self { approve, rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed) }
+        let mut order: Vec<usize> = (0..preferences.len()).collect();
+        order.sort_by(|&a, &b| preferences[b].total_cmp(&preferences[a]));
+        let mut rank = vec![0; preferences.len()];
+        for (r, &k) in order.iter().enumerate() {
+            rank[k] = r;
+        }
+        Self {
+            approve,
+            rank,
+            judge_moves: false,
+            aims: Vec::new(),
+            rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed),
+        }
+    }
+
+    /// The same teacher, also judging moves (see the type's documentation).
+    pub fn judging_moves(mut self) -> Self {
+        self.judge_moves = true;
+        self
     }
 
     /// The probability of approving a pick of each type.
@@ -115,9 +168,35 @@ impl Teacher for BinaryTeacher {
     }
     fn feedback(&mut self, step: &Transition) -> Option<f32> {
         use rand::RngExt;
-        let kind = step.picked?;
-        let p = self.approve.get(kind).copied().unwrap_or(0.0);
-        Some(if self.rng.random_bool(p) { 1.0 } else { -1.0 })
+        if let Some(kind) = step.picked {
+            let p = self.approve.get(kind).copied().unwrap_or(0.0);
+            return Some(if self.rng.random_bool(p) { 1.0 } else { -1.0 });
+        }
+        if !self.judge_moves || step.action == mirl_env::Action::Pick.index() {
+            return None;
+        }
+        let (from, fruit) = self.aims.get(step.copy).copied().flatten()?;
+        let to = step.moved_to?;
+        let distance = |c: mirl_env::Cell| c.0.abs_diff(fruit.0) + c.1.abs_diff(fruit.1);
+        match distance(to).cmp(&distance(from)) {
+            std::cmp::Ordering::Less => Some(1.0),
+            std::cmp::Ordering::Greater => Some(-1.0),
+            std::cmp::Ordering::Equal => None,
+        }
+    }
+
+    fn before_step(&mut self, copy: usize, world: &mirl_env::FruitWorld) {
+        if !self.judge_moves {
+            return;
+        }
+        if self.aims.len() <= copy {
+            self.aims.resize(copy + 1, None);
+        }
+        let robot = world.agent();
+        let distance = |c: mirl_env::Cell| c.0.abs_diff(robot.0) + c.1.abs_diff(robot.1);
+        let rank = |k: usize| self.rank.get(k).copied().unwrap_or(usize::MAX);
+        let best = world.fruits().min_by_key(|&(cell, kind)| (rank(kind), distance(cell)));
+        self.aims[copy] = best.map(|(cell, _)| (robot, cell));
     }
 }
 
@@ -132,7 +211,13 @@ mod binary_tests {
         let n = 20_000;
         for (k, mean) in means.iter_mut().enumerate() {
             for _ in 0..n {
-                let step = Transition { copy: 0, action: 4, picked: Some(k), env_reward: 0.0 };
+                let step = Transition {
+                    copy: 0,
+                    action: 4,
+                    picked: Some(k),
+                    env_reward: 0.0,
+                    moved_to: None,
+                };
                 *mean += f64::from(t.feedback(&step).unwrap()) / f64::from(n);
             }
         }
@@ -141,13 +226,67 @@ mod binary_tests {
         assert!(means[1].abs() < 0.03, "{means:?}");
         assert!((means[2] + 2.0 / 3.0).abs() < 0.03, "{means:?}");
         assert!(means[0] > means[1] && means[1] > means[2]);
-        let silent = Transition { copy: 0, action: 0, picked: None, env_reward: 0.0 };
+        let silent =
+            Transition { copy: 0, action: 0, picked: None, env_reward: 0.0, moved_to: None };
         assert_eq!(t.feedback(&silent), None, "moves are not judged");
     }
 
     #[test]
+    fn moves_towards_the_preferred_fruit_are_approved() {
+        use mirl_env::{Cell, Env, FruitWorld, Layout, Task, WorldConfig};
+        let config =
+            WorldConfig { width: 5, height: 1, fruits_per_type: 1, ..WorldConfig::default() };
+        let task = Task::new("t", vec![0.6, 0.3, 0.1], vec![0.0; 3], 3).unwrap();
+        let mut world = FruitWorld::new(&config, &task).unwrap();
+        let mut obs = vec![0.0; world.observation_len()];
+        // Apple to the left (closer), strawberry to the right: go right.
+        let layout = Layout { agent: Cell(1, 0), fruits: vec![(Cell(4, 0), 0), (Cell(0, 0), 1)] };
+        world.reset_to(&layout, &mut obs).unwrap();
+        let mut judge = BinaryTeacher::new(&[0.6, 0.3, 0.1], 0).judging_moves();
+        let mut plain = BinaryTeacher::new(&[0.6, 0.3, 0.1], 0);
+        judge.before_step(0, &world);
+        let right = Transition {
+            copy: 0,
+            action: 3,
+            picked: None,
+            env_reward: 0.0,
+            moved_to: Some(Cell(2, 0)),
+        };
+        let left = Transition {
+            copy: 0,
+            action: 2,
+            picked: None,
+            env_reward: 0.0,
+            moved_to: Some(Cell(0, 0)),
+        };
+        let blocked = Transition {
+            copy: 0,
+            action: 0,
+            picked: None,
+            env_reward: 0.0,
+            moved_to: Some(Cell(1, 0)),
+        };
+        let ended =
+            Transition { copy: 0, action: 3, picked: None, env_reward: 0.0, moved_to: None };
+        assert_eq!(judge.feedback(&right), Some(1.0));
+        assert_eq!(judge.feedback(&left), Some(-1.0));
+        assert_eq!(judge.feedback(&blocked), None);
+        assert_eq!(judge.feedback(&ended), None);
+        assert_eq!(plain.feedback(&right), None, "without move judging, moves are silent");
+        let empty_pick = Transition {
+            copy: 0,
+            action: 4,
+            picked: None,
+            env_reward: 0.0,
+            moved_to: Some(Cell(1, 0)),
+        };
+        assert_eq!(judge.feedback(&empty_pick), None);
+    }
+
+    #[test]
     fn the_same_seed_gives_the_same_signals() {
-        let step = Transition { copy: 0, action: 4, picked: Some(1), env_reward: 0.0 };
+        let step =
+            Transition { copy: 0, action: 4, picked: Some(1), env_reward: 0.0, moved_to: None };
         let draw = |seed| {
             let mut t = BinaryTeacher::new(&[0.6, 0.3, 0.1], seed);
             (0..64).map(|_| t.feedback(&step).unwrap()).collect::<Vec<_>>()

@@ -59,6 +59,9 @@ pub struct TeachersConfig {
     pub starts: Vec<Start>,
     /// People to compare (fault presets).
     pub presets: Vec<Preset>,
+    /// Whether the `binary` teacher also judges moves (towards or away from
+    /// the fruit the robot should go for); otherwise it judges picks only.
+    pub judge_moves: bool,
     /// Seeds per combination.
     pub seeds: usize,
     /// The first seed.
@@ -89,6 +92,7 @@ impl Default for TeachersConfig {
             learners: vec![Learner::A2c, Learner::Tamer],
             starts: vec![Start::Pretrained, Start::Scratch],
             presets: Preset::ALL.to_vec(),
+            judge_moves: false,
             seeds: 3,
             first_seed: 0,
             pretrain_steps: 10_000_000,
@@ -220,6 +224,7 @@ fn run_one(
                 &config.tasks.preferences,
                 derive_seed(job.seed, stream + 1 + 2 * i),
             );
+            let judge = if t.judge_moves { judge.judging_moves() } else { judge };
             SimulatedPerson::new(
                 judge,
                 job.preset.faults(),
@@ -383,9 +388,10 @@ pub fn table(r: &TeachersResults, config: &Config) -> String {
     let t = &config.teachers;
     let _ = writeln!(
         out,
-        "# mirl exp teachers: the cost of personalisation\n\nEach run: {} env steps of personalisation from one simulated person per copy ({} copies), `binary` teacher with preferences {:?}, credit window {}-{} s, threshold: smoothed return {} over {} episodes. {} seeds; mean ± 95 % CI over the seeds that reached it.\n",
+        "# mirl exp teachers: the cost of personalisation\n\nEach run: {} env steps of personalisation from one simulated person per copy ({} copies), `binary` teacher ({}) with preferences {:?}, credit window {}-{} s, threshold: smoothed return {} over {} episodes. {} seeds; mean ± 95 % CI over the seeds that reached it.\n",
         t.personalise_steps,
         config.a2c.copies,
+        if t.judge_moves { "judging picks and moves" } else { "judging picks only" },
         config.tasks.preferences,
         t.credit.min_delay,
         t.credit.max_delay,
