@@ -431,11 +431,7 @@ impl<M: ActorCritic> A2c<M> {
             let (logits, values) = self.model.forward(env.observations());
             Self::sample_actions(&mut self.rng, logits, actions_n, &mut self.actions);
             h.values.copy_from_slice(values);
-            for (i, person) in people.iter_mut().enumerate() {
-                if let Some(world) = env.world(i) {
-                    person.before_step(i, world);
-                }
-            }
+            crate::person::show_worlds(people, env);
             env.step(&self.actions)?;
             steps += copies as u64;
             for i in 0..copies {

@@ -174,6 +174,15 @@ impl<T: Teacher> SimulatedPerson<T> {
     }
 }
 
+/// Shows every copy's person its copy's world, just before the next step.
+pub fn show_worlds<T: Teacher>(people: &mut [SimulatedPerson<T>], env: &mirl_env::VecEnv) {
+    for (i, person) in people.iter_mut().enumerate() {
+        if let Some(world) = env.world(i) {
+            person.before_step(i, world);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -201,11 +201,7 @@ impl DeepTamer {
                 obs.extend_from_slice(&env.observations()[i * obs_len..(i + 1) * obs_len]);
                 past.push_back((obs, actions[i] as u8));
             }
-            for (i, person) in people.iter_mut().enumerate() {
-                if let Some(world) = env.world(i) {
-                    person.before_step(i, world);
-                }
-            }
+            crate::person::show_worlds(people, env);
             env.step(&actions)?;
             steps += copies as u64;
             for (i, person) in people.iter_mut().enumerate() {
