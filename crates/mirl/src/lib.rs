@@ -13,6 +13,7 @@ pub mod config;
 pub mod credit;
 pub mod eval;
 pub mod experiment;
+pub mod feedback_log;
 pub mod metrics;
 pub mod nn;
 pub mod person;
