@@ -93,6 +93,43 @@ impl Preset {
     }
 }
 
+/// A simulated person of a study: a named preset, or faults of your own.
+///
+/// In TOML either a preset's name, `"sparse"`, or a table:
+/// `{ name = "mine", faults = { feedback_probability = 0.3, flip_probability = 0.1,
+/// delay = { kind = "uniform", min = 0.2, max = 2.0 }, step_seconds = 0.25 } }`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PersonSpec {
+    /// A named preset.
+    Preset(Preset),
+    /// Faults of your own, under a name.
+    Custom {
+        /// The name in results.
+        name: String,
+        /// The faults.
+        faults: HumanFaults,
+    },
+}
+
+impl PersonSpec {
+    /// The name in results.
+    pub fn name(&self) -> &str {
+        match self {
+            PersonSpec::Preset(p) => p.name(),
+            PersonSpec::Custom { name, .. } => name,
+        }
+    }
+
+    /// The faults.
+    pub fn faults(&self) -> HumanFaults {
+        match self {
+            PersonSpec::Preset(p) => p.faults(),
+            PersonSpec::Custom { faults, .. } => *faults,
+        }
+    }
+}
+
 impl HumanFaults {
     /// Checks the settings; `Err` names the field.
     pub fn validate(&self) -> Result<(), String> {
@@ -229,6 +266,20 @@ mod tests {
         }
         assert_eq!(Preset::Sparse.faults().feedback_probability, 0.1);
         assert_eq!(1.0 - Preset::Inconsistent.faults().flip_probability, 0.55);
+    }
+
+    #[test]
+    fn people_are_presets_or_custom_faults_in_toml() {
+        #[derive(Deserialize)]
+        struct Study {
+            people: Vec<PersonSpec>,
+        }
+        let text = r#"people = ["sparse", { name = "mine", faults = { feedback_probability = 0.3, flip_probability = 0.1, delay = { kind = "uniform", min = 0.2, max = 2.0 }, step_seconds = 0.5 } }]"#;
+        let study: Study = toml::from_str(text).unwrap();
+        assert_eq!(study.people[0], PersonSpec::Preset(Preset::Sparse));
+        assert_eq!(study.people[1].name(), "mine");
+        assert_eq!(study.people[1].faults().step_seconds, 0.5);
+        assert!(toml::from_str::<Study>("people = [\"sloppy\"]").is_err());
     }
 
     #[test]

@@ -25,7 +25,7 @@ use crate::credit::CreditWindow;
 use crate::eval::PolicyMode;
 use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
 use crate::nn::FusedMlp;
-use crate::person::{Preset, SimulatedPerson};
+use crate::person::{PersonSpec, Preset, SimulatedPerson};
 use crate::tamer::{DeepTamer, TamerConfig};
 use crate::teacher::BinaryTeacher;
 
@@ -57,8 +57,8 @@ pub struct TeachersConfig {
     pub learners: Vec<Learner>,
     /// Starts to compare.
     pub starts: Vec<Start>,
-    /// People to compare (fault presets).
-    pub presets: Vec<Preset>,
+    /// People to compare: preset names or custom faults (see [`PersonSpec`]).
+    pub presets: Vec<PersonSpec>,
     /// Whether the `binary` teacher also judges moves (towards or away from
     /// the fruit the robot should go for); otherwise it judges picks only.
     pub judge_moves: bool,
@@ -91,7 +91,7 @@ impl Default for TeachersConfig {
         Self {
             learners: vec![Learner::A2c, Learner::Tamer],
             starts: vec![Start::Pretrained, Start::Scratch],
-            presets: Preset::ALL.to_vec(),
+            presets: Preset::ALL.iter().map(|&p| PersonSpec::Preset(p)).collect(),
             judge_moves: false,
             seeds: 3,
             first_seed: 0,
@@ -124,6 +124,18 @@ impl TeachersConfig {
                 "teachers.smoothing_window, eval_episodes and log_every must be positive".into()
             );
         }
+        for (i, person) in self.presets.iter().enumerate() {
+            person
+                .faults()
+                .validate()
+                .map_err(|e| format!("teachers.presets[{i}] ({}): {e}", person.name()))?;
+            if self.presets[..i].iter().any(|p| p.name() == person.name()) {
+                return Err(format!(
+                    "teachers.presets lists {:?} twice; give every person its own name",
+                    person.name()
+                ));
+            }
+        }
         self.credit.validate()?;
         self.tamer.validate()
     }
@@ -136,8 +148,8 @@ pub struct RunResult {
     pub learner: Learner,
     /// The start.
     pub start: Start,
-    /// The people's preset.
-    pub preset: Preset,
+    /// The people's preset (or custom name).
+    pub preset: String,
     /// The seed.
     pub seed: u64,
     /// First env step at the threshold, if reached.
@@ -165,8 +177,8 @@ pub struct Row {
     pub learner: Learner,
     /// The start.
     pub start: Start,
-    /// The people's preset.
-    pub preset: Preset,
+    /// The people's preset (or custom name).
+    pub preset: String,
     /// Seeds that reached the threshold, of all.
     pub reached: (usize, usize),
     /// Signals to threshold over the seeds that reached it.
@@ -198,12 +210,9 @@ pub struct TeachersResults {
 struct Job {
     learner: Learner,
     start: Start,
-    preset: Preset,
+    /// Index into `teachers.presets`.
+    person: usize,
     seed: u64,
-}
-
-fn preset_index(preset: Preset) -> u64 {
-    Preset::ALL.iter().position(|p| *p == preset).unwrap_or(0) as u64
 }
 
 fn run_one(
@@ -216,7 +225,8 @@ fn run_one(
     let copies = config.a2c.copies;
     let k = config.world.fruit_type_count();
     let tasks = TaskSet::single(config.tasks.personalisation(&config.world)?, k)?;
-    let stream = 1000 + 10 * preset_index(job.preset);
+    let person = &t.presets[job.person];
+    let stream = 1000 + 10 * job.person as u64;
     let mut env = VecEnv::new(&config.world, tasks, copies, derive_seed(job.seed, stream))?;
     let mut people = (0..copies as u64)
         .map(|i| {
@@ -225,16 +235,11 @@ fn run_one(
                 derive_seed(job.seed, stream + 1 + 2 * i),
             );
             let judge = if t.judge_moves { judge.judging_moves() } else { judge };
-            SimulatedPerson::new(
-                judge,
-                job.preset.faults(),
-                derive_seed(job.seed, stream + 2 + 2 * i),
-            )
+            SimulatedPerson::new(judge, person.faults(), derive_seed(job.seed, stream + 2 + 2 * i))
         })
         .collect::<Result<Vec<_>, _>>()
         .map_err(ExperimentError::Config)?;
-    let feedback =
-        FeedbackOptions { window: t.credit, step_seconds: job.preset.faults().step_seconds };
+    let feedback = FeedbackOptions { window: t.credit, step_seconds: person.faults().step_seconds };
     let options = TrainOptions {
         budget: t.personalise_steps,
         log_every: t.log_every,
@@ -267,7 +272,7 @@ fn run_one(
         job.seed,
         serde_name(&job.learner),
         serde_name(&job.start),
-        job.preset.name()
+        person.name()
     );
     write_file(&dir.join(name), metrics_csv(&log))?;
     let mut eval_config = config.clone();
@@ -277,7 +282,7 @@ fn run_one(
     Ok(RunResult {
         learner: job.learner,
         start: job.start,
-        preset: job.preset,
+        preset: person.name().to_string(),
         seed: job.seed,
         steps_to_threshold: steps,
         signals_to_threshold: steps.map(|s| log.signals_at(s)),
@@ -322,9 +327,9 @@ pub fn run(
     let mut jobs = Vec::new();
     for &learner in &t.learners {
         for &start in &t.starts {
-            for &preset in &t.presets {
+            for person in 0..t.presets.len() {
                 for &seed in &seeds {
-                    jobs.push(Job { learner, start, preset, seed });
+                    jobs.push(Job { learner, start, person, seed });
                 }
             }
         }
@@ -343,7 +348,7 @@ pub fn run(
             Row {
                 learner: j.learner,
                 start: j.start,
-                preset: j.preset,
+                preset: t.presets[j.person].name().to_string(),
                 reached: (rs.iter().filter(|r| r.steps_to_threshold.is_some()).count(), rs.len()),
                 signals_to_threshold: ci(rs
                     .iter()
@@ -408,7 +413,7 @@ pub fn table(r: &TeachersResults, config: &Config) -> String {
             "| {} | {} | {} | {}/{} | {} | {} | {} | {} | {} |",
             serde_name(&row.learner),
             serde_name(&row.start),
-            row.preset.name(),
+            row.preset,
             row.reached.0,
             row.reached.1,
             show(&row.signals_to_threshold, 0),
@@ -427,7 +432,7 @@ pub fn table(r: &TeachersResults, config: &Config) -> String {
                 "- {} {} {} seed {}: {}",
                 serde_name(&run.learner),
                 serde_name(&run.start),
-                run.preset.name(),
+                run.preset,
                 run.seed,
                 run.diverged.clone().unwrap_or_else(|| "never picks".into())
             )
@@ -485,7 +490,7 @@ where
                 "{} {} {}{reached}",
                 serde_name(&row.learner),
                 serde_name(&row.start),
-                row.preset.name()
+                row.preset
             )
         })
         .collect();
