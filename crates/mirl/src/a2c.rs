@@ -354,6 +354,7 @@ impl<M: ActorCritic> A2c<M> {
         let mut log = TrainLog::default();
         let mut rows_log = RowLogger::new(options);
         let mut steps = 0u64;
+        let watches = teacher.watches_world();
         env.drain_episodes(|_| {});
         while steps < options.budget {
             for t in 0..self.config.n_steps {
@@ -365,9 +366,11 @@ impl<M: ActorCritic> A2c<M> {
                 for (slot, &a) in self.buffer.actions[rows.clone()].iter_mut().zip(&self.actions) {
                     *slot = a as u8;
                 }
-                for i in 0..copies {
-                    if let Some(world) = env.world(i) {
-                        teacher.before_step(i, world);
+                if watches {
+                    for i in 0..copies {
+                        if let Some(world) = env.world(i) {
+                            teacher.before_step(i, world);
+                        }
                     }
                 }
                 env.step(&self.actions)?;

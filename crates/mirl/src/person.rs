@@ -213,6 +213,9 @@ impl<T: Teacher> SimulatedPerson<T> {
 
 /// Shows every copy's person its copy's world, just before the next step.
 pub fn show_worlds<T: Teacher>(people: &mut [SimulatedPerson<T>], env: &mirl_env::VecEnv) {
+    if !people.first().is_some_and(|p| p.judge.watches_world()) {
+        return;
+    }
     for (i, person) in people.iter_mut().enumerate() {
         if let Some(world) = env.world(i) {
             person.before_step(i, world);

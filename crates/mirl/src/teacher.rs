@@ -45,6 +45,11 @@ pub trait Teacher: Send {
     fn before_step(&mut self, copy: usize, world: &mirl_env::FruitWorld) {
         let _ = (copy, world);
     }
+    /// Whether [`Teacher::before_step`] does anything (so the learning loop
+    /// can skip showing worlds to a teacher that does not look).
+    fn watches_world(&self) -> bool {
+        false
+    }
 }
 
 /// The env's own task reward: what pre-training learns from.
@@ -183,6 +188,10 @@ impl Teacher for BinaryTeacher {
             std::cmp::Ordering::Greater => Some(-1.0),
             std::cmp::Ordering::Equal => None,
         }
+    }
+
+    fn watches_world(&self) -> bool {
+        self.judge_moves
     }
 
     fn before_step(&mut self, copy: usize, world: &mirl_env::FruitWorld) {
