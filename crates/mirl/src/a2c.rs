@@ -530,7 +530,7 @@ impl HeldStep {
 
 /// Averages update statistics into metrics rows at the logging interval,
 /// and stops training on a non-finite loss.
-struct RowLogger {
+pub(crate) struct RowLogger {
     options: TrainOptions,
     next: u64,
     sums: [f64; 4],
@@ -540,7 +540,7 @@ struct RowLogger {
 }
 
 impl RowLogger {
-    fn new(options: TrainOptions) -> Self {
+    pub(crate) fn new(options: TrainOptions) -> Self {
         Self {
             options,
             next: options.log_every.max(1),
@@ -551,39 +551,52 @@ impl RowLogger {
         }
     }
 
-    /// Records one update; returns false when training must stop (NaN).
-    fn record(&mut self, stats: &UpdateStats, steps: u64, log: &mut TrainLog) -> bool {
+    /// Adds one update to the running averages; false if a loss was not finite.
+    pub(crate) fn add(&mut self, stats: &UpdateStats) -> bool {
         let values = [stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm];
-        let finite = values.iter().all(|v| v.is_finite());
         for (s, v) in self.sums.iter_mut().zip(values) {
             *s += f64::from(v);
         }
         self.updates += 1;
-        if steps >= self.next || !finite || steps >= self.options.budget {
-            let n = f64::from(self.updates.max(1));
-            log.rows.push(MetricsRow {
-                env_steps: steps,
-                episodes: log.curve.len() as u64,
-                smoothed_return: log.curve.smoothed_after(log.curve.len(), self.options.window),
-                policy_loss: self.sums[0] / n,
-                value_loss: self.sums[1] / n,
-                entropy: self.sums[2] / n,
-                grad_norm: self.sums[3] / n,
-            });
-            let now = std::time::Instant::now();
-            let seconds = now.duration_since(self.last_time).as_secs_f64().max(1e-9);
-            log.timing.push(TimingRow {
-                env_steps: steps,
-                steps_per_second: (steps - self.last_steps) as f64 / seconds,
-            });
-            self.last_time = now;
-            self.last_steps = steps;
-            self.sums = [0.0; 4];
-            self.updates = 0;
-            while self.next <= steps {
-                self.next += self.options.log_every.max(1);
-            }
+        values.iter().all(|v| v.is_finite())
+    }
+
+    /// Writes a metrics row (and a timing row) when the logging interval or
+    /// the budget is reached, or when `force`d; returns whether it did.
+    pub(crate) fn log_if_due(&mut self, steps: u64, log: &mut TrainLog, force: bool) -> bool {
+        if !(steps >= self.next || force || steps >= self.options.budget) {
+            return false;
         }
+        let n = f64::from(self.updates.max(1));
+        log.rows.push(MetricsRow {
+            env_steps: steps,
+            episodes: log.curve.len() as u64,
+            smoothed_return: log.curve.smoothed_after(log.curve.len(), self.options.window),
+            policy_loss: self.sums[0] / n,
+            value_loss: self.sums[1] / n,
+            entropy: self.sums[2] / n,
+            grad_norm: self.sums[3] / n,
+        });
+        let now = std::time::Instant::now();
+        let seconds = now.duration_since(self.last_time).as_secs_f64().max(1e-9);
+        log.timing.push(TimingRow {
+            env_steps: steps,
+            steps_per_second: (steps - self.last_steps) as f64 / seconds,
+        });
+        self.last_time = now;
+        self.last_steps = steps;
+        self.sums = [0.0; 4];
+        self.updates = 0;
+        while self.next <= steps {
+            self.next += self.options.log_every.max(1);
+        }
+        true
+    }
+
+    /// Records one A2C update; returns false when training must stop (NaN).
+    fn record(&mut self, stats: &UpdateStats, steps: u64, log: &mut TrainLog) -> bool {
+        let finite = self.add(stats);
+        self.log_if_due(steps, log, !finite);
         if !finite {
             log.diverged = Some(format!(
                 "non-finite loss at env step {steps} (policy {}, value {}, entropy {}, grad norm {})",

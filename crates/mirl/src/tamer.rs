@@ -18,9 +18,9 @@ use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
 use crate::a2c::{
-    FeedbackOptions, MetricsRow, TimingRow, TrainLog, TrainOptions, greedy_action, sample_action,
+    FeedbackOptions, RowLogger, TrainLog, TrainOptions, greedy_action, sample_action,
 };
-use crate::nn::{ActorCritic, FusedMlp};
+use crate::nn::{ActorCritic, FusedMlp, UpdateStats};
 use crate::person::{Signal, SimulatedPerson};
 use crate::teacher::{Teacher, Transition};
 
@@ -175,10 +175,8 @@ impl DeepTamer {
         let mut actions = vec![0usize; copies];
         let mut scaled: Vec<f32> = Vec::with_capacity(actions_n);
         let mut log = TrainLog::default();
-        let (mut steps, mut shown, mut losses, mut updates) = (0u64, 0u64, 0.0f64, 0u32);
-        let mut next_log = options.log_every.max(1);
-        let mut last_time = std::time::Instant::now();
-        let mut last_steps = 0u64;
+        let (mut steps, mut shown) = (0u64, 0u64);
+        let mut rows = RowLogger::new(options);
         env.drain_episodes(|_| {});
         while steps < options.budget {
             let (h, _) = self.net.forward(env.observations());
@@ -236,8 +234,8 @@ impl DeepTamer {
                 false
             });
             if !batch.actions.is_empty() {
-                losses += f64::from(self.regress(&batch));
-                updates += 1;
+                let loss = self.regress(&batch);
+                rows.add(&UpdateStats { policy_loss: loss, ..UpdateStats::default() });
             }
             if shown % self.config.replay_every as u64 == 0 && replay.len() > 0 {
                 batch.clear();
@@ -250,32 +248,12 @@ impl DeepTamer {
                     batch.targets.push(replay.targets[k]);
                     batch.weights.push(replay.weights[k]);
                 }
-                losses += f64::from(self.regress(&batch));
-                updates += 1;
+                let loss = self.regress(&batch);
+                rows.add(&UpdateStats { policy_loss: loss, ..UpdateStats::default() });
             }
-            if steps >= next_log || steps >= options.budget {
-                let loss = losses / f64::from(updates.max(1));
-                log.rows.push(MetricsRow {
-                    env_steps: steps,
-                    episodes: log.curve.len() as u64,
-                    smoothed_return: log.curve.smoothed_after(log.curve.len(), options.window),
-                    policy_loss: loss,
-                    value_loss: 0.0,
-                    entropy: 0.0,
-                    grad_norm: 0.0,
-                });
-                let t = std::time::Instant::now();
-                let seconds = t.duration_since(last_time).as_secs_f64().max(1e-9);
-                log.timing.push(TimingRow {
-                    env_steps: steps,
-                    steps_per_second: (steps - last_steps) as f64 / seconds,
-                });
-                (last_time, last_steps, losses, updates) = (t, steps, 0.0, 0);
-                while next_log <= steps {
-                    next_log += options.log_every.max(1);
-                }
+            if rows.log_if_due(steps, &mut log, false) {
                 progress(steps);
-                if !loss.is_finite() {
+                if log.rows.last().is_some_and(|r| !r.policy_loss.is_finite()) {
                     log.diverged = Some(format!("non-finite regression loss at env step {steps}"));
                     break;
                 }
