@@ -213,6 +213,11 @@ pub struct A2c<M: ActorCritic = FusedMlp> {
     last_values: Vec<f32>,
 }
 
+/// A uniform draw in [0, 1) with 24 random bits, as action sampling uses it.
+pub fn uniform_f32(rng: &mut impl Rng) -> f32 {
+    (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
 /// Samples an action from logits with one uniform draw (inverse CDF).
 pub fn sample_action(logits: &[f32], uniform: f32) -> usize {
     let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -273,7 +278,7 @@ impl<M: ActorCritic> A2c<M> {
     /// Samples an action per copy from `logits` into `self.actions`.
     fn sample_actions(rng: &mut Pcg64Mcg, logits: &[f32], actions_n: usize, out: &mut [usize]) {
         for (i, action) in out.iter_mut().enumerate() {
-            let u: f32 = (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32);
+            let u = uniform_f32(rng);
             *action = sample_action(&logits[i * actions_n..(i + 1) * actions_n], u);
         }
     }

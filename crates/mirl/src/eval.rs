@@ -6,11 +6,11 @@
 //! or by taking its most probable action (greedy).
 
 use mirl_env::{EnvError, TaskSet, VecEnv, WorldConfig};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
-use crate::a2c::{greedy_action, sample_action};
+use crate::a2c::{greedy_action, sample_action, uniform_f32};
 use crate::metrics::distribution;
 use crate::nn::ActorCritic;
 
@@ -99,9 +99,7 @@ pub fn evaluate(
             let row = &logits[i * a..(i + 1) * a];
             *action = match mode {
                 PolicyMode::Greedy => greedy_action(row),
-                PolicyMode::Stochastic => {
-                    sample_action(row, (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32))
-                }
+                PolicyMode::Stochastic => sample_action(row, uniform_f32(&mut rng)),
             };
         }
         env.step(&actions)?;

@@ -13,12 +13,12 @@
 use std::collections::VecDeque;
 
 use mirl_env::{EnvError, VecEnv};
-use rand::{Rng, RngExt, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
 use crate::a2c::{
-    FeedbackOptions, RowLogger, TrainLog, TrainOptions, greedy_action, sample_action,
+    FeedbackOptions, RowLogger, TrainLog, TrainOptions, greedy_action, sample_action, uniform_f32,
 };
 use crate::nn::{ActorCritic, FusedMlp, UpdateStats};
 use crate::person::{Signal, SimulatedPerson};
@@ -187,7 +187,7 @@ impl DeepTamer {
                 } else {
                     scaled.clear();
                     scaled.extend(row.iter().map(|v| v / self.config.temperature));
-                    let u = (self.rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32);
+                    let u = uniform_f32(&mut self.rng);
                     sample_action(&scaled, u)
                 };
             }
