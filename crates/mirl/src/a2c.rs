@@ -335,6 +335,35 @@ impl<M: ActorCritic> A2c<M> {
         }
     }
 
+    /// One update on the first `n_steps` of `held` (which must hold at
+    /// least `n_steps + 1`: the next one's values bootstrap the last).
+    pub(crate) fn learn_from_held<'a>(
+        &mut self,
+        held: impl Iterator<Item = &'a HeldStep>,
+        steps: u64,
+        budget: u64,
+    ) -> UpdateStats {
+        let n = self.config.n_steps;
+        for (t, h) in held.take(n + 1).enumerate() {
+            if t == n {
+                self.last_values.copy_from_slice(&h.values);
+                break;
+            }
+            let rows = self.buffer.step_rows(t);
+            self.buffer.observations_at(t).copy_from_slice(&h.observations);
+            self.buffer.values[rows.clone()].copy_from_slice(&h.values);
+            self.buffer.rewards[rows.clone()].copy_from_slice(&h.rewards);
+            self.buffer.dones[rows.clone()].copy_from_slice(&h.dones);
+            self.buffer.actions[rows].copy_from_slice(&h.actions);
+        }
+        self.learn(steps, budget, false)
+    }
+
+    /// The config.
+    pub fn config(&self) -> &A2cConfig {
+        &self.config
+    }
+
     fn check_env(&self, env: &VecEnv) {
         assert_eq!(env.copies(), self.config.copies, "the env has a2c.copies copies");
         assert_eq!(
@@ -473,16 +502,7 @@ impl<M: ActorCritic> A2c<M> {
                 }
             }
             while held.len() > n && held.iter().take(n).all(|h| h.ready.iter().all(|&r| r)) {
-                for (t, h) in held.iter().take(n).enumerate() {
-                    let rows = self.buffer.step_rows(t);
-                    self.buffer.observations_at(t).copy_from_slice(&h.observations);
-                    self.buffer.values[rows.clone()].copy_from_slice(&h.values);
-                    self.buffer.rewards[rows.clone()].copy_from_slice(&h.rewards);
-                    self.buffer.dones[rows.clone()].copy_from_slice(&h.dones);
-                    self.buffer.actions[rows].copy_from_slice(&h.actions);
-                }
-                self.last_values.copy_from_slice(&held[n].values);
-                let stats = self.learn(steps, options.budget, false);
+                let stats = self.learn_from_held(held.iter(), steps, options.budget);
                 for _ in 0..n {
                     if let Some(h) = held.pop_front() {
                         pool.push(h);
@@ -511,17 +531,17 @@ pub struct FeedbackOptions {
 
 /// One vectorised step waiting for its feedback to be final.
 #[derive(Debug, Clone)]
-struct HeldStep {
-    observations: Vec<f32>,
-    actions: Vec<u8>,
-    values: Vec<f32>,
-    rewards: Vec<f32>,
-    dones: Vec<bool>,
-    ready: Vec<bool>,
+pub(crate) struct HeldStep {
+    pub(crate) observations: Vec<f32>,
+    pub(crate) actions: Vec<u8>,
+    pub(crate) values: Vec<f32>,
+    pub(crate) rewards: Vec<f32>,
+    pub(crate) dones: Vec<bool>,
+    pub(crate) ready: Vec<bool>,
 }
 
 impl HeldStep {
-    fn new(copies: usize, obs_len: usize) -> Self {
+    pub(crate) fn new(copies: usize, obs_len: usize) -> Self {
         Self {
             observations: vec![0.0; copies * obs_len],
             actions: vec![0; copies],

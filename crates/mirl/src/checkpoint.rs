@@ -81,6 +81,17 @@ pub fn save(
     model: &dyn ActorCritic,
     meta: &CheckpointMeta,
 ) -> Result<(), CheckpointError> {
+    write_atomically(path, &to_bytes(path, model, meta)?)
+}
+
+/// The bytes [`save`] writes: the same model and metadata always give the
+/// same bytes (the header's keys are sorted), so two checkpoints can be
+/// compared by their hash. `path` only names the file in errors.
+pub fn to_bytes(
+    path: &Path,
+    model: &dyn ActorCritic,
+    meta: &CheckpointMeta,
+) -> Result<Vec<u8>, CheckpointError> {
     let tensors = model.tensors();
     let bytes: Vec<Vec<u8>> =
         tensors.iter().map(|t| t.data.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
@@ -108,7 +119,39 @@ pub fn save(
         path: path.to_path_buf(),
         problem: e.to_string(),
     })?;
-    write_atomically(path, &data)
+    canonical_header(&data)
+        .map_err(|problem| CheckpointError::Tensors { path: path.to_path_buf(), problem })
+}
+
+/// Rewrites a safetensors file's JSON header with its keys sorted (the
+/// crate writes metadata from a `HashMap`, in an order that changes from
+/// run to run), padded with spaces to 8 bytes as the format asks.
+fn canonical_header(data: &[u8]) -> Result<Vec<u8>, String> {
+    fn sorted(value: serde_json::Value) -> serde_json::Value {
+        match value {
+            serde_json::Value::Object(map) => {
+                let mut entries: Vec<_> = map.into_iter().collect();
+                entries.sort_by(|a, b| a.0.cmp(&b.0));
+                serde_json::Value::Object(
+                    entries.into_iter().map(|(k, v)| (k, sorted(v))).collect(),
+                )
+            }
+            other => other,
+        }
+    }
+    let len_bytes: [u8; 8] = data.get(..8).and_then(|b| b.try_into().ok()).ok_or("no header")?;
+    let len = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| e.to_string())?;
+    let header = data.get(8..8 + len).ok_or("header longer than the file")?;
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| e.to_string())?;
+    let mut text = serde_json::to_string(&sorted(value)).map_err(|e| e.to_string())?;
+    while text.len() % 8 != 0 {
+        text.push(' ');
+    }
+    let mut out = Vec::with_capacity(8 + text.len() + data.len() - 8 - len);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(text.as_bytes());
+    out.extend_from_slice(&data[8 + len..]);
+    Ok(out)
 }
 
 /// Writes `data` to a temporary file beside `path`, syncs it, and renames

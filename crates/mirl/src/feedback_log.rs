@@ -1,16 +1,17 @@
 //! The feedback log of a teaching session: append-only JSON lines that lose
 //! nothing a person was told was saved.
 //!
-//! Line 1 is a header (format, version, the model's SHA-256, the config,
-//! the seeds); then one record per line: each episode's start (its layout),
-//! each step shown (action and display interval: enough to replay it), each
-//! signal with its time. A signal is written, flushed and synced to disk
-//! before [`LogWriter::signal`] returns, so a UI that acknowledges a key
-//! press only after it has returned never loses an acknowledged signal,
-//! whenever the process dies. A torn last line (the process died mid-write)
-//! is skipped with a warning when the log is read, and cut off before a
-//! resumed session appends to it; any other damage is an error that names
-//! the line.
+//! Line 1 is a header (format, version, the model's SHA-256 and path, the
+//! config, the seeds, the learner); then one [`Record`] per line: each
+//! episode's start (its layout), each step shown (its action, pick and the
+//! time it appeared: enough to replay it), each signal with its time, each
+//! save, resumption and the end. A signal is written, flushed and synced to
+//! disk before [`LogWriter::append`] returns, so a UI that acknowledges a
+//! key press only after it has returned never loses an acknowledged signal,
+//! whenever the process dies. A torn last line (the process died
+//! mid-write) is skipped with a warning when the log is read, and cut off
+//! before a resumed session appends to it; any other damage is an error
+//! that names the line.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Seek, SeekFrom, Write};
@@ -36,6 +37,8 @@ pub struct Header {
     pub version: u32,
     /// SHA-256 (hex) of the checkpoint the session started from.
     pub model_sha256: String,
+    /// Where that checkpoint was (a default for replay; its hash is what counts).
+    pub model_path: String,
     /// The session's config, as TOML.
     pub config_toml: String,
     /// Seed of the environment's episodes.
@@ -46,35 +49,86 @@ pub struct Header {
     pub learner: String,
 }
 
-/// One line after the header.
+/// One line after the header. Times are seconds since the session began
+/// (a resumed session's clock goes on from where the log stopped), and never
+/// go backwards from one record to the next.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Record {
-    /// An episode began from this layout.
+    /// An episode began from this layout, shown from `time`.
     Episode {
         /// Its index in the session.
         index: u64,
+        /// When its first state appeared.
+        time: f64,
         /// The robot's cell and the fruits.
         layout: Layout,
     },
-    /// A step was shown.
+    /// The robot took a step; its result is on screen from `time` until
+    /// the next step, episode, resumption or end.
     Step {
         /// Its index in the session.
         index: u64,
         /// The action taken.
         action: u8,
-        /// When it appeared (s since the session began).
-        shown_at: f64,
-        /// When the next step replaced it.
-        shown_until: f64,
+        /// When its result appeared.
+        time: f64,
+        /// The type of the fruit it picked, if any (replay checks it).
+        picked: Option<usize>,
     },
     /// The person pressed approve (+1) or disapprove (-1).
     Signal {
         /// The value.
         value: f32,
-        /// When (s since the session began).
+        /// When the key was pressed.
         time: f64,
     },
+    /// The person asked to save the personalised checkpoint: its state is
+    /// that after every record before this one.
+    Save {
+        /// When.
+        time: f64,
+        /// Where it goes.
+        path: String,
+    },
+    /// The checkpoint of the last `save` was written; its SHA-256 (hex).
+    Saved {
+        /// The written file's hash.
+        sha256: String,
+    },
+    /// The session was continued after an interruption: whatever was on
+    /// screen stopped being shown before `time`.
+    Resumed {
+        /// When the continued session began.
+        time: f64,
+    },
+    /// The person ended the session: no later signal can credit any step.
+    End {
+        /// When.
+        time: f64,
+    },
+}
+
+impl Record {
+    /// The record's time, if it has one.
+    pub fn time(&self) -> Option<f64> {
+        match self {
+            Record::Episode { time, .. }
+            | Record::Step { time, .. }
+            | Record::Signal { time, .. }
+            | Record::Save { time, .. }
+            | Record::Resumed { time }
+            | Record::End { time } => Some(*time),
+            Record::Saved { .. } => None,
+        }
+    }
+
+    /// Whether it must be on disk before the session goes on: everything a
+    /// person did or was told (a step is flushed, and is synced with the
+    /// next of these, since a sync covers the whole file).
+    fn must_sync(&self) -> bool {
+        !matches!(self, Record::Episode { .. } | Record::Step { .. })
+    }
 }
 
 /// What went wrong with a log.
@@ -112,7 +166,12 @@ pub fn file_sha256(path: &Path) -> Result<String, LogError> {
         path: path.to_path_buf(),
         reason,
     })?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+    Ok(sha256_hex(&bytes))
+}
+
+/// SHA-256 of bytes, as lower-case hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// A log as read back.
@@ -278,34 +337,21 @@ impl LogWriter {
         Ok(())
     }
 
-    fn record(&mut self, record: &Record, sync: bool) -> Result<(), LogError> {
-        let line = serde_json::to_string(record).map_err(|e| LogError::Damaged {
+    /// Appends a record. Everything but episodes and steps is synced to
+    /// disk before this returns (a step is flushed; the next synced record
+    /// takes it along).
+    pub fn append(&mut self, record: &Record) -> Result<(), LogError> {
+        let line = serde_json::to_string(record).map_err(|e| LogError::Io {
+            action: "encode a record for",
             path: self.path.clone(),
-            line: 0,
-            reason: e.to_string(),
+            reason: std::io::Error::other(e),
         })?;
-        self.write_line(&line, sync)
+        self.write_line(&line, record.must_sync())
     }
 
-    /// Records the start of an episode.
-    pub fn episode(&mut self, index: u64, layout: &Layout) -> Result<(), LogError> {
-        self.record(&Record::Episode { index, layout: layout.clone() }, false)
-    }
-
-    /// Records a step shown.
-    pub fn step(
-        &mut self,
-        index: u64,
-        action: u8,
-        shown_at: f64,
-        shown_until: f64,
-    ) -> Result<(), LogError> {
-        self.record(&Record::Step { index, action, shown_at, shown_until }, false)
-    }
-
-    /// Records a signal; it is on disk when this returns.
-    pub fn signal(&mut self, value: f32, time: f64) -> Result<(), LogError> {
-        self.record(&Record::Signal { value, time }, true)
+    /// The log's path.
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 }
 
@@ -319,6 +365,7 @@ mod tests {
             format: LOG_FORMAT.into(),
             version: LOG_VERSION,
             model_sha256: "ab".repeat(32),
+            model_path: "model.safetensors".into(),
             config_toml: "[world]\n".into(),
             env_seed: 1,
             learner_seed: 2,
@@ -336,18 +383,19 @@ mod tests {
     fn session(path: &Path) -> Vec<Record> {
         let mut w = LogWriter::create(path, &header()).unwrap();
         let layout = Layout { agent: Cell(1, 2), fruits: vec![(Cell(3, 3), 0)] };
-        w.episode(0, &layout).unwrap();
-        w.step(0, 3, 0.0, 0.25).unwrap();
-        w.signal(1.0, 0.4).unwrap();
-        w.step(1, 4, 0.25, 0.5).unwrap();
-        w.signal(-1.0, 0.61).unwrap();
-        vec![
-            Record::Episode { index: 0, layout },
-            Record::Step { index: 0, action: 3, shown_at: 0.0, shown_until: 0.25 },
+        let records = vec![
+            Record::Episode { index: 0, time: 0.0, layout },
+            Record::Step { index: 0, action: 3, time: 0.25, picked: None },
             Record::Signal { value: 1.0, time: 0.4 },
-            Record::Step { index: 1, action: 4, shown_at: 0.25, shown_until: 0.5 },
+            Record::Step { index: 1, action: 4, time: 0.5, picked: Some(0) },
+            Record::Save { time: 0.55, path: "x.safetensors".into() },
+            Record::Saved { sha256: "cd".repeat(32) },
             Record::Signal { value: -1.0, time: 0.61 },
-        ]
+        ];
+        for r in &records {
+            w.append(r).unwrap();
+        }
+        records
     }
 
     #[test]
@@ -360,6 +408,7 @@ mod tests {
         assert_eq!(log.records, written);
         assert!(log.warnings.is_empty());
         assert_eq!(log.signals().count(), 2);
+        assert_eq!(written.iter().filter(|r| r.time().is_none()).count(), 1);
         assert!(matches!(LogWriter::create(&path, &header()), Err(LogError::Exists { .. })));
         std::fs::remove_dir_all(d).ok();
     }
@@ -381,7 +430,7 @@ mod tests {
             // Resuming cuts the torn line and appends cleanly after it.
             let (mut w, resumed) = LogWriter::resume(&path).unwrap();
             assert_eq!(resumed.records, expected);
-            w.signal(1.0, 9.0).unwrap();
+            w.append(&Record::End { time: 9.0 }).unwrap();
             let again = FeedbackLog::load(&path).unwrap();
             assert_eq!(again.records.len(), expected.len() + 1, "cut at {cut}");
             assert!(again.warnings.is_empty());

@@ -19,6 +19,7 @@ pub mod nn;
 pub mod person;
 pub mod report;
 pub mod rollout;
+pub mod session;
 pub mod tamer;
 pub mod teacher;
 

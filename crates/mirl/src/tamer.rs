@@ -133,13 +133,71 @@ pub struct DeepTamer {
     config: TamerConfig,
     net: FusedMlp,
     rng: Pcg64Mcg,
+    replay: Replay,
+    batch: Batch,
 }
 
 impl DeepTamer {
     /// A learner around `net`, whose actor outputs become H(s, a).
     pub fn new(config: TamerConfig, net: FusedMlp, seed: u64) -> Result<Self, String> {
         config.validate()?;
-        Ok(Self { config, net, rng: Pcg64Mcg::seed_from_u64(seed) })
+        let replay = Replay {
+            obs_len: net.obs_len(),
+            capacity: config.replay_capacity,
+            ..Replay::default()
+        };
+        Ok(Self {
+            config,
+            net,
+            rng: Pcg64Mcg::seed_from_u64(seed),
+            replay,
+            batch: Batch::default(),
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &TamerConfig {
+        &self.config
+    }
+
+    /// Starts collecting the credited samples of the signals that are due.
+    pub(crate) fn begin_credit(&mut self) {
+        self.batch.clear();
+    }
+
+    /// One credited sample: the step's observation and action, the signal, its credit.
+    pub(crate) fn credit(&mut self, obs: &[f32], action: u8, target: f32, weight: f32) {
+        self.batch.observations.extend_from_slice(obs);
+        self.batch.actions.push(action);
+        self.batch.targets.push(target);
+        self.batch.weights.push(weight);
+        self.replay.push(obs, action, target, weight);
+    }
+
+    /// One regression step on the samples credited since
+    /// [`DeepTamer::begin_credit`]; the loss, or `None` if there were none.
+    pub(crate) fn learn_credited(&mut self) -> Option<f32> {
+        (!self.batch.actions.is_empty()).then(|| regress(&mut self.net, &self.config, &self.batch))
+    }
+
+    /// One regression step on a minibatch drawn from the replay buffer;
+    /// `None` while it is empty.
+    pub(crate) fn learn_replay(&mut self) -> Option<f32> {
+        let (replay, obs_len) = (&self.replay, self.replay.obs_len);
+        if replay.len() == 0 {
+            return None;
+        }
+        self.batch.clear();
+        for _ in 0..self.config.batch_size.min(replay.len()) {
+            let k = self.rng.random_range(0..replay.len());
+            self.batch
+                .observations
+                .extend_from_slice(&replay.observations[k * obs_len..(k + 1) * obs_len]);
+            self.batch.actions.push(replay.actions[k]);
+            self.batch.targets.push(replay.targets[k]);
+            self.batch.weights.push(replay.weights[k]);
+        }
+        Some(regress(&mut self.net, &self.config, &self.batch))
     }
 
     /// H's network.
@@ -169,9 +227,7 @@ impl DeepTamer {
         let mut history: Vec<VecDeque<(Vec<f32>, u8)>> =
             vec![VecDeque::with_capacity(keep + 1); copies];
         let mut pending: Vec<(usize, Signal)> = Vec::new();
-        let mut replay =
-            Replay { obs_len, capacity: self.config.replay_capacity, ..Replay::default() };
-        let mut batch = Batch::default();
+        let mut due: Vec<(Vec<f32>, u8, f32, f32)> = Vec::new();
         let mut actions = vec![0usize; copies];
         let mut scaled: Vec<f32> = Vec::with_capacity(actions_n);
         let mut log = TrainLog::default();
@@ -214,7 +270,7 @@ impl DeepTamer {
             env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
             // Signals whose time has come: credit them and learn at once.
             let now = shown as f64 * feedback.step_seconds;
-            batch.clear();
+            self.begin_credit();
             pending.retain(|&(i, signal)| {
                 if signal.time > now {
                     return true;
@@ -224,31 +280,20 @@ impl DeepTamer {
                     if let Some((obs, action)) =
                         c.step.checked_sub(first_kept).and_then(|k| history[i].get(k as usize))
                     {
-                        batch.observations.extend_from_slice(obs);
-                        batch.actions.push(*action);
-                        batch.targets.push(signal.value);
-                        batch.weights.push(c.weight as f32);
-                        replay.push(obs, *action, signal.value, c.weight as f32);
+                        due.push((obs.clone(), *action, signal.value, c.weight as f32));
                     }
                 }
                 false
             });
-            if !batch.actions.is_empty() {
-                let loss = self.regress(&batch);
+            for (obs, action, target, weight) in due.drain(..) {
+                self.credit(&obs, action, target, weight);
+            }
+            if let Some(loss) = self.learn_credited() {
                 rows.add(&UpdateStats { policy_loss: loss, ..UpdateStats::default() });
             }
-            if shown % self.config.replay_every as u64 == 0 && replay.len() > 0 {
-                batch.clear();
-                for _ in 0..self.config.batch_size.min(replay.len()) {
-                    let k = self.rng.random_range(0..replay.len());
-                    batch
-                        .observations
-                        .extend_from_slice(&replay.observations[k * obs_len..(k + 1) * obs_len]);
-                    batch.actions.push(replay.actions[k]);
-                    batch.targets.push(replay.targets[k]);
-                    batch.weights.push(replay.weights[k]);
-                }
-                let loss = self.regress(&batch);
+            if shown % self.config.replay_every as u64 == 0
+                && let Some(loss) = self.learn_replay()
+            {
                 rows.add(&UpdateStats { policy_loss: loss, ..UpdateStats::default() });
             }
             if rows.log_if_due(steps, &mut log, false) {
@@ -262,15 +307,15 @@ impl DeepTamer {
         log.env_steps = steps;
         Ok(log)
     }
+}
 
-    fn regress(&mut self, batch: &Batch) -> f32 {
-        self.net.regression_step(
-            &batch.observations,
-            &batch.actions,
-            &batch.targets,
-            &batch.weights,
-            self.config.learning_rate,
-            self.config.max_grad_norm,
-        )
-    }
+fn regress(net: &mut FusedMlp, config: &TamerConfig, batch: &Batch) -> f32 {
+    net.regression_step(
+        &batch.observations,
+        &batch.actions,
+        &batch.targets,
+        &batch.weights,
+        config.learning_rate,
+        config.max_grad_norm,
+    )
 }

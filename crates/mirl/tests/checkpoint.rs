@@ -91,3 +91,21 @@ fn a_newer_format_version_is_refused() {
     assert!(matches!(err, CheckpointError::Version { found: 9, supported: 1, .. }), "{err}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn the_same_model_always_gives_the_same_bytes() {
+    // Each HashMap gets its own random order, so without a canonical header
+    // two saves of one model would differ (they did, before).
+    let dir = tempdir("bytes");
+    let (path, _) = saved(&dir);
+    let first = std::fs::read(&path).unwrap();
+    for _ in 0..8 {
+        saved(&dir);
+        assert_eq!(std::fs::read(&path).unwrap(), first);
+    }
+    // And it is still a valid safetensors file with its 8-byte-aligned header.
+    let header_len = u64::from_le_bytes(first[..8].try_into().unwrap()) as usize;
+    assert_eq!(header_len % 8, 0);
+    assert!(checkpoint::read(&path).is_ok());
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -1,0 +1,532 @@
+//! The learning of a session as a function of its records alone.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+
+use mirl_env::{Env, FruitWorld};
+use serde::Serialize;
+
+use super::{Policy, SessionError};
+use crate::a2c::{A2c, A2cConfig, HeldStep};
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::config::Config;
+use crate::credit::CreditWindow;
+use crate::experiment::phase::network_shape;
+use crate::experiment::teachers::Learner;
+use crate::feedback_log::{FeedbackLog, Header, Record, sha256_hex};
+use crate::nn::{ActorCritic, FusedMlp};
+use crate::tamer::DeepTamer;
+
+/// What a session has shown and received so far.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct SessionStats {
+    /// Steps shown.
+    pub steps: u64,
+    /// Episodes begun.
+    pub episodes: u64,
+    /// Approvals given.
+    pub approvals: u64,
+    /// Disapprovals given.
+    pub disapprovals: u64,
+    /// Fruits picked, per type, over the whole session.
+    pub picks: Vec<u64>,
+    /// Fruits picked, per type, in the current episode.
+    pub episode_picks: Vec<u64>,
+}
+
+impl SessionStats {
+    /// Stats of a session of a world with `types` fruit types.
+    pub fn new(types: usize) -> Self {
+        Self { picks: vec![0; types], episode_picks: vec![0; types], ..Self::default() }
+    }
+
+    /// Counts one record.
+    pub fn count(&mut self, record: &Record) {
+        match record {
+            Record::Episode { .. } => {
+                self.episodes += 1;
+                self.episode_picks.iter_mut().for_each(|p| *p = 0);
+            }
+            Record::Step { picked, .. } => {
+                self.steps += 1;
+                if let Some(k) = *picked {
+                    for picks in [&mut self.picks, &mut self.episode_picks] {
+                        if let Some(p) = picks.get_mut(k) {
+                            *p += 1;
+                        }
+                    }
+                }
+            }
+            Record::Signal { value, .. } if *value > 0.0 => self.approvals += 1,
+            Record::Signal { .. } => self.disapprovals += 1,
+            _ => {}
+        }
+    }
+
+    /// Signals given.
+    pub fn signals(&self) -> u64 {
+        self.approvals + self.disapprovals
+    }
+
+    /// The share of each type among the fruits picked (zeros before any).
+    pub fn distribution(&self) -> Vec<f64> {
+        let total: u64 = self.picks.iter().sum();
+        self.picks.iter().map(|&p| if total == 0 { 0.0 } else { p as f64 / total as f64 }).collect()
+    }
+}
+
+/// A step that was shown, while a signal may still reach it or until it
+/// is learnt from.
+#[derive(Debug, Clone)]
+struct ShownStep {
+    index: u64,
+    /// Observation, action, value and done of the step (one copy).
+    held: HeldStep,
+    /// Its credited feedback so far.
+    credited: f64,
+    shown_at: f64,
+    shown_until: Option<f64>,
+}
+
+/// The update rule.
+enum Rule {
+    A2c(Box<A2c<FusedMlp>>),
+    Tamer(Box<DeepTamer>),
+}
+
+/// Feeds a session's records, in order, to its learner.
+///
+/// Each record is checked against the world it replays (indices, a step's
+/// pick, time order), so a log that does not describe what this mirl would
+/// do is refused, naming the line. Updates happen at points fixed by the
+/// records: `a2c` learns from `n_steps` steps as soon as their credit is
+/// final (`max_delay` after their display ended, or at the session's end)
+/// and the next step's value is known; `tamer` takes a regression step on
+/// each signal's credited steps when it arrives and one on a replay
+/// minibatch every `replay_every` steps shown.
+pub struct SessionLearner {
+    path: PathBuf,
+    config: Config,
+    config_toml: String,
+    kind: Learner,
+    learner_seed: u64,
+    world: FruitWorld,
+    obs: Vec<f32>,
+    window: CreditWindow,
+    shown: VecDeque<ShownStep>,
+    rule: Rule,
+    now: f64,
+    ended: bool,
+    next_step: u64,
+    next_episode: u64,
+    records: usize,
+    updates: u64,
+    stats: SessionStats,
+}
+
+impl SessionLearner {
+    /// A learner for a session of `config` (its TOML is `config_toml`)
+    /// starting from the pre-trained `net`. `path` names the log in errors.
+    pub fn new(
+        path: &Path,
+        config: Config,
+        config_toml: String,
+        kind: Learner,
+        learner_seed: u64,
+        mut net: FusedMlp,
+    ) -> Result<Self, SessionError> {
+        let expected = network_shape(&config);
+        if *net.shape() != expected {
+            return Err(SessionError::Setup(format!(
+                "the model's network is {:?} but the config asks for {expected:?}",
+                net.shape()
+            )));
+        }
+        net.reset_optimizer();
+        let rule = match kind {
+            Learner::A2c => {
+                let a2c = A2cConfig { copies: 1, ..config.a2c.clone() };
+                Rule::A2c(Box::new(A2c::new(a2c, net, learner_seed)))
+            }
+            Learner::Tamer => {
+                // H(s, a) is a new quantity: a fresh head on the pre-trained layers.
+                net.reinitialise_actor_head(learner_seed, 0.01);
+                let tamer = DeepTamer::new(config.teachers.tamer.clone(), net, learner_seed)
+                    .map_err(SessionError::Config)?;
+                Rule::Tamer(Box::new(tamer))
+            }
+        };
+        let task = config.tasks.personalisation(&config.world)?;
+        let world = FruitWorld::new(&config.world, &task)?;
+        let obs = vec![0.0; world.observation_len()];
+        Ok(Self {
+            path: path.to_path_buf(),
+            window: config.teachers.credit,
+            stats: SessionStats::new(config.world.fruit_type_count()),
+            config,
+            config_toml,
+            kind,
+            learner_seed,
+            world,
+            obs,
+            shown: VecDeque::new(),
+            rule,
+            now: 0.0,
+            ended: false,
+            next_step: 0,
+            next_episode: 0,
+            records: 0,
+            updates: 0,
+        })
+    }
+
+    /// A learner for the session a log's header describes, with its learner
+    /// or `learner` instead.
+    pub fn from_header(
+        path: &Path,
+        header: &Header,
+        net: FusedMlp,
+        learner: Option<Learner>,
+    ) -> Result<Self, SessionError> {
+        let config = Config::from_toml(&header.config_toml, path)
+            .map_err(|e| SessionError::Config(e.to_string()))?;
+        let kind = match learner {
+            Some(kind) => kind,
+            None => serde_json::from_value(serde_json::Value::String(header.learner.clone()))
+                .map_err(|_| {
+                    SessionError::Config(format!(
+                        "the header names the learner {:?}; this mirl knows a2c and tamer",
+                        header.learner
+                    ))
+                })?,
+        };
+        Self::new(path, config, header.config_toml.clone(), kind, header.learner_seed, net)
+    }
+
+    fn inconsistent(&self, problem: String) -> SessionError {
+        // Line 1 is the header; the first record is line 2.
+        SessionError::Inconsistent { path: self.path.clone(), line: self.records + 1, problem }
+    }
+
+    /// Feeds one record; returns whether the network changed.
+    pub fn feed(&mut self, record: &Record) -> Result<bool, SessionError> {
+        self.records += 1;
+        if let Some(time) = record.time() {
+            if !time.is_finite() || time < self.now {
+                return Err(self.inconsistent(format!(
+                    "its time {time} is before the previous record's ({})",
+                    self.now
+                )));
+            }
+            self.now = time;
+        }
+        let before = self.updates;
+        match record {
+            Record::Episode { index, time, layout } => {
+                if *index != self.next_episode {
+                    return Err(self.inconsistent(format!(
+                        "episode {index} where episode {} comes next",
+                        self.next_episode
+                    )));
+                }
+                if !self.world.needs_reset() {
+                    return Err(self.inconsistent(format!(
+                        "episode {index} begins while episode {} is still running",
+                        self.next_episode - 1
+                    )));
+                }
+                self.end_display(*time);
+                self.world
+                    .reset_to(layout, &mut self.obs)
+                    .map_err(|e| self.inconsistent(e.to_string()))?;
+                self.next_episode += 1;
+            }
+            Record::Step { index, action, time, picked } => {
+                self.step(*index, *action, *time, *picked)?;
+            }
+            Record::Signal { value, time } => {
+                if !value.is_finite() {
+                    return Err(self.inconsistent(format!("the signal's value is {value}")));
+                }
+                self.signal(*value, *time);
+            }
+            Record::Resumed { time } => self.end_display(*time),
+            Record::End { time } => {
+                self.end_display(*time);
+                self.ended = true;
+            }
+            Record::Save { .. } | Record::Saved { .. } => {}
+        }
+        self.stats.count(record);
+        self.release();
+        Ok(self.updates != before)
+    }
+
+    fn end_display(&mut self, time: f64) {
+        if let Some(last) = self.shown.back_mut()
+            && last.shown_until.is_none()
+        {
+            last.shown_until = Some(time);
+        }
+    }
+
+    fn step(
+        &mut self,
+        index: u64,
+        action: u8,
+        time: f64,
+        picked: Option<usize>,
+    ) -> Result<(), SessionError> {
+        if index != self.next_step {
+            return Err(
+                self.inconsistent(format!("step {index} where step {} comes next", self.next_step))
+            );
+        }
+        if self.world.needs_reset() {
+            return Err(self.inconsistent(format!("step {index} comes with no episode running")));
+        }
+        self.end_display(time);
+        let mut held = HeldStep::new(1, self.obs.len());
+        held.observations.copy_from_slice(&self.obs);
+        held.actions[0] = action;
+        if let Rule::A2c(a2c) = &mut self.rule {
+            held.values[0] = a2c.model_mut().forward(&self.obs).1[0];
+        }
+        let step = self
+            .world
+            .step(usize::from(action), &mut self.obs)
+            .map_err(|e| self.inconsistent(e.to_string()))?;
+        if step.picked != picked {
+            return Err(self.inconsistent(format!(
+                "step {index} picked {:?} here, but {picked:?} in the session",
+                step.picked
+            )));
+        }
+        held.dones[0] = step.done();
+        match &mut self.rule {
+            Rule::A2c(a2c) if step.truncated => {
+                // Truncation is not the task's end: bootstrap as A2C does.
+                let gamma = a2c.config().gamma;
+                held.rewards[0] = gamma * a2c.model_mut().forward(&self.obs).1[0];
+            }
+            Rule::A2c(_) => {}
+            Rule::Tamer(tamer) => {
+                if (index + 1) % tamer.config().replay_every as u64 == 0
+                    && tamer.learn_replay().is_some()
+                {
+                    self.updates += 1;
+                }
+            }
+        }
+        self.shown.push_back(ShownStep {
+            index,
+            held,
+            credited: 0.0,
+            shown_at: time,
+            shown_until: None,
+        });
+        self.next_step += 1;
+        Ok(())
+    }
+
+    fn signal(&mut self, value: f32, time: f64) {
+        let credits = self.window.credit_intervals(
+            time,
+            self.shown.iter().map(|s| (s.index, s.shown_at, s.shown_until.unwrap_or(time))),
+        );
+        let first = self.shown.front().map_or(0, |s| s.index);
+        match &mut self.rule {
+            Rule::A2c(_) => {
+                for c in credits {
+                    if let Some(s) = self.shown.get_mut((c.step - first) as usize) {
+                        s.credited += f64::from(value) * c.weight;
+                    }
+                }
+            }
+            Rule::Tamer(tamer) => {
+                tamer.begin_credit();
+                for c in credits {
+                    if let Some(s) = self.shown.get((c.step - first) as usize) {
+                        tamer.credit(
+                            &s.held.observations,
+                            s.held.actions[0],
+                            value,
+                            c.weight as f32,
+                        );
+                    }
+                }
+                if tamer.learn_credited().is_some() {
+                    self.updates += 1;
+                }
+            }
+        }
+    }
+
+    /// Marks the steps whose credit is final and learns from them.
+    fn release(&mut self) {
+        let (now, ended, window) = (self.now, self.ended, self.window);
+        let is_final =
+            |s: &ShownStep| s.shown_until.is_some_and(|u| ended || now >= window.closes_at(u));
+        match &mut self.rule {
+            Rule::A2c(a2c) => {
+                for s in self.shown.iter_mut().filter(|s| !s.held.ready[0]) {
+                    if !is_final(s) {
+                        break;
+                    }
+                    s.held.rewards[0] += s.credited as f32;
+                    s.held.ready[0] = true;
+                }
+                let n = a2c.config().n_steps;
+                while self.shown.len() > n && self.shown.iter().take(n).all(|s| s.held.ready[0]) {
+                    a2c.learn_from_held(
+                        self.shown.iter().map(|s| &s.held),
+                        self.next_step,
+                        u64::MAX,
+                    );
+                    self.shown.drain(..n);
+                    self.updates += 1;
+                }
+            }
+            Rule::Tamer(_) => {
+                while self.shown.front().is_some_and(is_final) {
+                    self.shown.pop_front();
+                }
+            }
+        }
+    }
+
+    /// The network as it is now.
+    pub fn network(&self) -> &FusedMlp {
+        match &self.rule {
+            Rule::A2c(a2c) => a2c.model(),
+            Rule::Tamer(tamer) => tamer.network(),
+        }
+    }
+
+    /// How the robot acts now.
+    pub fn policy(&self) -> Policy {
+        let temperature = match &self.rule {
+            Rule::A2c(_) => 1.0,
+            Rule::Tamer(tamer) => tamer.config().temperature,
+        };
+        Policy::new(self.network().clone(), temperature, self.updates)
+    }
+
+    /// The personalised checkpoint's bytes (the same state, the same bytes).
+    pub fn checkpoint_bytes(&self, path: &Path) -> Result<Vec<u8>, SessionError> {
+        let meta = CheckpointMeta {
+            phase: format!("teach-{}", self.kind_name()),
+            env_steps: self.next_step,
+            seed: self.learner_seed,
+            shape: self.network().shape().clone(),
+            observation: format!("{:?}", self.config.world.observation).to_lowercase(),
+            config_toml: self.config_toml.clone(),
+        };
+        Ok(checkpoint::to_bytes(path, self.network(), &meta)?)
+    }
+
+    /// `a2c` or `tamer`.
+    pub fn kind_name(&self) -> &'static str {
+        match self.kind {
+            Learner::A2c => "a2c",
+            Learner::Tamer => "tamer",
+        }
+    }
+
+    /// The learner.
+    pub fn kind(&self) -> Learner {
+        self.kind
+    }
+
+    /// The world as the records left it.
+    pub fn world(&self) -> &FruitWorld {
+        &self.world
+    }
+
+    /// The session's config.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The time of the last record.
+    pub fn now(&self) -> f64 {
+        self.now
+    }
+
+    /// The index of the next step and of the next episode.
+    pub fn next_indices(&self) -> (u64, u64) {
+        (self.next_step, self.next_episode)
+    }
+
+    /// Updates of the network so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// What the records showed.
+    pub fn stats(&self) -> &SessionStats {
+        &self.stats
+    }
+
+    /// The seed of the learner.
+    pub fn learner_seed(&self) -> u64 {
+        self.learner_seed
+    }
+}
+
+/// One checkpoint the session saved, against the replay's.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SaveCheck {
+    /// When it was saved.
+    pub time: f64,
+    /// Where.
+    pub path: String,
+    /// The hash the session wrote (none if it died before the save finished).
+    pub logged_sha256: Option<String>,
+    /// The hash of the replay's checkpoint at the same point.
+    pub replayed_sha256: String,
+}
+
+impl SaveCheck {
+    /// Whether the replay gave the session's checkpoint, bit for bit.
+    pub fn matches(&self) -> bool {
+        self.logged_sha256.as_deref() == Some(self.replayed_sha256.as_str())
+    }
+}
+
+/// Re-runs the learning of a log from the pre-trained `net` (with the
+/// logged learner, or `learner`), checking each save against the session's.
+pub fn replay(
+    path: &Path,
+    log: &FeedbackLog,
+    net: FusedMlp,
+    learner: Option<Learner>,
+) -> Result<(SessionLearner, Vec<SaveCheck>), SessionError> {
+    let mut session = SessionLearner::from_header(path, &log.header, net, learner)?;
+    let mut checks: Vec<SaveCheck> = Vec::new();
+    let mut open: Option<SaveCheck> = None;
+    for record in &log.records {
+        session.feed(record)?;
+        match record {
+            Record::Save { time, path: saved_to } => {
+                checks.extend(open.take());
+                let bytes = session.checkpoint_bytes(Path::new(saved_to))?;
+                open = Some(SaveCheck {
+                    time: *time,
+                    path: saved_to.clone(),
+                    logged_sha256: None,
+                    replayed_sha256: sha256_hex(&bytes),
+                });
+            }
+            Record::Saved { sha256 } => {
+                if let Some(mut check) = open.take() {
+                    check.logged_sha256 = Some(sha256.clone());
+                    checks.push(check);
+                }
+            }
+            _ => {}
+        }
+    }
+    checks.extend(open);
+    Ok((session, checks))
+}

@@ -1,0 +1,495 @@
+//! A live session: the robot, the log, and the learner on its own thread.
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use mirl_env::{Env, FruitWorld, derive_seed};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+
+use super::learner::{SessionLearner, SessionStats, replay};
+use super::{Policy, SessionError};
+use crate::checkpoint::{self, write_atomically};
+use crate::config::Config;
+use crate::experiment::phase::network_shape;
+use crate::experiment::teachers::Learner;
+use crate::feedback_log::{
+    FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record, file_sha256, sha256_hex,
+};
+
+/// How to start a new session.
+#[derive(Debug, Clone)]
+pub struct SessionOptions {
+    /// The session's config (world, preferences' task, learners, credit window).
+    pub config: Config,
+    /// `a2c` or `tamer`.
+    pub learner: Learner,
+    /// The pre-trained checkpoint.
+    pub model_path: PathBuf,
+    /// The feedback log to write (must not exist).
+    pub log_path: PathBuf,
+    /// Where the personalised checkpoint goes.
+    pub checkpoint_path: PathBuf,
+    /// Seed of the episodes' layouts.
+    pub env_seed: u64,
+    /// Seed of the learner (and of the robot's action sampling).
+    pub learner_seed: u64,
+    /// An artificial delay before the learner handles each record: a test
+    /// of the promise that a slow learner never holds up the session.
+    pub learner_delay: Duration,
+}
+
+/// What [`LiveSession::advance`] put on screen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shown {
+    /// A new episode's first state.
+    Episode {
+        /// Its index.
+        index: u64,
+    },
+    /// A step's result.
+    Step {
+        /// Its index.
+        index: u64,
+        /// The action.
+        action: usize,
+        /// The fruit type it picked.
+        picked: Option<usize>,
+        /// Whether it ended the episode.
+        done: bool,
+    },
+}
+
+/// Something the front end should tell the person.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Notice {
+    /// A checkpoint was written.
+    Saved {
+        /// Where.
+        path: PathBuf,
+        /// Its SHA-256.
+        sha256: String,
+    },
+    /// The learner could not go on (the log still records everything).
+    LearnerFailed(String),
+    /// A checkpoint could not be written.
+    SaveFailed(String),
+    /// Something read back from the log (a torn last line).
+    Warning(String),
+}
+
+/// How a finished session ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Finished {
+    /// The personalised checkpoint.
+    pub checkpoint: PathBuf,
+    /// Its SHA-256.
+    pub sha256: String,
+    /// The feedback log.
+    pub log: PathBuf,
+    /// What the session showed and received.
+    pub stats: SessionStats,
+    /// Updates the learner made.
+    pub updates: u64,
+}
+
+enum ToLearner {
+    Record(Record),
+    Save(PathBuf),
+}
+
+enum FromLearner {
+    Policy(Box<Policy>),
+    Saved(PathBuf, Result<String, String>),
+    Failed(String),
+}
+
+/// A session a front end drives: it calls [`LiveSession::advance`] at its
+/// pace, [`LiveSession::signal`] on a key press, [`LiveSession::poll`]
+/// every frame, [`LiveSession::finish`] at the end. Times are seconds since
+/// the front end began (its clock; a test scripts it).
+pub struct LiveSession {
+    log: LogWriter,
+    world: FruitWorld,
+    obs: Vec<f32>,
+    policy: Policy,
+    rng: Pcg64Mcg,
+    to_learner: Option<Sender<ToLearner>>,
+    from_learner: Receiver<FromLearner>,
+    thread: Option<JoinHandle<()>>,
+    env_seed: u64,
+    offset: f64,
+    last_time: f64,
+    next_step: u64,
+    next_episode: u64,
+    stats: SessionStats,
+    checkpoint_path: PathBuf,
+    pending_saves: usize,
+    learner_failed: Option<String>,
+    notices: Vec<Notice>,
+}
+
+fn load_model(config: &Config, model_path: &Path) -> Result<crate::nn::FusedMlp, SessionError> {
+    let (net, _) = checkpoint::load(model_path, &network_shape(config), config.a2c.optimizer)?;
+    Ok(net)
+}
+
+impl LiveSession {
+    /// Starts a new session: writes the log's header, loads the model.
+    pub fn start(options: SessionOptions) -> Result<Self, SessionError> {
+        let net = load_model(&options.config, &options.model_path)?;
+        let config_toml = options.config.to_toml();
+        let header = Header {
+            format: LOG_FORMAT.into(),
+            version: LOG_VERSION,
+            model_sha256: file_sha256(&options.model_path)?,
+            model_path: options.model_path.display().to_string(),
+            config_toml: config_toml.clone(),
+            env_seed: options.env_seed,
+            learner_seed: options.learner_seed,
+            learner: match options.learner {
+                Learner::A2c => "a2c".into(),
+                Learner::Tamer => "tamer".into(),
+            },
+        };
+        let learner = SessionLearner::new(
+            &options.log_path,
+            options.config,
+            config_toml,
+            options.learner,
+            options.learner_seed,
+            net,
+        )?;
+        if let Some(dir) = options.log_path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|reason| {
+                SessionError::Setup(format!("cannot create the folder {}: {reason}", dir.display()))
+            })?;
+        }
+        let log = LogWriter::create(&options.log_path, &header)?;
+        Ok(Self::around(
+            log,
+            learner,
+            options.env_seed,
+            0.0,
+            options.checkpoint_path,
+            0,
+            options.learner_delay,
+        ))
+    }
+
+    /// Continues the session of the log at `log_path`: replays it to the
+    /// learner's state and the world's, then appends to it. The model is
+    /// the header's unless `model_path` is given (its hash must match);
+    /// the checkpoint goes where the session last saved it unless
+    /// `checkpoint_path` is given.
+    pub fn resume(
+        log_path: &Path,
+        model_path: Option<&Path>,
+        checkpoint_path: Option<&Path>,
+        learner_delay: Duration,
+    ) -> Result<Self, SessionError> {
+        let peek = FeedbackLog::load(log_path)?;
+        let model_path =
+            model_path.map_or_else(|| PathBuf::from(&peek.header.model_path), Path::to_path_buf);
+        peek.check_model(log_path, &file_sha256(&model_path)?)?;
+        let config = Config::from_toml(&peek.header.config_toml, log_path)
+            .map_err(|e| SessionError::Config(e.to_string()))?;
+        let net = load_model(&config, &model_path)?;
+        // Check it replays before touching the file.
+        let (mut learner, _) = replay(log_path, &peek, net, None)?;
+        let (log, read) = LogWriter::resume(log_path)?;
+        let resumes = read.records.iter().filter(|r| matches!(r, Record::Resumed { .. })).count();
+        let checkpoint_path = checkpoint_path.map(Path::to_path_buf).unwrap_or_else(|| {
+            read.records
+                .iter()
+                .rev()
+                .find_map(|r| match r {
+                    Record::Save { path, .. } => Some(PathBuf::from(path)),
+                    _ => None,
+                })
+                .unwrap_or_else(|| log_path.with_extension("safetensors"))
+        });
+        // The clock goes on past every credit window of the earlier part,
+        // so no signal from now on can reach a step from before the break.
+        let offset = learner.now() + learner.config().teachers.credit.max_delay;
+        let resumed = Record::Resumed { time: offset };
+        learner.feed(&resumed)?;
+        let env_seed = read.header.env_seed;
+        let mut session = Self::around(
+            log,
+            learner,
+            env_seed,
+            offset,
+            checkpoint_path,
+            resumes as u64 + 1,
+            learner_delay,
+        );
+        session.log.append(&resumed)?;
+        session.notices.extend(read.warnings.into_iter().map(Notice::Warning));
+        Ok(session)
+    }
+
+    fn around(
+        log: LogWriter,
+        learner: SessionLearner,
+        env_seed: u64,
+        offset: f64,
+        checkpoint_path: PathBuf,
+        part: u64,
+        delay: Duration,
+    ) -> Self {
+        let world = learner.world().clone();
+        let obs = world.observation();
+        let policy = learner.policy();
+        let rng = Pcg64Mcg::seed_from_u64(derive_seed(learner.learner_seed(), 1000 + part));
+        let (next_step, next_episode) = learner.next_indices();
+        let stats = learner.stats().clone();
+        let (to_learner, inbox) = channel();
+        let (outbox, from_learner) = channel();
+        let thread = std::thread::Builder::new()
+            .name("mirl-learner".into())
+            .spawn(move || learn(learner, inbox, outbox, delay))
+            .ok();
+        let learner_failed =
+            thread.is_none().then(|| "the learner thread could not be started".to_string());
+        Self {
+            log,
+            world,
+            obs,
+            policy,
+            rng,
+            to_learner: Some(to_learner),
+            from_learner,
+            thread,
+            env_seed,
+            offset,
+            last_time: offset,
+            next_step,
+            next_episode,
+            stats,
+            checkpoint_path,
+            pending_saves: 0,
+            learner_failed,
+            notices: Vec::new(),
+        }
+    }
+
+    fn time(&mut self, elapsed: f64) -> f64 {
+        let t = (self.offset + elapsed).max(self.last_time);
+        self.last_time = t;
+        t
+    }
+
+    /// Writes a record to the log, then hands it to the learner.
+    fn record(&mut self, record: Record) -> Result<(), SessionError> {
+        self.log.append(&record)?;
+        self.stats.count(&record);
+        self.send(ToLearner::Record(record));
+        Ok(())
+    }
+
+    fn send(&mut self, message: ToLearner) {
+        let gone = self.to_learner.as_ref().is_none_or(|tx| tx.send(message).is_err());
+        if gone && self.learner_failed.is_none() {
+            self.learner_failed = Some("the learner thread has stopped".into());
+        }
+    }
+
+    /// Shows the next thing: a new episode's first state when the last one
+    /// is over (or none began), else the robot's next step.
+    pub fn advance(&mut self, elapsed: f64) -> Result<Shown, SessionError> {
+        let time = self.time(elapsed);
+        if self.world.needs_reset() {
+            let index = self.next_episode;
+            self.world.reset(Some(derive_seed(self.env_seed, index)), &mut self.obs)?;
+            self.next_episode += 1;
+            self.record(Record::Episode { index, time, layout: self.world.layout() })?;
+            return Ok(Shown::Episode { index });
+        }
+        let action = self.policy.act(&self.obs, &mut self.rng);
+        let step = self.world.step(action, &mut self.obs)?;
+        let index = self.next_step;
+        self.next_step += 1;
+        self.record(Record::Step { index, action: action as u8, time, picked: step.picked })?;
+        Ok(Shown::Step { index, action, picked: step.picked, done: step.done() })
+    }
+
+    /// Records the person's approval (`value` > 0) or disapproval: it is
+    /// on disk when this returns, so the front end may acknowledge it.
+    pub fn signal(&mut self, value: f32, elapsed: f64) -> Result<(), SessionError> {
+        let time = self.time(elapsed);
+        self.record(Record::Signal { value, time })
+    }
+
+    /// Asks for the personalised checkpoint as it is now; a
+    /// [`Notice::Saved`] from [`LiveSession::poll`] says when it is written.
+    pub fn save(&mut self, elapsed: f64) -> Result<(), SessionError> {
+        let time = self.time(elapsed);
+        let path = self.checkpoint_path.clone();
+        self.log.append(&Record::Save { time, path: path.display().to_string() })?;
+        self.pending_saves += 1;
+        self.send(ToLearner::Save(path));
+        Ok(())
+    }
+
+    /// Takes what the learner sent back (new policies, written
+    /// checkpoints); returns what the person should be told.
+    pub fn poll(&mut self) -> Result<Vec<Notice>, SessionError> {
+        while let Ok(message) = self.from_learner.try_recv() {
+            self.handle(message)?;
+        }
+        Ok(std::mem::take(&mut self.notices))
+    }
+
+    fn handle(&mut self, message: FromLearner) -> Result<(), SessionError> {
+        match message {
+            FromLearner::Policy(policy) => self.policy = *policy,
+            FromLearner::Saved(path, result) => {
+                self.pending_saves = self.pending_saves.saturating_sub(1);
+                match result {
+                    Ok(sha256) => {
+                        self.log.append(&Record::Saved { sha256: sha256.clone() })?;
+                        self.notices.push(Notice::Saved { path, sha256 });
+                    }
+                    Err(e) => self.notices.push(Notice::SaveFailed(e)),
+                }
+            }
+            FromLearner::Failed(e) => {
+                self.learner_failed = Some(e.clone());
+                self.notices.push(Notice::LearnerFailed(e));
+            }
+        }
+        Ok(())
+    }
+
+    /// Ends the session: records the end, saves the checkpoint, waits for
+    /// the learner to finish.
+    pub fn finish(mut self, elapsed: f64) -> Result<Finished, SessionError> {
+        let time = self.time(elapsed);
+        self.record(Record::End { time })?;
+        self.save(elapsed)?;
+        let mut saved = None;
+        let mut failure = None;
+        while self.pending_saves > 0 {
+            let Ok(message) = self.from_learner.recv() else {
+                break;
+            };
+            self.handle(message)?;
+            for notice in self.notices.drain(..) {
+                match notice {
+                    Notice::Saved { path, sha256 } => saved = Some((path, sha256)),
+                    Notice::SaveFailed(e) | Notice::LearnerFailed(e) => failure = Some(e),
+                    Notice::Warning(_) => {}
+                }
+            }
+        }
+        self.to_learner = None;
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+        let Some((checkpoint, sha256)) = saved else {
+            let why = failure
+                .or(self.learner_failed.clone())
+                .unwrap_or_else(|| "the learner thread stopped".into());
+            return Err(SessionError::LearnerGone(format!(
+                "the checkpoint was not saved ({why}); every signal is in {}: \
+                 `mirl replay {}` rebuilds the checkpoint from it",
+                self.log.path().display(),
+                self.log.path().display()
+            )));
+        };
+        Ok(Finished {
+            checkpoint,
+            sha256,
+            log: self.log.path().to_path_buf(),
+            updates: self.policy.version(),
+            stats: self.stats.clone(),
+        })
+    }
+
+    /// The world on screen.
+    pub fn world(&self) -> &FruitWorld {
+        &self.world
+    }
+
+    /// What the session showed and received.
+    pub fn stats(&self) -> &SessionStats {
+        &self.stats
+    }
+
+    /// Updates in the policy the robot acts by.
+    pub fn policy_version(&self) -> u64 {
+        self.policy.version()
+    }
+
+    /// Why the learner stopped, if it did.
+    pub fn learner_failed(&self) -> Option<&str> {
+        self.learner_failed.as_deref()
+    }
+
+    /// The feedback log.
+    pub fn log_path(&self) -> &Path {
+        self.log.path()
+    }
+
+    /// Where the checkpoint goes.
+    pub fn checkpoint_path(&self) -> &Path {
+        &self.checkpoint_path
+    }
+
+    /// The action probabilities of the robot's policy in the state on screen.
+    pub fn action_probabilities(&mut self) -> Vec<f32> {
+        self.policy.probabilities(&self.obs)
+    }
+}
+
+/// The learner thread: feeds records in order, sends a new policy after
+/// each update, writes checkpoints on request.
+fn learn(
+    mut learner: SessionLearner,
+    inbox: Receiver<ToLearner>,
+    outbox: Sender<FromLearner>,
+    delay: Duration,
+) {
+    let mut failed = false;
+    while let Ok(message) = inbox.recv() {
+        match message {
+            ToLearner::Record(record) => {
+                if failed {
+                    continue;
+                }
+                if !delay.is_zero() {
+                    std::thread::sleep(delay);
+                }
+                match learner.feed(&record) {
+                    Ok(true) => {
+                        let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy())));
+                    }
+                    Ok(false) => {}
+                    Err(e) => {
+                        failed = true;
+                        let _ = outbox.send(FromLearner::Failed(e.to_string()));
+                    }
+                }
+            }
+            ToLearner::Save(path) => {
+                let result = if failed {
+                    Err("the learner stopped at an earlier record, so the checkpoint would be \
+                         stale"
+                        .to_string())
+                } else {
+                    learner
+                        .checkpoint_bytes(&path)
+                        .and_then(|bytes| {
+                            write_atomically(&path, &bytes)?;
+                            Ok(sha256_hex(&bytes))
+                        })
+                        .map_err(|e| e.to_string())
+                };
+                let _ = outbox.send(FromLearner::Saved(path, result));
+            }
+        }
+    }
+}
