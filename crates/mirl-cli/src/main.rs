@@ -3,12 +3,13 @@
 
 mod progress;
 mod runs;
+mod teach;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use mirl::Config;
 use mirl::experiment::phase::Phase;
 use mirl_env::render::{Palette, render};
@@ -76,8 +77,9 @@ enum Command {
     },
     /// Evaluate a checkpoint: returns, picks, collected distribution.
     Eval {
-        #[command(flatten)]
-        config: ConfigArg,
+        /// The config (default: the one the checkpoint was trained with).
+        #[arg(long, short)]
+        config: Option<PathBuf>,
         /// The checkpoint.
         #[arg(long)]
         model: PathBuf,
@@ -93,6 +95,50 @@ enum Command {
         /// Seed of the evaluation episodes.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+    },
+    /// Teach the robot yourself: watch it in the terminal and approve (↑ or y) or disapprove
+    /// (↓ or n) what it does; it learns as it goes. Quitting saves the personalised checkpoint.
+    Teach {
+        /// The pre-trained checkpoint to start from (make one with `mirl pretrain`).
+        #[arg(long, required_unless_present = "resume")]
+        model: Option<PathBuf>,
+        /// The session's config (default: the one the checkpoint was trained with).
+        #[arg(long, short)]
+        config: Option<PathBuf>,
+        /// How the robot learns from you: `a2c` (fine-tunes the pre-trained policy, the
+        /// paper's method) or `tamer` (Deep TAMER: learns to predict your signals).
+        #[arg(long, value_enum, default_value = "a2c")]
+        learner: LearnerArg,
+        /// Steps per second at the start (←/→ change it while running).
+        #[arg(long, default_value_t = 4.0)]
+        speed: f64,
+        /// The feedback log to write (default: runs/teach/session-<time>/feedback.jsonl).
+        #[arg(long, conflicts_with = "resume")]
+        log: Option<PathBuf>,
+        /// Where the personalised checkpoint goes (default: beside the log).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Seed of the episodes and of the learner.
+        #[arg(long, default_value_t = 0, conflicts_with = "resume")]
+        seed: u64,
+        /// Continue the interrupted (or finished) session of this feedback log.
+        #[arg(long)]
+        resume: Option<PathBuf>,
+    },
+    /// Re-run the learning of a feedback log: rebuilds the session's checkpoint bit for bit,
+    /// or feeds the same feedback to another learner.
+    Replay {
+        /// The feedback log.
+        log: PathBuf,
+        /// The pre-trained checkpoint (default: the path in the log's header; its hash must match).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Replay into this learner instead of the session's.
+        #[arg(long, value_enum)]
+        learner: Option<LearnerArg>,
+        /// Where the checkpoint goes (default: beside the log, `.replay-<learner>.safetensors`).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// List the experiments.
     Exp {
@@ -127,6 +173,21 @@ enum Command {
         #[command(subcommand)]
         what: ConfigCommand,
     },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LearnerArg {
+    A2c,
+    Tamer,
+}
+
+impl From<LearnerArg> for mirl::experiment::teachers::Learner {
+    fn from(l: LearnerArg) -> Self {
+        match l {
+            LearnerArg::A2c => Self::A2c,
+            LearnerArg::Tamer => Self::Tamer,
+        }
+    }
 }
 
 #[derive(Args)]
@@ -236,7 +297,26 @@ fn run(cli: Cli) -> Result<()> {
             runs::single_phase(&run.config.load()?, Phase::Baseline, run.seed, &run.out, None)
         }
         Command::Eval { config, model, tasks, episodes, greedy, seed } => {
-            runs::eval(&config.load()?, &model, &tasks, episodes, greedy, seed)
+            let config = match config {
+                Some(path) => Config::load(&path)?,
+                None => runs::checkpoint_config(&model)?,
+            };
+            runs::eval(&config, &model, &tasks, episodes, greedy, seed)
+        }
+        Command::Teach { model, config, learner, speed, log, out, seed, resume } => {
+            teach::teach(teach::TeachArgs {
+                model,
+                config,
+                learner: learner.into(),
+                speed,
+                log,
+                out,
+                seed,
+                resume,
+            })
+        }
+        Command::Replay { log, model, learner, out } => {
+            teach::replay(&log, model.as_deref(), learner.map(Into::into), out.as_deref())
         }
         Command::Exp { what: ExpCommand::Teachers { config, out, quiet } } => {
             runs::teachers(&Config::load(&config)?, &out, quiet)

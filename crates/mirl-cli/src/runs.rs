@@ -14,7 +14,7 @@ use mirl::experiment::{Silent, timestamp};
 use crate::progress::Bars;
 
 /// A fresh run folder `out/<name>-<timestamp>` (with a suffix if taken).
-fn run_folder(out: &Path, name: &str) -> PathBuf {
+pub(crate) fn run_folder(out: &Path, name: &str) -> PathBuf {
     let base = format!("{name}-{}", timestamp(std::time::SystemTime::now()));
     let mut dir = out.join(&base);
     let mut n = 1;
@@ -140,6 +140,13 @@ pub fn single_phase(
     println!("wrote {}/{}.csv and {}.safetensors", out.display(), phase.name(), phase.name());
     println!("evaluate it with: mirl eval --model {}/{}.safetensors", out.display(), phase.name());
     Ok(())
+}
+
+/// The config a checkpoint was trained with (stored in it).
+pub fn checkpoint_config(model: &Path) -> Result<Config> {
+    let (meta, _) = checkpoint::read(model)?;
+    Config::from_toml(&meta.config_toml, model)
+        .with_context(|| format!("the config stored in {} does not load", model.display()))
 }
 
 pub fn eval(

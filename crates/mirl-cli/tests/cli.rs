@@ -274,3 +274,116 @@ fn the_teachers_study_smoke_writes_its_table_and_figure() {
     assert!(std::fs::read(run.join("fig_signals.png")).unwrap().starts_with(b"\x89PNG"));
     std::fs::remove_dir_all(out).ok();
 }
+
+/// A scripted session (through the library: the screen needs a terminal)
+/// from a smoke pre-trained checkpoint; returns the log's path.
+fn scripted_session(out: &Path) -> (PathBuf, PathBuf) {
+    use mirl::session::{LiveSession, SessionOptions, Shown};
+    let pre = mirl(&["pretrain", "--config", "configs/smoke.toml", "--out", out.to_str().unwrap()]);
+    assert!(pre.status.success(), "{}", text(&pre.stderr));
+    let model = out.join("pretrain.safetensors");
+    let config = mirl::Config::load(&repo().join("configs/smoke.toml")).unwrap();
+    let log = out.join("feedback.jsonl");
+    let mut session = LiveSession::start(SessionOptions {
+        config,
+        learner: mirl::experiment::teachers::Learner::A2c,
+        model_path: model.clone(),
+        log_path: log.clone(),
+        checkpoint_path: out.join("personalised.safetensors"),
+        env_seed: 1,
+        learner_seed: 2,
+        learner_delay: std::time::Duration::ZERO,
+    })
+    .unwrap();
+    let mut t = 0.0;
+    for i in 0..300 {
+        t += 0.25;
+        if let Shown::Step { picked: Some(kind), .. } = session.advance(t).unwrap() {
+            session.signal(if kind == 0 { 1.0 } else { -1.0 }, t + 0.4).unwrap();
+        }
+        if i == 100 {
+            session.save(t + 0.1).unwrap();
+        }
+    }
+    session.finish(t + 0.5).unwrap();
+    (log, model)
+}
+
+#[test]
+fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
+    let out = scratch("replay");
+    let (log, model) = scripted_session(&out);
+    let run = mirl(&["replay", log.to_str().unwrap(), "--model", model.to_str().unwrap()]);
+    let stdout = text(&run.stdout);
+    assert!(run.status.success(), "{}{stdout}", text(&run.stderr));
+    assert_eq!(stdout.matches("reproduced bit for bit").count(), 2, "{stdout}");
+    let replayed = out.join("feedback.replay-a2c.safetensors");
+    assert_eq!(
+        std::fs::read(&replayed).unwrap(),
+        std::fs::read(out.join("personalised.safetensors")).unwrap()
+    );
+    // The replayed checkpoint evaluates with the config stored in it.
+    let ev = mirl(&["eval", "--model", replayed.to_str().unwrap(), "--episodes", "16"]);
+    assert!(ev.status.success(), "{}", text(&ev.stderr));
+    assert!(text(&ev.stdout).contains("teach-a2c phase"), "{}", text(&ev.stdout));
+    // Into the other learner: written, not compared.
+    let run = mirl(&["replay", log.to_str().unwrap(), "--learner", "tamer"]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    assert!(text(&run.stdout).contains("not compared"), "{}", text(&run.stdout));
+
+    // Bad logs: clear errors, never a panic.
+    let bad = out.join("bad.jsonl");
+    let original = std::fs::read_to_string(&log).unwrap();
+    let cases: [(&str, String, &str); 4] = [
+        ("not a log", "hello\n".into(), "not a mirl feedback log"),
+        ("newer", original.replacen("\"version\":1", "\"version\":2", 1), "version 2"),
+        ("edited", original.replacen("\"action\":", "\"action\":9,\"x\":", 1), "line"),
+        ("empty", String::new(), "no header"),
+    ];
+    for (what, content, expected) in cases {
+        std::fs::write(&bad, content).unwrap();
+        let run = mirl(&["replay", bad.to_str().unwrap(), "--model", model.to_str().unwrap()]);
+        let stderr = text(&run.stderr);
+        assert!(!run.status.success(), "{what}");
+        assert!(
+            stderr.starts_with("error: ")
+                && stderr.contains(expected)
+                && !stderr.contains("panicked"),
+            "{what}: {stderr}"
+        );
+    }
+    // Another model than the session's.
+    let other = mirl(&[
+        "pretrain",
+        "--config",
+        "configs/smoke.toml",
+        "--seed",
+        "5",
+        "--out",
+        out.join("other").to_str().unwrap(),
+    ]);
+    assert!(other.status.success());
+    let other_model = out.join("other/pretrain.safetensors");
+    let run = mirl(&["replay", log.to_str().unwrap(), "--model", other_model.to_str().unwrap()]);
+    assert!(text(&run.stderr).contains("another model"), "{}", text(&run.stderr));
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
+fn teach_says_what_it_needs() {
+    // No terminal here (stdout is a pipe): a clear error, not a garbled screen.
+    let out = scratch("teach");
+    let pre = mirl(&["pretrain", "--config", "configs/smoke.toml", "--out", out.to_str().unwrap()]);
+    assert!(pre.status.success());
+    let model = out.join("pretrain.safetensors");
+    let run = mirl(&["teach", "--model", model.to_str().unwrap()]);
+    assert!(!run.status.success());
+    assert!(text(&run.stderr).contains("needs a terminal"), "{}", text(&run.stderr));
+    // No model and nothing to resume.
+    let run = mirl(&["teach"]);
+    assert!(!run.status.success());
+    assert!(text(&run.stderr).contains("--model"), "{}", text(&run.stderr));
+    let run = mirl(&["teach", "--model", model.to_str().unwrap(), "--speed", "100"]);
+    assert!(text(&run.stderr).contains("--speed must be between"), "{}", text(&run.stderr));
+    std::fs::remove_dir_all(out).ok();
+}

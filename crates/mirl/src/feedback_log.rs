@@ -84,16 +84,21 @@ pub enum Record {
         time: f64,
     },
     /// The person asked to save the personalised checkpoint: its state is
-    /// that after every record before this one.
+    /// that after this record (whose time may make some credit final).
     Save {
+        /// The save's number in the session (0, 1, ...).
+        index: u64,
         /// When.
         time: f64,
         /// Where it goes.
         path: String,
     },
-    /// The checkpoint of the last `save` was written; its SHA-256 (hex).
+    /// The checkpoint of save `index` was written (later records may come
+    /// between the two: the learner writes it on its own thread).
     Saved {
-        /// The written file's hash.
+        /// The save's number.
+        index: u64,
+        /// The written file's SHA-256 (hex).
         sha256: String,
     },
     /// The session was continued after an interruption: whatever was on
@@ -388,8 +393,8 @@ mod tests {
             Record::Step { index: 0, action: 3, time: 0.25, picked: None },
             Record::Signal { value: 1.0, time: 0.4 },
             Record::Step { index: 1, action: 4, time: 0.5, picked: Some(0) },
-            Record::Save { time: 0.55, path: "x.safetensors".into() },
-            Record::Saved { sha256: "cd".repeat(32) },
+            Record::Save { index: 0, time: 0.55, path: "x.safetensors".into() },
+            Record::Saved { index: 0, sha256: "cd".repeat(32) },
             Record::Signal { value: -1.0, time: 0.61 },
         ];
         for r in &records {

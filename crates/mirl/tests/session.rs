@@ -98,7 +98,10 @@ fn replay_reproduces_the_session(learner: Learner) {
     let model = model(&dir, &config, 1);
     let mut session =
         LiveSession::start(options(&dir, learner, model.clone(), Duration::ZERO)).unwrap();
-    let t = teach(&mut session, 0.0, 600, Some(300));
+    let t = teach(&mut session, 0.0, 300, Some(150));
+    // A save after a long pause: its time releases credit before the save.
+    session.save(t + 6.0).unwrap();
+    let t = teach(&mut session, t + 6.0, 300, None);
     let finished = session.finish(t + 1.0).unwrap();
     assert!(finished.updates > 0, "the learner updated the network");
     assert!(finished.stats.signals() > 20, "{:?}", finished.stats);
@@ -108,7 +111,7 @@ fn replay_reproduces_the_session(learner: Learner) {
     // The checkpoint changed from the model, and replay gives it bit for
     // bit (and the save in the middle too: `replayed_bytes` checks it).
     let (bytes, saves) = replayed_bytes(&finished.log, &model, None);
-    assert_eq!(saves, 2);
+    assert_eq!(saves, 3);
     assert!(bytes == saved, "replay differs from the session's checkpoint");
     let (start, _) =
         checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer).unwrap();

@@ -32,6 +32,8 @@ pub struct SessionStats {
     pub picks: Vec<u64>,
     /// Fruits picked, per type, in the current episode.
     pub episode_picks: Vec<u64>,
+    /// Saves asked for.
+    pub saves: u64,
 }
 
 impl SessionStats {
@@ -59,6 +61,7 @@ impl SessionStats {
             }
             Record::Signal { value, .. } if *value > 0.0 => self.approvals += 1,
             Record::Signal { .. } => self.disapprovals += 1,
+            Record::Save { .. } => self.saves += 1,
             _ => {}
         }
     }
@@ -503,30 +506,27 @@ pub fn replay(
     learner: Option<Learner>,
 ) -> Result<(SessionLearner, Vec<SaveCheck>), SessionError> {
     let mut session = SessionLearner::from_header(path, &log.header, net, learner)?;
-    let mut checks: Vec<SaveCheck> = Vec::new();
-    let mut open: Option<SaveCheck> = None;
+    let mut checks: Vec<(u64, SaveCheck)> = Vec::new();
     for record in &log.records {
         session.feed(record)?;
         match record {
-            Record::Save { time, path: saved_to } => {
-                checks.extend(open.take());
+            Record::Save { index, time, path: saved_to } => {
                 let bytes = session.checkpoint_bytes(Path::new(saved_to))?;
-                open = Some(SaveCheck {
+                let check = SaveCheck {
                     time: *time,
                     path: saved_to.clone(),
                     logged_sha256: None,
                     replayed_sha256: sha256_hex(&bytes),
-                });
+                };
+                checks.push((*index, check));
             }
-            Record::Saved { sha256 } => {
-                if let Some(mut check) = open.take() {
+            Record::Saved { index, sha256 } => {
+                if let Some((_, check)) = checks.iter_mut().find(|(i, _)| i == index) {
                     check.logged_sha256 = Some(sha256.clone());
-                    checks.push(check);
                 }
             }
             _ => {}
         }
     }
-    checks.extend(open);
-    Ok((session, checks))
+    Ok((session, checks.into_iter().map(|(_, c)| c).collect()))
 }

@@ -97,12 +97,13 @@ pub struct Finished {
 
 enum ToLearner {
     Record(Record),
-    Save(PathBuf),
+    /// The save record (fed first: its time may make credit final), its number, the path.
+    Save(Record, u64, PathBuf),
 }
 
 enum FromLearner {
     Policy(Box<Policy>),
-    Saved(PathBuf, Result<String, String>),
+    Saved(u64, PathBuf, Result<String, String>),
     Failed(String),
 }
 
@@ -127,6 +128,7 @@ pub struct LiveSession {
     stats: SessionStats,
     checkpoint_path: PathBuf,
     pending_saves: usize,
+    saves: u64,
     learner_failed: Option<String>,
     notices: Vec<Notice>,
 }
@@ -246,6 +248,7 @@ impl LiveSession {
         let rng = Pcg64Mcg::seed_from_u64(derive_seed(learner.learner_seed(), 1000 + part));
         let (next_step, next_episode) = learner.next_indices();
         let stats = learner.stats().clone();
+        let saves = stats.saves;
         let (to_learner, inbox) = channel();
         let (outbox, from_learner) = channel();
         let thread = std::thread::Builder::new()
@@ -271,6 +274,7 @@ impl LiveSession {
             stats,
             checkpoint_path,
             pending_saves: 0,
+            saves,
             learner_failed,
             notices: Vec::new(),
         }
@@ -328,9 +332,13 @@ impl LiveSession {
     pub fn save(&mut self, elapsed: f64) -> Result<(), SessionError> {
         let time = self.time(elapsed);
         let path = self.checkpoint_path.clone();
-        self.log.append(&Record::Save { time, path: path.display().to_string() })?;
+        let index = self.saves;
+        self.saves += 1;
+        let record = Record::Save { index, time, path: path.display().to_string() };
+        self.log.append(&record)?;
+        self.stats.count(&record);
         self.pending_saves += 1;
-        self.send(ToLearner::Save(path));
+        self.send(ToLearner::Save(record, index, path));
         Ok(())
     }
 
@@ -346,11 +354,11 @@ impl LiveSession {
     fn handle(&mut self, message: FromLearner) -> Result<(), SessionError> {
         match message {
             FromLearner::Policy(policy) => self.policy = *policy,
-            FromLearner::Saved(path, result) => {
+            FromLearner::Saved(index, path, result) => {
                 self.pending_saves = self.pending_saves.saturating_sub(1);
                 match result {
                     Ok(sha256) => {
-                        self.log.append(&Record::Saved { sha256: sha256.clone() })?;
+                        self.log.append(&Record::Saved { index, sha256: sha256.clone() })?;
                         self.notices.push(Notice::Saved { path, sha256 });
                     }
                     Err(e) => self.notices.push(Notice::SaveFailed(e)),
@@ -457,24 +465,10 @@ fn learn(
     while let Ok(message) = inbox.recv() {
         match message {
             ToLearner::Record(record) => {
-                if failed {
-                    continue;
-                }
-                if !delay.is_zero() {
-                    std::thread::sleep(delay);
-                }
-                match learner.feed(&record) {
-                    Ok(true) => {
-                        let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy())));
-                    }
-                    Ok(false) => {}
-                    Err(e) => {
-                        failed = true;
-                        let _ = outbox.send(FromLearner::Failed(e.to_string()));
-                    }
-                }
+                feed(&mut learner, &record, &outbox, delay, &mut failed);
             }
-            ToLearner::Save(path) => {
+            ToLearner::Save(record, index, path) => {
+                feed(&mut learner, &record, &outbox, delay, &mut failed);
                 let result = if failed {
                     Err("the learner stopped at an earlier record, so the checkpoint would be \
                          stale"
@@ -488,8 +482,34 @@ fn learn(
                         })
                         .map_err(|e| e.to_string())
                 };
-                let _ = outbox.send(FromLearner::Saved(path, result));
+                let _ = outbox.send(FromLearner::Saved(index, path, result));
             }
+        }
+    }
+}
+
+/// Feeds one record on the learner thread; sends the new policy if it changed.
+fn feed(
+    learner: &mut SessionLearner,
+    record: &Record,
+    outbox: &Sender<FromLearner>,
+    delay: Duration,
+    failed: &mut bool,
+) {
+    if *failed {
+        return;
+    }
+    if !delay.is_zero() {
+        std::thread::sleep(delay);
+    }
+    match learner.feed(record) {
+        Ok(true) => {
+            let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy())));
+        }
+        Ok(false) => {}
+        Err(e) => {
+            *failed = true;
+            let _ = outbox.send(FromLearner::Failed(e.to_string()));
         }
     }
 }

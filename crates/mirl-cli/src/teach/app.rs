@@ -1,0 +1,539 @@
+//! The teaching screen's logic and drawing, apart from the terminal: keys
+//! and the clock come in as values, so tests script them and draw into
+//! ratatui's test backend.
+
+use mirl::session::{LiveSession, Notice, SessionError, Shown};
+use mirl_env::Action;
+use mirl_env::render::glyphs;
+use ratatui::Frame;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style, Stylize};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Block, BorderType, Paragraph, Wrap};
+
+/// The slowest and fastest pace a person can choose (steps per second).
+pub const MIN_SPEED: f64 = 0.5;
+/// See [`MIN_SPEED`].
+pub const MAX_SPEED: f64 = 16.0;
+
+/// What a key does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Command {
+    Approve,
+    Disapprove,
+    Pause,
+    Slower,
+    Faster,
+    Save,
+    Quit,
+}
+
+impl Command {
+    /// The command of a key press, if it has one.
+    pub fn of(key: KeyEvent) -> Option<Self> {
+        if key.modifiers.contains(KeyModifiers::CONTROL) {
+            return matches!(key.code, KeyCode::Char('c') | KeyCode::Char('d'))
+                .then_some(Command::Quit);
+        }
+        Some(match key.code {
+            KeyCode::Up | KeyCode::Char('y') | KeyCode::Char('Y') => Command::Approve,
+            KeyCode::Down | KeyCode::Char('n') | KeyCode::Char('N') => Command::Disapprove,
+            KeyCode::Char(' ') | KeyCode::Char('p') => Command::Pause,
+            KeyCode::Left | KeyCode::Char('-') => Command::Slower,
+            KeyCode::Right | KeyCode::Char('+') | KeyCode::Char('=') => Command::Faster,
+            KeyCode::Char('s') => Command::Save,
+            KeyCode::Char('q') | KeyCode::Esc => Command::Quit,
+            _ => return None,
+        })
+    }
+}
+
+/// A line of news in the panel, shown for a while.
+struct Message {
+    text: String,
+    colour: Color,
+    until: f64,
+}
+
+/// The teaching screen.
+pub struct App {
+    session: LiveSession,
+    learner: &'static str,
+    speed: f64,
+    paused: bool,
+    next_step_at: f64,
+    last_shown: Option<Shown>,
+    flash: Option<(f32, f64)>,
+    messages: Vec<Message>,
+    quit: bool,
+    fruit_types: Vec<String>,
+}
+
+const FRUIT_COLOURS: [Color; 6] =
+    [Color::Red, Color::Green, Color::Blue, Color::Yellow, Color::Magenta, Color::Cyan];
+
+fn fruit_colour(kind: usize) -> Color {
+    FRUIT_COLOURS[kind % FRUIT_COLOURS.len()]
+}
+
+fn action_name(action: usize) -> &'static str {
+    match Action::from_index(action) {
+        Ok(Action::Up) => "moved up",
+        Ok(Action::Down) => "moved down",
+        Ok(Action::Left) => "moved left",
+        Ok(Action::Right) => "moved right",
+        Ok(Action::Pick) => "tried to pick",
+        Err(_) => "?",
+    }
+}
+
+impl App {
+    /// A screen around `session`, stepping at `speed` steps per second.
+    pub fn new(session: LiveSession, learner: &'static str, speed: f64) -> Self {
+        let fruit_types = session.world().config().fruit_types.clone();
+        Self {
+            session,
+            learner,
+            speed: speed.clamp(MIN_SPEED, MAX_SPEED),
+            paused: false,
+            next_step_at: 0.0,
+            last_shown: None,
+            flash: None,
+            messages: Vec::new(),
+            quit: false,
+            fruit_types,
+        }
+    }
+
+    /// Whether the person asked to quit.
+    pub fn quitting(&self) -> bool {
+        self.quit
+    }
+
+    /// The pace, in steps per second.
+    #[cfg(test)]
+    pub fn speed(&self) -> f64 {
+        self.speed
+    }
+
+    /// Whether the robot is paused.
+    #[cfg(test)]
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// The session.
+    #[cfg(test)]
+    pub fn session(&self) -> &LiveSession {
+        &self.session
+    }
+
+    /// Gives the session back (to finish it).
+    pub fn into_session(self) -> LiveSession {
+        self.session
+    }
+
+    fn say(&mut self, text: String, colour: Color, now: f64) {
+        self.messages.retain(|m| m.until > now);
+        self.messages.push(Message { text, colour, until: now + 4.0 });
+        if self.messages.len() > 3 {
+            self.messages.remove(0);
+        }
+    }
+
+    /// Handles a key pressed at `now` (seconds since the screen opened).
+    pub fn key(&mut self, key: KeyEvent, now: f64) -> Result<(), SessionError> {
+        let Some(command) = Command::of(key) else {
+            return Ok(());
+        };
+        match command {
+            Command::Approve | Command::Disapprove => {
+                let value = if command == Command::Approve { 1.0 } else { -1.0 };
+                // On disk when this returns: only then is it acknowledged.
+                self.session.signal(value, now)?;
+                self.flash = Some((value, now + 0.35));
+            }
+            Command::Pause => {
+                self.paused = !self.paused;
+                if !self.paused {
+                    self.next_step_at = now + 1.0 / self.speed;
+                }
+            }
+            Command::Slower | Command::Faster => {
+                let factor = if command == Command::Faster { 2f64.sqrt() } else { 0.5f64.sqrt() };
+                self.speed = (self.speed * factor).clamp(MIN_SPEED, MAX_SPEED);
+                self.next_step_at = self.next_step_at.min(now + 1.0 / self.speed);
+            }
+            Command::Save => {
+                self.session.save(now)?;
+                self.say("saving the checkpoint...".into(), Color::Gray, now);
+            }
+            Command::Quit => self.quit = true,
+        }
+        Ok(())
+    }
+
+    /// Time until the robot's next step is due (what the event loop may wait).
+    pub fn time_to_next_step(&self, now: f64) -> f64 {
+        if self.paused { f64::INFINITY } else { (self.next_step_at - now).max(0.0) }
+    }
+
+    /// Takes the learner's news and steps the robot when a step is due.
+    pub fn tick(&mut self, now: f64) -> Result<(), SessionError> {
+        for notice in self.session.poll()? {
+            let (text, colour) = match notice {
+                Notice::Saved { path, sha256 } => (
+                    format!("saved {} ({}…)", path.display(), &sha256[..12.min(sha256.len())]),
+                    Color::Green,
+                ),
+                Notice::SaveFailed(e) => (format!("could not save: {e}"), Color::Red),
+                Notice::LearnerFailed(e) => {
+                    (format!("learning stopped: {e} (feedback is still recorded)"), Color::Red)
+                }
+                Notice::Warning(w) => (w, Color::Yellow),
+            };
+            self.say(text, colour, now);
+        }
+        if self.paused || now < self.next_step_at {
+            return Ok(());
+        }
+        self.last_shown = Some(self.session.advance(now)?);
+        let period = 1.0 / self.speed;
+        // Keep the pace; after a stall (a suspended terminal), start afresh.
+        self.next_step_at = if self.next_step_at + period < now {
+            now + period
+        } else {
+            self.next_step_at + period
+        };
+        Ok(())
+    }
+
+    /// Draws the screen.
+    pub fn draw(&mut self, frame: &mut Frame, now: f64) {
+        // The grid's box fits the grid (two columns a cell); the panel sits beside it.
+        let config = self.session.world().config();
+        let grid_width = (config.width * 2 + 3).max(26) as u16;
+        let height = (config.height as u16 + 5).max(24 + self.fruit_types.len() as u16);
+        let [row] = Layout::vertical([Constraint::Length(height)]).areas(frame.area());
+        let [grid_area, panel_area, _] = Layout::horizontal([
+            Constraint::Length(grid_width),
+            Constraint::Length(48),
+            Constraint::Min(0),
+        ])
+        .areas(row);
+        self.draw_grid(frame, grid_area, now);
+        self.draw_panel(frame, panel_area, now);
+    }
+
+    fn draw_grid(&self, frame: &mut Frame, area: Rect, now: f64) {
+        let world = self.session.world();
+        let config = world.config();
+        let glyphs = glyphs(&config.fruit_types);
+        let robot = world.agent();
+        let mut lines = Vec::with_capacity(config.height + 2);
+        for y in 0..config.height as u32 {
+            let mut spans = Vec::with_capacity(config.width * 2);
+            for x in 0..config.width as u32 {
+                let here = robot == mirl_env::Cell(x, y);
+                spans.push(if here {
+                    Span::styled("@", Style::new().fg(Color::White).add_modifier(Modifier::BOLD))
+                } else {
+                    Span::raw(" ")
+                });
+                spans.push(if world.is_wall(x, y) {
+                    Span::styled("#", Style::new().fg(Color::Gray))
+                } else if let Some(kind) = world.fruit_at(x, y) {
+                    Span::styled(
+                        glyphs[kind].to_string(),
+                        Style::new().fg(fruit_colour(kind)).add_modifier(Modifier::BOLD),
+                    )
+                } else {
+                    Span::styled("·", Style::new().fg(Color::DarkGray))
+                });
+            }
+            lines.push(Line::from(spans));
+        }
+        lines.push(Line::raw(""));
+        lines.push(Line::from(self.last_step_text()));
+        let (border, title) = match self.flash {
+            Some((v, until)) if until > now && v > 0.0 => (Color::Green, " + approved "),
+            Some((_, until)) if until > now => (Color::Red, " - disapproved "),
+            _ if self.paused => (Color::Yellow, " paused "),
+            _ => (Color::DarkGray, " the robot "),
+        };
+        let block = Block::bordered()
+            .border_type(BorderType::Rounded)
+            .border_style(Style::new().fg(border))
+            .title(Span::styled(title, Style::new().fg(border).bold()));
+        frame.render_widget(Paragraph::new(lines).block(block), area);
+    }
+
+    fn last_step_text(&self) -> Vec<Span<'static>> {
+        match self.last_shown {
+            None => vec![Span::raw("starting...")],
+            Some(Shown::Episode { index }) => {
+                vec![Span::raw(format!("episode {} begins", index + 1))]
+            }
+            Some(Shown::Step { action, picked, done, .. }) => {
+                let mut spans = match picked {
+                    Some(kind) => vec![
+                        Span::raw("picked a "),
+                        Span::styled(
+                            self.fruit_types.get(kind).cloned().unwrap_or_default(),
+                            Style::new().fg(fruit_colour(kind)).bold(),
+                        ),
+                    ],
+                    None => vec![Span::raw(action_name(action).to_string())],
+                };
+                if done {
+                    spans.push(Span::raw(" (episode over)"));
+                }
+                spans
+            }
+        }
+    }
+
+    fn draw_panel(&mut self, frame: &mut Frame, area: Rect, now: f64) {
+        let stats = self.session.stats().clone();
+        let world = self.session.world();
+        let config = world.config();
+        let glyphs = glyphs(&config.fruit_types);
+        let key = |k: &'static str, what: &'static str| {
+            Line::from(vec![Span::styled(format!(" {k:<9}"), Style::new().bold()), Span::raw(what)])
+        };
+        let mut lines = vec![
+            Line::from(vec![
+                Span::raw("Episode "),
+                Span::styled(stats.episodes.to_string(), Style::new().bold()),
+                Span::raw(format!("   step {}/{}", world.episode().length, config.max_steps)),
+            ]),
+            Line::raw(format!(
+                "Steps shown {}   pace {:.1} steps/s{}",
+                stats.steps,
+                self.speed,
+                if self.paused { " (paused)" } else { "" }
+            )),
+            Line::from(vec![
+                Span::raw(format!("Signals {}  ", stats.signals())),
+                Span::styled(format!("+{}", stats.approvals), Style::new().fg(Color::Green)),
+                Span::raw(" / "),
+                Span::styled(format!("-{}", stats.disapprovals), Style::new().fg(Color::Red)),
+            ]),
+            Line::raw(format!(
+                "Learner {}: {} updates{}",
+                self.learner,
+                self.session.policy_version(),
+                if self.session.learner_failed().is_some() { " (stopped)" } else { "" }
+            )),
+            Line::raw(""),
+            Line::styled("Collected so far", Style::new().bold()),
+        ];
+        let distribution = stats.distribution();
+        for (k, name) in config.fruit_types.iter().enumerate() {
+            let share = distribution.get(k).copied().unwrap_or(0.0);
+            let filled = (share * 12.0).round() as usize;
+            lines.push(Line::from(vec![
+                Span::styled(format!(" {} ", glyphs[k]), Style::new().fg(fruit_colour(k)).bold()),
+                Span::raw(format!("{name:<11}")),
+                Span::styled("█".repeat(filled), Style::new().fg(fruit_colour(k))),
+                Span::styled("░".repeat(12 - filled.min(12)), Style::new().fg(Color::DarkGray)),
+                Span::raw(format!(
+                    " {:>3.0}% ({}) now {}",
+                    share * 100.0,
+                    stats.picks.get(k).copied().unwrap_or(0),
+                    stats.episode_picks.get(k).copied().unwrap_or(0)
+                )),
+            ]));
+        }
+        lines.push(Line::raw(""));
+        lines.push(Line::styled("Keys", Style::new().bold()));
+        lines.push(key("↑ or y", "approve: good robot"));
+        lines.push(key("↓ or n", "disapprove: not that"));
+        lines.push(key("← / →", "slower / faster"));
+        lines.push(key("space", "pause / go on"));
+        lines.push(key("s", "save the robot now"));
+        lines.push(key("q / Esc", "quit (saves)"));
+        lines.push(Line::raw(""));
+        self.messages.retain(|m| m.until > now);
+        for m in &self.messages {
+            lines.push(Line::styled(m.text.clone(), Style::new().fg(m.colour)));
+        }
+        lines.push(Line::styled(
+            format!("log {}", self.session.log_path().display()),
+            Style::new().fg(Color::DarkGray),
+        ));
+        let block = Block::bordered()
+            .border_type(BorderType::Rounded)
+            .title(Span::styled(" mirl teach ", Style::new().bold()));
+        frame.render_widget(Paragraph::new(lines).wrap(Wrap { trim: false }).block(block), area);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mirl::Config;
+    use mirl::checkpoint::{self, CheckpointMeta};
+    use mirl::experiment::phase::network_shape;
+    use mirl::experiment::teachers::Learner;
+    use mirl::feedback_log::{FeedbackLog, Record};
+    use mirl::nn::FusedMlp;
+    use mirl::session::SessionOptions;
+    use ratatui::Terminal;
+    use ratatui::backend::TestBackend;
+    use ratatui::crossterm::event::KeyEventKind;
+    use std::path::{Path, PathBuf};
+    use std::time::Duration;
+
+    fn setup(name: &str, learner: Learner) -> (PathBuf, PathBuf, App) {
+        let dir = std::env::temp_dir().join(format!("mirl-app-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let config =
+            Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/smoke.toml"))
+                .unwrap();
+        let net = FusedMlp::new(network_shape(&config), config.a2c.optimizer, 5).unwrap();
+        let model = dir.join("model.safetensors");
+        let meta = CheckpointMeta {
+            phase: "pretrain".into(),
+            env_steps: 0,
+            seed: 5,
+            shape: network_shape(&config),
+            observation: "grid".into(),
+            config_toml: config.to_toml(),
+        };
+        checkpoint::save(&model, &net, &meta).unwrap();
+        let session = LiveSession::start(SessionOptions {
+            config,
+            learner,
+            model_path: model.clone(),
+            log_path: dir.join("feedback.jsonl"),
+            checkpoint_path: dir.join("personalised.safetensors"),
+            env_seed: 1,
+            learner_seed: 2,
+            learner_delay: Duration::ZERO,
+        })
+        .unwrap();
+        (dir, model, App::new(session, "a2c", 4.0))
+    }
+
+    fn press(code: KeyCode) -> KeyEvent {
+        KeyEvent::new_with_kind(code, KeyModifiers::NONE, KeyEventKind::Press)
+    }
+
+    fn screen(terminal: &Terminal<TestBackend>) -> String {
+        let buffer = terminal.backend().buffer();
+        let width = buffer.area.width as usize;
+        let symbols: Vec<&str> = buffer.content().iter().map(|c| c.symbol()).collect();
+        symbols.chunks(width).map(|row| row.concat()).collect::<Vec<_>>().join("\n")
+    }
+
+    /// Runs the screen from `from` to `to` seconds in 10 ms ticks, drawing
+    /// every 50 ms; returns how many things were shown.
+    fn run(app: &mut App, terminal: &mut Terminal<TestBackend>, from: f64, to: f64) -> u64 {
+        let before = app.session().stats().steps + app.session().stats().episodes;
+        let mut t = from;
+        let mut frame = 0;
+        while t < to - 1e-9 {
+            app.tick(t).unwrap();
+            if frame % 5 == 0 {
+                terminal.draw(|f| app.draw(f, t)).unwrap();
+            }
+            frame += 1;
+            t += 0.01;
+        }
+        app.session().stats().steps + app.session().stats().episodes - before
+    }
+
+    #[test]
+    fn a_scripted_person_teaches_through_the_screen() {
+        let (dir, model, mut app) = setup("scripted", Learner::A2c);
+        let mut terminal = Terminal::new(TestBackend::new(100, 30)).unwrap();
+        // 4 steps a second: 8 things shown in the first 2 s.
+        assert_eq!(run(&mut app, &mut terminal, 0.0, 2.0), 8);
+        let text = screen(&terminal);
+        assert!(text.contains("mirl teach") && text.contains("Episode 1"), "{text}");
+        assert!(text.contains("approve") && text.contains("quit (saves)"), "{text}");
+        assert!(text.contains("strawberry") && text.contains('@'), "{text}");
+        // Fruit is drawn in its colour.
+        let buffer = terminal.backend().buffer();
+        assert!(buffer.content().iter().any(|c| c.symbol() == "s" && c.fg == Color::Red));
+
+        app.key(press(KeyCode::Up), 2.0).unwrap();
+        app.key(press(KeyCode::Char('n')), 2.3).unwrap();
+        app.key(press(KeyCode::Char('x')), 2.4).unwrap(); // no command: ignored
+        assert_eq!(app.session().stats().signals(), 2);
+        terminal.draw(|f| app.draw(f, 2.35)).unwrap();
+        let text = screen(&terminal);
+        assert!(text.contains("Signals 2") && text.contains("+1") && text.contains("-1"), "{text}");
+        assert!(text.contains("disapproved"), "the screen flashes the last signal: {text}");
+
+        // Faster: 4 * sqrt(2) steps a second.
+        app.key(press(KeyCode::Right), 2.5).unwrap();
+        assert!((app.speed() - 4.0 * 2f64.sqrt()).abs() < 1e-9);
+        let shown = run(&mut app, &mut terminal, 2.5, 4.5);
+        assert!((11..=12).contains(&shown), "{shown} in 2 s at 5.7 steps/s");
+
+        // Paused: nothing moves, and the screen says so; keys still count.
+        app.key(press(KeyCode::Char(' ')), 4.5).unwrap();
+        assert!(app.paused());
+        assert_eq!(run(&mut app, &mut terminal, 4.5, 6.5), 0);
+        assert!(screen(&terminal).contains("paused"));
+        app.key(press(KeyCode::Char('y')), 6.0).unwrap();
+        app.key(press(KeyCode::Char(' ')), 6.5).unwrap();
+        assert!(!app.paused());
+        assert!(run(&mut app, &mut terminal, 6.5, 7.5) >= 5);
+
+        // Save, then quit: the notice shows, and quitting finishes the session.
+        app.key(press(KeyCode::Char('s')), 7.5).unwrap();
+        std::thread::sleep(Duration::from_millis(200));
+        run(&mut app, &mut terminal, 7.5, 7.6);
+        assert!(screen(&terminal).contains("saved"), "{}", screen(&terminal));
+        app.key(press(KeyCode::Char('q')), 7.7).unwrap();
+        assert!(app.quitting());
+        let finished = app.into_session().finish(7.7).unwrap();
+
+        // The log holds the signals at the scripted key times.
+        let log = FeedbackLog::load(&finished.log).unwrap();
+        let signals: Vec<(f32, f64)> = log.signals().collect();
+        assert_eq!(signals, vec![(1.0, 2.0), (-1.0, 2.3), (1.0, 6.0)]);
+        assert!(log.records.iter().any(|r| matches!(r, Record::End { .. })));
+        // And replay gives the saved checkpoint, bit for bit.
+        let config = Config::from_toml(&log.header.config_toml, &finished.log).unwrap();
+        let (net, _) =
+            checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer).unwrap();
+        let (learner, checks) = mirl::session::replay(&finished.log, &log, net, None).unwrap();
+        assert_eq!(checks.len(), 2);
+        assert!(checks.iter().all(|c| c.matches()), "{checks:?}");
+        let bytes = learner.checkpoint_bytes(Path::new("x")).unwrap();
+        assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn keys_map_to_commands() {
+        let ctrl = |c| KeyEvent::new(KeyCode::Char(c), KeyModifiers::CONTROL);
+        assert_eq!(Command::of(ctrl('c')), Some(Command::Quit));
+        assert_eq!(Command::of(ctrl('s')), None);
+        assert_eq!(Command::of(press(KeyCode::Esc)), Some(Command::Quit));
+        assert_eq!(Command::of(press(KeyCode::Down)), Some(Command::Disapprove));
+        assert_eq!(Command::of(press(KeyCode::Left)), Some(Command::Slower));
+        assert_eq!(Command::of(press(KeyCode::Char('z'))), None);
+    }
+
+    #[test]
+    fn the_pace_stays_within_bounds() {
+        let (dir, _, mut app) = setup("pace", Learner::Tamer);
+        for i in 0..20 {
+            app.key(press(KeyCode::Left), f64::from(i) * 0.01).unwrap();
+        }
+        assert_eq!(app.speed(), MIN_SPEED);
+        for i in 0..20 {
+            app.key(press(KeyCode::Right), 1.0 + f64::from(i) * 0.01).unwrap();
+        }
+        assert_eq!(app.speed(), MAX_SPEED);
+        drop(app);
+        std::fs::remove_dir_all(dir).ok();
+    }
+}

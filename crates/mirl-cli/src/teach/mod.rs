@@ -1,0 +1,246 @@
+//! `mirl teach` and `mirl replay`: a person personalises the robot by hand.
+//!
+//! The terminal loop only reads keys and the clock and draws; everything
+//! else is [`app::App`] (testable without a terminal) and the library's
+//! [`mirl::session`] (the log, the learner thread, replay).
+
+pub mod app;
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, bail};
+use mirl::Config;
+use mirl::checkpoint;
+use mirl::experiment::phase::network_shape;
+use mirl::experiment::teachers::Learner;
+use mirl::feedback_log::{FeedbackLog, file_sha256};
+use mirl::session::{Finished, LiveSession, SessionOptions};
+use mirl_env::derive_seed;
+use ratatui::crossterm::event::{self, Event, KeyEventKind};
+
+use self::app::App;
+
+/// What `mirl teach` was asked for.
+pub struct TeachArgs {
+    pub model: Option<PathBuf>,
+    pub config: Option<PathBuf>,
+    pub learner: Learner,
+    pub speed: f64,
+    pub log: Option<PathBuf>,
+    pub out: Option<PathBuf>,
+    pub seed: u64,
+    pub resume: Option<PathBuf>,
+}
+
+fn learner_name(learner: Learner) -> &'static str {
+    match learner {
+        Learner::A2c => "a2c",
+        Learner::Tamer => "tamer",
+    }
+}
+
+/// The config a checkpoint was trained with, or the one given.
+fn session_config(model: &Path, config: Option<&Path>) -> Result<Config> {
+    match config {
+        Some(path) => Ok(Config::load(path)?),
+        None => crate::runs::checkpoint_config(model),
+    }
+}
+
+pub fn teach(args: TeachArgs) -> Result<()> {
+    anyhow::ensure!(
+        (app::MIN_SPEED..=app::MAX_SPEED).contains(&args.speed),
+        "--speed must be between {} and {} steps per second",
+        app::MIN_SPEED,
+        app::MAX_SPEED
+    );
+    if !std::io::stdout().is_terminal() || !std::io::stdin().is_terminal() {
+        bail!(
+            "mirl teach needs a terminal to show the robot and read your keys: run it in a \
+             terminal window, not through a pipe or a redirect"
+        );
+    }
+    let (session, learner) = match &args.resume {
+        Some(log) => {
+            let header = FeedbackLog::load(log)?.header;
+            let session = LiveSession::resume(
+                log,
+                args.model.as_deref(),
+                args.out.as_deref(),
+                Duration::ZERO,
+            )?;
+            let learner = if header.learner == "tamer" { Learner::Tamer } else { Learner::A2c };
+            (session, learner)
+        }
+        None => {
+            let Some(model) = args.model.clone() else {
+                bail!(
+                    "mirl teach needs --model <pre-trained checkpoint> (make one with \
+                     `mirl pretrain`), or --resume <feedback log>"
+                );
+            };
+            let config = session_config(&model, args.config.as_deref())?;
+            let (log_path, checkpoint_path) = match (&args.log, &args.out) {
+                (Some(log), out) => {
+                    (log.clone(), out.clone().unwrap_or_else(|| log.with_extension("safetensors")))
+                }
+                (None, out) => {
+                    let dir = crate::runs::run_folder(Path::new("runs/teach"), "session");
+                    (
+                        dir.join("feedback.jsonl"),
+                        out.clone().unwrap_or_else(|| dir.join("personalised.safetensors")),
+                    )
+                }
+            };
+            let session = LiveSession::start(SessionOptions {
+                config,
+                learner: args.learner,
+                model_path: model,
+                log_path,
+                checkpoint_path,
+                env_seed: derive_seed(args.seed, 1),
+                learner_seed: derive_seed(args.seed, 2),
+                learner_delay: Duration::ZERO,
+            })?;
+            (session, args.learner)
+        }
+    };
+    let app = App::new(session, learner_name(learner), args.speed);
+    let (app, elapsed) = run_terminal(app)?;
+    let finished = app.into_session().finish(elapsed)?;
+    print_finished(&finished, learner);
+    Ok(())
+}
+
+/// Opens the terminal, runs the screen until the person quits, restores
+/// the terminal (also on an error or a panic).
+fn run_terminal(mut app: App) -> Result<(App, f64)> {
+    let mut terminal = ratatui::init();
+    let start = Instant::now();
+    let result = (|| -> Result<()> {
+        loop {
+            let now = start.elapsed().as_secs_f64();
+            app.tick(now)?;
+            terminal.draw(|frame| app.draw(frame, now))?;
+            if app.quitting() {
+                return Ok(());
+            }
+            // Wait for a key until the next step is due (and redraw at
+            // least 20 times a second for the flashes and messages).
+            let wait = app.time_to_next_step(now).min(0.05);
+            if event::poll(Duration::from_secs_f64(wait))? {
+                while event::poll(Duration::ZERO)? {
+                    if let Event::Key(key) = event::read()?
+                        && key.kind != KeyEventKind::Release
+                    {
+                        // The key's time is when it was read: the loop never
+                        // waits on learning, so that is within a frame.
+                        app.key(key, start.elapsed().as_secs_f64())?;
+                    }
+                }
+            }
+        }
+    })();
+    ratatui::restore();
+    result?;
+    Ok((app, start.elapsed().as_secs_f64()))
+}
+
+fn print_finished(finished: &Finished, learner: Learner) {
+    let s = &finished.stats;
+    println!(
+        "Session over: {} steps in {} episodes, {} signals (+{} / -{}), {} updates.",
+        s.steps,
+        s.episodes,
+        s.signals(),
+        s.approvals,
+        s.disapprovals,
+        finished.updates
+    );
+    println!(
+        "Saved the personalised robot to {} (sha256 {}).",
+        finished.checkpoint.display(),
+        finished.sha256
+    );
+    println!("Every step and signal is in {}.", finished.log.display());
+    let greedy = if learner == Learner::Tamer { " --greedy" } else { "" };
+    println!(
+        "\nSee how it picks now:\n  mirl eval --model {}{greedy}",
+        finished.checkpoint.display()
+    );
+    println!(
+        "Go on teaching it:\n  mirl teach --resume {}\nRebuild the checkpoint from the log:\n  mirl replay {}",
+        finished.log.display(),
+        finished.log.display()
+    );
+}
+
+/// `mirl replay`: re-runs a log's learning and checks it against the session's saves.
+pub fn replay(
+    log_path: &Path,
+    model: Option<&Path>,
+    learner: Option<Learner>,
+    out: Option<&Path>,
+) -> Result<()> {
+    let log = FeedbackLog::load(log_path)?;
+    for warning in &log.warnings {
+        eprintln!("warning: {warning}");
+    }
+    let model = model.map_or_else(|| PathBuf::from(&log.header.model_path), Path::to_path_buf);
+    log.check_model(log_path, &file_sha256(&model)?)?;
+    let config = Config::from_toml(&log.header.config_toml, log_path)?;
+    let (net, _) = checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer)?;
+    let other = learner.is_some_and(|l| learner_name(l) != log.header.learner);
+    let started = Instant::now();
+    let (session, checks) = mirl::session::replay(log_path, &log, net, learner)?;
+    let kind = session.kind_name();
+    let out = out.map_or_else(
+        || log_path.with_extension(format!("replay-{kind}.safetensors")),
+        Path::to_path_buf,
+    );
+    let bytes = session.checkpoint_bytes(&out)?;
+    checkpoint::write_atomically(&out, &bytes)?;
+    let s = session.stats();
+    println!(
+        "Replayed {} records ({} steps, {} signals) into the {kind} learner in {:.2} s: {} updates.",
+        log.records.len(),
+        s.steps,
+        s.signals(),
+        started.elapsed().as_secs_f64(),
+        session.updates()
+    );
+    println!("Wrote {} (sha256 {}).", out.display(), mirl::feedback_log::sha256_hex(&bytes));
+    if other {
+        println!(
+            "The session learnt with {}; this replay used {kind}, so its saves are not compared.",
+            log.header.learner
+        );
+        return Ok(());
+    }
+    let matched = checks.iter().filter(|c| c.matches()).count();
+    for c in &checks {
+        match &c.logged_sha256 {
+            Some(logged) if c.matches() => {
+                println!("  save at {:>8.2} s: reproduced bit for bit ({})", c.time, &logged[..12])
+            }
+            Some(logged) => println!(
+                "  save at {:>8.2} s: DIFFERS (session {}, replay {})",
+                c.time,
+                &logged[..12.min(logged.len())],
+                &c.replayed_sha256[..12]
+            ),
+            None => println!("  save at {:>8.2} s: the session died before writing it", c.time),
+        }
+    }
+    let written = checks.iter().filter(|c| c.logged_sha256.is_some()).count();
+    if matched < written {
+        bail!(
+            "{} of {written} saved checkpoints were not reproduced: this mirl build learns \
+             differently from the one that recorded the session",
+            written - matched
+        );
+    }
+    Ok(())
+}
