@@ -103,11 +103,11 @@ enum Command {
         #[arg(long, required_unless_present = "resume")]
         model: Option<PathBuf>,
         /// The session's config (default: the one the checkpoint was trained with).
-        #[arg(long, short)]
+        #[arg(long, short, conflicts_with = "resume")]
         config: Option<PathBuf>,
         /// How the robot learns from you: `a2c` (fine-tunes the pre-trained policy, the
         /// paper's method) or `tamer` (Deep TAMER: learns to predict your signals).
-        #[arg(long, value_enum, default_value = "a2c")]
+        #[arg(long, value_enum, default_value = "a2c", conflicts_with = "resume")]
         learner: LearnerArg,
         /// Steps per second at the start (←/→ change it while running).
         #[arg(long, default_value_t = 4.0)]

@@ -67,6 +67,8 @@ pub struct App {
     flash: Option<(f32, f64)>,
     messages: Vec<Message>,
     quit: bool,
+    /// The last frame could not show the grid (terminal too small): the robot waits.
+    hidden: bool,
     fruit_types: Vec<String>,
 }
 
@@ -102,6 +104,7 @@ impl App {
             flash: None,
             messages: Vec::new(),
             quit: false,
+            hidden: false,
             fruit_types,
         }
     }
@@ -195,7 +198,7 @@ impl App {
             };
             self.say(text, colour, now);
         }
-        if self.paused || now < self.next_step_at {
+        if self.paused || self.hidden || now < self.next_step_at {
             return Ok(());
         }
         self.last_shown = Some(self.session.advance(now)?);
@@ -215,7 +218,22 @@ impl App {
         let config = self.session.world().config();
         let grid_width = (config.width * 2 + 3).max(26) as u16;
         let height = (config.height as u16 + 5).max(24 + self.fruit_types.len() as u16);
-        let [row] = Layout::vertical([Constraint::Length(height)]).areas(frame.area());
+        let area = frame.area();
+        if area.width < grid_width + 48 || area.height < height {
+            let text = format!(
+                "The terminal is {}x{}; mirl teach needs {}x{}: make the window larger \
+                 (the robot waits until you can see it).",
+                area.width,
+                area.height,
+                grid_width + 48,
+                height
+            );
+            frame.render_widget(Paragraph::new(text).wrap(Wrap { trim: true }), area);
+            self.hidden = true;
+            return;
+        }
+        self.hidden = false;
+        let [row] = Layout::vertical([Constraint::Length(height)]).areas(area);
         let [grid_area, panel_area, _] = Layout::horizontal([
             Constraint::Length(grid_width),
             Constraint::Length(48),
@@ -508,6 +526,24 @@ mod tests {
         assert!(checks.iter().all(|c| c.matches()), "{checks:?}");
         let bytes = learner.checkpoint_bytes(Path::new("x")).unwrap();
         assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_small_terminal_is_told_what_size_is_needed() {
+        let (dir, _, mut app) = setup("small", Learner::A2c);
+        let mut terminal = Terminal::new(TestBackend::new(40, 10)).unwrap();
+        app.tick(0.0).unwrap();
+        terminal.draw(|f| app.draw(f, 0.0)).unwrap();
+        let text = screen(&terminal).split_whitespace().collect::<Vec<_>>().join(" ");
+        assert!(text.contains("The terminal is 40x10; mirl teach needs"), "{text}");
+        // The robot waits while the person cannot see it.
+        let shown = app.session().stats().steps + app.session().stats().episodes;
+        for i in 1..100 {
+            app.tick(f64::from(i) * 0.05).unwrap();
+        }
+        assert_eq!(app.session().stats().steps + app.session().stats().episodes, shown);
+        drop(app);
         std::fs::remove_dir_all(dir).ok();
     }
 
