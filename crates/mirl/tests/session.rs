@@ -165,16 +165,25 @@ fn a_slow_learner_never_holds_up_the_session_or_loses_a_signal() {
             .unwrap();
     let began = Instant::now();
     let mut worst = Duration::ZERO;
+    let mut signal_times = Vec::new();
     let mut t = 0.0;
     for i in 0..300 {
         t += 0.25;
         let call = Instant::now();
         session.advance(t).unwrap();
+        let signal = Instant::now();
         session.signal(if i % 2 == 0 { 1.0 } else { -1.0 }, t + 0.1).unwrap();
+        signal_times.push(signal.elapsed());
         session.poll().unwrap();
         worst = worst.max(call.elapsed());
     }
     let front_end = began.elapsed();
+    signal_times.sort();
+    eprintln!(
+        "front end: 300 frames in {front_end:?}, worst frame {worst:?}; signal synced in \
+         {:?} median, {:?} worst",
+        signal_times[150], signal_times[299]
+    );
     // 600+ records x 8 ms = 4.8 s of learning; the front end was not held up by it.
     assert!(front_end < Duration::from_secs(3), "the session took {front_end:?}");
     assert!(worst < Duration::from_millis(200), "one frame waited {worst:?}");
