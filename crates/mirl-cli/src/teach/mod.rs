@@ -62,17 +62,9 @@ pub fn teach(args: TeachArgs) -> Result<()> {
              terminal window, not through a pipe or a redirect"
         );
     }
-    let (session, learner) = match &args.resume {
+    let session = match &args.resume {
         Some(log) => {
-            let header = FeedbackLog::load(log)?.header;
-            let session = LiveSession::resume(
-                log,
-                args.model.as_deref(),
-                args.out.as_deref(),
-                Duration::ZERO,
-            )?;
-            let learner = if header.learner == "tamer" { Learner::Tamer } else { Learner::A2c };
-            (session, learner)
+            LiveSession::resume(log, args.model.as_deref(), args.out.as_deref(), Duration::ZERO)?
         }
         None => {
             let Some(model) = args.model.clone() else {
@@ -94,7 +86,7 @@ pub fn teach(args: TeachArgs) -> Result<()> {
                     )
                 }
             };
-            let session = LiveSession::start(SessionOptions {
+            LiveSession::start(SessionOptions {
                 config,
                 learner: args.learner,
                 model_path: model,
@@ -103,10 +95,10 @@ pub fn teach(args: TeachArgs) -> Result<()> {
                 env_seed: derive_seed(args.seed, 1),
                 learner_seed: derive_seed(args.seed, 2),
                 learner_delay: Duration::ZERO,
-            })?;
-            (session, args.learner)
+            })?
         }
     };
+    let learner = session.learner();
     let app = App::new(session, learner_name(learner), args.speed);
     let (app, elapsed) = run_terminal(app)?;
     let finished = app.into_session().finish(elapsed)?;

@@ -112,6 +112,7 @@ enum FromLearner {
 /// every frame, [`LiveSession::finish`] at the end. Times are seconds since
 /// the front end began (its clock; a test scripts it).
 pub struct LiveSession {
+    kind: Learner,
     log: LogWriter,
     world: FruitWorld,
     obs: Vec<f32>,
@@ -243,6 +244,7 @@ impl LiveSession {
         delay: Duration,
     ) -> Self {
         let world = learner.world().clone();
+        let kind = learner.kind();
         let obs = world.observation();
         let policy = learner.policy();
         let rng = Pcg64Mcg::seed_from_u64(derive_seed(learner.learner_seed(), 1000 + part));
@@ -258,6 +260,7 @@ impl LiveSession {
         let learner_failed =
             thread.is_none().then(|| "the learner thread could not be started".to_string());
         Self {
+            kind,
             log,
             world,
             obs,
@@ -415,6 +418,11 @@ impl LiveSession {
             updates: self.policy.version(),
             stats: self.stats.clone(),
         })
+    }
+
+    /// The learner.
+    pub fn learner(&self) -> Learner {
+        self.kind
     }
 
     /// The world on screen.
