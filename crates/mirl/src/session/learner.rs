@@ -253,7 +253,12 @@ impl SessionLearner {
                 }
                 self.signal(*value, *time);
             }
-            Record::Resumed { time } => self.end_display(*time),
+            Record::Resumed { time } => {
+                // A finished session may be continued: later steps wait for
+                // their credit again.
+                self.end_display(*time);
+                self.ended = false;
+            }
             Record::End { time } => {
                 self.end_display(*time);
                 self.ended = true;
@@ -529,4 +534,48 @@ pub fn replay(
         }
     }
     Ok((session, checks.into_iter().map(|(_, c)| c).collect()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mirl_env::{Cell, Layout};
+
+    fn learner() -> SessionLearner {
+        let config = Config::default();
+        let net = FusedMlp::new(network_shape(&config), config.a2c.optimizer, 1).unwrap();
+        let toml = config.to_toml();
+        SessionLearner::new(Path::new("t.jsonl"), config, toml, Learner::A2c, 2, net).unwrap()
+    }
+
+    fn ready(l: &SessionLearner) -> Vec<bool> {
+        l.shown.iter().map(|s| s.held.ready[0]).collect()
+    }
+
+    #[test]
+    fn credit_becomes_final_only_when_no_signal_can_reach_it() {
+        let mut l = learner();
+        let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(5, 5), 0)] };
+        l.feed(&Record::Episode { index: 0, time: 0.0, layout }).unwrap();
+        for i in 0..3u64 {
+            let time = 0.25 * (i + 1) as f64;
+            l.feed(&Record::Step { index: i, action: 1, time, picked: None }).unwrap();
+        }
+        // Step 0 was shown 0.25..0.5 s: final at 4.5 s, not before.
+        l.feed(&Record::Signal { value: 1.0, time: 4.49 }).unwrap();
+        assert_eq!(ready(&l), [false, false, false]);
+        l.feed(&Record::Signal { value: 1.0, time: 4.5 }).unwrap();
+        assert_eq!(ready(&l), [true, false, false]);
+        // The end makes everything final; the last step's display ends there.
+        l.feed(&Record::End { time: 4.6 }).unwrap();
+        assert_eq!(ready(&l), [true, true, true]);
+        // Continuing a finished session: new steps wait for their window again.
+        l.feed(&Record::Resumed { time: 8.6 }).unwrap();
+        l.feed(&Record::Step { index: 3, action: 1, time: 8.7, picked: None }).unwrap();
+        l.feed(&Record::Step { index: 4, action: 1, time: 8.9, picked: None }).unwrap();
+        assert_eq!(ready(&l), [true, true, true, false, false]);
+        let before = l.shown[3].credited;
+        l.feed(&Record::Signal { value: -1.0, time: 9.2 }).unwrap();
+        assert!(l.shown[3].credited < before, "the signal reached the step after the restart");
+    }
 }
