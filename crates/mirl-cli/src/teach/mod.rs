@@ -102,7 +102,7 @@ pub fn teach(args: TeachArgs) -> Result<()> {
     let app = App::new(session, learner_name(learner), args.speed);
     let (app, elapsed) = run_terminal(app)?;
     let finished = app.into_session().finish(elapsed)?;
-    print_finished(&finished, learner);
+    print_finished(&finished);
     Ok(())
 }
 
@@ -140,7 +140,7 @@ fn run_terminal(mut app: App) -> Result<(App, f64)> {
     Ok((app, start.elapsed().as_secs_f64()))
 }
 
-fn print_finished(finished: &Finished, learner: Learner) {
+fn print_finished(finished: &Finished) {
     let s = &finished.stats;
     println!(
         "Session over: {} steps in {} episodes, {} signals (+{} / -{}), {} updates.",
@@ -157,11 +157,7 @@ fn print_finished(finished: &Finished, learner: Learner) {
         finished.sha256
     );
     println!("Every step and signal is in {}.", finished.log.display());
-    let greedy = if learner == Learner::Tamer { " --greedy" } else { "" };
-    println!(
-        "\nSee how it picks now:\n  mirl eval --model {}{greedy}",
-        finished.checkpoint.display()
-    );
+    println!("\nSee how it picks now:\n  mirl eval --model {}", finished.checkpoint.display());
     println!(
         "Go on teaching it:\n  mirl teach --resume {}\nRebuild the checkpoint from the log:\n  mirl replay {}",
         finished.log.display(),

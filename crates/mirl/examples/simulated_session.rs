@@ -1,0 +1,125 @@
+//! A teaching session with a simulated person instead of a keyboard, at a
+//! human pace on a scripted clock: how long would a real person have to
+//! teach before the robot's picks change? It drives the same `LiveSession`
+//! as `mirl teach` (so it writes a real, replayable feedback log) and then
+//! evaluates the personalised checkpoint.
+//!
+//! cargo run --release -p mirl --example simulated_session -- \
+//!     MODEL MINUTES [a2c|tamer] [preset] [moves] [steps_per_second] [min,max]
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use mirl::Config;
+use mirl::checkpoint;
+use mirl::eval::PolicyMode;
+use mirl::experiment::phase::{evaluate_on, network_shape};
+use mirl::experiment::teachers::Learner;
+use mirl::person::{Preset, SimulatedPerson};
+use mirl::session::{LiveSession, SessionOptions, Shown};
+use mirl::teacher::{BinaryTeacher, Transition};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let usage =
+        "usage: simulated_session MODEL MINUTES [a2c|tamer] [preset] [moves] [steps/s] [min,max]";
+    let model = PathBuf::from(args.first().ok_or(usage)?);
+    let minutes: f64 = args.get(1).ok_or(usage)?.parse()?;
+    let learner = match args.get(2).map(String::as_str) {
+        None | Some("a2c") => Learner::A2c,
+        Some("tamer") => Learner::Tamer,
+        Some(other) => return Err(format!("unknown learner {other}: {usage}").into()),
+    };
+    let preset = match args.get(3) {
+        None => Preset::Attentive,
+        Some(name) => *Preset::ALL.iter().find(|p| p.name() == name).ok_or(usage)?,
+    };
+    let judge_moves = args.get(4).is_some_and(|a| a == "moves");
+    let speed: f64 = args.get(5).map_or(Ok(4.0), |s| s.parse())?;
+
+    let (meta, _) = checkpoint::read(&model)?;
+    let mut config = Config::from_toml(&meta.config_toml, &model)?;
+    // Optional: the credit window as MIN,MAX seconds (default: the config's).
+    if let Some(window) = args.get(6) {
+        let (min, max) = window.split_once(',').ok_or(usage)?;
+        config.teachers.credit =
+            mirl::credit::CreditWindow { min_delay: min.parse()?, max_delay: max.parse()? };
+        config.teachers.credit.validate()?;
+    }
+    let dir = std::env::temp_dir().join(format!("mirl-simulated-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let mut session = LiveSession::start(SessionOptions {
+        config: config.clone(),
+        learner,
+        model_path: model.clone(),
+        log_path: dir.join("feedback.jsonl"),
+        checkpoint_path: dir.join("personalised.safetensors"),
+        env_seed: 11,
+        learner_seed: 12,
+        learner_delay: Duration::ZERO,
+    })?;
+    let judge = BinaryTeacher::new(&config.tasks.preferences, 13);
+    let judge = if judge_moves { judge.judging_moves() } else { judge };
+    let mut faults = preset.faults();
+    faults.step_seconds = 1.0 / speed;
+    let mut person = SimulatedPerson::new(judge, faults, 14)?;
+
+    let started = Instant::now();
+    let period = 1.0 / speed;
+    let mut pending: Vec<(f64, f32)> = Vec::new();
+    let mut t = 0.0;
+    let mut index = 0u64;
+    while t < minutes * 60.0 {
+        for &(time, value) in pending.iter().filter(|(time, _)| *time <= t) {
+            session.signal(value, time)?;
+        }
+        pending.retain(|(time, _)| *time > t);
+        person.before_step(0, session.world());
+        if let Shown::Step { action, picked, done, .. } = session.advance(t)? {
+            let moved_to = (!done).then(|| session.world().agent());
+            let step = Transition { copy: 0, action, picked, env_reward: 0.0, moved_to };
+            if let Some(signal) = person.watch(index, &step) {
+                // The person's delay, from the moment this step appeared.
+                let delay = signal.time - index as f64 * period;
+                pending.push((t + delay.max(0.0), signal.value));
+                pending.sort_by(|a, b| a.0.total_cmp(&b.0));
+            }
+            index += 1;
+        }
+        session.poll()?;
+        t += period;
+    }
+    let finished = session.finish(t)?;
+    let (mut before, _) = checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer)?;
+    let (mut after, _) =
+        checkpoint::load(&finished.checkpoint, &network_shape(&config), config.a2c.optimizer)?;
+    let mode = if learner == Learner::Tamer { PolicyMode::Greedy } else { PolicyMode::Stochastic };
+    let mut eval_config = config.clone();
+    eval_config.experiment.eval_episodes = 2000;
+    let b = evaluate_on(&eval_config, &mut before, 0, true, mode)?;
+    let a = evaluate_on(&eval_config, &mut after, 0, true, mode)?;
+    let show = |r: &mirl::eval::EvalReport| {
+        let d = &r.distribution;
+        format!(
+            "return {:.3}, {:.2} fruits/episode, distribution {} %",
+            r.mean_return,
+            r.picks_per_episode,
+            d.iter().map(|p| format!("{:.1}", 100.0 * p)).collect::<Vec<_>>().join(" / ")
+        )
+    };
+    println!(
+        "{minutes} min at {speed} steps/s, {} person{}, {learner:?}: {} steps, {} signals (+{} / -{}), {} updates, {:.1} s of compute",
+        preset.name(),
+        if judge_moves { " judging moves" } else { "" },
+        finished.stats.steps,
+        finished.stats.signals(),
+        finished.stats.approvals,
+        finished.stats.disapprovals,
+        finished.updates,
+        started.elapsed().as_secs_f64()
+    );
+    println!("  before ({mode:?}): {}", show(&b));
+    println!("  after  ({mode:?}): {}", show(&a));
+    println!("  log: {}", finished.log.display());
+    Ok(())
+}
