@@ -293,6 +293,7 @@ fn scripted_session(out: &Path) -> (PathBuf, PathBuf) {
         env_seed: 1,
         learner_seed: 2,
         learner_delay: std::time::Duration::ZERO,
+        lockstep: true,
     })
     .unwrap();
     let mut t = 0.0;

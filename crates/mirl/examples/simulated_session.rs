@@ -5,7 +5,7 @@
 //! evaluates the personalised checkpoint.
 //!
 //! cargo run --release -p mirl --example simulated_session -- \
-//!     MODEL MINUTES [a2c|tamer] [preset] [moves] [steps_per_second] [min,max]
+//!     MODEL MINUTES [a2c|tamer] [preset] [moves] [steps_per_second] [min,max] [config.toml]
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -21,8 +21,7 @@ use mirl::teacher::{BinaryTeacher, Transition};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage =
-        "usage: simulated_session MODEL MINUTES [a2c|tamer] [preset] [moves] [steps/s] [min,max]";
+    let usage = "usage: simulated_session MODEL MINUTES [a2c|tamer] [preset] [moves] [steps/s] [min,max] [config]";
     let model = PathBuf::from(args.first().ok_or(usage)?);
     let minutes: f64 = args.get(1).ok_or(usage)?.parse()?;
     let learner = match args.get(2).map(String::as_str) {
@@ -38,7 +37,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let speed: f64 = args.get(5).map_or(Ok(4.0), |s| s.parse())?;
 
     let (meta, _) = checkpoint::read(&model)?;
-    let mut config = Config::from_toml(&meta.config_toml, &model)?;
+    // The checkpoint's config, or a config file (as `mirl teach --config`).
+    let mut config = match args.get(7) {
+        Some(path) => Config::load(std::path::Path::new(path))?,
+        None => Config::from_toml(&meta.config_toml, &model)?,
+    };
     // Optional: the credit window as MIN,MAX seconds (default: the config's).
     if let Some(window) = args.get(6) {
         let (min, max) = window.split_once(',').ok_or(usage)?;
@@ -57,6 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env_seed: 11,
         learner_seed: 12,
         learner_delay: Duration::ZERO,
+        lockstep: true,
     })?;
     let judge = BinaryTeacher::new(&config.tasks.preferences, 13);
     let judge = if judge_moves { judge.judging_moves() } else { judge };

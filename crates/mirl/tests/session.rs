@@ -50,6 +50,7 @@ fn options(dir: &Path, learner: Learner, model: PathBuf, delay: Duration) -> Ses
         env_seed: 3,
         learner_seed: 4,
         learner_delay: delay,
+        lockstep: false,
     }
 }
 
@@ -288,4 +289,34 @@ fn bad_logs_and_other_models_get_clear_errors() {
     let err = replay(&edited, &log, net, None).err().expect("time order is checked");
     assert!(err.to_string().contains("before the previous record"), "{err}");
     std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_lockstep_session_is_deterministic() {
+    // Live, the robot acts by whatever policy the learner thread has sent
+    // back so far (timing-dependent); in lockstep it waits for it.
+    let run = |name: &str, learner: Learner| {
+        let dir = tempdir(name);
+        let model = model(&dir, &config(), 1);
+        let mut options = options(&dir, learner, model, Duration::ZERO);
+        options.lockstep = true;
+        let mut session = LiveSession::start(options).unwrap();
+        let t = teach(&mut session, 0.0, 400, None);
+        let finished = session.finish(t).unwrap();
+        let log = std::fs::read_to_string(&finished.log).unwrap();
+        let body: Vec<&str> = log.lines().skip(1).collect();
+        let header = FeedbackLog::load(&finished.log).unwrap().header;
+        std::fs::remove_dir_all(dir).ok();
+        (header.config_toml, body.join("\n"), finished.sha256, finished.updates)
+    };
+    for learner in [Learner::A2c, Learner::Tamer] {
+        let first = run(&format!("lockstep-a-{learner:?}"), learner);
+        let second = run(&format!("lockstep-b-{learner:?}"), learner);
+        assert!(first.3 > 0);
+        // Paths differ between the two folders, so compare without them.
+        let strip = |s: &str| s.replace("lockstep-a", "X").replace("lockstep-b", "X");
+        assert_eq!(strip(&first.1), strip(&second.1), "{learner:?}: the logs differ");
+        assert_eq!(first.0, second.0);
+        assert_eq!(first.3, second.3);
+    }
 }

@@ -431,6 +431,7 @@ mod tests {
             env_seed: 1,
             learner_seed: 2,
             learner_delay: Duration::ZERO,
+            lockstep: false,
         })
         .unwrap();
         (dir, model, App::new(session, "a2c", 4.0))

@@ -95,6 +95,7 @@ pub fn teach(args: TeachArgs) -> Result<()> {
                 env_seed: derive_seed(args.seed, 1),
                 learner_seed: derive_seed(args.seed, 2),
                 learner_delay: Duration::ZERO,
+                lockstep: false,
             })?
         }
     };

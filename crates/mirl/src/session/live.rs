@@ -39,6 +39,12 @@ pub struct SessionOptions {
     /// An artificial delay before the learner handles each record: a test
     /// of the promise that a slow learner never holds up the session.
     pub learner_delay: Duration,
+    /// Wait at every step for the learner to have learnt from every record
+    /// so far, and act by that policy: a session on a scripted clock (a
+    /// simulated person) is then deterministic. Off for a person, whose
+    /// screen must never wait (the robot acts by the latest policy the
+    /// learner has sent, which depends on the threads' timing).
+    pub lockstep: bool,
 }
 
 /// What [`LiveSession::advance`] put on screen.
@@ -97,6 +103,8 @@ pub struct Finished {
 
 enum ToLearner {
     Record(Record),
+    /// Answer with `Synced` once everything before has been handled.
+    Sync,
     /// The save record (fed first: its time may make credit final), its number, the path.
     Save(Record, u64, PathBuf),
 }
@@ -105,6 +113,7 @@ enum FromLearner {
     Policy(Box<Policy>),
     Saved(u64, PathBuf, Result<String, String>),
     Failed(String),
+    Synced,
 }
 
 /// A session a front end drives: it calls [`LiveSession::advance`] at its
@@ -113,6 +122,7 @@ enum FromLearner {
 /// the front end began (its clock; a test scripts it).
 pub struct LiveSession {
     kind: Learner,
+    lockstep: bool,
     log: LogWriter,
     world: FruitWorld,
     obs: Vec<f32>,
@@ -171,7 +181,8 @@ impl LiveSession {
             })?;
         }
         let log = LogWriter::create(&options.log_path, &header)?;
-        Ok(Self::around(
+        let lockstep = options.lockstep;
+        let mut session = Self::around(
             log,
             learner,
             options.env_seed,
@@ -179,7 +190,9 @@ impl LiveSession {
             options.checkpoint_path,
             0,
             options.learner_delay,
-        ))
+        );
+        session.lockstep = lockstep;
+        Ok(session)
     }
 
     /// Continues the session of the log at `log_path`: replays it to the
@@ -261,6 +274,7 @@ impl LiveSession {
             thread.is_none().then(|| "the learner thread could not be started".to_string());
         Self {
             kind,
+            lockstep: false,
             log,
             world,
             obs,
@@ -315,6 +329,9 @@ impl LiveSession {
             self.record(Record::Episode { index, time, layout: self.world.layout() })?;
             return Ok(Shown::Episode { index });
         }
+        if self.lockstep {
+            self.sync()?;
+        }
         let action = self.policy.act(&self.obs, &mut self.rng);
         let step = self.world.step(action, &mut self.obs)?;
         let index = self.next_step;
@@ -354,8 +371,25 @@ impl LiveSession {
         Ok(std::mem::take(&mut self.notices))
     }
 
+    /// Waits until the learner has handled everything sent so far.
+    fn sync(&mut self) -> Result<(), SessionError> {
+        self.send(ToLearner::Sync);
+        loop {
+            match self.from_learner.recv() {
+                Ok(FromLearner::Synced) => return Ok(()),
+                Ok(message) => self.handle(message)?,
+                Err(_) => {
+                    return Err(SessionError::LearnerGone(
+                        self.learner_failed.clone().unwrap_or_else(|| "it stopped".into()),
+                    ));
+                }
+            }
+        }
+    }
+
     fn handle(&mut self, message: FromLearner) -> Result<(), SessionError> {
         match message {
+            FromLearner::Synced => {}
             FromLearner::Policy(policy) => self.policy = *policy,
             FromLearner::Saved(index, path, result) => {
                 self.pending_saves = self.pending_saves.saturating_sub(1);
@@ -474,6 +508,9 @@ fn learn(
         match message {
             ToLearner::Record(record) => {
                 feed(&mut learner, &record, &outbox, delay, &mut failed);
+            }
+            ToLearner::Sync => {
+                let _ = outbox.send(FromLearner::Synced);
             }
             ToLearner::Save(record, index, path) => {
                 feed(&mut learner, &record, &outbox, delay, &mut failed);
