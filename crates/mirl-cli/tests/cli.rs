@@ -367,6 +367,11 @@ fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
     let other_model = out.join("other/pretrain.safetensors");
     let run = mirl(&["replay", log.to_str().unwrap(), "--model", other_model.to_str().unwrap()]);
     assert!(text(&run.stderr).contains("another model"), "{}", text(&run.stderr));
+    // A model that is not there.
+    let run = mirl(&["replay", log.to_str().unwrap(), "--model", "nowhere.safetensors"]);
+    let stderr = text(&run.stderr);
+    assert!(stderr.contains("cannot read the model nowhere.safetensors"), "{stderr}");
+    assert!(stderr.contains("--model"), "{stderr}");
     std::fs::remove_dir_all(out).ok();
 }
 

@@ -158,19 +158,21 @@ pub enum LogError {
     #[error("{path} line {line} is damaged ({reason}); only a torn last line can be skipped")]
     Damaged { path: PathBuf, line: usize, reason: String },
     #[error(
+        "cannot read the model {path} ({reason}); give the checkpoint the session started from \
+         with --model"
+    )]
+    Model { path: PathBuf, reason: std::io::Error },
+    #[error(
         "{path} was recorded with another model (sha256 {logged}, this one is {given}): \
          use the checkpoint the session started from"
     )]
     OtherModel { path: PathBuf, logged: String, given: String },
 }
 
-/// SHA-256 of a file, as lower-case hex.
+/// SHA-256 of a model file, as lower-case hex.
 pub fn file_sha256(path: &Path) -> Result<String, LogError> {
-    let bytes = std::fs::read(path).map_err(|reason| LogError::Io {
-        action: "read",
-        path: path.to_path_buf(),
-        reason,
-    })?;
+    let bytes = std::fs::read(path)
+        .map_err(|reason| LogError::Model { path: path.to_path_buf(), reason })?;
     Ok(sha256_hex(&bytes))
 }
 
