@@ -38,11 +38,19 @@ pub enum Palette {
     Ansi,
 }
 
-const ANSI_FRUIT: [&str; 6] = ["31", "32", "34", "33", "35", "36"];
+/// The colour of each fruit type, by index, as ANSI colour numbers: red,
+/// green, blue, yellow, magenta, cyan (then round again).
+const FRUIT_COLOURS: [u8; 6] = [1, 2, 4, 3, 5, 6];
 
-/// The ANSI colour code of fruit type `kind` (red, green, blue, yellow, ...).
-pub fn ansi_colour(kind: usize) -> &'static str {
-    ANSI_FRUIT[kind % ANSI_FRUIT.len()]
+/// The ANSI colour number (0-7) of fruit type `kind`: every front end
+/// paints a type the same colour.
+pub fn colour_number(kind: usize) -> u8 {
+    FRUIT_COLOURS[kind % FRUIT_COLOURS.len()]
+}
+
+/// The ANSI foreground code of fruit type `kind` (`"31"` for red, ...).
+pub fn ansi_colour(kind: usize) -> String {
+    format!("3{}", colour_number(kind))
 }
 
 /// Draws the world as text, one line per row, with a legend line at the end.
@@ -62,7 +70,7 @@ pub fn render(world: &FruitWorld, palette: Palette) -> String {
             let content = if world.is_wall(x, y) {
                 paint("#".into(), "90")
             } else if let Some(kind) = world.fruit_at(x, y) {
-                paint(glyphs[kind].to_string(), ansi_colour(kind))
+                paint(glyphs[kind].to_string(), &ansi_colour(kind))
             } else {
                 ".".into()
             };
@@ -75,7 +83,7 @@ pub fn render(world: &FruitWorld, palette: Palette) -> String {
         .iter()
         .zip(&glyphs)
         .enumerate()
-        .map(|(k, (name, g))| format!("{} {name}", paint(g.to_string(), ansi_colour(k))))
+        .map(|(k, (name, g))| format!("{} {name}", paint(g.to_string(), &ansi_colour(k))))
         .collect();
     let _ = write!(out, "@ robot  # wall  {}", legend.join("  "));
     out

@@ -72,11 +72,17 @@ pub struct App {
     fruit_types: Vec<String>,
 }
 
-const FRUIT_COLOURS: [Color; 6] =
-    [Color::Red, Color::Green, Color::Blue, Color::Yellow, Color::Magenta, Color::Cyan];
-
+/// A fruit type's colour: the world's palette (`mirl_env::render`), named.
 fn fruit_colour(kind: usize) -> Color {
-    FRUIT_COLOURS[kind % FRUIT_COLOURS.len()]
+    match mirl_env::render::colour_number(kind) {
+        1 => Color::Red,
+        2 => Color::Green,
+        3 => Color::Yellow,
+        4 => Color::Blue,
+        5 => Color::Magenta,
+        6 => Color::Cyan,
+        _ => Color::White,
+    }
 }
 
 fn action_name(action: usize) -> &'static str {

@@ -34,13 +34,6 @@ pub struct TeachArgs {
     pub resume: Option<PathBuf>,
 }
 
-fn learner_name(learner: Learner) -> &'static str {
-    match learner {
-        Learner::A2c => "a2c",
-        Learner::Tamer => "tamer",
-    }
-}
-
 /// The config a checkpoint was trained with, or the one given.
 fn session_config(model: &Path, config: Option<&Path>) -> Result<Config> {
     match config {
@@ -100,7 +93,7 @@ pub fn teach(args: TeachArgs) -> Result<()> {
         }
     };
     let learner = session.learner();
-    let app = App::new(session, learner_name(learner), args.speed);
+    let app = App::new(session, learner.name(), args.speed);
     let (app, elapsed) = run_terminal(app)?;
     let finished = app.into_session().finish(elapsed)?;
     print_finished(&finished);
@@ -181,7 +174,7 @@ pub fn replay(
     log.check_model(log_path, &file_sha256(&model)?)?;
     let config = Config::from_toml(&log.header.config_toml, log_path)?;
     let (net, _) = checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer)?;
-    let other = learner.is_some_and(|l| learner_name(l) != log.header.learner);
+    let other = learner.is_some_and(|l| l.name() != log.header.learner);
     let started = Instant::now();
     let (session, checks) = mirl::session::replay(log_path, &log, net, learner)?;
     let kind = session.kind_name();

@@ -39,6 +39,16 @@ pub enum Learner {
     Tamer,
 }
 
+impl Learner {
+    /// Its name in configs, logs and files: `a2c` or `tamer`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Learner::A2c => "a2c",
+            Learner::Tamer => "tamer",
+        }
+    }
+}
+
 /// Where the robot starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
