@@ -322,12 +322,19 @@ impl LogWriter {
     /// the last complete one.
     pub fn resume(path: &Path) -> Result<(Self, FeedbackLog), LogError> {
         let log = FeedbackLog::load(path)?;
+        let writer = Self::reopen(path, &log)?;
+        Ok((writer, log))
+    }
+
+    /// Reopens the log at `path`, just read as `log`, to continue it: cuts
+    /// off a torn last line and appends after the last complete one.
+    pub fn reopen(path: &Path, log: &FeedbackLog) -> Result<Self, LogError> {
         let io = |action| move |reason| LogError::Io { action, path: path.to_path_buf(), reason };
         let mut file = OpenOptions::new().write(true).open(path).map_err(io("open"))?;
         file.set_len(log.complete_bytes).map_err(io("cut the torn line of"))?;
         file.seek(SeekFrom::End(0)).map_err(io("seek"))?;
         file.sync_all().map_err(io("sync"))?;
-        Ok((Self { path: path.to_path_buf(), file }, log))
+        Ok(Self { path: path.to_path_buf(), file })
     }
 
     fn write_line(&mut self, line: &str, sync: bool) -> Result<(), LogError> {

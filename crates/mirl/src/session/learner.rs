@@ -120,8 +120,6 @@ pub struct SessionLearner {
     rule: Rule,
     now: f64,
     ended: bool,
-    next_step: u64,
-    next_episode: u64,
     records: usize,
     updates: u64,
     stats: SessionStats,
@@ -176,8 +174,6 @@ impl SessionLearner {
             rule,
             now: 0.0,
             ended: false,
-            next_step: 0,
-            next_episode: 0,
             records: 0,
             updates: 0,
         })
@@ -226,23 +222,22 @@ impl SessionLearner {
         let before = self.updates;
         match record {
             Record::Episode { index, time, layout } => {
-                if *index != self.next_episode {
+                if *index != self.stats.episodes {
                     return Err(self.inconsistent(format!(
                         "episode {index} where episode {} comes next",
-                        self.next_episode
+                        self.stats.episodes
                     )));
                 }
                 if !self.world.needs_reset() {
                     return Err(self.inconsistent(format!(
                         "episode {index} begins while episode {} is still running",
-                        self.next_episode - 1
+                        self.stats.episodes.saturating_sub(1)
                     )));
                 }
                 self.end_display(*time);
                 self.world
                     .reset_to(layout, &mut self.obs)
                     .map_err(|e| self.inconsistent(e.to_string()))?;
-                self.next_episode += 1;
             }
             Record::Step { index, action, time, picked } => {
                 self.step(*index, *action, *time, *picked)?;
@@ -285,10 +280,9 @@ impl SessionLearner {
         time: f64,
         picked: Option<usize>,
     ) -> Result<(), SessionError> {
-        if index != self.next_step {
-            return Err(
-                self.inconsistent(format!("step {index} where step {} comes next", self.next_step))
-            );
+        if index != self.stats.steps {
+            return Err(self
+                .inconsistent(format!("step {index} where step {} comes next", self.stats.steps)));
         }
         if self.world.needs_reset() {
             return Err(self.inconsistent(format!("step {index} comes with no episode running")));
@@ -333,7 +327,6 @@ impl SessionLearner {
             shown_at: time,
             shown_until: None,
         });
-        self.next_step += 1;
         Ok(())
     }
 
@@ -388,7 +381,7 @@ impl SessionLearner {
                 while self.shown.len() > n && self.shown.iter().take(n).all(|s| s.held.ready[0]) {
                     a2c.learn_from_held(
                         self.shown.iter().map(|s| &s.held),
-                        self.next_step,
+                        self.stats.steps,
                         u64::MAX,
                     );
                     self.shown.drain(..n);
@@ -424,7 +417,7 @@ impl SessionLearner {
     pub fn checkpoint_bytes(&self, path: &Path) -> Result<Vec<u8>, SessionError> {
         let meta = CheckpointMeta {
             phase: format!("teach-{}", self.kind_name()),
-            env_steps: self.next_step,
+            env_steps: self.stats.steps,
             seed: self.learner_seed,
             shape: self.network().shape().clone(),
             observation: format!("{:?}", self.config.world.observation).to_lowercase(),
@@ -435,10 +428,7 @@ impl SessionLearner {
 
     /// `a2c` or `tamer`.
     pub fn kind_name(&self) -> &'static str {
-        match self.kind {
-            Learner::A2c => "a2c",
-            Learner::Tamer => "tamer",
-        }
+        self.kind.name()
     }
 
     /// The learner.
@@ -459,11 +449,6 @@ impl SessionLearner {
     /// The time of the last record.
     pub fn now(&self) -> f64 {
         self.now
-    }
-
-    /// The index of the next step and of the next episode.
-    pub fn next_indices(&self) -> (u64, u64) {
-        (self.next_step, self.next_episode)
     }
 
     /// Updates of the network so far.

@@ -9,7 +9,7 @@ use mirl_env::{Env, FruitWorld, derive_seed};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
-use super::learner::{SessionLearner, SessionStats, replay};
+use super::learner::{SessionLearner, SessionStats};
 use super::{Policy, SessionError};
 use crate::checkpoint::{self, write_atomically};
 use crate::config::Config;
@@ -134,12 +134,10 @@ pub struct LiveSession {
     env_seed: u64,
     offset: f64,
     last_time: f64,
-    next_step: u64,
-    next_episode: u64,
+    /// Counts what was shown; its counts are the next step's, episode's and save's indices.
     stats: SessionStats,
     checkpoint_path: PathBuf,
     pending_saves: usize,
-    saves: u64,
     learner_failed: Option<String>,
     notices: Vec<Notice>,
 }
@@ -162,10 +160,7 @@ impl LiveSession {
             config_toml: config_toml.clone(),
             env_seed: options.env_seed,
             learner_seed: options.learner_seed,
-            learner: match options.learner {
-                Learner::A2c => "a2c".into(),
-                Learner::Tamer => "tamer".into(),
-            },
+            learner: options.learner.name().into(),
         };
         let learner = SessionLearner::new(
             &options.log_path,
@@ -206,16 +201,19 @@ impl LiveSession {
         checkpoint_path: Option<&Path>,
         learner_delay: Duration,
     ) -> Result<Self, SessionError> {
-        let peek = FeedbackLog::load(log_path)?;
+        let read = FeedbackLog::load(log_path)?;
         let model_path =
-            model_path.map_or_else(|| PathBuf::from(&peek.header.model_path), Path::to_path_buf);
-        peek.check_model(log_path, &file_sha256(&model_path)?)?;
-        let config = Config::from_toml(&peek.header.config_toml, log_path)
+            model_path.map_or_else(|| PathBuf::from(&read.header.model_path), Path::to_path_buf);
+        read.check_model(log_path, &file_sha256(&model_path)?)?;
+        let config = Config::from_toml(&read.header.config_toml, log_path)
             .map_err(|e| SessionError::Config(e.to_string()))?;
         let net = load_model(&config, &model_path)?;
         // Check it replays before touching the file.
-        let (mut learner, _) = replay(log_path, &peek, net, None)?;
-        let (log, read) = LogWriter::resume(log_path)?;
+        let mut learner = SessionLearner::from_header(log_path, &read.header, net, None)?;
+        for record in &read.records {
+            learner.feed(record)?;
+        }
+        let log = LogWriter::reopen(log_path, &read)?;
         let resumes = read.records.iter().filter(|r| matches!(r, Record::Resumed { .. })).count();
         let checkpoint_path = checkpoint_path.map(Path::to_path_buf).unwrap_or_else(|| {
             read.records
@@ -261,9 +259,7 @@ impl LiveSession {
         let obs = world.observation();
         let policy = learner.policy();
         let rng = Pcg64Mcg::seed_from_u64(derive_seed(learner.learner_seed(), 1000 + part));
-        let (next_step, next_episode) = learner.next_indices();
         let stats = learner.stats().clone();
-        let saves = stats.saves;
         let (to_learner, inbox) = channel();
         let (outbox, from_learner) = channel();
         let thread = std::thread::Builder::new()
@@ -286,12 +282,9 @@ impl LiveSession {
             env_seed,
             offset,
             last_time: offset,
-            next_step,
-            next_episode,
             stats,
             checkpoint_path,
             pending_saves: 0,
-            saves,
             learner_failed,
             notices: Vec::new(),
         }
@@ -323,9 +316,8 @@ impl LiveSession {
     pub fn advance(&mut self, elapsed: f64) -> Result<Shown, SessionError> {
         let time = self.time(elapsed);
         if self.world.needs_reset() {
-            let index = self.next_episode;
+            let index = self.stats.episodes;
             self.world.reset(Some(derive_seed(self.env_seed, index)), &mut self.obs)?;
-            self.next_episode += 1;
             self.record(Record::Episode { index, time, layout: self.world.layout() })?;
             return Ok(Shown::Episode { index });
         }
@@ -334,8 +326,7 @@ impl LiveSession {
         }
         let action = self.policy.act(&self.obs, &mut self.rng);
         let step = self.world.step(action, &mut self.obs)?;
-        let index = self.next_step;
-        self.next_step += 1;
+        let index = self.stats.steps;
         self.record(Record::Step { index, action: action as u8, time, picked: step.picked })?;
         Ok(Shown::Step { index, action, picked: step.picked, done: step.done() })
     }
@@ -352,8 +343,7 @@ impl LiveSession {
     pub fn save(&mut self, elapsed: f64) -> Result<(), SessionError> {
         let time = self.time(elapsed);
         let path = self.checkpoint_path.clone();
-        let index = self.saves;
-        self.saves += 1;
+        let index = self.stats.saves;
         let record = Record::Save { index, time, path: path.display().to_string() };
         self.log.append(&record)?;
         self.stats.count(&record);
