@@ -383,10 +383,14 @@ impl App {
         for m in &self.messages {
             lines.push(Line::styled(m.text.clone(), Style::new().fg(m.colour)));
         }
-        lines.push(Line::styled(
-            format!("log {}", self.session.log_path().display()),
-            Style::new().fg(Color::DarkGray),
-        ));
+        for (what, path) in
+            [("log", self.session.log_path()), ("robot", self.session.checkpoint_path())]
+        {
+            lines.push(Line::styled(
+                format!("{what:<5} {}", path.display()),
+                Style::new().fg(Color::DarkGray),
+            ));
+        }
         let block = Block::bordered()
             .border_type(BorderType::Rounded)
             .title(Span::styled(" mirl teach ", Style::new().bold()));

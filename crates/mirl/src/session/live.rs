@@ -478,11 +478,6 @@ impl LiveSession {
     pub fn checkpoint_path(&self) -> &Path {
         &self.checkpoint_path
     }
-
-    /// The action probabilities of the robot's policy in the state on screen.
-    pub fn action_probabilities(&mut self) -> Vec<f32> {
-        self.policy.probabilities(&self.obs)
-    }
 }
 
 /// The learner thread: feeds records in order, sends a new policy after

@@ -79,20 +79,6 @@ impl Policy {
         self.version
     }
 
-    /// The action probabilities for one observation.
-    pub fn probabilities(&mut self, obs: &[f32]) -> Vec<f32> {
-        let (outputs, _) = self.net.forward(obs);
-        if self.temperature == 0.0 {
-            let best = greedy_action(outputs);
-            return (0..outputs.len()).map(|j| if j == best { 1.0 } else { 0.0 }).collect();
-        }
-        let t = self.temperature;
-        let max = outputs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let exp: Vec<f32> = outputs.iter().map(|z| ((z - max) / t).exp()).collect();
-        let total: f32 = exp.iter().sum();
-        exp.iter().map(|e| e / total).collect()
-    }
-
     /// Samples an action for one observation.
     pub fn act(&mut self, obs: &[f32], rng: &mut impl Rng) -> usize {
         let temperature = self.temperature;
