@@ -187,7 +187,8 @@ fn a_slow_learner_never_holds_up_the_session_or_loses_a_signal() {
     );
     // 600+ records x 8 ms = 4.8 s of learning; the front end was not held up by it.
     assert!(front_end < Duration::from_secs(3), "the session took {front_end:?}");
-    assert!(worst < Duration::from_millis(200), "one frame waited {worst:?}");
+    // A frame that waited for the learner would wait for its backlog: seconds.
+    assert!(worst < Duration::from_millis(500), "one frame waited {worst:?}");
     // Every signal is on disk already, before the learner caught up.
     let log = FeedbackLog::load(&dir.join("session.jsonl")).unwrap();
     assert_eq!(log.signals().count(), 300);

@@ -72,6 +72,19 @@ pub struct App {
     fruit_types: Vec<String>,
 }
 
+/// The side panel's width, borders included.
+const PANEL_WIDTH: usize = 48;
+
+/// The last `width` characters of `text`, with `…` in front if cut.
+fn tail(text: &str, width: usize) -> String {
+    let chars: Vec<char> = text.chars().collect();
+    if chars.len() <= width {
+        return text.to_string();
+    }
+    let kept: String = chars[chars.len() - width.saturating_sub(1)..].iter().collect();
+    format!("…{kept}")
+}
+
 /// A fruit type's colour: the world's palette (`mirl_env::render`), named.
 fn fruit_colour(kind: usize) -> Color {
     match mirl_env::render::colour_number(kind) {
@@ -193,7 +206,14 @@ impl App {
         for notice in self.session.poll()? {
             let (text, colour) = match notice {
                 Notice::Saved { path, sha256 } => (
-                    format!("saved {} ({}…)", path.display(), &sha256[..12.min(sha256.len())]),
+                    format!(
+                        "saved {} ({}…)",
+                        path.file_name().map_or_else(
+                            || path.display().to_string(),
+                            |n| n.to_string_lossy().into_owned()
+                        ),
+                        &sha256[..12.min(sha256.len())]
+                    ),
                     Color::Green,
                 ),
                 Notice::SaveFailed(e) => (format!("could not save: {e}"), Color::Red),
@@ -225,13 +245,14 @@ impl App {
         let grid_width = (config.width * 2 + 3).max(26) as u16;
         let height = (config.height as u16 + 5).max(24 + self.fruit_types.len() as u16);
         let area = frame.area();
-        if area.width < grid_width + 48 || area.height < height {
+        let panel = PANEL_WIDTH as u16;
+        if area.width < grid_width + panel || area.height < height {
             let text = format!(
                 "The terminal is {}x{}; mirl teach needs {}x{}: make the window larger \
                  (the robot waits until you can see it).",
                 area.width,
                 area.height,
-                grid_width + 48,
+                grid_width + panel,
                 height
             );
             frame.render_widget(Paragraph::new(text).wrap(Wrap { trim: true }), area);
@@ -242,7 +263,7 @@ impl App {
         let [row] = Layout::vertical([Constraint::Length(height)]).areas(area);
         let [grid_area, panel_area, _] = Layout::horizontal([
             Constraint::Length(grid_width),
-            Constraint::Length(48),
+            Constraint::Length(panel),
             Constraint::Min(0),
         ])
         .areas(row);
@@ -387,7 +408,7 @@ impl App {
             [("log", self.session.log_path()), ("robot", self.session.checkpoint_path())]
         {
             lines.push(Line::styled(
-                format!("{what:<5} {}", path.display()),
+                format!("{what:<5} {}", tail(&path.display().to_string(), PANEL_WIDTH - 8)),
                 Style::new().fg(Color::DarkGray),
             ));
         }
@@ -516,9 +537,18 @@ mod tests {
 
         // Save, then quit: the notice shows, and quitting finishes the session.
         app.key(press(KeyCode::Char('s')), 7.5).unwrap();
-        std::thread::sleep(Duration::from_millis(200));
+        // The learner thread writes it; wait for its notice (a busy machine may be slow).
+        let waited = std::time::Instant::now();
+        let saved = "saved personalised.safetensors (";
+        while !screen(&terminal).contains(saved) && waited.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(20));
+            app.tick(7.5).unwrap();
+            terminal.draw(|f| app.draw(f, 7.5)).unwrap();
+        }
+        let text = screen(&terminal);
+        assert!(text.contains(saved), "{text}");
+        assert!(text.contains("robot …") && text.contains("personalised.safetensors│"), "{text}");
         run(&mut app, &mut terminal, 7.5, 7.6);
-        assert!(screen(&terminal).contains("saved"), "{}", screen(&terminal));
         app.key(press(KeyCode::Char('q')), 7.7).unwrap();
         assert!(app.quitting());
         let finished = app.into_session().finish(7.7).unwrap();
@@ -556,6 +586,12 @@ mod tests {
         assert_eq!(app.session().stats().steps + app.session().stats().episodes, shown);
         drop(app);
         std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn long_paths_keep_their_end() {
+        assert_eq!(tail("abc", 5), "abc");
+        assert_eq!(tail("/a/very/long/path.jsonl", 10), "…ath.jsonl");
     }
 
     #[test]
