@@ -317,18 +317,17 @@ where
     }
     if let Some(t) =
         r.aggregate.mean_curve_thresholds.iter().max_by(|a, b| a.level.total_cmp(&b.level))
+        && let Some(threshold) = t.threshold
     {
-        if let Some(threshold) = t.threshold {
-            let label = format!("{:.0} % of the baseline's final performance", 100.0 * t.level);
-            chart
-                .draw_series(LineSeries::new(
-                    vec![(0.0, threshold), (x_max / 1e6, threshold)],
-                    BLACK.mix(0.5),
-                ))
-                .map_err(|e| e.to_string())?
-                .label(label)
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
-        }
+        let label = format!("{:.0} % of the baseline's final performance", 100.0 * t.level);
+        chart
+            .draw_series(LineSeries::new(
+                vec![(0.0, threshold), (x_max / 1e6, threshold)],
+                BLACK.mix(0.5),
+            ))
+            .map_err(|e| e.to_string())?
+            .label(label)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5)));
     }
     legend(&mut chart, SeriesLabelPosition::LowerRight)?;
     root.present().map_err(|e| e.to_string())

@@ -313,7 +313,7 @@ impl SessionLearner {
             }
             Rule::A2c(_) => {}
             Rule::Tamer(tamer) => {
-                if (index + 1) % tamer.config().replay_every as u64 == 0
+                if (index + 1).is_multiple_of(tamer.config().replay_every as u64)
                     && tamer.learn_replay().is_some()
                 {
                     self.updates += 1;
