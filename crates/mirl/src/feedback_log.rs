@@ -146,6 +146,11 @@ pub enum LogError {
         "{path} already exists; a new session never overwrites a log: choose another name, or --resume it"
     )]
     Exists { path: PathBuf },
+    #[error(
+        "{path} is in use by another mirl session (it holds the log's lock): finish that one \
+         first; two sessions writing one log would interleave their records"
+    )]
+    InUse { path: PathBuf },
     #[error("{path} is empty or has no header line: it is not a mirl feedback log")]
     NoHeader { path: PathBuf },
     #[error("{path} line 1 is not a mirl feedback log header ({reason})")]
@@ -292,6 +297,18 @@ fn parse_header(path: &Path, line: &[u8]) -> Result<Header, LogError> {
     serde_json::from_value(value).map_err(|e| bad(e.to_string()))
 }
 
+/// Takes the log's exclusive lock (released when the file is closed, also
+/// when the process dies), so that one session at a time writes it.
+fn lock(path: &Path, file: &File) -> Result<(), LogError> {
+    match file.try_lock() {
+        Ok(()) => Ok(()),
+        Err(std::fs::TryLockError::WouldBlock) => Err(LogError::InUse { path: path.to_path_buf() }),
+        Err(std::fs::TryLockError::Error(reason)) => {
+            Err(LogError::Io { action: "lock", path: path.to_path_buf(), reason })
+        }
+    }
+}
+
 /// Appends records to a log, syncing every signal before it returns.
 #[derive(Debug)]
 pub struct LogWriter {
@@ -310,6 +327,7 @@ impl LogWriter {
                     LogError::Io { action: "create", path: path.to_path_buf(), reason }
                 }
             })?;
+        lock(path, &file)?;
         let mut writer = Self { path: path.to_path_buf(), file };
         let line = serde_json::to_string(header)
             .map_err(|e| LogError::BadHeader { path: path.to_path_buf(), reason: e.to_string() })?;
@@ -331,6 +349,7 @@ impl LogWriter {
     pub fn reopen(path: &Path, log: &FeedbackLog) -> Result<Self, LogError> {
         let io = |action| move |reason| LogError::Io { action, path: path.to_path_buf(), reason };
         let mut file = OpenOptions::new().write(true).open(path).map_err(io("open"))?;
+        lock(path, &file)?;
         file.set_len(log.complete_bytes).map_err(io("cut the torn line of"))?;
         file.seek(SeekFrom::End(0)).map_err(io("seek"))?;
         file.sync_all().map_err(io("sync"))?;
@@ -483,6 +502,22 @@ mod tests {
         let err = log.check_model(&path, &"cd".repeat(32)).unwrap_err().to_string();
         assert!(err.contains("another model"), "{err}");
         assert!(log.check_model(&path, &"ab".repeat(32)).is_ok());
+        std::fs::remove_dir_all(d).ok();
+    }
+
+    #[test]
+    fn one_session_at_a_time_writes_a_log() {
+        let d = dir("lock");
+        let path = d.join("s.jsonl");
+        session(&path);
+        let (writer, _) = LogWriter::resume(&path).unwrap();
+        let err = LogWriter::resume(&path).unwrap_err();
+        assert!(matches!(err, LogError::InUse { .. }), "{err}");
+        assert!(err.to_string().contains("in use by another mirl session"));
+        // The refused attempt changed nothing, and the lock goes with the writer.
+        assert_eq!(FeedbackLog::load(&path).unwrap().records.len(), 7);
+        drop(writer);
+        assert!(LogWriter::resume(&path).is_ok());
         std::fs::remove_dir_all(d).ok();
     }
 
