@@ -343,18 +343,17 @@ impl<M: ActorCritic> A2c<M> {
         steps: u64,
         budget: u64,
     ) -> UpdateStats {
-        let n = self.config.n_steps;
-        for (t, h) in held.take(n + 1).enumerate() {
-            if t == n {
-                self.last_values.copy_from_slice(&h.values);
-                break;
-            }
+        let mut held = held;
+        for (t, h) in held.by_ref().take(self.config.n_steps).enumerate() {
             let rows = self.buffer.step_rows(t);
             self.buffer.observations_at(t).copy_from_slice(&h.observations);
             self.buffer.values[rows.clone()].copy_from_slice(&h.values);
             self.buffer.rewards[rows.clone()].copy_from_slice(&h.rewards);
             self.buffer.dones[rows.clone()].copy_from_slice(&h.dones);
             self.buffer.actions[rows].copy_from_slice(&h.actions);
+        }
+        if let Some(next) = held.next() {
+            self.last_values.copy_from_slice(&next.values);
         }
         self.learn(steps, budget, false)
     }

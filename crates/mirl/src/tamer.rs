@@ -227,7 +227,6 @@ impl DeepTamer {
         let mut history: Vec<VecDeque<(Vec<f32>, u8)>> =
             vec![VecDeque::with_capacity(keep + 1); copies];
         let mut pending: Vec<(usize, Signal)> = Vec::new();
-        let mut due: Vec<(Vec<f32>, u8, f32, f32)> = Vec::new();
         let mut actions = vec![0usize; copies];
         let mut scaled: Vec<f32> = Vec::with_capacity(actions_n);
         let mut log = TrainLog::default();
@@ -280,14 +279,11 @@ impl DeepTamer {
                     if let Some((obs, action)) =
                         c.step.checked_sub(first_kept).and_then(|k| history[i].get(k as usize))
                     {
-                        due.push((obs.clone(), *action, signal.value, c.weight as f32));
+                        self.credit(obs, *action, signal.value, c.weight as f32);
                     }
                 }
                 false
             });
-            for (obs, action, target, weight) in due.drain(..) {
-                self.credit(&obs, action, target, weight);
-            }
             if let Some(loss) = self.learn_credited() {
                 rows.add(&UpdateStats { policy_loss: loss, ..UpdateStats::default() });
             }
