@@ -297,10 +297,7 @@ fn run(cli: Cli) -> Result<()> {
             runs::single_phase(&run.config.load()?, Phase::Baseline, run.seed, &run.out, None)
         }
         Command::Eval { config, model, tasks, episodes, greedy, seed } => {
-            let config = match config {
-                Some(path) => Config::load(&path)?,
-                None => runs::checkpoint_config(&model)?,
-            };
+            let config = runs::config_for(&model, config.as_deref())?;
             runs::eval(&config, &model, &tasks, episodes, greedy, seed)
         }
         Command::Teach { model, config, learner, speed, log, out, seed, resume } => {

@@ -142,8 +142,12 @@ pub fn single_phase(
     Ok(())
 }
 
-/// The config a checkpoint was trained with (stored in it).
-pub fn checkpoint_config(model: &Path) -> Result<Config> {
+/// The config at `config` if one is given, else the one `model` was
+/// trained with (stored in the checkpoint).
+pub fn config_for(model: &Path, config: Option<&Path>) -> Result<Config> {
+    if let Some(path) = config {
+        return Ok(Config::load(path)?);
+    }
     let (meta, _) = checkpoint::read(model)?;
     Config::from_toml(&meta.config_toml, model)
         .with_context(|| format!("the config stored in {} does not load", model.display()))

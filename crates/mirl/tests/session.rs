@@ -9,7 +9,7 @@ use mirl::experiment::phase::network_shape;
 use mirl::experiment::teachers::Learner;
 use mirl::feedback_log::{FeedbackLog, LogError, Record, file_sha256};
 use mirl::nn::FusedMlp;
-use mirl::session::{LiveSession, SessionError, SessionOptions, Shown, replay};
+use mirl::session::{LiveSession, SessionError, SessionOptions, Shown, logged_model, replay};
 use mirl::{Config, ConfigError};
 
 fn config() -> Config {
@@ -80,8 +80,7 @@ fn teach(session: &mut LiveSession, start: f64, steps: u64, save_at: Option<u64>
 
 fn replayed_bytes(log_path: &Path, model: &Path, learner: Option<Learner>) -> (Vec<u8>, usize) {
     let log = FeedbackLog::load(log_path).unwrap();
-    let config = Config::from_toml(&log.header.config_toml, log_path).unwrap();
-    let (net, _) = checkpoint::load(model, &network_shape(&config), config.a2c.optimizer).unwrap();
+    let net = logged_model(log_path, &log, Some(model)).unwrap();
     let other = learner.is_some();
     let (learner, checks) = replay(log_path, &log, net, learner).unwrap();
     // Into its own learner, every save is reproduced; into another, none can be.
@@ -274,8 +273,7 @@ fn bad_logs_and_other_models_get_clear_errors() {
     let edited = dir.join("edited.jsonl");
     std::fs::write(&edited, lines.join("\n") + "\n").unwrap();
     let log = FeedbackLog::load(&edited).unwrap();
-    let cfg = Config::from_toml(&log.header.config_toml, &edited).unwrap();
-    let (net, _) = checkpoint::load(&model, &network_shape(&cfg), cfg.a2c.optimizer).unwrap();
+    let net = logged_model(&edited, &log, Some(&model)).unwrap();
     let err = replay(&edited, &log, net, None).err().expect("an edited log is refused");
     let message = err.to_string();
     assert!(message.contains(&format!("line {} does not replay", n + 1)), "{message}");
@@ -286,7 +284,7 @@ fn bad_logs_and_other_models_get_clear_errors() {
     lines.insert(last, r#"{"kind":"signal","value":1.0,"time":0.0}"#.into());
     std::fs::write(&edited, lines.join("\n") + "\n").unwrap();
     let log = FeedbackLog::load(&edited).unwrap();
-    let (net, _) = checkpoint::load(&model, &network_shape(&cfg), cfg.a2c.optimizer).unwrap();
+    let net = logged_model(&edited, &log, Some(&model)).unwrap();
     let err = replay(&edited, &log, net, None).err().expect("time order is checked");
     assert!(err.to_string().contains("before the previous record"), "{err}");
     std::fs::remove_dir_all(dir).ok();

@@ -69,7 +69,6 @@ pub struct App {
     quit: bool,
     /// The last frame could not show the grid (terminal too small): the robot waits.
     hidden: bool,
-    fruit_types: Vec<String>,
 }
 
 /// The side panel's width, borders included.
@@ -112,7 +111,6 @@ fn action_name(action: usize) -> &'static str {
 impl App {
     /// A screen around `session`, stepping at `speed` steps per second.
     pub fn new(session: LiveSession, learner: &'static str, speed: f64) -> Self {
-        let fruit_types = session.world().config().fruit_types.clone();
         Self {
             session,
             learner,
@@ -124,7 +122,6 @@ impl App {
             messages: Vec::new(),
             quit: false,
             hidden: false,
-            fruit_types,
         }
     }
 
@@ -243,7 +240,7 @@ impl App {
         // The grid's box fits the grid (two columns a cell); the panel sits beside it.
         let config = self.session.world().config();
         let grid_width = (config.width * 2 + 3).max(26) as u16;
-        let height = (config.height as u16 + 5).max(24 + self.fruit_types.len() as u16);
+        let height = (config.height as u16 + 5).max(24 + config.fruit_types.len() as u16);
         let area = frame.area();
         let panel = PANEL_WIDTH as u16;
         if area.width < grid_width + panel || area.height < height {
@@ -315,6 +312,7 @@ impl App {
     }
 
     fn last_step_text(&self) -> Vec<Span<'static>> {
+        let types = &self.session.world().config().fruit_types;
         match self.last_shown {
             None => vec![Span::raw("starting...")],
             Some(Shown::Episode { index }) => {
@@ -325,7 +323,7 @@ impl App {
                     Some(kind) => vec![
                         Span::raw("picked a "),
                         Span::styled(
-                            self.fruit_types.get(kind).cloned().unwrap_or_default(),
+                            types.get(kind).cloned().unwrap_or_default(),
                             Style::new().fg(fruit_colour(kind)).bold(),
                         ),
                     ],
@@ -559,9 +557,7 @@ mod tests {
         assert_eq!(signals, vec![(1.0, 2.0), (-1.0, 2.3), (1.0, 6.0)]);
         assert!(log.records.iter().any(|r| matches!(r, Record::End { .. })));
         // And replay gives the saved checkpoint, bit for bit.
-        let config = Config::from_toml(&log.header.config_toml, &finished.log).unwrap();
-        let (net, _) =
-            checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer).unwrap();
+        let net = mirl::session::logged_model(&finished.log, &log, Some(&model)).unwrap();
         let (learner, checks) = mirl::session::replay(&finished.log, &log, net, None).unwrap();
         assert_eq!(checks.len(), 2);
         assert!(checks.iter().all(|c| c.matches()), "{checks:?}");

@@ -11,11 +11,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
-use mirl::Config;
 use mirl::checkpoint;
-use mirl::experiment::phase::network_shape;
 use mirl::experiment::teachers::Learner;
-use mirl::feedback_log::{FeedbackLog, file_sha256};
+use mirl::feedback_log::FeedbackLog;
 use mirl::session::{Finished, LiveSession, SessionOptions};
 use mirl_env::derive_seed;
 use ratatui::crossterm::event::{self, Event, KeyEventKind};
@@ -32,14 +30,6 @@ pub struct TeachArgs {
     pub out: Option<PathBuf>,
     pub seed: u64,
     pub resume: Option<PathBuf>,
-}
-
-/// The config a checkpoint was trained with, or the one given.
-fn session_config(model: &Path, config: Option<&Path>) -> Result<Config> {
-    match config {
-        Some(path) => Ok(Config::load(path)?),
-        None => crate::runs::checkpoint_config(model),
-    }
 }
 
 pub fn teach(args: TeachArgs) -> Result<()> {
@@ -66,7 +56,7 @@ pub fn teach(args: TeachArgs) -> Result<()> {
                      `mirl pretrain`), or --resume <feedback log>"
                 );
             };
-            let config = session_config(&model, args.config.as_deref())?;
+            let config = crate::runs::config_for(&model, args.config.as_deref())?;
             let (log_path, checkpoint_path) = match (&args.log, &args.out) {
                 (Some(log), out) => {
                     (log.clone(), out.clone().unwrap_or_else(|| log.with_extension("safetensors")))
@@ -170,10 +160,7 @@ pub fn replay(
     for warning in &log.warnings {
         eprintln!("warning: {warning}");
     }
-    let model = model.map_or_else(|| PathBuf::from(&log.header.model_path), Path::to_path_buf);
-    log.check_model(log_path, &file_sha256(&model)?)?;
-    let config = Config::from_toml(&log.header.config_toml, log_path)?;
-    let (net, _) = checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer)?;
+    let net = mirl::session::logged_model(log_path, &log, model)?;
     let other = learner.is_some_and(|l| l.name() != log.header.learner);
     let started = Instant::now();
     let (session, checks) = mirl::session::replay(log_path, &log, net, learner)?;

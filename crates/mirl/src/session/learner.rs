@@ -13,7 +13,7 @@ use crate::config::Config;
 use crate::credit::CreditWindow;
 use crate::experiment::phase::network_shape;
 use crate::experiment::teachers::Learner;
-use crate::feedback_log::{FeedbackLog, Header, Record, sha256_hex};
+use crate::feedback_log::{FeedbackLog, Header, Record, file_sha256, sha256_hex};
 use crate::nn::{ActorCritic, FusedMlp};
 use crate::tamer::DeepTamer;
 
@@ -191,8 +191,10 @@ impl SessionLearner {
             .map_err(|e| SessionError::Config(e.to_string()))?;
         let kind = match learner {
             Some(kind) => kind,
-            None => serde_json::from_value(serde_json::Value::String(header.learner.clone()))
-                .map_err(|_| {
+            None => [Learner::A2c, Learner::Tamer]
+                .into_iter()
+                .find(|kind| kind.name() == header.learner)
+                .ok_or_else(|| {
                     SessionError::Config(format!(
                         "the header names the learner {:?}; this mirl knows a2c and tamer",
                         header.learner
@@ -485,6 +487,21 @@ impl SaveCheck {
     pub fn matches(&self) -> bool {
         self.logged_sha256.as_deref() == Some(self.replayed_sha256.as_str())
     }
+}
+
+/// The pre-trained network the session of `log` started from: `model`, or
+/// the checkpoint its header names, whose hash must be the logged one.
+pub fn logged_model(
+    log_path: &Path,
+    log: &FeedbackLog,
+    model: Option<&Path>,
+) -> Result<FusedMlp, SessionError> {
+    let model = model.map_or_else(|| PathBuf::from(&log.header.model_path), Path::to_path_buf);
+    log.check_model(log_path, &file_sha256(&model)?)?;
+    let config = Config::from_toml(&log.header.config_toml, log_path)
+        .map_err(|e| SessionError::Config(e.to_string()))?;
+    let (net, _) = checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer)?;
+    Ok(net)
 }
 
 /// Re-runs the learning of a log from the pre-trained `net` (with the

@@ -9,7 +9,7 @@ use mirl_env::{Env, FruitWorld, derive_seed};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
-use super::learner::{SessionLearner, SessionStats};
+use super::learner::{SessionLearner, SessionStats, logged_model};
 use super::{Policy, SessionError};
 use crate::checkpoint::{self, write_atomically};
 use crate::config::Config;
@@ -142,15 +142,12 @@ pub struct LiveSession {
     notices: Vec<Notice>,
 }
 
-fn load_model(config: &Config, model_path: &Path) -> Result<crate::nn::FusedMlp, SessionError> {
-    let (net, _) = checkpoint::load(model_path, &network_shape(config), config.a2c.optimizer)?;
-    Ok(net)
-}
-
 impl LiveSession {
     /// Starts a new session: writes the log's header, loads the model.
     pub fn start(options: SessionOptions) -> Result<Self, SessionError> {
-        let net = load_model(&options.config, &options.model_path)?;
+        let config = &options.config;
+        let (net, _) =
+            checkpoint::load(&options.model_path, &network_shape(config), config.a2c.optimizer)?;
         let config_toml = options.config.to_toml();
         let header = Header {
             format: LOG_FORMAT.into(),
@@ -202,12 +199,7 @@ impl LiveSession {
         learner_delay: Duration,
     ) -> Result<Self, SessionError> {
         let read = FeedbackLog::load(log_path)?;
-        let model_path =
-            model_path.map_or_else(|| PathBuf::from(&read.header.model_path), Path::to_path_buf);
-        read.check_model(log_path, &file_sha256(&model_path)?)?;
-        let config = Config::from_toml(&read.header.config_toml, log_path)
-            .map_err(|e| SessionError::Config(e.to_string()))?;
-        let net = load_model(&config, &model_path)?;
+        let net = logged_model(log_path, &read, model_path)?;
         // Check it replays before touching the file.
         let mut learner = SessionLearner::from_header(log_path, &read.header, net, None)?;
         for record in &read.records {

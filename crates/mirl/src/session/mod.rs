@@ -21,7 +21,7 @@
 mod learner;
 mod live;
 
-pub use learner::{SaveCheck, SessionLearner, SessionStats, replay};
+pub use learner::{SaveCheck, SessionLearner, SessionStats, logged_model, replay};
 pub use live::{Finished, LiveSession, Notice, SessionOptions, Shown};
 
 use std::path::PathBuf;
