@@ -35,12 +35,16 @@ struct GoldenCase {
     steps: Vec<GoldenStep>,
 }
 
-/// `shared/` beside the repository (override with `MIRL_SHARED`).
+/// The copies of the spec's golden trajectories kept in the repository
+/// (so a clone tests itself with nothing beside it).
 fn golden_dir() -> PathBuf {
-    std::env::var_os("MIRL_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"))
-        .join("spec/golden")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden")
+}
+
+/// Where the copies come from: `shared/spec/golden` beside the repository,
+/// present in a developer's checkout (and CI's), absent in a plain clone.
+fn spec_golden_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/spec/golden")
 }
 
 fn nonzero(obs: &[f32]) -> Vec<usize> {
@@ -51,8 +55,8 @@ fn replay_file(name: &str) -> usize {
     let path = golden_dir().join(name);
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
         panic!(
-            "cannot read {}: {e}. The golden trajectories live in shared/spec/golden beside \
-             the repository; set MIRL_SHARED to the shared/ folder if it is elsewhere",
+            "cannot read {}: {e}. The golden trajectories are copies of shared/spec/golden kept \
+             in crates/mirl-env/tests/golden",
             path.display()
         )
     });
@@ -100,4 +104,26 @@ fn golden_grid_trajectories() {
 #[test]
 fn golden_egocentric_trajectories() {
     assert_eq!(replay_file("trajectories-egocentric.jsonl"), 14);
+}
+
+/// Where the spec's own folder is at hand, the copies must equal it: a
+/// changed spec must not go untested because the repository kept old copies.
+#[test]
+fn golden_copies_equal_the_spec_where_it_is_present() {
+    let spec = spec_golden_dir();
+    if !spec.is_dir() {
+        // A plain clone has no shared/ beside it: the copies are all there is.
+        eprintln!("{} not present: the repository's copies are the reference", spec.display());
+        return;
+    }
+    for name in ["trajectories.jsonl", "trajectories-egocentric.jsonl"] {
+        let ours = std::fs::read(golden_dir().join(name)).unwrap();
+        let theirs = std::fs::read(spec.join(name)).unwrap();
+        assert!(
+            ours == theirs,
+            "crates/mirl-env/tests/golden/{name} differs from shared/spec/golden/{name}: refresh \
+             it with `cp ../shared/spec/golden/*.jsonl crates/mirl-env/tests/golden/` and rerun \
+             the golden tests"
+        );
+    }
 }
