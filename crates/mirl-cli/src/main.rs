@@ -30,15 +30,25 @@ struct Cli {
 
 #[derive(Args)]
 struct ConfigArg {
-    /// The run's TOML config.
-    #[arg(long, short, default_value = "configs/paper.toml")]
-    config: PathBuf,
+    /// The run's TOML config (default: the built-in `paper` config, which
+    /// `configs/paper.toml` spells out and `mirl config show` prints).
+    #[arg(long, short)]
+    config: Option<PathBuf>,
 }
 
 impl ConfigArg {
     fn load(&self) -> Result<Config> {
-        Ok(Config::load(&self.config)?)
+        load_or_default(self.config.as_deref())
     }
+}
+
+/// The config at `path`, or the built-in default (the spec's `paper`
+/// configuration) so the binary works from any folder.
+fn load_or_default(path: Option<&std::path::Path>) -> Result<Config> {
+    Ok(match path {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    })
 }
 
 #[derive(Subcommand)]
@@ -208,9 +218,10 @@ enum ExpCommand {
     List,
     /// The cost of personalisation: learners x starts x simulated people.
     Teachers {
-        /// The study's config (its [teachers] section).
-        #[arg(long, short, default_value = "configs/teachers.toml")]
-        config: PathBuf,
+        /// The study's config, its [teachers] section (default: the built-in
+        /// config, which `configs/teachers.toml` spells out).
+        #[arg(long, short)]
+        config: Option<PathBuf>,
         /// Folder under which the run folder is made.
         #[arg(long, default_value = "runs")]
         out: PathBuf,
@@ -316,7 +327,7 @@ fn run(cli: Cli) -> Result<()> {
             teach::replay(&log, model.as_deref(), learner.map(Into::into), out.as_deref())
         }
         Command::Exp { what: ExpCommand::Teachers { config, out, quiet } } => {
-            runs::teachers(&Config::load(&config)?, &out, quiet)
+            runs::teachers(&load_or_default(config.as_deref())?, &out, quiet)
         }
         Command::Exp { what: ExpCommand::List } => {
             for (name, about) in mirl::experiment::REGISTRY {

@@ -15,8 +15,45 @@ fn mirl(args: &[&str]) -> Output {
         .expect("the mirl binary runs")
 }
 
+/// The binary run in `dir` (not the repository: no `configs/` at hand).
+fn mirl_in(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the mirl binary runs")
+}
+
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
+}
+
+#[test]
+fn the_binary_works_from_an_empty_folder() {
+    let dir = std::env::temp_dir().join(format!("mirl-cli-empty-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // The built-in config is the paper's.
+    let out = mirl_in(&dir, &["config", "show"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let shown = text(&out.stdout);
+    let paper = std::fs::read_to_string(repo().join("configs/paper.toml")).unwrap();
+    let built_in = mirl::Config::from_toml(&shown, Path::new("shown")).unwrap();
+    let file = mirl::Config::from_toml(&paper, Path::new("paper.toml")).unwrap();
+    assert_eq!(built_in, file);
+    assert!(shown.contains("[experiment]"), "{shown}");
+    // A smoke reproduction with an absolute config path writes its run folder here.
+    let smoke = repo().join("configs/smoke.toml").canonicalize().unwrap();
+    let out = mirl_in(
+        &dir,
+        &["reproduce", "--config", smoke.to_str().unwrap(), "--seeds", "1", "--quiet"],
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let runs: Vec<_> = std::fs::read_dir(dir.join("runs")).unwrap().collect();
+    assert_eq!(runs.len(), 1);
+    let run = runs[0].as_ref().unwrap().path();
+    assert!(run.join("summary.md").is_file() && run.join("results.json").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -20,7 +20,7 @@ use thiserror::Error;
 #[non_exhaustive]
 pub enum ConfigError {
     #[error(
-        "cannot read the config file {path}: {reason}; check the path (configs/paper.toml is the default)"
+        "cannot read the config file {path}: {reason}; check the path (without --config, mirl uses its built-in paper config)"
     )]
     Read { path: PathBuf, reason: std::io::Error },
 
@@ -123,6 +123,13 @@ mod tests {
         ] {
             assert!(text.contains(&format!("\n{field} = ")), "paper.toml should set {field}");
         }
+    }
+
+    #[test]
+    fn teachers_toml_spells_out_the_built_in_study() {
+        // `mirl exp teachers` without --config runs the built-in default.
+        let config = Config::load(&repo_file("configs/teachers.toml")).unwrap();
+        assert_eq!(config, Config::default());
     }
 
     #[test]
