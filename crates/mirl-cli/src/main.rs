@@ -191,7 +191,7 @@ enum LearnerArg {
     Tamer,
 }
 
-impl From<LearnerArg> for mirl::experiment::teachers::Learner {
+impl From<LearnerArg> for mirl::Learner {
     fn from(l: LearnerArg) -> Self {
         match l {
             LearnerArg::A2c => Self::A2c,
@@ -392,7 +392,7 @@ fn demo(config: &Config, seed: u64, task: &str, every_step: bool, no_colour: boo
     let mut world = FruitWorld::new(&config.world, &task)?;
     let mut obs = vec![0.0; world.observation_len()];
     world.reset(Some(seed), &mut obs)?;
-    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0xDE70);
+    let mut rng = Pcg64Mcg::seed_from_u64(mirl::streams::Stream::DemoActions.seed(seed));
     println!(
         "Task {:?}: pick rewards {:?}. A random robot, seed {seed}:\n",
         task.name, task.weights

@@ -106,7 +106,7 @@ pub fn single_phase(
     let net = match (phase, model) {
         (Phase::Finetune, Some(path)) => {
             let (net, meta) =
-                checkpoint::load(path, &phase::network_shape(config), config.a2c.optimizer)?;
+                checkpoint::load(path, &config.network_shape(), config.a2c.optimizer)?;
             println!(
                 "fine-tuning {} ({} after {} steps, seed {})",
                 path.display(),
@@ -166,8 +166,7 @@ pub fn eval(
         "pretraining" => false,
         other => bail!("--tasks {other:?}: use `personalisation` or `pretraining`"),
     };
-    let (mut net, meta) =
-        checkpoint::load(model, &phase::network_shape(config), config.a2c.optimizer)?;
+    let (mut net, meta) = checkpoint::load(model, &config.network_shape(), config.a2c.optimizer)?;
     let mut config = config.clone();
     if let Some(n) = episodes {
         anyhow::ensure!(n > 0, "--episodes must be at least 1");

@@ -323,7 +323,7 @@ fn scripted_session(out: &Path) -> (PathBuf, PathBuf) {
     let log = out.join("feedback.jsonl");
     let mut session = LiveSession::start(SessionOptions {
         config,
-        learner: mirl::experiment::teachers::Learner::A2c,
+        learner: mirl::Learner::A2c,
         model_path: model.clone(),
         log_path: log.clone(),
         checkpoint_path: out.join("personalised.safetensors"),
@@ -374,7 +374,7 @@ fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
     let original = std::fs::read_to_string(&log).unwrap();
     let cases: [(&str, String, &str); 4] = [
         ("not a log", "hello\n".into(), "not a mirl feedback log"),
-        ("newer", original.replacen("\"version\":1", "\"version\":2", 1), "version 2"),
+        ("newer", original.replacen("\"version\":2", "\"version\":9", 1), "version 9"),
         ("edited", original.replacen("\"action\":", "\"action\":9,\"x\":", 1), "line"),
         ("empty", String::new(), "no header"),
     ];

@@ -11,10 +11,10 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use mirl::Config;
+use mirl::Learner;
 use mirl::checkpoint;
 use mirl::eval::PolicyMode;
-use mirl::experiment::phase::{evaluate_on, network_shape};
-use mirl::experiment::teachers::Learner;
+use mirl::experiment::phase::evaluate_on;
 use mirl::person::{Preset, SimulatedPerson};
 use mirl::session::{LiveSession, SessionOptions, Shown};
 use mirl::teacher::{BinaryTeacher, Transition};
@@ -45,9 +45,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Optional: the credit window as MIN,MAX seconds (default: the config's).
     if let Some(window) = args.get(6) {
         let (min, max) = window.split_once(',').ok_or(usage)?;
-        config.teachers.credit =
+        config.session.credit =
             mirl::credit::CreditWindow { min_delay: min.parse()?, max_delay: max.parse()? };
-        config.teachers.credit.validate()?;
+        config.session.credit.validate()?;
     }
     let dir = std::env::temp_dir().join(format!("mirl-simulated-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -94,9 +94,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         t += period;
     }
     let finished = session.finish(t)?;
-    let (mut before, _) = checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer)?;
+    let (mut before, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
     let (mut after, _) =
-        checkpoint::load(&finished.checkpoint, &network_shape(&config), config.a2c.optimizer)?;
+        checkpoint::load(&finished.checkpoint, &config.network_shape(), config.a2c.optimizer)?;
     let mode = if learner == Learner::Tamer { PolicyMode::Greedy } else { PolicyMode::Stochastic };
     let mut eval_config = config.clone();
     eval_config.experiment.eval_episodes = 2000;

@@ -6,20 +6,24 @@
 //! compute GAE in the rollout buffer, take one gradient step. The network is
 //! anything behind the [`ActorCritic`] seam.
 
+use std::collections::VecDeque;
+
 use mirl_env::{EnvError, VecEnv};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::credit::{CreditWindow, FeedbackLedger};
-use crate::metrics::EpisodeCurve;
+use crate::credit::FeedbackLedger;
+use crate::field::{FieldError, at_least_one, non_negative, positive};
 use crate::nn::{
     ActorCritic, FusedMlp, LossWeights, MlpShape, OptimizerConfig, UpdateBatch, UpdateStats,
 };
 use crate::person::SimulatedPerson;
-use crate::rollout::RolloutBuffer;
+use crate::policy::{sample_action, uniform_f32};
+use crate::rollout::{HeldStep, RolloutBuffer};
 use crate::teacher::{Teacher, Transition};
-use std::collections::VecDeque;
+use crate::train_log::{RowLogger, TrainError, TrainLog, TrainOptions};
+use crate::watching::{Audience, FeedbackOptions};
 
 /// How the learning rate changes over a phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -82,42 +86,36 @@ impl Default for A2cConfig {
 }
 
 impl A2cConfig {
-    /// Checks every field; `Err` names the field and the fix.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.copies == 0 {
-            return Err("a2c.copies must be at least 1".into());
-        }
-        if self.n_steps == 0 {
-            return Err("a2c.n_steps must be at least 1".into());
-        }
+    /// Checks every field; the error names it relative to the section.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        at_least_one("copies", self.copies as u64)?;
+        at_least_one("n_steps", self.n_steps as u64)?;
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(format!(
-                "a2c.hidden must list positive layer widths, e.g. [64, 64] (got {:?})",
-                self.hidden
+            return Err(FieldError::new(
+                "hidden",
+                "must list positive layer widths, e.g. [64, 64]",
+                &self.hidden,
             ));
         }
-        for (name, v) in
-            [("learning_rate", self.learning_rate), ("max_grad_norm", self.max_grad_norm)]
-        {
-            if !(v > 0.0 && v.is_finite()) {
-                return Err(format!("a2c.{name} must be a positive number (got {v})"));
-            }
-        }
+        positive("learning_rate", self.learning_rate)?;
+        positive("max_grad_norm", self.max_grad_norm)?;
         for (name, v) in [("gamma", self.gamma), ("gae_lambda", self.gae_lambda)] {
             if !(0.0..=1.0).contains(&v) {
-                return Err(format!("a2c.{name} must be between 0 and 1 (got {v})"));
+                return Err(FieldError::new(name, "must be between 0 and 1", v));
             }
         }
-        for (name, v) in [("ent_coef", self.ent_coef), ("vf_coef", self.vf_coef)] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(format!("a2c.{name} must be a number >= 0 (got {v})"));
-            }
-        }
-        self.optimizer.validate()
+        non_negative("ent_coef", self.ent_coef)?;
+        non_negative("vf_coef", self.vf_coef)?;
+        self.optimizer.validate().map_err(|e| e.within("optimizer"))
     }
 
     /// The network of this config for an env with `obs_len` and `actions`.
-    pub fn network(&self, obs_len: usize, actions: usize, seed: u64) -> Result<FusedMlp, String> {
+    pub fn network(
+        &self,
+        obs_len: usize,
+        actions: usize,
+        seed: u64,
+    ) -> Result<FusedMlp, FieldError> {
         FusedMlp::new(
             MlpShape { obs_len, hidden: self.hidden.clone(), actions },
             self.optimizer,
@@ -134,73 +132,6 @@ impl A2cConfig {
     }
 }
 
-/// One row of a phase's metrics (averages over the updates since the last row).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct MetricsRow {
-    /// Environment steps (all copies) so far in this phase.
-    pub env_steps: u64,
-    /// Episodes finished so far.
-    pub episodes: u64,
-    /// Mean return of the last `window` episodes, once that many finished.
-    pub smoothed_return: Option<f64>,
-    /// Mean policy loss.
-    pub policy_loss: f64,
-    /// Mean value loss.
-    pub value_loss: f64,
-    /// Mean policy entropy.
-    pub entropy: f64,
-    /// Mean gradient norm before clipping.
-    pub grad_norm: f64,
-}
-
-/// Wall-clock throughput beside a metrics row (kept apart: it is the one
-/// thing that differs between two runs of the same seed).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct TimingRow {
-    /// Environment steps so far.
-    pub env_steps: u64,
-    /// Environment steps per second since the previous row.
-    pub steps_per_second: f64,
-}
-
-/// What a training phase produced.
-#[derive(Debug, Clone, Default)]
-pub struct TrainLog {
-    /// Every finished episode.
-    pub curve: EpisodeCurve,
-    /// Metrics rows at the logging interval.
-    pub rows: Vec<MetricsRow>,
-    /// Throughput rows at the same steps.
-    pub timing: Vec<TimingRow>,
-    /// Environment steps taken.
-    pub env_steps: u64,
-    /// Set when training stopped on a non-finite loss.
-    pub diverged: Option<String>,
-    /// Signals the teacher gave (the human's effort), when it is a person.
-    pub signals: u64,
-    /// `(env steps, signals so far)` after every step, when it is a person.
-    pub signal_curve: Vec<(u64, u64)>,
-}
-
-impl TrainLog {
-    /// Signals given by env step `step` (0 before the first record).
-    pub fn signals_at(&self, step: u64) -> u64 {
-        let n = self.signal_curve.partition_point(|&(s, _)| s <= step);
-        if n == 0 { 0 } else { self.signal_curve[n - 1].1 }
-    }
-}
-
-/// Options of one call to [`A2c::train`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrainOptions {
-    /// Environment steps (all copies) to take; the last rollout may overshoot.
-    pub budget: u64,
-    /// A metrics row every this many steps.
-    pub log_every: u64,
-    /// Episodes in the smoothing window.
-    pub window: usize,
-}
-
 /// The A2C learner: a network, its rollout buffer and its sampling stream.
 pub struct A2c<M: ActorCritic = FusedMlp> {
     config: A2cConfig,
@@ -213,40 +144,12 @@ pub struct A2c<M: ActorCritic = FusedMlp> {
     last_values: Vec<f32>,
 }
 
-/// A uniform draw in [0, 1) with 24 random bits, as action sampling uses it.
-pub fn uniform_f32(rng: &mut impl Rng) -> f32 {
-    (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
-}
-
-/// Samples an action from logits with one uniform draw (inverse CDF).
-pub fn sample_action(logits: &[f32], uniform: f32) -> usize {
-    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let total: f32 = logits.iter().map(|z| (z - max).exp()).sum();
-    let target = uniform * total;
-    let mut acc = 0.0;
-    for (j, z) in logits.iter().enumerate() {
-        acc += (z - max).exp();
-        if target < acc {
-            return j;
-        }
-    }
-    logits.len() - 1
-}
-
-/// The most probable action (the first on ties).
-pub fn greedy_action(logits: &[f32]) -> usize {
-    let mut best = 0;
-    for (j, &z) in logits.iter().enumerate() {
-        if z > logits[best] {
-            best = j;
-        }
-    }
-    best
-}
-
 impl<M: ActorCritic> A2c<M> {
-    /// A learner around `model`, sampling actions from `seed`.
-    pub fn new(config: A2cConfig, model: M, seed: u64) -> Self {
+    /// A learner around `model`, sampling actions from `seed`. A learner
+    /// begins a new phase: the model's optimiser state is forgotten (a
+    /// pre-trained network must not bring pre-training's RMSprop averages).
+    pub fn new(config: A2cConfig, mut model: M, seed: u64) -> Self {
+        model.reset_optimizer();
         let (copies, obs_len) = (config.copies, model.obs_len());
         Self {
             buffer: RolloutBuffer::new(config.n_steps, copies, obs_len),
@@ -445,18 +348,21 @@ impl<M: ActorCritic> A2c<M> {
         feedback: FeedbackOptions,
         options: TrainOptions,
         progress: &mut dyn FnMut(u64),
-    ) -> Result<TrainLog, EnvError> {
+    ) -> Result<TrainLog, TrainError> {
         self.check_env(env);
         let copies = self.config.copies;
         assert_eq!(people.len(), copies, "one person per copy");
         let (actions_n, obs_len, n) =
             (self.model.action_count(), self.model.obs_len(), self.config.n_steps);
+        // Steps wait here until their credit is final: bound them.
+        feedback.window.steps_in_reach(feedback.step_seconds)?;
         let mut ledgers: Vec<FeedbackLedger> = (0..copies)
             .map(|_| FeedbackLedger::new(feedback.window, feedback.step_seconds))
             .collect();
+        let mut audience = Audience::new(people, feedback.step_seconds);
         let mut held: VecDeque<HeldStep> = VecDeque::new();
         let mut pool: Vec<HeldStep> = Vec::new();
-        let (mut base, mut shown) = (0u64, 0u64);
+        let mut base = 0u64;
         let mut log = TrainLog::default();
         let mut rows_log = RowLogger::new(options);
         let mut steps = 0u64;
@@ -467,31 +373,31 @@ impl<M: ActorCritic> A2c<M> {
             let (logits, values) = self.model.forward(env.observations());
             Self::sample_actions(&mut self.rng, logits, actions_n, &mut self.actions);
             h.values.copy_from_slice(values);
-            crate::person::show_worlds(people, env);
+            audience.before_step(env);
             env.step(&self.actions)?;
             steps += copies as u64;
-            for i in 0..copies {
+            for (i, ledger) in ledgers.iter_mut().enumerate() {
                 h.actions[i] = self.actions[i] as u8;
                 h.dones[i] = env.terminated()[i] || env.truncated()[i];
                 h.rewards[i] = 0.0;
                 h.ready[i] = false;
-                let step = Transition::from_env(env, i, self.actions[i]);
-                let index = ledgers[i].show_step();
-                if let Some(signal) = people[i].watch(index, &step) {
-                    ledgers[i].signal(signal.time, f64::from(signal.value));
-                    log.signals += 1;
-                }
+                ledger.show_step();
             }
+            audience.watch(env, &self.actions);
             for (i, bootstrap) in self.truncation_bootstraps(env) {
                 h.rewards[i] = bootstrap;
             }
             held.push_back(h);
-            shown += 1;
+            log.signals = audience.signals();
             log.signal_curve.push((steps, log.signals));
             env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
-            let now = shown as f64 * feedback.step_seconds;
+            // A signal is credited when its time comes, not when it is drawn:
+            // by then every step of its window has been shown.
+            audience.take_due(|i, signal| ledgers[i].signal(signal.time, f64::from(signal.value)));
+            let now = audience.now();
             for (i, ledger) in ledgers.iter_mut().enumerate() {
                 for (index, reward) in ledger.take_final(now) {
+                    log.credit_received += reward;
                     if let Some(step) =
                         index.checked_sub(base).and_then(|k| held.get_mut(k as usize))
                     {
@@ -519,118 +425,6 @@ impl<M: ActorCritic> A2c<M> {
     }
 }
 
-/// How feedback from simulated people is timed and credited.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FeedbackOptions {
-    /// The credit window.
-    pub window: CreditWindow,
-    /// How long each step is shown (s).
-    pub step_seconds: f64,
-}
-
-/// One vectorised step waiting for its feedback to be final.
-#[derive(Debug, Clone)]
-pub(crate) struct HeldStep {
-    pub(crate) observations: Vec<f32>,
-    pub(crate) actions: Vec<u8>,
-    pub(crate) values: Vec<f32>,
-    pub(crate) rewards: Vec<f32>,
-    pub(crate) dones: Vec<bool>,
-    pub(crate) ready: Vec<bool>,
-}
-
-impl HeldStep {
-    pub(crate) fn new(copies: usize, obs_len: usize) -> Self {
-        Self {
-            observations: vec![0.0; copies * obs_len],
-            actions: vec![0; copies],
-            values: vec![0.0; copies],
-            rewards: vec![0.0; copies],
-            dones: vec![false; copies],
-            ready: vec![false; copies],
-        }
-    }
-}
-
-/// Averages update statistics into metrics rows at the logging interval,
-/// and stops training on a non-finite loss.
-pub(crate) struct RowLogger {
-    options: TrainOptions,
-    next: u64,
-    sums: [f64; 4],
-    updates: u32,
-    last_time: std::time::Instant,
-    last_steps: u64,
-}
-
-impl RowLogger {
-    pub(crate) fn new(options: TrainOptions) -> Self {
-        Self {
-            options,
-            next: options.log_every.max(1),
-            sums: [0.0; 4],
-            updates: 0,
-            last_time: std::time::Instant::now(),
-            last_steps: 0,
-        }
-    }
-
-    /// Adds one update to the running averages; false if a loss was not finite.
-    pub(crate) fn add(&mut self, stats: &UpdateStats) -> bool {
-        let values = [stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm];
-        for (s, v) in self.sums.iter_mut().zip(values) {
-            *s += f64::from(v);
-        }
-        self.updates += 1;
-        values.iter().all(|v| v.is_finite())
-    }
-
-    /// Writes a metrics row (and a timing row) when the logging interval or
-    /// the budget is reached, or when `force`d; returns whether it did.
-    pub(crate) fn log_if_due(&mut self, steps: u64, log: &mut TrainLog, force: bool) -> bool {
-        if !(steps >= self.next || force || steps >= self.options.budget) {
-            return false;
-        }
-        let n = f64::from(self.updates.max(1));
-        log.rows.push(MetricsRow {
-            env_steps: steps,
-            episodes: log.curve.len() as u64,
-            smoothed_return: log.curve.smoothed_after(log.curve.len(), self.options.window),
-            policy_loss: self.sums[0] / n,
-            value_loss: self.sums[1] / n,
-            entropy: self.sums[2] / n,
-            grad_norm: self.sums[3] / n,
-        });
-        let now = std::time::Instant::now();
-        let seconds = now.duration_since(self.last_time).as_secs_f64().max(1e-9);
-        log.timing.push(TimingRow {
-            env_steps: steps,
-            steps_per_second: (steps - self.last_steps) as f64 / seconds,
-        });
-        self.last_time = now;
-        self.last_steps = steps;
-        self.sums = [0.0; 4];
-        self.updates = 0;
-        while self.next <= steps {
-            self.next += self.options.log_every.max(1);
-        }
-        true
-    }
-
-    /// Records one A2C update; returns false when training must stop (NaN).
-    fn record(&mut self, stats: &UpdateStats, steps: u64, log: &mut TrainLog) -> bool {
-        let finite = self.add(stats);
-        self.log_if_due(steps, log, !finite);
-        if !finite {
-            log.diverged = Some(format!(
-                "non-finite loss at env step {steps} (policy {}, value {}, entropy {}, grad norm {})",
-                stats.policy_loss, stats.value_loss, stats.entropy, stats.grad_norm
-            ));
-        }
-        finite
-    }
-}
-
 fn normalise(values: &mut [f32]) {
     let n = values.len() as f64;
     let mean = values.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
@@ -647,23 +441,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn sampling_follows_the_softmax() {
-        let logits = [0.0, (3.0f32).ln(), f32::NEG_INFINITY];
-        // p = [0.25, 0.75, 0]
-        assert_eq!(sample_action(&logits, 0.0), 0);
-        assert_eq!(sample_action(&logits, 0.24), 0);
-        assert_eq!(sample_action(&logits, 0.26), 1);
-        assert_eq!(sample_action(&logits, 0.999), 1);
-        assert_eq!(greedy_action(&logits), 1);
-        assert_eq!(greedy_action(&[1.0, 1.0]), 0);
-    }
-
-    #[test]
     fn defaults_are_sb3s_and_valid() {
         let c = A2cConfig::default();
         c.validate().unwrap();
         assert_eq!((c.n_steps, c.copies, c.learning_rate, c.gamma), (5, 16, 7e-4, 0.99));
         let bad = A2cConfig { gamma: 1.5, ..A2cConfig::default() };
-        assert!(bad.validate().unwrap_err().contains("a2c.gamma"));
+        assert_eq!(bad.validate().unwrap_err().field, "gamma");
     }
 }

@@ -11,6 +11,21 @@ use mirl_env::{Env, EnvError, FruitWorld, ObservationKind, TaskSet, VecEnv, Worl
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
+use thiserror::Error;
+
+use crate::field::FieldError;
+
+/// Why a benchmark could not run.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum BenchError {
+    /// The world refused its config or a step.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The learner's config cannot be used.
+    #[error(transparent)]
+    Settings(#[from] FieldError),
+}
 
 /// Steps per second over several repeats.
 #[derive(Debug, Clone, Serialize)]
@@ -184,12 +199,13 @@ pub fn train_throughput(
     a2c: &crate::a2c::A2cConfig,
     seconds: f64,
     repeats: usize,
-) -> Result<TrainBench, String> {
-    use crate::a2c::{A2c, TrainOptions};
+) -> Result<TrainBench, BenchError> {
+    use crate::a2c::A2c;
     use crate::nn::{ActorCritic, UpdateBatch};
     use crate::teacher::TaskReward;
-    let tasks = TaskSet::pretraining(world).map_err(|e| e.to_string())?;
-    let mut env = VecEnv::new(world, tasks, a2c.copies, 0).map_err(|e| e.to_string())?;
+    use crate::train_log::TrainOptions;
+    let tasks = TaskSet::pretraining(world)?;
+    let mut env = VecEnv::new(world, tasks, a2c.copies, 0)?;
     let net = a2c.network(env.observation_len(), mirl_env::Action::COUNT, 0)?;
     let mut learner = A2c::new(a2c.clone(), net, 0);
     let chunk = (a2c.copies * a2c.n_steps * 200) as u64;
@@ -199,9 +215,7 @@ pub fn train_throughput(
         let mut steps = 0u64;
         while start.elapsed().as_secs_f64() < seconds {
             let options = TrainOptions { budget: chunk, log_every: chunk, window: 100 };
-            let log = learner
-                .train(&mut env, &mut TaskReward, options, &mut |_| {})
-                .map_err(|e| e.to_string())?;
+            let log = learner.train(&mut env, &mut TaskReward, options, &mut |_| {})?;
             steps += log.env_steps;
         }
         runs.push(steps as f64 / start.elapsed().as_secs_f64());

@@ -298,8 +298,9 @@ pub fn load(
             format!("{:?} (a2c.hidden)", expected.hidden),
         ));
     }
-    let mut net = FusedMlp::new(meta.shape.clone(), optimizer, 0)
-        .map_err(|problem| CheckpointError::Tensors { path: path.to_path_buf(), problem })?;
+    let mut net = FusedMlp::new(meta.shape.clone(), optimizer, 0).map_err(|problem| {
+        CheckpointError::Tensors { path: path.to_path_buf(), problem: problem.to_string() }
+    })?;
     net.load_tensors(&tensors)
         .map_err(|problem| CheckpointError::Tensors { path: path.to_path_buf(), problem })?;
     Ok((net, meta))

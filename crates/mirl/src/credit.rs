@@ -11,6 +11,15 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::field::FieldError;
+
+/// The longest reaction delay a window may assume (s).
+pub const MAX_DELAY_SECONDS: f64 = 600.0;
+
+/// The most steps one signal may reach: a learner keeps each of them (an
+/// observation and its action) until its credit is final.
+pub const MAX_WINDOW_STEPS: usize = 4096;
+
 /// The window of delays a signal is credited over.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -37,16 +46,46 @@ pub struct Credit {
 }
 
 impl CreditWindow {
-    /// Checks the bounds; `Err` names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.min_delay >= 0.0 && self.max_delay > self.min_delay && self.max_delay.is_finite())
-        {
-            return Err(format!(
-                "credit.min_delay ({}) must be >= 0 and below credit.max_delay ({})",
-                self.min_delay, self.max_delay
+    /// Checks the bounds; the error names the field within the window.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if !(self.min_delay >= 0.0 && self.min_delay < self.max_delay) {
+            return Err(FieldError::new(
+                "min_delay",
+                format!("must be >= 0 and below max_delay ({})", self.max_delay),
+                self.min_delay,
+            ));
+        }
+        if self.max_delay.is_nan() || self.max_delay > MAX_DELAY_SECONDS {
+            return Err(FieldError::new(
+                "max_delay",
+                format!(
+                    "must be at most {MAX_DELAY_SECONDS} s (a reaction that late is not about \
+                     what was on screen)"
+                ),
+                self.max_delay,
             ));
         }
         Ok(())
+    }
+
+    /// How many steps shown `step_seconds` apart one signal can reach (the
+    /// steps a learner must keep until their credit is final), or an error
+    /// naming `step_seconds` when that is over [`MAX_WINDOW_STEPS`].
+    pub fn steps_in_reach(&self, step_seconds: f64) -> Result<usize, FieldError> {
+        let steps = (self.max_delay / step_seconds).ceil() + 2.0;
+        if step_seconds > 0.0 && steps.is_finite() && steps <= MAX_WINDOW_STEPS as f64 {
+            Ok(steps as usize)
+        } else {
+            Err(FieldError::new(
+                "step_seconds",
+                format!(
+                    "must be long enough that the credit window ({} s) spans at most \
+                     {MAX_WINDOW_STEPS} steps (every step in reach of a signal is kept in memory)",
+                    self.max_delay
+                ),
+                step_seconds,
+            ))
+        }
     }
 
     /// The window's length in seconds.
@@ -101,9 +140,10 @@ impl CreditWindow {
 /// Each signal adds `value x weight` to the steps it credits. A step's
 /// reward is final once no later signal can credit it, `max_delay` after
 /// its display ended; [`FeedbackLedger::take_final`] hands out only those,
-/// so a learner never sees feedback "from the future". Signals given after
-/// `now` may be entered early (a simulated person's answer is known when it
-/// is drawn): they cannot change a step that is final at `now`.
+/// so a learner never sees feedback "from the future". Enter a signal when
+/// its time has come (as [`crate::watching::Audience`] hands them over):
+/// one entered early credits only the steps shown so far and loses the
+/// rest of its window.
 #[derive(Debug, Clone)]
 pub struct FeedbackLedger {
     window: CreditWindow,
@@ -136,9 +176,9 @@ impl FeedbackLedger {
         self.signals
     }
 
-    /// Enters a signal of `value` given at `time`. Credit that would fall on
-    /// steps already handed out is lost (it cannot arrive that late: see the
-    /// type's documentation).
+    /// Enters a signal of `value` given at `time` (at most the end of the
+    /// last step shown). Credit that would fall on steps already handed out
+    /// is lost (it cannot arrive that late: see the type's documentation).
     pub fn signal(&mut self, time: f64, value: f64) {
         self.signals += 1;
         for c in self.window.credit_uniform(time, self.step_seconds, self.steps_shown()) {

@@ -10,9 +10,10 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
-use crate::a2c::{greedy_action, sample_action, uniform_f32};
 use crate::metrics::distribution;
 use crate::nn::ActorCritic;
+use crate::policy::{greedy_action, sample_action, uniform_f32};
+use crate::streams::Stream;
 
 /// How the robot chooses its actions in evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -87,7 +88,7 @@ pub fn evaluate(
         (0..copies).map(|i| episodes / copies + usize::from(i < episodes % copies)).collect();
     let mut done = vec![0usize; copies];
     let mut remaining = episodes;
-    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5EED_E7A1);
+    let mut rng = Pcg64Mcg::seed_from_u64(Stream::EvalSampling.seed(seed));
     let mut actions = vec![0usize; copies];
     let a = model.action_count();
     let t = tasks.len();

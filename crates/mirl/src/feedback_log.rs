@@ -24,8 +24,20 @@ use thiserror::Error;
 
 /// The format name in every header.
 pub const LOG_FORMAT: &str = "mirl-feedback-log";
-/// The version this build writes and reads.
-pub const LOG_VERSION: u32 = 1;
+/// The version this build writes; it reads every version from 1 on.
+///
+/// - 1: the session's credit window and Deep TAMER settings were the
+///   config's `[teachers]` keys, and Deep TAMER's fresh head was drawn from
+///   the learner seed itself (the stream of its replay draws).
+/// - 2: they are the `[session]` keys, and the head has its own stream.
+///   A version-1 log is replayed by version 1's rules, bit for bit.
+pub const LOG_VERSION: u32 = 2;
+
+/// The first 12 characters of a hash, for people to compare by eye. A
+/// hand-edited log may hold any text there: the cut never splits a character.
+pub fn short_hash(hash: &str) -> &str {
+    hash.char_indices().nth(12).map_or(hash, |(end, _)| &hash[..end])
+}
 
 /// The first line of a log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -287,7 +299,7 @@ fn parse_header(path: &Path, line: &[u8]) -> Result<Header, LogError> {
         return Err(bad(format!("its format is not {LOG_FORMAT:?}")));
     }
     let version = value.get("version").and_then(|v| v.as_u64()).unwrap_or(0) as u32;
-    if version != LOG_VERSION {
+    if !(1..=LOG_VERSION).contains(&version) {
         return Err(LogError::Version {
             path: path.to_path_buf(),
             found: version,
@@ -391,6 +403,14 @@ impl LogWriter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn short_hashes_cut_at_characters_not_bytes() {
+        assert_eq!(short_hash("0123456789abcdef"), "0123456789ab");
+        assert_eq!(short_hash("abc"), "abc");
+        // Twelve two-byte characters and more: byte 12 is inside the seventh.
+        assert_eq!(short_hash("ééééééééééééé"), "éééééééééééé");
+    }
     use mirl_env::Cell;
 
     fn header() -> Header {
@@ -484,7 +504,11 @@ mod tests {
         let err = FeedbackLog::load(&path).unwrap_err().to_string();
         assert!(err.contains("line 3 is damaged"), "{err}");
         // A newer format version.
-        std::fs::write(&path, text.replacen("\"version\":1", "\"version\":7", 1)).unwrap();
+        std::fs::write(
+            &path,
+            text.replacen(&format!("\"version\":{LOG_VERSION}"), "\"version\":7", 1),
+        )
+        .unwrap();
         assert!(matches!(FeedbackLog::load(&path), Err(LogError::Version { found: 7, .. })));
         // Not a log at all; empty.
         std::fs::write(&path, "{\"hello\": 1}\n").unwrap();

@@ -6,21 +6,33 @@
 //! as they land. It knows nothing of terminals or HTTP: the `mirl` binary
 //! is the only front end.
 
-pub mod a2c;
-pub mod bench;
-pub mod checkpoint;
-pub mod config;
-pub mod credit;
-pub mod eval;
-pub mod experiment;
-pub mod feedback_log;
+// Below everything: the parts every layer uses.
+pub mod field;
 pub mod metrics;
 pub mod nn;
-pub mod person;
-pub mod report;
+pub mod phase;
+pub mod policy;
 pub mod rollout;
-pub mod session;
-pub mod tamer;
+pub mod streams;
+pub mod train_log;
+// People and their feedback.
+pub mod credit;
+pub mod person;
 pub mod teacher;
+pub mod watching;
+// The learners, and what they are configured by.
+pub mod a2c;
+pub mod checkpoint;
+pub mod config;
+pub mod eval;
+pub mod learner;
+pub mod tamer;
+// On top: studies, live sessions, their logs, benchmarks.
+pub mod bench;
+pub mod experiment;
+pub mod feedback_log;
+pub mod session;
 
 pub use config::{Config, ConfigError, ConfigProblem};
+pub use field::FieldError;
+pub use learner::Learner;

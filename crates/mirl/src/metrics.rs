@@ -43,6 +43,14 @@ impl EpisodeCurve {
     }
 
     /// The first env step at which the smoothed return reaches `threshold`.
+    ///
+    /// The curve at step t is the mean of the last `window` episodes
+    /// finished *by t*, so it is looked at only once every episode that
+    /// finished at a step is in: with many copies, several episodes end on
+    /// the same env step, and the window after only some of them is no
+    /// value the curve ever takes. (Episodes that end on one step are in
+    /// the order the env hands them over, by copy, where a window's edge
+    /// falls among them.)
     pub fn steps_to_threshold(&self, threshold: f64, window: usize) -> Option<u64> {
         if window == 0 || self.len() < window {
             return None;
@@ -52,9 +60,12 @@ impl EpisodeCurve {
             if n > window {
                 sum += self.returns[n - 1] - self.returns[n - 1 - window];
             }
+            let last_of_its_step =
+                n == self.len() || self.finish_steps[n] != self.finish_steps[n - 1];
             // Recompute exactly at a crossing so rounding in the running sum
             // never decides it.
-            if sum / window as f64 >= threshold - 1e-9
+            if last_of_its_step
+                && sum / window as f64 >= threshold - 1e-9
                 && self.smoothed_after(n, window).is_some_and(|v| v >= threshold)
             {
                 return Some(self.finish_steps[n - 1]);
@@ -149,6 +160,28 @@ mod tests {
         assert_eq!(c.steps_to_threshold(100.0, 3), None);
         assert_eq!(c.mean_return_after(80), Some(8.5));
         assert_eq!(c.mean_return_between(20, 50), Some(3.0));
+    }
+
+    #[test]
+    fn the_threshold_is_tested_only_once_a_step_s_episodes_are_all_in() {
+        // Three episodes end at step 10, four at 20, three at 30. After the
+        // first of step 20's the last three are [0, 0, 6], mean 2; but by
+        // step 20 all four are in, and the last three are [0, 0, 0].
+        let mut c = EpisodeCurve::default();
+        let steps = [10, 10, 10, 20, 20, 20, 20, 30, 30, 30];
+        let returns = [0.0, 0.0, 0.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        for (s, r) in steps.iter().zip(returns) {
+            c.push(*s, r);
+        }
+        assert_eq!(c.steps_to_threshold(2.0, 3), None);
+        assert_eq!(c.smoothed_at(20, 3), Some(0.0));
+        // The same episodes with the 6 last of its step do reach it, at 20.
+        let mut d = EpisodeCurve::default();
+        let returns = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 6.0, 0.0, 0.0, 0.0];
+        for (s, r) in steps.iter().zip(returns) {
+            d.push(*s, r);
+        }
+        assert_eq!(d.steps_to_threshold(2.0, 3), Some(20));
     }
 
     #[test]

@@ -13,6 +13,8 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
+use crate::credit::MAX_DELAY_SECONDS;
+use crate::field::{FieldError, positive, probability};
 use crate::teacher::{Teacher, Transition};
 
 /// A reaction delay, in seconds.
@@ -131,26 +133,23 @@ impl PersonSpec {
 }
 
 impl HumanFaults {
-    /// Checks the settings; `Err` names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        for (name, p) in [
-            ("feedback_probability", self.feedback_probability),
-            ("flip_probability", self.flip_probability),
-        ] {
-            if !(0.0..=1.0).contains(&p) {
-                return Err(format!("teacher.{name} must be between 0 and 1 (got {p})"));
-            }
-        }
-        if !(self.step_seconds > 0.0 && self.step_seconds.is_finite()) {
-            return Err(format!(
-                "teacher.step_seconds must be positive (got {})",
-                self.step_seconds
-            ));
-        }
-        match self.delay {
-            Delay::Fixed { seconds } if seconds >= 0.0 && seconds.is_finite() => Ok(()),
-            Delay::Uniform { min, max } if min >= 0.0 && max >= min && max.is_finite() => Ok(()),
-            other => Err(format!("teacher.delay {other:?} must be finite, >= 0, with min <= max")),
+    /// Checks the settings; the error names the field within the faults.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        probability("feedback_probability", self.feedback_probability)?;
+        probability("flip_probability", self.flip_probability)?;
+        positive("step_seconds", self.step_seconds)?;
+        let fine = match self.delay {
+            Delay::Fixed { seconds } => (0.0..=MAX_DELAY_SECONDS).contains(&seconds),
+            Delay::Uniform { min, max } => min >= 0.0 && max >= min && max <= MAX_DELAY_SECONDS,
+        };
+        if fine {
+            Ok(())
+        } else {
+            Err(FieldError::new(
+                "delay",
+                format!("must lie in 0..={MAX_DELAY_SECONDS} s, with min <= max"),
+                self.delay,
+            ))
         }
     }
 }
@@ -177,7 +176,7 @@ pub struct SimulatedPerson<T: Teacher> {
 
 impl<T: Teacher> SimulatedPerson<T> {
     /// A person who judges like `judge`, with `faults`, drawing from `seed`.
-    pub fn new(judge: T, faults: HumanFaults, seed: u64) -> Result<Self, String> {
+    pub fn new(judge: T, faults: HumanFaults, seed: u64) -> Result<Self, FieldError> {
         faults.validate()?;
         Ok(Self { judge, faults, rng: Pcg64Mcg::seed_from_u64(seed) })
     }
@@ -308,9 +307,8 @@ mod tests {
         assert_ne!(draw(4), draw(5));
         let bad = HumanFaults { feedback_probability: 1.5, ..Preset::Ideal.faults() };
         assert!(
-            SimulatedPerson::new(RewardTeacher::new(vec![1.0]), bad, 0)
-                .unwrap_err()
-                .contains("feedback_probability")
+            SimulatedPerson::new(RewardTeacher::new(vec![1.0]), bad, 0).unwrap_err().field
+                == "feedback_probability"
         );
     }
 }

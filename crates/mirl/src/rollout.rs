@@ -89,6 +89,30 @@ impl RolloutBuffer {
     }
 }
 
+/// One vectorised step waiting for its feedback to be final.
+#[derive(Debug, Clone)]
+pub(crate) struct HeldStep {
+    pub(crate) observations: Vec<f32>,
+    pub(crate) actions: Vec<u8>,
+    pub(crate) values: Vec<f32>,
+    pub(crate) rewards: Vec<f32>,
+    pub(crate) dones: Vec<bool>,
+    pub(crate) ready: Vec<bool>,
+}
+
+impl HeldStep {
+    pub(crate) fn new(copies: usize, obs_len: usize) -> Self {
+        Self {
+            observations: vec![0.0; copies * obs_len],
+            actions: vec![0; copies],
+            values: vec![0.0; copies],
+            rewards: vec![0.0; copies],
+            dones: vec![false; copies],
+            ready: vec![false; copies],
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

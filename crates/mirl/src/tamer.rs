@@ -12,17 +12,18 @@
 
 use std::collections::VecDeque;
 
-use mirl_env::{EnvError, VecEnv};
+use mirl_env::VecEnv;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::a2c::{
-    FeedbackOptions, RowLogger, TrainLog, TrainOptions, greedy_action, sample_action, uniform_f32,
-};
+use crate::field::{FieldError, at_least_one, positive};
 use crate::nn::{ActorCritic, FusedMlp, UpdateStats};
-use crate::person::{Signal, SimulatedPerson};
-use crate::teacher::{Teacher, Transition};
+use crate::person::SimulatedPerson;
+use crate::policy::act;
+use crate::teacher::Teacher;
+use crate::train_log::{RowLogger, TrainError, TrainLog, TrainOptions};
+use crate::watching::{Audience, FeedbackOptions};
 
 /// Deep TAMER's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -56,25 +57,46 @@ impl Default for TamerConfig {
 }
 
 impl TamerConfig {
-    /// Checks every field; `Err` names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return Err(format!(
-                "tamer.learning_rate must be positive (got {})",
-                self.learning_rate
+    /// Checks every field; the error names it within the section.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        positive("learning_rate", self.learning_rate)?;
+        positive("max_grad_norm", self.max_grad_norm)?;
+        at_least_one("replay_capacity", self.replay_capacity as u64)?;
+        at_least_one("batch_size", self.batch_size as u64)?;
+        at_least_one("replay_every", self.replay_every as u64)?;
+        if self.replay_capacity > MAX_REPLAY_CAPACITY {
+            return Err(FieldError::new(
+                "replay_capacity",
+                format!("must be at most {MAX_REPLAY_CAPACITY} samples"),
+                self.replay_capacity,
             ));
         }
-        if self.replay_capacity == 0 || self.batch_size == 0 || self.replay_every == 0 {
-            return Err(
-                "tamer.replay_capacity, batch_size and replay_every must be positive".into()
-            );
+        if self.batch_size > self.replay_capacity {
+            return Err(FieldError::new(
+                "batch_size",
+                format!("must be at most replay_capacity ({})", self.replay_capacity),
+                self.batch_size,
+            ));
         }
-        if !(self.temperature >= 0.0 && self.temperature.is_finite()) {
-            return Err(format!("tamer.temperature must be >= 0 (got {})", self.temperature));
+        if !(self.temperature == 0.0
+            || (self.temperature >= MIN_TEMPERATURE && self.temperature.is_finite()))
+        {
+            return Err(FieldError::new(
+                "temperature",
+                format!("must be 0 (greedy) or a finite number >= {MIN_TEMPERATURE}"),
+                self.temperature,
+            ));
         }
         Ok(())
     }
 }
+
+/// The largest replay buffer (samples) a config may ask for.
+pub const MAX_REPLAY_CAPACITY: usize = 10_000_000;
+
+/// The smallest non-zero temperature: below it the policy is greedy in all
+/// but name, so ask for 0.
+pub const MIN_TEMPERATURE: f32 = 1e-6;
 
 /// Credited samples: observation, action, the signal, its credit.
 #[derive(Debug, Clone, Default)]
@@ -139,8 +161,11 @@ pub struct DeepTamer {
 
 impl DeepTamer {
     /// A learner around `net`, whose actor outputs become H(s, a).
-    pub fn new(config: TamerConfig, net: FusedMlp, seed: u64) -> Result<Self, String> {
-        config.validate()?;
+    /// The optimiser state of `net` is forgotten: a new phase begins.
+    /// `seed` draws the robot's actions and the replay minibatches.
+    pub fn new(config: TamerConfig, mut net: FusedMlp, seed: u64) -> Result<Self, FieldError> {
+        config.validate().map_err(|e| e.within("tamer"))?;
+        net.reset_optimizer();
         let replay = Replay {
             obs_len: net.obs_len(),
             capacity: config.replay_capacity,
@@ -200,6 +225,14 @@ impl DeepTamer {
         Some(regress(&mut self.net, &self.config, &self.batch))
     }
 
+    /// One regression step on one credited sample (a test's way in).
+    #[doc(hidden)]
+    pub fn credit_one(&mut self, obs: &[f32], action: u8, target: f32, weight: f32) -> Option<f32> {
+        self.begin_credit();
+        self.credit(obs, action, target, weight);
+        self.learn_credited()
+    }
+
     /// H's network.
     pub fn network(&self) -> &FusedMlp {
         &self.net
@@ -218,33 +251,26 @@ impl DeepTamer {
         feedback: FeedbackOptions,
         options: TrainOptions,
         progress: &mut dyn FnMut(u64),
-    ) -> Result<TrainLog, EnvError> {
+    ) -> Result<TrainLog, TrainError> {
         let copies = env.copies();
         assert_eq!(people.len(), copies, "one person per copy");
         let (obs_len, actions_n) = (self.net.obs_len(), self.net.action_count());
         // Steps a signal can still reach: the window's length plus one display.
-        let keep = (feedback.window.max_delay / feedback.step_seconds).ceil() as usize + 2;
+        let keep = feedback.window.steps_in_reach(feedback.step_seconds)?;
         let mut history: Vec<VecDeque<(Vec<f32>, u8)>> =
             vec![VecDeque::with_capacity(keep + 1); copies];
-        let mut pending: Vec<(usize, Signal)> = Vec::new();
+        let mut audience = Audience::new(people, feedback.step_seconds);
         let mut actions = vec![0usize; copies];
-        let mut scaled: Vec<f32> = Vec::with_capacity(actions_n);
+        let mut scratch: Vec<f32> = Vec::with_capacity(actions_n);
         let mut log = TrainLog::default();
-        let (mut steps, mut shown) = (0u64, 0u64);
+        let mut steps = 0u64;
         let mut rows = RowLogger::new(options);
         env.drain_episodes(|_| {});
         while steps < options.budget {
             let (h, _) = self.net.forward(env.observations());
             for (i, action) in actions.iter_mut().enumerate() {
                 let row = &h[i * actions_n..(i + 1) * actions_n];
-                *action = if self.config.temperature == 0.0 {
-                    greedy_action(row)
-                } else {
-                    scaled.clear();
-                    scaled.extend(row.iter().map(|v| v / self.config.temperature));
-                    let u = uniform_f32(&mut self.rng);
-                    sample_action(&scaled, u)
-                };
+                *action = act(row, self.config.temperature, &mut self.rng, &mut scratch);
             }
             for (i, past) in history.iter_mut().enumerate() {
                 // Reuse the oldest entry's memory once the history is full.
@@ -254,40 +280,33 @@ impl DeepTamer {
                 obs.extend_from_slice(&env.observations()[i * obs_len..(i + 1) * obs_len]);
                 past.push_back((obs, actions[i] as u8));
             }
-            crate::person::show_worlds(people, env);
+            audience.before_step(env);
             env.step(&actions)?;
             steps += copies as u64;
-            for (i, person) in people.iter_mut().enumerate() {
-                let step = Transition::from_env(env, i, actions[i]);
-                if let Some(signal) = person.watch(shown, &step) {
-                    pending.push((i, signal));
-                    log.signals += 1;
-                }
-            }
-            shown += 1;
+            audience.watch(env, &actions);
+            let shown = audience.shown();
+            log.signals = audience.signals();
             log.signal_curve.push((steps, log.signals));
             env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
             // Signals whose time has come: credit them and learn at once.
-            let now = shown as f64 * feedback.step_seconds;
             self.begin_credit();
-            pending.retain(|&(i, signal)| {
-                if signal.time > now {
-                    return true;
-                }
+            let mut due = Vec::new();
+            audience.take_due(|i, signal| due.push((i, signal)));
+            for (i, signal) in due {
                 let first_kept = shown - history[i].len() as u64;
                 for c in feedback.window.credit_uniform(signal.time, feedback.step_seconds, shown) {
                     if let Some((obs, action)) =
                         c.step.checked_sub(first_kept).and_then(|k| history[i].get(k as usize))
                     {
+                        log.credit_received += f64::from(signal.value) * c.weight;
                         self.credit(obs, *action, signal.value, c.weight as f32);
                     }
                 }
-                false
-            });
+            }
             if let Some(loss) = self.learn_credited() {
                 rows.add(&UpdateStats { policy_loss: loss, ..UpdateStats::default() });
             }
-            if shown % self.config.replay_every as u64 == 0
+            if shown.is_multiple_of(self.config.replay_every as u64)
                 && let Some(loss) = self.learn_replay()
             {
                 rows.add(&UpdateStats { policy_loss: loss, ..UpdateStats::default() });

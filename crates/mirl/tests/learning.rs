@@ -1,8 +1,9 @@
 //! A2C must solve toy problems with known answers within small budgets.
 
-use mirl::a2c::{A2c, A2cConfig, TrainOptions};
+use mirl::a2c::{A2c, A2cConfig};
 use mirl::eval::{PolicyMode, evaluate};
 use mirl::teacher::TaskReward;
+use mirl::train_log::TrainOptions;
 use mirl_env::{Action, TaskSet, VecEnv, WorldConfig};
 
 /// A corridor: 1 x 6 cells, one fruit worth 1, a step costs 0.05. The
@@ -63,13 +64,51 @@ fn training_is_deterministic() {
     assert_eq!(run(), run());
 }
 
+#[test]
+fn a_learner_starts_with_fresh_optimiser_state() {
+    // A network that has trained carries RMSprop's averages; a learner
+    // that takes it over (fine-tuning, the teachers study's pre-trained
+    // start) must begin as from a fresh optimiser, or "pre-trained vs
+    // scratch" compares optimiser states too.
+    use mirl::nn::ActorCritic;
+    use mirl::tamer::{DeepTamer, TamerConfig};
+    let world = corridor();
+    let tasks = TaskSet::pretraining(&world).unwrap();
+    let config = A2cConfig::default();
+    let mut env = VecEnv::new(&world, tasks.clone(), config.copies, 1).unwrap();
+    let net = config.network(env.observation_len(), Action::COUNT, 2).unwrap();
+    let options = TrainOptions { budget: 2_000, log_every: 1_000, window: 20 };
+    let mut trained = A2c::new(config.clone(), net, 3);
+    trained.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+    let used = trained.into_model();
+    let mut reset = used.clone();
+    reset.reset_optimizer();
+    let after = |net: mirl::nn::FusedMlp| {
+        let mut env = VecEnv::new(&world, tasks.clone(), config.copies, 5).unwrap();
+        let mut a2c = A2c::new(config.clone(), net, 6);
+        a2c.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+        a2c.into_model().parameters().to_vec()
+    };
+    assert!(after(used.clone()) == after(reset.clone()), "A2C kept the optimiser state");
+    // Deep TAMER too: one regression step from either start.
+    let tamer_step = |net: mirl::nn::FusedMlp| {
+        let mut tamer = DeepTamer::new(TamerConfig::default(), net, 7).unwrap();
+        let obs = env.observations()[..tamer.network().obs_len()].to_vec();
+        tamer.credit_one(&obs, 4, 1.0, 1.0);
+        tamer.into_network().parameters().to_vec()
+    };
+    assert!(tamer_step(used) == tamer_step(reset), "Deep TAMER kept the optimiser state");
+}
+
 mod from_people {
     use super::corridor;
-    use mirl::a2c::{A2c, A2cConfig, FeedbackOptions, TrainOptions};
+    use mirl::a2c::{A2c, A2cConfig};
     use mirl::credit::CreditWindow;
     use mirl::eval::{PolicyMode, evaluate};
     use mirl::person::{Preset, SimulatedPerson};
     use mirl::teacher::BinaryTeacher;
+    use mirl::train_log::TrainOptions;
+    use mirl::watching::FeedbackOptions;
     use mirl_env::{Action, TaskSet, VecEnv};
 
     fn train(window: CreditWindow, budget: u64) -> (f64, u64, Vec<f32>) {
@@ -116,12 +155,14 @@ mod from_people {
 
 mod deep_tamer {
     use super::corridor;
-    use mirl::a2c::{A2cConfig, FeedbackOptions, TrainOptions};
+    use mirl::a2c::A2cConfig;
     use mirl::credit::CreditWindow;
     use mirl::nn::{ActorCritic, FusedMlp, MlpShape, OptimizerConfig};
     use mirl::person::{Preset, SimulatedPerson};
     use mirl::tamer::{DeepTamer, TamerConfig};
     use mirl::teacher::{Teacher, Transition};
+    use mirl::train_log::TrainOptions;
+    use mirl::watching::FeedbackOptions;
     use mirl_env::{Action, Cell, FruitWorld, Layout, Task, TaskSet, VecEnv};
 
     /// Approves a pick that finds a fruit, disapproves one that finds none,
@@ -208,5 +249,52 @@ mod deep_tamer {
             let h = net.forward(&obs).0.to_vec();
             assert!(h[Action::Pick.index()] < 0.0, "cell {x}: H = {h:?}");
         }
+    }
+
+    /// Approves every step: each signal is worth 1, so the credit a
+    /// learner receives, over the signals given, is the share of each
+    /// signal's window it credited.
+    struct ApprovesAll;
+    impl mirl::teacher::Teacher for ApprovesAll {
+        fn name(&self) -> &str {
+            "approves-all"
+        }
+        fn feedback(&mut self, _: &mirl::teacher::Transition) -> Option<f32> {
+            Some(1.0)
+        }
+    }
+
+    #[test]
+    fn a2c_credits_the_whole_window_of_a_late_signal() {
+        // A person 3 s late: the signal about step i comes at 0.25 i + 3 s,
+        // and credits steps shown in [0.25 i - 1, 0.25 i + 2.8] s, eleven of
+        // which are shown after step i. Entered into the ledger when it was
+        // drawn (right after step i), only 1.25 / 3.8 = 33 % of it reached
+        // its steps; held until its time, all of it does (but for the
+        // session's first and last seconds).
+        use mirl::person::{Delay, HumanFaults};
+        let world = corridor();
+        let tasks = TaskSet::pretraining(&world).unwrap();
+        let config = A2cConfig { copies: 1, ..A2cConfig::default() };
+        let mut env = VecEnv::new(&world, tasks, 1, 1).unwrap();
+        let net = config.network(env.observation_len(), Action::COUNT, 2).unwrap();
+        let faults = HumanFaults {
+            feedback_probability: 1.0,
+            flip_probability: 0.0,
+            delay: Delay::Fixed { seconds: 3.0 },
+            step_seconds: 0.25,
+        };
+        let mut people = vec![SimulatedPerson::new(ApprovesAll, faults, 4).unwrap()];
+        let mut learner = mirl::a2c::A2c::new(config, net, 3);
+        let feedback = FeedbackOptions { window: CreditWindow::default(), step_seconds: 0.25 };
+        let options = TrainOptions { budget: 2_000, log_every: 1_000, window: 100 };
+        let log = learner
+            .train_from_people(&mut env, &mut people, feedback, options, &mut |_| {})
+            .unwrap();
+        let share = log.credit_received / log.signals as f64;
+        assert_eq!(log.signals, 2_000);
+        // 2,000 signals; the last 12 are not yet due and the last 16 steps
+        // not yet final at the end, the first 4 lose what falls before 0 s.
+        assert!(share > 0.97, "credited {share:.3} of each signal");
     }
 }

@@ -4,9 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use mirl::Learner;
 use mirl::checkpoint::{self, CheckpointMeta};
-use mirl::experiment::phase::network_shape;
-use mirl::experiment::teachers::Learner;
 use mirl::feedback_log::{FeedbackLog, LogError, Record, file_sha256};
 use mirl::nn::FusedMlp;
 use mirl::session::{LiveSession, SessionError, SessionOptions, Shown, logged_model, replay};
@@ -26,12 +25,12 @@ fn tempdir(name: &str) -> PathBuf {
 
 /// A "pre-trained" model: a fresh network saved as a checkpoint.
 fn model(dir: &Path, config: &Config, seed: u64) -> PathBuf {
-    let net = FusedMlp::new(network_shape(config), config.a2c.optimizer, seed).unwrap();
+    let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, seed).unwrap();
     let meta = CheckpointMeta {
         phase: "pretrain".into(),
         env_steps: 0,
         seed,
-        shape: network_shape(config),
+        shape: config.network_shape(),
         observation: "grid".into(),
         config_toml: config.to_toml(),
     };
@@ -114,9 +113,9 @@ fn replay_reproduces_the_session(learner: Learner) {
     assert_eq!(saves, 3);
     assert!(bytes == saved, "replay differs from the session's checkpoint");
     let (start, _) =
-        checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer).unwrap();
+        checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer).unwrap();
     let (end, meta) =
-        checkpoint::load(&finished.checkpoint, &network_shape(&config), config.a2c.optimizer)
+        checkpoint::load(&finished.checkpoint, &config.network_shape(), config.a2c.optimizer)
             .unwrap();
     assert_ne!(start.parameters(), end.parameters());
     assert_eq!(

@@ -209,7 +209,7 @@ impl App {
                             || path.display().to_string(),
                             |n| n.to_string_lossy().into_owned()
                         ),
-                        &sha256[..12.min(sha256.len())]
+                        mirl::feedback_log::short_hash(&sha256)
                     ),
                     Color::Green,
                 ),
@@ -421,9 +421,8 @@ impl App {
 mod tests {
     use super::*;
     use mirl::Config;
+    use mirl::Learner;
     use mirl::checkpoint::{self, CheckpointMeta};
-    use mirl::experiment::phase::network_shape;
-    use mirl::experiment::teachers::Learner;
     use mirl::feedback_log::{FeedbackLog, Record};
     use mirl::nn::FusedMlp;
     use mirl::session::SessionOptions;
@@ -440,13 +439,13 @@ mod tests {
         let config =
             Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/smoke.toml"))
                 .unwrap();
-        let net = FusedMlp::new(network_shape(&config), config.a2c.optimizer, 5).unwrap();
+        let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 5).unwrap();
         let model = dir.join("model.safetensors");
         let meta = CheckpointMeta {
             phase: "pretrain".into(),
             env_steps: 0,
             seed: 5,
-            shape: network_shape(&config),
+            shape: config.network_shape(),
             observation: "grid".into(),
             config_toml: config.to_toml(),
         };

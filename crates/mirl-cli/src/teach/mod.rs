@@ -11,11 +11,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
+use mirl::Learner;
 use mirl::checkpoint;
-use mirl::experiment::teachers::Learner;
 use mirl::feedback_log::FeedbackLog;
+use mirl::feedback_log::short_hash;
 use mirl::session::{Finished, LiveSession, SessionOptions};
-use mirl_env::derive_seed;
+use mirl::streams::Stream;
 use ratatui::crossterm::event::{self, Event, KeyEventKind};
 
 use self::app::App;
@@ -75,8 +76,8 @@ pub fn teach(args: TeachArgs) -> Result<()> {
                 model_path: model,
                 log_path,
                 checkpoint_path,
-                env_seed: derive_seed(args.seed, 1),
-                learner_seed: derive_seed(args.seed, 2),
+                env_seed: Stream::SessionEnv.seed(args.seed),
+                learner_seed: Stream::SessionLearner.seed(args.seed),
                 learner_delay: Duration::ZERO,
                 lockstep: false,
             })?
@@ -192,13 +193,17 @@ pub fn replay(
     for c in &checks {
         match &c.logged_sha256 {
             Some(logged) if c.matches() => {
-                println!("  save at {:>8.2} s: reproduced bit for bit ({})", c.time, &logged[..12])
+                println!(
+                    "  save at {:>8.2} s: reproduced bit for bit ({})",
+                    c.time,
+                    short_hash(logged)
+                )
             }
             Some(logged) => println!(
                 "  save at {:>8.2} s: DIFFERS (session {}, replay {})",
                 c.time,
-                &logged[..12.min(logged.len())],
-                &c.replayed_sha256[..12]
+                short_hash(logged),
+                short_hash(&c.replayed_sha256)
             ),
             None => println!("  save at {:>8.2} s: the session died before writing it", c.time),
         }

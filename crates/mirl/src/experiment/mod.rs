@@ -2,16 +2,18 @@
 //! [`REGISTRY`]. What they write (CSV, JSON) is the contract; the figures
 //! and the summary only read it.
 
+pub(crate) mod figure;
 pub mod paper;
 pub mod phase;
 pub mod teachers;
 
 use std::path::{Path, PathBuf};
 
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::checkpoint::CheckpointError;
+use crate::field::FieldError;
+use crate::train_log::TrainError;
 
 /// The experiments `mirl exp list` prints.
 pub const REGISTRY: &[(&str, &str)] = &[
@@ -27,106 +29,6 @@ pub const REGISTRY: &[(&str, &str)] = &[
     ),
 ];
 
-/// The `[experiment]` section: budgets, seeds and what the results measure.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ExperimentConfig {
-    /// The run folder is `runs/<name>-<timestamp>`.
-    pub name: String,
-    /// Seeds to run. The spec asks for at least 5 and defaults to 10; 6 is
-    /// what fits `mirl reproduce` in 10 minutes on a 2-core machine with the
-    /// budgets below (`--seeds 10` runs the spec's number).
-    pub seeds: usize,
-    /// The first seed; seeds are `first_seed..first_seed + seeds`.
-    pub first_seed: u64,
-    /// Multi-task pre-training budget, env steps (all copies).
-    pub pretrain_steps: u64,
-    /// Fine-tuning budget, env steps; the baseline gets the same.
-    pub personalise_steps: u64,
-    /// Evaluation episodes per robot and policy mode (the paper: 1000).
-    pub eval_episodes: usize,
-    /// Episodes in the learning-curve smoothing window (the spec: 100).
-    pub smoothing_window: usize,
-    /// Fractions of the baseline's final performance at which
-    /// steps-to-threshold is reported (the spec: 0.5, 0.75, 0.9).
-    pub threshold_levels: Vec<f64>,
-    /// The level of the headline ratio (the spec: 0.9).
-    pub headline_level: f64,
-    /// The baseline's final performance is its mean return over this last
-    /// fraction of its run (the spec: 0.1).
-    pub final_fraction: f64,
-    /// A metrics row every this many env steps.
-    pub log_every: u64,
-    /// A robot picking fewer fruits per episode than this (stochastic
-    /// evaluation) "never picks": a failed seed.
-    pub min_picks_per_episode: f64,
-    /// Seeds run in parallel; 0 means one per core.
-    pub workers: usize,
-}
-
-impl Default for ExperimentConfig {
-    fn default() -> Self {
-        Self {
-            name: "paper".into(),
-            seeds: 6,
-            first_seed: 0,
-            pretrain_steps: 30_000_000,
-            personalise_steps: 6_000_000,
-            eval_episodes: 1000,
-            smoothing_window: 100,
-            threshold_levels: vec![0.5, 0.75, 0.9],
-            headline_level: 0.9,
-            final_fraction: 0.1,
-            log_every: 20_000,
-            min_picks_per_episode: 0.1,
-            workers: 0,
-        }
-    }
-}
-
-impl ExperimentConfig {
-    /// Checks every field; `Err` names the field and the fix.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.seeds == 0 {
-            return Err("experiment.seeds must be at least 1 (the spec asks for 5 or more)".into());
-        }
-        if self.pretrain_steps == 0 || self.personalise_steps == 0 {
-            return Err("experiment.pretrain_steps and personalise_steps must be positive".into());
-        }
-        if self.eval_episodes == 0 || self.smoothing_window == 0 || self.log_every == 0 {
-            return Err(
-                "experiment.eval_episodes, smoothing_window and log_every must be positive".into(),
-            );
-        }
-        if !(self.final_fraction > 0.0 && self.final_fraction <= 1.0) {
-            return Err(format!(
-                "experiment.final_fraction must be in (0, 1] (got {})",
-                self.final_fraction
-            ));
-        }
-        for &level in self.threshold_levels.iter().chain([&self.headline_level]) {
-            if !(level > 0.0 && level.is_finite()) {
-                return Err(format!("experiment threshold levels must be positive (got {level})"));
-            }
-        }
-        if !self.threshold_levels.contains(&self.headline_level) {
-            return Err(format!(
-                "experiment.headline_level {} must be one of experiment.threshold_levels {:?}",
-                self.headline_level, self.threshold_levels
-            ));
-        }
-        if self.name.is_empty() || self.name.contains(['/', '\\']) {
-            return Err("experiment.name must be a plain folder name".into());
-        }
-        Ok(())
-    }
-
-    /// The seeds of the run.
-    pub fn seed_list(&self) -> Vec<u64> {
-        (0..self.seeds as u64).map(|i| self.first_seed + i).collect()
-    }
-}
-
 /// Why an experiment could not run to the end.
 #[derive(Debug, Error)]
 #[non_exhaustive]
@@ -137,8 +39,12 @@ pub enum ExperimentError {
     Checkpoint(#[from] CheckpointError),
     #[error(transparent)]
     Env(#[from] mirl_env::EnvError),
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Invalid(#[from] FieldError),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error("cannot write the results as JSON: {0}")]
+    Results(#[from] serde_json::Error),
     #[error("cannot draw {path}: {reason}")]
     Figure { path: PathBuf, reason: String },
 }
@@ -238,14 +144,5 @@ mod tests {
         let t = std::time::UNIX_EPOCH + std::time::Duration::from_secs(1_797_175_052);
         assert_eq!(timestamp(t), "20261213-151732");
         assert_eq!(timestamp(std::time::UNIX_EPOCH), "19700101-000000");
-    }
-
-    #[test]
-    fn defaults_are_valid_and_mistakes_named() {
-        ExperimentConfig::default().validate().unwrap();
-        let bad = ExperimentConfig { headline_level: 0.8, ..Default::default() };
-        assert!(bad.validate().unwrap_err().contains("headline_level"));
-        let bad = ExperimentConfig { seeds: 0, ..Default::default() };
-        assert!(bad.validate().unwrap_err().contains("experiment.seeds"));
     }
 }

@@ -6,62 +6,25 @@
 //!   personalisation task, rewarded by the simulated teacher.
 //! - `baseline`: the same as fine-tuning from a random network.
 //!
-//! Seeds of every random stream derive from the run's seed and the phase,
-//! so a phase gives the same numbers alone as inside `reproduce`.
+//! Every random stream comes from the run's seed and the phase through
+//! [`crate::streams`], so a phase gives the same numbers alone as inside
+//! `reproduce`.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use mirl_env::{Action, TaskSet, VecEnv, derive_seed};
-use serde::Serialize;
+use mirl_env::{Action, TaskSet, VecEnv};
 
 use super::{ExperimentError, Progress, write_file};
-use crate::a2c::{A2c, TrainLog, TrainOptions};
+use crate::a2c::A2c;
 use crate::checkpoint::{self, CheckpointMeta};
 use crate::config::Config;
 use crate::eval::{EvalReport, PolicyMode, evaluate};
-use crate::nn::{ActorCritic, FusedMlp, MlpShape};
+use crate::nn::FusedMlp;
+pub use crate::phase::Phase;
+use crate::streams::Stream;
 use crate::teacher::{RewardTeacher, TaskReward, Teacher};
-
-/// A training phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Phase {
-    /// Multi-task pre-training.
-    Pretrain,
-    /// Personalisation of the pre-trained robot from the teacher's feedback.
-    Finetune,
-    /// The same personalisation from a random network.
-    Baseline,
-}
-
-impl Phase {
-    /// Its name in files and messages.
-    pub fn name(self) -> &'static str {
-        match self {
-            Phase::Pretrain => "pretrain",
-            Phase::Finetune => "finetune",
-            Phase::Baseline => "baseline",
-        }
-    }
-
-    fn stream(self) -> u64 {
-        match self {
-            Phase::Pretrain => 1,
-            Phase::Finetune => 2,
-            Phase::Baseline => 3,
-        }
-    }
-}
-
-/// The network shape a config asks for.
-pub fn network_shape(config: &Config) -> MlpShape {
-    MlpShape {
-        obs_len: config.world.observation_len(),
-        hidden: config.a2c.hidden.clone(),
-        actions: Action::COUNT,
-    }
-}
+use crate::train_log::{TrainLog, TrainOptions};
 
 /// A fresh network for `phase` of `seed`.
 pub fn fresh_network(
@@ -69,11 +32,8 @@ pub fn fresh_network(
     seed: u64,
     phase: Phase,
 ) -> Result<FusedMlp, ExperimentError> {
-    let net_seed = derive_seed(seed, 10 * phase.stream());
-    config
-        .a2c
-        .network(config.world.observation_len(), Action::COUNT, net_seed)
-        .map_err(ExperimentError::Config)
+    let net_seed = Stream::Network(phase).seed(seed);
+    Ok(config.a2c.network(config.world.observation_len(), Action::COUNT, net_seed)?)
 }
 
 /// The task set and teacher of a phase.
@@ -101,13 +61,12 @@ pub fn train_phase(
 ) -> Result<(FusedMlp, TrainLog), ExperimentError> {
     let (tasks, mut teacher) = tasks_and_teacher(config, phase)?;
     // Fine-tuning and baseline see the same episodes and sampling streams:
-    // only the starting network differs.
-    let stream = if phase == Phase::Baseline { Phase::Finetune.stream() } else { phase.stream() };
-    let mut env =
-        VecEnv::new(&config.world, tasks, config.a2c.copies, derive_seed(seed, 10 * stream + 1))?;
-    let mut net = net;
-    net.reset_optimizer();
-    let mut learner = A2c::new(config.a2c.clone(), net, derive_seed(seed, 10 * stream + 2));
+    // only the starting network differs. The learner starts the phase with
+    // fresh optimiser state.
+    let env_seed = Stream::PhaseEnv(phase).seed(seed);
+    let mut env = VecEnv::new(&config.world, tasks, config.a2c.copies, env_seed)?;
+    let sampling = Stream::PhaseSampling(phase).seed(seed);
+    let mut learner = A2c::new(config.a2c.clone(), net, sampling);
     let budget = match phase {
         Phase::Pretrain => config.experiment.pretrain_steps,
         Phase::Finetune | Phase::Baseline => config.experiment.personalise_steps,
@@ -143,7 +102,7 @@ pub fn evaluate_on(
     } else {
         TaskSet::pretraining(&config.world)?
     };
-    let stream = 100 + u64::from(personalisation) * 2 + u64::from(mode == PolicyMode::Greedy);
+    let stream = Stream::EvalEnv { personalisation, greedy: mode == PolicyMode::Greedy };
     Ok(evaluate(
         net,
         &config.world,
@@ -151,7 +110,7 @@ pub fn evaluate_on(
         config.a2c.copies,
         config.experiment.eval_episodes,
         mode,
-        derive_seed(seed, stream),
+        stream.seed(seed),
     )?)
 }
 

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use super::linalg::{MatMut, MatRef, add_bias, column_sums, gemm, orthogonal, tanh_in_place};
 use super::optim::{Optimizer, OptimizerConfig};
 use super::{ActorCritic, LossWeights, Tensor, UpdateBatch, UpdateStats};
+use crate::field::FieldError;
 
 /// The sizes of an actor-critic MLP.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -170,17 +171,22 @@ impl FusedMlp {
     /// A network of `shape` with orthogonal weights drawn from `seed`, zero
     /// biases, and fresh optimiser state. `shape.hidden` must not be empty
     /// and every size must be positive.
-    pub fn new(shape: MlpShape, optimizer: OptimizerConfig, seed: u64) -> Result<Self, String> {
+    pub fn new(shape: MlpShape, optimizer: OptimizerConfig, seed: u64) -> Result<Self, FieldError> {
         if shape.hidden.is_empty() || shape.hidden.contains(&0) {
-            return Err(format!(
-                "a2c.hidden must list one or more positive layer widths (got {:?})",
-                shape.hidden
+            return Err(FieldError::new(
+                "a2c.hidden",
+                "must list one or more positive layer widths",
+                &shape.hidden,
             ));
         }
         if shape.obs_len == 0 || shape.actions == 0 {
-            return Err("the network needs a non-empty observation and at least one action".into());
+            return Err(FieldError::new(
+                "network shape",
+                "needs a non-empty observation and at least one action",
+                (shape.obs_len, shape.actions),
+            ));
         }
-        optimizer.validate()?;
+        optimizer.validate().map_err(|e| e.within("a2c.optimizer"))?;
         let h0 = shape.hidden[0];
         let mut len = 0;
         let mut dense = |fan_in: usize, fan_out: usize| {

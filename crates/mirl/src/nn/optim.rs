@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::field::{FieldError, positive};
+
 /// Which optimiser, with its settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -34,20 +36,13 @@ impl Default for OptimizerConfig {
 }
 
 impl OptimizerConfig {
-    /// Checks the settings; `Err` holds the message.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the settings; the error names the field within the section.
+    pub fn validate(&self) -> Result<(), FieldError> {
         let in_unit = |name: &str, v: f32| {
             if (0.0..1.0).contains(&v) {
                 Ok(())
             } else {
-                Err(format!("a2c.optimizer.{name} must be in [0, 1) (got {v})"))
-            }
-        };
-        let positive = |name: &str, v: f32| {
-            if v > 0.0 && v.is_finite() {
-                Ok(())
-            } else {
-                Err(format!("a2c.optimizer.{name} must be a positive number (got {v})"))
+                Err(FieldError::new(name, "must be in [0, 1)", v))
             }
         };
         match *self {

@@ -7,14 +7,15 @@ use mirl_env::{Env, FruitWorld};
 use serde::Serialize;
 
 use super::{Policy, SessionError};
-use crate::a2c::{A2c, A2cConfig, HeldStep};
+use crate::a2c::{A2c, A2cConfig, LrSchedule};
 use crate::checkpoint::{self, CheckpointMeta};
-use crate::config::Config;
+use crate::config::{Config, SessionConfig};
 use crate::credit::CreditWindow;
-use crate::experiment::phase::network_shape;
-use crate::experiment::teachers::Learner;
-use crate::feedback_log::{FeedbackLog, Header, Record, file_sha256, sha256_hex};
+use crate::feedback_log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256, sha256_hex};
+use crate::learner::Learner;
 use crate::nn::{ActorCritic, FusedMlp};
+use crate::rollout::HeldStep;
+use crate::streams::Stream;
 use crate::tamer::DeepTamer;
 
 /// What a session has shown and received so far.
@@ -126,7 +127,7 @@ pub struct SessionLearner {
 }
 
 impl SessionLearner {
-    /// A learner for a session of `config` (its TOML is `config_toml`)
+    /// A learner for a new session of `config` (its TOML is `config_toml`)
     /// starting from the pre-trained `net`. `path` names the log in errors.
     pub fn new(
         path: &Path,
@@ -134,16 +135,32 @@ impl SessionLearner {
         config_toml: String,
         kind: Learner,
         learner_seed: u64,
-        mut net: FusedMlp,
+        net: FusedMlp,
     ) -> Result<Self, SessionError> {
-        let expected = network_shape(&config);
-        if *net.shape() != expected {
-            return Err(SessionError::Setup(format!(
-                "the model's network is {:?} but the config asks for {expected:?}",
-                net.shape()
-            )));
+        if config.a2c.lr_schedule == LrSchedule::Linear {
+            return Err(SessionError::LinearSchedule);
         }
-        net.reset_optimizer();
+        Self::with_rules(path, config, config_toml, kind, learner_seed, net, LOG_VERSION)
+    }
+
+    /// A learner that follows the rules of log format `version` (see
+    /// [`LOG_VERSION`]): the config is read as that version wrote it.
+    fn with_rules(
+        path: &Path,
+        config: Config,
+        config_toml: String,
+        kind: Learner,
+        learner_seed: u64,
+        mut net: FusedMlp,
+        version: u32,
+    ) -> Result<Self, SessionError> {
+        let expected = config.network_shape();
+        if *net.shape() != expected {
+            return Err(SessionError::ShapeMismatch {
+                found: format!("{:?}", net.shape()),
+                expected: format!("{expected:?}"),
+            });
+        }
         let rule = match kind {
             Learner::A2c => {
                 let a2c = A2cConfig { copies: 1, ..config.a2c.clone() };
@@ -151,9 +168,14 @@ impl SessionLearner {
             }
             Learner::Tamer => {
                 // H(s, a) is a new quantity: a fresh head on the pre-trained layers.
-                net.reinitialise_actor_head(learner_seed, 0.01);
-                let tamer = DeepTamer::new(config.teachers.tamer.clone(), net, learner_seed)
-                    .map_err(SessionError::Config)?;
+                let head_seed = if version == 1 {
+                    learner_seed
+                } else {
+                    Stream::SessionTamerHead.seed(learner_seed)
+                };
+                net.reinitialise_actor_head(head_seed, 0.01);
+                let tamer = DeepTamer::new(config.session.tamer.clone(), net, learner_seed)
+                    .map_err(|e| e.within("session"))?;
                 Rule::Tamer(Box::new(tamer))
             }
         };
@@ -162,7 +184,7 @@ impl SessionLearner {
         let obs = vec![0.0; world.observation_len()];
         Ok(Self {
             path: path.to_path_buf(),
-            window: config.teachers.credit,
+            window: config.session.credit,
             stats: SessionStats::new(config.world.fruit_type_count()),
             config,
             config_toml,
@@ -187,21 +209,13 @@ impl SessionLearner {
         net: FusedMlp,
         learner: Option<Learner>,
     ) -> Result<Self, SessionError> {
-        let config = Config::from_toml(&header.config_toml, path)
-            .map_err(|e| SessionError::Config(e.to_string()))?;
+        let config = logged_config(path, header)?;
         let kind = match learner {
             Some(kind) => kind,
-            None => [Learner::A2c, Learner::Tamer]
-                .into_iter()
-                .find(|kind| kind.name() == header.learner)
-                .ok_or_else(|| {
-                    SessionError::Config(format!(
-                        "the header names the learner {:?}; this mirl knows a2c and tamer",
-                        header.learner
-                    ))
-                })?,
+            None => header.learner.parse()?,
         };
-        Self::new(path, config, header.config_toml.clone(), kind, header.learner_seed, net)
+        let toml = header.config_toml.clone();
+        Self::with_rules(path, config, toml, kind, header.learner_seed, net, header.version)
     }
 
     fn inconsistent(&self, problem: String) -> SessionError {
@@ -212,6 +226,7 @@ impl SessionLearner {
     /// Feeds one record; returns whether the network changed.
     pub fn feed(&mut self, record: &Record) -> Result<bool, SessionError> {
         self.records += 1;
+        let before_break = self.now;
         if let Some(time) = record.time() {
             if !time.is_finite() || time < self.now {
                 return Err(self.inconsistent(format!(
@@ -250,10 +265,12 @@ impl SessionLearner {
                 }
                 self.signal(*value, *time);
             }
-            Record::Resumed { time } => {
-                // A finished session may be continued: later steps wait for
-                // their credit again.
-                self.end_display(*time);
+            Record::Resumed { .. } => {
+                // The last step shown before the break left the screen with
+                // the last record before it (a crash leaves no `End`), not
+                // when the session came back. A finished session may be
+                // continued: later steps wait for their credit again.
+                self.end_display(before_break);
                 self.ended = false;
             }
             Record::End { time } => {
@@ -489,6 +506,20 @@ impl SaveCheck {
     }
 }
 
+/// The config a log's session ran with, read by its format version's
+/// rules: a version-1 log kept the credit window and Deep TAMER's settings
+/// under `[teachers]`, and ran a `linear` learning-rate schedule as
+/// constant (a session has no end to decay to), so it replays as it ran.
+pub fn logged_config(path: &Path, header: &Header) -> Result<Config, SessionError> {
+    let mut config = Config::from_toml(&header.config_toml, path)?;
+    if header.version == 1 {
+        let t = &config.teachers;
+        config.session = SessionConfig { credit: t.credit, tamer: t.tamer.clone() };
+        config.a2c.lr_schedule = LrSchedule::Constant;
+    }
+    Ok(config)
+}
+
 /// The pre-trained network the session of `log` started from: `model`, or
 /// the checkpoint its header names, whose hash must be the logged one.
 pub fn logged_model(
@@ -498,9 +529,8 @@ pub fn logged_model(
 ) -> Result<FusedMlp, SessionError> {
     let model = model.map_or_else(|| PathBuf::from(&log.header.model_path), Path::to_path_buf);
     log.check_model(log_path, &file_sha256(&model)?)?;
-    let config = Config::from_toml(&log.header.config_toml, log_path)
-        .map_err(|e| SessionError::Config(e.to_string()))?;
-    let (net, _) = checkpoint::load(&model, &network_shape(&config), config.a2c.optimizer)?;
+    let config = logged_config(log_path, &log.header)?;
+    let (net, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
     Ok(net)
 }
 
@@ -545,7 +575,7 @@ mod tests {
 
     fn learner() -> SessionLearner {
         let config = Config::default();
-        let net = FusedMlp::new(network_shape(&config), config.a2c.optimizer, 1).unwrap();
+        let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 1).unwrap();
         let toml = config.to_toml();
         SessionLearner::new(Path::new("t.jsonl"), config, toml, Learner::A2c, 2, net).unwrap()
     }
@@ -579,5 +609,57 @@ mod tests {
         let before = l.shown[3].credited;
         l.feed(&Record::Signal { value: -1.0, time: 9.2 }).unwrap();
         assert!(l.shown[3].credited < before, "the signal reached the step after the restart");
+    }
+
+    #[test]
+    fn a_crash_closes_the_last_step_at_the_last_record_before_it() {
+        // Steps shown at 0.25, 0.5, 0.75 s; the session dies with no `End`
+        // and is resumed at 0.75 + 4 s (past every window of the first part).
+        let mut l = learner();
+        let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(5, 5), 0)] };
+        l.feed(&Record::Episode { index: 0, time: 0.0, layout }).unwrap();
+        for i in 0..3u64 {
+            let time = 0.25 * (i + 1) as f64;
+            l.feed(&Record::Step { index: i, action: 1, time, picked: None }).unwrap();
+        }
+        l.feed(&Record::Resumed { time: 4.75 }).unwrap();
+        // Step 2 left the screen at 0.75 s, so its credit was final at 4.75 s.
+        assert_eq!(ready(&l), [true, true, true]);
+        // A signal 0.5 s after the resume (window 1.25..5.05 s) is about
+        // nothing from before the break. Kept open until 4.75 s, step 2
+        // took 3.5 / 3.8 = 92 % of it.
+        l.feed(&Record::Signal { value: 1.0, time: 5.25 }).unwrap();
+        assert_eq!(l.shown[2].credited, 0.0);
+    }
+
+    #[test]
+    fn a_version_1_log_reads_its_session_settings_from_teachers() {
+        // Version 1 kept the window under [teachers] and had no [session].
+        let mut config = Config::default();
+        config.teachers.credit = CreditWindow { min_delay: 0.1, max_delay: 2.0 };
+        config.teachers.tamer.temperature = 0.25;
+        config.a2c.lr_schedule = LrSchedule::Linear;
+        let mut table: toml::Table = config.to_toml().parse().unwrap();
+        table.remove("session");
+        let header = Header {
+            format: crate::feedback_log::LOG_FORMAT.into(),
+            version: 1,
+            model_sha256: String::new(),
+            model_path: String::new(),
+            config_toml: toml::to_string(&table).unwrap(),
+            env_seed: 0,
+            learner_seed: 0,
+            learner: "a2c".into(),
+        };
+        let read = logged_config(Path::new("old.jsonl"), &header).unwrap();
+        assert_eq!(read.session.credit, config.teachers.credit);
+        assert_eq!(read.session.tamer.temperature, 0.25);
+        // It ran constant (a session has no budget to decay over): so it replays.
+        assert_eq!(read.a2c.lr_schedule, LrSchedule::Constant);
+        // A new session refuses `linear` outright.
+        let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 1).unwrap();
+        let toml = config.to_toml();
+        let refused = SessionLearner::new(Path::new("n.jsonl"), config, toml, Learner::A2c, 2, net);
+        assert!(matches!(refused, Err(SessionError::LinearSchedule)));
     }
 }

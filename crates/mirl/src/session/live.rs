@@ -5,7 +5,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use mirl_env::{Env, FruitWorld, derive_seed};
+use mirl_env::{Env, FruitWorld};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -13,11 +13,11 @@ use super::learner::{SessionLearner, SessionStats, logged_model};
 use super::{Policy, SessionError};
 use crate::checkpoint::{self, write_atomically};
 use crate::config::Config;
-use crate::experiment::phase::network_shape;
-use crate::experiment::teachers::Learner;
 use crate::feedback_log::{
     FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record, file_sha256, sha256_hex,
 };
+use crate::learner::Learner;
+use crate::streams::Stream;
 
 /// How to start a new session.
 #[derive(Debug, Clone)]
@@ -147,7 +147,7 @@ impl LiveSession {
     pub fn start(options: SessionOptions) -> Result<Self, SessionError> {
         let config = &options.config;
         let (net, _) =
-            checkpoint::load(&options.model_path, &network_shape(config), config.a2c.optimizer)?;
+            checkpoint::load(&options.model_path, &config.network_shape(), config.a2c.optimizer)?;
         let config_toml = options.config.to_toml();
         let header = Header {
             format: LOG_FORMAT.into(),
@@ -168,9 +168,8 @@ impl LiveSession {
             net,
         )?;
         if let Some(dir) = options.log_path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|reason| {
-                SessionError::Setup(format!("cannot create the folder {}: {reason}", dir.display()))
-            })?;
+            std::fs::create_dir_all(dir)
+                .map_err(|reason| SessionError::Folder { path: dir.to_path_buf(), reason })?;
         }
         let log = LogWriter::create(&options.log_path, &header)?;
         let lockstep = options.lockstep;
@@ -219,7 +218,7 @@ impl LiveSession {
         });
         // The clock goes on past every credit window of the earlier part,
         // so no signal from now on can reach a step from before the break.
-        let offset = learner.now() + learner.config().teachers.credit.max_delay;
+        let offset = learner.now() + learner.config().session.credit.max_delay;
         let resumed = Record::Resumed { time: offset };
         learner.feed(&resumed)?;
         let env_seed = read.header.env_seed;
@@ -250,7 +249,7 @@ impl LiveSession {
         let kind = learner.kind();
         let obs = world.observation();
         let policy = learner.policy();
-        let rng = Pcg64Mcg::seed_from_u64(derive_seed(learner.learner_seed(), 1000 + part));
+        let rng = Pcg64Mcg::seed_from_u64(Stream::SessionActing(part).seed(learner.learner_seed()));
         let stats = learner.stats().clone();
         let (to_learner, inbox) = channel();
         let (outbox, from_learner) = channel();
@@ -309,7 +308,8 @@ impl LiveSession {
         let time = self.time(elapsed);
         if self.world.needs_reset() {
             let index = self.stats.episodes;
-            self.world.reset(Some(derive_seed(self.env_seed, index)), &mut self.obs)?;
+            let seed = Stream::SessionEpisode(index).seed(self.env_seed);
+            self.world.reset(Some(seed), &mut self.obs)?;
             self.record(Record::Episode { index, time, layout: self.world.layout() })?;
             return Ok(Shown::Episode { index });
         }

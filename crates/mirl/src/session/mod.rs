@@ -21,19 +21,20 @@
 mod learner;
 mod live;
 
-pub use learner::{SaveCheck, SessionLearner, SessionStats, logged_model, replay};
+pub use crate::policy::Policy;
+pub use learner::{SaveCheck, SessionLearner, SessionStats, logged_config, logged_model, replay};
 pub use live::{Finished, LiveSession, Notice, SessionOptions, Shown};
 
 use std::path::PathBuf;
 
 use mirl_env::EnvError;
-use rand::Rng;
 use thiserror::Error;
 
-use crate::a2c::{greedy_action, sample_action, uniform_f32};
 use crate::checkpoint::CheckpointError;
+use crate::config::ConfigError;
 use crate::feedback_log::LogError;
-use crate::nn::{ActorCritic, FusedMlp};
+use crate::field::FieldError;
+use crate::learner::UnknownLearner;
 
 /// What went wrong in a session or a replay.
 #[derive(Debug, Error)]
@@ -45,53 +46,29 @@ pub enum SessionError {
     Checkpoint(#[from] CheckpointError),
     #[error(transparent)]
     Env(#[from] EnvError),
-    #[error("the feedback log's config does not load: {0}")]
-    Config(String),
+    #[error("the session's config does not load: {0}")]
+    Config(#[from] ConfigError),
+    #[error("the session's settings cannot be used: {0}")]
+    Settings(#[from] FieldError),
+    #[error("the feedback log's header names an unknown learner: {0}")]
+    UnknownLearner(#[from] UnknownLearner),
+    #[error(
+        "the model's network is {found} but the config asks for {expected}: start from a \
+         checkpoint made with this config"
+    )]
+    ShapeMismatch { found: String, expected: String },
+    #[error(
+        "a2c.lr_schedule = \"linear\" has no end to decay to in a teaching session (it has no \
+         fixed length): use \"constant\""
+    )]
+    LinearSchedule,
+    #[error("cannot create the folder {path}: {reason}")]
+    Folder { path: PathBuf, reason: std::io::Error },
     #[error(
         "{path} line {line} does not replay: {problem}; the log was changed by hand or written \
          by another mirl version"
     )]
     Inconsistent { path: PathBuf, line: usize, problem: String },
-    #[error("the session cannot start: {0}")]
-    Setup(String),
     #[error("the learner thread stopped: {0}")]
     LearnerGone(String),
-}
-
-/// How the robot acts: a softmax over the network's action outputs (the
-/// actor's logits for `a2c`, H(s, a) / temperature for `tamer`).
-#[derive(Debug, Clone)]
-pub struct Policy {
-    net: FusedMlp,
-    temperature: f32,
-    version: u64,
-}
-
-impl Policy {
-    /// A policy of `net` at `temperature` (1 samples the actor as A2C
-    /// does; 0 takes the best action).
-    pub fn new(net: FusedMlp, temperature: f32, version: u64) -> Self {
-        Self { net, temperature, version }
-    }
-
-    /// How many updates the network had when this policy was taken.
-    pub fn version(&self) -> u64 {
-        self.version
-    }
-
-    /// Samples an action for one observation.
-    pub fn act(&mut self, obs: &[f32], rng: &mut impl Rng) -> usize {
-        let temperature = self.temperature;
-        let (outputs, _) = self.net.forward(obs);
-        if temperature == 0.0 {
-            return greedy_action(outputs);
-        }
-        let u = uniform_f32(rng);
-        if temperature == 1.0 {
-            sample_action(outputs, u)
-        } else {
-            let scaled: Vec<f32> = outputs.iter().map(|v| v / temperature).collect();
-            sample_action(&scaled, u)
-        }
-    }
 }

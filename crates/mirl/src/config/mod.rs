@@ -7,13 +7,22 @@
 
 use std::path::{Path, PathBuf};
 
-use mirl_env::{EnvError, TasksConfig, WorldConfig};
+mod experiment;
+pub mod memory;
+mod session;
+mod teachers;
 
-use crate::a2c::A2cConfig;
-use crate::experiment::ExperimentConfig;
-use crate::experiment::teachers::TeachersConfig;
+pub use experiment::ExperimentConfig;
+pub use session::SessionConfig;
+pub use teachers::{Start, TeachersConfig};
+
+use mirl_env::{Action, EnvError, TasksConfig, WorldConfig};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
+
+use crate::a2c::A2cConfig;
+use crate::field::FieldError;
+use crate::nn::MlpShape;
 
 /// Why a configuration could not be used.
 #[derive(Debug, Error)]
@@ -38,9 +47,25 @@ pub enum ConfigProblem {
     /// The world or its tasks.
     #[error(transparent)]
     World(#[from] EnvError),
-    /// Another section's field; the message names it.
-    #[error("{0}")]
-    Field(String),
+    /// Another section's field.
+    #[error(transparent)]
+    Field(#[from] FieldError),
+    /// The run would allocate more than it may.
+    #[error(
+        "this config would need about {estimate} of memory ({jobs} jobs at once; largest: \
+         {parts}), over {limit}: make those fields smaller (or set experiment.workers / \
+         teachers.workers to run fewer jobs at once)"
+    )]
+    TooLarge {
+        /// The estimate, as GiB.
+        estimate: String,
+        /// Jobs that run at once.
+        jobs: usize,
+        /// The largest parts, with their fields.
+        parts: String,
+        /// The limit it is over: mirl's cap or the machine's memory.
+        limit: String,
+    },
 }
 
 /// Everything a run is configured by.
@@ -57,6 +82,8 @@ pub struct Config {
     pub experiment: ExperimentConfig,
     /// The `teachers` study.
     pub teachers: TeachersConfig,
+    /// Live teaching sessions: the credit window and Deep TAMER's settings.
+    pub session: SessionConfig,
 }
 
 impl Config {
@@ -83,9 +110,41 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigProblem> {
         self.world.validate()?;
         self.tasks.validate(&self.world)?;
-        self.a2c.validate().map_err(ConfigProblem::Field)?;
-        self.experiment.validate().map_err(ConfigProblem::Field)?;
-        self.teachers.validate().map_err(ConfigProblem::Field)
+        self.a2c.validate().map_err(|e| e.within("a2c"))?;
+        self.experiment.validate().map_err(|e| e.within("experiment"))?;
+        self.teachers.validate().map_err(|e| e.within("teachers"))?;
+        self.session.validate().map_err(|e| e.within("session"))?;
+        self.check_memory(memory::machine_memory())
+    }
+
+    /// Refuses a config whose run is estimated (see [`memory`]) to need more
+    /// than [`memory::MEMORY_CAP_BYTES`] or more than `machine` bytes.
+    pub fn check_memory(&self, machine: Option<u64>) -> Result<(), ConfigProblem> {
+        let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
+        let estimate = memory::estimate(self, cores);
+        let total = estimate.total();
+        let cap = memory::MEMORY_CAP_BYTES as f64;
+        let limit = match machine.map(|m| m as f64) {
+            Some(m) if m < cap && total > m => format!("this machine's {}", memory::gib(m)),
+            _ if total > cap => format!("mirl's cap of {} per run", memory::gib(cap)),
+            _ => return Ok(()),
+        };
+        Err(ConfigProblem::TooLarge {
+            estimate: memory::gib(total),
+            jobs: estimate.jobs,
+            parts: estimate.describe(2),
+            limit,
+        })
+    }
+
+    /// The network this config asks for: the world's observation in, one
+    /// output per action, `a2c.hidden` in between.
+    pub fn network_shape(&self) -> MlpShape {
+        MlpShape {
+            obs_len: self.world.observation_len(),
+            hidden: self.a2c.hidden.clone(),
+            actions: Action::COUNT,
+        }
     }
 
     /// The config as TOML, as a run folder records it.

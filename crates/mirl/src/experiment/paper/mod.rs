@@ -12,13 +12,14 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+mod report;
+
 use super::phase::{Phase, evaluate_on, fresh_network, train_phase, write_phase};
 use super::{ExperimentError, Progress, write_file};
-use crate::a2c::TrainLog;
 use crate::config::Config;
 use crate::eval::{EvalReport, PolicyMode};
 use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
-use crate::report;
+use crate::train_log::TrainLog;
 
 /// What the paper reports, for comparison.
 #[derive(Debug, Clone, Serialize)]
@@ -537,9 +538,7 @@ pub fn run(
     write_file(&run_dir.join("config.toml"), config.to_toml())?;
     let seeds = run_seeds(config, &config.experiment.seed_list(), run_dir, progress)?;
     let results = aggregate(config, &seeds);
-    let json = serde_json::to_string_pretty(&results)
-        .map_err(|e| ExperimentError::Config(format!("cannot serialise results: {e}")))?;
-    write_file(&run_dir.join("results.json"), json)?;
+    write_file(&run_dir.join("results.json"), serde_json::to_string_pretty(&results)?)?;
     write_file(&run_dir.join("curves.csv"), report::curves_csv(&results))?;
     write_file(&run_dir.join("summary.md"), report::summary_markdown(&results))?;
     report::figures(&results, run_dir)?;

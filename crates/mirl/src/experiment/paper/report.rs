@@ -7,8 +7,8 @@ use std::path::Path;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
+use super::{CurvePoint, LevelSteps, Results};
 use crate::experiment::ExperimentError;
-use crate::experiment::paper::{CurvePoint, LevelSteps, Results};
 use crate::metrics::MeanCi;
 
 /// The aggregated curves, one row per phase and step.
@@ -219,20 +219,6 @@ pub fn summary_markdown(r: &Results) -> String {
     out
 }
 
-/// Registers the embedded DejaVu font for plotters (once).
-pub(crate) fn font_setup() {
-    use std::sync::Once;
-    static FONT: Once = Once::new();
-    FONT.call_once(|| {
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Bold, dejavu::sans::bold());
-    });
-}
-
 fn figure_error(path: &Path) -> impl Fn(String) -> ExperimentError + '_ {
     move |reason| ExperimentError::Figure { path: path.to_path_buf(), reason }
 }
@@ -401,7 +387,7 @@ where
 
 /// Draws Figure 2a and 2b, each as PNG and SVG, into `dir`.
 pub fn figures(r: &Results, dir: &Path) -> Result<(), ExperimentError> {
-    font_setup();
+    crate::experiment::figure::font_setup();
     let size = (960, 600);
     let a_png = dir.join("fig2a_learning_curves.png");
     draw_curves(BitMapBackend::new(&a_png, size).into_drawing_area(), r)

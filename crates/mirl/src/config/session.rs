@@ -1,0 +1,27 @@
+//! The `[session]` section: how a live teaching session (`mirl teach`, a
+//! web page, a replay) learns from a person. Both the sessions and the
+//! studies that simulate people read it; neither owns it.
+
+use serde::{Deserialize, Serialize};
+
+use crate::credit::CreditWindow;
+use crate::field::FieldError;
+use crate::tamer::TamerConfig;
+
+/// The `[session]` section.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SessionConfig {
+    /// Which steps a person's signal is credited to (Deep TAMER's 0.2-4 s).
+    pub credit: CreditWindow,
+    /// Deep TAMER's settings, for `--learner tamer`.
+    pub tamer: TamerConfig,
+}
+
+impl SessionConfig {
+    /// Checks every field; the error names it relative to the section.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        self.credit.validate().map_err(|e| e.within("credit"))?;
+        self.tamer.validate().map_err(|e| e.within("tamer"))
+    }
+}

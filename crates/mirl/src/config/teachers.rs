@@ -1,0 +1,127 @@
+//! The `[teachers]` section: the study of what personalisation costs a person.
+
+use serde::{Deserialize, Serialize};
+
+use crate::credit::CreditWindow;
+use crate::field::{FieldError, at_least_one, not_empty};
+use crate::learner::Learner;
+use crate::person::{PersonSpec, Preset};
+use crate::tamer::TamerConfig;
+
+/// Where the robot starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Start {
+    /// From multi-task pre-training.
+    Pretrained,
+    /// From a random network.
+    Scratch,
+}
+
+impl Start {
+    /// Its name in configs and files: `pretrained` or `scratch`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Start::Pretrained => "pretrained",
+            Start::Scratch => "scratch",
+        }
+    }
+}
+
+/// The `[teachers]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeachersConfig {
+    /// Learners to compare.
+    pub learners: Vec<Learner>,
+    /// Starts to compare.
+    pub starts: Vec<Start>,
+    /// People to compare: preset names or custom faults (see [`PersonSpec`]).
+    pub presets: Vec<PersonSpec>,
+    /// Whether the `binary` teacher also judges moves (towards or away from
+    /// the fruit the robot should go for); otherwise it judges picks only.
+    pub judge_moves: bool,
+    /// Seeds per combination.
+    pub seeds: usize,
+    /// The first seed.
+    pub first_seed: u64,
+    /// Pre-training budget of the pre-trained start (env steps).
+    pub pretrain_steps: u64,
+    /// Personalisation budget of each run (env steps).
+    pub personalise_steps: u64,
+    /// The return a run must reach (smoothed over `smoothing_window` episodes).
+    pub threshold_return: f64,
+    /// Episodes in the smoothing window.
+    pub smoothing_window: usize,
+    /// Evaluation episodes per run (stochastic policy).
+    pub eval_episodes: usize,
+    /// A metrics row every this many env steps.
+    pub log_every: u64,
+    /// TAMER's credit window.
+    pub credit: CreditWindow,
+    /// Deep TAMER's settings.
+    pub tamer: TamerConfig,
+    /// Runs in parallel; 0 means one per core.
+    pub workers: usize,
+}
+
+impl Default for TeachersConfig {
+    fn default() -> Self {
+        Self {
+            learners: vec![Learner::A2c, Learner::Tamer],
+            starts: vec![Start::Pretrained, Start::Scratch],
+            presets: Preset::ALL.iter().map(|&p| PersonSpec::Preset(p)).collect(),
+            judge_moves: false,
+            seeds: 3,
+            first_seed: 0,
+            pretrain_steps: 10_000_000,
+            personalise_steps: 2_000_000,
+            threshold_return: 1.0,
+            smoothing_window: 100,
+            eval_episodes: 320,
+            log_every: 10_000,
+            credit: CreditWindow::default(),
+            tamer: TamerConfig::default(),
+            workers: 0,
+        }
+    }
+}
+
+impl TeachersConfig {
+    /// Checks every field; the error names it relative to the section.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        not_empty("learners", &self.learners)?;
+        not_empty("starts", &self.starts)?;
+        not_empty("presets", &self.presets)?;
+        for (name, value) in [
+            ("seeds", self.seeds as u64),
+            ("pretrain_steps", self.pretrain_steps),
+            ("personalise_steps", self.personalise_steps),
+            ("smoothing_window", self.smoothing_window as u64),
+            ("eval_episodes", self.eval_episodes as u64),
+            ("log_every", self.log_every),
+        ] {
+            at_least_one(name, value)?;
+        }
+        if self.first_seed.checked_add(self.seeds as u64).is_none() {
+            return Err(FieldError::new(
+                "first_seed",
+                "leaves no room for the seeds after it (first_seed + seeds must fit in 64 bits)",
+                self.first_seed,
+            ));
+        }
+        for (i, person) in self.presets.iter().enumerate() {
+            let field = format!("presets[{i}]");
+            person.faults().validate().map_err(|e| e.within(&field))?;
+            if self.presets[..i].iter().any(|p| p.name() == person.name()) {
+                return Err(FieldError::new(
+                    field,
+                    "repeats an earlier person's name; give every person its own name",
+                    person.name(),
+                ));
+            }
+        }
+        self.credit.validate().map_err(|e| e.within("credit"))?;
+        self.tamer.validate().map_err(|e| e.within("tamer"))
+    }
+}

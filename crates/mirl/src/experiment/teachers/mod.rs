@@ -1,0 +1,263 @@
+//! The `teachers` study: how much human effort does personalisation cost?
+//!
+//! Learners {a2c, tamer} x start {pre-trained, scratch} x the fault presets
+//! of simulated people, several seeds each. Each run personalises a robot
+//! from one simulated person per environment copy (the `binary` teacher
+//! with the user's preferences, plus the preset's faults) through TAMER's
+//! credit assignment, and reports the env steps and the signals it took to
+//! reach a return threshold, its final return and its collected
+//! distribution. The pre-trained start is the `paper` experiment's
+//! pre-training (its own budget here), once per seed; Deep TAMER keeps the
+//! pre-trained hidden layers under a fresh head.
+
+mod report;
+
+use std::path::Path;
+
+use mirl_env::{TaskSet, VecEnv};
+use serde::Serialize;
+
+use super::phase::{Phase, evaluate_on, fresh_network, metrics_csv, train_phase};
+use super::{ExperimentError, Progress, parallel_map, write_file};
+use crate::a2c::A2c;
+use crate::config::{Config, Start};
+use crate::eval::PolicyMode;
+use crate::learner::Learner;
+use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
+use crate::nn::FusedMlp;
+use crate::person::SimulatedPerson;
+use crate::streams::Stream;
+use crate::tamer::DeepTamer;
+use crate::teacher::BinaryTeacher;
+use crate::train_log::{TrainLog, TrainOptions};
+use crate::watching::FeedbackOptions;
+
+pub use report::table;
+
+/// One run's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    /// The learner.
+    pub learner: Learner,
+    /// The start.
+    pub start: Start,
+    /// The people's preset (or custom name).
+    pub preset: String,
+    /// The seed.
+    pub seed: u64,
+    /// First env step at the threshold, if reached.
+    pub steps_to_threshold: Option<u64>,
+    /// Signals given by then.
+    pub signals_to_threshold: Option<u64>,
+    /// Signals in the whole run.
+    pub signals: u64,
+    /// Smoothed return at the end of the run.
+    pub final_return: Option<f64>,
+    /// Collected distribution of the personalised robot (stochastic).
+    pub distribution: Vec<f64>,
+    /// Its TV distance to the intended distribution.
+    pub tv: f64,
+    /// Fruits picked per evaluation episode.
+    pub picks_per_episode: f64,
+    /// Why training stopped early, if it did.
+    pub diverged: Option<String>,
+}
+
+/// One row of the study's table: a combination over its seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// The learner.
+    pub learner: Learner,
+    /// The start.
+    pub start: Start,
+    /// The people's preset (or custom name).
+    pub preset: String,
+    /// Seeds that reached the threshold, of all.
+    pub reached: (usize, usize),
+    /// Signals to threshold over the seeds that reached it.
+    pub signals_to_threshold: Option<MeanCi>,
+    /// Steps to threshold over the seeds that reached it.
+    pub steps_to_threshold: Option<MeanCi>,
+    /// Final smoothed return.
+    pub final_return: Option<MeanCi>,
+    /// TV distance to the intended distribution.
+    pub tv: Option<MeanCi>,
+    /// Mean collected distribution.
+    pub distribution: Vec<f64>,
+}
+
+/// `teachers.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct TeachersResults {
+    /// Always "teachers".
+    pub experiment: &'static str,
+    /// The threshold return.
+    pub threshold_return: f64,
+    /// Every run.
+    pub runs: Vec<RunResult>,
+    /// Per combination.
+    pub rows: Vec<Row>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Job {
+    learner: Learner,
+    start: Start,
+    /// Index into `teachers.presets`.
+    person: usize,
+    seed: u64,
+}
+
+fn run_one(
+    config: &Config,
+    job: Job,
+    pretrained: &FusedMlp,
+    dir: &Path,
+) -> Result<RunResult, ExperimentError> {
+    let t = &config.teachers;
+    let copies = config.a2c.copies;
+    let k = config.world.fruit_type_count();
+    let tasks = TaskSet::single(config.tasks.personalisation(&config.world)?, k)?;
+    let person = &t.presets[job.person];
+    let p = job.person;
+    let env_seed = Stream::StudyEnv { person: p }.seed(job.seed);
+    let mut env = VecEnv::new(&config.world, tasks, copies, env_seed)?;
+    let mut people = (0..copies)
+        .map(|copy| {
+            let judge_seed = Stream::StudyJudge { person: p, copy }.seed(job.seed);
+            let judge = BinaryTeacher::new(&config.tasks.preferences, judge_seed);
+            let judge = if t.judge_moves { judge.judging_moves() } else { judge };
+            let faults_seed = Stream::StudyFaults { person: p, copy }.seed(job.seed);
+            SimulatedPerson::new(judge, person.faults(), faults_seed)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let feedback = FeedbackOptions { window: t.credit, step_seconds: person.faults().step_seconds };
+    let options = TrainOptions {
+        budget: t.personalise_steps,
+        log_every: t.log_every,
+        window: t.smoothing_window,
+    };
+    // Both starts begin personalisation with fresh optimiser state (the
+    // learners forget it): only the network differs.
+    let mut net = match job.start {
+        Start::Pretrained => pretrained.clone(),
+        Start::Scratch => fresh_network(config, job.seed, Phase::Baseline)?,
+    };
+    let learner_seed = Stream::StudyLearner { person: p }.seed(job.seed);
+    let (mut net, log): (FusedMlp, TrainLog) = match job.learner {
+        Learner::A2c => {
+            let mut a2c = A2c::new(config.a2c.clone(), net, learner_seed);
+            let log =
+                a2c.train_from_people(&mut env, &mut people, feedback, options, &mut |_| {})?;
+            (a2c.into_model(), log)
+        }
+        Learner::Tamer => {
+            if job.start == Start::Pretrained {
+                let head_seed = Stream::StudyTamerHead { person: p }.seed(job.seed);
+                net.reinitialise_actor_head(head_seed, 0.01);
+            }
+            let mut tamer = DeepTamer::new(t.tamer.clone(), net, learner_seed)?;
+            let log = tamer.train(&mut env, &mut people, feedback, options, &mut |_| {})?;
+            (tamer.into_network(), log)
+        }
+    };
+    let name =
+        format!("seed-{}/{}-{}-{}.csv", job.seed, job.learner, job.start.name(), person.name());
+    write_file(&dir.join(name), metrics_csv(&log))?;
+    let mut eval_config = config.clone();
+    eval_config.experiment.eval_episodes = t.eval_episodes;
+    let eval = evaluate_on(&eval_config, &mut net, job.seed, true, PolicyMode::Stochastic)?;
+    let steps = log.curve.steps_to_threshold(t.threshold_return, t.smoothing_window);
+    Ok(RunResult {
+        learner: job.learner,
+        start: job.start,
+        preset: person.name().to_string(),
+        seed: job.seed,
+        steps_to_threshold: steps,
+        signals_to_threshold: steps.map(|s| log.signals_at(s)),
+        signals: log.signals,
+        final_return: log.rows.last().and_then(|r| r.smoothed_return),
+        tv: total_variation(&eval.distribution, &intended_distribution(&config.tasks.preferences)),
+        distribution: eval.distribution,
+        picks_per_episode: eval.picks_per_episode,
+        diverged: log.diverged,
+    })
+}
+
+fn ci(values: impl Iterator<Item = Option<f64>>) -> Option<MeanCi> {
+    mean_ci(&values.flatten().collect::<Vec<_>>())
+}
+
+/// Runs the study into `dir`.
+pub fn run(
+    config: &Config,
+    dir: &Path,
+    progress: &dyn Progress,
+) -> Result<TeachersResults, ExperimentError> {
+    let t = &config.teachers;
+    write_file(&dir.join("config.toml"), config.to_toml())?;
+    let seeds: Vec<u64> = (0..t.seeds as u64).map(|i| t.first_seed + i).collect();
+    let needs_pretraining = t.starts.contains(&Start::Pretrained);
+    let mut pre_config = config.clone();
+    pre_config.experiment.pretrain_steps = t.pretrain_steps;
+    let pretrained: Vec<FusedMlp> = parallel_map(&seeds, t.workers, |&seed| {
+        let net = fresh_network(config, seed, Phase::Pretrain)?;
+        if !needs_pretraining {
+            return Ok(net);
+        }
+        let (net, _) = train_phase(&pre_config, net, seed, Phase::Pretrain, progress)?;
+        progress.seed_finished(seed);
+        Ok(net)
+    })?;
+    let mut jobs = Vec::new();
+    for &learner in &t.learners {
+        for &start in &t.starts {
+            for person in 0..t.presets.len() {
+                for &seed in &seeds {
+                    jobs.push(Job { learner, start, person, seed });
+                }
+            }
+        }
+    }
+    let runs = parallel_map(&jobs, t.workers, |job| {
+        let index = seeds.iter().position(|s| *s == job.seed).unwrap_or(0);
+        run_one(config, *job, &pretrained[index], dir)
+    })?;
+    let rows = jobs
+        .chunks(seeds.len())
+        .zip(runs.chunks(seeds.len()))
+        .map(|(js, rs)| {
+            let j = js[0];
+            let picked: Vec<&RunResult> = rs.iter().filter(|r| r.picks_per_episode > 0.0).collect();
+            let k = rs.first().map_or(0, |r| r.distribution.len());
+            Row {
+                learner: j.learner,
+                start: j.start,
+                preset: t.presets[j.person].name().to_string(),
+                reached: (rs.iter().filter(|r| r.steps_to_threshold.is_some()).count(), rs.len()),
+                signals_to_threshold: ci(rs
+                    .iter()
+                    .map(|r| r.signals_to_threshold.map(|v| v as f64))),
+                steps_to_threshold: ci(rs.iter().map(|r| r.steps_to_threshold.map(|v| v as f64))),
+                final_return: ci(rs.iter().map(|r| r.final_return)),
+                tv: ci(picked.iter().map(|r| Some(r.tv))),
+                distribution: (0..k)
+                    .map(|i| {
+                        picked.iter().map(|r| r.distribution[i]).sum::<f64>()
+                            / picked.len().max(1) as f64
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    let results = TeachersResults {
+        experiment: "teachers",
+        threshold_return: t.threshold_return,
+        runs,
+        rows,
+    };
+    write_file(&dir.join("teachers.json"), serde_json::to_string_pretty(&results)?)?;
+    write_file(&dir.join("teachers.md"), table(&results, config))?;
+    report::figure(&results, &dir.join("fig_signals.png"), &dir.join("fig_signals.svg"))?;
+    Ok(results)
+}

@@ -1,0 +1,117 @@
+//! How a robot chooses its action from its network's outputs: sampling a
+//! softmax (at a temperature) with one uniform draw, or the best action.
+//! A2C, Deep TAMER, evaluation and live sessions all act through here.
+
+use rand::Rng;
+
+use crate::nn::{ActorCritic, FusedMlp};
+
+/// A uniform draw in [0, 1) with 24 random bits, as action sampling uses it.
+pub fn uniform_f32(rng: &mut impl Rng) -> f32 {
+    (rng.next_u32() >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
+}
+
+/// Samples an action from logits with one uniform draw (inverse CDF).
+pub fn sample_action(logits: &[f32], uniform: f32) -> usize {
+    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let total: f32 = logits.iter().map(|z| (z - max).exp()).sum();
+    let target = uniform * total;
+    let mut acc = 0.0;
+    for (j, z) in logits.iter().enumerate() {
+        acc += (z - max).exp();
+        if target < acc {
+            return j;
+        }
+    }
+    logits.len() - 1
+}
+
+/// The most probable action (the first on ties).
+pub fn greedy_action(logits: &[f32]) -> usize {
+    let mut best = 0;
+    for (j, &z) in logits.iter().enumerate() {
+        if z > logits[best] {
+            best = j;
+        }
+    }
+    best
+}
+
+/// An action from `outputs` at `temperature`: the best one at 0, a sample
+/// of the softmax of `outputs / temperature` otherwise (one uniform draw).
+/// The outputs are shifted by their maximum before the division, so a tiny
+/// temperature cannot overflow them: it tends to the best action.
+/// `scratch` holds the scaled outputs between calls.
+pub fn act(outputs: &[f32], temperature: f32, rng: &mut impl Rng, scratch: &mut Vec<f32>) -> usize {
+    if temperature == 0.0 {
+        return greedy_action(outputs);
+    }
+    let u = uniform_f32(rng);
+    if temperature == 1.0 {
+        return sample_action(outputs, u);
+    }
+    let max = outputs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    scratch.clear();
+    scratch.extend(outputs.iter().map(|v| (v - max) / temperature));
+    sample_action(scratch, u)
+}
+
+/// How the robot acts: a softmax over the network's action outputs (the
+/// actor's logits for `a2c`, H(s, a) / temperature for `tamer`).
+#[derive(Debug, Clone)]
+pub struct Policy {
+    net: FusedMlp,
+    temperature: f32,
+    version: u64,
+    scratch: Vec<f32>,
+}
+
+impl Policy {
+    /// A policy of `net` at `temperature` (1 samples the actor as A2C
+    /// does; 0 takes the best action).
+    pub fn new(net: FusedMlp, temperature: f32, version: u64) -> Self {
+        Self { net, temperature, version, scratch: Vec::new() }
+    }
+
+    /// How many updates the network had when this policy was taken.
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+
+    /// Samples an action for one observation.
+    pub fn act(&mut self, obs: &[f32], rng: &mut impl Rng) -> usize {
+        let (outputs, _) = self.net.forward(obs);
+        act(outputs, self.temperature, rng, &mut self.scratch)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn sampling_follows_the_softmax() {
+        let logits = [0.0, (3.0f32).ln(), f32::NEG_INFINITY];
+        // p = [0.25, 0.75, 0]
+        assert_eq!(sample_action(&logits, 0.0), 0);
+        assert_eq!(sample_action(&logits, 0.24), 0);
+        assert_eq!(sample_action(&logits, 0.26), 1);
+        assert_eq!(sample_action(&logits, 0.999), 1);
+        assert_eq!(greedy_action(&logits), 1);
+        assert_eq!(greedy_action(&[1.0, 1.0]), 0);
+    }
+
+    #[test]
+    fn a_tiny_temperature_acts_greedily_instead_of_overflowing() {
+        // H / 1e-38 overflows to infinity: the softmax of infinities is NaN,
+        // and the inverse CDF then fell through to the last action.
+        let outputs = [0.5, 2.0, 1.0, -1.0, 0.0];
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+        let mut scratch = Vec::new();
+        for _ in 0..100 {
+            assert_eq!(act(&outputs, 1e-38, &mut rng, &mut scratch), 1);
+        }
+        assert_eq!(act(&outputs, 0.0, &mut rng, &mut scratch), 1);
+    }
+}

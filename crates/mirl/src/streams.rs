@@ -1,0 +1,262 @@
+//! Every random stream of mirl, derived in one place from named parts.
+//!
+//! A run has one seed; each thing that draws random numbers (a network's
+//! initialisation, an env's layouts, a learner's action sampling, a
+//! simulated person's judge and faults, ...) gets its own stream, named by
+//! a [`Stream`] and turned into a seed here, by [`Stream::seed`]. Nothing
+//! else in the project adds offsets to seeds. `every_stream_of_a_study_is_its_own`
+//! lists the streams of whole experiments and checks that no two coincide.
+//!
+//! The streams of the `paper` experiment, the live session and evaluation
+//! keep the numbers they had before this registry (so their outputs stay
+//! byte-identical); the `teachers` study's judges, faults and learners
+//! moved, because they collided (copy 3's judge was the learner, copies 4
+//! and up were the next person's streams). Their numbers are packed from
+//! the parts (role, person, copy), so they cannot meet.
+
+use mirl_env::derive_seed;
+
+use crate::phase::Phase;
+
+/// Role bits of the `teachers` study's packed streams (see [`Stream::id`]).
+const ROLE_SHIFT: u32 = 48;
+/// Person bits of the packed streams: people and copies below 2^24 each.
+const PERSON_SHIFT: u32 = 24;
+/// The most people or copies a packed stream can tell apart.
+pub const MAX_PACKED: u64 = 1 << PERSON_SHIFT;
+
+/// A named random stream of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Stream {
+    /// A phase's fresh network (orthogonal initialisation).
+    Network(Phase),
+    /// A phase's env: layouts and per-copy task draws. The baseline sees
+    /// fine-tuning's, so only the starting network differs.
+    PhaseEnv(Phase),
+    /// A phase's action sampling (the baseline shares fine-tuning's).
+    PhaseSampling(Phase),
+    /// Evaluation episodes: on the user's task or the pre-training tasks,
+    /// greedy or stochastic.
+    EvalEnv {
+        /// The personalisation task (else the pre-training tasks).
+        personalisation: bool,
+        /// The greedy policy (else sampling).
+        greedy: bool,
+    },
+    /// Evaluation's action sampling, from the evaluation's env seed.
+    EvalSampling,
+    /// The `teachers` study: person `person`'s env.
+    StudyEnv {
+        /// Index into `teachers.presets`.
+        person: usize,
+    },
+    /// The `teachers` study: the judge (binary teacher) of one copy's person.
+    StudyJudge {
+        /// Index into `teachers.presets`.
+        person: usize,
+        /// The env copy.
+        copy: usize,
+    },
+    /// The `teachers` study: the faults (silence, flips, delays) of one copy's person.
+    StudyFaults {
+        /// Index into `teachers.presets`.
+        person: usize,
+        /// The env copy.
+        copy: usize,
+    },
+    /// The `teachers` study: the learner's action sampling and replay draws.
+    StudyLearner {
+        /// Index into `teachers.presets`.
+        person: usize,
+    },
+    /// The `teachers` study: Deep TAMER's fresh head on a pre-trained network.
+    StudyTamerHead {
+        /// Index into `teachers.presets`.
+        person: usize,
+    },
+    /// A live session's episode layouts, from the session's seed.
+    SessionEnv,
+    /// A live session's learner (its seed is logged), from the session's seed.
+    SessionLearner,
+    /// Episode `index` of a live session, from the session's env seed.
+    SessionEpisode(u64),
+    /// The robot's action sampling in part `part` of a live session (0 the
+    /// first, 1 after the first resume, ...), from the learner seed.
+    SessionActing(u64),
+    /// Deep TAMER's fresh head in a live session, from the learner seed.
+    SessionTamerHead,
+    /// The random robot of `mirl demo`, from the demo's seed.
+    DemoActions,
+}
+
+/// How a stream's seed comes from its base seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Derivation {
+    /// `derive_seed(base, id)` (SplitMix64's finaliser).
+    Derived(u64),
+    /// `base ^ mask`: two streams that predate this registry, kept so that
+    /// evaluation and the demo give the numbers they always gave.
+    Masked(u64),
+}
+
+impl Stream {
+    fn derivation(self) -> Derivation {
+        use Derivation::{Derived, Masked};
+        let packed = |role: u64, person: usize, copy: usize| {
+            debug_assert!((person as u64) < MAX_PACKED && (copy as u64) < MAX_PACKED);
+            Derived(role << ROLE_SHIFT | (person as u64) << PERSON_SHIFT | copy as u64)
+        };
+        match self {
+            Stream::Network(phase) => Derived(10 * phase_number(phase)),
+            Stream::PhaseEnv(phase) => Derived(10 * phase_number(shared(phase)) + 1),
+            Stream::PhaseSampling(phase) => Derived(10 * phase_number(shared(phase)) + 2),
+            Stream::EvalEnv { personalisation, greedy } => {
+                Derived(100 + 2 * u64::from(personalisation) + u64::from(greedy))
+            }
+            Stream::EvalSampling => Masked(0x5EED_E7A1),
+            Stream::StudyEnv { person } => Derived(1000 + 10 * person as u64),
+            Stream::StudyJudge { person, copy } => packed(1, person, copy),
+            Stream::StudyFaults { person, copy } => packed(2, person, copy),
+            Stream::StudyLearner { person } => packed(3, person, 0),
+            Stream::StudyTamerHead { person } => packed(4, person, 0),
+            Stream::SessionEnv => Derived(1),
+            Stream::SessionLearner => Derived(2),
+            Stream::SessionEpisode(index) => Derived(index),
+            Stream::SessionActing(part) => Derived(1000 + part),
+            Stream::SessionTamerHead => packed(5, 0, 0),
+            Stream::DemoActions => Masked(0xDE70),
+        }
+    }
+
+    /// The seed of this stream in a run seeded `base`.
+    pub fn seed(self, base: u64) -> u64 {
+        match self.derivation() {
+            Derivation::Derived(id) => derive_seed(base, id),
+            Derivation::Masked(mask) => base ^ mask,
+        }
+    }
+}
+
+fn phase_number(phase: Phase) -> u64 {
+    match phase {
+        Phase::Pretrain => 1,
+        Phase::Finetune => 2,
+        Phase::Baseline => 3,
+    }
+}
+
+/// The phase whose env and sampling streams `phase` uses.
+fn shared(phase: Phase) -> Phase {
+    if phase == Phase::Baseline { Phase::Finetune } else { phase }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    /// Every stream a `paper` seed and a `teachers` job draws from one base
+    /// seed, as (name, seed), including the VecEnv's per-copy streams.
+    fn study_streams(base: u64, people: usize, copies: usize) -> Vec<(String, u64)> {
+        let mut out = Vec::new();
+        let mut add = |s: Stream| out.push((format!("{s:?}"), s.seed(base)));
+        for phase in [Phase::Pretrain, Phase::Finetune, Phase::Baseline] {
+            add(Stream::Network(phase));
+        }
+        // The baseline shares fine-tuning's env and sampling on purpose.
+        for phase in [Phase::Pretrain, Phase::Finetune] {
+            add(Stream::PhaseEnv(phase));
+            add(Stream::PhaseSampling(phase));
+        }
+        for personalisation in [false, true] {
+            for greedy in [false, true] {
+                add(Stream::EvalEnv { personalisation, greedy });
+            }
+        }
+        for person in 0..people {
+            add(Stream::StudyEnv { person });
+            add(Stream::StudyLearner { person });
+            add(Stream::StudyTamerHead { person });
+            for copy in 0..copies {
+                add(Stream::StudyJudge { person, copy });
+                add(Stream::StudyFaults { person, copy });
+            }
+        }
+        // The envs' own per-copy streams (layouts, task draws) and evaluation's sampling.
+        let envs: Vec<(String, u64)> =
+            out.iter().filter(|(name, _)| name.contains("Env")).cloned().collect();
+        for (name, seed) in envs {
+            for copy in 0..copies as u64 {
+                out.push((format!("{name} copy {copy} world"), derive_seed(seed, 2 * copy)));
+                out.push((format!("{name} copy {copy} tasks"), derive_seed(seed, 2 * copy + 1)));
+            }
+            if name.starts_with("EvalEnv") {
+                out.push((format!("{name} sampling"), Stream::EvalSampling.seed(seed)));
+            }
+        }
+        out
+    }
+
+    fn assert_distinct(streams: &[(String, u64)]) {
+        let mut seen: HashMap<u64, &str> = HashMap::new();
+        for (name, seed) in streams {
+            if let Some(other) = seen.insert(*seed, name) {
+                panic!("{name} and {other} share the seed {seed}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_stream_of_a_study_is_its_own() {
+        // The default study: 5 people, 16 copies; and a wider one.
+        for (people, copies) in [(5, 16), (12, 64)] {
+            for base in [0, 1, 2, 41] {
+                let streams = study_streams(base, people, copies);
+                assert!(streams.len() > 2 * people * copies);
+                assert_distinct(&streams);
+            }
+        }
+    }
+
+    #[test]
+    fn every_stream_of_a_live_session_is_its_own() {
+        let seed = 0;
+        let (env, learner) = (Stream::SessionEnv.seed(seed), Stream::SessionLearner.seed(seed));
+        let mut streams = vec![("env".to_string(), env), ("learner".to_string(), learner)];
+        for i in 0..200 {
+            streams.push((format!("episode {i}"), Stream::SessionEpisode(i).seed(env)));
+        }
+        for part in 0..20 {
+            streams.push((format!("acting {part}"), Stream::SessionActing(part).seed(learner)));
+        }
+        // (The learner's own draws, Deep TAMER's replay minibatches, use
+        // the learner seed itself: the `learner` entry.)
+        streams.push(("tamer head".into(), Stream::SessionTamerHead.seed(learner)));
+        assert_distinct(&streams);
+    }
+
+    #[test]
+    fn the_paper_streams_keep_their_numbers() {
+        // The values the paper experiment always used (outputs byte-identical).
+        assert_eq!(Stream::Network(Phase::Baseline).seed(7), derive_seed(7, 30));
+        assert_eq!(Stream::PhaseEnv(Phase::Baseline).seed(7), derive_seed(7, 21));
+        assert_eq!(Stream::PhaseSampling(Phase::Pretrain).seed(7), derive_seed(7, 12));
+        assert_eq!(
+            Stream::EvalEnv { personalisation: true, greedy: true }.seed(7),
+            derive_seed(7, 103)
+        );
+        assert_eq!(Stream::EvalSampling.seed(7), 7 ^ 0x5EED_E7A1);
+        assert_eq!(Stream::StudyEnv { person: 2 }.seed(7), derive_seed(7, 1020));
+    }
+
+    #[test]
+    fn the_old_teachers_streams_collided() {
+        // What the registry replaced: judge i at stream + 1 + 2i, faults at
+        // stream + 2 + 2i, learner at stream + 7, stream = 1000 + 10 p.
+        let judge = |p: u64, i: u64| 1000 + 10 * p + 1 + 2 * i;
+        let learner = |p: u64| 1000 + 10 * p + 7;
+        assert_eq!(judge(0, 3), learner(0));
+        let new_judge = Stream::StudyJudge { person: 0, copy: 3 }.seed(0);
+        assert_ne!(new_judge, Stream::StudyLearner { person: 0 }.seed(0));
+    }
+}
