@@ -110,9 +110,14 @@ impl TeachersConfig {
                 self.first_seed,
             ));
         }
+        self.credit.validate().map_err(|e| e.within("credit"))?;
         for (i, person) in self.presets.iter().enumerate() {
             let field = format!("presets[{i}]");
             person.faults().validate().map_err(|e| e.within(&field))?;
+            // The learners keep every step a signal can reach: bound them.
+            self.credit
+                .steps_in_reach(person.faults().step_seconds)
+                .map_err(|e| e.within(&format!("{field}.faults")))?;
             if self.presets[..i].iter().any(|p| p.name() == person.name()) {
                 return Err(FieldError::new(
                     field,
@@ -121,7 +126,40 @@ impl TeachersConfig {
                 ));
             }
         }
-        self.credit.validate().map_err(|e| e.within("credit"))?;
         self.tamer.validate().map_err(|e| e.within("tamer"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::person::{Delay, HumanFaults};
+
+    fn with_person(faults: HumanFaults) -> TeachersConfig {
+        let presets = vec![PersonSpec::Custom { name: "p".into(), faults }];
+        TeachersConfig { presets, ..TeachersConfig::default() }
+    }
+
+    #[test]
+    fn values_that_would_explode_are_refused_by_name() {
+        let quick = HumanFaults {
+            feedback_probability: 1.0,
+            flip_probability: 0.0,
+            delay: Delay::Fixed { seconds: 0.3 },
+            step_seconds: 1e-6,
+        };
+        // 4 s of window at a step a microsecond: 4M steps kept per copy.
+        let e = with_person(quick).validate().unwrap_err();
+        assert_eq!(e.field, "presets[0].faults.step_seconds", "{e}");
+        let mut t = TeachersConfig::default();
+        t.tamer.temperature = 1e-38;
+        assert_eq!(t.validate().unwrap_err().field, "tamer.temperature");
+        let mut t = TeachersConfig::default();
+        t.credit.max_delay = 1e9;
+        assert_eq!(t.validate().unwrap_err().field, "credit.max_delay");
+        let mut t = TeachersConfig::default();
+        t.seeds = 2;
+        t.first_seed = u64::MAX;
+        assert_eq!(t.validate().unwrap_err().field, "first_seed");
     }
 }
