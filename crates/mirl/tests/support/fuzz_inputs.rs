@@ -137,9 +137,20 @@ pub fn check_config(text: &str) -> bool {
     true
 }
 
+/// The config of the damaged checkpoints: a small world and network, so a
+/// million of them are quick to write and read (the parsing is the same).
+pub fn small_config() -> Config {
+    let mut config = Config::default();
+    config.world.width = 3;
+    config.world.height = 3;
+    config.world.fruits_per_type = 1;
+    config.a2c.hidden = vec![4, 4];
+    config
+}
+
 /// A valid checkpoint's bytes and a valid log's text, to damage.
 pub fn seeds(dir: &Path) -> (Vec<u8>, String) {
-    let config = Config::default();
+    let config = small_config();
     let net = fresh_network(&config, 0, Phase::Pretrain).expect("the default network");
     let meta = CheckpointMeta {
         phase: "pretrain".into(),
@@ -211,7 +222,7 @@ pub fn damage(rng: &mut impl Rng, original: &[u8]) -> Vec<u8> {
 pub fn check_damaged(dir: &Path, checkpoint_bytes: &[u8], log_bytes: &[u8]) {
     let ckpt = dir.join("fuzz.safetensors");
     if std::fs::write(&ckpt, checkpoint_bytes).is_ok() {
-        let config = Config::default();
+        let config = small_config();
         let _ = checkpoint::load(&ckpt, &config.network_shape(), config.a2c.optimizer);
     }
     let log = dir.join("fuzz.jsonl");
