@@ -157,9 +157,7 @@ mod tests {
         let mut t = TeachersConfig::default();
         t.credit.max_delay = 1e9;
         assert_eq!(t.validate().unwrap_err().field, "credit.max_delay");
-        let mut t = TeachersConfig::default();
-        t.seeds = 2;
-        t.first_seed = u64::MAX;
+        let t = TeachersConfig { seeds: 2, first_seed: u64::MAX, ..TeachersConfig::default() };
         assert_eq!(t.validate().unwrap_err().field, "first_seed");
     }
 }
