@@ -60,7 +60,7 @@ pub fn reproduce(config: &Config, out: &Path, quiet: bool) -> Result<()> {
             show(t.ratio_with_pretraining)
         );
     }
-    if let Some((_, d)) = a.distributions.iter().find(|(n, _)| n == "fine-tuned") {
+    if let Some(d) = paper::of_robot(&a.distributions, paper::Robot::Finetuned) {
         let shares: Vec<String> = d.iter().map(|v| format!("{:.1}", 100.0 * v)).collect();
         println!(
             "  fine-tuned distribution {} % (paper 51.4 / 27.3 / 21.3, intended 60 / 30 / 10)",

@@ -21,6 +21,51 @@ use crate::eval::{EvalReport, PolicyMode};
 use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
 use crate::train_log::TrainLog;
 
+/// The robots whose behaviour on the user's task the experiment compares.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Robot {
+    /// The pre-trained robot, shown d = 0, before any fine-tuning.
+    #[serde(rename = "pre-trained (d = 0)")]
+    Pretrained,
+    /// The pre-trained robot after fine-tuning from the teacher.
+    #[serde(rename = "fine-tuned")]
+    Finetuned,
+    /// A2C from scratch with the same budget.
+    #[serde(rename = "baseline")]
+    Baseline,
+}
+
+impl Robot {
+    /// Every robot, in the order tables and figures show them.
+    pub const ALL: [Robot; 3] = [Robot::Pretrained, Robot::Finetuned, Robot::Baseline];
+
+    /// Its name in tables, figures and `results.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Robot::Pretrained => "pre-trained (d = 0)",
+            Robot::Finetuned => "fine-tuned",
+            Robot::Baseline => "baseline",
+        }
+    }
+
+    /// Its evaluations in a seed's results.
+    pub fn of(self, seed: &SeedResult) -> &EvalPair {
+        match self {
+            Robot::Pretrained => &seed.pretrained_on_user,
+            Robot::Finetuned => &seed.finetuned,
+            Robot::Baseline => &seed.baseline_robot,
+        }
+    }
+}
+
+/// Per robot, in [`Robot::ALL`]'s order.
+pub type PerRobot<T> = Vec<(Robot, T)>;
+
+/// The value of `robot` in a per-robot list.
+pub fn of_robot<T>(list: &PerRobot<T>, robot: Robot) -> Option<&T> {
+    list.iter().find(|(r, _)| *r == robot).map(|(_, v)| v)
+}
+
 /// What the paper reports, for comparison.
 #[derive(Debug, Clone, Serialize)]
 pub struct PaperFigures {
@@ -155,13 +200,13 @@ pub struct Aggregate {
     /// Mean collected distributions (stochastic policy) of the pre-trained
     /// (d = 0), fine-tuned and baseline robots, over the seeds whose robot
     /// picked anything (the others are named in the failures).
-    pub distributions: Vec<(String, Vec<f64>)>,
+    pub distributions: PerRobot<Vec<f64>>,
     /// The same, greedy policy.
-    pub distributions_greedy: Vec<(String, Vec<f64>)>,
+    pub distributions_greedy: PerRobot<Vec<f64>>,
     /// TV distance to the intended distribution (stochastic), per robot.
-    pub tv: Vec<(String, Option<MeanCi>)>,
+    pub tv: PerRobot<Option<MeanCi>>,
     /// Fruits picked per episode (stochastic), per robot.
-    pub picks_per_episode: Vec<(String, Option<MeanCi>)>,
+    pub picks_per_episode: PerRobot<Option<MeanCi>>,
     /// The pre-trained robot per pre-training task: target-type share of picks.
     pub pretrained_target_share: Vec<(String, Option<MeanCi>)>,
     /// The pre-trained robot per pre-training task: picks per episode.
@@ -331,9 +376,6 @@ pub fn run_seed(
     Ok((result, SeedLogs { finetune: ft_log, baseline: base_log }))
 }
 
-/// Picks one robot's evaluations out of a seed's results.
-type RobotOf = fn(&SeedResult) -> &EvalPair;
-
 /// Runs `seeds` on `workers` threads (each seed on one).
 pub fn run_seeds(
     config: &Config,
@@ -441,41 +483,31 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
         .enumerate()
         .map(|(i, &level)| (level, ci_of(results.iter().map(|r| r.thresholds[i].ratio))))
         .collect();
-    let robots: [(&str, RobotOf); 3] = [
-        ("pre-trained (d = 0)", |r| &r.pretrained_on_user),
-        ("fine-tuned", |r| &r.finetuned),
-        ("baseline", |r| &r.baseline_robot),
-    ];
-    let distributions = robots
+    let per_robot = |f: &dyn Fn(Robot) -> Vec<f64>| -> PerRobot<Vec<f64>> {
+        Robot::ALL.iter().map(|&robot| (robot, f(robot))).collect()
+    };
+    let distributions = per_robot(&|robot| {
+        let rows: Vec<&Vec<f64>> =
+            results.iter().map(|r| &robot.of(r).stochastic.distribution).collect();
+        mean_vec(&rows)
+    });
+    let distributions_greedy = per_robot(&|robot| {
+        let rows: Vec<&Vec<f64>> =
+            results.iter().map(|r| &robot.of(r).greedy.distribution).collect();
+        mean_vec(&rows)
+    });
+    let tv = Robot::ALL
         .iter()
-        .map(|(name, get)| {
-            let rows: Vec<&Vec<f64>> =
-                results.iter().map(|r| &get(r).stochastic.distribution).collect();
-            (name.to_string(), mean_vec(&rows))
+        .map(|&robot| {
+            let picked = results.iter().filter(|r| robot.of(r).stochastic.picks_per_episode > 0.0);
+            (robot, ci_of(picked.map(|r| Some(robot.of(r).tv_stochastic))))
         })
         .collect();
-    let distributions_greedy = robots
+    let picks_per_episode = Robot::ALL
         .iter()
-        .map(|(name, get)| {
-            let rows: Vec<&Vec<f64>> =
-                results.iter().map(|r| &get(r).greedy.distribution).collect();
-            (name.to_string(), mean_vec(&rows))
-        })
-        .collect();
-    let tv = robots
-        .iter()
-        .map(|(name, get)| {
-            let picked = results.iter().filter(|r| get(r).stochastic.picks_per_episode > 0.0);
-            (name.to_string(), ci_of(picked.map(|r| Some(get(r).tv_stochastic))))
-        })
-        .collect();
-    let picks_per_episode = robots
-        .iter()
-        .map(|(name, get)| {
-            (
-                name.to_string(),
-                ci_of(results.iter().map(|r| Some(get(r).stochastic.picks_per_episode))),
-            )
+        .map(|&robot| {
+            let picks = results.iter().map(|r| Some(robot.of(r).stochastic.picks_per_episode));
+            (robot, ci_of(picks))
         })
         .collect();
     let k = config.world.fruit_type_count();

@@ -7,7 +7,7 @@ use std::path::Path;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
-use super::{CurvePoint, LevelSteps, Results};
+use super::{CurvePoint, LevelSteps, Results, Robot, of_robot};
 use crate::experiment::ExperimentError;
 use crate::metrics::MeanCi;
 
@@ -101,7 +101,7 @@ pub fn summary_markdown(r: &Results) -> String {
             ratio(h.ratio_with_pretraining)
         );
     }
-    let finetuned = a.distributions.iter().find(|(n, _)| n == "fine-tuned").map(|(_, d)| d.clone());
+    let finetuned = of_robot(&a.distributions, Robot::Finetuned).cloned();
     let _ = writeln!(
         out,
         "| collected distribution after fine-tuning ({}) | {} | {} |",
@@ -111,7 +111,7 @@ pub fn summary_markdown(r: &Results) -> String {
     );
     let _ =
         writeln!(out, "| intended distribution | {} | {} |", dist(&a.intended), dist(&a.intended));
-    let tv_ft = a.tv.iter().find(|(n, _)| n == "fine-tuned").map(|(_, c)| *c).unwrap_or(None);
+    let tv_ft = of_robot(&a.tv, Robot::Finetuned).copied().flatten();
     let _ = writeln!(
         out,
         "| TV distance to the intended distribution | {:.3} | {} |\n",
@@ -144,12 +144,13 @@ pub fn summary_markdown(r: &Results) -> String {
         r.eval_episodes
     );
     out.push_str("| robot | stochastic | greedy | TV (stochastic) | fruits picked per episode |\n|---|---|---|---|---|\n");
-    for ((((name, d), (_, g)), (_, tv)), (_, picks)) in
+    for ((((robot, d), (_, g)), (_, tv)), (_, picks)) in
         a.distributions.iter().zip(&a.distributions_greedy).zip(&a.tv).zip(&a.picks_per_episode)
     {
         let _ = writeln!(
             out,
-            "| {name} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} |",
+            robot.name(),
             dist(d),
             dist(g),
             ci(tv, 3),
@@ -332,7 +333,9 @@ where
     if r.paper.distribution.len() == r.fruit_types.len() {
         groups.push(("paper (fine-tuned)".into(), r.paper.distribution.clone()));
     }
-    groups.extend(r.aggregate.distributions.iter().cloned());
+    groups.extend(
+        r.aggregate.distributions.iter().map(|(robot, d)| (robot.name().into(), d.clone())),
+    );
     let colours = [
         RGBColor(90, 90, 90),
         RGBColor(160, 160, 160),
