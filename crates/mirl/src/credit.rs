@@ -141,9 +141,9 @@ impl CreditWindow {
 /// reward is final once no later signal can credit it, `max_delay` after
 /// its display ended; [`FeedbackLedger::take_final`] hands out only those,
 /// so a learner never sees feedback "from the future". Enter a signal when
-/// its time has come (as [`crate::watching::Audience`] hands them over):
-/// one entered early credits only the steps shown so far and loses the
-/// rest of its window.
+/// its time has come (as the people-watching loop, `watching::Audience`,
+/// hands them over): one entered early credits only the steps shown so far
+/// and loses the rest of its window.
 #[derive(Debug, Clone)]
 pub struct FeedbackLedger {
     window: CreditWindow,

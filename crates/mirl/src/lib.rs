@@ -6,6 +6,7 @@
 //! as they land. It knows nothing of terminals or HTTP: the `mirl` binary
 //! is the only front end.
 
+// Each module uses only those listed above it (a test checks it).
 // Below everything: the parts every layer uses.
 pub mod field;
 pub mod metrics;
