@@ -318,3 +318,39 @@ fn a_lockstep_session_is_deterministic() {
         assert_eq!(first.3, second.3);
     }
 }
+
+#[test]
+fn a_version_1_log_still_loads_resumes_and_replays() {
+    // Version 1 kept the credit window under [teachers] (no [session]):
+    // rewrite a session's log as version 1 wrote it; it replays to the
+    // same network (a2c draws no head), and resumes by version 1's rules.
+    let dir = tempdir("version-1");
+    let config = config();
+    let model = model(&dir, &config, 1);
+    let mut session =
+        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+    let t = teach(&mut session, 0.0, 200, None);
+    let finished = session.finish(t + 1.0).unwrap();
+    let text = std::fs::read_to_string(&finished.log).unwrap();
+    let (header, rest) = text.split_once('\n').unwrap();
+    let mut header: serde_json::Value = serde_json::from_str(header).unwrap();
+    let mut table: toml::Table = header["config_toml"].as_str().unwrap().parse().unwrap();
+    assert!(table.remove("session").is_some());
+    header["config_toml"] = toml::to_string(&table).unwrap().into();
+    header["version"] = 1.into();
+    let old = dir.join("old.jsonl");
+    std::fs::write(&old, format!("{header}\n{rest}")).unwrap();
+    let log = FeedbackLog::load(&old).unwrap();
+    assert_eq!(log.header.version, 1);
+    let net = logged_model(&old, &log, Some(&model)).unwrap();
+    let (learner, _) = replay(&old, &log, net, None).unwrap();
+    let (saved, _) =
+        checkpoint::load(&finished.checkpoint, &config.network_shape(), config.a2c.optimizer)
+            .unwrap();
+    assert!(learner.network().parameters() == saved.parameters(), "v1 replay differs");
+    // It resumes, appending to the version-1 log.
+    let mut resumed = LiveSession::resume(&old, Some(&model), None, Duration::ZERO).unwrap();
+    let t = teach(&mut resumed, 0.0, 20, None);
+    resumed.finish(t + 1.0).unwrap();
+    assert_eq!(FeedbackLog::load(&old).unwrap().header.version, 1);
+}
