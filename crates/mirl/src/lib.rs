@@ -6,7 +6,8 @@
 //! as they land. It knows nothing of terminals or HTTP: the `mirl` binary
 //! is the only front end.
 
-// Each module uses only those listed above it (a test checks it).
+// Each module uses only those listed above it (tests/layers.rs checks it;
+// rustfmt.toml keeps rustfmt from sorting the list).
 // Below everything: the parts every layer uses.
 pub mod field;
 pub mod metrics;
@@ -18,16 +19,16 @@ pub mod streams;
 pub mod train_log;
 // People and their feedback.
 pub mod credit;
-pub mod person;
 pub mod teacher;
+pub mod person;
 pub mod watching;
 // The learners, and what they are configured by.
 pub mod a2c;
+pub mod tamer;
+pub mod learner;
 pub mod checkpoint;
 pub mod config;
 pub mod eval;
-pub mod learner;
-pub mod tamer;
 // On top: studies, live sessions, their logs, benchmarks.
 pub mod bench;
 pub mod experiment;
