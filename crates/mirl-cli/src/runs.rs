@@ -67,6 +67,12 @@ pub fn reproduce(config: &Config, out: &Path, quiet: bool) -> Result<()> {
             shares.join(" / ")
         );
     }
+    if let Some(Some(f)) = paper::of_robot(&a.oracle_fraction, paper::Robot::Finetuned) {
+        println!(
+            "  fine-tuned return: {:.1} % of the oracle's (the best return of each episode)",
+            100.0 * f.mean
+        );
+    }
     if !a.failed_seeds.is_empty() {
         println!("  failed seeds (named in summary.md): {:?}", a.failed_seeds);
     }
@@ -186,6 +192,20 @@ pub fn eval(
         "  mean return {:.3}, {:.2} fruits an episode",
         report.mean_return, report.picks_per_episode
     );
+    match &report.oracle {
+        Some(o) => println!(
+            "  oracle (the best return of each of these episodes) {:.3}: the robot reaches {}",
+            o.mean_return,
+            o.fraction.map_or_else(
+                || "— (the oracle's mean is not positive)".into(),
+                |f| { format!("{:.1} % of it", 100.0 * f) }
+            )
+        ),
+        None => println!(
+            "  oracle: not computed (an episode has more than {} fruits worth picking)",
+            mirl_env::oracle::MAX_ORACLE_FRUITS
+        ),
+    }
     let names = &config.world.fruit_types;
     let shares: Vec<String> = names
         .iter()

@@ -119,4 +119,11 @@ pub enum EnvError {
 
     #[error("the episode has ended (or never started); call reset before stepping again")]
     NeedsReset,
+
+    #[error(
+        "the oracle plans exactly over at most {limit} fruits worth picking, and this episode \
+         has {fruits}: use fewer fruits (world.fruits_per_type) for studies that report % of \
+         oracle"
+    )]
+    OracleTooManyFruits { fruits: usize, limit: usize },
 }

@@ -22,6 +22,7 @@ mod config;
 mod env;
 mod error;
 mod observation;
+pub mod oracle;
 pub mod render;
 mod task;
 mod vec_env;

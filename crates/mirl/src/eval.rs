@@ -62,12 +62,36 @@ pub struct EvalReport {
     pub distribution: Vec<f64>,
     /// Per task (in task-set order).
     pub per_task: Vec<TaskEval>,
+    /// The oracle on the same episodes: its mean return, its picks'
+    /// distribution, and the robot's mean return as a share of the
+    /// oracle's (`None` where an episode was too large to plan exactly, or
+    /// the oracle's mean is not positive).
+    pub oracle: Option<OracleSummary>,
+}
+
+/// The oracle ([`mirl_env::oracle`]) on the evaluation's episodes.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OracleSummary {
+    /// Mean optimal return over the same episodes.
+    pub mean_return: f64,
+    /// The share of each type among the fruits the optimal plans pick.
+    pub distribution: Vec<f64>,
+    /// The robot's mean return / the oracle's (the spec's "% of oracle", as a fraction).
+    pub fraction: Option<f64>,
 }
 
 /// The target of a one-hot descriptor.
 fn one_hot_target(descriptor: &[f32]) -> Option<usize> {
     let ones: Vec<usize> = (0..descriptor.len()).filter(|&i| descriptor[i] == 1.0).collect();
     (ones.len() == 1 && descriptor.iter().filter(|&&d| d != 0.0).count() == 1).then(|| ones[0])
+}
+
+/// The oracle's return and picks per type for copy `i`'s episode, planned
+/// from its start (`None` if it has too many fruits to plan exactly).
+fn plan_episode(env: &VecEnv, i: usize, types: usize) -> Option<(f64, Vec<u32>)> {
+    let world = env.world(i)?;
+    let plan = mirl_env::oracle::optimal_plan_of(world).ok()?;
+    Some((plan.value, plan.picks_per_type(&world.layout(), types)))
 }
 
 /// Runs `model` for `episodes` episodes on `copies` copies of `world`,
@@ -94,6 +118,13 @@ pub fn evaluate(
     let t = tasks.len();
     let (mut returns, mut counts) = (vec![0.0f64; t], vec![0u64; t]);
     let mut picks = vec![vec![0u64; k]; t];
+    // The oracle of each copy's running episode, planned at its start.
+    let mut episode_oracle: Vec<Option<(f64, Vec<u32>)>> =
+        (0..copies).map(|i| plan_episode(&env, i, k)).collect();
+    let mut oracle_ok = episode_oracle.iter().all(Option::is_some);
+    let mut oracle_sum = 0.0f64;
+    let mut oracle_picks = vec![0u64; k];
+    let mut finished: Vec<usize> = Vec::with_capacity(copies);
     while remaining > 0 {
         let (logits, _) = model.forward(env.observations());
         for (i, action) in actions.iter_mut().enumerate() {
@@ -104,10 +135,18 @@ pub fn evaluate(
             };
         }
         env.step(&actions)?;
+        finished.clear();
         env.drain_episodes(|e| {
+            finished.push(e.copy);
             if done[e.copy] < quota[e.copy] {
                 done[e.copy] += 1;
                 remaining -= 1;
+                if let Some((value, oracle)) = &episode_oracle[e.copy] {
+                    oracle_sum += value;
+                    for (p, &n) in oracle_picks.iter_mut().zip(oracle) {
+                        *p += u64::from(n);
+                    }
+                }
                 returns[e.task] += e.episode_return;
                 counts[e.task] += 1;
                 for (p, &n) in picks[e.task].iter_mut().zip(e.picks) {
@@ -115,6 +154,13 @@ pub fn evaluate(
                 }
             }
         });
+        // Copies that began a new episode it will count: plan it.
+        for &i in &finished {
+            if done[i] < quota[i] && oracle_ok {
+                episode_oracle[i] = plan_episode(&env, i, k);
+                oracle_ok = episode_oracle[i].is_some();
+            }
+        }
     }
     let per_task: Vec<TaskEval> = tasks
         .tasks()
@@ -138,13 +184,49 @@ pub fn evaluate(
         .collect();
     let all: Vec<u64> = (0..k).map(|i| picks.iter().map(|p| p[i]).sum()).collect();
     let n = episodes.max(1) as f64;
+    let mean_return = returns.iter().sum::<f64>() / n;
+    let oracle = oracle_ok.then(|| {
+        let oracle_mean = oracle_sum / n;
+        OracleSummary {
+            mean_return: oracle_mean,
+            distribution: distribution(&oracle_picks),
+            fraction: (oracle_mean > 0.0).then(|| mean_return / oracle_mean),
+        }
+    });
     Ok(EvalReport {
         mode,
         episodes: episodes as u64,
-        mean_return: returns.iter().sum::<f64>() / n,
+        mean_return,
         picks_per_episode: all.iter().sum::<u64>() as f64 / n,
         distribution: distribution(&all),
         picks: all,
         per_task,
+        oracle,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{FusedMlp, MlpShape, OptimizerConfig};
+
+    #[test]
+    fn evaluation_reports_the_oracle_of_the_same_episodes() {
+        // On the paper's world every layout's optimum for (0.6, 0.3, 0.1)
+        // is 3.0 (pick all nine): so the oracle's mean is 3, and a random
+        // robot's share of it is its return over 3.
+        let world = WorldConfig::default();
+        let task = mirl_env::Task::new("user", vec![0.6, 0.3, 0.1], vec![0.0; 3], 3).unwrap();
+        let tasks = TaskSet::single(task, 3).unwrap();
+        let shape = MlpShape { obs_len: world.observation_len(), hidden: vec![8], actions: 5 };
+        let mut net = FusedMlp::new(shape, OptimizerConfig::default(), 1).unwrap();
+        let report = evaluate(&mut net, &world, &tasks, 4, 40, PolicyMode::Stochastic, 2).unwrap();
+        let oracle = report.oracle.expect("nine fruits plan exactly");
+        assert!((oracle.mean_return - 3.0).abs() < 1e-6, "{oracle:?}");
+        let fraction = oracle.fraction.unwrap();
+        assert!((fraction - report.mean_return / oracle.mean_return).abs() < 1e-12);
+        assert!(fraction < 0.5, "a random robot is far from the optimum: {fraction}");
+        // The optimal plans pick every fruit: a third of each type.
+        assert!(oracle.distribution.iter().all(|d| (d - 1.0 / 3.0).abs() < 1e-9));
+    }
 }

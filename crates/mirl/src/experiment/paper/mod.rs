@@ -207,6 +207,14 @@ pub struct Aggregate {
     pub tv: PerRobot<Option<MeanCi>>,
     /// Fruits picked per episode (stochastic), per robot.
     pub picks_per_episode: PerRobot<Option<MeanCi>>,
+    /// Mean return as a share of the oracle's on the same episodes
+    /// (stochastic), per robot: `shared/spec/personalisation.md`'s "% of oracle".
+    pub oracle_fraction: PerRobot<Option<MeanCi>>,
+    /// The oracle's mean return on the evaluation episodes (the same for
+    /// every robot of a seed: they see the same episodes).
+    pub oracle_return: Option<MeanCi>,
+    /// The distribution of the oracle's picks, averaged over the seeds.
+    pub oracle_distribution: Vec<f64>,
     /// The pre-trained robot per pre-training task: target-type share of picks.
     pub pretrained_target_share: Vec<(String, Option<MeanCi>)>,
     /// The pre-trained robot per pre-training task: picks per episode.
@@ -510,6 +518,18 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
             (robot, ci_of(picks))
         })
         .collect();
+    let oracle_fraction = Robot::ALL
+        .iter()
+        .map(|&robot| {
+            let of = results.iter().map(|r| robot.of(r).stochastic.oracle.as_ref()?.fraction);
+            (robot, ci_of(of))
+        })
+        .collect();
+    let oracle_of = |r: &&SeedResult| Robot::Finetuned.of(r).stochastic.oracle.clone();
+    let oracle_return = ci_of(results.iter().map(|r| oracle_of(r).map(|o| o.mean_return)));
+    let oracle_rows: Vec<Vec<f64>> =
+        results.iter().filter_map(|r| oracle_of(r).map(|o| o.distribution)).collect();
+    let oracle_distribution = mean_vec(&oracle_rows.iter().collect::<Vec<_>>());
     let k = config.world.fruit_type_count();
     let per_task = |f: fn(&crate::eval::TaskEval) -> Option<f64>| -> Vec<(String, Option<MeanCi>)> {
         (0..k)
@@ -542,6 +562,9 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
         distributions_greedy,
         tv,
         picks_per_episode,
+        oracle_fraction,
+        oracle_return,
+        oracle_distribution,
         pretrained_target_share: per_task(|t| t.target_share),
         pretrained_picks_per_episode: per_task(|t| Some(t.picks_per_episode)),
         intended: intended_distribution(&config.tasks.preferences),

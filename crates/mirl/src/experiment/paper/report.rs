@@ -50,6 +50,15 @@ fn ci(c: &Option<MeanCi>, digits: usize) -> String {
     }
 }
 
+/// A fraction's mean and CI as percentages.
+fn percent_ci(c: &Option<MeanCi>) -> String {
+    match c {
+        Some(c) if c.n > 1 => format!("{:.1} ± {:.1} %", 100.0 * c.mean, 100.0 * c.half_width),
+        Some(c) => format!("{:.1} %", 100.0 * c.mean),
+        None => "—".into(),
+    }
+}
+
 fn steps(s: Option<u64>) -> String {
     s.map_or_else(|| "never".into(), |v| format!("{v}"))
 }
@@ -114,9 +123,14 @@ pub fn summary_markdown(r: &Results) -> String {
     let tv_ft = of_robot(&a.tv, Robot::Finetuned).copied().flatten();
     let _ = writeln!(
         out,
-        "| TV distance to the intended distribution | {:.3} | {} |\n",
+        "| TV distance to the intended distribution | {:.3} | {} |",
         r.paper.tv,
         ci(&tv_ft, 3)
+    );
+    let _ = writeln!(
+        out,
+        "| return as % of the oracle's (the best of each episode) | not reported | {} |\n",
+        percent_ci(&of_robot(&a.oracle_fraction, Robot::Finetuned).copied().flatten())
     );
 
     out.push_str("## Steps to threshold (mean curves across seeds)\n\n");
@@ -143,24 +157,36 @@ pub fn summary_markdown(r: &Results) -> String {
         "\n## Collected-fruit distributions ({} episodes per seed)\n\n",
         r.eval_episodes
     );
-    out.push_str("| robot | stochastic | greedy | TV (stochastic) | fruits picked per episode |\n|---|---|---|---|---|\n");
-    for ((((robot, d), (_, g)), (_, tv)), (_, picks)) in
-        a.distributions.iter().zip(&a.distributions_greedy).zip(&a.tv).zip(&a.picks_per_episode)
+    out.push_str("| robot | stochastic | greedy | TV (stochastic) | fruits picked per episode | % of oracle (stochastic) |\n|---|---|---|---|---|---|\n");
+    for (((((robot, d), (_, g)), (_, tv)), (_, picks)), (_, of)) in a
+        .distributions
+        .iter()
+        .zip(&a.distributions_greedy)
+        .zip(&a.tv)
+        .zip(&a.picks_per_episode)
+        .zip(&a.oracle_fraction)
     {
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} |",
             robot.name(),
             dist(d),
             dist(g),
             ci(tv, 3),
-            ci(picks, 2)
+            ci(picks, 2),
+            percent_ci(of)
         );
     }
-    let _ = writeln!(out, "| intended | {} | | | |", dist(&a.intended));
     let _ = writeln!(
         out,
-        "| paper, after fine-tuning | {} | | {:.3} | |\n",
+        "| oracle (the best return of each episode: {}) | {} | | | | 100 % |",
+        ci(&a.oracle_return, 3),
+        dist(&a.oracle_distribution)
+    );
+    let _ = writeln!(out, "| intended | {} | | | | |", dist(&a.intended));
+    let _ = writeln!(
+        out,
+        "| paper, after fine-tuning | {} | | {:.3} | | |\n",
         dist(&r.paper.distribution),
         r.paper.tv
     );

@@ -59,6 +59,8 @@ pub struct RunResult {
     pub tv: f64,
     /// Fruits picked per evaluation episode.
     pub picks_per_episode: f64,
+    /// Its mean return as a share of the oracle's on the same episodes.
+    pub oracle_fraction: Option<f64>,
     /// Why training stopped early, if it did.
     pub diverged: Option<String>,
 }
@@ -82,6 +84,8 @@ pub struct Row {
     pub final_return: Option<MeanCi>,
     /// TV distance to the intended distribution.
     pub tv: Option<MeanCi>,
+    /// Return as a share of the oracle's.
+    pub oracle_fraction: Option<MeanCi>,
     /// Mean collected distribution.
     pub distribution: Vec<f64>,
 }
@@ -180,6 +184,7 @@ fn run_one(
         tv: total_variation(&eval.distribution, &intended_distribution(&config.tasks.preferences)),
         distribution: eval.distribution,
         picks_per_episode: eval.picks_per_episode,
+        oracle_fraction: eval.oracle.as_ref().and_then(|o| o.fraction),
         diverged: log.diverged,
     })
 }
@@ -241,6 +246,7 @@ pub fn run(
                 steps_to_threshold: ci(rs.iter().map(|r| r.steps_to_threshold.map(|v| v as f64))),
                 final_return: ci(rs.iter().map(|r| r.final_return)),
                 tv: ci(picked.iter().map(|r| Some(r.tv))),
+                oracle_fraction: ci(rs.iter().map(|r| r.oracle_fraction)),
                 distribution: (0..k)
                     .map(|i| {
                         picked.iter().map(|r| r.distribution[i]).sum::<f64>()

@@ -20,13 +20,20 @@ fn show(c: &Option<MeanCi>, digits: usize) -> String {
     }
 }
 
+/// A fraction's mean (and CI) in percent.
+fn percent(c: &Option<MeanCi>) -> String {
+    let scaled =
+        c.map(|c| MeanCi { mean: 100.0 * c.mean, half_width: 100.0 * c.half_width, n: c.n });
+    show(&scaled, 1)
+}
+
 /// The study's table in markdown.
 pub fn table(r: &TeachersResults, config: &Config) -> String {
     let mut out = String::new();
     let t = &config.teachers;
     let _ = writeln!(
         out,
-        "# mirl exp teachers: the cost of personalisation\n\nEach run: {} env steps of personalisation from one simulated person per copy ({} copies), `binary` teacher ({}) with preferences {:?}, credit window {}-{} s, threshold: smoothed return {} over {} episodes. {} seeds; mean ± 95 % CI over the seeds that reached it.\n",
+        "# mirl exp teachers: the cost of personalisation\n\nEach run: {} env steps of personalisation from one simulated person per copy ({} copies), `binary` teacher ({}) with preferences {:?}, credit window {}-{} s, threshold: smoothed return {} over {} episodes. {} seeds; mean ± 95 % CI over the seeds that reached it; % of oracle: the personalised robot's evaluation return over the best return of the same episodes.\n",
         t.personalise_steps,
         config.a2c.copies,
         if t.judge_moves { "judging picks and moves" } else { "judging picks only" },
@@ -37,13 +44,13 @@ pub fn table(r: &TeachersResults, config: &Config) -> String {
         t.smoothing_window,
         t.seeds
     );
-    out.push_str("| learner | start | person | reached | signals to threshold | steps to threshold | final return | distribution | TV |\n|---|---|---|---|---|---|---|---|---|\n");
+    out.push_str("| learner | start | person | reached | signals to threshold | steps to threshold | final return | % of oracle | distribution | TV |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for row in &r.rows {
         let dist: Vec<String> =
             row.distribution.iter().map(|d| format!("{:.0}", 100.0 * d)).collect();
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {}/{} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {}/{} | {} | {} | {} | {} | {} | {} |",
             row.learner,
             row.start.name(),
             row.preset,
@@ -52,6 +59,7 @@ pub fn table(r: &TeachersResults, config: &Config) -> String {
             show(&row.signals_to_threshold, 0),
             show(&row.steps_to_threshold, 0),
             show(&row.final_return, 3),
+            percent(&row.oracle_fraction),
             dist.join(" / "),
             show(&row.tv, 3)
         );

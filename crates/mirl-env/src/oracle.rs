@@ -1,0 +1,213 @@
+//! The oracle: the largest return any action sequence achieves in an
+//! episode, the ceiling every study measures a robot against.
+//!
+//! An episode's return depends only on which fruits are picked, in what
+//! order (each pick costs the shortest path to the fruit around the walls,
+//! plus the pick step) and when the episode ends: when no fruit is left or
+//! the basket is full (terminated, at that step), else at `max_steps`
+//! (truncated). So a dynamic programme over (the set of fruits picked, the
+//! last one) gives the least time to each such state, and the best of
+//! `sum of w over the set + step_reward x steps` over the reachable states
+//! is the optimum, exactly (`shared/spec/personalisation.md`). Its cost is
+//! 2^n x n^2 for n fruits worth considering: with `step_reward >= 0` a
+//! fruit of weight <= 0 never is, so n is the number of liked fruits; with
+//! a negative step reward every fruit counts (picking one may end the
+//! episode sooner). Past [`MAX_ORACLE_FRUITS`] the oracle says so instead
+//! of running for minutes. With a positive step reward, a plan that ends
+//! the episode waits before its last pick so as to end it at `max_steps`;
+//! the one case where waiting may be impossible (an explicit layout with a
+//! fruit under the robot, and a plan of one pick) plans without waiting.
+
+use std::collections::VecDeque;
+
+use crate::config::{Cell, WorldConfig};
+use crate::env::{Env, Layout};
+use crate::error::EnvError;
+use crate::task::Task;
+use crate::world::FruitWorld;
+
+/// The most fruits the exact programme considers (2^16 x 16 states).
+pub const MAX_ORACLE_FRUITS: usize = 16;
+
+/// The best way through one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OraclePlan {
+    /// The optimal return (undiscounted, under the task's weights and the
+    /// world's step reward).
+    pub value: f64,
+    /// The fruits it picks, in order, as indices into the layout's fruits.
+    pub picks: Vec<usize>,
+    /// Steps until the episode ends (`max_steps` unless it terminates).
+    pub steps: u32,
+    /// Whether the episode ends by termination (no fruit left, or a full basket).
+    pub terminated: bool,
+}
+
+impl OraclePlan {
+    /// Fruits of each type it picks (`types` entries).
+    pub fn picks_per_type(&self, layout: &Layout, types: usize) -> Vec<u32> {
+        let mut counts = vec![0u32; types];
+        for &i in &self.picks {
+            if let Some(c) = layout.fruits.get(i).and_then(|&(_, k)| counts.get_mut(k)) {
+                *c += 1;
+            }
+        }
+        counts
+    }
+}
+
+/// The optimal plan of an episode of `config` with pick rewards `weights`
+/// (one per fruit type) from `layout` (fruits on distinct cells, as every
+/// reset places them).
+pub fn optimal_plan(
+    config: &WorldConfig,
+    weights: &[f32],
+    layout: &Layout,
+) -> Result<OraclePlan, EnvError> {
+    // The world checks the config, the weights and the layout for us.
+    let k = config.fruit_type_count();
+    let task = Task::new("oracle", weights.to_vec(), vec![0.0; k], k)?;
+    let mut world = FruitWorld::new(config, &task)?;
+    let mut obs = vec![0.0; world.observation_len()];
+    world.reset_to(layout, &mut obs)?;
+    plan_checked(config, weights, layout)
+}
+
+/// The optimal plan of `world`'s episode from its start (call it before
+/// the episode's first step: it plans from the layout as it is).
+pub fn optimal_plan_of(world: &FruitWorld) -> Result<OraclePlan, EnvError> {
+    plan_checked(world.config(), &world.task().weights, &world.layout())
+}
+
+fn plan_checked(
+    config: &WorldConfig,
+    weights: &[f32],
+    layout: &Layout,
+) -> Result<OraclePlan, EnvError> {
+    let step_reward = f64::from(config.step_reward);
+    let weight = |i: usize| f64::from(weights[layout.fruits[i].1]);
+    // Fruits worth considering, as indices into the layout.
+    let relevant: Vec<usize> =
+        (0..layout.fruits.len()).filter(|&i| step_reward < 0.0 || weight(i) > 0.0).collect();
+    let n = relevant.len();
+    if n > MAX_ORACLE_FRUITS {
+        return Err(EnvError::OracleTooManyFruits { fruits: n, limit: MAX_ORACLE_FRUITS });
+    }
+    let max_steps = config.max_steps;
+    let capacity = config.capacity.map_or(usize::MAX, |c| c as usize);
+    let total = layout.fruits.len();
+    // Shortest paths from the robot's cell and from each relevant fruit.
+    let from_agent = distances(config, layout.agent);
+    let from_fruit: Vec<Vec<u32>> =
+        relevant.iter().map(|&i| distances(config, layout.fruits[i].0)).collect();
+    let index = |cell: Cell| cell.1 as usize * config.width + cell.0 as usize;
+    let cost = |d: u32| d.saturating_add(1); // walk there, then pick
+    let to_fruit: Vec<u32> =
+        relevant.iter().map(|&i| cost(from_agent[index(layout.fruits[i].0)])).collect();
+    let between: Vec<Vec<u32>> = (0..n)
+        .map(|a| (0..n).map(|b| cost(from_fruit[a][index(layout.fruits[relevant[b]].0)])).collect())
+        .collect();
+    // time[mask * n + last]: least steps to have picked `mask`, `last` last.
+    const NEVER: u32 = u32::MAX;
+    let states = 1usize << n;
+    let mut time = vec![NEVER; states * n];
+    for j in 0..n {
+        if to_fruit[j] <= max_steps {
+            time[(1 << j) * n + j] = to_fruit[j];
+        }
+    }
+    // With a positive step reward a plan that ends the episode does best to
+    // end it as late as it may: it waits (a pick on an empty cell does
+    // nothing) before its last pick. It can once it has picked a fruit (it
+    // stands on that emptied cell) or if it starts on an empty cell, as
+    // every reset places it.
+    let starts_on_fruit = layout.fruits.iter().any(|&(c, _)| c == layout.agent);
+    let value_of = |mask: usize, t: u32| {
+        let picked = mask.count_ones() as usize;
+        let gained: f64 = (0..n).filter(|b| mask >> b & 1 == 1).map(|b| weight(relevant[b])).sum();
+        let terminated = picked == total || picked >= capacity;
+        let can_wait = picked >= 2 || !starts_on_fruit;
+        let steps = if terminated && !(step_reward > 0.0 && can_wait) { t } else { max_steps };
+        (gained + step_reward * f64::from(steps), terminated, steps)
+    };
+    // No pick at all: the episode runs to max_steps.
+    let mut best = (step_reward * f64::from(max_steps), 0usize, usize::MAX, false, max_steps);
+    for mask in 1..states {
+        let picked = mask.count_ones() as usize;
+        for last in 0..n {
+            let t = time[mask * n + last];
+            if t == NEVER {
+                continue;
+            }
+            let (value, terminated, steps) = value_of(mask, t);
+            if value > best.0 + 1e-9 {
+                best = (value, mask, last, terminated, steps);
+            }
+            if terminated || picked >= capacity {
+                continue;
+            }
+            for next in (0..n).filter(|b| mask >> b & 1 == 0) {
+                let arrive = t.saturating_add(between[last][next]);
+                let slot = &mut time[(mask | 1 << next) * n + next];
+                if arrive <= max_steps && arrive < *slot {
+                    *slot = arrive;
+                }
+            }
+        }
+    }
+    let (value, mut mask, mut last, terminated, steps) = best;
+    // Walk the programme back from the best state to its order of picks.
+    let mut picks = Vec::new();
+    while mask != 0 && last != usize::MAX {
+        picks.push(relevant[last]);
+        let t = time[mask * n + last];
+        let rest = mask & !(1 << last);
+        if rest == 0 {
+            break;
+        }
+        last = (0..n)
+            .find(|&j| {
+                rest >> j & 1 == 1
+                    && time[rest * n + j] != NEVER
+                    && time[rest * n + j].saturating_add(between[j][last]) == t
+            })
+            .unwrap_or(usize::MAX);
+        mask = rest;
+    }
+    picks.reverse();
+    Ok(OraclePlan { value, picks, steps, terminated })
+}
+
+/// Steps from `from` to every cell around the walls (`u32::MAX`: unreachable).
+fn distances(config: &WorldConfig, from: Cell) -> Vec<u32> {
+    let (w, h) = (config.width, config.height);
+    let mut wall = vec![false; w * h];
+    for c in &config.walls {
+        if let Some(slot) = wall.get_mut(c.1 as usize * w + c.0 as usize) {
+            *slot = true;
+        }
+    }
+    let mut dist = vec![u32::MAX; w * h];
+    let start = from.1 as usize * w + from.0 as usize;
+    if start >= dist.len() {
+        return dist;
+    }
+    dist[start] = 0;
+    let mut queue = VecDeque::from([start]);
+    while let Some(c) = queue.pop_front() {
+        let (x, y) = (c % w, c / w);
+        let neighbours = [
+            (y > 0).then(|| c - w),
+            (y + 1 < h).then(|| c + w),
+            (x > 0).then(|| c - 1),
+            (x + 1 < w).then(|| c + 1),
+        ];
+        for next in neighbours.into_iter().flatten() {
+            if !wall[next] && dist[next] == u32::MAX {
+                dist[next] = dist[c] + 1;
+                queue.push_back(next);
+            }
+        }
+    }
+    dist
+}
