@@ -93,9 +93,14 @@ enum Command {
         /// The checkpoint.
         #[arg(long)]
         model: PathBuf,
-        /// `personalisation` (d = 0) or `pretraining` (each task, descriptor shown).
+        /// `personalisation` (d = 0), `pretraining` (each task, descriptor shown) or
+        /// `held-out` (random preference profiles the robot is told: for a robot
+        /// pre-trained with `pretrain_tasks = { any-preference = ... }`).
         #[arg(long, default_value = "personalisation")]
         tasks: String,
+        /// Held-out profiles to draw (with `--tasks held-out`).
+        #[arg(long, default_value_t = 50)]
+        profiles: usize,
         /// Episodes (default: the config's eval_episodes).
         #[arg(long)]
         episodes: Option<usize>,
@@ -307,9 +312,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Baseline { run } => {
             runs::single_phase(&run.config.load()?, Phase::Baseline, run.seed, &run.out, None)
         }
-        Command::Eval { config, model, tasks, episodes, greedy, seed } => {
+        Command::Eval { config, model, tasks, profiles, episodes, greedy, seed } => {
             let config = runs::config_for(&model, config.as_deref())?;
-            runs::eval(&config, &model, &tasks, episodes, greedy, seed)
+            runs::eval(&config, &model, &tasks, profiles, episodes, greedy, seed)
         }
         Command::Teach { model, config, learner, speed, log, out, seed, resume } => {
             teach::teach(teach::TeachArgs {

@@ -6,10 +6,12 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use mirl::Config;
 use mirl::checkpoint;
+use mirl::config::PretrainTasks;
 use mirl::eval::PolicyMode;
 use mirl::experiment::paper;
 use mirl::experiment::phase::{self, Phase};
 use mirl::experiment::{Silent, timestamp};
+use mirl_env::WeightRange;
 
 use crate::progress::Bars;
 
@@ -163,15 +165,18 @@ pub fn eval(
     config: &Config,
     model: &Path,
     tasks: &str,
+    profiles: usize,
     episodes: Option<usize>,
     greedy: bool,
     seed: u64,
 ) -> Result<()> {
     let personalisation = match tasks {
         "personalisation" => true,
-        "pretraining" => false,
-        other => bail!("--tasks {other:?}: use `personalisation` or `pretraining`"),
+        "pretraining" | "held-out" => false,
+        other => bail!("--tasks {other:?}: use `personalisation`, `pretraining` or `held-out`"),
     };
+    let held_out = tasks == "held-out";
+    anyhow::ensure!(!held_out || profiles > 0, "--profiles must be at least 1");
     let (mut net, meta) = checkpoint::load(model, &config.network_shape(), config.a2c.optimizer)?;
     let mut config = config.clone();
     if let Some(n) = episodes {
@@ -179,7 +184,17 @@ pub fn eval(
         config.experiment.eval_episodes = n;
     }
     let mode = if greedy { PolicyMode::Greedy } else { PolicyMode::Stochastic };
-    let report = phase::evaluate_on(&config, &mut net, seed, personalisation, mode)?;
+    let range = match config.experiment.pretrain_tasks {
+        PretrainTasks::AnyPreference(range) => range,
+        PretrainTasks::OneHot => WeightRange::default(),
+    };
+    let k = config.world.fruit_type_count();
+    let report = if held_out {
+        let drawn = mirl::profiles::held_out(range, k, profiles, seed);
+        phase::evaluate_told(&config, &mut net, seed, &drawn, mode)?
+    } else {
+        phase::evaluate_on(&config, &mut net, seed, personalisation, mode)?
+    };
     println!(
         "{} ({} phase, {} steps): {} episodes, {:?} policy",
         model.display(),
@@ -213,7 +228,9 @@ pub fn eval(
         .map(|(n, d)| format!("{n} {:.1} %", 100.0 * d))
         .collect();
     println!("  collected: {}", shares.join(", "));
-    if !personalisation {
+    if held_out {
+        print_held_out(&report, range);
+    } else if !personalisation {
         for t in &report.per_task {
             println!(
                 "  {}: {:.2} picks an episode, target share {}",
@@ -224,4 +241,41 @@ pub fn eval(
         }
     }
     Ok(())
+}
+
+/// The robot told each held-out profile: its return as % of the oracle's,
+/// per profile (those whose optimum is positive) and pooled.
+fn print_held_out(report: &mirl::eval::EvalReport, range: WeightRange) {
+    let mut fractions: Vec<f64> =
+        report.per_task.iter().filter_map(|t| t.oracle_fraction()).collect();
+    fractions.sort_by(f64::total_cmp);
+    let skipped = report.per_task.len() - fractions.len();
+    println!(
+        "  told {} held-out profiles (weights uniform in [{}, {}]); % of oracle per profile, over \
+         the {} whose optimum is positive and that ran an episode:",
+        report.per_task.len(),
+        range.low,
+        range.high,
+        fractions.len()
+    );
+    if fractions.is_empty() {
+        return;
+    }
+    let at = |q: f64| fractions[((fractions.len() - 1) as f64 * q).round() as usize] * 100.0;
+    let mean = fractions.iter().sum::<f64>() / fractions.len() as f64 * 100.0;
+    println!(
+        "    mean {mean:.1} %, min {:.1} %, 10th percentile {:.1} %, median {:.1} %, max {:.1} %",
+        at(0.0),
+        at(0.1),
+        at(0.5),
+        at(1.0)
+    );
+    if let Some(f) = report.oracle.as_ref().and_then(|o| o.fraction) {
+        println!("    pooled (all episodes' return over all their optima): {:.1} %", 100.0 * f);
+    }
+    if skipped > 0 {
+        println!(
+            "    ({skipped} profiles had nothing worth picking or no episode, and are left out)"
+        );
+    }
 }

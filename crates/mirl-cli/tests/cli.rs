@@ -264,6 +264,45 @@ fn single_phases_and_eval_chain_together() {
 }
 
 #[test]
+fn a_robot_for_any_preference_is_evaluated_on_held_out_profiles() {
+    let out = scratch("universal");
+    let config = out.join("universal-smoke.toml");
+    let mut text_config = std::fs::read_to_string(repo().join("configs/universal.toml")).unwrap();
+    text_config = text_config
+        .replace("pretrain_steps = 20_000_000", "pretrain_steps = 8_000")
+        .replace("eval_episodes = 1000", "eval_episodes = 200");
+    std::fs::write(&config, text_config).unwrap();
+    let pre =
+        mirl(&["pretrain", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(pre.status.success(), "{}", text(&pre.stderr));
+    let model = out.join("pretrain.safetensors");
+    let ev = mirl(&[
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--tasks",
+        "held-out",
+        "--profiles",
+        "10",
+    ]);
+    assert!(ev.status.success(), "{}", text(&ev.stderr));
+    let stdout = text(&ev.stdout);
+    assert!(stdout.contains("told 10 held-out profiles") && stdout.contains("pooled"), "{stdout}");
+    assert!(stdout.contains("% of it"), "the oracle is reported: {stdout}");
+    let bad = mirl(&[
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--tasks",
+        "held-out",
+        "--profiles",
+        "0",
+    ]);
+    assert!(text(&bad.stderr).contains("--profiles must be at least 1"), "{}", text(&bad.stderr));
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
 fn exp_list_names_the_paper_experiment() {
     let out = mirl(&["exp", "list"]);
     assert!(text(&out.stdout).starts_with("paper"));

@@ -76,6 +76,12 @@ pub enum EnvError {
     EmptyTaskSet,
 
     #[error(
+        "the weight range low = {low}, high = {high} is not a range: give finite bounds with \
+         low <= high, e.g. low = -1.0, high = 1.0"
+    )]
+    BadWeightRange { low: f32, high: f32 },
+
+    #[error(
         "{what} at ({x}, {y}) lies outside the {width} x {height} grid; \
          cells run from (0, 0) to ({max_x}, {max_y})",
         max_x = width.saturating_sub(1),

@@ -117,10 +117,42 @@ impl TasksConfig {
     }
 }
 
-/// A set of tasks from which each episode draws one uniformly at random.
+/// Weights drawn afresh for every episode: each type's uniformly in
+/// `[low, high]`, and the descriptor is the weights themselves (the robot
+/// is told what this episode's person wants). Pre-training on it gives a
+/// robot for any preference (a universal value function, Schaul et al. 2015).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WeightRange {
+    /// The smallest weight drawn.
+    pub low: f32,
+    /// The largest.
+    pub high: f32,
+}
+
+impl Default for WeightRange {
+    fn default() -> Self {
+        Self { low: -1.0, high: 1.0 }
+    }
+}
+
+impl WeightRange {
+    /// Checks the bounds: finite, `low <= high`.
+    pub fn check(&self) -> Result<(), EnvError> {
+        if self.low.is_finite() && self.high.is_finite() && self.low <= self.high {
+            Ok(())
+        } else {
+            Err(EnvError::BadWeightRange { low: self.low, high: self.high })
+        }
+    }
+}
+
+/// The tasks of a vectorised env's episodes: each episode draws one of a
+/// list uniformly at random, or (see [`WeightRange`]) draws its weights.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TaskSet {
     tasks: Vec<Task>,
+    drawn: Option<WeightRange>,
 }
 
 impl TaskSet {
@@ -132,7 +164,30 @@ impl TaskSet {
         for task in &tasks {
             task.check(types)?;
         }
-        Ok(Self { tasks })
+        Ok(Self { tasks, drawn: None })
+    }
+
+    /// Every episode's weights drawn from `range`, its descriptor equal to
+    /// them. Its one listed task, `any-preference`, stands for them all in
+    /// per-task statistics.
+    pub fn any_preference(range: WeightRange, types: usize) -> Result<Self, EnvError> {
+        range.check()?;
+        let template = Task::new("any-preference", vec![0.0; types], vec![0.0; types], types)?;
+        Ok(Self { tasks: vec![template], drawn: Some(range) })
+    }
+
+    /// The range each episode draws its weights from, if it does.
+    pub fn drawn_weights(&self) -> Option<WeightRange> {
+        self.drawn
+    }
+
+    /// Checks every task against a world with `types` fruit types.
+    pub fn check(&self, types: usize) -> Result<(), EnvError> {
+        if self.tasks.is_empty() {
+            return Err(EnvError::EmptyTaskSet);
+        }
+        self.tasks.iter().try_for_each(|t| t.check(types))?;
+        self.drawn.map_or(Ok(()), |r| r.check())
     }
 
     /// The K pre-training tasks, one per fruit type.
@@ -202,6 +257,17 @@ mod tests {
         let task = TasksConfig::default().personalisation(&config).unwrap();
         assert_eq!(task.weights, vec![0.6, 0.3, 0.1]);
         assert_eq!(task.descriptor, vec![0.0; 3]);
+    }
+
+    #[test]
+    fn a_drawn_range_is_checked() {
+        let set = TaskSet::any_preference(WeightRange::default(), 3).unwrap();
+        assert_eq!(set.len(), 1);
+        assert_eq!(set.drawn_weights(), Some(WeightRange { low: -1.0, high: 1.0 }));
+        for (low, high) in [(1.0, -1.0), (f32::NAN, 1.0), (0.0, f32::INFINITY)] {
+            let err = TaskSet::any_preference(WeightRange { low, high }, 3).unwrap_err();
+            assert!(matches!(err, EnvError::BadWeightRange { .. }), "{err}");
+        }
     }
 
     #[test]

@@ -15,7 +15,7 @@ use rand_pcg::Pcg64Mcg;
 use crate::config::WorldConfig;
 use crate::env::{Action, Env};
 use crate::error::EnvError;
-use crate::task::TaskSet;
+use crate::task::{Task, TaskSet};
 use crate::world::FruitWorld;
 
 /// Derives an independent seed for stream `stream` of a run seeded `base`
@@ -64,6 +64,8 @@ pub struct VecEnv {
     task_rngs: Vec<Pcg64Mcg>,
     tasks: TaskSet,
     task_of: Vec<usize>,
+    /// The task an episode with drawn weights is given (its vectors rewritten).
+    drawn: Task,
     obs_len: usize,
     types: usize,
     obs: Vec<f32>,
@@ -91,7 +93,7 @@ impl VecEnv {
         }
         config.validate()?;
         let types = config.fruit_type_count();
-        let tasks = TaskSet::new(tasks.tasks().to_vec(), types)?;
+        tasks.check(types)?;
         let first = tasks.tasks()[0].clone();
         let world = FruitWorld::new(config, &first)?;
         let obs_len = world.observation_len();
@@ -100,6 +102,7 @@ impl VecEnv {
             task_rngs: Vec::with_capacity(copies),
             tasks,
             task_of: vec![0; copies],
+            drawn: first.clone(),
             obs_len,
             types,
             obs: vec![0.0; copies * obs_len],
@@ -141,7 +144,17 @@ impl VecEnv {
         };
         self.task_of[i] = task;
         let row = &mut self.obs[i * self.obs_len..(i + 1) * self.obs_len];
-        self.worlds[i].set_task(&self.tasks.tasks()[task])?;
+        if let Some(range) = self.tasks.drawn_weights() {
+            // This episode's person: weights drawn per type, and told.
+            let rng = &mut self.task_rngs[i];
+            for w in &mut self.drawn.weights {
+                *w = range.low + (range.high - range.low) * rng.random::<f32>();
+            }
+            self.drawn.descriptor.clone_from(&self.drawn.weights);
+            self.worlds[i].set_task(&self.drawn)?;
+        } else {
+            self.worlds[i].set_task(&self.tasks.tasks()[task])?;
+        }
         self.worlds[i].reset(seed, row)
     }
 

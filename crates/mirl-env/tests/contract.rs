@@ -3,7 +3,7 @@
 
 use mirl_env::{
     Action, Cell, Env, EnvError, FruitWorld, Layout, ObservationKind, Task, TaskSet, TasksConfig,
-    VecEnv, WorldConfig,
+    VecEnv, WeightRange, WorldConfig,
 };
 
 fn personalisation(config: &WorldConfig) -> Task {
@@ -322,4 +322,45 @@ fn vec_env_checks_all_actions_before_moving() {
         VecEnv::new(&config, TaskSet::pretraining(&config).unwrap(), 0, 0),
         Err(EnvError::NoCopies)
     ));
+}
+
+#[test]
+fn vec_env_draws_each_episode_s_weights_and_tells_them() {
+    let config = WorldConfig::default();
+    let range = WeightRange { low: -1.0, high: 1.0 };
+    let tasks = TaskSet::any_preference(range, 3).unwrap();
+    let run = |seed| {
+        let mut env = VecEnv::new(&config, tasks.clone(), 4, seed).unwrap();
+        let len = env.observation_len();
+        let mut seen: Vec<Vec<f32>> = Vec::new();
+        let mut rewards = 0.0f64;
+        for step in 0..400 {
+            for i in 0..4 {
+                let world = env.world(i).unwrap();
+                let w = world.task().weights.clone();
+                assert!(w.iter().all(|v| (-1.0..=1.0).contains(v)), "{w:?}");
+                assert_eq!(world.task().descriptor, w, "the robot is told the weights");
+                // The descriptor is the observation's last K entries.
+                assert_eq!(&env.observations()[(i + 1) * len - 3..(i + 1) * len], &w[..]);
+                if !seen.contains(&w) {
+                    seen.push(w);
+                }
+            }
+            let before: Vec<Vec<f32>> =
+                (0..4).map(|i| env.world(i).unwrap().task().weights.clone()).collect();
+            env.step(&[step % 5, 4, (step + 2) % 5, 4]).unwrap();
+            for (i, weights) in before.iter().enumerate() {
+                if let Some(k) = env.picked()[i] {
+                    assert_eq!(env.rewards()[i], weights[k], "a pick earns its episode's weight");
+                    rewards += f64::from(env.rewards()[i]);
+                }
+            }
+        }
+        (seen, rewards)
+    };
+    let (seen, rewards) = run(7);
+    // 400 steps of 50-step episodes on 4 copies: each copy drew 8 or 9 vectors.
+    assert!(seen.len() >= 4 * 8, "{} weight vectors", seen.len());
+    assert_eq!(run(7), (seen.clone(), rewards), "the same seed draws the same weights");
+    assert_ne!(run(8).0, seen);
 }

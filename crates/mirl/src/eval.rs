@@ -43,6 +43,16 @@ pub struct TaskEval {
     /// For a one-hot task (pre-training): the target type's share of picks
     /// (none when nothing was picked).
     pub target_share: Option<f64>,
+    /// The oracle's mean return on this task's episodes (none if one was
+    /// too large to plan exactly).
+    pub oracle_return: Option<f64>,
+}
+
+impl TaskEval {
+    /// The mean return as a share of the oracle's (none unless the oracle's is positive).
+    pub fn oracle_fraction(&self) -> Option<f64> {
+        self.oracle_return.filter(|o| *o > 0.0).map(|o| self.mean_return / o)
+    }
 }
 
 /// The evaluation of one robot.
@@ -122,7 +132,7 @@ pub fn evaluate(
     let mut episode_oracle: Vec<Option<(f64, Vec<u32>)>> =
         (0..copies).map(|i| plan_episode(&env, i, k)).collect();
     let mut oracle_ok = episode_oracle.iter().all(Option::is_some);
-    let mut oracle_sum = 0.0f64;
+    let mut oracle_sums = vec![0.0f64; t];
     let mut oracle_picks = vec![0u64; k];
     let mut finished: Vec<usize> = Vec::with_capacity(copies);
     while remaining > 0 {
@@ -142,7 +152,7 @@ pub fn evaluate(
                 done[e.copy] += 1;
                 remaining -= 1;
                 if let Some((value, oracle)) = &episode_oracle[e.copy] {
-                    oracle_sum += value;
+                    oracle_sums[e.task] += value;
                     for (p, &n) in oracle_picks.iter_mut().zip(oracle) {
                         *p += u64::from(n);
                     }
@@ -179,6 +189,7 @@ pub fn evaluate(
                     .filter(|_| total > 0)
                     .map(|target| picks[j][target] as f64 / total as f64),
                 picks: picks[j].clone(),
+                oracle_return: oracle_ok.then(|| oracle_sums[j] / n),
             }
         })
         .collect();
@@ -186,7 +197,7 @@ pub fn evaluate(
     let n = episodes.max(1) as f64;
     let mean_return = returns.iter().sum::<f64>() / n;
     let oracle = oracle_ok.then(|| {
-        let oracle_mean = oracle_sum / n;
+        let oracle_mean = oracle_sums.iter().sum::<f64>() / n;
         OracleSummary {
             mean_return: oracle_mean,
             distribution: distribution(&oracle_picks),

@@ -16,6 +16,7 @@ pub mod phase;
 pub mod policy;
 pub mod rollout;
 pub mod streams;
+pub mod profiles;
 pub mod train_log;
 // People and their feedback.
 pub mod credit;

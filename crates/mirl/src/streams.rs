@@ -87,6 +87,13 @@ pub enum Stream {
     SessionTamerHead,
     /// The random robot of `mirl demo`, from the demo's seed.
     DemoActions,
+    /// Held-out preference profiles (drawn once, from the evaluation's seed).
+    HeldOutProfiles,
+    /// Evaluation episodes of a robot told each held-out profile.
+    EvalProfilesEnv {
+        /// The greedy policy (else sampling).
+        greedy: bool,
+    },
 }
 
 /// How a stream's seed comes from its base seed.
@@ -125,6 +132,8 @@ impl Stream {
             Stream::SessionActing(part) => Derived(1000 + part),
             Stream::SessionTamerHead => packed(5, 0, 0),
             Stream::DemoActions => Masked(0xDE70),
+            Stream::HeldOutProfiles => packed(6, 0, 0),
+            Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),
         }
     }
 
@@ -172,6 +181,10 @@ mod tests {
             for greedy in [false, true] {
                 add(Stream::EvalEnv { personalisation, greedy });
             }
+        }
+        add(Stream::HeldOutProfiles);
+        for greedy in [false, true] {
+            add(Stream::EvalProfilesEnv { greedy });
         }
         for person in 0..people {
             add(Stream::StudyEnv { person });

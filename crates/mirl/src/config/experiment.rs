@@ -1,8 +1,23 @@
 //! The `[experiment]` section: budgets, seeds and measurements of `paper`.
 
+use mirl_env::WeightRange;
 use serde::{Deserialize, Serialize};
 
 use crate::field::{FieldError, at_least_one, non_negative, positive};
+
+/// Which tasks multi-task pre-training draws its episodes from.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PretrainTasks {
+    /// The paper's: one task per fruit type (`target_pick_reward` for it,
+    /// `wrong_pick_reward` for the others), its descriptor one-hot.
+    #[default]
+    OneHot,
+    /// A robot for any preference: each episode's weights drawn per type
+    /// from a range (`{ any-preference = { low = -1.0, high = 1.0 } }`), and
+    /// the descriptor is those weights (`shared/spec/personalisation.md`).
+    AnyPreference(WeightRange),
+}
 
 /// The `[experiment]` section: budgets, seeds and what the results measure.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -18,6 +33,9 @@ pub struct ExperimentConfig {
     pub first_seed: u64,
     /// Multi-task pre-training budget, env steps (all copies).
     pub pretrain_steps: u64,
+    /// The tasks of pre-training: `"one-hot"` (the paper's) or
+    /// `{ any-preference = { low = -1.0, high = 1.0 } }`.
+    pub pretrain_tasks: PretrainTasks,
     /// Fine-tuning budget, env steps; the baseline gets the same.
     pub personalise_steps: u64,
     /// Evaluation episodes per robot and policy mode (the paper: 1000).
@@ -48,6 +66,7 @@ impl Default for ExperimentConfig {
             seeds: 6,
             first_seed: 0,
             pretrain_steps: 30_000_000,
+            pretrain_tasks: PretrainTasks::OneHot,
             personalise_steps: 6_000_000,
             eval_episodes: 1000,
             smoothing_window: 100,
@@ -96,6 +115,15 @@ impl ExperimentConfig {
                 "first_seed",
                 "leaves no room for the seeds after it (first_seed + seeds must fit in 64 bits)",
                 self.first_seed,
+            ));
+        }
+        if let PretrainTasks::AnyPreference(range) = self.pretrain_tasks
+            && range.check().is_err()
+        {
+            return Err(FieldError::new(
+                "pretrain_tasks.any-preference",
+                "must have finite bounds with low <= high",
+                range,
             ));
         }
         non_negative("min_picks_per_episode", self.min_picks_per_episode)?;

@@ -12,7 +12,7 @@ pub mod memory;
 mod session;
 mod teachers;
 
-pub use experiment::ExperimentConfig;
+pub use experiment::{ExperimentConfig, PretrainTasks};
 pub use session::SessionConfig;
 pub use teachers::{Start, TeachersConfig};
 

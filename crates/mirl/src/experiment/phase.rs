@@ -18,7 +18,7 @@ use mirl_env::{Action, TaskSet, VecEnv};
 use super::{ExperimentError, Progress, write_file};
 use crate::a2c::A2c;
 use crate::checkpoint::{self, CheckpointMeta};
-use crate::config::Config;
+use crate::config::{Config, PretrainTasks};
 use crate::eval::{EvalReport, PolicyMode, evaluate};
 use crate::nn::FusedMlp;
 pub use crate::phase::Phase;
@@ -43,7 +43,13 @@ fn tasks_and_teacher(
 ) -> Result<(TaskSet, Box<dyn Teacher>), ExperimentError> {
     let k = config.world.fruit_type_count();
     Ok(match phase {
-        Phase::Pretrain => (TaskSet::pretraining(&config.world)?, Box::new(TaskReward)),
+        Phase::Pretrain => {
+            let tasks = match config.experiment.pretrain_tasks {
+                PretrainTasks::OneHot => TaskSet::pretraining(&config.world)?,
+                PretrainTasks::AnyPreference(range) => TaskSet::any_preference(range, k)?,
+            };
+            (tasks, Box::new(TaskReward))
+        }
         Phase::Finetune | Phase::Baseline => (
             TaskSet::single(config.tasks.personalisation(&config.world)?, k)?,
             Box::new(RewardTeacher::new(config.tasks.preferences.clone())),
@@ -103,6 +109,35 @@ pub fn evaluate_on(
         TaskSet::pretraining(&config.world)?
     };
     let stream = Stream::EvalEnv { personalisation, greedy: mode == PolicyMode::Greedy };
+    Ok(evaluate(
+        net,
+        &config.world,
+        &tasks,
+        config.a2c.copies,
+        config.experiment.eval_episodes,
+        mode,
+        stream.seed(seed),
+    )?)
+}
+
+/// Evaluates `net` told one of `profiles` in each episode (descriptor =
+/// weights, a profile drawn per episode and copy): how a robot pre-trained
+/// for any preference does for preferences it never saw.
+pub fn evaluate_told(
+    config: &Config,
+    net: &mut FusedMlp,
+    seed: u64,
+    profiles: &[Vec<f32>],
+    mode: PolicyMode,
+) -> Result<EvalReport, ExperimentError> {
+    let k = config.world.fruit_type_count();
+    let tasks = profiles
+        .iter()
+        .enumerate()
+        .map(|(i, w)| mirl_env::Task::new(format!("profile-{i}"), w.clone(), w.clone(), k))
+        .collect::<Result<Vec<_>, _>>()?;
+    let tasks = TaskSet::new(tasks, k)?;
+    let stream = Stream::EvalProfilesEnv { greedy: mode == PolicyMode::Greedy };
     Ok(evaluate(
         net,
         &config.world,
