@@ -268,8 +268,9 @@ fn a_robot_for_any_preference_is_evaluated_on_held_out_profiles() {
     let out = scratch("universal");
     let config = out.join("universal-smoke.toml");
     let mut text_config = std::fs::read_to_string(repo().join("configs/universal.toml")).unwrap();
+    assert!(text_config.contains("pretrain_steps = 60_000_000"), "the budget this test shrinks");
     text_config = text_config
-        .replace("pretrain_steps = 20_000_000", "pretrain_steps = 8_000")
+        .replace("pretrain_steps = 60_000_000", "pretrain_steps = 8_000")
         .replace("eval_episodes = 1000", "eval_episodes = 200");
     std::fs::write(&config, text_config).unwrap();
     let pre =

@@ -26,6 +26,7 @@ pub mod watching;
 // The learners, and what they are configured by.
 pub mod a2c;
 pub mod tamer;
+pub mod infer;
 pub mod learner;
 pub mod checkpoint;
 pub mod config;

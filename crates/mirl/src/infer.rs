@@ -1,0 +1,388 @@
+//! What does the person like? A posterior over their preference weights w
+//! from their timed approvals and disapprovals (issue 10's `infer`).
+//!
+//! The robot is pre-trained to act well for any w it is told
+//! (`pretrain_tasks = { any-preference = .. }`), so personalisation is
+//! inference: each signal is evidence about w through an explicit model of
+//! the person, and the robot acts for a w drawn from (or summarising) the
+//! posterior.
+//!
+//! The person model is the `binary` teacher's, with slips: a pick of type k
+//! is approved with probability `p_k(w) = max(w_k, 0) / max_j w_j` (never,
+//! when nothing is liked), and each signal is flipped with probability
+//! `flip`. A signal is credited by the credit window to the steps on screen
+//! before it; it is about one of the *picks* among them (a person judging
+//! picks says nothing of moves), with probability proportional to their
+//! credit. Its likelihood given w is that mixture; a signal whose window
+//! holds no pick carries no evidence.
+//!
+//! The posterior is a cloud of weighted particles drawn from the prior
+//! (uniform on the weight range), so its cost grows with the number of
+//! particles and K, not exponentially in K: every update is
+//! O(particles x (K + picks credited)). When the weights degenerate
+//! (effective sample size below half), the cloud is resampled and each
+//! copy moved by a small seeded jitter, so it keeps exploring near what the
+//! evidence favours.
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+
+use crate::field::{FieldError, at_least_one, probability};
+use mirl_env::WeightRange;
+
+/// The posterior's settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InferConfig {
+    /// Particles in the cloud.
+    pub particles: usize,
+    /// The prior: each weight uniform in this range.
+    pub prior: WeightRange,
+    /// The flip rate the person model assumes (1 - consistency). The
+    /// `attentive` preset's is 0.05.
+    pub flip: f64,
+    /// The jitter of a resampled particle, as a share of the prior's width.
+    pub jitter: f64,
+}
+
+impl Default for InferConfig {
+    fn default() -> Self {
+        Self { particles: 4096, prior: WeightRange::default(), flip: 0.05, jitter: 0.02 }
+    }
+}
+
+impl InferConfig {
+    /// Checks every field; the error names it within the section.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        at_least_one("particles", self.particles as u64)?;
+        if self.particles > 1_000_000 {
+            return Err(FieldError::new("particles", "must be at most 1000000", self.particles));
+        }
+        if self.prior.check().is_err() {
+            return Err(FieldError::new(
+                "prior",
+                "must have finite bounds, low <= high",
+                self.prior,
+            ));
+        }
+        probability("flip", self.flip)?;
+        if self.flip >= 0.5 {
+            return Err(FieldError::new(
+                "flip",
+                "must be below 0.5 (at 0.5 a signal says nothing)",
+                self.flip,
+            ));
+        }
+        probability("jitter", self.jitter)
+    }
+}
+
+/// One credited pick a signal may have been about.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CreditedPick {
+    /// The fruit type picked.
+    pub kind: usize,
+    /// Its credit (the share of the window its display covered).
+    pub weight: f64,
+}
+
+/// The probability that a person with weights `w` approves a pick of `kind`
+/// (before slips): `max(w_k, 0) / max_j w_j`, 0 when nothing is liked.
+pub fn approval_probability(w: &[f32], kind: usize) -> f64 {
+    let best = w.iter().copied().fold(0.0f32, f32::max);
+    if best <= 0.0 {
+        return 0.0;
+    }
+    f64::from(w.get(kind).copied().unwrap_or(0.0).max(0.0) / best)
+}
+
+/// A weighted particle cloud over preference vectors.
+#[derive(Debug, Clone)]
+pub struct Posterior {
+    config: InferConfig,
+    types: usize,
+    /// `particles x types` weights, row-major.
+    points: Vec<f32>,
+    /// Log-weights, one per particle.
+    log_weights: Vec<f64>,
+    rng: Pcg64Mcg,
+    signals: u64,
+    resamples: u64,
+}
+
+impl Posterior {
+    /// The prior over `types` weights, its particles drawn from `seed`.
+    pub fn new(config: InferConfig, types: usize, seed: u64) -> Result<Self, FieldError> {
+        config.validate()?;
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let range = config.prior;
+        let points = (0..config.particles * types)
+            .map(|_| range.low + (range.high - range.low) * rng.random::<f32>())
+            .collect();
+        Ok(Self {
+            log_weights: vec![0.0; config.particles],
+            config,
+            types,
+            points,
+            rng,
+            signals: 0,
+            resamples: 0,
+        })
+    }
+
+    /// Particle `i`'s weights.
+    fn point(&self, i: usize) -> &[f32] {
+        &self.points[i * self.types..(i + 1) * self.types]
+    }
+
+    /// One signal (`approve` or not) about one of `picks` (credited
+    /// picks in its window). Returns whether it was evidence (a pick was
+    /// credited).
+    pub fn observe(&mut self, approve: bool, picks: &[CreditedPick]) -> bool {
+        let total: f64 = picks.iter().map(|p| p.weight).sum();
+        if total.is_nan() || total <= 0.0 {
+            return false;
+        }
+        let flip = self.config.flip;
+        for i in 0..self.config.particles {
+            let w = self.point(i);
+            let approve_p: f64 = picks
+                .iter()
+                .map(|p| {
+                    let q = approval_probability(w, p.kind);
+                    p.weight / total * ((1.0 - flip) * q + flip * (1.0 - q))
+                })
+                .sum();
+            let likelihood = if approve { approve_p } else { 1.0 - approve_p };
+            self.log_weights[i] += likelihood.max(1e-300).ln();
+        }
+        self.signals += 1;
+        if self.effective_size() < self.config.particles as f64 / 2.0 {
+            self.resample();
+        }
+        true
+    }
+
+    /// Normalised weights of the particles.
+    fn weights(&self) -> Vec<f64> {
+        let max = self.log_weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let raw: Vec<f64> = self.log_weights.iter().map(|l| (l - max).exp()).collect();
+        let sum: f64 = raw.iter().sum();
+        raw.into_iter().map(|r| r / sum).collect()
+    }
+
+    /// The effective sample size, 1 / sum of squared normalised weights.
+    pub fn effective_size(&self) -> f64 {
+        1.0 / self.weights().iter().map(|w| w * w).sum::<f64>()
+    }
+
+    /// Systematic resampling, then a seeded jitter of every copy (kept in the prior's range).
+    fn resample(&mut self) {
+        let weights = self.weights();
+        let n = self.config.particles;
+        let start = self.rng.random::<f64>() / n as f64;
+        let mut chosen = Vec::with_capacity(n);
+        let (mut acc, mut j) = (weights[0], 0);
+        for i in 0..n {
+            let u = start + i as f64 / n as f64;
+            while u > acc && j + 1 < n {
+                j += 1;
+                acc += weights[j];
+            }
+            chosen.push(j);
+        }
+        let range = self.config.prior;
+        let scale = (range.high - range.low) as f64 * self.config.jitter;
+        let mut points = Vec::with_capacity(self.points.len());
+        for &j in &chosen {
+            for k in 0..self.types {
+                let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
+                let v = f64::from(self.points[j * self.types + k]) + noise;
+                points.push(v.clamp(f64::from(range.low), f64::from(range.high)) as f32);
+            }
+        }
+        self.points = points;
+        self.log_weights.fill(0.0);
+        self.resamples += 1;
+    }
+
+    /// The posterior mean of w.
+    pub fn mean(&self) -> Vec<f64> {
+        let weights = self.weights();
+        (0..self.types)
+            .map(|k| weights.iter().enumerate().map(|(i, w)| w * f64::from(self.point(i)[k])).sum())
+            .collect()
+    }
+
+    /// The posterior probability that type k is liked (w_k > 0), per type.
+    pub fn liked(&self) -> Vec<f64> {
+        let weights = self.weights();
+        (0..self.types)
+            .map(|k| {
+                weights
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| self.point(*i)[k] > 0.0)
+                    .map(|(_, w)| w)
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// The posterior mean of each type's approval probability `p_k(w)`:
+    /// what the signals identify (they cannot tell w from 2w, nor one
+    /// dislike from a stronger one).
+    pub fn approval(&self) -> Vec<f64> {
+        let weights = self.weights();
+        (0..self.types)
+            .map(|k| {
+                weights
+                    .iter()
+                    .enumerate()
+                    .map(|(i, w)| w * approval_probability(self.point(i), k))
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// A w drawn from the posterior (Thompson sampling): one particle, by weight.
+    pub fn sample(&mut self) -> Vec<f32> {
+        let weights = self.weights();
+        let u = self.rng.random::<f64>();
+        let mut acc = 0.0;
+        let i = weights
+            .iter()
+            .position(|w| {
+                acc += w;
+                u < acc
+            })
+            .unwrap_or(weights.len() - 1);
+        self.point(i).to_vec()
+    }
+
+    /// Signals that were evidence so far.
+    pub fn signals(&self) -> u64 {
+        self.signals
+    }
+
+    /// Times the cloud was resampled.
+    pub fn resamples(&self) -> u64 {
+        self.resamples
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::credit::CreditWindow;
+
+    /// An ideal person with weights `w` signals about `n` picks of random
+    /// types (the binary teacher: approve with probability p_k(w)).
+    fn teach(w: &[f32], n: usize, seed: u64) -> Posterior {
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let config = InferConfig { flip: 0.01, ..InferConfig::default() };
+        let mut posterior = Posterior::new(config, w.len(), seed + 1).unwrap();
+        for _ in 0..n {
+            let kind = rng.random_range(0..w.len());
+            let approve = rng.random_bool(approval_probability(w, kind));
+            posterior.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
+        }
+        posterior
+    }
+
+    #[test]
+    fn approval_follows_the_binary_teacher() {
+        assert_eq!(approval_probability(&[0.6, 0.3, 0.1], 0), 1.0);
+        assert!((approval_probability(&[0.6, 0.3, 0.1], 1) - 0.5).abs() < 1e-6);
+        assert_eq!(approval_probability(&[0.6, 0.3, -0.5], 2), 0.0);
+        assert_eq!(approval_probability(&[-0.6, -0.3], 0), 0.0);
+    }
+
+    #[test]
+    fn the_posterior_concentrates_on_what_an_ideal_person_likes() {
+        // A seeded property test over random w: after 300 signals the
+        // posterior knows which types are liked and how much, relative to
+        // the best (what binary approvals identify).
+        let mut rng = Pcg64Mcg::seed_from_u64(42);
+        for case in 0..20u64 {
+            let w: Vec<f32> = (0..3).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let truth: Vec<f64> = (0..3).map(|k| approval_probability(&w, k)).collect();
+            let posterior = teach(&w, 300, case);
+            let approval = posterior.approval();
+            let liked = posterior.liked();
+            for k in 0..3 {
+                assert!(
+                    (approval[k] - truth[k]).abs() < 0.12,
+                    "w {w:?}: p_{k} {} against {}",
+                    approval[k],
+                    truth[k]
+                );
+                // A clear like or dislike is known as such.
+                if truth[k] > 0.25 {
+                    assert!(liked[k] > 0.9, "w {w:?}: type {k} liked with {}", liked[k]);
+                }
+                if w[k] < 0.0 && truth.iter().any(|&t| t > 0.0) {
+                    assert!(liked[k] < 0.2, "w {w:?}: type {k} liked with {}", liked[k]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn inference_holds_when_the_delay_is_the_credit_window_s() {
+        // Steps shown every 0.25 s, a pick every 4 to 12 steps; the person
+        // answers each pick 0.2-4 s later (the whole window), so a signal's
+        // window often holds two or three picks. Credited through the
+        // window, the posterior still finds the ordering of the likes.
+        let w = [0.9f32, 0.2, -0.6];
+        let window = CreditWindow::default();
+        let mut rng = Pcg64Mcg::seed_from_u64(3);
+        let mut posterior = Posterior::new(InferConfig::default(), 3, 4).unwrap();
+        let mut picks: Vec<(u64, usize)> = Vec::new();
+        let mut pending: Vec<(f64, bool)> = Vec::new();
+        let mut step = 0u64;
+        for _ in 0..600 {
+            step += rng.random_range(4..13);
+            let kind = rng.random_range(0..3);
+            picks.push((step, kind));
+            let approve = rng.random_bool(approval_probability(&w, kind) * 0.95 + 0.025);
+            pending.push((step as f64 * 0.25 + rng.random_range(0.2..4.0), approve));
+        }
+        pending.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (time, approve) in pending {
+            let credited: Vec<CreditedPick> = window
+                .credit_uniform(time, 0.25, step + 1)
+                .into_iter()
+                .filter_map(|c| {
+                    picks
+                        .iter()
+                        .find(|(s, _)| *s == c.step)
+                        .map(|&(_, kind)| CreditedPick { kind, weight: c.weight })
+                })
+                .collect();
+            posterior.observe(approve, &credited);
+        }
+        let approval = posterior.approval();
+        let liked = posterior.liked();
+        assert!(approval[0] > approval[1] && approval[1] > approval[2], "{approval:?}");
+        assert!(liked[0] > 0.9 && liked[2] < 0.3, "{liked:?}");
+        assert!(posterior.signals() > 500);
+    }
+
+    #[test]
+    fn it_scales_to_eight_types_and_refuses_bad_settings() {
+        let w = [0.9f32, -0.5, 0.4, 0.1, -0.9, 0.7, -0.2, 0.3];
+        let posterior = teach(&w, 400, 9);
+        let liked = posterior.liked();
+        assert!(liked[0] > 0.8 && liked[5] > 0.8, "{liked:?}");
+        assert!(liked[1] < 0.3 && liked[4] < 0.3, "{liked:?}");
+        assert!(posterior.resamples() > 0);
+        let bad = InferConfig { flip: 0.5, ..InferConfig::default() };
+        assert_eq!(Posterior::new(bad, 3, 0).unwrap_err().field, "flip");
+        // A signal with no pick in its window is no evidence.
+        let mut p = Posterior::new(InferConfig::default(), 3, 0).unwrap();
+        assert!(!p.observe(true, &[]));
+        assert_eq!(p.signals(), 0);
+    }
+}
