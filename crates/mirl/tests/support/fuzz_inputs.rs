@@ -50,6 +50,7 @@ const FIELDS: &[(&str, &str)] = &[
     ("experiment", "log_every"),
     ("experiment", "workers"),
     ("experiment", "name"),
+    ("experiment", "pretrain_tasks"),
     ("teachers", "seeds"),
     ("teachers", "presets"),
     ("teachers", "personalise_steps"),
@@ -89,7 +90,14 @@ fn value(rng: &mut impl Rng, depth: u32) -> String {
         }
         17 if depth < 4 => format!("{{ x = {} }}", value(rng, depth + 1)),
         18 => format!("[{}, {}]", rng.random_range(0..12), rng.random_range(0..12)),
-        19 => "\"ideal\"".into(),
+        19 => [
+            "\"ideal\"",
+            "\"one-hot\"",
+            "{ any-preference = { low = -1.0, high = 1.0 } }",
+            "{ any-preference = { low = 1.0, high = -1.0 } }",
+            "{ any-preference = { low = nan, high = 1.0 } }",
+        ][rng.random_range(0..5)]
+        .into(),
         20 => format!("{}.{}", rng.random_range(0..3), rng.random_range(0..99)),
         _ => rng.random_range(1..5u64).to_string(),
     }
