@@ -31,6 +31,7 @@ pub mod learner;
 pub mod checkpoint;
 pub mod config;
 pub mod eval;
+pub mod personalise;
 // On top: studies, live sessions, their logs, benchmarks.
 pub mod bench;
 pub mod experiment;

@@ -94,6 +94,18 @@ pub enum Stream {
         /// The greedy policy (else sampling).
         greedy: bool,
     },
+    /// A simulated inference run (`personalise`): the posterior's particles and draws.
+    InferPosterior,
+    /// A simulated inference run: the person's judge.
+    InferJudge,
+    /// A simulated inference run: the person's faults.
+    InferFaults,
+    /// A simulated inference run: its episodes' layouts.
+    InferEnv,
+    /// A simulated inference run: the robot's action sampling.
+    InferActing,
+    /// A simulated inference run: the evaluation episodes at its checkpoints.
+    InferEval,
 }
 
 /// How a stream's seed comes from its base seed.
@@ -134,6 +146,12 @@ impl Stream {
             Stream::DemoActions => Masked(0xDE70),
             Stream::HeldOutProfiles => packed(6, 0, 0),
             Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),
+            Stream::InferPosterior => packed(8, 0, 0),
+            Stream::InferJudge => packed(8, 0, 1),
+            Stream::InferFaults => packed(8, 0, 2),
+            Stream::InferEnv => packed(8, 0, 3),
+            Stream::InferActing => packed(8, 0, 4),
+            Stream::InferEval => packed(8, 0, 5),
         }
     }
 
@@ -183,6 +201,16 @@ mod tests {
             }
         }
         add(Stream::HeldOutProfiles);
+        for s in [
+            Stream::InferPosterior,
+            Stream::InferJudge,
+            Stream::InferFaults,
+            Stream::InferEnv,
+            Stream::InferActing,
+            Stream::InferEval,
+        ] {
+            add(s);
+        }
         for greedy in [false, true] {
             add(Stream::EvalProfilesEnv { greedy });
         }

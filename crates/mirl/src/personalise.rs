@@ -1,0 +1,244 @@
+//! Personalising a robot for any preference by inference, against a
+//! simulated person, measured in the person's signals and minutes.
+//!
+//! The robot was pre-trained for any preference it is told
+//! (`pretrain_tasks = { any-preference = .. }`). A simulated person with
+//! weights w watches it at their pace, one step every `step_seconds`, and
+//! signals as the `binary` teacher does, with their preset's faults. Each
+//! signal, once its time has come, is credited over the steps on screen in
+//! its window, and the picks among them update the [`Posterior`]. The robot
+//! acts, episode by episode, for a w drawn from the posterior (Thompson
+//! sampling: it tries what it is unsure of) or for the posterior mean (it
+//! exploits its guess). At set numbers of signals the robot told the
+//! posterior mean is evaluated against the oracle of the person's own w.
+
+use std::collections::VecDeque;
+
+use mirl_env::{Env, EnvError, FruitWorld, Task, TaskSet, WorldConfig};
+use rand::SeedableRng;
+use rand_pcg::Pcg64Mcg;
+use serde::Serialize;
+
+use crate::credit::CreditWindow;
+use crate::eval::{PolicyMode, evaluate};
+use crate::infer::{CreditedPick, InferConfig, Posterior};
+use crate::nn::{ActorCritic, FusedMlp};
+use crate::person::{HumanFaults, SimulatedPerson};
+use crate::policy::act;
+use crate::streams::Stream;
+use crate::teacher::{BinaryTeacher, Transition};
+use crate::train_log::TrainError;
+
+/// How the robot acts while it learns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Exploration {
+    /// Each episode, for a w drawn from the posterior.
+    Thompson,
+    /// Each episode, for the posterior mean.
+    Exploit,
+}
+
+/// The settings of one run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InferOptions {
+    /// The posterior.
+    pub infer: InferConfig,
+    /// Which steps a signal is credited to.
+    pub window: CreditWindow,
+    /// How the robot acts while it learns.
+    pub exploration: Exploration,
+    /// Signals after which the robot is evaluated (0: before any).
+    pub checkpoints: Vec<u64>,
+    /// The most steps the person watches.
+    pub max_steps: u64,
+    /// Evaluation episodes at each checkpoint.
+    pub eval_episodes: usize,
+    /// Environment copies of the evaluation.
+    pub eval_copies: usize,
+}
+
+/// The robot at one checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Checkpoint {
+    /// Signals the person had given.
+    pub signals: u64,
+    /// Steps the person had watched.
+    pub steps: u64,
+    /// The person's minutes by then.
+    pub minutes: f64,
+    /// Its return, told the posterior mean, over the oracle's for the person's w.
+    pub fraction: Option<f64>,
+    /// The posterior mean of w.
+    pub believed: Vec<f64>,
+    /// The posterior probability that each type is liked.
+    pub liked: Vec<f64>,
+}
+
+/// One simulated person teaching `net` by inference, from the run seed `seed`.
+pub fn personalise(
+    world_config: &WorldConfig,
+    net: &mut FusedMlp,
+    weights: &[f32],
+    faults: HumanFaults,
+    options: &InferOptions,
+    seed: u64,
+) -> Result<Vec<Checkpoint>, TrainError> {
+    let k = world_config.fruit_type_count();
+    let step_seconds = faults.step_seconds;
+    let reach = options.window.steps_in_reach(step_seconds)? as u64;
+    let mut posterior = Posterior::new(options.infer, k, Stream::InferPosterior.seed(seed))?;
+    let judge = BinaryTeacher::new(weights, Stream::InferJudge.seed(seed));
+    let mut person = SimulatedPerson::new(judge, faults, Stream::InferFaults.seed(seed))?;
+    let mut world = FruitWorld::new(world_config, &person_task(weights, weights.to_vec(), k)?)?;
+    let mut obs = vec![0.0; world.observation_len()];
+    let env_seed = Stream::InferEnv.seed(seed);
+    let mut rng = Pcg64Mcg::seed_from_u64(Stream::InferActing.seed(seed));
+    let mut scratch = Vec::new();
+    let (mut shown, mut episodes, mut given) = (0u64, 0u64, 0u64);
+    let mut picks: VecDeque<(u64, usize)> = VecDeque::new();
+    let mut pending = Vec::new();
+    let mut out = Vec::new();
+    let mut next = 0;
+    let measure = |given: u64, shown: u64, posterior: &Posterior, net: &mut FusedMlp| {
+        checkpoint(world_config, net, weights, posterior, options, seed, given, shown, step_seconds)
+    };
+    while next < options.checkpoints.len() && options.checkpoints[next] == 0 {
+        out.push(measure(0, 0, &posterior, net)?);
+        next += 1;
+    }
+    while shown < options.max_steps && next < options.checkpoints.len() {
+        if world.needs_reset() {
+            let told: Vec<f32> = match options.exploration {
+                Exploration::Thompson => posterior.sample(),
+                Exploration::Exploit => posterior.mean().iter().map(|&v| v as f32).collect(),
+            };
+            world.set_task(&person_task(weights, told, k)?)?;
+            world.reset(Some(Stream::SessionEpisode(episodes).seed(env_seed)), &mut obs)?;
+            episodes += 1;
+        }
+        let (outputs, _) = net.forward(&obs);
+        let action = act(outputs, 1.0, &mut rng, &mut scratch);
+        let step = world.step(action, &mut obs)?;
+        let seen = Transition {
+            copy: 0,
+            action,
+            picked: step.picked,
+            env_reward: step.reward,
+            moved_to: None,
+        };
+        if let Some(signal) = person.watch(shown, &seen) {
+            pending.push(signal);
+        }
+        if let Some(kind) = step.picked {
+            picks.push_back((shown, kind));
+        }
+        shown += 1;
+        let now = shown as f64 * step_seconds;
+        let mut due: Vec<_> = pending.iter().copied().filter(|s| s.time <= now).collect();
+        pending.retain(|s| s.time > now);
+        due.sort_by(|a, b| a.time.total_cmp(&b.time));
+        for signal in due {
+            let credited: Vec<CreditedPick> = options
+                .window
+                .credit_uniform(signal.time, step_seconds, shown)
+                .into_iter()
+                .filter_map(|c| {
+                    let &(_, kind) = picks.iter().find(|(s, _)| *s == c.step)?;
+                    Some(CreditedPick { kind, weight: c.weight })
+                })
+                .collect();
+            posterior.observe(signal.value > 0.0, &credited);
+            given += 1;
+            while next < options.checkpoints.len() && options.checkpoints[next] <= given {
+                out.push(measure(given, shown, &posterior, net)?);
+                next += 1;
+            }
+        }
+        // Picks no later signal can reach.
+        while picks.front().is_some_and(|&(s, _)| s + reach < shown) {
+            picks.pop_front();
+        }
+    }
+    Ok(out)
+}
+
+/// The person's task as the robot is shown it: rewards `weights`, told `descriptor`.
+fn person_task(weights: &[f32], descriptor: Vec<f32>, k: usize) -> Result<Task, EnvError> {
+    Task::new("person", weights.to_vec(), descriptor, k)
+}
+
+/// The robot told the posterior mean, evaluated on the person's own weights.
+#[allow(clippy::too_many_arguments)]
+fn checkpoint(
+    world: &WorldConfig,
+    net: &mut FusedMlp,
+    weights: &[f32],
+    posterior: &Posterior,
+    options: &InferOptions,
+    seed: u64,
+    signals: u64,
+    steps: u64,
+    step_seconds: f64,
+) -> Result<Checkpoint, TrainError> {
+    let k = world.fruit_type_count();
+    let believed = posterior.mean();
+    let told: Vec<f32> = believed.iter().map(|&v| v as f32).collect();
+    let tasks = TaskSet::single(person_task(weights, told, k)?, k)?;
+    let copies = options.eval_copies.max(1);
+    let report = evaluate(
+        net as &mut dyn ActorCritic,
+        world,
+        &tasks,
+        copies,
+        options.eval_episodes,
+        PolicyMode::Stochastic,
+        Stream::InferEval.seed(seed),
+    )?;
+    Ok(Checkpoint {
+        signals,
+        steps,
+        minutes: steps as f64 * step_seconds / 60.0,
+        fraction: report.oracle.and_then(|o| o.fraction),
+        believed,
+        liked: posterior.liked(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{MlpShape, OptimizerConfig};
+    use crate::person::Preset;
+
+    fn run(w: &[f32], exploration: Exploration) -> Vec<Checkpoint> {
+        let world =
+            WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
+        let shape = MlpShape { obs_len: world.observation_len(), hidden: vec![16], actions: 5 };
+        let mut net = FusedMlp::new(shape, OptimizerConfig::default(), 3).unwrap();
+        let options = InferOptions {
+            infer: InferConfig { particles: 512, ..InferConfig::default() },
+            window: CreditWindow::default(),
+            exploration,
+            checkpoints: vec![0, 5, 20],
+            max_steps: 20_000,
+            eval_episodes: 32,
+            eval_copies: 4,
+        };
+        personalise(&world, &mut net, w, Preset::Ideal.faults(), &options, 7).unwrap()
+    }
+
+    #[test]
+    fn a_run_reports_each_checkpoint_and_repeats_bit_for_bit() {
+        let w = [0.8, -0.5, 0.3];
+        let a = run(&w, Exploration::Thompson);
+        assert_eq!(a.iter().map(|c| c.signals).collect::<Vec<_>>(), [0, 5, 20]);
+        assert!(a.windows(2).all(|p| p[0].steps <= p[1].steps && p[0].minutes <= p[1].minutes));
+        assert!(a.iter().all(|c| c.fraction.is_some() && c.believed.len() == 3));
+        // Even a random robot's picks teach the posterior what is liked.
+        let last = a.last().unwrap();
+        assert!(last.liked[0] > 0.8 && last.liked[1] < 0.3, "{:?}", last.liked);
+        assert_eq!(a, run(&w, Exploration::Thompson));
+        assert_ne!(a, run(&w, Exploration::Exploit));
+    }
+}
