@@ -3,7 +3,7 @@
 //!
 //! ```sh
 //! cargo run --release -p mirl --example infer_simulated -- \
-//!     runs/universal/pretrain.safetensors [PERSON] [RANDOM_PROFILES] [thompson|exploit] [SEED]
+//!     runs/universal/pretrain.safetensors [PERSON] [RANDOM_PROFILES] [thompson|exploit] [SEED] [FORGET]
 //! ```
 //!
 //! PERSON is a preset (`ideal`, `attentive`, `sparse`, `inconsistent`,
@@ -12,7 +12,10 @@
 //! held-out ones (default 20). For each it prints the robot's % of oracle,
 //! told the posterior mean, after 0, 10, 20, 40, 80, 160 and 320 signals;
 //! then the median signals to 90 % of oracle and the share of profiles at
-//! 90 % after 40 and 160 signals.
+//! 90 % after 40 and 160 signals. Last, the spec's `changes-mind` person
+//! (paper, then (0.1, 0.3, 0.6) after 80 signals): the signals after the
+//! change until the robot is back at 90 %, with the posterior forgetting
+//! FORGET of its evidence per signal (default 0.05) and without.
 
 use std::path::PathBuf;
 
@@ -43,6 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         other => return Err(format!("{other:?}: use thompson or exploit").into()),
     };
     let seed: u64 = args.get(4).map_or(Ok(0), |a| a.parse())?;
+    let forget: f64 = args.get(5).map_or(Ok(0.05), |a| a.parse())?;
     let (meta, _) = checkpoint::read(&model)?;
     let config = Config::from_toml(&meta.config_toml, &model)?;
     let (net, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
@@ -69,6 +73,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         max_steps: 40_000,
         eval_episodes: 160,
         eval_copies: 16,
+        change_of_mind: None,
     };
     println!(
         "{} taught by an `{person}` person ({exploration:?}), credit window 0.2-4 s, steps shown \
@@ -134,5 +139,53 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         at(40, &runs),
         at(160, &runs)
     );
+    if k == 3 {
+        let after = 80u64;
+        let checkpoints: Vec<u64> = (0..=32).map(|i| 10 * i).collect();
+        for (label, forget) in [("forgetting", forget), ("not forgetting", 0.0)] {
+            let infer = InferConfig {
+                forget,
+                refresh: if forget > 0.0 { 0.05 } else { 0.0 },
+                ..options.infer
+            };
+            let options = InferOptions {
+                infer,
+                checkpoints: checkpoints.clone(),
+                change_of_mind: Some((after, vec![0.1, 0.3, 0.6])),
+                ..options.clone()
+            };
+            let mut net = net.clone();
+            let run = personalise(
+                &config.world,
+                &mut net,
+                &[0.6, 0.3, 0.1],
+                preset.faults(),
+                &options,
+                seed * 1000 + 999,
+            )?;
+            let before = run.iter().find(|c| c.signals == after).and_then(|c| c.fraction);
+            let trace: Vec<String> = run
+                .iter()
+                .filter(|c| c.signals % 40 == 0)
+                .map(|c| {
+                    c.fraction
+                        .map_or_else(|| "—".into(), |f| format!("{}:{:.0}%", c.signals, 100.0 * f))
+                })
+                .collect();
+            let back = run
+                .iter()
+                .find(|c| c.signals > after && c.fraction.is_some_and(|f| f >= 0.9))
+                .map(|c| c.signals - after);
+            println!(
+                "changes-mind ({label} {forget}): {}\n  at the change (80 signals, judged by the new weights) {}; back at 90 % of oracle {}",
+                trace.join(" "),
+                before.map_or_else(|| "—".into(), |f| format!("{:.1} %", 100.0 * f)),
+                back.map_or_else(
+                    || "not within 240 signals".into(),
+                    |n| format!("{n} signals after the change")
+                )
+            );
+        }
+    }
     Ok(())
 }

@@ -44,11 +44,27 @@ pub struct InferConfig {
     pub flip: f64,
     /// The jitter of a resampled particle, as a share of the prior's width.
     pub jitter: f64,
+    /// How much of the evidence so far each new signal forgets (its
+    /// log-weight is multiplied by `1 - forget`): 0 for a person whose
+    /// mind is fixed; above 0 lets the posterior follow a person who
+    /// changes it, at the price of never being quite sure.
+    pub forget: f64,
+    /// The share of the particles drawn afresh from the prior at each
+    /// resampling, so that a cloud that has settled can still find a w
+    /// far from where it settled (with `forget`, a changed mind).
+    pub refresh: f64,
 }
 
 impl Default for InferConfig {
     fn default() -> Self {
-        Self { particles: 4096, prior: WeightRange::default(), flip: 0.05, jitter: 0.02 }
+        Self {
+            particles: 4096,
+            prior: WeightRange::default(),
+            flip: 0.05,
+            jitter: 0.02,
+            forget: 0.0,
+            refresh: 0.0,
+        }
     }
 }
 
@@ -74,7 +90,9 @@ impl InferConfig {
                 self.flip,
             ));
         }
-        probability("jitter", self.jitter)
+        probability("jitter", self.jitter)?;
+        probability("forget", self.forget)?;
+        probability("refresh", self.refresh)
     }
 }
 
@@ -145,6 +163,7 @@ impl Posterior {
             return false;
         }
         let flip = self.config.flip;
+        let keep = 1.0 - self.config.forget;
         for i in 0..self.config.particles {
             let w = self.point(i);
             let approve_p: f64 = picks
@@ -155,7 +174,7 @@ impl Posterior {
                 })
                 .sum();
             let likelihood = if approve { approve_p } else { 1.0 - approve_p };
-            self.log_weights[i] += likelihood.max(1e-300).ln();
+            self.log_weights[i] = keep * self.log_weights[i] + likelihood.max(1e-300).ln();
         }
         self.signals += 1;
         if self.effective_size() < self.config.particles as f64 / 2.0 {
@@ -194,11 +213,19 @@ impl Posterior {
         }
         let range = self.config.prior;
         let scale = (range.high - range.low) as f64 * self.config.jitter;
+        let fresh = (self.config.refresh * n as f64).round() as usize;
         let mut points = Vec::with_capacity(self.points.len());
-        for &j in &chosen {
+        for (i, &j) in chosen.iter().enumerate() {
+            // `fresh` of the n particles, spread evenly, start again from the prior.
+            let from_prior = i * fresh / n != (i + 1) * fresh / n;
             for k in 0..self.types {
-                let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
-                let v = f64::from(self.points[j * self.types + k]) + noise;
+                let v = if from_prior {
+                    let u = self.rng.random::<f64>();
+                    f64::from(range.low) + f64::from(range.high - range.low) * u
+                } else {
+                    let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
+                    f64::from(self.points[j * self.types + k]) + noise
+                };
                 points.push(v.clamp(f64::from(range.low), f64::from(range.high)) as f32);
             }
         }
@@ -368,6 +395,46 @@ mod tests {
         assert!(approval[0] > approval[1] && approval[1] > approval[2], "{approval:?}");
         assert!(liked[0] > 0.9 && liked[2] < 0.3, "{liked:?}");
         assert!(posterior.signals() > 500);
+    }
+
+    /// An ideal person who likes `before` for `n` signals, then `after`;
+    /// returns the signals after the change until the posterior knows the
+    /// new likes (blueberry liked, strawberry not, both at 0.9), if it does
+    /// within `n`.
+    fn teach_a_change(config: InferConfig, n: usize, seed: u64) -> Option<usize> {
+        let (before, after) = ([0.9f32, 0.2, -0.6], [-0.6f32, 0.2, 0.9]);
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let mut posterior = Posterior::new(config, 3, seed + 1).unwrap();
+        for i in 0..2 * n {
+            let w = if i < n { &before } else { &after };
+            let kind = rng.random_range(0..3);
+            let approve = rng.random_bool(approval_probability(w, kind));
+            posterior.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
+            let liked = posterior.liked();
+            if i >= n && liked[2] > 0.9 && liked[0] < 0.1 {
+                return Some(i + 1 - n);
+            }
+        }
+        None
+    }
+
+    #[test]
+    fn forgetting_follows_a_person_who_changes_their_mind() {
+        // 200 signals liking strawberries and disliking blueberries, then
+        // up to 200 the other way round: how many until it knows?
+        let tracking =
+            InferConfig { forget: 0.05, refresh: 0.05, flip: 0.01, ..InferConfig::default() };
+        let fixed = InferConfig { flip: 0.01, ..InferConfig::default() };
+        for seed in 0..6 {
+            // Measured: 10-25 signals with forgetting; 153-194, or not
+            // within 200, without (the cloud must first undo 200 signals).
+            let quick = teach_a_change(tracking, 200, seed);
+            assert!(quick.is_some_and(|n| n <= 40), "seed {seed}, forgetting: {quick:?}");
+            let slow = teach_a_change(fixed, 200, seed);
+            assert!(slow.is_none_or(|n| n > 100), "seed {seed}, fixed: {slow:?}");
+        }
+        let bad = InferConfig { forget: 1.5, ..InferConfig::default() };
+        assert_eq!(Posterior::new(bad, 3, 0).unwrap_err().field, "forget");
     }
 
     #[test]

@@ -56,6 +56,9 @@ pub struct InferOptions {
     pub eval_episodes: usize,
     /// Environment copies of the evaluation.
     pub eval_copies: usize,
+    /// A person who changes their mind: after this many signals they want
+    /// these weights instead (the spec's `changes-mind` profile).
+    pub change_of_mind: Option<(u64, Vec<f32>)>,
 }
 
 /// The robot at one checkpoint.
@@ -90,6 +93,8 @@ pub fn personalise(
     let mut posterior = Posterior::new(options.infer, k, Stream::InferPosterior.seed(seed))?;
     let judge = BinaryTeacher::new(weights, Stream::InferJudge.seed(seed));
     let mut person = SimulatedPerson::new(judge, faults, Stream::InferFaults.seed(seed))?;
+    // What the person wants now: `weights`, until they change their mind.
+    let mut wants: Vec<f32> = weights.to_vec();
     let mut world = FruitWorld::new(world_config, &person_task(weights, weights.to_vec(), k)?)?;
     let mut obs = vec![0.0; world.observation_len()];
     let env_seed = Stream::InferEnv.seed(seed);
@@ -100,11 +105,15 @@ pub fn personalise(
     let mut pending = Vec::new();
     let mut out = Vec::new();
     let mut next = 0;
-    let measure = |given: u64, shown: u64, posterior: &Posterior, net: &mut FusedMlp| {
-        checkpoint(world_config, net, weights, posterior, options, seed, given, shown, step_seconds)
+    let measure = |given: u64,
+                   shown: u64,
+                   wants: &[f32],
+                   posterior: &Posterior,
+                   net: &mut FusedMlp| {
+        checkpoint(world_config, net, wants, posterior, options, seed, given, shown, step_seconds)
     };
     while next < options.checkpoints.len() && options.checkpoints[next] == 0 {
-        out.push(measure(0, 0, &posterior, net)?);
+        out.push(measure(0, 0, &wants, &posterior, net)?);
         next += 1;
     }
     while shown < options.max_steps && next < options.checkpoints.len() {
@@ -113,7 +122,7 @@ pub fn personalise(
                 Exploration::Thompson => posterior.sample(),
                 Exploration::Exploit => posterior.mean().iter().map(|&v| v as f32).collect(),
             };
-            world.set_task(&person_task(weights, told, k)?)?;
+            world.set_task(&person_task(&wants, told, k)?)?;
             world.reset(Some(Stream::SessionEpisode(episodes).seed(env_seed)), &mut obs)?;
             episodes += 1;
         }
@@ -150,8 +159,18 @@ pub fn personalise(
                 .collect();
             posterior.observe(signal.value > 0.0, &credited);
             given += 1;
+            if let Some((after, new)) = &options.change_of_mind
+                && given == *after
+            {
+                // From now on the person judges by their new weights; the
+                // signals already drawn were about the old ones.
+                wants.clone_from(new);
+                let judge = BinaryTeacher::new(&wants, Stream::InferJudgeChanged.seed(seed));
+                person =
+                    SimulatedPerson::new(judge, faults, Stream::InferFaultsChanged.seed(seed))?;
+            }
             while next < options.checkpoints.len() && options.checkpoints[next] <= given {
-                out.push(measure(given, shown, &posterior, net)?);
+                out.push(measure(given, shown, &wants, &posterior, net)?);
                 next += 1;
             }
         }
@@ -212,18 +231,28 @@ mod tests {
     use crate::person::Preset;
 
     fn run(w: &[f32], exploration: Exploration) -> Vec<Checkpoint> {
+        run_with(w, exploration, None, InferConfig { particles: 512, ..InferConfig::default() })
+    }
+
+    fn run_with(
+        w: &[f32],
+        exploration: Exploration,
+        change_of_mind: Option<(u64, Vec<f32>)>,
+        infer: InferConfig,
+    ) -> Vec<Checkpoint> {
         let world =
             WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
         let shape = MlpShape { obs_len: world.observation_len(), hidden: vec![16], actions: 5 };
         let mut net = FusedMlp::new(shape, OptimizerConfig::default(), 3).unwrap();
         let options = InferOptions {
-            infer: InferConfig { particles: 512, ..InferConfig::default() },
+            infer,
             window: CreditWindow::default(),
             exploration,
-            checkpoints: vec![0, 5, 20],
-            max_steps: 20_000,
+            checkpoints: if change_of_mind.is_some() { vec![0, 5, 20, 80] } else { vec![0, 5, 20] },
+            max_steps: 40_000,
             eval_episodes: 32,
             eval_copies: 4,
+            change_of_mind,
         };
         personalise(&world, &mut net, w, Preset::Ideal.faults(), &options, 7).unwrap()
     }
@@ -240,5 +269,19 @@ mod tests {
         assert!(last.liked[0] > 0.8 && last.liked[1] < 0.3, "{:?}", last.liked);
         assert_eq!(a, run(&w, Exploration::Thompson));
         assert_ne!(a, run(&w, Exploration::Exploit));
+    }
+
+    #[test]
+    fn a_person_who_changes_their_mind_is_followed_with_forgetting() {
+        // Strawberries liked and apples disliked for 20 signals, then the
+        // other way round; 60 signals later the posterior has followed.
+        let change = Some((20, vec![-0.5, 0.8, 0.3]));
+        let infer =
+            InferConfig { particles: 1024, forget: 0.05, refresh: 0.05, ..InferConfig::default() };
+        let run = run_with(&[0.8, -0.5, 0.3], Exploration::Thompson, change, infer);
+        assert_eq!(run.iter().map(|c| c.signals).collect::<Vec<_>>(), [0, 5, 20, 80]);
+        let (at_change, last) = (&run[2], &run[3]);
+        assert!(at_change.liked[0] > 0.8 && at_change.liked[1] < 0.3, "{:?}", at_change.liked);
+        assert!(last.liked[1] > 0.8 && last.liked[0] < 0.3, "{:?}", last.liked);
     }
 }

@@ -106,6 +106,10 @@ pub enum Stream {
     InferActing,
     /// A simulated inference run: the evaluation episodes at its checkpoints.
     InferEval,
+    /// A simulated inference run: the judge of a person who changed their mind.
+    InferJudgeChanged,
+    /// A simulated inference run: that person's faults from the change on.
+    InferFaultsChanged,
 }
 
 /// How a stream's seed comes from its base seed.
@@ -152,6 +156,8 @@ impl Stream {
             Stream::InferEnv => packed(8, 0, 3),
             Stream::InferActing => packed(8, 0, 4),
             Stream::InferEval => packed(8, 0, 5),
+            Stream::InferJudgeChanged => packed(8, 0, 6),
+            Stream::InferFaultsChanged => packed(8, 0, 7),
         }
     }
 
@@ -208,6 +214,8 @@ mod tests {
             Stream::InferEnv,
             Stream::InferActing,
             Stream::InferEval,
+            Stream::InferJudgeChanged,
+            Stream::InferFaultsChanged,
         ] {
             add(s);
         }
