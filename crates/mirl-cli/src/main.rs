@@ -221,6 +221,24 @@ struct PhaseArgs {
 enum ExpCommand {
     /// Print the experiments mirl can run.
     List,
+    /// Personalising by inference: a robot for any preference learns what a simulated
+    /// person likes from their signals (% of oracle against signals and minutes).
+    Personalise {
+        /// The study's config: its [personalise] section, and pretrain_tasks set to
+        /// any-preference (configs/personalise.toml).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// Take each seed's robot from an earlier run (`DIR/seed-<s>/pretrain.safetensors`)
+        /// instead of pre-training it.
+        #[arg(long)]
+        pretrained: Option<PathBuf>,
+        /// Folder under which the run folder is made.
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// The cost of personalisation: learners x starts x simulated people.
     Teachers {
         /// The study's config, its [teachers] section (default: the built-in
@@ -333,6 +351,9 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Exp { what: ExpCommand::Teachers { config, out, quiet } } => {
             runs::teachers(&load_or_default(config.as_deref())?, &out, quiet)
+        }
+        Command::Exp { what: ExpCommand::Personalise { config, pretrained, out, quiet } } => {
+            runs::personalise(&Config::load(&config)?, pretrained.as_deref(), &out, quiet)
         }
         Command::Exp { what: ExpCommand::List } => {
             for (name, about) in mirl::experiment::REGISTRY {

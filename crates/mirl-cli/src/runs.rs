@@ -104,6 +104,53 @@ pub fn teachers(config: &Config, out: &Path, quiet: bool) -> Result<()> {
     Ok(())
 }
 
+pub fn personalise(
+    config: &Config,
+    pretrained: Option<&Path>,
+    out: &Path,
+    quiet: bool,
+) -> Result<()> {
+    let p = &config.personalise;
+    let dir = run_folder(out, "personalise");
+    match pretrained {
+        Some(from) => println!(
+            "mirl exp personalise: {} seeds' robots from {}, into {}",
+            p.seeds,
+            from.display(),
+            dir.display()
+        ),
+        None => println!(
+            "mirl exp personalise: pre-training {} seeds x {} steps for any preference, into {}",
+            p.seeds,
+            config.experiment.pretrain_steps,
+            dir.display()
+        ),
+    }
+    let start = Instant::now();
+    let bars = Bars::new(
+        if pretrained.is_some() { 0 } else { p.seeds as u64 * config.experiment.pretrain_steps },
+        quiet,
+    );
+    let results = mirl::experiment::personalise::run(config, &dir, pretrained, &bars);
+    bars.finish();
+    let results = results.with_context(|| format!("the study in {} stopped", dir.display()))?;
+    println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());
+    for row in &results.rows {
+        println!(
+            "  {:?}, {}: median signals to 90 % of oracle {}; within 40 signals {:.0} %, within 160 {:.0} %",
+            row.exploration,
+            row.person,
+            row.median_signals_to_90.map_or_else(|| "not reached".into(), |s| s.to_string()),
+            100.0 * row.within_40,
+            100.0 * row.within_160
+        );
+    }
+    for file in ["personalise.md", "personalise.json", "personalise.csv", "fig_personalise.png"] {
+        println!("  {}", dir.join(file).display());
+    }
+    Ok(())
+}
+
 pub fn single_phase(
     config: &Config,
     phase: Phase,

@@ -304,6 +304,63 @@ fn a_robot_for_any_preference_is_evaluated_on_held_out_profiles() {
 }
 
 #[test]
+fn the_personalise_study_writes_every_file_and_reuses_robots() {
+    let out = scratch("personalise");
+    let dir = out.to_str().unwrap();
+    let run = mirl(&[
+        "exp",
+        "personalise",
+        "--config",
+        "configs/personalise-smoke.toml",
+        "--out",
+        dir,
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let first: PathBuf = std::fs::read_dir(&out).unwrap().next().unwrap().unwrap().path();
+    for file in [
+        "personalise.md",
+        "personalise.json",
+        "personalise.csv",
+        "fig_personalise.png",
+        "fig_personalise.svg",
+        "config.toml",
+        "seed-0/pretrain.safetensors",
+        "seed-1/pretrain.safetensors",
+    ] {
+        assert!(first.join(file).is_file(), "{file} missing");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(first.join("personalise.json")).unwrap())
+            .unwrap();
+    // 2 explorations x 2 people; each row over 2 seeds x the profiles that like something.
+    assert_eq!(json["rows"].as_array().unwrap().len(), 4);
+    let runs = json["runs"].as_array().unwrap();
+    assert!(runs.iter().any(|r| r["profile"] == "changes-mind"));
+    assert!(runs.iter().all(|r| r["checkpoints"][0]["signals"] == 0));
+    // The same robots again, from the first run: no pre-training.
+    let again = mirl(&[
+        "exp",
+        "personalise",
+        "--config",
+        "configs/personalise-smoke.toml",
+        "--pretrained",
+        first.to_str().unwrap(),
+        "--out",
+        dir,
+        "--quiet",
+    ]);
+    assert!(again.status.success(), "{}", text(&again.stderr));
+    assert!(text(&again.stdout).contains("robots from"), "{}", text(&again.stdout));
+    // A paper config cannot run the study: its robot is not told the weights.
+    let refused =
+        mirl(&["exp", "personalise", "--config", "configs/smoke.toml", "--out", dir, "--quiet"]);
+    assert!(!refused.status.success());
+    assert!(text(&refused.stderr).contains("pretrain_tasks"), "{}", text(&refused.stderr));
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
 fn exp_list_names_the_paper_experiment() {
     let out = mirl(&["exp", "list"]);
     assert!(text(&out.stdout).starts_with("paper"));

@@ -31,6 +31,16 @@ use serde::{Deserialize, Serialize};
 use crate::field::{FieldError, at_least_one, probability};
 use mirl_env::WeightRange;
 
+/// How the robot acts while it learns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Exploration {
+    /// Each episode, for a w drawn from the posterior.
+    Thompson,
+    /// Each episode, for the posterior mean.
+    Exploit,
+}
+
 /// The posterior's settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -21,6 +21,7 @@ use serde::Serialize;
 
 use crate::credit::CreditWindow;
 use crate::eval::{PolicyMode, evaluate};
+pub use crate::infer::Exploration;
 use crate::infer::{CreditedPick, InferConfig, Posterior};
 use crate::nn::{ActorCritic, FusedMlp};
 use crate::person::{HumanFaults, SimulatedPerson};
@@ -28,16 +29,6 @@ use crate::policy::act;
 use crate::streams::Stream;
 use crate::teacher::{BinaryTeacher, Transition};
 use crate::train_log::TrainError;
-
-/// How the robot acts while it learns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Exploration {
-    /// Each episode, for a w drawn from the posterior.
-    Thompson,
-    /// Each episode, for the posterior mean.
-    Exploit,
-}
 
 /// The settings of one run.
 #[derive(Debug, Clone, PartialEq)]

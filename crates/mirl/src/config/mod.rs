@@ -9,10 +9,12 @@ use std::path::{Path, PathBuf};
 
 mod experiment;
 pub mod memory;
+mod personalise;
 mod session;
 mod teachers;
 
 pub use experiment::{ExperimentConfig, PretrainTasks};
+pub use personalise::PersonaliseConfig;
 pub use session::SessionConfig;
 pub use teachers::{Start, TeachersConfig};
 
@@ -84,6 +86,8 @@ pub struct Config {
     pub teachers: TeachersConfig,
     /// Live teaching sessions: the credit window and Deep TAMER's settings.
     pub session: SessionConfig,
+    /// The `personalise` study: personalising by inference, in signals.
+    pub personalise: PersonaliseConfig,
 }
 
 impl Config {
@@ -114,6 +118,7 @@ impl Config {
         self.experiment.validate().map_err(|e| e.within("experiment"))?;
         self.teachers.validate().map_err(|e| e.within("teachers"))?;
         self.session.validate().map_err(|e| e.within("session"))?;
+        self.personalise.validate().map_err(|e| e.within("personalise"))?;
         self.check_memory(memory::machine_memory())
     }
 

@@ -4,6 +4,7 @@
 
 pub(crate) mod figure;
 pub mod paper;
+pub mod personalise;
 pub mod phase;
 pub mod teachers;
 
@@ -21,6 +22,11 @@ pub const REGISTRY: &[(&str, &str)] = &[
         "paper",
         "the paper's Figure 2: multi-task pre-training, fine-tuning from the simulated teacher, \
          A2C from scratch; learning curves and collected-fruit distributions across seeds",
+    ),
+    (
+        "personalise",
+        "personalising by inference: a robot pre-trained for any preference learns what one \
+         simulated person likes from their signals; % of oracle against signals and minutes",
     ),
     (
         "teachers",

@@ -1,0 +1,102 @@
+//! The `[personalise]` section: the study of personalising a robot for any
+//! preference by inference, measured in a person's signals
+//! (`shared/spec/personalisation.md`).
+
+use serde::{Deserialize, Serialize};
+
+use crate::credit::CreditWindow;
+use crate::field::{FieldError, at_least_one, not_empty};
+use crate::infer::{Exploration, InferConfig};
+use crate::person::{PersonSpec, Preset};
+
+/// The `[personalise]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PersonaliseConfig {
+    /// How the `infer` robot acts while it learns: `thompson`, `exploit`.
+    pub explorations: Vec<Exploration>,
+    /// People: preset names or custom faults.
+    pub presets: Vec<PersonSpec>,
+    /// Held-out random profiles per seed, besides `paper`, `dislike` and `changes-mind`.
+    pub random_profiles: usize,
+    /// The `changes-mind` person switches from `paper` to (0.1, 0.3, 0.6)
+    /// after this many signals (0: no such person).
+    pub change_after: u64,
+    /// Seeds: each pre-trains its own robot (or takes `seed-<s>` of `--pretrained`).
+    pub seeds: usize,
+    /// The first seed.
+    pub first_seed: u64,
+    /// Signals after which the robot is evaluated (0: before any).
+    pub checkpoints: Vec<u64>,
+    /// The most steps a person watches in one run.
+    pub max_steps: u64,
+    /// Evaluation episodes at each checkpoint.
+    pub eval_episodes: usize,
+    /// The posterior.
+    pub infer: InferConfig,
+    /// Which steps a signal is credited to.
+    pub credit: CreditWindow,
+    /// Runs in parallel; 0 means one per core.
+    pub workers: usize,
+}
+
+impl Default for PersonaliseConfig {
+    fn default() -> Self {
+        Self {
+            explorations: vec![Exploration::Thompson, Exploration::Exploit],
+            presets: Preset::ALL.iter().map(|&p| PersonSpec::Preset(p)).collect(),
+            random_profiles: 20,
+            change_after: 80,
+            seeds: 5,
+            first_seed: 0,
+            checkpoints: vec![0, 10, 20, 40, 80, 160, 320],
+            max_steps: 40_000,
+            eval_episodes: 160,
+            infer: InferConfig::default(),
+            credit: CreditWindow::default(),
+            workers: 0,
+        }
+    }
+}
+
+impl PersonaliseConfig {
+    /// Checks every field; the error names it relative to the section.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        not_empty("explorations", &self.explorations)?;
+        not_empty("presets", &self.presets)?;
+        not_empty("checkpoints", &self.checkpoints)?;
+        at_least_one("seeds", self.seeds as u64)?;
+        at_least_one("max_steps", self.max_steps)?;
+        at_least_one("eval_episodes", self.eval_episodes as u64)?;
+        if self.random_profiles > 10_000 {
+            return Err(FieldError::new(
+                "random_profiles",
+                "must be at most 10000",
+                self.random_profiles,
+            ));
+        }
+        if self.checkpoints.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(FieldError::new(
+                "checkpoints",
+                "must rise strictly, e.g. [0, 10, 20, 40]",
+                &self.checkpoints,
+            ));
+        }
+        if self.first_seed.checked_add(self.seeds as u64).is_none() {
+            return Err(FieldError::new(
+                "first_seed",
+                "leaves no room for the seeds after it",
+                self.first_seed,
+            ));
+        }
+        self.credit.validate().map_err(|e| e.within("credit"))?;
+        for (i, person) in self.presets.iter().enumerate() {
+            let field = format!("presets[{i}]");
+            person.faults().validate().map_err(|e| e.within(&field))?;
+            self.credit
+                .steps_in_reach(person.faults().step_seconds)
+                .map_err(|e| e.within(&format!("{field}.faults")))?;
+        }
+        self.infer.validate().map_err(|e| e.within("infer"))
+    }
+}

@@ -1,0 +1,294 @@
+//! The `personalise` study: how many of a person's signals does it take to
+//! personalise a robot pre-trained for any preference, by inference?
+//!
+//! Per seed a robot is pre-trained with drawn preferences (or taken from an
+//! earlier run, `--pretrained DIR`). Then for each way of acting while it
+//! learns (Thompson sampling, exploiting the posterior mean), each simulated
+//! person (the presets' faults) and each profile (the spec's `paper`,
+//! `dislike`, held-out random ones, and `changes-mind`), one person teaches
+//! it ([`crate::personalise::personalise`]) and the robot, told the
+//! posterior mean, is evaluated against the oracle after set numbers of
+//! signals. Profiles that like nothing are left out: their optimum is to
+//! pick nothing, so % of oracle is undefined.
+
+mod report;
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use super::phase::{Phase, fresh_network, train_phase, write_phase};
+use super::{ExperimentError, Progress, parallel_map, write_file};
+use crate::checkpoint;
+use crate::config::{Config, PretrainTasks};
+use crate::field::FieldError;
+use crate::infer::Exploration;
+use crate::metrics::{MeanCi, mean_ci};
+use crate::nn::FusedMlp;
+use crate::personalise::{Checkpoint, InferOptions, personalise};
+
+/// The weights the `changes-mind` person switches to (the spec's example).
+pub const CHANGED_MIND: [f32; 3] = [0.1, 0.3, 0.6];
+
+/// How a seed's robot was pre-trained.
+#[derive(Debug, Clone, Serialize)]
+pub struct Pretraining {
+    /// The seed.
+    pub seed: u64,
+    /// Env steps of pre-training (0 when taken from `--pretrained`).
+    pub steps: u64,
+    /// Its wall-clock seconds (0 when taken from an earlier run).
+    pub seconds: f64,
+}
+
+/// One person teaching one robot.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    /// How the robot acted while it learned.
+    pub exploration: Exploration,
+    /// The person's preset (or custom name).
+    pub person: String,
+    /// The profile's name.
+    pub profile: String,
+    /// Its weights (before a change of mind).
+    pub weights: Vec<f32>,
+    /// The seed (of the robot).
+    pub seed: u64,
+    /// The robot at each checkpoint.
+    pub checkpoints: Vec<Checkpoint>,
+    /// Signals until it first reached 90 % of oracle (at checkpoint resolution).
+    pub signals_to_90: Option<u64>,
+    /// For `changes-mind`: signals after the change until it was back at 90 %.
+    pub back_after_change: Option<u64>,
+}
+
+/// One row of the table: an exploration and a person over profiles and seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// How the robot acted while it learned.
+    pub exploration: Exploration,
+    /// The person.
+    pub person: String,
+    /// Runs counted (profiles with something liked x seeds, `changes-mind` apart).
+    pub runs: usize,
+    /// Median signals to 90 % of oracle (none when half never got there).
+    pub median_signals_to_90: Option<u64>,
+    /// Share of runs at 90 % within 40 signals.
+    pub within_40: f64,
+    /// Share within 160 signals.
+    pub within_160: f64,
+    /// Mean % of oracle (as a fraction) at each checkpoint, with its CI.
+    pub fraction_at: Vec<(u64, Option<MeanCi>)>,
+    /// Mean minutes of the person's time at each checkpoint.
+    pub minutes_at: Vec<(u64, Option<f64>)>,
+    /// `changes-mind`: signals after the change back to 90 %, per seed.
+    pub back_after_change: Vec<Option<u64>>,
+}
+
+/// `personalise.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PersonaliseResults {
+    /// Always "personalise".
+    pub experiment: &'static str,
+    /// Each seed's pre-training.
+    pub pretraining: Vec<Pretraining>,
+    /// Every run.
+    pub runs: Vec<RunResult>,
+    /// Per exploration and person.
+    pub rows: Vec<Row>,
+}
+
+#[derive(Debug, Clone)]
+struct Job {
+    exploration: Exploration,
+    person: usize,
+    profile: usize,
+    seed: u64,
+}
+
+/// The profiles of seed `seed`: name, weights, and a change of mind.
+fn profiles(config: &Config, seed: u64) -> Vec<(String, Vec<f32>, Option<(u64, Vec<f32>)>)> {
+    let p = &config.personalise;
+    let k = config.world.fruit_type_count();
+    let mut out = Vec::new();
+    if k == 3 {
+        out.push(("paper".to_string(), vec![0.6, 0.3, 0.1], None));
+        out.push(("dislike".to_string(), vec![0.6, 0.3, -0.5], None));
+    }
+    for (i, w) in
+        crate::profiles::held_out(p.infer.prior, k, p.random_profiles, seed).into_iter().enumerate()
+    {
+        out.push((format!("random-{i}"), w, None));
+    }
+    if k == 3 && p.change_after > 0 {
+        let change = Some((p.change_after, CHANGED_MIND.to_vec()));
+        out.push(("changes-mind".to_string(), vec![0.6, 0.3, 0.1], change));
+    }
+    // Nothing liked: nothing to personalise (the optimum picks nothing).
+    out.retain(|(_, w, _)| w.iter().any(|&v| v > 0.0));
+    out
+}
+
+/// Each seed's robot: pre-trained here, or read from `pretrained/seed-<s>/`.
+fn robots(
+    config: &Config,
+    dir: &Path,
+    pretrained: Option<&Path>,
+    seeds: &[u64],
+    progress: &dyn Progress,
+) -> Result<Vec<(FusedMlp, Pretraining)>, ExperimentError> {
+    if let Some(from) = pretrained {
+        return seeds
+            .iter()
+            .map(|&seed| {
+                let path = from.join(format!("seed-{seed}/pretrain.safetensors"));
+                let (net, meta) =
+                    checkpoint::load(&path, &config.network_shape(), config.a2c.optimizer)?;
+                Ok((net, Pretraining { seed, steps: meta.env_steps, seconds: 0.0 }))
+            })
+            .collect();
+    }
+    if config.experiment.pretrain_tasks == PretrainTasks::OneHot {
+        return Err(FieldError::new(
+            "experiment.pretrain_tasks",
+            "must be { any-preference = { low = -1.0, high = 1.0 } } for the personalise study \
+             (its robot is told the weights), or pass --pretrained DIR",
+            "one-hot",
+        )
+        .into());
+    }
+    parallel_map(seeds, config.personalise.workers, |&seed| {
+        let start = Instant::now();
+        let net = fresh_network(config, seed, Phase::Pretrain)?;
+        let (net, log) = train_phase(config, net, seed, Phase::Pretrain, progress)?;
+        let seconds = start.elapsed().as_secs_f64();
+        write_phase(&dir.join(format!("seed-{seed}")), config, &net, &log, seed, Phase::Pretrain)?;
+        progress.seed_finished(seed);
+        Ok((net, Pretraining { seed, steps: log.env_steps, seconds }))
+    })
+}
+
+/// Runs the study into `dir`.
+pub fn run(
+    config: &Config,
+    dir: &Path,
+    pretrained: Option<&Path>,
+    progress: &dyn Progress,
+) -> Result<PersonaliseResults, ExperimentError> {
+    let p = &config.personalise;
+    write_file(&dir.join("config.toml"), config.to_toml())?;
+    let seeds: Vec<u64> = (0..p.seeds as u64).map(|i| p.first_seed + i).collect();
+    let robots = robots(config, dir, pretrained, &seeds, progress)?;
+    let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
+    let mut jobs = Vec::new();
+    for &exploration in &p.explorations {
+        for person in 0..p.presets.len() {
+            for (s, &seed) in seeds.iter().enumerate() {
+                for profile in 0..per_seed[s].len() {
+                    jobs.push(Job { exploration, person, profile, seed });
+                }
+            }
+        }
+    }
+    let runs = parallel_map(&jobs, p.workers, |job| {
+        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
+        let (name, weights, change) = &per_seed[s][job.profile];
+        let options = InferOptions {
+            infer: p.infer,
+            window: p.credit,
+            exploration: job.exploration,
+            checkpoints: p.checkpoints.clone(),
+            max_steps: p.max_steps,
+            eval_episodes: p.eval_episodes,
+            eval_copies: config.a2c.copies,
+            change_of_mind: change.clone(),
+        };
+        let person = &p.presets[job.person];
+        let mut net = robots[s].0.clone();
+        let checkpoints =
+            personalise(&config.world, &mut net, weights, person.faults(), &options, job.seed)?;
+        let reached = |c: &&Checkpoint| c.fraction.is_some_and(|f| f >= 0.9);
+        let after = change.as_ref().map(|(n, _)| *n);
+        Ok(RunResult {
+            exploration: job.exploration,
+            person: person.name().to_string(),
+            profile: name.clone(),
+            weights: weights.clone(),
+            seed: job.seed,
+            signals_to_90: checkpoints.iter().find(reached).map(|c| c.signals),
+            back_after_change: after.and_then(|n| {
+                checkpoints.iter().filter(|c| c.signals > n).find(reached).map(|c| c.signals - n)
+            }),
+            checkpoints,
+        })
+    })?;
+    let rows = rows(config, &runs);
+    let results = PersonaliseResults {
+        experiment: "personalise",
+        pretraining: robots.into_iter().map(|(_, p)| p).collect(),
+        runs,
+        rows,
+    };
+    write_file(&dir.join("personalise.json"), serde_json::to_string_pretty(&results)?)?;
+    write_file(&dir.join("personalise.md"), report::table(&results, config))?;
+    write_file(&dir.join("personalise.csv"), report::curves_csv(&results))?;
+    report::figure(&results, &dir.join("fig_personalise.png"), &dir.join("fig_personalise.svg"))?;
+    Ok(results)
+}
+
+fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
+    let p = &config.personalise;
+    let mut rows = Vec::new();
+    for &exploration in &p.explorations {
+        for person in &p.presets {
+            let mine: Vec<&RunResult> = runs
+                .iter()
+                .filter(|r| r.exploration == exploration && r.person == person.name())
+                .collect();
+            let (changed, plain): (Vec<&RunResult>, Vec<&RunResult>) =
+                mine.iter().partition(|r| r.profile == "changes-mind");
+            let mut to_90: Vec<u64> =
+                plain.iter().map(|r| r.signals_to_90.unwrap_or(u64::MAX)).collect();
+            to_90.sort_unstable();
+            let within = |n: u64| {
+                plain.iter().filter(|r| r.signals_to_90.is_some_and(|s| s <= n)).count() as f64
+                    / plain.len().max(1) as f64
+            };
+            let at = |j: usize| -> Vec<&Checkpoint> {
+                plain.iter().filter_map(|r| r.checkpoints.get(j)).collect()
+            };
+            rows.push(Row {
+                exploration,
+                person: person.name().to_string(),
+                runs: plain.len(),
+                median_signals_to_90: to_90
+                    .get(to_90.len() / 2)
+                    .copied()
+                    .filter(|&s| s != u64::MAX),
+                within_40: within(40),
+                within_160: within(160),
+                fraction_at: p
+                    .checkpoints
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &n)| {
+                        let f: Vec<f64> = at(j).iter().filter_map(|c| c.fraction).collect();
+                        (n, mean_ci(&f))
+                    })
+                    .collect(),
+                minutes_at: p
+                    .checkpoints
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &n)| {
+                        let m: Vec<f64> = at(j).iter().map(|c| c.minutes).collect();
+                        (n, mean_ci(&m).map(|c| c.mean))
+                    })
+                    .collect(),
+                back_after_change: changed.iter().map(|r| r.back_after_change).collect(),
+            });
+        }
+    }
+    rows
+}

@@ -1,0 +1,175 @@
+//! What people read of the `personalise` study: `personalise.md`, the
+//! curves CSV and the figure of % of oracle against signals. Everything here
+//! reads [`PersonaliseResults`] only.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use super::PersonaliseResults;
+use crate::config::Config;
+use crate::experiment::ExperimentError;
+use crate::metrics::MeanCi;
+
+fn percent(c: &Option<MeanCi>) -> String {
+    match c {
+        Some(c) if c.n > 1 => format!("{:.1} ± {:.1}", 100.0 * c.mean, 100.0 * c.half_width),
+        Some(c) => format!("{:.1}", 100.0 * c.mean),
+        None => "—".into(),
+    }
+}
+
+fn signals(s: Option<u64>) -> String {
+    s.map_or_else(|| "not reached".into(), |s| s.to_string())
+}
+
+/// The study's table in markdown.
+pub fn table(r: &PersonaliseResults, config: &Config) -> String {
+    let p = &config.personalise;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "# mirl exp personalise: personalising by inference, in signals\n\n{} seeds; per seed a robot pre-trained for any preference, taught by one simulated person (binary teacher, the preset's faults) at a time: profiles `paper`, `dislike`, {} held-out random ones (those that like nothing left out) and `changes-mind` (paper, then {:?} after {} signals). Credit window {}-{} s; {} particles, assumed flip {}, forgetting {}. % of oracle: the robot told the posterior mean, {} evaluation episodes, mean ± 95 % CI over runs.\n",
+        p.seeds,
+        p.random_profiles,
+        super::CHANGED_MIND,
+        p.change_after,
+        p.credit.min_delay,
+        p.credit.max_delay,
+        p.infer.particles,
+        p.infer.flip,
+        p.infer.forget,
+        p.eval_episodes
+    );
+    out.push_str("## Pre-training\n\n| seed | env steps | seconds |\n|---|---|---|\n");
+    for t in &r.pretraining {
+        let _ = writeln!(out, "| {} | {} | {:.0} |", t.seed, t.steps, t.seconds);
+    }
+    let header: Vec<String> = p.checkpoints.iter().map(|c| format!("{c} signals")).collect();
+    let _ = writeln!(
+        out,
+        "\n## Signals to 90 % of oracle\n\n| exploration | person | runs | median signals | within 40 | within 160 | changes-mind: back to 90 % after | {} |\n|---|---|---|---|---|---|---|{}",
+        header.join(" | "),
+        "---|".repeat(header.len())
+    );
+    for row in &r.rows {
+        let back: Vec<String> = row.back_after_change.iter().map(|b| signals(*b)).collect();
+        let at: Vec<String> = row.fraction_at.iter().map(|(_, c)| percent(c)).collect();
+        let _ = writeln!(
+            out,
+            "| {:?} | {} | {} | {} | {:.0} % | {:.0} % | {} | {} |",
+            row.exploration,
+            row.person,
+            row.runs,
+            signals(row.median_signals_to_90),
+            100.0 * row.within_40,
+            100.0 * row.within_160,
+            if back.is_empty() { "—".into() } else { back.join(", ") },
+            at.join(" | ")
+        );
+    }
+    out.push_str("\n## The person's time\n\nMean minutes watched by each checkpoint (at the presets' 4 steps a second):\n\n");
+    for row in &r.rows {
+        let minutes: Vec<String> = row
+            .minutes_at
+            .iter()
+            .map(|(n, m)| format!("{n}: {}", m.map_or_else(|| "—".into(), |m| format!("{m:.1}"))))
+            .collect();
+        let _ = writeln!(out, "- {:?}, {}: {}", row.exploration, row.person, minutes.join(", "));
+    }
+    out
+}
+
+/// Per row and checkpoint: the mean % of oracle and its band.
+pub fn curves_csv(r: &PersonaliseResults) -> String {
+    let mut out = String::from("exploration,person,signals,mean_fraction,half_width,runs\n");
+    for row in &r.rows {
+        for (n, c) in &row.fraction_at {
+            if let Some(c) = c {
+                let _ = writeln!(
+                    out,
+                    "{:?},{},{n},{:.6},{:.6},{}",
+                    row.exploration, row.person, c.mean, c.half_width, c.n
+                );
+            }
+        }
+    }
+    out
+}
+
+/// `% of oracle against signals`, one line per exploration and person, PNG and SVG.
+pub(super) fn figure(
+    r: &PersonaliseResults,
+    png: &Path,
+    svg: &Path,
+) -> Result<(), ExperimentError> {
+    crate::experiment::figure::font_setup();
+    draw(BitMapBackend::new(png, (1000, 640)).into_drawing_area(), r)
+        .map_err(|reason| ExperimentError::Figure { path: png.to_path_buf(), reason })?;
+    draw(SVGBackend::new(svg, (1000, 640)).into_drawing_area(), r)
+        .map_err(|reason| ExperimentError::Figure { path: svg.to_path_buf(), reason })
+}
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    r: &PersonaliseResults,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE).map_err(|e| e.to_string())?;
+    // Signals on a log-like axis: checkpoint n at log2(n + 1).
+    let x = |n: u64| ((n + 1) as f64).log2();
+    let last = r.rows.iter().flat_map(|row| row.fraction_at.iter().map(|(n, _)| *n)).max();
+    let mut chart = ChartBuilder::on(&root)
+        .caption("% of oracle against the person's signals", ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..x(last.unwrap_or(1)).max(1.0), -20.0..105.0)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("signals given (log scale)")
+        .y_desc("% of oracle (told the posterior mean)")
+        .x_label_formatter(&|v| format!("{:.0}", v.exp2() - 1.0))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (i, row) in r.rows.iter().enumerate() {
+        let colour = Palette99::pick(i).to_rgba();
+        let points: Vec<(f64, f64, f64)> = row
+            .fraction_at
+            .iter()
+            .filter_map(|(n, c)| c.map(|c| (x(*n), 100.0 * c.mean, 100.0 * c.half_width)))
+            .collect();
+        let band: Vec<(f64, f64)> = points
+            .iter()
+            .map(|&(x, m, h)| (x, m + h))
+            .chain(points.iter().rev().map(|&(x, m, h)| (x, m - h)))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.12))))
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().map(|&(x, m, _)| (x, m)),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?
+            .label(format!("{:?}, {}", row.exploration, row.person))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    root.present().map_err(|e| e.to_string())
+}
