@@ -107,26 +107,37 @@ struct Job {
     seed: u64,
 }
 
-/// The profiles of seed `seed`: name, weights, and a change of mind.
-fn profiles(config: &Config, seed: u64) -> Vec<(String, Vec<f32>, Option<(u64, Vec<f32>)>)> {
+/// What one simulated person wants.
+#[derive(Debug, Clone)]
+struct Profile {
+    name: String,
+    weights: Vec<f32>,
+    /// After this many signals, these weights instead.
+    change: Option<(u64, Vec<f32>)>,
+}
+
+/// The profiles of seed `seed`.
+fn profiles(config: &Config, seed: u64) -> Vec<Profile> {
     let p = &config.personalise;
     let k = config.world.fruit_type_count();
+    let profile =
+        |name: &str, weights: Vec<f32>, change| Profile { name: name.to_string(), weights, change };
     let mut out = Vec::new();
     if k == 3 {
-        out.push(("paper".to_string(), vec![0.6, 0.3, 0.1], None));
-        out.push(("dislike".to_string(), vec![0.6, 0.3, -0.5], None));
+        out.push(profile("paper", vec![0.6, 0.3, 0.1], None));
+        out.push(profile("dislike", vec![0.6, 0.3, -0.5], None));
     }
     for (i, w) in
         crate::profiles::held_out(p.infer.prior, k, p.random_profiles, seed).into_iter().enumerate()
     {
-        out.push((format!("random-{i}"), w, None));
+        out.push(profile(&format!("random-{i}"), w, None));
     }
     if k == 3 && p.change_after > 0 {
         let change = Some((p.change_after, CHANGED_MIND.to_vec()));
-        out.push(("changes-mind".to_string(), vec![0.6, 0.3, 0.1], change));
+        out.push(profile("changes-mind", vec![0.6, 0.3, 0.1], change));
     }
     // Nothing liked: nothing to personalise (the optimum picks nothing).
-    out.retain(|(_, w, _)| w.iter().any(|&v| v > 0.0));
+    out.retain(|p| p.weights.iter().any(|&v| v > 0.0));
     out
 }
 
@@ -193,7 +204,7 @@ pub fn run(
     }
     let runs = parallel_map(&jobs, p.workers, |job| {
         let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
-        let (name, weights, change) = &per_seed[s][job.profile];
+        let Profile { name, weights, change } = &per_seed[s][job.profile];
         let options = InferOptions {
             infer: p.infer,
             window: p.credit,
