@@ -122,12 +122,20 @@ where
     // Signals on a log-like axis: checkpoint n at log2(n + 1).
     let x = |n: u64| ((n + 1) as f64).log2();
     let last = r.rows.iter().flat_map(|row| row.fraction_at.iter().map(|(n, _)| *n)).max();
+    // Down to the worst band (a robot can do worse than picking nothing), at least to -20 %.
+    let lowest = r
+        .rows
+        .iter()
+        .flat_map(|row| row.fraction_at.iter().filter_map(|(_, c)| *c))
+        .map(|c| 100.0 * (c.mean - c.half_width))
+        .fold(-20.0f64, f64::min)
+        .max(-400.0);
     let mut chart = ChartBuilder::on(&root)
         .caption("% of oracle against the person's signals", ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..x(last.unwrap_or(1)).max(1.0), -20.0..105.0)
+        .build_cartesian_2d(0.0..x(last.unwrap_or(1)).max(1.0), lowest..105.0)
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
