@@ -67,6 +67,18 @@ pub fn at_least_one(field: &str, value: u64) -> Result<(), FieldError> {
     if value >= 1 { Ok(()) } else { Err(FieldError::new(field, "must be at least 1", value)) }
 }
 
+/// `Ok` if seeds `first_seed..first_seed + seeds` all fit in 64 bits.
+pub fn seeds_fit(first_seed: u64, seeds: usize) -> Result<(), FieldError> {
+    match first_seed.checked_add(seeds as u64) {
+        Some(_) => Ok(()),
+        None => Err(FieldError::new(
+            "first_seed",
+            "leaves no room for the seeds after it (first_seed + seeds must fit in 64 bits)",
+            first_seed,
+        )),
+    }
+}
+
 /// `Ok` if `list` is not empty.
 pub fn not_empty<T: Debug>(field: &str, list: &[T]) -> Result<(), FieldError> {
     if list.is_empty() {

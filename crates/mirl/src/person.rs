@@ -13,7 +13,7 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::credit::MAX_DELAY_SECONDS;
+use crate::credit::{CreditWindow, MAX_DELAY_SECONDS};
 use crate::field::{FieldError, positive, probability};
 use crate::teacher::{Teacher, Transition};
 
@@ -152,6 +152,27 @@ impl HumanFaults {
             ))
         }
     }
+}
+
+/// Checks a study's `presets`: every person's faults, a credit window that
+/// spans few enough of their steps for the learners to keep them all, and a
+/// name of its own (results are keyed by it).
+pub fn validate_people(people: &[PersonSpec], credit: &CreditWindow) -> Result<(), FieldError> {
+    for (i, person) in people.iter().enumerate() {
+        let field = format!("presets[{i}]");
+        person.faults().validate().map_err(|e| e.within(&field))?;
+        credit
+            .steps_in_reach(person.faults().step_seconds)
+            .map_err(|e| e.within(&format!("{field}.faults")))?;
+        if people[..i].iter().any(|p| p.name() == person.name()) {
+            return Err(FieldError::new(
+                field,
+                "repeats an earlier person's name; give every person its own name",
+                person.name(),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A signal a person gave.

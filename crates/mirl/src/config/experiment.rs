@@ -3,7 +3,7 @@
 use mirl_env::WeightRange;
 use serde::{Deserialize, Serialize};
 
-use crate::field::{FieldError, at_least_one, non_negative, positive};
+use crate::field::{FieldError, at_least_one, non_negative, positive, seeds_fit};
 
 /// Which tasks multi-task pre-training draws its episodes from.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -110,13 +110,7 @@ impl ExperimentConfig {
                 self.headline_level,
             ));
         }
-        if self.first_seed.checked_add(self.seeds as u64).is_none() {
-            return Err(FieldError::new(
-                "first_seed",
-                "leaves no room for the seeds after it (first_seed + seeds must fit in 64 bits)",
-                self.first_seed,
-            ));
-        }
+        seeds_fit(self.first_seed, self.seeds)?;
         if let PretrainTasks::AnyPreference(range) = self.pretrain_tasks
             && range.check().is_err()
         {

@@ -5,9 +5,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::credit::CreditWindow;
-use crate::field::{FieldError, at_least_one, not_empty};
+use crate::field::{FieldError, at_least_one, not_empty, seeds_fit};
 use crate::infer::{Exploration, InferConfig};
-use crate::person::{PersonSpec, Preset};
+use crate::person::{PersonSpec, Preset, validate_people};
 
 /// The `[personalise]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -82,21 +82,27 @@ impl PersonaliseConfig {
                 &self.checkpoints,
             ));
         }
-        if self.first_seed.checked_add(self.seeds as u64).is_none() {
-            return Err(FieldError::new(
-                "first_seed",
-                "leaves no room for the seeds after it",
-                self.first_seed,
-            ));
-        }
+        seeds_fit(self.first_seed, self.seeds)?;
         self.credit.validate().map_err(|e| e.within("credit"))?;
-        for (i, person) in self.presets.iter().enumerate() {
-            let field = format!("presets[{i}]");
-            person.faults().validate().map_err(|e| e.within(&field))?;
-            self.credit
-                .steps_in_reach(person.faults().step_seconds)
-                .map_err(|e| e.within(&format!("{field}.faults")))?;
-        }
+        validate_people(&self.presets, &self.credit)?;
         self.infer.validate().map_err(|e| e.within("infer"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_people_are_told_apart() {
+        PersonaliseConfig::default().validate().unwrap();
+        // Rows are keyed by the person's name: two of one name would merge.
+        let twice = vec![PersonSpec::Preset(Preset::Ideal), PersonSpec::Preset(Preset::Ideal)];
+        let e = PersonaliseConfig { presets: twice, ..Default::default() }.validate().unwrap_err();
+        assert_eq!(e.field, "presets[1]");
+        let e = PersonaliseConfig { checkpoints: vec![0, 20, 10], ..Default::default() }
+            .validate()
+            .unwrap_err();
+        assert_eq!(e.field, "checkpoints");
     }
 }

@@ -3,9 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::credit::CreditWindow;
-use crate::field::{FieldError, at_least_one, not_empty};
+use crate::field::{FieldError, at_least_one, not_empty, seeds_fit};
 use crate::learner::Learner;
-use crate::person::{PersonSpec, Preset};
+use crate::person::{PersonSpec, Preset, validate_people};
 use crate::tamer::TamerConfig;
 
 /// Where the robot starts.
@@ -103,29 +103,9 @@ impl TeachersConfig {
         ] {
             at_least_one(name, value)?;
         }
-        if self.first_seed.checked_add(self.seeds as u64).is_none() {
-            return Err(FieldError::new(
-                "first_seed",
-                "leaves no room for the seeds after it (first_seed + seeds must fit in 64 bits)",
-                self.first_seed,
-            ));
-        }
+        seeds_fit(self.first_seed, self.seeds)?;
         self.credit.validate().map_err(|e| e.within("credit"))?;
-        for (i, person) in self.presets.iter().enumerate() {
-            let field = format!("presets[{i}]");
-            person.faults().validate().map_err(|e| e.within(&field))?;
-            // The learners keep every step a signal can reach: bound them.
-            self.credit
-                .steps_in_reach(person.faults().step_seconds)
-                .map_err(|e| e.within(&format!("{field}.faults")))?;
-            if self.presets[..i].iter().any(|p| p.name() == person.name()) {
-                return Err(FieldError::new(
-                    field,
-                    "repeats an earlier person's name; give every person its own name",
-                    person.name(),
-                ));
-            }
-        }
+        validate_people(&self.presets, &self.credit)?;
         self.tamer.validate().map_err(|e| e.within("tamer"))
     }
 }
