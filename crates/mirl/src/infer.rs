@@ -244,43 +244,29 @@ impl Posterior {
         self.resamples += 1;
     }
 
-    /// The posterior mean of w.
-    pub fn mean(&self) -> Vec<f64> {
+    /// The posterior expectation of `f(w, k)` for each type k.
+    fn expect(&self, f: impl Fn(&[f32], usize) -> f64) -> Vec<f64> {
         let weights = self.weights();
         (0..self.types)
-            .map(|k| weights.iter().enumerate().map(|(i, w)| w * f64::from(self.point(i)[k])).sum())
+            .map(|k| weights.iter().enumerate().map(|(i, w)| w * f(self.point(i), k)).sum())
             .collect()
+    }
+
+    /// The posterior mean of w.
+    pub fn mean(&self) -> Vec<f64> {
+        self.expect(|w, k| f64::from(w[k]))
     }
 
     /// The posterior probability that type k is liked (w_k > 0), per type.
     pub fn liked(&self) -> Vec<f64> {
-        let weights = self.weights();
-        (0..self.types)
-            .map(|k| {
-                weights
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| self.point(*i)[k] > 0.0)
-                    .map(|(_, w)| w)
-                    .sum()
-            })
-            .collect()
+        self.expect(|w, k| if w[k] > 0.0 { 1.0 } else { 0.0 })
     }
 
     /// The posterior mean of each type's approval probability `p_k(w)`:
     /// what the signals identify (they cannot tell w from 2w, nor one
     /// dislike from a stronger one).
     pub fn approval(&self) -> Vec<f64> {
-        let weights = self.weights();
-        (0..self.types)
-            .map(|k| {
-                weights
-                    .iter()
-                    .enumerate()
-                    .map(|(i, w)| w * approval_probability(self.point(i), k))
-                    .sum()
-            })
-            .collect()
+        self.expect(approval_probability)
     }
 
     /// A w drawn from the posterior (Thompson sampling): one particle, by weight.

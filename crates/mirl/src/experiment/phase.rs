@@ -109,15 +109,7 @@ pub fn evaluate_on(
         TaskSet::pretraining(&config.world)?
     };
     let stream = Stream::EvalEnv { personalisation, greedy: mode == PolicyMode::Greedy };
-    Ok(evaluate(
-        net,
-        &config.world,
-        &tasks,
-        config.a2c.copies,
-        config.experiment.eval_episodes,
-        mode,
-        stream.seed(seed),
-    )?)
+    evaluate_tasks(config, net, &tasks, mode, stream.seed(seed))
 }
 
 /// Evaluates `net` told one of `profiles` in each episode (descriptor =
@@ -138,15 +130,20 @@ pub fn evaluate_told(
         .collect::<Result<Vec<_>, _>>()?;
     let tasks = TaskSet::new(tasks, k)?;
     let stream = Stream::EvalProfilesEnv { greedy: mode == PolicyMode::Greedy };
-    Ok(evaluate(
-        net,
-        &config.world,
-        &tasks,
-        config.a2c.copies,
-        config.experiment.eval_episodes,
-        mode,
-        stream.seed(seed),
-    )?)
+    evaluate_tasks(config, net, &tasks, mode, stream.seed(seed))
+}
+
+/// `config.experiment.eval_episodes` episodes of `tasks` on `config.a2c.copies`
+/// copies, from the evaluation seed `seed`.
+fn evaluate_tasks(
+    config: &Config,
+    net: &mut FusedMlp,
+    tasks: &TaskSet,
+    mode: PolicyMode,
+    seed: u64,
+) -> Result<EvalReport, ExperimentError> {
+    let (copies, episodes) = (config.a2c.copies, config.experiment.eval_episodes);
+    Ok(evaluate(net, &config.world, tasks, copies, episodes, mode, seed)?)
 }
 
 /// The metrics CSV of a phase (deterministic: no wall-clock column).
