@@ -120,10 +120,13 @@ enum Command {
         /// The session's config (default: the one the checkpoint was trained with).
         #[arg(long, short, conflicts_with = "resume")]
         config: Option<PathBuf>,
-        /// How the robot learns from you: `a2c` (fine-tunes the pre-trained policy, the
-        /// paper's method) or `tamer` (Deep TAMER: learns to predict your signals).
-        #[arg(long, value_enum, default_value = "a2c", conflicts_with = "resume")]
-        learner: LearnerArg,
+        /// How the robot learns from you: `infer` (infers what you like, for a robot
+        /// pre-trained for any preference, as configs/universal.toml; the default for
+        /// such a robot: the personalise study measures it best), `a2c` (fine-tunes the
+        /// pre-trained policy, the paper's method; the default for the paper's robots) or
+        /// `tamer` (Deep TAMER: learns to predict your signals).
+        #[arg(long, value_enum, conflicts_with = "resume")]
+        learner: Option<LearnerArg>,
         /// Steps per second at the start (←/→ change it while running).
         #[arg(long, default_value_t = 4.0)]
         speed: f64,
@@ -194,6 +197,7 @@ enum Command {
 enum LearnerArg {
     A2c,
     Tamer,
+    Infer,
 }
 
 impl From<LearnerArg> for mirl::Learner {
@@ -201,6 +205,7 @@ impl From<LearnerArg> for mirl::Learner {
         match l {
             LearnerArg::A2c => Self::A2c,
             LearnerArg::Tamer => Self::Tamer,
+            LearnerArg::Infer => Self::Infer,
         }
     }
 }
@@ -338,7 +343,7 @@ fn run(cli: Cli) -> Result<()> {
             teach::teach(teach::TeachArgs {
                 model,
                 config,
-                learner: learner.into(),
+                learner: learner.map(Into::into),
                 speed,
                 log,
                 out,

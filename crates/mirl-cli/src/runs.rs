@@ -236,9 +236,12 @@ pub fn eval(
         PretrainTasks::OneHot => WeightRange::default(),
     };
     let k = config.world.fruit_type_count();
+    let told = meta.preference.as_deref().filter(|_| personalisation);
     let report = if held_out {
         let drawn = mirl::profiles::held_out(range, k, profiles, seed);
         phase::evaluate_told(&config, &mut net, seed, &drawn, mode)?
+    } else if let Some(told) = told {
+        phase::evaluate_personalised(&config, &mut net, seed, told, mode)?
     } else {
         phase::evaluate_on(&config, &mut net, seed, personalisation, mode)?
     };
@@ -250,6 +253,10 @@ pub fn eval(
         report.episodes,
         mode
     );
+    if let Some(told) = told {
+        let told: Vec<String> = told.iter().map(|w| format!("{w:+.2}")).collect();
+        println!("  told the preference the session inferred: ({})", told.join(", "));
+    }
     println!(
         "  mean return {:.3}, {:.2} fruits an episode",
         report.mean_return, report.picks_per_episode

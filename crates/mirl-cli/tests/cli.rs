@@ -471,7 +471,15 @@ fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
     let original = std::fs::read_to_string(&log).unwrap();
     let cases: [(&str, String, &str); 4] = [
         ("not a log", "hello\n".into(), "not a mirl feedback log"),
-        ("newer", original.replacen("\"version\":2", "\"version\":9", 1), "version 9"),
+        (
+            "newer",
+            original.replacen(
+                &format!("\"version\":{}", mirl::feedback_log::LOG_VERSION),
+                "\"version\":9",
+                1,
+            ),
+            "version 9",
+        ),
         ("edited", original.replacen("\"action\":", "\"action\":9,\"x\":", 1), "line"),
         ("empty", String::new(), "no header"),
     ];

@@ -5,7 +5,10 @@
 //! evaluates the personalised checkpoint.
 //!
 //! cargo run --release -p mirl --example simulated_session -- \
-//!     MODEL MINUTES [a2c|tamer] [preset] [moves] [steps_per_second] [min,max] [config.toml]
+//!     MODEL MINUTES [a2c|tamer|infer] [preset] [moves] [steps_per_second] [min,max] [config.toml]
+//!
+//! `infer` needs a robot pre-trained for any preference (configs/universal.toml):
+//! its personalised checkpoint is the same network told the inferred preference.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -14,19 +17,20 @@ use mirl::Config;
 use mirl::Learner;
 use mirl::checkpoint;
 use mirl::eval::PolicyMode;
-use mirl::experiment::phase::evaluate_on;
+use mirl::experiment::phase::{evaluate_on, evaluate_personalised};
 use mirl::person::{Preset, SimulatedPerson};
 use mirl::session::{LiveSession, SessionOptions, Shown};
 use mirl::teacher::{BinaryTeacher, Transition};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: simulated_session MODEL MINUTES [a2c|tamer] [preset] [moves] [steps/s] [min,max] [config]";
+    let usage = "usage: simulated_session MODEL MINUTES [a2c|tamer|infer] [preset] [moves] [steps/s] [min,max] [config]";
     let model = PathBuf::from(args.first().ok_or(usage)?);
     let minutes: f64 = args.get(1).ok_or(usage)?.parse()?;
     let learner = match args.get(2).map(String::as_str) {
         None | Some("a2c") => Learner::A2c,
         Some("tamer") => Learner::Tamer,
+        Some("infer") => Learner::Infer,
         Some(other) => return Err(format!("unknown learner {other}: {usage}").into()),
     };
     let preset = match args.get(3) {
@@ -95,18 +99,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let finished = session.finish(t)?;
     let (mut before, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
-    let (mut after, _) =
+    let (mut after, after_meta) =
         checkpoint::load(&finished.checkpoint, &config.network_shape(), config.a2c.optimizer)?;
     let mode = if learner == Learner::Tamer { PolicyMode::Greedy } else { PolicyMode::Stochastic };
     let mut eval_config = config.clone();
     eval_config.experiment.eval_episodes = 2000;
-    let b = evaluate_on(&eval_config, &mut before, 0, true, mode)?;
-    let a = evaluate_on(&eval_config, &mut after, 0, true, mode)?;
+    let (b, a) = match &after_meta.preference {
+        // Before: told the prior's mean (it knows nothing); after: the posterior's.
+        Some(told) => {
+            let prior = config.session.infer.prior;
+            let nothing = vec![(prior.low + prior.high) / 2.0; told.len()];
+            (
+                evaluate_personalised(&eval_config, &mut before, 0, &nothing, mode)?,
+                evaluate_personalised(&eval_config, &mut after, 0, told, mode)?,
+            )
+        }
+        None => (
+            evaluate_on(&eval_config, &mut before, 0, true, mode)?,
+            evaluate_on(&eval_config, &mut after, 0, true, mode)?,
+        ),
+    };
     let show = |r: &mirl::eval::EvalReport| {
         let d = &r.distribution;
+        let oracle = r.oracle.as_ref().and_then(|o| o.fraction);
         format!(
-            "return {:.3}, {:.2} fruits/episode, distribution {} %",
+            "return {:.3} ({} of oracle), {:.2} fruits/episode, distribution {} %",
             r.mean_return,
+            oracle.map_or_else(|| "-".to_string(), |f| format!("{:.1} %", 100.0 * f)),
             r.picks_per_episode,
             d.iter().map(|p| format!("{:.1}", 100.0 * p)).collect::<Vec<_>>().join(" / ")
         )
@@ -124,6 +143,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!("  before ({mode:?}): {}", show(&b));
     println!("  after  ({mode:?}): {}", show(&a));
+    if let Some((mean, liked)) = &finished.belief {
+        let names = &config.world.fruit_types;
+        for ((name, w), p) in names.iter().zip(mean).zip(liked) {
+            println!("  believes: {name} w {w:+.2}, liked with {:.0} %", 100.0 * p);
+        }
+    }
     println!("  log: {}", finished.log.display());
     Ok(())
 }

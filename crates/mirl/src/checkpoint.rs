@@ -66,6 +66,10 @@ pub struct CheckpointMeta {
     pub observation: String,
     /// The run's full config, as TOML.
     pub config_toml: String,
+    /// What the robot is to be told it wants, per fruit type, when the
+    /// checkpoint is a network plus an inferred preference (`teach-infer`:
+    /// the posterior mean); none otherwise.
+    pub preference: Option<Vec<f32>>,
 }
 
 fn io<'a>(
@@ -102,7 +106,7 @@ pub fn to_bytes(
         })?;
         views.push((t.name.clone(), view));
     }
-    let info = HashMap::from([
+    let mut info = HashMap::from([
         ("format".to_string(), FORMAT_NAME.to_string()),
         ("format_version".to_string(), FORMAT_VERSION.to_string()),
         ("mirl_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
@@ -115,6 +119,9 @@ pub fn to_bytes(
         ("observation".to_string(), meta.observation.clone()),
         ("config".to_string(), meta.config_toml.clone()),
     ]);
+    if let Some(preference) = &meta.preference {
+        info.insert("preference".into(), serde_json::to_string(preference).unwrap_or_default());
+    }
     let data = safetensors::serialize(views, Some(info)).map_err(|e| CheckpointError::Tensors {
         path: path.to_path_buf(),
         problem: e.to_string(),
@@ -242,6 +249,16 @@ pub fn read(path: &Path) -> Result<(CheckpointMeta, Vec<Tensor>), CheckpointErro
         },
         observation: meta_field(path, &info, "observation")?.to_string(),
         config_toml: meta_field(path, &info, "config")?.to_string(),
+        preference: match info.get("preference") {
+            None => None,
+            Some(text) => {
+                Some(serde_json::from_str(text).map_err(|_| CheckpointError::Metadata {
+                    path: path.to_path_buf(),
+                    key: "preference",
+                    problem: format!("{text:?}, not a list of weights"),
+                })?)
+            }
+        },
     };
     let mut tensors = Vec::new();
     for (name, view) in file.tensors() {

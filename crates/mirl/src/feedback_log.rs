@@ -31,7 +31,10 @@ pub const LOG_FORMAT: &str = "mirl-feedback-log";
 ///   the learner seed itself (the stream of its replay draws).
 /// - 2: they are the `[session]` keys, and the head has its own stream.
 ///   A version-1 log is replayed by version 1's rules, bit for bit.
-pub const LOG_VERSION: u32 = 2;
+/// - 3: the `infer` learner: its episode records carry `told`, what the
+///   robot was told to want. Nothing else changed: a version-2 log reads
+///   and replays as it did.
+pub const LOG_VERSION: u32 = 3;
 
 /// The first 12 characters of a hash, for people to compare by eye. A
 /// hand-edited log may hold any text there: the cut never splits a character.
@@ -57,7 +60,7 @@ pub struct Header {
     pub env_seed: u64,
     /// Seed of the learner's sampling.
     pub learner_seed: u64,
-    /// The learner (`a2c` or `tamer`).
+    /// The learner (`a2c`, `tamer` or `infer`).
     pub learner: String,
 }
 
@@ -75,6 +78,11 @@ pub enum Record {
         time: f64,
         /// The robot's cell and the fruits.
         layout: Layout,
+        /// What an `infer` robot was told it is to want this episode (its
+        /// descriptor: a draw from the posterior, or its mean); absent for
+        /// the other learners, whose descriptor is the task's.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        told: Option<Vec<f32>>,
     },
     /// The robot took a step; its result is on screen from `time` until
     /// the next step, episode, resumption or end.
@@ -437,7 +445,7 @@ mod tests {
         let mut w = LogWriter::create(path, &header()).unwrap();
         let layout = Layout { agent: Cell(1, 2), fruits: vec![(Cell(3, 3), 0)] };
         let records = vec![
-            Record::Episode { index: 0, time: 0.0, layout },
+            Record::Episode { index: 0, time: 0.0, layout, told: None },
             Record::Step { index: 0, action: 3, time: 0.25, picked: None },
             Record::Signal { value: 1.0, time: 0.4 },
             Record::Step { index: 1, action: 4, time: 0.5, picked: Some(0) },

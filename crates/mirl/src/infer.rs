@@ -32,10 +32,11 @@ use crate::field::{FieldError, at_least_one, probability};
 use mirl_env::WeightRange;
 
 /// How the robot acts while it learns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Exploration {
     /// Each episode, for a w drawn from the posterior.
+    #[default]
     Thompson,
     /// Each episode, for the posterior mean.
     Exploit,
@@ -269,10 +270,23 @@ impl Posterior {
         self.expect(approval_probability)
     }
 
-    /// A w drawn from the posterior (Thompson sampling): one particle, by weight.
+    /// A w drawn from the posterior (Thompson sampling): one particle, by
+    /// weight, drawn from the posterior's own stream.
     pub fn sample(&mut self) -> Vec<f32> {
-        let weights = self.weights();
         let u = self.rng.random::<f64>();
+        self.particle_at(u)
+    }
+
+    /// A w drawn from the posterior by the caller's `rng` (a live session
+    /// draws from a copy of the posterior with a stream of its own, so the
+    /// learner's posterior is a function of the signals alone).
+    pub fn sample_with(&self, rng: &mut impl rand::Rng) -> Vec<f32> {
+        self.particle_at(rng.random::<f64>())
+    }
+
+    /// The particle at cumulative weight `u` in [0, 1).
+    fn particle_at(&self, u: f64) -> Vec<f32> {
+        let weights = self.weights();
         let mut acc = 0.0;
         let i = weights
             .iter()
@@ -282,6 +296,16 @@ impl Posterior {
             })
             .unwrap_or(weights.len() - 1);
         self.point(i).to_vec()
+    }
+
+    /// The number of fruit types.
+    pub fn types(&self) -> usize {
+        self.types
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &InferConfig {
+        &self.config
     }
 
     /// Signals that were evidence so far.

@@ -14,17 +14,21 @@ pub enum Learner {
     A2c,
     /// Deep TAMER.
     Tamer,
+    /// Inference of what the person likes: a posterior over their weights
+    /// w, for a robot pre-trained for any preference (issue 10).
+    Infer,
 }
 
 impl Learner {
     /// Every learner, in order.
-    pub const ALL: [Learner; 2] = [Learner::A2c, Learner::Tamer];
+    pub const ALL: [Learner; 3] = [Learner::A2c, Learner::Tamer, Learner::Infer];
 
-    /// Its name in configs, logs and files: `a2c` or `tamer`.
+    /// Its name in configs, logs and files: `a2c`, `tamer` or `infer`.
     pub fn name(self) -> &'static str {
         match self {
             Learner::A2c => "a2c",
             Learner::Tamer => "tamer",
+            Learner::Infer => "infer",
         }
     }
 }
@@ -37,7 +41,7 @@ impl fmt::Display for Learner {
 
 /// A learner's name this mirl does not know.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("no learner {name:?}: this mirl knows a2c and tamer")]
+#[error("no learner {name:?}: this mirl knows a2c, tamer and infer")]
 pub struct UnknownLearner {
     /// The name given.
     pub name: String,
@@ -63,6 +67,8 @@ mod tests {
         for l in Learner::ALL {
             assert_eq!(l.name().parse::<Learner>(), Ok(l));
         }
-        assert!("Tamer".parse::<Learner>().unwrap_err().to_string().contains("a2c and tamer"));
+        assert!(
+            "Tamer".parse::<Learner>().unwrap_err().to_string().contains("a2c, tamer and infer")
+        );
     }
 }

@@ -85,6 +85,12 @@ pub enum Stream {
     SessionActing(u64),
     /// Deep TAMER's fresh head in a live session, from the learner seed.
     SessionTamerHead,
+    /// The `infer` learner's posterior (its particles and resampling) in a
+    /// live session, from the learner seed.
+    SessionPosterior,
+    /// What the robot is told each episode of part `part` of a live `infer`
+    /// session (its Thompson draws), from the learner seed.
+    SessionTelling(u64),
     /// The random robot of `mirl demo`, from the demo's seed.
     DemoActions,
     /// Held-out preference profiles (drawn once, from the evaluation's seed).
@@ -147,6 +153,8 @@ impl Stream {
             Stream::SessionEpisode(index) => Derived(index),
             Stream::SessionActing(part) => Derived(1000 + part),
             Stream::SessionTamerHead => packed(5, 0, 0),
+            Stream::SessionPosterior => packed(5, 0, 1),
+            Stream::SessionTelling(part) => packed(9, 0, part as usize),
             Stream::DemoActions => Masked(0xDE70),
             Stream::HeldOutProfiles => packed(6, 0, 0),
             Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),
@@ -277,7 +285,9 @@ mod tests {
         }
         for part in 0..20 {
             streams.push((format!("acting {part}"), Stream::SessionActing(part).seed(learner)));
+            streams.push((format!("telling {part}"), Stream::SessionTelling(part).seed(learner)));
         }
+        streams.push(("posterior".into(), Stream::SessionPosterior.seed(learner)));
         // (The learner's own draws, Deep TAMER's replay minibatches, use
         // the learner seed itself: the `learner` entry.)
         streams.push(("tamer head".into(), Stream::SessionTamerHead.seed(learner)));

@@ -16,6 +16,7 @@ fn saved(dir: &std::path::Path) -> (std::path::PathBuf, FusedMlp) {
         shape: shape(),
         observation: "grid".into(),
         config_toml: "[world]\n".into(),
+        preference: None,
     };
     let path = dir.join("model.safetensors");
     checkpoint::save(&path, &net, &meta).unwrap();

@@ -33,6 +33,7 @@ fn model(dir: &Path, config: &Config, seed: u64) -> PathBuf {
         shape: config.network_shape(),
         observation: "grid".into(),
         config_toml: config.to_toml(),
+        preference: None,
     };
     let path = dir.join(format!("model-{seed}.safetensors"));
     checkpoint::save(&path, &net, &meta).unwrap();
@@ -353,4 +354,73 @@ fn a_version_1_log_still_loads_resumes_and_replays() {
     let t = teach(&mut resumed, 0.0, 20, None);
     resumed.finish(t + 1.0).unwrap();
     assert_eq!(FeedbackLog::load(&old).unwrap().header.version, 1);
+}
+
+/// The smoke config with a robot pre-trained for any preference (what the
+/// `infer` learner needs).
+fn any_preference_config() -> Config {
+    let mut config = config();
+    config.experiment.pretrain_tasks =
+        mirl::config::PretrainTasks::AnyPreference(mirl_env::WeightRange::default());
+    config
+}
+
+#[test]
+fn replay_reproduces_an_infer_session_bit_for_bit() {
+    let dir = tempdir("replay-infer");
+    let config = any_preference_config();
+    let model = model(&dir, &config, 1);
+    let options = SessionOptions {
+        config: config.clone(),
+        ..options(&dir, Learner::Infer, model.clone(), Duration::ZERO)
+    };
+    let mut session = LiveSession::start(options).unwrap();
+    assert!(session.belief().is_some_and(|b| b.signals() == 0));
+    let t = teach(&mut session, 0.0, 400, Some(200));
+    let finished = session.finish(t + 1.0).unwrap();
+    // The scripted person approves strawberries and disapproves the rest.
+    let (mean, liked) = finished.belief.clone().unwrap();
+    assert!(finished.updates > 10, "{}", finished.updates);
+    assert!(liked[0] > liked[1] && liked[0] > liked[2], "{liked:?}");
+    assert!(mean[0] > mean[1] && mean[0] > mean[2], "{mean:?}");
+    // Every episode's record says what the robot was told, and Thompson
+    // sampling told it different things.
+    let log = FeedbackLog::load(&finished.log).unwrap();
+    let told: Vec<Vec<f32>> = log
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Episode { told, .. } => Some(told.clone().unwrap()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(told.len() as u64, finished.stats.episodes);
+    assert!(told.windows(2).any(|w| w[0] != w[1]), "{told:?}");
+    // The checkpoint is the pre-trained network plus the posterior mean,
+    // and replay rebuilds it (and the save in the middle) bit for bit.
+    let (bytes, saves) = replayed_bytes(&finished.log, &model, None);
+    assert_eq!(saves, 2);
+    assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
+    let shape = config.network_shape();
+    let (start, _) = checkpoint::load(&model, &shape, config.a2c.optimizer).unwrap();
+    let (end, meta) = checkpoint::load(&finished.checkpoint, &shape, config.a2c.optimizer).unwrap();
+    assert_eq!(start.parameters(), end.parameters());
+    assert_eq!(meta.phase, "teach-infer");
+    let preference = meta.preference.unwrap();
+    assert_eq!(preference, mean.iter().map(|&w| w as f32).collect::<Vec<_>>());
+    // The log replays into a2c too (the robot's observations included what it was told).
+    let (a2c, _) = replayed_bytes(&finished.log, &model, Some(Learner::A2c));
+    assert_ne!(a2c, bytes);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn infer_needs_a_robot_pre_trained_for_any_preference() {
+    let dir = tempdir("infer-one-hot");
+    let model = model(&dir, &config(), 1);
+    let refused = LiveSession::start(options(&dir, Learner::Infer, model, Duration::ZERO));
+    let error = refused.err().unwrap();
+    assert!(matches!(error, SessionError::InferNeedsAnyPreference), "{error}");
+    assert!(error.to_string().contains("any-preference"), "{error}");
+    std::fs::remove_dir_all(dir).ok();
 }

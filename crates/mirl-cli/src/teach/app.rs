@@ -240,7 +240,10 @@ impl App {
         // The grid's box fits the grid (two columns a cell); the panel sits beside it.
         let config = self.session.world().config();
         let grid_width = (config.width * 2 + 3).max(26) as u16;
-        let height = (config.height as u16 + 5).max(24 + config.fruit_types.len() as u16);
+        let types = config.fruit_types.len() as u16;
+        // The belief panel of an `infer` learner takes a title, a line a type and the told line.
+        let belief_lines = if self.session.belief().is_some() { types + 3 } else { 0 };
+        let height = (config.height as u16 + 5).max(24 + types + belief_lines);
         let area = frame.area();
         let panel = PANEL_WIDTH as u16;
         if area.width < grid_width + panel || area.height < height {
@@ -337,6 +340,52 @@ impl App {
         }
     }
 
+    /// What an `infer` robot believes the person likes: per fruit type,
+    /// liked or disliked (or not sure yet), how sure, and what it is told
+    /// this episode. Nothing for the other learners.
+    fn belief_lines(&self) -> Vec<Line<'static>> {
+        let Some(belief) = self.session.belief() else {
+            return Vec::new();
+        };
+        let config = self.session.world().config();
+        let glyphs = glyphs(&config.fruit_types);
+        let mut lines = vec![
+            Line::raw(""),
+            Line::styled(
+                format!("What it believes you like ({} signals used)", belief.signals()),
+                Style::new().bold(),
+            ),
+        ];
+        for (k, (name, liked)) in config.fruit_types.iter().zip(belief.liked()).enumerate() {
+            let (verdict, colour) = if liked >= 0.8 {
+                ("liked", Color::Green)
+            } else if liked <= 0.2 {
+                ("disliked", Color::Red)
+            } else {
+                ("not sure", Color::Yellow)
+            };
+            let sure = liked.max(1.0 - liked);
+            let filled = (liked * 12.0).round() as usize;
+            lines.push(Line::from(vec![
+                Span::styled(format!(" {} ", glyphs[k]), Style::new().fg(fruit_colour(k)).bold()),
+                Span::raw(format!("{name:<11}")),
+                Span::styled(format!("{verdict:<9}"), Style::new().fg(colour).bold()),
+                Span::styled("█".repeat(filled.min(12)), Style::new().fg(colour)),
+                Span::styled("░".repeat(12 - filled.min(12)), Style::new().fg(Color::DarkGray)),
+                Span::raw(format!(" {:>3.0}% sure", sure * 100.0)),
+            ]));
+        }
+        let told = self.session.told().map_or_else(
+            || "-".to_string(),
+            |w| w.iter().map(|v| format!("{v:+.2}")).collect::<Vec<_>>().join(" "),
+        );
+        lines.push(Line::styled(
+            format!(" told this episode: {told}"),
+            Style::new().fg(Color::DarkGray),
+        ));
+        lines
+    }
+
     fn draw_panel(&mut self, frame: &mut Frame, area: Rect, now: f64) {
         let stats = self.session.stats().clone();
         let world = self.session.world();
@@ -389,6 +438,7 @@ impl App {
                 )),
             ]));
         }
+        lines.extend(self.belief_lines());
         lines.push(Line::raw(""));
         lines.push(Line::styled("Keys", Style::new().bold()));
         lines.push(key("↑ or y", "approve: good robot"));
@@ -432,13 +482,19 @@ mod tests {
     use std::path::{Path, PathBuf};
     use std::time::Duration;
 
+    fn smoke() -> Config {
+        Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/smoke.toml"))
+            .unwrap()
+    }
+
     fn setup(name: &str, learner: Learner) -> (PathBuf, PathBuf, App) {
+        setup_with(name, learner, smoke())
+    }
+
+    fn setup_with(name: &str, learner: Learner, config: Config) -> (PathBuf, PathBuf, App) {
         let dir = std::env::temp_dir().join(format!("mirl-app-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let config =
-            Config::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/smoke.toml"))
-                .unwrap();
         let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 5).unwrap();
         let model = dir.join("model.safetensors");
         let meta = CheckpointMeta {
@@ -448,6 +504,7 @@ mod tests {
             shape: config.network_shape(),
             observation: "grid".into(),
             config_toml: config.to_toml(),
+            preference: None,
         };
         checkpoint::save(&model, &net, &meta).unwrap();
         let session = LiveSession::start(SessionOptions {
@@ -462,7 +519,7 @@ mod tests {
             lockstep: false,
         })
         .unwrap();
-        (dir, model, App::new(session, "a2c", 4.0))
+        (dir, model, App::new(session, learner.name(), 4.0))
     }
 
     fn press(code: KeyCode) -> KeyEvent {
@@ -562,6 +619,51 @@ mod tests {
         assert!(checks.iter().all(|c| c.matches()), "{checks:?}");
         let bytes = learner.checkpoint_bytes(Path::new("x")).unwrap();
         assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn an_infer_session_shows_what_it_believes_the_person_likes() {
+        let mut config = smoke();
+        config.experiment.pretrain_tasks =
+            mirl::config::PretrainTasks::AnyPreference(mirl_env::WeightRange::default());
+        let (dir, _, mut app) = setup_with("infer", Learner::Infer, config);
+        let mut terminal = Terminal::new(TestBackend::new(100, 40)).unwrap();
+        run(&mut app, &mut terminal, 0.0, 0.5);
+        let text = screen(&terminal);
+        assert!(text.contains("Learner infer"), "{text}");
+        assert!(text.contains("What it believes you like (0 signals used)"), "{text}");
+        assert!(text.contains("told this episode: "), "{text}");
+        // A scripted person approves each strawberry the robot picks and
+        // disapproves any other pick, half a second after it appears.
+        let mut t = 0.5;
+        let mut picks = app.session().stats().picks.clone();
+        while t < 400.0 && app.session().belief().is_some_and(|b| b.signals() < 40) {
+            run(&mut app, &mut terminal, t, t + 0.25);
+            t += 0.25;
+            let now = app.session().stats().picks.clone();
+            if let Some(kind) = (0..now.len()).find(|&k| now[k] > picks[k]) {
+                let key = if kind == 0 { KeyCode::Char('y') } else { KeyCode::Char('n') };
+                app.key(press(key), t + 0.5).unwrap();
+            }
+            picks = now;
+        }
+        // The learner thread may lag a frame: wait for its latest belief.
+        let waited = std::time::Instant::now();
+        while app.session().belief().is_some_and(|b| b.signals() < 40)
+            && waited.elapsed() < Duration::from_secs(10)
+        {
+            std::thread::sleep(Duration::from_millis(20));
+            app.tick(t).unwrap();
+        }
+        terminal.draw(|f| app.draw(f, t)).unwrap();
+        let text = screen(&terminal);
+        let line = |name: &str| text.lines().find(|l| l.contains(name) && l.contains("sure"));
+        let strawberry = line("strawberry").unwrap_or_else(|| panic!("{text}"));
+        assert!(strawberry.contains("liked") && !strawberry.contains("disliked"), "{text}");
+        assert!(line("apple").is_some_and(|l| l.contains("disliked")), "{text}");
+        assert!(text.contains("signals used)"), "{text}");
+        drop(app);
         std::fs::remove_dir_all(dir).ok();
     }
 

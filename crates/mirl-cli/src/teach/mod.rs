@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, bail};
 use mirl::Learner;
 use mirl::checkpoint;
+use mirl::config::PretrainTasks;
 use mirl::feedback_log::FeedbackLog;
 use mirl::feedback_log::short_hash;
 use mirl::session::{Finished, LiveSession, SessionOptions};
@@ -25,7 +26,8 @@ use self::app::App;
 pub struct TeachArgs {
     pub model: Option<PathBuf>,
     pub config: Option<PathBuf>,
-    pub learner: Learner,
+    /// None: `infer` for a robot pre-trained for any preference, else `a2c`.
+    pub learner: Option<Learner>,
     pub speed: f64,
     pub log: Option<PathBuf>,
     pub out: Option<PathBuf>,
@@ -58,6 +60,10 @@ pub fn teach(args: TeachArgs) -> Result<()> {
                 );
             };
             let config = crate::runs::config_for(&model, args.config.as_deref())?;
+            let learner = args.learner.unwrap_or(match config.experiment.pretrain_tasks {
+                PretrainTasks::AnyPreference(_) => Learner::Infer,
+                PretrainTasks::OneHot => Learner::A2c,
+            });
             let (log_path, checkpoint_path) = match (&args.log, &args.out) {
                 (Some(log), out) => {
                     (log.clone(), out.clone().unwrap_or_else(|| log.with_extension("safetensors")))
@@ -72,7 +78,7 @@ pub fn teach(args: TeachArgs) -> Result<()> {
             };
             LiveSession::start(SessionOptions {
                 config,
-                learner: args.learner,
+                learner,
                 model_path: model,
                 log_path,
                 checkpoint_path,
@@ -86,8 +92,10 @@ pub fn teach(args: TeachArgs) -> Result<()> {
     let learner = session.learner();
     let app = App::new(session, learner.name(), args.speed);
     let (app, elapsed) = run_terminal(app)?;
-    let finished = app.into_session().finish(elapsed)?;
-    print_finished(&finished);
+    let session = app.into_session();
+    let names = session.world().config().fruit_types.clone();
+    let finished = session.finish(elapsed)?;
+    print_finished(&finished, &names);
     Ok(())
 }
 
@@ -125,7 +133,7 @@ fn run_terminal(mut app: App) -> Result<(App, f64)> {
     Ok((app, start.elapsed().as_secs_f64()))
 }
 
-fn print_finished(finished: &Finished) {
+fn print_finished(finished: &Finished, names: &[String]) {
     let s = &finished.stats;
     println!(
         "Session over: {} steps in {} episodes, {} signals (+{} / -{}), {} updates.",
@@ -136,6 +144,15 @@ fn print_finished(finished: &Finished) {
         s.disapprovals,
         finished.updates
     );
+    if let Some((mean, liked)) = &finished.belief {
+        let parts: Vec<String> = mean
+            .iter()
+            .zip(liked)
+            .zip(names)
+            .map(|((w, p), name)| format!("{name} w {w:+.2} (liked: {:.0} %)", 100.0 * p))
+            .collect();
+        println!("What it believes you like: {}.", parts.join("; "));
+    }
     println!(
         "Saved the personalised robot to {} (sha256 {}).",
         finished.checkpoint.display(),

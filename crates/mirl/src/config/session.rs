@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::credit::CreditWindow;
 use crate::field::FieldError;
+use crate::infer::{Exploration, InferConfig};
 use crate::tamer::TamerConfig;
 
 /// The `[session]` section.
@@ -16,12 +17,19 @@ pub struct SessionConfig {
     pub credit: CreditWindow,
     /// Deep TAMER's settings, for `--learner tamer`.
     pub tamer: TamerConfig,
+    /// The posterior of `--learner infer`.
+    pub infer: InferConfig,
+    /// How an `infer` robot acts while it learns: `thompson` (each episode
+    /// for a w drawn from the posterior; the study measures it best) or
+    /// `exploit` (for the posterior mean).
+    pub exploration: Exploration,
 }
 
 impl SessionConfig {
     /// Checks every field; the error names it relative to the section.
     pub fn validate(&self) -> Result<(), FieldError> {
         self.credit.validate().map_err(|e| e.within("credit"))?;
-        self.tamer.validate().map_err(|e| e.within("tamer"))
+        self.tamer.validate().map_err(|e| e.within("tamer"))?;
+        self.infer.validate().map_err(|e| e.within("infer"))
     }
 }

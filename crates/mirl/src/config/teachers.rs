@@ -91,6 +91,14 @@ impl TeachersConfig {
     /// Checks every field; the error names it relative to the section.
     pub fn validate(&self) -> Result<(), FieldError> {
         not_empty("learners", &self.learners)?;
+        if self.learners.contains(&Learner::Infer) {
+            return Err(FieldError::new(
+                "learners",
+                "a2c or tamer: the infer learner needs a robot pre-trained for any preference, \
+                 and `mirl exp personalise` is its study",
+                &self.learners,
+            ));
+        }
         not_empty("starts", &self.starts)?;
         not_empty("presets", &self.presets)?;
         for (name, value) in [

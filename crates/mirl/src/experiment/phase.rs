@@ -112,6 +112,24 @@ pub fn evaluate_on(
     evaluate_tasks(config, net, &tasks, mode, stream.seed(seed))
 }
 
+/// Evaluates `net` on the personalisation task told `told` (an `infer`
+/// checkpoint's inferred preference) instead of the task's descriptor:
+/// the same episodes as [`evaluate_on`]'s.
+pub fn evaluate_personalised(
+    config: &Config,
+    net: &mut FusedMlp,
+    seed: u64,
+    told: &[f32],
+    mode: PolicyMode,
+) -> Result<EvalReport, ExperimentError> {
+    let k = config.world.fruit_type_count();
+    let task = config.tasks.personalisation(&config.world)?;
+    let task = mirl_env::Task::new("personalisation", task.weights, told.to_vec(), k)?;
+    let tasks = TaskSet::single(task, k)?;
+    let stream = Stream::EvalEnv { personalisation: true, greedy: mode == PolicyMode::Greedy };
+    evaluate_tasks(config, net, &tasks, mode, stream.seed(seed))
+}
+
 /// Evaluates `net` told one of `profiles` in each episode (descriptor =
 /// weights, a profile drawn per episode and copy): how a robot pre-trained
 /// for any preference does for preferences it never saw.
@@ -190,6 +208,7 @@ pub fn write_phase(
         shape: net.shape().clone(),
         observation: format!("{:?}", config.world.observation).to_lowercase(),
         config_toml: config.to_toml(),
+        preference: None,
     };
     checkpoint::save(&dir.join(format!("{}.safetensors", phase.name())), net, &meta)?;
     Ok(())

@@ -3,15 +3,16 @@
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
-use mirl_env::{Env, FruitWorld};
+use mirl_env::{Env, FruitWorld, Task};
 use serde::Serialize;
 
 use super::{Policy, SessionError};
 use crate::a2c::{A2c, A2cConfig, LrSchedule};
 use crate::checkpoint::{self, CheckpointMeta};
-use crate::config::{Config, SessionConfig};
+use crate::config::{Config, PretrainTasks, SessionConfig};
 use crate::credit::CreditWindow;
 use crate::feedback_log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256, sha256_hex};
+use crate::infer::{CreditedPick, Posterior};
 use crate::learner::Learner;
 use crate::nn::{ActorCritic, FusedMlp};
 use crate::rollout::HeldStep;
@@ -86,6 +87,8 @@ struct ShownStep {
     index: u64,
     /// Observation, action, value and done of the step (one copy).
     held: HeldStep,
+    /// The fruit type it picked.
+    picked: Option<usize>,
     /// Its credited feedback so far.
     credited: f64,
     shown_at: f64,
@@ -96,6 +99,8 @@ struct ShownStep {
 enum Rule {
     A2c(Box<A2c<FusedMlp>>),
     Tamer(Box<DeepTamer>),
+    /// The network stays as pre-trained; the posterior over w learns.
+    Infer(Box<(FusedMlp, Posterior)>),
 }
 
 /// Feeds a session's records, in order, to its learner.
@@ -107,7 +112,9 @@ enum Rule {
 /// final (`max_delay` after their display ended, or at the session's end)
 /// and the next step's value is known; `tamer` takes a regression step on
 /// each signal's credited steps when it arrives and one on a replay
-/// minibatch every `replay_every` steps shown.
+/// minibatch every `replay_every` steps shown; `infer` updates its
+/// posterior over w with each signal whose window credits a pick, and
+/// each episode shows the robot told what its record says (`told`).
 pub struct SessionLearner {
     path: PathBuf,
     config: Config,
@@ -137,7 +144,9 @@ impl SessionLearner {
         learner_seed: u64,
         net: FusedMlp,
     ) -> Result<Self, SessionError> {
-        if config.a2c.lr_schedule == LrSchedule::Linear {
+        // Only a2c fine-tuning reads the schedule (a pre-trained robot's
+        // config may say `linear`: the other learners do not care).
+        if kind == Learner::A2c && config.a2c.lr_schedule == LrSchedule::Linear {
             return Err(SessionError::LinearSchedule);
         }
         Self::with_rules(path, config, config_toml, kind, learner_seed, net, LOG_VERSION)
@@ -177,6 +186,16 @@ impl SessionLearner {
                 let tamer = DeepTamer::new(config.session.tamer.clone(), net, learner_seed)
                     .map_err(|e| e.within("session"))?;
                 Rule::Tamer(Box::new(tamer))
+            }
+            Learner::Infer => {
+                if !matches!(config.experiment.pretrain_tasks, PretrainTasks::AnyPreference(_)) {
+                    return Err(SessionError::InferNeedsAnyPreference);
+                }
+                let k = config.world.fruit_type_count();
+                let seed = Stream::SessionPosterior.seed(learner_seed);
+                let posterior = Posterior::new(config.session.infer, k, seed)
+                    .map_err(|e| e.within("session.infer"))?;
+                Rule::Infer(Box::new((net, posterior)))
             }
         };
         let task = config.tasks.personalisation(&config.world)?;
@@ -238,7 +257,7 @@ impl SessionLearner {
         }
         let before = self.updates;
         match record {
-            Record::Episode { index, time, layout } => {
+            Record::Episode { index, time, layout, told } => {
                 if *index != self.stats.episodes {
                     return Err(self.inconsistent(format!(
                         "episode {index} where episode {} comes next",
@@ -252,6 +271,7 @@ impl SessionLearner {
                     )));
                 }
                 self.end_display(*time);
+                self.tell(told.as_deref())?;
                 self.world
                     .reset_to(layout, &mut self.obs)
                     .map_err(|e| self.inconsistent(e.to_string()))?;
@@ -282,6 +302,20 @@ impl SessionLearner {
         self.stats.count(record);
         self.release();
         Ok(self.updates != before)
+    }
+
+    /// Sets what the robot was told it wants this episode, when the record
+    /// says (an `infer` session's do): the observation the robot saw. The
+    /// other learners' episodes keep the task's descriptor.
+    fn tell(&mut self, told: Option<&[f32]>) -> Result<(), SessionError> {
+        let Some(told) = told else {
+            return Ok(());
+        };
+        let weights = self.world.task().weights.clone();
+        let k = weights.len();
+        let task = Task::new("told", weights, told.to_vec(), k)
+            .map_err(|e| self.inconsistent(format!("its `told`: {e}")))?;
+        self.world.set_task(&task).map_err(|e| self.inconsistent(e.to_string()))
     }
 
     fn end_display(&mut self, time: f64) {
@@ -330,7 +364,7 @@ impl SessionLearner {
                 let gamma = a2c.config().gamma;
                 held.rewards[0] = gamma * a2c.model_mut().forward(&self.obs).1[0];
             }
-            Rule::A2c(_) => {}
+            Rule::A2c(_) | Rule::Infer(_) => {}
             Rule::Tamer(tamer) => {
                 if (index + 1).is_multiple_of(tamer.config().replay_every as u64)
                     && tamer.learn_replay().is_some()
@@ -342,6 +376,7 @@ impl SessionLearner {
         self.shown.push_back(ShownStep {
             index,
             held,
+            picked,
             credited: 0.0,
             shown_at: time,
             shown_until: None,
@@ -379,6 +414,20 @@ impl SessionLearner {
                     self.updates += 1;
                 }
             }
+            Rule::Infer(infer) => {
+                // A signal is about one of the picks it credits (a person
+                // judging picks says nothing of moves).
+                let picks: Vec<CreditedPick> = credits
+                    .iter()
+                    .filter_map(|c| {
+                        let kind = self.shown.get((c.step - first) as usize)?.picked?;
+                        Some(CreditedPick { kind, weight: c.weight })
+                    })
+                    .collect();
+                if infer.1.observe(value > 0.0, &picks) {
+                    self.updates += 1;
+                }
+            }
         }
     }
 
@@ -407,7 +456,7 @@ impl SessionLearner {
                     self.updates += 1;
                 }
             }
-            Rule::Tamer(_) => {
+            Rule::Tamer(_) | Rule::Infer(_) => {
                 while self.shown.front().is_some_and(is_final) {
                     self.shown.pop_front();
                 }
@@ -420,13 +469,22 @@ impl SessionLearner {
         match &self.rule {
             Rule::A2c(a2c) => a2c.model(),
             Rule::Tamer(tamer) => tamer.network(),
+            Rule::Infer(infer) => &infer.0,
+        }
+    }
+
+    /// What an `infer` learner believes the person likes; none for the others.
+    pub fn belief(&self) -> Option<&Posterior> {
+        match &self.rule {
+            Rule::Infer(infer) => Some(&infer.1),
+            _ => None,
         }
     }
 
     /// How the robot acts now.
     pub fn policy(&self) -> Policy {
         let temperature = match &self.rule {
-            Rule::A2c(_) => 1.0,
+            Rule::A2c(_) | Rule::Infer(_) => 1.0,
             Rule::Tamer(tamer) => tamer.config().temperature,
         };
         Policy::new(self.network().clone(), temperature, self.updates)
@@ -441,11 +499,15 @@ impl SessionLearner {
             shape: self.network().shape().clone(),
             observation: format!("{:?}", self.config.world.observation).to_lowercase(),
             config_toml: self.config_toml.clone(),
+            // The posterior mean: what the personalised robot is to be told.
+            preference: self
+                .belief()
+                .map(|belief| belief.mean().iter().map(|&w| w as f32).collect()),
         };
         Ok(checkpoint::to_bytes(path, self.network(), &meta)?)
     }
 
-    /// `a2c` or `tamer`.
+    /// `a2c`, `tamer` or `infer`.
     pub fn kind_name(&self) -> &'static str {
         self.kind.name()
     }
@@ -514,7 +576,8 @@ pub fn logged_config(path: &Path, header: &Header) -> Result<Config, SessionErro
     let mut config = Config::from_toml(&header.config_toml, path)?;
     if header.version == 1 {
         let t = &config.teachers;
-        config.session = SessionConfig { credit: t.credit, tamer: t.tamer.clone() };
+        config.session =
+            SessionConfig { credit: t.credit, tamer: t.tamer.clone(), ..SessionConfig::default() };
         config.a2c.lr_schedule = LrSchedule::Constant;
     }
     Ok(config)
@@ -588,7 +651,7 @@ mod tests {
     fn credit_becomes_final_only_when_no_signal_can_reach_it() {
         let mut l = learner();
         let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(5, 5), 0)] };
-        l.feed(&Record::Episode { index: 0, time: 0.0, layout }).unwrap();
+        l.feed(&Record::Episode { index: 0, time: 0.0, layout, told: None }).unwrap();
         for i in 0..3u64 {
             let time = 0.25 * (i + 1) as f64;
             l.feed(&Record::Step { index: i, action: 1, time, picked: None }).unwrap();
@@ -617,7 +680,7 @@ mod tests {
         // and is resumed at 0.75 + 4 s (past every window of the first part).
         let mut l = learner();
         let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(5, 5), 0)] };
-        l.feed(&Record::Episode { index: 0, time: 0.0, layout }).unwrap();
+        l.feed(&Record::Episode { index: 0, time: 0.0, layout, told: None }).unwrap();
         for i in 0..3u64 {
             let time = 0.25 * (i + 1) as f64;
             l.feed(&Record::Step { index: i, action: 1, time, picked: None }).unwrap();

@@ -5,7 +5,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use mirl_env::{Env, FruitWorld};
+use mirl_env::{Env, FruitWorld, Task};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -16,6 +16,7 @@ use crate::config::Config;
 use crate::feedback_log::{
     FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record, file_sha256, sha256_hex,
 };
+use crate::infer::{Exploration, Posterior};
 use crate::learner::Learner;
 use crate::streams::Stream;
 
@@ -24,7 +25,7 @@ use crate::streams::Stream;
 pub struct SessionOptions {
     /// The session's config (world, preferences' task, learners, credit window).
     pub config: Config,
-    /// `a2c` or `tamer`.
+    /// `a2c`, `tamer` or `infer`.
     pub learner: Learner,
     /// The pre-trained checkpoint.
     pub model_path: PathBuf,
@@ -99,6 +100,9 @@ pub struct Finished {
     pub stats: SessionStats,
     /// Updates the learner made.
     pub updates: u64,
+    /// An `infer` learner's final belief: the posterior mean of w (what the
+    /// checkpoint tells the robot) and the probability each type is liked.
+    pub belief: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 enum ToLearner {
@@ -110,7 +114,8 @@ enum ToLearner {
 }
 
 enum FromLearner {
-    Policy(Box<Policy>),
+    /// The policy, and what an `infer` learner now believes.
+    Policy(Box<Policy>, Option<Box<Posterior>>),
     Saved(u64, PathBuf, Result<String, String>),
     Failed(String),
     Synced,
@@ -128,6 +133,13 @@ pub struct LiveSession {
     obs: Vec<f32>,
     policy: Policy,
     rng: Pcg64Mcg,
+    /// What an `infer` learner last sent it believes (none for the others).
+    belief: Option<Posterior>,
+    exploration: Exploration,
+    /// The stream of an `infer` robot's Thompson draws.
+    telling: Pcg64Mcg,
+    /// What the robot was told it wants this episode (`infer` only).
+    told: Option<Vec<f32>>,
     to_learner: Option<Sender<ToLearner>>,
     from_learner: Receiver<FromLearner>,
     thread: Option<JoinHandle<()>>,
@@ -250,6 +262,11 @@ impl LiveSession {
         let obs = world.observation();
         let policy = learner.policy();
         let rng = Pcg64Mcg::seed_from_u64(Stream::SessionActing(part).seed(learner.learner_seed()));
+        let telling =
+            Pcg64Mcg::seed_from_u64(Stream::SessionTelling(part).seed(learner.learner_seed()));
+        let belief = learner.belief().cloned();
+        let exploration = learner.config().session.exploration;
+        let told = belief.as_ref().map(|_| world.task().descriptor.clone());
         let stats = learner.stats().clone();
         let (to_learner, inbox) = channel();
         let (outbox, from_learner) = channel();
@@ -267,6 +284,10 @@ impl LiveSession {
             obs,
             policy,
             rng,
+            belief,
+            exploration,
+            telling,
+            told,
             to_learner: Some(to_learner),
             from_learner,
             thread,
@@ -308,9 +329,10 @@ impl LiveSession {
         let time = self.time(elapsed);
         if self.world.needs_reset() {
             let index = self.stats.episodes;
+            let told = self.tell()?;
             let seed = Stream::SessionEpisode(index).seed(self.env_seed);
             self.world.reset(Some(seed), &mut self.obs)?;
-            self.record(Record::Episode { index, time, layout: self.world.layout() })?;
+            self.record(Record::Episode { index, time, layout: self.world.layout(), told })?;
             return Ok(Shown::Episode { index });
         }
         if self.lockstep {
@@ -321,6 +343,29 @@ impl LiveSession {
         let index = self.stats.steps;
         self.record(Record::Step { index, action: action as u8, time, picked: step.picked })?;
         Ok(Shown::Step { index, action, picked: step.picked, done: step.done() })
+    }
+
+    /// What an `infer` robot is told this episode: a draw from the latest
+    /// posterior (Thompson) or its mean. None for the other learners.
+    fn tell(&mut self) -> Result<Option<Vec<f32>>, SessionError> {
+        if self.kind != Learner::Infer {
+            return Ok(None);
+        }
+        if self.lockstep {
+            self.sync()?;
+        }
+        let Some(belief) = &self.belief else {
+            return Ok(None);
+        };
+        let told: Vec<f32> = match self.exploration {
+            Exploration::Thompson => belief.sample_with(&mut self.telling),
+            Exploration::Exploit => belief.mean().iter().map(|&w| w as f32).collect(),
+        };
+        let weights = self.world.task().weights.clone();
+        let k = weights.len();
+        self.world.set_task(&Task::new("told", weights, told.clone(), k)?)?;
+        self.told = Some(told.clone());
+        Ok(Some(told))
     }
 
     /// Records the person's approval (`value` > 0) or disapproval: it is
@@ -372,7 +417,12 @@ impl LiveSession {
     fn handle(&mut self, message: FromLearner) -> Result<(), SessionError> {
         match message {
             FromLearner::Synced => {}
-            FromLearner::Policy(policy) => self.policy = *policy,
+            FromLearner::Policy(policy, belief) => {
+                self.policy = *policy;
+                if let Some(belief) = belief {
+                    self.belief = Some(*belief);
+                }
+            }
             FromLearner::Saved(index, path, result) => {
                 self.pending_saves = self.pending_saves.saturating_sub(1);
                 match result {
@@ -433,6 +483,7 @@ impl LiveSession {
             log: self.log.path().to_path_buf(),
             updates: self.policy.version(),
             stats: self.stats.clone(),
+            belief: self.belief.as_ref().map(|b| (b.mean(), b.liked())),
         })
     }
 
@@ -449,6 +500,17 @@ impl LiveSession {
     /// What the session showed and received.
     pub fn stats(&self) -> &SessionStats {
         &self.stats
+    }
+
+    /// What an `infer` robot believes the person likes (the latest
+    /// posterior its learner sent); none for the other learners.
+    pub fn belief(&self) -> Option<&Posterior> {
+        self.belief.as_ref()
+    }
+
+    /// What an `infer` robot was told it wants this episode.
+    pub fn told(&self) -> Option<&[f32]> {
+        self.told.as_deref()
     }
 
     /// Updates in the policy the robot acts by.
@@ -526,7 +588,8 @@ fn feed(
     }
     match learner.feed(record) {
         Ok(true) => {
-            let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy())));
+            let belief = learner.belief().cloned().map(Box::new);
+            let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy()), belief));
         }
         Ok(false) => {}
         Err(e) => {

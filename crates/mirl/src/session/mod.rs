@@ -6,7 +6,8 @@
 //!   learning: it replays each episode and step in its own copy of the
 //!   world, credits each signal over the steps that were on screen in its
 //!   window (real key-press and display times), and updates the `a2c` or
-//!   `tamer` learner at points fixed by the records alone. So the same log
+//!   `tamer` learner at points fixed by the records alone, or the `infer`
+//!   learner's posterior over what the person likes. So the same log
 //!   always gives the same network, bit for bit, whether it is fed live or
 //!   read back later ([`replay`]).
 //! - [`LiveSession`] is what a front end holds: it steps the robot when
@@ -69,6 +70,12 @@ pub enum SessionError {
          by another mirl version"
     )]
     Inconsistent { path: PathBuf, line: usize, problem: String },
+    #[error(
+        "the infer learner needs a robot pre-trained for any preference (the config's \
+         experiment.pretrain_tasks = {{ any-preference = .. }}, as configs/universal.toml): \
+         pre-train one, or teach this robot with --learner a2c or tamer"
+    )]
+    InferNeedsAnyPreference,
     #[error("the learner thread stopped: {0}")]
     LearnerGone(String),
 }

@@ -167,6 +167,7 @@ pub fn seeds(dir: &Path) -> (Vec<u8>, String) {
         shape: config.network_shape(),
         observation: "grid".into(),
         config_toml: config.to_toml(),
+        preference: None,
     };
     let path = dir.join("seed.safetensors");
     let bytes = checkpoint::to_bytes(&path, &net, &meta).expect("checkpoint bytes");
@@ -185,7 +186,7 @@ pub fn seeds(dir: &Path) -> (Vec<u8>, String) {
     let mut w = LogWriter::create(&log, &header).expect("a log");
     let layout = Layout { agent: Cell(1, 2), fruits: vec![(Cell(3, 3), 0)] };
     for record in [
-        Record::Episode { index: 0, time: 0.0, layout },
+        Record::Episode { index: 0, time: 0.0, layout, told: None },
         Record::Step { index: 0, action: 3, time: 0.25, picked: None },
         Record::Signal { value: 1.0, time: 0.6 },
         Record::End { time: 1.0 },

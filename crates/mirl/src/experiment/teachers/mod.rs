@@ -22,6 +22,7 @@ use super::{ExperimentError, Progress, parallel_map, write_file};
 use crate::a2c::A2c;
 use crate::config::{Config, Start};
 use crate::eval::PolicyMode;
+use crate::field::FieldError;
 use crate::learner::Learner;
 use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
 use crate::nn::FusedMlp;
@@ -154,6 +155,10 @@ fn run_one(
             let log =
                 a2c.train_from_people(&mut env, &mut people, feedback, options, &mut |_| {})?;
             (a2c.into_model(), log)
+        }
+        Learner::Infer => {
+            // Refused by `TeachersConfig::validate`.
+            return Err(FieldError::new("teachers.learners", "a2c or tamer", "infer").into());
         }
         Learner::Tamer => {
             if job.start == Start::Pretrained {
