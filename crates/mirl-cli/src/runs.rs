@@ -137,8 +137,8 @@ pub fn personalise(
     println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());
     for row in &results.rows {
         println!(
-            "  {:?}, {}: median signals to 90 % of oracle {}; within 40 signals {:.0} %, within 160 {:.0} %",
-            row.exploration,
+            "  {}, {}: median signals to 90 % of oracle {}; within 40 signals {:.0} %, within 160 {:.0} %",
+            row.method.label(),
             row.person,
             row.median_signals_to_90.map_or_else(|| "not reached".into(), |s| s.to_string()),
             100.0 * row.within_40,

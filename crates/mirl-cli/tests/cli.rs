@@ -333,9 +333,21 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(first.join("personalise.json")).unwrap())
             .unwrap();
-    // 2 explorations x 2 people; each row over 2 seeds x the profiles that like something.
-    assert_eq!(json["rows"].as_array().unwrap().len(), 4);
+    // infer x 2 explorations x 2 people, and a2c and tamer taught by the
+    // attentive person; each row over 2 seeds x the profiles that like something.
+    assert_eq!(json["rows"].as_array().unwrap().len(), 6);
     let runs = json["runs"].as_array().unwrap();
+    for learner in ["infer", "a2c", "tamer"] {
+        let theirs: Vec<_> = runs.iter().filter(|r| r["method"]["learner"] == learner).collect();
+        assert!(!theirs.is_empty(), "no {learner} runs");
+        // Every run reaches its last checkpoint (10 signals) within its budget.
+        assert!(
+            theirs.iter().all(|r| r["checkpoints"].as_array().unwrap().len() == 3),
+            "{learner}"
+        );
+    }
+    let md = std::fs::read_to_string(first.join("personalise.md")).unwrap();
+    assert!(md.contains("a2c fine-tuning (paper)") && md.contains("Deep TAMER"), "{md}");
     assert!(runs.iter().any(|r| r["profile"] == "changes-mind"));
     assert!(runs.iter().all(|r| r["checkpoints"][0]["signals"] == 0));
     // The same robots again, from the first run: no pre-training.

@@ -32,11 +32,12 @@ pub mod checkpoint;
 pub mod config;
 pub mod eval;
 pub mod personalise;
-// On top: studies, live sessions, their logs, benchmarks.
-pub mod bench;
-pub mod experiment;
+// On top: live sessions and their logs, then the studies (which simulate
+// sessions) and benchmarks.
 pub mod feedback_log;
 pub mod session;
+pub mod bench;
+pub mod experiment;
 
 pub use config::{Config, ConfigError, ConfigProblem};
 pub use field::FieldError;

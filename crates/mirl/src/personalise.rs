@@ -191,28 +191,55 @@ fn checkpoint(
     steps: u64,
     step_seconds: f64,
 ) -> Result<Checkpoint, TrainError> {
-    let k = world.fruit_type_count();
     let believed = posterior.mean();
     let told: Vec<f32> = believed.iter().map(|&v| v as f32).collect();
-    let tasks = TaskSet::single(person_task(weights, told, k)?, k)?;
-    let copies = options.eval_copies.max(1);
-    let report = evaluate(
-        net as &mut dyn ActorCritic,
-        world,
-        &tasks,
-        copies,
-        options.eval_episodes,
-        PolicyMode::Stochastic,
-        Stream::InferEval.seed(seed),
-    )?;
+    let judged = Judged { world, weights, told: &told, mode: PolicyMode::Stochastic };
     Ok(Checkpoint {
         signals,
         steps,
         minutes: steps as f64 * step_seconds / 60.0,
-        fraction: report.oracle.and_then(|o| o.fraction),
+        fraction: judged.fraction_of_oracle(net, options, seed)?,
         believed,
         liked: posterior.liked(),
     })
+}
+
+/// A robot judged on a person's own weights, told `told`.
+#[derive(Debug, Clone, Copy)]
+pub struct Judged<'a> {
+    /// The world.
+    pub world: &'a WorldConfig,
+    /// The person's weights (the rewards).
+    pub weights: &'a [f32],
+    /// What the robot is told (its descriptor).
+    pub told: &'a [f32],
+    /// How it acts.
+    pub mode: PolicyMode,
+}
+
+impl Judged<'_> {
+    /// Its mean return over `options.eval_episodes` episodes (from the
+    /// evaluation stream of the run seeded `seed`) over the oracle's on the
+    /// same episodes; none when the oracle's mean is not positive.
+    pub fn fraction_of_oracle(
+        &self,
+        net: &mut FusedMlp,
+        options: &InferOptions,
+        seed: u64,
+    ) -> Result<Option<f64>, TrainError> {
+        let k = self.world.fruit_type_count();
+        let tasks = TaskSet::single(person_task(self.weights, self.told.to_vec(), k)?, k)?;
+        let report = evaluate(
+            net as &mut dyn ActorCritic,
+            self.world,
+            &tasks,
+            options.eval_copies.max(1),
+            options.eval_episodes,
+            self.mode,
+            Stream::InferEval.seed(seed),
+        )?;
+        Ok(report.oracle.and_then(|o| o.fraction))
+    }
 }
 
 #[cfg(test)]

@@ -7,16 +7,28 @@ use serde::{Deserialize, Serialize};
 use crate::credit::CreditWindow;
 use crate::field::{FieldError, at_least_one, not_empty, seeds_fit};
 use crate::infer::{Exploration, InferConfig};
+use crate::learner::Learner;
 use crate::person::{PersonSpec, Preset, validate_people};
 
 /// The `[personalise]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PersonaliseConfig {
+    /// The learners a person teaches: `infer` (once per exploration), and
+    /// the paper's `a2c` fine-tuning and Deep TAMER (`tamer`), which learn
+    /// as in `mirl teach` (the `[session]` settings) with the robot told
+    /// the prior's mean, as it knows nothing of the person.
+    pub learners: Vec<Learner>,
     /// How the `infer` robot acts while it learns: `thompson`, `exploit`.
     pub explorations: Vec<Exploration>,
     /// People: preset names or custom faults.
     pub presets: Vec<PersonSpec>,
+    /// The people who teach the learners that fine-tune the network (`a2c`,
+    /// `tamer`). Those runs watch many more steps for the same signals (a
+    /// robot that stops picking is rarely judged), so by default they are
+    /// measured with the spec's anchor person alone, to keep the study
+    /// within 15 minutes.
+    pub fine_tuning_presets: Vec<PersonSpec>,
     /// Held-out random profiles per seed, besides `paper`, `dislike` and `changes-mind`.
     pub random_profiles: usize,
     /// The `changes-mind` person switches from `paper` to (0.1, 0.3, 0.6)
@@ -43,8 +55,10 @@ pub struct PersonaliseConfig {
 impl Default for PersonaliseConfig {
     fn default() -> Self {
         Self {
+            learners: vec![Learner::Infer, Learner::A2c, Learner::Tamer],
             explorations: vec![Exploration::Thompson, Exploration::Exploit],
             presets: Preset::ALL.iter().map(|&p| PersonSpec::Preset(p)).collect(),
+            fine_tuning_presets: vec![PersonSpec::Preset(Preset::Attentive)],
             random_profiles: 20,
             change_after: 80,
             seeds: 5,
@@ -62,6 +76,16 @@ impl Default for PersonaliseConfig {
 impl PersonaliseConfig {
     /// Checks every field; the error names it relative to the section.
     pub fn validate(&self) -> Result<(), FieldError> {
+        not_empty("learners", &self.learners)?;
+        if let Some(i) =
+            (1..self.learners.len()).find(|&i| self.learners[..i].contains(&self.learners[i]))
+        {
+            return Err(FieldError::new(
+                format!("learners[{i}]"),
+                "each learner once",
+                self.learners[i],
+            ));
+        }
         not_empty("explorations", &self.explorations)?;
         not_empty("presets", &self.presets)?;
         not_empty("checkpoints", &self.checkpoints)?;
@@ -85,8 +109,21 @@ impl PersonaliseConfig {
         seeds_fit(self.first_seed, self.seeds)?;
         self.credit.validate().map_err(|e| e.within("credit"))?;
         validate_people(&self.presets, &self.credit)?;
+        if self.learners.iter().any(|&l| l != Learner::Infer) {
+            not_empty("fine_tuning_presets", &self.fine_tuning_presets)?;
+            validate_people(&self.fine_tuning_presets, &self.credit)
+                .map_err(|e| rename(e, "presets", "fine_tuning_presets"))?;
+        }
         self.infer.validate().map_err(|e| e.within("infer"))
     }
+}
+
+/// `e` with its field's leading `from` read as `to`.
+fn rename(mut e: FieldError, from: &str, to: &str) -> FieldError {
+    if let Some(rest) = e.field.strip_prefix(from) {
+        e.field = format!("{to}{rest}");
+    }
+    e
 }
 
 #[cfg(test)]

@@ -49,6 +49,8 @@ pub enum ExperimentError {
     Invalid(#[from] FieldError),
     #[error(transparent)]
     Train(#[from] TrainError),
+    #[error(transparent)]
+    Session(#[from] crate::session::SessionError),
     #[error("cannot write the results as JSON: {0}")]
     Results(#[from] serde_json::Error),
     #[error("cannot draw {path}: {reason}")]

@@ -18,13 +18,18 @@
 //!   learner sent back.
 //! - [`replay`] re-runs the learning of a log and checks every checkpoint
 //!   the session saved against its own.
+//! - [`simulate`] plays a simulated person's session straight into a
+//!   [`SessionLearner`] on a scripted clock: how the studies measure the
+//!   learners a person would meet.
 
 mod learner;
 mod live;
+mod simulated;
 
 pub use crate::policy::Policy;
 pub use learner::{SaveCheck, SessionLearner, SessionStats, logged_config, logged_model, replay};
 pub use live::{Finished, LiveSession, Notice, SessionOptions, Shown};
+pub use simulated::{SignalPoint, SimulatedClock, simulate};
 
 use std::path::PathBuf;
 

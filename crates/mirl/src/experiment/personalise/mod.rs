@@ -1,15 +1,20 @@
 //! The `personalise` study: how many of a person's signals does it take to
-//! personalise a robot pre-trained for any preference, by inference?
+//! personalise a robot pre-trained for any preference?
 //!
 //! Per seed a robot is pre-trained with drawn preferences (or taken from an
-//! earlier run, `--pretrained DIR`). Then for each way of acting while it
-//! learns (Thompson sampling, exploiting the posterior mean), each simulated
-//! person (the presets' faults) and each profile (the spec's `paper`,
-//! `dislike`, held-out random ones, and `changes-mind`), one person teaches
-//! it ([`crate::personalise::personalise`]) and the robot, told the
-//! posterior mean, is evaluated against the oracle after set numbers of
-//! signals. Profiles that like nothing are left out: their optimum is to
-//! pick nothing, so % of oracle is undefined.
+//! earlier run, `--pretrained DIR`). Then for each learner (`infer` once per
+//! way of acting while it learns: Thompson sampling, exploiting the
+//! posterior mean; the paper's `a2c` fine-tuning; Deep TAMER), each
+//! simulated person (the presets' faults) and each profile (the spec's
+//! `paper`, `dislike`, held-out random ones, and `changes-mind`), one person
+//! teaches it and the robot is evaluated against the oracle of the person's
+//! weights after set numbers of signals. `infer` runs in
+//! [`crate::personalise::personalise`] and is evaluated told the posterior
+//! mean; `a2c` and `tamer` learn as in `mirl teach`
+//! ([`crate::session::simulate`] feeds a simulated person's records to the
+//! session's learner) with the robot told the prior's mean, as it knows
+//! nothing of the person. Profiles that like nothing are left out: their
+//! optimum is to pick nothing, so % of oracle is undefined.
 
 mod report;
 
@@ -20,13 +25,20 @@ use serde::Serialize;
 
 use super::phase::{Phase, fresh_network, train_phase, write_phase};
 use super::{ExperimentError, Progress, parallel_map, write_file};
+use crate::a2c::LrSchedule;
 use crate::checkpoint;
 use crate::config::{Config, PretrainTasks};
+use crate::eval::PolicyMode;
 use crate::field::FieldError;
 use crate::infer::Exploration;
+use crate::learner::Learner;
 use crate::metrics::{MeanCi, mean_ci};
 use crate::nn::FusedMlp;
-use crate::personalise::{Checkpoint, InferOptions, personalise};
+use crate::person::{PersonSpec, SimulatedPerson};
+use crate::personalise::{Checkpoint, InferOptions, Judged, personalise};
+use crate::session::{SessionError, SessionLearner, SimulatedClock, simulate};
+use crate::streams::Stream;
+use crate::teacher::BinaryTeacher;
 
 /// The weights the `changes-mind` person switches to (the spec's example).
 pub const CHANGED_MIND: [f32; 3] = [0.1, 0.3, 0.6];
@@ -42,11 +54,65 @@ pub struct Pretraining {
     pub seconds: f64,
 }
 
+/// A learner a person teaches, and how an `infer` robot acts while it learns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Method {
+    /// The learner.
+    pub learner: Learner,
+    /// `infer`'s exploration (none for the others).
+    pub exploration: Option<Exploration>,
+}
+
+impl Method {
+    /// Its name in tables and figures.
+    pub fn label(&self) -> String {
+        match (self.learner, self.exploration) {
+            (Learner::Infer, Some(Exploration::Thompson)) => "infer, Thompson".into(),
+            (Learner::Infer, Some(Exploration::Exploit)) => "infer, exploit the mean".into(),
+            (Learner::Infer, None) => "infer".into(),
+            (Learner::A2c, _) => "a2c fine-tuning (paper)".into(),
+            (Learner::Tamer, _) => "Deep TAMER".into(),
+        }
+    }
+}
+
+impl Method {
+    /// Its name in CSV files: `infer-thompson`, `infer-exploit`, `a2c`, `tamer`.
+    pub fn slug(&self) -> String {
+        match self.exploration {
+            Some(e) if self.learner == Learner::Infer => {
+                format!("infer-{}", if e == Exploration::Thompson { "thompson" } else { "exploit" })
+            }
+            _ => self.learner.name().to_string(),
+        }
+    }
+}
+
+/// The study's methods, in the config's order.
+fn methods(config: &Config) -> Vec<Method> {
+    let p = &config.personalise;
+    let mut out = Vec::new();
+    for &learner in &p.learners {
+        if learner == Learner::Infer {
+            out.extend(p.explorations.iter().map(|&e| Method { learner, exploration: Some(e) }));
+        } else {
+            out.push(Method { learner, exploration: None });
+        }
+    }
+    out
+}
+
+/// The people who teach `method`.
+fn people(config: &Config, method: Method) -> &[PersonSpec] {
+    let p = &config.personalise;
+    if method.learner == Learner::Infer { &p.presets } else { &p.fine_tuning_presets }
+}
+
 /// One person teaching one robot.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunResult {
-    /// How the robot acted while it learned.
-    pub exploration: Exploration,
+    /// The learner, and how it acted while it learned.
+    pub method: Method,
     /// The person's preset (or custom name).
     pub person: String,
     /// The profile's name.
@@ -63,11 +129,11 @@ pub struct RunResult {
     pub back_after_change: Option<u64>,
 }
 
-/// One row of the table: an exploration and a person over profiles and seeds.
+/// One row of the table: a method and a person over profiles and seeds.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
-    /// How the robot acted while it learned.
-    pub exploration: Exploration,
+    /// The learner, and how it acted while it learned.
+    pub method: Method,
     /// The person.
     pub person: String,
     /// Runs counted (profiles with something liked x seeds, `changes-mind` apart).
@@ -101,8 +167,8 @@ pub struct PersonaliseResults {
 
 #[derive(Debug, Clone)]
 struct Job {
-    exploration: Exploration,
-    person: usize,
+    method: Method,
+    person: PersonSpec,
     profile: usize,
     seed: u64,
 }
@@ -193,11 +259,11 @@ pub fn run(
     let robots = robots(config, dir, pretrained, &seeds, progress)?;
     let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
     let mut jobs = Vec::new();
-    for &exploration in &p.explorations {
-        for person in 0..p.presets.len() {
+    for method in methods(config) {
+        for person in people(config, method) {
             for (s, &seed) in seeds.iter().enumerate() {
                 for profile in 0..per_seed[s].len() {
-                    jobs.push(Job { exploration, person, profile, seed });
+                    jobs.push(Job { method, person: person.clone(), profile, seed });
                 }
             }
         }
@@ -208,21 +274,28 @@ pub fn run(
         let options = InferOptions {
             infer: p.infer,
             window: p.credit,
-            exploration: job.exploration,
+            exploration: job.method.exploration.unwrap_or_default(),
             checkpoints: p.checkpoints.clone(),
             max_steps: p.max_steps,
             eval_episodes: p.eval_episodes,
             eval_copies: config.a2c.copies,
             change_of_mind: change.clone(),
         };
-        let person = &p.presets[job.person];
+        let person = &job.person;
         let mut net = robots[s].0.clone();
-        let checkpoints =
-            personalise(&config.world, &mut net, weights, person.faults(), &options, job.seed)?;
+        let checkpoints = match job.method.learner {
+            Learner::Infer => {
+                personalise(&config.world, &mut net, weights, person.faults(), &options, job.seed)?
+            }
+            learner => {
+                let run = SessionRun { config, learner, weights, person, options: &options };
+                run.checkpoints(net, job.seed)?
+            }
+        };
         let reached = |c: &&Checkpoint| c.fraction.is_some_and(|f| f >= 0.9);
         let after = change.as_ref().map(|(n, _)| *n);
         Ok(RunResult {
-            exploration: job.exploration,
+            method: job.method,
             person: person.name().to_string(),
             profile: name.clone(),
             weights: weights.clone(),
@@ -251,12 +324,10 @@ pub fn run(
 fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
     let p = &config.personalise;
     let mut rows = Vec::new();
-    for &exploration in &p.explorations {
-        for person in &p.presets {
-            let mine: Vec<&RunResult> = runs
-                .iter()
-                .filter(|r| r.exploration == exploration && r.person == person.name())
-                .collect();
+    for method in methods(config) {
+        for person in people(config, method) {
+            let mine: Vec<&RunResult> =
+                runs.iter().filter(|r| r.method == method && r.person == person.name()).collect();
             let (changed, plain): (Vec<&RunResult>, Vec<&RunResult>) =
                 mine.iter().partition(|r| r.profile == "changes-mind");
             let mut to_90: Vec<u64> =
@@ -270,7 +341,7 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
                 plain.iter().filter_map(|r| r.checkpoints.get(j)).collect()
             };
             rows.push(Row {
-                exploration,
+                method,
                 person: person.name().to_string(),
                 runs: plain.len(),
                 median_signals_to_90: to_90
@@ -302,4 +373,102 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
         }
     }
     rows
+}
+
+/// A person teaching the `a2c` or `tamer` learner of a live session, as
+/// `mirl teach` would run it (the `[session]` settings, the study's credit
+/// window, a constant learning rate: a session has no end to decay to), the
+/// robot told the prior's mean throughout.
+struct SessionRun<'a> {
+    config: &'a Config,
+    learner: Learner,
+    weights: &'a [f32],
+    person: &'a PersonSpec,
+    options: &'a InferOptions,
+}
+
+impl SessionRun<'_> {
+    /// The robot at each of the study's checkpoints, from the run seed `seed`
+    /// (the person's streams are those of the `infer` runs).
+    fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Vec<Checkpoint>, ExperimentError> {
+        let p = &self.config.personalise;
+        let mut config = self.config.clone();
+        config.session.credit = p.credit;
+        config.a2c.lr_schedule = LrSchedule::Constant;
+        config.tasks.preferences = self.weights.to_vec();
+        let prior = p.infer.prior;
+        let told = vec![(prior.low + prior.high) / 2.0; config.world.fruit_type_count()];
+        let toml = config.to_toml();
+        let learner_seed = Stream::InferPosterior.seed(seed);
+        let mut session = SessionLearner::new(
+            Path::new("personalise"),
+            config,
+            toml,
+            self.learner,
+            learner_seed,
+            net,
+        )?;
+        let faults = self.person.faults();
+        let judge = BinaryTeacher::new(self.weights, Stream::InferJudge.seed(seed));
+        let person = SimulatedPerson::new(judge, faults, Stream::InferFaults.seed(seed))?;
+        let clock = SimulatedClock {
+            step_seconds: faults.step_seconds,
+            max_steps: p.max_steps,
+            env_seed: Stream::InferEnv.seed(seed),
+            acting_seed: Stream::InferActing.seed(seed),
+        };
+        let mode = if self.learner == Learner::Tamer {
+            PolicyMode::Greedy
+        } else {
+            PolicyMode::Stochastic
+        };
+        let world = &self.config.world;
+        let mut wants = self.weights.to_vec();
+        let measure = |net: &FusedMlp, wants: &[f32], signals: u64, steps: u64| {
+            let mut net = net.clone();
+            let judged = Judged { world, weights: wants, told: &told, mode };
+            Ok::<_, ExperimentError>(Checkpoint {
+                signals,
+                steps,
+                minutes: steps as f64 * faults.step_seconds / 60.0,
+                fraction: judged.fraction_of_oracle(&mut net, self.options, seed)?,
+                believed: Vec::new(),
+                liked: Vec::new(),
+            })
+        };
+        let checkpoints = &self.options.checkpoints;
+        let mut out = Vec::new();
+        let mut next = 0;
+        while next < checkpoints.len() && checkpoints[next] == 0 {
+            out.push(measure(session.network(), &wants, 0, 0)?);
+            next += 1;
+        }
+        let mut failed = None;
+        simulate(&mut session, person, clock, Exploration::Thompson, |learner, point| {
+            let mut changed = None;
+            if let Some((after, new)) = &self.options.change_of_mind
+                && point.signals == *after
+            {
+                wants.clone_from(new);
+                let judge = BinaryTeacher::new(&wants, Stream::InferJudgeChanged.seed(seed));
+                let faults_seed = Stream::InferFaultsChanged.seed(seed);
+                changed = Some(SimulatedPerson::new(judge, faults, faults_seed)?);
+            }
+            while next < checkpoints.len() && checkpoints[next] <= point.signals {
+                match measure(learner.network(), &wants, point.signals, point.steps) {
+                    Ok(c) => out.push(c),
+                    Err(e) => {
+                        failed = Some(e);
+                        return Ok::<_, SessionError>((false, None));
+                    }
+                }
+                next += 1;
+            }
+            Ok((next < checkpoints.len(), changed))
+        })?;
+        match failed {
+            Some(e) => Err(e),
+            None => Ok(out),
+        }
+    }
 }

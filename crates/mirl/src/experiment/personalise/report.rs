@@ -30,7 +30,7 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "# mirl exp personalise: personalising by inference, in signals\n\n{} seeds; per seed a robot pre-trained for any preference, taught by one simulated person (binary teacher, the preset's faults) at a time: profiles `paper`, `dislike`, {} held-out random ones (those that like nothing left out) and `changes-mind` (paper, then {:?} after {} signals). Credit window {}-{} s; {} particles, assumed flip {}, forgetting {}. % of oracle: the robot told the posterior mean, {} evaluation episodes, mean ± 95 % CI over runs.\n",
+        "# mirl exp personalise: personalising in signals\n\n{} seeds; per seed a robot pre-trained for any preference, taught by one simulated person (binary teacher, the preset's faults) at a time: profiles `paper`, `dislike`, {} held-out random ones (those that like nothing left out) and `changes-mind` (paper, then {:?} after {} signals). Credit window {}-{} s. `infer`: {} particles, assumed flip {}, forgetting {}; evaluated told the posterior mean. `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep TAMER greedy). % of oracle: {} evaluation episodes, mean ± 95 % CI over runs.\n",
         p.seeds,
         p.random_profiles,
         super::CHANGED_MIND,
@@ -40,6 +40,7 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
         p.infer.particles,
         p.infer.flip,
         p.infer.forget,
+        p.fine_tuning_presets.iter().map(|s| s.name()).collect::<Vec<_>>().join(", "),
         p.eval_episodes
     );
     out.push_str("## Pre-training\n\n| seed | env steps | seconds |\n|---|---|---|\n");
@@ -49,7 +50,7 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
     let header: Vec<String> = p.checkpoints.iter().map(|c| format!("{c} signals")).collect();
     let _ = writeln!(
         out,
-        "\n## Signals to 90 % of oracle\n\n| exploration | person | runs | median signals | within 40 | within 160 | changes-mind: back to 90 % after | {} |\n|---|---|---|---|---|---|---|{}",
+        "\n## Signals to 90 % of oracle\n\n| learner | person | runs | median signals | within 40 | within 160 | changes-mind: back to 90 % after | {} |\n|---|---|---|---|---|---|---|{}",
         header.join(" | "),
         "---|".repeat(header.len())
     );
@@ -58,8 +59,8 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
         let at: Vec<String> = row.fraction_at.iter().map(|(_, c)| percent(c)).collect();
         let _ = writeln!(
             out,
-            "| {:?} | {} | {} | {} | {:.0} % | {:.0} % | {} | {} |",
-            row.exploration,
+            "| {} | {} | {} | {} | {:.0} % | {:.0} % | {} | {} |",
+            row.method.label(),
             row.person,
             row.runs,
             signals(row.median_signals_to_90),
@@ -76,21 +77,25 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
             .iter()
             .map(|(n, m)| format!("{n}: {}", m.map_or_else(|| "—".into(), |m| format!("{m:.1}"))))
             .collect();
-        let _ = writeln!(out, "- {:?}, {}: {}", row.exploration, row.person, minutes.join(", "));
+        let _ = writeln!(out, "- {}, {}: {}", row.method.label(), row.person, minutes.join(", "));
     }
     out
 }
 
 /// Per row and checkpoint: the mean % of oracle and its band.
 pub fn curves_csv(r: &PersonaliseResults) -> String {
-    let mut out = String::from("exploration,person,signals,mean_fraction,half_width,runs\n");
+    let mut out = String::from("learner,person,signals,mean_fraction,half_width,runs\n");
     for row in &r.rows {
         for (n, c) in &row.fraction_at {
             if let Some(c) = c {
                 let _ = writeln!(
                     out,
-                    "{:?},{},{n},{:.6},{:.6},{}",
-                    row.exploration, row.person, c.mean, c.half_width, c.n
+                    "{},{},{n},{:.6},{:.6},{}",
+                    row.method.slug(),
+                    row.person,
+                    c.mean,
+                    c.half_width,
+                    c.n
                 );
             }
         }
@@ -140,7 +145,7 @@ where
     chart
         .configure_mesh()
         .x_desc("signals given (log scale)")
-        .y_desc("% of oracle (told the posterior mean)")
+        .y_desc("% of oracle")
         .x_label_formatter(&|v| format!("{:.0}", v.exp2() - 1.0))
         .label_style(("sans-serif", 14))
         .draw()
@@ -166,7 +171,7 @@ where
                 colour.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?
-            .label(format!("{:?}, {}", row.exploration, row.person))
+            .label(format!("{}, {}", row.method.label(), row.person))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
             });
