@@ -53,6 +53,11 @@ pub struct InferConfig {
     /// The flip rate the person model assumes (1 - consistency). The
     /// `attentive` preset's is 0.05.
     pub flip: f64,
+    /// Learn the person's flip rate instead of assuming `flip`: each
+    /// particle also carries a flip rate, uniform in [0, 0.5) a priori, so a
+    /// person who is often wrong is recognised as such (their signals then
+    /// count for less) rather than read as changing what they like.
+    pub learn_flip: bool,
     /// The jitter of a resampled particle, as a share of the prior's width.
     pub jitter: f64,
     /// How much of the evidence so far each new signal forgets (its
@@ -64,6 +69,21 @@ pub struct InferConfig {
     /// resampling, so that a cloud that has settled can still find a w
     /// far from where it settled (with `forget`, a changed mind).
     pub refresh: f64,
+    /// What a pick that no signal credited says (SABL's reading of silence):
+    /// none, nothing; else the probabilities that the person stays silent
+    /// about a pick they would approve and one they would disapprove.
+    /// Equal probabilities make silence no evidence at all.
+    pub silence: Option<Silence>,
+}
+
+/// How often a person stays silent, by what they think of a pick.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Silence {
+    /// P(silent | they would approve).
+    pub after_approval: f64,
+    /// P(silent | they would disapprove).
+    pub after_disapproval: f64,
 }
 
 impl Default for InferConfig {
@@ -72,9 +92,11 @@ impl Default for InferConfig {
             particles: 4096,
             prior: WeightRange::default(),
             flip: 0.05,
+            learn_flip: false,
             jitter: 0.02,
             forget: 0.0,
             refresh: 0.0,
+            silence: None,
         }
     }
 }
@@ -103,9 +125,28 @@ impl InferConfig {
         }
         probability("jitter", self.jitter)?;
         probability("forget", self.forget)?;
-        probability("refresh", self.refresh)
+        probability("refresh", self.refresh)?;
+        if let Some(silence) = self.silence {
+            for (field, value) in [
+                ("silence.after_approval", silence.after_approval),
+                ("silence.after_disapproval", silence.after_disapproval),
+            ] {
+                probability(field, value)?;
+                if value >= 1.0 || value <= 0.0 {
+                    return Err(FieldError::new(
+                        field,
+                        "must be above 0 and below 1 (a person who is always or never silent)",
+                        value,
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 }
+
+/// The largest flip rate a learnt one may take: at 0.5 a signal says nothing.
+pub const MAX_FLIP: f64 = 0.5;
 
 /// One credited pick a signal may have been about.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -133,10 +174,13 @@ pub struct Posterior {
     types: usize,
     /// `particles x types` weights, row-major.
     points: Vec<f32>,
+    /// Each particle's flip rate (all `config.flip` unless it is learnt).
+    flips: Vec<f64>,
     /// Log-weights, one per particle.
     log_weights: Vec<f64>,
     rng: Pcg64Mcg,
     signals: u64,
+    silences: u64,
     resamples: u64,
 }
 
@@ -149,13 +193,21 @@ impl Posterior {
         let points = (0..config.particles * types)
             .map(|_| range.low + (range.high - range.low) * rng.random::<f32>())
             .collect();
+        // Drawn after the weights, so the weights are those of an assumed flip.
+        let flips = if config.learn_flip {
+            (0..config.particles).map(|_| MAX_FLIP * rng.random::<f64>()).collect()
+        } else {
+            vec![config.flip; config.particles]
+        };
         Ok(Self {
             log_weights: vec![0.0; config.particles],
             config,
             types,
             points,
+            flips,
             rng,
             signals: 0,
+            silences: 0,
             resamples: 0,
         })
     }
@@ -173,9 +225,9 @@ impl Posterior {
         if total.is_nan() || total <= 0.0 {
             return false;
         }
-        let flip = self.config.flip;
         let keep = 1.0 - self.config.forget;
         for i in 0..self.config.particles {
+            let flip = self.flips[i];
             let w = self.point(i);
             let approve_p: f64 = picks
                 .iter()
@@ -192,6 +244,32 @@ impl Posterior {
             self.resample();
         }
         true
+    }
+
+    /// A pick of `kind` that no signal credited, once no signal can: with a
+    /// `silence` model, evidence by how often the person is silent about
+    /// what they would approve and what they would not. Returns whether it
+    /// was evidence.
+    pub fn observe_silence(&mut self, kind: usize) -> bool {
+        let Some(silence) = self.config.silence else {
+            return false;
+        };
+        let keep = 1.0 - self.config.forget;
+        for i in 0..self.config.particles {
+            let q = approval_probability(self.point(i), kind);
+            let likelihood = q * silence.after_approval + (1.0 - q) * silence.after_disapproval;
+            self.log_weights[i] = keep * self.log_weights[i] + likelihood.max(1e-300).ln();
+        }
+        self.silences += 1;
+        if self.effective_size() < self.config.particles as f64 / 2.0 {
+            self.resample();
+        }
+        true
+    }
+
+    /// Silent picks that were evidence so far.
+    pub fn silences(&self) -> u64 {
+        self.silences
     }
 
     /// Normalised weights of the particles.
@@ -241,6 +319,16 @@ impl Posterior {
             }
         }
         self.points = points;
+        if self.config.learn_flip {
+            let scale = MAX_FLIP * self.config.jitter;
+            self.flips = chosen
+                .iter()
+                .map(|&j| {
+                    let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
+                    (self.flips[j] + noise).clamp(0.0, MAX_FLIP - 1e-9)
+                })
+                .collect();
+        }
         self.log_weights.fill(0.0);
         self.resamples += 1;
     }
@@ -251,6 +339,12 @@ impl Posterior {
         (0..self.types)
             .map(|k| weights.iter().enumerate().map(|(i, w)| w * f(self.point(i), k)).sum())
             .collect()
+    }
+
+    /// The posterior mean of the person's flip rate (the assumed one
+    /// unless it is learnt).
+    pub fn flip(&self) -> f64 {
+        self.weights().iter().zip(&self.flips).map(|(w, f)| w * f).sum()
     }
 
     /// The posterior mean of w.
@@ -455,6 +549,74 @@ mod tests {
         }
         let bad = InferConfig { forget: 1.5, ..InferConfig::default() };
         assert_eq!(Posterior::new(bad, 3, 0).unwrap_err().field, "forget");
+    }
+
+    #[test]
+    fn silence_is_evidence_only_when_it_depends_on_the_judgement() {
+        // A person who says nothing about a pick they like half the time
+        // and nearly always speaks up about one they do not.
+        let w = [0.9f32, -0.6, 0.4];
+        let silence = Silence { after_approval: 0.5, after_disapproval: 0.05 };
+        let config = InferConfig { silence: Some(silence), ..InferConfig::default() };
+        let mut rng = Pcg64Mcg::seed_from_u64(1);
+        let mut p = Posterior::new(config, 3, 2).unwrap();
+        for _ in 0..300 {
+            let kind = rng.random_range(0..3);
+            let approve = rng.random_bool(approval_probability(&w, kind));
+            let silent = rng.random_bool(if approve { 0.5 } else { 0.05 });
+            if silent {
+                assert!(p.observe_silence(kind));
+            } else {
+                p.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
+            }
+        }
+        let liked = p.liked();
+        assert!(liked[0] > 0.9 && liked[1] < 0.2, "{liked:?}");
+        assert!(p.silences() > 50);
+        // Equal rates: silence moves nothing.
+        let flat = Silence { after_approval: 0.3, after_disapproval: 0.3 };
+        let config = InferConfig { silence: Some(flat), ..InferConfig::default() };
+        let mut p = Posterior::new(config, 3, 2).unwrap();
+        let before = p.liked();
+        for _ in 0..50 {
+            p.observe_silence(0);
+        }
+        let after = p.liked();
+        assert!(before.iter().zip(&after).all(|(a, b)| (a - b).abs() < 1e-9), "{after:?}");
+        // Without a model, silence is no evidence; a bad model is refused.
+        assert!(!Posterior::new(InferConfig::default(), 3, 0).unwrap().observe_silence(0));
+        let bad = Silence { after_approval: 1.0, after_disapproval: 0.3 };
+        let bad = InferConfig { silence: Some(bad), ..InferConfig::default() };
+        assert_eq!(bad.validate().unwrap_err().field, "silence.after_approval");
+    }
+
+    #[test]
+    fn a_learnt_flip_rate_finds_an_inconsistent_person() {
+        // A person right 55 % of the time (flip 0.45) about random picks.
+        let w = [0.9f32, -0.6, 0.4];
+        let teach = |config: InferConfig, seed: u64| {
+            let mut rng = Pcg64Mcg::seed_from_u64(seed);
+            let mut posterior = Posterior::new(config, 3, seed + 1).unwrap();
+            for _ in 0..600 {
+                let kind = rng.random_range(0..3);
+                let approve =
+                    rng.random_bool(approval_probability(&w, kind)) != rng.random_bool(0.45);
+                posterior.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
+            }
+            posterior
+        };
+        let learnt = InferConfig { learn_flip: true, ..InferConfig::default() };
+        let assumed = InferConfig::default();
+        for seed in 0..4 {
+            let p = teach(learnt, seed);
+            // It learns that the person is mostly noise...
+            assert!(p.flip() > 0.35, "seed {seed}: flip {}", p.flip());
+            // ...and still, from 600 signals, which type is liked most.
+            let liked = p.liked();
+            assert!(liked[0] > 0.7 && liked[0] > liked[1], "seed {seed}: {liked:?}");
+        }
+        // Assumed 5 %, the posterior's flip is 0.05 whatever the person does.
+        assert!((teach(assumed, 0).flip() - 0.05).abs() < 1e-9);
     }
 
     #[test]

@@ -92,7 +92,8 @@ pub fn personalise(
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::InferActing.seed(seed));
     let mut scratch = Vec::new();
     let (mut shown, mut episodes, mut given) = (0u64, 0u64, 0u64);
-    let mut picks: VecDeque<(u64, usize)> = VecDeque::new();
+    // (step, type, credited by a signal) of the picks a signal may still reach.
+    let mut picks: VecDeque<(u64, usize, bool)> = VecDeque::new();
     let mut pending = Vec::new();
     let mut out = Vec::new();
     let mut next = 0;
@@ -131,7 +132,7 @@ pub fn personalise(
             pending.push(signal);
         }
         if let Some(kind) = step.picked {
-            picks.push_back((shown, kind));
+            picks.push_back((shown, kind, false));
         }
         shown += 1;
         let now = shown as f64 * step_seconds;
@@ -144,8 +145,9 @@ pub fn personalise(
                 .credit_uniform(signal.time, step_seconds, shown)
                 .into_iter()
                 .filter_map(|c| {
-                    let &(_, kind) = picks.iter().find(|(s, _)| *s == c.step)?;
-                    Some(CreditedPick { kind, weight: c.weight })
+                    let pick = picks.iter_mut().find(|(s, _, _)| *s == c.step)?;
+                    pick.2 = true;
+                    Some(CreditedPick { kind: pick.1, weight: c.weight })
                 })
                 .collect();
             posterior.observe(signal.value > 0.0, &credited);
@@ -165,8 +167,12 @@ pub fn personalise(
                 next += 1;
             }
         }
-        // Picks no later signal can reach.
-        while picks.front().is_some_and(|&(s, _)| s + reach < shown) {
+        // Picks no later signal can reach; one that none credited was
+        // met with silence (evidence only with a silence model).
+        while let Some(&(_, kind, credited)) = picks.front().filter(|p| p.0 + reach < shown) {
+            if !credited {
+                posterior.observe_silence(kind);
+            }
             picks.pop_front();
         }
     }

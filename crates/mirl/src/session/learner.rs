@@ -420,8 +420,10 @@ impl SessionLearner {
                 let picks: Vec<CreditedPick> = credits
                     .iter()
                     .filter_map(|c| {
-                        let kind = self.shown.get((c.step - first) as usize)?.picked?;
-                        Some(CreditedPick { kind, weight: c.weight })
+                        let shown = self.shown.get_mut((c.step - first) as usize)?;
+                        // Marks it as spoken about (a silence model reads the others).
+                        shown.credited += c.weight;
+                        Some(CreditedPick { kind: shown.picked?, weight: c.weight })
                     })
                     .collect();
                 if infer.1.observe(value > 0.0, &picks) {
@@ -456,8 +458,19 @@ impl SessionLearner {
                     self.updates += 1;
                 }
             }
-            Rule::Tamer(_) | Rule::Infer(_) => {
+            Rule::Tamer(_) => {
                 while self.shown.front().is_some_and(is_final) {
+                    self.shown.pop_front();
+                }
+            }
+            Rule::Infer(infer) => {
+                while let Some(s) = self.shown.front().filter(|s| is_final(s)) {
+                    // A pick no signal spoke about: silence.
+                    if let Some(kind) = s.picked.filter(|_| s.credited == 0.0)
+                        && infer.1.observe_silence(kind)
+                    {
+                        self.updates += 1;
+                    }
                     self.shown.pop_front();
                 }
             }

@@ -141,7 +141,12 @@ mod tests {
     use std::path::Path;
 
     fn learner(kind: Learner) -> SessionLearner {
+        learner_with(kind, None)
+    }
+
+    fn learner_with(kind: Learner, silence: Option<crate::infer::Silence>) -> SessionLearner {
         let mut config = Config::default();
+        config.session.infer.silence = silence;
         config.experiment.pretrain_tasks =
             PretrainTasks::AnyPreference(mirl_env::WeightRange::default());
         let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 1).unwrap();
@@ -185,6 +190,24 @@ mod tests {
         assert!(liked[0] > 0.9 && liked[2] < 0.2, "{liked:?}");
         // Same seeds, same run.
         assert_eq!(run(Learner::A2c, None).0, run(Learner::A2c, None).0);
+    }
+
+    #[test]
+    fn a_silence_model_reads_the_picks_no_signal_spoke_about() {
+        // The sparse person says nothing about most picks.
+        let silence = crate::infer::Silence { after_approval: 0.7, after_disapproval: 0.6 };
+        let mut l = learner_with(Learner::Infer, Some(silence));
+        let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
+        let person = SimulatedPerson::new(judge, Preset::Sparse.faults(), 4).unwrap();
+        let clock =
+            SimulatedClock { step_seconds: 0.25, max_steps: 20_000, env_seed: 5, acting_seed: 6 };
+        simulate(&mut l, person, clock, Exploration::Thompson, |_, p| Ok((p.signals < 30, None)))
+            .unwrap();
+        let belief = l.belief().unwrap();
+        assert!(belief.silences() > 10, "{}", belief.silences());
+        // Without the model the same session reads none.
+        let (_, plain) = run(Learner::Infer, None);
+        assert_eq!(plain.belief().unwrap().silences(), 0);
     }
 
     #[test]
