@@ -261,6 +261,15 @@ enum ExpCommand {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// What each session learner computes per record (signal, step, episode), in
+    /// microseconds: how long one holds the learner thread.
+    Signal {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Signals of the attentive simulated person in the timed session.
+        #[arg(long, default_value_t = 300)]
+        signals: u64,
+    },
     /// Steps per second of one env (grid and egocentric) and of the vectorised env.
     Env {
         #[command(flatten)]
@@ -373,6 +382,12 @@ fn run(cli: Cli) -> Result<()> {
             check_bench_args(seconds, repeats)?;
             let report =
                 mirl::bench::env_throughput(&config.load()?.world, copies, seconds, repeats)?;
+            println!("{}", serde_json::to_string(&report)?);
+            Ok(())
+        }
+        Command::Bench { what: BenchCommand::Signal { config, signals } } => {
+            anyhow::ensure!(signals > 0, "--signals must be at least 1");
+            let report = mirl::bench::signal_compute(&config.load()?, signals)?;
             println!("{}", serde_json::to_string(&report)?);
             Ok(())
         }

@@ -255,3 +255,144 @@ pub fn train_throughput(
         update_micros: Throughput::from_repeats(micros),
     })
 }
+
+/// How long something took, over many times it happened.
+#[derive(Debug, Clone, Serialize)]
+pub struct Latency {
+    /// How many were timed.
+    pub count: usize,
+    /// Median microseconds.
+    pub median_micros: f64,
+    /// 99th percentile, microseconds.
+    pub p99_micros: f64,
+    /// The slowest, microseconds.
+    pub max_micros: f64,
+}
+
+impl Latency {
+    fn of(mut micros: Vec<f64>) -> Self {
+        micros.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            micros.get(((micros.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(0.0)
+        };
+        Self {
+            count: micros.len(),
+            median_micros: at(0.5),
+            p99_micros: at(0.99),
+            max_micros: micros.last().copied().unwrap_or(0.0),
+        }
+    }
+}
+
+/// One learner's compute in a session, per record it is fed.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnerCompute {
+    /// `a2c`, `tamer` or `infer`.
+    pub learner: &'static str,
+    /// Each signal (its credit and any update it makes).
+    pub signal: Latency,
+    /// Each step shown (and any update it makes: a2c's every n_steps once
+    /// credit is final, Deep TAMER's replay).
+    pub step: Latency,
+    /// Each episode's start.
+    pub episode: Latency,
+}
+
+/// The report of `mirl bench signal`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SignalBench {
+    /// Always "signal".
+    pub bench: &'static str,
+    /// Signals in the timed session.
+    pub signals: u64,
+    /// Per learner.
+    pub learners: Vec<LearnerCompute>,
+}
+
+/// Times what each learner of a live session computes per record: an
+/// `attentive` simulated person teaches it for `signals` signals (the
+/// records kept), then a fresh learner is fed the same records one by one,
+/// each timed. A session must keep pace with a person: this is how long a
+/// record holds the learner thread (the screen never waits on it).
+pub fn signal_compute(
+    config: &crate::config::Config,
+    signals: u64,
+) -> Result<SignalBench, crate::session::SessionError> {
+    use crate::config::PretrainTasks;
+    use crate::feedback_log::Record;
+    use crate::infer::Exploration;
+    use crate::learner::Learner;
+    use crate::nn::FusedMlp;
+    use crate::person::{Preset, SimulatedPerson};
+    use crate::session::{SessionLearner, SimulatedClock, simulate};
+    use crate::teacher::BinaryTeacher;
+    let mut config = config.clone();
+    config.a2c.lr_schedule = crate::a2c::LrSchedule::Constant;
+    if config.experiment.pretrain_tasks == PretrainTasks::OneHot {
+        // The compute is the same; `infer` only needs to be allowed.
+        config.experiment.pretrain_tasks = PretrainTasks::AnyPreference(Default::default());
+    }
+    let toml = config.to_toml();
+    let mut learners = Vec::new();
+    for kind in Learner::ALL {
+        let fresh = || -> Result<SessionLearner, crate::session::SessionError> {
+            let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 0)?;
+            let path = std::path::Path::new("bench");
+            SessionLearner::new(path, config.clone(), toml.clone(), kind, 1, net)
+        };
+        let mut learner = fresh()?;
+        let judge = BinaryTeacher::new(&config.tasks.preferences, 2);
+        let person = SimulatedPerson::new(judge, Preset::Attentive.faults(), 3)?;
+        let clock = SimulatedClock {
+            step_seconds: Preset::Attentive.faults().step_seconds,
+            max_steps: 1_000_000,
+            env_seed: 4,
+            acting_seed: 5,
+            keep_records: true,
+        };
+        let records = simulate(&mut learner, person, clock, Exploration::Thompson, |_, p| {
+            Ok((p.signals < signals, None))
+        })?;
+        let mut learner = fresh()?;
+        let (mut signal, mut step, mut episode) = (Vec::new(), Vec::new(), Vec::new());
+        for record in &records {
+            let start = Instant::now();
+            learner.feed(record)?;
+            let micros = start.elapsed().as_secs_f64() * 1e6;
+            match record {
+                Record::Signal { .. } => signal.push(micros),
+                Record::Step { .. } => step.push(micros),
+                Record::Episode { .. } => episode.push(micros),
+                _ => {}
+            }
+        }
+        learners.push(LearnerCompute {
+            learner: kind.name(),
+            signal: Latency::of(signal),
+            step: Latency::of(step),
+            episode: Latency::of(episode),
+        });
+    }
+    Ok(SignalBench { bench: "signal", signals, learners })
+}
+
+#[cfg(test)]
+mod signal_tests {
+    use super::*;
+
+    #[test]
+    fn each_learner_is_timed_on_the_same_session() {
+        let mut config = crate::config::Config::default();
+        config.a2c.hidden = vec![16];
+        let report = signal_compute(&config, 12).unwrap();
+        let names: Vec<&str> = report.learners.iter().map(|l| l.learner).collect();
+        assert_eq!(names, ["a2c", "tamer", "infer"]);
+        for l in &report.learners {
+            assert_eq!(l.signal.count, 12, "{}", l.learner);
+            assert!(l.step.count > 12 && l.episode.count > 0, "{l:?}");
+            assert!(l.signal.median_micros <= l.signal.p99_micros);
+            assert!(l.signal.p99_micros <= l.signal.max_micros);
+        }
+        assert_eq!(Latency::of(vec![3.0, 1.0, 2.0]).median_micros, 2.0);
+    }
+}

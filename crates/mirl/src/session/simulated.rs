@@ -26,6 +26,8 @@ pub struct SimulatedClock {
     pub env_seed: u64,
     /// Seed of the robot's action sampling and (for `infer`) its draws.
     pub acting_seed: u64,
+    /// Return every record fed (`mirl bench signal` times them again).
+    pub keep_records: bool,
 }
 
 /// Where a simulated session stands when the person has given a signal.
@@ -44,6 +46,7 @@ pub struct SignalPoint {
 /// when its time comes. After each signal `after_signal` is called; it
 /// returns whether to go on, and may hand a new person to judge from then
 /// on (a person who changes their mind). Ends the session at the end.
+/// Returns the records fed, if the clock says to keep them.
 pub fn simulate<T: Teacher>(
     learner: &mut SessionLearner,
     mut person: SimulatedPerson<T>,
@@ -53,7 +56,15 @@ pub fn simulate<T: Teacher>(
         &SessionLearner,
         SignalPoint,
     ) -> Result<(bool, Option<SimulatedPerson<T>>), SessionError>,
-) -> Result<(), SessionError> {
+) -> Result<Vec<Record>, SessionError> {
+    let mut kept = Vec::new();
+    let mut feed = |learner: &mut SessionLearner, record: Record| {
+        learner.feed(&record)?;
+        if clock.keep_records {
+            kept.push(record);
+        }
+        Ok::<_, SessionError>(())
+    };
     let mut world = learner.world().clone();
     let mut obs = world.observation();
     let mut acting = Pcg64Mcg::seed_from_u64(Stream::SessionActing(0).seed(clock.acting_seed));
@@ -69,7 +80,7 @@ pub fn simulate<T: Teacher>(
         // Signals due before this frame, in their time order.
         while going && pending.first().is_some_and(|&(time, _)| time <= t) {
             let (time, value) = pending.remove(0);
-            learner.feed(&Record::Signal { value, time })?;
+            feed(learner, Record::Signal { value, time })?;
             given += 1;
             let (go_on, new_person) =
                 after_signal(learner, SignalPoint { signals: given, steps: shown })?;
@@ -102,19 +113,16 @@ pub fn simulate<T: Teacher>(
             let seed = Stream::SessionEpisode(episodes).seed(clock.env_seed);
             world.reset(Some(seed), &mut obs)?;
             let layout = world.layout();
-            learner.feed(&Record::Episode { index: episodes, time: t, layout, told })?;
+            feed(learner, Record::Episode { index: episodes, time: t, layout, told })?;
             episodes += 1;
             continue;
         }
         person.before_step(0, &world);
         let action = policy.act(&obs, &mut acting);
         let step = world.step(action, &mut obs)?;
-        learner.feed(&Record::Step {
-            index: shown,
-            action: action as u8,
-            time: t,
-            picked: step.picked,
-        })?;
+        let record =
+            Record::Step { index: shown, action: action as u8, time: t, picked: step.picked };
+        feed(learner, record)?;
         let moved_to = (!step.done()).then(|| world.agent());
         let seen =
             Transition { copy: 0, action, picked: step.picked, env_reward: step.reward, moved_to };
@@ -126,8 +134,8 @@ pub fn simulate<T: Teacher>(
         }
         shown += 1;
     }
-    learner.feed(&Record::End { time: t })?;
-    Ok(())
+    feed(learner, Record::End { time: t })?;
+    Ok(kept)
 }
 
 #[cfg(test)]
@@ -158,8 +166,13 @@ mod tests {
         let mut l = learner(kind);
         let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
         let person = SimulatedPerson::new(judge, Preset::Ideal.faults(), 4).unwrap();
-        let clock =
-            SimulatedClock { step_seconds: 0.25, max_steps: 20_000, env_seed: 5, acting_seed: 6 };
+        let clock = SimulatedClock {
+            step_seconds: 0.25,
+            max_steps: 20_000,
+            env_seed: 5,
+            acting_seed: 6,
+            keep_records: false,
+        };
         let mut points = Vec::new();
         simulate(&mut l, person, clock, Exploration::Thompson, |_, point| {
             points.push(point);
@@ -199,8 +212,13 @@ mod tests {
         let mut l = learner_with(Learner::Infer, Some(silence));
         let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
         let person = SimulatedPerson::new(judge, Preset::Sparse.faults(), 4).unwrap();
-        let clock =
-            SimulatedClock { step_seconds: 0.25, max_steps: 20_000, env_seed: 5, acting_seed: 6 };
+        let clock = SimulatedClock {
+            step_seconds: 0.25,
+            max_steps: 20_000,
+            env_seed: 5,
+            acting_seed: 6,
+            keep_records: false,
+        };
         simulate(&mut l, person, clock, Exploration::Thompson, |_, p| Ok((p.signals < 30, None)))
             .unwrap();
         let belief = l.belief().unwrap();

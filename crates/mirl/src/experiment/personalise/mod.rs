@@ -416,6 +416,7 @@ impl SessionRun<'_> {
             max_steps: p.max_steps,
             env_seed: Stream::InferEnv.seed(seed),
             acting_seed: Stream::InferActing.seed(seed),
+            keep_records: false,
         };
         let mode = if self.learner == Learner::Tamer {
             PolicyMode::Greedy
