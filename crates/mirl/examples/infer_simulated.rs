@@ -70,6 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         window: CreditWindow::default(),
         exploration,
         checkpoints: checkpoints.clone(),
+        minutes: Vec::new(),
         max_steps: 40_000,
         eval_episodes: 160,
         eval_copies: 16,
@@ -104,7 +105,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             preset.faults(),
             &options,
             seed * 1000 + i as u64,
-        )?;
+        )?
+        .at_signals;
         let cells: Vec<String> = run
             .iter()
             .map(|c| c.fraction.map_or_else(|| "     —".into(), |f| format!("{:>5.1}%", 100.0 * f)))
@@ -162,7 +164,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 preset.faults(),
                 &options,
                 seed * 1000 + 999,
-            )?;
+            )?
+            .at_signals;
             let before = run.iter().find(|c| c.signals == after).and_then(|c| c.fraction);
             let trace: Vec<String> = run
                 .iter()

@@ -23,6 +23,7 @@ use crate::credit::CreditWindow;
 use crate::eval::{PolicyMode, evaluate};
 pub use crate::infer::Exploration;
 use crate::infer::{CreditedPick, InferConfig, Posterior};
+use crate::metrics::total_variation;
 use crate::nn::{ActorCritic, FusedMlp};
 use crate::person::{HumanFaults, SimulatedPerson};
 use crate::policy::act;
@@ -41,6 +42,8 @@ pub struct InferOptions {
     pub exploration: Exploration,
     /// Signals after which the robot is evaluated (0: before any).
     pub checkpoints: Vec<u64>,
+    /// Minutes of the person's time after which it is evaluated too.
+    pub minutes: Vec<f64>,
     /// The most steps the person watches.
     pub max_steps: u64,
     /// Evaluation episodes at each checkpoint.
@@ -63,10 +66,77 @@ pub struct Checkpoint {
     pub minutes: f64,
     /// Its return, told the posterior mean, over the oracle's for the person's w.
     pub fraction: Option<f64>,
+    /// The share of each type among the fruits it collected.
+    pub distribution: Vec<f64>,
+    /// The total-variation distance from that to the oracle's picks' shares
+    /// (none when either picked nothing).
+    pub tv_to_oracle: Option<f64>,
     /// The posterior mean of w.
     pub believed: Vec<f64>,
     /// The posterior probability that each type is liked.
     pub liked: Vec<f64>,
+}
+
+/// What a run measured: the robot at each signal checkpoint and at each
+/// of the minute checkpoints.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Measured {
+    /// At `options.checkpoints` signals (those reached within `max_steps`).
+    pub at_signals: Vec<Checkpoint>,
+    /// At `options.minutes` of the person's time (those reached).
+    pub at_minutes: Vec<Checkpoint>,
+}
+
+/// The checkpoints of a run still to come, signals and minutes.
+#[derive(Debug)]
+pub struct Schedule<'a> {
+    options: &'a InferOptions,
+    step_seconds: f64,
+    next_signal: usize,
+    next_minute: usize,
+    /// What was measured so far.
+    pub measured: Measured,
+}
+
+impl<'a> Schedule<'a> {
+    /// The schedule of `options` for a person watching a step every `step_seconds`.
+    pub fn new(options: &'a InferOptions, step_seconds: f64) -> Self {
+        Self {
+            options,
+            step_seconds,
+            next_signal: 0,
+            next_minute: 0,
+            measured: Measured { at_signals: Vec::new(), at_minutes: Vec::new() },
+        }
+    }
+
+    /// Whether a checkpoint is still to come.
+    pub fn pending(&self) -> bool {
+        self.next_signal < self.options.checkpoints.len()
+            || self.next_minute < self.options.minutes.len()
+    }
+
+    /// Measures (with `measure`) every checkpoint due at `signals` given
+    /// and `steps` shown, signal checkpoints first.
+    pub fn due<E>(
+        &mut self,
+        signals: u64,
+        steps: u64,
+        mut measure: impl FnMut(u64, u64) -> Result<Checkpoint, E>,
+    ) -> Result<(), E> {
+        let checkpoints = &self.options.checkpoints;
+        while self.next_signal < checkpoints.len() && checkpoints[self.next_signal] <= signals {
+            self.measured.at_signals.push(measure(signals, steps)?);
+            self.next_signal += 1;
+        }
+        let minutes = &self.options.minutes;
+        let watched = steps as f64 * self.step_seconds / 60.0;
+        while self.next_minute < minutes.len() && minutes[self.next_minute] <= watched {
+            self.measured.at_minutes.push(measure(signals, steps)?);
+            self.next_minute += 1;
+        }
+        Ok(())
+    }
 }
 
 /// One simulated person teaching `net` by inference, from the run seed `seed`.
@@ -77,7 +147,7 @@ pub fn personalise(
     faults: HumanFaults,
     options: &InferOptions,
     seed: u64,
-) -> Result<Vec<Checkpoint>, TrainError> {
+) -> Result<Measured, TrainError> {
     let k = world_config.fruit_type_count();
     let step_seconds = faults.step_seconds;
     let reach = options.window.steps_in_reach(step_seconds)? as u64;
@@ -95,8 +165,7 @@ pub fn personalise(
     // (step, type, credited by a signal) of the picks a signal may still reach.
     let mut picks: VecDeque<(u64, usize, bool)> = VecDeque::new();
     let mut pending = Vec::new();
-    let mut out = Vec::new();
-    let mut next = 0;
+    let mut schedule = Schedule::new(options, step_seconds);
     let measure = |given: u64,
                    shown: u64,
                    wants: &[f32],
@@ -104,11 +173,8 @@ pub fn personalise(
                    net: &mut FusedMlp| {
         checkpoint(world_config, net, wants, posterior, options, seed, given, shown, step_seconds)
     };
-    while next < options.checkpoints.len() && options.checkpoints[next] == 0 {
-        out.push(measure(0, 0, &wants, &posterior, net)?);
-        next += 1;
-    }
-    while shown < options.max_steps && next < options.checkpoints.len() {
+    schedule.due(0, 0, |g, s| measure(g, s, &wants, &posterior, net))?;
+    while shown < options.max_steps && schedule.pending() {
         if world.needs_reset() {
             let told: Vec<f32> = match options.exploration {
                 Exploration::Thompson => posterior.sample(),
@@ -162,11 +228,9 @@ pub fn personalise(
                 person =
                     SimulatedPerson::new(judge, faults, Stream::InferFaultsChanged.seed(seed))?;
             }
-            while next < options.checkpoints.len() && options.checkpoints[next] <= given {
-                out.push(measure(given, shown, &wants, &posterior, net)?);
-                next += 1;
-            }
+            schedule.due(given, shown, |g, s| measure(g, s, &wants, &posterior, net))?;
         }
+        schedule.due(given, shown, |g, s| measure(g, s, &wants, &posterior, net))?;
         // Picks no later signal can reach; one that none credited was
         // met with silence (evidence only with a silence model).
         while let Some(&(_, kind, credited)) = picks.front().filter(|p| p.0 + reach < shown) {
@@ -176,7 +240,7 @@ pub fn personalise(
             picks.pop_front();
         }
     }
-    Ok(out)
+    Ok(schedule.measured)
 }
 
 /// The person's task as the robot is shown it: rewards `weights`, told `descriptor`.
@@ -200,14 +264,10 @@ fn checkpoint(
     let believed = posterior.mean();
     let told: Vec<f32> = believed.iter().map(|&v| v as f32).collect();
     let judged = Judged { world, weights, told: &told, mode: PolicyMode::Stochastic };
-    Ok(Checkpoint {
-        signals,
-        steps,
-        minutes: steps as f64 * step_seconds / 60.0,
-        fraction: judged.fraction_of_oracle(net, options, seed)?,
-        believed,
-        liked: posterior.liked(),
-    })
+    let mut c = judged.checkpoint(net, options, seed, signals, steps, step_seconds)?;
+    c.believed = believed;
+    c.liked = posterior.liked();
+    Ok(c)
 }
 
 /// A robot judged on a person's own weights, told `told`.
@@ -224,15 +284,18 @@ pub struct Judged<'a> {
 }
 
 impl Judged<'_> {
-    /// Its mean return over `options.eval_episodes` episodes (from the
-    /// evaluation stream of the run seeded `seed`) over the oracle's on the
-    /// same episodes; none when the oracle's mean is not positive.
-    pub fn fraction_of_oracle(
+    /// The robot over `options.eval_episodes` episodes (from the evaluation
+    /// stream of the run seeded `seed`) against the oracle on the same
+    /// episodes, as a checkpoint at `signals` and `steps` (no belief).
+    pub fn checkpoint(
         &self,
         net: &mut FusedMlp,
         options: &InferOptions,
         seed: u64,
-    ) -> Result<Option<f64>, TrainError> {
+        signals: u64,
+        steps: u64,
+        step_seconds: f64,
+    ) -> Result<Checkpoint, TrainError> {
         let k = self.world.fruit_type_count();
         let tasks = TaskSet::single(person_task(self.weights, self.told.to_vec(), k)?, k)?;
         let report = evaluate(
@@ -244,7 +307,22 @@ impl Judged<'_> {
             self.mode,
             Stream::InferEval.seed(seed),
         )?;
-        Ok(report.oracle.and_then(|o| o.fraction))
+        let picked = |d: &[f64]| d.iter().sum::<f64>() > 0.0;
+        let tv_to_oracle = report
+            .oracle
+            .as_ref()
+            .filter(|o| picked(&o.distribution) && picked(&report.distribution))
+            .map(|o| total_variation(&report.distribution, &o.distribution));
+        Ok(Checkpoint {
+            signals,
+            steps,
+            minutes: steps as f64 * step_seconds / 60.0,
+            fraction: report.oracle.as_ref().and_then(|o| o.fraction),
+            distribution: report.distribution.clone(),
+            tv_to_oracle,
+            believed: Vec::new(),
+            liked: Vec::new(),
+        })
     }
 }
 
@@ -273,12 +351,19 @@ mod tests {
             window: CreditWindow::default(),
             exploration,
             checkpoints: if change_of_mind.is_some() { vec![0, 5, 20, 80] } else { vec![0, 5, 20] },
+            minutes: vec![0.5],
             max_steps: 40_000,
             eval_episodes: 32,
             eval_copies: 4,
             change_of_mind,
         };
-        personalise(&world, &mut net, w, Preset::Ideal.faults(), &options, 7).unwrap()
+        let measured = personalise(&world, &mut net, w, Preset::Ideal.faults(), &options, 7);
+        let Measured { at_signals, at_minutes } = measured.unwrap();
+        // Half a minute at 4 steps a second: 120 steps.
+        assert_eq!(at_minutes.len(), 1);
+        assert_eq!(at_minutes[0].steps, 120);
+        assert!(at_signals.iter().all(|c| c.distribution.len() == 3));
+        at_signals
     }
 
     #[test]

@@ -241,8 +241,8 @@ impl App {
         let config = self.session.world().config();
         let grid_width = (config.width * 2 + 3).max(26) as u16;
         let types = config.fruit_types.len() as u16;
-        // The belief panel of an `infer` learner takes a title, a line a type and the told line.
-        let belief_lines = if self.session.belief().is_some() { types + 3 } else { 0 };
+        // The belief panel of an `infer` learner: a gap, a title, a legend, a line a type, the told line.
+        let belief_lines = if self.session.belief().is_some() { types + 4 } else { 0 };
         let height = (config.height as u16 + 5).max(24 + types + belief_lines);
         let area = frame.area();
         let panel = PANEL_WIDTH as u16;
@@ -352,8 +352,16 @@ impl App {
         let mut lines = vec![
             Line::raw(""),
             Line::styled(
-                format!("What it believes you like ({} signals used)", belief.signals()),
+                format!(
+                    "What it believes you like ({} signal{} used)",
+                    belief.signals(),
+                    if belief.signals() == 1 { "" } else { "s" }
+                ),
                 Style::new().bold(),
+            ),
+            Line::styled(
+                " type        verdict  chance it is liked",
+                Style::new().fg(Color::DarkGray),
             ),
         ];
         for (k, (name, liked)) in config.fruit_types.iter().zip(belief.liked()).enumerate() {
@@ -364,7 +372,6 @@ impl App {
             } else {
                 ("not sure", Color::Yellow)
             };
-            let sure = liked.max(1.0 - liked);
             let filled = (liked * 12.0).round() as usize;
             lines.push(Line::from(vec![
                 Span::styled(format!(" {} ", glyphs[k]), Style::new().fg(fruit_colour(k)).bold()),
@@ -372,7 +379,7 @@ impl App {
                 Span::styled(format!("{verdict:<9}"), Style::new().fg(colour).bold()),
                 Span::styled("█".repeat(filled.min(12)), Style::new().fg(colour)),
                 Span::styled("░".repeat(12 - filled.min(12)), Style::new().fg(Color::DarkGray)),
-                Span::raw(format!(" {:>3.0}% sure", sure * 100.0)),
+                Span::raw(format!(" {:>3.0} %", liked * 100.0)),
             ]));
         }
         let told = self.session.told().map_or_else(
@@ -633,6 +640,7 @@ mod tests {
         let text = screen(&terminal);
         assert!(text.contains("Learner infer"), "{text}");
         assert!(text.contains("What it believes you like (0 signals used)"), "{text}");
+        assert!(text.contains("chance it is liked"), "{text}");
         assert!(text.contains("told this episode: "), "{text}");
         // A scripted person approves each strawberry the robot picks and
         // disapproves any other pick, half a second after it appears.
@@ -658,7 +666,8 @@ mod tests {
         }
         terminal.draw(|f| app.draw(f, t)).unwrap();
         let text = screen(&terminal);
-        let line = |name: &str| text.lines().find(|l| l.contains(name) && l.contains("sure"));
+        let belief = |l: &&str| l.contains("liked") || l.contains("not sure");
+        let line = |name: &str| text.lines().find(|l| l.contains(name) && belief(l));
         let strawberry = line("strawberry").unwrap_or_else(|| panic!("{text}"));
         assert!(strawberry.contains("liked") && !strawberry.contains("disliked"), "{text}");
         assert!(line("apple").is_some_and(|l| l.contains("disliked")), "{text}");

@@ -40,6 +40,8 @@ pub struct PersonaliseConfig {
     pub first_seed: u64,
     /// Signals after which the robot is evaluated (0: before any).
     pub checkpoints: Vec<u64>,
+    /// Minutes of the person's time after which it is evaluated too.
+    pub minutes: Vec<f64>,
     /// The most steps a person watches in one run.
     pub max_steps: u64,
     /// Evaluation episodes at each checkpoint.
@@ -64,6 +66,7 @@ impl Default for PersonaliseConfig {
             seeds: 5,
             first_seed: 0,
             checkpoints: vec![0, 10, 20, 40, 80, 160, 320],
+            minutes: vec![5.0, 15.0],
             max_steps: 40_000,
             eval_episodes: 160,
             infer: InferConfig::default(),
@@ -104,6 +107,15 @@ impl PersonaliseConfig {
                 "checkpoints",
                 "must rise strictly, e.g. [0, 10, 20, 40]",
                 &self.checkpoints,
+            ));
+        }
+        if self.minutes.iter().any(|m| !m.is_finite() || *m <= 0.0)
+            || self.minutes.windows(2).any(|w| w[0] >= w[1])
+        {
+            return Err(FieldError::new(
+                "minutes",
+                "must be positive and rise strictly, e.g. [5.0, 15.0]",
+                &self.minutes,
             ));
         }
         seeds_fit(self.first_seed, self.seeds)?;

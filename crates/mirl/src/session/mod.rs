@@ -29,7 +29,7 @@ mod simulated;
 pub use crate::policy::Policy;
 pub use learner::{SaveCheck, SessionLearner, SessionStats, logged_config, logged_model, replay};
 pub use live::{Finished, LiveSession, Notice, SessionOptions, Shown};
-pub use simulated::{SignalPoint, SimulatedClock, simulate};
+pub use simulated::{SessionPoint, SimulatedClock, simulate};
 
 use std::path::PathBuf;
 

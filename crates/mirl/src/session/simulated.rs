@@ -30,31 +30,33 @@ pub struct SimulatedClock {
     pub keep_records: bool,
 }
 
-/// Where a simulated session stands when the person has given a signal.
+/// Where a simulated session stands after a signal or a step.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SignalPoint {
+pub struct SessionPoint {
     /// Signals given so far.
     pub signals: u64,
     /// Steps shown so far.
     pub steps: u64,
+    /// Whether a signal (else a step) just came.
+    pub signal: bool,
 }
 
 /// Runs a session of `person` teaching `learner`: the robot acts by the
 /// learner's latest policy (an `infer` robot told, each episode, a draw
 /// from the posterior or its mean, as `exploration` says), the person
 /// watches each step and signals after their delay, and each signal is fed
-/// when its time comes. After each signal `after_signal` is called; it
-/// returns whether to go on, and may hand a new person to judge from then
-/// on (a person who changes their mind). Ends the session at the end.
+/// when its time comes. After each signal and each step `after` is called;
+/// it returns whether to go on, and may hand a new person to judge from
+/// then on (a person who changes their mind). Ends the session at the end.
 /// Returns the records fed, if the clock says to keep them.
 pub fn simulate<T: Teacher>(
     learner: &mut SessionLearner,
     mut person: SimulatedPerson<T>,
     clock: SimulatedClock,
     exploration: Exploration,
-    mut after_signal: impl FnMut(
+    mut after: impl FnMut(
         &SessionLearner,
-        SignalPoint,
+        SessionPoint,
     ) -> Result<(bool, Option<SimulatedPerson<T>>), SessionError>,
 ) -> Result<Vec<Record>, SessionError> {
     let mut kept = Vec::new();
@@ -82,8 +84,8 @@ pub fn simulate<T: Teacher>(
             let (time, value) = pending.remove(0);
             feed(learner, Record::Signal { value, time })?;
             given += 1;
-            let (go_on, new_person) =
-                after_signal(learner, SignalPoint { signals: given, steps: shown })?;
+            let point = SessionPoint { signals: given, steps: shown, signal: true };
+            let (go_on, new_person) = after(learner, point)?;
             going = go_on;
             if let Some(new_person) = new_person {
                 person = new_person;
@@ -133,6 +135,12 @@ pub fn simulate<T: Teacher>(
             pending.insert(at, (t + delay, signal.value));
         }
         shown += 1;
+        let (go_on, new_person) =
+            after(learner, SessionPoint { signals: given, steps: shown, signal: false })?;
+        going = go_on;
+        if let Some(new_person) = new_person {
+            person = new_person;
+        }
     }
     feed(learner, Record::End { time: t })?;
     Ok(kept)
@@ -162,7 +170,7 @@ mod tests {
         SessionLearner::new(Path::new("simulated"), config, toml, kind, 2, net).unwrap()
     }
 
-    fn run(kind: Learner, change: Option<u64>) -> (Vec<SignalPoint>, SessionLearner) {
+    fn run(kind: Learner, change: Option<u64>) -> (Vec<SessionPoint>, SessionLearner) {
         let mut l = learner(kind);
         let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
         let person = SimulatedPerson::new(judge, Preset::Ideal.faults(), 4).unwrap();
@@ -175,6 +183,9 @@ mod tests {
         };
         let mut points = Vec::new();
         simulate(&mut l, person, clock, Exploration::Thompson, |_, point| {
+            if !point.signal {
+                return Ok((true, None));
+            }
             points.push(point);
             let changed = (Some(point.signals) == change).then(|| {
                 let judge = BinaryTeacher::new(&[-0.6, 0.2, 0.9], 7);

@@ -35,7 +35,7 @@ use crate::learner::Learner;
 use crate::metrics::{MeanCi, mean_ci};
 use crate::nn::FusedMlp;
 use crate::person::{PersonSpec, SimulatedPerson};
-use crate::personalise::{Checkpoint, InferOptions, Judged, personalise};
+use crate::personalise::{Checkpoint, InferOptions, Judged, Measured, Schedule, personalise};
 use crate::session::{SessionError, SessionLearner, SimulatedClock, simulate};
 use crate::streams::Stream;
 use crate::teacher::BinaryTeacher;
@@ -121,10 +121,14 @@ pub struct RunResult {
     pub weights: Vec<f32>,
     /// The seed (of the robot).
     pub seed: u64,
-    /// The robot at each checkpoint.
+    /// The robot at each signal checkpoint.
     pub checkpoints: Vec<Checkpoint>,
+    /// The robot after each of the study's minutes of the person's time.
+    pub at_minutes: Vec<Checkpoint>,
     /// Signals until it first reached 90 % of oracle (at checkpoint resolution).
     pub signals_to_90: Option<u64>,
+    /// The person's minutes by then.
+    pub minutes_to_90: Option<f64>,
     /// For `changes-mind`: signals after the change until it was back at 90 %.
     pub back_after_change: Option<u64>,
 }
@@ -140,6 +144,8 @@ pub struct Row {
     pub runs: usize,
     /// Median signals to 90 % of oracle (none when half never got there).
     pub median_signals_to_90: Option<u64>,
+    /// Median minutes of the person's time to 90 % (likewise).
+    pub median_minutes_to_90: Option<f64>,
     /// Share of runs at 90 % within 40 signals.
     pub within_40: f64,
     /// Share within 160 signals.
@@ -148,6 +154,11 @@ pub struct Row {
     pub fraction_at: Vec<(u64, Option<MeanCi>)>,
     /// Mean minutes of the person's time at each checkpoint.
     pub minutes_at: Vec<(u64, Option<f64>)>,
+    /// Mean % of oracle (a fraction) after each of the study's minutes.
+    pub fraction_at_minutes: Vec<(f64, Option<MeanCi>)>,
+    /// Mean total-variation distance of the collected distribution from
+    /// the oracle's picks' at each checkpoint.
+    pub tv_at: Vec<(u64, Option<MeanCi>)>,
     /// `changes-mind`: signals after the change back to 90 %, per seed.
     pub back_after_change: Vec<Option<u64>>,
 }
@@ -276,6 +287,7 @@ pub fn run(
             window: p.credit,
             exploration: job.method.exploration.unwrap_or_default(),
             checkpoints: p.checkpoints.clone(),
+            minutes: p.minutes.clone(),
             max_steps: p.max_steps,
             eval_episodes: p.eval_episodes,
             eval_copies: config.a2c.copies,
@@ -283,7 +295,7 @@ pub fn run(
         };
         let person = &job.person;
         let mut net = robots[s].0.clone();
-        let checkpoints = match job.method.learner {
+        let measured = match job.method.learner {
             Learner::Infer => {
                 personalise(&config.world, &mut net, weights, person.faults(), &options, job.seed)?
             }
@@ -294,17 +306,21 @@ pub fn run(
         };
         let reached = |c: &&Checkpoint| c.fraction.is_some_and(|f| f >= 0.9);
         let after = change.as_ref().map(|(n, _)| *n);
+        let Measured { at_signals: checkpoints, at_minutes } = measured;
+        let first = checkpoints.iter().find(reached);
         Ok(RunResult {
             method: job.method,
             person: person.name().to_string(),
             profile: name.clone(),
             weights: weights.clone(),
             seed: job.seed,
-            signals_to_90: checkpoints.iter().find(reached).map(|c| c.signals),
+            signals_to_90: first.map(|c| c.signals),
+            minutes_to_90: first.map(|c| c.minutes),
             back_after_change: after.and_then(|n| {
                 checkpoints.iter().filter(|c| c.signals > n).find(reached).map(|c| c.signals - n)
             }),
             checkpoints,
+            at_minutes,
         })
     })?;
     let rows = rows(config, &runs);
@@ -340,6 +356,21 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
             let at = |j: usize| -> Vec<&Checkpoint> {
                 plain.iter().filter_map(|r| r.checkpoints.get(j)).collect()
             };
+            let mut minutes_to_90: Vec<f64> =
+                plain.iter().map(|r| r.minutes_to_90.unwrap_or(f64::INFINITY)).collect();
+            minutes_to_90.sort_by(f64::total_cmp);
+            let fraction_at_minutes = p
+                .minutes
+                .iter()
+                .enumerate()
+                .map(|(j, &m)| {
+                    let f: Vec<f64> = plain
+                        .iter()
+                        .filter_map(|r| r.at_minutes.get(j).and_then(|c| c.fraction))
+                        .collect();
+                    (m, mean_ci(&f))
+                })
+                .collect();
             rows.push(Row {
                 method,
                 person: person.name().to_string(),
@@ -348,6 +379,20 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
                     .get(to_90.len() / 2)
                     .copied()
                     .filter(|&s| s != u64::MAX),
+                median_minutes_to_90: minutes_to_90
+                    .get(minutes_to_90.len() / 2)
+                    .copied()
+                    .filter(|m| m.is_finite()),
+                fraction_at_minutes,
+                tv_at: p
+                    .checkpoints
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &n)| {
+                        let tv: Vec<f64> = at(j).iter().filter_map(|c| c.tv_to_oracle).collect();
+                        (n, mean_ci(&tv))
+                    })
+                    .collect(),
                 within_40: within(40),
                 within_160: within(160),
                 fraction_at: p
@@ -390,7 +435,7 @@ struct SessionRun<'a> {
 impl SessionRun<'_> {
     /// The robot at each of the study's checkpoints, from the run seed `seed`
     /// (the person's streams are those of the `infer` runs).
-    fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Vec<Checkpoint>, ExperimentError> {
+    fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Measured, ExperimentError> {
         let p = &self.config.personalise;
         let mut config = self.config.clone();
         config.session.credit = p.credit;
@@ -400,14 +445,8 @@ impl SessionRun<'_> {
         let told = vec![(prior.low + prior.high) / 2.0; config.world.fruit_type_count()];
         let toml = config.to_toml();
         let learner_seed = Stream::InferPosterior.seed(seed);
-        let mut session = SessionLearner::new(
-            Path::new("personalise"),
-            config,
-            toml,
-            self.learner,
-            learner_seed,
-            net,
-        )?;
+        let path = Path::new("personalise");
+        let mut session = SessionLearner::new(path, config, toml, self.learner, learner_seed, net)?;
         let faults = self.person.faults();
         let judge = BinaryTeacher::new(self.weights, Stream::InferJudge.seed(seed));
         let person = SimulatedPerson::new(judge, faults, Stream::InferFaults.seed(seed))?;
@@ -428,26 +467,15 @@ impl SessionRun<'_> {
         let measure = |net: &FusedMlp, wants: &[f32], signals: u64, steps: u64| {
             let mut net = net.clone();
             let judged = Judged { world, weights: wants, told: &told, mode };
-            Ok::<_, ExperimentError>(Checkpoint {
-                signals,
-                steps,
-                minutes: steps as f64 * faults.step_seconds / 60.0,
-                fraction: judged.fraction_of_oracle(&mut net, self.options, seed)?,
-                believed: Vec::new(),
-                liked: Vec::new(),
-            })
+            judged.checkpoint(&mut net, self.options, seed, signals, steps, faults.step_seconds)
         };
-        let checkpoints = &self.options.checkpoints;
-        let mut out = Vec::new();
-        let mut next = 0;
-        while next < checkpoints.len() && checkpoints[next] == 0 {
-            out.push(measure(session.network(), &wants, 0, 0)?);
-            next += 1;
-        }
+        let mut schedule = Schedule::new(self.options, faults.step_seconds);
+        schedule.due(0, 0, |g, s| measure(session.network(), &wants, g, s))?;
         let mut failed = None;
         simulate(&mut session, person, clock, Exploration::Thompson, |learner, point| {
             let mut changed = None;
             if let Some((after, new)) = &self.options.change_of_mind
+                && point.signal
                 && point.signals == *after
             {
                 wants.clone_from(new);
@@ -455,21 +483,18 @@ impl SessionRun<'_> {
                 let faults_seed = Stream::InferFaultsChanged.seed(seed);
                 changed = Some(SimulatedPerson::new(judge, faults, faults_seed)?);
             }
-            while next < checkpoints.len() && checkpoints[next] <= point.signals {
-                match measure(learner.network(), &wants, point.signals, point.steps) {
-                    Ok(c) => out.push(c),
-                    Err(e) => {
-                        failed = Some(e);
-                        return Ok::<_, SessionError>((false, None));
-                    }
-                }
-                next += 1;
+            let network = learner.network();
+            if let Err(e) =
+                schedule.due(point.signals, point.steps, |g, s| measure(network, &wants, g, s))
+            {
+                failed = Some(e);
+                return Ok::<_, SessionError>((false, None));
             }
-            Ok((next < checkpoints.len(), changed))
+            Ok((schedule.pending(), changed))
         })?;
         match failed {
-            Some(e) => Err(e),
-            None => Ok(out),
+            Some(e) => Err(e.into()),
+            None => Ok(schedule.measured),
         }
     }
 }

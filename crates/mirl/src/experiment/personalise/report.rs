@@ -48,27 +48,77 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
         let _ = writeln!(out, "| {} | {} | {:.0} |", t.seed, t.steps, t.seconds);
     }
     let header: Vec<String> = p.checkpoints.iter().map(|c| format!("{c} signals")).collect();
+    let minutes: Vec<String> = p.minutes.iter().map(|m| format!("{m} min")).collect();
     let _ = writeln!(
         out,
-        "\n## Signals to 90 % of oracle\n\n| learner | person | runs | median signals | within 40 | within 160 | changes-mind: back to 90 % after | {} |\n|---|---|---|---|---|---|---|{}",
+        "\n## Signals and minutes to 90 % of oracle; % of oracle after signals and minutes\n\n| learner | person | runs | median signals | median minutes | within 40 | within 160 | changes-mind: back to 90 % after | {} | {} |\n|---|---|---|---|---|---|---|---|{}{}",
+        minutes.join(" | "),
         header.join(" | "),
+        "---|".repeat(minutes.len()),
         "---|".repeat(header.len())
     );
     for row in &r.rows {
         let back: Vec<String> = row.back_after_change.iter().map(|b| signals(*b)).collect();
         let at: Vec<String> = row.fraction_at.iter().map(|(_, c)| percent(c)).collect();
+        let at_minutes: Vec<String> =
+            row.fraction_at_minutes.iter().map(|(_, c)| percent(c)).collect();
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {:.0} % | {:.0} % | {} | {} |",
+            "| {} | {} | {} | {} | {} | {:.0} % | {:.0} % | {} | {} | {} |",
             row.method.label(),
             row.person,
             row.runs,
             signals(row.median_signals_to_90),
+            row.median_minutes_to_90.map_or_else(|| "not reached".into(), |m| format!("{m:.1}")),
             100.0 * row.within_40,
             100.0 * row.within_160,
             if back.is_empty() { "—".into() } else { back.join(", ") },
+            at_minutes.join(" | "),
             at.join(" | ")
         );
+    }
+    let _ = writeln!(
+        out,
+        "\n## What it collects\n\nMean total-variation distance between the collected distribution and that of the oracle's picks (0: it picks what the optimum picks, in the same shares):\n\n| learner | person | {} |\n|---|---|{}",
+        header.join(" | "),
+        "---|".repeat(header.len())
+    );
+    for row in &r.rows {
+        let tv: Vec<String> = row
+            .tv_at
+            .iter()
+            .map(|(_, c)| c.map_or_else(|| "—".into(), |c| format!("{:.3}", c.mean)))
+            .collect();
+        let _ = writeln!(out, "| {} | {} | {} |", row.method.label(), row.person, tv.join(" | "));
+    }
+    if let Some(names) = paper_names(config) {
+        let _ = writeln!(
+            out,
+            "\nThe `paper` profile (0.6, 0.3, 0.1: every fruit is worth a step, so the oracle picks them all) at the last checkpoint each run reached, mean over seeds ({}):\n",
+            names.join(" / ")
+        );
+        for row in &r.rows {
+            let last: Vec<&Vec<f64>> = r
+                .runs
+                .iter()
+                .filter(|run| {
+                    run.method == row.method && run.person == row.person && run.profile == "paper"
+                })
+                .filter_map(|run| run.checkpoints.last().map(|c| &c.distribution))
+                .collect();
+            if last.is_empty() {
+                continue;
+            }
+            let mean: Vec<String> = (0..names.len())
+                .map(|k| {
+                    let m = last.iter().map(|d| d.get(k).copied().unwrap_or(0.0)).sum::<f64>()
+                        / last.len() as f64;
+                    format!("{:.1}", 100.0 * m)
+                })
+                .collect();
+            let _ =
+                writeln!(out, "- {}, {}: {} %", row.method.label(), row.person, mean.join(" / "));
+        }
     }
     out.push_str("\n## The person's time\n\nMean minutes watched by each checkpoint (at the presets' 4 steps a second):\n\n");
     for row in &r.rows {
@@ -80,6 +130,12 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
         let _ = writeln!(out, "- {}, {}: {}", row.method.label(), row.person, minutes.join(", "));
     }
     out
+}
+
+/// The fruit names when the world has the `paper` profile's three types.
+fn paper_names(config: &Config) -> Option<&[String]> {
+    let names = &config.world.fruit_types;
+    (names.len() == 3).then_some(names.as_slice())
 }
 
 /// Per row and checkpoint: the mean % of oracle and its band.
