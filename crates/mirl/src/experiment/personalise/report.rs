@@ -45,7 +45,12 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
     );
     out.push_str("## Pre-training\n\n| seed | env steps | seconds |\n|---|---|---|\n");
     for t in &r.pretraining {
-        let _ = writeln!(out, "| {} | {} | {:.0} |", t.seed, t.steps, t.seconds);
+        let seconds = if t.seconds > 0.0 {
+            format!("{:.0}", t.seconds)
+        } else {
+            "— (an earlier run's robot)".into()
+        };
+        let _ = writeln!(out, "| {} | {} | {seconds} |", t.seed, t.steps);
     }
     let header: Vec<String> = p.checkpoints.iter().map(|c| format!("{c} signals")).collect();
     let minutes: Vec<String> = p.minutes.iter().map(|m| format!("{m} min")).collect();
