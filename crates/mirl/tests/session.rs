@@ -424,3 +424,31 @@ fn infer_needs_a_robot_pre_trained_for_any_preference() {
     assert!(error.to_string().contains("any-preference"), "{error}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn an_infer_session_resumes_with_its_belief_and_replays_bit_for_bit() {
+    let dir = tempdir("resume-infer");
+    let config = any_preference_config();
+    let model = model(&dir, &config, 2);
+    let options =
+        SessionOptions { config, ..options(&dir, Learner::Infer, model.clone(), Duration::ZERO) };
+    let mut session = LiveSession::start(options).unwrap();
+    let t = teach(&mut session, 0.0, 200, None);
+    drop(session); // killed: no end, no save
+    let finished_part = FeedbackLog::load(&dir.join("session.jsonl")).unwrap();
+    let signals_before = finished_part.signals().count();
+    assert!(signals_before > 5, "{signals_before}");
+    let log_path = dir.join("session.jsonl");
+    let mut session = LiveSession::resume(&log_path, None, None, Duration::ZERO).unwrap();
+    // It comes back believing what the records taught it, and goes on.
+    let belief = session.belief().unwrap();
+    assert!(belief.signals() > 0 && belief.signals() <= signals_before as u64);
+    let t = teach(&mut session, t, 200, None);
+    let finished = session.finish(t + 1.0).unwrap();
+    let log = FeedbackLog::load(&log_path).unwrap();
+    let told = log.records.iter().filter(|r| matches!(r, Record::Episode { told: Some(_), .. }));
+    assert_eq!(told.count() as u64, finished.stats.episodes);
+    let (bytes, _) = replayed_bytes(&log_path, &model, None);
+    assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
+    std::fs::remove_dir_all(dir).ok();
+}
