@@ -170,17 +170,22 @@ mod tests {
         SessionLearner::new(Path::new("simulated"), config, toml, kind, 2, net).unwrap()
     }
 
-    fn run(kind: Learner, change: Option<u64>) -> (Vec<SessionPoint>, SessionLearner) {
-        let mut l = learner(kind);
-        let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
-        let person = SimulatedPerson::new(judge, Preset::Ideal.faults(), 4).unwrap();
-        let clock = SimulatedClock {
+    /// A step every 0.25 s, up to 20,000, fixed seeds.
+    fn test_clock() -> SimulatedClock {
+        SimulatedClock {
             step_seconds: 0.25,
             max_steps: 20_000,
             env_seed: 5,
             acting_seed: 6,
             keep_records: false,
-        };
+        }
+    }
+
+    fn run(kind: Learner, change: Option<u64>) -> (Vec<SessionPoint>, SessionLearner) {
+        let mut l = learner(kind);
+        let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
+        let person = SimulatedPerson::new(judge, Preset::Ideal.faults(), 4).unwrap();
+        let clock = test_clock();
         let mut points = Vec::new();
         simulate(&mut l, person, clock, Exploration::Thompson, |_, point| {
             if !point.signal {
@@ -223,13 +228,7 @@ mod tests {
         let mut l = learner_with(Learner::Infer, Some(silence));
         let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
         let person = SimulatedPerson::new(judge, Preset::Sparse.faults(), 4).unwrap();
-        let clock = SimulatedClock {
-            step_seconds: 0.25,
-            max_steps: 20_000,
-            env_seed: 5,
-            acting_seed: 6,
-            keep_records: false,
-        };
+        let clock = test_clock();
         simulate(&mut l, person, clock, Exploration::Thompson, |_, p| Ok((p.signals < 30, None)))
             .unwrap();
         let belief = l.belief().unwrap();
