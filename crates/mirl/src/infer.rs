@@ -378,6 +378,15 @@ impl Posterior {
         self.particle_at(rng.random::<f64>())
     }
 
+    /// What the robot is told to want this episode: a draw by `rng`
+    /// (Thompson) or the posterior mean (exploit).
+    pub fn told(&self, exploration: Exploration, rng: &mut impl rand::Rng) -> Vec<f32> {
+        match exploration {
+            Exploration::Thompson => self.sample_with(rng),
+            Exploration::Exploit => self.mean().iter().map(|&w| w as f32).collect(),
+        }
+    }
+
     /// The particle at cumulative weight `u` in [0, 1).
     fn particle_at(&self, u: f64) -> Vec<f32> {
         let weights = self.weights();

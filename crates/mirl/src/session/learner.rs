@@ -3,7 +3,7 @@
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
-use mirl_env::{Env, FruitWorld, Task};
+use mirl_env::{Env, FruitWorld};
 use serde::Serialize;
 
 use super::{Policy, SessionError};
@@ -311,11 +311,8 @@ impl SessionLearner {
         let Some(told) = told else {
             return Ok(());
         };
-        let weights = self.world.task().weights.clone();
-        let k = weights.len();
-        let task = Task::new("told", weights, told.to_vec(), k)
-            .map_err(|e| self.inconsistent(format!("its `told`: {e}")))?;
-        self.world.set_task(&task).map_err(|e| self.inconsistent(e.to_string()))
+        super::tell_world(&mut self.world, told)
+            .map_err(|e| self.inconsistent(format!("its `told`: {e}")))
     }
 
     fn end_display(&mut self, time: f64) {

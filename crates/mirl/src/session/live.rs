@@ -5,7 +5,7 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use mirl_env::{Env, FruitWorld, Task};
+use mirl_env::{Env, FruitWorld};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -357,13 +357,8 @@ impl LiveSession {
         let Some(belief) = &self.belief else {
             return Ok(None);
         };
-        let told: Vec<f32> = match self.exploration {
-            Exploration::Thompson => belief.sample_with(&mut self.telling),
-            Exploration::Exploit => belief.mean().iter().map(|&w| w as f32).collect(),
-        };
-        let weights = self.world.task().weights.clone();
-        let k = weights.len();
-        self.world.set_task(&Task::new("told", weights, told.clone(), k)?)?;
+        let told = belief.told(self.exploration, &mut self.telling);
+        super::tell_world(&mut self.world, &told)?;
         self.told = Some(told.clone());
         Ok(Some(told))
     }

@@ -33,7 +33,7 @@ pub use simulated::{SessionPoint, SimulatedClock, simulate};
 
 use std::path::PathBuf;
 
-use mirl_env::EnvError;
+use mirl_env::{EnvError, FruitWorld, Task};
 use thiserror::Error;
 
 use crate::checkpoint::CheckpointError;
@@ -83,4 +83,12 @@ pub enum SessionError {
     InferNeedsAnyPreference,
     #[error("the learner thread stopped: {0}")]
     LearnerGone(String),
+}
+
+/// Tells the robot in `world` it wants `told` (its descriptor) from the
+/// next episode on; the rewards stay the task's.
+fn tell_world(world: &mut FruitWorld, told: &[f32]) -> Result<(), EnvError> {
+    let weights = world.task().weights.clone();
+    let k = weights.len();
+    world.set_task(&Task::new("told", weights, told.to_vec(), k)?)
 }

@@ -4,7 +4,7 @@
 //! learners a person would meet (`a2c`, `tamer`, `infer`) in signals, by
 //! the very code that learns in `mirl teach`.
 
-use mirl_env::{Env, Task};
+use mirl_env::Env;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
@@ -99,19 +99,10 @@ pub fn simulate<T: Teacher>(
             version = learner.updates();
         }
         if world.needs_reset() {
-            let told = match learner.belief() {
-                None => None,
-                Some(belief) => {
-                    let told = match exploration {
-                        Exploration::Thompson => belief.sample_with(&mut telling),
-                        Exploration::Exploit => belief.mean().iter().map(|&w| w as f32).collect(),
-                    };
-                    let weights = world.task().weights.clone();
-                    let k = weights.len();
-                    world.set_task(&Task::new("told", weights, told.clone(), k)?)?;
-                    Some(told)
-                }
-            };
+            let told = learner.belief().map(|belief| belief.told(exploration, &mut telling));
+            if let Some(told) = &told {
+                super::tell_world(&mut world, told)?;
+            }
             let seed = Stream::SessionEpisode(episodes).seed(clock.env_seed);
             world.reset(Some(seed), &mut obs)?;
             let layout = world.layout();
