@@ -348,6 +348,25 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
     }
     let md = std::fs::read_to_string(first.join("personalise.md")).unwrap();
     assert!(md.contains("a2c fine-tuning (paper)") && md.contains("Deep TAMER"), "{md}");
+    // The ceiling: each seed's robot told each profile's weights (changes-mind apart).
+    let ceiling = json["ceiling"].as_array().unwrap();
+    assert_eq!(ceiling.len(), 2);
+    for c in ceiling {
+        let seed = &c["seed"];
+        let mut profiles: Vec<&str> = runs
+            .iter()
+            .filter(|r| &r["seed"] == seed && r["profile"] != "changes-mind")
+            .map(|r| r["profile"].as_str().unwrap())
+            .collect();
+        profiles.sort_unstable();
+        profiles.dedup();
+        let told = c["profiles"].as_array().unwrap();
+        assert_eq!(told.len(), profiles.len(), "{c}");
+        assert!(
+            told.iter().all(|p| p[1].as_f64().is_some_and(|f| (-2.0..=1.0 + 1e-9).contains(&f)))
+        );
+    }
+    assert!(md.contains("The ceiling: each robot told the person's true weights"), "{md}");
     assert!(runs.iter().any(|r| r["profile"] == "changes-mind"));
     assert!(runs.iter().all(|r| r["checkpoints"][0]["signals"] == 0));
     // The same robots again, from the first run: no pre-training.
@@ -364,6 +383,16 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
     ]);
     assert!(again.status.success(), "{}", text(&again.stderr));
     assert!(text(&again.stdout).contains("robots from"), "{}", text(&again.stdout));
+    // The same robots, the same ceiling, to the bit.
+    let second: PathBuf = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| *p != first)
+        .expect("the second run's folder");
+    let json2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(second.join("personalise.json")).unwrap())
+            .unwrap();
+    assert_eq!(json2["ceiling"], json["ceiling"]);
     // A paper config cannot run the study: its robot is not told the weights.
     let refused =
         mirl(&["exp", "personalise", "--config", "configs/smoke.toml", "--out", dir, "--quiet"]);

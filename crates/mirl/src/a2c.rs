@@ -16,7 +16,8 @@ use serde::{Deserialize, Serialize};
 use crate::credit::FeedbackLedger;
 use crate::field::{FieldError, at_least_one, non_negative, positive};
 use crate::nn::{
-    ActorCritic, FusedMlp, LossWeights, MlpShape, OptimizerConfig, UpdateBatch, UpdateStats,
+    ActorCritic, FirstLayer, FusedMlp, LossWeights, MlpShape, OptimizerConfig, UpdateBatch,
+    UpdateStats,
 };
 use crate::person::SimulatedPerson;
 use crate::policy::{sample_action, uniform_f32};
@@ -64,6 +65,10 @@ pub struct A2cConfig {
     pub normalize_advantage: bool,
     /// The optimiser. SB3's A2C: RMSprop (alpha 0.99, eps 1e-5).
     pub optimizer: OptimizerConfig,
+    /// How the network's first layer is computed: `dense` (one matrix
+    /// product, the reference) or `sparse` (from the observation's non-zero
+    /// entries; the same up to summation order, and faster).
+    pub first_layer: FirstLayer,
 }
 
 impl Default for A2cConfig {
@@ -81,6 +86,7 @@ impl Default for A2cConfig {
             max_grad_norm: 0.5,
             normalize_advantage: false,
             optimizer: OptimizerConfig::default(),
+            first_layer: FirstLayer::Dense,
         }
     }
 }
@@ -116,11 +122,13 @@ impl A2cConfig {
         actions: usize,
         seed: u64,
     ) -> Result<FusedMlp, FieldError> {
-        FusedMlp::new(
+        let mut net = FusedMlp::new(
             MlpShape { obs_len, hidden: self.hidden.clone(), actions },
             self.optimizer,
             seed,
-        )
+        )?;
+        net.set_first_layer(self.first_layer);
+        Ok(net)
     }
 
     fn loss_weights(&self) -> LossWeights {
@@ -150,6 +158,7 @@ impl<M: ActorCritic> A2c<M> {
     /// pre-trained network must not bring pre-training's RMSprop averages).
     pub fn new(config: A2cConfig, mut model: M, seed: u64) -> Self {
         model.reset_optimizer();
+        model.set_first_layer(config.first_layer);
         let (copies, obs_len) = (config.copies, model.obs_len());
         Self {
             buffer: RolloutBuffer::new(config.n_steps, copies, obs_len),

@@ -3,7 +3,7 @@
 //! the named tensors, differentiated by central finite differences.
 
 use mirl::nn::{
-    ActorCritic, FusedMlp, LossWeights, MlpShape, OptimizerConfig, Tensor, UpdateBatch,
+    ActorCritic, FirstLayer, FusedMlp, LossWeights, MlpShape, OptimizerConfig, Tensor, UpdateBatch,
 };
 
 struct Batch {
@@ -93,7 +93,12 @@ fn reference_loss(tensors: &[Tensor], shape: &MlpShape, b: &Batch, w: &LossWeigh
 }
 
 fn check(shape: MlpShape, weights: LossWeights, seed: u64) {
+    check_with(shape, weights, seed, FirstLayer::Dense);
+}
+
+fn check_with(shape: MlpShape, weights: LossWeights, seed: u64, first_layer: FirstLayer) {
     let mut net = FusedMlp::new(shape.clone(), OptimizerConfig::default(), seed).unwrap();
+    net.set_first_layer(first_layer);
     // Larger random biases than the init gives, so every path carries gradient.
     let mut s = seed ^ 99;
     let params: Vec<f32> =
@@ -169,6 +174,17 @@ fn check(shape: MlpShape, weights: LossWeights, seed: u64) {
 fn gradients_match_finite_differences_sb3_loss() {
     let shape = MlpShape { obs_len: 7, hidden: vec![6, 5], actions: 5 };
     check(shape, LossWeights { ent_coef: 0.0, vf_coef: 0.5, max_grad_norm: 0.5 }, 1);
+}
+
+#[test]
+fn the_sparse_first_layer_matches_finite_differences_too() {
+    let weights = LossWeights { ent_coef: 0.05, vf_coef: 0.5, max_grad_norm: 0.5 };
+    check_with(
+        MlpShape { obs_len: 9, hidden: vec![6, 5], actions: 5 },
+        weights,
+        4,
+        FirstLayer::Sparse,
+    );
 }
 
 #[test]

@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use super::linalg::{MatMut, MatRef, add_bias, column_sums, gemm, orthogonal, tanh_in_place};
 use super::optim::{Optimizer, OptimizerConfig};
-use super::{ActorCritic, LossWeights, Tensor, UpdateBatch, UpdateStats};
+use super::sparse::SparseBatch;
+use super::{ActorCritic, FirstLayer, LossWeights, Tensor, UpdateBatch, UpdateStats};
 use crate::field::FieldError;
 
 /// The sizes of an actor-critic MLP.
@@ -52,6 +53,8 @@ struct Layers {
     critic: Vec<Dense>,
     h0: usize,
     obs_len: usize,
+    /// How the first layer is computed (not part of the model: a setting).
+    first_layer: FirstLayer,
 }
 
 impl Layers {
@@ -95,6 +98,7 @@ fn forward_rows(
     acts: &mut Activations,
     obs: &[f32],
     offset: usize,
+    sparse: &mut SparseBatch,
 ) {
     let d = layers.obs_len;
     assert_eq!(obs.len() % d, 0, "observation batch is not a whole number of rows");
@@ -102,13 +106,16 @@ fn forward_rows(
     let (h0, width) = (layers.h0, 2 * layers.h0);
     acts.ensure(layers, offset + rows);
     let first_out = &mut acts.first[offset * width..(offset + rows) * width];
-    gemm(
-        1.0,
-        MatRef::new(obs, rows, d),
-        layers.first.weight(params),
-        0.0,
-        MatMut::new(first_out, rows, width),
-    );
+    let weight = layers.first.weight(params);
+    match layers.first_layer {
+        FirstLayer::Dense => {
+            gemm(1.0, MatRef::new(obs, rows, d), weight, 0.0, MatMut::new(first_out, rows, width))
+        }
+        FirstLayer::Sparse => {
+            sparse.read(obs, d);
+            sparse.forward(weight.data, first_out);
+        }
+    }
     add_bias(first_out, &params[layers.first.b..layers.first.b + width]);
     tanh_in_place(first_out);
     for critic in [false, true] {
@@ -160,6 +167,8 @@ pub struct FusedMlp {
     rollout_steps: Vec<usize>,
     /// Loss gradients with respect to each layer output.
     deltas: Activations,
+    /// The informative entries of the last batch (the sparse first layer).
+    sparse: SparseBatch,
 }
 
 /// Gains of SB3's orthogonal init.
@@ -203,7 +212,14 @@ impl FusedMlp {
         };
         let actor = branch(shape.actions);
         let critic = branch(1);
-        let layers = Layers { first, actor, critic, h0, obs_len: shape.obs_len };
+        let layers = Layers {
+            first,
+            actor,
+            critic,
+            h0,
+            obs_len: shape.obs_len,
+            first_layer: FirstLayer::Dense,
+        };
         let mut net = Self {
             params: vec![0.0; len],
             grads: vec![0.0; len],
@@ -214,6 +230,7 @@ impl FusedMlp {
             rollout: Activations::default(),
             rollout_steps: Vec::new(),
             deltas: Activations::default(),
+            sparse: SparseBatch::default(),
         };
         net.initialise(seed);
         Ok(net)
@@ -222,6 +239,11 @@ impl FusedMlp {
     /// The network's sizes.
     pub fn shape(&self) -> &MlpShape {
         &self.shape
+    }
+
+    /// How the first layer is computed.
+    pub fn first_layer(&self) -> FirstLayer {
+        self.layers.first_layer
     }
 
     /// Number of parameters.
@@ -279,7 +301,14 @@ impl FusedMlp {
         batch: &UpdateBatch<'_>,
         weights: &LossWeights,
     ) -> UpdateStats {
-        forward_rows(&self.layers, &self.params, &mut self.scratch, batch.observations, 0);
+        forward_rows(
+            &self.layers,
+            &self.params,
+            &mut self.scratch,
+            batch.observations,
+            0,
+            &mut self.sparse,
+        );
         let acts = std::mem::take(&mut self.scratch);
         let stats = self.gradients_from(&acts, batch, weights);
         self.scratch = acts;
@@ -345,8 +374,8 @@ impl FusedMlp {
 
     /// Back-propagates the output deltas already in place.
     fn backward(&mut self, acts: &Activations, observations: &[f32], rows: usize) {
-        let (layers, params, grads, deltas) =
-            (&self.layers, &self.params, &mut self.grads, &mut self.deltas);
+        let (layers, params, grads, deltas, sparse) =
+            (&self.layers, &self.params, &mut self.grads, &mut self.deltas, &mut self.sparse);
         let (h0, width) = (layers.h0, 2 * layers.h0);
         let first_out = &acts.first[..rows * width];
         for critic in [false, true] {
@@ -392,14 +421,22 @@ impl FusedMlp {
         }
         let d = layers.obs_len;
         let (gw, gb) = grads[layers.first.w..layers.first.b + width].split_at_mut(d * width);
-        gemm(
-            1.0,
-            MatRef::new(observations, rows, d).t(),
-            MatRef::new(first_delta, rows, width),
-            0.0,
-            MatMut::new(gw, d, width),
-        );
+        let observations = &observations[..rows * d];
+        let first_delta = &first_delta[..];
         column_sums(first_delta, rows, width, gb);
+        match layers.first_layer {
+            FirstLayer::Dense => gemm(
+                1.0,
+                MatRef::new(observations, rows, d).t(),
+                MatRef::new(first_delta, rows, width),
+                0.0,
+                MatMut::new(gw, d, width),
+            ),
+            FirstLayer::Sparse => {
+                sparse.read(observations, d);
+                sparse.weight_gradient(first_delta, gb, gw);
+            }
+        }
     }
 
     /// One step of weighted regression of the actor's outputs: row r's
@@ -426,7 +463,14 @@ impl FusedMlp {
         if rows == 0 {
             return 0.0;
         }
-        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
+        forward_rows(
+            &self.layers,
+            &self.params,
+            &mut self.scratch,
+            observations,
+            0,
+            &mut self.sparse,
+        );
         let acts = std::mem::take(&mut self.scratch);
         self.deltas.ensure(&self.layers, rows);
         let a = self.shape.actions;
@@ -507,7 +551,14 @@ impl ActorCritic for FusedMlp {
     }
 
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]) {
-        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
+        forward_rows(
+            &self.layers,
+            &self.params,
+            &mut self.scratch,
+            observations,
+            0,
+            &mut self.sparse,
+        );
         outputs(&self.scratch, self.shape.actions, 0, observations.len() / self.layers.obs_len)
     }
 
@@ -517,7 +568,14 @@ impl ActorCritic for FusedMlp {
             self.rollout_steps.clear();
         }
         if self.rollout_steps.len() == step && self.rollout_steps.iter().all(|&r| r == rows) {
-            forward_rows(&self.layers, &self.params, &mut self.rollout, observations, step * rows);
+            forward_rows(
+                &self.layers,
+                &self.params,
+                &mut self.rollout,
+                observations,
+                step * rows,
+                &mut self.sparse,
+            );
             self.rollout_steps.push(rows);
             outputs(&self.rollout, self.shape.actions, step * rows, rows)
         } else {
@@ -556,6 +614,12 @@ impl ActorCritic for FusedMlp {
 
     fn reset_optimizer(&mut self) {
         self.optimizer.reset();
+    }
+
+    fn set_first_layer(&mut self, first_layer: FirstLayer) {
+        self.layers.first_layer = first_layer;
+        // Activations kept from the other path must not meet this one's.
+        self.rollout_steps.clear();
     }
 
     fn tensors(&self) -> Vec<Tensor> {

@@ -12,9 +12,28 @@
 pub mod linalg;
 mod mlp;
 pub mod optim;
+mod sparse;
 
 pub use mlp::{FusedMlp, MlpShape};
 pub use optim::{Optimizer, OptimizerConfig};
+
+use serde::{Deserialize, Serialize};
+
+/// How a network computes its first layer (`a2c.first_layer`). Both compute
+/// the same function and differ only in summation order, so in the last
+/// bits; each is deterministic on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FirstLayer {
+    /// One matrix product over every input (the reference).
+    #[default]
+    Dense,
+    /// From the observation's non-zero entries alone: a gather-add forward
+    /// and a weight gradient that touches only their rows. The observations
+    /// are mostly zeros (the grid view at most 13 of 259, the egocentric
+    /// one its blocked border and a few fruits), so this is faster.
+    Sparse,
+}
 
 /// One named parameter tensor (row-major), as checkpoints store them.
 #[derive(Debug, Clone, PartialEq)]
@@ -96,6 +115,11 @@ pub trait ActorCritic: Send {
     }
     /// Forgets the optimiser's state (a new training phase).
     fn reset_optimizer(&mut self);
+    /// Chooses how the first layer is computed; an engine with one way
+    /// ignores this.
+    fn set_first_layer(&mut self, first_layer: FirstLayer) {
+        let _ = first_layer;
+    }
     /// The parameters as named tensors.
     fn tensors(&self) -> Vec<Tensor>;
     /// Overwrites the parameters from named tensors of the same names and

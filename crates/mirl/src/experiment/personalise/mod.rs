@@ -163,6 +163,19 @@ pub struct Row {
     pub back_after_change: Vec<Option<u64>>,
 }
 
+/// The ceiling of inference: a seed's robot told each person's true
+/// weights (what a learner that knew them at once would reach).
+#[derive(Debug, Clone, Serialize)]
+pub struct Ceiling {
+    /// The seed (of the robot).
+    pub seed: u64,
+    /// % of oracle (a fraction) per profile, `changes-mind` apart, in the
+    /// study's order, with the profile's name.
+    pub profiles: Vec<(String, Option<f64>)>,
+    /// Their mean, with its CI over profiles.
+    pub mean: Option<MeanCi>,
+}
+
 /// `personalise.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct PersonaliseResults {
@@ -170,6 +183,10 @@ pub struct PersonaliseResults {
     pub experiment: &'static str,
     /// Each seed's pre-training.
     pub pretraining: Vec<Pretraining>,
+    /// Each seed's robot told the truth: the ceiling of every `infer` row.
+    pub ceiling: Vec<Ceiling>,
+    /// The ceiling over seeds and profiles (mean, CI over all of them).
+    pub ceiling_overall: Option<MeanCi>,
     /// Every run.
     pub runs: Vec<RunResult>,
     /// Per exploration and person.
@@ -324,8 +341,13 @@ pub fn run(
         })
     })?;
     let rows = rows(config, &runs);
+    let ceiling = ceilings(config, &robots, &seeds, &per_seed)?;
+    let all: Vec<f64> =
+        ceiling.iter().flat_map(|c| c.profiles.iter().filter_map(|(_, f)| *f)).collect();
     let results = PersonaliseResults {
         experiment: "personalise",
+        ceiling_overall: mean_ci(&all),
+        ceiling,
         pretraining: robots.into_iter().map(|(_, p)| p).collect(),
         runs,
         rows,
@@ -335,6 +357,54 @@ pub fn run(
     write_file(&dir.join("personalise.csv"), report::curves_csv(&results))?;
     report::figure(&results, &dir.join("fig_personalise.png"), &dir.join("fig_personalise.svg"))?;
     Ok(results)
+}
+
+/// Each seed's robot told each profile's true weights, evaluated as the
+/// `infer` rows are (sampling, the same evaluation stream and episodes).
+fn ceilings(
+    config: &Config,
+    robots: &[(FusedMlp, Pretraining)],
+    seeds: &[u64],
+    per_seed: &[Vec<Profile>],
+) -> Result<Vec<Ceiling>, ExperimentError> {
+    let p = &config.personalise;
+    let options = InferOptions {
+        infer: p.infer,
+        window: p.credit,
+        exploration: Exploration::Exploit,
+        checkpoints: Vec::new(),
+        minutes: Vec::new(),
+        max_steps: 0,
+        eval_episodes: p.eval_episodes,
+        eval_copies: config.a2c.copies,
+        change_of_mind: None,
+    };
+    let jobs: Vec<(usize, usize)> = (0..seeds.len())
+        .flat_map(|s| {
+            let profiles = &per_seed[s];
+            (0..profiles.len()).filter(|&i| profiles[i].change.is_none()).map(move |i| (s, i))
+        })
+        .collect();
+    let fractions = parallel_map(&jobs, p.workers, |&(s, i)| {
+        let weights = &per_seed[s][i].weights;
+        let judged =
+            Judged { world: &config.world, weights, told: weights, mode: PolicyMode::Stochastic };
+        let mut net = robots[s].0.clone();
+        let checkpoint = judged.checkpoint(&mut net, &options, seeds[s], 0, 0, 0.0)?;
+        Ok::<_, ExperimentError>(checkpoint.fraction)
+    })?;
+    Ok((0..seeds.len())
+        .map(|s| {
+            let profiles: Vec<(String, Option<f64>)> = jobs
+                .iter()
+                .zip(&fractions)
+                .filter(|((js, _), _)| *js == s)
+                .map(|((_, i), f)| (per_seed[s][*i].name.clone(), *f))
+                .collect();
+            let known: Vec<f64> = profiles.iter().filter_map(|(_, f)| *f).collect();
+            Ceiling { seed: seeds[s], mean: mean_ci(&known), profiles }
+        })
+        .collect())
 }
 
 fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {

@@ -52,6 +52,19 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
         };
         let _ = writeln!(out, "| {} | {} | {seconds} |", t.seed, t.steps);
     }
+    let _ = writeln!(
+        out,
+        "\n## The ceiling: each robot told the person's true weights\n\nWhat a learner that knew the weights at once would reach with this robot (sampling, as `infer` is evaluated; profiles as in the rows below, `changes-mind` apart). The `infer` rows are measured on the same episodes against the same oracle: what they lose below this line is the inference's, what this line loses below 100 % is the robot's.\n\n| seed | profiles | % of oracle told the truth |\n|---|---|---|"
+    );
+    for c in &r.ceiling {
+        let _ = writeln!(out, "| {} | {} | {} |", c.seed, c.profiles.len(), percent(&c.mean));
+    }
+    let _ = writeln!(
+        out,
+        "| all | {} | {} |",
+        r.ceiling.iter().map(|c| c.profiles.len()).sum::<usize>(),
+        percent(&r.ceiling_overall)
+    );
     let header: Vec<String> = p.checkpoints.iter().map(|c| format!("{c} signals")).collect();
     let minutes: Vec<String> = p.minutes.iter().map(|m| format!("{m} min")).collect();
     let _ = writeln!(
