@@ -452,3 +452,70 @@ fn an_infer_session_resumes_with_its_belief_and_replays_bit_for_bit() {
     assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn a_frame_is_recorded_when_it_was_displayed_not_when_it_was_computed() {
+    let dir = tempdir("displayed");
+    let config = config();
+    let model = model(&dir, &config, 1);
+    let mut session =
+        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+    // Nothing computed yet: nothing to record as displayed.
+    assert!(!session.displayed(0.1).unwrap());
+    let mut t = 0.0;
+    let mut frames = Vec::new();
+    for i in 0..120u64 {
+        t += 0.5;
+        let frame = session.prepare().unwrap();
+        // Asked again before it is shown (a page that reconnects): the same frame.
+        assert_eq!(session.prepare().unwrap(), frame);
+        // A press that reaches the server between computing and drawing
+        // (it was about the frame before) is logged before this frame.
+        if i % 5 == 0 {
+            session.signal(1.0, t + 0.05).unwrap();
+        }
+        // The page drew it 0.2 s after it was computed.
+        assert!(session.displayed(t + 0.2).unwrap());
+        frames.push((frame, t + 0.2));
+        session.poll().unwrap();
+    }
+    // The last frame is computed, never shown: the end records it.
+    session.prepare().unwrap();
+    let finished = session.finish(t + 1.0).unwrap();
+    let log = FeedbackLog::load(&finished.log).unwrap();
+    let mut shown = log.records.iter().filter_map(|r| match r {
+        Record::Episode { index, time, .. } => Some((Shown::Episode { index: *index }, *time)),
+        Record::Step { index, action, time, picked } => Some((
+            Shown::Step {
+                index: *index,
+                action: usize::from(*action),
+                picked: *picked,
+                done: false,
+            },
+            *time,
+        )),
+        _ => None,
+    });
+    for (i, (frame, when)) in frames.iter().enumerate() {
+        let (logged, time) = shown.next().unwrap();
+        // Steps are logged at the time they were displayed.
+        assert_eq!(time, *when, "frame {i}");
+        match (frame, logged) {
+            (
+                Shown::Step { index, action, picked, .. },
+                Shown::Step { index: j, action: a, picked: p, .. },
+            ) => {
+                assert_eq!((*index, *action, *picked), (j, a, p));
+            }
+            (a, b) => assert_eq!(*a, b),
+        }
+    }
+    // The frame never shown is there too, at the end's time.
+    assert_eq!(shown.next().map(|(_, time)| time), Some(t + 1.0));
+    let times: Vec<f64> = log.records.iter().filter_map(Record::time).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "the log is in time order");
+    // And it replays to the session's checkpoint, bit for bit.
+    let (bytes, _) = replayed_bytes(&finished.log, &model, None);
+    assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -152,6 +152,38 @@ pub struct LiveSession {
     pending_saves: usize,
     learner_failed: Option<String>,
     notices: Vec<Notice>,
+    /// What [`LiveSession::prepare`] computed and the person has not yet
+    /// been shown: its record waits for the time it is displayed.
+    pending: Option<Pending>,
+}
+
+/// A computed frame, not yet on screen.
+#[derive(Debug, Clone)]
+enum Pending {
+    Episode { index: u64, layout: mirl_env::Layout, told: Option<Vec<f32>> },
+    Step { index: u64, action: u8, picked: Option<usize>, done: bool },
+}
+
+impl Pending {
+    fn shown(&self) -> Shown {
+        match *self {
+            Pending::Episode { index, .. } => Shown::Episode { index },
+            Pending::Step { index, action, picked, done } => {
+                Shown::Step { index, action: usize::from(action), picked, done }
+            }
+        }
+    }
+
+    fn record(self, time: f64) -> Record {
+        match self {
+            Pending::Episode { index, layout, told } => {
+                Record::Episode { index, time, layout, told }
+            }
+            Pending::Step { index, action, picked, .. } => {
+                Record::Step { index, action, time, picked }
+            }
+        }
+    }
 }
 
 impl LiveSession {
@@ -299,6 +331,7 @@ impl LiveSession {
             pending_saves: 0,
             learner_failed,
             notices: Vec::new(),
+            pending: None,
         }
     }
 
@@ -324,25 +357,59 @@ impl LiveSession {
     }
 
     /// Shows the next thing: a new episode's first state when the last one
-    /// is over (or none began), else the robot's next step.
+    /// is over (or none began), else the robot's next step; it is recorded
+    /// as shown at `elapsed`. A front end that draws at once (the terminal)
+    /// calls this; one that learns later when the person saw it calls
+    /// [`LiveSession::prepare`] and [`LiveSession::displayed`].
     pub fn advance(&mut self, elapsed: f64) -> Result<Shown, SessionError> {
-        let time = self.time(elapsed);
-        if self.world.needs_reset() {
+        let shown = self.prepare()?;
+        self.displayed(elapsed)?;
+        Ok(shown)
+    }
+
+    /// Computes the next frame without recording it: the world moves on,
+    /// and its record waits for [`LiveSession::displayed`], so that credit
+    /// goes by what the person saw, when they saw it. Asked again before
+    /// then, it gives the same frame (a page that reconnects draws it again).
+    pub fn prepare(&mut self) -> Result<Shown, SessionError> {
+        if let Some(pending) = &self.pending {
+            return Ok(pending.shown());
+        }
+        let pending = if self.world.needs_reset() {
             let index = self.stats.episodes;
             let told = self.tell()?;
             let seed = Stream::SessionEpisode(index).seed(self.env_seed);
             self.world.reset(Some(seed), &mut self.obs)?;
-            self.record(Record::Episode { index, time, layout: self.world.layout(), told })?;
-            return Ok(Shown::Episode { index });
-        }
-        if self.lockstep {
-            self.sync()?;
-        }
-        let action = self.policy.act(&self.obs, &mut self.rng);
-        let step = self.world.step(action, &mut self.obs)?;
-        let index = self.stats.steps;
-        self.record(Record::Step { index, action: action as u8, time, picked: step.picked })?;
-        Ok(Shown::Step { index, action, picked: step.picked, done: step.done() })
+            Pending::Episode { index, layout: self.world.layout(), told }
+        } else {
+            if self.lockstep {
+                self.sync()?;
+            }
+            let action = self.policy.act(&self.obs, &mut self.rng);
+            let step = self.world.step(action, &mut self.obs)?;
+            // One of the world's five actions.
+            let action = action as u8;
+            Pending::Step {
+                index: self.stats.steps,
+                action,
+                picked: step.picked,
+                done: step.done(),
+            }
+        };
+        let shown = pending.shown();
+        self.pending = Some(pending);
+        Ok(shown)
+    }
+
+    /// Records the prepared frame as displayed at `elapsed` (the front
+    /// end's clock, like every time here); false when nothing was waiting.
+    pub fn displayed(&mut self, elapsed: f64) -> Result<bool, SessionError> {
+        let Some(pending) = self.pending.take() else {
+            return Ok(false);
+        };
+        let time = self.time(elapsed);
+        self.record(pending.record(time))?;
+        Ok(true)
     }
 
     /// What an `infer` robot is told this episode: a draw from the latest
@@ -439,6 +506,9 @@ impl LiveSession {
     /// Ends the session: records the end, saves the checkpoint, waits for
     /// the learner to finish.
     pub fn finish(mut self, elapsed: f64) -> Result<Finished, SessionError> {
+        // A frame computed but never shown still happened: the log keeps it
+        // (else the world could not be replayed), at the end's time.
+        self.displayed(elapsed)?;
         let time = self.time(elapsed);
         self.record(Record::End { time })?;
         self.save(elapsed)?;
