@@ -3,6 +3,7 @@
 
 mod progress;
 mod runs;
+mod serve;
 mod teach;
 
 use std::path::PathBuf;
@@ -142,6 +143,39 @@ enum Command {
         /// Continue the interrupted (or finished) session of this feedback log.
         #[arg(long)]
         resume: Option<PathBuf>,
+    },
+    /// Teach in the browser: serve many participants at once, each with an unguessable link,
+    /// their own session, log and personalised robot under --out.
+    Serve {
+        /// The pre-trained checkpoint every participant starts from.
+        #[arg(long)]
+        model: PathBuf,
+        /// The sessions' config (default: the one the checkpoint was trained with).
+        #[arg(long, short)]
+        config: Option<PathBuf>,
+        /// How the robots learn (as for `mirl teach`; default: `infer` for a robot
+        /// pre-trained for any preference, else `a2c`).
+        #[arg(long, value_enum)]
+        learner: Option<LearnerArg>,
+        /// The run folder: participants.json (their links) and participants/<id>/.
+        /// Serving an existing folder again resumes its sessions.
+        #[arg(long, default_value = "runs/serve")]
+        out: PathBuf,
+        /// The address to listen on. Anything but loopback also needs --allow-remote.
+        #[arg(long, default_value = "127.0.0.1")]
+        address: std::net::IpAddr,
+        /// The port (0: any free one; the links printed say which).
+        #[arg(long, default_value_t = 8000)]
+        port: u16,
+        /// Allow an address other machines can reach.
+        #[arg(long)]
+        allow_remote: bool,
+        /// Participants to make links for (a new run folder only).
+        #[arg(long, default_value_t = 1)]
+        participants: usize,
+        /// Seed of every participant's episodes and learner.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// Re-run the learning of a feedback log: rebuilds the session's checkpoint bit for bit,
     /// or feeds the same feedback to another learner.
@@ -360,6 +394,27 @@ fn run(cli: Cli) -> Result<()> {
                 resume,
             })
         }
+        Command::Serve {
+            model,
+            config,
+            learner,
+            out,
+            address,
+            port,
+            allow_remote,
+            participants,
+            seed,
+        } => serve::serve(serve::ServeArgs {
+            model,
+            config,
+            learner: learner.map(Into::into),
+            out,
+            address,
+            port,
+            allow_remote,
+            participants,
+            seed,
+        }),
         Command::Replay { log, model, learner, out } => {
             teach::replay(&log, model.as_deref(), learner.map(Into::into), out.as_deref())
         }

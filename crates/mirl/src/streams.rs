@@ -91,6 +91,11 @@ pub enum Stream {
     /// What the robot is told each episode of part `part` of a live `infer`
     /// session (its Thompson draws), from the learner seed.
     SessionTelling(u64),
+    /// `mirl serve`: participant `n`'s episode layouts (the session's env
+    /// seed), from the server's seed.
+    ServeEnv(u64),
+    /// `mirl serve`: participant `n`'s learner seed, from the server's seed.
+    ServeLearner(u64),
     /// The random robot of `mirl demo`, from the demo's seed.
     DemoActions,
     /// Held-out preference profiles (drawn once, from the evaluation's seed).
@@ -155,6 +160,8 @@ impl Stream {
             Stream::SessionTamerHead => packed(5, 0, 0),
             Stream::SessionPosterior => packed(5, 0, 1),
             Stream::SessionTelling(part) => packed(9, 0, part as usize),
+            Stream::ServeEnv(n) => packed(10, n as usize, 0),
+            Stream::ServeLearner(n) => packed(10, n as usize, 1),
             Stream::DemoActions => Masked(0xDE70),
             Stream::HeldOutProfiles => packed(6, 0, 0),
             Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),
@@ -291,6 +298,16 @@ mod tests {
         // (The learner's own draws, Deep TAMER's replay minibatches, use
         // the learner seed itself: the `learner` entry.)
         streams.push(("tamer head".into(), Stream::SessionTamerHead.seed(learner)));
+        assert_distinct(&streams);
+    }
+
+    #[test]
+    fn every_participant_of_a_server_has_streams_of_their_own() {
+        let mut streams = Vec::new();
+        for n in 0..500 {
+            streams.push((format!("env {n}"), Stream::ServeEnv(n).seed(3)));
+            streams.push((format!("learner {n}"), Stream::ServeLearner(n).seed(3)));
+        }
         assert_distinct(&streams);
     }
 

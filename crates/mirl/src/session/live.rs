@@ -557,6 +557,18 @@ impl LiveSession {
         self.kind
     }
 
+    /// The latest time recorded, on the front end's clock (as `elapsed`
+    /// is given): a front end whose clock restarts (a page reloaded) goes
+    /// on from here.
+    pub fn elapsed(&self) -> f64 {
+        self.last_time - self.offset
+    }
+
+    /// Whether a prepared frame waits to be displayed.
+    pub fn frame_pending(&self) -> bool {
+        self.pending.is_some()
+    }
+
     /// The world on screen.
     pub fn world(&self) -> &FruitWorld {
         &self.world

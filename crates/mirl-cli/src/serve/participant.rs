@@ -1,0 +1,409 @@
+//! One participant: their session, on a thread of its own.
+//!
+//! The thread owns the participant's [`LiveSession`] (its log, its learner
+//! thread) and is the only code that touches it. Connections hand it what
+//! the page sent and receive what to send back; a page that reloads is a
+//! new connection to the same thread, so nothing of the session is lost
+//! with a socket. Without a connection the robot waits: a dropped page
+//! pauses it, and reconnecting goes on from the same frame.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
+use std::time::{Duration, Instant};
+
+use mirl::session::{LiveSession, Notice, SessionError, SessionOptions, Shown};
+use tokio::sync::mpsc::UnboundedSender;
+
+use super::protocol::{DEFAULT_PACE, FromPage, ToPage};
+
+/// What a participant's thread is told.
+pub enum Inbound {
+    /// A page connected; what to send it goes to `out`.
+    Connected { conn: u64, out: UnboundedSender<String> },
+    /// The page of connection `conn` sent this.
+    Message { conn: u64, message: FromPage },
+    /// A message of `conn`'s was refused before it got here (too large,
+    /// too many, unreadable): tell the page why.
+    Refused { conn: u64, why: String },
+    /// Connection `conn` closed.
+    Disconnected { conn: u64 },
+    /// Save the session and stop; answer on `done` when the checkpoint is written.
+    Shutdown { done: Sender<Result<(), String>> },
+}
+
+/// How the participant's session begins: anew, or from their log.
+pub enum Begin {
+    /// A new session.
+    Start(Box<SessionOptions>),
+    /// The log of an earlier run of the server: resumed.
+    Resume { log: PathBuf, model: PathBuf, checkpoint: PathBuf },
+}
+
+/// Runs the participant `id`'s session until the server shuts down.
+pub fn drive(id: String, begin: Begin, credit_gap: f64, inbox: Receiver<Inbound>) {
+    let session = match begin {
+        Begin::Start(options) => LiveSession::start(*options),
+        Begin::Resume { log, model, checkpoint } => {
+            LiveSession::resume(&log, Some(&model), Some(&checkpoint), Duration::ZERO)
+        }
+    };
+    let mut driver = match session {
+        Ok(session) => Driver::new(id, session, credit_gap),
+        Err(e) => {
+            eprintln!("mirl serve: participant {id}: the session could not start: {e}");
+            return refuse_all(&id, &e.to_string(), &inbox);
+        }
+    };
+    loop {
+        let wait = driver.time_to_next().min(Duration::from_millis(50));
+        match inbox.recv_timeout(wait) {
+            Ok(Inbound::Shutdown { done }) => {
+                let _ = done.send(driver.shut_down());
+                return;
+            }
+            Ok(message) => driver.handle(message),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => {
+                let _ = driver.shut_down();
+                return;
+            }
+        }
+        driver.tick();
+    }
+}
+
+/// A session that could not start: every page is told why.
+fn refuse_all(id: &str, why: &str, inbox: &Receiver<Inbound>) {
+    let message = ToPage::Error {
+        message: format!("your session could not start ({why}); please tell the researcher"),
+    };
+    let mut pages: Vec<UnboundedSender<String>> = Vec::new();
+    while let Ok(inbound) = inbox.recv() {
+        match inbound {
+            Inbound::Connected { out, .. } => {
+                let _ = out.send(message.to_text());
+                pages.push(out);
+            }
+            Inbound::Shutdown { done } => {
+                let _ = done.send(Err(format!("participant {id}: {why}")));
+                return;
+            }
+            _ => {}
+        }
+    }
+}
+
+struct Connection {
+    id: u64,
+    out: UnboundedSender<String>,
+    /// The session's time (the front end's clock) this connection's page
+    /// time `page_zero` maps to.
+    base: f64,
+    page_zero: Option<f64>,
+}
+
+struct Driver {
+    id: String,
+    session: Option<LiveSession>,
+    connection: Option<Connection>,
+    credit_gap: f64,
+    paused: bool,
+    pace: f64,
+    /// The frame sent and not yet drawn.
+    in_flight: Option<(u64, ToPage)>,
+    frames: u64,
+    next_due: Instant,
+    /// Set once a session error stopped it: every message is answered with it.
+    broken: Option<String>,
+    finished: Option<ToPage>,
+}
+
+impl Driver {
+    fn new(id: String, session: LiveSession, credit_gap: f64) -> Self {
+        Self {
+            id,
+            session: Some(session),
+            connection: None,
+            credit_gap,
+            paused: false,
+            pace: DEFAULT_PACE,
+            in_flight: None,
+            frames: 0,
+            next_due: Instant::now(),
+            broken: None,
+            finished: None,
+        }
+    }
+
+    fn send(&self, message: &ToPage) {
+        if let Some(c) = &self.connection {
+            let _ = c.out.send(message.to_text());
+        }
+    }
+
+    fn send_to(&self, conn: u64, message: &ToPage) {
+        if let Some(c) = self.connection.as_ref().filter(|c| c.id == conn) {
+            let _ = c.out.send(message.to_text());
+        }
+    }
+
+    /// The session's time for page time `t` on the current connection.
+    fn time(&mut self, t: f64) -> f64 {
+        match &mut self.connection {
+            Some(c) => {
+                let zero = *c.page_zero.get_or_insert(t);
+                c.base + (t - zero).max(0.0)
+            }
+            None => self.session.as_ref().map_or(0.0, LiveSession::elapsed),
+        }
+    }
+
+    fn time_to_next(&self) -> Duration {
+        self.next_due.saturating_duration_since(Instant::now())
+    }
+
+    fn fail(&mut self, e: &SessionError) {
+        let why = e.to_string();
+        eprintln!("mirl serve: participant {}: {why}", self.id);
+        self.send(&ToPage::Error {
+            message: format!(
+                "the session stopped ({why}); everything up to here is kept: please tell the \
+                 researcher"
+            ),
+        });
+        self.broken = Some(why);
+    }
+
+    fn handle(&mut self, inbound: Inbound) {
+        match inbound {
+            Inbound::Connected { conn, out } => self.connected(conn, out),
+            Inbound::Disconnected { conn } => {
+                if self.connection.as_ref().is_some_and(|c| c.id == conn) {
+                    self.connection = None;
+                }
+            }
+            Inbound::Refused { conn, why } => self.send_to(conn, &ToPage::Error { message: why }),
+            Inbound::Message { conn, message } => {
+                if self.connection.as_ref().is_some_and(|c| c.id == conn)
+                    && let Err(e) = self.message(message)
+                {
+                    self.fail(&e);
+                }
+            }
+            Inbound::Shutdown { .. } => {}
+        }
+    }
+
+    fn connected(&mut self, conn: u64, out: UnboundedSender<String>) {
+        // A later connection replaces an earlier one (the page reloaded, or
+        // opened twice: the newest wins, the older one hears no more).
+        let base = self.session.as_ref().map_or(0.0, LiveSession::elapsed) + self.credit_gap;
+        self.connection = Some(Connection { id: conn, out, base, page_zero: None });
+        if let Some(finished) = &self.finished {
+            self.send(finished);
+            return;
+        }
+        if let Some(why) = &self.broken {
+            let message = format!("the session stopped ({why}); please tell the researcher");
+            self.send(&ToPage::Error { message });
+            return;
+        }
+        let Some(session) = &self.session else { return };
+        let world = session.world();
+        let config = world.config();
+        let walls = config.walls.iter().map(|c| [c.x(), c.y()]).collect();
+        self.send(&ToPage::Welcome {
+            participant: self.id.clone(),
+            learner: session.learner().name().to_string(),
+            width: config.width,
+            height: config.height,
+            walls,
+            fruit_types: config.fruit_types.clone(),
+            colours: (0..config.fruit_types.len()).map(css_colour).collect(),
+            pace: self.pace,
+            paused: self.paused,
+        });
+        self.send_belief();
+        // The frame that was on its way is drawn again, under the same id.
+        if let Some((_, frame)) = &self.in_flight {
+            self.send(frame);
+        }
+    }
+
+    fn message(&mut self, message: FromPage) -> Result<(), SessionError> {
+        if self.broken.is_some() || self.finished.is_some() {
+            let message = "this session is over; nothing more is recorded".to_string();
+            self.send(&ToPage::Error { message });
+            return Ok(());
+        }
+        match message {
+            FromPage::Hello { t } => {
+                if let Some(c) = &mut self.connection {
+                    c.page_zero.get_or_insert(t);
+                }
+            }
+            FromPage::Shown { frame, t } => {
+                if self.in_flight.as_ref().is_some_and(|(id, _)| *id == frame) {
+                    let time = self.time(t);
+                    if let Some(session) = &mut self.session {
+                        session.displayed(time)?;
+                    }
+                    self.in_flight = None;
+                    self.next_due = Instant::now() + Duration::from_secs_f64(self.pace);
+                    self.send_belief();
+                }
+            }
+            FromPage::Signal { value, t } => {
+                let time = self.time(t);
+                if let Some(session) = &mut self.session {
+                    session.signal(f32::from(value), time)?;
+                    // On disk now: the page may count it as kept.
+                    let signal = session.stats().signals();
+                    self.send(&ToPage::Ack { signal });
+                }
+            }
+            FromPage::Pace { seconds } => {
+                self.pace = seconds;
+                self.send(&ToPage::State { pace: self.pace, paused: self.paused });
+            }
+            FromPage::Pause { paused } => {
+                self.paused = paused;
+                self.send(&ToPage::State { pace: self.pace, paused: self.paused });
+            }
+            FromPage::Finish => self.finish()?,
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<(), SessionError> {
+        let Some(session) = self.session.take() else { return Ok(()) };
+        let elapsed = session.elapsed();
+        let finished = session.finish(elapsed)?;
+        let s = &finished.stats;
+        let message =
+            ToPage::Finished { steps: s.steps, episodes: s.episodes, signals: s.signals() };
+        self.send(&message);
+        self.finished = Some(message);
+        Ok(())
+    }
+
+    fn send_belief(&self) {
+        let Some(session) = &self.session else { return };
+        if let Some(belief) = session.belief() {
+            let told = session.told().map(<[f32]>::to_vec);
+            self.send(&ToPage::Belief { liked: belief.liked(), mean: belief.mean(), told });
+        }
+    }
+
+    /// Shows the next frame when one is due; passes on the learner's news.
+    fn tick(&mut self) {
+        if self.broken.is_some() {
+            return;
+        }
+        let Some(session) = &mut self.session else { return };
+        match session.poll() {
+            Ok(notices) => {
+                for notice in notices {
+                    let text = match notice {
+                        Notice::Saved { .. } => continue,
+                        Notice::LearnerFailed(e) => {
+                            format!("the robot stopped learning ({e}); your signals are still kept")
+                        }
+                        Notice::SaveFailed(e) => format!("the robot could not be saved: {e}"),
+                        Notice::Warning(w) => w,
+                    };
+                    self.send(&ToPage::Notice { text });
+                }
+            }
+            Err(e) => return self.fail(&e),
+        }
+        let due = Instant::now() >= self.next_due;
+        if self.connection.is_none() || self.paused || self.in_flight.is_some() || !due {
+            return;
+        }
+        if let Err(e) = self.next_frame() {
+            self.fail(&e);
+        }
+    }
+
+    fn next_frame(&mut self) -> Result<(), SessionError> {
+        let Some(session) = &mut self.session else { return Ok(()) };
+        let shown = session.prepare()?;
+        let (episode, step, picked) = match shown {
+            Shown::Episode { index } => (index, None, None),
+            Shown::Step { index, picked, .. } => {
+                (session.stats().episodes.saturating_sub(1), Some(index), picked)
+            }
+        };
+        let world = session.world();
+        let agent = world.agent();
+        let stats = session.stats();
+        // The step is not counted yet (it is recorded once drawn): add its pick.
+        let mut collected = stats.episode_picks.clone();
+        let mut collected_total = stats.picks.clone();
+        if matches!(shown, Shown::Episode { .. }) {
+            collected.iter_mut().for_each(|c| *c = 0);
+        }
+        if let Some(k) = picked {
+            if let Some(c) = collected.get_mut(k) {
+                *c += 1;
+            }
+            if let Some(c) = collected_total.get_mut(k) {
+                *c += 1;
+            }
+        }
+        self.frames += 1;
+        let frame = ToPage::Frame {
+            frame: self.frames,
+            episode,
+            step,
+            robot: [agent.x(), agent.y()],
+            fruits: world.fruits().map(|(c, k)| [c.x(), c.y(), k as u32]).collect(),
+            picked,
+            collected,
+            collected_total,
+            signals: stats.signals(),
+        };
+        self.send(&frame);
+        self.in_flight = Some((self.frames, frame));
+        Ok(())
+    }
+
+    /// Saves the checkpoint (the log is already on disk) and waits for it.
+    fn shut_down(&mut self) -> Result<(), String> {
+        let Some(session) = &mut self.session else { return Ok(()) };
+        let elapsed = session.elapsed();
+        session.save(elapsed).map_err(|e| e.to_string())?;
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while Instant::now() < deadline {
+            for notice in session.poll().map_err(|e| e.to_string())? {
+                match notice {
+                    Notice::Saved { .. } => {
+                        self.send(&ToPage::Notice {
+                            text: "the server is stopping: your session is saved".into(),
+                        });
+                        return Ok(());
+                    }
+                    Notice::SaveFailed(e) | Notice::LearnerFailed(e) => return Err(e),
+                    Notice::Warning(_) => {}
+                }
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Err(format!("participant {}: the checkpoint was not written within 30 s", self.id))
+    }
+}
+
+/// The terminal's palette as CSS colours.
+fn css_colour(kind: usize) -> String {
+    match mirl_env::render::colour_number(kind) {
+        1 => "#e0443e",
+        2 => "#3fae4a",
+        3 => "#e8c31c",
+        4 => "#3b6fe0",
+        5 => "#c04fd0",
+        6 => "#2fb8c8",
+        _ => "#dddddd",
+    }
+    .to_string()
+}

@@ -1,0 +1,190 @@
+//! The messages between the page and the server, and the bounds on them.
+//!
+//! Every message is one JSON object with a `type`. The page's are parsed
+//! strictly (unknown types and fields refused) and checked for range; a
+//! message that fails gets an `error` reply and the session goes on. Times
+//! are seconds on the page's clock (`performance.now()` since the page
+//! loaded): the server maps them onto the session's timeline, so credit
+//! goes by when the person saw a step and when they pressed, not by when
+//! the messages arrived.
+
+use serde::{Deserialize, Serialize};
+
+/// The largest message the server reads, in bytes.
+pub const MAX_MESSAGE_BYTES: usize = 1024;
+/// Messages a connection may send per second, sustained.
+pub const MESSAGES_PER_SECOND: f64 = 30.0;
+/// And in one burst.
+pub const MESSAGE_BURST: f64 = 60.0;
+/// The robot's pace, seconds per step: bounds and default.
+pub const MIN_PACE: f64 = 0.1;
+/// The slowest pace.
+pub const MAX_PACE: f64 = 5.0;
+/// The pace a session starts at.
+pub const DEFAULT_PACE: f64 = 0.5;
+
+/// What the page sends.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum FromPage {
+    /// The page opened its connection at `t` on its clock.
+    Hello { t: f64 },
+    /// Frame `frame` was drawn at `t`.
+    Shown { frame: u64, t: f64 },
+    /// The person approved (`value` 1) or disapproved (-1) at `t`.
+    Signal { value: i8, t: f64 },
+    /// Seconds per step from now on.
+    Pace { seconds: f64 },
+    /// Stop or go on.
+    Pause { paused: bool },
+    /// The person is done: the session ends and its robot is saved.
+    Finish,
+}
+
+impl FromPage {
+    /// Parses and checks one message; the error says what was wrong.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let message: Self = serde_json::from_str(text).map_err(|e| {
+            format!(
+                "could not read the message ({e}); send one JSON object with a \"type\" of \
+                 hello, shown, signal, pace, pause or finish"
+            )
+        })?;
+        let time_ok = |t: f64| t.is_finite() && t >= 0.0;
+        match &message {
+            FromPage::Hello { t } | FromPage::Shown { t, .. } | FromPage::Signal { t, .. }
+                if !time_ok(*t) =>
+            {
+                Err(format!("\"t\" must be seconds on the page's clock, 0 or more, not {t}"))
+            }
+            FromPage::Signal { value, .. } if *value != 1 && *value != -1 => {
+                Err(format!("a signal's \"value\" is 1 (approve) or -1 (disapprove), not {value}"))
+            }
+            FromPage::Pace { seconds } if !(MIN_PACE..=MAX_PACE).contains(seconds) => Err(format!(
+                "the pace must be between {MIN_PACE} and {MAX_PACE} seconds per step, not {seconds}"
+            )),
+            _ => Ok(message),
+        }
+    }
+}
+
+/// What the server sends.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ToPage {
+    /// The world's fixed parts, once per connection.
+    Welcome {
+        participant: String,
+        learner: String,
+        width: usize,
+        height: usize,
+        walls: Vec<[u32; 2]>,
+        fruit_types: Vec<String>,
+        /// A CSS colour per type (the terminal's palette).
+        colours: Vec<String>,
+        pace: f64,
+        paused: bool,
+    },
+    /// Something to draw; the page answers `shown` with its id.
+    Frame {
+        frame: u64,
+        episode: u64,
+        /// The step's index (none for an episode's first state).
+        step: Option<u64>,
+        robot: [u32; 2],
+        /// `[x, y, type]` of each fruit left.
+        fruits: Vec<[u32; 3]>,
+        /// The type just picked.
+        picked: Option<usize>,
+        /// Fruits picked this episode, per type.
+        collected: Vec<u64>,
+        /// Over the session.
+        collected_total: Vec<u64>,
+        signals: u64,
+    },
+    /// Signal number `signal` is on disk.
+    Ack { signal: u64 },
+    /// What an `infer` robot believes: per type the chance it is liked and
+    /// the mean weight, and what it is told this episode.
+    Belief { liked: Vec<f64>, mean: Vec<f64>, told: Option<Vec<f32>> },
+    /// Pace or pause changed.
+    State { pace: f64, paused: bool },
+    /// A line to show the person.
+    Notice { text: String },
+    /// A message was refused; the session goes on.
+    Error { message: String },
+    /// The session is over.
+    Finished { steps: u64, episodes: u64, signals: u64 },
+}
+
+impl ToPage {
+    /// As JSON text.
+    pub fn to_text(&self) -> String {
+        serde_json::to_string(self).unwrap_or_else(|e| {
+            format!("{{\"type\":\"error\",\"message\":\"could not encode a message: {e}\"}}")
+        })
+    }
+}
+
+/// A token bucket: `MESSAGES_PER_SECOND` sustained, `MESSAGE_BURST` at once.
+#[derive(Debug, Clone)]
+pub struct RateLimit {
+    tokens: f64,
+    last: f64,
+}
+
+impl RateLimit {
+    /// A full bucket at time `now` (seconds).
+    pub fn new(now: f64) -> Self {
+        Self { tokens: MESSAGE_BURST, last: now }
+    }
+
+    /// Whether a message at `now` may pass.
+    pub fn allow(&mut self, now: f64) -> bool {
+        let dt = (now - self.last).max(0.0);
+        self.last = now.max(self.last);
+        self.tokens = (self.tokens + dt * MESSAGES_PER_SECOND).min(MESSAGE_BURST);
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_parse_and_bad_ones_say_why() {
+        assert_eq!(
+            FromPage::parse(r#"{"type":"signal","value":1,"t":2.5}"#),
+            Ok(FromPage::Signal { value: 1, t: 2.5 })
+        );
+        assert_eq!(FromPage::parse(r#"{"type":"finish"}"#), Ok(FromPage::Finish));
+        for (bad, says) in [
+            (r#"{"type":"signal","value":3,"t":1}"#, "\"value\" is 1"),
+            (r#"{"type":"signal","value":1,"t":-1}"#, "0 or more"),
+            (r#"{"type":"shown","frame":1,"t":1e400}"#, "could not read"),
+            (r#"{"type":"pace","seconds":0.01}"#, "between 0.1 and 5"),
+            (r#"{"type":"open","path":"/etc/passwd"}"#, "could not read"),
+            (r#"{"type":"signal","value":1,"t":1,"extra":0}"#, "could not read"),
+            ("not json", "could not read"),
+        ] {
+            let e = FromPage::parse(bad).unwrap_err();
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn the_rate_limit_lets_a_burst_through_then_the_sustained_rate() {
+        let mut limit = RateLimit::new(0.0);
+        let burst = (0..100).filter(|_| limit.allow(0.0)).count();
+        assert_eq!(burst, MESSAGE_BURST as usize);
+        // One second later, a second's worth more.
+        let more = (0..100).filter(|_| limit.allow(1.0)).count();
+        assert_eq!(more, MESSAGES_PER_SECOND as usize);
+    }
+}

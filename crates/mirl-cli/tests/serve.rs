@@ -1,0 +1,298 @@
+//! `mirl serve` as a participant's page meets it: over a websocket, with
+//! the page's clock. Each test starts the real binary on a free port.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+use futures_util::{SinkExt, StreamExt};
+use mirl::feedback_log::{FeedbackLog, Record};
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::Message;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mirl-serve-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A small pre-trained robot (the smoke config's budget).
+fn model(dir: &Path) -> PathBuf {
+    let out = dir.join("model");
+    let status = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["pretrain", "--config", "configs/smoke.toml", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    out.join("pretrain.safetensors")
+}
+
+struct Served {
+    child: Child,
+    address: String,
+    links: Vec<(String, String)>,
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `mirl serve` on a free port; reads the address and links it prints.
+fn serve(model: &Path, out: &Path, participants: usize, extra: &[&str]) -> Served {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["serve", "--port", "0", "--participants", &participants.to_string(), "--model"])
+        .arg(model)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    let address = first.rsplit("http://").next().unwrap().to_string();
+    let mut links = Vec::new();
+    for _ in 0..participants {
+        let line = lines.next().unwrap().unwrap();
+        let (id, link) = line.trim().split_once(": ").unwrap();
+        let token = link.rsplit('/').next().unwrap().to_string();
+        links.push((id.to_string(), token));
+    }
+    // Keep reading stdout so the server never blocks on a full pipe.
+    std::thread::spawn(move || for _ in lines {});
+    Served { child, address, links }
+}
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn join(address: &str, token: &str) -> Socket {
+    let (socket, _) =
+        tokio_tungstenite::connect_async(format!("ws://{address}/ws/{token}")).await.unwrap();
+    socket
+}
+
+async fn next_json(socket: &mut Socket) -> Value {
+    loop {
+        let message = tokio::time::timeout(Duration::from_secs(20), socket.next())
+            .await
+            .expect("the server answered within 20 s")
+            .expect("the connection is open")
+            .unwrap();
+        if let Message::Text(text) = message {
+            return serde_json::from_str(text.as_str()).unwrap();
+        }
+    }
+}
+
+async fn send(socket: &mut Socket, message: Value) {
+    socket.send(Message::Text(message.to_string().into())).await.unwrap();
+}
+
+/// Waits for a message of `kind`, answering frames as a page would at page
+/// time `*clock` (which moves 0.1 s a frame); returns it.
+async fn until(
+    socket: &mut Socket,
+    kind: &str,
+    clock: &mut f64,
+    shown: &mut Vec<(u64, f64)>,
+) -> Value {
+    loop {
+        let m = next_json(socket).await;
+        if m["type"] == "frame" {
+            *clock += 0.1;
+            let frame = m["frame"].as_u64().unwrap();
+            shown.push((frame, *clock));
+            send(socket, json!({"type": "shown", "frame": frame, "t": *clock})).await;
+        }
+        if m["type"] == kind {
+            return m;
+        }
+    }
+}
+
+fn http_status(address: &str, path: &str) -> u16 {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(address).unwrap();
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut reply = String::new();
+    stream.read_to_string(&mut reply).unwrap();
+    reply.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_participant_teaches_in_the_page_and_every_signal_is_kept_at_the_page_time() {
+    let dir = scratch("teach");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let served = serve(&model, &out, 2, &[]);
+    let (id, token) = served.links[0].clone();
+    // The page is served for a participant's link only.
+    assert_eq!(http_status(&served.address, &format!("/p/{token}")), 200);
+    assert_eq!(http_status(&served.address, "/p/0123456789abcdef0123456789abcdef"), 404);
+    assert_eq!(http_status(&served.address, "/p/..%2F..%2Fparticipants.json"), 404);
+
+    let mut socket = join(&served.address, &token).await;
+    // The page's clock starts at 100 s (a page open for a while).
+    send(&mut socket, json!({"type": "hello", "t": 100.0})).await;
+    let welcome = next_json(&mut socket).await;
+    assert_eq!(welcome["type"], "welcome");
+    assert_eq!(welcome["participant"], id);
+    let mut clock = 100.0;
+    let mut shown = Vec::new();
+    send(&mut socket, json!({"type": "pace", "seconds": 0.1})).await;
+    until(&mut socket, "state", &mut clock, &mut shown).await;
+    // Approve 40 ms after each of 12 frames is drawn; a bad message and a
+    // signal out of range on the way get errors and change nothing.
+    let mut pressed = Vec::new();
+    for i in 0..12 {
+        until(&mut socket, "frame", &mut clock, &mut shown).await;
+        if i == 5 {
+            send(&mut socket, json!({"type": "open", "path": "/etc/passwd"})).await;
+            let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+            assert!(e["message"].as_str().unwrap().contains("could not read"), "{e}");
+            send(&mut socket, json!({"type": "signal", "value": 7, "t": clock})).await;
+            let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+            assert!(e["message"].as_str().unwrap().contains("\"value\" is 1"), "{e}");
+        }
+        let t = clock + 0.04;
+        pressed.push(t);
+        let value = if i % 3 == 0 { -1 } else { 1 };
+        send(&mut socket, json!({"type": "signal", "value": value, "t": t})).await;
+        let ack = until(&mut socket, "ack", &mut clock, &mut shown).await;
+        assert_eq!(ack["signal"], i + 1);
+    }
+    // Frames drawn before the end; one on its way then is logged at the end.
+    let drawn = shown.len();
+    send(&mut socket, json!({"type": "finish"})).await;
+    let finished = until(&mut socket, "finished", &mut clock, &mut shown).await;
+    assert_eq!(finished["signals"], 12);
+
+    // The log: 12 signals at the page's press times, each step at the time
+    // its frame was drawn, all mapped by one offset (the page's clock
+    // against the session's), in order.
+    let log_path = out.join("participants").join(&id).join("feedback.jsonl");
+    let log = FeedbackLog::load(&log_path).unwrap();
+    let signals: Vec<f64> = log
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Signal { time, .. } => Some(*time),
+            _ => None,
+        })
+        .collect();
+    let frames: Vec<f64> = log
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Step { time, .. } | Record::Episode { time, .. } => Some(*time),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(signals.len(), 12);
+    let offset = frames[0] - shown[0].1;
+    assert!(frames.len() >= drawn);
+    for (logged, (_, page)) in frames.iter().zip(&shown[..drawn]) {
+        assert!(
+            (logged - (page + offset)).abs() < 1e-9,
+            "a frame logged at {logged}, drawn at {page}"
+        );
+    }
+    for (logged, page) in signals.iter().zip(&pressed) {
+        assert!(
+            (logged - (page + offset)).abs() < 1e-9,
+            "a signal logged at {logged}, pressed at {page}"
+        );
+    }
+    // The other participant's folder holds nothing of this one's.
+    let other = out.join("participants").join(&served.links[1].0);
+    assert!(!other.join("feedback.jsonl").exists());
+    // And it replays: the checkpoint is the session's, bit for bit.
+    let replay = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .arg("replay")
+        .arg(&log_path)
+        .arg("--out")
+        .arg(dir.join("replayed.safetensors"))
+        .output()
+        .unwrap();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stderr));
+    assert_eq!(
+        std::fs::read(dir.join("replayed.safetensors")).unwrap(),
+        std::fs::read(out.join("participants").join(&id).join("personalised.safetensors")).unwrap()
+    );
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_page_that_drops_pauses_its_robot_and_a_restarted_server_resumes_the_session() {
+    let dir = scratch("restart");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let served = serve(&model, &out, 1, &[]);
+    let token = served.links[0].1.clone();
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    send(&mut socket, json!({"type": "pace", "seconds": 0.1})).await;
+    for _ in 0..5 {
+        until(&mut socket, "frame", &mut clock, &mut shown).await;
+        send(&mut socket, json!({"type": "signal", "value": 1, "t": clock + 0.01})).await;
+        until(&mut socket, "ack", &mut clock, &mut shown).await;
+    }
+    drop(socket);
+    // Dropped: no frame is recorded while nobody watches.
+    let log_path = out.join("participants/p-001/feedback.jsonl");
+    std::thread::sleep(Duration::from_millis(600));
+    let before = FeedbackLog::load(&log_path).unwrap().records.len();
+    std::thread::sleep(Duration::from_millis(600));
+    assert_eq!(FeedbackLog::load(&log_path).unwrap().records.len(), before);
+    // Killed outright (kill -9): every acknowledged signal is on disk.
+    drop(served);
+    let log = FeedbackLog::load(&log_path).unwrap();
+    assert_eq!(log.signals().count(), 5);
+    // Served again on the same folder: the same link, the same session.
+    let served = serve(&model, &out, 1, &[]);
+    assert_eq!(served.links[0].1, token, "the links are kept");
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "frame", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "signal", "value": -1, "t": clock + 0.01})).await;
+    let ack = until(&mut socket, "ack", &mut clock, &mut shown).await;
+    assert_eq!(ack["signal"], 6, "the session went on from its log");
+    send(&mut socket, json!({"type": "finish"})).await;
+    until(&mut socket, "finished", &mut clock, &mut shown).await;
+    let log = FeedbackLog::load(&log_path).unwrap();
+    assert!(log.records.iter().any(|r| matches!(r, Record::Resumed { .. })));
+    let times: Vec<f64> = log.records.iter().filter_map(Record::time).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "one timeline across the restart");
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn serving_beyond_loopback_needs_a_flag() {
+    let out = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["serve", "--model", "nothing.safetensors", "--address", "0.0.0.0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--allow-remote"), "{err}");
+}
