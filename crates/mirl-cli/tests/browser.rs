@@ -1,0 +1,382 @@
+//! `mirl serve` in a real browser: headless Chromium, driven over the
+//! DevTools protocol (a websocket, so no driver binary and no new crate).
+//! `.ci/run` installs Chromium from the Debian packages; without it these
+//! tests fail and say how to install it (they are never skipped).
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use futures_util::{SinkExt, StreamExt};
+use mirl::feedback_log::{FeedbackLog, Record};
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::Message;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mirl-browser-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn model(dir: &Path) -> PathBuf {
+    let out = dir.join("model");
+    let status = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["pretrain", "--config", "configs/smoke.toml", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    out.join("pretrain.safetensors")
+}
+
+struct Killed(Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `mirl serve` on a free port: its address and `(id, link)` per participant.
+fn serve(model: &Path, out: &Path, participants: usize) -> (Killed, String, Vec<(String, String)>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["serve", "--port", "0", "--participants", &participants.to_string(), "--model"])
+        .arg(model)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    let address = first.rsplit("http://").next().unwrap().to_string();
+    let links = (0..participants)
+        .map(|_| {
+            let line = lines.next().unwrap().unwrap();
+            let (id, link) = line.trim().split_once(": ").unwrap();
+            (id.to_string(), link.to_string())
+        })
+        .collect();
+    std::thread::spawn(move || for _ in lines {});
+    (Killed(child), address, links)
+}
+
+fn chromium() -> String {
+    for name in ["chromium", "chromium-browser", "google-chrome"] {
+        if Command::new(name).arg("--version").output().is_ok_and(|o| o.status.success()) {
+            return name.to_string();
+        }
+    }
+    panic!(
+        "these tests need headless Chromium: install it (Debian/Ubuntu: \
+         `sudo apt-get install chromium`), as .ci/run does"
+    );
+}
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// One browser page under the DevTools protocol.
+struct Browser {
+    _process: Killed,
+    socket: Socket,
+    next_id: u64,
+}
+
+impl Browser {
+    /// A headless Chromium of `width x height` CSS pixels, on its blank page.
+    async fn open(profile: &Path, width: u32, height: u32) -> Self {
+        let mut child = Command::new(chromium())
+            .args([
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-dev-shm-usage",
+                "--no-first-run",
+                "--remote-debugging-port=0",
+                &format!("--window-size={width},{height}"),
+            ])
+            .arg(format!("--user-data-dir={}", profile.display()))
+            .arg("about:blank")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if let Some(url) = line.strip_prefix("DevTools listening on ") {
+                    let _ = tx.send(url.to_string());
+                }
+            }
+        });
+        let browser_url = rx.recv_timeout(Duration::from_secs(30)).expect("Chromium started");
+        let port = browser_url.split(':').nth(2).unwrap().split('/').next().unwrap().to_string();
+        // The page's own endpoint, from the list of targets.
+        let list = http_get(&format!("127.0.0.1:{port}"), "/json/list");
+        let targets: Value = serde_json::from_str(&list).unwrap();
+        let page = targets
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["type"] == "page")
+            .expect("a page target")["webSocketDebuggerUrl"]
+            .as_str()
+            .unwrap()
+            .to_string();
+        let (socket, _) = tokio_tungstenite::connect_async(page).await.unwrap();
+        let mut browser = Self { _process: Killed(child), socket, next_id: 0 };
+        browser.call("Page.enable", json!({})).await;
+        browser
+            .call(
+                "Emulation.setDeviceMetricsOverride",
+                json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": width < 600}),
+            )
+            .await;
+        browser
+    }
+
+    async fn call(&mut self, method: &str, params: Value) -> Value {
+        self.next_id += 1;
+        let id = self.next_id;
+        let message = json!({"id": id, "method": method, "params": params});
+        self.socket.send(Message::Text(message.to_string().into())).await.unwrap();
+        loop {
+            let reply = tokio::time::timeout(Duration::from_secs(30), self.socket.next())
+                .await
+                .expect("Chromium answered")
+                .unwrap()
+                .unwrap();
+            if let Message::Text(text) = reply {
+                let v: Value = serde_json::from_str(text.as_str()).unwrap();
+                if v["id"] == id {
+                    assert!(v.get("error").is_none(), "{method}: {v}");
+                    return v["result"].clone();
+                }
+            }
+        }
+    }
+
+    async fn eval(&mut self, expression: &str) -> Value {
+        let r = self
+            .call("Runtime.evaluate", json!({"expression": expression, "returnByValue": true}))
+            .await;
+        r["result"]["value"].clone()
+    }
+
+    /// Waits until `expression` is true in the page.
+    async fn until(&mut self, expression: &str) {
+        let start = Instant::now();
+        while self.eval(expression).await != json!(true) {
+            assert!(start.elapsed() < Duration::from_secs(30), "the page never had {expression}");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    async fn key(&mut self, key: &str, code: &str, key_code: u32) {
+        for kind in ["keyDown", "keyUp"] {
+            let text = if key.len() == 1 && kind == "keyDown" { key } else { "" };
+            let params = json!({"type": kind, "key": key, "code": code, "text": text,
+                                "windowsVirtualKeyCode": key_code});
+            self.call("Input.dispatchKeyEvent", params).await;
+        }
+    }
+
+    /// A real mouse press and release at the middle of element `id`.
+    async fn click(&mut self, id: &str) {
+        let rect = self
+            .eval(&format!(
+                "(() => {{ const r = document.getElementById('{id}').getBoundingClientRect(); \
+                 return [r.x + r.width / 2, r.y + r.height / 2]; }})()"
+            ))
+            .await;
+        let (x, y) = (rect[0].as_f64().unwrap(), rect[1].as_f64().unwrap());
+        for kind in ["mousePressed", "mouseReleased"] {
+            let params = json!({"type": kind, "x": x, "y": y, "button": "left", "clickCount": 1});
+            self.call("Input.dispatchMouseEvent", params).await;
+        }
+    }
+
+    async fn screenshot(&mut self, path: &Path) {
+        let shot = self.call("Page.captureScreenshot", json!({"format": "png"})).await;
+        let bytes = base64(shot["data"].as_str().unwrap());
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "a PNG");
+        std::fs::write(path, bytes).unwrap();
+    }
+}
+
+/// A GET whose body is `Content-Length` long (DevTools keeps the
+/// connection open, so reading to the end would wait for ever).
+fn http_get(address: &str, path: &str) -> String {
+    use std::io::{Read, Write};
+    let stream = std::net::TcpStream::connect(address).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut reader = BufReader::new(stream);
+    write!(reader.get_mut(), "GET {path} HTTP/1.1\r\nHost: {address}\r\n\r\n").unwrap();
+    let mut length = 0;
+    loop {
+        let mut line = String::new();
+        reader.read_line(&mut line).unwrap();
+        let line = line.trim_end();
+        if line.is_empty() {
+            break;
+        }
+        if let Some((name, value)) = line.split_once(':')
+            && name.eq_ignore_ascii_case("content-length")
+        {
+            length = value.trim().parse().unwrap();
+        }
+    }
+    let mut body = vec![0; length];
+    reader.read_exact(&mut body).unwrap();
+    String::from_utf8(body).unwrap()
+}
+
+/// Standard base64 (the screenshot's encoding).
+fn base64(text: &str) -> Vec<u8> {
+    let value = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        b'/' => 63,
+        _ => panic!("not base64: {c}"),
+    };
+    let clean: Vec<u8> = text.bytes().filter(|&c| c != b'=').collect();
+    let mut out = Vec::with_capacity(clean.len() * 3 / 4);
+    for chunk in clean.chunks(4) {
+        let v: Vec<u32> = chunk.iter().map(|&c| u32::from(value(c))).collect();
+        let n = v.iter().fold(0u32, |acc, x| acc << 6 | x) << (6 * (4 - v.len()));
+        let bytes = [(n >> 16) as u8, (n >> 8) as u8, n as u8];
+        out.extend_from_slice(&bytes[..v.len() - 1]);
+    }
+    out
+}
+
+/// The step index and display time of the last step logged before `time`.
+fn step_on_screen(log: &FeedbackLog, time: f64) -> Option<u64> {
+    log.records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Step { index, time: t, .. } if *t <= time => Some(*index),
+            _ => None,
+        })
+        .next_back()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_participant_teaches_with_keys_and_buttons_in_chromium() {
+    let dir = scratch("one");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let (_server, _address, links) = serve(&model, &out, 1);
+    let (id, link) = links[0].clone();
+    let mut page = Browser::open(&dir.join("profile"), 1024, 768).await;
+    page.call("Page.navigate", json!({"url": link})).await;
+    page.until("document.getElementById('status').textContent.startsWith('Connected')").await;
+    // Frames arrive and are drawn: the step on screen moves on.
+    page.until(
+        "typeof frame === 'object' && frame !== null && frame.step !== null && frame.step > 2",
+    )
+    .await;
+    // Pause (space), so the step on screen is known when each signal is given.
+    page.key(" ", "Space", 32).await;
+    page.until("paused === true && lastShown === frame.frame").await;
+    let mut on_screen = Vec::new();
+    for (i, press) in ["up", "n", "click-approve", "click-disapprove"].iter().enumerate() {
+        let step = page.eval("frame.step").await.as_u64().unwrap();
+        on_screen.push(step);
+        match *press {
+            "up" => page.key("ArrowUp", "ArrowUp", 38).await,
+            "n" => page.key("n", "KeyN", 78).await,
+            "click-approve" => page.click("approve").await,
+            _ => page.click("disapprove").await,
+        }
+        page.until(&format!("document.getElementById('signals').textContent === '{}'", i + 1))
+            .await;
+        // Go on for a few frames, then pause again for the next one.
+        page.key(" ", "Space", 32).await;
+        page.until(&format!("frame.step >= {}", step + 3)).await;
+        page.key(" ", "Space", 32).await;
+        page.until("paused === true && lastShown === frame.frame").await;
+    }
+    std::fs::create_dir_all(repo().join("target")).ok();
+    let shot = repo().join("target/mirl-serve-desktop.png");
+    page.screenshot(&shot).await;
+    page.eval("window.confirm = () => true").await;
+    page.click("finish").await;
+    page.until("document.getElementById('status').textContent.startsWith('Thank you')").await;
+
+    // The participant's log: four signals, approve, disapprove, approve,
+    // disapprove, each credited to the step that was on screen.
+    let log =
+        FeedbackLog::load(&out.join("participants").join(&id).join("feedback.jsonl")).unwrap();
+    let signals: Vec<(f32, f64)> = log
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Signal { value, time } => Some((*value, *time)),
+            _ => None,
+        })
+        .collect();
+    let values: Vec<f32> = signals.iter().map(|s| s.0).collect();
+    assert_eq!(values, [1.0, -1.0, 1.0, -1.0]);
+    for ((_, time), step) in signals.iter().zip(&on_screen) {
+        assert_eq!(step_on_screen(&log, *time), Some(*step), "a signal at {time}");
+    }
+    assert!(log.records.iter().any(|r| matches!(r, Record::End { .. })));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_browsers_at_once_never_see_each_others_sessions() {
+    let dir = scratch("two");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let (_server, _address, links) = serve(&model, &out, 2);
+    // One desktop-sized, one phone-sized.
+    let mut a = Browser::open(&dir.join("profile-a"), 1024, 768).await;
+    let mut b = Browser::open(&dir.join("profile-b"), 390, 844).await;
+    a.call("Page.navigate", json!({"url": links[0].1})).await;
+    b.call("Page.navigate", json!({"url": links[1].1})).await;
+    for page in [&mut a, &mut b] {
+        page.until("typeof frame === 'object' && frame !== null && frame.step !== null").await;
+    }
+    assert_eq!(a.eval("world.participant").await, json!(links[0].0));
+    assert_eq!(b.eval("world.participant").await, json!(links[1].0));
+    // a approves three times, b disapproves once.
+    for i in 1..=3 {
+        a.key("y", "KeyY", 89).await;
+        a.until(&format!("document.getElementById('signals').textContent === '{i}'")).await;
+    }
+    b.key("ArrowDown", "ArrowDown", 40).await;
+    b.until("document.getElementById('signals').textContent === '1'").await;
+    // The phone-sized page fits its width: no sideways scrolling.
+    assert_eq!(
+        b.eval("document.documentElement.scrollWidth <= window.innerWidth").await,
+        json!(true)
+    );
+    b.screenshot(&repo().join("target/mirl-serve-phone.png")).await;
+    let kept = |id: &str| {
+        let log =
+            FeedbackLog::load(&out.join("participants").join(id).join("feedback.jsonl")).unwrap();
+        log.signals().map(|s| s.0).collect::<Vec<f32>>()
+    };
+    assert_eq!(kept(&links[0].0), [1.0, 1.0, 1.0]);
+    assert_eq!(kept(&links[1].0), [-1.0]);
+    // A link with one digit changed is nobody's.
+    let mut wrong = links[0].1.clone();
+    let last = wrong.pop().unwrap();
+    wrong.push(if last == '0' { '1' } else { '0' });
+    a.call("Page.navigate", json!({"url": wrong})).await;
+    a.until("document.body.innerText.includes('No such participant')").await;
+}
