@@ -39,6 +39,8 @@ struct Served {
     child: Child,
     address: String,
     links: Vec<(String, String)>,
+    /// What it printed after the links.
+    later: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
 }
 
 impl Drop for Served {
@@ -72,8 +74,14 @@ fn serve(model: &Path, out: &Path, participants: usize, extra: &[&str]) -> Serve
         links.push((id.to_string(), token));
     }
     // Keep reading stdout so the server never blocks on a full pipe.
-    std::thread::spawn(move || for _ in lines {});
-    Served { child, address, links }
+    let later = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let kept = later.clone();
+    std::thread::spawn(move || {
+        for line in lines.map_while(Result::ok) {
+            kept.lock().unwrap().push(line);
+        }
+    });
+    Served { child, address, links, later }
 }
 
 type Socket =
@@ -282,6 +290,46 @@ async fn a_page_that_drops_pauses_its_robot_and_a_restarted_server_resumes_the_s
     let times: Vec<f64> = log.records.iter().filter_map(Record::time).collect();
     assert!(times.windows(2).all(|w| w[0] <= w[1]), "one timeline across the restart");
     drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_saves_every_session_and_reports_the_pages_delays() {
+    let dir = scratch("sigterm");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let mut served = serve(&model, &out, 2, &[]);
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    for (_, token) in served.links.clone() {
+        let mut socket = join(&served.address, &token).await;
+        send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+        send(&mut socket, json!({"type": "pace", "seconds": 0.1})).await;
+        for _ in 0..4 {
+            let frame = until(&mut socket, "frame", &mut clock, &mut shown).await;
+            assert!(frame["robot"].is_array());
+        }
+        send(&mut socket, json!({"type": "signal", "value": 1, "t": clock + 0.01})).await;
+        until(&mut socket, "ack", &mut clock, &mut shown).await;
+    }
+    let pid = served.child.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let status = served.child.wait().unwrap();
+    assert!(status.success(), "{status}");
+    std::thread::sleep(Duration::from_millis(100));
+    let printed = served.later.lock().unwrap().join("\n");
+    assert!(printed.contains("2 session(s) saved"), "{printed}");
+    for (id, _) in &served.links {
+        let folder = out.join("participants").join(id);
+        let log = FeedbackLog::load(&folder.join("feedback.jsonl")).unwrap();
+        assert_eq!(log.signals().count(), 1);
+        assert!(log.records.iter().any(|r| matches!(r, Record::Saved { .. })), "{id} saved");
+        assert!(folder.join("personalised.safetensors").is_file());
+        let delays: Value =
+            serde_json::from_str(&std::fs::read_to_string(folder.join("delays.json")).unwrap())
+                .unwrap();
+        assert!(delays["round_trip"]["frames"].as_u64().unwrap() >= 4, "{delays}");
+        assert!(delays["round_trip"]["median_ms"].as_f64().unwrap() < 1000.0, "{delays}");
+    }
     std::fs::remove_dir_all(dir).ok();
 }
 

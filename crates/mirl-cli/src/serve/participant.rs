@@ -109,8 +109,13 @@ struct Driver {
     credit_gap: f64,
     paused: bool,
     pace: f64,
-    /// The frame sent and not yet drawn.
+    /// The frame sent and not yet drawn, and when it was sent.
     in_flight: Option<(u64, ToPage)>,
+    sent_at: Instant,
+    /// Per frame drawn: seconds from the server sending it to the page's
+    /// `shown` arriving (the round trip, drawing included), and from the
+    /// page receiving it to drawing it (the display delay, page clock).
+    delays: Delays,
     frames: u64,
     next_due: Instant,
     /// Set once a session error stopped it: every message is answered with it.
@@ -128,6 +133,8 @@ impl Driver {
             paused: false,
             pace: DEFAULT_PACE,
             in_flight: None,
+            sent_at: Instant::now(),
+            delays: Delays::default(),
             frames: 0,
             next_due: Instant::now(),
             broken: None,
@@ -242,8 +249,12 @@ impl Driver {
                     c.page_zero.get_or_insert(t);
                 }
             }
-            FromPage::Shown { frame, t } => {
+            FromPage::Shown { frame, t, received } => {
                 if self.in_flight.as_ref().is_some_and(|(id, _)| *id == frame) {
+                    self.delays.round_trip.push(self.sent_at.elapsed().as_secs_f64());
+                    if let Some(r) = received {
+                        self.delays.display.push((t - r).max(0.0));
+                    }
                     let time = self.time(t);
                     if let Some(session) = &mut self.session {
                         session.displayed(time)?;
@@ -275,7 +286,21 @@ impl Driver {
         Ok(())
     }
 
+    /// Writes `delays.json` beside the log: what the page's timing was.
+    fn write_delays(&self) {
+        let Some(session) = &self.session else { return };
+        let Some(dir) = session.log_path().parent() else { return };
+        let report = self.delays.report();
+        let text = serde_json::to_string_pretty(&report).unwrap_or_default();
+        if let Err(e) =
+            mirl::checkpoint::write_atomically(&dir.join("delays.json"), text.as_bytes())
+        {
+            eprintln!("mirl serve: participant {}: could not write delays.json: {e}", self.id);
+        }
+    }
+
     fn finish(&mut self) -> Result<(), SessionError> {
+        self.write_delays();
         let Some(session) = self.session.take() else { return Ok(()) };
         let elapsed = session.elapsed();
         let finished = session.finish(elapsed)?;
@@ -366,11 +391,13 @@ impl Driver {
         };
         self.send(&frame);
         self.in_flight = Some((self.frames, frame));
+        self.sent_at = Instant::now();
         Ok(())
     }
 
     /// Saves the checkpoint (the log is already on disk) and waits for it.
     fn shut_down(&mut self) -> Result<(), String> {
+        self.write_delays();
         let Some(session) = &mut self.session else { return Ok(()) };
         let elapsed = session.elapsed();
         session.save(elapsed).map_err(|e| e.to_string())?;
@@ -392,6 +419,49 @@ impl Driver {
         }
         Err(format!("participant {}: the checkpoint was not written within 30 s", self.id))
     }
+}
+
+/// The page's timing, frame by frame.
+#[derive(Debug, Clone, Default)]
+struct Delays {
+    round_trip: Vec<f64>,
+    display: Vec<f64>,
+}
+
+/// Median, 95th percentile and worst, in milliseconds.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Spread {
+    frames: usize,
+    median_ms: f64,
+    p95_ms: f64,
+    max_ms: f64,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+struct DelayReport {
+    /// Server sends a frame → the page's `shown` arrives (network both
+    /// ways and drawing).
+    round_trip: Option<Spread>,
+    /// The page receives a frame → it is on screen (page clock).
+    display: Option<Spread>,
+}
+
+impl Delays {
+    fn report(&self) -> DelayReport {
+        DelayReport { round_trip: spread(&self.round_trip), display: spread(&self.display) }
+    }
+}
+
+fn spread(seconds: &[f64]) -> Option<Spread> {
+    let mut sorted = seconds.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let at = |q: f64| sorted[((sorted.len() - 1) as f64 * q).round() as usize] * 1e3;
+    (!sorted.is_empty()).then(|| Spread {
+        frames: sorted.len(),
+        median_ms: at(0.5),
+        p95_ms: at(0.95),
+        max_ms: at(1.0),
+    })
 }
 
 /// The terminal's palette as CSS colours.

@@ -29,8 +29,13 @@ pub const DEFAULT_PACE: f64 = 0.5;
 pub enum FromPage {
     /// The page opened its connection at `t` on its clock.
     Hello { t: f64 },
-    /// Frame `frame` was drawn at `t`.
-    Shown { frame: u64, t: f64 },
+    /// Frame `frame`, received at `received`, was drawn at `t`.
+    Shown {
+        frame: u64,
+        t: f64,
+        #[serde(default)]
+        received: Option<f64>,
+    },
     /// The person approved (`value` 1) or disapproved (-1) at `t`.
     Signal { value: i8, t: f64 },
     /// Seconds per step from now on.
@@ -52,6 +57,9 @@ impl FromPage {
         })?;
         let time_ok = |t: f64| t.is_finite() && t >= 0.0;
         match &message {
+            FromPage::Shown { received: Some(r), .. } if !time_ok(*r) => {
+                Err(format!("\"received\" must be seconds on the page's clock, not {r}"))
+            }
             FromPage::Hello { t } | FromPage::Shown { t, .. } | FromPage::Signal { t, .. }
                 if !time_ok(*t) =>
             {
@@ -169,6 +177,7 @@ mod tests {
             (r#"{"type":"signal","value":1,"t":-1}"#, "0 or more"),
             (r#"{"type":"shown","frame":1,"t":1e400}"#, "could not read"),
             (r#"{"type":"pace","seconds":0.01}"#, "between 0.1 and 5"),
+            (r#"{"type":"shown","frame":1,"t":2,"received":-3}"#, "\"received\""),
             (r#"{"type":"open","path":"/etc/passwd"}"#, "could not read"),
             (r#"{"type":"signal","value":1,"t":1,"extra":0}"#, "could not read"),
             ("not json", "could not read"),
