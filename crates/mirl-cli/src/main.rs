@@ -147,9 +147,13 @@ enum Command {
     /// Teach in the browser: serve many participants at once, each with an unguessable link,
     /// their own session, log and personalised robot under --out.
     Serve {
-        /// The pre-trained checkpoint every participant starts from.
+        /// The pre-trained checkpoint every participant starts from (without --study).
+        #[arg(long, required_unless_present = "study")]
+        model: Option<PathBuf>,
+        /// A study: consent, instructions, conditions (each with its model), a time limit
+        /// and a questionnaire (see the README's example).
         #[arg(long)]
-        model: PathBuf,
+        study: Option<PathBuf>,
         /// The sessions' config (default: the one the checkpoint was trained with).
         #[arg(long, short)]
         config: Option<PathBuf>,
@@ -396,6 +400,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Serve {
             model,
+            study,
             config,
             learner,
             out,
@@ -406,6 +411,7 @@ fn run(cli: Cli) -> Result<()> {
             seed,
         } => serve::serve(serve::ServeArgs {
             model,
+            study,
             config,
             learner: learner.map(Into::into),
             out,

@@ -47,10 +47,20 @@ impl Drop for Killed {
 
 /// `mirl serve` on a free port: its address and `(id, link)` per participant.
 fn serve(model: &Path, out: &Path, participants: usize) -> (Killed, String, Vec<(String, String)>) {
+    serve_with(&["--model", model.to_str().unwrap()], out, participants)
+}
+
+/// `mirl serve` with `args` (a model or a study): its address and links,
+/// the researcher's last.
+fn serve_with(
+    args: &[&str],
+    out: &Path,
+    participants: usize,
+) -> (Killed, String, Vec<(String, String)>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
         .current_dir(repo())
-        .args(["serve", "--port", "0", "--participants", &participants.to_string(), "--model"])
-        .arg(model)
+        .args(["serve", "--port", "0", "--participants", &participants.to_string()])
+        .args(args)
         .arg("--out")
         .arg(out)
         .stdout(Stdio::piped())
@@ -59,7 +69,7 @@ fn serve(model: &Path, out: &Path, participants: usize) -> (Killed, String, Vec<
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
     let first = lines.next().unwrap().unwrap();
     let address = first.rsplit("http://").next().unwrap().to_string();
-    let links = (0..participants)
+    let links = (0..=participants)
         .map(|_| {
             let line = lines.next().unwrap().unwrap();
             let (id, link) = line.trim().split_once(": ").unwrap();
@@ -242,6 +252,39 @@ fn http_get(address: &str, path: &str) -> String {
     String::from_utf8(body).unwrap()
 }
 
+/// The body of a GET, as bytes (Content-Length long).
+fn http_get_bytes(address: &str, path: &str) -> Vec<u8> {
+    use std::io::{Read, Write};
+    let stream = std::net::TcpStream::connect(address).unwrap();
+    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut reader = BufReader::new(stream);
+    write!(reader.get_mut(), "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n")
+        .unwrap();
+    let mut all = Vec::new();
+    reader.read_to_end(&mut all).unwrap();
+    let at = all.windows(4).position(|w| w == b"\r\n\r\n").unwrap() + 4;
+    all[at..].to_vec()
+}
+
+/// The file names in a tar archive (ustar headers, 512-byte blocks).
+fn tar_names(tar: &[u8]) -> Vec<String> {
+    let mut names = Vec::new();
+    let mut at = 0;
+    while at + 512 <= tar.len() && tar[at] != 0 {
+        let header = &tar[at..at + 512];
+        let field = |range: std::ops::Range<usize>| {
+            let raw = &header[range];
+            let end = raw.iter().position(|&b| b == 0).unwrap_or(raw.len());
+            String::from_utf8_lossy(&raw[..end]).to_string()
+        };
+        let (name, prefix) = (field(0..100), field(345..500));
+        let size = usize::from_str_radix(field(124..136).trim(), 8).unwrap_or(0);
+        names.push(if prefix.is_empty() { name } else { format!("{prefix}/{name}") });
+        at += 512 + size.div_ceil(512) * 512;
+    }
+    names
+}
+
 /// Standard base64 (the screenshot's encoding).
 fn base64(text: &str) -> Vec<u8> {
     let value = |c: u8| match c {
@@ -274,15 +317,50 @@ fn step_on_screen(log: &FeedbackLog, time: f64) -> Option<u64> {
         .next_back()
 }
 
+const STUDY: &str = r#"
+[study]
+title = "Teach a robot"
+consent = "You will teach a robot for a minute. We keep your signals. CONSENT-TEXT"
+instructions = "Press up when you like what it does. INSTRUCTIONS-TEXT"
+minutes = 5.0
+[[study.conditions]]
+name = "steady"
+model = "model/pretrain.safetensors"
+pace = 0.5
+[[study.conditions]]
+name = "brisk"
+model = "model/pretrain.safetensors"
+pace = 0.3
+credit = { min_delay = 0.1, max_delay = 2.0 }
+[[study.questions]]
+id = "fun"
+text = "How much did you enjoy it?"
+kind = "scale"
+[[study.questions]]
+id = "comment"
+text = "Anything to tell us?"
+kind = "text"
+"#;
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_participant_teaches_with_keys_and_buttons_in_chromium() {
+async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chromium() {
     let dir = scratch("one");
-    let model = model(&dir);
+    model(&dir);
+    std::fs::write(dir.join("study.toml"), STUDY).unwrap();
     let out = dir.join("run");
-    let (_server, _address, links) = serve(&model, &out, 1);
+    let study = dir.join("study.toml");
+    let (_server, address, links) = serve_with(&["--study", study.to_str().unwrap()], &out, 2);
     let (id, link) = links[0].clone();
+    let folder = out.join("participants").join(&id);
     let mut page = Browser::open(&dir.join("profile"), 1024, 768).await;
     page.call("Page.navigate", json!({"url": link})).await;
+    // Consent first: nothing is recorded before it.
+    page.until("document.body.innerText.includes('CONSENT-TEXT')").await;
+    assert!(!folder.join("feedback.jsonl").exists(), "no session before consent");
+    page.click("stage-iagree").await;
+    page.until("document.body.innerText.includes('INSTRUCTIONS-TEXT')").await;
+    assert!(!folder.join("feedback.jsonl").exists(), "no session before the start");
+    page.click("stage-start").await;
     page.until("document.getElementById('status').textContent.startsWith('Connected')").await;
     // Frames arrive and are drawn: the step on screen moves on.
     page.until(
@@ -311,30 +389,71 @@ async fn a_participant_teaches_with_keys_and_buttons_in_chromium() {
         page.until("paused === true && lastShown === frame.frame").await;
     }
     std::fs::create_dir_all(repo().join("target")).ok();
-    let shot = repo().join("target/mirl-serve-desktop.png");
-    page.screenshot(&shot).await;
+    page.screenshot(&repo().join("target/mirl-serve-desktop.png")).await;
     page.eval("window.confirm = () => true").await;
     page.click("finish").await;
-    page.until("document.getElementById('status').textContent.startsWith('Thank you')").await;
+    // The questionnaire: a bad answer is refused, then answered.
+    page.until("document.getElementById('questions') !== null").await;
+    page.click("stage-send").await;
+    page.until("document.getElementById('stageStatus').textContent.includes('please answer')")
+        .await;
+    page.eval(
+        "document.querySelector('input[name=fun][value=\"4\"]').checked = true; \
+               document.querySelector('textarea[name=comment]').value = 'it learnt'; true",
+    )
+    .await;
+    page.click("stage-send").await;
+    page.until("document.body.innerText.includes('Everything is saved')").await;
 
     // The participant's log: four signals, approve, disapprove, approve,
     // disapprove, each credited to the step that was on screen.
-    let log =
-        FeedbackLog::load(&out.join("participants").join(&id).join("feedback.jsonl")).unwrap();
-    let signals: Vec<(f32, f64)> = log
-        .records
-        .iter()
-        .filter_map(|r| match r {
-            Record::Signal { value, time } => Some((*value, *time)),
-            _ => None,
-        })
-        .collect();
+    let log = FeedbackLog::load(&folder.join("feedback.jsonl")).unwrap();
+    let signals: Vec<(f32, f64)> = log.signals().collect();
     let values: Vec<f32> = signals.iter().map(|s| s.0).collect();
     assert_eq!(values, [1.0, -1.0, 1.0, -1.0]);
     for ((_, time), step) in signals.iter().zip(&on_screen) {
         assert_eq!(step_on_screen(&log, *time), Some(*step), "a signal at {time}");
     }
     assert!(log.records.iter().any(|r| matches!(r, Record::End { .. })));
+    // The first to consent got the first condition (and its credit window's default).
+    let answers: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("answers.json")).unwrap())
+            .unwrap();
+    assert_eq!(answers, json!({"fun": "4", "comment": "it learnt"}));
+    let progress: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("progress.json")).unwrap())
+            .unwrap();
+    assert_eq!(progress, json!({"stage": "done", "condition": 0}));
+    // The researcher's page lists them; its archive holds their folder.
+    let researcher = links[2].1.rsplit('/').next().unwrap().to_string();
+    let status: Value =
+        serde_json::from_str(&http_get(&address, &format!("/r/{researcher}/status.json"))).unwrap();
+    assert_eq!(status["participants"][0]["stage"], "done");
+    assert_eq!(status["participants"][0]["condition"], "steady");
+    assert_eq!(status["participants"][0]["signals"], 4);
+    assert_eq!(status["participants"][1]["stage"], "consent");
+    assert_eq!(status["assigned"], json!([1, 0]));
+    let tar = http_get_bytes(&address, &format!("/r/{researcher}/logs.tar"));
+    let names = tar_names(&tar);
+    for file in ["feedback.jsonl", "personalised.safetensors", "answers.json", "delays.json"] {
+        let want = format!("participants/{id}/{file}");
+        assert!(names.contains(&want), "{want} not in {names:?}");
+    }
+    // Without the token, nothing.
+    let wrong = format!("/r/{}/status.json", "0".repeat(32));
+    assert!(http_get(&address, &wrong).contains("No such page"));
+    // The second participant to consent gets the other condition.
+    let mut second = Browser::open(&dir.join("profile-2"), 1024, 768).await;
+    second.call("Page.navigate", json!({"url": links[1].1})).await;
+    second.until("document.getElementById('stage-iagree') !== null").await;
+    second.click("stage-iagree").await;
+    second.until("document.body.innerText.includes('INSTRUCTIONS-TEXT')").await;
+    let progress: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("participants").join(&links[1].0).join("progress.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(progress["condition"], 1);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

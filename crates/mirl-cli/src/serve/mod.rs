@@ -10,12 +10,19 @@
 //! bad message with an error and goes on, and maps a token to a folder it
 //! made itself: nothing from the network names a path.
 //!
+//! With `--study study.toml` ([`study`]) each participant goes through
+//! consent, instructions, a session of their condition (assigned in
+//! balanced order), and a questionnaire; the researcher's page
+//! (`/r/<token>`, [`researcher`]) lists them and downloads every log.
+//!
 //! Restarted on the same folder (`--out`), it reads `participants.json`
-//! and resumes each session from its log when its participant reconnects.
-//! SIGTERM (or Ctrl-C) saves every session and exits.
+//! and resumes each session from its log. SIGTERM (or Ctrl-C) saves every
+//! session and exits.
 
 mod participant;
 mod protocol;
+mod researcher;
+mod study;
 
 use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -39,15 +46,17 @@ use mirl::session::SessionOptions;
 use mirl::streams::Stream;
 use serde::{Deserialize, Serialize};
 
-use self::participant::{Begin, Inbound};
+use self::participant::{Begin, Inbound, Plan, Setup, Status};
 use self::protocol::{FromPage, MAX_MESSAGE_BYTES, RateLimit};
+use self::study::{Progress, Study};
 
 /// The page, compiled in.
 const PAGE: &str = include_str!("page.html");
 
 /// What `mirl serve` was asked.
 pub struct ServeArgs {
-    pub model: PathBuf,
+    pub model: Option<PathBuf>,
+    pub study: Option<PathBuf>,
     pub config: Option<PathBuf>,
     pub learner: Option<Learner>,
     pub out: PathBuf,
@@ -61,6 +70,8 @@ pub struct ServeArgs {
 /// `participants.json`: who may join, and where their data is.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Registry {
+    /// 32 hex digits: the secret in the researcher's link.
+    researcher: String,
     participants: Vec<Entry>,
 }
 
@@ -79,13 +90,28 @@ struct Participant {
     dir: PathBuf,
     /// Their thread's inbox, once a page has connected.
     inbox: Mutex<Option<Sender<Inbound>>>,
+    /// What the researcher's page shows of them.
+    status: Arc<Mutex<Status>>,
+}
+
+/// A robot participants teach: a model, its config and the learner.
+#[derive(Clone)]
+struct Robot {
+    model: PathBuf,
+    config: Config,
+    learner: Learner,
 }
 
 struct Server {
     by_token: HashMap<String, Arc<Participant>>,
-    model: PathBuf,
-    config: Config,
-    learner: Learner,
+    /// In `participants.json` order.
+    participants: Vec<Arc<Participant>>,
+    researcher: String,
+    out: PathBuf,
+    /// One robot per condition (one in all without a study).
+    robots: Vec<Robot>,
+    study: Option<Arc<Study>>,
+    counts: Arc<Mutex<Vec<usize>>>,
     seed: u64,
     connections: AtomicU64,
     started: Instant,
@@ -99,36 +125,57 @@ impl Server {
             return Some(tx.clone());
         }
         let (tx, rx) = channel();
-        let log = p.dir.join("feedback.jsonl");
-        let checkpoint = p.dir.join("personalised.safetensors");
-        let begin = if log.exists() {
-            Begin::Resume { log, model: self.model.clone(), checkpoint }
-        } else {
-            Begin::Start(Box::new(SessionOptions {
-                config: self.config.clone(),
-                learner: self.learner,
-                model_path: self.model.clone(),
-                log_path: log,
-                checkpoint_path: checkpoint,
-                env_seed: Stream::ServeEnv(p.index).seed(self.seed),
-                learner_seed: Stream::ServeLearner(p.index).seed(self.seed),
-                learner_delay: Duration::ZERO,
-                lockstep: false,
-            }))
+        let setup = Setup {
+            id: p.entry.id.clone(),
+            dir: p.dir.clone(),
+            study: self.study.clone(),
+            counts: self.counts.clone(),
+            plan: self.plan(p),
+            status: p.status.clone(),
         };
-        let id = p.entry.id.clone();
-        let gap = self.config.session.credit.max_delay;
         std::thread::Builder::new()
-            .name(format!("mirl-{id}"))
-            .spawn(move || participant::drive(id, begin, gap, rx))
+            .name(format!("mirl-{}", p.entry.id))
+            .spawn(move || participant::drive(setup, rx))
             .ok()?;
         *inbox = Some(tx.clone());
         Some(tx)
     }
 
+    /// How participant `p`'s session is made for their condition.
+    fn plan(&self, p: &Participant) -> Plan {
+        let (robots, study, dir, index, seed) =
+            (self.robots.clone(), self.study.clone(), p.dir.clone(), p.index, self.seed);
+        Arc::new(move |condition: Option<usize>| {
+            let robot = robots.get(condition.unwrap_or(0)).ok_or("no such condition")?;
+            let mut config = robot.config.clone();
+            if let (Some(study), Some(c)) = (&study, condition)
+                && let Some(credit) = study.conditions.get(c).and_then(|c| c.credit)
+            {
+                config.session.credit = credit;
+            }
+            let gap = config.session.credit.max_delay;
+            let log = dir.join("feedback.jsonl");
+            let checkpoint = dir.join("personalised.safetensors");
+            if log.exists() {
+                return Ok((Begin::Resume { log, model: robot.model.clone(), checkpoint }, gap));
+            }
+            let options = SessionOptions {
+                config,
+                learner: robot.learner,
+                model_path: robot.model.clone(),
+                log_path: log,
+                checkpoint_path: checkpoint,
+                env_seed: Stream::ServeEnv(index).seed(seed),
+                learner_seed: Stream::ServeLearner(index).seed(seed),
+                learner_delay: Duration::ZERO,
+                lockstep: false,
+            };
+            Ok((Begin::Start(Box::new(options)), gap))
+        })
+    }
+
     fn participant(&self, token: &str) -> Option<&Arc<Participant>> {
-        let well_formed = token.len() == 32 && token.bytes().all(|b| b.is_ascii_hexdigit());
-        if !well_formed {
+        if !is_token(token) {
             return None;
         }
         self.by_token.get(token)
@@ -145,31 +192,73 @@ pub fn serve(args: ServeArgs) -> Result<()> {
             args.address
         );
     }
-    let config = crate::runs::config_for(&args.model, args.config.as_deref())?;
-    let learner = args.learner.unwrap_or(match config.experiment.pretrain_tasks {
-        PretrainTasks::AnyPreference(_) => Learner::Infer,
-        PretrainTasks::OneHot => Learner::A2c,
-    });
+    let study = match &args.study {
+        Some(path) => Some(Arc::new(Study::load(path)?)),
+        None => None,
+    };
+    let robot = |model: &Path, learner: Option<Learner>, config: Option<&Path>| -> Result<Robot> {
+        let config = crate::runs::config_for(model, config)?;
+        let learner = learner.or(args.learner).unwrap_or(match config.experiment.pretrain_tasks {
+            PretrainTasks::AnyPreference(_) => Learner::Infer,
+            PretrainTasks::OneHot => Learner::A2c,
+        });
+        let model = std::fs::canonicalize(model)
+            .with_context(|| format!("could not find the model {}", model.display()))?;
+        Ok(Robot { model, config, learner })
+    };
+    let robots = match (&study, &args.model) {
+        (Some(study), _) => study
+            .conditions
+            .iter()
+            .map(|c| robot(&c.model, c.learner, args.config.as_deref()))
+            .collect::<Result<Vec<_>>>()?,
+        (None, Some(model)) => vec![robot(model, None, args.config.as_deref())?],
+        (None, None) => bail!(
+            "mirl serve needs --model <pre-trained checkpoint> (make one with `mirl pretrain`), \
+             or --study <study.toml> whose conditions name their models"
+        ),
+    };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("could not make the run folder {}", args.out.display()))?;
     let registry = registry(&args.out, args.participants)?;
-    let model = std::fs::canonicalize(&args.model)
-        .with_context(|| format!("could not find the model {}", args.model.display()))?;
-    let by_token = registry
+    let participants: Vec<Arc<Participant>> = registry
         .participants
         .iter()
         .enumerate()
         .map(|(i, e)| {
             let dir = args.out.join("participants").join(&e.id);
-            let p = Participant { entry: e.clone(), index: i as u64, dir, inbox: Mutex::new(None) };
-            (e.token.clone(), Arc::new(p))
+            Arc::new(Participant {
+                entry: e.clone(),
+                index: i as u64,
+                dir,
+                inbox: Mutex::new(None),
+                status: Arc::new(Mutex::new(Status::default())),
+            })
         })
         .collect();
+    // Conditions already given (a restarted study keeps its balance).
+    let mut counts = vec![0; robots.len()];
+    for p in &participants {
+        let progress = Progress::read(&p.dir).map_err(anyhow::Error::msg)?;
+        if let Some(c) = progress.condition.and_then(|c| counts.get_mut(c)) {
+            *c += 1;
+        }
+        if let Ok(mut status) = p.status.lock() {
+            status.stage = Some(progress.stage);
+            status.condition = progress
+                .condition
+                .and_then(|c| study.as_ref().and_then(|s| s.conditions.get(c)))
+                .map(|c| c.name.clone());
+        }
+    }
     let server = Arc::new(Server {
-        by_token,
-        model,
-        config,
-        learner,
+        by_token: participants.iter().map(|p| (p.entry.token.clone(), p.clone())).collect(),
+        participants,
+        researcher: registry.researcher.clone(),
+        out: args.out.clone(),
+        robots,
+        study,
+        counts: Arc::new(Mutex::new(counts)),
         seed: args.seed,
         connections: AtomicU64::new(0),
         started: Instant::now(),
@@ -191,6 +280,12 @@ fn registry(out: &Path, count: usize) -> Result<Registry> {
         let registry: Registry = serde_json::from_str(&text).with_context(|| {
             format!("{} is not a participants list written by mirl serve", path.display())
         })?;
+        if !is_token(&registry.researcher) {
+            bail!(
+                "{}: the researcher's token is malformed; restore the file or use a new --out",
+                path.display()
+            );
+        }
         let bad = registry.participants.iter().find(|e| {
             e.token.len() != 32
                 || !e.token.bytes().all(|b| b.is_ascii_hexdigit())
@@ -214,11 +309,16 @@ fn registry(out: &Path, count: usize) -> Result<Registry> {
     for i in 0..count {
         participants.push(Entry { id: format!("p-{:03}", i + 1), token: new_token()? });
     }
-    let registry = Registry { participants };
+    let registry = Registry { researcher: new_token()?, participants };
     let text = serde_json::to_string_pretty(&registry)?;
     mirl::checkpoint::write_atomically(&path, text.as_bytes())
         .with_context(|| format!("could not write {}", path.display()))?;
     Ok(registry)
+}
+
+/// 32 hex digits, as every token is.
+fn is_token(text: &str) -> bool {
+    text.len() == 32 && text.bytes().all(|b| b.is_ascii_hexdigit())
 }
 
 /// 128 bits from the operating system's generator, as hex.
@@ -234,6 +334,9 @@ async fn listen(server: Arc<Server>, registry: &Registry, address: SocketAddr) -
         .route("/", get(home))
         .route("/p/{token}", get(page))
         .route("/ws/{token}", get(socket))
+        .route("/r/{token}", get(researcher::page))
+        .route("/r/{token}/status.json", get(researcher::status))
+        .route("/r/{token}/logs.tar", get(researcher::archive))
         .with_state(server.clone());
     let listener = tokio::net::TcpListener::bind(address)
         .await
@@ -248,6 +351,7 @@ async fn listen(server: Arc<Server>, registry: &Registry, address: SocketAddr) -
     for e in &registry.participants {
         println!("  {}: http://{host}/p/{}", e.id, e.token);
     }
+    println!("  researcher: http://{host}/r/{}", registry.researcher);
     println!("Stop with Ctrl-C (or SIGTERM): every session is saved.");
     use std::io::Write as _;
     let _ = std::io::stdout().flush();

@@ -6,15 +6,21 @@
 //! new connection to the same thread, so nothing of the session is lost
 //! with a socket. Without a connection the robot waits: a dropped page
 //! pauses it, and reconnecting goes on from the same frame.
+//!
+//! In a study the thread also walks the participant through its stages
+//! (consent, instructions, session, questionnaire, done): the session, and
+//! with it the log, begins only once they agreed and started.
 
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mirl::session::{LiveSession, Notice, SessionError, SessionOptions, Shown};
 use tokio::sync::mpsc::UnboundedSender;
 
 use super::protocol::{DEFAULT_PACE, FromPage, ToPage};
+use super::study::{Progress, Stage, Study, balanced};
 
 /// What a participant's thread is told.
 pub enum Inbound {
@@ -39,19 +45,41 @@ pub enum Begin {
     Resume { log: PathBuf, model: PathBuf, checkpoint: PathBuf },
 }
 
-/// Runs the participant `id`'s session until the server shuts down.
-pub fn drive(id: String, begin: Begin, credit_gap: f64, inbox: Receiver<Inbound>) {
-    let session = match begin {
-        Begin::Start(options) => LiveSession::start(*options),
-        Begin::Resume { log, model, checkpoint } => {
-            LiveSession::resume(&log, Some(&model), Some(&checkpoint), Duration::ZERO)
-        }
-    };
-    let mut driver = match session {
-        Ok(session) => Driver::new(id, session, credit_gap),
-        Err(e) => {
-            eprintln!("mirl serve: participant {id}: the session could not start: {e}");
-            return refuse_all(&id, &e.to_string(), &inbox);
+/// How a participant's session is made once they start: for their
+/// condition (none without a study), anew or resumed from their log.
+pub type Plan = Arc<dyn Fn(Option<usize>) -> Result<(Begin, f64), String> + Send + Sync>;
+
+/// What the researcher's page shows of a participant, kept current by
+/// their thread.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Status {
+    pub stage: Option<Stage>,
+    pub condition: Option<String>,
+    pub connected: bool,
+    pub signals: u64,
+    pub steps: u64,
+    /// Minutes of the session so far (the page's clock).
+    pub minutes: f64,
+}
+
+/// Everything a participant's thread needs.
+pub struct Setup {
+    pub id: String,
+    pub dir: PathBuf,
+    pub study: Option<Arc<Study>>,
+    /// Participants per condition so far (shared by every thread).
+    pub counts: Arc<Mutex<Vec<usize>>>,
+    pub plan: Plan,
+    pub status: Arc<Mutex<Status>>,
+}
+
+/// Runs participant `setup.id` until the server shuts down.
+pub fn drive(setup: Setup, inbox: Receiver<Inbound>) {
+    let mut driver = match Driver::new(setup) {
+        Ok(driver) => driver,
+        Err((id, why)) => {
+            eprintln!("mirl serve: participant {id}: {why}");
+            return refuse_all(&id, &why, &inbox);
         }
     };
     loop {
@@ -69,6 +97,7 @@ pub fn drive(id: String, begin: Begin, credit_gap: f64, inbox: Receiver<Inbound>
             }
         }
         driver.tick();
+        driver.publish();
     }
 }
 
@@ -104,6 +133,9 @@ struct Connection {
 
 struct Driver {
     id: String,
+    setup: Setup,
+    stage: Stage,
+    condition: Option<usize>,
     session: Option<LiveSession>,
     connection: Option<Connection>,
     credit_gap: f64,
@@ -124,12 +156,22 @@ struct Driver {
 }
 
 impl Driver {
-    fn new(id: String, session: LiveSession, credit_gap: f64) -> Self {
-        Self {
-            id,
-            session: Some(session),
+    /// The participant where they left off: a session under way resumes
+    /// from its log at once (its learner catches up before they return).
+    fn new(setup: Setup) -> Result<Self, (String, String)> {
+        let id = setup.id.clone();
+        let progress = match &setup.study {
+            Some(_) => Progress::read(&setup.dir).map_err(|e| (id.clone(), e))?,
+            None => Progress { stage: Stage::Session, condition: None },
+        };
+        let mut driver = Self {
+            id: id.clone(),
+            stage: progress.stage,
+            condition: progress.condition,
+            setup,
+            session: None,
             connection: None,
-            credit_gap,
+            credit_gap: 0.0,
             paused: false,
             pace: DEFAULT_PACE,
             in_flight: None,
@@ -139,6 +181,74 @@ impl Driver {
             next_due: Instant::now(),
             broken: None,
             finished: None,
+        };
+        if let (Some(study), Some(c)) = (&driver.setup.study, driver.condition) {
+            driver.pace = study.conditions.get(c).map_or(DEFAULT_PACE, |c| c.pace);
+        }
+        if driver.stage == Stage::Session {
+            driver.begin_session().map_err(|e| (id, e))?;
+        }
+        driver.publish();
+        Ok(driver)
+    }
+
+    /// Makes (or resumes) the session of the participant's condition.
+    fn begin_session(&mut self) -> Result<(), String> {
+        let (begin, gap) = (self.setup.plan)(self.condition)?;
+        let session = match begin {
+            Begin::Start(options) => LiveSession::start(*options),
+            Begin::Resume { log, model, checkpoint } => {
+                LiveSession::resume(&log, Some(&model), Some(&checkpoint), Duration::ZERO)
+            }
+        }
+        .map_err(|e| format!("the session could not start: {e}"))?;
+        self.credit_gap = gap;
+        self.session = Some(session);
+        Ok(())
+    }
+
+    /// Moves to `stage`, on disk first (a restart finds them there).
+    fn enter(&mut self, stage: Stage) -> Result<(), String> {
+        if self.setup.study.is_some() {
+            Progress { stage, condition: self.condition }.write(&self.setup.dir)?;
+        }
+        self.stage = stage;
+        self.send_stage();
+        Ok(())
+    }
+
+    fn send_stage(&self) {
+        let Some(study) = &self.setup.study else { return };
+        let limit = study.minutes * 60.0;
+        let used = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+        self.send(&ToPage::Stage {
+            stage: self.stage,
+            title: study.title.clone(),
+            consent: (self.stage == Stage::Consent).then(|| study.consent.clone()),
+            instructions: (self.stage == Stage::Instructions).then(|| study.instructions.clone()),
+            questions: if self.stage == Stage::Questionnaire {
+                study.questions.clone()
+            } else {
+                Vec::new()
+            },
+            limit_seconds: Some(limit),
+            remaining_seconds: Some((limit - used).max(0.0)),
+        });
+    }
+
+    /// Tells the researcher's page where this participant is.
+    fn publish(&self) {
+        let Ok(mut status) = self.setup.status.lock() else { return };
+        status.stage = Some(self.stage);
+        status.condition = self
+            .condition
+            .and_then(|c| self.setup.study.as_ref().and_then(|s| s.conditions.get(c)))
+            .map(|c| c.name.clone());
+        status.connected = self.connection.is_some();
+        if let Some(session) = &self.session {
+            status.signals = session.stats().signals();
+            status.steps = session.stats().steps;
+            status.minutes = session.elapsed() / 60.0;
         }
     }
 
@@ -208,6 +318,7 @@ impl Driver {
         self.connection = Some(Connection { id: conn, out, base, page_zero: None });
         if let Some(finished) = &self.finished {
             self.send(finished);
+            self.send_stage();
             return;
         }
         if let Some(why) = &self.broken {
@@ -215,7 +326,15 @@ impl Driver {
             self.send(&ToPage::Error { message });
             return;
         }
-        let Some(session) = &self.session else { return };
+        self.send_stage();
+        self.send_welcome();
+    }
+
+    /// The world's fixed parts and the frame on its way, in the session stage.
+    fn send_welcome(&self) {
+        let Some(session) = self.session.as_ref().filter(|_| self.stage == Stage::Session) else {
+            return;
+        };
         let world = session.world();
         let config = world.config();
         let walls = config.walls.iter().map(|c| [c.x(), c.y()]).collect();
@@ -238,12 +357,44 @@ impl Driver {
     }
 
     fn message(&mut self, message: FromPage) -> Result<(), SessionError> {
-        if self.broken.is_some() || self.finished.is_some() {
+        if self.broken.is_some() {
             let message = "this session is over; nothing more is recorded".to_string();
             self.send(&ToPage::Error { message });
             return Ok(());
         }
+        let wrong_stage = |what: &str, stage: Stage| ToPage::Error {
+            message: format!("{what} is not possible now (the study is at {stage:?})"),
+        };
+        match (&message, self.stage) {
+            (FromPage::Hello { .. }, _) => {}
+            (FromPage::Consent { .. }, Stage::Consent)
+            | (FromPage::Start, Stage::Instructions)
+            | (FromPage::Answers { .. }, Stage::Questionnaire) => {}
+            (FromPage::Consent { .. } | FromPage::Start | FromPage::Answers { .. }, stage) => {
+                self.send(&wrong_stage("that", stage));
+                return Ok(());
+            }
+            (_, Stage::Session) if self.session.is_some() => {}
+            (_, stage) => {
+                self.send(&wrong_stage("teaching", stage));
+                return Ok(());
+            }
+        }
         match message {
+            FromPage::Consent { agree } => self.consent(agree),
+            FromPage::Start => {
+                if let Err(e) = self.begin_session().and_then(|()| self.enter(Stage::Session)) {
+                    self.send(&ToPage::Error { message: e });
+                } else {
+                    // The session's timeline starts with the first time the page gives.
+                    let base = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+                    if let Some(c) = &mut self.connection {
+                        (c.base, c.page_zero) = (base + self.credit_gap, None);
+                    }
+                    self.send_welcome();
+                }
+            }
+            FromPage::Answers { answers } => self.answers(&answers),
             FromPage::Hello { t } => {
                 if let Some(c) = &mut self.connection {
                     c.page_zero.get_or_insert(t);
@@ -286,6 +437,47 @@ impl Driver {
         Ok(())
     }
 
+    fn consent(&mut self, agree: bool) {
+        if !agree {
+            self.send(&ToPage::Notice {
+                text: "You did not agree, so nothing is recorded. You can close this page.".into(),
+            });
+            return;
+        }
+        let counts = self.setup.counts.clone();
+        let Ok(mut counts) = counts.lock() else { return };
+        let condition = balanced(&counts);
+        self.condition = Some(condition);
+        if let Some(c) = self.setup.study.as_ref().and_then(|s| s.conditions.get(condition)) {
+            self.pace = c.pace;
+        }
+        match self.enter(Stage::Instructions) {
+            Ok(()) => {
+                if let Some(n) = counts.get_mut(condition) {
+                    *n += 1;
+                }
+            }
+            Err(e) => self.send(&ToPage::Error { message: e }),
+        }
+    }
+
+    fn answers(&mut self, answers: &std::collections::BTreeMap<String, String>) {
+        let Some(study) = self.setup.study.clone() else { return };
+        if let Err(e) = study.check_answers(answers) {
+            self.send(&ToPage::Error { message: e });
+            return;
+        }
+        let text = serde_json::to_string_pretty(answers).unwrap_or_default();
+        let path = self.setup.dir.join("answers.json");
+        if let Err(e) = mirl::checkpoint::write_atomically(&path, text.as_bytes()) {
+            self.send(&ToPage::Error { message: format!("your answers could not be saved: {e}") });
+            return;
+        }
+        if let Err(e) = self.enter(Stage::Done) {
+            self.send(&ToPage::Error { message: e });
+        }
+    }
+
     /// Writes `delays.json` beside the log: what the page's timing was.
     fn write_delays(&self) {
         let Some(session) = &self.session else { return };
@@ -307,8 +499,16 @@ impl Driver {
         let s = &finished.stats;
         let message =
             ToPage::Finished { steps: s.steps, episodes: s.episodes, signals: s.signals() };
+        if let Ok(mut status) = self.setup.status.lock() {
+            status.signals = s.signals();
+            status.steps = s.steps;
+        }
         self.send(&message);
         self.finished = Some(message);
+        let next = if self.setup.study.is_some() { Stage::Questionnaire } else { Stage::Done };
+        if let Err(e) = self.enter(next) {
+            self.send(&ToPage::Error { message: e });
+        }
         Ok(())
     }
 
@@ -341,6 +541,14 @@ impl Driver {
                 }
             }
             Err(e) => return self.fail(&e),
+        }
+        let limit = self.setup.study.as_ref().map(|s| s.minutes * 60.0);
+        let used = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+        if limit.is_some_and(|limit| used >= limit) {
+            if let Err(e) = self.finish() {
+                self.fail(&e);
+            }
+            return;
         }
         let due = Instant::now() >= self.next_due;
         if self.connection.is_none() || self.paused || self.in_flight.is_some() || !due {

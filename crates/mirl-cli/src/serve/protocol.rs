@@ -44,6 +44,12 @@ pub enum FromPage {
     Pause { paused: bool },
     /// The person is done: the session ends and its robot is saved.
     Finish,
+    /// The participant agrees (or not) to the study's consent text.
+    Consent { agree: bool },
+    /// The participant has read the instructions: the robot starts.
+    Start,
+    /// The questionnaire's answers, by question id.
+    Answers { answers: std::collections::BTreeMap<String, String> },
 }
 
 impl FromPage {
@@ -52,7 +58,7 @@ impl FromPage {
         let message: Self = serde_json::from_str(text).map_err(|e| {
             format!(
                 "could not read the message ({e}); send one JSON object with a \"type\" of \
-                 hello, shown, signal, pace, pause or finish"
+                 hello, shown, signal, pace, pause, finish, consent, start or answers"
             )
         })?;
         let time_ok = |t: f64| t.is_finite() && t >= 0.0;
@@ -80,6 +86,21 @@ impl FromPage {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ToPage {
+    /// Where the participant is in the study, and what to show there
+    /// (sent on connecting and at every change of stage).
+    Stage {
+        stage: super::study::Stage,
+        title: String,
+        /// The consent text (stage `consent`).
+        consent: Option<String>,
+        /// The instructions (stage `instructions`).
+        instructions: Option<String>,
+        /// The questionnaire (stage `questionnaire`).
+        questions: Vec<super::study::Question>,
+        /// The session's time limit, seconds, and what is left of it.
+        limit_seconds: Option<f64>,
+        remaining_seconds: Option<f64>,
+    },
     /// The world's fixed parts, once per connection.
     Welcome {
         participant: String,

@@ -1,0 +1,323 @@
+//! A study's definition (`mirl serve --study study.toml`) and each
+//! participant's progress through it.
+//!
+//! A participant sees, in order: the consent text (no session exists
+//! before they agree), the instructions, the session (its condition's
+//! robot, learner, pace and credit window, for at most the time limit), the
+//! questionnaire, and thanks. Conditions are assigned in balanced order: a
+//! participant who consents gets the condition fewest have had so far (the
+//! first such in the file's order). Where a participant is is kept in their
+//! folder (`progress.json`), so a restarted server puts them back there.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use mirl::Learner;
+use mirl::credit::CreditWindow;
+use serde::{Deserialize, Serialize};
+
+use super::protocol::{MAX_PACE, MIN_PACE};
+
+/// The longest answer kept, in characters.
+pub const MAX_ANSWER_CHARS: usize = 500;
+
+/// `study.toml`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyFile {
+    /// The study.
+    pub study: Study,
+}
+
+/// What participants go through.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Study {
+    /// Shown at the top of every page.
+    pub title: String,
+    /// What the participant agrees to; nothing is recorded before they do.
+    pub consent: String,
+    /// Shown after consent, before the robot starts.
+    pub instructions: String,
+    /// The session's time limit, minutes of the participant's time.
+    pub minutes: f64,
+    /// The conditions, assigned in balanced order.
+    pub conditions: Vec<Condition>,
+    /// Asked at the end; the answers are kept beside the participant's log.
+    #[serde(default)]
+    pub questions: Vec<Question>,
+}
+
+/// One condition of the study.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Condition {
+    /// Its name in the researcher's page and the participant's folder.
+    pub name: String,
+    /// The pre-trained checkpoint (relative paths: from the study file's folder).
+    pub model: PathBuf,
+    /// `infer`, `a2c` or `tamer` (default: `infer` for a robot pre-trained
+    /// for any preference, else `a2c`).
+    #[serde(default)]
+    pub learner: Option<Learner>,
+    /// Seconds per step at the start (the participant may change it).
+    #[serde(default = "default_pace")]
+    pub pace: f64,
+    /// The credit window (default: the model's config's `session.credit`).
+    #[serde(default)]
+    pub credit: Option<CreditWindow>,
+}
+
+fn default_pace() -> f64 {
+    super::protocol::DEFAULT_PACE
+}
+
+/// A question of the end questionnaire.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Question {
+    /// A short id (letters, digits, `-`, `_`): the answer's key.
+    pub id: String,
+    /// The question.
+    pub text: String,
+    /// `scale` (1 to 5) or `text` (free text).
+    pub kind: QuestionKind,
+}
+
+/// How a question is answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QuestionKind {
+    /// 1 to 5.
+    Scale,
+    /// Free text, at most [`MAX_ANSWER_CHARS`].
+    Text,
+}
+
+impl Study {
+    /// Reads and checks `path`; condition models are resolved against its folder.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("could not read the study {}", path.display()))?;
+        let file: StudyFile = toml::from_str(&text)
+            .with_context(|| format!("{} is not a valid study file", path.display()))?;
+        let mut study = file.study;
+        let base = path.parent().unwrap_or(Path::new("."));
+        for c in &mut study.conditions {
+            if c.model.is_relative() {
+                c.model = base.join(&c.model);
+            }
+        }
+        study.check().with_context(|| format!("in {}", path.display()))?;
+        Ok(study)
+    }
+
+    /// Every field in range; the error names it.
+    pub fn check(&self) -> Result<()> {
+        if !(self.minutes.is_finite() && self.minutes > 0.0) {
+            bail!("study.minutes must be a positive number of minutes, not {}", self.minutes);
+        }
+        if self.conditions.is_empty() {
+            bail!("study.conditions is empty: give at least one [[study.conditions]]");
+        }
+        for (i, c) in self.conditions.iter().enumerate() {
+            if c.name.trim().is_empty() || self.conditions[..i].iter().any(|o| o.name == c.name) {
+                bail!("study.conditions[{i}].name must be non-empty and unique, not {:?}", c.name);
+            }
+            if !(MIN_PACE..=MAX_PACE).contains(&c.pace) {
+                bail!(
+                    "study.conditions[{i}].pace must be between {MIN_PACE} and {MAX_PACE} \
+                     seconds per step, not {}",
+                    c.pace
+                );
+            }
+            if let Some(w) = &c.credit {
+                w.validate().map_err(|e| anyhow::anyhow!("study.conditions[{i}].credit: {e}"))?;
+            }
+            if !c.model.is_file() {
+                bail!(
+                    "study.conditions[{i}].model: no checkpoint at {} (make one with `mirl \
+                     pretrain`)",
+                    c.model.display()
+                );
+            }
+        }
+        for (i, q) in self.questions.iter().enumerate() {
+            let ok = !q.id.is_empty()
+                && q.id.len() <= 40
+                && q.id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+            if !ok || self.questions[..i].iter().any(|o| o.id == q.id) {
+                bail!(
+                    "study.questions[{i}].id must be unique letters, digits, - or _, not {:?}",
+                    q.id
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks a participant's answers: every question answered, in range.
+    pub fn check_answers(
+        &self,
+        answers: &std::collections::BTreeMap<String, String>,
+    ) -> Result<(), String> {
+        if let Some(extra) = answers.keys().find(|k| self.questions.iter().all(|q| &q.id != *k)) {
+            return Err(format!("there is no question {extra:?}"));
+        }
+        for q in &self.questions {
+            let Some(a) = answers.get(&q.id) else {
+                return Err(format!("please answer \"{}\"", q.text));
+            };
+            match q.kind {
+                QuestionKind::Scale if !matches!(a.as_str(), "1" | "2" | "3" | "4" | "5") => {
+                    return Err(format!("\"{}\" is answered 1 to 5, not {a:?}", q.text));
+                }
+                QuestionKind::Text if a.chars().count() > MAX_ANSWER_CHARS => {
+                    return Err(format!(
+                        "the answer to \"{}\" is longer than {MAX_ANSWER_CHARS} characters",
+                        q.text
+                    ));
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Where a participant is in the study.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stage {
+    /// Has not agreed yet.
+    Consent,
+    /// Agreed; reading the instructions.
+    Instructions,
+    /// Teaching.
+    Session,
+    /// The session is over; answering the questionnaire.
+    Questionnaire,
+    /// All done.
+    Done,
+}
+
+/// `progress.json` in a participant's folder.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Progress {
+    /// Where they are.
+    pub stage: Stage,
+    /// Their condition (index into the study's), once they consented.
+    pub condition: Option<usize>,
+}
+
+impl Progress {
+    /// A participant's progress, from their folder (a new one starts at consent).
+    pub fn read(dir: &Path) -> Result<Self, String> {
+        let path = dir.join("progress.json");
+        match std::fs::read_to_string(&path) {
+            Ok(text) => serde_json::from_str(&text)
+                .map_err(|e| format!("{} is unreadable ({e})", path.display())),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                Ok(Self { stage: Stage::Consent, condition: None })
+            }
+            Err(e) => Err(format!("could not read {}: {e}", path.display())),
+        }
+    }
+
+    /// Writes it, atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), String> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("could not make {}: {e}", dir.display()))?;
+        let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
+        mirl::checkpoint::write_atomically(&dir.join("progress.json"), text.as_bytes())
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// The condition a newly consenting participant gets: the one fewest have
+/// (ties: the first), given how many each has.
+pub fn balanced(counts: &[usize]) -> usize {
+    let fewest = counts.iter().copied().min().unwrap_or(0);
+    counts.iter().position(|&c| c == fewest).unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn conditions_go_round_in_balanced_order() {
+        let mut counts = vec![0; 3];
+        let order: Vec<usize> = (0..7)
+            .map(|_| {
+                let c = balanced(&counts);
+                counts[c] += 1;
+                c
+            })
+            .collect();
+        assert_eq!(order, [0, 1, 2, 0, 1, 2, 0]);
+        // One who left early makes room: the next gets the short condition.
+        assert_eq!(balanced(&[2, 1, 2]), 1);
+    }
+
+    fn study(questions: Vec<Question>) -> Study {
+        Study {
+            title: "t".into(),
+            consent: "c".into(),
+            instructions: "i".into(),
+            minutes: 1.0,
+            conditions: Vec::new(),
+            questions,
+        }
+    }
+
+    #[test]
+    fn answers_are_checked_against_the_questions() {
+        let s = study(vec![
+            Question { id: "fun".into(), text: "Fun?".into(), kind: QuestionKind::Scale },
+            Question { id: "why".into(), text: "Why?".into(), kind: QuestionKind::Text },
+        ]);
+        let answers = |pairs: &[(&str, &str)]| {
+            pairs.iter().map(|(k, v)| ((*k).to_string(), (*v).to_string())).collect()
+        };
+        assert!(s.check_answers(&answers(&[("fun", "4"), ("why", "nice")])).is_ok());
+        assert!(
+            s.check_answers(&answers(&[("fun", "6"), ("why", "")])).unwrap_err().contains("1 to 5")
+        );
+        assert!(s.check_answers(&answers(&[("fun", "3")])).unwrap_err().contains("Why?"));
+        let long = "x".repeat(MAX_ANSWER_CHARS + 1);
+        assert!(s.check_answers(&answers(&[("fun", "3"), ("why", &long)])).is_err());
+        let extra = answers(&[("fun", "3"), ("why", ""), ("../x", "1")]);
+        assert!(s.check_answers(&extra).unwrap_err().contains("no question"));
+    }
+
+    #[test]
+    fn the_example_study_reads() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/studies/example.toml");
+        let file: StudyFile = toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let mut study = file.study;
+        assert_eq!(study.conditions.len(), 2);
+        assert_eq!(study.questions.len(), 3);
+        // Its models are made by `mirl pretrain`; any file stands in here.
+        for c in &mut study.conditions {
+            c.model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml");
+        }
+        study.check().unwrap();
+    }
+
+    #[test]
+    fn a_study_without_conditions_or_with_bad_ids_is_refused() {
+        let s = study(Vec::new());
+        assert!(s.check().unwrap_err().to_string().contains("conditions is empty"));
+        let mut s =
+            study(vec![Question { id: "a b".into(), text: "?".into(), kind: QuestionKind::Text }]);
+        s.conditions.push(Condition {
+            name: "c".into(),
+            model: PathBuf::from("Cargo.toml"),
+            learner: None,
+            pace: 0.5,
+            credit: None,
+        });
+        assert!(s.check().unwrap_err().to_string().contains("questions[0].id"));
+    }
+}
