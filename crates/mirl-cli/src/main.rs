@@ -322,6 +322,23 @@ enum BenchCommand {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+    /// Simulated participants against `mirl serve` on loopback: step delivery and signal
+    /// acknowledgement latency, signals lost, the server's CPU share; participants double
+    /// until a p95 passes 100 ms.
+    Serve {
+        /// The robot they teach (default: an untrained network of the built-in config).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Participants at the first level.
+        #[arg(long, default_value_t = 20)]
+        participants: usize,
+        /// The most participants tried.
+        #[arg(long, default_value_t = 640)]
+        max_participants: usize,
+        /// Seconds per level.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
     /// Env steps per second of A2C training (one thread), and the time of one update.
     Train {
         #[command(flatten)]
@@ -452,6 +469,14 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}", serde_json::to_string(&report)?);
             Ok(())
         }
+        Command::Bench {
+            what: BenchCommand::Serve { model, participants, max_participants, seconds },
+        } => serve::bench::bench_serve(serve::bench::BenchServeArgs {
+            model,
+            participants,
+            max_participants,
+            seconds,
+        }),
         Command::Bench { what: BenchCommand::Train { config, seconds, repeats } } => {
             check_bench_args(seconds, repeats)?;
             let config = config.load()?;

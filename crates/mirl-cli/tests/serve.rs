@@ -344,3 +344,32 @@ fn serving_beyond_loopback_needs_a_flag() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--allow-remote"), "{err}");
 }
+
+#[test]
+fn bench_serve_measures_delivery_and_acknowledgement_and_loses_nothing() {
+    let out = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args([
+            "bench",
+            "serve",
+            "--participants",
+            "3",
+            "--max-participants",
+            "3",
+            "--seconds",
+            "3",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    let level = &lines[0];
+    assert_eq!(level["participants"], 3);
+    assert!(level["step_delivery"]["count"].as_u64().unwrap() > 10, "{level}");
+    assert_eq!(level["signals_lost"], 0, "{level}");
+    assert_eq!(level["signals_logged"], level["signals_acked"], "{level}");
+    assert!(level["server_cpu_share"].as_f64().unwrap() > 0.0, "{level}");
+    assert_eq!(lines[1]["bench"], "serve");
+}

@@ -96,6 +96,8 @@ pub enum Stream {
     ServeEnv(u64),
     /// `mirl serve`: participant `n`'s learner seed, from the server's seed.
     ServeLearner(u64),
+    /// `mirl bench serve`: simulated participant `n`'s press times and values.
+    BenchServePresses(u64),
     /// The random robot of `mirl demo`, from the demo's seed.
     DemoActions,
     /// Held-out preference profiles (drawn once, from the evaluation's seed).
@@ -162,6 +164,7 @@ impl Stream {
             Stream::SessionTelling(part) => packed(9, 0, part as usize),
             Stream::ServeEnv(n) => packed(10, n as usize, 0),
             Stream::ServeLearner(n) => packed(10, n as usize, 1),
+            Stream::BenchServePresses(n) => packed(10, n as usize, 2),
             Stream::DemoActions => Masked(0xDE70),
             Stream::HeldOutProfiles => packed(6, 0, 0),
             Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),
@@ -307,6 +310,7 @@ mod tests {
         for n in 0..500 {
             streams.push((format!("env {n}"), Stream::ServeEnv(n).seed(3)));
             streams.push((format!("learner {n}"), Stream::ServeLearner(n).seed(3)));
+            streams.push((format!("presses {n}"), Stream::BenchServePresses(n).seed(3)));
         }
         assert_distinct(&streams);
     }

@@ -19,6 +19,7 @@
 //! and resumes each session from its log. SIGTERM (or Ctrl-C) saves every
 //! session and exits.
 
+pub mod bench;
 mod participant;
 mod protocol;
 mod researcher;
