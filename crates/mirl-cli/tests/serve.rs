@@ -373,3 +373,47 @@ fn bench_serve_measures_delivery_and_acknowledgement_and_loses_nothing() {
     assert!(level["server_cpu_share"].as_f64().unwrap() > 0.0, "{level}");
     assert_eq!(lines[1]["bench"], "serve");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn floods_and_oversized_messages_are_refused_and_the_session_goes_on() {
+    let dir = scratch("flood");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let served = serve(&model, &out, 1, &[]);
+    let token = served.links[0].1.clone();
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    // 200 pauses at once: the burst passes, the rest are refused by name.
+    for _ in 0..200 {
+        send(&mut socket, json!({"type": "pause", "paused": false})).await;
+    }
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    let refused = until(&mut socket, "error", &mut clock, &mut shown).await;
+    assert!(refused["message"].as_str().unwrap().contains("too many messages"), "{refused}");
+    // A message over 1 KiB ends that connection, not the session.
+    let big = json!({"type": "signal", "value": 1, "t": 1.0, "pad": "x".repeat(4096)});
+    let _ = socket.send(Message::Text(big.to_string().into())).await;
+    let closed = tokio::time::timeout(Duration::from_secs(10), async {
+        loop {
+            match socket.next().await {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
+                Some(Ok(_)) => {}
+            }
+        }
+    })
+    .await;
+    assert!(closed.is_ok(), "the oversized message closed the connection");
+    let log = FeedbackLog::load(&out.join("participants/p-001/feedback.jsonl")).unwrap();
+    assert_eq!(log.signals().count(), 0, "nothing of it was recorded");
+    // The participant reconnects and goes on.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "frame", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "signal", "value": 1, "t": clock})).await;
+    let ack = until(&mut socket, "ack", &mut clock, &mut shown).await;
+    assert_eq!(ack["signal"], 1);
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -209,6 +209,34 @@ mod tests {
     }
 
     #[test]
+    fn no_message_makes_the_parser_panic() {
+        // Every cut and every byte-flip of valid messages, and some noise.
+        let valid = [
+            r#"{"type":"signal","value":1,"t":2.5}"#,
+            r#"{"type":"shown","frame":18446744073709551615,"t":0,"received":1}"#,
+            r#"{"type":"answers","answers":{"fun":"4","why":"\u00e9"}}"#,
+            r#"{"type":"pace","seconds":0.5}"#,
+        ];
+        let mut tried = 0;
+        for text in valid {
+            let bytes = text.as_bytes();
+            for cut in 0..bytes.len() {
+                let _ = FromPage::parse(&String::from_utf8_lossy(&bytes[..cut]));
+                for flip in [b'"', b'{', b'}', b'0', b'-', b'e', 0xff, b'\\'] {
+                    let mut b = bytes.to_vec();
+                    b[cut] = flip;
+                    let _ = FromPage::parse(&String::from_utf8_lossy(&b));
+                    tried += 1;
+                }
+            }
+        }
+        for deep in [1, 100, 10_000] {
+            let _ = FromPage::parse(&"[".repeat(deep));
+        }
+        assert!(tried > 500);
+    }
+
+    #[test]
     fn the_rate_limit_lets_a_burst_through_then_the_sustained_rate() {
         let mut limit = RateLimit::new(0.0);
         let burst = (0..100).filter(|_| limit.allow(0.0)).count();
