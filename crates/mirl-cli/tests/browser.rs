@@ -423,7 +423,9 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     let progress: Value =
         serde_json::from_str(&std::fs::read_to_string(folder.join("progress.json")).unwrap())
             .unwrap();
-    assert_eq!(progress, json!({"stage": "done", "condition": 0}));
+    assert_eq!((&progress["stage"], &progress["condition"]), (&json!("done"), &json!(0)));
+    let used = progress["used_seconds"].as_f64().unwrap();
+    assert!(used > 1.0 && used < 120.0, "{progress}");
     // The researcher's page lists them; its archive holds their folder.
     let researcher = links[2].1.rsplit('/').next().unwrap().to_string();
     let status: Value =

@@ -417,3 +417,49 @@ async fn floods_and_oversized_messages_are_refused_and_the_session_goes_on() {
     drop(served);
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_session_ends_at_its_time_limit_and_out_of_turn_messages_are_refused() {
+    let dir = scratch("limit");
+    let model = model(&dir);
+    let study = format!(
+        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 0.05\n\
+         [[study.conditions]]\nname = \"only\"\nmodel = {:?}\npace = 0.1\n\
+         [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n",
+        model.display().to_string()
+    );
+    std::fs::write(dir.join("study.toml"), study).unwrap();
+    let out = dir.join("run");
+    let study_path = dir.join("study.toml");
+    let served = serve(&model, &out, 1, &["--study", study_path.to_str().unwrap()]);
+    let token = served.links[0].1.clone();
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    let stage = until(&mut socket, "stage", &mut clock, &mut shown).await;
+    assert_eq!(stage["stage"], "consent");
+    assert_eq!(stage["consent"], "ok?");
+    // Teaching before consent is refused, and nothing is recorded.
+    send(&mut socket, json!({"type": "signal", "value": 1, "t": 0.1})).await;
+    let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+    assert!(e["message"].as_str().unwrap().contains("not possible now"), "{e}");
+    assert!(!out.join("participants/p-001/feedback.jsonl").exists());
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "instructions");
+    send(&mut socket, json!({"type": "start"})).await;
+    assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "session");
+    // The page's clock runs 0.1 s a frame: 3 s are up after 30 frames.
+    let finished = until(&mut socket, "finished", &mut clock, &mut shown).await;
+    assert!(finished["steps"].as_u64().unwrap() >= 25, "{finished}");
+    let stage = until(&mut socket, "stage", &mut clock, &mut shown).await;
+    assert_eq!(stage["stage"], "questionnaire");
+    send(&mut socket, json!({"type": "answers", "answers": {"fun": "9"}})).await;
+    let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+    assert!(e["message"].as_str().unwrap().contains("1 to 5"), "{e}");
+    send(&mut socket, json!({"type": "answers", "answers": {"fun": "2"}})).await;
+    assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "done");
+    let answers = std::fs::read_to_string(out.join("participants/p-001/answers.json")).unwrap();
+    assert!(answers.contains("\"fun\": \"2\""), "{answers}");
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}

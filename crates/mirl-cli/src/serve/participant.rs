@@ -136,6 +136,12 @@ struct Driver {
     setup: Setup,
     stage: Stage,
     condition: Option<usize>,
+    /// Session seconds used before this thread began (from `progress.json`).
+    used_before: f64,
+    /// Seconds the session's timeline skipped at reconnections (the credit
+    /// gap): not the participant's time.
+    gaps: f64,
+    saved_progress_at: Instant,
     session: Option<LiveSession>,
     connection: Option<Connection>,
     credit_gap: f64,
@@ -162,12 +168,15 @@ impl Driver {
         let id = setup.id.clone();
         let progress = match &setup.study {
             Some(_) => Progress::read(&setup.dir).map_err(|e| (id.clone(), e))?,
-            None => Progress { stage: Stage::Session, condition: None },
+            None => Progress { stage: Stage::Session, condition: None, used_seconds: 0.0 },
         };
         let mut driver = Self {
             id: id.clone(),
             stage: progress.stage,
             condition: progress.condition,
+            used_before: progress.used_seconds,
+            gaps: 0.0,
+            saved_progress_at: Instant::now(),
             setup,
             session: None,
             connection: None,
@@ -207,10 +216,18 @@ impl Driver {
         Ok(())
     }
 
+    /// Seconds of the session the participant has used.
+    fn used(&self) -> f64 {
+        let now = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+        self.used_before + (now - self.gaps).max(0.0)
+    }
+
     /// Moves to `stage`, on disk first (a restart finds them there).
     fn enter(&mut self, stage: Stage) -> Result<(), String> {
         if self.setup.study.is_some() {
-            Progress { stage, condition: self.condition }.write(&self.setup.dir)?;
+            let used_seconds = self.used();
+            Progress { stage, condition: self.condition, used_seconds }.write(&self.setup.dir)?;
+            self.saved_progress_at = Instant::now();
         }
         self.stage = stage;
         self.send_stage();
@@ -220,7 +237,7 @@ impl Driver {
     fn send_stage(&self) {
         let Some(study) = &self.setup.study else { return };
         let limit = study.minutes * 60.0;
-        let used = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+        let used = self.used();
         self.send(&ToPage::Stage {
             stage: self.stage,
             title: study.title.clone(),
@@ -248,7 +265,7 @@ impl Driver {
         if let Some(session) = &self.session {
             status.signals = session.stats().signals();
             status.steps = session.stats().steps;
-            status.minutes = session.elapsed() / 60.0;
+            status.minutes = self.used() / 60.0;
         }
     }
 
@@ -315,6 +332,9 @@ impl Driver {
         // A later connection replaces an earlier one (the page reloaded, or
         // opened twice: the newest wins, the older one hears no more).
         let base = self.session.as_ref().map_or(0.0, LiveSession::elapsed) + self.credit_gap;
+        if self.session.is_some() {
+            self.gaps += self.credit_gap;
+        }
         self.connection = Some(Connection { id: conn, out, base, page_zero: None });
         if let Some(finished) = &self.finished {
             self.send(finished);
@@ -389,7 +409,7 @@ impl Driver {
                     // The session's timeline starts with the first time the page gives.
                     let base = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
                     if let Some(c) = &mut self.connection {
-                        (c.base, c.page_zero) = (base + self.credit_gap, None);
+                        (c.base, c.page_zero) = (base, None);
                     }
                     self.send_welcome();
                 }
@@ -493,6 +513,8 @@ impl Driver {
 
     fn finish(&mut self) -> Result<(), SessionError> {
         self.write_delays();
+        // The time used is the session's: keep it once the session is gone.
+        (self.used_before, self.gaps) = (self.used(), 0.0);
         let Some(session) = self.session.take() else { return Ok(()) };
         let elapsed = session.elapsed();
         let finished = session.finish(elapsed)?;
@@ -543,7 +565,15 @@ impl Driver {
             Err(e) => return self.fail(&e),
         }
         let limit = self.setup.study.as_ref().map(|s| s.minutes * 60.0);
-        let used = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+        let used = self.used();
+        if limit.is_some() && self.saved_progress_at.elapsed() > Duration::from_secs(10) {
+            let progress =
+                Progress { stage: self.stage, condition: self.condition, used_seconds: used };
+            if let Err(e) = progress.write(&self.setup.dir) {
+                eprintln!("mirl serve: participant {}: {e}", self.id);
+            }
+            self.saved_progress_at = Instant::now();
+        }
         if limit.is_some_and(|limit| used >= limit) {
             if let Err(e) = self.finish() {
                 self.fail(&e);
@@ -606,6 +636,11 @@ impl Driver {
     /// Saves the checkpoint (the log is already on disk) and waits for it.
     fn shut_down(&mut self) -> Result<(), String> {
         self.write_delays();
+        if self.setup.study.is_some() && self.session.is_some() {
+            let used_seconds = self.used();
+            let progress = Progress { stage: self.stage, condition: self.condition, used_seconds };
+            progress.write(&self.setup.dir)?;
+        }
         let Some(session) = &mut self.session else { return Ok(()) };
         let elapsed = session.elapsed();
         session.save(elapsed).map_err(|e| e.to_string())?;

@@ -208,6 +208,10 @@ pub struct Progress {
     pub stage: Stage,
     /// Their condition (index into the study's), once they consented.
     pub condition: Option<usize>,
+    /// Seconds of the session used so far (the time limit's count; kept
+    /// every few seconds, so a killed server may forget the last of it).
+    #[serde(default)]
+    pub used_seconds: f64,
 }
 
 impl Progress {
@@ -218,7 +222,7 @@ impl Progress {
             Ok(text) => serde_json::from_str(&text)
                 .map_err(|e| format!("{} is unreadable ({e})", path.display())),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                Ok(Self { stage: Stage::Consent, condition: None })
+                Ok(Self { stage: Stage::Consent, condition: None, used_seconds: 0.0 })
             }
             Err(e) => Err(format!("could not read {}: {e}", path.display())),
         }
