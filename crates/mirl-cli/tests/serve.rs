@@ -364,14 +364,20 @@ fn bench_serve_measures_delivery_and_acknowledgement_and_loses_nothing() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     let lines: Vec<Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert_eq!(lines.len(), 2, "{text}");
+    assert_eq!(lines.len(), 3, "{text}");
     let level = &lines[0];
     assert_eq!(level["participants"], 3);
     assert!(level["step_delivery"]["count"].as_u64().unwrap() > 10, "{level}");
     assert_eq!(level["signals_lost"], 0, "{level}");
     assert_eq!(level["signals_logged"], level["signals_acked"], "{level}");
     assert!(level["server_cpu_share"].as_f64().unwrap() > 0.0, "{level}");
-    assert_eq!(lines[1]["bench"], "serve");
+    // Killed with SIGKILL mid-session: every acknowledged signal is in a log,
+    // and every participant's session comes back after the restart.
+    let fault = &lines[1];
+    assert_eq!(fault["fault"], "kill -9");
+    assert_eq!(fault["signals_lost"], 0, "{fault}");
+    assert_eq!(fault["resume_first_frame"]["count"], 3, "{fault}");
+    assert_eq!(lines[2]["bench"], "serve");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

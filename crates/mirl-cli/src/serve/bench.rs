@@ -15,7 +15,11 @@
 //! - the server's CPU time over the wall time.
 //!
 //! Levels double from the first until step delivery's p95 passes 100 ms
-//! (or the last level is reached).
+//! (or the last level is reached). Then the faults: the first level's
+//! participants teach, the server is killed with SIGKILL, started again on
+//! the same folder, and every participant reconnects: signals acknowledged
+//! against signals in the logs, the restart time, and the time from a
+//! reconnection to the resumed session's first frame.
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader};
@@ -128,6 +132,13 @@ pub fn bench_serve(args: BenchServeArgs) -> Result<()> {
         }
         n = (n * 2).min(args.max_participants);
     }
+    let fault = runtime.block_on(kill_and_restart(
+        &model,
+        &dir.join("fault"),
+        args.participants,
+        (args.seconds / 2.0).max(2.0),
+    ))?;
+    println!("{}", serde_json::to_string(&fault)?);
     let summary = json!({
         "bench": "serve",
         "levels": levels.len(),
@@ -165,7 +176,13 @@ fn cpu_seconds(pid: u32) -> Option<f64> {
     Some(ticks / 100.0)
 }
 
-async fn run_level(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<Level> {
+/// Starts `mirl serve` with `n` participants on `out`: the child, its
+/// address and the participants' tokens.
+fn start_server(
+    model: &Path,
+    out: &Path,
+    n: usize,
+) -> Result<(std::process::Child, String, Vec<String>)> {
     let exe = std::env::current_exe().context("could not find this binary")?;
     let mut child = Command::new(exe)
         .args(["serve", "--port", "0", "--participants", &n.to_string(), "--model"])
@@ -192,13 +209,31 @@ async fn run_level(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<L
         tokens.push(token);
     }
     std::thread::spawn(move || for _ in lines {});
+    Ok((child, address, tokens))
+}
+
+fn logged_signals(out: &Path, n: usize) -> u64 {
+    (0..n)
+        .filter_map(|i| {
+            let log =
+                out.join("participants").join(format!("p-{:03}", i + 1)).join("feedback.jsonl");
+            mirl::feedback_log::FeedbackLog::load(&log).ok()
+        })
+        .map(|log| log.signals().count() as u64)
+        .sum()
+}
+
+async fn run_level(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<Level> {
+    let (mut child, address, tokens) = start_server(model, out, n)?;
     let pid = child.id();
     let cpu_before = cpu_seconds(pid).unwrap_or(0.0);
     let start = Instant::now();
     let clients: Vec<_> = tokens
         .iter()
         .enumerate()
-        .map(|(i, token)| tokio::spawn(client(address.clone(), token.clone(), seconds, i as u64)))
+        .map(|(i, token)| {
+            tokio::spawn(client(address.clone(), token.clone(), seconds, i as u64, false))
+        })
         .collect();
     let mut all = ClientStats::default();
     for c in clients {
@@ -212,13 +247,7 @@ async fn run_level(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<L
     let cpu = cpu_seconds(pid).unwrap_or(cpu_before) - cpu_before;
     let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
     let _ = child.wait();
-    let mut logged = 0;
-    for i in 0..n {
-        let log = out.join("participants").join(format!("p-{:03}", i + 1)).join("feedback.jsonl");
-        if let Ok(log) = mirl::feedback_log::FeedbackLog::load(&log) {
-            logged += log.signals().count() as u64;
-        }
-    }
+    let logged = logged_signals(out, n);
     Ok(Level {
         participants: n,
         seconds: wall,
@@ -232,8 +261,91 @@ async fn run_level(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<L
     })
 }
 
-/// One simulated participant for `seconds`.
-async fn client(address: String, token: String, seconds: f64, seed: u64) -> Result<ClientStats> {
+/// What killing the server mid-session measured.
+#[derive(Debug, Clone, Serialize)]
+struct Fault {
+    fault: &'static str,
+    participants: usize,
+    signals_acked: u64,
+    signals_logged: u64,
+    signals_lost: u64,
+    /// From starting `mirl serve` again to its listening.
+    restart_ms: f64,
+    /// From a participant's page reconnecting to its first frame (the
+    /// session resumed from its log).
+    resume_first_frame: Latency,
+}
+
+/// `n` participants teach for `seconds`; the server is killed with SIGKILL
+/// while they do; then it is started again on the same folder and every
+/// participant reconnects.
+async fn kill_and_restart(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<Fault> {
+    let (mut child, address, tokens) = start_server(model, out, n)?;
+    let clients: Vec<_> = tokens
+        .iter()
+        .enumerate()
+        .map(|(i, token)| {
+            tokio::spawn(client(address.clone(), token.clone(), seconds + 5.0, i as u64, true))
+        })
+        .collect();
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let _ = child.kill();
+    let _ = child.wait();
+    let mut acked = 0;
+    for c in clients {
+        acked += c.await.context("a client failed")??.acked;
+    }
+    let logged = logged_signals(out, n);
+    let start = Instant::now();
+    let (mut child, address, tokens) = start_server(model, out, n)?;
+    let restart_ms = start.elapsed().as_secs_f64() * 1e3;
+    let resumes: Vec<_> = tokens
+        .into_iter()
+        .map(|token| {
+            let address = address.clone();
+            tokio::spawn(async move {
+                let start = Instant::now();
+                let url = format!("ws://{address}/ws/{token}");
+                let (mut socket, _) = tokio_tungstenite::connect_async(url).await?;
+                let hello = json!({"type": "hello", "t": 0.0}).to_string();
+                socket.send(Message::Text(hello.into())).await?;
+                while let Some(message) = socket.next().await {
+                    if let Message::Text(text) = message?
+                        && text.as_str().contains("\"type\":\"frame\"")
+                    {
+                        return Ok::<f64, anyhow::Error>(start.elapsed().as_secs_f64());
+                    }
+                }
+                bail!("the resumed session sent no frame")
+            })
+        })
+        .collect();
+    let mut first_frames = Vec::new();
+    for r in resumes {
+        first_frames.push(r.await.context("a client failed")??);
+    }
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let _ = child.wait();
+    Ok(Fault {
+        fault: "kill -9",
+        participants: n,
+        signals_acked: acked,
+        signals_logged: logged,
+        signals_lost: acked.saturating_sub(logged),
+        restart_ms,
+        resume_first_frame: latency(first_frames),
+    })
+}
+
+/// One simulated participant for `seconds`; with `until_closed`, a closed
+/// connection ends it quietly (the server was killed on purpose).
+async fn client(
+    address: String,
+    token: String,
+    seconds: f64,
+    seed: u64,
+    until_closed: bool,
+) -> Result<ClientStats> {
     let (mut socket, _) = tokio_tungstenite::connect_async(format!("ws://{address}/ws/{token}"))
         .await
         .context("a client could not connect")?;
@@ -267,7 +379,9 @@ async fn client(address: String, token: String, seconds: f64, seed: u64) -> Resu
                         }
                         let frame = m["frame"].as_u64().unwrap_or(0);
                         let shown = json!({"type": "shown", "frame": frame, "t": clock(now), "received": clock(now)});
-                        socket.send(send(shown)).await?;
+                        if socket.send(send(shown)).await.is_err() && until_closed {
+                            return Ok(stats);
+                        }
                         last_shown = Some(Instant::now());
                     }
                     Some("ack") => {
@@ -280,6 +394,7 @@ async fn client(address: String, token: String, seconds: f64, seed: u64) -> Resu
                 }
             }
             Ok(Some(Ok(_))) => {}
+            Ok(Some(Err(_)) | None) if until_closed => return Ok(stats),
             Ok(Some(Err(e))) => bail!("a client's connection failed: {e}"),
             Ok(None) => bail!("the server closed a client's connection"),
             Err(_) => {
