@@ -24,17 +24,36 @@ fn signals(s: Option<u64>) -> String {
     s.map_or_else(|| "not reached".into(), |s| s.to_string())
 }
 
+/// The profiles the study's people want, in words (the spec's named ones
+/// exist only for its three fruit types).
+fn profile_list(config: &Config) -> String {
+    let p = &config.personalise;
+    let random =
+        format!("{} held-out random ones (those that like nothing left out)", p.random_profiles);
+    if config.world.fruit_type_count() != 3 {
+        return random;
+    }
+    let change = if p.change_after > 0 {
+        format!(
+            " and `changes-mind` (paper, then {:?} after {} signals)",
+            super::CHANGED_MIND,
+            p.change_after
+        )
+    } else {
+        String::new()
+    };
+    format!("`paper`, `dislike`, {random}{change}")
+}
+
 /// The study's table in markdown.
 pub fn table(r: &PersonaliseResults, config: &Config) -> String {
     let p = &config.personalise;
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "# mirl exp personalise: personalising in signals\n\n{} seeds; per seed a robot pre-trained for any preference, taught by one simulated person (binary teacher, the preset's faults) at a time: profiles `paper`, `dislike`, {} held-out random ones (those that like nothing left out) and `changes-mind` (paper, then {:?} after {} signals). Credit window {}-{} s. `infer`: {} particles, assumed flip {}, forgetting {}; evaluated told the posterior mean. `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep TAMER greedy). % of oracle: {} evaluation episodes, mean ± 95 % CI over runs.\n",
+        "# mirl exp personalise: personalising in signals\n\n{} seeds; per seed a robot pre-trained for any preference, taught by one simulated person (binary teacher, the preset's faults) at a time: profiles {}. Credit window {}-{} s. `infer`: {} particles, assumed flip {}, forgetting {}; evaluated told the posterior mean. `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep TAMER greedy). % of oracle: {} evaluation episodes, mean ± 95 % CI over runs.\n",
         p.seeds,
-        p.random_profiles,
-        super::CHANGED_MIND,
-        p.change_after,
+        profile_list(config),
         p.credit.min_delay,
         p.credit.max_delay,
         p.infer.particles,
