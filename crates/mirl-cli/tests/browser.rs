@@ -17,6 +17,13 @@ fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+/// Where the screenshots go: cargo's scratch folder for tests (`target/tmp`).
+fn shots() -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("mirl-browser-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -388,8 +395,7 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
         page.key(" ", "Space", 32).await;
         page.until("paused === true && lastShown === frame.frame").await;
     }
-    std::fs::create_dir_all(repo().join("target")).ok();
-    page.screenshot(&repo().join("target/mirl-serve-desktop.png")).await;
+    page.screenshot(&shots().join("mirl-serve-desktop.png")).await;
     page.eval("window.confirm = () => true").await;
     page.click("finish").await;
     // The questionnaire: a bad answer is refused, then answered.
@@ -486,7 +492,7 @@ async fn two_browsers_at_once_never_see_each_others_sessions() {
         b.eval("document.documentElement.scrollWidth <= window.innerWidth").await,
         json!(true)
     );
-    b.screenshot(&repo().join("target/mirl-serve-phone.png")).await;
+    b.screenshot(&shots().join("mirl-serve-phone.png")).await;
     let kept = |id: &str| {
         let log =
             FeedbackLog::load(&out.join("participants").join(id).join("feedback.jsonl")).unwrap();
