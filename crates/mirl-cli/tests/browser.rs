@@ -8,39 +8,20 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod support;
+
 use futures_util::{SinkExt, StreamExt};
 use mirl::feedback_log::{FeedbackLog, Record};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use support::{model, repo, scratch};
 
 /// Where the screenshots go: cargo's scratch folder for tests (`target/tmp`).
 fn shots() -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
     std::fs::create_dir_all(&dir).unwrap();
     dir
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mirl-browser-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn model(dir: &Path) -> PathBuf {
-    let out = dir.join("model");
-    let status = Command::new(env!("CARGO_BIN_EXE_mirl"))
-        .current_dir(repo())
-        .args(["pretrain", "--config", "configs/smoke.toml", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
-    out.join("pretrain.safetensors")
 }
 
 struct Killed(Child);
@@ -351,7 +332,7 @@ kind = "text"
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chromium() {
-    let dir = scratch("one");
+    let dir = scratch("browser-one");
     model(&dir);
     std::fs::write(dir.join("study.toml"), STUDY).unwrap();
     let out = dir.join("run");
@@ -466,7 +447,7 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_browsers_at_once_never_see_each_others_sessions() {
-    let dir = scratch("two");
+    let dir = scratch("browser-two");
     let model = model(&dir);
     let out = dir.join("run");
     let (_server, _address, links) = serve(&model, &out, 2);

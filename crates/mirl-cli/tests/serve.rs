@@ -2,38 +2,18 @@
 //! the page's clock. Each test starts the real binary on a free port.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
+
+mod support;
 
 use futures_util::{SinkExt, StreamExt};
 use mirl::feedback_log::{FeedbackLog, Record};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mirl-serve-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-/// A small pre-trained robot (the smoke config's budget).
-fn model(dir: &Path) -> PathBuf {
-    let out = dir.join("model");
-    let status = Command::new(env!("CARGO_BIN_EXE_mirl"))
-        .current_dir(repo())
-        .args(["pretrain", "--config", "configs/smoke.toml", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
-    out.join("pretrain.safetensors")
-}
+use support::{model, repo, scratch};
 
 struct Served {
     child: Child,
@@ -143,7 +123,7 @@ fn http_status(address: &str, path: &str) -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_participant_teaches_in_the_page_and_every_signal_is_kept_at_the_page_time() {
-    let dir = scratch("teach");
+    let dir = scratch("serve-teach");
     let model = model(&dir);
     let out = dir.join("run");
     let served = serve(&model, &out, 2, &[]);
@@ -248,7 +228,7 @@ async fn a_participant_teaches_in_the_page_and_every_signal_is_kept_at_the_page_
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_page_that_drops_pauses_its_robot_and_a_restarted_server_resumes_the_session() {
-    let dir = scratch("restart");
+    let dir = scratch("serve-restart");
     let model = model(&dir);
     let out = dir.join("run");
     let served = serve(&model, &out, 1, &[]);
@@ -295,7 +275,7 @@ async fn a_page_that_drops_pauses_its_robot_and_a_restarted_server_resumes_the_s
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_saves_every_session_and_reports_the_pages_delays() {
-    let dir = scratch("sigterm");
+    let dir = scratch("serve-sigterm");
     let model = model(&dir);
     let out = dir.join("run");
     let mut served = serve(&model, &out, 2, &[]);
@@ -382,7 +362,7 @@ fn bench_serve_measures_delivery_and_acknowledgement_and_loses_nothing() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn floods_and_oversized_messages_are_refused_and_the_session_goes_on() {
-    let dir = scratch("flood");
+    let dir = scratch("serve-flood");
     let model = model(&dir);
     let out = dir.join("run");
     let served = serve(&model, &out, 1, &[]);
@@ -426,7 +406,7 @@ async fn floods_and_oversized_messages_are_refused_and_the_session_goes_on() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_study_session_ends_at_its_time_limit_and_out_of_turn_messages_are_refused() {
-    let dir = scratch("limit");
+    let dir = scratch("serve-limit");
     let model = model(&dir);
     let study = format!(
         "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 0.05\n\
