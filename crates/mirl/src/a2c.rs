@@ -66,8 +66,9 @@ pub struct A2cConfig {
     /// The optimiser. SB3's A2C: RMSprop (alpha 0.99, eps 1e-5).
     pub optimizer: OptimizerConfig,
     /// How the network's first layer is computed: `dense` (one matrix
-    /// product, the reference) or `sparse` (from the observation's non-zero
-    /// entries; the same up to summation order, and faster).
+    /// product, the reference) or `sparse` (from the entries that differ
+    /// from their column's majority value; the same up to summation order,
+    /// and faster).
     pub first_layer: FirstLayer,
 }
 

@@ -72,6 +72,9 @@ struct Activations {
     first: Vec<f32>,
     actor: Vec<Vec<f32>>,
     critic: Vec<Vec<f32>>,
+    /// The entries of the batch last read into these buffers that differ
+    /// from their column's default (the sparse first layer's input).
+    sparse: SparseBatch,
 }
 
 impl Activations {
@@ -98,7 +101,6 @@ fn forward_rows(
     acts: &mut Activations,
     obs: &[f32],
     offset: usize,
-    sparse: &mut SparseBatch,
 ) {
     let d = layers.obs_len;
     assert_eq!(obs.len() % d, 0, "observation batch is not a whole number of rows");
@@ -112,8 +114,8 @@ fn forward_rows(
             gemm(1.0, MatRef::new(obs, rows, d), weight, 0.0, MatMut::new(first_out, rows, width))
         }
         FirstLayer::Sparse => {
-            sparse.read(obs, d);
-            sparse.forward(weight.data, first_out);
+            acts.sparse.read(obs, d);
+            acts.sparse.forward(weight.data, first_out);
         }
     }
     add_bias(first_out, &params[layers.first.b..layers.first.b + width]);
@@ -167,8 +169,6 @@ pub struct FusedMlp {
     rollout_steps: Vec<usize>,
     /// Loss gradients with respect to each layer output.
     deltas: Activations,
-    /// The informative entries of the last batch (the sparse first layer).
-    sparse: SparseBatch,
 }
 
 /// Gains of SB3's orthogonal init.
@@ -230,7 +230,6 @@ impl FusedMlp {
             rollout: Activations::default(),
             rollout_steps: Vec::new(),
             deltas: Activations::default(),
-            sparse: SparseBatch::default(),
         };
         net.initialise(seed);
         Ok(net)
@@ -301,14 +300,7 @@ impl FusedMlp {
         batch: &UpdateBatch<'_>,
         weights: &LossWeights,
     ) -> UpdateStats {
-        forward_rows(
-            &self.layers,
-            &self.params,
-            &mut self.scratch,
-            batch.observations,
-            0,
-            &mut self.sparse,
-        );
+        forward_rows(&self.layers, &self.params, &mut self.scratch, batch.observations, 0);
         let acts = std::mem::take(&mut self.scratch);
         let stats = self.gradients_from(&acts, batch, weights);
         self.scratch = acts;
@@ -374,8 +366,8 @@ impl FusedMlp {
 
     /// Back-propagates the output deltas already in place.
     fn backward(&mut self, acts: &Activations, observations: &[f32], rows: usize) {
-        let (layers, params, grads, deltas, sparse) =
-            (&self.layers, &self.params, &mut self.grads, &mut self.deltas, &mut self.sparse);
+        let (layers, params, grads, deltas) =
+            (&self.layers, &self.params, &mut self.grads, &mut self.deltas);
         let (h0, width) = (layers.h0, 2 * layers.h0);
         let first_out = &acts.first[..rows * width];
         for critic in [false, true] {
@@ -433,8 +425,8 @@ impl FusedMlp {
                 MatMut::new(gw, d, width),
             ),
             FirstLayer::Sparse => {
-                sparse.read(observations, d);
-                sparse.weight_gradient(first_delta, gb, gw);
+                deltas.sparse.read(observations, d);
+                deltas.sparse.weight_gradient(first_delta, gb, gw);
             }
         }
     }
@@ -463,14 +455,7 @@ impl FusedMlp {
         if rows == 0 {
             return 0.0;
         }
-        forward_rows(
-            &self.layers,
-            &self.params,
-            &mut self.scratch,
-            observations,
-            0,
-            &mut self.sparse,
-        );
+        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
         let acts = std::mem::take(&mut self.scratch);
         self.deltas.ensure(&self.layers, rows);
         let a = self.shape.actions;
@@ -551,14 +536,7 @@ impl ActorCritic for FusedMlp {
     }
 
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]) {
-        forward_rows(
-            &self.layers,
-            &self.params,
-            &mut self.scratch,
-            observations,
-            0,
-            &mut self.sparse,
-        );
+        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
         outputs(&self.scratch, self.shape.actions, 0, observations.len() / self.layers.obs_len)
     }
 
@@ -568,14 +546,7 @@ impl ActorCritic for FusedMlp {
             self.rollout_steps.clear();
         }
         if self.rollout_steps.len() == step && self.rollout_steps.iter().all(|&r| r == rows) {
-            forward_rows(
-                &self.layers,
-                &self.params,
-                &mut self.rollout,
-                observations,
-                step * rows,
-                &mut self.sparse,
-            );
+            forward_rows(&self.layers, &self.params, &mut self.rollout, observations, step * rows);
             self.rollout_steps.push(rows);
             outputs(&self.rollout, self.shape.actions, step * rows, rows)
         } else {

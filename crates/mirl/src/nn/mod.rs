@@ -28,10 +28,11 @@ pub enum FirstLayer {
     /// One matrix product over every input (the reference).
     #[default]
     Dense,
-    /// From the observation's non-zero entries alone: a gather-add forward
-    /// and a weight gradient that touches only their rows. The observations
-    /// are mostly zeros (the grid view at most 13 of 259, the egocentric
-    /// one its blocked border and a few fruits), so this is faster.
+    /// From the entries that differ from their column's majority value (0
+    /// or 1) alone: a gather-add forward and a weight gradient that touches
+    /// only their rows (see `nn/sparse.rs`). The observations are mostly one
+    /// value (the grid view zeros but for at most 13 of 259, the egocentric
+    /// one its blocked border of ones and a few fruits), so this is faster.
     Sparse,
 }
 

@@ -27,8 +27,9 @@ pub struct SparseBatch {
     rows: usize,
     /// Each column's default: 0 or 1.
     defaults: Vec<f32>,
-    /// The columns whose default is 1, ascending.
-    ones: Vec<usize>,
+    /// The columns whose default is 1, ascending, each with a weight of 1
+    /// (the forward's base sum takes them as they are).
+    ones: Vec<(usize, f32)>,
     /// Row r's entries, `(column, x - default)`, at `row_starts[r]..row_starts[r + 1]`.
     entries: Vec<(usize, f32)>,
     row_starts: Vec<usize>,
@@ -53,7 +54,7 @@ impl SparseBatch {
         self.defaults.clear();
         self.defaults.extend(ones.iter().map(|&n| if 2 * n > rows { 1.0 } else { 0.0 }));
         self.ones.clear();
-        self.ones.extend((0..d).filter(|&k| self.defaults[k] == 1.0));
+        self.ones.extend((0..d).filter(|&k| self.defaults[k] == 1.0).map(|k| (k, 1.0)));
         self.entries.clear();
         self.row_starts.clear();
         self.row_starts.push(0);
@@ -61,8 +62,6 @@ impl SparseBatch {
             push_differences(row, &self.defaults, &mut self.entries);
             self.row_starts.push(self.entries.len());
         }
-        self.column_starts.clear();
-        self.column_starts.resize(d + 1, 0);
     }
 
     /// `out = x * w`, `w` being `d x width` row-major and `out` `rows x width`.
@@ -72,9 +71,8 @@ impl SparseBatch {
         let width = w.len() / d;
         assert_eq!(out.len(), rows * width, "sparse forward: output is not rows x width");
         with_vectors(|| {
-            let ones: Vec<(usize, f32)> = self.ones.iter().map(|&k| (k, 1.0)).collect();
             let mut base = vec![0.0; width];
-            weighted_sum(&ones, |k| &w[k * width..(k + 1) * width], &[], &mut base);
+            weighted_sum(&self.ones, |k| &w[k * width..(k + 1) * width], &[], &mut base);
             for (r, o) in out.chunks_exact_mut(width).enumerate() {
                 let picks = &self.entries[self.row_starts[r]..self.row_starts[r + 1]];
                 weighted_sum(picks, |k| &w[k * width..(k + 1) * width], &base, o);
