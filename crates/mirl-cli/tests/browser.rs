@@ -15,7 +15,7 @@ use mirl::feedback_log::{FeedbackLog, Record};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-use support::{model, repo, scratch};
+use support::{model, scratch, serve};
 
 /// Where the screenshots go: cargo's scratch folder for tests (`target/tmp`).
 fn shots() -> PathBuf {
@@ -31,41 +31,6 @@ impl Drop for Killed {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-/// `mirl serve` on a free port: its address and `(id, link)` per participant.
-fn serve(model: &Path, out: &Path, participants: usize) -> (Killed, String, Vec<(String, String)>) {
-    serve_with(&["--model", model.to_str().unwrap()], out, participants)
-}
-
-/// `mirl serve` with `args` (a model or a study): its address and links,
-/// the researcher's last.
-fn serve_with(
-    args: &[&str],
-    out: &Path,
-    participants: usize,
-) -> (Killed, String, Vec<(String, String)>) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
-        .current_dir(repo())
-        .args(["serve", "--port", "0", "--participants", &participants.to_string()])
-        .args(args)
-        .arg("--out")
-        .arg(out)
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let first = lines.next().unwrap().unwrap();
-    let address = first.rsplit("http://").next().unwrap().to_string();
-    let links = (0..=participants)
-        .map(|_| {
-            let line = lines.next().unwrap().unwrap();
-            let (id, link) = line.trim().split_once(": ").unwrap();
-            (id.to_string(), link.to_string())
-        })
-        .collect();
-    std::thread::spawn(move || for _ in lines {});
-    (Killed(child), address, links)
 }
 
 fn chromium() -> String {
@@ -337,8 +302,9 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     std::fs::write(dir.join("study.toml"), STUDY).unwrap();
     let out = dir.join("run");
     let study = dir.join("study.toml");
-    let (_server, address, links) = serve_with(&["--study", study.to_str().unwrap()], &out, 2);
-    let (id, link) = links[0].clone();
+    let served = serve(&["--study", study.to_str().unwrap()], &out, 2);
+    let (address, links) = (served.address.clone(), served.links.clone());
+    let (id, link) = (links[0].0.clone(), served.url(0));
     let folder = out.join("participants").join(&id);
     let mut page = Browser::open(&dir.join("profile"), 1024, 768).await;
     page.call("Page.navigate", json!({"url": link})).await;
@@ -414,7 +380,7 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     let used = progress["used_seconds"].as_f64().unwrap();
     assert!(used > 1.0 && used < 120.0, "{progress}");
     // The researcher's page lists them; its archive holds their folder.
-    let researcher = links[2].1.rsplit('/').next().unwrap().to_string();
+    let researcher = served.researcher.clone();
     let status: Value =
         serde_json::from_str(&http_get(&address, &format!("/r/{researcher}/status.json"))).unwrap();
     assert_eq!(status["participants"][0]["stage"], "done");
@@ -433,7 +399,7 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     assert!(http_get(&address, &wrong).contains("No such page"));
     // The second participant to consent gets the other condition.
     let mut second = Browser::open(&dir.join("profile-2"), 1024, 768).await;
-    second.call("Page.navigate", json!({"url": links[1].1})).await;
+    second.call("Page.navigate", json!({"url": served.url(1)})).await;
     second.until("document.getElementById('stage-iagree') !== null").await;
     second.click("stage-iagree").await;
     second.until("document.body.innerText.includes('INSTRUCTIONS-TEXT')").await;
@@ -450,12 +416,13 @@ async fn two_browsers_at_once_never_see_each_others_sessions() {
     let dir = scratch("browser-two");
     let model = model(&dir);
     let out = dir.join("run");
-    let (_server, _address, links) = serve(&model, &out, 2);
+    let served = serve(&["--model", model.to_str().unwrap()], &out, 2);
+    let links = served.links.clone();
     // One desktop-sized, one phone-sized.
     let mut a = Browser::open(&dir.join("profile-a"), 1024, 768).await;
     let mut b = Browser::open(&dir.join("profile-b"), 390, 844).await;
-    a.call("Page.navigate", json!({"url": links[0].1})).await;
-    b.call("Page.navigate", json!({"url": links[1].1})).await;
+    a.call("Page.navigate", json!({"url": served.url(0)})).await;
+    b.call("Page.navigate", json!({"url": served.url(1)})).await;
     for page in [&mut a, &mut b] {
         page.until("typeof frame === 'object' && frame !== null && frame.step !== null").await;
     }
@@ -482,7 +449,7 @@ async fn two_browsers_at_once_never_see_each_others_sessions() {
     assert_eq!(kept(&links[0].0), [1.0, 1.0, 1.0]);
     assert_eq!(kept(&links[1].0), [-1.0]);
     // A link with one digit changed is nobody's.
-    let mut wrong = links[0].1.clone();
+    let mut wrong = served.url(0);
     let last = wrong.pop().unwrap();
     wrong.push(if last == '0' { '1' } else { '0' });
     a.call("Page.navigate", json!({"url": wrong})).await;

@@ -1,9 +1,8 @@
 //! `mirl serve` as a participant's page meets it: over a websocket, with
 //! the page's clock. Each test starts the real binary on a free port.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::Duration;
 
 mod support;
@@ -13,55 +12,13 @@ use mirl::feedback_log::{FeedbackLog, Record};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-use support::{model, repo, scratch};
+use support::{Served, model, repo, scratch};
 
-struct Served {
-    child: Child,
-    address: String,
-    links: Vec<(String, String)>,
-    /// What it printed after the links.
-    later: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
-}
-
-impl Drop for Served {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// Starts `mirl serve` on a free port; reads the address and links it prints.
+/// Starts `mirl serve` for `model` (and `extra` arguments).
 fn serve(model: &Path, out: &Path, participants: usize, extra: &[&str]) -> Served {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
-        .current_dir(repo())
-        .args(["serve", "--port", "0", "--participants", &participants.to_string(), "--model"])
-        .arg(model)
-        .arg("--out")
-        .arg(out)
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let first = lines.next().unwrap().unwrap();
-    let address = first.rsplit("http://").next().unwrap().to_string();
-    let mut links = Vec::new();
-    for _ in 0..participants {
-        let line = lines.next().unwrap().unwrap();
-        let (id, link) = line.trim().split_once(": ").unwrap();
-        let token = link.rsplit('/').next().unwrap().to_string();
-        links.push((id.to_string(), token));
-    }
-    // Keep reading stdout so the server never blocks on a full pipe.
-    let later = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-    let kept = later.clone();
-    std::thread::spawn(move || {
-        for line in lines.map_while(Result::ok) {
-            kept.lock().unwrap().push(line);
-        }
-    });
-    Served { child, address, links, later }
+    let mut args = vec!["--model", model.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    support::serve(&args, out, participants)
 }
 
 type Socket =

@@ -57,16 +57,9 @@ struct Latency {
     max_ms: f64,
 }
 
-fn latency(mut seconds: Vec<f64>) -> Latency {
-    seconds.sort_by(f64::total_cmp);
-    let at = |q: f64| {
-        seconds
-            .get(((seconds.len().max(1) - 1) as f64 * q).round() as usize)
-            .copied()
-            .unwrap_or(0.0)
-            * 1e3
-    };
-    Latency { count: seconds.len(), median_ms: at(0.5), p95_ms: at(0.95), max_ms: at(1.0) }
+fn latency(seconds: Vec<f64>) -> Latency {
+    let (median_ms, p95_ms, max_ms) = super::median_p95_max_ms(&seconds).unwrap_or_default();
+    Latency { count: seconds.len(), median_ms, p95_ms, max_ms }
 }
 
 /// One level's figures.

@@ -317,6 +317,16 @@ fn registry(out: &Path, count: usize) -> Result<Registry> {
     Ok(registry)
 }
 
+/// The median, 95th percentile and largest of `seconds`, in milliseconds
+/// (nearest rank); none of nothing.
+fn median_p95_max_ms(seconds: &[f64]) -> Option<(f64, f64, f64)> {
+    let mut sorted = seconds.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let last = sorted.len().checked_sub(1)?;
+    let at = |q: f64| sorted[(last as f64 * q).round() as usize] * 1e3;
+    Some((at(0.5), at(0.95), at(1.0)))
+}
+
 /// 32 hex digits, as every token is.
 fn is_token(text: &str) -> bool {
     text.len() == 32 && text.bytes().all(|b| b.is_ascii_hexdigit())

@@ -696,15 +696,8 @@ impl Delays {
 }
 
 fn spread(seconds: &[f64]) -> Option<Spread> {
-    let mut sorted = seconds.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    let at = |q: f64| sorted[((sorted.len() - 1) as f64 * q).round() as usize] * 1e3;
-    (!sorted.is_empty()).then(|| Spread {
-        frames: sorted.len(),
-        median_ms: at(0.5),
-        p95_ms: at(0.95),
-        max_ms: at(1.0),
-    })
+    let (median_ms, p95_ms, max_ms) = super::median_p95_max_ms(seconds)?;
+    Some(Spread { frames: seconds.len(), median_ms, p95_ms, max_ms })
 }
 
 /// The terminal's palette as CSS colours.

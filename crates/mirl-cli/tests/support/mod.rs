@@ -1,5 +1,8 @@
 //! What the `mirl serve` tests share: the repository, scratch folders and a
-//! small pre-trained robot.
+//! small pre-trained robot, and the server itself.
+
+// Each test file is its own crate and uses a part of this.
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -27,4 +30,67 @@ pub fn model(dir: &Path) -> PathBuf {
         .unwrap();
     assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
     out.join("pretrain.safetensors")
+}
+
+/// A `mirl serve` child on a free port, killed when dropped.
+pub struct Served {
+    pub child: std::process::Child,
+    /// `127.0.0.1:<port>`.
+    pub address: String,
+    /// `(id, token)` per participant, in order.
+    pub links: Vec<(String, String)>,
+    /// The researcher's token.
+    pub researcher: String,
+    /// What it printed after the links.
+    pub later: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+}
+
+impl Served {
+    /// Participant `i`'s link.
+    pub fn url(&self, i: usize) -> String {
+        format!("http://{}/p/{}", self.address, self.links[i].1)
+    }
+}
+
+impl Drop for Served {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `mirl serve --port 0 --participants n ARGS --out OUT`; reads the
+/// address and the links it prints.
+pub fn serve(args: &[&str], out: &Path, participants: usize) -> Served {
+    use std::io::{BufRead, BufReader};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["serve", "--port", "0", "--participants", &participants.to_string()])
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    let address = first.rsplit("http://").next().unwrap().to_string();
+    let mut token_line = || {
+        let line = lines.next().unwrap().unwrap();
+        let (id, link) = line.trim().split_once(": ").unwrap();
+        (id.to_string(), link.rsplit('/').next().unwrap().to_string())
+    };
+    let links: Vec<(String, String)> = (0..participants).map(|_| token_line()).collect();
+    let (who, researcher) = token_line();
+    assert_eq!(who, "researcher");
+    // Keep reading stdout so the server never blocks on a full pipe.
+    let later = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let kept = later.clone();
+    std::thread::spawn(move || {
+        for line in lines.map_while(Result::ok) {
+            kept.lock().unwrap().push(line);
+        }
+    });
+    Served { child, address, links, researcher, later }
 }
