@@ -126,6 +126,12 @@ pub enum EnvError {
     #[error("the episode has ended (or never started); call reset before stepping again")]
     NeedsReset,
 
+    #[error("copy {copy}'s episode has ended; reset that copy before stepping again")]
+    CopyNeedsReset { copy: usize },
+
+    #[error("there is no copy {copy}: the env has {copies} copies (0 to {last})", last = copies.saturating_sub(1))]
+    NoSuchCopy { copy: usize, copies: usize },
+
     #[error(
         "the oracle plans exactly over at most {limit} fruits worth picking, and this episode \
          has {fruits}: use fewer fruits (world.fruits_per_type) for studies that report % of \

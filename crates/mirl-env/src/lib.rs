@@ -32,5 +32,5 @@ pub use config::{Cell, MAX_CELLS, MAX_FRUIT_TYPES, ObservationKind, WorldConfig}
 pub use env::{Action, Env, Layout, Step};
 pub use error::EnvError;
 pub use task::{Task, TaskSet, TasksConfig, WeightRange};
-pub use vec_env::{EpisodeSummary, VecEnv, derive_seed};
+pub use vec_env::{Autoreset, EpisodeSummary, VecEnv, derive_seed};
 pub use world::{EpisodeView, FruitWorld};

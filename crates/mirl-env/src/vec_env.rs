@@ -8,12 +8,18 @@
 //! finished episodes are appended to flat counters that the caller drains,
 //! and the last observation of an ended episode is kept in `final_obs` so a
 //! learner can bootstrap from it on truncation.
+//!
+//! That is [`Autoreset::SameStep`], what the learners here want. Gymnasium's
+//! vector envs reset a finished copy on the *next* step instead
+//! ([`Autoreset::NextStep`]), and a single env never resets itself
+//! ([`Autoreset::Never`]); the Python binding uses those, so that every
+//! front end steps the very same worlds.
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 use crate::config::WorldConfig;
-use crate::env::{Action, Env};
+use crate::env::{Action, Env, Layout};
 use crate::error::EnvError;
 use crate::task::{Task, TaskSet};
 use crate::world::FruitWorld;
@@ -27,6 +33,28 @@ pub fn derive_seed(base: u64, stream: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// The seeds of copy `copy`'s world and task generators in a [`VecEnv`]
+/// reset with `seed`: the one place they are derived.
+fn copy_seeds(seed: u64, copy: usize) -> (u64, u64) {
+    (derive_seed(seed, 2 * copy as u64), derive_seed(seed, 2 * copy as u64 + 1))
+}
+
+/// When a copy whose episode ended starts its next one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Autoreset {
+    /// In the step that ended it: the copy's observation is already the new
+    /// episode's, the ended one's last is in `final_observations`.
+    #[default]
+    SameStep,
+    /// In the copy's next step, whose action is ignored: that step's
+    /// reward is 0, its flags are false, and its observation is the new
+    /// episode's first (Gymnasium 1.x's default for vector envs).
+    NextStep,
+    /// Not at all: the caller resets the copy ([`VecEnv::reset_copy`]);
+    /// stepping it before is an error ([`EnvError::NeedsReset`]).
+    Never,
 }
 
 /// One finished episode, as drained from [`VecEnv`].
@@ -74,6 +102,10 @@ pub struct VecEnv {
     terminated: Vec<bool>,
     truncated: Vec<bool>,
     picked: Vec<Option<usize>>,
+    autoreset: Autoreset,
+    /// Under [`Autoreset::NextStep`]: which copies start a new episode in
+    /// their next step.
+    pending: Vec<bool>,
     finished: FinishedEpisodes,
     total_episodes: u64,
     total_steps: u64,
@@ -111,6 +143,8 @@ impl VecEnv {
             terminated: vec![false; copies],
             truncated: vec![false; copies],
             picked: vec![None; copies],
+            autoreset: Autoreset::SameStep,
+            pending: vec![false; copies],
             finished: FinishedEpisodes::default(),
             total_episodes: 0,
             total_steps: 0,
@@ -124,19 +158,64 @@ impl VecEnv {
     pub fn reset(&mut self, seed: u64) -> Result<(), EnvError> {
         self.task_rngs.clear();
         for i in 0..self.worlds.len() {
-            self.task_rngs.push(Pcg64Mcg::seed_from_u64(derive_seed(seed, 2 * i as u64 + 1)));
-            let world_seed = derive_seed(seed, 2 * i as u64);
-            self.start_episode(i, Some(world_seed))?;
+            let (world_seed, task_seed) = copy_seeds(seed, i);
+            self.task_rngs.push(Pcg64Mcg::seed_from_u64(task_seed));
+            self.start_episode(i, Some(world_seed), None)?;
         }
         self.finished = FinishedEpisodes::default();
         self.rewards.fill(0.0);
         self.terminated.fill(false);
         self.truncated.fill(false);
         self.picked.fill(None);
+        self.pending.fill(false);
         Ok(())
     }
 
-    fn start_episode(&mut self, i: usize, seed: Option<u64>) -> Result<(), EnvError> {
+    /// This env with `mode` for the copies' episode ends.
+    pub fn with_autoreset(mut self, mode: Autoreset) -> Self {
+        self.autoreset = mode;
+        self
+    }
+
+    /// Starts a new episode in copy `i` alone. With a seed, its generators
+    /// are reseeded first, as copy 0 of a `VecEnv` reset with that seed (so
+    /// a one-copy env reset with seed s and a copy reset with s run the same
+    /// episodes); without one they continue. With a layout the episode
+    /// starts from it (its task is still drawn). Its step results are
+    /// cleared, and a bad layout leaves the copy as it was.
+    pub fn reset_copy(
+        &mut self,
+        i: usize,
+        seed: Option<u64>,
+        layout: Option<&Layout>,
+    ) -> Result<(), EnvError> {
+        if i >= self.worlds.len() {
+            return Err(EnvError::NoSuchCopy { copy: i, copies: self.worlds.len() });
+        }
+        if let Some(layout) = layout {
+            // Checked before anything moves, so that a bad one changes nothing.
+            self.worlds[i].check_layout(layout)?;
+        }
+        let world_seed = seed.map(|seed| {
+            let (world_seed, task_seed) = copy_seeds(seed, 0);
+            self.task_rngs[i] = Pcg64Mcg::seed_from_u64(task_seed);
+            world_seed
+        });
+        self.start_episode(i, world_seed, layout)?;
+        self.rewards[i] = 0.0;
+        self.terminated[i] = false;
+        self.truncated[i] = false;
+        self.picked[i] = None;
+        self.pending[i] = false;
+        Ok(())
+    }
+
+    fn start_episode(
+        &mut self,
+        i: usize,
+        seed: Option<u64>,
+        layout: Option<&Layout>,
+    ) -> Result<(), EnvError> {
         let task = if self.tasks.len() == 1 {
             0
         } else {
@@ -155,14 +234,23 @@ impl VecEnv {
         } else {
             self.worlds[i].set_task(&self.tasks.tasks()[task])?;
         }
-        self.worlds[i].reset(seed, row)
+        match layout {
+            None => self.worlds[i].reset(seed, row),
+            Some(layout) => {
+                if let Some(seed) = seed {
+                    self.worlds[i].reseed(seed);
+                }
+                self.worlds[i].reset_to(layout, row)
+            }
+        }
     }
 
-    /// Steps every copy with its action. Copies whose episode ended are
-    /// reset (with a newly drawn task) before this returns: their row of
-    /// [`VecEnv::observations`] is the new episode's first observation and
-    /// their row of [`VecEnv::final_observations`] the ended one's last.
-    /// All actions are checked before any copy moves.
+    /// Steps every copy with its action. Under [`Autoreset::SameStep`]
+    /// copies whose episode ended are reset (with a newly drawn task)
+    /// before this returns: their row of [`VecEnv::observations`] is the
+    /// new episode's first observation and their row of
+    /// [`VecEnv::final_observations`] the ended one's last. (The other modes
+    /// say what they do.) All actions are checked before any copy moves.
     pub fn step(&mut self, actions: &[usize]) -> Result<(), EnvError> {
         if actions.len() != self.worlds.len() {
             return Err(EnvError::ActionsLength {
@@ -173,8 +261,26 @@ impl VecEnv {
         if let Some(&action) = actions.iter().find(|&&a| a >= Action::COUNT) {
             return Err(EnvError::ActionOutOfRange { action, count: Action::COUNT });
         }
+        if self.autoreset == Autoreset::Never
+            && let Some(i) = (0..actions.len()).find(|&i| self.worlds[i].needs_reset())
+        {
+            return Err(if self.copies() == 1 {
+                EnvError::NeedsReset
+            } else {
+                EnvError::CopyNeedsReset { copy: i }
+            });
+        }
         let n = self.obs_len;
         for (i, &action) in actions.iter().enumerate() {
+            if self.pending[i] {
+                self.pending[i] = false;
+                self.start_episode(i, None, None)?;
+                self.rewards[i] = 0.0;
+                self.terminated[i] = false;
+                self.truncated[i] = false;
+                self.picked[i] = None;
+                continue;
+            }
             let row = &mut self.obs[i * n..(i + 1) * n];
             let step = self.worlds[i].step(action, row)?;
             self.rewards[i] = step.reward;
@@ -184,7 +290,11 @@ impl VecEnv {
             if step.done() {
                 self.final_obs[i * n..(i + 1) * n].copy_from_slice(row);
                 self.record_episode(i, step.truncated);
-                self.start_episode(i, None)?;
+                match self.autoreset {
+                    Autoreset::SameStep => self.start_episode(i, None, None)?,
+                    Autoreset::NextStep => self.pending[i] = true,
+                    Autoreset::Never => {}
+                }
             }
         }
         self.total_steps += actions.len() as u64;

@@ -222,7 +222,14 @@ impl FruitWorld {
         Ok(())
     }
 
-    fn check_layout(&self, layout: &Layout) -> Result<(), EnvError> {
+    /// Reseeds the generator of random resets (what `reset(Some(seed))`
+    /// does before it draws).
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = Pcg64Mcg::seed_from_u64(seed);
+    }
+
+    /// Checks that `layout` fits this world (as [`FruitWorld::reset_to`] does first).
+    pub fn check_layout(&self, layout: &Layout) -> Result<(), EnvError> {
         let (width, height) = (self.width, self.config.height);
         let locate = |what: String, Cell(x, y): Cell| -> Result<usize, EnvError> {
             let cell = self.cell(x, y).ok_or_else(|| EnvError::OutsideGrid {
