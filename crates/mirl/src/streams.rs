@@ -98,6 +98,8 @@ pub enum Stream {
     ServeLearner(u64),
     /// `mirl bench serve`: simulated participant `n`'s press times and values.
     BenchServePresses(u64),
+    /// `mirl.Robot`'s action sampling in Python, from the seed it is loaded with.
+    PythonActing,
     /// The random robot of `mirl demo`, from the demo's seed.
     DemoActions,
     /// Held-out preference profiles (drawn once, from the evaluation's seed).
@@ -165,6 +167,7 @@ impl Stream {
             Stream::ServeEnv(n) => packed(10, n as usize, 0),
             Stream::ServeLearner(n) => packed(10, n as usize, 1),
             Stream::BenchServePresses(n) => packed(10, n as usize, 2),
+            Stream::PythonActing => packed(11, 0, 0),
             Stream::DemoActions => Masked(0xDE70),
             Stream::HeldOutProfiles => packed(6, 0, 0),
             Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),

@@ -1,0 +1,293 @@
+"""`FruitPicking`: the Fruit-Picking world as a `gymnasium.Env`.
+
+The world itself is mirl's Rust one (`mirl-env`); this module only gives it
+Gymnasium's shape. Every field of a mirl config's `[world]` table is a
+keyword argument (None keeps the paper's value), and so is the task: the
+pick rewards `weights` and the `descriptor` the robot sees.
+"""
+
+from __future__ import annotations
+
+import json
+import operator
+import os
+from typing import Any, Optional, Sequence, Tuple
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from . import _core
+
+#: The world's fields, in the order of a config's `[world]` table.
+WORLD_FIELDS = (
+    "width",
+    "height",
+    "fruit_types",
+    "fruits_per_type",
+    "max_steps",
+    "capacity",
+    "step_reward",
+    "target_pick_reward",
+    "wrong_pick_reward",
+    "walls",
+    "observation",
+)
+
+#: The five actions, by index.
+ACTIONS = ("up", "down", "left", "right", "pick")
+
+
+def world_config(config: Optional[str | os.PathLike] = None, **fields: Any) -> dict:
+    """The world as a dict of every field: the paper's defaults, then the
+    `[world]` table of the mirl config file `config` if given, then
+    `fields` (None means "keep"). Checked by mirl (a ValueError names the
+    field at fault)."""
+    world = json.loads(_core.DEFAULT_WORLD_JSON)
+    if config is not None:
+        world = json.loads(_core.config_world(os.fspath(config)))
+    for name, value in fields.items():
+        if name not in WORLD_FIELDS:
+            raise TypeError(f"unknown world field {name!r}; the world's fields are {', '.join(WORLD_FIELDS)}")
+        if value is None:
+            continue
+        if name == "fruit_types":
+            if isinstance(value, str):
+                raise TypeError(f"fruit_types is a list of names, such as ['strawberry', 'apple'], not {value!r}")
+            value = list(value)
+        elif name == "walls":
+            value = [list(cell) for cell in value]
+        elif isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, float) and not np.isfinite(value):
+            # JSON has no NaN or infinity: say here what mirl would say.
+            raise ValueError(f"world.{name} is {value}, not a finite number; write an ordinary number such as -0.1")
+        world[name] = value
+    # Let mirl check it now, so that a mistake is reported where it was made.
+    _core.check_world(json.dumps(world))
+    return world
+
+
+def task_arguments(
+    weights: Optional[Sequence[float]],
+    descriptor: Optional[Sequence[float]],
+    weight_range: Optional[Tuple[float, float]],
+) -> dict:
+    """The task keyword arguments of `_core.Worlds`."""
+    if weights is not None and weight_range is not None:
+        raise ValueError("give either weights (one task) or weight_range (weights drawn per episode), not both")
+    if descriptor is not None and weights is None:
+        raise ValueError("a descriptor needs its task's weights: give weights=... too")
+    if weights is not None:
+        return {
+            "tasks": "fixed",
+            "weights": [float(w) for w in weights],
+            "descriptor": None if descriptor is None else [float(d) for d in descriptor],
+        }
+    if weight_range is not None:
+        low, high = weight_range
+        return {"tasks": "any", "low": float(low), "high": float(high)}
+    return {"tasks": "pretraining"}
+
+
+def observation_space(worlds: "_core.Worlds") -> spaces.Box:
+    """The Box of one observation: the planes in [0, 1], the descriptor
+    (the last K entries) within the bounds of the tasks it can show."""
+    d = worlds.observation_len
+    k = len(worlds.fruit_types)
+    lo, hi = worlds.descriptor_bounds
+    low = np.zeros(d, dtype=np.float32)
+    high = np.ones(d, dtype=np.float32)
+    low[d - k :] = lo
+    high[d - k :] = hi
+    return spaces.Box(low=low, high=high, shape=(d,), dtype=np.float32)
+
+
+def layout_json(options: Optional[dict]) -> Optional[str]:
+    """The layout of `reset`'s options as JSON (None if not given)."""
+    if options is None:
+        return None
+    if not isinstance(options, dict):
+        raise TypeError(f"options must be a dict such as {{'layout': ...}}, not {type(options).__name__}")
+    unknown = set(options) - {"layout"}
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the one option is 'layout'")
+    layout = options.get("layout")
+    if layout is None:
+        return None
+    if isinstance(layout, str):
+        return layout
+    return json.dumps(_plain(layout))
+
+
+def _plain(value: Any) -> Any:
+    """`value` with tuples and numpy scalars and arrays made JSON's."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def check_seed(seed: Any) -> Optional[int]:
+    """A reset seed: None or an integer in [0, 2**64)."""
+    if seed is None:
+        return None
+    try:
+        seed = operator.index(seed)
+    except TypeError:
+        raise TypeError(f"seed must be an integer or None, not {type(seed).__name__}") from None
+    if not 0 <= seed < 2**64:
+        raise ValueError(f"seed {seed} is not in [0, 2**64); give a non-negative integer below 2**64")
+    return seed
+
+
+class FruitPicking(gym.Env):
+    """The Fruit-Picking world of the MIRL paper (`shared/spec/fruit-picking.md`).
+
+    A robot on a grid picks fruit of K types. Actions: `Discrete(5)` (0 up,
+    1 down, 2 left, 3 right, 4 pick). Observations: float32 `Box`, the
+    `grid` view (K+1 planes over the grid, then the task descriptor) or the
+    `egocentric` one (a window centred on the robot). An episode ends when
+    no fruit is left or the basket is full (`terminated`), or after
+    `max_steps` (`truncated`): the env truncates by itself.
+
+    The world: every field of a mirl config's `[world]` table is a keyword
+    (`width`, `height`, `fruit_types`, `fruits_per_type`, `max_steps`,
+    `capacity`, `step_reward`, `target_pick_reward`, `wrong_pick_reward`,
+    `walls`, `observation`); None keeps the paper's value, and `config`
+    reads them from a mirl TOML config first.
+
+    The task: by default each episode draws one of the K pre-training tasks
+    (+1 for the target type, -0.1 for the others, one-hot descriptor);
+    `weights` fixes the reward of each type's pick (with `descriptor`, all
+    zero unless given: the personalisation setting); `weight_range=(lo,
+    hi)` draws the weights per episode and tells them as the descriptor.
+
+    `info` has `pick` (the type picked in this step, -1 for none) and
+    `picks` (fruits picked per type so far in the episode, int64 (K,)):
+    `np.eye(K)[pick]` is MO-Gymnasium's vector reward of a step.
+
+    `reset(seed=s)` seeds the episodes (and the tasks they draw) exactly as
+    copy 0 of mirl's VecEnv seeded s; `reset(options={"layout": {"agent":
+    [x, y], "fruits": [[[x, y], type], ...]}})` starts from a layout.
+    """
+
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+
+    def __init__(
+        self,
+        *,
+        width: Optional[int] = None,
+        height: Optional[int] = None,
+        fruit_types: Optional[Sequence[str]] = None,
+        fruits_per_type: Optional[int] = None,
+        max_steps: Optional[int] = None,
+        capacity: Optional[int] = None,
+        step_reward: Optional[float] = None,
+        target_pick_reward: Optional[float] = None,
+        wrong_pick_reward: Optional[float] = None,
+        walls: Optional[Sequence[Tuple[int, int]]] = None,
+        observation: Optional[str] = None,
+        weights: Optional[Sequence[float]] = None,
+        descriptor: Optional[Sequence[float]] = None,
+        weight_range: Optional[Tuple[float, float]] = None,
+        config: Optional[str | os.PathLike] = None,
+        render_mode: Optional[str] = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r}: this env renders 'ansi' (text) or None")
+        self.world = world_config(
+            config,
+            width=width,
+            height=height,
+            fruit_types=fruit_types,
+            fruits_per_type=fruits_per_type,
+            max_steps=max_steps,
+            capacity=capacity,
+            step_reward=step_reward,
+            target_pick_reward=target_pick_reward,
+            wrong_pick_reward=wrong_pick_reward,
+            walls=walls,
+            observation=observation,
+        )
+        self._core = _core.Worlds(
+            json.dumps(self.world), 1, "never", **task_arguments(weights, descriptor, weight_range)
+        )
+        self.render_mode = render_mode
+        self.observation_space = observation_space(self._core)
+        self.action_space = spaces.Discrete(len(ACTIONS))
+        self._obs = self._core.observations()[0]
+        self._picks = self._core.picks()[0]
+        self._seeded = False
+
+    @property
+    def fruit_types(self) -> list:
+        """The fruit types' names, in type-index order."""
+        return self._core.fruit_types
+
+    @property
+    def task(self) -> Tuple[np.ndarray, np.ndarray]:
+        """The running episode's (weights, descriptor)."""
+        weights, descriptor = self._core.task(0)
+        return np.asarray(weights, dtype=np.float32), np.asarray(descriptor, dtype=np.float32)
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        seed = check_seed(seed)
+        super().reset(seed=seed)
+        layout = layout_json(options)
+        if seed is None and not self._seeded:
+            # Never seeded: a seed from Gymnasium's generator (from the OS).
+            seed = int(self.np_random.integers(2**63))
+        self._core.reset([seed], layout)
+        self._seeded = True
+        return self._obs.copy(), {"pick": -1, "picks": self._picks.copy()}
+
+    def step(self, action):
+        return self._core.step_gym(action)
+
+    def render(self):
+        if self.render_mode == "ansi":
+            return self._core.render(0)
+        return None
+
+    def layout(self) -> dict:
+        """The state now: the robot's cell and every fruit left, as
+        `{"agent": [x, y], "fruits": [[[x, y], type], ...]}` (what
+        `reset(options={"layout": ...})` takes)."""
+        return json.loads(self._core.layout(0))
+
+    def oracle(self, weights: Optional[Sequence[float]] = None) -> dict:
+        """The best any robot can do in this episode, planned exactly from
+        its start (call it right after `reset`): `value` (the optimal
+        return), `picks` (indices into the layout's fruits, in order),
+        `steps`, `terminated`. `weights` plans for other pick rewards than
+        the episode's."""
+        value, picks, steps, terminated = self._core.oracle(
+            0, None if weights is None else [float(w) for w in weights]
+        )
+        return {"value": value, "picks": picks, "steps": steps, "terminated": terminated}
+
+
+class EgocentricFruitPicking(FruitPicking):
+    """`FruitPicking` with the egocentric view: what the robot sees is
+    centred on it (registered as `mirl/FruitPickingEgocentric-v0`)."""
+
+    def __init__(self, **kwargs: Any):
+        kwargs.setdefault("observation", "egocentric")
+        super().__init__(**kwargs)
+
+
+def oracle(layout: dict, weights: Sequence[float], **world: Any) -> dict:
+    """The optimal plan of an episode of the world `world` (FruitPicking's
+    keywords) from `layout`, with pick rewards `weights`."""
+    config = world.pop("config", None)
+    world_json = json.dumps(world_config(config, **world))
+    value, picks, steps, terminated = _core.oracle(
+        world_json, [float(w) for w in weights], json.dumps(_plain(layout))
+    )
+    return {"value": value, "picks": picks, "steps": steps, "terminated": terminated}

@@ -1,0 +1,144 @@
+"""`FruitPickingVector`: N copies of the world stepped in Rust, as a
+Gymnasium 1.x `VectorEnv`.
+
+One call steps every copy (mirl's `VecEnv`), so Python pays once per batch
+instead of once per copy. It behaves exactly as `SyncVectorEnv` over
+`FruitPicking` does for the same seeds (python/tests checks it): copy i is
+reset with seed + i, a finished copy resets in its next step (Gymnasium's
+default NEXT_STEP autoreset: that step ignores its action, gives reward 0
+and the new episode's first observation), and infos are dicts of arrays
+with their `_key` masks.
+
+The observations live in one buffer that Rust updates in place. With
+`copy=True` (Gymnasium's default) each step returns a copy of it; with
+`copy=False` it returns the buffer itself, read-only, which the next step
+overwrites: the fast path for loops that copy what they keep (as CleanRL's
+do) anyway.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Optional, Sequence, Tuple
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import _core
+from .env import ACTIONS, check_seed, layout_json, observation_space, task_arguments, world_config
+
+
+class FruitPickingVector(VectorEnv):
+    """`num_envs` copies of `mirl.FruitPicking`, stepped together in Rust.
+
+    Takes FruitPicking's keywords (the world's fields, the task, `config`),
+    plus `copy` (see the module). `reset(seed=s)` seeds copy i with s + i
+    (a list gives each copy its own seed); `options={"layout": ...}`
+    starts every copy from that layout.
+    """
+
+    metadata = {"render_modes": ["ansi"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        copy: bool = True,
+        weights: Optional[Sequence[float]] = None,
+        descriptor: Optional[Sequence[float]] = None,
+        weight_range: Optional[Tuple[float, float]] = None,
+        config: Optional[str | os.PathLike] = None,
+        render_mode: Optional[str] = None,
+        **world: Any,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)):
+            raise TypeError(f"num_envs must be an integer, not {type(num_envs).__name__}")
+        if num_envs < 1:
+            raise ValueError(f"num_envs is {num_envs}; a vector env needs at least one copy")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r}: this env renders 'ansi' (text) or None")
+        self.world = world_config(config, **world)
+        self._core = _core.Worlds(
+            json.dumps(self.world),
+            int(num_envs),
+            "next-step",
+            **task_arguments(weights, descriptor, weight_range),
+        )
+        self.num_envs = int(num_envs)
+        self.copy = bool(copy)
+        self.render_mode = render_mode
+        self.single_observation_space = observation_space(self._core)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.single_action_space = spaces.Discrete(len(ACTIONS))
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        # Views of the Rust buffers, made once (read-only, updated in place).
+        self._obs = self._core.observations()
+        self._rewards = self._core.rewards()
+        self._terminated = self._core.terminated()
+        self._truncated = self._core.truncated()
+        self._pick = self._core.pick()
+        self._picks = self._core.picks()
+        self._mask = np.ones(self.num_envs, dtype=np.bool_)
+        self._mask.setflags(write=False)
+        self._seeded = False
+
+    @property
+    def fruit_types(self) -> list:
+        """The fruit types' names, in type-index order."""
+        return self._core.fruit_types
+
+    def _infos(self) -> dict:
+        return {"pick": self._pick.copy(), "_pick": self._mask, "picks": self._picks.copy(), "_picks": self._mask}
+
+    def reset(self, *, seed: Optional[int | Sequence[Optional[int]]] = None, options: Optional[dict] = None):
+        n = self.num_envs
+        first = None
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, (list, tuple)):
+            if len(seed) != n:
+                raise ValueError(f"{len(seed)} seeds for {n} copies: give one seed (or None) per copy")
+            seeds = [check_seed(s) for s in seed]
+        else:
+            first = check_seed(seed)
+            seeds = [check_seed(first + i) for i in range(n)]
+        super().reset(seed=first)
+        if not self._seeded:
+            # Copies never seeded take a seed from Gymnasium's generator.
+            draws = self.np_random.integers(2**63, size=n)
+            seeds = [int(draws[i]) if s is None else s for i, s in enumerate(seeds)]
+        self._core.reset(seeds, layout_json(options))
+        self._seeded = True
+        obs = self._obs.copy() if self.copy else self._obs
+        return obs, self._infos()
+
+    def step(self, actions):
+        actions = np.asarray(actions)
+        if actions.dtype.kind not in "iu":
+            raise TypeError(f"actions must be integers 0-4 ({', '.join(ACTIONS)}), not {actions.dtype} values")
+        if actions.shape != (self.num_envs,):
+            raise ValueError(
+                f"actions have shape {actions.shape}; give one action per copy, shape ({self.num_envs},)"
+            )
+        self._core.step(np.ascontiguousarray(actions, dtype=np.int64))
+        obs = self._obs.copy() if self.copy else self._obs
+        return obs, self._rewards.copy(), self._terminated.copy(), self._truncated.copy(), self._infos()
+
+    def render(self):
+        if self.render_mode == "ansi":
+            return tuple(self._core.render(i) for i in range(self.num_envs))
+        return None
+
+    def layout(self, i: int) -> dict:
+        """Copy i's state now (see `FruitPicking.layout`)."""
+        return json.loads(self._core.layout(i))
+
+    def oracle(self, i: int, weights: Optional[Sequence[float]] = None) -> dict:
+        """The oracle of copy i's episode (see `FruitPicking.oracle`)."""
+        value, picks, steps, terminated = self._core.oracle(
+            i, None if weights is None else [float(w) for w in weights]
+        )
+        return {"value": value, "picks": picks, "steps": steps, "terminated": terminated}

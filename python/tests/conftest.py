@@ -1,0 +1,35 @@
+"""Shared fixtures: the repository, and robots trained by the `mirl` binary."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def mirl_binary() -> pathlib.Path:
+    """The `mirl` binary: $MIRL_BIN, or the workspace's debug build (built here if missing)."""
+    if os.environ.get("MIRL_BIN"):
+        return pathlib.Path(os.environ["MIRL_BIN"])
+    target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
+    subprocess.run(["cargo", "build", "--quiet", "--locked", "-p", "mirl-cli"], cwd=REPO, check=True)
+    return target / "debug" / "mirl"
+
+
+def run_mirl(*args: str) -> str:
+    """Runs `mirl ARGS` in the repository; its standard output (fails the test on an error)."""
+    done = subprocess.run([str(mirl_binary()), *args], cwd=REPO, capture_output=True, text=True)
+    assert done.returncode == 0, f"mirl {' '.join(args)} failed:\n{done.stderr}"
+    return done.stdout
+
+
+@pytest.fixture(scope="session")
+def smoke_robot(tmp_path_factory) -> pathlib.Path:
+    """A robot pre-trained by `mirl pretrain` on configs/smoke.toml (40k steps, seconds)."""
+    out = tmp_path_factory.mktemp("smoke")
+    run_mirl("pretrain", "--config", "configs/smoke.toml", "--seed", "3", "--out", str(out))
+    return out / "pretrain.safetensors"
