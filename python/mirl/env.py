@@ -37,6 +37,37 @@ WORLD_FIELDS = (
 #: The five actions, by index.
 ACTIONS = ("up", "down", "left", "right", "pick")
 
+#: The fruit types' colours in `rgb_array` frames, by type index (the
+#: terminal's order: red, green, blue, yellow, magenta, cyan, then round again).
+COLOURS = np.array(
+    [[214, 39, 40], [44, 160, 44], [31, 119, 180], [230, 190, 30], [190, 60, 190], [23, 190, 207]],
+    dtype=np.uint8,
+)
+
+#: Pixels per cell of an `rgb_array` frame.
+CELL_PIXELS = 16
+
+
+def rgb_frame(world: dict, layout: dict) -> np.ndarray:
+    """The state as an image, (H * 16, W * 16, 3) uint8: light cells, dark
+    walls, each fruit a disc of its type's colour, the robot a black ring."""
+    c = CELL_PIXELS
+    h, w = world["height"], world["width"]
+    frame = np.full((h * c, w * c, 3), 245, dtype=np.uint8)
+    frame[::c, :, :] = 220
+    frame[:, ::c, :] = 220
+    for x, y in world["walls"]:
+        frame[y * c : (y + 1) * c, x * c : (x + 1) * c] = 60
+    yy, xx = np.mgrid[0:c, 0:c]
+    r2 = (yy - (c - 1) / 2) ** 2 + (xx - (c - 1) / 2) ** 2
+    disc = r2 <= (c * 0.3) ** 2
+    ring = (r2 <= (c * 0.48) ** 2) & (r2 >= (c * 0.36) ** 2)
+    for (x, y), kind in layout["fruits"]:
+        frame[y * c : (y + 1) * c, x * c : (x + 1) * c][disc] = COLOURS[kind % len(COLOURS)]
+    x, y = layout["agent"]
+    frame[y * c : (y + 1) * c, x * c : (x + 1) * c][ring] = 0
+    return frame
+
 
 def world_config(config: Optional[str | os.PathLike] = None, **fields: Any) -> dict:
     """The world as a dict of every field: the paper's defaults, then the
@@ -168,6 +199,9 @@ class FruitPicking(gym.Env):
     zero unless given: the personalisation setting); `weight_range=(lo,
     hi)` draws the weights per episode and tells them as the descriptor.
 
+    `render_mode`: `ansi` (the terminal's text) or `rgb_array` (an image,
+    16 pixels a cell).
+
     `info` has `pick` (the type picked in this step, -1 for none) and
     `picks` (fruits picked per type so far in the episode, int64 (K,)):
     `np.eye(K)[pick]` is MO-Gymnasium's vector reward of a step.
@@ -177,7 +211,7 @@ class FruitPicking(gym.Env):
     [x, y], "fruits": [[[x, y], type], ...]}})` starts from a layout.
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
 
     def __init__(
         self,
@@ -200,7 +234,9 @@ class FruitPicking(gym.Env):
         render_mode: Optional[str] = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r}: this env renders 'ansi' (text) or None")
+            raise ValueError(
+                f"render_mode {render_mode!r}: this env renders 'ansi' (text), 'rgb_array' (an image) or None"
+            )
         self.world = world_config(
             config,
             width=width,
@@ -253,6 +289,8 @@ class FruitPicking(gym.Env):
     def render(self):
         if self.render_mode == "ansi":
             return self._core.render(0)
+        if self.render_mode == "rgb_array":
+            return rgb_frame(self.world, self.layout())
         return None
 
     def layout(self) -> dict:

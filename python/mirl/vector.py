@@ -28,7 +28,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _core
-from .env import ACTIONS, check_seed, layout_json, observation_space, task_arguments, world_config
+from .env import ACTIONS, check_seed, layout_json, observation_space, rgb_frame, task_arguments, world_config
 
 
 class FruitPickingVector(VectorEnv):
@@ -40,7 +40,7 @@ class FruitPickingVector(VectorEnv):
     starts every copy from that layout.
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(
         self,
@@ -59,7 +59,9 @@ class FruitPickingVector(VectorEnv):
         if num_envs < 1:
             raise ValueError(f"num_envs is {num_envs}; a vector env needs at least one copy")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r}: this env renders 'ansi' (text) or None")
+            raise ValueError(
+                f"render_mode {render_mode!r}: this env renders 'ansi' (text), 'rgb_array' (an image) or None"
+            )
         self.world = world_config(config, **world)
         self._core = _core.Worlds(
             json.dumps(self.world),
@@ -130,6 +132,8 @@ class FruitPickingVector(VectorEnv):
     def render(self):
         if self.render_mode == "ansi":
             return tuple(self._core.render(i) for i in range(self.num_envs))
+        if self.render_mode == "rgb_array":
+            return tuple(rgb_frame(self.world, self.layout(i)) for i in range(self.num_envs))
         return None
 
     def layout(self, i: int) -> dict:

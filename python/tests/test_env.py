@@ -18,7 +18,7 @@ GOLDEN = REPO / "crates" / "mirl-env" / "tests" / "golden"
 
 
 @pytest.mark.parametrize("env_id", ["mirl/FruitPicking-v0", "mirl/FruitPickingEgocentric-v0"])
-@pytest.mark.parametrize("render_mode", [None, "ansi"])
+@pytest.mark.parametrize("render_mode", [None, "ansi", "rgb_array"])
 def test_check_env_passes_without_a_warning(env_id, render_mode):
     env = gym.make(env_id, render_mode=render_mode)
     with warnings.catch_warnings(record=True) as caught:
@@ -137,6 +137,20 @@ def test_the_ansi_render_and_the_layout_show_the_state():
     first = env.reset(seed=5)[0]
     again = mirl.FruitPicking().reset(options={"layout": layout})[0]
     np.testing.assert_array_equal(first[:-3], again[:-3])
+
+
+def test_the_rgb_frame_draws_the_robot_fruits_and_walls():
+    env = mirl.FruitPicking(width=4, height=3, fruits_per_type=1, walls=[(3, 2)], render_mode="rgb_array")
+    env.reset(options={"layout": {"agent": [1, 1], "fruits": [[[0, 0], 0], [[2, 1], 2]]}})
+    frame = env.render()
+    assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8
+    centre = lambda x, y: frame[y * 16 + 8, x * 16 + 8].tolist()  # noqa: E731
+    assert centre(0, 0) == mirl.env.COLOURS[0].tolist()  # the strawberry, red
+    assert centre(2, 1) == mirl.env.COLOURS[2].tolist()  # the blueberry, blue
+    assert centre(3, 2) == [60, 60, 60]  # the wall
+    assert frame[1 * 16 + 8, 1 * 16 + 1].tolist() == [0, 0, 0]  # the robot's ring
+    env.step(2)  # left, to the empty (0, 1)
+    assert env.render()[1 * 16 + 8, 0 * 16 + 1].tolist() == [0, 0, 0]
 
 
 def test_the_oracle_plans_the_episode_from_its_start():
