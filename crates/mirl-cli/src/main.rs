@@ -343,6 +343,12 @@ enum BenchCommand {
     Train {
         #[command(flatten)]
         config: ConfigArg,
+        /// The views to measure: `grid`, `egocentric` or `both`.
+        #[arg(long, default_value = "both")]
+        view: String,
+        /// The first layers to measure: `dense`, `sparse` or `both`.
+        #[arg(long, default_value = "both")]
+        first_layer: String,
         /// Seconds timed per repeat.
         #[arg(long, default_value_t = 2.0)]
         seconds: f64,
@@ -477,12 +483,35 @@ fn run(cli: Cli) -> Result<()> {
             max_participants,
             seconds,
         }),
-        Command::Bench { what: BenchCommand::Train { config, seconds, repeats } } => {
+        Command::Bench {
+            what: BenchCommand::Train { config, view, first_layer, seconds, repeats },
+        } => {
+            use mirl::nn::FirstLayer;
+            use mirl_env::ObservationKind;
             check_bench_args(seconds, repeats)?;
             let config = config.load()?;
-            let report =
-                mirl::bench::train_throughput(&config.world, &config.a2c, seconds, repeats)
-                    .map_err(anyhow::Error::msg)?;
+            let views = match view.as_str() {
+                "grid" => vec![ObservationKind::Grid],
+                "egocentric" => vec![ObservationKind::Egocentric],
+                "both" => vec![ObservationKind::Grid, ObservationKind::Egocentric],
+                other => anyhow::bail!("--view {other:?}: use grid, egocentric or both"),
+            };
+            let layers = match first_layer.as_str() {
+                "dense" => vec![FirstLayer::Dense],
+                "sparse" => vec![FirstLayer::Sparse],
+                "both" => vec![FirstLayer::Dense, FirstLayer::Sparse],
+                other => anyhow::bail!("--first-layer {other:?}: use dense, sparse or both"),
+            };
+            let report = mirl::bench::train_matrix(
+                &config.world,
+                &config.a2c,
+                &views,
+                &layers,
+                seconds,
+                repeats,
+            )
+            .map_err(anyhow::Error::msg)?;
+            eprint!("{}", report.table());
             println!("{}", serde_json::to_string(&report)?);
             Ok(())
         }

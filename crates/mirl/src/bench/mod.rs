@@ -14,6 +14,9 @@ use serde::Serialize;
 use thiserror::Error;
 
 use crate::field::FieldError;
+use crate::nn::FirstLayer;
+
+pub mod cost;
 
 /// Why a benchmark could not run.
 #[derive(Debug, Error)]
@@ -165,6 +168,24 @@ mod tests {
     }
 
     #[test]
+    fn the_train_matrix_measures_each_view_with_each_first_layer() {
+        let world =
+            WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
+        let a2c = crate::a2c::A2cConfig { copies: 2, hidden: vec![8], ..Default::default() };
+        let views = [ObservationKind::Grid, ObservationKind::Egocentric];
+        let layers = [FirstLayer::Dense, FirstLayer::Sparse];
+        let m = train_matrix(&world, &a2c, &views, &layers, 0.01, 1).unwrap();
+        assert_eq!(m.rows.len(), 4);
+        for (r, (v, l)) in m.rows.iter().zip([(0, 0), (0, 1), (1, 0), (1, 1)]) {
+            assert_eq!((r.observation, r.first_layer), (views[v], layers[l]));
+            assert!(r.train.median > 0.0 && r.gflops > 0.0);
+            // The sparse layer does less arithmetic than the dense one.
+            assert!(r.cost.flops_per_step_sparse < r.cost.flops_per_step_dense);
+        }
+        assert_eq!(m.table().lines().count(), 8, "{}", m.table());
+    }
+
+    #[test]
     fn a_short_bench_measures_something() {
         let report = env_throughput(&WorldConfig::default(), 4, 0.01, 2).unwrap();
         assert!(report.single_grid.median > 1000.0);
@@ -184,6 +205,8 @@ pub struct TrainBench {
     pub hidden: Vec<usize>,
     /// Observation kind.
     pub observation: ObservationKind,
+    /// How the first layer is computed.
+    pub first_layer: FirstLayer,
     /// Seconds timed per repeat.
     pub seconds_per_repeat: f64,
     /// A2C training (multi-task pre-training, one thread): env steps per second.
@@ -191,6 +214,79 @@ pub struct TrainBench {
     /// One update alone (forward, backward, clip, optimiser step) on a batch
     /// of `n_steps x copies` rows: microseconds, median over repeats.
     pub update_micros: Throughput,
+    /// What a step costs, counted.
+    pub cost: cost::StepCost,
+    /// FLOPs per step (of this first layer) x the median steps per second.
+    pub gflops: f64,
+}
+
+/// The report of `mirl bench train`: each view with each first layer, and
+/// the core's peak they are measured against.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainMatrix {
+    /// Always "train".
+    pub bench: &'static str,
+    /// The core's peak.
+    pub peak: cost::Peak,
+    /// One row per (view, first layer).
+    pub rows: Vec<TrainBench>,
+}
+
+impl TrainMatrix {
+    /// A table for people: steps/s, FLOPs, fractions of the peak.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "peak of one core: {:.1} GFLOP/s ({} FMA), sgemm 256^3 {:.1} GFLOP/s\n\n\
+             | view | first layer | env steps/s (min-max) | update µs | kFLOP/step | active inputs | \
+             GFLOP/s | % of FMA peak | % of sgemm | bytes/step |\n\
+             |---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+            self.peak.fma_gflops, self.peak.vector, self.peak.sgemm_gflops
+        );
+        for r in &self.rows {
+            let flops = match r.first_layer {
+                FirstLayer::Dense => r.cost.flops_per_step_dense,
+                FirstLayer::Sparse => r.cost.flops_per_step_sparse,
+            };
+            out.push_str(&format!(
+                "| {:?} | {:?} | {:.0}k ({:.0}k-{:.0}k) | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} |\n",
+                r.observation,
+                r.first_layer,
+                r.train.median / 1e3,
+                r.train.min / 1e3,
+                r.train.max / 1e3,
+                r.update_micros.median,
+                flops / 1e3,
+                r.cost.active_inputs_per_row,
+                r.gflops,
+                100.0 * r.gflops / self.peak.fma_gflops,
+                100.0 * r.gflops / self.peak.sgemm_gflops,
+                r.cost.bytes_per_step,
+            ));
+        }
+        out
+    }
+}
+
+/// `mirl bench train`: [`train_throughput`] for each of `views` with each
+/// of `layers`, and the core's peak.
+pub fn train_matrix(
+    world: &WorldConfig,
+    a2c: &crate::a2c::A2cConfig,
+    views: &[ObservationKind],
+    layers: &[FirstLayer],
+    seconds: f64,
+    repeats: usize,
+) -> Result<TrainMatrix, BenchError> {
+    let peak = cost::measure_peak(seconds.clamp(0.01, 1.0));
+    let mut rows = Vec::new();
+    for &view in views {
+        for &first_layer in layers {
+            let world = WorldConfig { observation: view, ..world.clone() };
+            let a2c = crate::a2c::A2cConfig { first_layer, ..a2c.clone() };
+            rows.push(train_throughput(&world, &a2c, seconds, repeats)?);
+        }
+    }
+    Ok(TrainMatrix { bench: "train", peak, rows })
 }
 
 /// Measures A2C's training throughput on the pre-training tasks.
@@ -245,14 +341,33 @@ pub fn train_throughput(
         }
         micros.push(start.elapsed().as_secs_f64() * 1e6 / f64::from(n));
     }
+    let shape = crate::nn::MlpShape {
+        obs_len: env.observation_len(),
+        hidden: a2c.hidden.clone(),
+        actions: mirl_env::Action::COUNT,
+    };
+    let active = cost::active_inputs(&obs, env.observation_len());
+    let state_copies = match a2c.optimizer {
+        crate::nn::OptimizerConfig::Adam { .. } => 2,
+        _ => 1,
+    };
+    let cost = cost::step_cost(&shape, a2c.copies, rows, state_copies, active);
+    let train = Throughput::from_repeats(runs);
+    let flops = match a2c.first_layer {
+        FirstLayer::Dense => cost.flops_per_step_dense,
+        FirstLayer::Sparse => cost.flops_per_step_sparse,
+    };
     Ok(TrainBench {
         bench: "train",
         copies: a2c.copies,
         hidden: a2c.hidden.clone(),
         observation: world.observation,
+        first_layer: a2c.first_layer,
         seconds_per_repeat: seconds,
-        train: Throughput::from_repeats(runs),
+        gflops: flops * train.median / 1e9,
+        train,
         update_micros: Throughput::from_repeats(micros),
+        cost,
     })
 }
 
