@@ -64,9 +64,22 @@ enum Command {
         /// Folder under which the run folder is made.
         #[arg(long, default_value = "runs")]
         out: PathBuf,
+        /// The run folder itself (instead of a new one under --out); needed with --shard.
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+        /// Run only shard I of N (0-based: 0/3, 1/3, 2/3): every N-th seed, into
+        /// --run-dir, which the shards share; `mirl report` merges them.
+        #[arg(long, value_name = "I/N", requires = "run_dir")]
+        shard: Option<String>,
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
+    },
+    /// Write a run folder's results, CSVs, summary and figures from its seeds (after
+    /// `mirl reproduce --shard`): the same bytes one process would have written.
+    Report {
+        /// The run folder the shards shared.
+        run_dir: PathBuf,
     },
     /// Multi-task pre-training alone: writes <out>/pretrain.{csv,safetensors}.
     Pretrain {
@@ -384,14 +397,16 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Reproduce { config, seeds, out, quiet } => {
+        Command::Reproduce { config, seeds, out, run_dir, shard, quiet } => {
             let mut config = config.load()?;
             if let Some(n) = seeds {
                 config.experiment.seeds = n;
                 config.validate().map_err(|e| anyhow::anyhow!("--seeds: {e}"))?;
             }
-            runs::reproduce(&config, &out, quiet)
+            let shard = shard.as_deref().map(runs::parse_shard).transpose()?;
+            runs::reproduce(&config, &out, run_dir.as_deref(), shard, quiet)
         }
+        Command::Report { run_dir } => runs::report(&run_dir),
         Command::Pretrain { run } => {
             runs::single_phase(&run.config.load()?, Phase::Pretrain, run.seed, &run.out, None)
         }

@@ -27,9 +27,45 @@ pub(crate) fn run_folder(out: &Path, name: &str) -> PathBuf {
     dir
 }
 
-pub fn reproduce(config: &Config, out: &Path, quiet: bool) -> Result<()> {
+/// `I/N` of `--shard`.
+pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
+    let parsed = text.split_once('/').and_then(|(i, n)| {
+        Some((i.trim().parse::<usize>().ok()?, n.trim().parse::<usize>().ok()?))
+    });
+    parsed.with_context(|| {
+        format!("--shard {text:?}: write I/N, the shard's index from 0 and the number of shards (e.g. 0/3)")
+    })
+}
+
+pub fn reproduce(
+    config: &Config,
+    out: &Path,
+    run_dir: Option<&Path>,
+    shard: Option<(usize, usize)>,
+    quiet: bool,
+) -> Result<()> {
     let exp = &config.experiment;
-    let dir = run_folder(out, &exp.name);
+    let dir = run_dir.map_or_else(|| run_folder(out, &exp.name), Path::to_path_buf);
+    let start = Instant::now();
+    if let Some((index, count)) = shard {
+        let seeds = paper::shard_seeds(config, index, count)?;
+        let total = seeds.len() as u64 * (exp.pretrain_steps + 2 * exp.personalise_steps);
+        println!(
+            "mirl reproduce, shard {index}/{count}: seeds {seeds:?} of {} into {}",
+            exp.seeds,
+            dir.display()
+        );
+        let bars = Bars::new(total, quiet);
+        let done = paper::run_shard(config, &dir, index, count, &bars);
+        bars.finish();
+        done.with_context(|| format!("shard {index}/{count} in {} stopped", dir.display()))?;
+        println!(
+            "\nShard {index}/{count} done in {:.1} s. When every shard has finished: mirl report {}",
+            start.elapsed().as_secs_f64(),
+            dir.display()
+        );
+        return Ok(());
+    }
     let total = exp.seeds as u64 * (exp.pretrain_steps + 2 * exp.personalise_steps);
     println!(
         "mirl reproduce: {} seeds x (pre-train {} + fine-tune {} + baseline {} env steps) into {}",
@@ -39,13 +75,25 @@ pub fn reproduce(config: &Config, out: &Path, quiet: bool) -> Result<()> {
         exp.personalise_steps,
         dir.display()
     );
-    let start = Instant::now();
     let bars = Bars::new(total, quiet);
     let results = paper::run(config, &dir, &bars);
     bars.finish();
     let results = results.with_context(|| format!("the run in {} stopped", dir.display()))?;
-    let a = &results.aggregate;
     println!("\nDone in {:.1} s. Results in {}:", start.elapsed().as_secs_f64(), dir.display());
+    print_results(&dir, &results);
+    Ok(())
+}
+
+/// `mirl report RUN_DIR`: the results of a run folder's seeds, merged.
+pub fn report(run_dir: &Path) -> Result<()> {
+    let (_, results) = paper::report(run_dir)?;
+    println!("Results of {} seeds in {}:", results.per_seed.len(), run_dir.display());
+    print_results(run_dir, &results);
+    Ok(())
+}
+
+fn print_results(dir: &Path, results: &paper::Results) {
+    let a = &results.aggregate;
     for file in
         ["summary.md", "results.json", "fig2a_learning_curves.png", "fig2b_distribution.png"]
     {
@@ -78,7 +126,6 @@ pub fn reproduce(config: &Config, out: &Path, quiet: bool) -> Result<()> {
     if !a.failed_seeds.is_empty() {
         println!("  failed seeds (named in summary.md): {:?}", a.failed_seeds);
     }
-    Ok(())
 }
 
 pub fn teachers(config: &Config, out: &Path, quiet: bool) -> Result<()> {

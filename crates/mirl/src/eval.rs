@@ -8,7 +8,7 @@
 use mirl_env::{EnvError, TaskSet, VecEnv, WorldConfig};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::metrics::distribution;
 use crate::nn::ActorCritic;
@@ -16,7 +16,7 @@ use crate::policy::{greedy_action, sample_action, uniform_f32};
 use crate::streams::Stream;
 
 /// How the robot chooses its actions in evaluation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum PolicyMode {
     /// Sample from the policy.
@@ -26,7 +26,7 @@ pub enum PolicyMode {
 }
 
 /// What the robot did on one task.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TaskEval {
     /// The task's name.
     pub task: String,
@@ -56,7 +56,7 @@ impl TaskEval {
 }
 
 /// The evaluation of one robot.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
     /// Stochastic or greedy.
     pub mode: PolicyMode,
@@ -80,7 +80,7 @@ pub struct EvalReport {
 }
 
 /// The oracle ([`mirl_env::oracle`]) on the evaluation's episodes.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OracleSummary {
     /// Mean optimal return over the same episodes.
     pub mean_return: f64,

@@ -2,11 +2,11 @@
 //! performance, collected-fruit distributions and their distance to the
 //! intended one.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Every finished episode of a training phase, in finishing order, with the
 /// environment step (over all copies) at which it finished.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeCurve {
     finish_steps: Vec<u64>,
     returns: Vec<f64>,

@@ -3,7 +3,7 @@
 //! (A2C, Deep TAMER, a session) writes the same rows.
 
 use mirl_env::EnvError;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::field::FieldError;
@@ -11,8 +11,43 @@ use crate::field::FieldError;
 use crate::metrics::EpisodeCurve;
 use crate::nn::UpdateStats;
 
+/// An f64 as JSON: a number where it is finite, else `"NaN"`, `"inf"` or
+/// `"-inf"` (JSON has no such numbers, and a diverged run has them).
+mod any_f64 {
+    use serde::{Deserialize, Deserializer, Serializer, de::Error};
+
+    pub fn serialize<S: Serializer>(value: &f64, s: S) -> Result<S::Ok, S::Error> {
+        match *value {
+            v if v.is_finite() => s.serialize_f64(v),
+            v if v.is_nan() => s.serialize_str("NaN"),
+            v if v > 0.0 => s.serialize_str("inf"),
+            _ => s.serialize_str("-inf"),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Number {
+            Finite(f64),
+            Named(String),
+        }
+        match Number::deserialize(d)? {
+            Number::Finite(v) => Ok(v),
+            Number::Named(name) => match name.as_str() {
+                "NaN" => Ok(f64::NAN),
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                other => Err(D::Error::custom(format!("{other:?} is not a number"))),
+            },
+        }
+    }
+}
+
 /// One row of a phase's metrics (averages over the updates since the last row).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// (Its losses are written as JSON numbers, or as strings where they are
+/// not finite, so that a diverged run's rows read back.)
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MetricsRow {
     /// Environment steps (all copies) so far in this phase.
     pub env_steps: u64,
@@ -21,12 +56,16 @@ pub struct MetricsRow {
     /// Mean return of the last `window` episodes, once that many finished.
     pub smoothed_return: Option<f64>,
     /// Mean policy loss.
+    #[serde(with = "any_f64")]
     pub policy_loss: f64,
     /// Mean value loss.
+    #[serde(with = "any_f64")]
     pub value_loss: f64,
     /// Mean policy entropy.
+    #[serde(with = "any_f64")]
     pub entropy: f64,
     /// Mean gradient norm before clipping.
+    #[serde(with = "any_f64")]
     pub grad_norm: f64,
 }
 
@@ -171,4 +210,38 @@ pub enum TrainError {
     /// The settings would make the learner keep too much (the field is named).
     #[error(transparent)]
     Settings(#[from] FieldError),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_diverged_row_reads_back_from_json() {
+        let row = MetricsRow {
+            env_steps: 10,
+            episodes: 1,
+            smoothed_return: None,
+            policy_loss: f64::NAN,
+            value_loss: f64::INFINITY,
+            entropy: f64::NEG_INFINITY,
+            grad_norm: 0.1 + 0.2,
+        };
+        let text = serde_json::to_string(&row).unwrap();
+        assert!(
+            text.contains("\"policy_loss\":\"NaN\"") && text.contains("\"value_loss\":\"inf\""),
+            "{text}"
+        );
+        let back: MetricsRow = serde_json::from_str(&text).unwrap();
+        assert!(back.policy_loss.is_nan());
+        assert_eq!((back.value_loss, back.entropy), (f64::INFINITY, f64::NEG_INFINITY));
+        assert_eq!(back.grad_norm.to_bits(), (0.1f64 + 0.2).to_bits(), "finite values exactly");
+        let bad = text.replace("\"NaN\"", "\"lots\"");
+        assert!(
+            serde_json::from_str::<MetricsRow>(&bad)
+                .unwrap_err()
+                .to_string()
+                .contains("\"lots\" is not a number")
+        );
+    }
 }

@@ -55,6 +55,15 @@ pub enum ExperimentError {
     Results(#[from] serde_json::Error),
     #[error("cannot draw {path}: {reason}")]
     Figure { path: PathBuf, reason: String },
+    #[error("cannot read {path}: {reason}")]
+    Read { path: PathBuf, reason: String },
+    #[error(
+        "{dir} has no results yet for seed(s) {seeds:?}: run the shards that hold them \
+         (`mirl reproduce --shard I/N --run-dir {dir}`), then `mirl report {dir}` again"
+    )]
+    MissingSeeds { dir: PathBuf, seeds: Vec<u64> },
+    #[error("--shard {index}/{count}: {problem}")]
+    BadShard { index: usize, count: usize, problem: String },
 }
 
 /// Writes a whole file (creating its folder), naming it in the error.

@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 mod report;
 
@@ -83,7 +83,7 @@ pub fn paper_figures() -> PaperFigures {
 }
 
 /// Steps-to-threshold at one level.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LevelSteps {
     /// Fraction of the baseline's final performance.
     pub level: f64,
@@ -100,7 +100,7 @@ pub struct LevelSteps {
 }
 
 /// One training phase's outcome.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PhaseResult {
     /// Env steps taken.
     pub env_steps: u64,
@@ -118,7 +118,7 @@ pub struct PhaseResult {
 }
 
 /// Stochastic and greedy evaluations of one robot on one task set.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalPair {
     /// Sampling the policy.
     pub stochastic: EvalReport,
@@ -131,7 +131,7 @@ pub struct EvalPair {
 }
 
 /// Everything one seed produced.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SeedResult {
     /// The seed.
     pub seed: u64,
@@ -288,6 +288,69 @@ fn ratio(baseline: Option<u64>, other: Option<u64>, extra: u64) -> Option<f64> {
     }
 }
 
+/// What a seed leaves in its folder for the report (`seed-<s>/seed.json`):
+/// its results and the parts of its fine-tuning and baseline logs the
+/// aggregate reads. Written by every run, so that shards run apart can be
+/// merged ([`report`]) into what one process would have written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeedRecord {
+    /// Everything the seed produced.
+    pub result: SeedResult,
+    /// Fine-tuning's episodes and metrics rows.
+    pub finetune: LogRecord,
+    /// The baseline's.
+    pub baseline: LogRecord,
+}
+
+/// The parts of a [`TrainLog`] the aggregate reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogRecord {
+    /// Every finished episode.
+    pub curve: crate::metrics::EpisodeCurve,
+    /// The metrics rows.
+    pub rows: Vec<crate::train_log::MetricsRow>,
+    /// Environment steps taken.
+    pub env_steps: u64,
+}
+
+impl LogRecord {
+    fn of(log: &TrainLog) -> Self {
+        Self { curve: log.curve.clone(), rows: log.rows.clone(), env_steps: log.env_steps }
+    }
+
+    fn into_log(self) -> TrainLog {
+        TrainLog {
+            curve: self.curve,
+            rows: self.rows,
+            env_steps: self.env_steps,
+            ..TrainLog::default()
+        }
+    }
+}
+
+/// The file a seed's record is kept in.
+pub fn seed_record_path(run_dir: &Path, seed: u64) -> PathBuf {
+    run_dir.join(format!("seed-{seed}")).join("seed.json")
+}
+
+fn write_seed_record(
+    run_dir: &Path,
+    result: &SeedResult,
+    logs: &SeedLogs,
+) -> Result<(), ExperimentError> {
+    let record = SeedRecord {
+        result: result.clone(),
+        finetune: LogRecord::of(&logs.finetune),
+        baseline: LogRecord::of(&logs.baseline),
+    };
+    // Written whole, then renamed: a shard killed mid-write leaves no half record.
+    let path = seed_record_path(run_dir, result.seed);
+    let partial = path.with_extension("json.tmp");
+    write_file(&partial, serde_json::to_vec(&record)?)?;
+    std::fs::rename(&partial, &path)
+        .map_err(|reason| ExperimentError::Write { path: path.clone(), reason })
+}
+
 /// Runs one seed through every phase, writing `seed-<s>/` under `run_dir`.
 pub fn run_seed(
     config: &Config,
@@ -368,7 +431,6 @@ pub fn run_seed(
                 .push(format!("the baseline never reached {pct} % of its own final performance"));
         }
     }
-    progress.seed_finished(seed);
     let result = SeedResult {
         seed,
         pretrain,
@@ -381,7 +443,10 @@ pub fn run_seed(
         thresholds,
         failures,
     };
-    Ok((result, SeedLogs { finetune: ft_log, baseline: base_log }))
+    let logs = SeedLogs { finetune: ft_log, baseline: base_log };
+    write_seed_record(run_dir, &result, &logs)?;
+    progress.seed_finished(seed);
+    Ok((result, logs))
 }
 
 /// Runs `seeds` on `workers` threads (each seed on one).
@@ -592,12 +657,122 @@ pub fn run(
 ) -> Result<Results, ExperimentError> {
     write_file(&run_dir.join("config.toml"), config.to_toml())?;
     let seeds = run_seeds(config, &config.experiment.seed_list(), run_dir, progress)?;
-    let results = aggregate(config, &seeds);
+    write_outputs(config, run_dir, &seeds)
+}
+
+fn write_outputs(
+    config: &Config,
+    run_dir: &Path,
+    seeds: &[(SeedResult, SeedLogs)],
+) -> Result<Results, ExperimentError> {
+    let results = aggregate(config, seeds);
     write_file(&run_dir.join("results.json"), serde_json::to_string_pretty(&results)?)?;
     write_file(&run_dir.join("curves.csv"), report::curves_csv(&results))?;
     write_file(&run_dir.join("summary.md"), report::summary_markdown(&results))?;
     report::figures(&results, run_dir)?;
     Ok(results)
+}
+
+/// The seeds of shard `index` of `count`: every `count`-th of the config's
+/// seed list, from the `index`-th (0-based), so that shards share the work
+/// evenly whatever the seeds are.
+pub fn shard_seeds(
+    config: &Config,
+    index: usize,
+    count: usize,
+) -> Result<Vec<u64>, ExperimentError> {
+    let bad = |problem: &str| ExperimentError::BadShard { index, count, problem: problem.into() };
+    if count == 0 {
+        return Err(bad("N must be at least 1"));
+    }
+    if index >= count {
+        return Err(bad("I counts from 0 and must be below N (e.g. 0/3, 1/3, 2/3)"));
+    }
+    let seeds = config.experiment.seed_list();
+    if count > seeds.len() {
+        return Err(bad(&format!(
+            "there are only {} seeds to share; use N <= {}",
+            seeds.len(),
+            seeds.len()
+        )));
+    }
+    Ok(seeds.into_iter().skip(index).step_by(count).collect())
+}
+
+/// Runs shard `index` of `count` into `run_dir`, which the shards share:
+/// its seeds' folders and the config (every shard writes the same). The
+/// results are [`report`]'s to write, once every shard has finished.
+pub fn run_shard(
+    config: &Config,
+    run_dir: &Path,
+    index: usize,
+    count: usize,
+    progress: &dyn Progress,
+) -> Result<Vec<u64>, ExperimentError> {
+    let seeds = shard_seeds(config, index, count)?;
+    let path = run_dir.join("config.toml");
+    let text = config.to_toml();
+    match std::fs::read_to_string(&path) {
+        Ok(existing) if existing != text => {
+            return Err(ExperimentError::BadShard {
+                index,
+                count,
+                problem: format!(
+                    "{} holds another config than this shard's: every shard of a run \
+                     must use the same config (and --seeds)",
+                    path.display()
+                ),
+            });
+        }
+        Ok(_) => {}
+        Err(_) => {
+            // Several shards may start at once: each writes the same bytes
+            // to its own file and renames it into place.
+            let partial = run_dir.join(format!("config.toml.{index}.tmp"));
+            write_file(&partial, &text)?;
+            std::fs::rename(&partial, &path)
+                .map_err(|reason| ExperimentError::Write { path: path.clone(), reason })?;
+        }
+    }
+    run_seeds(config, &seeds, run_dir, progress)?;
+    Ok(seeds)
+}
+
+/// Merges a run folder's seeds (run by [`run`] or by shards) into the
+/// results, CSV, summary and figures one process writes, byte for byte:
+/// reads `config.toml` and every seed's `seed.json`.
+pub fn report(run_dir: &Path) -> Result<(Config, Results), ExperimentError> {
+    let path = run_dir.join("config.toml");
+    let read = |path: &Path| {
+        std::fs::read_to_string(path)
+            .map_err(|e| ExperimentError::Read { path: path.to_path_buf(), reason: e.to_string() })
+    };
+    let config = Config::from_toml(&read(&path)?, &path)
+        .map_err(|e| ExperimentError::Read { path: path.clone(), reason: e.to_string() })?;
+    let seeds = config.experiment.seed_list();
+    let missing: Vec<u64> =
+        seeds.iter().copied().filter(|&s| !seed_record_path(run_dir, s).is_file()).collect();
+    if !missing.is_empty() {
+        return Err(ExperimentError::MissingSeeds { dir: run_dir.to_path_buf(), seeds: missing });
+    }
+    let mut runs = Vec::with_capacity(seeds.len());
+    for seed in seeds {
+        let path = seed_record_path(run_dir, seed);
+        let record: SeedRecord = serde_json::from_str(&read(&path)?).map_err(|e| {
+            ExperimentError::Read { path: path.clone(), reason: format!("not a seed record: {e}") }
+        })?;
+        if record.result.seed != seed {
+            return Err(ExperimentError::Read {
+                path,
+                reason: format!("holds seed {}, not {seed}", record.result.seed),
+            });
+        }
+        let logs =
+            SeedLogs { finetune: record.finetune.into_log(), baseline: record.baseline.into_log() };
+        runs.push((record.result, logs));
+    }
+    let results = write_outputs(&config, run_dir, &runs)?;
+    Ok((config, results))
 }
 
 /// The files a finished run folder holds (for tests and for the CLI's last words).
@@ -616,6 +791,7 @@ pub fn expected_files(config: &Config) -> Vec<PathBuf> {
     .map(PathBuf::from)
     .collect();
     for seed in config.experiment.seed_list() {
+        files.push(PathBuf::from(format!("seed-{seed}/seed.json")));
         for phase in ["pretrain", "finetune", "baseline"] {
             for ext in [".csv", "-timing.csv", ".safetensors"] {
                 files.push(PathBuf::from(format!("seed-{seed}/{phase}{ext}")));

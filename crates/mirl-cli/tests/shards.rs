@@ -1,0 +1,133 @@
+//! `mirl reproduce --shard I/N` in separate processes, merged by `mirl
+//! report`, writes what one process writes, byte for byte.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn mirl(args: &[&str]) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_mirl"));
+    command.args(args).current_dir(repo());
+    command
+}
+
+fn done(output: Output) -> String {
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mirl-shards-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+const OUTPUTS: [&str; 8] = [
+    "results.json",
+    "curves.csv",
+    "summary.md",
+    "config.toml",
+    "fig2a_learning_curves.png",
+    "fig2a_learning_curves.svg",
+    "fig2b_distribution.png",
+    "fig2b_distribution.svg",
+];
+
+#[test]
+fn three_shards_in_three_processes_merge_into_the_single_run_byte_for_byte() {
+    let single = scratch("single");
+    let smoke = ["--config", "configs/smoke.toml", "--seeds", "3", "--quiet"];
+    let mut args = vec!["reproduce", "--run-dir", single.to_str().unwrap()];
+    args.extend(smoke);
+    done(mirl(&args).output().unwrap());
+
+    let shared = scratch("shared");
+    let shards: Vec<_> = (0..3)
+        .map(|i| {
+            let shard = format!("{i}/3");
+            let mut args =
+                vec!["reproduce", "--run-dir", shared.to_str().unwrap(), "--shard", &shard];
+            args.extend(smoke);
+            mirl(&args).stdout(std::process::Stdio::piped()).spawn().unwrap()
+        })
+        .collect();
+    for (i, child) in shards.into_iter().enumerate() {
+        let stdout = done(child.wait_with_output().unwrap());
+        assert!(stdout.contains(&format!("seeds [{i}] of 3")), "{stdout}");
+        assert!(stdout.contains("mirl report"), "{stdout}");
+    }
+    assert!(!shared.join("results.json").exists(), "a shard writes no results");
+    let printed = done(mirl(&["report", shared.to_str().unwrap()]).output().unwrap());
+    assert!(
+        printed.contains("Results of 3 seeds") && printed.contains("steps to  90 %"),
+        "{printed}"
+    );
+    for file in OUTPUTS {
+        let (a, b) = (std::fs::read(single.join(file)), std::fs::read(shared.join(file)));
+        assert!(a.is_ok() && b.is_ok(), "{file}: {a:?} {b:?}");
+        assert!(
+            a.unwrap() == b.unwrap(),
+            "{file} differs between the single run and the merged shards"
+        );
+    }
+    // Reporting a single run's folder again writes the same bytes too.
+    let before = std::fs::read(single.join("summary.md")).unwrap();
+    done(mirl(&["report", single.to_str().unwrap()]).output().unwrap());
+    assert_eq!(std::fs::read(single.join("summary.md")).unwrap(), before);
+    let _ = std::fs::remove_dir_all(&single);
+    let _ = std::fs::remove_dir_all(&shared);
+}
+
+#[test]
+fn bad_shards_and_unfinished_runs_are_named() {
+    let dir = scratch("bad");
+    let run = dir.to_str().unwrap();
+    let smoke = ["--config", "configs/smoke.toml", "--quiet"];
+    for (shard, message) in [
+        ("3/3", "I counts from 0 and must be below N"),
+        ("0/0", "N must be at least 1"),
+        ("0/5", "only 2 seeds to share"),
+        ("one/3", "write I/N"),
+    ] {
+        let mut args = vec!["reproduce", "--run-dir", run, "--shard", shard];
+        args.extend(smoke);
+        let out = mirl(&args).output().unwrap();
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(message), "--shard {shard}: {stderr}");
+    }
+    // --shard needs the shared folder.
+    let out = mirl(&["reproduce", "--shard", "0/2", "--quiet"]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--run-dir"));
+    // One shard of two: the report names the seed still missing.
+    let mut args = vec!["reproduce", "--run-dir", run, "--shard", "1/2"];
+    args.extend(smoke);
+    done(mirl(&args).output().unwrap());
+    let out = mirl(&["report", run]).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("no results yet for seed(s) [0]"), "{stderr}");
+    // A shard with another config is refused rather than mixed in.
+    let out = mirl(&["reproduce", "--run-dir", run, "--shard", "0/2", "--seeds", "2", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("holds another config"));
+    // A damaged record is named.
+    std::fs::write(dir.join("seed-1/seed.json"), "{\"result\": 3").unwrap();
+    let mut args = vec!["reproduce", "--run-dir", run, "--shard", "0/2"];
+    args.extend(smoke);
+    done(mirl(&args).output().unwrap());
+    let out = mirl(&["report", run]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && stderr.contains("seed-1/seed.json")
+            && stderr.contains("not a seed record"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
