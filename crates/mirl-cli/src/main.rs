@@ -64,13 +64,8 @@ enum Command {
         /// Folder under which the run folder is made.
         #[arg(long, default_value = "runs")]
         out: PathBuf,
-        /// The run folder itself (instead of a new one under --out); needed with --shard.
-        #[arg(long)]
-        run_dir: Option<PathBuf>,
-        /// Run only shard I of N (0-based: 0/3, 1/3, 2/3): every N-th seed, into
-        /// --run-dir, which the shards share; `mirl report` merges them.
-        #[arg(long, value_name = "I/N", requires = "run_dir")]
-        shard: Option<String>,
+        #[command(flatten)]
+        shard: ShardArgs,
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
@@ -291,6 +286,8 @@ enum ExpCommand {
         /// Folder under which the run folder is made.
         #[arg(long, default_value = "runs")]
         out: PathBuf,
+        #[command(flatten)]
+        shard: ShardArgs,
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
@@ -304,10 +301,31 @@ enum ExpCommand {
         /// Folder under which the run folder is made.
         #[arg(long, default_value = "runs")]
         out: PathBuf,
+        #[command(flatten)]
+        shard: ShardArgs,
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
     },
+}
+
+/// Where a run goes, and which share of its seeds this process runs.
+#[derive(clap::Args)]
+struct ShardArgs {
+    /// The run folder itself (instead of a new one under --out); needed with --shard.
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Run only shard I of N (0-based: 0/3, 1/3, 2/3): every N-th seed, into
+    /// --run-dir, which the shards share; `mirl report` merges them.
+    #[arg(long, value_name = "I/N", requires = "run_dir")]
+    shard: Option<String>,
+}
+
+impl ShardArgs {
+    fn parse(&self) -> Result<runs::Placement> {
+        let shard = self.shard.as_deref().map(runs::parse_shard).transpose()?;
+        Ok(runs::Placement { run_dir: self.run_dir.clone(), shard })
+    }
 }
 
 #[derive(Subcommand)]
@@ -397,14 +415,13 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Reproduce { config, seeds, out, run_dir, shard, quiet } => {
+        Command::Reproduce { config, seeds, out, shard, quiet } => {
             let mut config = config.load()?;
             if let Some(n) = seeds {
                 config.experiment.seeds = n;
                 config.validate().map_err(|e| anyhow::anyhow!("--seeds: {e}"))?;
             }
-            let shard = shard.as_deref().map(runs::parse_shard).transpose()?;
-            runs::reproduce(&config, &out, run_dir.as_deref(), shard, quiet)
+            runs::reproduce(&config, &out, &shard.parse()?, quiet)
         }
         Command::Report { run_dir } => runs::report(&run_dir),
         Command::Pretrain { run } => {
@@ -462,12 +479,18 @@ fn run(cli: Cli) -> Result<()> {
         Command::Replay { log, model, learner, out } => {
             teach::replay(&log, model.as_deref(), learner.map(Into::into), out.as_deref())
         }
-        Command::Exp { what: ExpCommand::Teachers { config, out, quiet } } => {
-            runs::teachers(&load_or_default(config.as_deref())?, &out, quiet)
+        Command::Exp { what: ExpCommand::Teachers { config, out, shard, quiet } } => {
+            runs::teachers(&load_or_default(config.as_deref())?, &out, &shard.parse()?, quiet)
         }
-        Command::Exp { what: ExpCommand::Personalise { config, pretrained, out, quiet } } => {
-            runs::personalise(&Config::load(&config)?, pretrained.as_deref(), &out, quiet)
-        }
+        Command::Exp {
+            what: ExpCommand::Personalise { config, pretrained, out, shard, quiet },
+        } => runs::personalise(
+            &Config::load(&config)?,
+            pretrained.as_deref(),
+            &out,
+            &shard.parse()?,
+            quiet,
+        ),
         Command::Exp { what: ExpCommand::List } => {
             for (name, about) in mirl::experiment::REGISTRY {
                 println!("{name:<10} {about}");

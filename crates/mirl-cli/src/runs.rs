@@ -10,6 +10,7 @@ use mirl::config::PretrainTasks;
 use mirl::eval::PolicyMode;
 use mirl::experiment::paper;
 use mirl::experiment::phase::{self, Phase};
+use mirl::experiment::shard::Shard;
 use mirl::experiment::{Silent, timestamp};
 use mirl_env::WeightRange;
 
@@ -37,35 +38,63 @@ pub fn parse_shard(text: &str) -> Result<(usize, usize)> {
     })
 }
 
-pub fn reproduce(
-    config: &Config,
-    out: &Path,
-    run_dir: Option<&Path>,
-    shard: Option<(usize, usize)>,
-    quiet: bool,
-) -> Result<()> {
-    let exp = &config.experiment;
-    let dir = run_dir.map_or_else(|| run_folder(out, &exp.name), Path::to_path_buf);
-    let start = Instant::now();
-    if let Some((index, count)) = shard {
-        let seeds = paper::shard_seeds(config, index, count)?;
-        let total = seeds.len() as u64 * (exp.pretrain_steps + 2 * exp.personalise_steps);
-        println!(
-            "mirl reproduce, shard {index}/{count}: seeds {seeds:?} of {} into {}",
-            exp.seeds,
-            dir.display()
-        );
-        let bars = Bars::new(total, quiet);
-        let done = paper::run_shard(config, &dir, index, count, &bars);
-        bars.finish();
-        done.with_context(|| format!("shard {index}/{count} in {} stopped", dir.display()))?;
-        println!(
-            "\nShard {index}/{count} done in {:.1} s. When every shard has finished: mirl report {}",
-            start.elapsed().as_secs_f64(),
-            dir.display()
-        );
-        return Ok(());
+/// Where a run goes (`--run-dir`, else a new folder under `--out`) and
+/// which shard of it this process runs (`--shard`).
+pub struct Placement {
+    /// The run folder itself.
+    pub run_dir: Option<PathBuf>,
+    /// `(I, N)`.
+    pub shard: Option<(usize, usize)>,
+}
+
+impl Placement {
+    fn dir(&self, out: &Path, name: &str) -> PathBuf {
+        self.run_dir.clone().unwrap_or_else(|| run_folder(out, name))
     }
+}
+
+/// Runs one shard of a study (`job` runs its seeds into `dir`, returning
+/// them) and says what comes next.
+fn run_shard(
+    what: &str,
+    dir: &Path,
+    (index, count): (usize, usize),
+    steps_per_seed: u64,
+    quiet: bool,
+    job: impl FnOnce(Shard, &Bars) -> Result<Vec<u64>, mirl::experiment::ExperimentError>,
+    seeds_of: impl FnOnce(Shard) -> Result<Vec<u64>, mirl::experiment::ExperimentError>,
+) -> Result<()> {
+    let shard = Shard { index, count };
+    let seeds = seeds_of(shard)?;
+    println!("{what}, shard {index}/{count}: seeds {seeds:?} into {}", dir.display());
+    let start = Instant::now();
+    let bars = Bars::new(seeds.len() as u64 * steps_per_seed, quiet);
+    let done = job(shard, &bars);
+    bars.finish();
+    done.with_context(|| format!("shard {index}/{count} in {} stopped", dir.display()))?;
+    println!(
+        "\nShard {index}/{count} done in {:.1} s. When every shard has finished: mirl report {}",
+        start.elapsed().as_secs_f64(),
+        dir.display()
+    );
+    Ok(())
+}
+
+pub fn reproduce(config: &Config, out: &Path, placement: &Placement, quiet: bool) -> Result<()> {
+    let exp = &config.experiment;
+    let dir = placement.dir(out, &exp.name);
+    if let Some(shard) = placement.shard {
+        return run_shard(
+            "mirl reproduce",
+            &dir,
+            shard,
+            exp.pretrain_steps + 2 * exp.personalise_steps,
+            quiet,
+            |shard, bars| paper::run_shard(config, &dir, shard, bars),
+            |shard| paper::shard_seeds(config, shard),
+        );
+    }
+    let start = Instant::now();
     let total = exp.seeds as u64 * (exp.pretrain_steps + 2 * exp.personalise_steps);
     println!(
         "mirl reproduce: {} seeds x (pre-train {} + fine-tune {} + baseline {} env steps) into {}",
@@ -84,11 +113,37 @@ pub fn reproduce(
     Ok(())
 }
 
-/// `mirl report RUN_DIR`: the results of a run folder's seeds, merged.
+/// `mirl report RUN_DIR`: the results of a run folder's seeds, merged
+/// (the paper experiment's, or a study's).
 pub fn report(run_dir: &Path) -> Result<()> {
-    let (_, results) = paper::report(run_dir)?;
-    println!("Results of {} seeds in {}:", results.per_seed.len(), run_dir.display());
-    print_results(run_dir, &results);
+    use mirl::experiment::shard::{Study, study_of};
+    match study_of(run_dir) {
+        Study::Paper => {
+            let (_, results) = paper::report(run_dir)?;
+            println!("Results of {} seeds in {}:", results.per_seed.len(), run_dir.display());
+            print_results(run_dir, &results);
+        }
+        Study::Teachers => {
+            let (_, results) = mirl::experiment::teachers::report(run_dir)?;
+            println!("The teachers study, {} runs, in {}:", results.runs.len(), run_dir.display());
+            for file in ["teachers.md", "teachers.json", "fig_signals.png"] {
+                println!("  {}", run_dir.join(file).display());
+            }
+        }
+        Study::Personalise => {
+            let (_, results) = mirl::experiment::personalise::report(run_dir)?;
+            println!(
+                "The personalise study, {} runs, in {}:",
+                results.runs.len(),
+                run_dir.display()
+            );
+            for file in
+                ["personalise.md", "personalise.json", "personalise.csv", "fig_personalise.png"]
+            {
+                println!("  {}", run_dir.join(file).display());
+            }
+        }
+    }
     Ok(())
 }
 
@@ -128,9 +183,21 @@ fn print_results(dir: &Path, results: &paper::Results) {
     }
 }
 
-pub fn teachers(config: &Config, out: &Path, quiet: bool) -> Result<()> {
+pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool) -> Result<()> {
     let t = &config.teachers;
-    let dir = run_folder(out, "teachers");
+    let dir = placement.dir(out, "teachers");
+    if let Some(shard) = placement.shard {
+        let seeds: Vec<u64> = (0..t.seeds as u64).map(|i| t.first_seed + i).collect();
+        return run_shard(
+            "mirl exp teachers",
+            &dir,
+            shard,
+            t.pretrain_steps,
+            quiet,
+            |shard, bars| mirl::experiment::teachers::run_shard(config, &dir, shard, bars),
+            |shard| shard.seeds(&seeds),
+        );
+    }
     let runs = t.learners.len() * t.starts.len() * t.presets.len() * t.seeds;
     println!(
         "mirl exp teachers: pre-training {} seeds x {} steps, then {runs} personalisation runs of {} steps into {}",
@@ -155,10 +222,26 @@ pub fn personalise(
     config: &Config,
     pretrained: Option<&Path>,
     out: &Path,
+    placement: &Placement,
     quiet: bool,
 ) -> Result<()> {
     let p = &config.personalise;
-    let dir = run_folder(out, "personalise");
+    let dir = placement.dir(out, "personalise");
+    if let Some(shard) = placement.shard {
+        let seeds: Vec<u64> = (0..p.seeds as u64).map(|i| p.first_seed + i).collect();
+        let steps = if pretrained.is_some() { 0 } else { config.experiment.pretrain_steps };
+        return run_shard(
+            "mirl exp personalise",
+            &dir,
+            shard,
+            steps,
+            quiet,
+            |shard, bars| {
+                mirl::experiment::personalise::run_shard(config, &dir, pretrained, shard, bars)
+            },
+            |shard| shard.seeds(&seeds),
+        );
+    }
     match pretrained {
         Some(from) => println!(
             "mirl exp personalise: {} seeds' robots from {}, into {}",

@@ -56,7 +56,7 @@ fn three_shards_in_three_processes_merge_into_the_single_run_byte_for_byte() {
         .collect();
     for (i, child) in shards.into_iter().enumerate() {
         let stdout = done(child.wait_with_output().unwrap());
-        assert!(stdout.contains(&format!("seeds [{i}] of 3")), "{stdout}");
+        assert!(stdout.contains(&format!("shard {i}/3: seeds [{i}] into")), "{stdout}");
         assert!(stdout.contains("mirl report"), "{stdout}");
     }
     assert!(!shared.join("results.json").exists(), "a shard writes no results");
@@ -130,4 +130,70 @@ fn bad_shards_and_unfinished_runs_are_named() {
         "{stderr}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Runs `args` + `--run-dir DIR` whole into `whole`, and as two shards in
+/// two processes into `shared`, then `mirl report shared`; the files must match.
+fn shards_match_the_whole_run(args: &[&str], whole: &Path, shared: &Path, files: &[&str]) {
+    let mut single = args.to_vec();
+    single.extend(["--run-dir", whole.to_str().unwrap()]);
+    done(mirl(&single).output().unwrap());
+    let children: Vec<_> = (0..2)
+        .map(|i| {
+            let shard = format!("{i}/2");
+            let mut part = args.to_vec();
+            part.extend(["--run-dir", shared.to_str().unwrap(), "--shard", &shard]);
+            mirl(&part).stdout(std::process::Stdio::piped()).spawn().unwrap()
+        })
+        .collect();
+    for child in children {
+        done(child.wait_with_output().unwrap());
+    }
+    let printed = done(mirl(&["report", shared.to_str().unwrap()]).output().unwrap());
+    assert!(printed.contains("study"), "{printed}");
+    for file in files {
+        let (a, b) = (std::fs::read(whole.join(file)), std::fs::read(shared.join(file)));
+        assert!(a.is_ok() && b.is_ok(), "{file}: {a:?} {b:?}");
+        assert!(
+            a.unwrap() == b.unwrap(),
+            "{file} differs between the whole run and the merged shards"
+        );
+    }
+}
+
+#[test]
+fn the_studies_shard_and_merge_too() {
+    let (whole, shared) = (scratch("teachers-whole"), scratch("teachers-shared"));
+    shards_match_the_whole_run(
+        &["exp", "teachers", "--config", "configs/teachers-smoke.toml", "--quiet"],
+        &whole,
+        &shared,
+        &["teachers.json", "teachers.md", "fig_signals.png", "fig_signals.svg", "config.toml"],
+    );
+    // The personalise study from robots pre-trained once (so that its
+    // pre-training times, which are wall clock, are the same zeros).
+    let robots = scratch("personalise-robots");
+    let mut args =
+        vec!["exp", "personalise", "--config", "configs/personalise-smoke.toml", "--quiet"];
+    let mut first = args.clone();
+    first.extend(["--run-dir", robots.to_str().unwrap()]);
+    done(mirl(&first).output().unwrap());
+    args.extend(["--pretrained", robots.to_str().unwrap()]);
+    let (p_whole, p_shared) = (scratch("personalise-whole"), scratch("personalise-shared"));
+    shards_match_the_whole_run(
+        &args,
+        &p_whole,
+        &p_shared,
+        &[
+            "personalise.json",
+            "personalise.md",
+            "personalise.csv",
+            "fig_personalise.png",
+            "fig_personalise.svg",
+            "config.toml",
+        ],
+    );
+    for dir in [whole, shared, robots, p_whole, p_shared] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

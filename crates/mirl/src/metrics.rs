@@ -110,7 +110,7 @@ pub fn intended_distribution(preferences: &[f32]) -> Vec<f64> {
 }
 
 /// Mean and 95 % confidence half-width (Student's t) of a sample.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MeanCi {
     /// The sample mean.
     pub mean: f64,

@@ -56,7 +56,7 @@ pub struct InferOptions {
 }
 
 /// The robot at one checkpoint.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct Checkpoint {
     /// Signals the person had given.
     pub signals: u64,

@@ -6,6 +6,7 @@ pub(crate) mod figure;
 pub mod paper;
 pub mod personalise;
 pub mod phase;
+pub mod shard;
 pub mod teachers;
 
 use std::path::{Path, PathBuf};

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 mod report;
 
 use super::phase::{Phase, evaluate_on, fresh_network, train_phase, write_phase};
+use super::shard::{self, Shard};
 use super::{ExperimentError, Progress, write_file};
 use crate::config::Config;
 use crate::eval::{EvalReport, PolicyMode};
@@ -328,10 +329,8 @@ impl LogRecord {
     }
 }
 
-/// The file a seed's record is kept in.
-pub fn seed_record_path(run_dir: &Path, seed: u64) -> PathBuf {
-    run_dir.join(format!("seed-{seed}")).join("seed.json")
-}
+/// The name of a seed's record in its folder.
+pub const RECORD: &str = "seed.json";
 
 fn write_seed_record(
     run_dir: &Path,
@@ -343,12 +342,7 @@ fn write_seed_record(
         finetune: LogRecord::of(&logs.finetune),
         baseline: LogRecord::of(&logs.baseline),
     };
-    // Written whole, then renamed: a shard killed mid-write leaves no half record.
-    let path = seed_record_path(run_dir, result.seed);
-    let partial = path.with_extension("json.tmp");
-    write_file(&partial, serde_json::to_vec(&record)?)?;
-    std::fs::rename(&partial, &path)
-        .map_err(|reason| ExperimentError::Write { path: path.clone(), reason })
+    shard::write_record(run_dir, result.seed, RECORD, &record)
 }
 
 /// Runs one seed through every phase, writing `seed-<s>/` under `run_dir`.
@@ -673,104 +667,41 @@ fn write_outputs(
     Ok(results)
 }
 
-/// The seeds of shard `index` of `count`: every `count`-th of the config's
-/// seed list, from the `index`-th (0-based), so that shards share the work
-/// evenly whatever the seeds are.
-pub fn shard_seeds(
-    config: &Config,
-    index: usize,
-    count: usize,
-) -> Result<Vec<u64>, ExperimentError> {
-    let bad = |problem: &str| ExperimentError::BadShard { index, count, problem: problem.into() };
-    if count == 0 {
-        return Err(bad("N must be at least 1"));
-    }
-    if index >= count {
-        return Err(bad("I counts from 0 and must be below N (e.g. 0/3, 1/3, 2/3)"));
-    }
-    let seeds = config.experiment.seed_list();
-    if count > seeds.len() {
-        return Err(bad(&format!(
-            "there are only {} seeds to share; use N <= {}",
-            seeds.len(),
-            seeds.len()
-        )));
-    }
-    Ok(seeds.into_iter().skip(index).step_by(count).collect())
+/// The seeds of shard `shard` of the config's seed list.
+pub fn shard_seeds(config: &Config, shard: Shard) -> Result<Vec<u64>, ExperimentError> {
+    shard.seeds(&config.experiment.seed_list())
 }
 
-/// Runs shard `index` of `count` into `run_dir`, which the shards share:
-/// its seeds' folders and the config (every shard writes the same). The
-/// results are [`report`]'s to write, once every shard has finished.
+/// Runs one shard into `run_dir`, which the shards share: its seeds'
+/// folders and the config (every shard writes the same). The results are
+/// [`report`]'s to write, once every shard has finished.
 pub fn run_shard(
     config: &Config,
     run_dir: &Path,
-    index: usize,
-    count: usize,
+    shard: Shard,
     progress: &dyn Progress,
 ) -> Result<Vec<u64>, ExperimentError> {
-    let seeds = shard_seeds(config, index, count)?;
-    let path = run_dir.join("config.toml");
-    let text = config.to_toml();
-    match std::fs::read_to_string(&path) {
-        Ok(existing) if existing != text => {
-            return Err(ExperimentError::BadShard {
-                index,
-                count,
-                problem: format!(
-                    "{} holds another config than this shard's: every shard of a run \
-                     must use the same config (and --seeds)",
-                    path.display()
-                ),
-            });
-        }
-        Ok(_) => {}
-        Err(_) => {
-            // Several shards may start at once: each writes the same bytes
-            // to its own file and renames it into place.
-            let partial = run_dir.join(format!("config.toml.{index}.tmp"));
-            write_file(&partial, &text)?;
-            std::fs::rename(&partial, &path)
-                .map_err(|reason| ExperimentError::Write { path: path.clone(), reason })?;
-        }
-    }
+    let seeds = shard_seeds(config, shard)?;
+    shard::share_config(run_dir, config, shard)?;
     run_seeds(config, &seeds, run_dir, progress)?;
     Ok(seeds)
 }
 
 /// Merges a run folder's seeds (run by [`run`] or by shards) into the
 /// results, CSV, summary and figures one process writes, byte for byte:
-/// reads `config.toml` and every seed's `seed.json`.
+/// reads `config.toml` and every seed's record.
 pub fn report(run_dir: &Path) -> Result<(Config, Results), ExperimentError> {
-    let path = run_dir.join("config.toml");
-    let read = |path: &Path| {
-        std::fs::read_to_string(path)
-            .map_err(|e| ExperimentError::Read { path: path.to_path_buf(), reason: e.to_string() })
-    };
-    let config = Config::from_toml(&read(&path)?, &path)
-        .map_err(|e| ExperimentError::Read { path: path.clone(), reason: e.to_string() })?;
+    let config = shard::run_config(run_dir)?;
     let seeds = config.experiment.seed_list();
-    let missing: Vec<u64> =
-        seeds.iter().copied().filter(|&s| !seed_record_path(run_dir, s).is_file()).collect();
-    if !missing.is_empty() {
-        return Err(ExperimentError::MissingSeeds { dir: run_dir.to_path_buf(), seeds: missing });
-    }
-    let mut runs = Vec::with_capacity(seeds.len());
-    for seed in seeds {
-        let path = seed_record_path(run_dir, seed);
-        let record: SeedRecord = serde_json::from_str(&read(&path)?).map_err(|e| {
-            ExperimentError::Read { path: path.clone(), reason: format!("not a seed record: {e}") }
-        })?;
-        if record.result.seed != seed {
-            return Err(ExperimentError::Read {
-                path,
-                reason: format!("holds seed {}, not {seed}", record.result.seed),
-            });
-        }
-        let logs =
-            SeedLogs { finetune: record.finetune.into_log(), baseline: record.baseline.into_log() };
-        runs.push((record.result, logs));
-    }
+    let records: Vec<SeedRecord> = shard::read_records(run_dir, &seeds, RECORD)?;
+    let runs: Vec<(SeedResult, SeedLogs)> = records
+        .into_iter()
+        .map(|r| {
+            let logs =
+                SeedLogs { finetune: r.finetune.into_log(), baseline: r.baseline.into_log() };
+            (r.result, logs)
+        })
+        .collect();
     let results = write_outputs(&config, run_dir, &runs)?;
     Ok((config, results))
 }
@@ -791,7 +722,7 @@ pub fn expected_files(config: &Config) -> Vec<PathBuf> {
     .map(PathBuf::from)
     .collect();
     for seed in config.experiment.seed_list() {
-        files.push(PathBuf::from(format!("seed-{seed}/seed.json")));
+        files.push(PathBuf::from(format!("seed-{seed}/{RECORD}")));
         for phase in ["pretrain", "finetune", "baseline"] {
             for ext in [".csv", "-timing.csv", ".safetensors"] {
                 files.push(PathBuf::from(format!("seed-{seed}/{phase}{ext}")));

@@ -21,9 +21,10 @@ mod report;
 use std::path::Path;
 use std::time::Instant;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::phase::{Phase, fresh_network, train_phase, write_phase};
+use super::shard::{self, Shard};
 use super::{ExperimentError, Progress, parallel_map, write_file};
 use crate::a2c::LrSchedule;
 use crate::checkpoint;
@@ -44,7 +45,7 @@ use crate::teacher::BinaryTeacher;
 pub const CHANGED_MIND: [f32; 3] = [0.1, 0.3, 0.6];
 
 /// How a seed's robot was pre-trained.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Pretraining {
     /// The seed.
     pub seed: u64,
@@ -55,7 +56,7 @@ pub struct Pretraining {
 }
 
 /// A learner a person teaches, and how an `infer` robot acts while it learns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Method {
     /// The learner.
     pub learner: Learner,
@@ -109,7 +110,7 @@ fn people(config: &Config, method: Method) -> &[PersonSpec] {
 }
 
 /// One person teaching one robot.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
     /// The learner, and how it acted while it learned.
     pub method: Method,
@@ -165,7 +166,7 @@ pub struct Row {
 
 /// The ceiling of inference: a seed's robot told each person's true
 /// weights (what a learner that knew them at once would reach).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Ceiling {
     /// The seed (of the robot).
     pub seed: u64,
@@ -281,11 +282,33 @@ pub fn run(
     pretrained: Option<&Path>,
     progress: &dyn Progress,
 ) -> Result<PersonaliseResults, ExperimentError> {
-    let p = &config.personalise;
     write_file(&dir.join("config.toml"), config.to_toml())?;
-    let seeds: Vec<u64> = (0..p.seeds as u64).map(|i| p.first_seed + i).collect();
-    let robots = robots(config, dir, pretrained, &seeds, progress)?;
-    let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
+    let records = run_seeds(config, dir, pretrained, &study_seeds(config), progress)?;
+    finish(config, dir, records)
+}
+
+/// The name of a seed's record in its folder.
+pub const RECORD: &str = "personalise-runs.json";
+
+/// What a seed leaves for the report: its robot's pre-training, its
+/// ceiling and its runs (in the study's order).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeedRecord {
+    /// The robot's pre-training.
+    pub pretraining: Pretraining,
+    /// The robot told each profile's weights.
+    pub ceiling: Ceiling,
+    /// Its runs.
+    pub runs: Vec<RunResult>,
+}
+
+fn study_seeds(config: &Config) -> Vec<u64> {
+    let p = &config.personalise;
+    (0..p.seeds as u64).map(|i| p.first_seed + i).collect()
+}
+
+/// The study's runs of `seeds`, in its order: method, person, seed, profile.
+fn jobs(config: &Config, seeds: &[u64], per_seed: &[Vec<Profile>]) -> Vec<Job> {
     let mut jobs = Vec::new();
     for method in methods(config) {
         for person in people(config, method) {
@@ -296,6 +319,45 @@ pub fn run(
             }
         }
     }
+    jobs
+}
+
+/// Runs shard `shard` of the study's seeds into `dir`, which the shards
+/// share; `mirl report` writes the study's files once all have finished.
+pub fn run_shard(
+    config: &Config,
+    dir: &Path,
+    pretrained: Option<&Path>,
+    shard: Shard,
+    progress: &dyn Progress,
+) -> Result<Vec<u64>, ExperimentError> {
+    let seeds = shard.seeds(&study_seeds(config))?;
+    shard::share_config(dir, config, shard)?;
+    run_seeds(config, dir, pretrained, &seeds, progress)?;
+    Ok(seeds)
+}
+
+/// Merges the seeds' records of a personalise run folder into the files
+/// one process writes.
+pub fn report(dir: &Path) -> Result<(Config, PersonaliseResults), ExperimentError> {
+    let config = shard::run_config(dir)?;
+    let records = shard::read_records(dir, &study_seeds(&config), RECORD)?;
+    let results = finish(&config, dir, records)?;
+    Ok((config, results))
+}
+
+/// Runs every job of `seeds` and their ceilings; leaves and returns each seed's record.
+fn run_seeds(
+    config: &Config,
+    dir: &Path,
+    pretrained: Option<&Path>,
+    seeds: &[u64],
+    progress: &dyn Progress,
+) -> Result<Vec<SeedRecord>, ExperimentError> {
+    let p = &config.personalise;
+    let robots = robots(config, dir, pretrained, seeds, progress)?;
+    let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
+    let jobs = jobs(config, seeds, &per_seed);
     let runs = parallel_map(&jobs, p.workers, |job| {
         let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
         let Profile { name, weights, change } = &per_seed[s][job.profile];
@@ -340,15 +402,50 @@ pub fn run(
             at_minutes,
         })
     })?;
+    let ceilings = ceilings(config, &robots, seeds, &per_seed)?;
+    let records: Vec<SeedRecord> = robots
+        .into_iter()
+        .zip(ceilings)
+        .map(|((_, pretraining), ceiling)| SeedRecord {
+            runs: runs.iter().filter(|r| r.seed == pretraining.seed).cloned().collect(),
+            pretraining,
+            ceiling,
+        })
+        .collect();
+    for record in &records {
+        shard::write_record(dir, record.pretraining.seed, RECORD, record)?;
+    }
+    Ok(records)
+}
+
+/// The study's rows, files and figure from its seeds' records (in seed order).
+fn finish(
+    config: &Config,
+    dir: &Path,
+    records: Vec<SeedRecord>,
+) -> Result<PersonaliseResults, ExperimentError> {
+    let seeds: Vec<u64> = records.iter().map(|r| r.pretraining.seed).collect();
+    let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
+    let mut queues: Vec<std::collections::VecDeque<RunResult>> =
+        records.iter().map(|r| r.runs.iter().cloned().collect()).collect();
+    let mut runs = Vec::new();
+    for job in jobs(config, &seeds, &per_seed) {
+        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
+        let run = queues[s].pop_front().ok_or_else(|| ExperimentError::Read {
+            path: shard::record_path(dir, job.seed, RECORD),
+            reason: "holds fewer runs than the config asks for".into(),
+        })?;
+        runs.push(run);
+    }
     let rows = rows(config, &runs);
-    let ceiling = ceilings(config, &robots, &seeds, &per_seed)?;
+    let ceiling: Vec<Ceiling> = records.iter().map(|r| r.ceiling.clone()).collect();
     let all: Vec<f64> =
         ceiling.iter().flat_map(|c| c.profiles.iter().filter_map(|(_, f)| *f)).collect();
     let results = PersonaliseResults {
         experiment: "personalise",
         ceiling_overall: mean_ci(&all),
         ceiling,
-        pretraining: robots.into_iter().map(|(_, p)| p).collect(),
+        pretraining: records.into_iter().map(|r| r.pretraining).collect(),
         runs,
         rows,
     };

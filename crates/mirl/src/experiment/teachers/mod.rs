@@ -15,9 +15,10 @@ mod report;
 use std::path::Path;
 
 use mirl_env::{TaskSet, VecEnv};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::phase::{Phase, evaluate_on, fresh_network, metrics_csv, train_phase};
+use super::shard::{self, Shard};
 use super::{ExperimentError, Progress, parallel_map, write_file};
 use crate::a2c::A2c;
 use crate::config::{Config, Start};
@@ -36,7 +37,7 @@ use crate::watching::FeedbackOptions;
 pub use report::table;
 
 /// One run's outcome.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
     /// The learner.
     pub learner: Learner,
@@ -204,13 +205,83 @@ pub fn run(
     dir: &Path,
     progress: &dyn Progress,
 ) -> Result<TeachersResults, ExperimentError> {
-    let t = &config.teachers;
     write_file(&dir.join("config.toml"), config.to_toml())?;
-    let seeds: Vec<u64> = (0..t.seeds as u64).map(|i| t.first_seed + i).collect();
+    let runs = run_seeds(config, dir, &study_seeds(config), progress)?;
+    finish(config, dir, runs)
+}
+
+/// The name of a seed's record in its folder: its runs, in the study's order.
+pub const RECORD: &str = "teachers-runs.json";
+
+fn study_seeds(config: &Config) -> Vec<u64> {
+    let t = &config.teachers;
+    (0..t.seeds as u64).map(|i| t.first_seed + i).collect()
+}
+
+/// The study's runs, in its order: learner, start, preset, then seed.
+fn jobs(config: &Config, seeds: &[u64]) -> Vec<Job> {
+    let t = &config.teachers;
+    let mut jobs = Vec::new();
+    for &learner in &t.learners {
+        for &start in &t.starts {
+            for person in 0..t.presets.len() {
+                for &seed in seeds {
+                    jobs.push(Job { learner, start, person, seed });
+                }
+            }
+        }
+    }
+    jobs
+}
+
+/// Runs shard `shard` of the study's seeds into `dir`, which the shards
+/// share; `mirl report` writes the study's files once all have finished.
+pub fn run_shard(
+    config: &Config,
+    dir: &Path,
+    shard: Shard,
+    progress: &dyn Progress,
+) -> Result<Vec<u64>, ExperimentError> {
+    let seeds = shard.seeds(&study_seeds(config))?;
+    shard::share_config(dir, config, shard)?;
+    run_seeds(config, dir, &seeds, progress)?;
+    Ok(seeds)
+}
+
+/// Merges the seeds' records of a teachers run folder into the files one
+/// process writes, byte for byte.
+pub fn report(dir: &Path) -> Result<(Config, TeachersResults), ExperimentError> {
+    let config = shard::run_config(dir)?;
+    let seeds = study_seeds(&config);
+    let per_seed: Vec<Vec<RunResult>> = shard::read_records(dir, &seeds, RECORD)?;
+    let mut queues: Vec<std::collections::VecDeque<RunResult>> =
+        per_seed.into_iter().map(Into::into).collect();
+    let mut runs = Vec::new();
+    for job in jobs(&config, &seeds) {
+        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
+        let run = queues[s].pop_front().ok_or_else(|| ExperimentError::Read {
+            path: shard::record_path(dir, job.seed, RECORD),
+            reason: "holds fewer runs than the config asks for".into(),
+        })?;
+        runs.push(run);
+    }
+    let results = finish(&config, dir, runs)?;
+    Ok((config, results))
+}
+
+/// Runs every job of `seeds` (pre-training them first), leaving each
+/// seed's record; the runs, in the study's order.
+fn run_seeds(
+    config: &Config,
+    dir: &Path,
+    seeds: &[u64],
+    progress: &dyn Progress,
+) -> Result<Vec<RunResult>, ExperimentError> {
+    let t = &config.teachers;
     let needs_pretraining = t.starts.contains(&Start::Pretrained);
     let mut pre_config = config.clone();
     pre_config.experiment.pretrain_steps = t.pretrain_steps;
-    let pretrained: Vec<FusedMlp> = parallel_map(&seeds, t.workers, |&seed| {
+    let pretrained: Vec<FusedMlp> = parallel_map(seeds, t.workers, |&seed| {
         let net = fresh_network(config, seed, Phase::Pretrain)?;
         if !needs_pretraining {
             return Ok(net);
@@ -219,20 +290,27 @@ pub fn run(
         progress.seed_finished(seed);
         Ok(net)
     })?;
-    let mut jobs = Vec::new();
-    for &learner in &t.learners {
-        for &start in &t.starts {
-            for person in 0..t.presets.len() {
-                for &seed in &seeds {
-                    jobs.push(Job { learner, start, person, seed });
-                }
-            }
-        }
-    }
+    let jobs = jobs(config, seeds);
     let runs = parallel_map(&jobs, t.workers, |job| {
         let index = seeds.iter().position(|s| *s == job.seed).unwrap_or(0);
         run_one(config, *job, &pretrained[index], dir)
     })?;
+    for &seed in seeds {
+        let own: Vec<&RunResult> = runs.iter().filter(|r| r.seed == seed).collect();
+        shard::write_record(dir, seed, RECORD, &own)?;
+    }
+    Ok(runs)
+}
+
+/// The study's rows, files and figure from its runs (in the study's order).
+fn finish(
+    config: &Config,
+    dir: &Path,
+    runs: Vec<RunResult>,
+) -> Result<TeachersResults, ExperimentError> {
+    let t = &config.teachers;
+    let seeds = study_seeds(config);
+    let jobs = jobs(config, &seeds);
     let rows = jobs
         .chunks(seeds.len())
         .zip(runs.chunks(seeds.len()))
