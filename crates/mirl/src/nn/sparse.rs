@@ -36,6 +36,9 @@ pub struct SparseBatch {
     /// The same entries by column, `(row, x - default)`, at `column_starts[k]..`.
     by_column: Vec<(usize, f32)>,
     column_starts: Vec<usize>,
+    /// Scratch: ones per column while reading, next slot per column while indexing.
+    counts: Vec<u32>,
+    next: Vec<usize>,
 }
 
 impl SparseBatch {
@@ -45,23 +48,29 @@ impl SparseBatch {
         let rows = x.len() / d;
         self.d = d;
         self.rows = rows;
-        let mut ones = vec![0usize; d];
-        for row in x.chunks_exact(d) {
-            for (count, &v) in ones.iter_mut().zip(row) {
-                *count += usize::from(v == 1.0);
+        let counts = &mut self.counts;
+        counts.clear();
+        counts.resize(d, 0);
+        let (defaults, entries, row_starts) =
+            (&mut self.defaults, &mut self.entries, &mut self.row_starts);
+        with_vectors(|| {
+            for row in x.chunks_exact(d) {
+                for (count, &v) in counts.iter_mut().zip(row) {
+                    *count += u32::from(v == 1.0);
+                }
             }
-        }
-        self.defaults.clear();
-        self.defaults.extend(ones.iter().map(|&n| if 2 * n > rows { 1.0 } else { 0.0 }));
+            defaults.clear();
+            defaults.extend(counts.iter().map(|&n| if 2 * n as usize > rows { 1.0 } else { 0.0 }));
+            entries.clear();
+            row_starts.clear();
+            row_starts.push(0);
+            for row in x.chunks_exact(d) {
+                push_differences(row, defaults, entries);
+                row_starts.push(entries.len());
+            }
+        });
         self.ones.clear();
         self.ones.extend((0..d).filter(|&k| self.defaults[k] == 1.0).map(|k| (k, 1.0)));
-        self.entries.clear();
-        self.row_starts.clear();
-        self.row_starts.push(0);
-        for row in x.chunks_exact(d) {
-            push_differences(row, &self.defaults, &mut self.entries);
-            self.row_starts.push(self.entries.len());
-        }
     }
 
     /// `out = x * w`, `w` being `d x width` row-major and `out` `rows x width`.
@@ -108,7 +117,9 @@ impl SparseBatch {
         for k in 0..d {
             self.column_starts[k + 1] += self.column_starts[k];
         }
-        let mut next = self.column_starts[..d].to_vec();
+        let next = &mut self.next;
+        next.clear();
+        next.extend_from_slice(&self.column_starts[..d]);
         self.by_column.clear();
         self.by_column.resize(self.entries.len(), (0, 0.0));
         for r in 0..self.rows {
@@ -122,6 +133,7 @@ impl SparseBatch {
 
 /// Appends `(k, row[k] - defaults[k])` for every k where they differ.
 /// Branch-free over blocks of 64, so that a random mix costs no mispredictions.
+#[inline(always)]
 fn push_differences(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) {
     for (block, (xs, ds)) in row.chunks(64).zip(defaults.chunks(64)).enumerate() {
         let mut mask = 0u64;
