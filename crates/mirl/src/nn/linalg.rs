@@ -61,6 +61,43 @@ impl<'a> MatMut<'a> {
     }
 }
 
+/// Runs `body` compiled for AVX2 where the CPU has it. Only for kernels
+/// that compute no differently with wider vectors (elementwise, or sums
+/// split the same way at every width), so results stay bit for bit.
+#[inline(always)]
+pub fn with_vectors(body: impl FnOnce()) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2(body: impl FnOnce()) {
+            body()
+        }
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { avx2(body) };
+    }
+    body()
+}
+
+/// The sum of squares of `values`, in f64, as eight partial sums (lane i
+/// takes the entries i mod 8) added in order at the end: the same at every
+/// vector width, and free of the one long chain of dependent additions.
+pub fn sum_of_squares(values: &[f32]) -> f64 {
+    let mut lanes = [0.0f64; 8];
+    with_vectors(|| {
+        let chunks = values.chunks_exact(8);
+        let rest = chunks.remainder();
+        for chunk in chunks {
+            for (acc, &v) in lanes.iter_mut().zip(chunk) {
+                *acc += f64::from(v) * f64::from(v);
+            }
+        }
+        for (acc, &v) in lanes.iter_mut().zip(rest) {
+            *acc += f64::from(v) * f64::from(v);
+        }
+    });
+    lanes.iter().sum()
+}
+
 /// `c = alpha * a * b + beta * c`.
 pub fn gemm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: MatMut<'_>) {
     assert!(a.cols == b.rows && a.rows == c.rows && b.cols == c.cols, "gemm shape mismatch");
@@ -202,6 +239,17 @@ pub fn orthogonal(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sum_of_squares_by_hand() {
+        let v: Vec<f32> = (1..=10).map(|i| i as f32).collect();
+        assert_eq!(sum_of_squares(&v), 385.0); // 8 lanes, then 9 and 10 in lanes 0 and 1
+        assert_eq!(sum_of_squares(&[]), 0.0);
+        assert_eq!(sum_of_squares(&[3.0]), 9.0);
+        let many: Vec<f32> = (0..1001).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
+        let plain: f64 = many.iter().map(|&g| f64::from(g) * f64::from(g)).sum();
+        assert!((sum_of_squares(&many) - plain).abs() <= 1e-12 * plain);
+    }
 
     #[test]
     fn tanh_matches_libm() {

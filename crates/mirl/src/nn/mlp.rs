@@ -359,8 +359,7 @@ impl FusedMlp {
             delta[r] = weights.vf_coef * 2.0 * err * inv;
         }
         self.backward(acts, batch.observations, rows);
-        let norm_sq: f64 = self.grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum();
-        stats.grad_norm = norm_sq.sqrt() as f32;
+        stats.grad_norm = super::linalg::sum_of_squares(&self.grads).sqrt() as f32;
         stats
     }
 

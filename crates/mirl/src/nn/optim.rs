@@ -88,21 +88,39 @@ impl Optimizer {
     /// One step: `params -= update(grads)`.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32], lr: f32) {
         self.steps += 1;
-        match self.config {
+        // Elementwise, so the same at every vector width.
+        let (config, steps) = (self.config, self.steps);
+        let (first, second) = (&mut self.first, &mut self.second);
+        super::linalg::with_vectors(|| {
+            Self::apply(config, steps, first, second, params, grads, lr)
+        });
+    }
+
+    #[inline(always)]
+    fn apply(
+        config: OptimizerConfig,
+        steps: u64,
+        first: &mut [f32],
+        second: &mut [f32],
+        params: &mut [f32],
+        grads: &[f32],
+        lr: f32,
+    ) {
+        match config {
             OptimizerConfig::Rmsprop { alpha, eps } => {
-                for ((p, &g), v) in params.iter_mut().zip(grads).zip(&mut self.second) {
+                for ((p, &g), v) in params.iter_mut().zip(grads).zip(second.iter_mut()) {
                     *v = alpha * *v + (1.0 - alpha) * g * g;
                     *p -= lr * g / (v.sqrt() + eps);
                 }
             }
             OptimizerConfig::Adam { beta1, beta2, eps } => {
-                let t = self.steps as i32;
+                let t = steps as i32;
                 let c1 = 1.0 - beta1.powi(t);
                 let c2 = 1.0 - beta2.powi(t);
                 let step = lr / c1;
                 let c2_sqrt = c2.sqrt();
                 for (((p, &g), m), v) in
-                    params.iter_mut().zip(grads).zip(&mut self.first).zip(&mut self.second)
+                    params.iter_mut().zip(grads).zip(first.iter_mut()).zip(second.iter_mut())
                 {
                     *m = beta1 * *m + (1.0 - beta1) * g;
                     *v = beta2 * *v + (1.0 - beta2) * g * g;

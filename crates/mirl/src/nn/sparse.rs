@@ -18,6 +18,8 @@
 //! a fixed order, and the vector width only splits the columns (so the bits
 //! are the same on every machine).
 
+use super::linalg::with_vectors;
+
 /// The entries of a batch that differ from their column's default.
 #[derive(Debug, Clone, Default)]
 pub struct SparseBatch {
@@ -146,22 +148,6 @@ fn push_differences(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) 
             mask &= mask - 1;
         }
     }
-}
-
-/// Runs `body` compiled for AVX2 where the CPU has it. The kernels below
-/// add no differently with wider vectors (they split columns, not sums).
-#[inline(always)]
-fn with_vectors(body: impl FnOnce()) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(body: impl FnOnce()) {
-            body()
-        }
-        // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { avx2(body) };
-    }
-    body()
 }
 
 /// `out = base + sum over (i, a) in picks of a * row(i)`, in order (`base`
