@@ -8,7 +8,7 @@ The env is `gym.make_vec(..., vectorization_mode="vector_entry_point")`:
 all copies step in one Rust call, with Gymnasium's NEXT_STEP autoreset (a
 finished copy's next step is its reset: its transition is masked out of
 the loss below). With `copy=False` the observations are the env's own
-buffer, which the rollout storage copies anyway.
+buffer, overwritten by the next step: the loop copies each into a tensor.
 """
 
 import argparse
@@ -58,8 +58,6 @@ def main():
     agent = Agent(obs_len, envs.single_action_space.n)
     optimizer = torch.optim.RMSprop(agent.parameters(), lr=args.learning_rate, alpha=0.99, eps=1e-5)
 
-    obs_buf = torch.zeros((args.num_steps, n, obs_len))
-    logp_buf, ent_buf, val_buf = (torch.zeros((args.num_steps, n)) for _ in range(3))
     rew_buf, done_buf, live_buf = (torch.zeros((args.num_steps, n)) for _ in range(3))
 
     obs, _ = envs.reset(seed=args.seed)
@@ -69,7 +67,9 @@ def main():
     while steps < args.total_timesteps:
         logps, ents, vals = [], [], []
         for t in range(args.num_steps):
-            x = torch.as_tensor(obs)  # the env's buffer: copied into the graph here
+            # A copy: `obs` is the env's own buffer (copy=False), which the next
+            # step overwrites, and the graph keeps its input for the backward pass.
+            x = torch.tensor(obs)
             a, logp, ent, v = agent.act(x)
             logps.append(logp), ents.append(ent), vals.append(v)
             obs, reward, terminated, truncated, _ = envs.step(a.numpy())
@@ -80,7 +80,7 @@ def main():
             if truncated.any():
                 with torch.no_grad():
                     rew_buf[t] += args.gamma * torch.as_tensor(truncated, dtype=torch.float32) * \
-                        agent.critic(torch.as_tensor(obs)).squeeze(-1)
+                        agent.critic(torch.tensor(obs)).squeeze(-1)
             done_buf[t] = torch.as_tensor(done, dtype=torch.float32)
             episode_return += reward * ~resetting
             returns.extend(episode_return[done].tolist())
@@ -88,7 +88,7 @@ def main():
             resetting = done
             steps += n
         with torch.no_grad():
-            ret = agent.critic(torch.as_tensor(obs)).squeeze(-1)
+            ret = agent.critic(torch.tensor(obs)).squeeze(-1)
         targets = torch.zeros((args.num_steps, n))
         for t in reversed(range(args.num_steps)):
             ret = rew_buf[t] + args.gamma * ret * (1.0 - done_buf[t])
