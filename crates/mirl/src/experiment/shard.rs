@@ -136,6 +136,31 @@ pub fn read_records<T: DeserializeOwned>(
         .collect()
 }
 
+/// A study's runs in its own order, from each seed's runs (in that order
+/// too): `job_seeds` is the seed of each of the study's jobs, in order;
+/// `per_seed[i]` holds the runs of `seeds[i]`. A record with fewer runs than
+/// its jobs is named (`name` is the records' file name).
+pub fn in_study_order<T>(
+    run_dir: &Path,
+    name: &str,
+    seeds: &[u64],
+    per_seed: Vec<Vec<T>>,
+    job_seeds: impl IntoIterator<Item = u64>,
+) -> Result<Vec<T>, ExperimentError> {
+    let mut queues: Vec<std::collections::VecDeque<T>> =
+        per_seed.into_iter().map(Into::into).collect();
+    job_seeds
+        .into_iter()
+        .map(|seed| {
+            let queue = seeds.iter().position(|&x| x == seed).and_then(|s| queues.get_mut(s));
+            queue.and_then(|q| q.pop_front()).ok_or_else(|| ExperimentError::Read {
+                path: record_path(run_dir, seed, name),
+                reason: "holds fewer runs than the config asks for".into(),
+            })
+        })
+        .collect()
+}
+
 /// Which study a run folder holds, by the records its seeds left.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Study {
@@ -178,5 +203,19 @@ mod tests {
         assert_eq!(share(0, 1).unwrap(), seeds.to_vec());
         assert_eq!(share(4, 5).unwrap(), vec![8]);
         assert!(share(2, 2).is_err() && share(0, 0).is_err() && share(0, 6).is_err());
+    }
+
+    #[test]
+    fn runs_come_back_in_the_study_order() {
+        // Jobs by method, then seed: seeds 7 and 9, two methods.
+        let per_seed = vec![vec!["a7", "b7"], vec!["a9", "b9"]];
+        let order = [7, 9, 7, 9];
+        let runs = in_study_order(Path::new("run"), "r.json", &[7, 9], per_seed, order).unwrap();
+        assert_eq!(runs, ["a7", "a9", "b7", "b9"]);
+        let short = vec![vec!["a7"], vec!["a9", "b9"]];
+        let err = in_study_order(Path::new("run"), "r.json", &[7, 9], short, order).unwrap_err();
+        assert!(
+            err.to_string().contains("seed-7/r.json") && err.to_string().contains("fewer runs")
+        );
     }
 }

@@ -426,17 +426,9 @@ fn finish(
 ) -> Result<PersonaliseResults, ExperimentError> {
     let seeds: Vec<u64> = records.iter().map(|r| r.pretraining.seed).collect();
     let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
-    let mut queues: Vec<std::collections::VecDeque<RunResult>> =
-        records.iter().map(|r| r.runs.iter().cloned().collect()).collect();
-    let mut runs = Vec::new();
-    for job in jobs(config, &seeds, &per_seed) {
-        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
-        let run = queues[s].pop_front().ok_or_else(|| ExperimentError::Read {
-            path: shard::record_path(dir, job.seed, RECORD),
-            reason: "holds fewer runs than the config asks for".into(),
-        })?;
-        runs.push(run);
-    }
+    let own: Vec<Vec<RunResult>> = records.iter().map(|r| r.runs.clone()).collect();
+    let job_seeds = jobs(config, &seeds, &per_seed).into_iter().map(|j| j.seed);
+    let runs = shard::in_study_order(dir, RECORD, &seeds, own, job_seeds)?;
     let rows = rows(config, &runs);
     let ceiling: Vec<Ceiling> = records.iter().map(|r| r.ceiling.clone()).collect();
     let all: Vec<f64> =

@@ -254,17 +254,8 @@ pub fn report(dir: &Path) -> Result<(Config, TeachersResults), ExperimentError> 
     let config = shard::run_config(dir)?;
     let seeds = study_seeds(&config);
     let per_seed: Vec<Vec<RunResult>> = shard::read_records(dir, &seeds, RECORD)?;
-    let mut queues: Vec<std::collections::VecDeque<RunResult>> =
-        per_seed.into_iter().map(Into::into).collect();
-    let mut runs = Vec::new();
-    for job in jobs(&config, &seeds) {
-        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
-        let run = queues[s].pop_front().ok_or_else(|| ExperimentError::Read {
-            path: shard::record_path(dir, job.seed, RECORD),
-            reason: "holds fewer runs than the config asks for".into(),
-        })?;
-        runs.push(run);
-    }
+    let job_seeds = jobs(&config, &seeds).into_iter().map(|j| j.seed);
+    let runs = shard::in_study_order(dir, RECORD, &seeds, per_seed, job_seeds)?;
     let results = finish(&config, dir, runs)?;
     Ok((config, results))
 }
