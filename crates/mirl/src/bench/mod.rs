@@ -347,11 +347,7 @@ pub fn train_throughput(
         actions: mirl_env::Action::COUNT,
     };
     let active = cost::active_inputs(&obs, env.observation_len());
-    let state_copies = match a2c.optimizer {
-        crate::nn::OptimizerConfig::Adam { .. } => 2,
-        _ => 1,
-    };
-    let cost = cost::step_cost(&shape, a2c.copies, rows, state_copies, active);
+    let cost = cost::step_cost(&shape, a2c.copies, rows, a2c.optimizer.state_copies(), active);
     let train = Throughput::from_repeats(runs);
     let flops = match a2c.first_layer {
         FirstLayer::Dense => cost.flops_per_step_dense,

@@ -12,7 +12,6 @@
 
 use super::Config;
 use crate::credit::CreditWindow;
-use crate::nn::OptimizerConfig;
 use crate::person::PersonSpec;
 
 /// The most a run may be estimated to use, whatever the machine: 8 GiB.
@@ -80,13 +79,6 @@ fn activations_per_row(hidden: &[usize], actions: f64) -> f64 {
     2.0 * hidden.iter().map(|&v| v as f64).sum::<f64>() + actions + 1.0
 }
 
-fn optimizer_copies(optimizer: &OptimizerConfig) -> f64 {
-    match optimizer {
-        OptimizerConfig::Rmsprop { .. } => 1.0,
-        OptimizerConfig::Adam { .. } => 2.0,
-    }
-}
-
 /// The fewest steps an episode can last: every step picks at most one fruit.
 fn shortest_episode(config: &Config) -> f64 {
     let w = &config.world;
@@ -120,7 +112,7 @@ pub fn estimate(config: &Config, cores: usize) -> MemoryEstimate {
     // A job holds its network with gradients and optimiser state, and up
     // to two more (the pre-trained one, a policy's copy); the study keeps
     // every seed's pre-trained network.
-    let network = params * F32 * (2.0 + optimizer_copies(&a2c.optimizer));
+    let network = params * F32 * (2.0 + a2c.optimizer.state_copies() as f64);
     let networks = jobs * (network + 2.0 * params * F32) + t.seeds as f64 * params * F32;
     let per_row = activations_per_row(&a2c.hidden, actions);
     // Scratch, rollout cache and deltas over a rollout's rows.

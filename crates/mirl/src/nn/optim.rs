@@ -36,6 +36,14 @@ impl Default for OptimizerConfig {
 }
 
 impl OptimizerConfig {
+    /// Values the optimiser keeps per parameter (RMSprop one, Adam two).
+    pub fn state_copies(&self) -> usize {
+        match self {
+            OptimizerConfig::Rmsprop { .. } => 1,
+            OptimizerConfig::Adam { .. } => 2,
+        }
+    }
+
     /// Checks the settings; the error names the field within the section.
     pub fn validate(&self) -> Result<(), FieldError> {
         let in_unit = |name: &str, v: f32| {
