@@ -187,7 +187,6 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
     let t = &config.teachers;
     let dir = placement.dir(out, "teachers");
     if let Some(shard) = placement.shard {
-        let seeds: Vec<u64> = (0..t.seeds as u64).map(|i| t.first_seed + i).collect();
         return run_shard(
             "mirl exp teachers",
             &dir,
@@ -195,7 +194,7 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
             t.pretrain_steps,
             quiet,
             |shard, bars| mirl::experiment::teachers::run_shard(config, &dir, shard, bars),
-            |shard| shard.seeds(&seeds),
+            |shard| mirl::experiment::teachers::shard_seeds(config, shard),
         );
     }
     let runs = t.learners.len() * t.starts.len() * t.presets.len() * t.seeds;
@@ -228,7 +227,6 @@ pub fn personalise(
     let p = &config.personalise;
     let dir = placement.dir(out, "personalise");
     if let Some(shard) = placement.shard {
-        let seeds: Vec<u64> = (0..p.seeds as u64).map(|i| p.first_seed + i).collect();
         let steps = if pretrained.is_some() { 0 } else { config.experiment.pretrain_steps };
         return run_shard(
             "mirl exp personalise",
@@ -239,7 +237,7 @@ pub fn personalise(
             |shard, bars| {
                 mirl::experiment::personalise::run_shard(config, &dir, pretrained, shard, bars)
             },
-            |shard| shard.seeds(&seeds),
+            |shard| mirl::experiment::personalise::shard_seeds(config, shard),
         );
     }
     match pretrained {

@@ -138,26 +138,27 @@ struct Worlds {
     pick: Vec<i64>,
     /// Per copy and type: fruits picked so far in the copy's episode.
     picks: Vec<i64>,
-    /// The actions of `step_one`'s single copy.
-    one_action: [usize; 1],
+    /// The actions handed to the env, one per copy.
     actions: Vec<usize>,
 }
 
 impl Worlds {
+    /// Copies every copy's last step into the Gymnasium-typed buffers.
     fn refresh(&mut self) {
+        for i in 0..self.env.copies() {
+            self.refresh_copy(i);
+        }
+    }
+
+    /// Copies copy `i`'s last step into the buffers.
+    fn refresh_copy(&mut self, i: usize) {
         let k = self.config.fruit_type_count();
         let env = &self.env;
-        for (i, ((r, p), picked)) in
-            self.rewards.iter_mut().zip(&mut self.pick).zip(env.picked()).enumerate()
-        {
-            *r = f64::from(env.rewards()[i]);
-            *p = picked.map_or(-1, |kind| kind as i64);
-            if let Some(world) = env.world(i) {
-                for (out, &n) in
-                    self.picks[i * k..(i + 1) * k].iter_mut().zip(world.episode().picks)
-                {
-                    *out = i64::from(n);
-                }
+        self.rewards[i] = f64::from(env.rewards()[i]);
+        self.pick[i] = env.picked()[i].map_or(-1, |kind| kind as i64);
+        if let Some(world) = env.world(i) {
+            for (out, &n) in self.picks[i * k..(i + 1) * k].iter_mut().zip(world.episode().picks) {
+                *out = i64::from(n);
             }
         }
     }
@@ -225,7 +226,6 @@ impl Worlds {
             rewards: vec![0.0; copies],
             pick: vec![-1; copies],
             picks: vec![0; copies * k],
-            one_action: [0],
             actions: vec![0; copies],
         };
         worlds.refresh();
@@ -372,18 +372,10 @@ impl Worlds {
         if self.env.copies() != 1 {
             return Err(value_error("step_one is for a one-copy env; use step"));
         }
-        self.one_action[0] = usize::try_from(action).map_err(|_| out_of_range(action))?;
-        self.env.step(&self.one_action).map_err(env_error)?;
-        let env = &self.env;
-        let pick = env.picked()[0].map_or(-1, |k| k as i64);
-        self.rewards[0] = f64::from(env.rewards()[0]);
-        self.pick[0] = pick;
-        if let Some(world) = env.world(0) {
-            for (out, &n) in self.picks.iter_mut().zip(world.episode().picks) {
-                *out = i64::from(n);
-            }
-        }
-        Ok((self.rewards[0], env.terminated()[0], env.truncated()[0], pick))
+        self.actions[0] = usize::try_from(action).map_err(|_| out_of_range(action))?;
+        self.env.step(&self.actions).map_err(env_error)?;
+        self.refresh_copy(0);
+        Ok((self.rewards[0], self.env.terminated()[0], self.env.truncated()[0], self.pick[0]))
     }
 
     /// Steps a one-copy env as Gymnasium's `Env.step` does: `(obs, reward,

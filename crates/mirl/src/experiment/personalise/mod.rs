@@ -322,6 +322,11 @@ fn jobs(config: &Config, seeds: &[u64], per_seed: &[Vec<Profile>]) -> Vec<Job> {
     jobs
 }
 
+/// The seeds of shard `shard` of the study.
+pub fn shard_seeds(config: &Config, shard: Shard) -> Result<Vec<u64>, ExperimentError> {
+    shard.seeds(&study_seeds(config))
+}
+
 /// Runs shard `shard` of the study's seeds into `dir`, which the shards
 /// share; `mirl report` writes the study's files once all have finished.
 pub fn run_shard(
@@ -331,7 +336,7 @@ pub fn run_shard(
     shard: Shard,
     progress: &dyn Progress,
 ) -> Result<Vec<u64>, ExperimentError> {
-    let seeds = shard.seeds(&study_seeds(config))?;
+    let seeds = shard_seeds(config, shard)?;
     shard::share_config(dir, config, shard)?;
     run_seeds(config, dir, pretrained, &seeds, progress)?;
     Ok(seeds)
@@ -426,18 +431,24 @@ fn finish(
 ) -> Result<PersonaliseResults, ExperimentError> {
     let seeds: Vec<u64> = records.iter().map(|r| r.pretraining.seed).collect();
     let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
-    let own: Vec<Vec<RunResult>> = records.iter().map(|r| r.runs.clone()).collect();
+    let mut ceiling = Vec::with_capacity(records.len());
+    let mut pretraining = Vec::with_capacity(records.len());
+    let mut own = Vec::with_capacity(records.len());
+    for record in records {
+        ceiling.push(record.ceiling);
+        pretraining.push(record.pretraining);
+        own.push(record.runs);
+    }
     let job_seeds = jobs(config, &seeds, &per_seed).into_iter().map(|j| j.seed);
     let runs = shard::in_study_order(dir, RECORD, &seeds, own, job_seeds)?;
     let rows = rows(config, &runs);
-    let ceiling: Vec<Ceiling> = records.iter().map(|r| r.ceiling.clone()).collect();
     let all: Vec<f64> =
         ceiling.iter().flat_map(|c| c.profiles.iter().filter_map(|(_, f)| *f)).collect();
     let results = PersonaliseResults {
         experiment: "personalise",
         ceiling_overall: mean_ci(&all),
         ceiling,
-        pretraining: records.into_iter().map(|r| r.pretraining).collect(),
+        pretraining,
         runs,
         rows,
     };

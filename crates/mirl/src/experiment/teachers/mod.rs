@@ -234,6 +234,11 @@ fn jobs(config: &Config, seeds: &[u64]) -> Vec<Job> {
     jobs
 }
 
+/// The seeds of shard `shard` of the study.
+pub fn shard_seeds(config: &Config, shard: Shard) -> Result<Vec<u64>, ExperimentError> {
+    shard.seeds(&study_seeds(config))
+}
+
 /// Runs shard `shard` of the study's seeds into `dir`, which the shards
 /// share; `mirl report` writes the study's files once all have finished.
 pub fn run_shard(
@@ -242,7 +247,7 @@ pub fn run_shard(
     shard: Shard,
     progress: &dyn Progress,
 ) -> Result<Vec<u64>, ExperimentError> {
-    let seeds = shard.seeds(&study_seeds(config))?;
+    let seeds = shard_seeds(config, shard)?;
     shard::share_config(dir, config, shard)?;
     run_seeds(config, dir, &seeds, progress)?;
     Ok(seeds)
