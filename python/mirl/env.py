@@ -134,6 +134,29 @@ def observation_space(worlds: "_core.Worlds") -> spaces.Box:
     return spaces.Box(low=low, high=high, shape=(d,), dtype=np.float32)
 
 
+#: The render modes of the single and the vector env.
+RENDER_MODES = ["ansi", "rgb_array"]
+
+
+def check_render_mode(render_mode: Optional[str]) -> None:
+    """A ValueError unless `render_mode` is one of RENDER_MODES or None."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(
+            f"render_mode {render_mode!r}: this env renders 'ansi' (text), 'rgb_array' (an image) or None"
+        )
+
+
+def plan_dict(plan: tuple) -> dict:
+    """The oracle's `(value, picks, steps, terminated)` as a dict."""
+    value, picks, steps, terminated = plan
+    return {"value": value, "picks": picks, "steps": steps, "terminated": terminated}
+
+
+def weights_list(weights: Optional[Sequence[float]]) -> Optional[list]:
+    """Pick rewards as a list of floats (None stays None)."""
+    return None if weights is None else [float(w) for w in weights]
+
+
 def layout_json(options: Optional[dict]) -> Optional[str]:
     """The layout of `reset`'s options as JSON (None if not given)."""
     if options is None:
@@ -211,7 +234,7 @@ class FruitPicking(gym.Env):
     [x, y], "fruits": [[[x, y], type], ...]}})` starts from a layout.
     """
 
-    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 4}
 
     def __init__(
         self,
@@ -233,10 +256,7 @@ class FruitPicking(gym.Env):
         config: Optional[str | os.PathLike] = None,
         render_mode: Optional[str] = None,
     ):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode {render_mode!r}: this env renders 'ansi' (text), 'rgb_array' (an image) or None"
-            )
+        check_render_mode(render_mode)
         self.world = world_config(
             config,
             width=width,
@@ -305,10 +325,7 @@ class FruitPicking(gym.Env):
         return), `picks` (indices into the layout's fruits, in order),
         `steps`, `terminated`. `weights` plans for other pick rewards than
         the episode's."""
-        value, picks, steps, terminated = self._core.oracle(
-            0, None if weights is None else [float(w) for w in weights]
-        )
-        return {"value": value, "picks": picks, "steps": steps, "terminated": terminated}
+        return plan_dict(self._core.oracle(0, weights_list(weights)))
 
 
 class EgocentricFruitPicking(FruitPicking):
@@ -325,7 +342,4 @@ def oracle(layout: dict, weights: Sequence[float], **world: Any) -> dict:
     keywords) from `layout`, with pick rewards `weights`."""
     config = world.pop("config", None)
     world_json = json.dumps(world_config(config, **world))
-    value, picks, steps, terminated = _core.oracle(
-        world_json, [float(w) for w in weights], json.dumps(_plain(layout))
-    )
-    return {"value": value, "picks": picks, "steps": steps, "terminated": terminated}
+    return plan_dict(_core.oracle(world_json, weights_list(weights), json.dumps(_plain(layout))))

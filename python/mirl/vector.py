@@ -28,7 +28,19 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import _core
-from .env import ACTIONS, check_seed, layout_json, observation_space, rgb_frame, task_arguments, world_config
+from .env import (
+    ACTIONS,
+    RENDER_MODES,
+    check_render_mode,
+    check_seed,
+    layout_json,
+    observation_space,
+    plan_dict,
+    rgb_frame,
+    task_arguments,
+    weights_list,
+    world_config,
+)
 
 
 class FruitPickingVector(VectorEnv):
@@ -40,7 +52,7 @@ class FruitPickingVector(VectorEnv):
     starts every copy from that layout.
     """
 
-    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 4, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(
         self,
@@ -58,10 +70,7 @@ class FruitPickingVector(VectorEnv):
             raise TypeError(f"num_envs must be an integer, not {type(num_envs).__name__}")
         if num_envs < 1:
             raise ValueError(f"num_envs is {num_envs}; a vector env needs at least one copy")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode {render_mode!r}: this env renders 'ansi' (text), 'rgb_array' (an image) or None"
-            )
+        check_render_mode(render_mode)
         self.world = world_config(config, **world)
         self._core = _core.Worlds(
             json.dumps(self.world),
@@ -142,7 +151,4 @@ class FruitPickingVector(VectorEnv):
 
     def oracle(self, i: int, weights: Optional[Sequence[float]] = None) -> dict:
         """The oracle of copy i's episode (see `FruitPicking.oracle`)."""
-        value, picks, steps, terminated = self._core.oracle(
-            i, None if weights is None else [float(w) for w in weights]
-        )
-        return {"value": value, "picks": picks, "steps": steps, "terminated": terminated}
+        return plan_dict(self._core.oracle(i, weights_list(weights)))
