@@ -61,19 +61,29 @@ impl<'a> MatMut<'a> {
     }
 }
 
-/// Runs `body` compiled for AVX2 where the CPU has it. Only for kernels
-/// that compute no differently with wider vectors (elementwise, or sums
-/// split the same way at every width), so results stay bit for bit.
+/// Runs `body` compiled for AVX-512 (or AVX2) where the CPU has it. Only
+/// for kernels that compute no differently with wider vectors (elementwise,
+/// or sums split the same way at every width), so results stay bit for bit.
 #[inline(always)]
 pub fn with_vectors(body: impl FnOnce()) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(body: impl FnOnce()) {
-            body()
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512(body: impl FnOnce()) {
+                body()
+            }
+            // SAFETY: the CPU has AVX-512F, checked just above.
+            return unsafe { avx512(body) };
         }
-        // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { avx2(body) };
+        if std::arch::is_x86_feature_detected!("avx2") {
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx2(body: impl FnOnce()) {
+                body()
+            }
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { avx2(body) };
+        }
     }
     body()
 }
@@ -163,31 +173,42 @@ pub fn tanh(x: f32) -> f32 {
     p / q
 }
 
-/// Applies `tanh` in place.
-pub fn tanh_in_place(values: &mut [f32]) {
-    for v in values {
-        *v = tanh(*v);
-    }
+/// Adds `bias` to every row of a row-major `rows x bias.len()` matrix, then
+/// applies `tanh` if asked (a hidden layer's output).
+pub fn add_bias_tanh(values: &mut [f32], bias: &[f32], tanh_after: bool) {
+    with_vectors(|| {
+        for row in values.chunks_exact_mut(bias.len()) {
+            for (v, b) in row.iter_mut().zip(bias) {
+                *v += b;
+                if tanh_after {
+                    *v = tanh(*v);
+                }
+            }
+        }
+    });
 }
 
-/// Adds `bias` to every row of a row-major `rows x bias.len()` matrix.
-pub fn add_bias(values: &mut [f32], bias: &[f32]) {
-    for row in values.chunks_exact_mut(bias.len()) {
-        for (v, b) in row.iter_mut().zip(bias) {
-            *v += b;
+/// `delta *= 1 - h^2`, elementwise: a gradient through the tanh whose
+/// outputs are `h`.
+pub fn through_tanh(delta: &mut [f32], h: &[f32]) {
+    with_vectors(|| {
+        for (d, &h) in delta.iter_mut().zip(h) {
+            *d *= 1.0 - h * h;
         }
-    }
+    });
 }
 
 /// `out = sum of the rows` of a strided `rows x out.len()` matrix (a bias gradient).
 pub fn column_sums(values: &[f32], rows: usize, rs: usize, out: &mut [f32]) {
     out.fill(0.0);
-    for r in 0..rows {
-        let row = &values[r * rs..r * rs + out.len()];
-        for (o, v) in out.iter_mut().zip(row) {
-            *o += v;
+    with_vectors(|| {
+        for r in 0..rows {
+            let row = &values[r * rs..r * rs + out.len()];
+            for (o, v) in out.iter_mut().zip(row) {
+                *o += v;
+            }
         }
-    }
+    });
 }
 
 /// Samples of N(0, 1) by Box-Muller, from uniform draws in (0, 1].

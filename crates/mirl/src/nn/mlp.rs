@@ -12,7 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use super::linalg::{MatMut, MatRef, add_bias, column_sums, gemm, orthogonal, tanh_in_place};
+use super::linalg::{MatMut, MatRef, add_bias_tanh, column_sums, gemm, orthogonal, through_tanh};
 use super::optim::{Optimizer, OptimizerConfig};
 use super::sparse::SparseBatch;
 use super::{ActorCritic, FirstLayer, LossWeights, Tensor, UpdateBatch, UpdateStats};
@@ -118,8 +118,7 @@ fn forward_rows(
             acts.sparse.forward(weight.data, first_out);
         }
     }
-    add_bias(first_out, &params[layers.first.b..layers.first.b + width]);
-    tanh_in_place(first_out);
+    add_bias_tanh(first_out, &params[layers.first.b..layers.first.b + width], true);
     for critic in [false, true] {
         let (branch, columns) = layers.branch(critic);
         let outputs = if critic { &mut acts.critic } else { &mut acts.actor };
@@ -135,10 +134,7 @@ fn forward_rows(
             };
             let out = &mut after[0][offset * layer.fan_out..(offset + rows) * layer.fan_out];
             gemm(1.0, input, layer.weight(params), 0.0, MatMut::new(out, rows, layer.fan_out));
-            add_bias(out, &params[layer.b..layer.b + layer.fan_out]);
-            if i != last {
-                tanh_in_place(out);
-            }
+            add_bias_tanh(out, &params[layer.b..layer.b + layer.fan_out], i != last);
         }
     }
 }
@@ -399,17 +395,12 @@ impl FusedMlp {
                 } else {
                     let prev = &mut before[i - 1][..rows * layer.fan_in];
                     gemm(1.0, delta_m, weight_t, 0.0, MatMut::new(prev, rows, layer.fan_in));
-                    let h = &outs[i - 1][..rows * layer.fan_in];
-                    for (d, &h) in prev.iter_mut().zip(h) {
-                        *d *= 1.0 - h * h;
-                    }
+                    through_tanh(prev, &outs[i - 1][..rows * layer.fan_in]);
                 }
             }
         }
         let first_delta = &mut deltas.first[..rows * width];
-        for (d, &h) in first_delta.iter_mut().zip(first_out) {
-            *d *= 1.0 - h * h;
-        }
+        through_tanh(first_delta, first_out);
         let d = layers.obs_len;
         let (gw, gb) = grads[layers.first.w..layers.first.b + width].split_at_mut(d * width);
         let observations = &observations[..rows * d];

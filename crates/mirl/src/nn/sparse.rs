@@ -133,10 +133,22 @@ impl SparseBatch {
     }
 }
 
-/// Appends `(k, row[k] - defaults[k])` for every k where they differ.
-/// Branch-free over blocks of 64, so that a random mix costs no mispredictions.
+/// Appends `(k, row[k] - defaults[k])` for every k where they differ
+/// (`!=`, so a NaN counts as different), k ascending.
 #[inline(always)]
 fn push_differences(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        return unsafe { push_differences_avx512(row, defaults, out) };
+    }
+    push_differences_portable(row, defaults, out)
+}
+
+/// [`push_differences`] branch-free over blocks of 64, so that a random mix
+/// costs no mispredictions.
+#[inline(always)]
+fn push_differences_portable(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) {
     for (block, (xs, ds)) in row.chunks(64).zip(defaults.chunks(64)).enumerate() {
         let mut mask = 0u64;
         for (j, (x, d)) in xs.iter().zip(ds).enumerate() {
@@ -147,6 +159,32 @@ fn push_differences(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) 
             out.push((block * 64 + j, xs[j] - ds[j]));
             mask &= mask - 1;
         }
+    }
+}
+
+/// [`push_differences`] by one vector compare per 16 entries.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn push_differences_avx512(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) {
+    use std::arch::x86_64::{_CMP_NEQ_UQ, _mm512_mask_cmp_ps_mask, _mm512_maskz_loadu_ps};
+    let n = row.len().min(defaults.len());
+    let mut start = 0;
+    while start < n {
+        let lanes = (n - start).min(16);
+        let live: u16 = if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 };
+        // SAFETY: the masked loads read only lanes below `lanes`, which lie
+        // inside both slices (start + lanes <= n).
+        let mut differ = unsafe {
+            let x = _mm512_maskz_loadu_ps(live, row.as_ptr().add(start));
+            let d = _mm512_maskz_loadu_ps(live, defaults.as_ptr().add(start));
+            _mm512_mask_cmp_ps_mask::<_CMP_NEQ_UQ>(live, x, d)
+        };
+        while differ != 0 {
+            let k = start + differ.trailing_zeros() as usize;
+            out.push((k, row[k] - defaults[k]));
+            differ &= differ - 1;
+        }
+        start += 16;
     }
 }
 
@@ -184,5 +222,45 @@ fn weighted_sum<'a>(
         }
         out[start..start + n].copy_from_slice(&acc[..n]);
         start += n;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_way_of_finding_the_differences_agrees() {
+        // Lengths around the vector widths, with zeros, ones, other values
+        // and a NaN (which differs from every default).
+        let mut state = 7u64;
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 33) as usize
+        };
+        for n in [1, 3, 15, 16, 17, 63, 64, 65, 259, 900] {
+            let row: Vec<f32> = (0..n)
+                .map(|_| match next() % 7 {
+                    0 => 1.0,
+                    1 => 0.25,
+                    2 if n > 100 => f32::NAN,
+                    _ => 0.0,
+                })
+                .collect();
+            let defaults: Vec<f32> = (0..n).map(|_| (next() % 2) as f32).collect();
+            let mut by_hand = Vec::new();
+            for k in 0..n {
+                if row[k] != defaults[k] {
+                    by_hand.push((k, row[k] - defaults[k]));
+                }
+            }
+            let (mut portable, mut dispatched) = (Vec::new(), Vec::new());
+            push_differences_portable(&row, &defaults, &mut portable);
+            push_differences(&row, &defaults, &mut dispatched);
+            let bits =
+                |v: &[(usize, f32)]| v.iter().map(|&(k, x)| (k, x.to_bits())).collect::<Vec<_>>();
+            assert_eq!(bits(&portable), bits(&by_hand), "n = {n}");
+            assert_eq!(bits(&dispatched), bits(&by_hand), "n = {n}");
+        }
     }
 }
