@@ -1,8 +1,7 @@
 //! The few numeric kernels the fused network needs.
 //!
-//! Matrix products go to `matrixmultiply` (BLIS-style kernels with runtime
-//! SIMD dispatch) through one bounds-checked wrapper; everything else here
-//! is elementwise. `tanh` is a branch-free rational approximation (the one
+//! Matrix views for the products (which live in `matmul.rs`), and the
+//! elementwise kernels. `tanh` is a branch-free rational approximation (the one
 //! Eigen uses for `float`): on these small layers libm's `tanhf` costs more
 //! than the matrix products, and this one is within a few ulp.
 
@@ -32,7 +31,7 @@ impl<'a> MatRef<'a> {
         Self { data: &self.data[start * self.cs..], cols, ..self }
     }
 
-    fn check(&self) {
+    pub(super) fn check(&self) {
         if self.rows > 0 && self.cols > 0 {
             let last = (self.rows - 1) * self.rs + (self.cols - 1) * self.cs;
             assert!(last < self.data.len(), "matrix view out of bounds");
@@ -94,51 +93,26 @@ pub fn with_vectors(body: impl FnOnce()) {
 pub fn sum_of_squares(values: &[f32]) -> f64 {
     let mut lanes = [0.0f64; 8];
     with_vectors(|| {
+        // Local, so that the eight sums live in a register, not in memory.
+        let mut acc = [0.0f64; 8];
         let chunks = values.chunks_exact(8);
         let rest = chunks.remainder();
         for chunk in chunks {
-            for (acc, &v) in lanes.iter_mut().zip(chunk) {
+            for (acc, &v) in acc.iter_mut().zip(chunk) {
                 *acc += f64::from(v) * f64::from(v);
             }
         }
-        for (acc, &v) in lanes.iter_mut().zip(rest) {
+        for (acc, &v) in acc.iter_mut().zip(rest) {
             *acc += f64::from(v) * f64::from(v);
         }
+        lanes = acc;
     });
     lanes.iter().sum()
 }
 
-/// `c = alpha * a * b + beta * c`.
-pub fn gemm(alpha: f32, a: MatRef<'_>, b: MatRef<'_>, beta: f32, c: MatMut<'_>) {
-    assert!(a.cols == b.rows && a.rows == c.rows && b.cols == c.cols, "gemm shape mismatch");
-    a.check();
-    b.check();
-    if c.rows > 0 && c.cols > 0 {
-        let last = (c.rows - 1) * c.rs + (c.cols - 1) * c.cs;
-        assert!(last < c.data.len(), "gemm output out of bounds");
-        assert!(c.rs >= c.cols * c.cs || c.rows == 1, "gemm output rows overlap");
-    }
-    // SAFETY: every index the kernel touches, (i, j) -> i * rs + j * cs for i
-    // below rows and j below cols, was checked to lie inside its slice above;
-    // the output's rows do not overlap, and it is a distinct &mut borrow.
-    unsafe {
-        matrixmultiply::sgemm(
-            a.rows,
-            a.cols,
-            b.cols,
-            alpha,
-            a.data.as_ptr(),
-            a.rs as isize,
-            a.cs as isize,
-            b.data.as_ptr(),
-            b.rs as isize,
-            b.cs as isize,
-            beta,
-            c.data.as_mut_ptr(),
-            c.rs as isize,
-            c.cs as isize,
-        );
-    }
+/// `values *= factor`, elementwise.
+pub fn scale(values: &mut [f32], factor: f32) {
+    with_vectors(|| values.iter_mut().for_each(|v| *v *= factor));
 }
 
 /// tanh by Eigen's 13/6 rational approximation, clamped where f32 tanh is ±1.
@@ -284,29 +258,6 @@ mod tests {
         assert!(worst < 5e-7, "worst error {worst}");
         assert_eq!(tanh(0.0), 0.0);
         assert!((tanh(f32::INFINITY) - 1.0).abs() < 5e-7 && (tanh(-1e30) + 1.0).abs() < 5e-7);
-    }
-
-    #[test]
-    fn gemm_with_transposes_and_strides() {
-        // a = [[1, 2, 3], [4, 5, 6]], b = [[1, 0], [0, 1], [1, 1]]
-        let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-        let b = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
-        let mut c = [0.0; 4];
-        gemm(1.0, MatRef::new(&a, 2, 3), MatRef::new(&b, 3, 2), 0.0, MatMut::new(&mut c, 2, 2));
-        assert_eq!(c, [4.0, 5.0, 10.0, 11.0]);
-        // a^T a (3 x 3), accumulated twice with beta = 1.
-        let mut d = [0.0; 9];
-        for _ in 0..2 {
-            let at = MatRef::new(&a, 2, 3).t();
-            gemm(1.0, at, MatRef::new(&a, 2, 3), 1.0, MatMut::new(&mut d, 3, 3));
-        }
-        assert_eq!(d, [34.0, 44.0, 54.0, 44.0, 58.0, 72.0, 54.0, 72.0, 90.0]);
-        // A column slice of a: columns 1..3 = [[2, 3], [5, 6]] times I.
-        let eye = [1.0, 0.0, 0.0, 1.0];
-        let mut e = [0.0; 4];
-        let view = MatRef::new(&a, 2, 3).columns(1, 2);
-        gemm(1.0, view, MatRef::new(&eye, 2, 2), 0.0, MatMut::new(&mut e, 2, 2));
-        assert_eq!(e, [2.0, 3.0, 5.0, 6.0]);
     }
 
     #[test]

@@ -12,7 +12,8 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use super::linalg::{MatMut, MatRef, add_bias_tanh, column_sums, gemm, orthogonal, through_tanh};
+use super::linalg::{MatMut, MatRef, add_bias_tanh, column_sums, orthogonal, through_tanh};
+use super::matmul::matmul;
 use super::optim::{Optimizer, OptimizerConfig};
 use super::sparse::SparseBatch;
 use super::{ActorCritic, FirstLayer, LossWeights, Tensor, UpdateBatch, UpdateStats};
@@ -111,7 +112,7 @@ fn forward_rows(
     let weight = layers.first.weight(params);
     match layers.first_layer {
         FirstLayer::Dense => {
-            gemm(1.0, MatRef::new(obs, rows, d), weight, 0.0, MatMut::new(first_out, rows, width))
+            matmul(MatRef::new(obs, rows, d), weight, MatMut::new(first_out, rows, width))
         }
         FirstLayer::Sparse => {
             acts.sparse.read(obs, d);
@@ -133,7 +134,7 @@ fn forward_rows(
                 MatRef::new(prev, rows, layer.fan_in)
             };
             let out = &mut after[0][offset * layer.fan_out..(offset + rows) * layer.fan_out];
-            gemm(1.0, input, layer.weight(params), 0.0, MatMut::new(out, rows, layer.fan_out));
+            matmul(input, layer.weight(params), MatMut::new(out, rows, layer.fan_out));
             add_bias_tanh(out, &params[layer.b..layer.b + layer.fan_out], i != last);
         }
     }
@@ -385,16 +386,16 @@ impl FusedMlp {
                 };
                 let (gw, gb) = grads[layer.w..layer.b + layer.fan_out]
                     .split_at_mut(layer.fan_in * layer.fan_out);
-                gemm(1.0, input.t(), delta_m, 0.0, MatMut::new(gw, layer.fan_in, layer.fan_out));
+                matmul(input.t(), delta_m, MatMut::new(gw, layer.fan_in, layer.fan_out));
                 column_sums(delta, rows, layer.fan_out, gb);
                 // Gradient into the layer's input, through its tanh.
                 let weight_t = layer.weight(params).t();
                 if i == 0 {
                     let out = MatMut::strided(&mut deltas.first, rows, h0, width, columns);
-                    gemm(1.0, delta_m, weight_t, 0.0, out);
+                    matmul(delta_m, weight_t, out);
                 } else {
                     let prev = &mut before[i - 1][..rows * layer.fan_in];
-                    gemm(1.0, delta_m, weight_t, 0.0, MatMut::new(prev, rows, layer.fan_in));
+                    matmul(delta_m, weight_t, MatMut::new(prev, rows, layer.fan_in));
                     through_tanh(prev, &outs[i - 1][..rows * layer.fan_in]);
                 }
             }
@@ -407,11 +408,9 @@ impl FusedMlp {
         let first_delta = &first_delta[..];
         column_sums(first_delta, rows, width, gb);
         match layers.first_layer {
-            FirstLayer::Dense => gemm(
-                1.0,
+            FirstLayer::Dense => matmul(
                 MatRef::new(observations, rows, d).t(),
                 MatRef::new(first_delta, rows, width),
-                0.0,
                 MatMut::new(gw, d, width),
             ),
             FirstLayer::Sparse => {
@@ -492,7 +491,7 @@ impl FusedMlp {
             // PyTorch's clip_grad_norm_: scale by max / (norm + 1e-6) when below 1.
             let coef = weights.max_grad_norm / (stats.grad_norm + 1e-6);
             if coef < 1.0 {
-                self.grads.iter_mut().for_each(|g| *g *= coef);
+                super::linalg::scale(&mut self.grads, coef);
             }
         }
         self.optimizer.step(&mut self.params, &self.grads, lr);

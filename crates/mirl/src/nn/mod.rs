@@ -10,6 +10,7 @@
 //! networks) can implement the same trait without touching the algorithm.
 
 pub mod linalg;
+mod matmul;
 mod mlp;
 pub mod optim;
 mod sparse;

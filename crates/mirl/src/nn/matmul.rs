@@ -1,0 +1,309 @@
+//! The engine's matrix product, written for its small matrices.
+//!
+//! The products of an A2C update are tiny (16 x 64 times 64 x 64 in a
+//! rollout step), and a BLAS-style kernel spends as long packing them as
+//! multiplying. Here every entry of `c = a * b` is one chain of fused
+//! multiply-adds over the inner index in order, from +0:
+//! `c_ij = fma(a_i(k-1), b_(k-1)j, ... fma(a_i0, b_0j, 0))`. The AVX-512
+//! kernel keeps a tile of 4 rows x 64 columns of `c` in registers and reads
+//! `b` in place; the portable one runs the same chains a row at a time. As
+//! the chains are the same, so are the bits: on every CPU, at every vector
+//! width, with or without hardware FMA (Rust's `mul_add` is fused anywhere).
+
+use std::cell::RefCell;
+
+use super::linalg::{MatMut, MatRef};
+
+/// Rows of `c` a tile of the AVX-512 kernel holds.
+#[cfg(target_arch = "x86_64")]
+const TILE_ROWS: usize = 4;
+/// Columns of `c` a tile holds at most (four vectors of 16).
+#[cfg(target_arch = "x86_64")]
+const TILE_COLUMNS: usize = 64;
+
+thread_local! {
+    /// `b` copied row-major when it is not (a transposed weight).
+    static PACKED: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// `c = a * b`, each entry one fused multiply-add chain over the inner
+/// index in order (see the module documentation). `c` must have unit column
+/// stride and rows that do not overlap.
+pub fn matmul(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
+    assert!(a.cols == b.rows && a.rows == c.rows && b.cols == c.cols, "matmul shape mismatch");
+    a.check();
+    b.check();
+    assert!(c.cs == 1, "matmul writes rows with unit column stride");
+    if c.rows > 0 && c.cols > 0 {
+        let last = (c.rows - 1) * c.rs + c.cols - 1;
+        assert!(last < c.data.len(), "matmul output out of bounds");
+        assert!(c.rs >= c.cols || c.rows == 1, "matmul output rows overlap");
+    }
+    if c.rows == 0 || c.cols == 0 {
+        return;
+    }
+    if b.cs == 1 {
+        return dispatch(a, b, c);
+    }
+    PACKED.with_borrow_mut(|packed| {
+        transpose_into(b, packed);
+        dispatch(a, MatRef::new(packed, b.rows, b.cols), c);
+    });
+}
+
+/// `b` copied into `out` row-major, in blocks of 16 x 16 so that both the
+/// reads and the writes stay within a few cache lines.
+fn transpose_into(b: MatRef<'_>, out: &mut Vec<f32>) {
+    const BLOCK: usize = 16;
+    let (k, n) = (b.rows, b.cols);
+    out.clear();
+    out.resize(k * n, 0.0);
+    for p0 in (0..k).step_by(BLOCK) {
+        for j0 in (0..n).step_by(BLOCK) {
+            for j in j0..(j0 + BLOCK).min(n) {
+                for p in p0..(p0 + BLOCK).min(k) {
+                    out[p * n + j] = b.data[p * b.rs + j * b.cs]; // in bounds: b.check()
+                }
+            }
+        }
+    }
+}
+
+/// The fastest kernel this CPU runs; `b` has unit column stride.
+fn dispatch(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above); `matmul`
+            // checked that every index of a, b and c the kernel touches lies
+            // inside its slice.
+            return unsafe { avx512::matmul(a, b, c) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            #[target_feature(enable = "avx2,fma")]
+            fn with_fma(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
+                portable(a, b, c)
+            }
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            return unsafe { with_fma(a, b, c) };
+        }
+    }
+    portable(a, b, c)
+}
+
+/// Row by row: `c_i = 0`, then `c_i = fma(a_ip, b_p, c_i)` for p in order.
+#[inline(always)]
+fn portable(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
+    let (n, k) = (c.cols, a.cols);
+    for i in 0..c.rows {
+        let row = &mut c.data[i * c.rs..i * c.rs + n];
+        row.fill(0.0);
+        for p in 0..k {
+            let x = a.data[i * a.rs + p * a.cs];
+            let b_row = &b.data[p * b.rs..p * b.rs + n];
+            for (acc, &y) in row.iter_mut().zip(b_row) {
+                *acc = x.mul_add(y, *acc);
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::{
+        __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
+        _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
+    };
+
+    use super::{MatMut, MatRef, TILE_COLUMNS, TILE_ROWS};
+
+    /// Tiles of up to 4 x 64 over `c`, each a register block.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F; `b.cs == 1`, `c.cs == 1`, and every index of
+    /// the three views lies inside its slice.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn matmul(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
+        let (m, n) = (c.rows, c.cols);
+        let c_ptr = c.data.as_mut_ptr();
+        let mut j = 0;
+        while j < n {
+            let width = (n - j).min(TILE_COLUMNS);
+            let mut i = 0;
+            while i < m {
+                let rows = (m - i).min(TILE_ROWS);
+                let at = Tile { i, j, width, c: c_ptr, c_rs: c.rs };
+                // SAFETY: the tile lies inside c (i + rows <= m, j + width
+                // <= n), the caller's guarantee covers the rest.
+                unsafe {
+                    match (rows, width.div_ceil(16)) {
+                        (4, 4) => tile::<4, 4>(&a, &b, at),
+                        (4, 3) => tile::<4, 3>(&a, &b, at),
+                        (4, 2) => tile::<4, 2>(&a, &b, at),
+                        (4, _) => tile::<4, 1>(&a, &b, at),
+                        (3, 4) => tile::<3, 4>(&a, &b, at),
+                        (3, 3) => tile::<3, 3>(&a, &b, at),
+                        (3, 2) => tile::<3, 2>(&a, &b, at),
+                        (3, _) => tile::<3, 1>(&a, &b, at),
+                        (2, 4) => tile::<2, 4>(&a, &b, at),
+                        (2, 3) => tile::<2, 3>(&a, &b, at),
+                        (2, 2) => tile::<2, 2>(&a, &b, at),
+                        (2, _) => tile::<2, 1>(&a, &b, at),
+                        (_, 4) => tile::<1, 4>(&a, &b, at),
+                        (_, 3) => tile::<1, 3>(&a, &b, at),
+                        (_, 2) => tile::<1, 2>(&a, &b, at),
+                        (_, _) => tile::<1, 1>(&a, &b, at),
+                    }
+                }
+                i += rows;
+            }
+            j += width;
+        }
+    }
+
+    /// Where a tile sits in `c` (at `c`, row stride `c_rs`): rows
+    /// `i..i + R`, columns `j..j + width`.
+    #[derive(Clone, Copy)]
+    struct Tile {
+        i: usize,
+        j: usize,
+        width: usize,
+        c: *mut f32,
+        c_rs: usize,
+    }
+
+    /// One `R x width` tile, `width` in `16 (V - 1) + 1 ..= 16 V`: the last
+    /// vector is masked.
+    ///
+    /// # Safety
+    /// As [`matmul`], and the tile lies inside `c`.
+    #[inline(always)]
+    unsafe fn tile<const R: usize, const V: usize>(a: &MatRef<'_>, b: &MatRef<'_>, at: Tile) {
+        let tail = at.width - 16 * (V - 1);
+        let tail_mask: u16 = if tail == 16 { u16::MAX } else { (1u16 << tail) - 1 };
+        let (a_ptr, b_ptr) = (a.data.as_ptr(), b.data.as_ptr());
+        // SAFETY (every access below): rows i..i + R of a and columns
+        // j..j + width of b and c are inside their slices by the caller's
+        // guarantee; the last vector's lanes past `width` are masked off.
+        unsafe {
+            let mut acc = [[_mm512_setzero_ps(); V]; R];
+            for p in 0..a.cols {
+                let b_row = b_ptr.add(p * b.rs + at.j);
+                let mut bv: [__m512; V] = [_mm512_setzero_ps(); V];
+                for (v, slot) in bv.iter_mut().enumerate() {
+                    *slot = if v + 1 == V {
+                        _mm512_maskz_loadu_ps(tail_mask, b_row.add(16 * v))
+                    } else {
+                        _mm512_loadu_ps(b_row.add(16 * v))
+                    };
+                }
+                for (r, acc_row) in acc.iter_mut().enumerate() {
+                    let x = _mm512_set1_ps(*a_ptr.add((at.i + r) * a.rs + p * a.cs));
+                    for (slot, &y) in acc_row.iter_mut().zip(&bv) {
+                        *slot = _mm512_fmadd_ps(x, y, *slot);
+                    }
+                }
+            }
+            for (r, acc_row) in acc.iter().enumerate() {
+                let out = at.c.add((at.i + r) * at.c_rs + at.j);
+                for (v, &value) in acc_row.iter().enumerate() {
+                    if v + 1 == V {
+                        _mm512_mask_storeu_ps(out.add(16 * v), tail_mask, value);
+                    } else {
+                        _mm512_storeu_ps(out.add(16 * v), value);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(len: usize, seed: u64) -> Vec<f32> {
+        let mut state = seed;
+        (0..len)
+            .map(|_| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 4.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_product_by_hand() {
+        // a = [[1, 2, 3], [4, 5, 6]], b = [[1, 0], [0, 1], [1, 1]]
+        let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let b = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
+        let mut c = [f32::NAN; 4];
+        matmul(MatRef::new(&a, 2, 3), MatRef::new(&b, 3, 2), MatMut::new(&mut c, 2, 2));
+        assert_eq!(c, [4.0, 5.0, 10.0, 11.0]);
+        // a^T a (3 x 3): a transposed left-hand side.
+        let mut d = [0.0; 9];
+        matmul(MatRef::new(&a, 2, 3).t(), MatRef::new(&a, 2, 3), MatMut::new(&mut d, 3, 3));
+        assert_eq!(d, [17.0, 22.0, 27.0, 22.0, 29.0, 36.0, 27.0, 36.0, 45.0]);
+        // a a^T (2 x 2): a transposed right-hand side (packed).
+        let mut e = [0.0; 4];
+        matmul(MatRef::new(&a, 2, 3), MatRef::new(&a, 2, 3).t(), MatMut::new(&mut e, 2, 2));
+        assert_eq!(e, [14.0, 32.0, 32.0, 77.0]);
+        // Columns 1..3 of a into columns 1..3 of a 2 x 4 output.
+        let eye = [1.0, 0.0, 0.0, 1.0];
+        let mut f = [9.0; 8];
+        let view = MatRef::new(&a, 2, 3).columns(1, 2);
+        matmul(view, MatRef::new(&eye, 2, 2), MatMut::strided(&mut f, 2, 2, 4, 1));
+        assert_eq!(f, [9.0, 2.0, 3.0, 9.0, 9.0, 5.0, 6.0, 9.0]);
+    }
+
+    #[test]
+    fn each_entry_is_one_fused_chain_in_order() {
+        // 1 + 2^-24 squared is 1 + 2^-23 + 2^-48: a fused multiply-add keeps
+        // the 2^-48 that a separate multiply rounds away, so the chain's
+        // result tells fused from unfused and the order of the chain.
+        let x = 1.0 + f32::EPSILON / 2.0;
+        let a = [x, -1.0];
+        let b = [x, 1.0 + f32::EPSILON];
+        let mut c = [0.0];
+        matmul(MatRef::new(&a, 1, 2), MatRef::new(&b, 2, 1), MatMut::new(&mut c, 1, 1));
+        let first = x.mul_add(x, 0.0);
+        assert_eq!(c[0], (-1.0f32).mul_add(1.0 + f32::EPSILON, first));
+    }
+
+    #[test]
+    fn every_kernel_gives_the_same_bits_as_the_portable_one() {
+        let sizes = [1, 3, 4, 5, 15, 16, 17, 33, 64, 65, 80, 129];
+        let mut seed = 1;
+        for &m in &sizes {
+            for &n in &sizes {
+                for &k in &[1, 5, 64, 80, 259] {
+                    seed += 1;
+                    let a = values(m * k, seed);
+                    let b = values(k * n, seed + 1000);
+                    let views = [
+                        (MatRef::new(&a, m, k), MatRef::new(&b, k, n)),
+                        (MatRef::new(&a, k, m).t(), MatRef::new(&b, n, k).t()),
+                    ];
+                    for (av, bv) in views {
+                        let mut got = vec![f32::NAN; m * n];
+                        matmul(av, bv, MatMut::new(&mut got, m, n));
+                        let mut want = vec![f32::NAN; m * n];
+                        let mut packed = Vec::new();
+                        transpose_into(bv, &mut packed);
+                        for (p, j) in [(0, 0), (k - 1, n - 1), (k / 2, n / 3)] {
+                            assert_eq!(packed[p * n + j], bv.data[p * bv.rs + j * bv.cs]);
+                        }
+                        portable(av, MatRef::new(&packed, k, n), MatMut::new(&mut want, m, n));
+                        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&got), bits(&want), "{m} x {k} x {n}");
+                        let naive: f64 = (0..k)
+                            .map(|p| f64::from(av.data[p * av.cs]) * f64::from(packed[p * n]))
+                            .sum();
+                        assert!((f64::from(got[0]) - naive).abs() < 1e-4 * (1.0 + naive.abs()));
+                    }
+                }
+            }
+        }
+    }
+}
