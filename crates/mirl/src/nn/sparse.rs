@@ -20,6 +20,35 @@
 
 use super::linalg::with_vectors;
 
+/// Entries of a sparse matrix in one order: the other coordinate of each
+/// (a column for a row's entries, a row for a column's) and its value.
+#[derive(Debug, Clone, Default)]
+struct Entries {
+    index: Vec<u32>,
+    value: Vec<f32>,
+}
+
+impl Entries {
+    fn clear(&mut self) {
+        self.index.clear();
+        self.value.clear();
+    }
+
+    fn len(&self) -> usize {
+        self.index.len()
+    }
+
+    fn push(&mut self, index: usize, value: f32) {
+        self.index.push(index as u32);
+        self.value.push(value);
+    }
+
+    /// Entries `range`, as (indices, values).
+    fn slice(&self, range: std::ops::Range<usize>) -> (&[u32], &[f32]) {
+        (&self.index[range.clone()], &self.value[range])
+    }
+}
+
 /// The entries of a batch that differ from their column's default.
 #[derive(Debug, Clone, Default)]
 pub struct SparseBatch {
@@ -29,24 +58,30 @@ pub struct SparseBatch {
     rows: usize,
     /// Each column's default: 0 or 1.
     defaults: Vec<f32>,
-    /// The columns whose default is 1, ascending, each with a weight of 1
+    /// The columns whose default is 1, ascending, each with a value of 1
     /// (the forward's base sum takes them as they are).
-    ones: Vec<(usize, f32)>,
+    ones: Entries,
     /// Row r's entries, `(column, x - default)`, at `row_starts[r]..row_starts[r + 1]`.
-    entries: Vec<(usize, f32)>,
+    entries: Entries,
     row_starts: Vec<usize>,
     /// The same entries by column, `(row, x - default)`, at `column_starts[k]..`.
-    by_column: Vec<(usize, f32)>,
+    by_column: Entries,
     column_starts: Vec<usize>,
-    /// Scratch: ones per column while reading, next slot per column while indexing.
+    /// Scratch: ones per column while reading, next slot per column while
+    /// indexing, the forward's base row.
     counts: Vec<u32>,
     next: Vec<usize>,
+    base: Vec<f32>,
 }
 
 impl SparseBatch {
     /// Reads a `rows x d` batch, row-major.
     pub fn read(&mut self, x: &[f32], d: usize) {
         assert!(d > 0 && x.len().is_multiple_of(d), "sparse batch is not a whole number of rows");
+        assert!(
+            d <= u32::MAX as usize && x.len() / d <= u32::MAX as usize,
+            "sparse batch too large"
+        );
         let rows = x.len() / d;
         self.d = d;
         self.rows = rows;
@@ -63,32 +98,36 @@ impl SparseBatch {
             }
             defaults.clear();
             defaults.extend(counts.iter().map(|&n| if 2 * n as usize > rows { 1.0 } else { 0.0 }));
-            entries.clear();
-            row_starts.clear();
-            row_starts.push(0);
-            for row in x.chunks_exact(d) {
-                push_differences(row, defaults, entries);
-                row_starts.push(entries.len());
-            }
         });
+        entries.clear();
+        row_starts.clear();
+        row_starts.push(0);
+        for row in x.chunks_exact(d) {
+            push_differences(row, defaults, entries);
+            row_starts.push(entries.len());
+        }
         self.ones.clear();
-        self.ones.extend((0..d).filter(|&k| self.defaults[k] == 1.0).map(|k| (k, 1.0)));
+        for k in (0..d).filter(|&k| self.defaults[k] == 1.0) {
+            self.ones.push(k, 1.0);
+        }
     }
 
     /// `out = x * w`, `w` being `d x width` row-major and `out` `rows x width`.
-    pub fn forward(&self, w: &[f32], out: &mut [f32]) {
+    pub fn forward(&mut self, w: &[f32], out: &mut [f32]) {
         let (d, rows) = (self.d, self.rows);
         assert!(d > 0 && w.len().is_multiple_of(d), "sparse forward: weight is not d x width");
         let width = w.len() / d;
         assert_eq!(out.len(), rows * width, "sparse forward: output is not rows x width");
-        with_vectors(|| {
-            let mut base = vec![0.0; width];
-            weighted_sum(&self.ones, |k| &w[k * width..(k + 1) * width], &[], &mut base);
-            for (r, o) in out.chunks_exact_mut(width).enumerate() {
-                let picks = &self.entries[self.row_starts[r]..self.row_starts[r + 1]];
-                weighted_sum(picks, |k| &w[k * width..(k + 1) * width], &base, o);
-            }
-        });
+        let base = &mut self.base;
+        base.clear();
+        base.resize(width, 0.0);
+        let (ones, ones_values) = self.ones.slice(0..self.ones.len());
+        weighted_sum(ones, ones_values, w, None, base);
+        let base = (!ones.is_empty()).then_some(&base[..]);
+        for (r, o) in out.chunks_exact_mut(width).enumerate() {
+            let (columns, values) = self.entries.slice(self.row_starts[r]..self.row_starts[r + 1]);
+            weighted_sum(columns, values, w, base, o);
+        }
     }
 
     /// `g = x^T * delta`, with `delta` `rows x width` and `delta_sum` its
@@ -98,14 +137,12 @@ impl SparseBatch {
         assert_eq!(delta.len(), rows * width, "sparse gradient: delta is not rows x width");
         assert_eq!(g.len(), d * width, "sparse gradient: gradient is not d x width");
         self.index_by_column();
-        let zero = vec![0.0; width];
-        with_vectors(|| {
-            for (k, gk) in g.chunks_exact_mut(width).enumerate() {
-                let picks = &self.by_column[self.column_starts[k]..self.column_starts[k + 1]];
-                let base = if self.defaults[k] == 1.0 { delta_sum } else { &zero };
-                weighted_sum(picks, |r| &delta[r * width..(r + 1) * width], base, gk);
-            }
-        });
+        for (k, gk) in g.chunks_exact_mut(width).enumerate() {
+            let (rows_k, values) =
+                self.by_column.slice(self.column_starts[k]..self.column_starts[k + 1]);
+            let base = (self.defaults[k] == 1.0).then_some(delta_sum);
+            weighted_sum(rows_k, values, delta, base, gk);
+        }
     }
 
     /// Sorts the entries by column (rows ascending within one), by counting.
@@ -113,8 +150,8 @@ impl SparseBatch {
         let d = self.d;
         self.column_starts.clear();
         self.column_starts.resize(d + 1, 0);
-        for &(k, _) in &self.entries {
-            self.column_starts[k + 1] += 1;
+        for &k in &self.entries.index {
+            self.column_starts[k as usize + 1] += 1;
         }
         for k in 0..d {
             self.column_starts[k + 1] += self.column_starts[k];
@@ -122,11 +159,17 @@ impl SparseBatch {
         let next = &mut self.next;
         next.clear();
         next.extend_from_slice(&self.column_starts[..d]);
-        self.by_column.clear();
-        self.by_column.resize(self.entries.len(), (0, 0.0));
+        let n = self.entries.len();
+        let by_column = &mut self.by_column;
+        by_column.index.clear();
+        by_column.index.resize(n, 0);
+        by_column.value.clear();
+        by_column.value.resize(n, 0.0);
         for r in 0..self.rows {
-            for &(k, v) in &self.entries[self.row_starts[r]..self.row_starts[r + 1]] {
-                self.by_column[next[k]] = (r, v);
+            for e in self.row_starts[r]..self.row_starts[r + 1] {
+                let k = self.entries.index[e] as usize;
+                by_column.index[next[k]] = r as u32;
+                by_column.value[next[k]] = self.entries.value[e];
                 next[k] += 1;
             }
         }
@@ -136,7 +179,7 @@ impl SparseBatch {
 /// Appends `(k, row[k] - defaults[k])` for every k where they differ
 /// (`!=`, so a NaN counts as different), k ascending.
 #[inline(always)]
-fn push_differences(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) {
+fn push_differences(row: &[f32], defaults: &[f32], out: &mut Entries) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F, checked just above.
@@ -148,7 +191,7 @@ fn push_differences(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) 
 /// [`push_differences`] branch-free over blocks of 64, so that a random mix
 /// costs no mispredictions.
 #[inline(always)]
-fn push_differences_portable(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) {
+fn push_differences_portable(row: &[f32], defaults: &[f32], out: &mut Entries) {
     for (block, (xs, ds)) in row.chunks(64).zip(defaults.chunks(64)).enumerate() {
         let mut mask = 0u64;
         for (j, (x, d)) in xs.iter().zip(ds).enumerate() {
@@ -156,72 +199,200 @@ fn push_differences_portable(row: &[f32], defaults: &[f32], out: &mut Vec<(usize
         }
         while mask != 0 {
             let j = mask.trailing_zeros() as usize;
-            out.push((block * 64 + j, xs[j] - ds[j]));
+            out.push(block * 64 + j, xs[j] - ds[j]);
             mask &= mask - 1;
         }
     }
 }
 
-/// [`push_differences`] by one vector compare per 16 entries.
+/// [`push_differences`] by one vector compare per 16 entries, the
+/// differences and their columns written by compressing stores.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn push_differences_avx512(row: &[f32], defaults: &[f32], out: &mut Vec<(usize, f32)>) {
-    use std::arch::x86_64::{_CMP_NEQ_UQ, _mm512_mask_cmp_ps_mask, _mm512_maskz_loadu_ps};
+fn push_differences_avx512(row: &[f32], defaults: &[f32], out: &mut Entries) {
+    use std::arch::x86_64::{
+        _CMP_NEQ_UQ, _mm512_add_epi32, _mm512_mask_cmp_ps_mask, _mm512_mask_compressstoreu_epi32,
+        _mm512_mask_compressstoreu_ps, _mm512_maskz_loadu_ps, _mm512_set1_epi32, _mm512_setr_epi32,
+        _mm512_sub_ps,
+    };
     let n = row.len().min(defaults.len());
     let mut start = 0;
     while start < n {
         let lanes = (n - start).min(16);
         let live: u16 = if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 };
+        let len = out.len();
+        out.index.reserve(16);
+        out.value.reserve(16);
         // SAFETY: the masked loads read only lanes below `lanes`, which lie
-        // inside both slices (start + lanes <= n).
-        let mut differ = unsafe {
+        // inside both slices (start + lanes <= n); the compressing stores
+        // write at most 16 entries past `len`, inside the capacity reserved
+        // just above, and `set_len` covers exactly the entries written.
+        unsafe {
             let x = _mm512_maskz_loadu_ps(live, row.as_ptr().add(start));
             let d = _mm512_maskz_loadu_ps(live, defaults.as_ptr().add(start));
-            _mm512_mask_cmp_ps_mask::<_CMP_NEQ_UQ>(live, x, d)
-        };
-        while differ != 0 {
-            let k = start + differ.trailing_zeros() as usize;
-            out.push((k, row[k] - defaults[k]));
-            differ &= differ - 1;
+            let differ = _mm512_mask_cmp_ps_mask::<_CMP_NEQ_UQ>(live, x, d);
+            let columns = _mm512_add_epi32(
+                _mm512_set1_epi32(start as i32),
+                _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+            );
+            let written = differ.count_ones() as usize;
+            _mm512_mask_compressstoreu_ps(
+                out.value.as_mut_ptr().add(len).cast(),
+                differ,
+                _mm512_sub_ps(x, d),
+            );
+            _mm512_mask_compressstoreu_epi32(
+                out.index.as_mut_ptr().add(len).cast(),
+                differ,
+                columns,
+            );
+            out.index.set_len(len + written);
+            out.value.set_len(len + written);
         }
         start += 16;
     }
 }
 
-/// `out = base + sum over (i, a) in picks of a * row(i)`, in order (`base`
-/// empty: from zero). The sum is kept in a block of registers, 64 columns at
-/// a time; a one (a one-hot input) adds the row as it is.
+/// `out = base + sum over (i, a) of a * matrix row i`, in order (no base:
+/// from +0), `matrix` having rows of `out.len()`; a one (a one-hot input)
+/// adds the row as it is. The same operations in the same order on every
+/// path, so the same bits.
 #[inline(always)]
-fn weighted_sum<'a>(
-    picks: &[(usize, f32)],
-    row: impl Fn(usize) -> &'a [f32],
-    base: &[f32],
+fn weighted_sum(
+    index: &[u32],
+    value: &[f32],
+    matrix: &[f32],
+    base: Option<&[f32]>,
     out: &mut [f32],
 ) {
-    const BLOCK: usize = 64;
     let width = out.len();
-    let mut start = 0;
-    while start < width {
-        let n = BLOCK.min(width - start);
-        let mut acc = [0.0f32; BLOCK];
-        if !base.is_empty() {
-            acc[..n].copy_from_slice(&base[start..start + n]);
+    assert!(index.len() == value.len() && base.is_none_or(|b| b.len() == width));
+    let rows = matrix.len() / width.max(1);
+    assert!(index.iter().all(|&i| (i as usize) < rows), "sparse entry outside the matrix");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F; every index is a row of `matrix`
+        // (checked above) and `base` has `out`'s length.
+        return unsafe { avx512::weighted_sum(index, value, matrix, base, out) };
+    }
+    weighted_sum_portable(index, value, matrix, base, out)
+}
+
+#[inline(always)]
+fn weighted_sum_portable(
+    index: &[u32],
+    value: &[f32],
+    matrix: &[f32],
+    base: Option<&[f32]>,
+    out: &mut [f32],
+) {
+    let width = out.len();
+    match base {
+        Some(b) => out.copy_from_slice(b),
+        None => out.fill(0.0),
+    }
+    for (&i, &a) in index.iter().zip(value) {
+        let row = &matrix[i as usize * width..(i as usize + 1) * width];
+        if a == 1.0 {
+            out.iter_mut().zip(row).for_each(|(s, v)| *s += v);
+        } else {
+            out.iter_mut().zip(row).for_each(|(s, v)| *s += a * v);
         }
-        for &(i, a) in picks {
-            let r = &row(i)[start..start + n];
-            if n == BLOCK {
-                let r: &[f32; BLOCK] = r.try_into().unwrap_or(&[0.0; BLOCK]);
-                if a == 1.0 {
-                    acc.iter_mut().zip(r).for_each(|(s, v)| *s += v);
-                } else {
-                    acc.iter_mut().zip(r).for_each(|(s, v)| *s += a * v);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::{
+        __m512, _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_mul_ps,
+        _mm512_set1_ps, _mm512_setzero_ps,
+    };
+
+    /// Columns summed in registers at a time (eight vectors).
+    const BLOCK: usize = 128;
+
+    /// [`super::weighted_sum`] with up to 128 columns of the sum in registers.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F; every index is a row of `matrix` (rows of
+    /// `out.len()`), and `base`, if given, has `out`'s length.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn weighted_sum(
+        index: &[u32],
+        value: &[f32],
+        matrix: &[f32],
+        base: Option<&[f32]>,
+        out: &mut [f32],
+    ) {
+        let width = out.len();
+        let mut start = 0;
+        while start < width {
+            let n = (width - start).min(BLOCK);
+            // SAFETY: columns start..start + n of every row touched lie
+            // inside `matrix`, `base` and `out` (the caller's guarantee).
+            unsafe {
+                match n.div_ceil(16) {
+                    8 => block::<8>(index, value, matrix, base, out, start, n),
+                    7 => block::<7>(index, value, matrix, base, out, start, n),
+                    6 => block::<6>(index, value, matrix, base, out, start, n),
+                    5 => block::<5>(index, value, matrix, base, out, start, n),
+                    4 => block::<4>(index, value, matrix, base, out, start, n),
+                    3 => block::<3>(index, value, matrix, base, out, start, n),
+                    2 => block::<2>(index, value, matrix, base, out, start, n),
+                    _ => block::<1>(index, value, matrix, base, out, start, n),
                 }
-            } else {
-                acc.iter_mut().zip(r).for_each(|(s, v)| *s += if a == 1.0 { *v } else { a * v });
+            }
+            start += n;
+        }
+    }
+
+    /// Columns `start..start + n` in `V` vectors, the last one masked.
+    ///
+    /// # Safety
+    /// As [`weighted_sum`], and `n` lies in `16 (V - 1) + 1 ..= 16 V`.
+    #[inline(always)]
+    unsafe fn block<const V: usize>(
+        index: &[u32],
+        value: &[f32],
+        matrix: &[f32],
+        base: Option<&[f32]>,
+        out: &mut [f32],
+        start: usize,
+        n: usize,
+    ) {
+        let width = out.len();
+        let mask = |v: usize| -> u16 {
+            let lanes = n.saturating_sub(16 * v).min(16);
+            if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 }
+        };
+        // SAFETY: every load and store is masked to columns below start + n
+        // of a row inside its slice (the caller's guarantee).
+        unsafe {
+            let mut acc: [__m512; V] = [_mm512_setzero_ps(); V];
+            if let Some(b) = base {
+                for (v, slot) in acc.iter_mut().enumerate() {
+                    *slot = _mm512_maskz_loadu_ps(mask(v), b.as_ptr().add(start + 16 * v));
+                }
+            }
+            for (&i, &a) in index.iter().zip(value) {
+                let row = matrix.as_ptr().add(i as usize * width + start);
+                if a == 1.0 {
+                    for (v, slot) in acc.iter_mut().enumerate() {
+                        let y = _mm512_maskz_loadu_ps(mask(v), row.add(16 * v));
+                        *slot = _mm512_add_ps(*slot, y);
+                    }
+                } else {
+                    let a = _mm512_set1_ps(a);
+                    for (v, slot) in acc.iter_mut().enumerate() {
+                        let y = _mm512_maskz_loadu_ps(mask(v), row.add(16 * v));
+                        *slot = _mm512_add_ps(*slot, _mm512_mul_ps(a, y));
+                    }
+                }
+            }
+            for (v, &slot) in acc.iter().enumerate() {
+                _mm512_mask_storeu_ps(out.as_mut_ptr().add(start + 16 * v), mask(v), slot);
             }
         }
-        out[start..start + n].copy_from_slice(&acc[..n]);
-        start += n;
     }
 }
 
@@ -254,13 +425,47 @@ mod tests {
                     by_hand.push((k, row[k] - defaults[k]));
                 }
             }
-            let (mut portable, mut dispatched) = (Vec::new(), Vec::new());
+            // Appended after what is there already.
+            let (mut portable, mut dispatched) = (Entries::default(), Entries::default());
+            portable.push(7, 0.5);
+            dispatched.push(7, 0.5);
+            by_hand.insert(0, (7, 0.5));
             push_differences_portable(&row, &defaults, &mut portable);
             push_differences(&row, &defaults, &mut dispatched);
-            let bits =
-                |v: &[(usize, f32)]| v.iter().map(|&(k, x)| (k, x.to_bits())).collect::<Vec<_>>();
-            assert_eq!(bits(&portable), bits(&by_hand), "n = {n}");
-            assert_eq!(bits(&dispatched), bits(&by_hand), "n = {n}");
+            let bits = |e: &Entries| {
+                let pairs = e.index.iter().zip(&e.value);
+                pairs.map(|(&k, x)| (k as usize, x.to_bits())).collect::<Vec<_>>()
+            };
+            let want: Vec<_> = by_hand.iter().map(|&(k, x)| (k, x.to_bits())).collect();
+            assert_eq!(bits(&portable), want, "n = {n}");
+            assert_eq!(bits(&dispatched), want, "n = {n}");
+        }
+    }
+
+    #[test]
+    fn every_way_of_summing_rows_agrees() {
+        let width_cases = [1, 5, 16, 17, 64, 128, 130, 300];
+        for width in width_cases {
+            let rows = 9;
+            let matrix: Vec<f32> = (0..rows * width).map(|i| (i as f32 * 0.37).sin()).collect();
+            let index = [3u32, 0, 8, 3];
+            let value = [1.0f32, -0.5, 1.0, 0.25];
+            let base: Vec<f32> = (0..width).map(|j| j as f32 * 0.01).collect();
+            for b in [None, Some(&base[..])] {
+                let mut by_hand = b.map_or(vec![0.0; width], <[f32]>::to_vec);
+                for (&i, &a) in index.iter().zip(&value) {
+                    for j in 0..width {
+                        let v = matrix[i as usize * width + j];
+                        by_hand[j] += if a == 1.0 { v } else { a * v };
+                    }
+                }
+                let (mut portable, mut dispatched) = (vec![f32::NAN; width], vec![f32::NAN; width]);
+                weighted_sum_portable(&index, &value, &matrix, b, &mut portable);
+                weighted_sum(&index, &value, &matrix, b, &mut dispatched);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&portable), bits(&by_hand), "width {width}");
+                assert_eq!(bits(&dispatched), bits(&by_hand), "width {width}");
+            }
         }
     }
 }
