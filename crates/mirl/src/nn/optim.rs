@@ -99,9 +99,10 @@ impl Optimizer {
         // Elementwise, so the same at every vector width.
         let (config, steps) = (self.config, self.steps);
         let (first, second) = (&mut self.first, &mut self.second);
-        super::linalg::with_vectors(|| {
-            Self::apply(config, steps, first, second, params, grads, lr)
-        });
+        super::linalg::with_vectors(
+            #[inline(always)]
+            || Self::apply(config, steps, first, second, params, grads, lr),
+        );
     }
 
     #[inline(always)]
@@ -151,6 +152,39 @@ mod tests {
         // v = 0.01 * 4 = 0.04; p = 1 - 0.1 * 2 / (0.2 + 1e-5)
         let expected = 1.0 - 0.1 * 2.0 / (0.04f32.sqrt() + 1e-5);
         assert!((p[0] - expected).abs() < 1e-6);
+    }
+
+    #[test]
+    fn rmsprop_is_its_rule_entry_by_entry_at_every_vector_width() {
+        // 40 parameters (two vectors of 16 and a tail), zero gradients of
+        // both signs among them, against the rule applied one at a time.
+        let config = OptimizerConfig::default();
+        let OptimizerConfig::Rmsprop { alpha, eps } = config else { unreachable!() };
+        let mut opt = Optimizer::new(config, 40);
+        let mut p: Vec<f32> =
+            (0..40).map(|i| if i == 20 { -0.0 } else { i as f32 * 0.1 }).collect();
+        let mut v: Vec<f32> = vec![0.0; 40];
+        let first: Vec<f32> = (0..40).map(|i| (i as f32 - 20.0) * 0.03).collect();
+        let mut zeros = vec![0.0f32; 40];
+        zeros[20] = -0.0;
+        for (step, g) in [&first, &zeros].into_iter().enumerate() {
+            opt.step(&mut p, g, 0.01);
+            for i in 0..40 {
+                v[i] = alpha * v[i] + (1.0 - alpha) * g[i] * g[i];
+            }
+            assert_eq!(opt.second, v, "step {step}");
+        }
+        let mut by_hand: Vec<f32> =
+            (0..40).map(|i| if i == 20 { -0.0 } else { i as f32 * 0.1 }).collect();
+        let mut w = vec![0.0f32; 40];
+        for g in [&first, &zeros] {
+            for i in 0..40 {
+                w[i] = alpha * w[i] + (1.0 - alpha) * g[i] * g[i];
+                by_hand[i] -= 0.01 * g[i] / (w[i].sqrt() + eps);
+            }
+        }
+        let bits = |x: &[f32]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&p), bits(&by_hand));
     }
 
     #[test]

@@ -90,15 +90,19 @@ impl SparseBatch {
         counts.resize(d, 0);
         let (defaults, entries, row_starts) =
             (&mut self.defaults, &mut self.entries, &mut self.row_starts);
-        with_vectors(|| {
-            for row in x.chunks_exact(d) {
-                for (count, &v) in counts.iter_mut().zip(row) {
-                    *count += u32::from(v == 1.0);
+        with_vectors(
+            #[inline(always)]
+            || {
+                for row in x.chunks_exact(d) {
+                    for (count, &v) in counts.iter_mut().zip(row) {
+                        *count += u32::from(v == 1.0);
+                    }
                 }
-            }
-            defaults.clear();
-            defaults.extend(counts.iter().map(|&n| if 2 * n as usize > rows { 1.0 } else { 0.0 }));
-        });
+                defaults.clear();
+                defaults
+                    .extend(counts.iter().map(|&n| if 2 * n as usize > rows { 1.0 } else { 0.0 }));
+            },
+        );
         entries.clear();
         row_starts.clear();
         row_starts.push(0);
@@ -205,49 +209,49 @@ fn push_differences_portable(row: &[f32], defaults: &[f32], out: &mut Entries) {
     }
 }
 
-/// [`push_differences`] by one vector compare per 16 entries, the
-/// differences and their columns written by compressing stores.
+/// [`push_differences`] by one vector compare per 16 entries; the
+/// differences and their columns of a block are compressed in registers
+/// and stored whole into reserved space (a compressing store to memory is
+/// slow on many CPUs), a block without any skipped at once.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn push_differences_avx512(row: &[f32], defaults: &[f32], out: &mut Entries) {
     use std::arch::x86_64::{
-        _CMP_NEQ_UQ, _mm512_add_epi32, _mm512_mask_cmp_ps_mask, _mm512_mask_compressstoreu_epi32,
-        _mm512_mask_compressstoreu_ps, _mm512_maskz_loadu_ps, _mm512_set1_epi32, _mm512_setr_epi32,
-        _mm512_sub_ps,
+        _CMP_NEQ_UQ, _mm512_add_epi32, _mm512_mask_cmp_ps_mask, _mm512_maskz_compress_epi32,
+        _mm512_maskz_compress_ps, _mm512_maskz_loadu_ps, _mm512_set1_epi32, _mm512_setr_epi32,
+        _mm512_storeu_epi32, _mm512_storeu_ps, _mm512_sub_ps,
     };
     let n = row.len().min(defaults.len());
+    let lane_index = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
     let mut start = 0;
     while start < n {
         let lanes = (n - start).min(16);
         let live: u16 = if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 };
-        let len = out.len();
-        out.index.reserve(16);
-        out.value.reserve(16);
         // SAFETY: the masked loads read only lanes below `lanes`, which lie
-        // inside both slices (start + lanes <= n); the compressing stores
-        // write at most 16 entries past `len`, inside the capacity reserved
-        // just above, and `set_len` covers exactly the entries written.
-        unsafe {
+        // inside both slices (start + lanes <= n).
+        let (x, d, differ) = unsafe {
             let x = _mm512_maskz_loadu_ps(live, row.as_ptr().add(start));
             let d = _mm512_maskz_loadu_ps(live, defaults.as_ptr().add(start));
-            let differ = _mm512_mask_cmp_ps_mask::<_CMP_NEQ_UQ>(live, x, d);
-            let columns = _mm512_add_epi32(
-                _mm512_set1_epi32(start as i32),
-                _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-            );
-            let written = differ.count_ones() as usize;
-            _mm512_mask_compressstoreu_ps(
-                out.value.as_mut_ptr().add(len).cast(),
-                differ,
-                _mm512_sub_ps(x, d),
-            );
-            _mm512_mask_compressstoreu_epi32(
-                out.index.as_mut_ptr().add(len).cast(),
-                differ,
-                columns,
-            );
-            out.index.set_len(len + written);
-            out.value.set_len(len + written);
+            (x, d, _mm512_mask_cmp_ps_mask::<_CMP_NEQ_UQ>(live, x, d))
+        };
+        if differ != 0 {
+            let len = out.len();
+            out.index.reserve(16);
+            out.value.reserve(16);
+            let columns = _mm512_add_epi32(_mm512_set1_epi32(start as i32), lane_index);
+            // SAFETY: the stores write 16 entries from `len`, inside the
+            // capacity reserved just above; `set_len` covers only the
+            // `count_ones` entries that are differences (the rest of the
+            // vector is spare capacity, overwritten later).
+            unsafe {
+                let values = _mm512_maskz_compress_ps(differ, _mm512_sub_ps(x, d));
+                let columns = _mm512_maskz_compress_epi32(differ, columns);
+                _mm512_storeu_ps(out.value.as_mut_ptr().add(len), values);
+                _mm512_storeu_epi32(out.index.as_mut_ptr().add(len).cast(), columns);
+                let written = differ.count_ones() as usize;
+                out.index.set_len(len + written);
+                out.value.set_len(len + written);
+            }
         }
         start += 16;
     }
