@@ -176,7 +176,7 @@ mod tests {
         }
         let mut by_hand: Vec<f32> =
             (0..40).map(|i| if i == 20 { -0.0 } else { i as f32 * 0.1 }).collect();
-        let mut w = vec![0.0f32; 40];
+        let mut w = [0.0f32; 40];
         for g in [&first, &zeros] {
             for i in 0..40 {
                 w[i] = alpha * w[i] + (1.0 - alpha) * g[i] * g[i];
