@@ -76,6 +76,9 @@ struct Activations {
     /// The entries of the batch last read into these buffers that differ
     /// from their column's default (the sparse first layer's input).
     sparse: SparseBatch,
+    /// The same for each step of a rollout (step t's rows at `t * n..`), so
+    /// that the update can build its batch's from them.
+    sparse_steps: Vec<SparseBatch>,
 }
 
 impl Activations {
@@ -95,13 +98,15 @@ impl Activations {
     }
 }
 
-/// The forward pass of `obs` (whole rows) into rows `offset..` of `acts`.
+/// The forward pass of `obs` (whole rows) into rows `offset..` of `acts`;
+/// `step`, for a rollout's, keeps its sparse entries apart.
 fn forward_rows(
     layers: &Layers,
     params: &[f32],
     acts: &mut Activations,
     obs: &[f32],
     offset: usize,
+    step: Option<usize>,
 ) {
     let d = layers.obs_len;
     assert_eq!(obs.len() % d, 0, "observation batch is not a whole number of rows");
@@ -115,8 +120,17 @@ fn forward_rows(
             matmul(MatRef::new(obs, rows, d), weight, MatMut::new(first_out, rows, width))
         }
         FirstLayer::Sparse => {
-            acts.sparse.read(obs, d);
-            acts.sparse.forward(weight.data, first_out);
+            let sparse = match step {
+                Some(t) => {
+                    if acts.sparse_steps.len() <= t {
+                        acts.sparse_steps.resize_with(t + 1, SparseBatch::default);
+                    }
+                    &mut acts.sparse_steps[t]
+                }
+                None => &mut acts.sparse,
+            };
+            sparse.read(obs, d);
+            sparse.forward(weight.data, first_out);
         }
     }
     add_bias_tanh(first_out, &params[layers.first.b..layers.first.b + width], true);
@@ -297,19 +311,21 @@ impl FusedMlp {
         batch: &UpdateBatch<'_>,
         weights: &LossWeights,
     ) -> UpdateStats {
-        forward_rows(&self.layers, &self.params, &mut self.scratch, batch.observations, 0);
+        forward_rows(&self.layers, &self.params, &mut self.scratch, batch.observations, 0, None);
         let acts = std::mem::take(&mut self.scratch);
-        let stats = self.gradients_from(&acts, batch, weights);
+        let stats = self.gradients_from(&acts, batch, weights, 0);
         self.scratch = acts;
         stats
     }
 
-    /// The gradient of `batch` given its forward activations in `acts`.
+    /// The gradient of `batch` given its forward activations in `acts`,
+    /// which are those of `rollout_steps` rollout steps (or 0: one forward).
     fn gradients_from(
         &mut self,
         acts: &Activations,
         batch: &UpdateBatch<'_>,
         weights: &LossWeights,
+        rollout_steps: usize,
     ) -> UpdateStats {
         let rows = batch.actions.len();
         assert!(
@@ -355,13 +371,20 @@ impl FusedMlp {
             stats.value_loss += err * err * inv;
             delta[r] = weights.vf_coef * 2.0 * err * inv;
         }
-        self.backward(acts, batch.observations, rows);
+        self.backward(acts, batch.observations, rows, rollout_steps);
         stats.grad_norm = super::linalg::sum_of_squares(&self.grads).sqrt() as f32;
         stats
     }
 
-    /// Back-propagates the output deltas already in place.
-    fn backward(&mut self, acts: &Activations, observations: &[f32], rows: usize) {
+    /// Back-propagates the output deltas already in place; `acts` are of
+    /// `rollout_steps` rollout steps (or 0: one forward pass).
+    fn backward(
+        &mut self,
+        acts: &Activations,
+        observations: &[f32],
+        rows: usize,
+        rollout_steps: usize,
+    ) {
         let (layers, params, grads, deltas) =
             (&self.layers, &self.params, &mut self.grads, &mut self.deltas);
         let (h0, width) = (layers.h0, 2 * layers.h0);
@@ -414,7 +437,12 @@ impl FusedMlp {
                 MatMut::new(gw, d, width),
             ),
             FirstLayer::Sparse => {
-                deltas.sparse.read(observations, d);
+                match acts.sparse_steps.get(..rollout_steps) {
+                    Some(parts) if rollout_steps > 0 => {
+                        deltas.sparse.read_parts(parts, observations, d)
+                    }
+                    _ => deltas.sparse.read(observations, d),
+                }
                 deltas.sparse.weight_gradient(first_delta, gb, gw);
             }
         }
@@ -444,7 +472,7 @@ impl FusedMlp {
         if rows == 0 {
             return 0.0;
         }
-        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
+        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0, None);
         let acts = std::mem::take(&mut self.scratch);
         self.deltas.ensure(&self.layers, rows);
         let a = self.shape.actions;
@@ -462,7 +490,7 @@ impl FusedMlp {
         }
         let last = self.layers.critic.len() - 1;
         self.deltas.critic[last][..rows].fill(0.0);
-        self.backward(&acts, observations, rows);
+        self.backward(&acts, observations, rows, 0);
         self.scratch = acts;
         let norm =
             self.grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>().sqrt() as f32;
@@ -525,7 +553,7 @@ impl ActorCritic for FusedMlp {
     }
 
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]) {
-        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0);
+        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0, None);
         outputs(&self.scratch, self.shape.actions, 0, observations.len() / self.layers.obs_len)
     }
 
@@ -535,7 +563,14 @@ impl ActorCritic for FusedMlp {
             self.rollout_steps.clear();
         }
         if self.rollout_steps.len() == step && self.rollout_steps.iter().all(|&r| r == rows) {
-            forward_rows(&self.layers, &self.params, &mut self.rollout, observations, step * rows);
+            forward_rows(
+                &self.layers,
+                &self.params,
+                &mut self.rollout,
+                observations,
+                step * rows,
+                Some(step),
+            );
             self.rollout_steps.push(rows);
             outputs(&self.rollout, self.shape.actions, step * rows, rows)
         } else {
@@ -566,7 +601,8 @@ impl ActorCritic for FusedMlp {
             return self.update(batch, weights, lr);
         }
         let acts = std::mem::take(&mut self.rollout);
-        let stats = self.gradients_from(&acts, batch, weights);
+        let steps = self.rollout_steps.len();
+        let stats = self.gradients_from(&acts, batch, weights, steps);
         self.rollout = acts;
         self.apply(&stats, weights, lr);
         stats

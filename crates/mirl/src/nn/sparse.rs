@@ -116,6 +116,54 @@ impl SparseBatch {
         }
     }
 
+    /// Reads a `rows x d` batch whose rows are, in order, exactly those of
+    /// `parts` (each read from its rows): the same result as
+    /// [`SparseBatch::read`] of `x`. The column counts add up; a part whose
+    /// defaults are the batch's brings its entries as they are, and only the
+    /// rows of a part with other defaults are scanned again.
+    pub fn read_parts(&mut self, parts: &[SparseBatch], x: &[f32], d: usize) {
+        let rows: usize = parts.iter().map(|p| p.rows).sum();
+        let whole = parts.iter().all(|p| p.d == d && p.counts.len() == d);
+        if !whole || x.len() != rows * d {
+            return self.read(x, d);
+        }
+        self.d = d;
+        self.rows = rows;
+        self.counts.clear();
+        self.counts.resize(d, 0);
+        for part in parts {
+            for (total, &n) in self.counts.iter_mut().zip(&part.counts) {
+                *total += n;
+            }
+        }
+        self.defaults.clear();
+        self.defaults
+            .extend(self.counts.iter().map(|&n| if 2 * n as usize > rows { 1.0 } else { 0.0 }));
+        self.entries.clear();
+        self.row_starts.clear();
+        self.row_starts.push(0);
+        let mut first_row = 0;
+        for part in parts {
+            if part.defaults == self.defaults {
+                let offset = self.entries.len();
+                self.entries.index.extend_from_slice(&part.entries.index);
+                self.entries.value.extend_from_slice(&part.entries.value);
+                self.row_starts.extend(part.row_starts[1..].iter().map(|&s| offset + s));
+            } else {
+                let part_rows = &x[first_row * d..(first_row + part.rows) * d];
+                for row in part_rows.chunks_exact(d) {
+                    push_differences(row, &self.defaults, &mut self.entries);
+                    self.row_starts.push(self.entries.len());
+                }
+            }
+            first_row += part.rows;
+        }
+        self.ones.clear();
+        for k in (0..d).filter(|&k| self.defaults[k] == 1.0) {
+            self.ones.push(k, 1.0);
+        }
+    }
+
     /// `out = x * w`, `w` being `d x width` row-major and `out` `rows x width`.
     pub fn forward(&mut self, w: &[f32], out: &mut [f32]) {
         let (d, rows) = (self.d, self.rows);
@@ -471,5 +519,56 @@ mod tests {
                 assert_eq!(bits(&dispatched), bits(&by_hand), "width {width}");
             }
         }
+    }
+
+    /// Every field that the forward and the gradient read.
+    fn fields(
+        b: &SparseBatch,
+    ) -> (usize, usize, Vec<u32>, Vec<u32>, Vec<u32>, Vec<usize>, Vec<u32>) {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let mut values = bits(&b.entries.value);
+        values.extend(bits(&b.defaults));
+        (
+            b.d,
+            b.rows,
+            b.entries.index.clone(),
+            values,
+            b.ones.index.clone(),
+            b.row_starts.clone(),
+            b.counts.clone(),
+        )
+    }
+
+    #[test]
+    fn a_batch_read_from_its_parts_is_the_batch_read_whole() {
+        // Five parts of 4 rows of 40 columns. Columns 0..10 are ones in
+        // every row (default 1 in each part and in the whole); columns
+        // 10..13 are ones in parts 0 and 1 only (default 1 there, 0 in the
+        // whole: those parts are scanned again); the rest a few scattered
+        // values, a 0.5 among them.
+        let (d, rows_per_part, parts_n) = (40, 4, 5);
+        let mut x = vec![0.0f32; parts_n * rows_per_part * d];
+        for (r, row) in x.chunks_exact_mut(d).enumerate() {
+            row[..10].fill(1.0);
+            if r < 2 * rows_per_part {
+                row[10..13].fill(1.0);
+            }
+            row[13 + (r * 7) % 27] = 1.0;
+            row[13 + (r * 11) % 27] = 0.5;
+        }
+        let mut parts = vec![SparseBatch::default(); parts_n];
+        for (part, rows) in parts.iter_mut().zip(x.chunks_exact(rows_per_part * d)) {
+            part.read(rows, d);
+        }
+        assert_eq!(parts[0].defaults[10], 1.0, "the test needs parts with other defaults");
+        let mut whole = SparseBatch::default();
+        whole.read(&x, d);
+        assert_eq!(whole.defaults[10], 0.0);
+        let mut from_parts = SparseBatch::default();
+        from_parts.read_parts(&parts, &x, d);
+        assert_eq!(fields(&from_parts), fields(&whole));
+        // Parts that do not add up to the batch: read whole.
+        from_parts.read_parts(&parts[1..], &x, d);
+        assert_eq!(fields(&from_parts), fields(&whole));
     }
 }
