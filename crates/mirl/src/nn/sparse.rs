@@ -521,21 +521,19 @@ mod tests {
         }
     }
 
-    /// Every field that the forward and the gradient read.
-    fn fields(
-        b: &SparseBatch,
-    ) -> (usize, usize, Vec<u32>, Vec<u32>, Vec<u32>, Vec<usize>, Vec<u32>) {
+    /// Every field that the forward and the gradient read, values as bits.
+    fn fields(b: &SparseBatch) -> String {
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        let mut values = bits(&b.entries.value);
-        values.extend(bits(&b.defaults));
-        (
+        format!(
+            "{} {} {:?} {:?} {:?} {:?} {:?} {:?}",
             b.d,
             b.rows,
-            b.entries.index.clone(),
-            values,
-            b.ones.index.clone(),
-            b.row_starts.clone(),
-            b.counts.clone(),
+            b.entries.index,
+            bits(&b.entries.value),
+            bits(&b.defaults),
+            b.ones.index,
+            b.row_starts,
+            b.counts
         )
     }
 
