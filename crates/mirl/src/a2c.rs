@@ -213,7 +213,7 @@ impl<M: ActorCritic> A2c<M> {
         if self.final_rows.is_empty() {
             return Vec::new();
         }
-        let (_, values) = self.model.forward(&self.final_obs);
+        let values = self.model.values(&self.final_obs);
         self.final_rows.iter().zip(values).map(|(&i, &v)| (i, self.config.gamma * v)).collect()
     }
 
@@ -332,7 +332,7 @@ impl<M: ActorCritic> A2c<M> {
                 }
                 env.drain_episodes(|e| log.curve.push(steps, e.episode_return));
             }
-            let (_, last_values) = self.model.forward(env.observations());
+            let last_values = self.model.values(env.observations());
             self.last_values.copy_from_slice(last_values);
             let stats = self.learn(steps, options.budget, true);
             progress(steps);

@@ -14,11 +14,22 @@ pub fn uniform_f32(rng: &mut impl Rng) -> f32 {
 /// Samples an action from logits with one uniform draw (inverse CDF).
 pub fn sample_action(logits: &[f32], uniform: f32) -> usize {
     let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let total: f32 = logits.iter().map(|z| (z - max).exp()).sum();
+    // The exponentials once, where they fit on the stack (the same values
+    // either way: `exp` of the same argument).
+    const SMALL: usize = 16;
+    let mut kept = [0.0f32; SMALL];
+    let small = logits.len() <= SMALL;
+    if small {
+        for (e, z) in kept.iter_mut().zip(logits) {
+            *e = (z - max).exp();
+        }
+    }
+    let weight = |j: usize| if small { kept[j] } else { (logits[j] - max).exp() };
+    let total: f32 = (0..logits.len()).map(weight).sum();
     let target = uniform * total;
     let mut acc = 0.0;
-    for (j, z) in logits.iter().enumerate() {
-        acc += (z - max).exp();
+    for j in 0..logits.len() {
+        acc += weight(j);
         if target < acc {
             return j;
         }

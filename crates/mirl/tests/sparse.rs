@@ -126,3 +126,22 @@ fn updates_stay_together_and_each_path_repeats_bit_for_bit() {
     assert!(apart < 1e-4 * moved.max(1.0), "dense and sparse are {apart:e} apart");
     assert_eq!(sparse.parameters(), again.parameters(), "the sparse path is deterministic");
 }
+
+#[test]
+fn the_values_alone_are_the_forward_passs_values_bit_for_bit() {
+    // Each first layer, widths of whole and partial blocks, one row and many.
+    for (hidden, rows, seed) in [(vec![64, 64], 16, 11), (vec![40], 3, 12), (vec![20, 20], 1, 13)] {
+        let shape = MlpShape { obs_len: 90, hidden, actions: 5 };
+        let (dense, sparse) = pair(&shape, seed);
+        for mut net in [dense, sparse] {
+            let b = batch(shape.obs_len, rows, seed);
+            let full: Vec<u32> = net.forward(&b.obs).1.iter().map(|v| v.to_bits()).collect();
+            // A different batch first, so that nothing is left over from it.
+            let other = batch(shape.obs_len, rows + 2, seed + 100);
+            net.forward(&other.obs);
+            let alone: Vec<u32> = net.values(&b.obs).iter().map(|v| v.to_bits()).collect();
+            assert_eq!(alone, full, "{:?}, {rows} rows", net.first_layer());
+            assert!(alone.iter().any(|&v| v != 0));
+        }
+    }
+}

@@ -98,6 +98,17 @@ impl Activations {
     }
 }
 
+/// Which outputs a forward pass computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Outputs {
+    /// Logits and values.
+    Both,
+    /// Values alone: the critic's columns of the first layer and its branch
+    /// (the same numbers as [`Outputs::Both`] gives them: every output is
+    /// its own sum).
+    Values,
+}
+
 /// The forward pass of `obs` (whole rows) into rows `offset..` of `acts`;
 /// `step`, for a rollout's, keeps its sparse entries apart.
 fn forward_rows(
@@ -107,6 +118,7 @@ fn forward_rows(
     obs: &[f32],
     offset: usize,
     step: Option<usize>,
+    wanted: Outputs,
 ) {
     let d = layers.obs_len;
     assert_eq!(obs.len() % d, 0, "observation batch is not a whole number of rows");
@@ -115,10 +127,15 @@ fn forward_rows(
     acts.ensure(layers, offset + rows);
     let first_out = &mut acts.first[offset * width..(offset + rows) * width];
     let weight = layers.first.weight(params);
+    // The first layer's columns this pass needs: all, or the critic's.
+    let start = if wanted == Outputs::Values { h0 } else { 0 };
+    let columns = width - start;
     match layers.first_layer {
-        FirstLayer::Dense => {
-            matmul(MatRef::new(obs, rows, d), weight, MatMut::new(first_out, rows, width))
-        }
+        FirstLayer::Dense => matmul(
+            MatRef::new(obs, rows, d),
+            weight.columns(start, columns),
+            MatMut::strided(first_out, rows, columns, width, start),
+        ),
         FirstLayer::Sparse => {
             let sparse = match step {
                 Some(t) => {
@@ -130,11 +147,21 @@ fn forward_rows(
                 None => &mut acts.sparse,
             };
             sparse.read(obs, d);
-            sparse.forward(weight.data, first_out);
+            sparse.forward(weight.data, start..width, &mut first_out[start..], width);
         }
     }
-    add_bias_tanh(first_out, &params[layers.first.b..layers.first.b + width], true);
+    let bias = &params[layers.first.b + start..layers.first.b + width];
+    if start == 0 {
+        add_bias_tanh(first_out, bias, true);
+    } else {
+        for row in first_out.chunks_exact_mut(width) {
+            add_bias_tanh(&mut row[start..], bias, true);
+        }
+    }
     for critic in [false, true] {
+        if !critic && wanted == Outputs::Values {
+            continue;
+        }
         let (branch, columns) = layers.branch(critic);
         let outputs = if critic { &mut acts.critic } else { &mut acts.actor };
         let last = branch.len() - 1;
@@ -180,6 +207,9 @@ pub struct FusedMlp {
     rollout_steps: Vec<usize>,
     /// Loss gradients with respect to each layer output.
     deltas: Activations,
+    /// Ranges of `grads` the last backward pass left at +0 (the rows of
+    /// inputs a sparse batch never touched), for the optimiser to skip.
+    zero_grads: Vec<std::ops::Range<usize>>,
 }
 
 /// Gains of SB3's orthogonal init.
@@ -241,6 +271,7 @@ impl FusedMlp {
             rollout: Activations::default(),
             rollout_steps: Vec::new(),
             deltas: Activations::default(),
+            zero_grads: Vec::new(),
         };
         net.initialise(seed);
         Ok(net)
@@ -311,7 +342,15 @@ impl FusedMlp {
         batch: &UpdateBatch<'_>,
         weights: &LossWeights,
     ) -> UpdateStats {
-        forward_rows(&self.layers, &self.params, &mut self.scratch, batch.observations, 0, None);
+        forward_rows(
+            &self.layers,
+            &self.params,
+            &mut self.scratch,
+            batch.observations,
+            0,
+            None,
+            Outputs::Both,
+        );
         let acts = std::mem::take(&mut self.scratch);
         let stats = self.gradients_from(&acts, batch, weights, 0);
         self.scratch = acts;
@@ -341,6 +380,7 @@ impl FusedMlp {
         let (logits, values) = outputs(acts, a, 0, rows);
         let last = self.layers.actor.len() - 1;
         let delta = &mut self.deltas.actor[last];
+        let mut probs = vec![0.0f32; a];
         for r in 0..rows {
             let z = &logits[r * a..(r + 1) * a];
             let g = &mut delta[r * a..(r + 1) * a];
@@ -351,7 +391,8 @@ impl FusedMlp {
             for j in 0..a {
                 let logp = z[j] - lse;
                 g[j] = logp; // temporarily log-probabilities
-                entropy -= logp.exp() * logp;
+                probs[j] = logp.exp();
+                entropy -= probs[j] * logp;
             }
             let action = batch.actions[r] as usize;
             let adv = batch.advantages[r];
@@ -359,7 +400,7 @@ impl FusedMlp {
             stats.entropy += entropy * inv;
             for (j, gj) in g.iter_mut().enumerate() {
                 let logp = *gj;
-                let p = logp.exp();
+                let p = probs[j];
                 let onehot = if j == action { 1.0 } else { 0.0 };
                 *gj = -adv * inv * (onehot - p) + weights.ent_coef * inv * p * (logp + entropy);
             }
@@ -387,6 +428,7 @@ impl FusedMlp {
     ) {
         let (layers, params, grads, deltas) =
             (&self.layers, &self.params, &mut self.grads, &mut self.deltas);
+        self.zero_grads.clear();
         let (h0, width) = (layers.h0, 2 * layers.h0);
         let first_out = &acts.first[..rows * width];
         for critic in [false, true] {
@@ -444,6 +486,13 @@ impl FusedMlp {
                     _ => deltas.sparse.read(observations, d),
                 }
                 deltas.sparse.weight_gradient(first_delta, gb, gw);
+                for k in deltas.sparse.untouched_columns() {
+                    let rows = layers.first.w + k * width..layers.first.w + (k + 1) * width;
+                    match self.zero_grads.last_mut() {
+                        Some(last) if last.end == rows.start => last.end = rows.end,
+                        _ => self.zero_grads.push(rows),
+                    }
+                }
             }
         }
     }
@@ -472,7 +521,15 @@ impl FusedMlp {
         if rows == 0 {
             return 0.0;
         }
-        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0, None);
+        forward_rows(
+            &self.layers,
+            &self.params,
+            &mut self.scratch,
+            observations,
+            0,
+            None,
+            Outputs::Both,
+        );
         let acts = std::mem::take(&mut self.scratch);
         self.deltas.ensure(&self.layers, rows);
         let a = self.shape.actions;
@@ -522,7 +579,7 @@ impl FusedMlp {
                 super::linalg::scale(&mut self.grads, coef);
             }
         }
-        self.optimizer.step(&mut self.params, &self.grads, lr);
+        self.optimizer.step_with_zeros(&mut self.params, &self.grads, lr, &self.zero_grads);
         self.rollout_steps.clear();
     }
 
@@ -553,8 +610,23 @@ impl ActorCritic for FusedMlp {
     }
 
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]) {
-        forward_rows(&self.layers, &self.params, &mut self.scratch, observations, 0, None);
+        forward_rows(
+            &self.layers,
+            &self.params,
+            &mut self.scratch,
+            observations,
+            0,
+            None,
+            Outputs::Both,
+        );
         outputs(&self.scratch, self.shape.actions, 0, observations.len() / self.layers.obs_len)
+    }
+
+    fn values(&mut self, observations: &[f32]) -> &[f32] {
+        let (layers, params) = (&self.layers, &self.params);
+        forward_rows(layers, params, &mut self.scratch, observations, 0, None, Outputs::Values);
+        let rows = observations.len() / self.layers.obs_len;
+        outputs(&self.scratch, self.shape.actions, 0, rows).1
     }
 
     fn forward_step(&mut self, step: usize, observations: &[f32]) -> (&[f32], &[f32]) {
@@ -570,6 +642,7 @@ impl ActorCritic for FusedMlp {
                 observations,
                 step * rows,
                 Some(step),
+                Outputs::Both,
             );
             self.rollout_steps.push(rows);
             outputs(&self.rollout, self.shape.actions, step * rows, rows)

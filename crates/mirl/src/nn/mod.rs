@@ -94,6 +94,11 @@ pub trait ActorCritic: Send {
     /// Forward pass over `observations.len() / obs_len` rows: the action
     /// logits (`rows x actions`) and state values (`rows`).
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]);
+    /// The state values of `observations`, exactly as
+    /// [`ActorCritic::forward`] gives them; an engine may skip the actor.
+    fn values(&mut self, observations: &[f32]) -> &[f32] {
+        self.forward(observations).1
+    }
     /// The forward pass of rollout step `step` (0, 1, ... in order, the same
     /// number of rows each). An engine may keep its activations so that
     /// [`ActorCritic::update_rollout`] need not compute them again; by

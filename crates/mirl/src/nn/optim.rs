@@ -95,13 +95,53 @@ impl Optimizer {
 
     /// One step: `params -= update(grads)`.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32], lr: f32) {
+        self.step_with_zeros(params, grads, lr, &[]);
+    }
+
+    /// [`Optimizer::step`], told that the gradients in `zeros` (sorted,
+    /// disjoint ranges) are all +0: RMSprop's rule there is `v = alpha v`
+    /// and p unchanged (+0 added, +0 subtracted), which is what it then
+    /// computes, without the square roots and divisions; Adam's moments
+    /// still move p, so it takes its full rule everywhere. The result is
+    /// the same bits as [`Optimizer::step`].
+    pub fn step_with_zeros(
+        &mut self,
+        params: &mut [f32],
+        grads: &[f32],
+        lr: f32,
+        zeros: &[std::ops::Range<usize>],
+    ) {
+        debug_assert!(zeros.iter().all(|z| grads[z.clone()].iter().all(|g| g.to_bits() == 0)));
+        debug_assert!(zeros.windows(2).all(|w| w[0].end <= w[1].start));
         self.steps += 1;
         // Elementwise, so the same at every vector width.
         let (config, steps) = (self.config, self.steps);
         let (first, second) = (&mut self.first, &mut self.second);
+        let zeros = match config {
+            OptimizerConfig::Rmsprop { .. } => zeros,
+            OptimizerConfig::Adam { .. } => &[],
+        };
         super::linalg::with_vectors(
             #[inline(always)]
-            || Self::apply(config, steps, first, second, params, grads, lr),
+            || {
+                let mut done = 0;
+                for zero in zeros.iter().chain(std::iter::once(&(params.len()..params.len()))) {
+                    let live = done..zero.start;
+                    Self::apply(
+                        config,
+                        steps,
+                        first.get_mut(live.clone()).unwrap_or_default(),
+                        &mut second[live.clone()],
+                        &mut params[live.clone()],
+                        &grads[live],
+                        lr,
+                    );
+                    if let OptimizerConfig::Rmsprop { alpha, .. } = config {
+                        second[zero.clone()].iter_mut().for_each(|v| *v *= alpha);
+                    }
+                    done = zero.end;
+                }
+            },
         );
     }
 
@@ -185,6 +225,37 @@ mod tests {
         }
         let bits = |x: &[f32]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&p), bits(&by_hand));
+    }
+
+    #[test]
+    fn a_step_told_of_zero_gradients_is_the_full_step() {
+        for config in [
+            OptimizerConfig::default(),
+            OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
+        ] {
+            let mut grads: Vec<f32> =
+                (0..100).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.01).collect();
+            let zeros = [0..7, 20..36, 36..40, 99..100];
+            for z in &zeros {
+                grads[z.clone()].fill(0.0);
+            }
+            let (mut full, mut told) = (Optimizer::new(config, 100), Optimizer::new(config, 100));
+            let start: Vec<f32> = (0..100).map(|i| i as f32 * 0.1 - 3.0).collect();
+            let (mut p, mut q) = (start.clone(), start);
+            for step in 0..3 {
+                // A first step of non-zero gradients everywhere, so that v
+                // is not zero where the later steps skip.
+                let g: Vec<f32> = if step == 0 { vec![0.5; 100] } else { grads.clone() };
+                let z: &[std::ops::Range<usize>] = if step == 0 { &[] } else { &zeros };
+                full.step(&mut p, &g, 0.01);
+                told.step_with_zeros(&mut q, &g, 0.01, z);
+                let bits = |x: &[f32]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&p), bits(&q), "{config:?} step {step}");
+                assert_eq!(bits(&full.second), bits(&told.second), "{config:?} step {step}");
+                assert_eq!(bits(&full.first), bits(&told.first), "{config:?} step {step}");
+            }
+            assert!(told.second[0] > 0.0, "the skipped state moved");
+        }
     }
 
     #[test]

@@ -164,21 +164,35 @@ impl SparseBatch {
         }
     }
 
-    /// `out = x * w`, `w` being `d x width` row-major and `out` `rows x width`.
-    pub fn forward(&mut self, w: &[f32], out: &mut [f32]) {
-        let (d, rows) = (self.d, self.rows);
+    /// `out = x * w[:, columns]`, `w` being `d x width` row-major and `out`
+    /// `rows x columns.len()` with row stride `out_stride`.
+    pub fn forward(
+        &mut self,
+        w: &[f32],
+        columns: std::ops::Range<usize>,
+        out: &mut [f32],
+        out_stride: usize,
+    ) {
+        let (d, rows, n) = (self.d, self.rows, columns.len());
         assert!(d > 0 && w.len().is_multiple_of(d), "sparse forward: weight is not d x width");
         let width = w.len() / d;
-        assert_eq!(out.len(), rows * width, "sparse forward: output is not rows x width");
+        assert!(columns.end <= width, "sparse forward: columns outside the weight");
+        assert!(n <= out_stride, "sparse forward: output rows overlap");
+        assert!(
+            rows == 0 || out.len() >= (rows - 1) * out_stride + n,
+            "sparse forward: output is not rows x columns"
+        );
+        let w = &w[columns.start..];
         let base = &mut self.base;
         base.clear();
-        base.resize(width, 0.0);
+        base.resize(n, 0.0);
         let (ones, ones_values) = self.ones.slice(0..self.ones.len());
-        weighted_sum(ones, ones_values, w, None, base);
+        weighted_sum(ones, ones_values, w, width, None, base);
         let base = (!ones.is_empty()).then_some(&base[..]);
-        for (r, o) in out.chunks_exact_mut(width).enumerate() {
+        for r in 0..rows {
             let (columns, values) = self.entries.slice(self.row_starts[r]..self.row_starts[r + 1]);
-            weighted_sum(columns, values, w, base, o);
+            let o = &mut out[r * out_stride..r * out_stride + n];
+            weighted_sum(columns, values, w, width, base, o);
         }
     }
 
@@ -193,8 +207,16 @@ impl SparseBatch {
             let (rows_k, values) =
                 self.by_column.slice(self.column_starts[k]..self.column_starts[k + 1]);
             let base = (self.defaults[k] == 1.0).then_some(delta_sum);
-            weighted_sum(rows_k, values, delta, base, gk);
+            weighted_sum(rows_k, values, delta, width, base, gk);
         }
+    }
+
+    /// The columns that [`SparseBatch::weight_gradient`] left at +0: no
+    /// entry and a default of 0 (ascending; valid after that call).
+    pub fn untouched_columns(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.d).filter(|&k| {
+            self.column_starts.get(k) == self.column_starts.get(k + 1) && self.defaults[k] == 0.0
+        })
     }
 
     /// Sorts the entries by column (rows ascending within one), by counting.
@@ -306,28 +328,30 @@ fn push_differences_avx512(row: &[f32], defaults: &[f32], out: &mut Entries) {
 }
 
 /// `out = base + sum over (i, a) of a * matrix row i`, in order (no base:
-/// from +0), `matrix` having rows of `out.len()`; a one (a one-hot input)
-/// adds the row as it is. The same operations in the same order on every
-/// path, so the same bits.
+/// from +0), matrix row i being `matrix[i * stride..][..out.len()]`; a one
+/// (a one-hot input) adds the row as it is. The same operations in the same
+/// order on every path, so the same bits.
 #[inline(always)]
 fn weighted_sum(
     index: &[u32],
     value: &[f32],
     matrix: &[f32],
+    stride: usize,
     base: Option<&[f32]>,
     out: &mut [f32],
 ) {
     let width = out.len();
     assert!(index.len() == value.len() && base.is_none_or(|b| b.len() == width));
-    let rows = matrix.len() / width.max(1);
-    assert!(index.iter().all(|&i| (i as usize) < rows), "sparse entry outside the matrix");
+    assert!(width <= stride || index.is_empty(), "sparse rows overlap");
+    let fits = |i: u32| (i as usize) * stride + width <= matrix.len();
+    assert!(index.iter().all(|&i| fits(i)), "sparse entry outside the matrix");
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F; every index is a row of `matrix`
-        // (checked above) and `base` has `out`'s length.
-        return unsafe { avx512::weighted_sum(index, value, matrix, base, out) };
+        // SAFETY: the CPU has AVX-512F; every row an index names lies inside
+        // `matrix` (checked above) and `base` has `out`'s length.
+        return unsafe { avx512::weighted_sum(index, value, matrix, stride, base, out) };
     }
-    weighted_sum_portable(index, value, matrix, base, out)
+    weighted_sum_portable(index, value, matrix, stride, base, out)
 }
 
 #[inline(always)]
@@ -335,6 +359,7 @@ fn weighted_sum_portable(
     index: &[u32],
     value: &[f32],
     matrix: &[f32],
+    stride: usize,
     base: Option<&[f32]>,
     out: &mut [f32],
 ) {
@@ -344,7 +369,7 @@ fn weighted_sum_portable(
         None => out.fill(0.0),
     }
     for (&i, &a) in index.iter().zip(value) {
-        let row = &matrix[i as usize * width..(i as usize + 1) * width];
+        let row = &matrix[i as usize * stride..i as usize * stride + width];
         if a == 1.0 {
             out.iter_mut().zip(row).for_each(|(s, v)| *s += v);
         } else {
@@ -366,13 +391,15 @@ mod avx512 {
     /// [`super::weighted_sum`] with up to 128 columns of the sum in registers.
     ///
     /// # Safety
-    /// The CPU has AVX-512F; every index is a row of `matrix` (rows of
-    /// `out.len()`), and `base`, if given, has `out`'s length.
+    /// The CPU has AVX-512F; every row an index names (`out.len()` entries
+    /// from `i * stride`) lies inside `matrix`, and `base`, if given, has
+    /// `out`'s length.
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn weighted_sum(
         index: &[u32],
         value: &[f32],
         matrix: &[f32],
+        stride: usize,
         base: Option<&[f32]>,
         out: &mut [f32],
     ) {
@@ -384,14 +411,14 @@ mod avx512 {
             // inside `matrix`, `base` and `out` (the caller's guarantee).
             unsafe {
                 match n.div_ceil(16) {
-                    8 => block::<8>(index, value, matrix, base, out, start, n),
-                    7 => block::<7>(index, value, matrix, base, out, start, n),
-                    6 => block::<6>(index, value, matrix, base, out, start, n),
-                    5 => block::<5>(index, value, matrix, base, out, start, n),
-                    4 => block::<4>(index, value, matrix, base, out, start, n),
-                    3 => block::<3>(index, value, matrix, base, out, start, n),
-                    2 => block::<2>(index, value, matrix, base, out, start, n),
-                    _ => block::<1>(index, value, matrix, base, out, start, n),
+                    8 => block::<8>(index, value, matrix, stride, base, out, start, n),
+                    7 => block::<7>(index, value, matrix, stride, base, out, start, n),
+                    6 => block::<6>(index, value, matrix, stride, base, out, start, n),
+                    5 => block::<5>(index, value, matrix, stride, base, out, start, n),
+                    4 => block::<4>(index, value, matrix, stride, base, out, start, n),
+                    3 => block::<3>(index, value, matrix, stride, base, out, start, n),
+                    2 => block::<2>(index, value, matrix, stride, base, out, start, n),
+                    _ => block::<1>(index, value, matrix, stride, base, out, start, n),
                 }
             }
             start += n;
@@ -403,16 +430,17 @@ mod avx512 {
     /// # Safety
     /// As [`weighted_sum`], and `n` lies in `16 (V - 1) + 1 ..= 16 V`.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // the sum's and the block's, kept apart
     unsafe fn block<const V: usize>(
         index: &[u32],
         value: &[f32],
         matrix: &[f32],
+        stride: usize,
         base: Option<&[f32]>,
         out: &mut [f32],
         start: usize,
         n: usize,
     ) {
-        let width = out.len();
         let mask = |v: usize| -> u16 {
             let lanes = n.saturating_sub(16 * v).min(16);
             if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 }
@@ -427,7 +455,7 @@ mod avx512 {
                 }
             }
             for (&i, &a) in index.iter().zip(value) {
-                let row = matrix.as_ptr().add(i as usize * width + start);
+                let row = matrix.as_ptr().add(i as usize * stride + start);
                 if a == 1.0 {
                     for (v, slot) in acc.iter_mut().enumerate() {
                         let y = _mm512_maskz_loadu_ps(mask(v), row.add(16 * v));
@@ -512,8 +540,8 @@ mod tests {
                     }
                 }
                 let (mut portable, mut dispatched) = (vec![f32::NAN; width], vec![f32::NAN; width]);
-                weighted_sum_portable(&index, &value, &matrix, b, &mut portable);
-                weighted_sum(&index, &value, &matrix, b, &mut dispatched);
+                weighted_sum_portable(&index, &value, &matrix, width, b, &mut portable);
+                weighted_sum(&index, &value, &matrix, width, b, &mut dispatched);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&portable), bits(&by_hand), "width {width}");
                 assert_eq!(bits(&dispatched), bits(&by_hand), "width {width}");
