@@ -87,26 +87,64 @@ pub fn with_vectors(body: impl FnOnce()) {
     body()
 }
 
-/// The sum of squares of `values`, in f64, as eight partial sums (lane i
-/// takes the entries i mod 8) added in order at the end: the same at every
-/// vector width, and free of the one long chain of dependent additions.
+/// Partial sums of [`sum_of_squares`]: four vectors of eight f64, so that
+/// four independent chains hide the latency of the additions.
+const SQUARE_LANES: usize = 32;
+
+/// The sum of squares of `values`, in f64, as 32 partial sums (lane i takes
+/// the entries i mod 32; each adds the rounded square) added in order at
+/// the end: the same on every path, and free of long chains of dependent
+/// additions.
 pub fn sum_of_squares(values: &[f32]) -> f64 {
-    let mut lanes = [0.0f64; 8];
-    with_vectors(|| {
-        // Local, so that the eight sums live in a register, not in memory.
-        let mut acc = [0.0f64; 8];
-        let chunks = values.chunks_exact(8);
-        let rest = chunks.remainder();
-        for chunk in chunks {
-            for (acc, &v) in acc.iter_mut().zip(chunk) {
-                *acc += f64::from(v) * f64::from(v);
-            }
-        }
-        for (acc, &v) in acc.iter_mut().zip(rest) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        return unsafe { sum_of_squares_avx512(values) };
+    }
+    sum_of_squares_portable(values)
+}
+
+fn sum_of_squares_portable(values: &[f32]) -> f64 {
+    let mut lanes = [0.0f64; SQUARE_LANES];
+    let chunks = values.chunks_exact(SQUARE_LANES);
+    let rest = chunks.remainder();
+    for chunk in chunks {
+        for (acc, &v) in lanes.iter_mut().zip(chunk) {
             *acc += f64::from(v) * f64::from(v);
         }
-        lanes = acc;
-    });
+    }
+    for (acc, &v) in lanes.iter_mut().zip(rest) {
+        *acc += f64::from(v) * f64::from(v);
+    }
+    lanes.iter().sum()
+}
+
+/// [`sum_of_squares`] with its 32 lanes in four registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn sum_of_squares_avx512(values: &[f32]) -> f64 {
+    use std::arch::x86_64::{
+        _mm256_loadu_ps, _mm512_add_pd, _mm512_cvtps_pd, _mm512_mul_pd, _mm512_setzero_pd,
+        _mm512_storeu_pd,
+    };
+    let chunks = values.chunks_exact(SQUARE_LANES);
+    let rest = chunks.remainder();
+    let mut acc = [_mm512_setzero_pd(); 4];
+    for chunk in chunks {
+        for (v, slot) in acc.iter_mut().enumerate() {
+            // SAFETY: entries 8v..8v + 8 of a chunk of 32.
+            let x = _mm512_cvtps_pd(unsafe { _mm256_loadu_ps(chunk.as_ptr().add(8 * v)) });
+            *slot = _mm512_add_pd(*slot, _mm512_mul_pd(x, x));
+        }
+    }
+    let mut lanes = [0.0f64; SQUARE_LANES];
+    for (v, &slot) in acc.iter().enumerate() {
+        // SAFETY: lanes 8v..8v + 8 of 32.
+        unsafe { _mm512_storeu_pd(lanes.as_mut_ptr().add(8 * v), slot) };
+    }
+    for (acc, &v) in lanes.iter_mut().zip(rest) {
+        *acc += f64::from(v) * f64::from(v);
+    }
     lanes.iter().sum()
 }
 
@@ -238,12 +276,19 @@ mod tests {
     #[test]
     fn sum_of_squares_by_hand() {
         let v: Vec<f32> = (1..=10).map(|i| i as f32).collect();
-        assert_eq!(sum_of_squares(&v), 385.0); // 8 lanes, then 9 and 10 in lanes 0 and 1
+        assert_eq!(sum_of_squares(&v), 385.0); // ten of the 32 lanes
         assert_eq!(sum_of_squares(&[]), 0.0);
         assert_eq!(sum_of_squares(&[3.0]), 9.0);
         let many: Vec<f32> = (0..1001).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
         let plain: f64 = many.iter().map(|&g| f64::from(g) * f64::from(g)).sum();
         assert!((sum_of_squares(&many) - plain).abs() <= 1e-12 * plain);
+        // Every path the same bits, on values whose order of addition shows.
+        let awkward: Vec<f32> =
+            (0..1001).map(|i| (i as f32 * 0.7).sin() * 10f32.powi(i % 9 - 4)).collect();
+        for n in [0, 1, 31, 32, 33, 64, 1001] {
+            let v = &awkward[..n];
+            assert_eq!(sum_of_squares(v).to_bits(), sum_of_squares_portable(v).to_bits(), "{n}");
+        }
     }
 
     #[test]

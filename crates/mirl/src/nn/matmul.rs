@@ -51,13 +51,24 @@ pub fn matmul(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
     });
 }
 
-/// `b` copied into `out` row-major, in blocks of 16 x 16 so that both the
-/// reads and the writes stay within a few cache lines.
+/// `b` copied into `out` row-major. A transposed row-major matrix (unit row
+/// stride: the weights of the backward pass) is copied a source row at a
+/// time; any other view in blocks of 16 x 16.
 fn transpose_into(b: MatRef<'_>, out: &mut Vec<f32>) {
     const BLOCK: usize = 16;
     let (k, n) = (b.rows, b.cols);
     out.clear();
     out.resize(k * n, 0.0);
+    if b.rs == 1 {
+        // Column j of b is b.data[j * cs..][..k], contiguous (b.check()).
+        for j in 0..n {
+            let column = &b.data[j * b.cs..j * b.cs + k];
+            for (row, &v) in out.chunks_exact_mut(n).zip(column) {
+                row[j] = v;
+            }
+        }
+        return;
+    }
     for p0 in (0..k).step_by(BLOCK) {
         for j0 in (0..n).step_by(BLOCK) {
             for j in j0..(j0 + BLOCK).min(n) {
@@ -249,6 +260,11 @@ mod tests {
         let mut e = [0.0; 4];
         matmul(MatRef::new(&a, 2, 3), MatRef::new(&a, 2, 3).t(), MatMut::new(&mut e, 2, 2));
         assert_eq!(e, [14.0, 32.0, 32.0, 77.0]);
+        // Every other column of a (a view with neither stride 1): [[1, 3], [4, 6]].
+        let odd = MatRef { data: &a, rows: 2, cols: 2, rs: 3, cs: 2 };
+        let mut g = [0.0; 4];
+        matmul(MatRef::new(&[1.0, 0.0, 0.0, 1.0], 2, 2), odd, MatMut::new(&mut g, 2, 2));
+        assert_eq!(g, [1.0, 3.0, 4.0, 6.0]);
         // Columns 1..3 of a into columns 1..3 of a 2 x 4 output.
         let eye = [1.0, 0.0, 0.0, 1.0];
         let mut f = [9.0; 8];
