@@ -21,6 +21,9 @@ const TILE_ROWS: usize = 4;
 #[cfg(target_arch = "x86_64")]
 const TILE_COLUMNS: usize = 64;
 
+/// Fewer output columns than this fill less than one vector.
+const NARROW: usize = 16;
+
 thread_local! {
     /// `b` copied row-major when it is not (a transposed weight).
     static PACKED: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
@@ -41,6 +44,24 @@ pub fn matmul(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
     }
     if c.rows == 0 || c.cols == 0 {
         return;
+    }
+    if c.cols < NARROW && c.rows >= 2 * NARROW && a.rs == 1 {
+        // A few columns of many rows (a head's weight gradient, h^T delta):
+        // the transpose c^T = b^T a^T fills whole vectors, and its right-hand
+        // side a^T has unit column stride. Its entries are the same chains
+        // (fma(b, a, .) is fma(a, b, .)), copied back.
+        let (m, n) = (c.rows, c.cols);
+        return PACKED.with_borrow_mut(|ct| {
+            ct.clear();
+            ct.resize(n * m, 0.0);
+            let a_t = MatRef { data: a.data, rows: a.cols, cols: m, rs: a.cs, cs: 1 };
+            dispatch(b.t(), a_t, MatMut::new(ct, n, m));
+            for (i, row) in c.data.chunks_mut(c.rs).take(m).enumerate() {
+                for (j, v) in row[..n].iter_mut().enumerate() {
+                    *v = ct[j * m + i];
+                }
+            }
+        });
     }
     if b.cs == 1 {
         return dispatch(a, b, c);
@@ -141,14 +162,31 @@ mod avx512 {
         let mut j = 0;
         while j < n {
             let width = (n - j).min(TILE_COLUMNS);
+            let vectors = width.div_ceil(16);
             let mut i = 0;
             while i < m {
+                // One vector of columns: tall tiles (16 or 8 rows), so that a
+                // row of b is loaded once for many rows of a.
+                if vectors == 1 && m - i >= 8 {
+                    let rows = if m - i >= 16 { 16 } else { 8 };
+                    let at = Tile { i, j, width, c: c_ptr, c_rs: c.rs };
+                    // SAFETY: as below.
+                    unsafe {
+                        if rows == 16 {
+                            tile::<16, 1>(&a, &b, at)
+                        } else {
+                            tile::<8, 1>(&a, &b, at)
+                        }
+                    }
+                    i += rows;
+                    continue;
+                }
                 let rows = (m - i).min(TILE_ROWS);
                 let at = Tile { i, j, width, c: c_ptr, c_rs: c.rs };
                 // SAFETY: the tile lies inside c (i + rows <= m, j + width
                 // <= n), the caller's guarantee covers the rest.
                 unsafe {
-                    match (rows, width.div_ceil(16)) {
+                    match (rows, vectors) {
                         (4, 4) => tile::<4, 4>(&a, &b, at),
                         (4, 3) => tile::<4, 3>(&a, &b, at),
                         (4, 2) => tile::<4, 2>(&a, &b, at),
@@ -320,6 +358,39 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    #[test]
+    #[ignore]
+    fn time_shapes() {
+        for (m, k, n, ta, tb) in [
+            (16, 64, 64, false, false),
+            (64, 80, 64, true, false),
+            (80, 64, 64, false, true),
+            (16, 64, 5, false, false),
+            (64, 80, 5, true, false),
+            (16, 64, 1, false, false),
+        ] {
+            let a = vec![0.5f32; m * k];
+            let b = vec![0.25f32; k * n];
+            let mut c = vec![0.0f32; m * n];
+            let av = if ta { MatRef::new(&a, k, m).t() } else { MatRef::new(&a, m, k) };
+            let bv = if tb { MatRef::new(&b, n, k).t() } else { MatRef::new(&b, k, n) };
+            let reps = 200_000;
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                matmul(av, bv, MatMut::new(&mut c, m, n));
+                std::hint::black_box(&mut c);
+            }
+            let s = t.elapsed().as_secs_f64() / reps as f64;
+            let gflops = 2.0 * (m * k * n) as f64 / s / 1e9;
+            println!("{m}x{k}x{n} ta={ta} tb={tb}: {:.0} ns, {gflops:.1} GFLOP/s", s * 1e9);
         }
     }
 }
