@@ -579,6 +579,9 @@ mod tests {
             if r < 2 * rows_per_part {
                 row[10..13].fill(1.0);
             }
+            if r == 1 {
+                row[11] = 0.5; // not 0 or 1, on a column whose default flips
+            }
             row[13 + (r * 7) % 27] = 1.0;
             row[13 + (r * 11) % 27] = 0.5;
         }
