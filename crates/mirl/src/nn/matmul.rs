@@ -345,7 +345,7 @@ mod tests {
                         let mut want = vec![f32::NAN; m * n];
                         let mut packed = Vec::new();
                         transpose_into(bv, &mut packed);
-                        for (p, j) in [(0, 0), (k - 1, n - 1), (k / 2, n / 3)] {
+                        for (p, j) in (0..k).flat_map(|p| (0..n).map(move |j| (p, j))) {
                             assert_eq!(packed[p * n + j], bv.data[p * bv.rs + j * bv.cs]);
                         }
                         portable(av, MatRef::new(&packed, k, n), MatMut::new(&mut want, m, n));
