@@ -65,10 +65,10 @@ pub struct A2cConfig {
     pub normalize_advantage: bool,
     /// The optimiser. SB3's A2C: RMSprop (alpha 0.99, eps 1e-5).
     pub optimizer: OptimizerConfig,
-    /// How the network's first layer is computed: `dense` (one matrix
-    /// product, the reference) or `sparse` (from the entries that differ
-    /// from their column's majority value; the same up to summation order,
-    /// and faster).
+    /// How the network's first layer is computed: `sparse` (the default:
+    /// from the entries that differ from their column's majority value) or
+    /// `dense` (one matrix product, the reference). The same function up to
+    /// summation order; sparse is faster.
     pub first_layer: FirstLayer,
 }
 
@@ -87,7 +87,7 @@ impl Default for A2cConfig {
             max_grad_norm: 0.5,
             normalize_advantage: false,
             optimizer: OptimizerConfig::default(),
-            first_layer: FirstLayer::Dense,
+            first_layer: FirstLayer::Sparse,
         }
     }
 }

@@ -116,8 +116,8 @@ pub struct Peak {
     pub vector: &'static str,
     /// Independent fused multiply-adds on registers: the core's arithmetic peak.
     pub fma_gflops: f64,
-    /// `matrixmultiply`'s sgemm (the engine's product) on 256 x 256 matrices:
-    /// what its products reach when they are large.
+    /// `matrixmultiply`'s sgemm (a BLIS-style library kernel) on 256 x 256
+    /// matrices: what a tuned product reaches when matrices are large.
     pub sgemm_gflops: f64,
 }
 

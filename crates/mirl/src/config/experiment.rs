@@ -63,7 +63,7 @@ impl Default for ExperimentConfig {
     fn default() -> Self {
         Self {
             name: "paper".into(),
-            seeds: 6,
+            seeds: 10,
             first_seed: 0,
             pretrain_steps: 30_000_000,
             pretrain_tasks: PretrainTasks::OneHot,

@@ -22,18 +22,19 @@ use serde::{Deserialize, Serialize};
 
 /// How a network computes its first layer (`a2c.first_layer`). Both compute
 /// the same function and differ only in summation order, so in the last
-/// bits; each is deterministic on its own.
+/// bits; each is deterministic on its own (the same bits on every CPU).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FirstLayer {
     /// One matrix product over every input (the reference).
-    #[default]
     Dense,
     /// From the entries that differ from their column's majority value (0
     /// or 1) alone: a gather-add forward and a weight gradient that touches
     /// only their rows (see `nn/sparse.rs`). The observations are mostly one
     /// value (the grid view zeros but for at most 13 of 259, the egocentric
-    /// one its blocked border of ones and a few fruits), so this is faster.
+    /// one its blocked border of ones and a few fruits), so this is faster:
+    /// the default.
+    #[default]
     Sparse,
 }
 
