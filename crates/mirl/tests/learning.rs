@@ -298,3 +298,52 @@ mod deep_tamer {
         assert!(share > 0.97, "credited {share:.3} of each signal");
     }
 }
+
+/// The sparse first layer (the default) and the dense one (the reference)
+/// learn alike: over four seeds, the learning curve (mean return in each
+/// fifth of the run) is the same within a tenth of what the run learns, and
+/// both learn. The task's descriptor (0.7, 0.3) is not 0 or 1, so the two
+/// sum differently (on 0/1 inputs they agree to the bit) and each seed's
+/// two runs drift apart: only the curves across seeds are compared.
+#[test]
+fn sparse_and_dense_first_layers_learn_alike_across_seeds() {
+    use mirl::nn::FirstLayer;
+    let world = WorldConfig {
+        width: 4,
+        height: 3,
+        fruit_types: vec!["a".into(), "b".into()],
+        fruits_per_type: 1,
+        max_steps: 20,
+        step_reward: -0.02,
+        ..WorldConfig::default()
+    };
+    let task = mirl_env::Task::personalisation(&world, &[0.7, 0.3]).unwrap();
+    let tasks = TaskSet::single(task, 2).unwrap();
+    let budget = 120_000u64;
+    let curve = |first_layer: FirstLayer| {
+        let mut fifths = vec![0.0; 5];
+        for seed in 0..4u64 {
+            let config = A2cConfig { first_layer, ..A2cConfig::default() };
+            let mut env = VecEnv::new(&world, tasks.clone(), config.copies, 10 + seed).unwrap();
+            let net = config.network(env.observation_len(), Action::COUNT, 20 + seed).unwrap();
+            let mut learner = A2c::new(config, net, 30 + seed);
+            let options = TrainOptions { budget, log_every: 20_000, window: 100 };
+            let log = learner.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+            assert!(log.diverged.is_none());
+            for (i, fifth) in fifths.iter_mut().enumerate() {
+                let (from, to) = (budget * i as u64 / 5, budget * (i as u64 + 1) / 5);
+                *fifth += log.curve.mean_return_between(from, to).unwrap() / 4.0;
+            }
+        }
+        fifths
+    };
+    let (dense, sparse) = (curve(FirstLayer::Dense), curve(FirstLayer::Sparse));
+    eprintln!("dense {dense:.3?}\nsparse {sparse:.3?}");
+    let learnt = dense[4] - dense[0];
+    assert!(learnt > 0.2, "the dense robot should learn: {dense:?}");
+    assert!(sparse[4] - sparse[0] > 0.2, "the sparse robot should learn: {sparse:?}");
+    assert_ne!(dense, sparse, "the two should sum differently here");
+    for (i, (d, s)) in dense.iter().zip(&sparse).enumerate() {
+        assert!((d - s).abs() < 0.1 * learnt, "fifth {i}: dense {d:.3}, sparse {s:.3}");
+    }
+}
