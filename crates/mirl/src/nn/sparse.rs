@@ -381,8 +381,8 @@ fn weighted_sum_portable(
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use std::arch::x86_64::{
-        __m512, _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_mul_ps,
-        _mm512_set1_ps, _mm512_setzero_ps,
+        __m512, _mm512_add_ps, _mm512_loadu_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
+        _mm512_mul_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
     };
 
     /// Columns summed in registers at a time (eight vectors).
@@ -441,36 +441,46 @@ mod avx512 {
         start: usize,
         n: usize,
     ) {
-        let mask = |v: usize| -> u16 {
-            let lanes = n.saturating_sub(16 * v).min(16);
-            if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 }
-        };
-        // SAFETY: every load and store is masked to columns below start + n
-        // of a row inside its slice (the caller's guarantee).
+        // Only the last vector can be partial: one mask, the others whole.
+        let tail = n - 16 * (V - 1);
+        let tail_mask: u16 = if tail == 16 { u16::MAX } else { (1u16 << tail) - 1 };
+        // SAFETY: every load and store is of columns below start + n of a
+        // row inside its slice (the caller's guarantee), the last vector's
+        // masked to them.
         unsafe {
+            let load = |from: *const f32, v: usize| {
+                if v + 1 == V {
+                    _mm512_maskz_loadu_ps(tail_mask, from.add(16 * v))
+                } else {
+                    _mm512_loadu_ps(from.add(16 * v))
+                }
+            };
             let mut acc: [__m512; V] = [_mm512_setzero_ps(); V];
             if let Some(b) = base {
                 for (v, slot) in acc.iter_mut().enumerate() {
-                    *slot = _mm512_maskz_loadu_ps(mask(v), b.as_ptr().add(start + 16 * v));
+                    *slot = load(b.as_ptr().add(start), v);
                 }
             }
             for (&i, &a) in index.iter().zip(value) {
                 let row = matrix.as_ptr().add(i as usize * stride + start);
                 if a == 1.0 {
                     for (v, slot) in acc.iter_mut().enumerate() {
-                        let y = _mm512_maskz_loadu_ps(mask(v), row.add(16 * v));
-                        *slot = _mm512_add_ps(*slot, y);
+                        *slot = _mm512_add_ps(*slot, load(row, v));
                     }
                 } else {
                     let a = _mm512_set1_ps(a);
                     for (v, slot) in acc.iter_mut().enumerate() {
-                        let y = _mm512_maskz_loadu_ps(mask(v), row.add(16 * v));
-                        *slot = _mm512_add_ps(*slot, _mm512_mul_ps(a, y));
+                        *slot = _mm512_add_ps(*slot, _mm512_mul_ps(a, load(row, v)));
                     }
                 }
             }
             for (v, &slot) in acc.iter().enumerate() {
-                _mm512_mask_storeu_ps(out.as_mut_ptr().add(start + 16 * v), mask(v), slot);
+                let to = out.as_mut_ptr().add(start + 16 * v);
+                if v + 1 == V {
+                    _mm512_mask_storeu_ps(to, tail_mask, slot);
+                } else {
+                    _mm512_storeu_ps(to, slot);
+                }
             }
         }
     }
