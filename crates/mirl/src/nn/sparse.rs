@@ -99,8 +99,7 @@ impl SparseBatch {
                     }
                 }
                 defaults.clear();
-                defaults
-                    .extend(counts.iter().map(|&n| if 2 * n as usize > rows { 1.0 } else { 0.0 }));
+                defaults.extend(counts.iter().map(|&n| majority(n, rows)));
             },
         );
         entries.clear();
@@ -110,10 +109,7 @@ impl SparseBatch {
             push_differences(row, defaults, entries);
             row_starts.push(entries.len());
         }
-        self.ones.clear();
-        for k in (0..d).filter(|&k| self.defaults[k] == 1.0) {
-            self.ones.push(k, 1.0);
-        }
+        self.collect_ones();
     }
 
     /// Reads a `rows x d` batch whose rows are, in order, exactly those of
@@ -137,8 +133,7 @@ impl SparseBatch {
             }
         }
         self.defaults.clear();
-        self.defaults
-            .extend(self.counts.iter().map(|&n| if 2 * n as usize > rows { 1.0 } else { 0.0 }));
+        self.defaults.extend(self.counts.iter().map(|&n| majority(n, rows)));
         self.entries.clear();
         self.row_starts.clear();
         self.row_starts.push(0);
@@ -158,8 +153,13 @@ impl SparseBatch {
             }
             first_row += part.rows;
         }
+        self.collect_ones();
+    }
+
+    /// The columns whose default is 1, from the defaults.
+    fn collect_ones(&mut self) {
         self.ones.clear();
-        for k in (0..d).filter(|&k| self.defaults[k] == 1.0) {
+        for k in (0..self.d).filter(|&k| self.defaults[k] == 1.0) {
             self.ones.push(k, 1.0);
         }
     }
@@ -248,6 +248,12 @@ impl SparseBatch {
             }
         }
     }
+}
+
+/// A column's default from how many of its `rows` entries are 1: 1 if
+/// more than half, else 0.
+fn majority(ones: u32, rows: usize) -> f32 {
+    if 2 * ones as usize > rows { 1.0 } else { 0.0 }
 }
 
 /// Appends `(k, row[k] - defaults[k])` for every k where they differ
