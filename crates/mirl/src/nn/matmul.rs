@@ -361,36 +361,3 @@ mod tests {
         }
     }
 }
-
-#[cfg(test)]
-mod timing {
-    use super::*;
-
-    #[test]
-    #[ignore]
-    fn time_shapes() {
-        for (m, k, n, ta, tb) in [
-            (16, 64, 64, false, false),
-            (64, 80, 64, true, false),
-            (80, 64, 64, false, true),
-            (16, 64, 5, false, false),
-            (64, 80, 5, true, false),
-            (16, 64, 1, false, false),
-        ] {
-            let a = vec![0.5f32; m * k];
-            let b = vec![0.25f32; k * n];
-            let mut c = vec![0.0f32; m * n];
-            let av = if ta { MatRef::new(&a, k, m).t() } else { MatRef::new(&a, m, k) };
-            let bv = if tb { MatRef::new(&b, n, k).t() } else { MatRef::new(&b, k, n) };
-            let reps = 200_000;
-            let t = std::time::Instant::now();
-            for _ in 0..reps {
-                matmul(av, bv, MatMut::new(&mut c, m, n));
-                std::hint::black_box(&mut c);
-            }
-            let s = t.elapsed().as_secs_f64() / reps as f64;
-            let gflops = 2.0 * (m * k * n) as f64 / s / 1e9;
-            println!("{m}x{k}x{n} ta={ta} tb={tb}: {:.0} ns, {gflops:.1} GFLOP/s", s * 1e9);
-        }
-    }
-}
