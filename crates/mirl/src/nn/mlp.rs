@@ -335,6 +335,12 @@ impl FusedMlp {
         }
     }
 
+    /// A plain forward pass (both outputs) into the scratch activations.
+    fn forward_scratch(&mut self, observations: &[f32]) {
+        let (layers, params) = (&self.layers, &self.params);
+        forward_rows(layers, params, &mut self.scratch, observations, 0, None, Outputs::Both);
+    }
+
     /// The A2C loss gradient of `batch` into [`FusedMlp::gradients`]
     /// (unclipped), with the loss statistics; parameters are unchanged.
     pub fn compute_gradients(
@@ -342,15 +348,7 @@ impl FusedMlp {
         batch: &UpdateBatch<'_>,
         weights: &LossWeights,
     ) -> UpdateStats {
-        forward_rows(
-            &self.layers,
-            &self.params,
-            &mut self.scratch,
-            batch.observations,
-            0,
-            None,
-            Outputs::Both,
-        );
+        self.forward_scratch(batch.observations);
         let acts = std::mem::take(&mut self.scratch);
         let stats = self.gradients_from(&acts, batch, weights, 0);
         self.scratch = acts;
@@ -521,15 +519,7 @@ impl FusedMlp {
         if rows == 0 {
             return 0.0;
         }
-        forward_rows(
-            &self.layers,
-            &self.params,
-            &mut self.scratch,
-            observations,
-            0,
-            None,
-            Outputs::Both,
-        );
+        self.forward_scratch(observations);
         let acts = std::mem::take(&mut self.scratch);
         self.deltas.ensure(&self.layers, rows);
         let a = self.shape.actions;
@@ -610,15 +600,7 @@ impl ActorCritic for FusedMlp {
     }
 
     fn forward(&mut self, observations: &[f32]) -> (&[f32], &[f32]) {
-        forward_rows(
-            &self.layers,
-            &self.params,
-            &mut self.scratch,
-            observations,
-            0,
-            None,
-            Outputs::Both,
-        );
+        self.forward_scratch(observations);
         outputs(&self.scratch, self.shape.actions, 0, observations.len() / self.layers.obs_len)
     }
 
