@@ -5,8 +5,9 @@
 //! multiplying. Here every entry of `c = a * b` is one chain of fused
 //! multiply-adds over the inner index in order, from +0:
 //! `c_ij = fma(a_i(k-1), b_(k-1)j, ... fma(a_i0, b_0j, 0))`. The AVX-512
-//! kernel keeps a tile of 4 rows x 64 columns of `c` in registers and reads
-//! `b` in place; the portable one runs the same chains a row at a time. As
+//! kernel keeps a tile of `c` in registers (4 rows x 64 columns; 16 or 8
+//! rows when there is one vector of columns) and reads `b` in place; the
+//! portable one runs the same chains a row at a time. As
 //! the chains are the same, so are the bits: on every CPU, at every vector
 //! width, with or without hardware FMA (Rust's `mul_add` is fused anywhere).
 

@@ -485,10 +485,10 @@ impl FusedMlp {
                 }
                 deltas.sparse.weight_gradient(first_delta, gb, gw);
                 for k in deltas.sparse.untouched_columns() {
-                    let rows = layers.first.w + k * width..layers.first.w + (k + 1) * width;
+                    let span = layers.first.w + k * width..layers.first.w + (k + 1) * width;
                     match self.zero_grads.last_mut() {
-                        Some(last) if last.end == rows.start => last.end = rows.end,
-                        _ => self.zero_grads.push(rows),
+                        Some(last) if last.end == span.start => last.end = span.end,
+                        _ => self.zero_grads.push(span),
                     }
                 }
             }
@@ -539,8 +539,7 @@ impl FusedMlp {
         self.deltas.critic[last][..rows].fill(0.0);
         self.backward(&acts, observations, rows, 0);
         self.scratch = acts;
-        let norm =
-            self.grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum::<f64>().sqrt() as f32;
+        let norm = super::linalg::sum_of_squares(&self.grads).sqrt() as f32;
         let stats = UpdateStats { policy_loss: loss, grad_norm: norm, ..UpdateStats::default() };
         let clip = LossWeights { ent_coef: 0.0, vf_coef: 0.0, max_grad_norm };
         self.apply(&stats, &clip, lr);

@@ -214,9 +214,9 @@ impl SparseBatch {
     /// The columns that [`SparseBatch::weight_gradient`] left at +0: no
     /// entry and a default of 0 (ascending; valid after that call).
     pub fn untouched_columns(&self) -> impl Iterator<Item = usize> + '_ {
-        (0..self.d).filter(|&k| {
-            self.column_starts.get(k) == self.column_starts.get(k + 1) && self.defaults[k] == 0.0
-        })
+        assert_eq!(self.column_starts.len(), self.d + 1, "untouched columns before a gradient");
+        let starts = &self.column_starts;
+        (0..self.d).filter(move |&k| starts[k] == starts[k + 1] && self.defaults[k] == 0.0)
     }
 
     /// Sorts the entries by column (rows ascending within one), by counting.
