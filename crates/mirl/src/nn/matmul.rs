@@ -4,23 +4,17 @@
 //! rollout step), and a BLAS-style kernel spends as long packing them as
 //! multiplying. Here every entry of `c = a * b` is one chain of fused
 //! multiply-adds over the inner index in order, from +0:
-//! `c_ij = fma(a_i(k-1), b_(k-1)j, ... fma(a_i0, b_0j, 0))`. The AVX-512
-//! kernel keeps a tile of `c` in registers (4 rows x 64 columns; 16 or 8
-//! rows when there is one vector of columns) and reads `b` in place; the
-//! portable one runs the same chains a row at a time. As
+//! `c_ij = fma(a_i(k-1), b_(k-1)j, ... fma(a_i0, b_0j, 0))`. The vector
+//! kernels keep a tile of `c` in registers and read `b` in place: AVX-512
+//! 4 rows x 64 columns (16 or 8 rows when there is one vector of columns),
+//! AVX2 6 x 16 (12 or 8 x 8), one generic tile over both; the portable
+//! kernel runs the same chains a row at a time. As
 //! the chains are the same, so are the bits: on every CPU, at every vector
 //! width, with or without hardware FMA (Rust's `mul_add` is fused anywhere).
 
 use std::cell::RefCell;
 
 use super::linalg::{MatMut, MatRef};
-
-/// Rows of `c` a tile of the AVX-512 kernel holds.
-#[cfg(target_arch = "x86_64")]
-const TILE_ROWS: usize = 4;
-/// Columns of `c` a tile holds at most (four vectors of 16).
-#[cfg(target_arch = "x86_64")]
-const TILE_COLUMNS: usize = 64;
 
 /// Fewer output columns than this fill less than one vector.
 const NARROW: usize = 16;
@@ -110,16 +104,12 @@ fn dispatch(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
             // SAFETY: the CPU has AVX-512F (checked just above); `matmul`
             // checked that every index of a, b and c the kernel touches lies
             // inside its slice.
-            return unsafe { avx512::matmul(a, b, c) };
+            return unsafe { kernels::avx512(a, b, c) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            #[target_feature(enable = "avx2,fma")]
-            fn with_fma(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
-                portable(a, b, c)
-            }
-            // SAFETY: the CPU has AVX2 and FMA, checked just above.
-            return unsafe { with_fma(a, b, c) };
+            // SAFETY: the CPU has AVX2 and FMA, checked just above; as above.
+            return unsafe { kernels::avx2(a, b, c) };
         }
     }
     portable(a, b, c)
@@ -143,72 +133,114 @@ fn portable(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx512 {
+mod kernels {
+    //! Register tiles of `c`, written once over a vector type ([`Lanes`]):
+    //! AVX-512 (16 lanes, 32 registers) and AVX2 (8 lanes, 16 registers).
     use std::arch::x86_64::{
-        __m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
-        _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
+        __m256, __m256i, __m512, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_loadu_si256,
+        _mm256_maskload_ps, _mm256_maskstore_ps, _mm256_set1_ps, _mm256_setzero_ps,
+        _mm256_storeu_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask_storeu_ps,
+        _mm512_maskz_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
     };
 
-    use super::{MatMut, MatRef, TILE_COLUMNS, TILE_ROWS};
+    use super::{MatMut, MatRef};
 
-    /// Tiles of up to 4 x 64 over `c`, each a register block.
-    ///
-    /// # Safety
-    /// The CPU has AVX-512F; `b.cs == 1`, `c.cs == 1`, and every index of
-    /// the three views lies inside its slice.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn matmul(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
-        let (m, n) = (c.rows, c.cols);
-        let c_ptr = c.data.as_mut_ptr();
-        let mut j = 0;
-        while j < n {
-            let width = (n - j).min(TILE_COLUMNS);
-            let vectors = width.div_ceil(16);
-            let mut i = 0;
-            while i < m {
-                // One vector of columns: tall tiles (16 or 8 rows), so that a
-                // row of b is loaded once for many rows of a.
-                if vectors == 1 && m - i >= 8 {
-                    let rows = if m - i >= 16 { 16 } else { 8 };
-                    let at = Tile { i, j, width, c: c_ptr, c_rs: c.rs };
-                    // SAFETY: as below.
-                    unsafe {
-                        if rows == 16 {
-                            tile::<16, 1>(&a, &b, at)
-                        } else {
-                            tile::<8, 1>(&a, &b, at)
-                        }
-                    }
-                    i += rows;
-                    continue;
-                }
-                let rows = (m - i).min(TILE_ROWS);
-                let at = Tile { i, j, width, c: c_ptr, c_rs: c.rs };
-                // SAFETY: the tile lies inside c (i + rows <= m, j + width
-                // <= n), the caller's guarantee covers the rest.
-                unsafe {
-                    match (rows, vectors) {
-                        (4, 4) => tile::<4, 4>(&a, &b, at),
-                        (4, 3) => tile::<4, 3>(&a, &b, at),
-                        (4, 2) => tile::<4, 2>(&a, &b, at),
-                        (4, _) => tile::<4, 1>(&a, &b, at),
-                        (3, 4) => tile::<3, 4>(&a, &b, at),
-                        (3, 3) => tile::<3, 3>(&a, &b, at),
-                        (3, 2) => tile::<3, 2>(&a, &b, at),
-                        (3, _) => tile::<3, 1>(&a, &b, at),
-                        (2, 4) => tile::<2, 4>(&a, &b, at),
-                        (2, 3) => tile::<2, 3>(&a, &b, at),
-                        (2, 2) => tile::<2, 2>(&a, &b, at),
-                        (2, _) => tile::<2, 1>(&a, &b, at),
-                        (_, 4) => tile::<1, 4>(&a, &b, at),
-                        (_, 3) => tile::<1, 3>(&a, &b, at),
-                        (_, 2) => tile::<1, 2>(&a, &b, at),
-                        (_, _) => tile::<1, 1>(&a, &b, at),
-                    }
-                }
-                i += rows;
-            }
-            j += width;
+    /// A vector of f32 lanes and the few operations a tile needs. Every
+    /// method is `#[inline(always)]` and only called from functions compiled
+    /// for the vector's instruction set, so each is one instruction there.
+    pub(super) trait Lanes: Copy {
+        /// Lanes in one vector.
+        const N: usize;
+        /// Which lanes a partial vector covers.
+        type Mask: Copy;
+        /// The first `n` lanes (`1..=N`).
+        unsafe fn mask(n: usize) -> Self::Mask;
+        unsafe fn zero() -> Self;
+        unsafe fn splat(x: f32) -> Self;
+        unsafe fn load(p: *const f32) -> Self;
+        /// The masked lanes from `p`, the others 0 (and not read).
+        unsafe fn load_masked(p: *const f32, mask: Self::Mask) -> Self;
+        unsafe fn store(self, p: *mut f32);
+        unsafe fn store_masked(self, p: *mut f32, mask: Self::Mask);
+        /// `a * b + c`, rounded once.
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
+    }
+
+    impl Lanes for __m512 {
+        const N: usize = 16;
+        type Mask = u16;
+        #[inline(always)]
+        unsafe fn mask(n: usize) -> u16 {
+            if n >= 16 { u16::MAX } else { (1u16 << n) - 1 }
+        }
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            unsafe { _mm512_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            unsafe { _mm512_set1_ps(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            unsafe { _mm512_loadu_ps(p) }
+        }
+        #[inline(always)]
+        unsafe fn load_masked(p: *const f32, mask: u16) -> Self {
+            unsafe { _mm512_maskz_loadu_ps(mask, p) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe { _mm512_storeu_ps(p, self) }
+        }
+        #[inline(always)]
+        unsafe fn store_masked(self, p: *mut f32, mask: u16) {
+            unsafe { _mm512_mask_storeu_ps(p, mask, self) }
+        }
+        #[inline(always)]
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+            unsafe { _mm512_fmadd_ps(a, b, c) }
+        }
+    }
+
+    /// All ones then all zeros: eight lanes from `8 - n` are the first `n`.
+    static AVX2_MASKS: [i32; 16] = [-1, -1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0];
+
+    impl Lanes for __m256 {
+        const N: usize = 8;
+        type Mask = __m256i;
+        #[inline(always)]
+        unsafe fn mask(n: usize) -> __m256i {
+            // SAFETY: 8 - n in 0..=7 for n in 1..=8: eight entries of the table.
+            unsafe { _mm256_loadu_si256(AVX2_MASKS.as_ptr().add(8 - n.min(8)).cast()) }
+        }
+        #[inline(always)]
+        unsafe fn zero() -> Self {
+            unsafe { _mm256_setzero_ps() }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> Self {
+            unsafe { _mm256_set1_ps(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> Self {
+            unsafe { _mm256_loadu_ps(p) }
+        }
+        #[inline(always)]
+        unsafe fn load_masked(p: *const f32, mask: __m256i) -> Self {
+            unsafe { _mm256_maskload_ps(p, mask) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f32) {
+            unsafe { _mm256_storeu_ps(p, self) }
+        }
+        #[inline(always)]
+        unsafe fn store_masked(self, p: *mut f32, mask: __m256i) {
+            unsafe { _mm256_maskstore_ps(p, mask, self) }
+        }
+        #[inline(always)]
+        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
+            unsafe { _mm256_fmadd_ps(a, b, c) }
         }
     }
 
@@ -223,45 +255,175 @@ mod avx512 {
         c_rs: usize,
     }
 
-    /// One `R x width` tile, `width` in `16 (V - 1) + 1 ..= 16 V`: the last
-    /// vector is masked.
+    /// How an instruction set cuts `c` into tiles.
+    struct Shape {
+        /// Rows of an ordinary tile.
+        rows: usize,
+        /// Vectors of columns of a tile.
+        vectors: usize,
+        /// Rows of a tall tile (one vector of columns: a row of `b` is
+        /// loaded once for more rows of `a`), and a shorter one for the rest.
+        tall: [usize; 2],
+    }
+
+    /// Walks `c` in tiles of `shape`, calling `tile(rows, vectors, at)`.
+    #[inline(always)]
+    unsafe fn tiles<L: Lanes>(
+        c: MatMut<'_>,
+        shape: Shape,
+        mut tile: impl FnMut(usize, usize, Tile),
+    ) {
+        let (m, n) = (c.rows, c.cols);
+        let c_ptr = c.data.as_mut_ptr();
+        let mut j = 0;
+        while j < n {
+            let width = (n - j).min(L::N * shape.vectors);
+            let vectors = width.div_ceil(L::N);
+            let mut i = 0;
+            while i < m {
+                let rows = if vectors == 1 && m - i >= shape.tall[1] {
+                    if m - i >= shape.tall[0] { shape.tall[0] } else { shape.tall[1] }
+                } else {
+                    (m - i).min(shape.rows)
+                };
+                tile(rows, vectors, Tile { i, j, width, c: c_ptr, c_rs: c.rs });
+                i += rows;
+            }
+            j += width;
+        }
+    }
+
+    /// Tiles of up to 4 x 64 over `c` (16 or 8 x 16 for one vector of
+    /// columns), each a register block.
     ///
     /// # Safety
-    /// As [`matmul`], and the tile lies inside `c`.
+    /// The CPU has AVX-512F; `b.cs == 1`, `c.cs == 1`, and every index of
+    /// the three views lies inside its slice.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn avx512(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
+        type L = __m512;
+        let shape = Shape { rows: 4, vectors: 4, tall: [16, 8] };
+        // SAFETY: `tiles` gives tiles inside c; the caller's guarantee
+        // covers the rest.
+        unsafe {
+            tiles::<L>(c, shape, |rows, vectors, at| match (rows, vectors) {
+                (16, _) => tile::<L, 16, 1>(&a, &b, at),
+                (8, _) => tile::<L, 8, 1>(&a, &b, at),
+                (4, 4) => tile::<L, 4, 4>(&a, &b, at),
+                (4, 3) => tile::<L, 4, 3>(&a, &b, at),
+                (4, 2) => tile::<L, 4, 2>(&a, &b, at),
+                (4, _) => tile::<L, 4, 1>(&a, &b, at),
+                (3, 4) => tile::<L, 3, 4>(&a, &b, at),
+                (3, 3) => tile::<L, 3, 3>(&a, &b, at),
+                (3, 2) => tile::<L, 3, 2>(&a, &b, at),
+                (3, _) => tile::<L, 3, 1>(&a, &b, at),
+                (2, 4) => tile::<L, 2, 4>(&a, &b, at),
+                (2, 3) => tile::<L, 2, 3>(&a, &b, at),
+                (2, 2) => tile::<L, 2, 2>(&a, &b, at),
+                (2, _) => tile::<L, 2, 1>(&a, &b, at),
+                (_, 4) => tile::<L, 1, 4>(&a, &b, at),
+                (_, 3) => tile::<L, 1, 3>(&a, &b, at),
+                (_, 2) => tile::<L, 1, 2>(&a, &b, at),
+                (_, _) => tile::<L, 1, 1>(&a, &b, at),
+            })
+        }
+    }
+
+    /// Tiles of up to 6 x 16 over `c` (8 x 8 for one vector of columns):
+    /// twelve accumulators of the sixteen registers, as in BLIS's AVX2
+    /// kernel.
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA; `b.cs == 1`, `c.cs == 1`, and every index
+    /// of the three views lies inside its slice.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn avx2(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
+        type L = __m256;
+        let shape = Shape { rows: 6, vectors: 2, tall: [12, 8] };
+        // SAFETY: as in `avx512`.
+        unsafe {
+            tiles::<L>(c, shape, |rows, vectors, at| match (rows, vectors) {
+                (12, _) => tile::<L, 12, 1>(&a, &b, at),
+                (8, _) => tile::<L, 8, 1>(&a, &b, at),
+                (6, 2) => tile::<L, 6, 2>(&a, &b, at),
+                (6, _) => tile::<L, 6, 1>(&a, &b, at),
+                (5, 2) => tile::<L, 5, 2>(&a, &b, at),
+                (5, _) => tile::<L, 5, 1>(&a, &b, at),
+                (4, 2) => tile::<L, 4, 2>(&a, &b, at),
+                (4, _) => tile::<L, 4, 1>(&a, &b, at),
+                (3, 2) => tile::<L, 3, 2>(&a, &b, at),
+                (3, _) => tile::<L, 3, 1>(&a, &b, at),
+                (2, 2) => tile::<L, 2, 2>(&a, &b, at),
+                (2, _) => tile::<L, 2, 1>(&a, &b, at),
+                (_, 2) => tile::<L, 1, 2>(&a, &b, at),
+                (_, _) => tile::<L, 1, 1>(&a, &b, at),
+            })
+        }
+    }
+
+    /// One `R x width` tile, `width` in `N (V - 1) + 1 ..= N V`.
+    ///
+    /// # Safety
+    /// As [`avx512`] or [`avx2`] for `L`, and the tile lies inside `c`.
     #[inline(always)]
-    unsafe fn tile<const R: usize, const V: usize>(a: &MatRef<'_>, b: &MatRef<'_>, at: Tile) {
-        let tail = at.width - 16 * (V - 1);
-        let tail_mask: u16 = if tail == 16 { u16::MAX } else { (1u16 << tail) - 1 };
+    unsafe fn tile<L: Lanes, const R: usize, const V: usize>(
+        a: &MatRef<'_>,
+        b: &MatRef<'_>,
+        at: Tile,
+    ) {
+        // SAFETY: the caller's guarantee.
+        unsafe {
+            if at.width == L::N * V {
+                tile_of::<L, R, V, false>(a, b, at)
+            } else {
+                tile_of::<L, R, V, true>(a, b, at)
+            }
+        }
+    }
+
+    /// [`tile`], its last vector masked if `PARTIAL` (a mask held in a
+    /// register is one accumulator fewer in AVX2's sixteen).
+    ///
+    /// # Safety
+    /// As [`tile`].
+    #[inline(always)]
+    unsafe fn tile_of<L: Lanes, const R: usize, const V: usize, const PARTIAL: bool>(
+        a: &MatRef<'_>,
+        b: &MatRef<'_>,
+        at: Tile,
+    ) {
+        let tail = at.width - L::N * (V - 1);
         let (a_ptr, b_ptr) = (a.data.as_ptr(), b.data.as_ptr());
         // SAFETY (every access below): rows i..i + R of a and columns
         // j..j + width of b and c are inside their slices by the caller's
         // guarantee; the last vector's lanes past `width` are masked off.
         unsafe {
-            let mut acc = [[_mm512_setzero_ps(); V]; R];
+            let mask = L::mask(tail);
+            let mut acc = [[L::zero(); V]; R];
             for p in 0..a.cols {
                 let b_row = b_ptr.add(p * b.rs + at.j);
-                let mut bv: [__m512; V] = [_mm512_setzero_ps(); V];
+                let mut bv = [L::zero(); V];
                 for (v, slot) in bv.iter_mut().enumerate() {
-                    *slot = if v + 1 == V {
-                        _mm512_maskz_loadu_ps(tail_mask, b_row.add(16 * v))
+                    *slot = if PARTIAL && v + 1 == V {
+                        L::load_masked(b_row.add(L::N * v), mask)
                     } else {
-                        _mm512_loadu_ps(b_row.add(16 * v))
+                        L::load(b_row.add(L::N * v))
                     };
                 }
                 for (r, acc_row) in acc.iter_mut().enumerate() {
-                    let x = _mm512_set1_ps(*a_ptr.add((at.i + r) * a.rs + p * a.cs));
+                    let x = L::splat(*a_ptr.add((at.i + r) * a.rs + p * a.cs));
                     for (slot, &y) in acc_row.iter_mut().zip(&bv) {
-                        *slot = _mm512_fmadd_ps(x, y, *slot);
+                        *slot = L::fma(x, y, *slot);
                     }
                 }
             }
             for (r, acc_row) in acc.iter().enumerate() {
                 let out = at.c.add((at.i + r) * at.c_rs + at.j);
                 for (v, &value) in acc_row.iter().enumerate() {
-                    if v + 1 == V {
-                        _mm512_mask_storeu_ps(out.add(16 * v), tail_mask, value);
+                    if PARTIAL && v + 1 == V {
+                        value.store_masked(out.add(L::N * v), mask);
                     } else {
-                        _mm512_storeu_ps(out.add(16 * v), value);
+                        value.store(out.add(L::N * v));
                     }
                 }
             }
@@ -326,6 +488,28 @@ mod tests {
         assert_eq!(c[0], (-1.0f32).mul_add(1.0 + f32::EPSILON, first));
     }
 
+    type Kernel = fn(MatRef<'_>, MatRef<'_>, MatMut<'_>);
+
+    /// Each vector kernel this CPU runs, called directly (`matmul` picks
+    /// only the widest).
+    fn kernels_of_this_cpu() -> Vec<(&'static str, Kernel)> {
+        let mut found: Vec<(&'static str, Kernel)> = Vec::new();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F; the test's views are in bounds.
+                found.push(("avx512", |a, b, c| unsafe { kernels::avx512(a, b, c) }));
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                // SAFETY: the CPU has AVX2 and FMA; as above.
+                found.push(("avx2", |a, b, c| unsafe { kernels::avx2(a, b, c) }));
+            }
+        }
+        found
+    }
+
     #[test]
     fn every_kernel_gives_the_same_bits_as_the_portable_one() {
         let sizes = [1, 3, 4, 5, 15, 16, 17, 33, 64, 65, 80, 129];
@@ -349,9 +533,15 @@ mod tests {
                         for (p, j) in (0..k).flat_map(|p| (0..n).map(move |j| (p, j))) {
                             assert_eq!(packed[p * n + j], bv.data[p * bv.rs + j * bv.cs]);
                         }
-                        portable(av, MatRef::new(&packed, k, n), MatMut::new(&mut want, m, n));
+                        let packed_b = MatRef::new(&packed, k, n);
+                        portable(av, packed_b, MatMut::new(&mut want, m, n));
                         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                         assert_eq!(bits(&got), bits(&want), "{m} x {k} x {n}");
+                        for (name, kernel) in kernels_of_this_cpu() {
+                            let mut each = vec![f32::NAN; m * n];
+                            kernel(av, packed_b, MatMut::new(&mut each, m, n));
+                            assert_eq!(bits(&each), bits(&want), "{name}: {m} x {k} x {n}");
+                        }
                         let naive: f64 = (0..k)
                             .map(|p| f64::from(av.data[p * av.cs]) * f64::from(packed[p * n]))
                             .sum();
