@@ -134,115 +134,13 @@ fn portable(a: MatRef<'_>, b: MatRef<'_>, c: MatMut<'_>) {
 
 #[cfg(target_arch = "x86_64")]
 mod kernels {
-    //! Register tiles of `c`, written once over a vector type ([`Lanes`]):
-    //! AVX-512 (16 lanes, 32 registers) and AVX2 (8 lanes, 16 registers).
-    use std::arch::x86_64::{
-        __m256, __m256i, __m512, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_loadu_si256,
-        _mm256_maskload_ps, _mm256_maskstore_ps, _mm256_set1_ps, _mm256_setzero_ps,
-        _mm256_storeu_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_mask_storeu_ps,
-        _mm512_maskz_loadu_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
-    };
+    //! Register tiles of `c`, written once over a vector type
+    //! ([`Lanes`]): AVX-512 (16 lanes, 32 registers) and AVX2 (8 lanes, 16
+    //! registers).
+    use std::arch::x86_64::{__m256, __m512};
 
+    use super::super::simd::Lanes;
     use super::{MatMut, MatRef};
-
-    /// A vector of f32 lanes and the few operations a tile needs. Every
-    /// method is `#[inline(always)]` and only called from functions compiled
-    /// for the vector's instruction set, so each is one instruction there.
-    pub(super) trait Lanes: Copy {
-        /// Lanes in one vector.
-        const N: usize;
-        /// Which lanes a partial vector covers.
-        type Mask: Copy;
-        /// The first `n` lanes (`1..=N`).
-        unsafe fn mask(n: usize) -> Self::Mask;
-        unsafe fn zero() -> Self;
-        unsafe fn splat(x: f32) -> Self;
-        unsafe fn load(p: *const f32) -> Self;
-        /// The masked lanes from `p`, the others 0 (and not read).
-        unsafe fn load_masked(p: *const f32, mask: Self::Mask) -> Self;
-        unsafe fn store(self, p: *mut f32);
-        unsafe fn store_masked(self, p: *mut f32, mask: Self::Mask);
-        /// `a * b + c`, rounded once.
-        unsafe fn fma(a: Self, b: Self, c: Self) -> Self;
-    }
-
-    impl Lanes for __m512 {
-        const N: usize = 16;
-        type Mask = u16;
-        #[inline(always)]
-        unsafe fn mask(n: usize) -> u16 {
-            if n >= 16 { u16::MAX } else { (1u16 << n) - 1 }
-        }
-        #[inline(always)]
-        unsafe fn zero() -> Self {
-            unsafe { _mm512_setzero_ps() }
-        }
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> Self {
-            unsafe { _mm512_set1_ps(x) }
-        }
-        #[inline(always)]
-        unsafe fn load(p: *const f32) -> Self {
-            unsafe { _mm512_loadu_ps(p) }
-        }
-        #[inline(always)]
-        unsafe fn load_masked(p: *const f32, mask: u16) -> Self {
-            unsafe { _mm512_maskz_loadu_ps(mask, p) }
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: *mut f32) {
-            unsafe { _mm512_storeu_ps(p, self) }
-        }
-        #[inline(always)]
-        unsafe fn store_masked(self, p: *mut f32, mask: u16) {
-            unsafe { _mm512_mask_storeu_ps(p, mask, self) }
-        }
-        #[inline(always)]
-        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
-            unsafe { _mm512_fmadd_ps(a, b, c) }
-        }
-    }
-
-    /// All ones then all zeros: eight lanes from `8 - n` are the first `n`.
-    static AVX2_MASKS: [i32; 16] = [-1, -1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0];
-
-    impl Lanes for __m256 {
-        const N: usize = 8;
-        type Mask = __m256i;
-        #[inline(always)]
-        unsafe fn mask(n: usize) -> __m256i {
-            // SAFETY: 8 - n in 0..=7 for n in 1..=8: eight entries of the table.
-            unsafe { _mm256_loadu_si256(AVX2_MASKS.as_ptr().add(8 - n.min(8)).cast()) }
-        }
-        #[inline(always)]
-        unsafe fn zero() -> Self {
-            unsafe { _mm256_setzero_ps() }
-        }
-        #[inline(always)]
-        unsafe fn splat(x: f32) -> Self {
-            unsafe { _mm256_set1_ps(x) }
-        }
-        #[inline(always)]
-        unsafe fn load(p: *const f32) -> Self {
-            unsafe { _mm256_loadu_ps(p) }
-        }
-        #[inline(always)]
-        unsafe fn load_masked(p: *const f32, mask: __m256i) -> Self {
-            unsafe { _mm256_maskload_ps(p, mask) }
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: *mut f32) {
-            unsafe { _mm256_storeu_ps(p, self) }
-        }
-        #[inline(always)]
-        unsafe fn store_masked(self, p: *mut f32, mask: __m256i) {
-            unsafe { _mm256_maskstore_ps(p, mask, self) }
-        }
-        #[inline(always)]
-        unsafe fn fma(a: Self, b: Self, c: Self) -> Self {
-            unsafe { _mm256_fmadd_ps(a, b, c) }
-        }
-    }
 
     /// Where a tile sits in `c` (at `c`, row stride `c_rs`): rows
     /// `i..i + R`, columns `j..j + width`.

@@ -10,6 +10,8 @@
 //! networks) can implement the same trait without touching the algorithm.
 
 pub mod linalg;
+#[cfg(target_arch = "x86_64")]
+mod simd;
 mod matmul;
 mod mlp;
 pub mod optim;

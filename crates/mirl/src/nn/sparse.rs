@@ -265,6 +265,11 @@ fn push_differences(row: &[f32], defaults: &[f32], out: &mut Entries) {
         // SAFETY: the CPU has AVX-512F, checked just above.
         return unsafe { push_differences_avx512(row, defaults, out) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { push_differences_avx2(row, defaults, out) };
+    }
     push_differences_portable(row, defaults, out)
 }
 
@@ -333,6 +338,83 @@ fn push_differences_avx512(row: &[f32], defaults: &[f32], out: &mut Entries) {
     }
 }
 
+/// For each 8-bit mask, the lanes it selects in order, packed 4 bits a
+/// lane from the lowest (the rest 0): AVX2's stand-in for a compress.
+#[cfg(target_arch = "x86_64")]
+static LEFT_PACK: [u32; 256] = {
+    let mut table = [0u32; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut lane, mut slot, mut packed) = (0, 0, 0u32);
+        while lane < 8 {
+            if mask & (1 << lane) != 0 {
+                packed |= (lane as u32) << (4 * slot);
+                slot += 1;
+            }
+            lane += 1;
+        }
+        table[mask] = packed;
+        mask += 1;
+    }
+    table
+};
+
+/// [`push_differences`] by one vector compare per 8 entries; the
+/// differences and their columns are packed to the front of the vector by
+/// a permutation from [`LEFT_PACK`] and stored whole into reserved space,
+/// a block without any skipped at once.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn push_differences_avx2(row: &[f32], defaults: &[f32], out: &mut Entries) {
+    use std::arch::x86_64::{
+        _CMP_NEQ_UQ, _mm256_add_epi32, _mm256_and_si256, _mm256_cmp_ps, _mm256_loadu_si256,
+        _mm256_maskload_ps, _mm256_movemask_ps, _mm256_permutevar8x32_epi32,
+        _mm256_permutevar8x32_ps, _mm256_set1_epi32, _mm256_setr_epi32, _mm256_srlv_epi32,
+        _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
+    };
+    /// All ones then all zeros: eight lanes from `8 - n` are the first `n`.
+    static LIVE: [i32; 16] = [-1, -1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0];
+    let n = row.len().min(defaults.len());
+    let lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let nibble_shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
+    let mut start = 0;
+    while start < n {
+        let lanes = (n - start).min(8);
+        // SAFETY: eight entries of LIVE from 8 - lanes (lanes in 1..=8); the
+        // masked loads read only lanes below `lanes`, inside both slices
+        // (start + lanes <= n); the others are 0 in both and so not different.
+        let (x, d) = unsafe {
+            let live = _mm256_loadu_si256(LIVE.as_ptr().add(8 - lanes).cast());
+            let x = _mm256_maskload_ps(row.as_ptr().add(start), live);
+            (x, _mm256_maskload_ps(defaults.as_ptr().add(start), live))
+        };
+        let differ = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_NEQ_UQ>(x, d)) as usize;
+        if differ != 0 {
+            let packed = _mm256_set1_epi32(LEFT_PACK[differ] as i32);
+            let order =
+                _mm256_and_si256(_mm256_srlv_epi32(packed, nibble_shifts), _mm256_set1_epi32(15));
+            let values = _mm256_permutevar8x32_ps(_mm256_sub_ps(x, d), order);
+            let columns = _mm256_add_epi32(_mm256_set1_epi32(start as i32), lane_index);
+            let columns = _mm256_permutevar8x32_epi32(columns, order);
+            let len = out.len();
+            out.index.reserve(8);
+            out.value.reserve(8);
+            // SAFETY: the stores write 8 entries from `len`, inside the
+            // capacity reserved just above; `set_len` covers only the
+            // `count_ones` entries that are differences (the rest is spare
+            // capacity, overwritten later).
+            unsafe {
+                _mm256_storeu_ps(out.value.as_mut_ptr().add(len), values);
+                _mm256_storeu_si256(out.index.as_mut_ptr().add(len).cast(), columns);
+                let written = differ.count_ones() as usize;
+                out.index.set_len(len + written);
+                out.value.set_len(len + written);
+            }
+        }
+        start += 8;
+    }
+}
+
 /// `out = base + sum over (i, a) of a * matrix row i`, in order (no base:
 /// from +0), matrix row i being `matrix[i * stride..][..out.len()]`; a one
 /// (a one-hot input) adds the row as it is. The same operations in the same
@@ -351,24 +433,35 @@ fn weighted_sum(
     assert!(width <= stride || index.is_empty(), "sparse rows overlap");
     let fits = |i: u32| (i as usize) * stride + width <= matrix.len();
     assert!(index.iter().all(|&i| fits(i)), "sparse entry outside the matrix");
+    let sum = Sum { index, value, matrix, stride, base, out };
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F; every row an index names lies inside
-        // `matrix` (checked above) and `base` has `out`'s length.
-        return unsafe { avx512::weighted_sum(index, value, matrix, stride, base, out) };
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F; every row an index names lies
+            // inside `matrix` (checked above) and `base` has `out`'s length.
+            return unsafe { kernels::avx512(sum) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2; as above.
+            return unsafe { kernels::avx2(sum) };
+        }
     }
-    weighted_sum_portable(index, value, matrix, stride, base, out)
+    weighted_sum_portable(sum)
+}
+
+/// The arguments of [`weighted_sum`], for its kernels.
+struct Sum<'a> {
+    index: &'a [u32],
+    value: &'a [f32],
+    matrix: &'a [f32],
+    stride: usize,
+    base: Option<&'a [f32]>,
+    out: &'a mut [f32],
 }
 
 #[inline(always)]
-fn weighted_sum_portable(
-    index: &[u32],
-    value: &[f32],
-    matrix: &[f32],
-    stride: usize,
-    base: Option<&[f32]>,
-    out: &mut [f32],
-) {
+fn weighted_sum_portable(sum: Sum<'_>) {
+    let Sum { index, value, matrix, stride, base, out } = sum;
     let width = out.len();
     match base {
         Some(b) => out.copy_from_slice(b),
@@ -385,46 +478,59 @@ fn weighted_sum_portable(
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx512 {
-    use std::arch::x86_64::{
-        __m512, _mm512_add_ps, _mm512_loadu_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps,
-        _mm512_mul_ps, _mm512_set1_ps, _mm512_setzero_ps, _mm512_storeu_ps,
-    };
+mod kernels {
+    //! [`super::weighted_sum`] with a block of the sum's columns held in
+    //! registers, written once over a vector type ([`Lanes`]).
+    use std::arch::x86_64::{__m256, __m512};
 
-    /// Columns summed in registers at a time (eight vectors).
-    const BLOCK: usize = 128;
+    use super::super::simd::Lanes;
+    use super::Sum;
 
-    /// [`super::weighted_sum`] with up to 128 columns of the sum in registers.
+    /// Eight vectors of 16 columns (128) at a time.
     ///
     /// # Safety
     /// The CPU has AVX-512F; every row an index names (`out.len()` entries
     /// from `i * stride`) lies inside `matrix`, and `base`, if given, has
     /// `out`'s length.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn weighted_sum(
-        index: &[u32],
-        value: &[f32],
-        matrix: &[f32],
-        stride: usize,
-        base: Option<&[f32]>,
-        out: &mut [f32],
-    ) {
-        let width = out.len();
+    pub(super) unsafe fn avx512(sum: Sum<'_>) {
+        // SAFETY: the caller's guarantee.
+        unsafe { blocks::<__m512>(sum) }
+    }
+
+    /// Eight vectors of 8 columns (64) at a time, half of AVX2's sixteen
+    /// registers.
+    ///
+    /// # Safety
+    /// As [`avx512`], the CPU having AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn avx2(sum: Sum<'_>) {
+        // SAFETY: the caller's guarantee.
+        unsafe { blocks::<__m256>(sum) }
+    }
+
+    /// The columns in blocks of up to eight vectors.
+    ///
+    /// # Safety
+    /// As [`avx512`] for `L`'s instruction set.
+    #[inline(always)]
+    unsafe fn blocks<L: Lanes>(mut sum: Sum<'_>) {
+        let width = sum.out.len();
         let mut start = 0;
         while start < width {
-            let n = (width - start).min(BLOCK);
+            let n = (width - start).min(8 * L::N);
             // SAFETY: columns start..start + n of every row touched lie
             // inside `matrix`, `base` and `out` (the caller's guarantee).
             unsafe {
-                match n.div_ceil(16) {
-                    8 => block::<8>(index, value, matrix, stride, base, out, start, n),
-                    7 => block::<7>(index, value, matrix, stride, base, out, start, n),
-                    6 => block::<6>(index, value, matrix, stride, base, out, start, n),
-                    5 => block::<5>(index, value, matrix, stride, base, out, start, n),
-                    4 => block::<4>(index, value, matrix, stride, base, out, start, n),
-                    3 => block::<3>(index, value, matrix, stride, base, out, start, n),
-                    2 => block::<2>(index, value, matrix, stride, base, out, start, n),
-                    _ => block::<1>(index, value, matrix, stride, base, out, start, n),
+                match n.div_ceil(L::N) {
+                    8 => block::<L, 8>(&mut sum, start, n),
+                    7 => block::<L, 7>(&mut sum, start, n),
+                    6 => block::<L, 6>(&mut sum, start, n),
+                    5 => block::<L, 5>(&mut sum, start, n),
+                    4 => block::<L, 4>(&mut sum, start, n),
+                    3 => block::<L, 3>(&mut sum, start, n),
+                    2 => block::<L, 2>(&mut sum, start, n),
+                    _ => block::<L, 1>(&mut sum, start, n),
                 }
             }
             start += n;
@@ -434,58 +540,48 @@ mod avx512 {
     /// Columns `start..start + n` in `V` vectors, the last one masked.
     ///
     /// # Safety
-    /// As [`weighted_sum`], and `n` lies in `16 (V - 1) + 1 ..= 16 V`.
+    /// As [`blocks`], and `n` lies in `N (V - 1) + 1 ..= N V`.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)] // the sum's and the block's, kept apart
-    unsafe fn block<const V: usize>(
-        index: &[u32],
-        value: &[f32],
-        matrix: &[f32],
-        stride: usize,
-        base: Option<&[f32]>,
-        out: &mut [f32],
-        start: usize,
-        n: usize,
-    ) {
+    unsafe fn block<L: Lanes, const V: usize>(sum: &mut Sum<'_>, start: usize, n: usize) {
         // Only the last vector can be partial: one mask, the others whole.
-        let tail = n - 16 * (V - 1);
-        let tail_mask: u16 = if tail == 16 { u16::MAX } else { (1u16 << tail) - 1 };
+        let tail = n - L::N * (V - 1);
         // SAFETY: every load and store is of columns below start + n of a
         // row inside its slice (the caller's guarantee), the last vector's
         // masked to them.
         unsafe {
+            let mask = L::mask(tail);
             let load = |from: *const f32, v: usize| {
                 if v + 1 == V {
-                    _mm512_maskz_loadu_ps(tail_mask, from.add(16 * v))
+                    L::load_masked(from.add(L::N * v), mask)
                 } else {
-                    _mm512_loadu_ps(from.add(16 * v))
+                    L::load(from.add(L::N * v))
                 }
             };
-            let mut acc: [__m512; V] = [_mm512_setzero_ps(); V];
-            if let Some(b) = base {
+            let mut acc = [L::zero(); V];
+            if let Some(b) = sum.base {
                 for (v, slot) in acc.iter_mut().enumerate() {
                     *slot = load(b.as_ptr().add(start), v);
                 }
             }
-            for (&i, &a) in index.iter().zip(value) {
-                let row = matrix.as_ptr().add(i as usize * stride + start);
+            for (&i, &a) in sum.index.iter().zip(sum.value) {
+                let row = sum.matrix.as_ptr().add(i as usize * sum.stride + start);
                 if a == 1.0 {
                     for (v, slot) in acc.iter_mut().enumerate() {
-                        *slot = _mm512_add_ps(*slot, load(row, v));
+                        *slot = L::add(*slot, load(row, v));
                     }
                 } else {
-                    let a = _mm512_set1_ps(a);
+                    let a = L::splat(a);
                     for (v, slot) in acc.iter_mut().enumerate() {
-                        *slot = _mm512_add_ps(*slot, _mm512_mul_ps(a, load(row, v)));
+                        *slot = L::add(*slot, L::mul(a, load(row, v)));
                     }
                 }
             }
             for (v, &slot) in acc.iter().enumerate() {
-                let to = out.as_mut_ptr().add(start + 16 * v);
-                if v + 1 == V {
-                    _mm512_mask_storeu_ps(to, tail_mask, slot);
+                let to = sum.out.as_mut_ptr().add(start + L::N * v);
+                if v + 1 == V && tail < L::N {
+                    slot.store_masked(to, mask);
                 } else {
-                    _mm512_storeu_ps(to, slot);
+                    slot.store(to);
                 }
             }
         }
@@ -522,20 +618,52 @@ mod tests {
                 }
             }
             // Appended after what is there already.
-            let (mut portable, mut dispatched) = (Entries::default(), Entries::default());
-            portable.push(7, 0.5);
-            dispatched.push(7, 0.5);
             by_hand.insert(0, (7, 0.5));
-            push_differences_portable(&row, &defaults, &mut portable);
-            push_differences(&row, &defaults, &mut dispatched);
+            let want: Vec<_> = by_hand.iter().map(|&(k, x)| (k, x.to_bits())).collect();
             let bits = |e: &Entries| {
                 let pairs = e.index.iter().zip(&e.value);
                 pairs.map(|(&k, x)| (k as usize, x.to_bits())).collect::<Vec<_>>()
             };
-            let want: Vec<_> = by_hand.iter().map(|&(k, x)| (k, x.to_bits())).collect();
-            assert_eq!(bits(&portable), want, "n = {n}");
-            assert_eq!(bits(&dispatched), want, "n = {n}");
+            let mut ways: Vec<(&str, PushDifferences)> =
+                vec![("portable", push_differences_portable), ("dispatched", push_differences)];
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F.
+                    ways.push(("avx512", |r, d, o| unsafe { push_differences_avx512(r, d, o) }));
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2.
+                    ways.push(("avx2", |r, d, o| unsafe { push_differences_avx2(r, d, o) }));
+                }
+            }
+            for (name, way) in ways {
+                let mut got = Entries::default();
+                got.push(7, 0.5);
+                way(&row, &defaults, &mut got);
+                assert_eq!(bits(&got), want, "{name}: n = {n}");
+            }
         }
+    }
+
+    type PushDifferences = fn(&[f32], &[f32], &mut Entries);
+    type SumKernel = fn(Sum<'_>);
+
+    /// The portable row sum and each vector one this CPU runs.
+    fn sum_kernels_of_this_cpu() -> Vec<(&'static str, SumKernel)> {
+        let mut found: Vec<(&'static str, SumKernel)> = vec![("portable", weighted_sum_portable)];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F; the test's rows are in bounds.
+                found.push(("avx512", |sum| unsafe { kernels::avx512(sum) }));
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2; as above.
+                found.push(("avx2", |sum| unsafe { kernels::avx2(sum) }));
+            }
+        }
+        found
     }
 
     #[test]
@@ -555,12 +683,16 @@ mod tests {
                         by_hand[j] += if a == 1.0 { v } else { a * v };
                     }
                 }
-                let (mut portable, mut dispatched) = (vec![f32::NAN; width], vec![f32::NAN; width]);
-                weighted_sum_portable(&index, &value, &matrix, width, b, &mut portable);
-                weighted_sum(&index, &value, &matrix, width, b, &mut dispatched);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&portable), bits(&by_hand), "width {width}");
+                let mut dispatched = vec![f32::NAN; width];
+                weighted_sum(&index, &value, &matrix, width, b, &mut dispatched);
                 assert_eq!(bits(&dispatched), bits(&by_hand), "width {width}");
+                for (name, kernel) in sum_kernels_of_this_cpu() {
+                    let mut got = vec![f32::NAN; width];
+                    let (index, value, matrix) = (&index[..], &value[..], &matrix[..]);
+                    kernel(Sum { index, value, matrix, stride: width, base: b, out: &mut got });
+                    assert_eq!(bits(&got), bits(&by_hand), "{name}: width {width}");
+                }
             }
         }
     }
