@@ -101,9 +101,23 @@ pub fn sum_of_squares(values: &[f32]) -> f64 {
         // SAFETY: the CPU has AVX-512F, checked just above.
         return unsafe { sum_of_squares_avx512(values) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { sum_of_squares_avx2(values) };
+    }
     sum_of_squares_portable(values)
 }
 
+/// [`sum_of_squares`]'s plain loops, which the compiler turns into eight
+/// vectors of four f64 (the same additions in the same order).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sum_of_squares_avx2(values: &[f32]) -> f64 {
+    sum_of_squares_portable(values)
+}
+
+#[inline(always)]
 fn sum_of_squares_portable(values: &[f32]) -> f64 {
     let mut lanes = [0.0f64; SQUARE_LANES];
     let chunks = values.chunks_exact(SQUARE_LANES);
@@ -287,7 +301,13 @@ mod tests {
             (0..1001).map(|i| (i as f32 * 0.7).sin() * 10f32.powi(i % 9 - 4)).collect();
         for n in [0, 1, 31, 32, 33, 64, 1001] {
             let v = &awkward[..n];
-            assert_eq!(sum_of_squares(v).to_bits(), sum_of_squares_portable(v).to_bits(), "{n}");
+            let want = sum_of_squares_portable(v).to_bits();
+            assert_eq!(sum_of_squares(v).to_bits(), want, "{n}");
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                assert_eq!(unsafe { sum_of_squares_avx2(v) }.to_bits(), want, "avx2: {n}");
+            }
         }
     }
 
