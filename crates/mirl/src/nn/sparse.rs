@@ -361,14 +361,16 @@ static LEFT_PACK: [u32; 256] = {
 
 /// [`push_differences`] by one vector compare per 8 entries; the
 /// differences and their columns are packed to the front of the vector by
-/// a permutation from [`LEFT_PACK`] and stored whole into reserved space,
-/// a block without any skipped at once.
+/// a permutation from [`LEFT_PACK`] and stored whole into space reserved
+/// for the row, without a branch on whether there are any (a block with
+/// none stores and keeps nothing; the branch was mispredicted on the
+/// egocentric view's scattered fruits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn push_differences_avx2(row: &[f32], defaults: &[f32], out: &mut Entries) {
     use std::arch::x86_64::{
-        _CMP_NEQ_UQ, _mm256_add_epi32, _mm256_and_si256, _mm256_cmp_ps, _mm256_loadu_si256,
-        _mm256_maskload_ps, _mm256_movemask_ps, _mm256_permutevar8x32_epi32,
+        __m256, _CMP_NEQ_UQ, _mm256_add_epi32, _mm256_and_si256, _mm256_cmp_ps, _mm256_loadu_ps,
+        _mm256_loadu_si256, _mm256_maskload_ps, _mm256_movemask_ps, _mm256_permutevar8x32_epi32,
         _mm256_permutevar8x32_ps, _mm256_set1_epi32, _mm256_setr_epi32, _mm256_srlv_epi32,
         _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
     };
@@ -377,41 +379,54 @@ fn push_differences_avx2(row: &[f32], defaults: &[f32], out: &mut Entries) {
     let n = row.len().min(defaults.len());
     let lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     let nibble_shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
-    let mut start = 0;
-    while start < n {
-        let lanes = (n - start).min(8);
-        // SAFETY: eight entries of LIVE from 8 - lanes (lanes in 1..=8); the
-        // masked loads read only lanes below `lanes`, inside both slices
-        // (start + lanes <= n); the others are 0 in both and so not different.
-        let (x, d) = unsafe {
-            let live = _mm256_loadu_si256(LIVE.as_ptr().add(8 - lanes).cast());
-            let x = _mm256_maskload_ps(row.as_ptr().add(start), live);
-            (x, _mm256_maskload_ps(defaults.as_ptr().add(start), live))
-        };
+    // Room for every entry of the row and a whole vector past the last.
+    out.index.reserve(n + 8);
+    out.value.reserve(n + 8);
+    let mut len = out.len();
+    let mut push = |start: usize, x: __m256, d: __m256| {
         let differ = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_NEQ_UQ>(x, d)) as usize;
-        if differ != 0 {
-            let packed = _mm256_set1_epi32(LEFT_PACK[differ] as i32);
-            let order =
-                _mm256_and_si256(_mm256_srlv_epi32(packed, nibble_shifts), _mm256_set1_epi32(15));
-            let values = _mm256_permutevar8x32_ps(_mm256_sub_ps(x, d), order);
-            let columns = _mm256_add_epi32(_mm256_set1_epi32(start as i32), lane_index);
-            let columns = _mm256_permutevar8x32_epi32(columns, order);
-            let len = out.len();
-            out.index.reserve(8);
-            out.value.reserve(8);
-            // SAFETY: the stores write 8 entries from `len`, inside the
-            // capacity reserved just above; `set_len` covers only the
-            // `count_ones` entries that are differences (the rest is spare
-            // capacity, overwritten later).
-            unsafe {
-                _mm256_storeu_ps(out.value.as_mut_ptr().add(len), values);
-                _mm256_storeu_si256(out.index.as_mut_ptr().add(len).cast(), columns);
-                let written = differ.count_ones() as usize;
-                out.index.set_len(len + written);
-                out.value.set_len(len + written);
-            }
+        let packed = _mm256_set1_epi32(LEFT_PACK[differ] as i32);
+        let order =
+            _mm256_and_si256(_mm256_srlv_epi32(packed, nibble_shifts), _mm256_set1_epi32(15));
+        let values = _mm256_permutevar8x32_ps(_mm256_sub_ps(x, d), order);
+        let columns = _mm256_add_epi32(_mm256_set1_epi32(start as i32), lane_index);
+        let columns = _mm256_permutevar8x32_epi32(columns, order);
+        // SAFETY: the stores write 8 entries from `len`, and len + 8 is
+        // at most the length before the row plus (entries so far, at most
+        // `start`) plus 8 <= n + 8, inside the capacity reserved above.
+        unsafe {
+            _mm256_storeu_ps(out.value.as_mut_ptr().add(len), values);
+            _mm256_storeu_si256(out.index.as_mut_ptr().add(len).cast(), columns);
         }
-        start += 8;
+        len += differ.count_ones() as usize;
+    };
+    let whole = n / 8 * 8;
+    for start in (0..whole).step_by(8) {
+        // SAFETY: entries start..start + 8 <= n of both slices.
+        let (x, d) = unsafe {
+            (
+                _mm256_loadu_ps(row.as_ptr().add(start)),
+                _mm256_loadu_ps(defaults.as_ptr().add(start)),
+            )
+        };
+        push(start, x, d);
+    }
+    if whole < n {
+        // SAFETY: eight entries of LIVE from 8 - (n - whole), n - whole in
+        // 1..=7; the masked loads read only entries below n, the other
+        // lanes are 0 in both and so not different.
+        let (x, d) = unsafe {
+            let live = _mm256_loadu_si256(LIVE.as_ptr().add(8 - (n - whole)).cast());
+            let x = _mm256_maskload_ps(row.as_ptr().add(whole), live);
+            (x, _mm256_maskload_ps(defaults.as_ptr().add(whole), live))
+        };
+        push(whole, x, d);
+    }
+    // SAFETY: the entries below `len` were written above (a vector's
+    // differences packed at its front), inside the capacity.
+    unsafe {
+        out.index.set_len(len);
+        out.value.set_len(len);
     }
 }
 
