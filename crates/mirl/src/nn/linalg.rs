@@ -202,13 +202,15 @@ pub fn tanh(x: f32) -> f32 {
 /// Adds `bias` to every row of a row-major `rows x bias.len()` matrix, then
 /// applies `tanh` if asked (a hidden layer's output).
 pub fn add_bias_tanh(values: &mut [f32], bias: &[f32], tanh_after: bool) {
+    // Two loops, not one test inside: the compiler turns a test in the loop
+    // into a masked store, which AMD's cores microcode (it was a sixth of
+    // a training step on an EPYC).
     with_vectors(|| {
         for row in values.chunks_exact_mut(bias.len()) {
-            for (v, b) in row.iter_mut().zip(bias) {
-                *v += b;
-                if tanh_after {
-                    *v = tanh(*v);
-                }
+            if tanh_after {
+                row.iter_mut().zip(bias).for_each(|(v, b)| *v = tanh(*v + b));
+            } else {
+                row.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
             }
         }
     });
