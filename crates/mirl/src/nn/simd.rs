@@ -87,7 +87,7 @@ impl Lanes for __m256 {
     type Mask = __m256i;
     #[inline(always)]
     unsafe fn mask(n: usize) -> __m256i {
-        // SAFETY: 8 - n in 0..=7 for n in 1..=8: eight entries of the table.
+        // SAFETY: 8 - min(n, 8) is in 0..=8: eight of the sixteen entries.
         unsafe { _mm256_loadu_si256(AVX2_MASKS.as_ptr().add(8 - n.min(8)).cast()) }
     }
     #[inline(always)]
