@@ -362,20 +362,19 @@ static LEFT_PACK: [u32; 256] = {
 /// [`push_differences`] by one vector compare per 8 entries; the
 /// differences and their columns are packed to the front of the vector by
 /// a permutation from [`LEFT_PACK`] and stored whole into space reserved
-/// for the row, without a branch on whether there are any (a block with
-/// none stores and keeps nothing; the branch was mispredicted on the
-/// egocentric view's scattered fruits).
+/// once for the row, without a branch on whether there are any (a block
+/// with none stores and keeps nothing; it measured the same as skipping
+/// such blocks).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn push_differences_avx2(row: &[f32], defaults: &[f32], out: &mut Entries) {
     use std::arch::x86_64::{
-        __m256, _CMP_NEQ_UQ, _mm256_add_epi32, _mm256_and_si256, _mm256_cmp_ps, _mm256_loadu_ps,
-        _mm256_loadu_si256, _mm256_maskload_ps, _mm256_movemask_ps, _mm256_permutevar8x32_epi32,
-        _mm256_permutevar8x32_ps, _mm256_set1_epi32, _mm256_setr_epi32, _mm256_srlv_epi32,
-        _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
+        __m256, _CMP_NEQ_UQ, _mm256_add_epi32, _mm256_and_si256, _mm256_cmp_ps, _mm256_movemask_ps,
+        _mm256_permutevar8x32_epi32, _mm256_permutevar8x32_ps, _mm256_set1_epi32,
+        _mm256_setr_epi32, _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
     };
-    /// All ones then all zeros: eight lanes from `8 - n` are the first `n`.
-    static LIVE: [i32; 16] = [-1, -1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0, 0, 0, 0, 0];
+
+    use super::simd::Lanes;
     let n = row.len().min(defaults.len());
     let lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     let nibble_shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
@@ -404,21 +403,17 @@ fn push_differences_avx2(row: &[f32], defaults: &[f32], out: &mut Entries) {
     for start in (0..whole).step_by(8) {
         // SAFETY: entries start..start + 8 <= n of both slices.
         let (x, d) = unsafe {
-            (
-                _mm256_loadu_ps(row.as_ptr().add(start)),
-                _mm256_loadu_ps(defaults.as_ptr().add(start)),
-            )
+            (__m256::load(row.as_ptr().add(start)), __m256::load(defaults.as_ptr().add(start)))
         };
         push(start, x, d);
     }
     if whole < n {
-        // SAFETY: eight entries of LIVE from 8 - (n - whole), n - whole in
-        // 1..=7; the masked loads read only entries below n, the other
-        // lanes are 0 in both and so not different.
+        // SAFETY: the masked loads read only the n - whole entries below n;
+        // the other lanes are 0 in both and so not different.
         let (x, d) = unsafe {
-            let live = _mm256_loadu_si256(LIVE.as_ptr().add(8 - (n - whole)).cast());
-            let x = _mm256_maskload_ps(row.as_ptr().add(whole), live);
-            (x, _mm256_maskload_ps(defaults.as_ptr().add(whole), live))
+            let live = __m256::mask(n - whole);
+            let x = __m256::load_masked(row.as_ptr().add(whole), live);
+            (x, __m256::load_masked(defaults.as_ptr().add(whole), live))
         };
         push(whole, x, d);
     }
