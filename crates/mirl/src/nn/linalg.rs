@@ -203,8 +203,8 @@ pub fn tanh(x: f32) -> f32 {
 /// applies `tanh` if asked (a hidden layer's output).
 pub fn add_bias_tanh(values: &mut [f32], bias: &[f32], tanh_after: bool) {
     // Two loops, not one test inside: the compiler turns a test in the loop
-    // into a masked store, which AMD's cores microcode (it was a sixth of
-    // a training step on an EPYC).
+    // into a masked store, which AMD's cores run slowly (one loop was 6 %
+    // slower on a grid training step, on an EPYC).
     with_vectors(|| {
         for row in values.chunks_exact_mut(bias.len()) {
             if tanh_after {

@@ -16,7 +16,8 @@ use std::cell::RefCell;
 
 use super::linalg::{MatMut, MatRef};
 
-/// Fewer output columns than this fill less than one vector.
+/// Fewer output columns than this fill less than one AVX-512 vector (two
+/// of AVX2's): such a product of many rows runs as its transpose.
 const NARROW: usize = 16;
 
 thread_local! {
