@@ -228,7 +228,7 @@ mod kernels {
         }
     }
 
-    /// Tiles of up to 6 x 16 over `c` (8 x 8 for one vector of columns):
+    /// Tiles of up to 6 x 16 over `c` (12 or 8 x 8 for one vector of columns):
     /// twelve accumulators of the sixteen registers, as in BLIS's AVX2
     /// kernel.
     ///
