@@ -112,6 +112,9 @@ pub fn active_inputs(obs: &[f32], len: usize) -> f64 {
 /// What one core of this machine can compute, measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct Peak {
+    /// The CPU's model name as the OS gives it (`/proc/cpuinfo`), or
+    /// "unknown": a figure in steps per second is one machine's.
+    pub cpu: String,
     /// The widest vector units used for `fma_gflops` (`avx512`, `avx2` or `scalar`).
     pub vector: &'static str,
     /// Independent fused multiply-adds on registers: the core's arithmetic peak.
@@ -124,7 +127,19 @@ pub struct Peak {
 /// Measures the peak for about `seconds` each.
 pub fn measure_peak(seconds: f64) -> Peak {
     let (vector, fma_gflops) = fma_peak(seconds);
-    Peak { vector, fma_gflops, sgemm_gflops: sgemm_peak(seconds) }
+    let cpu = std::fs::read_to_string("/proc/cpuinfo").ok();
+    let cpu = cpu.as_deref().and_then(model_name).unwrap_or_else(|| "unknown".to_string());
+    Peak { cpu, vector, fma_gflops, sgemm_gflops: sgemm_peak(seconds) }
+}
+
+/// The first `model name` of a `/proc/cpuinfo` text.
+fn model_name(cpuinfo: &str) -> Option<String> {
+    cpuinfo
+        .lines()
+        .filter_map(|line| line.split_once(':'))
+        .find(|(key, _)| key.trim() == "model name")
+        .map(|(_, value)| value.trim().to_string())
+        .filter(|name| !name.is_empty())
 }
 
 fn sgemm_peak(seconds: f64) -> f64 {
@@ -238,6 +253,15 @@ mod x86 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cpu_is_named_from_cpuinfo() {
+        let two = "processor\t: 0\nvendor_id\t: AuthenticAMD\nmodel name\t: AMD EPYC 7B13\n\n\
+                   processor\t: 1\nmodel name\t: AMD EPYC 7B13\n";
+        assert_eq!(model_name(two).as_deref(), Some("AMD EPYC 7B13"));
+        assert_eq!(model_name("processor\t: 0\nmodel name\t:   \n"), None);
+        assert_eq!(model_name("Processor\t: ARMv8\n"), None);
+    }
 
     #[test]
     fn the_paper_network_is_counted_by_hand() {

@@ -236,11 +236,11 @@ impl TrainMatrix {
     /// A table for people: steps/s, FLOPs, fractions of the peak.
     pub fn table(&self) -> String {
         let mut out = format!(
-            "peak of one core: {:.1} GFLOP/s ({} FMA), sgemm 256^3 {:.1} GFLOP/s\n\n\
+            "{}: peak of one core {:.1} GFLOP/s ({} FMA), sgemm 256^3 {:.1} GFLOP/s\n\n\
              | view | first layer | env steps/s (min-max) | update µs | kFLOP/step | active inputs | \
              GFLOP/s | % of FMA peak | % of sgemm | bytes/step |\n\
              |---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
-            self.peak.fma_gflops, self.peak.vector, self.peak.sgemm_gflops
+            self.peak.cpu, self.peak.fma_gflops, self.peak.vector, self.peak.sgemm_gflops
         );
         for r in &self.rows {
             let flops = match r.first_layer {
