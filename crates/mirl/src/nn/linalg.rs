@@ -96,30 +96,55 @@ const SQUARE_LANES: usize = 32;
 /// the end: the same on every path, and free of long chains of dependent
 /// additions.
 pub fn sum_of_squares(values: &[f32]) -> f64 {
+    sum_of_squares_except(values, &[])
+}
+
+/// [`sum_of_squares`] of `values` whose entries in `zeros` (ascending,
+/// disjoint ranges) are known to be +0: the same bits, without reading the
+/// whole blocks of 32 inside them (each lane would add +0 there, which
+/// leaves a sum of squares as it is).
+pub fn sum_of_squares_except(values: &[f32], zeros: &[std::ops::Range<usize>]) -> f64 {
+    debug_assert!(zeros.iter().all(|z| values[z.clone()].iter().all(|v| v.to_bits() == 0)));
+    let mut lanes = [0.0f64; SQUARE_LANES];
+    // Each read starts at a multiple of 32, so that entry i meets lane i mod 32.
+    let mut start = 0;
+    for zero in zeros {
+        let (skip_from, skip_to) = (zero.start.next_multiple_of(SQUARE_LANES), zero.end);
+        let skip_to = skip_to - skip_to % SQUARE_LANES;
+        if skip_from < skip_to {
+            add_squares(&mut lanes, &values[start..skip_from]);
+            start = skip_to;
+        }
+    }
+    add_squares(&mut lanes, &values[start..]);
+    lanes.iter().sum()
+}
+
+/// Adds the squares of `values` to `lanes`, entry i to lane i mod 32.
+fn add_squares(lanes: &mut [f64; SQUARE_LANES], values: &[f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F, checked just above.
-        return unsafe { sum_of_squares_avx512(values) };
+        return unsafe { add_squares_avx512(lanes, values) };
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { sum_of_squares_avx2(values) };
+        return unsafe { add_squares_avx2(lanes, values) };
     }
-    sum_of_squares_portable(values)
+    add_squares_portable(lanes, values)
 }
 
-/// [`sum_of_squares`]'s plain loops, which the compiler turns into eight
+/// [`add_squares`]'s plain loops, which the compiler turns into eight
 /// vectors of four f64 (the same additions in the same order).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn sum_of_squares_avx2(values: &[f32]) -> f64 {
-    sum_of_squares_portable(values)
+fn add_squares_avx2(lanes: &mut [f64; SQUARE_LANES], values: &[f32]) {
+    add_squares_portable(lanes, values)
 }
 
 #[inline(always)]
-fn sum_of_squares_portable(values: &[f32]) -> f64 {
-    let mut lanes = [0.0f64; SQUARE_LANES];
+fn add_squares_portable(lanes: &mut [f64; SQUARE_LANES], values: &[f32]) {
     let chunks = values.chunks_exact(SQUARE_LANES);
     let rest = chunks.remainder();
     for chunk in chunks {
@@ -130,20 +155,21 @@ fn sum_of_squares_portable(values: &[f32]) -> f64 {
     for (acc, &v) in lanes.iter_mut().zip(rest) {
         *acc += f64::from(v) * f64::from(v);
     }
-    lanes.iter().sum()
 }
 
-/// [`sum_of_squares`] with its 32 lanes in four registers.
+/// [`add_squares`] with its 32 lanes in four registers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn sum_of_squares_avx512(values: &[f32]) -> f64 {
+fn add_squares_avx512(lanes: &mut [f64; SQUARE_LANES], values: &[f32]) {
     use std::arch::x86_64::{
-        _mm256_loadu_ps, _mm512_add_pd, _mm512_cvtps_pd, _mm512_mul_pd, _mm512_setzero_pd,
+        _mm256_loadu_ps, _mm512_add_pd, _mm512_cvtps_pd, _mm512_loadu_pd, _mm512_mul_pd,
         _mm512_storeu_pd,
     };
     let chunks = values.chunks_exact(SQUARE_LANES);
     let rest = chunks.remainder();
-    let mut acc = [_mm512_setzero_pd(); 4];
+    // SAFETY: lanes 8v..8v + 8 of 32.
+    let mut acc: [_; 4] =
+        std::array::from_fn(|v| unsafe { _mm512_loadu_pd(lanes.as_ptr().add(8 * v)) });
     for chunk in chunks {
         for (v, slot) in acc.iter_mut().enumerate() {
             // SAFETY: entries 8v..8v + 8 of a chunk of 32.
@@ -151,7 +177,6 @@ fn sum_of_squares_avx512(values: &[f32]) -> f64 {
             *slot = _mm512_add_pd(*slot, _mm512_mul_pd(x, x));
         }
     }
-    let mut lanes = [0.0f64; SQUARE_LANES];
     for (v, &slot) in acc.iter().enumerate() {
         // SAFETY: lanes 8v..8v + 8 of 32.
         unsafe { _mm512_storeu_pd(lanes.as_mut_ptr().add(8 * v), slot) };
@@ -159,12 +184,6 @@ fn sum_of_squares_avx512(values: &[f32]) -> f64 {
     for (acc, &v) in lanes.iter_mut().zip(rest) {
         *acc += f64::from(v) * f64::from(v);
     }
-    lanes.iter().sum()
-}
-
-/// `values *= factor`, elementwise.
-pub fn scale(values: &mut [f32], factor: f32) {
-    with_vectors(|| values.iter_mut().for_each(|v| *v *= factor));
 }
 
 /// tanh by Eigen's 13/6 rational approximation, clamped where f32 tanh is ±1.
@@ -172,48 +191,84 @@ pub fn scale(values: &mut [f32], factor: f32) {
 /// `mul_add` becomes a slow software call.
 #[inline(always)]
 pub fn tanh(x: f32) -> f32 {
-    const CLAMP: f32 = 7.905_311;
-    const A1: f32 = 4.893_524_6e-3;
-    const A3: f32 = 6.372_619_3e-4;
-    const A5: f32 = 1.485_722_4e-5;
-    const A7: f32 = 5.122_297e-8;
-    const A9: f32 = -8.604_672e-11;
-    const A11: f32 = 2.000_188e-13;
-    const A13: f32 = -2.760_768_5e-16;
-    const B0: f32 = 4.893_525e-3;
-    const B2: f32 = 2.268_434_6e-3;
-    const B4: f32 = 1.185_347_1e-4;
-    const B6: f32 = 1.198_258_4e-6;
-    let x = x.clamp(-CLAMP, CLAMP);
-    let x2 = x * x;
-    let p = x2 * A13 + A11;
-    let p = x2 * p + A9;
-    let p = x2 * p + A7;
-    let p = x2 * p + A5;
-    let p = x2 * p + A3;
-    let p = x2 * p + A1;
-    let p = x * p;
-    let q = x2 * B6 + B4;
-    let q = x2 * q + B2;
-    let q = x2 * q + B0;
-    p / q
+    let mut one = [x];
+    tanh_block(&mut one);
+    one[0]
+}
+
+/// Eigen's coefficients: the numerator's odd powers 1..13, the
+/// denominator's even powers 0..6, and where f32 tanh rounds to ±1.
+const TANH_CLAMP: f32 = 7.905_311;
+const TANH_P: [f32; 7] = [
+    4.893_524_6e-3,
+    6.372_619_3e-4,
+    1.485_722_4e-5,
+    5.122_297e-8,
+    -8.604_672e-11,
+    2.000_188e-13,
+    -2.760_768_5e-16,
+];
+const TANH_Q: [f32; 4] = [4.893_525e-3, 2.268_434_6e-3, 1.185_347_1e-4, 1.198_258_4e-6];
+
+/// [`tanh`] of `N` entries, each step over all of them before the next:
+/// the steps of one entry are a chain of ~60 cycles of latency, and this
+/// puts several chains side by side for the compiler to schedule (grid
+/// training on an EPYC: +2 %, A/B). Each entry's operations are the same,
+/// in the same order, as one at a time.
+#[inline(always)]
+fn tanh_block<const N: usize>(values: &mut [f32; N]) {
+    let x: [f32; N] = std::array::from_fn(|i| values[i].clamp(-TANH_CLAMP, TANH_CLAMP));
+    let x2: [f32; N] = std::array::from_fn(|i| x[i] * x[i]);
+    let mut p = [TANH_P[6]; N];
+    for c in TANH_P[..6].iter().rev() {
+        for (p, x2) in p.iter_mut().zip(&x2) {
+            *p = x2 * *p + c;
+        }
+    }
+    let mut q = [TANH_Q[3]; N];
+    for c in TANH_Q[..3].iter().rev() {
+        for (q, x2) in q.iter_mut().zip(&x2) {
+            *q = x2 * *q + c;
+        }
+    }
+    for i in 0..N {
+        values[i] = x[i] * p[i] / q[i];
+    }
+}
+
+/// Entries taken together by [`tanh_block`]: four vectors of AVX2, two of
+/// AVX-512.
+const TANH_BLOCK: usize = 32;
+
+/// [`tanh`] of every entry, [`TANH_BLOCK`] at a time.
+#[inline(always)]
+fn tanh_all(values: &mut [f32]) {
+    let mut blocks = values.chunks_exact_mut(TANH_BLOCK);
+    for block in &mut blocks {
+        if let Ok(block) = <&mut [f32; TANH_BLOCK]>::try_from(block) {
+            tanh_block(block);
+        }
+    }
+    blocks.into_remainder().iter_mut().for_each(|v| *v = tanh(*v));
 }
 
 /// Adds `bias` to every row of a row-major `rows x bias.len()` matrix, then
 /// applies `tanh` if asked (a hidden layer's output).
 pub fn add_bias_tanh(values: &mut [f32], bias: &[f32], tanh_after: bool) {
-    // Two loops, not one test inside: the compiler turns a test in the loop
-    // into a masked store, which AMD's cores run slowly (one loop was 6 %
-    // slower on a grid training step, on an EPYC).
-    with_vectors(|| {
-        for row in values.chunks_exact_mut(bias.len()) {
-            if tanh_after {
-                row.iter_mut().zip(bias).for_each(|(v, b)| *v = tanh(*v + b));
-            } else {
+    // The test outside the loops: the compiler turned it inside into a
+    // masked store, which AMD's cores run slowly (6 % of a grid training
+    // step, on an EPYC).
+    with_vectors(
+        #[inline(always)]
+        || {
+            for row in values.chunks_exact_mut(bias.len()) {
                 row.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
+                if tanh_after {
+                    tanh_all(row);
+                }
             }
-        }
-    });
+        },
+    );
 }
 
 /// `delta *= 1 - h^2`, elementwise: a gradient through the tanh whose
@@ -301,16 +356,70 @@ mod tests {
         // Every path the same bits, on values whose order of addition shows.
         let awkward: Vec<f32> =
             (0..1001).map(|i| (i as f32 * 0.7).sin() * 10f32.powi(i % 9 - 4)).collect();
+        let portable = |v: &[f32]| {
+            let mut lanes = [0.0f64; SQUARE_LANES];
+            add_squares_portable(&mut lanes, v);
+            lanes.iter().sum::<f64>()
+        };
         for n in [0, 1, 31, 32, 33, 64, 1001] {
             let v = &awkward[..n];
-            let want = sum_of_squares_portable(v).to_bits();
+            let want = portable(v).to_bits();
             assert_eq!(sum_of_squares(v).to_bits(), want, "{n}");
+            let through = |kernel: unsafe fn(&mut [f64; SQUARE_LANES], &[f32])| {
+                let mut lanes = [0.0f64; SQUARE_LANES];
+                // SAFETY: called only where the CPU has the kernel's features.
+                unsafe { kernel(&mut lanes, v) };
+                lanes.iter().sum::<f64>().to_bits()
+            };
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                assert_eq!(unsafe { sum_of_squares_avx2(v) }.to_bits(), want, "avx2: {n}");
+                assert_eq!(through(add_squares_avx2), want, "avx2: {n}");
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                assert_eq!(through(add_squares_avx512), want, "avx512: {n}");
             }
         }
+    }
+
+    #[test]
+    fn sum_of_squares_except_known_zeros_is_the_same_bits() {
+        // Values whose order of addition shows, zeroed in ranges that start
+        // and end inside blocks of 32, on their edges, next to each other,
+        // shorter than a block, and at the very end.
+        let awkward: Vec<f32> =
+            (0..700).map(|i| (i as f32 * 0.7).sin() * 10f32.powi(i % 9 - 4)).collect();
+        let cases: [&[std::ops::Range<usize>]; 5] = [
+            &[],
+            &[5..90, 128..256, 256..300, 301..302, 650..700],
+            &[0..64, 96..160],
+            &[10..20, 33..63],
+            &[31..97, 97..129, 640..699],
+        ];
+        for zeros in cases {
+            let mut v = awkward.clone();
+            for z in zeros {
+                v[z.clone()].fill(0.0);
+            }
+            let want = sum_of_squares(&v).to_bits();
+            assert_eq!(sum_of_squares_except(&v, zeros).to_bits(), want, "{zeros:?}");
+        }
+    }
+
+    #[test]
+    fn tanh_of_a_layer_is_tanh_of_each_entry() {
+        // Rows of 70: two blocks of 32 and a remainder, with values across
+        // the clamp, zeros of both signs and a NaN.
+        let bias: Vec<f32> = (0..70).map(|j| j as f32 * 0.01 - 0.3).collect();
+        let mut values: Vec<f32> = (0..210).map(|i| (i as f32 * 0.91).sin() * 9.0).collect();
+        values[5] = -0.3 - 0.04 + 0.04; // near -bias: a zero-ish sum
+        values[77] = f32::NAN;
+        values[140] = -0.0;
+        let want: Vec<u32> =
+            values.iter().enumerate().map(|(i, &v)| tanh(v + bias[i % 70]).to_bits()).collect();
+        add_bias_tanh(&mut values, &bias, true);
+        let got: Vec<u32> = values.iter().map(|v| v.to_bits()).collect();
+        assert_eq!(got, want);
     }
 
     #[test]

@@ -411,7 +411,8 @@ impl FusedMlp {
             delta[r] = weights.vf_coef * 2.0 * err * inv;
         }
         self.backward(acts, batch.observations, rows, rollout_steps);
-        stats.grad_norm = super::linalg::sum_of_squares(&self.grads).sqrt() as f32;
+        let squares = super::linalg::sum_of_squares_except(&self.grads, &self.zero_grads);
+        stats.grad_norm = squares.sqrt() as f32;
         stats
     }
 
@@ -539,7 +540,8 @@ impl FusedMlp {
         self.deltas.critic[last][..rows].fill(0.0);
         self.backward(&acts, observations, rows, 0);
         self.scratch = acts;
-        let norm = super::linalg::sum_of_squares(&self.grads).sqrt() as f32;
+        let squares = super::linalg::sum_of_squares_except(&self.grads, &self.zero_grads);
+        let norm = squares.sqrt() as f32;
         let stats = UpdateStats { policy_loss: loss, grad_norm: norm, ..UpdateStats::default() };
         let clip = LossWeights { ent_coef: 0.0, vf_coef: 0.0, max_grad_norm };
         self.apply(&stats, &clip, lr);
@@ -561,14 +563,12 @@ impl FusedMlp {
 
     /// Clips the gradient and takes the optimiser step.
     fn apply(&mut self, stats: &UpdateStats, weights: &LossWeights, lr: f32) {
-        if weights.max_grad_norm > 0.0 && weights.max_grad_norm.is_finite() {
-            // PyTorch's clip_grad_norm_: scale by max / (norm + 1e-6) when below 1.
-            let coef = weights.max_grad_norm / (stats.grad_norm + 1e-6);
-            if coef < 1.0 {
-                super::linalg::scale(&mut self.grads, coef);
-            }
-        }
-        self.optimizer.step_with_zeros(&mut self.params, &self.grads, lr, &self.zero_grads);
+        // PyTorch's clip_grad_norm_: scale by max / (norm + 1e-6) when below
+        // 1 (the optimiser scales each entry as it reads it).
+        let clip = weights.max_grad_norm / (stats.grad_norm + 1e-6);
+        let clips = weights.max_grad_norm > 0.0 && weights.max_grad_norm.is_finite() && clip < 1.0;
+        let (grads, zeros) = (&self.grads, &self.zero_grads);
+        self.optimizer.step_with_zeros(&mut self.params, grads, clips.then_some(clip), lr, zeros);
         self.rollout_steps.clear();
     }
 

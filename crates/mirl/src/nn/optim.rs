@@ -95,19 +95,23 @@ impl Optimizer {
 
     /// One step: `params -= update(grads)`.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32], lr: f32) {
-        self.step_with_zeros(params, grads, lr, &[]);
+        self.step_with_zeros(params, grads, None, lr, &[]);
     }
 
-    /// [`Optimizer::step`], told that the gradients in `zeros` (sorted,
-    /// disjoint ranges) are all +0: RMSprop's rule there is `v = alpha v`
-    /// and p unchanged (+0 added, +0 subtracted), which is what it then
-    /// computes, without the square roots and divisions; Adam's moments
-    /// still move p, so it takes its full rule everywhere. The result is
-    /// the same bits as [`Optimizer::step`].
+    /// [`Optimizer::step`] on the gradient `grads * grad_scale` (each entry
+    /// `g * scale`, rounded, as scaling the gradient first would give: the
+    /// gradient clip's factor, without a pass over the gradient of its own),
+    /// told that `zeros` (ascending, disjoint ranges) are all +0: RMSprop's
+    /// rule there is `v = alpha v` and p unchanged (+0 added, +0
+    /// subtracted), which is what it then computes, without the square
+    /// roots and divisions; Adam's moments still move p, so it takes its
+    /// full rule everywhere. The result is the same bits as
+    /// [`Optimizer::step`] on the scaled gradient.
     pub fn step_with_zeros(
         &mut self,
         params: &mut [f32],
         grads: &[f32],
+        grad_scale: Option<f32>,
         lr: f32,
         zeros: &[std::ops::Range<usize>],
     ) {
@@ -127,15 +131,25 @@ impl Optimizer {
                 let mut done = 0;
                 for zero in zeros.iter().chain(std::iter::once(&(params.len()..params.len()))) {
                     let live = done..zero.start;
-                    Self::apply(
+                    let state = State {
                         config,
                         steps,
-                        first.get_mut(live.clone()).unwrap_or_default(),
-                        &mut second[live.clone()],
-                        &mut params[live.clone()],
-                        &grads[live],
+                        first: first.get_mut(live.clone()).unwrap_or_default(),
+                        second: &mut second[live.clone()],
+                        params: &mut params[live.clone()],
+                        grads: &grads[live],
                         lr,
-                    );
+                    };
+                    match grad_scale {
+                        Some(scale) => state.apply(
+                            #[inline(always)]
+                            |g| g * scale,
+                        ),
+                        None => state.apply(
+                            #[inline(always)]
+                            |g| g,
+                        ),
+                    }
                     if let OptimizerConfig::Rmsprop { alpha, .. } = config {
                         second[zero.clone()].iter_mut().for_each(|v| *v *= alpha);
                     }
@@ -144,20 +158,28 @@ impl Optimizer {
             },
         );
     }
+}
 
+/// One range of the parameters, for one step.
+struct State<'a> {
+    config: OptimizerConfig,
+    steps: u64,
+    first: &'a mut [f32],
+    second: &'a mut [f32],
+    params: &'a mut [f32],
+    grads: &'a [f32],
+    lr: f32,
+}
+
+impl State<'_> {
+    /// The step, on the gradient `gradient(g)` of each stored `g`.
     #[inline(always)]
-    fn apply(
-        config: OptimizerConfig,
-        steps: u64,
-        first: &mut [f32],
-        second: &mut [f32],
-        params: &mut [f32],
-        grads: &[f32],
-        lr: f32,
-    ) {
+    fn apply(self, gradient: impl Fn(f32) -> f32) {
+        let Self { config, steps, first, second, params, grads, lr } = self;
         match config {
             OptimizerConfig::Rmsprop { alpha, eps } => {
                 for ((p, &g), v) in params.iter_mut().zip(grads).zip(second.iter_mut()) {
+                    let g = gradient(g);
                     *v = alpha * *v + (1.0 - alpha) * g * g;
                     *p -= lr * g / (v.sqrt() + eps);
                 }
@@ -171,6 +193,7 @@ impl Optimizer {
                 for (((p, &g), m), v) in
                     params.iter_mut().zip(grads).zip(first.iter_mut()).zip(second.iter_mut())
                 {
+                    let g = gradient(g);
                     *m = beta1 * *m + (1.0 - beta1) * g;
                     *v = beta2 * *v + (1.0 - beta2) * g * g;
                     *p -= step * *m / (v.sqrt() / c2_sqrt + eps);
@@ -248,13 +271,46 @@ mod tests {
                 let g: Vec<f32> = if step == 0 { vec![0.5; 100] } else { grads.clone() };
                 let z: &[std::ops::Range<usize>] = if step == 0 { &[] } else { &zeros };
                 full.step(&mut p, &g, 0.01);
-                told.step_with_zeros(&mut q, &g, 0.01, z);
+                told.step_with_zeros(&mut q, &g, None, 0.01, z);
                 let bits = |x: &[f32]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&p), bits(&q), "{config:?} step {step}");
                 assert_eq!(bits(&full.second), bits(&told.second), "{config:?} step {step}");
                 assert_eq!(bits(&full.first), bits(&told.first), "{config:?} step {step}");
             }
             assert!(told.second[0] > 0.0, "the skipped state moved");
+        }
+    }
+
+    #[test]
+    fn a_scaled_step_is_the_step_on_the_scaled_gradient() {
+        for config in [
+            OptimizerConfig::default(),
+            OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
+        ] {
+            let mut grads: Vec<f32> =
+                (0..100).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.013).collect();
+            let zeros = [3..9, 40..64];
+            for z in &zeros {
+                grads[z.clone()].fill(0.0);
+            }
+            let scale = 0.371_f32;
+            let scaled: Vec<f32> = grads.iter().map(|g| g * scale).collect();
+            let (mut by_hand, mut told) =
+                (Optimizer::new(config, 100), Optimizer::new(config, 100));
+            let start: Vec<f32> = (0..100).map(|i| i as f32 * 0.1 - 3.0).collect();
+            let (mut p, mut q) = (start.clone(), start.clone());
+            for step in 0..3 {
+                by_hand.step(&mut p, &scaled, 0.01);
+                told.step_with_zeros(&mut q, &grads, Some(scale), 0.01, &zeros);
+                let bits = |x: &[f32]| x.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&p), bits(&q), "{config:?} step {step}");
+                assert_eq!(bits(&by_hand.second), bits(&told.second), "{config:?} step {step}");
+            }
+            // The scale was applied: unscaled, the parameters move further.
+            let mut unscaled = Optimizer::new(config, 100);
+            let mut r = start;
+            unscaled.step(&mut r, &grads, 0.01);
+            assert_ne!(r, q);
         }
     }
 

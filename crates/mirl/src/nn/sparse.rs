@@ -42,11 +42,6 @@ impl Entries {
         self.index.push(index as u32);
         self.value.push(value);
     }
-
-    /// Entries `range`, as (indices, values).
-    fn slice(&self, range: std::ops::Range<usize>) -> (&[u32], &[f32]) {
-        (&self.index[range.clone()], &self.value[range])
-    }
 }
 
 /// The entries of a batch that differ from their column's default.
@@ -186,14 +181,31 @@ impl SparseBatch {
         let base = &mut self.base;
         base.clear();
         base.resize(n, 0.0);
-        let (ones, ones_values) = self.ones.slice(0..self.ones.len());
-        weighted_sum(ones, ones_values, w, width, None, base);
-        let base = (!ones.is_empty()).then_some(&base[..]);
-        for r in 0..rows {
-            let (columns, values) = self.entries.slice(self.row_starts[r]..self.row_starts[r + 1]);
-            let o = &mut out[r * out_stride..r * out_stride + n];
-            weighted_sum(columns, values, w, width, base, o);
-        }
+        let ones = &self.ones;
+        weighted_sums(Sums {
+            index: &ones.index,
+            value: &ones.value,
+            starts: &[0, ones.len()],
+            matrix: w,
+            stride: width,
+            base: None,
+            takes_base: None,
+            out: base,
+            out_stride: n,
+            width: n,
+        });
+        weighted_sums(Sums {
+            index: &self.entries.index,
+            value: &self.entries.value,
+            starts: &self.row_starts[..rows + 1],
+            matrix: w,
+            stride: width,
+            base: (!ones.index.is_empty()).then_some(&base[..]),
+            takes_base: None,
+            out,
+            out_stride,
+            width: n,
+        });
     }
 
     /// `g = x^T * delta`, with `delta` `rows x width` and `delta_sum` its
@@ -203,12 +215,18 @@ impl SparseBatch {
         assert_eq!(delta.len(), rows * width, "sparse gradient: delta is not rows x width");
         assert_eq!(g.len(), d * width, "sparse gradient: gradient is not d x width");
         self.index_by_column();
-        for (k, gk) in g.chunks_exact_mut(width).enumerate() {
-            let (rows_k, values) =
-                self.by_column.slice(self.column_starts[k]..self.column_starts[k + 1]);
-            let base = (self.defaults[k] == 1.0).then_some(delta_sum);
-            weighted_sum(rows_k, values, delta, width, base, gk);
-        }
+        weighted_sums(Sums {
+            index: &self.by_column.index,
+            value: &self.by_column.value,
+            starts: &self.column_starts,
+            matrix: delta,
+            stride: width,
+            base: Some(delta_sum),
+            takes_base: Some(&self.defaults),
+            out: g,
+            out_stride: width,
+            width,
+        });
     }
 
     /// The columns that [`SparseBatch::weight_gradient`] left at +0: no
@@ -425,41 +443,89 @@ fn push_differences_avx2(row: &[f32], defaults: &[f32], out: &mut Entries) {
     }
 }
 
-/// `out = base + sum over (i, a) of a * matrix row i`, in order (no base:
-/// from +0), matrix row i being `matrix[i * stride..][..out.len()]`; a one
-/// (a one-hot input) adds the row as it is. The same operations in the same
-/// order on every path, so the same bits.
-#[inline(always)]
-fn weighted_sum(
-    index: &[u32],
-    value: &[f32],
-    matrix: &[f32],
+/// Many sums of weighted matrix rows, each an output row:
+/// `out_r = base + sum over the entries (i, a) of r of a * matrix row i`, in
+/// order (without the base: from +0). Matrix row i is
+/// `matrix[i * stride..][..width]`, output row r `out[r * out_stride..][..width]`.
+struct Sums<'a> {
+    /// Output r's entries are `index, value [starts[r]..starts[r + 1]]`.
+    index: &'a [u32],
+    value: &'a [f32],
+    starts: &'a [usize],
+    matrix: &'a [f32],
     stride: usize,
-    base: Option<&[f32]>,
-    out: &mut [f32],
-) {
-    let width = out.len();
-    assert!(index.len() == value.len() && base.is_none_or(|b| b.len() == width));
-    assert!(width <= stride || index.is_empty(), "sparse rows overlap");
-    let fits = |i: u32| (i as usize) * stride + width <= matrix.len();
-    assert!(index.iter().all(|&i| fits(i)), "sparse entry outside the matrix");
-    let sum = Sum { index, value, matrix, stride, base, out };
+    /// Added first: to every output, or (with `takes_base`) to output r
+    /// when `takes_base[r] == 1` (a column whose default is 1).
+    base: Option<&'a [f32]>,
+    takes_base: Option<&'a [f32]>,
+    out: &'a mut [f32],
+    out_stride: usize,
+    width: usize,
+}
+
+impl Sums<'_> {
+    fn outputs(&self) -> usize {
+        self.starts.len().saturating_sub(1)
+    }
+
+    /// Output r as one [`Sum`]; `None` past the last.
+    #[inline(always)]
+    fn sum(&mut self, r: usize) -> Option<Sum<'_>> {
+        let (from, to) = (*self.starts.get(r)?, *self.starts.get(r + 1)?);
+        let base = match self.takes_base {
+            Some(takes) if takes.get(r) != Some(&1.0) => None,
+            _ => self.base,
+        };
+        let at = r * self.out_stride;
+        Some(Sum {
+            index: self.index.get(from..to)?,
+            value: self.value.get(from..to)?,
+            matrix: self.matrix,
+            stride: self.stride,
+            base,
+            out: self.out.get_mut(at..at + self.width)?,
+        })
+    }
+}
+
+/// Every output of `sums` (see [`Sums`]). The same operations in the same
+/// order on every path, so the same bits; one call for all the outputs of
+/// a batch, as a call for each (a few dozen cycles of checks and dispatch)
+/// cost as much as a grid row's sum.
+fn weighted_sums(sums: Sums<'_>) {
+    let (width, outputs) = (sums.width, sums.outputs());
+    assert!(sums.index.len() == sums.value.len(), "sparse sum: columns differ in length");
+    assert!(sums.base.is_none_or(|b| b.len() == width), "sparse sum: base is not one row");
+    assert!(sums.takes_base.is_none_or(|t| t.len() >= outputs), "sparse sum: too few flags");
+    assert!(
+        sums.starts.windows(2).all(|w| w[0] <= w[1])
+            && sums.starts.last().is_none_or(|&s| s <= sums.index.len()),
+        "sparse sum: entries out of order"
+    );
+    assert!(width <= sums.stride || sums.index.is_empty(), "sparse rows overlap");
+    assert!(width <= sums.out_stride || outputs <= 1, "sparse sum: output rows overlap");
+    assert!(
+        outputs == 0 || (outputs - 1) * sums.out_stride + width <= sums.out.len(),
+        "sparse sum: output too short"
+    );
+    let fits = |i: u32| (i as usize) * sums.stride + width <= sums.matrix.len();
+    assert!(sums.index.iter().all(|&i| fits(i)), "sparse entry outside the matrix");
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has AVX-512F; every row an index names lies
-            // inside `matrix` (checked above) and `base` has `out`'s length.
-            return unsafe { kernels::avx512(sum) };
+            // inside `matrix` (checked above) and `base` has `width` entries.
+            return unsafe { kernels::avx512(sums) };
         }
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2; as above.
-            return unsafe { kernels::avx2(sum) };
+            return unsafe { kernels::avx2(sums) };
         }
     }
-    weighted_sum_portable(sum)
+    weighted_sums_portable(sums)
 }
 
-/// The arguments of [`weighted_sum`], for its kernels.
+/// One output of [`Sums`]: its entries, the matrix, its base and its row.
 struct Sum<'a> {
     index: &'a [u32],
     value: &'a [f32],
@@ -470,18 +536,16 @@ struct Sum<'a> {
 }
 
 #[inline(always)]
-fn weighted_sum_portable(sum: Sum<'_>) {
-    let Sum { index, value, matrix, stride, base, out } = sum;
-    let width = out.len();
-    match base {
-        Some(b) => out.copy_from_slice(b),
-        None => out.fill(0.0),
-    }
-    for (&i, &a) in index.iter().zip(value) {
-        let row = &matrix[i as usize * stride..i as usize * stride + width];
-        if a == 1.0 {
-            out.iter_mut().zip(row).for_each(|(s, v)| *s += v);
-        } else {
+fn weighted_sums_portable(mut sums: Sums<'_>) {
+    for r in 0..sums.outputs() {
+        let Some(Sum { index, value, matrix, stride, base, out }) = sums.sum(r) else { return };
+        let width = out.len();
+        match base {
+            Some(b) => out.copy_from_slice(b),
+            None => out.fill(0.0),
+        }
+        for (&i, &a) in index.iter().zip(value) {
+            let row = &matrix[i as usize * stride..i as usize * stride + width];
             out.iter_mut().zip(row).for_each(|(s, v)| *s += a * v);
         }
     }
@@ -489,12 +553,12 @@ fn weighted_sum_portable(sum: Sum<'_>) {
 
 #[cfg(target_arch = "x86_64")]
 mod kernels {
-    //! [`super::weighted_sum`] with a block of the sum's columns held in
+    //! [`super::weighted_sums`] with a block of an output's columns held in
     //! registers, written once over a vector type ([`Lanes`]).
     use std::arch::x86_64::{__m256, __m512};
 
     use super::super::simd::Lanes;
-    use super::Sum;
+    use super::{Sum, Sums};
 
     /// Eight vectors of 16 columns (128) at a time.
     ///
@@ -503,9 +567,9 @@ mod kernels {
     /// from `i * stride`) lies inside `matrix`, and `base`, if given, has
     /// `out`'s length.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn avx512(sum: Sum<'_>) {
+    pub(super) unsafe fn avx512(sums: Sums<'_>) {
         // SAFETY: the caller's guarantee.
-        unsafe { blocks::<__m512>(sum) }
+        unsafe { outputs::<__m512>(sums) }
     }
 
     /// Eight vectors of 8 columns (64) at a time, half of AVX2's sixteen
@@ -514,9 +578,22 @@ mod kernels {
     /// # Safety
     /// As [`avx512`], the CPU having AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn avx2(sum: Sum<'_>) {
+    pub(super) unsafe fn avx2(sums: Sums<'_>) {
         // SAFETY: the caller's guarantee.
-        unsafe { blocks::<__m256>(sum) }
+        unsafe { outputs::<__m256>(sums) }
+    }
+
+    /// Each output in turn.
+    ///
+    /// # Safety
+    /// As [`avx512`] for `L`'s instruction set.
+    #[inline(always)]
+    unsafe fn outputs<L: Lanes>(mut sums: Sums<'_>) {
+        for r in 0..sums.outputs() {
+            let Some(sum) = sums.sum(r) else { return };
+            // SAFETY: the caller's guarantee, for this output's row.
+            unsafe { blocks::<L>(sum) }
+        }
     }
 
     /// The columns in blocks of up to eight vectors.
@@ -547,21 +624,46 @@ mod kernels {
         }
     }
 
-    /// Columns `start..start + n` in `V` vectors, the last one masked.
+    /// Columns `start..start + n` in `V` vectors, the last one masked when
+    /// it is partial.
     ///
     /// # Safety
     /// As [`blocks`], and `n` lies in `N (V - 1) + 1 ..= N V`.
     #[inline(always)]
     unsafe fn block<L: Lanes, const V: usize>(sum: &mut Sum<'_>, start: usize, n: usize) {
-        // Only the last vector can be partial: one mask, the others whole.
+        // SAFETY: the caller's guarantee.
+        unsafe {
+            if n == L::N * V {
+                block_of::<L, V, false>(sum, start, n)
+            } else {
+                block_of::<L, V, true>(sum, start, n)
+            }
+        }
+    }
+
+    /// [`block`], its last vector masked if `PARTIAL` (a mask held in a
+    /// register is one accumulator fewer in AVX2's sixteen). Each entry
+    /// adds `a * row`, which for `a = 1` is the row itself, bit for bit:
+    /// one multiply and one add a vector, on separate ports, and no branch
+    /// on the value, which let the compiler hoist the loads of both ways
+    /// above it and spill an accumulator.
+    ///
+    /// # Safety
+    /// As [`block`].
+    #[inline(always)]
+    unsafe fn block_of<L: Lanes, const V: usize, const PARTIAL: bool>(
+        sum: &mut Sum<'_>,
+        start: usize,
+        n: usize,
+    ) {
         let tail = n - L::N * (V - 1);
         // SAFETY: every load and store is of columns below start + n of a
         // row inside its slice (the caller's guarantee), the last vector's
-        // masked to them.
+        // masked to them when partial.
         unsafe {
             let mask = L::mask(tail);
             let load = |from: *const f32, v: usize| {
-                if v + 1 == V {
+                if PARTIAL && v + 1 == V {
                     L::load_masked(from.add(L::N * v), mask)
                 } else {
                     L::load(from.add(L::N * v))
@@ -575,20 +677,14 @@ mod kernels {
             }
             for (&i, &a) in sum.index.iter().zip(sum.value) {
                 let row = sum.matrix.as_ptr().add(i as usize * sum.stride + start);
-                if a == 1.0 {
-                    for (v, slot) in acc.iter_mut().enumerate() {
-                        *slot = L::add(*slot, load(row, v));
-                    }
-                } else {
-                    let a = L::splat(a);
-                    for (v, slot) in acc.iter_mut().enumerate() {
-                        *slot = L::add(*slot, L::mul(a, load(row, v)));
-                    }
+                let a = L::splat(a);
+                for (v, slot) in acc.iter_mut().enumerate() {
+                    *slot = L::add(*slot, L::mul(a, load(row, v)));
                 }
             }
             for (v, &slot) in acc.iter().enumerate() {
                 let to = sum.out.as_mut_ptr().add(start + L::N * v);
-                if v + 1 == V && tail < L::N {
+                if PARTIAL && v + 1 == V {
                     slot.store_masked(to, mask);
                 } else {
                     slot.store(to);
@@ -657,20 +753,21 @@ mod tests {
     }
 
     type PushDifferences = fn(&[f32], &[f32], &mut Entries);
-    type SumKernel = fn(Sum<'_>);
+    type SumKernel = fn(Sums<'_>);
 
-    /// The portable row sum and each vector one this CPU runs.
+    /// The portable row sums and each vector one this CPU runs.
     fn sum_kernels_of_this_cpu() -> Vec<(&'static str, SumKernel)> {
-        let mut found: Vec<(&'static str, SumKernel)> = vec![("portable", weighted_sum_portable)];
+        let mut found: Vec<(&'static str, SumKernel)> =
+            vec![("portable", weighted_sums_portable), ("dispatched", weighted_sums)];
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU has AVX-512F; the test's rows are in bounds.
-                found.push(("avx512", |sum| unsafe { kernels::avx512(sum) }));
+                found.push(("avx512", |sums| unsafe { kernels::avx512(sums) }));
             }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU has AVX2; as above.
-                found.push(("avx2", |sum| unsafe { kernels::avx2(sum) }));
+                found.push(("avx2", |sums| unsafe { kernels::avx2(sums) }));
             }
         }
         found
@@ -678,29 +775,54 @@ mod tests {
 
     #[test]
     fn every_way_of_summing_rows_agrees() {
-        let width_cases = [1, 5, 16, 17, 64, 128, 130, 300];
-        for width in width_cases {
+        // Four outputs: two entries, none, four (a row twice, ones and
+        // others), one; with no base, a base for all, and a base for the
+        // outputs flagged 1; rows of the output longer than the sums.
+        let index = [3u32, 0, 8, 3, 1, 7, 2];
+        let value = [1.0f32, -0.5, 1.0, 0.25, 1.0, 3.0, -1.0];
+        let starts = [0usize, 2, 2, 6, 7];
+        let flags = [1.0f32, 0.0, 1.0, 0.0];
+        for width in [1, 5, 16, 17, 64, 128, 130, 300] {
             let rows = 9;
             let matrix: Vec<f32> = (0..rows * width).map(|i| (i as f32 * 0.37).sin()).collect();
-            let index = [3u32, 0, 8, 3];
-            let value = [1.0f32, -0.5, 1.0, 0.25];
             let base: Vec<f32> = (0..width).map(|j| j as f32 * 0.01).collect();
-            for b in [None, Some(&base[..])] {
-                let mut by_hand = b.map_or(vec![0.0; width], <[f32]>::to_vec);
-                for (&i, &a) in index.iter().zip(&value) {
-                    for j in 0..width {
-                        let v = matrix[i as usize * width + j];
-                        by_hand[j] += if a == 1.0 { v } else { a * v };
+            let out_stride = width + 3;
+            for (b, takes) in
+                [(None, None), (Some(&base[..]), None), (Some(&base[..]), Some(&flags))]
+            {
+                let mut by_hand = vec![f32::NAN; 4 * out_stride];
+                for r in 0..4 {
+                    let out = &mut by_hand[r * out_stride..r * out_stride + width];
+                    match b {
+                        Some(b) if takes.is_none_or(|t: &[f32; 4]| t[r] == 1.0) => {
+                            out.copy_from_slice(b)
+                        }
+                        _ => out.fill(0.0),
+                    }
+                    for e in starts[r]..starts[r + 1] {
+                        let (i, a) = (index[e] as usize, value[e]);
+                        for j in 0..width {
+                            let v = matrix[i * width + j];
+                            out[j] += if a == 1.0 { v } else { a * v };
+                        }
                     }
                 }
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                let mut dispatched = vec![f32::NAN; width];
-                weighted_sum(&index, &value, &matrix, width, b, &mut dispatched);
-                assert_eq!(bits(&dispatched), bits(&by_hand), "width {width}");
                 for (name, kernel) in sum_kernels_of_this_cpu() {
-                    let mut got = vec![f32::NAN; width];
-                    let (index, value, matrix) = (&index[..], &value[..], &matrix[..]);
-                    kernel(Sum { index, value, matrix, stride: width, base: b, out: &mut got });
+                    let mut got = vec![f32::NAN; 4 * out_stride];
+                    kernel(Sums {
+                        index: &index,
+                        value: &value,
+                        starts: &starts,
+                        matrix: &matrix,
+                        stride: width,
+                        base: b,
+                        takes_base: takes.map(|t| &t[..]),
+                        out: &mut got,
+                        out_stride,
+                        width,
+                    });
+                    // The gaps between output rows are left as they were.
                     assert_eq!(bits(&got), bits(&by_hand), "{name}: width {width}");
                 }
             }
