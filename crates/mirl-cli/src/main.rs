@@ -380,7 +380,7 @@ enum BenchCommand {
         /// The first layers to measure: `dense`, `sparse` or `both`.
         #[arg(long, default_value = "both")]
         first_layer: String,
-        /// Seconds timed per repeat.
+        /// Seconds timed per repeat (each trains from the same start, seed 0).
         #[arg(long, default_value_t = 2.0)]
         seconds: f64,
         /// Timed repeats (the median is reported, with min and max).

@@ -301,12 +301,22 @@ pub fn train_throughput(
     use crate::teacher::TaskReward;
     use crate::train_log::TrainOptions;
     let tasks = TaskSet::pretraining(world)?;
-    let mut env = VecEnv::new(world, tasks, a2c.copies, 0)?;
-    let net = a2c.network(env.observation_len(), mirl_env::Action::COUNT, 0)?;
-    let mut learner = A2c::new(a2c.clone(), net, 0);
+    let fresh = || -> Result<_, BenchError> {
+        let env = VecEnv::new(world, tasks.clone(), a2c.copies, 0)?;
+        let net = a2c.network(env.observation_len(), mirl_env::Action::COUNT, 0)?;
+        Ok((env, A2c::new(a2c.clone(), net, 0)))
+    };
     let chunk = (a2c.copies * a2c.n_steps * 200) as u64;
     let mut runs = Vec::with_capacity(repeats);
-    for _ in 0..repeats {
+    let (mut env, mut learner) = fresh()?;
+    for repeat in 0..repeats {
+        // Each repeat trains from the same start (seed 0): the same steps,
+        // bit for bit, as far as it gets. A run that went on would time a
+        // further-trained agent, and the egocentric view's cost follows
+        // where the agent goes.
+        if repeat > 0 {
+            (env, learner) = fresh()?;
+        }
         let start = Instant::now();
         let mut steps = 0u64;
         while start.elapsed().as_secs_f64() < seconds {
