@@ -411,8 +411,7 @@ impl FusedMlp {
             delta[r] = weights.vf_coef * 2.0 * err * inv;
         }
         self.backward(acts, batch.observations, rows, rollout_steps);
-        let squares = super::linalg::sum_of_squares_except(&self.grads, &self.zero_grads);
-        stats.grad_norm = squares.sqrt() as f32;
+        stats.grad_norm = self.gradient_norm();
         stats
     }
 
@@ -540,8 +539,7 @@ impl FusedMlp {
         self.deltas.critic[last][..rows].fill(0.0);
         self.backward(&acts, observations, rows, 0);
         self.scratch = acts;
-        let squares = super::linalg::sum_of_squares_except(&self.grads, &self.zero_grads);
-        let norm = squares.sqrt() as f32;
+        let norm = self.gradient_norm();
         let stats = UpdateStats { policy_loss: loss, grad_norm: norm, ..UpdateStats::default() };
         let clip = LossWeights { ent_coef: 0.0, vf_coef: 0.0, max_grad_norm };
         self.apply(&stats, &clip, lr);
@@ -559,6 +557,12 @@ impl FusedMlp {
             self.params[head.b..head.b + head.fan_out].fill(0.0);
         }
         self.rollout_steps.clear();
+    }
+
+    /// The L2 norm of the last backward pass's gradient (its known-zero
+    /// rows not read).
+    fn gradient_norm(&self) -> f32 {
+        super::linalg::sum_of_squares_except(&self.grads, &self.zero_grads).sqrt() as f32
     }
 
     /// Clips the gradient and takes the optimiser step.

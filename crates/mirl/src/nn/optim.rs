@@ -250,18 +250,25 @@ mod tests {
         assert_eq!(bits(&p), bits(&by_hand));
     }
 
+    /// RMSprop (SB3's A2C settings) and Adam (the usual ones).
+    fn both_optimizers() -> [OptimizerConfig; 2] {
+        [OptimizerConfig::default(), OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 }]
+    }
+
+    /// 100 gradient entries of both signs, `step` apart, +0 in `zeros`.
+    fn gradient_with_zeros(step: f32, zeros: &[std::ops::Range<usize>]) -> Vec<f32> {
+        let mut grads: Vec<f32> = (0..100).map(|i| ((i * 37 % 23) as f32 - 11.0) * step).collect();
+        for z in zeros {
+            grads[z.clone()].fill(0.0);
+        }
+        grads
+    }
+
     #[test]
     fn a_step_told_of_zero_gradients_is_the_full_step() {
-        for config in [
-            OptimizerConfig::default(),
-            OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
-        ] {
-            let mut grads: Vec<f32> =
-                (0..100).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.01).collect();
+        for config in both_optimizers() {
             let zeros = [0..7, 20..36, 36..40, 99..100];
-            for z in &zeros {
-                grads[z.clone()].fill(0.0);
-            }
+            let grads = gradient_with_zeros(0.01, &zeros);
             let (mut full, mut told) = (Optimizer::new(config, 100), Optimizer::new(config, 100));
             let start: Vec<f32> = (0..100).map(|i| i as f32 * 0.1 - 3.0).collect();
             let (mut p, mut q) = (start.clone(), start);
@@ -283,16 +290,9 @@ mod tests {
 
     #[test]
     fn a_scaled_step_is_the_step_on_the_scaled_gradient() {
-        for config in [
-            OptimizerConfig::default(),
-            OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
-        ] {
-            let mut grads: Vec<f32> =
-                (0..100).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.013).collect();
+        for config in both_optimizers() {
             let zeros = [3..9, 40..64];
-            for z in &zeros {
-                grads[z.clone()].fill(0.0);
-            }
+            let grads = gradient_with_zeros(0.013, &zeros);
             let scale = 0.371_f32;
             let scaled: Vec<f32> = grads.iter().map(|g| g * scale).collect();
             let (mut by_hand, mut told) =
@@ -326,10 +326,7 @@ mod tests {
 
     #[test]
     fn minimises_a_quadratic() {
-        for config in [
-            OptimizerConfig::default(),
-            OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
-        ] {
+        for config in both_optimizers() {
             let mut opt = Optimizer::new(config, 1);
             let mut p = [5.0f32];
             for _ in 0..2000 {
