@@ -67,7 +67,14 @@ pub struct SparseBatch {
     counts: Vec<u32>,
     next: Vec<usize>,
     base: Vec<f32>,
+    /// Scratch of `read_parts`: the columns whose default a part has otherwise.
+    changed: Vec<usize>,
 }
+
+/// A part whose defaults differ from its batch's in more than one column of
+/// this many is scanned again rather than patched (a patch checks each
+/// changed column of each row alone, a scan 8 or 16 columns at once).
+const RESCAN_BEYOND: usize = 8;
 
 impl SparseBatch {
     /// Reads a `rows x d` batch, row-major.
@@ -110,8 +117,11 @@ impl SparseBatch {
     /// Reads a `rows x d` batch whose rows are, in order, exactly those of
     /// `parts` (each read from its rows): the same result as
     /// [`SparseBatch::read`] of `x`. The column counts add up; a part whose
-    /// defaults are the batch's brings its entries as they are, and only the
-    /// rows of a part with other defaults are scanned again.
+    /// defaults are the batch's brings its entries as they are. In a part
+    /// with other defaults only the entries of the columns whose default
+    /// changed change: each row is its part's entries with those columns
+    /// read again (the egocentric view's parts nearly all differ, in about
+    /// 8 of 900 columns), or, when many columns changed, scanned again.
     pub fn read_parts(&mut self, parts: &[SparseBatch], x: &[f32], d: usize) {
         let rows: usize = parts.iter().map(|p| p.rows).sum();
         let whole = parts.iter().all(|p| p.d == d && p.counts.len() == d);
@@ -134,16 +144,29 @@ impl SparseBatch {
         self.row_starts.push(0);
         let mut first_row = 0;
         for part in parts {
-            if part.defaults == self.defaults {
+            self.changed.clear();
+            push_differing_columns(&part.defaults, &self.defaults, &mut self.changed);
+            if self.changed.is_empty() {
                 let offset = self.entries.len();
                 self.entries.index.extend_from_slice(&part.entries.index);
                 self.entries.value.extend_from_slice(&part.entries.value);
                 self.row_starts.extend(part.row_starts[1..].iter().map(|&s| offset + s));
             } else {
                 let part_rows = &x[first_row * d..(first_row + part.rows) * d];
-                for row in part_rows.chunks_exact(d) {
-                    push_differences(row, &self.defaults, &mut self.entries);
-                    self.row_starts.push(self.entries.len());
+                if self.changed.len() * RESCAN_BEYOND > d {
+                    for row in part_rows.chunks_exact(d) {
+                        push_differences(row, &self.defaults, &mut self.entries);
+                        self.row_starts.push(self.entries.len());
+                    }
+                } else {
+                    for (r, row) in part_rows.chunks_exact(d).enumerate() {
+                        let span = part.row_starts[r]..part.row_starts[r + 1];
+                        let index = &part.entries.index[span.clone()];
+                        let value = &part.entries.value[span];
+                        let (entries, defaults) = (&mut self.entries, &self.defaults);
+                        patch_row(row, index, value, &self.changed, defaults, entries);
+                        self.row_starts.push(self.entries.len());
+                    }
                 }
             }
             first_row += part.rows;
@@ -266,6 +289,68 @@ impl SparseBatch {
             }
         }
     }
+}
+
+/// Appends a row's differences from `defaults` to `out`, given its
+/// differences `(index, value)` from other defaults that disagree only in
+/// the `changed` columns (ascending): the entries of the other columns as
+/// they are, and those columns read again from `row`. The same entries, in
+/// the same order, as [`push_differences`] of `row` against `defaults`.
+fn patch_row(
+    row: &[f32],
+    index: &[u32],
+    value: &[f32],
+    changed: &[usize],
+    defaults: &[f32],
+    out: &mut Entries,
+) {
+    // Written in place into room for every entry, then cut to length.
+    let start = out.len();
+    let room = start + index.len() + changed.len();
+    out.index.resize(room, 0);
+    out.value.resize(room, 0.0);
+    let (out_index, out_value) = (&mut out.index[start..], &mut out.value[start..]);
+    let mut len = 0;
+    // Written whatever it is, kept if it differs (no branch to mispredict).
+    let read_again = |k: usize, index: &mut [u32], value: &mut [f32], len: &mut usize| {
+        index[*len] = k as u32;
+        value[*len] = row[k] - defaults[k];
+        *len += usize::from(row[k] != defaults[k]);
+    };
+    let mut next = 0;
+    'entries: for (&i, &v) in index.iter().zip(value) {
+        while let Some(&k) = changed.get(next).filter(|&&k| k <= i as usize) {
+            next += 1;
+            read_again(k, out_index, out_value, &mut len);
+            if k == i as usize {
+                continue 'entries; // its entry under the old default is dropped
+            }
+        }
+        out_index[len] = i;
+        out_value[len] = v;
+        len += 1;
+    }
+    for &k in &changed[next..] {
+        read_again(k, out_index, out_value, &mut len);
+    }
+    out.index.truncate(start + len);
+    out.value.truncate(start + len);
+}
+
+/// Appends each k where `a[k] != b[k]` (k ascending), comparing 16 at once.
+fn push_differing_columns(a: &[f32], b: &[f32], out: &mut Vec<usize>) {
+    const BLOCK: usize = 16;
+    let (a_blocks, a_rest) = a.as_chunks::<BLOCK>();
+    let (b_blocks, b_rest) = b.as_chunks::<BLOCK>();
+    for (block, (x, y)) in a_blocks.iter().zip(b_blocks).enumerate() {
+        if x.iter().zip(y).fold(false, |differ, (p, q)| differ | (p != q)) {
+            out.extend((0..BLOCK).filter(|&l| x[l] != y[l]).map(|l| BLOCK * block + l));
+        }
+    }
+    let rest = BLOCK * a_blocks.len().min(b_blocks.len());
+    out.extend(
+        a_rest.iter().zip(b_rest).enumerate().filter(|(_, (p, q))| p != q).map(|(l, _)| rest + l),
+    );
 }
 
 /// A column's default from how many of its `rows` entries are 1: 1 if
@@ -879,5 +964,81 @@ mod tests {
         // Parts that do not add up to the batch: read whole.
         from_parts.read_parts(&parts[1..], &x, d);
         assert_eq!(fields(&from_parts), fields(&whole));
+    }
+
+    #[test]
+    fn parts_with_other_defaults_patched_or_scanned_give_the_batch_read_whole() {
+        // Parts of 3 rows of 37 columns (not a whole number of vectors):
+        // each column is 1 with its own chance, so a part's majority often
+        // differs from the batch's, in a few columns (patched) or many
+        // (scanned again); now and then an entry is 0.5, NaN or -0.
+        let (d, rows_per_part, parts_n) = (37, 3, 5);
+        let (mut patched, mut scanned) = (0, 0);
+        let mut state = 7u64;
+        let mut uniform = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for trial in 0..200 {
+            let chances: Vec<f32> = (0..d)
+                .map(|k| match (trial + k) % 4 {
+                    0 => 0.05,
+                    1 => 0.95,
+                    _ => uniform(),
+                })
+                .collect();
+            let x: Vec<f32> = (0..parts_n * rows_per_part * d)
+                .map(|i| {
+                    let (u, odd) = (uniform(), uniform());
+                    match odd {
+                        o if o < 0.02 => 0.5,
+                        o if o < 0.03 => f32::NAN,
+                        o if o < 0.04 => -0.0,
+                        _ => f32::from(u8::from(u < chances[i % d])),
+                    }
+                })
+                .collect();
+            let mut parts = vec![SparseBatch::default(); parts_n];
+            for (part, rows) in parts.iter_mut().zip(x.chunks_exact(rows_per_part * d)) {
+                part.read(rows, d);
+            }
+            let mut whole = SparseBatch::default();
+            whole.read(&x, d);
+            for part in &parts {
+                let changed = (0..d).filter(|&k| part.defaults[k] != whole.defaults[k]).count();
+                match changed {
+                    0 => {}
+                    n if n * RESCAN_BEYOND > d => scanned += 1,
+                    _ => patched += 1,
+                }
+            }
+            let mut from_parts = SparseBatch::default();
+            from_parts.read_parts(&parts, &x, d);
+            assert_eq!(fields(&from_parts), fields(&whole), "trial {trial}");
+        }
+        assert!(patched > 50 && scanned > 50, "both ways need trying: {patched}, {scanned}");
+    }
+
+    #[test]
+    fn a_patched_row_is_the_row_read_against_the_new_defaults() {
+        // Old defaults 1 at columns 0, 2 and 4 (of 6), new ones 0 at 0 and
+        // 4: the row [1, 0, 1, 0.5, 0, 1] had (3, 0.5), (4, -1), (5, 1); now
+        // column 0 enters (1 - 0), column 4 leaves (0 is its new default)
+        // and the rest stay as they were.
+        let row = [1.0, 0.0, 1.0, 0.5, 0.0, 1.0];
+        let old_defaults = [1.0, 0.0, 1.0, 0.0, 1.0, 0.0];
+        let new_defaults = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+        let mut old = Entries::default();
+        push_differences(&row, &old_defaults, &mut old);
+        assert_eq!((&old.index[..], &old.value[..]), (&[3, 4, 5][..], &[0.5, -1.0, 1.0][..]));
+        let mut out = Entries::default();
+        out.push(9, 9.0); // entries before the row stay
+        patch_row(&row, &old.index, &old.value, &[0, 4], &new_defaults, &mut out);
+        assert_eq!(out.index, [9, 0, 3, 5]);
+        assert_eq!(out.value, [9.0, 1.0, 0.5, 1.0]);
+        let mut read = Entries::default();
+        read.push(9, 9.0);
+        push_differences(&row, &new_defaults, &mut read);
+        assert_eq!((read.index, read.value), (out.index, out.value));
     }
 }
