@@ -77,6 +77,13 @@ fn transpose_into(b: MatRef<'_>, out: &mut Vec<f32>) {
     out.clear();
     out.resize(k * n, 0.0);
     if b.rs == 1 {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX (checked just above); b.check() and
+            // the resize above put every index it touches inside b.data
+            // and out.
+            return unsafe { transpose_avx(b, out) };
+        }
         // Column j of b is b.data[j * cs..][..k], contiguous (b.check()).
         for j in 0..n {
             let column = &b.data[j * b.cs..j * b.cs + k];
@@ -92,6 +99,73 @@ fn transpose_into(b: MatRef<'_>, out: &mut Vec<f32>) {
                 for p in p0..(p0 + BLOCK).min(k) {
                     out[p * n + j] = b.data[p * b.rs + j * b.cs]; // in bounds: b.check()
                 }
+            }
+        }
+    }
+}
+
+/// [`transpose_into`]'s copy of a view with unit row stride, by 8 x 8
+/// blocks moved through registers (a scattered store per entry took about
+/// as long as the product it prepared); the edges entry by entry.
+///
+/// # Safety
+/// The CPU has AVX; `b.rs == 1`, `b.check()` holds, and `out` is
+/// `b.rows x b.cols`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn transpose_avx(b: MatRef<'_>, out: &mut [f32]) {
+    use std::arch::x86_64::{
+        _mm256_loadu_ps, _mm256_permute2f128_ps, _mm256_shuffle_ps, _mm256_storeu_ps,
+        _mm256_unpackhi_ps, _mm256_unpacklo_ps,
+    };
+    let (k, n, cs) = (b.rows, b.cols, b.cs);
+    let (k8, n8) = (k / 8 * 8, n / 8 * 8);
+    let (src, dst) = (b.data.as_ptr(), out.as_mut_ptr());
+    // SAFETY (every access below): column j of b, entries p < k, is at
+    // src[j * cs + p] with j < n (b.check()); out[p * n + j] with p < k and
+    // j < n lies inside out's k * n entries.
+    unsafe {
+        for j0 in (0..n8).step_by(8) {
+            for p0 in (0..k8).step_by(8) {
+                let r: [_; 8] =
+                    std::array::from_fn(|q| _mm256_loadu_ps(src.add((j0 + q) * cs + p0)));
+                // Pairs, then quads, then halves: the classic 8 x 8 transpose.
+                let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+                let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+                let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+                let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+                let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+                let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+                let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+                let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+                let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let rows = [
+                    _mm256_permute2f128_ps::<0x20>(u0, u4),
+                    _mm256_permute2f128_ps::<0x20>(u1, u5),
+                    _mm256_permute2f128_ps::<0x20>(u2, u6),
+                    _mm256_permute2f128_ps::<0x20>(u3, u7),
+                    _mm256_permute2f128_ps::<0x31>(u0, u4),
+                    _mm256_permute2f128_ps::<0x31>(u1, u5),
+                    _mm256_permute2f128_ps::<0x31>(u2, u6),
+                    _mm256_permute2f128_ps::<0x31>(u3, u7),
+                ];
+                for (q, row) in rows.into_iter().enumerate() {
+                    _mm256_storeu_ps(dst.add((p0 + q) * n + j0), row);
+                }
+            }
+        }
+        let edge = |p: usize, j: usize| *dst.add(p * n + j) = *src.add(j * cs + p);
+        for j in 0..n {
+            let first_p = if j < n8 { k8 } else { 0 };
+            for p in first_p..k {
+                edge(p, j);
             }
         }
     }
@@ -320,7 +394,7 @@ mod kernels {
                 let out = at.c.add((at.i + r) * at.c_rs + at.j);
                 for (v, &value) in acc_row.iter().enumerate() {
                     if PARTIAL && v + 1 == V {
-                        value.store_masked(out.add(L::N * v), mask);
+                        value.store_first(out.add(L::N * v), tail, mask);
                     } else {
                         value.store(out.add(L::N * v));
                     }
@@ -411,7 +485,7 @@ mod tests {
 
     #[test]
     fn every_kernel_gives_the_same_bits_as_the_portable_one() {
-        let sizes = [1, 3, 4, 5, 15, 16, 17, 33, 64, 65, 80, 129];
+        let sizes = [1, 2, 3, 4, 5, 6, 7, 15, 16, 17, 33, 64, 65, 80, 129];
         let mut seed = 1;
         for &m in &sizes {
             for &n in &sizes {

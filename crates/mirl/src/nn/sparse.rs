@@ -770,7 +770,7 @@ mod kernels {
             for (v, &slot) in acc.iter().enumerate() {
                 let to = sum.out.as_mut_ptr().add(start + L::N * v);
                 if PARTIAL && v + 1 == V {
-                    slot.store_masked(to, mask);
+                    slot.store_first(to, tail, mask);
                 } else {
                     slot.store(to);
                 }
