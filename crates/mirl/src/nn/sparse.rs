@@ -69,6 +69,8 @@ pub struct SparseBatch {
     base: Vec<f32>,
     /// Scratch of `read_parts`: the columns whose default a part has otherwise.
     changed: Vec<usize>,
+    /// Zeros, as many as columns (to list the defaults that are 1).
+    zeros: Vec<f32>,
 }
 
 /// A part whose defaults differ from its batch's in more than one column of
@@ -176,10 +178,10 @@ impl SparseBatch {
 
     /// The columns whose default is 1, from the defaults.
     fn collect_ones(&mut self) {
+        // The differences of the defaults from zeros: (k, 1) where it is 1.
+        self.zeros.resize(self.d, 0.0);
         self.ones.clear();
-        for k in (0..self.d).filter(|&k| self.defaults[k] == 1.0) {
-            self.ones.push(k, 1.0);
-        }
+        push_differences(&self.defaults, &self.zeros[..self.d], &mut self.ones);
     }
 
     /// `out = x * w[:, columns]`, `w` being `d x width` row-major and `out`
@@ -369,8 +371,9 @@ fn push_differences(row: &[f32], defaults: &[f32], out: &mut Entries) {
         return unsafe { push_differences_avx512(row, defaults, out) };
     }
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked just above.
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt")
+    {
+        // SAFETY: the CPU has AVX2 and POPCNT, checked just above.
         return unsafe { push_differences_avx2(row, defaults, out) };
     }
     push_differences_portable(row, defaults, out)
@@ -441,17 +444,17 @@ fn push_differences_avx512(row: &[f32], defaults: &[f32], out: &mut Entries) {
     }
 }
 
-/// For each 8-bit mask, the lanes it selects in order, packed 4 bits a
-/// lane from the lowest (the rest 0): AVX2's stand-in for a compress.
+/// For each 8-bit mask, the lanes it selects in order, a byte each from
+/// the lowest (the rest 0): AVX2's stand-in for a compress.
 #[cfg(target_arch = "x86_64")]
-static LEFT_PACK: [u32; 256] = {
-    let mut table = [0u32; 256];
+static LEFT_PACK: [u64; 256] = {
+    let mut table = [0u64; 256];
     let mut mask = 0;
     while mask < 256 {
-        let (mut lane, mut slot, mut packed) = (0, 0, 0u32);
+        let (mut lane, mut slot, mut packed) = (0, 0, 0u64);
         while lane < 8 {
             if mask & (1 << lane) != 0 {
-                packed |= (lane as u32) << (4 * slot);
+                packed |= (lane as u64) << (8 * slot);
                 slot += 1;
             }
             lane += 1;
@@ -464,35 +467,36 @@ static LEFT_PACK: [u32; 256] = {
 
 /// [`push_differences`] by one vector compare per 8 entries; the
 /// differences and their columns are packed to the front of the vector by
-/// a permutation from [`LEFT_PACK`] and stored whole into space reserved
-/// once for the row, without a branch on whether there are any (a block
-/// with none stores and keeps nothing; it measured the same as skipping
-/// such blocks).
+/// a permutation from [`LEFT_PACK`] (its bytes widened to lanes: the
+/// permutation is also the packed lanes' offsets) and stored whole into
+/// space reserved once for the row; a block without any is skipped (most
+/// are: timed inside training, the read took ~20 % less so). POPCNT counts
+/// them (without it the compiler counted bits by multiplications).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 fn push_differences_avx2(row: &[f32], defaults: &[f32], out: &mut Entries) {
     use std::arch::x86_64::{
-        __m256, _CMP_NEQ_UQ, _mm256_add_epi32, _mm256_and_si256, _mm256_cmp_ps, _mm256_movemask_ps,
-        _mm256_permutevar8x32_epi32, _mm256_permutevar8x32_ps, _mm256_set1_epi32,
-        _mm256_setr_epi32, _mm256_srlv_epi32, _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
+        __m256, _CMP_NEQ_UQ, _mm_loadl_epi64, _mm256_add_epi32, _mm256_cmp_ps,
+        _mm256_cvtepu8_epi32, _mm256_movemask_ps, _mm256_permutevar8x32_ps, _mm256_set1_epi32,
+        _mm256_storeu_ps, _mm256_storeu_si256, _mm256_sub_ps,
     };
 
     use super::simd::Lanes;
     let n = row.len().min(defaults.len());
-    let lane_index = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-    let nibble_shifts = _mm256_setr_epi32(0, 4, 8, 12, 16, 20, 24, 28);
     // Room for every entry of the row and a whole vector past the last.
     out.index.reserve(n + 8);
     out.value.reserve(n + 8);
     let mut len = out.len();
     let mut push = |start: usize, x: __m256, d: __m256| {
         let differ = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_NEQ_UQ>(x, d)) as usize;
-        let packed = _mm256_set1_epi32(LEFT_PACK[differ] as i32);
+        if differ == 0 {
+            return;
+        }
+        // SAFETY: `differ` is below 256, an entry of the table, 8 bytes.
         let order =
-            _mm256_and_si256(_mm256_srlv_epi32(packed, nibble_shifts), _mm256_set1_epi32(15));
+            _mm256_cvtepu8_epi32(unsafe { _mm_loadl_epi64(LEFT_PACK.as_ptr().add(differ).cast()) });
         let values = _mm256_permutevar8x32_ps(_mm256_sub_ps(x, d), order);
-        let columns = _mm256_add_epi32(_mm256_set1_epi32(start as i32), lane_index);
-        let columns = _mm256_permutevar8x32_epi32(columns, order);
+        let columns = _mm256_add_epi32(_mm256_set1_epi32(start as i32), order);
         // SAFETY: the stores write 8 entries from `len`, and len + 8 is
         // at most the length before the row plus (entries so far, at most
         // `start`) plus 8 <= n + 8, inside the capacity reserved above.
@@ -823,8 +827,10 @@ mod tests {
                     // SAFETY: the CPU has AVX-512F.
                     ways.push(("avx512", |r, d, o| unsafe { push_differences_avx512(r, d, o) }));
                 }
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU has AVX2.
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("popcnt")
+                {
+                    // SAFETY: the CPU has AVX2 and POPCNT.
                     ways.push(("avx2", |r, d, o| unsafe { push_differences_avx2(r, d, o) }));
                 }
             }
