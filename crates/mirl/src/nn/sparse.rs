@@ -67,8 +67,9 @@ pub struct SparseBatch {
     counts: Vec<u32>,
     next: Vec<usize>,
     base: Vec<f32>,
-    /// Scratch of `read_parts`: the columns whose default a part has otherwise.
-    changed: Vec<usize>,
+    /// Scratch of `read_parts`: the columns whose default a part has
+    /// otherwise (the differences of its defaults from the batch's).
+    changed: Entries,
     /// Zeros, as many as columns (to list the defaults that are 1).
     zeros: Vec<f32>,
 }
@@ -147,8 +148,8 @@ impl SparseBatch {
         let mut first_row = 0;
         for part in parts {
             self.changed.clear();
-            push_differing_columns(&part.defaults, &self.defaults, &mut self.changed);
-            if self.changed.is_empty() {
+            push_differences(&part.defaults, &self.defaults, &mut self.changed);
+            if self.changed.len() == 0 {
                 let offset = self.entries.len();
                 self.entries.index.extend_from_slice(&part.entries.index);
                 self.entries.value.extend_from_slice(&part.entries.value);
@@ -166,7 +167,7 @@ impl SparseBatch {
                         let index = &part.entries.index[span.clone()];
                         let value = &part.entries.value[span];
                         let (entries, defaults) = (&mut self.entries, &self.defaults);
-                        patch_row(row, index, value, &self.changed, defaults, entries);
+                        patch_row(row, index, value, &self.changed.index, defaults, entries);
                         self.row_starts.push(self.entries.len());
                     }
                 }
@@ -302,7 +303,7 @@ fn patch_row(
     row: &[f32],
     index: &[u32],
     value: &[f32],
-    changed: &[usize],
+    changed: &[u32],
     defaults: &[f32],
     out: &mut Entries,
 ) {
@@ -314,17 +315,18 @@ fn patch_row(
     let (out_index, out_value) = (&mut out.index[start..], &mut out.value[start..]);
     let mut len = 0;
     // Written whatever it is, kept if it differs (no branch to mispredict).
-    let read_again = |k: usize, index: &mut [u32], value: &mut [f32], len: &mut usize| {
-        index[*len] = k as u32;
-        value[*len] = row[k] - defaults[k];
-        *len += usize::from(row[k] != defaults[k]);
+    let read_again = |k: u32, index: &mut [u32], value: &mut [f32], len: &mut usize| {
+        let (x, d) = (row[k as usize], defaults[k as usize]);
+        index[*len] = k;
+        value[*len] = x - d;
+        *len += usize::from(x != d);
     };
     let mut next = 0;
     'entries: for (&i, &v) in index.iter().zip(value) {
-        while let Some(&k) = changed.get(next).filter(|&&k| k <= i as usize) {
+        while let Some(&k) = changed.get(next).filter(|&&k| k <= i) {
             next += 1;
             read_again(k, out_index, out_value, &mut len);
-            if k == i as usize {
+            if k == i {
                 continue 'entries; // its entry under the old default is dropped
             }
         }
@@ -337,22 +339,6 @@ fn patch_row(
     }
     out.index.truncate(start + len);
     out.value.truncate(start + len);
-}
-
-/// Appends each k where `a[k] != b[k]` (k ascending), comparing 16 at once.
-fn push_differing_columns(a: &[f32], b: &[f32], out: &mut Vec<usize>) {
-    const BLOCK: usize = 16;
-    let (a_blocks, a_rest) = a.as_chunks::<BLOCK>();
-    let (b_blocks, b_rest) = b.as_chunks::<BLOCK>();
-    for (block, (x, y)) in a_blocks.iter().zip(b_blocks).enumerate() {
-        if x.iter().zip(y).fold(false, |differ, (p, q)| differ | (p != q)) {
-            out.extend((0..BLOCK).filter(|&l| x[l] != y[l]).map(|l| BLOCK * block + l));
-        }
-    }
-    let rest = BLOCK * a_blocks.len().min(b_blocks.len());
-    out.extend(
-        a_rest.iter().zip(b_rest).enumerate().filter(|(_, (p, q))| p != q).map(|(l, _)| rest + l),
-    );
 }
 
 /// A column's default from how many of its `rows` entries are 1: 1 if
