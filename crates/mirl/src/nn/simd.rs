@@ -114,10 +114,10 @@ impl Lanes for __m256 {
     unsafe fn store(self, p: *mut f32) {
         unsafe { _mm256_storeu_ps(p, self) }
     }
-    #[inline(always)]
     /// By plain stores of 4, 2 and 1 lanes as `n` needs them: AMD's cores
     /// run a masked store (`vmaskmovps`) slowly (a narrow head's product,
     /// 16 x 64 x 1, stored its 16 outputs in longer than its 64 steps).
+    #[inline(always)]
     unsafe fn store_first(self, p: *mut f32, n: usize, _mask: __m256i) {
         unsafe {
             let (mut low, mut at) = (_mm256_castps256_ps128(self), 0);
