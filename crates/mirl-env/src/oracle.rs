@@ -15,8 +15,8 @@
 //! episode sooner). Past [`MAX_ORACLE_FRUITS`] the oracle says so instead
 //! of running for minutes. With a positive step reward, a plan that ends
 //! the episode waits before its last pick so as to end it at `max_steps`;
-//! the one case where waiting may be impossible (an explicit layout with a
-//! fruit under the robot, and a plan of one pick) plans without waiting.
+//! from a fruit's cell (an explicit layout), a plan of one pick waits as
+//! long as the cells it can reach let it.
 
 use std::collections::VecDeque;
 
@@ -117,17 +117,32 @@ fn plan_checked(
         }
     }
     // With a positive step reward a plan that ends the episode does best to
-    // end it as late as it may: it waits (a pick on an empty cell does
-    // nothing) before its last pick. It can once it has picked a fruit (it
-    // stands on that emptied cell) or if it starts on an empty cell, as
-    // every reset places it.
+    // end it as late as it may: it waits (a pick on an empty cell, or a move
+    // into the border or a wall, does nothing) before its last pick. It can
+    // wait as long as it likes once it has picked a fruit (it stands on that
+    // emptied cell) or if it starts on an empty cell, as every reset places
+    // it. A plan of one pick from a fruit's cell (an explicit layout) ends
+    // at the latest step that pick can be made without picking another
+    // fruit first (`latest_lone_pick`).
     let starts_on_fruit = layout.fruits.iter().any(|&(c, _)| c == layout.agent);
-    let value_of = |mask: usize, t: u32| {
+    let lone_pick_end: Vec<u32> = if starts_on_fruit && step_reward > 0.0 {
+        latest_lone_pick(config, layout, &relevant)
+    } else {
+        Vec::new()
+    };
+    let value_of = |mask: usize, last: usize, t: u32| {
         let picked = mask.count_ones() as usize;
         let gained: f64 = (0..n).filter(|b| mask >> b & 1 == 1).map(|b| weight(relevant[b])).sum();
         let terminated = picked == total || picked >= capacity;
-        let can_wait = picked >= 2 || !starts_on_fruit;
-        let steps = if terminated && !(step_reward > 0.0 && can_wait) { t } else { max_steps };
+        let steps = if !terminated {
+            max_steps
+        } else if step_reward <= 0.0 {
+            t
+        } else if picked >= 2 || !starts_on_fruit {
+            max_steps
+        } else {
+            lone_pick_end[last].max(t)
+        };
         (gained + step_reward * f64::from(steps), terminated, steps)
     };
     // No pick at all: the episode runs to max_steps.
@@ -139,7 +154,7 @@ fn plan_checked(
             if t == NEVER {
                 continue;
             }
-            let (value, terminated, steps) = value_of(mask, t);
+            let (value, terminated, steps) = value_of(mask, last, t);
             if value > best.0 + 1e-9 {
                 best = (value, mask, last, terminated, steps);
             }
@@ -176,6 +191,69 @@ fn plan_checked(
     }
     picks.reverse();
     Ok(OraclePlan { value, picks, steps, terminated })
+}
+
+/// For each of the `relevant` fruits (indices into the layout), the latest
+/// step, at most `max_steps`, at which the robot can pick it as its first
+/// pick, from the layout's start: it may walk anywhere (over other fruits'
+/// cells too) and wait by a pick on an empty cell or a move into the border
+/// or a wall, but a pick on another fruit's cell would pick that one. 0
+/// where it cannot pick it at all.
+fn latest_lone_pick(config: &WorldConfig, layout: &Layout, relevant: &[usize]) -> Vec<u32> {
+    let (w, h) = (config.width, config.height);
+    let mut wall = vec![false; w * h];
+    for c in &config.walls {
+        if let Some(slot) = wall.get_mut(c.1 as usize * w + c.0 as usize) {
+            *slot = true;
+        }
+    }
+    let mut fruit = vec![false; w * h];
+    for &(c, _) in &layout.fruits {
+        if let Some(slot) = fruit.get_mut(c.1 as usize * w + c.0 as usize) {
+            *slot = true;
+        }
+    }
+    let neighbours = |c: usize| {
+        let (x, y) = (c % w, c / w);
+        [
+            (y > 0).then(|| c - w),
+            (y + 1 < h).then(|| c + w),
+            (x > 0).then(|| c - 1),
+            (x + 1 < w).then(|| c + 1),
+        ]
+    };
+    // A step that leaves the robot where it is: a pick on an empty cell, or
+    // a move that the border or a wall stops.
+    let can_stay: Vec<bool> = (0..w * h)
+        .map(|c| !fruit[c] || neighbours(c).iter().any(|m| m.is_none_or(|m| wall[m])))
+        .collect();
+    let start = layout.agent.1 as usize * w + layout.agent.0 as usize;
+    let mut here = vec![false; w * h];
+    if start < here.len() {
+        here[start] = true;
+    }
+    let targets: Vec<usize> = relevant
+        .iter()
+        .map(|&i| layout.fruits[i].0.1 as usize * w + layout.fruits[i].0.0 as usize)
+        .collect();
+    let mut latest = vec![0u32; relevant.len()];
+    // `here`: the cells the robot can be on after `t` steps without a pick.
+    for t in 0..config.max_steps {
+        for (slot, &cell) in latest.iter_mut().zip(&targets) {
+            if here[cell] {
+                *slot = t + 1;
+            }
+        }
+        let mut next = vec![false; w * h];
+        for c in (0..w * h).filter(|&c| here[c]) {
+            next[c] |= can_stay[c];
+            for m in neighbours(c).into_iter().flatten().filter(|&m| !wall[m]) {
+                next[m] = true;
+            }
+        }
+        here = next;
+    }
+    latest
 }
 
 /// Steps from `from` to every cell around the walls (`u32::MAX`: unreachable).

@@ -104,6 +104,89 @@ fn the_oracle_is_the_best_of_every_action_sequence_on_small_worlds() {
     }
 }
 
+#[test]
+fn a_robot_on_a_fruit_may_step_off_wait_and_come_back() {
+    // Issue 23: a 2x1 grid, 8 steps, a basket of 1, +0.1 a step, the robot
+    // on the only fruit (w 0.59). Picking at once ends the episode at 0.69;
+    // never picking earns 0.80; waiting (a move into the border does
+    // nothing) and picking on the 8th step earns 0.59 + 0.8 = 1.39.
+    let config = WorldConfig {
+        width: 2,
+        height: 1,
+        fruit_types: vec!["a".into()],
+        fruits_per_type: 1,
+        max_steps: 8,
+        capacity: Some(1),
+        step_reward: 0.1,
+        ..WorldConfig::default()
+    };
+    let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(0, 0), 0)] };
+    let plan = optimal_plan(&config, &[0.59], &layout).unwrap();
+    assert!((plan.value - 1.39).abs() < 1e-5, "{plan:?}");
+    assert_eq!((plan.steps, plan.terminated), (8, true));
+    // Where nothing stops a move, the robot steps off and back (two
+    // steps): from the middle of a 3x1 row's fruit, with 1 step, it cannot
+    // wait at all; with 3 it can end at step 3.
+    let row = WorldConfig { width: 3, max_steps: 3, ..config.clone() };
+    let middle = Layout { agent: Cell(1, 0), fruits: vec![(Cell(1, 0), 0)] };
+    let plan = optimal_plan(&row, &[0.59], &middle).unwrap();
+    assert!((plan.value - (0.59 + 0.3)).abs() < 1e-5, "{plan:?}");
+}
+
+#[test]
+fn the_oracle_is_exact_from_layouts_that_put_the_robot_on_a_fruit() {
+    // Random resets never do; an explicit layout may. Against exhaustive
+    // search over every action sequence.
+    let mut rng = Pcg64Mcg::seed_from_u64(23);
+    let mut cases = 0;
+    while cases < 300 {
+        let (width, height) = (rng.random_range(1..5usize), rng.random_range(1..4usize));
+        let types = rng.random_range(1..3usize);
+        let walls: Vec<Cell> = (0..rng.random_range(0..3))
+            .map(|_| Cell(rng.random_range(0..width as u32), rng.random_range(0..height as u32)))
+            .collect();
+        let config = WorldConfig {
+            width,
+            height,
+            fruit_types: (0..types).map(|t| format!("f{t}")).collect(),
+            fruits_per_type: rng.random_range(1..3),
+            max_steps: rng.random_range(1..9),
+            capacity: rng.random_bool(0.5).then(|| rng.random_range(1..3)),
+            step_reward: [0.0, -0.05, 0.02, 0.1][rng.random_range(0..4)],
+            walls,
+            ..WorldConfig::default()
+        };
+        let weights: Vec<f32> = (0..types).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let task = Task::new("t", weights.clone(), vec![0.0; types], types).unwrap();
+        let Ok(mut world) = FruitWorld::new(&config, &task) else { continue };
+        let free: Vec<Cell> = (0..width as u32)
+            .flat_map(|x| (0..height as u32).map(move |y| Cell(x, y)))
+            .filter(|c| !config.walls.contains(c))
+            .collect();
+        let fruits = rng.random_range(1..=free.len().min(types * config.fruits_per_type));
+        let mut cells = free.clone();
+        for i in (1..cells.len()).rev() {
+            cells.swap(i, rng.random_range(0..=i));
+        }
+        let layout = Layout {
+            agent: cells[0],
+            fruits: (0..fruits).map(|i| (cells[i], rng.random_range(0..types))).collect(),
+        };
+        let mut obs = vec![0.0; world.observation_len()];
+        if world.reset_to(&layout, &mut obs).is_err() {
+            continue;
+        }
+        let plan = optimal_plan(&config, &weights, &layout).unwrap();
+        let best = exhaustive(&world, &mut HashMap::new());
+        assert!(
+            (plan.value - best).abs() < 1e-5,
+            "{config:?} w {weights:?} {layout:?}: oracle {} search {best}",
+            plan.value
+        );
+        cases += 1;
+    }
+}
+
 /// A shortest path of moves from `from` to `to` around the walls.
 fn path(config: &WorldConfig, from: Cell, to: Cell) -> Vec<usize> {
     let w = config.width;
