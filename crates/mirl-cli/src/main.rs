@@ -280,7 +280,7 @@ enum ExpCommand {
         #[arg(long, short)]
         config: PathBuf,
         /// Take each seed's robot from an earlier run (`DIR/seed-<s>/pretrain.safetensors`)
-        /// instead of pre-training it.
+        /// instead of pre-training it (sets the config's `personalise.pretrained`).
         #[arg(long)]
         pretrained: Option<PathBuf>,
         /// Folder under which the run folder is made.
@@ -484,13 +484,14 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Exp {
             what: ExpCommand::Personalise { config, pretrained, out, shard, quiet },
-        } => runs::personalise(
-            &Config::load(&config)?,
-            pretrained.as_deref(),
-            &out,
-            &shard.parse()?,
-            quiet,
-        ),
+        } => {
+            let mut config = Config::load(&config)?;
+            if pretrained.is_some() {
+                // Into the run's config.toml: where its robots came from.
+                config.personalise.pretrained = pretrained;
+            }
+            runs::personalise(&config, &out, &shard.parse()?, quiet)
+        }
         Command::Exp { what: ExpCommand::List } => {
             for (name, about) in mirl::experiment::REGISTRY {
                 println!("{name:<10} {about}");

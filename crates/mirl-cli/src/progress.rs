@@ -12,6 +12,8 @@ pub struct Bars {
     multi: MultiProgress,
     total: ProgressBar,
     seeds: Mutex<HashMap<u64, (ProgressBar, u64)>>,
+    /// A study's runs, once they start.
+    runs: Mutex<Option<ProgressBar>>,
 }
 
 impl Bars {
@@ -30,7 +32,7 @@ impl Bars {
             .progress_chars("=> "),
         );
         total.set_prefix("all seeds");
-        Self { multi, total, seeds: Mutex::new(HashMap::new()) }
+        Self { multi, total, seeds: Mutex::new(HashMap::new()), runs: Mutex::new(None) }
     }
 
     /// Closes every bar.
@@ -41,6 +43,9 @@ impl Bars {
                 bar.finish_and_clear();
             }
             seeds.clear();
+        }
+        if let Ok(Some(runs)) = self.runs.lock().as_deref() {
+            runs.finish();
         }
     }
 }
@@ -79,5 +84,23 @@ impl Progress for Bars {
             bar.finish_and_clear();
         }
         let _ = self.multi.println(format!("seed {seed} done"));
+    }
+
+    fn runs_done(&self, done: usize, total: usize) {
+        let Ok(mut runs) = self.runs.lock() else { return };
+        let bar = runs.get_or_insert_with(|| {
+            let bar = self.multi.add(ProgressBar::new(total as u64));
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{prefix:>10} [{bar:40.green}] {pos}/{len} runs  ETA {eta}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            bar.set_prefix("runs");
+            bar
+        });
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
     }
 }

@@ -137,11 +137,7 @@ pub fn report(run_dir: &Path) -> Result<()> {
                 results.runs.len(),
                 run_dir.display()
             );
-            for file in
-                ["personalise.md", "personalise.json", "personalise.csv", "fig_personalise.png"]
-            {
-                println!("  {}", run_dir.join(file).display());
-            }
+            print_personalise(run_dir, &results);
         }
     }
     Ok(())
@@ -217,15 +213,26 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
     Ok(())
 }
 
-pub fn personalise(
-    config: &Config,
-    pretrained: Option<&Path>,
-    out: &Path,
-    placement: &Placement,
-    quiet: bool,
-) -> Result<()> {
+/// What names this build in a study's records: the version, the commit it
+/// was built from, and the SHA-256 of the binary itself (the exact build).
+pub fn code_version() -> String {
+    let binary = std::env::current_exe()
+        .and_then(std::fs::read)
+        .map_or_else(|_| "unknown".into(), |bytes| mirl::feedback_log::sha256_hex(&bytes));
+    format!(
+        "mirl {} ({}), binary sha256 {}",
+        env!("CARGO_PKG_VERSION"),
+        env!("MIRL_GIT_DESCRIBE"),
+        binary.get(..16).unwrap_or(&binary)
+    )
+}
+
+pub fn personalise(config: &Config, out: &Path, placement: &Placement, quiet: bool) -> Result<()> {
+    use mirl::experiment::personalise as study;
     let p = &config.personalise;
     let dir = placement.dir(out, "personalise");
+    let code = code_version();
+    let pretrained = p.pretrained.as_deref();
     if let Some(shard) = placement.shard {
         let steps = if pretrained.is_some() { 0 } else { config.experiment.pretrain_steps };
         return run_shard(
@@ -234,10 +241,8 @@ pub fn personalise(
             shard,
             steps,
             quiet,
-            |shard, bars| {
-                mirl::experiment::personalise::run_shard(config, &dir, pretrained, shard, bars)
-            },
-            |shard| mirl::experiment::personalise::shard_seeds(config, shard),
+            |shard, bars| study::run_shard(config, &dir, shard, &code, bars),
+            |shard| study::shard_seeds(config, shard),
         );
     }
     match pretrained {
@@ -259,24 +264,50 @@ pub fn personalise(
         if pretrained.is_some() { 0 } else { p.seeds as u64 * config.experiment.pretrain_steps },
         quiet,
     );
-    let results = mirl::experiment::personalise::run(config, &dir, pretrained, &bars);
+    let results = study::run(config, &dir, &code, &bars);
     bars.finish();
     let results = results.with_context(|| format!("the study in {} stopped", dir.display()))?;
     println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());
+    print_personalise(&dir, &results);
+    Ok(())
+}
+
+/// Each row's headline, in words that say what was measured, and the files.
+fn print_personalise(dir: &Path, results: &mirl::experiment::personalise::PersonaliseResults) {
+    let signals = |v: Option<f64>| v.map_or_else(|| "not reached".into(), |v| format!("{v:.1}"));
     for row in &results.rows {
+        let share = |n: u64| {
+            row.at(n).and_then(|p| p.share_at_90.value).map_or_else(
+                || "—".to_string(),
+                |v| format!("{:.0} % of runs at >= 90 % after {n} signals", 100.0 * v),
+            )
+        };
+        let stays = match row.sustained_90.value {
+            Some(n) => format!(
+                "half the runs stay at >= 90 % of the oracle from signal {n:.1} (CI {}-{})",
+                signals(row.sustained_90.low),
+                signals(row.sustained_90.high)
+            ),
+            None => "fewer than half the runs stay at >= 90 % of the oracle".into(),
+        };
         println!(
-            "  {}, {}: median signals to 90 % of oracle {}; within 40 signals {:.0} %, within 160 {:.0} %",
+            "  {}, {} ({} runs): {stays}; {}; {}",
             row.method.label(),
             row.person,
-            row.median_signals_to_90.map_or_else(|| "not reached".into(), |s| s.to_string()),
-            100.0 * row.within_40,
-            100.0 * row.within_160
+            row.runs,
+            share(40),
+            share(160)
         );
     }
-    for file in ["personalise.md", "personalise.json", "personalise.csv", "fig_personalise.png"] {
+    for file in [
+        "personalise.md",
+        "personalise.json",
+        "personalise.csv",
+        "personalise-runs.csv",
+        "fig_personalise.png",
+    ] {
         println!("  {}", dir.join(file).display());
     }
-    Ok(())
 }
 
 pub fn single_phase(

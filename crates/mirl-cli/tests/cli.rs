@@ -322,6 +322,7 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
         "personalise.md",
         "personalise.json",
         "personalise.csv",
+        "personalise-runs.csv",
         "fig_personalise.png",
         "fig_personalise.svg",
         "config.toml",
@@ -340,16 +341,17 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
     for learner in ["infer", "a2c", "tamer"] {
         let theirs: Vec<_> = runs.iter().filter(|r| r["method"]["learner"] == learner).collect();
         assert!(!theirs.is_empty(), "no {learner} runs");
-        // Every run reaches its last checkpoint (10 signals) within its budget.
+        // Every run reaches its last checkpoint (10 signals) within its
+        // budget: every signal to 5, then 7 and 10.
         assert!(
-            theirs.iter().all(|r| r["checkpoints"].as_array().unwrap().len() == 3),
+            theirs.iter().all(|r| r["checkpoints"].as_array().unwrap().len() == 8),
             "{learner}"
         );
     }
     let md = std::fs::read_to_string(first.join("personalise.md")).unwrap();
     assert!(md.contains("a2c fine-tuning (paper)") && md.contains("Deep TAMER"), "{md}");
-    // The ceiling: each seed's robot told each profile's weights (changes-mind apart).
-    let ceiling = json["ceiling"].as_array().unwrap();
+    // The robot: each seed's robot told each profile's weights (changes-mind apart).
+    let ceiling = json["told_truth"].as_array().unwrap();
     assert_eq!(ceiling.len(), 2);
     for c in ceiling {
         let seed = &c["seed"];
@@ -362,11 +364,15 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
         profiles.dedup();
         let told = c["profiles"].as_array().unwrap();
         assert_eq!(told.len(), profiles.len(), "{c}");
-        assert!(
-            told.iter().all(|p| p[1].as_f64().is_some_and(|f| (-2.0..=1.0 + 1e-9).contains(&f)))
-        );
+        assert!(told.iter().all(|p| p["oracle_return"].as_f64().is_some_and(|o| o > 0.0)));
     }
-    assert!(md.contains("The ceiling: each robot told the person's true weights"), "{md}");
+    assert!(md.contains("**The robot**: each robot told each profile's true weights"), "{md}");
+    assert!(md.contains("**The inference**: the exact planner"), "{md}");
+    // Every record names what made it.
+    let provenance = &json["provenance"];
+    assert_eq!(provenance["config_sha256"].as_str().unwrap().len(), 64);
+    assert!(provenance["code"].as_str().unwrap().starts_with("mirl "), "{provenance}");
+    assert_eq!(provenance["robots"].as_array().unwrap().len(), 2);
     assert!(runs.iter().any(|r| r["profile"] == "changes-mind"));
     assert!(runs.iter().all(|r| r["checkpoints"][0]["signals"] == 0));
     // The same robots again, from the first run: no pre-training.
@@ -392,7 +398,11 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
     let json2: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(second.join("personalise.json")).unwrap())
             .unwrap();
-    assert_eq!(json2["ceiling"], json["ceiling"]);
+    assert_eq!(json2["told_truth"], json["told_truth"]);
+    assert_eq!(json2["provenance"]["robots"], json["provenance"]["robots"]);
+    // The run's config says where its robots came from.
+    let config2 = std::fs::read_to_string(second.join("config.toml")).unwrap();
+    assert!(config2.contains("pretrained = "), "{config2}");
     // A paper config cannot run the study: its robot is not told the weights.
     let refused =
         mirl(&["exp", "personalise", "--config", "configs/smoke.toml", "--out", dir, "--quiet"]);

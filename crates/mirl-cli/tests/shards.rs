@@ -188,12 +188,89 @@ fn the_studies_shard_and_merge_too() {
             "personalise.json",
             "personalise.md",
             "personalise.csv",
+            "personalise-runs.csv",
             "fig_personalise.png",
             "fig_personalise.svg",
             "config.toml",
         ],
     );
     for dir in [whole, shared, robots, p_whole, p_shared] {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+}
+
+/// The record of seed `seed` in a personalise run folder, as JSON.
+fn record(dir: &Path, seed: u64) -> serde_json::Value {
+    let path = dir.join(format!("seed-{seed}/personalise-runs.json"));
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn the_personalise_report_refuses_records_of_two_configs_and_names_missing_runs() {
+    // Issue 23: `mirl report` merged what it was given, and labelled one
+    // config's numbers with another's settings.
+    let robots = scratch("refuse-robots");
+    let smoke = ["exp", "personalise", "--config", "configs/personalise-smoke.toml", "--quiet"];
+    let mut first = smoke.to_vec();
+    first.extend(["--run-dir", robots.to_str().unwrap()]);
+    done(mirl(&first).output().unwrap());
+    // The same study with one random profile fewer.
+    let other = robots.join("fewer-profiles.toml");
+    let text = std::fs::read_to_string(repo().join("configs/personalise-smoke.toml")).unwrap();
+    assert!(text.contains("random_profiles = 3"));
+    std::fs::write(&other, text.replace("random_profiles = 3", "random_profiles = 2")).unwrap();
+    let (a, b) = (scratch("refuse-a"), scratch("refuse-b"));
+    let shard = |config: &str, dir: &Path, which: &str| {
+        let args = [
+            "exp",
+            "personalise",
+            "--config",
+            config,
+            "--pretrained",
+            robots.to_str().unwrap(),
+            "--quiet",
+            "--run-dir",
+            dir.to_str().unwrap(),
+            "--shard",
+            which,
+        ];
+        done(mirl(&args).output().unwrap());
+    };
+    shard("configs/personalise-smoke.toml", &a, "0/2");
+    shard(other.to_str().unwrap(), &b, "1/2");
+    // Seed 1's record of the other config, copied beside seed 0's.
+    std::fs::create_dir_all(a.join("seed-1")).unwrap();
+    std::fs::copy(b.join("seed-1/personalise-runs.json"), a.join("seed-1/personalise-runs.json"))
+        .unwrap();
+    let out = mirl(&["report", a.to_str().unwrap()]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    let hash = |dir: &Path, seed| {
+        record(dir, seed)["provenance"]["config_sha256"].as_str().unwrap()[..12].to_string()
+    };
+    let (ours, theirs) = (hash(&a, 0), hash(&b, 1));
+    assert_ne!(ours, theirs);
+    assert!(
+        stderr.contains(&ours) && stderr.contains(&theirs) && stderr.contains("seed-1"),
+        "{stderr}"
+    );
+    assert!(!a.join("personalise.json").exists(), "nothing is written from mixed records");
+    // With seed 1 run by its own config the merge goes through...
+    shard("configs/personalise-smoke.toml", &a, "1/2");
+    done(mirl(&["report", a.to_str().unwrap()]).output().unwrap());
+    // ...and a record that lost a run is named, run by run.
+    let mut zero = record(&a, 0);
+    let runs = zero["runs"].as_array_mut().unwrap();
+    let lost = runs.pop().unwrap();
+    std::fs::write(a.join("seed-0/personalise-runs.json"), zero.to_string()).unwrap();
+    let out = mirl(&["report", a.to_str().unwrap()]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let name = format!("/ {} / seed 0 / repeat 0", lost["profile"].as_str().unwrap());
+    assert!(
+        !out.status.success() && stderr.contains("lacks 1 run(s)") && stderr.contains(&name),
+        "{stderr}"
+    );
+    for dir in [robots, a, b] {
         let _ = std::fs::remove_dir_all(dir);
     }
 }

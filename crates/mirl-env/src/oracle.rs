@@ -44,6 +44,20 @@ pub struct OraclePlan {
 }
 
 impl OraclePlan {
+    /// What this plan returns if its picks are rewarded by `weights`
+    /// instead of those it was planned for (the world's step reward and the
+    /// plan's steps as they are): how good a plan for a guessed preference
+    /// is for the true one. Under the planned weights it is `value`.
+    pub fn value_under(&self, config: &WorldConfig, layout: &Layout, weights: &[f32]) -> f64 {
+        let gained: f64 = self
+            .picks
+            .iter()
+            .filter_map(|&i| layout.fruits.get(i))
+            .map(|&(_, k)| f64::from(weights.get(k).copied().unwrap_or(0.0)))
+            .sum();
+        gained + f64::from(config.step_reward) * f64::from(self.steps)
+    }
+
     /// Fruits of each type it picks (`types` entries).
     pub fn picks_per_type(&self, layout: &Layout, types: usize) -> Vec<u32> {
         let mut counts = vec![0u32; types];

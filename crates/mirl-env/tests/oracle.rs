@@ -66,6 +66,11 @@ fn the_oracle_is_the_best_of_every_action_sequence_on_small_worlds() {
             "{config:?} w {weights:?} {layout:?}: oracle {} search {best}",
             plan.value
         );
+        assert!((plan.value_under(&config, &layout, &weights) - plan.value).abs() < 1e-9);
+        // Scored under other weights, no plan beats the optimum for those.
+        let other: Vec<f32> = (0..types).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let best_other = optimal_plan(&config, &other, &layout).unwrap().value;
+        assert!(plan.value_under(&config, &layout, &other) <= best_other + 1e-6);
         // The plan, played out in the world, earns its value: walk to each
         // fruit and pick it; a plan that ends the episode later than it must
         // waits (picks on its empty cell) before its last walk.

@@ -1,30 +1,34 @@
 //! Personalise a robot for any preference by inference, taught by
-//! simulated people, and measure it in signals:
+//! simulated people, and measure it in signals, with the `personalise`
+//! study's settings and metrics:
 //!
 //! ```sh
 //! cargo run --release -p mirl --example infer_simulated -- \
-//!     runs/universal/pretrain.safetensors [PERSON] [RANDOM_PROFILES] [thompson|exploit] [SEED] [FORGET]
+//!     runs/universal/pretrain.safetensors [PERSON] [RANDOM_PROFILES] [thompson|exploit] [SEED]
 //! ```
 //!
 //! PERSON is a preset (`ideal`, `attentive`, `sparse`, `inconsistent`,
 //! `late`; default `attentive`). The profiles are the spec's `paper`
 //! (0.6, 0.3, 0.1) and `dislike` (0.6, 0.3, -0.5) and RANDOM_PROFILES
-//! held-out ones (default 20). For each it prints the robot's % of oracle,
-//! told the posterior mean, after 0, 10, 20, 40, 80, 160 and 320 signals;
-//! then the median signals to 90 % of oracle and the share of profiles at
-//! 90 % after 40 and 160 signals. Last, the spec's `changes-mind` person
-//! (paper, then (0.1, 0.3, 0.6) after 80 signals): the signals after the
-//! change until the robot is back at 90 %, with the posterior forgetting
-//! FORGET of its evidence per signal (default 0.05) and without.
+//! held-out ones (default 20). The posterior is the study's (`[personalise.
+//! infer]`'s defaults: it assumes a 5 % flip rate whatever the person's
+//! real one, as a learner must), each run draws from a stream of its own,
+//! and the robot is evaluated told the posterior mean on the study's grid.
+//! For each profile it prints % of oracle after 0, 10, 20, 40, 80, 160 and
+//! 320 signals and the signals from which the robot stays at 90 %; then the
+//! median of those and the share of runs at 90 % or more after 40 and 160
+//! signals. Last, the spec's `changes-mind` person (paper, then (0.1, 0.3,
+//! 0.6) after 80 signals).
 
 use std::path::PathBuf;
 
 use mirl::Config;
 use mirl::checkpoint;
-use mirl::credit::CreditWindow;
-use mirl::infer::InferConfig;
+use mirl::config::PersonaliseConfig;
+use mirl::experiment::personalise::measure::{self, THRESHOLD};
 use mirl::person::Preset;
 use mirl::personalise::{Checkpoint, Exploration, InferOptions, personalise};
+use mirl::streams::Stream;
 use mirl_env::WeightRange;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -46,7 +50,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         other => return Err(format!("{other:?}: use thompson or exploit").into()),
     };
     let seed: u64 = args.get(4).map_or(Ok(0), |a| a.parse())?;
-    let forget: f64 = args.get(5).map_or(Ok(0.05), |a| a.parse())?;
     let (meta, _) = checkpoint::read(&model)?;
     let config = Config::from_toml(&meta.config_toml, &model)?;
     let (net, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
@@ -61,134 +64,123 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         profiles.push((format!("random-{i}"), w));
     }
-    let checkpoints = vec![0, 10, 20, 40, 80, 160, 320];
+    let study = PersonaliseConfig::default();
+    let grid = study.checkpoints.signals();
     let options = InferOptions {
-        infer: InferConfig {
-            flip: preset.faults().flip_probability.max(0.01),
-            ..InferConfig::default()
-        },
-        window: CreditWindow::default(),
+        infer: study.infer,
+        window: study.credit,
         exploration,
-        checkpoints: checkpoints.clone(),
+        checkpoints: grid.clone(),
         minutes: Vec::new(),
-        max_steps: 40_000,
-        eval_episodes: 160,
-        eval_copies: 16,
+        max_steps: study.max_steps,
+        eval_episodes: study.eval_episodes,
+        eval_copies: config.a2c.copies,
         change_of_mind: None,
     };
     println!(
-        "{} taught by an `{person}` person ({exploration:?}), credit window 0.2-4 s, steps shown \
-         every {} s; % of oracle told the posterior mean:",
+        "{} taught by an `{person}` person ({exploration:?}; the posterior assumes a flip rate \
+         of {}, the person's is {}), credit window {}-{} s, steps shown every {} s; % of oracle \
+         told the posterior mean:",
         model.display(),
+        study.infer.flip,
+        preset.faults().flip_probability,
+        study.credit.min_delay,
+        study.credit.max_delay,
         preset.faults().step_seconds
     );
-    let header: Vec<String> = checkpoints.iter().map(|c| format!("{c:>6}")).collect();
-    println!("{:<11} {:<22} {} | signals to 90 %", "profile", "weights", header.join(" "));
+    let shown = [0u64, 10, 20, 40, 80, 160, 320];
+    let header: Vec<String> = shown.iter().map(|c| format!("{c:>6}")).collect();
+    println!("{:<11} {:<22} {} | stays at 90 % from", "profile", "weights", header.join(" "));
     let start = std::time::Instant::now();
-    let mut reached: Vec<Option<u64>> = Vec::new();
-    let at = |signals: u64, runs: &[Vec<Checkpoint>]| {
-        let hits = runs
-            .iter()
-            .filter(|r| {
-                r.iter().any(|c| c.signals <= signals && c.fraction.is_some_and(|f| f >= 0.9))
-            })
-            .count();
-        100.0 * hits as f64 / runs.len().max(1) as f64
+    let cell = |c: Option<&Checkpoint>| {
+        c.and_then(Checkpoint::fraction)
+            .map_or_else(|| "     —".into(), |f| format!("{:>5.1}%", 100.0 * f))
     };
-    let mut runs = Vec::new();
+    let mut runs: Vec<Vec<Checkpoint>> = Vec::new();
     for (i, (name, w)) in profiles.iter().enumerate() {
-        let mut net = net.clone();
-        let run = personalise(
-            &config.world,
-            &mut net,
-            w,
-            preset.faults(),
-            &options,
-            seed * 1000 + i as u64,
-        )?
-        .at_signals;
-        let cells: Vec<String> = run
-            .iter()
-            .map(|c| c.fraction.map_or_else(|| "     —".into(), |f| format!("{:>5.1}%", 100.0 * f)))
-            .collect();
-        let first = run.iter().find(|c| c.fraction.is_some_and(|f| f >= 0.9)).map(|c| c.signals);
-        let weights: Vec<String> = w.iter().map(|v| format!("{v:+.2}")).collect();
         // Nothing liked: the optimum is to pick nothing, so % of oracle is undefined.
-        let undefined = w.iter().all(|&v| v <= 0.0);
+        let weights: Vec<String> = w.iter().map(|v| format!("{v:+.2}")).collect();
+        if w.iter().all(|&v| v <= 0.0) {
+            println!("{name:<11} {:<22} nothing worth picking: left out", weights.join(" "));
+            continue;
+        }
+        let run_seed =
+            Stream::PersonaliseRun { method: 0, person: 0, profile: i, repeat: 0 }.seed(seed);
+        let mut net = net.clone();
+        let run = personalise(&config.world, &mut net, w, preset.faults(), &options, run_seed)?
+            .at_signals;
+        let cells: Vec<String> = shown.iter().map(|&n| cell(measure::carried(&run, n))).collect();
+        let stays = measure::sustained_from(&run, &grid, THRESHOLD);
         println!(
             "{name:<11} {:<22} {} | {}",
             weights.join(" "),
             cells.join(" "),
-            if undefined {
-                "nothing worth picking: left out".to_string()
-            } else {
-                first.map_or_else(|| "not reached".into(), |s| s.to_string())
-            }
+            stays.map_or_else(|| "not reached".into(), |s| s.to_string())
         );
-        if !undefined {
-            reached.push(first);
-            runs.push(run);
-        }
+        runs.push(run);
     }
-    let mut hits: Vec<u64> = reached.iter().map(|r| r.unwrap_or(u64::MAX)).collect();
-    hits.sort_unstable();
-    let median = hits[hits.len() / 2];
+    let stays: Vec<f64> = runs
+        .iter()
+        .map(|r| measure::sustained_from(r, &grid, THRESHOLD).map_or(f64::INFINITY, |n| n as f64))
+        .collect();
+    let median = measure::quantile(&stays, 0.5);
+    let share = |n: u64| {
+        let at = runs
+            .iter()
+            .filter(|r| {
+                measure::carried(r, n)
+                    .and_then(Checkpoint::fraction)
+                    .is_some_and(|f| f >= THRESHOLD)
+            })
+            .count();
+        100.0 * at as f64 / runs.len().max(1) as f64
+    };
     println!(
-        "\n{} profiles with something worth picking, in {:.0} s: median signals to 90 % of oracle {}; reached 90 % within 40 signals: {:.0} % of them, within 160: {:.0} %",
+        "\n{} profiles with something worth picking, in {:.0} s: in half the runs the robot stays \
+         at 90 % of the oracle or more from signal {}; {:.0} % of runs are at 90 % or more after \
+         40 signals, {:.0} % after 160",
         runs.len(),
         start.elapsed().as_secs_f64(),
-        if median == u64::MAX { "not reached".to_string() } else { median.to_string() },
-        at(40, &runs),
-        at(160, &runs)
+        if median.is_finite() { format!("{median:.1}") } else { "— (not reached)".into() },
+        share(40),
+        share(160)
     );
     if k == 3 {
-        let after = 80u64;
-        let checkpoints: Vec<u64> = (0..=32).map(|i| 10 * i).collect();
-        for (label, forget) in [("forgetting", forget), ("not forgetting", 0.0)] {
-            let infer = InferConfig {
-                forget,
-                refresh: if forget > 0.0 { 0.05 } else { 0.0 },
-                ..options.infer
-            };
-            let options = InferOptions {
-                infer,
-                checkpoints: checkpoints.clone(),
-                change_of_mind: Some((after, vec![0.1, 0.3, 0.6])),
-                ..options.clone()
-            };
-            let mut net = net.clone();
-            let run = personalise(
-                &config.world,
-                &mut net,
-                &[0.6, 0.3, 0.1],
-                preset.faults(),
-                &options,
-                seed * 1000 + 999,
-            )?
-            .at_signals;
-            let before = run.iter().find(|c| c.signals == after).and_then(|c| c.fraction);
-            let trace: Vec<String> = run
-                .iter()
-                .filter(|c| c.signals % 40 == 0)
-                .map(|c| {
-                    c.fraction
-                        .map_or_else(|| "—".into(), |f| format!("{}:{:.0}%", c.signals, 100.0 * f))
-                })
-                .collect();
-            let back = run
-                .iter()
-                .find(|c| c.signals > after && c.fraction.is_some_and(|f| f >= 0.9))
-                .map(|c| c.signals - after);
-            println!(
-                "changes-mind ({label} {forget}): {}\n  at the change (80 signals, judged by the new weights) {}; back at 90 % of oracle {}",
-                trace.join(" "),
-                before.map_or_else(|| "—".into(), |f| format!("{:.1} %", 100.0 * f)),
-                back.map_or_else(
-                    || "not within 240 signals".into(),
-                    |n| format!("{n} signals after the change")
-                )
-            );
-        }
+        let after = study.change_after;
+        let options =
+            InferOptions { change_of_mind: Some((after, vec![0.1, 0.3, 0.6])), ..options.clone() };
+        let run_seed =
+            Stream::PersonaliseRun { method: 0, person: 0, profile: profiles.len(), repeat: 0 }
+                .seed(seed);
+        let mut net = net.clone();
+        let run = personalise(
+            &config.world,
+            &mut net,
+            &[0.6, 0.3, 0.1],
+            preset.faults(),
+            &options,
+            run_seed,
+        )?
+        .at_signals;
+        let trace: Vec<String> = [40u64, 80, 95, 113, 135, 160, 226, 320]
+            .iter()
+            .map(|&n| format!("{n}:{}", cell(measure::carried(&run, n)).trim()))
+            .collect();
+        let later: Vec<u64> = grid.iter().copied().filter(|&n| n > after).collect();
+        let back = measure::sustained_from(&run, &later, THRESHOLD).map(|n| n - after);
+        println!(
+            "changes-mind (forget {}, refresh {}): {}\n  stays at 90 % of the new weights' oracle {}",
+            study.infer.forget,
+            study.infer.refresh,
+            trace.join(" "),
+            back.map_or_else(
+                || format!(
+                    "not within {} signals of the change",
+                    grid.last().unwrap_or(&0) - after
+                ),
+                |n| format!("from {n} signals after the change")
+            )
+        );
     }
     Ok(())
 }

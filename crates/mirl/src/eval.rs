@@ -88,6 +88,12 @@ pub struct OracleSummary {
     pub distribution: Vec<f64>,
     /// The robot's mean return / the oracle's (the spec's "% of oracle", as a fraction).
     pub fraction: Option<f64>,
+    /// With [`evaluate_with_planner`]: the mean return, under each task's
+    /// weights, of the optimal plan for its descriptor (what the robot was
+    /// told), on the same episodes: the exact planner in the robot's place,
+    /// so what it loses below the oracle is what was told, not the robot.
+    #[serde(default)]
+    pub told_plan_return: Option<f64>,
 }
 
 /// The target of a one-hot descriptor.
@@ -96,12 +102,30 @@ fn one_hot_target(descriptor: &[f32]) -> Option<usize> {
     (ones.len() == 1 && descriptor.iter().filter(|&&d| d != 0.0).count() == 1).then(|| ones[0])
 }
 
-/// The oracle's return and picks per type for copy `i`'s episode, planned
-/// from its start (`None` if it has too many fruits to plan exactly).
-fn plan_episode(env: &VecEnv, i: usize, types: usize) -> Option<(f64, Vec<u32>)> {
+/// The oracle on one episode, planned from its start.
+#[derive(Debug, Clone)]
+struct EpisodePlan {
+    value: f64,
+    picks: Vec<u32>,
+    /// The return, under the task's weights, of the plan for its descriptor.
+    told: Option<f64>,
+}
+
+/// The oracle's plan of copy `i`'s episode (`None` if it has too many
+/// fruits to plan exactly), and with `plan_told` the plan for what the
+/// robot is told, scored under the task's weights.
+fn plan_episode(env: &VecEnv, i: usize, types: usize, plan_told: bool) -> Option<EpisodePlan> {
     let world = env.world(i)?;
+    let layout = world.layout();
     let plan = mirl_env::oracle::optimal_plan_of(world).ok()?;
-    Some((plan.value, plan.picks_per_type(&world.layout(), types)))
+    let told = if plan_told {
+        let task = world.task();
+        let for_told = mirl_env::oracle::optimal_plan(world.config(), &task.descriptor, &layout);
+        Some(for_told.ok()?.value_under(world.config(), &layout, &task.weights))
+    } else {
+        None
+    };
+    Some(EpisodePlan { value: plan.value, picks: plan.picks_per_type(&layout, types), told })
 }
 
 /// Runs `model` for `episodes` episodes on `copies` copies of `world`,
@@ -114,6 +138,35 @@ pub fn evaluate(
     episodes: usize,
     mode: PolicyMode,
     seed: u64,
+) -> Result<EvalReport, EnvError> {
+    evaluate_inner(model, world, tasks, copies, episodes, mode, seed, false)
+}
+
+/// [`evaluate`], and the exact planner told what the robot is told (each
+/// task's descriptor read as weights) on the same episodes, scored under
+/// the task's weights: [`OracleSummary::told_plan_return`].
+pub fn evaluate_with_planner(
+    model: &mut dyn ActorCritic,
+    world: &WorldConfig,
+    tasks: &TaskSet,
+    copies: usize,
+    episodes: usize,
+    mode: PolicyMode,
+    seed: u64,
+) -> Result<EvalReport, EnvError> {
+    evaluate_inner(model, world, tasks, copies, episodes, mode, seed, true)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn evaluate_inner(
+    model: &mut dyn ActorCritic,
+    world: &WorldConfig,
+    tasks: &TaskSet,
+    copies: usize,
+    episodes: usize,
+    mode: PolicyMode,
+    seed: u64,
+    plan_told: bool,
 ) -> Result<EvalReport, EnvError> {
     let copies = copies.max(1).min(episodes.max(1));
     let mut env = VecEnv::new(world, tasks.clone(), copies, seed)?;
@@ -129,10 +182,11 @@ pub fn evaluate(
     let (mut returns, mut counts) = (vec![0.0f64; t], vec![0u64; t]);
     let mut picks = vec![vec![0u64; k]; t];
     // The oracle of each copy's running episode, planned at its start.
-    let mut episode_oracle: Vec<Option<(f64, Vec<u32>)>> =
-        (0..copies).map(|i| plan_episode(&env, i, k)).collect();
+    let mut episode_oracle: Vec<Option<EpisodePlan>> =
+        (0..copies).map(|i| plan_episode(&env, i, k, plan_told)).collect();
     let mut oracle_ok = episode_oracle.iter().all(Option::is_some);
     let mut oracle_sums = vec![0.0f64; t];
+    let mut told_sum = 0.0f64;
     let mut oracle_picks = vec![0u64; k];
     let mut finished: Vec<usize> = Vec::with_capacity(copies);
     while remaining > 0 {
@@ -151,9 +205,10 @@ pub fn evaluate(
             if done[e.copy] < quota[e.copy] {
                 done[e.copy] += 1;
                 remaining -= 1;
-                if let Some((value, oracle)) = &episode_oracle[e.copy] {
-                    oracle_sums[e.task] += value;
-                    for (p, &n) in oracle_picks.iter_mut().zip(oracle) {
+                if let Some(plan) = &episode_oracle[e.copy] {
+                    oracle_sums[e.task] += plan.value;
+                    told_sum += plan.told.unwrap_or(0.0);
+                    for (p, &n) in oracle_picks.iter_mut().zip(&plan.picks) {
                         *p += u64::from(n);
                     }
                 }
@@ -167,7 +222,7 @@ pub fn evaluate(
         // Copies that began a new episode it will count: plan it.
         for &i in &finished {
             if done[i] < quota[i] && oracle_ok {
-                episode_oracle[i] = plan_episode(&env, i, k);
+                episode_oracle[i] = plan_episode(&env, i, k, plan_told);
                 oracle_ok = episode_oracle[i].is_some();
             }
         }
@@ -202,6 +257,7 @@ pub fn evaluate(
             mean_return: oracle_mean,
             distribution: distribution(&oracle_picks),
             fraction: (oracle_mean > 0.0).then(|| mean_return / oracle_mean),
+            told_plan_return: plan_told.then(|| told_sum / n),
         }
     });
     Ok(EvalReport {
@@ -239,5 +295,37 @@ mod tests {
         assert!(fraction < 0.5, "a random robot is far from the optimum: {fraction}");
         // The optimal plans pick every fruit: a third of each type.
         assert!(oracle.distribution.iter().all(|d| (d - 1.0 / 3.0).abs() < 1e-9));
+        assert_eq!(oracle.told_plan_return, None);
+    }
+
+    #[test]
+    fn the_planner_told_a_guess_is_scored_under_the_true_weights() {
+        // Told (0.6, 0.3, 0.1) when the person wants (0.6, 0.3, -0.5): the
+        // plan picks all nine, 1.8 + 0.9 - 1.5 = 1.2 an episode
+        // under the true weights, against the oracle's 2.7. Told the truth,
+        // the planner is the oracle.
+        let world = WorldConfig::default();
+        let shape = MlpShape { obs_len: world.observation_len(), hidden: vec![8], actions: 5 };
+        let net = FusedMlp::new(shape, OptimizerConfig::default(), 1).unwrap();
+        let planned = |told: Vec<f32>| {
+            let task = mirl_env::Task::new("user", vec![0.6, 0.3, -0.5], told, 3).unwrap();
+            let tasks = TaskSet::single(task, 3).unwrap();
+            let report = evaluate_with_planner(
+                &mut net.clone(),
+                &world,
+                &tasks,
+                4,
+                40,
+                PolicyMode::Greedy,
+                2,
+            )
+            .unwrap();
+            report.oracle.unwrap()
+        };
+        let wrong = planned(vec![0.6, 0.3, 0.1]);
+        assert!((wrong.mean_return - 2.7).abs() < 1e-6, "{wrong:?}");
+        assert!((wrong.told_plan_return.unwrap() - 1.2).abs() < 1e-5, "{wrong:?}");
+        let right = planned(vec![0.6, 0.3, -0.5]);
+        assert!((right.told_plan_return.unwrap() - 2.7).abs() < 1e-5, "{right:?}");
     }
 }

@@ -28,7 +28,11 @@ impl FieldError {
 
     /// The same error, its field inside section `section`.
     pub fn within(mut self, section: &str) -> Self {
-        self.field = format!("{section}.{}", self.field);
+        self.field = if self.field.is_empty() {
+            section.to_string()
+        } else {
+            format!("{section}.{}", self.field)
+        };
         self
     }
 }

@@ -10,7 +10,15 @@
 //! acts, episode by episode, for a w drawn from the posterior (Thompson
 //! sampling: it tries what it is unsure of) or for the posterior mean (it
 //! exploits its guess). At set numbers of signals the robot told the
-//! posterior mean is evaluated against the oracle of the person's own w.
+//! posterior mean is evaluated against the oracle of the person's own w,
+//! and so is the exact planner told the same mean (what the inference
+//! alone is worth, with no robot in the way). The belief changes only at a
+//! signal that credits a pick, so a checkpoint whose posterior mean is the
+//! previous one's takes that evaluation as it is.
+//!
+//! Every draw of a run (the person, the posterior, the episodes, the
+//! acting, the evaluation) comes from its run seed through
+//! [`Stream`]: the study gives each run a seed of its own.
 
 use std::collections::VecDeque;
 
@@ -20,7 +28,7 @@ use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
 use crate::credit::CreditWindow;
-use crate::eval::{PolicyMode, evaluate};
+use crate::eval::{PolicyMode, evaluate_with_planner};
 pub use crate::infer::Exploration;
 use crate::infer::{CreditedPick, InferConfig, Posterior};
 use crate::metrics::total_variation;
@@ -64,8 +72,16 @@ pub struct Checkpoint {
     pub steps: u64,
     /// The person's minutes by then.
     pub minutes: f64,
-    /// Its return, told the posterior mean, over the oracle's for the person's w.
-    pub fraction: Option<f64>,
+    /// The robot's mean return over the evaluation episodes, under the
+    /// person's weights (told the posterior mean; the `a2c` and `tamer`
+    /// robots told the prior's mean).
+    pub robot_return: f64,
+    /// The oracle's mean return over the same episodes (none where one had
+    /// too many fruits to plan exactly).
+    pub oracle_return: Option<f64>,
+    /// The mean return, under the person's weights, of the oracle's plan
+    /// for what the robot was told: the inference alone, no robot in the way.
+    pub planner_return: Option<f64>,
     /// The share of each type among the fruits it collected.
     pub distribution: Vec<f64>,
     /// The total-variation distance from that to the oracle's picks' shares
@@ -139,7 +155,8 @@ impl<'a> Schedule<'a> {
     }
 }
 
-/// One simulated person teaching `net` by inference, from the run seed `seed`.
+/// One simulated person teaching `net` by inference, every draw from the
+/// run seed `seed`.
 pub fn personalise(
     world_config: &WorldConfig,
     net: &mut FusedMlp,
@@ -166,13 +183,31 @@ pub fn personalise(
     let mut picks: VecDeque<(u64, usize, bool)> = VecDeque::new();
     let mut pending = Vec::new();
     let mut schedule = Schedule::new(options, step_seconds);
-    let measure = |given: u64,
-                   shown: u64,
-                   wants: &[f32],
-                   posterior: &Posterior,
-                   net: &mut FusedMlp| {
-        checkpoint(world_config, net, wants, posterior, options, seed, given, shown, step_seconds)
-    };
+    // The last evaluation, and the mean and wants it was made for.
+    let mut last: Option<(Vec<f64>, Vec<f32>, Checkpoint)> = None;
+    let mut measure =
+        |given: u64, shown: u64, wants: &[f32], posterior: &Posterior, net: &mut FusedMlp| {
+            let mean = posterior.mean();
+            if let Some((m, w, c)) = &last
+                && *m == mean
+                && w == wants
+            {
+                return Ok(c.again(given, shown, step_seconds));
+            }
+            let c = checkpoint(
+                world_config,
+                net,
+                wants,
+                posterior,
+                options,
+                seed,
+                given,
+                shown,
+                step_seconds,
+            )?;
+            last = Some((mean, wants.to_vec(), c.clone()));
+            Ok::<_, TrainError>(c)
+        };
     schedule.due(0, 0, |g, s| measure(g, s, &wants, &posterior, net))?;
     while shown < options.max_steps && schedule.pending() {
         if world.needs_reset() {
@@ -248,6 +283,26 @@ fn person_task(weights: &[f32], descriptor: Vec<f32>, k: usize) -> Result<Task, 
     Task::new("person", weights.to_vec(), descriptor, k)
 }
 
+impl Checkpoint {
+    /// The robot's % of oracle, as a fraction (none unless the oracle's
+    /// mean is positive: the one rule for an undefined % everywhere).
+    pub fn fraction(&self) -> Option<f64> {
+        self.oracle_return.filter(|&o| o > 0.0).map(|o| self.robot_return / o)
+    }
+
+    /// The planner's (told what the robot was told) % of oracle, likewise.
+    pub fn planner_fraction(&self) -> Option<f64> {
+        let planner = self.planner_return?;
+        self.oracle_return.filter(|&o| o > 0.0).map(|o| planner / o)
+    }
+
+    /// This evaluation taken again at `signals` and `steps` (the robot and
+    /// what it is told unchanged since).
+    pub fn again(&self, signals: u64, steps: u64, step_seconds: f64) -> Checkpoint {
+        Checkpoint { signals, steps, minutes: steps as f64 * step_seconds / 60.0, ..self.clone() }
+    }
+}
+
 /// The robot told the posterior mean, evaluated on the person's own weights.
 #[allow(clippy::too_many_arguments)]
 fn checkpoint(
@@ -298,7 +353,7 @@ impl Judged<'_> {
     ) -> Result<Checkpoint, TrainError> {
         let k = self.world.fruit_type_count();
         let tasks = TaskSet::single(person_task(self.weights, self.told.to_vec(), k)?, k)?;
-        let report = evaluate(
+        let report = evaluate_with_planner(
             net as &mut dyn ActorCritic,
             self.world,
             &tasks,
@@ -317,7 +372,9 @@ impl Judged<'_> {
             signals,
             steps,
             minutes: steps as f64 * step_seconds / 60.0,
-            fraction: report.oracle.as_ref().and_then(|o| o.fraction),
+            robot_return: report.mean_return,
+            oracle_return: report.oracle.as_ref().map(|o| o.mean_return),
+            planner_return: report.oracle.as_ref().and_then(|o| o.told_plan_return),
             distribution: report.distribution.clone(),
             tv_to_oracle,
             believed: Vec::new(),
@@ -372,7 +429,7 @@ mod tests {
         let a = run(&w, Exploration::Thompson);
         assert_eq!(a.iter().map(|c| c.signals).collect::<Vec<_>>(), [0, 5, 20]);
         assert!(a.windows(2).all(|p| p[0].steps <= p[1].steps && p[0].minutes <= p[1].minutes));
-        assert!(a.iter().all(|c| c.fraction.is_some() && c.believed.len() == 3));
+        assert!(a.iter().all(|c| c.fraction().is_some() && c.believed.len() == 3));
         // Even a random robot's picks teach the posterior what is liked.
         let last = a.last().unwrap();
         assert!(last.liked[0] > 0.8 && last.liked[1] < 0.3, "{:?}", last.liked);

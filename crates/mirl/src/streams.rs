@@ -125,6 +125,54 @@ pub enum Stream {
     InferJudgeChanged,
     /// A simulated inference run: that person's faults from the change on.
     InferFaultsChanged,
+    /// The `personalise` study: the base seed of one run, from its robot's
+    /// seed. The run's person, posterior, episodes, acting and evaluation
+    /// streams (`Infer*`) derive from it, so no two runs share any.
+    PersonaliseRun {
+        /// The learner and way of acting (index into the study's methods).
+        method: usize,
+        /// Index into that method's people.
+        person: usize,
+        /// Index into the robot's profiles.
+        profile: usize,
+        /// Which repeat of that (robot, method, person, profile).
+        repeat: usize,
+    },
+    /// The `personalise` study: the evaluation episodes of a robot told
+    /// profile `profile`'s true weights, from its seed.
+    PersonaliseToldTruth {
+        /// Index into the robot's profiles.
+        profile: usize,
+    },
+    /// The `personalise` study: the bootstrap resamples of one statistic's
+    /// confidence interval, from the study's first seed.
+    PersonaliseBootstrap {
+        /// Index into the study's rows.
+        row: usize,
+        /// Which of the row's statistics.
+        statistic: usize,
+    },
+    /// The `personalise` study: the bootstrap of the robots told the
+    /// truth, from the study's first seed.
+    PersonaliseToldTruthBootstrap,
+}
+
+/// Bits of a `personalise` run's parts in its packed stream: methods below
+/// 2^6, people below 2^10, profiles and repeats below 2^16 each.
+pub const RUN_PART_LIMITS: RunPartLimits =
+    RunPartLimits { methods: 1 << 6, people: 1 << 10, profiles: 1 << 16, repeats: 1 << 16 };
+
+/// How many of each part of a `personalise` run the packed streams tell apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunPartLimits {
+    /// Learners x ways of acting.
+    pub methods: usize,
+    /// People per method.
+    pub people: usize,
+    /// Profiles per robot.
+    pub profiles: usize,
+    /// Repeats per (robot, method, person, profile).
+    pub repeats: usize,
 }
 
 /// How a stream's seed comes from its base seed.
@@ -179,6 +227,23 @@ impl Stream {
             Stream::InferEval => packed(8, 0, 5),
             Stream::InferJudgeChanged => packed(8, 0, 6),
             Stream::InferFaultsChanged => packed(8, 0, 7),
+            Stream::PersonaliseRun { method, person, profile, repeat } => {
+                let limits = RUN_PART_LIMITS;
+                debug_assert!(
+                    method < limits.methods
+                        && person < limits.people
+                        && profile < limits.profiles
+                        && repeat < limits.repeats
+                );
+                let parts = (method as u64) << 42
+                    | (person as u64) << 32
+                    | (profile as u64) << 16
+                    | repeat as u64;
+                Derived(12 << ROLE_SHIFT | parts)
+            }
+            Stream::PersonaliseToldTruth { profile } => packed(13, 0, profile),
+            Stream::PersonaliseBootstrap { row, statistic } => packed(14, row, statistic),
+            Stream::PersonaliseToldTruthBootstrap => packed(15, 0, 0),
         }
     }
 
@@ -286,6 +351,48 @@ mod tests {
                 assert_distinct(&streams);
             }
         }
+    }
+
+    #[test]
+    fn every_run_of_the_personalise_study_has_streams_of_its_own() {
+        // 3 robots x 4 methods x 5 people x 24 profiles x 2 repeats: each
+        // run's base and the eight streams drawn from it, beside the robots'
+        // told-the-truth evaluations. Two profiles that a person approves
+        // alike used to replay one run (issue 23); now no two runs meet.
+        let infer = [
+            Stream::InferPosterior,
+            Stream::InferJudge,
+            Stream::InferFaults,
+            Stream::InferEnv,
+            Stream::InferActing,
+            Stream::InferEval,
+            Stream::InferJudgeChanged,
+            Stream::InferFaultsChanged,
+        ];
+        let mut streams = Vec::new();
+        for robot in [0u64, 1, 2] {
+            for profile in 0..24 {
+                let told = Stream::PersonaliseToldTruth { profile }.seed(robot);
+                streams.push((format!("robot {robot} told profile {profile}"), told));
+            }
+            for method in 0..4 {
+                for person in 0..5 {
+                    for profile in 0..24 {
+                        for repeat in 0..2 {
+                            let run = Stream::PersonaliseRun { method, person, profile, repeat };
+                            let base = run.seed(robot);
+                            let name = format!("robot {robot} {run:?}");
+                            streams.push((name.clone(), base));
+                            for s in infer {
+                                streams.push((format!("{name} {s:?}"), s.seed(base)));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(streams.len(), 3 * (24 + 4 * 5 * 24 * 2 * 9));
+        assert_distinct(&streams);
     }
 
     #[test]

@@ -14,7 +14,7 @@ mod session;
 mod teachers;
 
 pub use experiment::{ExperimentConfig, PretrainTasks};
-pub use personalise::PersonaliseConfig;
+pub use personalise::{CheckpointGrid, Checkpoints, PersonaliseConfig};
 pub use session::SessionConfig;
 pub use teachers::{Start, TeachersConfig};
 

@@ -2,6 +2,8 @@
 //! preference by inference, measured in a person's signals
 //! (`shared/spec/personalisation.md`).
 
+use std::path::PathBuf;
+
 use serde::{Deserialize, Serialize};
 
 use crate::credit::CreditWindow;
@@ -9,6 +11,7 @@ use crate::field::{FieldError, at_least_one, not_empty, seeds_fit};
 use crate::infer::{Exploration, InferConfig};
 use crate::learner::Learner;
 use crate::person::{PersonSpec, Preset, validate_people};
+use crate::streams::RUN_PART_LIMITS;
 
 /// The `[personalise]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,12 +37,25 @@ pub struct PersonaliseConfig {
     /// The `changes-mind` person switches from `paper` to (0.1, 0.3, 0.6)
     /// after this many signals (0: no such person).
     pub change_after: u64,
-    /// Seeds: each pre-trains its own robot (or takes `seed-<s>` of `--pretrained`).
+    /// Seeds: each pre-trains its own robot (or takes `seed-<s>` of `pretrained`).
     pub seeds: usize,
     /// The first seed.
     pub first_seed: u64,
-    /// Signals after which the robot is evaluated (0: before any).
-    pub checkpoints: Vec<u64>,
+    /// Runs per (robot, learner, person, profile), each with random streams
+    /// of its own (1..=1000).
+    pub repeats: usize,
+    /// Take each seed's robot from this earlier run's folder
+    /// (`<pretrained>/seed-<s>/pretrain.safetensors`) instead of pre-training
+    /// it; `--pretrained DIR` sets it, so the run's config.toml says where
+    /// its robots came from (each record also carries their sha256).
+    pub pretrained: Option<PathBuf>,
+    /// When the robot is evaluated: a grid, `{ every_signal_until = 40,
+    /// per_doubling = 4, last = 320 }` (after every signal up to 40, then
+    /// geometric), or the signal counts themselves, `[0, 10, 20, 40]`.
+    pub checkpoints: Checkpoints,
+    /// The signal counts the report's tables show (each on the grid): % of
+    /// oracle, and the share of runs at 90 % or more, after each.
+    pub report_at: Vec<u64>,
     /// Minutes of the person's time after which it is evaluated too.
     pub minutes: Vec<f64>,
     /// The most steps a person watches in one run.
@@ -65,7 +81,10 @@ impl Default for PersonaliseConfig {
             change_after: 80,
             seeds: 5,
             first_seed: 0,
-            checkpoints: vec![0, 10, 20, 40, 80, 160, 320],
+            repeats: 1,
+            pretrained: None,
+            checkpoints: Checkpoints::Grid(CheckpointGrid::default()),
+            report_at: vec![10, 20, 40, 80, 160, 320],
             minutes: vec![5.0, 15.0],
             max_steps: 40_000,
             eval_episodes: 160,
@@ -91,8 +110,31 @@ impl PersonaliseConfig {
         }
         not_empty("explorations", &self.explorations)?;
         not_empty("presets", &self.presets)?;
-        not_empty("checkpoints", &self.checkpoints)?;
+        self.checkpoints.validate().map_err(|e| e.within("checkpoints"))?;
+        let grid = self.checkpoints.signals();
+        if let Some(n) = self.report_at.iter().find(|n| !grid.contains(n)) {
+            return Err(FieldError::new(
+                "report_at",
+                format!("every entry must be on the checkpoint grid {grid:?}"),
+                n,
+            ));
+        }
         at_least_one("seeds", self.seeds as u64)?;
+        at_least_one("repeats", self.repeats as u64)?;
+        if self.repeats > 1000 {
+            return Err(FieldError::new("repeats", "must be at most 1000", self.repeats));
+        }
+        for (field, people) in
+            [("presets", &self.presets), ("fine_tuning_presets", &self.fine_tuning_presets)]
+        {
+            if people.len() >= RUN_PART_LIMITS.people {
+                return Err(FieldError::new(
+                    field,
+                    format!("must list fewer than {} people", RUN_PART_LIMITS.people),
+                    people.len(),
+                ));
+            }
+        }
         at_least_one("max_steps", self.max_steps)?;
         at_least_one("eval_episodes", self.eval_episodes as u64)?;
         if self.random_profiles > 10_000 {
@@ -100,13 +142,6 @@ impl PersonaliseConfig {
                 "random_profiles",
                 "must be at most 10000",
                 self.random_profiles,
-            ));
-        }
-        if self.checkpoints.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(FieldError::new(
-                "checkpoints",
-                "must rise strictly, e.g. [0, 10, 20, 40]",
-                &self.checkpoints,
             ));
         }
         if self.minutes.iter().any(|m| !m.is_finite() || *m <= 0.0)
@@ -130,6 +165,113 @@ impl PersonaliseConfig {
     }
 }
 
+/// When a run's robot is evaluated, in signals.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Checkpoints {
+    /// These signal counts (rising strictly; 0: before any). First: serde
+    /// would read a list of three numbers as a grid's fields in order.
+    List(Vec<u64>),
+    /// Every signal to a point, then geometric.
+    Grid(CheckpointGrid),
+}
+
+impl Checkpoints {
+    /// The signal counts, rising strictly.
+    pub fn signals(&self) -> Vec<u64> {
+        match self {
+            Checkpoints::Grid(grid) => grid.signals(),
+            Checkpoints::List(list) => list.clone(),
+        }
+    }
+
+    /// The last checkpoint (0 for an empty list, which does not validate).
+    pub fn last(&self) -> u64 {
+        self.signals().last().copied().unwrap_or(0)
+    }
+
+    /// Checks the grid's fields, or that the list rises strictly.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        match self {
+            Checkpoints::Grid(grid) => grid.validate(),
+            Checkpoints::List(list) => {
+                not_empty("", list)?;
+                if list.windows(2).any(|w| w[0] >= w[1]) {
+                    return Err(FieldError::new(
+                        "",
+                        "must rise strictly, e.g. [0, 10, 20, 40]",
+                        list,
+                    ));
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// When a run's robot is evaluated, in signals: after every one up to
+/// `every_signal_until` (so "signals to 90 %" is exact where it matters
+/// most), then `per_doubling` times per doubling of the signals, up to
+/// `last`. The default, 0..=40 then 48, 57, 67, 80, 95, ... 320, holds the
+/// spec's 10, 20, 40, 80, 160 and 320.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointGrid {
+    /// Every signal up to this many (at least 1).
+    pub every_signal_until: u64,
+    /// Then this many checkpoints per doubling (1..=64).
+    pub per_doubling: u32,
+    /// The last checkpoint: a run's person stops here.
+    pub last: u64,
+}
+
+impl Default for CheckpointGrid {
+    fn default() -> Self {
+        Self { every_signal_until: 40, per_doubling: 4, last: 320 }
+    }
+}
+
+impl CheckpointGrid {
+    /// The signal counts, rising strictly: 0, 1, ..., `every_signal_until`,
+    /// round(`every_signal_until` x 2^(j / `per_doubling`)) for j = 1, 2,
+    /// ... below `last`, and `last`.
+    pub fn signals(&self) -> Vec<u64> {
+        let mut grid: Vec<u64> = (0..=self.every_signal_until.min(self.last)).collect();
+        let base = self.every_signal_until as f64;
+        for j in 1.. {
+            let n = (base * 2f64.powf(f64::from(j) / f64::from(self.per_doubling.max(1)))).round();
+            if !n.is_finite() || n >= self.last as f64 {
+                break;
+            }
+            let n = n as u64;
+            if grid.last().is_none_or(|&l| n > l) {
+                grid.push(n);
+            }
+        }
+        if grid.last().is_none_or(|&l| self.last > l) {
+            grid.push(self.last);
+        }
+        grid
+    }
+
+    /// Checks the fields; the error names the one at fault.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        at_least_one("every_signal_until", self.every_signal_until)?;
+        at_least_one("per_doubling", u64::from(self.per_doubling))?;
+        if self.per_doubling > 64 {
+            return Err(FieldError::new("per_doubling", "must be at most 64", self.per_doubling));
+        }
+        if self.last < self.every_signal_until || self.last > 1_000_000 {
+            return Err(FieldError::new(
+                "last",
+                format!("must lie in {}..=1000000 (every_signal_until..)", self.every_signal_until),
+                self.last,
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// `e` with its field's leading `from` read as `to`.
 fn rename(mut e: FieldError, from: &str, to: &str) -> FieldError {
     if let Some(rest) = e.field.strip_prefix(from) {
@@ -149,9 +291,38 @@ mod tests {
         let twice = vec![PersonSpec::Preset(Preset::Ideal), PersonSpec::Preset(Preset::Ideal)];
         let e = PersonaliseConfig { presets: twice, ..Default::default() }.validate().unwrap_err();
         assert_eq!(e.field, "presets[1]");
-        let e = PersonaliseConfig { checkpoints: vec![0, 20, 10], ..Default::default() }
+        let e = PersonaliseConfig { report_at: vec![10, 41], ..Default::default() }
             .validate()
             .unwrap_err();
-        assert_eq!(e.field, "checkpoints");
+        assert_eq!(e.field, "report_at");
+        let grid = CheckpointGrid { every_signal_until: 0, ..CheckpointGrid::default() };
+        let checkpoints = Checkpoints::Grid(grid);
+        let e = PersonaliseConfig { checkpoints, ..Default::default() }.validate();
+        assert_eq!(e.unwrap_err().field, "checkpoints.every_signal_until");
+        // A list, as configs before the grid wrote it, still reads.
+        let listed = Checkpoints::List(vec![0, 20, 10]);
+        let e = PersonaliseConfig { checkpoints: listed, ..Default::default() }.validate();
+        assert_eq!(e.unwrap_err().field, "checkpoints");
+        let old: PersonaliseConfig = toml::from_str("checkpoints = [0, 10, 20]").unwrap();
+        assert_eq!(old.checkpoints.signals(), [0, 10, 20]);
+        let old = PersonaliseConfig { report_at: vec![10, 20], ..old };
+        old.validate().unwrap();
+    }
+
+    #[test]
+    fn the_default_grid_is_every_signal_to_40_then_geometric_to_320() {
+        let grid = CheckpointGrid::default().signals();
+        let mut expected: Vec<u64> = (0..=40).collect();
+        expected.extend([48, 57, 67, 80, 95, 113, 135, 160, 190, 226, 269, 320]);
+        assert_eq!(grid, expected);
+        // The spec's report points are all on it.
+        for n in [10, 20, 40, 80, 160, 320] {
+            assert!(grid.contains(&n), "{n}");
+        }
+        let small = CheckpointGrid { every_signal_until: 5, per_doubling: 2, last: 10 };
+        assert_eq!(small.signals(), [0, 1, 2, 3, 4, 5, 7, 10]);
+        // A grid that rounds onto itself still rises strictly.
+        let dense = CheckpointGrid { every_signal_until: 1, per_doubling: 64, last: 4 };
+        assert!(dense.signals().windows(2).all(|w| w[0] < w[1]), "{:?}", dense.signals());
     }
 }

@@ -65,6 +65,25 @@ pub enum ExperimentError {
     MissingSeeds { dir: PathBuf, seeds: Vec<u64> },
     #[error("--shard {index}/{count}: {problem}")]
     BadShard { index: usize, count: usize, problem: String },
+    #[error("{path} {problem}")]
+    Provenance { path: PathBuf, problem: String },
+    #[error(
+        "{dir} lacks {} run(s) its config asks for: {}; run the seeds that hold them again \
+         (into this folder, with this config), then `mirl report {dir}`",
+        runs.len(),
+        name_some(runs)
+    )]
+    MissingRuns { dir: PathBuf, runs: Vec<String> },
+}
+
+/// The first few of `names`, and how many more.
+fn name_some(names: &[String]) -> String {
+    const SHOWN: usize = 12;
+    let mut text = names.iter().take(SHOWN).cloned().collect::<Vec<_>>().join("; ");
+    if names.len() > SHOWN {
+        text.push_str(&format!("; and {} more", names.len() - SHOWN));
+    }
+    text
 }
 
 /// Writes a whole file (creating its folder), naming it in the error.
@@ -125,6 +144,8 @@ pub trait Progress: Sync {
     fn advanced(&self, seed: u64, phase: phase::Phase, steps: u64);
     /// A seed is done (all phases and evaluations).
     fn seed_finished(&self, seed: u64);
+    /// A study's runs: `done` of `total` finished.
+    fn runs_done(&self, _done: usize, _total: usize) {}
 }
 
 /// Progress that goes nowhere (tests, scripts).

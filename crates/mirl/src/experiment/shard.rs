@@ -79,6 +79,12 @@ pub fn share_config(run_dir: &Path, config: &Config, shard: Shard) -> Result<(),
     let path = run_dir.join("config.toml");
     let text = config.to_toml();
     match std::fs::read_to_string(&path) {
+        Ok(existing) if existing != text && shard.is_all() => Err(ExperimentError::Provenance {
+            path,
+            problem: "holds another config than this run's: a run folder holds one config's \
+                      runs; run into a new folder (leave out --run-dir)"
+                .into(),
+        }),
         Ok(existing) if existing != text => Err(ExperimentError::BadShard {
             index: shard.index,
             count: shard.count,

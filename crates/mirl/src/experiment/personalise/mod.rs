@@ -2,27 +2,40 @@
 //! personalise a robot pre-trained for any preference?
 //!
 //! Per seed a robot is pre-trained with drawn preferences (or taken from an
-//! earlier run, `--pretrained DIR`). Then for each learner (`infer` once per
-//! way of acting while it learns: Thompson sampling, exploiting the
-//! posterior mean; the paper's `a2c` fine-tuning; Deep TAMER), each
-//! simulated person (the presets' faults) and each profile (the spec's
-//! `paper`, `dislike`, held-out random ones, and `changes-mind`), one person
-//! teaches it and the robot is evaluated against the oracle of the person's
-//! weights after set numbers of signals. `infer` runs in
-//! [`crate::personalise::personalise`] and is evaluated told the posterior
-//! mean; `a2c` and `tamer` learn as in `mirl teach`
-//! ([`crate::session::simulate`] feeds a simulated person's records to the
-//! session's learner) with the robot told the prior's mean, as it knows
-//! nothing of the person. Profiles that like nothing are left out: their
-//! optimum is to pick nothing, so % of oracle is undefined.
+//! earlier run: `pretrained` in the config, `--pretrained DIR`). Then for
+//! each learner (`infer` once per way of acting while it learns: Thompson
+//! sampling, exploiting the posterior mean; the paper's `a2c` fine-tuning;
+//! Deep TAMER), each simulated person (the presets' faults), each profile
+//! (the spec's `paper`, `dislike`, held-out random ones, and
+//! `changes-mind`) and each repeat, one person teaches it and the robot is
+//! evaluated against the oracle of the person's weights at every
+//! checkpoint of the grid (every signal up to 40, then geometric). `infer`
+//! runs in [`crate::personalise::personalise`] and is evaluated told the
+//! posterior mean, beside the exact planner told the same mean; `a2c` and
+//! `tamer` learn as in `mirl teach` ([`crate::session::simulate`] feeds a
+//! simulated person's records to the session's learner) with the robot
+//! told the prior's mean, as it knows nothing of the person.
+//!
+//! Every run draws from a seed of its own ([`Stream::PersonaliseRun`]: the
+//! robot, the learner, the person, the profile and the repeat), so no two
+//! runs replay each other. What a row reports is in [`measure`]: ratios of
+//! means, signals to 90 % sustained, bootstrap intervals over robots, then
+//! runs. Every seed's record names the config, the code and the robot that
+//! made it, and the report refuses records that do not match. Profiles
+//! that like nothing are left out (their optimum is to pick nothing, so %
+//! of oracle is undefined) and named in the report, as is any run whose
+//! oracle is not positive.
 
+pub mod measure;
 mod report;
 
-use std::path::Path;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use self::measure::{Estimate, THRESHOLD, bootstrap, quantile};
 use super::phase::{Phase, fresh_network, train_phase, write_phase};
 use super::shard::{self, Shard};
 use super::{ExperimentError, Progress, parallel_map, write_file};
@@ -30,10 +43,10 @@ use crate::a2c::LrSchedule;
 use crate::checkpoint;
 use crate::config::{Config, PretrainTasks};
 use crate::eval::PolicyMode;
+use crate::feedback_log::sha256_hex;
 use crate::field::FieldError;
 use crate::infer::Exploration;
 use crate::learner::Learner;
-use crate::metrics::{MeanCi, mean_ci};
 use crate::nn::FusedMlp;
 use crate::person::{PersonSpec, SimulatedPerson};
 use crate::personalise::{Checkpoint, InferOptions, Judged, Measured, Schedule, personalise};
@@ -49,10 +62,23 @@ pub const CHANGED_MIND: [f32; 3] = [0.1, 0.3, 0.6];
 pub struct Pretraining {
     /// The seed.
     pub seed: u64,
-    /// Env steps of pre-training (0 when taken from `--pretrained`).
+    /// Env steps of pre-training (as its checkpoint says, when taken from
+    /// an earlier run).
     pub steps: u64,
     /// Its wall-clock seconds (0 when taken from an earlier run).
     pub seconds: f64,
+}
+
+/// What made a seed's record: the merge refuses records that differ.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// SHA-256 of the run's resolved config (its `config.toml`).
+    pub config_sha256: String,
+    /// The code that ran it (`mirl --version`'s version, git description
+    /// and the binary's own SHA-256, as the binary reports itself).
+    pub code: String,
+    /// SHA-256 of the robot's checkpoint file.
+    pub robot_sha256: String,
 }
 
 /// A learner a person teaches, and how an `infer` robot acts while it learns.
@@ -75,9 +101,7 @@ impl Method {
             (Learner::Tamer, _) => "Deep TAMER".into(),
         }
     }
-}
 
-impl Method {
     /// Its name in CSV files: `infer-thompson`, `infer-exploit`, `a2c`, `tamer`.
     pub fn slug(&self) -> String {
         match self.exploration {
@@ -86,6 +110,11 @@ impl Method {
             }
             _ => self.learner.name().to_string(),
         }
+    }
+
+    /// Whether it has a belief a planner can be told (`infer`).
+    pub fn infers(&self) -> bool {
+        self.learner == Learner::Infer
     }
 }
 
@@ -106,7 +135,7 @@ fn methods(config: &Config) -> Vec<Method> {
 /// The people who teach `method`.
 fn people(config: &Config, method: Method) -> &[PersonSpec] {
     let p = &config.personalise;
-    if method.learner == Learner::Infer { &p.presets } else { &p.fine_tuning_presets }
+    if method.infers() { &p.presets } else { &p.fine_tuning_presets }
 }
 
 /// One person teaching one robot.
@@ -122,59 +151,161 @@ pub struct RunResult {
     pub weights: Vec<f32>,
     /// The seed (of the robot).
     pub seed: u64,
-    /// The robot at each signal checkpoint.
+    /// Which repeat of (robot, method, person, profile), from 0.
+    pub repeat: usize,
+    /// The robot at each checkpoint of the grid the run reached.
     pub checkpoints: Vec<Checkpoint>,
     /// The robot after each of the study's minutes of the person's time.
     pub at_minutes: Vec<Checkpoint>,
-    /// Signals until it first reached 90 % of oracle (at checkpoint resolution).
-    pub signals_to_90: Option<u64>,
-    /// The person's minutes by then.
-    pub minutes_to_90: Option<f64>,
-    /// For `changes-mind`: signals after the change until it was back at 90 %.
+    /// Signals from which it stayed at 90 % of oracle or more at every later
+    /// checkpoint of the grid (its last value carried forward).
+    pub sustained_90: Option<u64>,
+    /// Signals when it first reached 90 %, whatever came after.
+    pub first_90: Option<u64>,
+    /// The person's minutes at `sustained_90`.
+    pub minutes_sustained_90: Option<f64>,
+    /// For `changes-mind`: signals after the change from which it stayed
+    /// at 90 % of the new weights' oracle.
     pub back_after_change: Option<u64>,
 }
 
-/// One row of the table: a method and a person over profiles and seeds.
-#[derive(Debug, Clone, Serialize)]
+impl RunResult {
+    /// The run's name in reports: `infer-thompson / attentive / random-3 / seed 2 / repeat 0`.
+    pub fn name(&self) -> String {
+        run_name(&self.method, &self.person, &self.profile, self.seed, self.repeat)
+    }
+
+    /// Whether its % of oracle is defined at every checkpoint (the oracle's
+    /// mean positive): the rule for leaving a run out, everywhere.
+    pub fn defined(&self) -> bool {
+        self.checkpoints.iter().chain(&self.at_minutes).all(|c| c.fraction().is_some())
+    }
+}
+
+fn run_name(method: &Method, person: &str, profile: &str, seed: u64, repeat: usize) -> String {
+    format!("{} / {person} / {profile} / seed {seed} / repeat {repeat}", method.slug())
+}
+
+/// A row at one checkpoint: every statistic over the row's runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PointStats {
+    /// Signals (or, in `at_minutes`, the checkpoint's index).
+    pub signals: u64,
+    /// Minutes of the person's time (for `at_minutes`; else the mean over
+    /// the runs that got there).
+    pub minutes: Option<f64>,
+    /// Runs that got there (the others carry their last value).
+    pub reached: usize,
+    /// % of oracle (a fraction): the ratio of means over every run's
+    /// episodes, with its bootstrap interval.
+    pub robot: Estimate,
+    /// The runs' own fractions: their median (across profiles and robots).
+    pub run_median: Option<f64>,
+    /// And their 10th percentile.
+    pub run_p10: Option<f64>,
+    /// The share of runs at 90 % or more.
+    pub share_at_90: Estimate,
+    /// The exact planner told what the robot was told (the posterior mean),
+    /// scored under the true weights: the inference alone (`infer` only).
+    pub planner: Option<Estimate>,
+    /// Mean total-variation distance of the collected distribution from the
+    /// oracle's picks' (runs where both picked something).
+    pub tv_to_oracle: Option<f64>,
+}
+
+/// One row of the tables: a method and a person over profiles, robots and repeats.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
     /// The learner, and how it acted while it learned.
     pub method: Method,
     /// The person.
     pub person: String,
-    /// Runs counted (profiles with something liked x seeds, `changes-mind` apart).
+    /// Runs counted (`changes-mind` apart, undefined ones left out).
     pub runs: usize,
-    /// Median signals to 90 % of oracle (none when half never got there).
-    pub median_signals_to_90: Option<u64>,
-    /// Median minutes of the person's time to 90 % (likewise).
-    pub median_minutes_to_90: Option<f64>,
-    /// Share of runs at 90 % within 40 signals.
-    pub within_40: f64,
-    /// Share within 160 signals.
-    pub within_160: f64,
-    /// Mean % of oracle (as a fraction) at each checkpoint, with its CI.
-    pub fraction_at: Vec<(u64, Option<MeanCi>)>,
-    /// Mean minutes of the person's time at each checkpoint.
-    pub minutes_at: Vec<(u64, Option<f64>)>,
-    /// Mean % of oracle (a fraction) after each of the study's minutes.
-    pub fraction_at_minutes: Vec<(f64, Option<MeanCi>)>,
-    /// Mean total-variation distance of the collected distribution from
-    /// the oracle's picks' at each checkpoint.
-    pub tv_at: Vec<(u64, Option<MeanCi>)>,
-    /// `changes-mind`: signals after the change back to 90 %, per seed.
+    /// The robots (seeds) they come from: the bootstrap's clusters.
+    pub robots: usize,
+    /// Median signals from which the runs stay at 90 % or more (none: not
+    /// reached by half), with its interval (an upper bound of none: not
+    /// reached in the resamples' upper tail).
+    pub sustained_90: Estimate,
+    /// Median signals to the first crossing of 90 %.
+    pub first_90: Estimate,
+    /// Median minutes of the person's time to the sustained 90 %.
+    pub minutes_sustained_90: Estimate,
+    /// At every checkpoint of the grid.
+    pub at_signals: Vec<PointStats>,
+    /// After each of the study's minutes.
+    pub at_minutes: Vec<PointStats>,
+    /// `changes-mind`: signals after the change until it stayed at 90 %, per run.
     pub back_after_change: Vec<Option<u64>>,
 }
 
-/// The ceiling of inference: a seed's robot told each person's true
-/// weights (what a learner that knew them at once would reach).
+impl Row {
+    /// The row's statistics after `n` signals, if `n` is on the grid.
+    pub fn at(&self, n: u64) -> Option<&PointStats> {
+        self.at_signals.iter().find(|p| p.signals == n)
+    }
+}
+
+/// "The robot": a seed's robot told each profile's true weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Ceiling {
+pub struct ToldTruth {
     /// The seed (of the robot).
     pub seed: u64,
-    /// % of oracle (a fraction) per profile, `changes-mind` apart, in the
-    /// study's order, with the profile's name.
-    pub profiles: Vec<(String, Option<f64>)>,
-    /// Their mean, with its CI over profiles.
-    pub mean: Option<MeanCi>,
+    /// Per profile (`changes-mind` apart), in the study's order.
+    pub profiles: Vec<ProfileEval>,
+}
+
+/// A robot told one profile's weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProfileEval {
+    /// The profile.
+    pub name: String,
+    /// Its mean return over the evaluation episodes.
+    pub robot_return: f64,
+    /// The oracle's on the same episodes.
+    pub oracle_return: Option<f64>,
+}
+
+impl ProfileEval {
+    fn fraction(&self) -> Option<f64> {
+        self.oracle_return.filter(|&o| o > 0.0).map(|o| self.robot_return / o)
+    }
+}
+
+/// "The robot" over every seed and profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ToldTruthSummary {
+    /// Robot x profile evaluations counted.
+    pub profiles: usize,
+    /// The ratio of means, with its interval (over robots, then profiles).
+    pub ratio: Estimate,
+    /// The median robot-profile fraction.
+    pub median: Option<f64>,
+    /// Their 10th percentile.
+    pub p10: Option<f64>,
+}
+
+/// Something the study leaves out of its statistics, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LeftOut {
+    /// The profile or the run.
+    pub what: String,
+    /// Why.
+    pub why: String,
+}
+
+/// What made the study's numbers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StudyProvenance {
+    /// SHA-256 of its config.
+    pub config_sha256: String,
+    /// The code that ran its seeds.
+    pub code: String,
+    /// Each seed's robot's checkpoint SHA-256.
+    pub robots: Vec<(u64, String)>,
+    /// Where the robots came from (`pretrained`), if not pre-trained here.
+    pub pretrained: Option<PathBuf>,
 }
 
 /// `personalise.json`.
@@ -182,76 +313,129 @@ pub struct Ceiling {
 pub struct PersonaliseResults {
     /// Always "personalise".
     pub experiment: &'static str,
+    /// What made these numbers.
+    pub provenance: StudyProvenance,
     /// Each seed's pre-training.
     pub pretraining: Vec<Pretraining>,
-    /// Each seed's robot told the truth: the ceiling of every `infer` row.
-    pub ceiling: Vec<Ceiling>,
-    /// The ceiling over seeds and profiles (mean, CI over all of them).
-    pub ceiling_overall: Option<MeanCi>,
+    /// Each seed's robot told the truth ("the robot").
+    pub told_truth: Vec<ToldTruth>,
+    /// Those over every seed and profile.
+    pub told_truth_overall: ToldTruthSummary,
+    /// Profiles and runs left out of the statistics, named.
+    pub left_out: Vec<LeftOut>,
     /// Every run.
     pub runs: Vec<RunResult>,
-    /// Per exploration and person.
+    /// Per method and person.
     pub rows: Vec<Row>,
 }
 
 #[derive(Debug, Clone)]
 struct Job {
     method: Method,
+    /// Index into the study's methods.
+    method_index: usize,
     person: PersonSpec,
+    /// Index into the method's people.
+    person_index: usize,
+    /// Index into the seed's profiles.
     profile: usize,
     seed: u64,
+    repeat: usize,
+}
+
+impl Job {
+    /// The seed every draw of this run comes from.
+    fn run_seed(&self, profile_index: usize) -> u64 {
+        let stream = Stream::PersonaliseRun {
+            method: self.method_index,
+            person: self.person_index,
+            profile: profile_index,
+            repeat: self.repeat,
+        };
+        stream.seed(self.seed)
+    }
+
+    fn name(&self, profiles: &[Profile]) -> String {
+        let profile = &profiles[self.profile].name;
+        run_name(&self.method, self.person.name(), profile, self.seed, self.repeat)
+    }
 }
 
 /// What one simulated person wants.
 #[derive(Debug, Clone)]
 struct Profile {
+    /// Its place in the full list (before those liking nothing are left
+    /// out): what its streams are derived from.
+    index: usize,
     name: String,
     weights: Vec<f32>,
     /// After this many signals, these weights instead.
     change: Option<(u64, Vec<f32>)>,
 }
 
-/// The profiles of seed `seed`.
-fn profiles(config: &Config, seed: u64) -> Vec<Profile> {
+/// Every profile of seed `seed`, those that like nothing included.
+fn all_profiles(config: &Config, seed: u64) -> Vec<Profile> {
     let p = &config.personalise;
     let k = config.world.fruit_type_count();
-    let profile =
-        |name: &str, weights: Vec<f32>, change| Profile { name: name.to_string(), weights, change };
     let mut out = Vec::new();
+    let mut add = |name: String, weights: Vec<f32>, change| {
+        out.push(Profile { index: out.len(), name, weights, change });
+    };
     if k == 3 {
-        out.push(profile("paper", vec![0.6, 0.3, 0.1], None));
-        out.push(profile("dislike", vec![0.6, 0.3, -0.5], None));
+        add("paper".into(), vec![0.6, 0.3, 0.1], None);
+        add("dislike".into(), vec![0.6, 0.3, -0.5], None);
     }
     for (i, w) in
         crate::profiles::held_out(p.infer.prior, k, p.random_profiles, seed).into_iter().enumerate()
     {
-        out.push(profile(&format!("random-{i}"), w, None));
+        add(format!("random-{i}"), w, None);
     }
     if k == 3 && p.change_after > 0 {
         let change = Some((p.change_after, CHANGED_MIND.to_vec()));
-        out.push(profile("changes-mind", vec![0.6, 0.3, 0.1], change));
+        add("changes-mind".into(), vec![0.6, 0.3, 0.1], change);
     }
-    // Nothing liked: nothing to personalise (the optimum picks nothing).
-    out.retain(|p| p.weights.iter().any(|&v| v > 0.0));
     out
+}
+
+/// Whether a profile likes something (else its optimum is to pick nothing).
+fn likes_something(p: &Profile) -> bool {
+    p.weights.iter().any(|&v| v > 0.0)
+}
+
+/// The profiles of seed `seed` the study runs.
+fn profiles(config: &Config, seed: u64) -> Vec<Profile> {
+    all_profiles(config, seed).into_iter().filter(likes_something).collect()
+}
+
+/// A seed's robot, and what it is.
+struct Robot {
+    net: FusedMlp,
+    pretraining: Pretraining,
+    sha256: String,
 }
 
 /// Each seed's robot: pre-trained here, or read from `pretrained/seed-<s>/`.
 fn robots(
     config: &Config,
     dir: &Path,
-    pretrained: Option<&Path>,
     seeds: &[u64],
     progress: &dyn Progress,
-) -> Result<Vec<(FusedMlp, Pretraining)>, ExperimentError> {
-    if let Some(from) = pretrained {
+) -> Result<Vec<Robot>, ExperimentError> {
+    let read = |path: &Path| {
+        std::fs::read(path)
+            .map_err(|e| ExperimentError::Read { path: path.to_path_buf(), reason: e.to_string() })
+    };
+    if let Some(from) = &config.personalise.pretrained {
         return seeds
             .iter()
             .map(|&seed| {
                 let path = from.join(format!("seed-{seed}/pretrain.safetensors"));
+                let sha256 = sha256_hex(&read(&path)?);
                 let (net, meta) =
                     checkpoint::load(&path, &config.network_shape(), config.a2c.optimizer)?;
-                Ok((net, Pretraining { seed, steps: meta.env_steps, seconds: 0.0 }))
+                told_its_weights(&path, &meta.config_toml)?;
+                let pretraining = Pretraining { seed, steps: meta.env_steps, seconds: 0.0 };
+                Ok(Robot { net, pretraining, sha256 })
             })
             .collect();
     }
@@ -269,36 +453,66 @@ fn robots(
         let net = fresh_network(config, seed, Phase::Pretrain)?;
         let (net, log) = train_phase(config, net, seed, Phase::Pretrain, progress)?;
         let seconds = start.elapsed().as_secs_f64();
-        write_phase(&dir.join(format!("seed-{seed}")), config, &net, &log, seed, Phase::Pretrain)?;
+        let folder = dir.join(format!("seed-{seed}"));
+        write_phase(&folder, config, &net, &log, seed, Phase::Pretrain)?;
+        let sha256 = sha256_hex(&read(&folder.join("pretrain.safetensors"))?);
         progress.seed_finished(seed);
-        Ok((net, Pretraining { seed, steps: log.env_steps, seconds }))
+        Ok(Robot { net, pretraining: Pretraining { seed, steps: log.env_steps, seconds }, sha256 })
     })
 }
 
-/// Runs the study into `dir`.
+/// Refuses a robot that cannot be told a person's weights (pre-trained on
+/// the paper's one-hot tasks): the study would measure nothing it means.
+fn told_its_weights(path: &Path, config_toml: &str) -> Result<(), ExperimentError> {
+    let trained = Config::from_toml(config_toml, path).map_err(|e| ExperimentError::Read {
+        path: path.to_path_buf(),
+        reason: format!("its stored config does not load: {e}"),
+    })?;
+    if trained.experiment.pretrain_tasks == PretrainTasks::OneHot {
+        return Err(ExperimentError::Read {
+            path: path.to_path_buf(),
+            reason: "this robot was pre-trained on the paper's one-hot tasks, so it cannot be \
+                     told a person's weights; the personalise study needs robots pre-trained \
+                     for any preference (configs/personalise.toml, or configs/universal.toml)"
+                .into(),
+        });
+    }
+    Ok(())
+}
+
+/// The SHA-256 of a config as its run folder holds it.
+pub fn config_sha256(config: &Config) -> String {
+    sha256_hex(config.to_toml().as_bytes())
+}
+
+/// Runs the study into `dir` (a new folder, or one that holds this same
+/// config): every seed, then the report. `code` names the code that runs
+/// it, for the records.
 pub fn run(
     config: &Config,
     dir: &Path,
-    pretrained: Option<&Path>,
+    code: &str,
     progress: &dyn Progress,
 ) -> Result<PersonaliseResults, ExperimentError> {
-    write_file(&dir.join("config.toml"), config.to_toml())?;
-    let records = run_seeds(config, dir, pretrained, &study_seeds(config), progress)?;
+    shard::share_config(dir, config, Shard::ALL)?;
+    let records = run_seeds(config, dir, &study_seeds(config), code, progress)?;
     finish(config, dir, records)
 }
 
 /// The name of a seed's record in its folder.
 pub const RECORD: &str = "personalise-runs.json";
 
-/// What a seed leaves for the report: its robot's pre-training, its
-/// ceiling and its runs (in the study's order).
+/// What a seed leaves for the report: what made it, its robot's
+/// pre-training, the robot told the truth and its runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SeedRecord {
+    /// The config, code and robot.
+    pub provenance: Provenance,
     /// The robot's pre-training.
     pub pretraining: Pretraining,
     /// The robot told each profile's weights.
-    pub ceiling: Ceiling,
-    /// Its runs.
+    pub told_truth: ToldTruth,
+    /// Its runs, in the study's order.
     pub runs: Vec<RunResult>,
 }
 
@@ -307,14 +521,25 @@ fn study_seeds(config: &Config) -> Vec<u64> {
     (0..p.seeds as u64).map(|i| p.first_seed + i).collect()
 }
 
-/// The study's runs of `seeds`, in its order: method, person, seed, profile.
+/// The study's runs of `seeds`, in its order: method, person, seed,
+/// profile, repeat.
 fn jobs(config: &Config, seeds: &[u64], per_seed: &[Vec<Profile>]) -> Vec<Job> {
     let mut jobs = Vec::new();
-    for method in methods(config) {
-        for person in people(config, method) {
+    for (method_index, method) in methods(config).into_iter().enumerate() {
+        for (person_index, person) in people(config, method).iter().enumerate() {
             for (s, &seed) in seeds.iter().enumerate() {
                 for profile in 0..per_seed[s].len() {
-                    jobs.push(Job { method, person: person.clone(), profile, seed });
+                    for repeat in 0..config.personalise.repeats {
+                        jobs.push(Job {
+                            method,
+                            method_index,
+                            person: person.clone(),
+                            person_index,
+                            profile,
+                            seed,
+                            repeat,
+                        });
+                    }
                 }
             }
         }
@@ -332,18 +557,19 @@ pub fn shard_seeds(config: &Config, shard: Shard) -> Result<Vec<u64>, Experiment
 pub fn run_shard(
     config: &Config,
     dir: &Path,
-    pretrained: Option<&Path>,
     shard: Shard,
+    code: &str,
     progress: &dyn Progress,
 ) -> Result<Vec<u64>, ExperimentError> {
     let seeds = shard_seeds(config, shard)?;
     shard::share_config(dir, config, shard)?;
-    run_seeds(config, dir, pretrained, &seeds, progress)?;
+    run_seeds(config, dir, &seeds, code, progress)?;
     Ok(seeds)
 }
 
 /// Merges the seeds' records of a personalise run folder into the files
-/// one process writes.
+/// one process writes; refuses records made by another config or other
+/// code, and names every run it expected and did not find.
 pub fn report(dir: &Path) -> Result<(Config, PersonaliseResults), ExperimentError> {
     let config = shard::run_config(dir)?;
     let records = shard::read_records(dir, &study_seeds(&config), RECORD)?;
@@ -351,70 +577,72 @@ pub fn report(dir: &Path) -> Result<(Config, PersonaliseResults), ExperimentErro
     Ok((config, results))
 }
 
-/// Runs every job of `seeds` and their ceilings; leaves and returns each seed's record.
+/// Runs every job of `seeds` and their robots told the truth; leaves and
+/// returns each seed's record.
 fn run_seeds(
     config: &Config,
     dir: &Path,
-    pretrained: Option<&Path>,
     seeds: &[u64],
+    code: &str,
     progress: &dyn Progress,
 ) -> Result<Vec<SeedRecord>, ExperimentError> {
     let p = &config.personalise;
-    let robots = robots(config, dir, pretrained, seeds, progress)?;
+    let robots = robots(config, dir, seeds, progress)?;
     let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
     let jobs = jobs(config, seeds, &per_seed);
+    let grid = p.checkpoints.signals();
+    let done = std::sync::atomic::AtomicUsize::new(0);
     let runs = parallel_map(&jobs, p.workers, |job| {
         let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
-        let Profile { name, weights, change } = &per_seed[s][job.profile];
+        let profile = &per_seed[s][job.profile];
+        let run_seed = job.run_seed(profile.index);
         let options = InferOptions {
             infer: p.infer,
             window: p.credit,
             exploration: job.method.exploration.unwrap_or_default(),
-            checkpoints: p.checkpoints.clone(),
+            checkpoints: grid.clone(),
             minutes: p.minutes.clone(),
             max_steps: p.max_steps,
             eval_episodes: p.eval_episodes,
             eval_copies: config.a2c.copies,
-            change_of_mind: change.clone(),
+            change_of_mind: profile.change.clone(),
         };
         let person = &job.person;
-        let mut net = robots[s].0.clone();
+        let mut net = robots[s].net.clone();
         let measured = match job.method.learner {
-            Learner::Infer => {
-                personalise(&config.world, &mut net, weights, person.faults(), &options, job.seed)?
-            }
+            Learner::Infer => personalise(
+                &config.world,
+                &mut net,
+                &profile.weights,
+                person.faults(),
+                &options,
+                run_seed,
+            )?,
             learner => {
+                let weights = &profile.weights;
                 let run = SessionRun { config, learner, weights, person, options: &options };
-                run.checkpoints(net, job.seed)?
+                run.checkpoints(net, run_seed)?
             }
         };
-        let reached = |c: &&Checkpoint| c.fraction.is_some_and(|f| f >= 0.9);
-        let after = change.as_ref().map(|(n, _)| *n);
-        let Measured { at_signals: checkpoints, at_minutes } = measured;
-        let first = checkpoints.iter().find(reached);
-        Ok(RunResult {
-            method: job.method,
-            person: person.name().to_string(),
-            profile: name.clone(),
-            weights: weights.clone(),
-            seed: job.seed,
-            signals_to_90: first.map(|c| c.signals),
-            minutes_to_90: first.map(|c| c.minutes),
-            back_after_change: after.and_then(|n| {
-                checkpoints.iter().filter(|c| c.signals > n).find(reached).map(|c| c.signals - n)
-            }),
-            checkpoints,
-            at_minutes,
-        })
+        let result = run_result(job, profile, measured, &grid);
+        let finished = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+        progress.runs_done(finished, jobs.len());
+        Ok(result)
     })?;
-    let ceilings = ceilings(config, &robots, seeds, &per_seed)?;
+    let told = told_truth(config, &robots, seeds, &per_seed)?;
+    let config_sha256 = config_sha256(config);
     let records: Vec<SeedRecord> = robots
         .into_iter()
-        .zip(ceilings)
-        .map(|((_, pretraining), ceiling)| SeedRecord {
-            runs: runs.iter().filter(|r| r.seed == pretraining.seed).cloned().collect(),
-            pretraining,
-            ceiling,
+        .zip(told)
+        .map(|(robot, told_truth)| SeedRecord {
+            provenance: Provenance {
+                config_sha256: config_sha256.clone(),
+                code: code.to_string(),
+                robot_sha256: robot.sha256,
+            },
+            runs: runs.iter().filter(|r| r.seed == robot.pretraining.seed).cloned().collect(),
+            pretraining: robot.pretraining,
+            told_truth,
         })
         .collect();
     for record in &records {
@@ -423,50 +651,168 @@ fn run_seeds(
     Ok(records)
 }
 
+/// A job's result from what it measured, with its per-run metrics.
+fn run_result(job: &Job, profile: &Profile, measured: Measured, grid: &[u64]) -> RunResult {
+    let Measured { at_signals: checkpoints, at_minutes } = measured;
+    let sustained_90 = measure::sustained_from(&checkpoints, grid, THRESHOLD);
+    let minutes_sustained_90 =
+        sustained_90.and_then(|n| checkpoints.iter().find(|c| c.signals == n)).map(|c| c.minutes);
+    let back_after_change = profile.change.as_ref().and_then(|(after, _)| {
+        let later: Vec<u64> = grid.iter().copied().filter(|n| n > after).collect();
+        measure::sustained_from(&checkpoints, &later, THRESHOLD).map(|n| n - after)
+    });
+    RunResult {
+        method: job.method,
+        person: job.person.name().to_string(),
+        profile: profile.name.clone(),
+        weights: profile.weights.clone(),
+        seed: job.seed,
+        repeat: job.repeat,
+        first_90: measure::first_crossing(&checkpoints, THRESHOLD),
+        sustained_90,
+        minutes_sustained_90,
+        back_after_change,
+        checkpoints,
+        at_minutes,
+    }
+}
+
+/// Checks that every record was made by `config` and by one code, and
+/// puts their runs in the study's order, naming every run expected and
+/// not found.
+fn merge(
+    config: &Config,
+    dir: &Path,
+    seeds: &[u64],
+    records: &mut [SeedRecord],
+) -> Result<Vec<RunResult>, ExperimentError> {
+    let expected_config = config_sha256(config);
+    let short = |h: &str| h.chars().take(12).collect::<String>();
+    let mut code: Option<(u64, &str)> = None;
+    for record in records.iter() {
+        let seed = record.pretraining.seed;
+        let path = shard::record_path(dir, seed, RECORD);
+        if record.provenance.config_sha256 != expected_config {
+            return Err(ExperimentError::Provenance {
+                path,
+                problem: format!(
+                    "was made by the config with sha256 {}, but the run folder's config.toml \
+                     has sha256 {}: the records of two configs cannot be merged; run that \
+                     seed again with this config, or report it from its own run folder",
+                    short(&record.provenance.config_sha256),
+                    short(&expected_config)
+                ),
+            });
+        }
+        match code {
+            Some((first, theirs)) if theirs != record.provenance.code => {
+                return Err(ExperimentError::Provenance {
+                    path,
+                    problem: format!(
+                        "was made by code {:?}, but seed {first}'s record by {theirs:?}: \
+                         every seed of a study must run the same build; run the seeds again \
+                         with one build",
+                        record.provenance.code
+                    ),
+                });
+            }
+            None => code = Some((seed, &record.provenance.code)),
+            _ => {}
+        }
+    }
+    let per_seed: Vec<Vec<Profile>> = seeds.iter().map(|&s| profiles(config, s)).collect();
+    let mut found: HashMap<String, RunResult> = HashMap::new();
+    for record in records.iter_mut() {
+        for run in std::mem::take(&mut record.runs) {
+            found.insert(run.name(), run);
+        }
+    }
+    let mut missing = Vec::new();
+    let mut runs = Vec::new();
+    for job in jobs(config, seeds, &per_seed) {
+        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
+        let name = job.name(&per_seed[s]);
+        match found.remove(&name) {
+            Some(run) => runs.push(run),
+            None => missing.push(name),
+        }
+    }
+    if !missing.is_empty() {
+        return Err(ExperimentError::MissingRuns { dir: dir.to_path_buf(), runs: missing });
+    }
+    if let Some(extra) = found.keys().min() {
+        return Err(ExperimentError::Provenance {
+            path: dir.to_path_buf(),
+            problem: format!(
+                "holds the run {extra:?}, which this config does not ask for ({} such runs)",
+                found.len()
+            ),
+        });
+    }
+    Ok(runs)
+}
+
 /// The study's rows, files and figure from its seeds' records (in seed order).
 fn finish(
     config: &Config,
     dir: &Path,
-    records: Vec<SeedRecord>,
+    mut records: Vec<SeedRecord>,
 ) -> Result<PersonaliseResults, ExperimentError> {
     let seeds: Vec<u64> = records.iter().map(|r| r.pretraining.seed).collect();
-    let per_seed: Vec<_> = seeds.iter().map(|&s| profiles(config, s)).collect();
-    let mut ceiling = Vec::with_capacity(records.len());
-    let mut pretraining = Vec::with_capacity(records.len());
-    let mut own = Vec::with_capacity(records.len());
-    for record in records {
-        ceiling.push(record.ceiling);
-        pretraining.push(record.pretraining);
-        own.push(record.runs);
-    }
-    let job_seeds = jobs(config, &seeds, &per_seed).into_iter().map(|j| j.seed);
-    let runs = shard::in_study_order(dir, RECORD, &seeds, own, job_seeds)?;
+    let runs = merge(config, dir, &seeds, &mut records)?;
+    let mut left_out: Vec<LeftOut> = seeds
+        .iter()
+        .flat_map(|&seed| {
+            all_profiles(config, seed).into_iter().filter(|p| !likes_something(p)).map(move |p| {
+                LeftOut {
+                    what: format!("profile {} of seed {seed} {:?}", p.name, p.weights),
+                    why: "likes nothing: its optimum is to pick nothing, so % of oracle is \
+                          undefined"
+                        .into(),
+                }
+            })
+        })
+        .collect();
+    left_out.extend(runs.iter().filter(|r| !r.defined()).map(|r| LeftOut {
+        what: r.name(),
+        why: "the oracle's mean return is not positive (or not planned) at a checkpoint".into(),
+    }));
     let rows = rows(config, &runs);
-    let all: Vec<f64> =
-        ceiling.iter().flat_map(|c| c.profiles.iter().filter_map(|(_, f)| *f)).collect();
+    let told_truth: Vec<ToldTruth> = records.iter().map(|r| r.told_truth.clone()).collect();
     let results = PersonaliseResults {
         experiment: "personalise",
-        ceiling_overall: mean_ci(&all),
-        ceiling,
-        pretraining,
+        provenance: StudyProvenance {
+            config_sha256: config_sha256(config),
+            code: records.first().map(|r| r.provenance.code.clone()).unwrap_or_default(),
+            robots: records
+                .iter()
+                .map(|r| (r.pretraining.seed, r.provenance.robot_sha256.clone()))
+                .collect(),
+            pretrained: config.personalise.pretrained.clone(),
+        },
+        told_truth_overall: told_truth_summary(&told_truth, config),
+        told_truth,
+        pretraining: records.into_iter().map(|r| r.pretraining).collect(),
+        left_out,
         runs,
         rows,
     };
     write_file(&dir.join("personalise.json"), serde_json::to_string_pretty(&results)?)?;
     write_file(&dir.join("personalise.md"), report::table(&results, config))?;
     write_file(&dir.join("personalise.csv"), report::curves_csv(&results))?;
+    write_file(&dir.join("personalise-runs.csv"), report::runs_csv(&results))?;
     report::figure(&results, &dir.join("fig_personalise.png"), &dir.join("fig_personalise.svg"))?;
     Ok(results)
 }
 
 /// Each seed's robot told each profile's true weights, evaluated as the
-/// `infer` rows are (sampling, the same evaluation stream and episodes).
-fn ceilings(
+/// `infer` rows are (sampling), on episodes of the robot and profile's own.
+fn told_truth(
     config: &Config,
-    robots: &[(FusedMlp, Pretraining)],
+    robots: &[Robot],
     seeds: &[u64],
     per_seed: &[Vec<Profile>],
-) -> Result<Vec<Ceiling>, ExperimentError> {
+) -> Result<Vec<ToldTruth>, ExperimentError> {
     let p = &config.personalise;
     let options = InferOptions {
         infer: p.infer,
@@ -485,104 +831,193 @@ fn ceilings(
             (0..profiles.len()).filter(|&i| profiles[i].change.is_none()).map(move |i| (s, i))
         })
         .collect();
-    let fractions = parallel_map(&jobs, p.workers, |&(s, i)| {
-        let weights = &per_seed[s][i].weights;
+    let evals = parallel_map(&jobs, p.workers, |&(s, i)| {
+        let profile = &per_seed[s][i];
+        let weights = &profile.weights;
         let judged =
             Judged { world: &config.world, weights, told: weights, mode: PolicyMode::Stochastic };
-        let mut net = robots[s].0.clone();
-        let checkpoint = judged.checkpoint(&mut net, &options, seeds[s], 0, 0, 0.0)?;
-        Ok::<_, ExperimentError>(checkpoint.fraction)
+        let mut net = robots[s].net.clone();
+        let eval_seed = Stream::PersonaliseToldTruth { profile: profile.index }.seed(seeds[s]);
+        let c = judged.checkpoint(&mut net, &options, eval_seed, 0, 0, 0.0)?;
+        Ok::<_, ExperimentError>(ProfileEval {
+            name: profile.name.clone(),
+            robot_return: c.robot_return,
+            oracle_return: c.oracle_return,
+        })
     })?;
     Ok((0..seeds.len())
-        .map(|s| {
-            let profiles: Vec<(String, Option<f64>)> = jobs
+        .map(|s| ToldTruth {
+            seed: seeds[s],
+            profiles: jobs
                 .iter()
-                .zip(&fractions)
+                .zip(&evals)
                 .filter(|((js, _), _)| *js == s)
-                .map(|((_, i), f)| (per_seed[s][*i].name.clone(), *f))
-                .collect();
-            let known: Vec<f64> = profiles.iter().filter_map(|(_, f)| *f).collect();
-            Ceiling { seed: seeds[s], mean: mean_ci(&known), profiles }
+                .map(|(_, e)| e.clone())
+                .collect(),
         })
         .collect())
 }
 
+fn told_truth_summary(told: &[ToldTruth], config: &Config) -> ToldTruthSummary {
+    let clusters: Vec<Vec<&ProfileEval>> = told
+        .iter()
+        .map(|t| t.profiles.iter().filter(|p| p.fraction().is_some()).collect())
+        .collect();
+    let fractions: Vec<f64> = clusters.iter().flatten().filter_map(|p| p.fraction()).collect();
+    let seed = Stream::PersonaliseToldTruthBootstrap.seed(config.personalise.first_seed);
+    let ratio = bootstrap(&clusters, seed, |sample| {
+        let top: f64 = sample.iter().map(|p| p.robot_return).sum();
+        let bottom: f64 = sample.iter().filter_map(|p| p.oracle_return).sum();
+        if bottom > 0.0 { top / bottom } else { f64::NAN }
+    });
+    ToldTruthSummary {
+        profiles: fractions.len(),
+        ratio,
+        median: finite(quantile(&fractions, 0.5)),
+        p10: finite(quantile(&fractions, 0.1)),
+    }
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// A run's values at each point of the grid (its last carried forward),
+/// read once so that the bootstrap's resamples only add.
+struct RunTable<'a> {
+    run: &'a RunResult,
+    /// Per grid point: the checkpoint that stands there.
+    at: Vec<&'a Checkpoint>,
+    /// Per minute checkpoint: likewise.
+    at_minutes: Vec<&'a Checkpoint>,
+}
+
+impl<'a> RunTable<'a> {
+    fn new(run: &'a RunResult, grid: &[u64], minutes: usize) -> Option<Self> {
+        let at: Option<Vec<&Checkpoint>> =
+            grid.iter().map(|&n| measure::carried(&run.checkpoints, n)).collect();
+        let last = run.at_minutes.last().or(run.checkpoints.last());
+        let at_minutes: Option<Vec<&Checkpoint>> =
+            (0..minutes).map(|j| run.at_minutes.get(j).or(last)).collect();
+        Some(Self { run, at: at?, at_minutes: at_minutes? })
+    }
+}
+
+/// Statistics of one checkpoint over `clusters` of runs' values there.
+fn point_stats(
+    clusters: &[Vec<&Checkpoint>],
+    signals: u64,
+    minutes: Option<f64>,
+    reached: usize,
+    planner: bool,
+    [robot_seed, share_seed, planner_seed]: [u64; 3],
+) -> PointStats {
+    let fractions: Vec<f64> = clusters.iter().flatten().filter_map(|c| c.fraction()).collect();
+    let all: Vec<&Checkpoint> = clusters.iter().flatten().copied().collect();
+    let share = |sample: &[&&Checkpoint]| {
+        let at = sample.iter().filter(|c| c.fraction().is_some_and(|f| f >= THRESHOLD)).count();
+        if sample.is_empty() { f64::NAN } else { at as f64 / sample.len() as f64 }
+    };
+    let tv: Vec<f64> = all.iter().filter_map(|c| c.tv_to_oracle).collect();
+    PointStats {
+        signals,
+        minutes: minutes.or_else(|| {
+            let m: Vec<f64> =
+                all.iter().filter(|c| c.signals == signals).map(|c| c.minutes).collect();
+            (!m.is_empty()).then(|| m.iter().sum::<f64>() / m.len() as f64)
+        }),
+        reached,
+        robot: bootstrap(clusters, robot_seed, |s| {
+            measure::ratio_of_means(s.iter().copied().copied())
+        }),
+        run_median: finite(quantile(&fractions, 0.5)),
+        run_p10: finite(quantile(&fractions, 0.1)),
+        share_at_90: bootstrap(clusters, share_seed, share),
+        planner: planner.then(|| {
+            bootstrap(clusters, planner_seed, |s| {
+                measure::planner_ratio_of_means(s.iter().copied().copied())
+            })
+        }),
+        tv_to_oracle: (!tv.is_empty()).then(|| tv.iter().sum::<f64>() / tv.len() as f64),
+    }
+}
+
+/// The row's runs' per-run statistic, +∞ where not reached, median with its interval.
+fn median_of(
+    clusters: &[Vec<&RunTable>],
+    seed: u64,
+    value: impl Fn(&RunResult) -> Option<f64>,
+) -> Estimate {
+    let values: Vec<Vec<f64>> = clusters
+        .iter()
+        .map(|c| c.iter().map(|t| value(t.run).unwrap_or(f64::INFINITY)).collect())
+        .collect();
+    bootstrap(&values, seed, |s| quantile(&s.iter().map(|v| **v).collect::<Vec<_>>(), 0.5))
+}
+
 fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
     let p = &config.personalise;
+    let grid = p.checkpoints.signals();
+    let seeds = study_seeds(config);
     let mut rows = Vec::new();
     for method in methods(config) {
         for person in people(config, method) {
+            let row = rows.len();
+            // Statistic `i` of this row: 3 per grid point, 3 per minute, 3 medians.
+            let stat = |statistic: usize| {
+                Stream::PersonaliseBootstrap { row, statistic }.seed(p.first_seed)
+            };
+            let three = |i: usize| [stat(3 * i), stat(3 * i + 1), stat(3 * i + 2)];
             let mine: Vec<&RunResult> =
                 runs.iter().filter(|r| r.method == method && r.person == person.name()).collect();
             let (changed, plain): (Vec<&RunResult>, Vec<&RunResult>) =
                 mine.iter().partition(|r| r.profile == "changes-mind");
-            let mut to_90: Vec<u64> =
-                plain.iter().map(|r| r.signals_to_90.unwrap_or(u64::MAX)).collect();
-            to_90.sort_unstable();
-            let within = |n: u64| {
-                plain.iter().filter(|r| r.signals_to_90.is_some_and(|s| s <= n)).count() as f64
-                    / plain.len().max(1) as f64
-            };
-            let at = |j: usize| -> Vec<&Checkpoint> {
-                plain.iter().filter_map(|r| r.checkpoints.get(j)).collect()
-            };
-            let mut minutes_to_90: Vec<f64> =
-                plain.iter().map(|r| r.minutes_to_90.unwrap_or(f64::INFINITY)).collect();
-            minutes_to_90.sort_by(f64::total_cmp);
-            let fraction_at_minutes = p
+            let tables: Vec<RunTable> = plain
+                .iter()
+                .filter(|r| r.defined())
+                .filter_map(|r| RunTable::new(r, &grid, p.minutes.len()))
+                .collect();
+            let clusters: Vec<Vec<&RunTable>> = seeds
+                .iter()
+                .map(|&s| tables.iter().filter(|t| t.run.seed == s).collect())
+                .filter(|c: &Vec<&RunTable>| !c.is_empty())
+                .collect();
+            let at_signals = grid
+                .iter()
+                .enumerate()
+                .map(|(j, &n)| {
+                    let points: Vec<Vec<&Checkpoint>> =
+                        clusters.iter().map(|c| c.iter().map(|t| t.at[j]).collect()).collect();
+                    let reached =
+                        tables.iter().filter(|t| measure::reached(&t.run.checkpoints, n)).count();
+                    point_stats(&points, n, None, reached, method.infers(), three(j))
+                })
+                .collect();
+            let at_minutes = p
                 .minutes
                 .iter()
                 .enumerate()
                 .map(|(j, &m)| {
-                    let f: Vec<f64> = plain
+                    let points: Vec<Vec<&Checkpoint>> = clusters
                         .iter()
-                        .filter_map(|r| r.at_minutes.get(j).and_then(|c| c.fraction))
+                        .map(|c| c.iter().map(|t| t.at_minutes[j]).collect())
                         .collect();
-                    (m, mean_ci(&f))
+                    let reached = tables.iter().filter(|t| t.run.at_minutes.len() > j).count();
+                    let seeds = three(grid.len() + j);
+                    point_stats(&points, j as u64, Some(m), reached, method.infers(), seeds)
                 })
                 .collect();
+            let [sustained, first, minutes] = three(grid.len() + p.minutes.len());
             rows.push(Row {
                 method,
                 person: person.name().to_string(),
-                runs: plain.len(),
-                median_signals_to_90: to_90
-                    .get(to_90.len() / 2)
-                    .copied()
-                    .filter(|&s| s != u64::MAX),
-                median_minutes_to_90: minutes_to_90
-                    .get(minutes_to_90.len() / 2)
-                    .copied()
-                    .filter(|m| m.is_finite()),
-                fraction_at_minutes,
-                tv_at: p
-                    .checkpoints
-                    .iter()
-                    .enumerate()
-                    .map(|(j, &n)| {
-                        let tv: Vec<f64> = at(j).iter().filter_map(|c| c.tv_to_oracle).collect();
-                        (n, mean_ci(&tv))
-                    })
-                    .collect(),
-                within_40: within(40),
-                within_160: within(160),
-                fraction_at: p
-                    .checkpoints
-                    .iter()
-                    .enumerate()
-                    .map(|(j, &n)| {
-                        let f: Vec<f64> = at(j).iter().filter_map(|c| c.fraction).collect();
-                        (n, mean_ci(&f))
-                    })
-                    .collect(),
-                minutes_at: p
-                    .checkpoints
-                    .iter()
-                    .enumerate()
-                    .map(|(j, &n)| {
-                        let m: Vec<f64> = at(j).iter().map(|c| c.minutes).collect();
-                        (n, mean_ci(&m).map(|c| c.mean))
-                    })
-                    .collect(),
+                runs: tables.len(),
+                robots: clusters.len(),
+                sustained_90: median_of(&clusters, sustained, |r| r.sustained_90.map(|n| n as f64)),
+                first_90: median_of(&clusters, first, |r| r.first_90.map(|n| n as f64)),
+                minutes_sustained_90: median_of(&clusters, minutes, |r| r.minutes_sustained_90),
+                at_signals,
+                at_minutes,
                 back_after_change: changed.iter().map(|r| r.back_after_change).collect(),
             });
         }
@@ -603,8 +1038,10 @@ struct SessionRun<'a> {
 }
 
 impl SessionRun<'_> {
-    /// The robot at each of the study's checkpoints, from the run seed `seed`
-    /// (the person's streams are those of the `infer` runs).
+    /// The robot at each of the study's checkpoints, every draw from the
+    /// run seed `seed` (the person's streams as an `infer` run's). A
+    /// network that has not changed since the last checkpoint (nor what
+    /// the person wants) keeps that evaluation.
     fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Measured, ExperimentError> {
         let p = &self.config.personalise;
         let mut config = self.config.clone();
@@ -634,13 +1071,26 @@ impl SessionRun<'_> {
         };
         let world = &self.config.world;
         let mut wants = self.weights.to_vec();
-        let measure = |net: &FusedMlp, wants: &[f32], signals: u64, steps: u64| {
+        let step_seconds = faults.step_seconds;
+        // The last evaluation, and the network version and wants it was made for.
+        let mut last: Option<(u64, Vec<f32>, Checkpoint)> = None;
+        let mut measure = |net: &FusedMlp, version: u64, wants: &[f32], signals, steps| {
+            if let Some((v, w, c)) = &last
+                && *v == version
+                && w == wants
+            {
+                return Ok(c.again(signals, steps, step_seconds));
+            }
             let mut net = net.clone();
             let judged = Judged { world, weights: wants, told: &told, mode };
-            judged.checkpoint(&mut net, self.options, seed, signals, steps, faults.step_seconds)
+            let c =
+                judged.checkpoint(&mut net, self.options, seed, signals, steps, step_seconds)?;
+            last = Some((version, wants.to_vec(), c.clone()));
+            Ok::<_, crate::train_log::TrainError>(c)
         };
-        let mut schedule = Schedule::new(self.options, faults.step_seconds);
-        schedule.due(0, 0, |g, s| measure(session.network(), &wants, g, s))?;
+        let mut schedule = Schedule::new(self.options, step_seconds);
+        let start = session.updates();
+        schedule.due(0, 0, |g, s| measure(session.network(), start, &wants, g, s))?;
         let mut failed = None;
         simulate(&mut session, person, clock, Exploration::Thompson, |learner, point| {
             let mut changed = None;
@@ -653,9 +1103,9 @@ impl SessionRun<'_> {
                 let faults_seed = Stream::InferFaultsChanged.seed(seed);
                 changed = Some(SimulatedPerson::new(judge, faults, faults_seed)?);
             }
-            let network = learner.network();
-            if let Err(e) =
-                schedule.due(point.signals, point.steps, |g, s| measure(network, &wants, g, s))
+            let (network, version) = (learner.network(), learner.updates());
+            if let Err(e) = schedule
+                .due(point.signals, point.steps, |g, s| measure(network, version, &wants, g, s))
             {
                 failed = Some(e);
                 return Ok::<_, SessionError>((false, None));
@@ -666,5 +1116,70 @@ impl SessionRun<'_> {
             Some(e) => Err(e.into()),
             None => Ok(schedule.measured),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::credit::CreditWindow;
+    use crate::infer::InferConfig;
+    use crate::nn::{MlpShape, OptimizerConfig};
+    use crate::person::Preset;
+    use mirl_env::WorldConfig;
+
+    #[test]
+    fn two_profiles_a_person_approves_alike_get_runs_of_their_own() {
+        // (1, 0.5, -1) and (0.8, 0.4, -0.2): the binary teacher approves a
+        // strawberry always, an apple half the time, a blueberry never, for
+        // both. Seeded by the robot alone (as before issue 23), their runs
+        // are one run twice; seeded by their own streams, they differ.
+        let world =
+            WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
+        let shape = MlpShape { obs_len: world.observation_len(), hidden: vec![16], actions: 5 };
+        let net = FusedMlp::new(shape, OptimizerConfig::default(), 3).unwrap();
+        let options = InferOptions {
+            infer: InferConfig { particles: 256, ..InferConfig::default() },
+            window: CreditWindow::default(),
+            exploration: Exploration::Thompson,
+            checkpoints: (0..=12).collect(),
+            minutes: Vec::new(),
+            max_steps: 20_000,
+            eval_episodes: 8,
+            eval_copies: 4,
+            change_of_mind: None,
+        };
+        let (a, b) = ([1.0f32, 0.5, -1.0], [0.8f32, 0.4, -0.2]);
+        for k in 0..3 {
+            let p = |w: &[f32]| crate::infer::approval_probability(w, k);
+            assert!((p(&a) - p(&b)).abs() < 1e-6);
+        }
+        let faults = Preset::Attentive.faults();
+        let run = |w: &[f32], seed: u64| {
+            let measured =
+                personalise(&world, &mut net.clone(), w, faults, &options, seed).unwrap();
+            // What the person and the posterior did: when each signal came, what it believed.
+            let trace: Vec<(u64, Vec<f64>)> =
+                measured.at_signals.iter().map(|c| (c.steps, c.believed.clone())).collect();
+            assert_eq!(trace.len(), 13);
+            trace
+        };
+        let robot = 4;
+        assert_eq!(run(&a, robot), run(&b, robot), "the old seeding replays one run");
+        let job = |profile| Job {
+            method: Method { learner: Learner::Infer, exploration: Some(Exploration::Thompson) },
+            method_index: 0,
+            person: PersonSpec::Preset(Preset::Attentive),
+            person_index: 1,
+            profile,
+            seed: robot,
+            repeat: 0,
+        };
+        let (first, second) = (job(0).run_seed(2), job(1).run_seed(3));
+        assert_ne!(first, second);
+        assert_ne!(run(&a, first), run(&b, second));
+        // A repeat is a run of its own too.
+        let again = Job { repeat: 1, ..job(0) }.run_seed(2);
+        assert_ne!(run(&a, first), run(&a, again));
     }
 }

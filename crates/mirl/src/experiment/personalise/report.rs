@@ -1,35 +1,51 @@
 //! What people read of the `personalise` study: `personalise.md`, the
-//! curves CSV and the figure of % of oracle against signals. Everything here
-//! reads [`PersonaliseResults`] only.
+//! curves CSV, the runs CSV and the figure of % of oracle against signals.
+//! Everything here reads [`PersonaliseResults`] only, and says in words
+//! what each number measured.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::PersonaliseResults;
+use super::measure::{Estimate, RESAMPLES, THRESHOLD};
+use super::{PersonaliseResults, PointStats, Row};
+use crate::config::Checkpoints;
 use crate::config::Config;
 use crate::experiment::ExperimentError;
-use crate::metrics::MeanCi;
 
-fn percent(c: &Option<MeanCi>) -> String {
-    match c {
-        Some(c) if c.n > 1 => format!("{:.1} ± {:.1}", 100.0 * c.mean, 100.0 * c.half_width),
-        Some(c) => format!("{:.1}", 100.0 * c.mean),
+/// A fraction as a percentage, `—` when undefined.
+fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".into(), |v| format!("{:.1}", 100.0 * v))
+}
+
+/// A fraction with its interval: `93.1 (91.0–95.2)`.
+fn pct_ci(e: &Estimate) -> String {
+    match e.value {
         None => "—".into(),
+        Some(v) => format!("{:.1} ({}–{})", 100.0 * v, pct(e.low), pct(e.high)),
     }
 }
 
-fn signals(s: Option<u64>) -> String {
-    s.map_or_else(|| "not reached".into(), |s| s.to_string())
+/// A median count or time with its interval; none is "not reached".
+fn count_ci(e: &Estimate, digits: usize) -> String {
+    let one = |v: Option<f64>| v.map_or_else(|| "not reached".into(), |v| format!("{v:.digits$}"));
+    match (e.value, e.low) {
+        (None, None) => "not reached".into(),
+        (None, low) => format!("not reached (CI {}–not reached)", one(low)),
+        (Some(v), _) => format!("{v:.digits$} (CI {}–{})", one(e.low), one(e.high)),
+    }
+}
+
+fn short(hash: &str) -> &str {
+    hash.get(..12).unwrap_or(hash)
 }
 
 /// The profiles the study's people want, in words (the spec's named ones
 /// exist only for its three fruit types).
 fn profile_list(config: &Config) -> String {
     let p = &config.personalise;
-    let random =
-        format!("{} held-out random ones (those that like nothing left out)", p.random_profiles);
+    let random = format!("{} held-out random ones", p.random_profiles);
     if config.world.fruit_type_count() != 3 {
         return random;
     }
@@ -45,168 +61,361 @@ fn profile_list(config: &Config) -> String {
     format!("`paper`, `dislike`, {random}{change}")
 }
 
-/// The study's table in markdown.
+/// The study's tables in markdown, one function per section.
 pub fn table(r: &PersonaliseResults, config: &Config) -> String {
-    let p = &config.personalise;
     let mut out = String::new();
+    header(&mut out, r, config);
+    pretraining(&mut out, r);
+    signals_to_90(&mut out, r, config);
+    at_signals(&mut out, r, config);
+    inference_and_robot(&mut out, r, config);
+    collected(&mut out, r, config);
+    left_out(&mut out, r);
+    how_to_read(&mut out, config);
+    out
+}
+
+fn header(out: &mut String, r: &PersonaliseResults, config: &Config) {
+    let p = &config.personalise;
+    let when = match &p.checkpoints {
+        Checkpoints::Grid(g) => format!(
+            "after every signal up to {}, then {} times per doubling up to {} signals",
+            g.every_signal_until, g.per_doubling, g.last
+        ),
+        Checkpoints::List(list) => format!("after {list:?} signals"),
+    };
     let _ = writeln!(
         out,
-        "# mirl exp personalise: personalising in signals\n\n{} seeds; per seed a robot pre-trained for any preference, taught by one simulated person (binary teacher, the preset's faults) at a time: profiles {}. Credit window {}-{} s. `infer`: {} particles, assumed flip {}, forgetting {}; evaluated told the posterior mean. `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep TAMER greedy). % of oracle: {} evaluation episodes, mean ± 95 % CI over runs.\n",
-        p.seeds,
+        "# mirl exp personalise: personalising in signals\n\n{} robots (seeds), each pre-trained for any preference; per robot, learner, person, profile and repeat ({} repeat(s)) one run with random streams of its own: a simulated person (binary teacher, the preset's faults) teaches the robot, which is evaluated {when}, on {} evaluation episodes a checkpoint. Profiles: {}. Credit window {}-{} s. `infer`: {} particles, assumed flip {}, change hazard (`forget`) {}, refresh {}; evaluated told the posterior mean. `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep TAMER greedy).\n",
+        r.pretraining.len(),
+        p.repeats,
+        p.eval_episodes,
         profile_list(config),
         p.credit.min_delay,
         p.credit.max_delay,
         p.infer.particles,
         p.infer.flip,
         p.infer.forget,
+        p.infer.refresh,
         p.fine_tuning_presets.iter().map(|s| s.name()).collect::<Vec<_>>().join(", "),
-        p.eval_episodes
     );
-    out.push_str("## Pre-training\n\n| seed | env steps | seconds |\n|---|---|---|\n");
+    let _ = writeln!(
+        out,
+        "Made by: config sha256 `{}`, code `{}`{}.\n",
+        short(&r.provenance.config_sha256),
+        r.provenance.code,
+        r.provenance
+            .pretrained
+            .as_ref()
+            .map_or_else(String::new, |d| format!(", robots from `{}`", d.display()))
+    );
+}
+
+fn pretraining(out: &mut String, r: &PersonaliseResults) {
+    out.push_str(
+        "## Pre-training\n\n| seed | env steps | seconds | robot sha256 |\n|---|---|---|---|\n",
+    );
     for t in &r.pretraining {
         let seconds = if t.seconds > 0.0 {
             format!("{:.0}", t.seconds)
         } else {
             "— (an earlier run's robot)".into()
         };
-        let _ = writeln!(out, "| {} | {} | {seconds} |", t.seed, t.steps);
+        let sha = r.provenance.robots.iter().find(|(s, _)| *s == t.seed).map_or("—", |(_, h)| h);
+        let _ = writeln!(out, "| {} | {} | {seconds} | `{}` |", t.seed, t.steps, short(sha));
     }
+}
+
+/// "after 40" and "after 160" if the grid has them, else the report's first two points.
+fn share_points(config: &Config) -> Vec<u64> {
+    let at = &config.personalise.report_at;
+    let wanted: Vec<u64> = [40, 160].into_iter().filter(|n| at.contains(n)).collect();
+    if wanted.is_empty() { at.iter().take(2).copied().collect() } else { wanted }
+}
+
+fn signals_to_90(out: &mut String, r: &PersonaliseResults, config: &Config) {
+    let shares = share_points(config);
+    let minutes = &config.personalise.minutes;
+    let share_head: Vec<String> =
+        shares.iter().map(|n| format!("runs at ≥ 90 % after {n} signals")).collect();
+    let minute_head: Vec<String> =
+        minutes.iter().map(|m| format!("% of oracle after {m} min")).collect();
     let _ = writeln!(
         out,
-        "\n## The ceiling: each robot told the person's true weights\n\nWhat a learner that knew the weights at once would reach with this robot (sampling, as `infer` is evaluated; profiles as in the rows below, `changes-mind` apart). The `infer` rows are measured on the same episodes against the same oracle: what they lose below this line is the inference's, what this line loses below 100 % is the robot's.\n\n| seed | profiles | % of oracle told the truth |\n|---|---|---|"
-    );
-    for c in &r.ceiling {
-        let _ = writeln!(out, "| {} | {} | {} |", c.seed, c.profiles.len(), percent(&c.mean));
-    }
-    let _ = writeln!(
-        out,
-        "| all | {} | {} |",
-        r.ceiling.iter().map(|c| c.profiles.len()).sum::<usize>(),
-        percent(&r.ceiling_overall)
-    );
-    let header: Vec<String> = p.checkpoints.iter().map(|c| format!("{c} signals")).collect();
-    let minutes: Vec<String> = p.minutes.iter().map(|m| format!("{m} min")).collect();
-    let _ = writeln!(
-        out,
-        "\n## Signals and minutes to 90 % of oracle; % of oracle after signals and minutes\n\n| learner | person | runs | median signals | median minutes | within 40 | within 160 | changes-mind: back to 90 % after | {} | {} |\n|---|---|---|---|---|---|---|---|{}{}",
-        minutes.join(" | "),
-        header.join(" | "),
+        "\n## Signals and minutes to 90 % of the oracle\n\nMedians over runs, with 95 % bootstrap intervals over robots, then runs. \"Stays\": the first checkpoint from which the run is at 90 % of the oracle or more at every later one; \"first\": its first checkpoint at 90 % or more, whatever came after.\n\n| learner | person | runs (robots) | stays at ≥ 90 % from signal | first at ≥ 90 % | minutes (stays) | {} | {} | changes-mind: stays at 90 % again after |\n|---|---|---|---|---|---|{}{}---|",
+        share_head.join(" | "),
+        minute_head.join(" | "),
+        "---|".repeat(shares.len()),
         "---|".repeat(minutes.len()),
-        "---|".repeat(header.len())
     );
     for row in &r.rows {
-        let back: Vec<String> = row.back_after_change.iter().map(|b| signals(*b)).collect();
-        let at: Vec<String> = row.fraction_at.iter().map(|(_, c)| percent(c)).collect();
-        let at_minutes: Vec<String> =
-            row.fraction_at_minutes.iter().map(|(_, c)| percent(c)).collect();
+        let share: Vec<String> = shares
+            .iter()
+            .map(|&n| row.at(n).map_or_else(|| "—".into(), |p| pct_ci(&p.share_at_90)))
+            .collect();
+        let at_minutes: Vec<String> = row.at_minutes.iter().map(|p| pct_ci(&p.robot)).collect();
+        let back: Vec<String> = row
+            .back_after_change
+            .iter()
+            .map(|b| b.map_or_else(|| "not reached".into(), |n| n.to_string()))
+            .collect();
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {:.0} % | {:.0} % | {} | {} | {} |",
+            "| {} | {} | {} ({}) | {} | {} | {} | {} | {} | {} |",
             row.method.label(),
             row.person,
             row.runs,
-            signals(row.median_signals_to_90),
-            row.median_minutes_to_90.map_or_else(|| "not reached".into(), |m| format!("{m:.1}")),
-            100.0 * row.within_40,
-            100.0 * row.within_160,
-            if back.is_empty() { "—".into() } else { back.join(", ") },
+            row.robots,
+            count_ci(&row.sustained_90, 1),
+            count_ci(&row.first_90, 1),
+            count_ci(&row.minutes_sustained_90, 2),
+            share.join(" | "),
             at_minutes.join(" | "),
-            at.join(" | ")
+            if back.is_empty() { "—".into() } else { back.join(", ") },
         );
+    }
+}
+
+fn at_signals(out: &mut String, r: &PersonaliseResults, config: &Config) {
+    let points = &config.personalise.report_at;
+    let head: Vec<String> = points.iter().map(|n| format!("{n} signals")).collect();
+    let _ = writeln!(
+        out,
+        "\n## % of the oracle after n signals\n\nThe robot's ratio of means (every run's evaluation returns over every run's optima) with its 95 % interval; beneath, the runs' own median / 10th percentile, and how many runs got n signals (the others, whose robot stopped picking or whose time ran out, count with their last value).\n\n| learner | person | {} |\n|---|---|{}",
+        head.join(" | "),
+        "---|".repeat(points.len())
+    );
+    for row in &r.rows {
+        let cells: Vec<String> = points
+            .iter()
+            .map(|&n| {
+                row.at(n).map_or_else(
+                    || "—".into(),
+                    |p| {
+                        format!(
+                            "{}<br>{} / {}, {} of {} got there",
+                            pct_ci(&p.robot),
+                            pct(p.run_median),
+                            pct(p.run_p10),
+                            p.reached,
+                            row.runs
+                        )
+                    },
+                )
+            })
+            .collect();
+        let _ =
+            writeln!(out, "| {} | {} | {} |", row.method.label(), row.person, cells.join(" | "));
+    }
+}
+
+fn inference_and_robot(out: &mut String, r: &PersonaliseResults, config: &Config) {
+    let points = &config.personalise.report_at;
+    let head: Vec<String> = points.iter().map(|n| format!("{n} signals")).collect();
+    let _ = writeln!(
+        out,
+        "\n## Two parts of what is lost\n\n**The inference**: the exact planner (the oracle's dynamic programme) told the posterior mean, its plan scored under the person's true weights, on the same episodes: what the belief alone is worth, with no robot in the way (`infer` rows).\n\n| learner | person | {} |\n|---|---|{}",
+        head.join(" | "),
+        "---|".repeat(points.len())
+    );
+    for row in r.rows.iter().filter(|row| row.method.infers()) {
+        let cells: Vec<String> = points
+            .iter()
+            .map(|&n| row.at(n).and_then(|p| p.planner.as_ref()).map_or_else(|| "—".into(), pct_ci))
+            .collect();
+        let _ =
+            writeln!(out, "| {} | {} | {} |", row.method.label(), row.person, cells.join(" | "));
+    }
+    let t = &r.told_truth_overall;
+    let _ = writeln!(
+        out,
+        "\n**The robot**: each robot told each profile's true weights (sampling, as `infer` is evaluated; `changes-mind` apart), on episodes of its own: what the robot loses when the inference is perfect. Neither part is an upper bound of the other: binary signals fix the weights only up to scale, and the robot acts differently for a scaled w, so a robot told the posterior mean can beat the robot told the truth.\n\n| seed | profiles | % of oracle told the truth (ratio of means) |\n|---|---|---|"
+    );
+    for c in &r.told_truth {
+        let top: f64 = c.profiles.iter().map(|p| p.robot_return).sum();
+        let bottom: f64 = c.profiles.iter().filter_map(|p| p.oracle_return).sum();
+        let ratio = (bottom > 0.0).then(|| top / bottom);
+        let _ = writeln!(out, "| {} | {} | {} |", c.seed, c.profiles.len(), pct(ratio));
     }
     let _ = writeln!(
         out,
+        "| all | {} | {}; per robot-profile: median {}, 10th percentile {} |",
+        t.profiles,
+        pct_ci(&t.ratio),
+        pct(t.median),
+        pct(t.p10)
+    );
+}
+
+fn collected(out: &mut String, r: &PersonaliseResults, config: &Config) {
+    let points = &config.personalise.report_at;
+    let head: Vec<String> = points.iter().map(|n| format!("{n} signals")).collect();
+    let _ = writeln!(
+        out,
         "\n## What it collects\n\nMean total-variation distance between the collected distribution and that of the oracle's picks (0: it picks what the optimum picks, in the same shares):\n\n| learner | person | {} |\n|---|---|{}",
-        header.join(" | "),
-        "---|".repeat(header.len())
+        head.join(" | "),
+        "---|".repeat(points.len())
     );
     for row in &r.rows {
-        let tv: Vec<String> = row
-            .tv_at
+        let tv: Vec<String> = points
             .iter()
-            .map(|(_, c)| c.map_or_else(|| "—".into(), |c| format!("{:.3}", c.mean)))
+            .map(|&n| {
+                row.at(n)
+                    .and_then(|p| p.tv_to_oracle)
+                    .map_or_else(|| "—".into(), |v| format!("{v:.3}"))
+            })
             .collect();
         let _ = writeln!(out, "| {} | {} | {} |", row.method.label(), row.person, tv.join(" | "));
     }
-    if let Some(names) = paper_names(config) {
-        let _ = writeln!(
-            out,
-            "\nThe `paper` profile (0.6, 0.3, 0.1: every fruit is worth a step, so the oracle picks them all) at the last checkpoint each run reached, mean over seeds ({}):\n",
-            names.join(" / ")
-        );
-        for row in &r.rows {
-            let last: Vec<&Vec<f64>> = r
-                .runs
-                .iter()
-                .filter(|run| {
-                    run.method == row.method && run.person == row.person && run.profile == "paper"
-                })
-                .filter_map(|run| run.checkpoints.last().map(|c| &c.distribution))
-                .collect();
-            if last.is_empty() {
-                continue;
-            }
-            let mean: Vec<String> = (0..names.len())
-                .map(|k| {
-                    let m = last.iter().map(|d| d.get(k).copied().unwrap_or(0.0)).sum::<f64>()
-                        / last.len() as f64;
-                    format!("{:.1}", 100.0 * m)
-                })
-                .collect();
-            let _ =
-                writeln!(out, "- {}, {}: {} %", row.method.label(), row.person, mean.join(" / "));
-        }
-    }
-    out.push_str("\n## The person's time\n\nMean minutes watched by each checkpoint (at the presets' 4 steps a second):\n\n");
-    for row in &r.rows {
-        let minutes: Vec<String> = row
-            .minutes_at
-            .iter()
-            .map(|(n, m)| format!("{n}: {}", m.map_or_else(|| "—".into(), |m| format!("{m:.1}"))))
-            .collect();
-        let _ = writeln!(out, "- {}, {}: {}", row.method.label(), row.person, minutes.join(", "));
-    }
-    out
-}
-
-/// The fruit names when the world has the `paper` profile's three types.
-fn paper_names(config: &Config) -> Option<&[String]> {
     let names = &config.world.fruit_types;
-    (names.len() == 3).then_some(names.as_slice())
+    if names.len() != 3 {
+        return;
+    }
+    let _ = writeln!(
+        out,
+        "\nThe `paper` profile (0.6, 0.3, 0.1: every fruit is worth a step, so the oracle picks them all) at each run's last checkpoint, mean over runs ({}):\n",
+        names.join(" / ")
+    );
+    for row in &r.rows {
+        let last: Vec<&Vec<f64>> = r
+            .runs
+            .iter()
+            .filter(|run| {
+                run.method == row.method && run.person == row.person && run.profile == "paper"
+            })
+            .filter_map(|run| run.checkpoints.last().map(|c| &c.distribution))
+            .collect();
+        if last.is_empty() {
+            continue;
+        }
+        let mean: Vec<String> = (0..names.len())
+            .map(|k| {
+                let m = last.iter().map(|d| d.get(k).copied().unwrap_or(0.0)).sum::<f64>()
+                    / last.len() as f64;
+                format!("{:.1}", 100.0 * m)
+            })
+            .collect();
+        let _ = writeln!(out, "- {}, {}: {} %", row.method.label(), row.person, mean.join(" / "));
+    }
 }
 
-/// Per row and checkpoint: the mean % of oracle and its band.
+fn left_out(out: &mut String, r: &PersonaliseResults) {
+    if r.left_out.is_empty() {
+        out.push_str("\n## Left out\n\nNothing: every profile likes something and every run's oracle is positive.\n");
+        return;
+    }
+    let _ = writeln!(out, "\n## Left out ({})\n", r.left_out.len());
+    for l in &r.left_out {
+        let _ = writeln!(out, "- {}: {}", l.what, l.why);
+    }
+}
+
+fn how_to_read(out: &mut String, config: &Config) {
+    let _ = writeln!(
+        out,
+        "\n## How these were measured\n\n- **% of oracle** after n signals: over a row's runs, the sum of the robot's mean evaluation returns over the sum of the oracle's on the same episodes (a ratio of means: a profile whose optimum is small weighs no more than its episodes). A run that never got n signals counts with its last value.\n- **Stays at ≥ 90 % from signal n**: the first checkpoint from which every later checkpoint of the run (up to {} signals, the last value carried forward) is at {:.0} % of its oracle or more; \"not reached\" if its last is below. The median is interpolated between runs and counts \"not reached\" as larger than any number, so it is \"not reached\" when half the runs are.\n- **Intervals**: 95 %, percentiles of {} bootstrap resamples that draw robots (seeds) with replacement, then each drawn robot's runs with replacement.\n- **Runs**: each (robot, learner, person, profile, repeat) draws its person, posterior, episodes, acting and evaluation from a seed of its own, so runs of two profiles that a person approves alike do not replay each other.",
+        config.personalise.checkpoints.last(),
+        100.0 * THRESHOLD,
+        RESAMPLES
+    );
+}
+
+/// Per row and checkpoint of the grid: every statistic, tidy.
 pub fn curves_csv(r: &PersonaliseResults) -> String {
-    let mut out = String::from("learner,person,signals,mean_fraction,half_width,runs\n");
+    let mut out = String::from(
+        "learner,person,signals,minutes,runs,reached,robot,robot_low,robot_high,run_median,run_p10,share_at_90,share_low,share_high,planner,planner_low,planner_high,tv_to_oracle\n",
+    );
+    let num = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.6}"));
     for row in &r.rows {
-        for (n, c) in &row.fraction_at {
-            if let Some(c) = c {
-                let _ = writeln!(
-                    out,
-                    "{},{},{n},{:.6},{:.6},{}",
-                    row.method.slug(),
-                    row.person,
-                    c.mean,
-                    c.half_width,
-                    c.n
-                );
-            }
+        for p in &row.at_signals {
+            let planner = p.planner.unwrap_or(Estimate { value: None, low: None, high: None });
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                row.method.slug(),
+                row.person,
+                p.signals,
+                num(p.minutes),
+                row.runs,
+                p.reached,
+                num(p.robot.value),
+                num(p.robot.low),
+                num(p.robot.high),
+                num(p.run_median),
+                num(p.run_p10),
+                num(p.share_at_90.value),
+                num(p.share_at_90.low),
+                num(p.share_at_90.high),
+                num(planner.value),
+                num(planner.low),
+                num(planner.high),
+                num(p.tv_to_oracle),
+            );
         }
     }
     out
 }
 
-/// `% of oracle against signals`, one line per exploration and person, PNG and SVG.
+/// One line per run and checkpoint it reached (for pandas or R).
+pub fn runs_csv(r: &PersonaliseResults) -> String {
+    let mut out = String::from(
+        "learner,person,profile,seed,repeat,signals,steps,minutes,robot_return,oracle_return,planner_return,fraction\n",
+    );
+    let num = |v: Option<f64>| v.map_or_else(String::new, |v| format!("{v:.6}"));
+    for run in &r.runs {
+        for c in &run.checkpoints {
+            let _ = writeln!(
+                out,
+                "{},{},{},{},{},{},{},{:.4},{:.6},{},{},{}",
+                run.method.slug(),
+                run.person,
+                run.profile,
+                run.seed,
+                run.repeat,
+                c.signals,
+                c.steps,
+                c.minutes,
+                c.robot_return,
+                num(c.oracle_return),
+                num(c.planner_return),
+                num(c.fraction()),
+            );
+        }
+    }
+    out
+}
+
+/// `% of oracle against signals`: per row the robot (solid, with its band)
+/// and, for `infer`, the planner told the same belief (dashed); PNG and SVG.
 pub(super) fn figure(
     r: &PersonaliseResults,
     png: &Path,
     svg: &Path,
 ) -> Result<(), ExperimentError> {
     crate::experiment::figure::font_setup();
-    draw(BitMapBackend::new(png, (1000, 640)).into_drawing_area(), r)
+    draw(BitMapBackend::new(png, (1100, 700)).into_drawing_area(), r)
         .map_err(|reason| ExperimentError::Figure { path: png.to_path_buf(), reason })?;
-    draw(SVGBackend::new(svg, (1000, 640)).into_drawing_area(), r)
+    draw(SVGBackend::new(svg, (1100, 700)).into_drawing_area(), r)
         .map_err(|reason| ExperimentError::Figure { path: svg.to_path_buf(), reason })
+}
+
+/// (x, mean, low, high) of a row's robot or planner estimates, in percent.
+fn series(row: &Row, pick: impl Fn(&PointStats) -> Option<Estimate>) -> Vec<(f64, f64, f64, f64)> {
+    row.at_signals
+        .iter()
+        .filter_map(|p| {
+            let e = pick(p)?;
+            let v = 100.0 * e.value?;
+            let low = e.low.map_or(v, |l| (100.0 * l).min(v));
+            let high = e.high.map_or(v, |h| (100.0 * h).max(v));
+            Some((x(p.signals), v, low, high))
+        })
+        .collect()
+}
+
+/// Signals on a log-like axis: checkpoint n at log2(n + 1).
+fn x(n: u64) -> f64 {
+    ((n + 1) as f64).log2()
 }
 
 fn draw<DB: DrawingBackend>(
@@ -217,50 +426,49 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    // Signals on a log-like axis: checkpoint n at log2(n + 1).
-    let x = |n: u64| ((n + 1) as f64).log2();
-    let last = r.rows.iter().flat_map(|row| row.fraction_at.iter().map(|(n, _)| *n)).max();
+    let last = r.rows.iter().flat_map(|row| row.at_signals.iter().map(|p| p.signals)).max();
+    let all: Vec<(f64, f64, f64, f64)> =
+        r.rows.iter().flat_map(|row| series(row, |p| Some(p.robot))).collect();
     // Down to the worst band (a robot can do worse than picking nothing), at least to -20 %.
-    let lowest = r
-        .rows
-        .iter()
-        .flat_map(|row| row.fraction_at.iter().filter_map(|(_, c)| *c))
-        .map(|c| 100.0 * (c.mean - c.half_width))
-        .fold(-20.0f64, f64::min)
-        .max(-400.0);
+    let lowest = all.iter().map(|s| s.2).fold(-20.0f64, f64::min).max(-400.0);
     let mut chart = ChartBuilder::on(&root)
-        .caption("% of oracle against the person's signals", ("sans-serif", 22))
+        .caption(
+            "% of oracle against the person's signals (robot solid, planner told its belief dashed)",
+            ("sans-serif", 20),
+        )
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..x(last.unwrap_or(1)).max(1.0), lowest..105.0)
+        .build_cartesian_2d(0.0..x(last.unwrap_or(1)).max(1.0), lowest..110.0)
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
         .x_desc("signals given (log scale)")
-        .y_desc("% of oracle")
+        .y_desc("% of oracle (ratio of means, 95 % bootstrap band)")
         .x_label_formatter(&|v| format!("{:.0}", v.exp2() - 1.0))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| e.to_string())?;
+    chart
+        .draw_series(LineSeries::new(
+            [(0.0, 100.0 * THRESHOLD), (x(last.unwrap_or(1)).max(1.0), 100.0 * THRESHOLD)],
+            BLACK.mix(0.3).stroke_width(1),
+        ))
+        .map_err(|e| e.to_string())?;
     for (i, row) in r.rows.iter().enumerate() {
         let colour = Palette99::pick(i).to_rgba();
-        let points: Vec<(f64, f64, f64)> = row
-            .fraction_at
-            .iter()
-            .filter_map(|(n, c)| c.map(|c| (x(*n), 100.0 * c.mean, 100.0 * c.half_width)))
-            .collect();
+        let points = series(row, |p| Some(p.robot));
         let band: Vec<(f64, f64)> = points
             .iter()
-            .map(|&(x, m, h)| (x, m + h))
-            .chain(points.iter().rev().map(|&(x, m, h)| (x, m - h)))
+            .map(|&(x, _, _, hi)| (x, hi))
+            .chain(points.iter().rev().map(|&(x, _, lo, _)| (x, lo)))
             .collect();
         chart
-            .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.12))))
+            .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.10))))
             .map_err(|e| e.to_string())?;
         chart
             .draw_series(LineSeries::new(
-                points.iter().map(|&(x, m, _)| (x, m)),
+                points.iter().map(|&(x, m, _, _)| (x, m)),
                 colour.stroke_width(2),
             ))
             .map_err(|e| e.to_string())?
@@ -268,6 +476,15 @@ where
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
             });
+        let planner = series(row, |p| p.planner);
+        chart
+            .draw_series(DashedLineSeries::new(
+                planner.iter().map(|&(x, m, _, _)| (x, m)),
+                6,
+                4,
+                colour.stroke_width(1),
+            ))
+            .map_err(|e| e.to_string())?;
     }
     chart
         .configure_series_labels()
