@@ -34,7 +34,14 @@ pub const LOG_FORMAT: &str = "mirl-feedback-log";
 /// - 3: the `infer` learner: its episode records carry `told`, what the
 ///   robot was told to want. Nothing else changed: a version-2 log reads
 ///   and replays as it did.
-pub const LOG_VERSION: u32 = 3;
+/// - 4: the `infer` learner credits each pick once (`credit_once`: a pick
+///   an earlier signal was about counts for a later one only by the share
+///   no signal has taken) and reads `forget` as the chance of a change of
+///   mind at each signal. A log of version 3 or before replays with
+///   `credit_once = false`, as it ran; one whose session set `forget` above
+///   0 replays by the new `forget` (the old one did almost nothing) and may
+///   not rebuild its checkpoint bit for bit, which `mirl replay` reports.
+pub const LOG_VERSION: u32 = 4;
 
 /// The first 12 characters of a hash, for people to compare by eye. A
 /// hand-edited log may hold any text there: the cut never splits a character.

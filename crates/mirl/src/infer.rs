@@ -13,8 +13,13 @@
 //! `flip`. A signal is credited by the credit window to the steps on screen
 //! before it; it is about one of the *picks* among them (a person judging
 //! picks says nothing of moves), with probability proportional to their
-//! credit. Its likelihood given w is that mixture; a signal whose window
-//! holds no pick carries no evidence.
+//! credit. A person judges each pick once, so a pick an earlier signal was
+//! about counts for a later one only by the share no signal has taken yet
+//! ([`credit_picks`]); otherwise an approval of a liked pick is read as
+//! partly about a disliked one shown just before it, and a person who is
+//! never wrong can teach the posterior that the disliked type is liked.
+//! Its likelihood given w is that mixture; a signal whose window holds no
+//! pick carries no evidence.
 //!
 //! The posterior is a cloud of weighted particles drawn from the prior
 //! (uniform on the weight range), so its cost grows with the number of
@@ -22,7 +27,11 @@
 //! O(particles x (K + picks credited)). When the weights degenerate
 //! (effective sample size below half), the cloud is resampled and each
 //! copy moved by a small seeded jitter, so it keeps exploring near what the
-//! evidence favours.
+//! evidence favours. With `forget` above 0 the person may change their
+//! mind: before each signal every particle jumps, with that probability,
+//! to a fresh draw from the prior, keeping its weight (a particle filter
+//! of weights that may jump), so the posterior forgets old evidence at that
+//! rate whatever its resampling did.
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -60,20 +69,34 @@ pub struct InferConfig {
     pub learn_flip: bool,
     /// The jitter of a resampled particle, as a share of the prior's width.
     pub jitter: f64,
-    /// How much of the evidence so far each new signal forgets (its
-    /// log-weight is multiplied by `1 - forget`): 0 for a person whose
-    /// mind is fixed; above 0 lets the posterior follow a person who
-    /// changes it, at the price of never being quite sure.
+    /// The chance, at each signal, that the person's preference has changed
+    /// since the one before, to a fresh draw from the prior: before each
+    /// signal every particle jumps to a prior draw with this probability,
+    /// keeping its weight. So evidence older than about 1 / `forget`
+    /// signals fades: 0 for a person whose mind is fixed; above 0 lets the
+    /// posterior follow a person who changes it, at the price of never
+    /// being quite sure.
     pub forget: f64,
-    /// The share of the particles drawn afresh from the prior at each
-    /// resampling, so that a cloud that has settled can still find a w
-    /// far from where it settled (with `forget`, a changed mind).
+    /// The chance that the person's preference changed, to a fresh draw
+    /// from the prior, between two resamplings of the cloud. At each
+    /// resampling the evidence since the last one weighs the two: as many
+    /// of the particles as the posterior chance of such a change start
+    /// afresh, drawn from the prior by how well they explain that
+    /// evidence; the rest are resampled from the cloud. A person whose mind
+    /// is fixed keeps the cloud (it explains their signals better than the
+    /// prior does), one who changed it gets a new cloud within a few
+    /// signals. 0: never.
     pub refresh: f64,
     /// What a pick that no signal credited says (SABL's reading of silence):
     /// none, nothing; else the probabilities that the person stays silent
     /// about a pick they would approve and one they would disapprove.
     /// Equal probabilities make silence no evidence at all.
     pub silence: Option<Silence>,
+    /// A person judges each pick once: a pick an earlier signal was about
+    /// counts for a later signal only by the share of it no signal has
+    /// taken ([`credit_picks`]). Off, every pick in a window counts by its
+    /// window credit alone, as feedback logs before version 4 were read.
+    pub credit_once: bool,
 }
 
 /// How often a person stays silent, by what they think of a pick.
@@ -95,8 +118,9 @@ impl Default for InferConfig {
             learn_flip: false,
             jitter: 0.02,
             forget: 0.0,
-            refresh: 0.0,
+            refresh: 0.05,
             silence: None,
+            credit_once: true,
         }
     }
 }
@@ -157,6 +181,35 @@ pub struct CreditedPick {
     pub weight: f64,
 }
 
+/// One signal's credit over the picks in its window. Each item is a pick's
+/// type, its window credit and the share of it no earlier signal has
+/// taken (1 for a pick no signal has spoken about yet). With `once` (a
+/// person judges each pick once) a pick counts by its window credit times
+/// that share, else by its window credit alone. Either way this signal
+/// then takes its part of each pick: the share left is multiplied by
+/// 1 - (the pick's weight / all the picks' weights), so a pick that is the
+/// only one in a window is spoken for, and later signals are read as about
+/// the others.
+pub fn credit_picks<'a>(
+    once: bool,
+    picks: impl IntoIterator<Item = (usize, f64, &'a mut f64)>,
+) -> Vec<CreditedPick> {
+    let mut picks: Vec<(usize, f64, &mut f64)> = picks.into_iter().collect();
+    let weight = |credit: f64, left: f64| if once { credit * left } else { credit };
+    let total: f64 = picks.iter().map(|(_, c, left)| weight(*c, **left)).sum();
+    let credited = picks
+        .iter()
+        .map(|(kind, c, left)| CreditedPick { kind: *kind, weight: weight(*c, **left) });
+    let credited: Vec<CreditedPick> = credited.filter(|p| p.weight > 0.0).collect();
+    if total > 0.0 {
+        for (_, c, left) in &mut picks {
+            let share = weight(*c, **left) / total;
+            **left *= 1.0 - share;
+        }
+    }
+    credited
+}
+
 /// The probability that a person with weights `w` approves a pick of `kind`
 /// (before slips): `max(w_k, 0) / max_j w_j`, 0 when nothing is liked.
 pub fn approval_probability(w: &[f32], kind: usize) -> f64 {
@@ -182,6 +235,66 @@ pub struct Posterior {
     signals: u64,
     silences: u64,
     resamples: u64,
+    /// The evidence since the last resampling (kept when `refresh` > 0).
+    recent: Vec<Evidence>,
+    /// Particles started afresh at resamplings, so far.
+    refreshed: u64,
+}
+
+/// One piece of evidence, as the posterior read it.
+#[derive(Debug, Clone, PartialEq)]
+enum Evidence {
+    Signal { approve: bool, picks: Vec<CreditedPick> },
+    Silence { kind: usize },
+}
+
+/// The likelihood of a signal (`approve` or not) about one of `picks` for
+/// a person with weights `w` and flip rate `flip`.
+fn signal_likelihood(w: &[f32], flip: f64, approve: bool, picks: &[CreditedPick]) -> f64 {
+    let total: f64 = picks.iter().map(|p| p.weight).sum();
+    let approve_p: f64 = picks
+        .iter()
+        .map(|p| {
+            let q = approval_probability(w, p.kind);
+            p.weight / total * ((1.0 - flip) * q + flip * (1.0 - q))
+        })
+        .sum();
+    if approve { approve_p } else { 1.0 - approve_p }
+}
+
+/// The likelihood that a person with weights `w` stayed silent about a pick of `kind`.
+fn silence_likelihood(w: &[f32], silence: Silence, kind: usize) -> f64 {
+    let q = approval_probability(w, kind);
+    q * silence.after_approval + (1.0 - q) * silence.after_disapproval
+}
+
+/// ln of the mean of `exp(values)`.
+fn log_mean_exp(values: &[f64]) -> f64 {
+    let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !max.is_finite() {
+        return max;
+    }
+    let sum: f64 = values.iter().map(|v| (v - max).exp()).sum();
+    max + (sum / values.len() as f64).ln()
+}
+
+/// `n` indices drawn by systematic resampling from `weights` (normalised),
+/// from the offset `start` in [0, 1).
+fn systematic(weights: &[f64], n: usize, start: f64) -> Vec<usize> {
+    let mut chosen = Vec::with_capacity(n);
+    if weights.is_empty() {
+        return chosen;
+    }
+    let (mut acc, mut j) = (weights[0], 0);
+    for i in 0..n {
+        let u = (start + i as f64) / n as f64;
+        while u > acc && j + 1 < weights.len() {
+            j += 1;
+            acc += weights[j];
+        }
+        chosen.push(j);
+    }
+    chosen
 }
 
 impl Posterior {
@@ -209,6 +322,8 @@ impl Posterior {
             signals: 0,
             silences: 0,
             resamples: 0,
+            recent: Vec::new(),
+            refreshed: 0,
         })
     }
 
@@ -225,19 +340,13 @@ impl Posterior {
         if total.is_nan() || total <= 0.0 {
             return false;
         }
-        let keep = 1.0 - self.config.forget;
+        self.jump();
         for i in 0..self.config.particles {
-            let flip = self.flips[i];
-            let w = self.point(i);
-            let approve_p: f64 = picks
-                .iter()
-                .map(|p| {
-                    let q = approval_probability(w, p.kind);
-                    p.weight / total * ((1.0 - flip) * q + flip * (1.0 - q))
-                })
-                .sum();
-            let likelihood = if approve { approve_p } else { 1.0 - approve_p };
-            self.log_weights[i] = keep * self.log_weights[i] + likelihood.max(1e-300).ln();
+            let likelihood = signal_likelihood(self.point(i), self.flips[i], approve, picks);
+            self.log_weights[i] += likelihood.max(1e-300).ln();
+        }
+        if self.config.refresh > 0.0 {
+            self.recent.push(Evidence::Signal { approve, picks: picks.to_vec() });
         }
         self.signals += 1;
         if self.effective_size() < self.config.particles as f64 / 2.0 {
@@ -254,17 +363,41 @@ impl Posterior {
         let Some(silence) = self.config.silence else {
             return false;
         };
-        let keep = 1.0 - self.config.forget;
         for i in 0..self.config.particles {
-            let q = approval_probability(self.point(i), kind);
-            let likelihood = q * silence.after_approval + (1.0 - q) * silence.after_disapproval;
-            self.log_weights[i] = keep * self.log_weights[i] + likelihood.max(1e-300).ln();
+            let likelihood = silence_likelihood(self.point(i), silence, kind);
+            self.log_weights[i] += likelihood.max(1e-300).ln();
+        }
+        if self.config.refresh > 0.0 {
+            self.recent.push(Evidence::Silence { kind });
         }
         self.silences += 1;
         if self.effective_size() < self.config.particles as f64 / 2.0 {
             self.resample();
         }
         true
+    }
+
+    /// A change of mind before a signal: every particle, with probability
+    /// `forget`, jumps to a fresh draw from the prior (and, with
+    /// `learn_flip`, a fresh flip rate), keeping its weight.
+    fn jump(&mut self) {
+        let forget = self.config.forget;
+        if forget <= 0.0 {
+            return;
+        }
+        let range = self.config.prior;
+        for i in 0..self.config.particles {
+            if self.rng.random::<f64>() >= forget {
+                continue;
+            }
+            for k in 0..self.types {
+                self.points[i * self.types + k] =
+                    range.low + (range.high - range.low) * self.rng.random::<f32>();
+            }
+            if self.config.learn_flip {
+                self.flips[i] = MAX_FLIP * self.rng.random::<f64>();
+            }
+        }
     }
 
     /// Silent picks that were evidence so far.
@@ -285,52 +418,109 @@ impl Posterior {
         1.0 / self.weights().iter().map(|w| w * w).sum::<f64>()
     }
 
-    /// Systematic resampling, then a seeded jitter of every copy (kept in the prior's range).
+    /// Systematic resampling, then a seeded jitter of every copy (kept in
+    /// the prior's range); with `refresh`, some particles start afresh
+    /// instead ([`Posterior::fresh_start`]).
     fn resample(&mut self) {
-        let weights = self.weights();
         let n = self.config.particles;
-        let start = self.rng.random::<f64>() / n as f64;
-        let mut chosen = Vec::with_capacity(n);
-        let (mut acc, mut j) = (weights[0], 0);
-        for i in 0..n {
-            let u = start + i as f64 / n as f64;
-            while u > acc && j + 1 < n {
-                j += 1;
-                acc += weights[j];
-            }
-            chosen.push(j);
-        }
+        let (fresh_points, fresh_flips) = self.fresh_start();
+        let fresh = fresh_flips.len();
+        let start = self.rng.random::<f64>();
+        let chosen = systematic(&self.weights(), n - fresh, start);
         let range = self.config.prior;
         let scale = (range.high - range.low) as f64 * self.config.jitter;
-        let fresh = (self.config.refresh * n as f64).round() as usize;
         let mut points = Vec::with_capacity(self.points.len());
-        for (i, &j) in chosen.iter().enumerate() {
-            // `fresh` of the n particles, spread evenly, start again from the prior.
-            let from_prior = i * fresh / n != (i + 1) * fresh / n;
+        for &j in &chosen {
             for k in 0..self.types {
-                let v = if from_prior {
-                    let u = self.rng.random::<f64>();
-                    f64::from(range.low) + f64::from(range.high - range.low) * u
-                } else {
-                    let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
-                    f64::from(self.points[j * self.types + k]) + noise
-                };
+                let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
+                let v = f64::from(self.points[j * self.types + k]) + noise;
                 points.push(v.clamp(f64::from(range.low), f64::from(range.high)) as f32);
             }
         }
+        points.extend(fresh_points);
         self.points = points;
         if self.config.learn_flip {
             let scale = MAX_FLIP * self.config.jitter;
-            self.flips = chosen
+            let mut flips: Vec<f64> = chosen
                 .iter()
                 .map(|&j| {
                     let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
                     (self.flips[j] + noise).clamp(0.0, MAX_FLIP - 1e-9)
                 })
                 .collect();
+            flips.extend(fresh_flips);
+            self.flips = flips;
         }
         self.log_weights.fill(0.0);
+        self.recent.clear();
         self.resamples += 1;
+        self.refreshed += fresh as u64;
+    }
+
+    /// With `refresh` = h > 0: whether the person changed their mind since
+    /// the last resampling, weighed by the evidence E since then. Z_cloud,
+    /// the mean likelihood of E over the cloud, says how well "no change"
+    /// explains it; Z_prior, its mean over fresh draws from the prior, how
+    /// well "changed to a fresh draw" does. Of the n particles, round(n x
+    /// h Z_prior / (h Z_prior + (1 - h) Z_cloud)) start afresh, drawn from
+    /// the prior draws by their likelihood of E. Returns their weights
+    /// (row-major) and flip rates.
+    fn fresh_start(&mut self) -> (Vec<f32>, Vec<f64>) {
+        let h = self.config.refresh;
+        let n = self.config.particles;
+        if h <= 0.0 || self.recent.is_empty() {
+            return (Vec::new(), Vec::new());
+        }
+        let range = self.config.prior;
+        let candidates: Vec<f32> = (0..n * self.types)
+            .map(|_| range.low + (range.high - range.low) * self.rng.random::<f32>())
+            .collect();
+        let flips: Vec<f64> = if self.config.learn_flip {
+            (0..n).map(|_| MAX_FLIP * self.rng.random::<f64>()).collect()
+        } else {
+            vec![self.config.flip; n]
+        };
+        let log_likelihood: Vec<f64> = (0..n)
+            .map(|i| {
+                let w = &candidates[i * self.types..(i + 1) * self.types];
+                self.recent
+                    .iter()
+                    .map(|e| match e {
+                        Evidence::Signal { approve, picks } => {
+                            signal_likelihood(w, flips[i], *approve, picks)
+                        }
+                        Evidence::Silence { kind } => match self.config.silence {
+                            Some(silence) => silence_likelihood(w, silence, *kind),
+                            None => 1.0,
+                        },
+                    })
+                    .map(|l| l.max(1e-300).ln())
+                    .sum()
+            })
+            .collect();
+        let z_prior = log_mean_exp(&log_likelihood);
+        let z_cloud = log_mean_exp(&self.log_weights);
+        // P(change | E) = h Zp / (h Zp + (1 - h) Zc) = 1 / (1 + exp(-x)).
+        let x = (h.ln() + z_prior) - ((1.0 - h).ln() + z_cloud);
+        let changed = 1.0 / (1.0 + (-x).exp());
+        let fresh = if changed.is_finite() { (changed * n as f64).round() as usize } else { 0 };
+        if fresh == 0 {
+            return (Vec::new(), Vec::new());
+        }
+        let max = log_likelihood.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let raw: Vec<f64> = log_likelihood.iter().map(|l| (l - max).exp()).collect();
+        let sum: f64 = raw.iter().sum();
+        let weights: Vec<f64> = raw.iter().map(|r| r / sum).collect();
+        let chosen = systematic(&weights, fresh, self.rng.random::<f64>());
+        let points =
+            chosen.iter().flat_map(|&j| candidates[j * self.types..(j + 1) * self.types].to_vec());
+        (points.collect(), chosen.iter().map(|&j| flips[j]).collect())
+    }
+
+    /// Particles started afresh at resamplings so far (a changed mind, as
+    /// `refresh` reads the evidence).
+    pub fn refreshed(&self) -> u64 {
+        self.refreshed
     }
 
     /// The posterior expectation of `f(w, k)` for each type k.
@@ -544,20 +734,150 @@ mod tests {
     #[test]
     fn forgetting_follows_a_person_who_changes_their_mind() {
         // 200 signals liking strawberries and disliking blueberries, then
-        // up to 200 the other way round: how many until it knows?
+        // up to 200 the other way round: how many until it knows? `forget`
+        // alone, without `refresh` (issue 23: it used to touch only the
+        // evidence since the last resampling, and recovered 3 of 8).
         let tracking =
-            InferConfig { forget: 0.05, refresh: 0.05, flip: 0.01, ..InferConfig::default() };
-        let fixed = InferConfig { flip: 0.01, ..InferConfig::default() };
-        for seed in 0..6 {
-            // Measured: 10-25 signals with forgetting; 153-194, or not
-            // within 200, without (the cloud must first undo 200 signals).
+            InferConfig { forget: 0.05, refresh: 0.0, flip: 0.01, ..InferConfig::default() };
+        let fixed = InferConfig { forget: 0.0, refresh: 0.0, flip: 0.01, ..InferConfig::default() };
+        for seed in 0..8 {
             let quick = teach_a_change(tracking, 200, seed);
             assert!(quick.is_some_and(|n| n <= 40), "seed {seed}, forgetting: {quick:?}");
             let slow = teach_a_change(fixed, 200, seed);
             assert!(slow.is_none_or(|n| n > 100), "seed {seed}, fixed: {slow:?}");
         }
+        // The defaults (`refresh`: a change weighed at each resampling)
+        // recover too.
+        for seed in 0..8 {
+            let default = InferConfig { flip: 0.01, ..InferConfig::default() };
+            let n = teach_a_change(default, 200, seed);
+            assert!(n.is_some_and(|n| n <= 60), "seed {seed}, defaults: {n:?}");
+        }
         let bad = InferConfig { forget: 1.5, ..InferConfig::default() };
         assert_eq!(Posterior::new(bad, 3, 0).unwrap_err().field, "forget");
+    }
+
+    #[test]
+    fn refresh_starts_particles_afresh_for_a_changed_mind_not_a_fixed_one() {
+        // 200 signals of one person, then 200 more of the same person, or
+        // of one who changed their mind. Over the last 200 the fixed mind's
+        // evidence is explained by the cloud: its beliefs hold at every
+        // signal, and few particles start afresh; the changed one's cloud
+        // is replaced many times over.
+        let config = InferConfig { flip: 0.01, ..InferConfig::default() };
+        assert_eq!(config.refresh, 0.05);
+        let (w, other) = ([0.9f32, 0.2, -0.6], [-0.6f32, 0.2, 0.9]);
+        for seed in 0..6 {
+            let mut rng = Pcg64Mcg::seed_from_u64(seed);
+            let mut fixed = Posterior::new(config, 3, seed + 1).unwrap();
+            let mut changed = Posterior::new(config, 3, seed + 2).unwrap();
+            let mut before = (0, 0);
+            for i in 0..400 {
+                let kind = rng.random_range(0..3);
+                let picks = [CreditedPick { kind, weight: 1.0 }];
+                if i == 200 {
+                    before = (fixed.refreshed(), changed.refreshed());
+                }
+                fixed.observe(rng.random_bool(approval_probability(&w, kind)), &picks);
+                let wants = if i < 200 { &w } else { &other };
+                changed.observe(rng.random_bool(approval_probability(wants, kind)), &picks);
+                let liked = fixed.liked();
+                assert!(
+                    i < 200 || (liked[0] > 0.9 && liked[2] < 0.1),
+                    "seed {seed}, signal {i}: the fixed mind's posterior moved: {liked:?}"
+                );
+            }
+            let fixed_after = fixed.refreshed() - before.0;
+            let changed_after = changed.refreshed() - before.1;
+            assert!(
+                changed_after > 4 * fixed_after.max(1) && changed_after > 2048,
+                "seed {seed}: {fixed_after} refreshed for the fixed mind, {changed_after} for the changed"
+            );
+        }
+    }
+
+    #[test]
+    fn credit_once_gives_a_pick_an_earlier_signal_spoke_for_no_more_weight() {
+        // Two picks in a window: a blueberry a second ago, which a signal
+        // of its own was about (its only pick), and a strawberry just now.
+        let (mut blueberry, mut strawberry) = (1.0, 1.0);
+        let first = credit_picks(true, [(2, 0.1, &mut blueberry)]);
+        assert_eq!(first, [CreditedPick { kind: 2, weight: 0.1 }]);
+        assert_eq!(blueberry, 0.0);
+        let second = credit_picks(true, [(2, 0.25, &mut blueberry), (0, 0.1, &mut strawberry)]);
+        assert_eq!(second, [CreditedPick { kind: 0, weight: 0.1 }]);
+        assert_eq!(strawberry, 0.0);
+        // Without it the blueberry takes most of the second signal.
+        let (mut b, mut s) = (0.0, 1.0);
+        let plain = credit_picks(false, [(2, 0.25, &mut b), (0, 0.1, &mut s)]);
+        assert_eq!(plain.len(), 2);
+        assert_eq!(plain[0], CreditedPick { kind: 2, weight: 0.25 });
+        // Two fresh picks share a signal by their credit, and keep the rest.
+        let (mut a, mut c) = (1.0, 1.0);
+        let shared = credit_picks(true, [(0, 0.3, &mut a), (1, 0.1, &mut c)]);
+        assert_eq!(shared.len(), 2);
+        assert!((a - 0.25).abs() < 1e-12 && (c - 0.75).abs() < 1e-12, "{a} {c}");
+    }
+
+    /// An ideal person (every pick judged, never wrong, 0.3 s late) watching
+    /// a robot that picks every 1 to 8 steps of 0.25 s, mostly liked fruit
+    /// and a disliked one now and then; returns the posterior's P(liked) of
+    /// the disliked type after each signal past the first 40.
+    fn ideal_watching(w: [f32; 3], once: bool, seed: u64, signals: usize) -> Vec<f64> {
+        let window = CreditWindow::default();
+        let config = InferConfig { credit_once: once, ..InferConfig::default() };
+        let mut posterior = Posterior::new(config, 3, derive(seed, 1)).unwrap();
+        let mut rng = Pcg64Mcg::seed_from_u64(derive(seed, 2));
+        let step = 0.25;
+        let (mut now, mut shown) = (0u64, 0u64);
+        let mut picks: Vec<(u64, usize, f64)> = Vec::new();
+        let mut liked = Vec::new();
+        while liked.len() < signals {
+            now += rng.random_range(1..9);
+            let kind = [0, 0, 0, 1, 1, 1, 2][rng.random_range(0..7)];
+            picks.push((now, kind, 1.0));
+            shown = shown.max(now + 1);
+            // The signal about this pick, 0.3 s after it appeared.
+            let time = now as f64 * step + 0.3;
+            let approve = rng.random_bool(approval_probability(&w, kind));
+            let credits = window.credit_uniform(time, step, shown);
+            let in_window = picks.iter_mut().filter_map(|(at, kind, left)| {
+                let c = credits.iter().find(|c| c.step == *at)?;
+                Some((*kind, c.weight, left))
+            });
+            let credited = credit_picks(once, in_window);
+            posterior.observe(approve, &credited);
+            picks.retain(|&(at, _, _)| (at as f64 + 1.0) * step + window.max_delay > time);
+            if posterior.signals() > 40 {
+                liked.push(posterior.liked()[2]);
+            }
+        }
+        liked
+    }
+
+    fn derive(seed: u64, part: u64) -> u64 {
+        mirl_env::derive_seed(seed, part)
+    }
+
+    #[test]
+    fn an_ideal_person_never_teaches_that_a_disliked_type_is_liked() {
+        // Issue 23: profile (1, 0.9, -1), the ideal person; the posterior
+        // came to believe blueberries liked (0.91-0.96) after ~250 signals,
+        // as approvals of the strawberries and apples picked after a
+        // blueberry were read as partly about it. Scanned over seeds, with
+        // each pick judged once it never leans to "liked".
+        let w = [1.0f32, 0.9, -1.0];
+        let mut worst = 0.0f64;
+        for seed in 0..12 {
+            let liked = ideal_watching(w, true, seed, 300);
+            worst = liked.iter().copied().fold(worst, f64::max);
+        }
+        assert!(worst < 0.5, "P(blueberry liked) reached {worst}");
+        // Reading every pick in a window by its credit alone drifts.
+        let drifted = (0..12)
+            .map(|seed| ideal_watching(w, false, seed, 300).into_iter().fold(0.0, f64::max))
+            .fold(0.0f64, f64::max);
+        assert!(drifted > 0.5, "without credit_once the worst was {drifted}");
     }
 
     #[test]
@@ -614,8 +934,10 @@ mod tests {
             }
             posterior
         };
-        let learnt = InferConfig { learn_flip: true, ..InferConfig::default() };
-        let assumed = InferConfig::default();
+        // A person whose mind is fixed, and a posterior told so (`refresh`
+        // would read a person this noisy as one who keeps changing it).
+        let learnt = InferConfig { learn_flip: true, refresh: 0.0, ..InferConfig::default() };
+        let assumed = InferConfig { refresh: 0.0, ..InferConfig::default() };
         for seed in 0..4 {
             let p = teach(learnt, seed);
             // It learns that the person is mostly noise...

@@ -30,7 +30,7 @@ use serde::Serialize;
 use crate::credit::CreditWindow;
 use crate::eval::{PolicyMode, evaluate_with_planner};
 pub use crate::infer::Exploration;
-use crate::infer::{CreditedPick, InferConfig, Posterior};
+use crate::infer::{InferConfig, Posterior, credit_picks};
 use crate::metrics::total_variation;
 use crate::nn::{ActorCritic, FusedMlp};
 use crate::person::{HumanFaults, SimulatedPerson};
@@ -179,8 +179,9 @@ pub fn personalise(
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::InferActing.seed(seed));
     let mut scratch = Vec::new();
     let (mut shown, mut episodes, mut given) = (0u64, 0u64, 0u64);
-    // (step, type, credited by a signal) of the picks a signal may still reach.
-    let mut picks: VecDeque<(u64, usize, bool)> = VecDeque::new();
+    // (step, type, the share of it no signal has taken) of the picks a
+    // signal may still reach.
+    let mut picks: VecDeque<(u64, usize, f64)> = VecDeque::new();
     let mut pending = Vec::new();
     let mut schedule = Schedule::new(options, step_seconds);
     // The last evaluation, and the mean and wants it was made for.
@@ -233,7 +234,7 @@ pub fn personalise(
             pending.push(signal);
         }
         if let Some(kind) = step.picked {
-            picks.push_back((shown, kind, false));
+            picks.push_back((shown, kind, 1.0));
         }
         shown += 1;
         let now = shown as f64 * step_seconds;
@@ -241,16 +242,12 @@ pub fn personalise(
         pending.retain(|s| s.time > now);
         due.sort_by(|a, b| a.time.total_cmp(&b.time));
         for signal in due {
-            let credited: Vec<CreditedPick> = options
-                .window
-                .credit_uniform(signal.time, step_seconds, shown)
-                .into_iter()
-                .filter_map(|c| {
-                    let pick = picks.iter_mut().find(|(s, _, _)| *s == c.step)?;
-                    pick.2 = true;
-                    Some(CreditedPick { kind: pick.1, weight: c.weight })
-                })
-                .collect();
+            let window = options.window.credit_uniform(signal.time, step_seconds, shown);
+            let in_window = picks.iter_mut().filter_map(|(step, kind, left)| {
+                let c = window.iter().find(|c| c.step == *step)?;
+                Some((*kind, c.weight, left))
+            });
+            let credited = credit_picks(options.infer.credit_once, in_window);
             posterior.observe(signal.value > 0.0, &credited);
             given += 1;
             if let Some((after, new)) = &options.change_of_mind
@@ -268,8 +265,8 @@ pub fn personalise(
         schedule.due(given, shown, |g, s| measure(g, s, &wants, &posterior, net))?;
         // Picks no later signal can reach; one that none credited was
         // met with silence (evidence only with a silence model).
-        while let Some(&(_, kind, credited)) = picks.front().filter(|p| p.0 + reach < shown) {
-            if !credited {
+        while let Some(&(_, kind, left)) = picks.front().filter(|p| p.0 + reach < shown) {
+            if left == 1.0 {
                 posterior.observe_silence(kind);
             }
             picks.pop_front();

@@ -380,12 +380,18 @@ fn replay_reproduces_an_infer_session_bit_for_bit() {
     let finished = session.finish(t + 1.0).unwrap();
     // The scripted person approves strawberries and disapproves the rest.
     let (mean, liked) = finished.belief.clone().unwrap();
-    assert!(finished.updates > 10, "{}", finished.updates);
     assert!(liked[0] > liked[1] && liked[0] > liked[2], "{liked:?}");
     assert!(mean[0] > mean[1] && mean[0] > mean[2], "{mean:?}");
     // Every episode's record says what the robot was told, and Thompson
     // sampling told it different things.
     let log = FeedbackLog::load(&finished.log).unwrap();
+    // Each pick is judged once: its own signal is evidence, and the
+    // person's signals about moves are not read as about a pick their
+    // window still holds (each pick is spoken for).
+    let picks =
+        log.records.iter().filter(|r| matches!(r, Record::Step { picked: Some(_), .. })).count()
+            as u64;
+    assert!(picks >= 3 && finished.updates == picks, "{} updates, {picks} picks", finished.updates);
     let told: Vec<Vec<f32>> = log
         .records
         .iter()
@@ -411,6 +417,51 @@ fn replay_reproduces_an_infer_session_bit_for_bit() {
     // The log replays into a2c too (the robot's observations included what it was told).
     let (a2c, _) = replayed_bytes(&finished.log, &model, Some(Learner::A2c));
     assert_ne!(a2c, bytes);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_version_3_infer_log_replays_as_it_ran() {
+    // Before version 4 the `infer` learner read every pick in a window by
+    // its window credit alone. A session run that way, its log written as
+    // version 3 wrote it (no `credit_once` key), replays bit for bit.
+    let dir = tempdir("version-3-infer");
+    let mut config = any_preference_config();
+    config.session.infer.credit_once = false;
+    let model = model(&dir, &config, 1);
+    let options = SessionOptions {
+        config: config.clone(),
+        ..options(&dir, Learner::Infer, model.clone(), Duration::ZERO)
+    };
+    let mut session = LiveSession::start(options).unwrap();
+    let t = teach(&mut session, 0.0, 400, None);
+    let finished = session.finish(t + 1.0).unwrap();
+    let text = std::fs::read_to_string(&finished.log).unwrap();
+    let (header, rest) = text.split_once('\n').unwrap();
+    let mut header: serde_json::Value = serde_json::from_str(header).unwrap();
+    let mut table: toml::Table = header["config_toml"].as_str().unwrap().parse().unwrap();
+    let infer = table["session"]["infer"].as_table().unwrap().clone();
+    let mut infer = infer;
+    assert_eq!(infer.remove("credit_once"), Some(toml::Value::Boolean(false)));
+    table["session"].as_table_mut().unwrap().insert("infer".into(), infer.into());
+    header["config_toml"] = toml::to_string(&table).unwrap().into();
+    header["version"] = 3.into();
+    let old = dir.join("old.jsonl");
+    std::fs::write(&old, format!("{header}\n{rest}")).unwrap();
+    // (The checkpoint's bytes hold the header's config, edited here, so
+    // the belief is what is compared.)
+    let mut belief = |version: u32| {
+        header["version"] = version.into();
+        std::fs::write(&old, format!("{header}\n{rest}")).unwrap();
+        let log = FeedbackLog::load(&old).unwrap();
+        let net = logged_model(&old, &log, Some(&model)).unwrap();
+        let (learner, _) = replay(&old, &log, net, None).unwrap();
+        learner.belief().unwrap().mean()
+    };
+    let (mean, _) = finished.belief.clone().unwrap();
+    assert_eq!(belief(3), mean, "v3 replay differs");
+    // Read as version 4 (each pick judged once), the same log gives another belief.
+    assert_ne!(belief(4), mean);
     std::fs::remove_dir_all(dir).ok();
 }
 

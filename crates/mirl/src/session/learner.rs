@@ -12,7 +12,7 @@ use crate::checkpoint::{self, CheckpointMeta};
 use crate::config::{Config, PretrainTasks, SessionConfig};
 use crate::credit::CreditWindow;
 use crate::feedback_log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256, sha256_hex};
-use crate::infer::{CreditedPick, Posterior};
+use crate::infer::{Posterior, credit_picks};
 use crate::learner::Learner;
 use crate::nn::{ActorCritic, FusedMlp};
 use crate::rollout::HeldStep;
@@ -91,6 +91,8 @@ struct ShownStep {
     picked: Option<usize>,
     /// Its credited feedback so far.
     credited: f64,
+    /// `infer`: the share of its pick no signal has taken (1: none spoke of it).
+    unjudged: f64,
     shown_at: f64,
     shown_until: Option<f64>,
 }
@@ -375,6 +377,7 @@ impl SessionLearner {
             held,
             picked,
             credited: 0.0,
+            unjudged: 1.0,
             shown_at: time,
             shown_until: None,
         });
@@ -413,16 +416,26 @@ impl SessionLearner {
             }
             Rule::Infer(infer) => {
                 // A signal is about one of the picks it credits (a person
-                // judging picks says nothing of moves).
-                let picks: Vec<CreditedPick> = credits
-                    .iter()
-                    .filter_map(|c| {
-                        let shown = self.shown.get_mut((c.step - first) as usize)?;
+                // judging picks says nothing of moves), each pick judged once.
+                let mut in_window: Vec<(usize, f64, u64)> = Vec::new();
+                for c in &credits {
+                    if let Some(shown) = self.shown.get_mut((c.step - first) as usize) {
                         // Marks it as spoken about (a silence model reads the others).
                         shown.credited += c.weight;
-                        Some(CreditedPick { kind: shown.picked?, weight: c.weight })
-                    })
-                    .collect();
+                        if let Some(kind) = shown.picked {
+                            in_window.push((kind, c.weight, c.step));
+                        }
+                    }
+                }
+                let once = infer.1.config().credit_once;
+                let shown = &mut self.shown;
+                let picks = credit_picks(
+                    once,
+                    shown.iter_mut().filter_map(|s| {
+                        let &(kind, weight, _) = in_window.iter().find(|p| p.2 == s.index)?;
+                        Some((kind, weight, &mut s.unjudged))
+                    }),
+                );
                 if infer.1.observe(value > 0.0, &picks) {
                     self.updates += 1;
                 }
@@ -581,9 +594,14 @@ impl SaveCheck {
 /// The config a log's session ran with, read by its format version's
 /// rules: a version-1 log kept the credit window and Deep TAMER's settings
 /// under `[teachers]`, and ran a `linear` learning-rate schedule as
-/// constant (a session has no end to decay to), so it replays as it ran.
+/// constant (a session has no end to decay to); a log before version 4
+/// credited every pick in a window by its window credit alone
+/// (`credit_once = false`). So each replays as it ran.
 pub fn logged_config(path: &Path, header: &Header) -> Result<Config, SessionError> {
     let mut config = Config::from_toml(&header.config_toml, path)?;
+    if header.version <= 3 {
+        config.session.infer.credit_once = false;
+    }
     if header.version == 1 {
         let t = &config.teachers;
         config.session =
