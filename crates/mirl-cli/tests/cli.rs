@@ -95,6 +95,49 @@ fn bench_env_prints_one_json_line() {
 }
 
 #[test]
+fn a_run_that_cannot_fit_the_address_space_limit_is_refused_before_it_starts() {
+    // Issue 23: 64 workers and 10^6 particles passed `config check` with an
+    // estimate of 46.6 MiB, then aborted under a 1 GiB limit ("memory
+    // allocation of 12000000 bytes failed"). Under `ulimit -v` the estimate
+    // is held against the address space the process may use.
+    let dir = scratch("address-space");
+    let big = dir.join("big.toml");
+    std::fs::write(
+        &big,
+        "[personalise]\nworkers = 64\n\n[personalise.infer]\nparticles = 1000000\n",
+    )
+    .unwrap();
+    let under_limit = |args: &[&str]| {
+        Command::new("sh")
+            .arg("-c")
+            .arg("ulimit -v 1048576 && exec \"$0\" \"$@\"")
+            .arg(env!("CARGO_BIN_EXE_mirl"))
+            .args(args)
+            .current_dir(repo())
+            .output()
+            .unwrap()
+    };
+    let out = under_limit(&["config", "check", big.to_str().unwrap()]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    for needle in
+        ["address-space limit (ulimit -v)", "personalise.infer.particles", "personalise.workers"]
+    {
+        assert!(stderr.contains(needle), "{needle}: {stderr}");
+    }
+    // The study itself stops there too, before it allocates anything.
+    let out = under_limit(&["exp", "personalise", "--config", big.to_str().unwrap(), "--quiet"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("address-space limit") && !stderr.contains("memory allocation"));
+    // A config that fits passes under the same limit.
+    let out = under_limit(&["config", "check", "configs/personalise-smoke.toml"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn bad_configs_get_clear_errors() {
     let dir = std::env::temp_dir().join(format!("mirl-cli-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

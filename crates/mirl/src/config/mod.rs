@@ -55,8 +55,8 @@ pub enum ConfigProblem {
     /// The run would allocate more than it may.
     #[error(
         "this config would need about {estimate} of memory ({jobs} jobs at once; largest: \
-         {parts}), over {limit}: make those fields smaller (or set experiment.workers / \
-         teachers.workers to run fewer jobs at once)"
+         {parts}), over {limit}: make those fields smaller (or set experiment.workers, \
+         teachers.workers or personalise.workers to run fewer jobs at once)"
     )]
     TooLarge {
         /// The estimate, as GiB.
@@ -119,18 +119,22 @@ impl Config {
         self.teachers.validate().map_err(|e| e.within("teachers"))?;
         self.session.validate().map_err(|e| e.within("session"))?;
         self.personalise.validate().map_err(|e| e.within("personalise"))?;
-        self.check_memory(memory::machine_memory())
+        let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
+        let jobs = memory::estimate(self, cores).jobs;
+        self.check_memory(memory::memory_limit(jobs))
     }
 
     /// Refuses a config whose run is estimated (see [`memory`]) to need more
-    /// than [`memory::MEMORY_CAP_BYTES`] or more than `machine` bytes.
-    pub fn check_memory(&self, machine: Option<u64>) -> Result<(), ConfigProblem> {
+    /// than [`memory::MEMORY_CAP_BYTES`] or more than `limit` allows.
+    pub fn check_memory(&self, limit: Option<memory::MemoryLimit>) -> Result<(), ConfigProblem> {
         let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
         let estimate = memory::estimate(self, cores);
         let total = estimate.total();
         let cap = memory::MEMORY_CAP_BYTES as f64;
-        let limit = match machine.map(|m| m as f64) {
-            Some(m) if m < cap && total > m => format!("this machine's {}", memory::gib(m)),
+        let limit = match limit {
+            Some(m) if (m.bytes as f64) < cap && total > m.bytes as f64 => {
+                format!("{} ({} may be used)", m.what, memory::gib(m.bytes as f64))
+            }
             _ if total > cap => format!("mirl's cap of {} per run", memory::gib(cap)),
             _ => return Ok(()),
         };
