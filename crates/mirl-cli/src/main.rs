@@ -119,6 +119,12 @@ enum Command {
         /// Seed of the evaluation episodes.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Score the robot by these weights, one per fruit type (`0,1,0`: a
+        /// person who likes only the second type), instead of what it was
+        /// taught (a personalised `infer` checkpoint's inferred preference)
+        /// or the config's personalisation task.
+        #[arg(long, value_name = "W1,W2,...", allow_hyphen_values = true)]
+        weights: Option<String>,
     },
     /// Teach the robot yourself: watch it in the terminal and approve (↑ or y) or disapprove
     /// (↓ or n) what it does; it learns as it goes. Quitting saves the personalised checkpoint.
@@ -437,9 +443,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Baseline { run } => {
             runs::single_phase(&run.config.load()?, Phase::Baseline, run.seed, &run.out, None)
         }
-        Command::Eval { config, model, tasks, profiles, episodes, greedy, seed } => {
+        Command::Eval { config, model, tasks, profiles, episodes, greedy, seed, weights } => {
             let config = runs::config_for(&model, config.as_deref())?;
-            runs::eval(&config, &model, &tasks, profiles, episodes, greedy, seed)
+            let weights = weights.as_deref().map(runs::parse_weights).transpose()?;
+            let options = runs::EvalOptions { tasks, profiles, episodes, greedy, seed, weights };
+            runs::eval(&config, &model, &options)
         }
         Command::Teach { model, config, learner, speed, log, out, seed, resume } => {
             teach::teach(teach::TeachArgs {

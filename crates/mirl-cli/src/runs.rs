@@ -367,42 +367,89 @@ pub fn config_for(model: &Path, config: Option<&Path>) -> Result<Config> {
         .with_context(|| format!("the config stored in {} does not load", model.display()))
 }
 
-pub fn eval(
-    config: &Config,
-    model: &Path,
-    tasks: &str,
-    profiles: usize,
-    episodes: Option<usize>,
-    greedy: bool,
-    seed: u64,
-) -> Result<()> {
-    let personalisation = match tasks {
+/// `--weights W1,W2,...`: one finite weight per fruit type.
+pub fn parse_weights(text: &str) -> Result<Vec<f32>> {
+    text.split(',')
+        .map(|part| {
+            let w: f32 = part.trim().parse().with_context(|| {
+                format!("--weights {text:?}: {part:?} is not a number; write e.g. 0.6,0.3,-0.5")
+            })?;
+            anyhow::ensure!(w.is_finite(), "--weights {text:?}: {part:?} is not finite");
+            Ok(w)
+        })
+        .collect()
+}
+
+/// What `mirl eval` evaluates, as its flags say.
+pub struct EvalOptions {
+    /// `personalisation`, `pretraining` or `held-out`.
+    pub tasks: String,
+    /// Held-out profiles to draw.
+    pub profiles: usize,
+    /// Episodes instead of the config's.
+    pub episodes: Option<usize>,
+    /// The most probable action.
+    pub greedy: bool,
+    /// Seed of the episodes.
+    pub seed: u64,
+    /// `--weights`: a person's own weights to score by.
+    pub weights: Option<Vec<f32>>,
+}
+
+pub fn eval(config: &Config, model: &Path, options: &EvalOptions) -> Result<()> {
+    let EvalOptions { tasks, profiles, episodes, greedy, seed, weights } = options;
+    let (profiles, greedy, seed) = (*profiles, *greedy, *seed);
+    let personalisation = match tasks.as_str() {
         "personalisation" => true,
         "pretraining" | "held-out" => false,
         other => bail!("--tasks {other:?}: use `personalisation`, `pretraining` or `held-out`"),
     };
     let held_out = tasks == "held-out";
     anyhow::ensure!(!held_out || profiles > 0, "--profiles must be at least 1");
+    let k = config.world.fruit_type_count();
+    if let Some(w) = weights {
+        anyhow::ensure!(
+            personalisation,
+            "--weights scores the personalisation task; leave out --tasks {tasks}"
+        );
+        anyhow::ensure!(
+            w.len() == k,
+            "--weights has {} weights; this world has {k} fruit types ({})",
+            w.len(),
+            config.world.fruit_types.join(", ")
+        );
+    }
     let (mut net, meta) = checkpoint::load(model, &config.network_shape(), config.a2c.optimizer)?;
     let mut config = config.clone();
     if let Some(n) = episodes {
-        anyhow::ensure!(n > 0, "--episodes must be at least 1");
-        config.experiment.eval_episodes = n;
+        anyhow::ensure!(*n > 0, "--episodes must be at least 1");
+        config.experiment.eval_episodes = *n;
     }
     let mode = if greedy { PolicyMode::Greedy } else { PolicyMode::Stochastic };
     let range = match config.experiment.pretrain_tasks {
         PretrainTasks::AnyPreference(range) => range,
         PretrainTasks::OneHot => WeightRange::default(),
     };
-    let k = config.world.fruit_type_count();
     let told = meta.preference.as_deref().filter(|_| personalisation);
+    let task = config.tasks.personalisation(&config.world)?;
+    // What its returns are counted by, and that said in words.
+    let (scored_by, scored_as): (Vec<f32>, String) = match (weights, told) {
+        (Some(w), _) => (w.clone(), "your --weights".into()),
+        (None, Some(t)) => {
+            (t.to_vec(), "the preference it was taught (inferred in its session)".into())
+        }
+        (None, None) => {
+            (task.weights.clone(), "the config's personalisation task (tasks.preferences)".into())
+        }
+    };
     let report = if held_out {
         let drawn = mirl::profiles::held_out(range, k, profiles, seed);
         phase::evaluate_told(&config, &mut net, seed, &drawn, mode)?
-    } else if let Some(told) = told {
-        phase::evaluate_personalised(&config, &mut net, seed, told, mode)?
+    } else if !personalisation {
+        phase::evaluate_on(&config, &mut net, seed, false, mode)?
     } else {
-        phase::evaluate_on(&config, &mut net, seed, personalisation, mode)?
+        let told = told.map_or_else(|| task.descriptor.clone(), <[f32]>::to_vec);
+        phase::evaluate_personalised(&config, &mut net, seed, &told, &scored_by, mode)?
     };
     println!(
         "{} ({} phase, {} steps): {} episodes, {:?} policy",
@@ -412,9 +459,15 @@ pub fn eval(
         report.episodes,
         mode
     );
+    let show = |w: &[f32]| w.iter().map(|w| format!("{w:+.2}")).collect::<Vec<_>>().join(", ");
     if let Some(told) = told {
-        let told: Vec<String> = told.iter().map(|w| format!("{w:+.2}")).collect();
-        println!("  told the preference the session inferred: ({})", told.join(", "));
+        println!("  told the preference the session inferred: ({})", show(told));
+    }
+    if personalisation {
+        println!("  scored by {scored_as}: ({})", show(&scored_by));
+        if weights.is_none() && told.is_some() {
+            println!("  (to score it by what a person wants, pass --weights W1,W2,...)");
+        }
     }
     println!(
         "  mean return {:.3}, {:.2} fruits an episode",

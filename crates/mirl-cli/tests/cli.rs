@@ -539,6 +539,70 @@ fn scripted_session(out: &Path) -> (PathBuf, PathBuf) {
 }
 
 #[test]
+fn eval_scores_a_personalised_robot_by_what_it_was_taught_or_by_weights() {
+    // Issue 23: a person taught "only apples"; `mirl eval` scored the
+    // robot by the config's task (the paper's 0.6 / 0.3 / 0.1). Now by its
+    // inferred preference, or a person's own with --weights, and it says which.
+    use mirl::session::{LiveSession, SessionOptions, Shown};
+    let out = scratch("eval-taught");
+    let dir = out.to_str().unwrap();
+    let pre = mirl(&["pretrain", "--config", "configs/personalise-smoke.toml", "--out", dir]);
+    assert!(pre.status.success(), "{}", text(&pre.stderr));
+    let model = out.join("pretrain.safetensors");
+    let config = mirl::Config::load(&repo().join("configs/personalise-smoke.toml")).unwrap();
+    let checkpoint = out.join("personalised.safetensors");
+    let mut session = LiveSession::start(SessionOptions {
+        config,
+        learner: mirl::Learner::Infer,
+        model_path: model.clone(),
+        log_path: out.join("feedback.jsonl"),
+        checkpoint_path: checkpoint.clone(),
+        env_seed: 1,
+        learner_seed: 2,
+        learner_delay: std::time::Duration::ZERO,
+        lockstep: true,
+    })
+    .unwrap();
+    let mut t = 0.0;
+    for _ in 0..600 {
+        t += 0.25;
+        if let Shown::Step { picked: Some(kind), .. } = session.advance(t).unwrap() {
+            session.signal(if kind == 1 { 1.0 } else { -1.0 }, t + 0.4).unwrap();
+        }
+        session.poll().unwrap();
+    }
+    let finished = session.finish(t + 0.5).unwrap();
+    let (mean, _) = finished.belief.unwrap();
+    assert!(mean[1] > 0.0 && mean[0] < 0.0 && mean[2] < 0.0, "{mean:?}");
+    let model = checkpoint.to_str().unwrap();
+    let taught = mirl(&["eval", "--model", model, "--episodes", "32"]);
+    let stdout = text(&taught.stdout);
+    assert!(taught.status.success(), "{}", text(&taught.stderr));
+    assert!(stdout.contains("scored by the preference it was taught"), "{stdout}");
+    assert!(stdout.contains("pass --weights"), "{stdout}");
+    let theirs = mirl(&["eval", "--model", model, "--episodes", "32", "--weights", "-1,1,-1"]);
+    let stdout2 = text(&theirs.stdout);
+    assert!(theirs.status.success(), "{}", text(&theirs.stderr));
+    assert!(stdout2.contains("scored by your --weights: (-1.00, +1.00, -1.00)"), "{stdout2}");
+    // Scored by "only apples", the oracle picks the 2 apples of this world.
+    assert!(
+        stdout2.contains("oracle (the best return of each of these episodes) 2.000"),
+        "{stdout2}"
+    );
+    for (weights, needle) in
+        [("1,2", "has 2 weights; this world has 3"), ("1,x,0", "is not a number")]
+    {
+        let bad = mirl(&["eval", "--model", model, "--weights", weights]);
+        assert!(
+            !bad.status.success() && text(&bad.stderr).contains(needle),
+            "{}",
+            text(&bad.stderr)
+        );
+    }
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
 fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
     let out = scratch("replay");
     let (log, model) = scripted_session(&out);

@@ -107,11 +107,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (b, a) = match &after_meta.preference {
         // Before: told the prior's mean (it knows nothing); after: the posterior's.
         Some(told) => {
+            // Scored by the simulated person's own weights.
             let prior = config.session.infer.prior;
             let nothing = vec![(prior.low + prior.high) / 2.0; told.len()];
+            let wants = &config.tasks.preferences;
             (
-                evaluate_personalised(&eval_config, &mut before, 0, &nothing, mode)?,
-                evaluate_personalised(&eval_config, &mut after, 0, told, mode)?,
+                evaluate_personalised(&eval_config, &mut before, 0, &nothing, wants, mode)?,
+                evaluate_personalised(&eval_config, &mut after, 0, told, wants, mode)?,
             )
         }
         None => (

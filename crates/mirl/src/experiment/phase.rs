@@ -112,19 +112,20 @@ pub fn evaluate_on(
     evaluate_tasks(config, net, &tasks, mode, stream.seed(seed))
 }
 
-/// Evaluates `net` on the personalisation task told `told` (an `infer`
-/// checkpoint's inferred preference) instead of the task's descriptor:
-/// the same episodes as [`evaluate_on`]'s.
+/// Evaluates `net` told `told` (an `infer` checkpoint's inferred
+/// preference) instead of the personalisation task's descriptor, its
+/// returns counted by `weights` (what it was taught, or a person's own)
+/// instead of the task's: the same episodes as [`evaluate_on`]'s.
 pub fn evaluate_personalised(
     config: &Config,
     net: &mut FusedMlp,
     seed: u64,
     told: &[f32],
+    weights: &[f32],
     mode: PolicyMode,
 ) -> Result<EvalReport, ExperimentError> {
     let k = config.world.fruit_type_count();
-    let task = config.tasks.personalisation(&config.world)?;
-    let task = mirl_env::Task::new("personalisation", task.weights, told.to_vec(), k)?;
+    let task = mirl_env::Task::new("personalisation", weights.to_vec(), told.to_vec(), k)?;
     let tasks = TaskSet::single(task, k)?;
     let stream = Stream::EvalEnv { personalisation: true, greedy: mode == PolicyMode::Greedy };
     evaluate_tasks(config, net, &tasks, mode, stream.seed(seed))
