@@ -406,3 +406,131 @@ async fn a_study_session_ends_at_its_time_limit_and_out_of_turn_messages_are_ref
     drop(served);
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dropped_page_ends_its_step_s_display_and_reconnecting_gives_back_no_time() {
+    // Issue 23: nothing closed the display of the step on screen when a
+    // page dropped (it kept its credit through the gap), and every
+    // reconnection without activity took the credit gap (4 s) off the
+    // time used, so a session could run past its limit.
+    let dir = scratch("serve-reconnect");
+    let model = model(&dir);
+    let study = format!(
+        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
+         [[study.conditions]]\nname = \"only\"\nmodel = {:?}\npace = 0.1\n",
+        model.display().to_string()
+    );
+    std::fs::write(dir.join("study.toml"), study).unwrap();
+    let out = dir.join("run");
+    let study_path = dir.join("study.toml");
+    let served = serve(&model, &out, 1, &["--study", study_path.to_str().unwrap()]);
+    let token = served.links[0].1.clone();
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "start"})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    for _ in 0..10 {
+        until(&mut socket, "frame", &mut clock, &mut shown).await;
+    }
+    drop(socket);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // Four reconnections that do nothing: each is told the same time left.
+    let mut left = Vec::new();
+    for _ in 0..4 {
+        let mut socket = join(&served.address, &token).await;
+        send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+        loop {
+            let m = next_json(&mut socket).await;
+            if m["type"] == "stage" {
+                left.push(m["remaining_seconds"].as_f64().unwrap());
+                break;
+            }
+        }
+        drop(socket);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(left.windows(2).all(|w| (w[0] - w[1]).abs() < 1e-9), "{left:?}");
+    assert!(left[0] < 60.0 - 0.9, "about a second was used: {left:?}");
+    // The log: the last step drawn left the screen when its page dropped,
+    // before the next connection's timeline (a credit window later) began.
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "frame", &mut clock, &mut shown).await;
+    until(&mut socket, "frame", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "finish"})).await;
+    until(&mut socket, "finished", &mut clock, &mut shown).await;
+    let log = FeedbackLog::load(&out.join("participants/p-001/feedback.jsonl")).unwrap();
+    let hidden: Vec<usize> = (0..log.records.len())
+        .filter(|&i| matches!(log.records[i], Record::Hidden { .. }))
+        .collect();
+    assert_eq!(hidden.len(), 1, "one drop with the robot on screen: {:?}", log.records);
+    let at = hidden[0];
+    let before = log.records[..at].iter().rev().find_map(|r| match r {
+        Record::Step { time, .. } | Record::Episode { time, .. } => Some(*time),
+        _ => None,
+    });
+    let after = log.records[at + 1..].iter().find_map(|r| match r {
+        Record::Step { time, .. } | Record::Episode { time, .. } => Some(*time),
+        _ => None,
+    });
+    let hidden_at = log.records[at].time().unwrap();
+    let (before, after) = (before.unwrap(), after.unwrap());
+    assert!(before <= hidden_at && hidden_at < before + 1.0, "{before} {hidden_at}");
+    assert!(after >= hidden_at + 4.0, "the next page's steps start a window later: {after}");
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_participant_who_dropped_out_gives_their_condition_to_the_next() {
+    // Issue 23: the balance counted consents and never decreased, so a
+    // study whose first participants of one condition dropped out stayed
+    // unbalanced in the data.
+    let dir = scratch("serve-balance");
+    let model = model(&dir);
+    let study = format!(
+        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
+         drop_after_minutes = 0.01\n\
+         [[study.conditions]]\nname = \"a\"\nmodel = {m:?}\n\
+         [[study.conditions]]\nname = \"b\"\nmodel = {m:?}\n",
+        m = model.display().to_string()
+    );
+    std::fs::write(dir.join("study.toml"), study).unwrap();
+    let out = dir.join("run");
+    let study_path = dir.join("study.toml");
+    let served = serve(&model, &out, 3, &["--study", study_path.to_str().unwrap()]);
+    let consent = |token: String| {
+        let address = served.address.clone();
+        async move {
+            let mut socket = join(&address, &token).await;
+            send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+            let (mut clock, mut shown) = (0.0, Vec::new());
+            until(&mut socket, "stage", &mut clock, &mut shown).await;
+            send(&mut socket, json!({"type": "consent", "agree": true})).await;
+            until(&mut socket, "stage", &mut clock, &mut shown).await;
+            socket
+        }
+    };
+    let condition = |id: &str| -> u64 {
+        let text = std::fs::read_to_string(out.join("participants").join(id).join("progress.json"));
+        let progress: Value = serde_json::from_str(&text.unwrap()).unwrap();
+        progress["condition"].as_u64().unwrap()
+    };
+    // The first consents (condition a) and goes away for good.
+    drop(consent(served.links[0].1.clone()).await);
+    assert_eq!(condition(&served.links[0].0), 0);
+    // Away longer than drop_after_minutes (0.6 s): the next gets a again.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let _second = consent(served.links[1].1.clone()).await;
+    assert_eq!(condition(&served.links[1].0), 0, "the dropout's place went to the next");
+    // One who is still here holds their place: the third gets b.
+    let _third = consent(served.links[2].1.clone()).await;
+    assert_eq!(condition(&served.links[2].0), 1);
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}

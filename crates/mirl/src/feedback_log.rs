@@ -41,6 +41,8 @@ pub const LOG_FORMAT: &str = "mirl-feedback-log";
 ///   `credit_once = false`, as it ran; one whose session set `forget` above
 ///   0 replays by the new `forget` (the old one did almost nothing) and may
 ///   not rebuild its checkpoint bit for bit, which `mirl replay` reports.
+///   A `hidden` record ends the display of the step on screen when a
+///   page's connection ends (`mirl serve`).
 pub const LOG_VERSION: u32 = 4;
 
 /// The first 12 characters of a hash, for people to compare by eye. A
@@ -128,6 +130,14 @@ pub enum Record {
         /// The written file's SHA-256 (hex).
         sha256: String,
     },
+    /// The front end stopped showing the robot at `time` (a page's
+    /// connection ended): the step on screen left it then, so a signal
+    /// after the page comes back is not credited to it for the time the
+    /// page was gone.
+    Hidden {
+        /// When the display ended.
+        time: f64,
+    },
     /// The session was continued after an interruption: whatever was on
     /// screen stopped being shown before `time`.
     Resumed {
@@ -150,6 +160,7 @@ impl Record {
             | Record::Signal { time, .. }
             | Record::Save { time, .. }
             | Record::Resumed { time }
+            | Record::Hidden { time }
             | Record::End { time } => Some(*time),
             Record::Saved { .. } => None,
         }

@@ -112,7 +112,7 @@ struct Server {
     /// One robot per condition (one in all without a study).
     robots: Vec<Robot>,
     study: Option<Arc<Study>>,
-    counts: Arc<Mutex<Vec<usize>>>,
+    roster: Arc<participant::Roster>,
     seed: u64,
     connections: AtomicU64,
     started: Instant,
@@ -130,7 +130,7 @@ impl Server {
             id: p.entry.id.clone(),
             dir: p.dir.clone(),
             study: self.study.clone(),
-            counts: self.counts.clone(),
+            roster: self.roster.clone(),
             plan: self.plan(p),
             status: p.status.clone(),
         };
@@ -237,21 +237,25 @@ pub fn serve(args: ServeArgs) -> Result<()> {
             })
         })
         .collect();
-    // Conditions already given (a restarted study keeps its balance).
-    let mut counts = vec![0; robots.len()];
+    // Conditions already given (a restarted study keeps its balance; a
+    // participant not seen since counts as seen at the restart).
+    let started = Instant::now();
     for p in &participants {
         let progress = Progress::read(&p.dir).map_err(anyhow::Error::msg)?;
-        if let Some(c) = progress.condition.and_then(|c| counts.get_mut(c)) {
-            *c += 1;
-        }
         if let Ok(mut status) = p.status.lock() {
             status.stage = Some(progress.stage);
+            status.condition_index = progress.condition;
+            status.last_seen = Some(started);
             status.condition = progress
                 .condition
                 .and_then(|c| study.as_ref().and_then(|s| s.conditions.get(c)))
                 .map(|c| c.name.clone());
         }
     }
+    let roster = Arc::new(participant::Roster {
+        statuses: participants.iter().map(|p| p.status.clone()).collect(),
+        consenting: Mutex::new(()),
+    });
     let server = Arc::new(Server {
         by_token: participants.iter().map(|p| (p.entry.token.clone(), p.clone())).collect(),
         participants,
@@ -259,10 +263,10 @@ pub fn serve(args: ServeArgs) -> Result<()> {
         out: args.out.clone(),
         robots,
         study,
-        counts: Arc::new(Mutex::new(counts)),
+        roster,
         seed: args.seed,
         connections: AtomicU64::new(0),
-        started: Instant::now(),
+        started,
     });
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -20,7 +20,7 @@ use mirl::session::{LiveSession, Notice, SessionError, SessionOptions, Shown};
 use tokio::sync::mpsc::UnboundedSender;
 
 use super::protocol::{DEFAULT_PACE, FromPage, ToPage};
-use super::study::{Progress, Stage, Study, balanced};
+use super::study::{Holder, Progress, Stage, Study, balanced, holding};
 
 /// What a participant's thread is told.
 pub enum Inbound {
@@ -60,6 +60,54 @@ pub struct Status {
     pub steps: u64,
     /// Minutes of the session so far (the page's clock).
     pub minutes: f64,
+    /// Their condition's index (for the balance).
+    #[serde(skip)]
+    pub condition_index: Option<usize>,
+    /// When a page of theirs was last connected (the server's start for
+    /// one not seen since).
+    #[serde(skip)]
+    pub last_seen: Option<Instant>,
+}
+
+impl Status {
+    /// How the balance sees them (none before they have a condition).
+    pub fn holder(&self) -> Option<Holder> {
+        Some(Holder {
+            condition: self.condition_index?,
+            stage: self.stage?,
+            away: (!self.connected).then(|| self.last_seen.map_or(Duration::MAX, |t| t.elapsed())),
+        })
+    }
+}
+
+/// Every participant's status, and the lock under which one consents at a
+/// time (each sees the others' conditions as they are).
+pub struct Roster {
+    pub statuses: Vec<Arc<Mutex<Status>>>,
+    pub consenting: Mutex<()>,
+}
+
+impl Roster {
+    /// Participants per condition who hold a place in the balance now.
+    pub fn holding(&self, study: &Study) -> Vec<usize> {
+        let holders: Vec<Holder> =
+            self.statuses.iter().filter_map(|s| s.lock().ok().and_then(|s| s.holder())).collect();
+        let drop_after = Duration::from_secs_f64(study.drop_after_minutes * 60.0);
+        holding(&holders, study.conditions.len(), drop_after)
+    }
+
+    /// Participants per condition who were given it, dropped out or not.
+    pub fn assigned(&self, conditions: usize) -> Vec<usize> {
+        let mut counts = vec![0; conditions];
+        for s in &self.statuses {
+            if let Some(c) = s.lock().ok().and_then(|s| s.condition_index)
+                && let Some(n) = counts.get_mut(c)
+            {
+                *n += 1;
+            }
+        }
+        counts
+    }
 }
 
 /// Everything a participant's thread needs.
@@ -67,8 +115,8 @@ pub struct Setup {
     pub id: String,
     pub dir: PathBuf,
     pub study: Option<Arc<Study>>,
-    /// Participants per condition so far (shared by every thread).
-    pub counts: Arc<Mutex<Vec<usize>>>,
+    /// Every participant, for the balance of conditions.
+    pub roster: Arc<Roster>,
     pub plan: Plan,
     pub status: Arc<Mutex<Status>>,
 }
@@ -129,6 +177,18 @@ struct Connection {
     /// time `page_zero` maps to.
     base: f64,
     page_zero: Option<f64>,
+    /// The latest page time the page sent, and when it arrived: where the
+    /// page's clock stood when its connection ended.
+    last_heard: Option<(f64, Instant)>,
+}
+
+impl Connection {
+    /// The session time of the page's clock now, from the last time it sent.
+    fn now(&self) -> Option<f64> {
+        let (t, at) = self.last_heard?;
+        let zero = self.page_zero.unwrap_or(t);
+        Some(self.base + (t - zero).max(0.0) + at.elapsed().as_secs_f64())
+    }
 }
 
 struct Driver {
@@ -139,8 +199,13 @@ struct Driver {
     /// Session seconds used before this thread began (from `progress.json`).
     used_before: f64,
     /// Seconds the session's timeline skipped at reconnections (the credit
-    /// gap): not the participant's time.
+    /// gap) and then went past: not the participant's time.
     gaps: f64,
+    /// The last reconnection's skip: the time it put the timeline at, and
+    /// the seconds skipped. Counted in `gaps` only once something was
+    /// recorded after it; a connection that recorded nothing leaves the
+    /// timeline there, so the next skips no further.
+    skip: Option<(f64, f64)>,
     saved_progress_at: Instant,
     session: Option<LiveSession>,
     connection: Option<Connection>,
@@ -176,6 +241,7 @@ impl Driver {
             condition: progress.condition,
             used_before: progress.used_seconds,
             gaps: 0.0,
+            skip: None,
             saved_progress_at: Instant::now(),
             setup,
             session: None,
@@ -219,7 +285,11 @@ impl Driver {
     /// Seconds of the session the participant has used.
     fn used(&self) -> f64 {
         let now = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
-        self.used_before + (now - self.gaps).max(0.0)
+        let skipped = match self.skip {
+            Some((to, gap)) if now >= to => gap,
+            _ => 0.0,
+        };
+        self.used_before + (now - self.gaps - skipped).max(0.0)
     }
 
     /// Moves to `stage`, on disk first (a restart finds them there).
@@ -262,6 +332,10 @@ impl Driver {
             .and_then(|c| self.setup.study.as_ref().and_then(|s| s.conditions.get(c)))
             .map(|c| c.name.clone());
         status.connected = self.connection.is_some();
+        status.condition_index = self.condition;
+        if status.connected {
+            status.last_seen = Some(Instant::now());
+        }
         if let Some(session) = &self.session {
             status.signals = session.stats().signals();
             status.steps = session.stats().steps;
@@ -286,6 +360,7 @@ impl Driver {
         match &mut self.connection {
             Some(c) => {
                 let zero = *c.page_zero.get_or_insert(t);
+                c.last_heard = Some((t, Instant::now()));
                 c.base + (t - zero).max(0.0)
             }
             None => self.session.as_ref().map_or(0.0, LiveSession::elapsed),
@@ -312,8 +387,15 @@ impl Driver {
         match inbound {
             Inbound::Connected { conn, out } => self.connected(conn, out),
             Inbound::Disconnected { conn } => {
-                if self.connection.as_ref().is_some_and(|c| c.id == conn) {
-                    self.connection = None;
+                if let Some(c) = self.connection.take_if(|c| c.id == conn) {
+                    // The page stopped showing the robot now: the step on
+                    // its screen leaves it (no credit through the gap).
+                    let now = c.now();
+                    if let (Some(session), Some(now)) = (&mut self.session, now)
+                        && let Err(e) = session.hidden(now)
+                    {
+                        self.fail(&e);
+                    }
                 }
             }
             Inbound::Refused { conn, why } => self.send_to(conn, &ToPage::Error { message: why }),
@@ -331,11 +413,24 @@ impl Driver {
     fn connected(&mut self, conn: u64, out: UnboundedSender<String>) {
         // A later connection replaces an earlier one (the page reloaded, or
         // opened twice: the newest wins, the older one hears no more).
-        let base = self.session.as_ref().map_or(0.0, LiveSession::elapsed) + self.credit_gap;
-        if self.session.is_some() {
-            self.gaps += self.credit_gap;
-        }
-        self.connection = Some(Connection { id: conn, out, base, page_zero: None });
+        // Its timeline goes on a credit window later (no signal of the new
+        // page reaches a step of the old), once: a connection that recorded
+        // nothing leaves the timeline where the last skip put it.
+        let elapsed = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+        let base = match self.skip {
+            Some((to, _)) if elapsed < to => to,
+            skip => {
+                if let Some((_, gap)) = skip {
+                    // The timeline went past the last skip: it is spent.
+                    self.gaps += gap;
+                }
+                let gap = if self.session.is_some() { self.credit_gap } else { 0.0 };
+                self.skip = self.session.is_some().then_some((elapsed + gap, gap));
+                elapsed + self.credit_gap
+            }
+        };
+        let connection = Connection { id: conn, out, base, page_zero: None, last_heard: None };
+        self.connection = Some(connection);
         if let Some(finished) = &self.finished {
             self.send(finished);
             self.send_stage();
@@ -418,6 +513,7 @@ impl Driver {
             FromPage::Hello { t } => {
                 if let Some(c) = &mut self.connection {
                     c.page_zero.get_or_insert(t);
+                    c.last_heard = Some((t, Instant::now()));
                 }
             }
             FromPage::Shown { frame, t, received } => {
@@ -464,20 +560,21 @@ impl Driver {
             });
             return;
         }
-        let counts = self.setup.counts.clone();
-        let Ok(mut counts) = counts.lock() else { return };
-        let condition = balanced(&counts);
+        let Some(study) = self.setup.study.clone() else { return };
+        let roster = self.setup.roster.clone();
+        // One at a time, each seeing the conditions the others hold.
+        let Ok(_turn) = roster.consenting.lock() else { return };
+        let condition = balanced(&roster.holding(&study));
         self.condition = Some(condition);
-        if let Some(c) = self.setup.study.as_ref().and_then(|s| s.conditions.get(condition)) {
+        if let Some(c) = study.conditions.get(condition) {
             self.pace = c.pace;
         }
         match self.enter(Stage::Instructions) {
-            Ok(()) => {
-                if let Some(n) = counts.get_mut(condition) {
-                    *n += 1;
-                }
+            Ok(()) => self.publish(),
+            Err(e) => {
+                self.condition = None;
+                self.send(&ToPage::Error { message: e });
             }
-            Err(e) => self.send(&ToPage::Error { message: e }),
         }
     }
 
@@ -514,7 +611,7 @@ impl Driver {
     fn finish(&mut self) -> Result<(), SessionError> {
         self.write_delays();
         // The time used is the session's: keep it once the session is gone.
-        (self.used_before, self.gaps) = (self.used(), 0.0);
+        (self.used_before, self.gaps, self.skip) = (self.used(), 0.0, None);
         let Some(session) = self.session.take() else { return Ok(()) };
         let elapsed = session.elapsed();
         let finished = session.finish(elapsed)?;

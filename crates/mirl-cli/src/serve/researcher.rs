@@ -39,6 +39,9 @@ struct Overview {
     conditions: Vec<String>,
     /// Participants per condition so far.
     assigned: Vec<usize>,
+    /// Those who hold a place in the balance: finished, or still in the
+    /// study and not away longer than the study's `drop_after_minutes`.
+    holding: Vec<usize>,
 }
 
 fn overview(server: &Server) -> Overview {
@@ -52,13 +55,14 @@ fn overview(server: &Server) -> Overview {
             Row { id: p.entry.id.clone(), status, signals_per_minute }
         })
         .collect();
-    let conditions = server
+    let conditions: Vec<String> = server
         .study
         .as_ref()
         .map(|s| s.conditions.iter().map(|c| c.name.clone()).collect())
         .unwrap_or_default();
-    let assigned = server.counts.lock().map(|c| c.clone()).unwrap_or_default();
-    Overview { participants, conditions, assigned }
+    let assigned = server.roster.assigned(conditions.len());
+    let holding = server.study.as_ref().map(|s| server.roster.holding(s)).unwrap_or_default();
+    Overview { participants, conditions, assigned, holding }
 }
 
 pub(super) async fn status(
@@ -157,7 +161,9 @@ async function refresh() {
     rows.append(tr);
   }
   document.getElementById("assigned").textContent = o.conditions.length
-    ? "Assigned: " + o.conditions.map((c, i) => `${c} ${o.assigned[i]}`).join(", ") : "";
+    ? "Assigned: " + o.conditions.map((c, i) => `${c} ${o.assigned[i]}`).join(", ")
+      + "; holding a place (finished, or in the study and not away too long): "
+      + o.conditions.map((c, i) => `${c} ${o.holding[i]}`).join(", ") : "";
 }
 refresh(); setInterval(refresh, 2000);
 </script></body></html>

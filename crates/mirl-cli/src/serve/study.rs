@@ -5,9 +5,13 @@
 //! before they agree), the instructions, the session (its condition's
 //! robot, learner, pace and credit window, for at most the time limit), the
 //! questionnaire, and thanks. Conditions are assigned in balanced order: a
-//! participant who consents gets the condition fewest have had so far (the
-//! first such in the file's order). Where a participant is is kept in their
-//! folder (`progress.json`), so a restarted server puts them back there.
+//! participant who consents gets the condition fewest hold (the first such
+//! in the file's order), counting those who finished their session and
+//! those still in it, not those who consented and then stayed away longer
+//! than `drop_after_minutes` ([`holding`]): a study whose first
+//! participants of one condition drop out fills that condition again.
+//! Where a participant is is kept in their folder (`progress.json`), so a
+//! restarted server puts them back there.
 
 use std::path::{Path, PathBuf};
 
@@ -43,6 +47,12 @@ pub struct Study {
     pub minutes: f64,
     /// The conditions, assigned in balanced order.
     pub conditions: Vec<Condition>,
+    /// Minutes a participant who consented and has not finished their
+    /// session may be away (no page connected) and still hold their
+    /// condition's place in the balance; after that the next participant
+    /// may get it (they keep their condition if they come back).
+    #[serde(default = "default_drop_after")]
+    pub drop_after_minutes: f64,
     /// Asked at the end; the answers are kept beside the participant's log.
     #[serde(default)]
     pub questions: Vec<Question>,
@@ -66,6 +76,10 @@ pub struct Condition {
     /// The credit window (default: the model's config's `session.credit`).
     #[serde(default)]
     pub credit: Option<CreditWindow>,
+}
+
+fn default_drop_after() -> f64 {
+    15.0
 }
 
 fn default_pace() -> f64 {
@@ -116,6 +130,12 @@ impl Study {
     pub fn check(&self) -> Result<()> {
         if !(self.minutes.is_finite() && self.minutes > 0.0) {
             bail!("study.minutes must be a positive number of minutes, not {}", self.minutes);
+        }
+        if !(self.drop_after_minutes.is_finite() && self.drop_after_minutes > 0.0) {
+            bail!(
+                "study.drop_after_minutes must be a positive number of minutes, not {}",
+                self.drop_after_minutes
+            );
         }
         if self.conditions.is_empty() {
             bail!("study.conditions is empty: give at least one [[study.conditions]]");
@@ -238,8 +258,41 @@ impl Progress {
     }
 }
 
-/// The condition a newly consenting participant gets: the one fewest have
-/// (ties: the first), given how many each has.
+/// A participant who has a condition, as the balance sees them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Holder {
+    /// Their condition.
+    pub condition: usize,
+    /// Where they are.
+    pub stage: Stage,
+    /// How long no page of theirs has been connected (none: one is now).
+    pub away: Option<std::time::Duration>,
+}
+
+/// Participants per condition (`conditions` of them) who hold a place in
+/// the balance: those whose session is over (questionnaire, done), and
+/// those in consent, instructions or the session who are connected or have
+/// been away less than `drop_after`. Those away longer dropped out.
+pub fn holding(
+    holders: &[Holder],
+    conditions: usize,
+    drop_after: std::time::Duration,
+) -> Vec<usize> {
+    let mut counts = vec![0; conditions];
+    for h in holders {
+        let finished = matches!(h.stage, Stage::Questionnaire | Stage::Done);
+        let here = h.away.is_none_or(|away| away < drop_after);
+        if (finished || here)
+            && let Some(c) = counts.get_mut(h.condition)
+        {
+            *c += 1;
+        }
+    }
+    counts
+}
+
+/// The condition a newly consenting participant gets: the one fewest hold
+/// (ties: the first), given how many each holds.
 pub fn balanced(counts: &[usize]) -> usize {
     let fewest = counts.iter().copied().min().unwrap_or(0);
     counts.iter().position(|&c| c == fewest).unwrap_or(0)
@@ -250,7 +303,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn conditions_go_round_in_balanced_order() {
+    fn conditions_go_round_in_balanced_order_and_a_dropout_gives_back_its_place() {
         let mut counts = vec![0; 3];
         let order: Vec<usize> = (0..7)
             .map(|_| {
@@ -260,8 +313,36 @@ mod tests {
             })
             .collect();
         assert_eq!(order, [0, 1, 2, 0, 1, 2, 0]);
-        // One who left early makes room: the next gets the short condition.
-        assert_eq!(balanced(&[2, 1, 2]), 1);
+        // Six participants, two per condition. One of condition 1 finished
+        // and left (their place holds), one of condition 0 is teaching,
+        // one of condition 0 consented and has been away 20 minutes
+        // (dropped out): the next participant gets condition 0.
+        use std::time::Duration;
+        let minutes = |m: u64| Some(Duration::from_secs(60 * m));
+        let h = |condition, stage, away| Holder { condition, stage, away };
+        let holders = [
+            h(0, Stage::Session, None),
+            h(0, Stage::Instructions, minutes(20)),
+            h(1, Stage::Done, minutes(60)),
+            h(1, Stage::Session, minutes(2)),
+            h(2, Stage::Questionnaire, None),
+            h(2, Stage::Session, None),
+        ];
+        let counts = holding(&holders, 3, Duration::from_secs(15 * 60));
+        assert_eq!(counts, [1, 2, 2]);
+        assert_eq!(balanced(&counts), 0);
+        // Both of condition 0's first participants stayed away half an
+        // hour, condition 1's finished: counted by consents (before issue
+        // 23) it was [2, 1] and the next went to condition 1; they hold
+        // none, so the next goes to condition 0.
+        let gone = [
+            h(0, Stage::Session, minutes(30)),
+            h(0, Stage::Instructions, minutes(30)),
+            h(1, Stage::Done, None),
+        ];
+        assert_eq!(balanced(&[2, 1]), 1);
+        assert_eq!(holding(&gone, 2, Duration::from_secs(15 * 60)), [0, 1]);
+        assert_eq!(balanced(&holding(&gone, 2, Duration::from_secs(15 * 60))), 0);
     }
 
     fn study(questions: Vec<Question>) -> Study {
@@ -271,6 +352,7 @@ mod tests {
             instructions: "i".into(),
             minutes: 1.0,
             conditions: Vec::new(),
+            drop_after_minutes: 15.0,
             questions,
         }
     }

@@ -295,6 +295,7 @@ impl SessionLearner {
                 self.end_display(before_break);
                 self.ended = false;
             }
+            Record::Hidden { time } => self.end_display(*time),
             Record::End { time } => {
                 self.end_display(*time);
                 self.ended = true;
@@ -700,6 +701,31 @@ mod tests {
         let before = l.shown[3].credited;
         l.feed(&Record::Signal { value: -1.0, time: 9.2 }).unwrap();
         assert!(l.shown[3].credited < before, "the signal reached the step after the restart");
+    }
+
+    #[test]
+    fn a_page_that_dropped_ends_the_display_of_the_step_it_showed() {
+        // Issue 23: a pick shown at 10.0 s, the page reloads at 10.2 s, the
+        // next frame is drawn at 14.5 s and a signal comes at 15.5 s
+        // (window 11.5..15.3 s). Kept on screen until 14.5 s, the pick took
+        // 3.0 / 3.8 = 79 % of that signal; closed at 10.2 s, none of it.
+        let credit = |hidden: bool| {
+            let mut l = learner();
+            let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(5, 5), 0)] };
+            l.feed(&Record::Episode { index: 0, time: 9.75, layout, told: None }).unwrap();
+            l.feed(&Record::Step { index: 0, action: 1, time: 10.0, picked: None }).unwrap();
+            if hidden {
+                l.feed(&Record::Hidden { time: 10.2 }).unwrap();
+            }
+            l.feed(&Record::Step { index: 1, action: 1, time: 14.5, picked: None }).unwrap();
+            l.feed(&Record::Signal { value: 1.0, time: 15.5 }).unwrap();
+            (l.shown[0].credited, l.shown[1].credited)
+        };
+        let (before_reload, after) = credit(false);
+        assert!((before_reload - 3.0 / 3.8).abs() < 1e-9, "{before_reload}");
+        assert!((after - 0.8 / 3.8).abs() < 1e-9, "{after}");
+        let (before_reload, after_hidden) = credit(true);
+        assert_eq!((before_reload, after_hidden), (0.0, after));
     }
 
     #[test]

@@ -155,6 +155,9 @@ pub struct LiveSession {
     /// What [`LiveSession::prepare`] computed and the person has not yet
     /// been shown: its record waits for the time it is displayed.
     pending: Option<Pending>,
+    /// Whether a displayed step (or episode start) is on screen, not yet
+    /// ended by [`LiveSession::hidden`].
+    on_screen: bool,
 }
 
 /// A computed frame, not yet on screen.
@@ -332,6 +335,7 @@ impl LiveSession {
             learner_failed,
             notices: Vec::new(),
             pending: None,
+            on_screen: false,
         }
     }
 
@@ -409,7 +413,21 @@ impl LiveSession {
         };
         let time = self.time(elapsed);
         self.record(pending.record(time))?;
+        self.on_screen = true;
         Ok(true)
+    }
+
+    /// Records that the front end stopped showing the robot at `elapsed`
+    /// (a page's connection ended): the step on screen leaves it then, so
+    /// no later signal is credited to it for the time nobody saw it. Does
+    /// nothing when nothing is on screen (hidden already, or not begun).
+    pub fn hidden(&mut self, elapsed: f64) -> Result<(), SessionError> {
+        if !self.on_screen {
+            return Ok(());
+        }
+        let time = self.time(elapsed);
+        self.on_screen = false;
+        self.record(Record::Hidden { time })
     }
 
     /// What an `infer` robot is told this episode: a draw from the latest
