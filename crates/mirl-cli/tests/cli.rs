@@ -504,17 +504,26 @@ fn the_teachers_study_smoke_writes_its_table_and_figure() {
 }
 
 /// A scripted session (through the library: the screen needs a terminal)
-/// from a smoke pre-trained checkpoint; returns the log's path.
-fn scripted_session(out: &Path) -> (PathBuf, PathBuf) {
+/// from a robot pre-trained by `config`: a person who approves picks of
+/// type `liked` and disapproves the others, for `steps` steps, saving at
+/// step 100; returns the log's path, the pre-trained model's and what the
+/// session finished with.
+fn scripted_session(
+    out: &Path,
+    config: &str,
+    learner: mirl::Learner,
+    liked: usize,
+    steps: usize,
+) -> (PathBuf, PathBuf, mirl::session::Finished) {
     use mirl::session::{LiveSession, SessionOptions, Shown};
-    let pre = mirl(&["pretrain", "--config", "configs/smoke.toml", "--out", out.to_str().unwrap()]);
+    let pre = mirl(&["pretrain", "--config", config, "--out", out.to_str().unwrap()]);
     assert!(pre.status.success(), "{}", text(&pre.stderr));
     let model = out.join("pretrain.safetensors");
-    let config = mirl::Config::load(&repo().join("configs/smoke.toml")).unwrap();
+    let config = mirl::Config::load(&repo().join(config)).unwrap();
     let log = out.join("feedback.jsonl");
     let mut session = LiveSession::start(SessionOptions {
         config,
-        learner: mirl::Learner::A2c,
+        learner,
         model_path: model.clone(),
         log_path: log.clone(),
         checkpoint_path: out.join("personalised.safetensors"),
@@ -525,17 +534,17 @@ fn scripted_session(out: &Path) -> (PathBuf, PathBuf) {
     })
     .unwrap();
     let mut t = 0.0;
-    for i in 0..300 {
+    for i in 0..steps {
         t += 0.25;
         if let Shown::Step { picked: Some(kind), .. } = session.advance(t).unwrap() {
-            session.signal(if kind == 0 { 1.0 } else { -1.0 }, t + 0.4).unwrap();
+            session.signal(if kind == liked { 1.0 } else { -1.0 }, t + 0.4).unwrap();
         }
         if i == 100 {
             session.save(t + 0.1).unwrap();
         }
     }
-    session.finish(t + 0.5).unwrap();
-    (log, model)
+    let finished = session.finish(t + 0.5).unwrap();
+    (log, model, finished)
 }
 
 #[test]
@@ -543,35 +552,10 @@ fn eval_scores_a_personalised_robot_by_what_it_was_taught_or_by_weights() {
     // Issue 23: a person taught "only apples"; `mirl eval` scored the
     // robot by the config's task (the paper's 0.6 / 0.3 / 0.1). Now by its
     // inferred preference, or a person's own with --weights, and it says which.
-    use mirl::session::{LiveSession, SessionOptions, Shown};
     let out = scratch("eval-taught");
-    let dir = out.to_str().unwrap();
-    let pre = mirl(&["pretrain", "--config", "configs/personalise-smoke.toml", "--out", dir]);
-    assert!(pre.status.success(), "{}", text(&pre.stderr));
-    let model = out.join("pretrain.safetensors");
-    let config = mirl::Config::load(&repo().join("configs/personalise-smoke.toml")).unwrap();
+    let (_, _, finished) =
+        scripted_session(&out, "configs/personalise-smoke.toml", mirl::Learner::Infer, 1, 600);
     let checkpoint = out.join("personalised.safetensors");
-    let mut session = LiveSession::start(SessionOptions {
-        config,
-        learner: mirl::Learner::Infer,
-        model_path: model.clone(),
-        log_path: out.join("feedback.jsonl"),
-        checkpoint_path: checkpoint.clone(),
-        env_seed: 1,
-        learner_seed: 2,
-        learner_delay: std::time::Duration::ZERO,
-        lockstep: true,
-    })
-    .unwrap();
-    let mut t = 0.0;
-    for _ in 0..600 {
-        t += 0.25;
-        if let Shown::Step { picked: Some(kind), .. } = session.advance(t).unwrap() {
-            session.signal(if kind == 1 { 1.0 } else { -1.0 }, t + 0.4).unwrap();
-        }
-        session.poll().unwrap();
-    }
-    let finished = session.finish(t + 0.5).unwrap();
     let (mean, _) = finished.belief.unwrap();
     assert!(mean[1] > 0.0 && mean[0] < 0.0 && mean[2] < 0.0, "{mean:?}");
     let model = checkpoint.to_str().unwrap();
@@ -605,7 +589,7 @@ fn eval_scores_a_personalised_robot_by_what_it_was_taught_or_by_weights() {
 #[test]
 fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
     let out = scratch("replay");
-    let (log, model) = scripted_session(&out);
+    let (log, model, _) = scripted_session(&out, "configs/smoke.toml", mirl::Learner::A2c, 0, 300);
     let run = mirl(&["replay", log.to_str().unwrap(), "--model", model.to_str().unwrap()]);
     let stdout = text(&run.stdout);
     assert!(run.status.success(), "{}{stdout}", text(&run.stderr));

@@ -21,6 +21,21 @@ fn serve(model: &Path, out: &Path, participants: usize, extra: &[&str]) -> Serve
     support::serve(&args, out, participants)
 }
 
+/// `mirl serve --study` for `participants`, the study file's `[study]`
+/// body given (its conditions' models are `model`, as `{model}` in `body`).
+fn serve_study(
+    dir: &Path,
+    model: &Path,
+    body: &str,
+    participants: usize,
+) -> (Served, std::path::PathBuf) {
+    let study = body.replace("{model}", &format!("{:?}", model.display().to_string()));
+    let path = dir.join("study.toml");
+    std::fs::write(&path, study).unwrap();
+    let out = dir.join("run");
+    (serve(model, &out, participants, &["--study", path.to_str().unwrap()]), out)
+}
+
 type Socket =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
@@ -365,16 +380,10 @@ async fn floods_and_oversized_messages_are_refused_and_the_session_goes_on() {
 async fn a_study_session_ends_at_its_time_limit_and_out_of_turn_messages_are_refused() {
     let dir = scratch("serve-limit");
     let model = model(&dir);
-    let study = format!(
-        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 0.05\n\
-         [[study.conditions]]\nname = \"only\"\nmodel = {:?}\npace = 0.1\n\
-         [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n",
-        model.display().to_string()
-    );
-    std::fs::write(dir.join("study.toml"), study).unwrap();
-    let out = dir.join("run");
-    let study_path = dir.join("study.toml");
-    let served = serve(&model, &out, 1, &["--study", study_path.to_str().unwrap()]);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 0.05\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\npace = 0.1\n\
+                [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n";
+    let (served, out) = serve_study(&dir, &model, body, 1);
     let token = served.links[0].1.clone();
     let mut socket = join(&served.address, &token).await;
     send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
@@ -415,15 +424,9 @@ async fn a_dropped_page_ends_its_step_s_display_and_reconnecting_gives_back_no_t
     // time used, so a session could run past its limit.
     let dir = scratch("serve-reconnect");
     let model = model(&dir);
-    let study = format!(
-        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
-         [[study.conditions]]\nname = \"only\"\nmodel = {:?}\npace = 0.1\n",
-        model.display().to_string()
-    );
-    std::fs::write(dir.join("study.toml"), study).unwrap();
-    let out = dir.join("run");
-    let study_path = dir.join("study.toml");
-    let served = serve(&model, &out, 1, &["--study", study_path.to_str().unwrap()]);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\npace = 0.1\n";
+    let (served, out) = serve_study(&dir, &model, body, 1);
     let token = served.links[0].1.clone();
     let mut socket = join(&served.address, &token).await;
     send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
@@ -493,17 +496,11 @@ async fn a_participant_who_dropped_out_gives_their_condition_to_the_next() {
     // unbalanced in the data.
     let dir = scratch("serve-balance");
     let model = model(&dir);
-    let study = format!(
-        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
-         drop_after_minutes = 0.01\n\
-         [[study.conditions]]\nname = \"a\"\nmodel = {m:?}\n\
-         [[study.conditions]]\nname = \"b\"\nmodel = {m:?}\n",
-        m = model.display().to_string()
-    );
-    std::fs::write(dir.join("study.toml"), study).unwrap();
-    let out = dir.join("run");
-    let study_path = dir.join("study.toml");
-    let served = serve(&model, &out, 3, &["--study", study_path.to_str().unwrap()]);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
+                drop_after_minutes = 0.01\n\
+                [[study.conditions]]\nname = \"a\"\nmodel = {model}\n\
+                [[study.conditions]]\nname = \"b\"\nmodel = {model}\n";
+    let (served, out) = serve_study(&dir, &model, body, 3);
     let consent = |token: String| {
         let address = served.address.clone();
         async move {

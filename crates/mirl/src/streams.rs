@@ -274,6 +274,18 @@ mod tests {
     use super::*;
     use std::collections::HashMap;
 
+    /// The streams of a simulated inference run, from its seed.
+    const INFER: [Stream; 8] = [
+        Stream::InferPosterior,
+        Stream::InferJudge,
+        Stream::InferFaults,
+        Stream::InferEnv,
+        Stream::InferActing,
+        Stream::InferEval,
+        Stream::InferJudgeChanged,
+        Stream::InferFaultsChanged,
+    ];
+
     /// Every stream a `paper` seed and a `teachers` job draws from one base
     /// seed, as (name, seed), including the VecEnv's per-copy streams.
     fn study_streams(base: u64, people: usize, copies: usize) -> Vec<(String, u64)> {
@@ -293,16 +305,7 @@ mod tests {
             }
         }
         add(Stream::HeldOutProfiles);
-        for s in [
-            Stream::InferPosterior,
-            Stream::InferJudge,
-            Stream::InferFaults,
-            Stream::InferEnv,
-            Stream::InferActing,
-            Stream::InferEval,
-            Stream::InferJudgeChanged,
-            Stream::InferFaultsChanged,
-        ] {
+        for s in INFER {
             add(s);
         }
         for greedy in [false, true] {
@@ -359,16 +362,6 @@ mod tests {
         // run's base and the eight streams drawn from it, beside the robots'
         // told-the-truth evaluations. Two profiles that a person approves
         // alike used to replay one run (issue 23); now no two runs meet.
-        let infer = [
-            Stream::InferPosterior,
-            Stream::InferJudge,
-            Stream::InferFaults,
-            Stream::InferEnv,
-            Stream::InferActing,
-            Stream::InferEval,
-            Stream::InferJudgeChanged,
-            Stream::InferFaultsChanged,
-        ];
         let mut streams = Vec::new();
         for robot in [0u64, 1, 2] {
             for profile in 0..24 {
@@ -383,7 +376,7 @@ mod tests {
                             let base = run.seed(robot);
                             let name = format!("robot {robot} {run:?}");
                             streams.push((name.clone(), base));
-                            for s in infer {
+                            for s in INFER {
                                 streams.push((format!("{name} {s:?}"), s.seed(base)));
                             }
                         }
