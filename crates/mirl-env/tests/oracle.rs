@@ -31,28 +31,46 @@ fn exhaustive(world: &FruitWorld, memo: &mut Memo) -> f64 {
     best
 }
 
+/// Small random worlds for exhaustive search: 1 to 4 wide, up to two
+/// walls, a fruit or two of each type, 1 to 8 steps, sometimes a basket.
+struct SmallWorld {
+    heights: std::ops::Range<usize>,
+    types: std::ops::Range<usize>,
+    /// The chance of a basket, and its sizes.
+    capacity: (f64, std::ops::Range<u32>),
+}
+
+impl SmallWorld {
+    fn draw(&self, rng: &mut Pcg64Mcg, step_rewards: [f32; 4]) -> WorldConfig {
+        let (width, height) = (rng.random_range(1..5usize), rng.random_range(self.heights.clone()));
+        let types = rng.random_range(self.types.clone());
+        let walls: Vec<Cell> = (0..rng.random_range(0..3))
+            .map(|_| Cell(rng.random_range(0..width as u32), rng.random_range(0..height as u32)))
+            .collect();
+        WorldConfig {
+            width,
+            height,
+            fruit_types: (0..types).map(|t| format!("f{t}")).collect(),
+            fruits_per_type: rng.random_range(1..3),
+            max_steps: rng.random_range(1..9),
+            capacity: rng
+                .random_bool(self.capacity.0)
+                .then(|| rng.random_range(self.capacity.1.clone())),
+            step_reward: step_rewards[rng.random_range(0..4)],
+            walls,
+            ..WorldConfig::default()
+        }
+    }
+}
+
 #[test]
 fn the_oracle_is_the_best_of_every_action_sequence_on_small_worlds() {
     let mut rng = Pcg64Mcg::seed_from_u64(5);
     let mut cases = 0;
     while cases < 300 {
-        let (width, height) = (rng.random_range(1..5usize), rng.random_range(1..5usize));
-        let types = rng.random_range(1..4usize);
-        let fruit_types: Vec<String> = (0..types).map(|t| format!("f{t}")).collect();
-        let walls: Vec<Cell> = (0..rng.random_range(0..3))
-            .map(|_| Cell(rng.random_range(0..width as u32), rng.random_range(0..height as u32)))
-            .collect();
-        let config = WorldConfig {
-            width,
-            height,
-            fruit_types,
-            fruits_per_type: rng.random_range(1..3),
-            max_steps: rng.random_range(1..9),
-            capacity: rng.random_bool(0.3).then(|| rng.random_range(1..4)),
-            step_reward: [0.0, 0.0, -0.05, 0.02][rng.random_range(0..4)],
-            walls,
-            ..WorldConfig::default()
-        };
+        let kind = SmallWorld { heights: 1..5, types: 1..4, capacity: (0.3, 1..4) };
+        let config = kind.draw(&mut rng, [0.0, 0.0, -0.05, 0.02]);
+        let types = config.fruit_type_count();
         let weights: Vec<f32> = (0..types).map(|_| rng.random_range(-1.0..1.0)).collect();
         let task = Task::new("t", weights.clone(), vec![0.0; types], types).unwrap();
         let Ok(mut world) = FruitWorld::new(&config, &task) else { continue };
@@ -145,22 +163,9 @@ fn the_oracle_is_exact_from_layouts_that_put_the_robot_on_a_fruit() {
     let mut rng = Pcg64Mcg::seed_from_u64(23);
     let mut cases = 0;
     while cases < 300 {
-        let (width, height) = (rng.random_range(1..5usize), rng.random_range(1..4usize));
-        let types = rng.random_range(1..3usize);
-        let walls: Vec<Cell> = (0..rng.random_range(0..3))
-            .map(|_| Cell(rng.random_range(0..width as u32), rng.random_range(0..height as u32)))
-            .collect();
-        let config = WorldConfig {
-            width,
-            height,
-            fruit_types: (0..types).map(|t| format!("f{t}")).collect(),
-            fruits_per_type: rng.random_range(1..3),
-            max_steps: rng.random_range(1..9),
-            capacity: rng.random_bool(0.5).then(|| rng.random_range(1..3)),
-            step_reward: [0.0, -0.05, 0.02, 0.1][rng.random_range(0..4)],
-            walls,
-            ..WorldConfig::default()
-        };
+        let kind = SmallWorld { heights: 1..4, types: 1..3, capacity: (0.5, 1..3) };
+        let config = kind.draw(&mut rng, [0.0, -0.05, 0.02, 0.1]);
+        let (width, height, types) = (config.width, config.height, config.fruit_type_count());
         let weights: Vec<f32> = (0..types).map(|_| rng.random_range(-1.0..1.0)).collect();
         let task = Task::new("t", weights.clone(), vec![0.0; types], types).unwrap();
         let Ok(mut world) = FruitWorld::new(&config, &task) else { continue };
