@@ -51,8 +51,15 @@ pub struct TaskEval {
 impl TaskEval {
     /// The mean return as a share of the oracle's (none unless the oracle's is positive).
     pub fn oracle_fraction(&self) -> Option<f64> {
-        self.oracle_return.filter(|o| *o > 0.0).map(|o| self.mean_return / o)
+        oracle_fraction(self.mean_return, self.oracle_return)
     }
+}
+
+/// A mean return as a share of the oracle's mean on the same episodes (the
+/// spec's "% of oracle", as a fraction): none unless the oracle's mean is
+/// known and positive, the one rule for an undefined % everywhere.
+pub fn oracle_fraction(mean_return: f64, oracle_return: Option<f64>) -> Option<f64> {
+    oracle_return.filter(|&o| o > 0.0).map(|o| mean_return / o)
 }
 
 /// The evaluation of one robot.
@@ -256,7 +263,7 @@ fn evaluate_inner(
         OracleSummary {
             mean_return: oracle_mean,
             distribution: distribution(&oracle_picks),
-            fraction: (oracle_mean > 0.0).then(|| mean_return / oracle_mean),
+            fraction: oracle_fraction(mean_return, Some(oracle_mean)),
             told_plan_return: plan_told.then(|| told_sum / n),
         }
     });

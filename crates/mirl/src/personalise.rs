@@ -28,7 +28,7 @@ use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
 use crate::credit::CreditWindow;
-use crate::eval::{PolicyMode, evaluate_with_planner};
+use crate::eval::{PolicyMode, evaluate_with_planner, oracle_fraction};
 pub use crate::infer::Exploration;
 use crate::infer::{InferConfig, Posterior, credit_picks};
 use crate::metrics::total_variation;
@@ -184,30 +184,14 @@ pub fn personalise(
     let mut picks: VecDeque<(u64, usize, f64)> = VecDeque::new();
     let mut pending = Vec::new();
     let mut schedule = Schedule::new(options, step_seconds);
-    // The last evaluation, and the mean and wants it was made for.
-    let mut last: Option<(Vec<f64>, Vec<f32>, Checkpoint)> = None;
+    let mut last = LastEvaluation::default();
     let mut measure =
         |given: u64, shown: u64, wants: &[f32], posterior: &Posterior, net: &mut FusedMlp| {
             let mean = posterior.mean();
-            if let Some((m, w, c)) = &last
-                && *m == mean
-                && w == wants
-            {
-                return Ok(c.again(given, shown, step_seconds));
-            }
-            let c = checkpoint(
-                world_config,
-                net,
-                wants,
-                posterior,
-                options,
-                seed,
-                given,
-                shown,
-                step_seconds,
-            )?;
-            last = Some((mean, wants.to_vec(), c.clone()));
-            Ok::<_, TrainError>(c)
+            last.get_or(mean.clone(), wants, given, shown, step_seconds, || {
+                let at = At { seed, signals: given, steps: shown, step_seconds };
+                checkpoint(world_config, net, wants, posterior, mean, options, at)
+            })
         };
     schedule.due(0, 0, |g, s| measure(g, s, &wants, &posterior, net))?;
     while shown < options.max_steps && schedule.pending() {
@@ -284,39 +268,85 @@ impl Checkpoint {
     /// The robot's % of oracle, as a fraction (none unless the oracle's
     /// mean is positive: the one rule for an undefined % everywhere).
     pub fn fraction(&self) -> Option<f64> {
-        self.oracle_return.filter(|&o| o > 0.0).map(|o| self.robot_return / o)
+        oracle_fraction(self.robot_return, self.oracle_return)
     }
 
     /// The planner's (told what the robot was told) % of oracle, likewise.
     pub fn planner_fraction(&self) -> Option<f64> {
-        let planner = self.planner_return?;
-        self.oracle_return.filter(|&o| o > 0.0).map(|o| planner / o)
+        oracle_fraction(self.planner_return?, self.oracle_return)
     }
 
     /// This evaluation taken again at `signals` and `steps` (the robot and
     /// what it is told unchanged since).
-    pub fn again(&self, signals: u64, steps: u64, step_seconds: f64) -> Checkpoint {
+    fn again(&self, signals: u64, steps: u64, step_seconds: f64) -> Checkpoint {
         Checkpoint { signals, steps, minutes: steps as f64 * step_seconds / 60.0, ..self.clone() }
     }
 }
 
-/// The robot told the posterior mean, evaluated on the person's own weights.
-#[allow(clippy::too_many_arguments)]
+/// A run's last evaluation and what it was made for: `K` (the posterior
+/// mean the robot was told, or its network's version) and what the person
+/// wanted. A checkpoint where both are unchanged takes it again instead of
+/// evaluating the same robot on the same episodes.
+#[derive(Debug)]
+pub struct LastEvaluation<K> {
+    last: Option<(K, Vec<f32>, Checkpoint)>,
+}
+
+impl<K> Default for LastEvaluation<K> {
+    fn default() -> Self {
+        Self { last: None }
+    }
+}
+
+impl<K: PartialEq> LastEvaluation<K> {
+    /// The checkpoint at `signals` and `steps` of the robot `key` for a
+    /// person who wants `wants`: the last evaluation again if it was of
+    /// the same, else `evaluate`'s.
+    pub fn get_or<E>(
+        &mut self,
+        key: K,
+        wants: &[f32],
+        signals: u64,
+        steps: u64,
+        step_seconds: f64,
+        evaluate: impl FnOnce() -> Result<Checkpoint, E>,
+    ) -> Result<Checkpoint, E> {
+        if let Some((k, w, c)) = &self.last
+            && *k == key
+            && w == wants
+        {
+            return Ok(c.again(signals, steps, step_seconds));
+        }
+        let c = evaluate()?;
+        self.last = Some((key, wants.to_vec(), c.clone()));
+        Ok(c)
+    }
+}
+
+/// Where in a run a checkpoint is: the run seed, the signals given, the
+/// steps shown and each step's seconds.
+#[derive(Debug, Clone, Copy)]
+struct At {
+    seed: u64,
+    signals: u64,
+    steps: u64,
+    step_seconds: f64,
+}
+
+/// The robot told the posterior mean `believed`, evaluated on the person's
+/// own weights.
 fn checkpoint(
     world: &WorldConfig,
     net: &mut FusedMlp,
     weights: &[f32],
     posterior: &Posterior,
+    believed: Vec<f64>,
     options: &InferOptions,
-    seed: u64,
-    signals: u64,
-    steps: u64,
-    step_seconds: f64,
+    at: At,
 ) -> Result<Checkpoint, TrainError> {
-    let believed = posterior.mean();
     let told: Vec<f32> = believed.iter().map(|&v| v as f32).collect();
     let judged = Judged { world, weights, told: &told, mode: PolicyMode::Stochastic };
-    let mut c = judged.checkpoint(net, options, seed, signals, steps, step_seconds)?;
+    let mut c = judged.checkpoint(net, options, at.seed, at.signals, at.steps, at.step_seconds)?;
     c.believed = believed;
     c.liked = posterior.liked();
     Ok(c)

@@ -418,23 +418,14 @@ impl SessionLearner {
             Rule::Infer(infer) => {
                 // A signal is about one of the picks it credits (a person
                 // judging picks says nothing of moves), each pick judged once.
-                let mut in_window: Vec<(usize, f64, u64)> = Vec::new();
-                for c in &credits {
-                    if let Some(shown) = self.shown.get_mut((c.step - first) as usize) {
-                        // Marks it as spoken about (a silence model reads the others).
-                        shown.credited += c.weight;
-                        if let Some(kind) = shown.picked {
-                            in_window.push((kind, c.weight, c.step));
-                        }
-                    }
-                }
                 let once = infer.1.config().credit_once;
-                let shown = &mut self.shown;
                 let picks = credit_picks(
                     once,
-                    shown.iter_mut().filter_map(|s| {
-                        let &(kind, weight, _) = in_window.iter().find(|p| p.2 == s.index)?;
-                        Some((kind, weight, &mut s.unjudged))
+                    self.shown.iter_mut().filter_map(|s| {
+                        let c = credits.iter().find(|c| c.step == s.index)?;
+                        // Marks it as spoken about (a silence model reads the others).
+                        s.credited += c.weight;
+                        Some((s.picked?, c.weight, &mut s.unjudged))
                     }),
                 );
                 if infer.1.observe(value > 0.0, &picks) {

@@ -43,13 +43,15 @@ use crate::a2c::LrSchedule;
 use crate::checkpoint;
 use crate::config::{Config, PretrainTasks};
 use crate::eval::PolicyMode;
-use crate::feedback_log::sha256_hex;
+use crate::feedback_log::{file_sha256, sha256_hex, short_hash};
 use crate::field::FieldError;
 use crate::infer::Exploration;
 use crate::learner::Learner;
 use crate::nn::FusedMlp;
 use crate::person::{PersonSpec, SimulatedPerson};
-use crate::personalise::{Checkpoint, InferOptions, Judged, Measured, Schedule, personalise};
+use crate::personalise::{
+    Checkpoint, InferOptions, Judged, LastEvaluation, Measured, Schedule, personalise,
+};
 use crate::session::{SessionError, SessionLearner, SimulatedClock, simulate};
 use crate::streams::Stream;
 use crate::teacher::BinaryTeacher;
@@ -269,7 +271,7 @@ pub struct ProfileEval {
 
 impl ProfileEval {
     fn fraction(&self) -> Option<f64> {
-        self.oracle_return.filter(|&o| o > 0.0).map(|o| self.robot_return / o)
+        crate::eval::oracle_fraction(self.robot_return, self.oracle_return)
     }
 }
 
@@ -340,6 +342,8 @@ struct Job {
     /// Index into the seed's profiles.
     profile: usize,
     seed: u64,
+    /// The seed's place in the seeds the jobs were made for.
+    seed_index: usize,
     repeat: usize,
 }
 
@@ -421,8 +425,8 @@ fn robots(
     seeds: &[u64],
     progress: &dyn Progress,
 ) -> Result<Vec<Robot>, ExperimentError> {
-    let read = |path: &Path| {
-        std::fs::read(path)
+    let sha256 = |path: &Path| {
+        file_sha256(path)
             .map_err(|e| ExperimentError::Read { path: path.to_path_buf(), reason: e.to_string() })
     };
     if let Some(from) = &config.personalise.pretrained {
@@ -430,7 +434,7 @@ fn robots(
             .iter()
             .map(|&seed| {
                 let path = from.join(format!("seed-{seed}/pretrain.safetensors"));
-                let sha256 = sha256_hex(&read(&path)?);
+                let sha256 = sha256(&path)?;
                 let (net, meta) =
                     checkpoint::load(&path, &config.network_shape(), config.a2c.optimizer)?;
                 told_its_weights(&path, &meta.config_toml)?;
@@ -455,7 +459,7 @@ fn robots(
         let seconds = start.elapsed().as_secs_f64();
         let folder = dir.join(format!("seed-{seed}"));
         write_phase(&folder, config, &net, &log, seed, Phase::Pretrain)?;
-        let sha256 = sha256_hex(&read(&folder.join("pretrain.safetensors"))?);
+        let sha256 = sha256(&folder.join("pretrain.safetensors"))?;
         progress.seed_finished(seed);
         Ok(Robot { net, pretraining: Pretraining { seed, steps: log.env_steps, seconds }, sha256 })
     })
@@ -537,6 +541,7 @@ fn jobs(config: &Config, seeds: &[u64], per_seed: &[Vec<Profile>]) -> Vec<Job> {
                             person_index,
                             profile,
                             seed,
+                            seed_index: s,
                             repeat,
                         });
                     }
@@ -593,7 +598,7 @@ fn run_seeds(
     let grid = p.checkpoints.signals();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let runs = parallel_map(&jobs, p.workers, |job| {
-        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
+        let s = job.seed_index;
         let profile = &per_seed[s][job.profile];
         let run_seed = job.run_seed(profile.index);
         let options = InferOptions {
@@ -677,17 +682,16 @@ fn run_result(job: &Job, profile: &Profile, measured: Measured, grid: &[u64]) ->
     }
 }
 
-/// Checks that every record was made by `config` and by one code, and
-/// puts their runs in the study's order, naming every run expected and
-/// not found.
+/// Checks that every record was made by `config` (whose hash is
+/// `expected_config`) and by one code, and puts their runs in the study's
+/// order, naming every run expected and not found.
 fn merge(
     config: &Config,
+    expected_config: &str,
     dir: &Path,
     seeds: &[u64],
     records: &mut [SeedRecord],
 ) -> Result<Vec<RunResult>, ExperimentError> {
-    let expected_config = config_sha256(config);
-    let short = |h: &str| h.chars().take(12).collect::<String>();
     let mut code: Option<(u64, &str)> = None;
     for record in records.iter() {
         let seed = record.pretraining.seed;
@@ -699,8 +703,8 @@ fn merge(
                     "was made by the config with sha256 {}, but the run folder's config.toml \
                      has sha256 {}: the records of two configs cannot be merged; run that \
                      seed again with this config, or report it from its own run folder",
-                    short(&record.provenance.config_sha256),
-                    short(&expected_config)
+                    short_hash(&record.provenance.config_sha256),
+                    short_hash(expected_config)
                 ),
             });
         }
@@ -730,7 +734,7 @@ fn merge(
     let mut missing = Vec::new();
     let mut runs = Vec::new();
     for job in jobs(config, seeds, &per_seed) {
-        let s = seeds.iter().position(|&x| x == job.seed).unwrap_or(0);
+        let s = job.seed_index;
         let name = job.name(&per_seed[s]);
         match found.remove(&name) {
             Some(run) => runs.push(run),
@@ -759,7 +763,8 @@ fn finish(
     mut records: Vec<SeedRecord>,
 ) -> Result<PersonaliseResults, ExperimentError> {
     let seeds: Vec<u64> = records.iter().map(|r| r.pretraining.seed).collect();
-    let runs = merge(config, dir, &seeds, &mut records)?;
+    let config_hash = config_sha256(config);
+    let runs = merge(config, &config_hash, dir, &seeds, &mut records)?;
     let mut left_out: Vec<LeftOut> = seeds
         .iter()
         .flat_map(|&seed| {
@@ -782,7 +787,7 @@ fn finish(
     let results = PersonaliseResults {
         experiment: "personalise",
         provenance: StudyProvenance {
-            config_sha256: config_sha256(config),
+            config_sha256: config_hash,
             code: records.first().map(|r| r.provenance.code.clone()).unwrap_or_default(),
             robots: records
                 .iter()
@@ -858,6 +863,23 @@ fn told_truth(
         .collect())
 }
 
+/// Σ robot's mean returns / Σ oracle's over the evaluations whose % of
+/// oracle is defined (none when none is): a ratio of means, as the rows'.
+pub(super) fn ratio_of_profiles<'a>(
+    evals: impl IntoIterator<Item = &'a ProfileEval>,
+) -> Option<f64> {
+    let (mut top, mut bottom) = (0.0, 0.0);
+    for e in evals {
+        if e.fraction().is_some()
+            && let Some(oracle) = e.oracle_return
+        {
+            top += e.robot_return;
+            bottom += oracle;
+        }
+    }
+    crate::eval::oracle_fraction(top, Some(bottom))
+}
+
 fn told_truth_summary(told: &[ToldTruth], config: &Config) -> ToldTruthSummary {
     let clusters: Vec<Vec<&ProfileEval>> = told
         .iter()
@@ -866,9 +888,7 @@ fn told_truth_summary(told: &[ToldTruth], config: &Config) -> ToldTruthSummary {
     let fractions: Vec<f64> = clusters.iter().flatten().filter_map(|p| p.fraction()).collect();
     let seed = Stream::PersonaliseToldTruthBootstrap.seed(config.personalise.first_seed);
     let ratio = bootstrap(&clusters, seed, |sample| {
-        let top: f64 = sample.iter().map(|p| p.robot_return).sum();
-        let bottom: f64 = sample.iter().filter_map(|p| p.oracle_return).sum();
-        if bottom > 0.0 { top / bottom } else { f64::NAN }
+        ratio_of_profiles(sample.iter().copied().copied()).unwrap_or(f64::NAN)
     });
     ToldTruthSummary {
         profiles: fractions.len(),
@@ -1072,21 +1092,19 @@ impl SessionRun<'_> {
         let world = &self.config.world;
         let mut wants = self.weights.to_vec();
         let step_seconds = faults.step_seconds;
-        // The last evaluation, and the network version and wants it was made for.
-        let mut last: Option<(u64, Vec<f32>, Checkpoint)> = None;
+        let mut last = LastEvaluation::default();
         let mut measure = |net: &FusedMlp, version: u64, wants: &[f32], signals, steps| {
-            if let Some((v, w, c)) = &last
-                && *v == version
-                && w == wants
-            {
-                return Ok(c.again(signals, steps, step_seconds));
-            }
-            let mut net = net.clone();
-            let judged = Judged { world, weights: wants, told: &told, mode };
-            let c =
-                judged.checkpoint(&mut net, self.options, seed, signals, steps, step_seconds)?;
-            last = Some((version, wants.to_vec(), c.clone()));
-            Ok::<_, crate::train_log::TrainError>(c)
+            last.get_or(version, wants, signals, steps, step_seconds, || {
+                let judged = Judged { world, weights: wants, told: &told, mode };
+                judged.checkpoint(
+                    &mut net.clone(),
+                    self.options,
+                    seed,
+                    signals,
+                    steps,
+                    step_seconds,
+                )
+            })
         };
         let mut schedule = Schedule::new(self.options, step_seconds);
         let start = session.updates();
@@ -1173,6 +1191,7 @@ mod tests {
             person_index: 1,
             profile,
             seed: robot,
+            seed_index: 0,
             repeat: 0,
         };
         let (first, second) = (job(0).run_seed(2), job(1).run_seed(3));

@@ -13,6 +13,7 @@ use super::{PersonaliseResults, PointStats, Row};
 use crate::config::Checkpoints;
 use crate::config::Config;
 use crate::experiment::ExperimentError;
+use crate::feedback_log::short_hash;
 
 /// A fraction as a percentage, `—` when undefined.
 fn pct(v: Option<f64>) -> String {
@@ -35,10 +36,6 @@ fn count_ci(e: &Estimate, digits: usize) -> String {
         (None, low) => format!("not reached (CI {}–not reached)", one(low)),
         (Some(v), _) => format!("{v:.digits$} (CI {}–{})", one(e.low), one(e.high)),
     }
-}
-
-fn short(hash: &str) -> &str {
-    hash.get(..12).unwrap_or(hash)
 }
 
 /// The profiles the study's people want, in words (the spec's named ones
@@ -102,7 +99,7 @@ fn header(out: &mut String, r: &PersonaliseResults, config: &Config) {
     let _ = writeln!(
         out,
         "Made by: config sha256 `{}`, code `{}`{}.\n",
-        short(&r.provenance.config_sha256),
+        short_hash(&r.provenance.config_sha256),
         r.provenance.code,
         r.provenance
             .pretrained
@@ -122,7 +119,7 @@ fn pretraining(out: &mut String, r: &PersonaliseResults) {
             "— (an earlier run's robot)".into()
         };
         let sha = r.provenance.robots.iter().find(|(s, _)| *s == t.seed).map_or("—", |(_, h)| h);
-        let _ = writeln!(out, "| {} | {} | {seconds} | `{}` |", t.seed, t.steps, short(sha));
+        let _ = writeln!(out, "| {} | {} | {seconds} | `{}` |", t.seed, t.steps, short_hash(sha));
     }
 }
 
@@ -176,65 +173,58 @@ fn signals_to_90(out: &mut String, r: &PersonaliseResults, config: &Config) {
     }
 }
 
-fn at_signals(out: &mut String, r: &PersonaliseResults, config: &Config) {
+/// A table of `rows` by the report's signal counts, `intro` above it:
+/// each cell `cell(row, its point)`, "—" where there is none.
+fn points_table<'a>(
+    out: &mut String,
+    config: &Config,
+    intro: &str,
+    rows: impl Iterator<Item = &'a Row>,
+    cell: impl Fn(&Row, &PointStats) -> Option<String>,
+) {
     let points = &config.personalise.report_at;
     let head: Vec<String> = points.iter().map(|n| format!("{n} signals")).collect();
     let _ = writeln!(
         out,
-        "\n## % of the oracle after n signals\n\nThe robot's ratio of means (every run's evaluation returns over every run's optima) with its 95 % interval; beneath, the runs' own median / 10th percentile, and how many runs got n signals (the others, whose robot stopped picking or whose time ran out, count with their last value).\n\n| learner | person | {} |\n|---|---|{}",
+        "{intro}\n\n| learner | person | {} |\n|---|---|{}",
         head.join(" | "),
         "---|".repeat(points.len())
     );
-    for row in &r.rows {
+    for row in rows {
         let cells: Vec<String> = points
             .iter()
-            .map(|&n| {
-                row.at(n).map_or_else(
-                    || "—".into(),
-                    |p| {
-                        format!(
-                            "{}<br>{} / {}, {} of {} got there",
-                            pct_ci(&p.robot),
-                            pct(p.run_median),
-                            pct(p.run_p10),
-                            p.reached,
-                            row.runs
-                        )
-                    },
-                )
-            })
+            .map(|&n| row.at(n).and_then(|p| cell(row, p)).unwrap_or_else(|| "—".into()))
             .collect();
         let _ =
             writeln!(out, "| {} | {} | {} |", row.method.label(), row.person, cells.join(" | "));
     }
 }
 
+fn at_signals(out: &mut String, r: &PersonaliseResults, config: &Config) {
+    let intro = "\n## % of the oracle after n signals\n\nThe robot's ratio of means (every run's evaluation returns over every run's optima) with its 95 % interval; beneath, the runs' own median / 10th percentile, and how many runs got n signals (the others, whose robot stopped picking or whose time ran out, count with their last value).";
+    points_table(out, config, intro, r.rows.iter(), |row, p| {
+        Some(format!(
+            "{}<br>{} / {}, {} of {} got there",
+            pct_ci(&p.robot),
+            pct(p.run_median),
+            pct(p.run_p10),
+            p.reached,
+            row.runs
+        ))
+    });
+}
+
 fn inference_and_robot(out: &mut String, r: &PersonaliseResults, config: &Config) {
-    let points = &config.personalise.report_at;
-    let head: Vec<String> = points.iter().map(|n| format!("{n} signals")).collect();
-    let _ = writeln!(
-        out,
-        "\n## Two parts of what is lost\n\n**The inference**: the exact planner (the oracle's dynamic programme) told the posterior mean, its plan scored under the person's true weights, on the same episodes: what the belief alone is worth, with no robot in the way (`infer` rows).\n\n| learner | person | {} |\n|---|---|{}",
-        head.join(" | "),
-        "---|".repeat(points.len())
-    );
-    for row in r.rows.iter().filter(|row| row.method.infers()) {
-        let cells: Vec<String> = points
-            .iter()
-            .map(|&n| row.at(n).and_then(|p| p.planner.as_ref()).map_or_else(|| "—".into(), pct_ci))
-            .collect();
-        let _ =
-            writeln!(out, "| {} | {} | {} |", row.method.label(), row.person, cells.join(" | "));
-    }
+    let intro = "\n## Two parts of what is lost\n\n**The inference**: the exact planner (the oracle's dynamic programme) told the posterior mean, its plan scored under the person's true weights, on the same episodes: what the belief alone is worth, with no robot in the way (`infer` rows).";
+    let inferring = r.rows.iter().filter(|row| row.method.infers());
+    points_table(out, config, intro, inferring, |_, p| p.planner.as_ref().map(pct_ci));
     let t = &r.told_truth_overall;
     let _ = writeln!(
         out,
         "\n**The robot**: each robot told each profile's true weights (sampling, as `infer` is evaluated; `changes-mind` apart), on episodes of its own: what the robot loses when the inference is perfect. Neither part is an upper bound of the other: binary signals fix the weights only up to scale, and the robot acts differently for a scaled w, so a robot told the posterior mean can beat the robot told the truth.\n\n| seed | profiles | % of oracle told the truth (ratio of means) |\n|---|---|---|"
     );
     for c in &r.told_truth {
-        let top: f64 = c.profiles.iter().map(|p| p.robot_return).sum();
-        let bottom: f64 = c.profiles.iter().filter_map(|p| p.oracle_return).sum();
-        let ratio = (bottom > 0.0).then(|| top / bottom);
+        let ratio = super::ratio_of_profiles(&c.profiles);
         let _ = writeln!(out, "| {} | {} | {} |", c.seed, c.profiles.len(), pct(ratio));
     }
     let _ = writeln!(
@@ -248,25 +238,10 @@ fn inference_and_robot(out: &mut String, r: &PersonaliseResults, config: &Config
 }
 
 fn collected(out: &mut String, r: &PersonaliseResults, config: &Config) {
-    let points = &config.personalise.report_at;
-    let head: Vec<String> = points.iter().map(|n| format!("{n} signals")).collect();
-    let _ = writeln!(
-        out,
-        "\n## What it collects\n\nMean total-variation distance between the collected distribution and that of the oracle's picks (0: it picks what the optimum picks, in the same shares):\n\n| learner | person | {} |\n|---|---|{}",
-        head.join(" | "),
-        "---|".repeat(points.len())
-    );
-    for row in &r.rows {
-        let tv: Vec<String> = points
-            .iter()
-            .map(|&n| {
-                row.at(n)
-                    .and_then(|p| p.tv_to_oracle)
-                    .map_or_else(|| "—".into(), |v| format!("{v:.3}"))
-            })
-            .collect();
-        let _ = writeln!(out, "| {} | {} | {} |", row.method.label(), row.person, tv.join(" | "));
-    }
+    let intro = "\n## What it collects\n\nMean total-variation distance between the collected distribution and that of the oracle's picks (0: it picks what the optimum picks, in the same shares):";
+    points_table(out, config, intro, r.rows.iter(), |_, p| {
+        p.tv_to_oracle.map(|v| format!("{v:.3}"))
+    });
     let names = &config.world.fruit_types;
     if names.len() != 3 {
         return;
