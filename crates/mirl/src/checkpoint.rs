@@ -24,7 +24,7 @@ const FORMAT_NAME: &str = "mirl-actor-critic";
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum CheckpointError {
-    #[error("cannot {action} checkpoint {path}: {reason}")]
+    #[error("cannot {action} {path}: {reason}")]
     Io { action: &'static str, path: PathBuf, reason: std::io::Error },
 
     #[error(
@@ -207,7 +207,7 @@ fn parse_field<T: std::str::FromStr>(
 
 /// Reads a checkpoint's metadata and tensors, checking format and version.
 pub fn read(path: &Path) -> Result<(CheckpointMeta, Vec<Tensor>), CheckpointError> {
-    let bytes = std::fs::read(path).map_err(io("read", path))?;
+    let bytes = std::fs::read(path).map_err(io("read the checkpoint", path))?;
     let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
         path: path.to_path_buf(),
         reason: e.to_string(),

@@ -570,3 +570,23 @@ fn a_frame_is_recorded_when_it_was_displayed_not_when_it_was_computed() {
     assert!(bytes == std::fs::read(&finished.checkpoint).unwrap());
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn a_time_a_log_cannot_hold_is_refused_and_the_log_still_reads() {
+    // Issue 24: a page's time of 1.7e308 (twice) pushed the log's times
+    // past the largest float, written as null: the log did not replay.
+    let dir = tempdir("bad-time");
+    let model = model(&dir, &config(), 1);
+    let mut session =
+        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+    let t = teach(&mut session, 0.0, 20, None);
+    for bad in [f64::NAN, f64::INFINITY, 1.7e308, 2e9] {
+        let e = session.signal(1.0, bad).unwrap_err();
+        assert!(matches!(e, SessionError::BadTime(_)), "{bad}: {e}");
+    }
+    session.signal(1.0, t + 0.1).unwrap();
+    let finished = session.finish(t + 0.2).unwrap();
+    let log = FeedbackLog::load(&finished.log).unwrap();
+    assert!(log.records.iter().filter_map(|r| r.time()).all(f64::is_finite));
+    std::fs::remove_dir_all(dir).ok();
+}

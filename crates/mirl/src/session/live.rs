@@ -339,10 +339,16 @@ impl LiveSession {
         }
     }
 
-    fn time(&mut self, elapsed: f64) -> f64 {
-        let t = (self.offset + elapsed).max(self.last_time);
+    /// The log's time for front-end time `elapsed`: never before the last
+    /// one logged, and refused when not a finite time a log can hold.
+    fn time(&mut self, elapsed: f64) -> Result<f64, SessionError> {
+        let asked = self.offset + elapsed;
+        if !(asked.is_finite() && asked <= super::MAX_SESSION_SECONDS) {
+            return Err(SessionError::BadTime(asked));
+        }
+        let t = asked.max(self.last_time);
         self.last_time = t;
-        t
+        Ok(t)
     }
 
     /// Writes a record to the log, then hands it to the learner.
@@ -411,7 +417,7 @@ impl LiveSession {
         let Some(pending) = self.pending.take() else {
             return Ok(false);
         };
-        let time = self.time(elapsed);
+        let time = self.time(elapsed)?;
         self.record(pending.record(time))?;
         self.on_screen = true;
         Ok(true)
@@ -425,7 +431,7 @@ impl LiveSession {
         if !self.on_screen {
             return Ok(());
         }
-        let time = self.time(elapsed);
+        let time = self.time(elapsed)?;
         self.on_screen = false;
         self.record(Record::Hidden { time })
     }
@@ -451,14 +457,14 @@ impl LiveSession {
     /// Records the person's approval (`value` > 0) or disapproval: it is
     /// on disk when this returns, so the front end may acknowledge it.
     pub fn signal(&mut self, value: f32, elapsed: f64) -> Result<(), SessionError> {
-        let time = self.time(elapsed);
+        let time = self.time(elapsed)?;
         self.record(Record::Signal { value, time })
     }
 
     /// Asks for the personalised checkpoint as it is now; a
     /// [`Notice::Saved`] from [`LiveSession::poll`] says when it is written.
     pub fn save(&mut self, elapsed: f64) -> Result<(), SessionError> {
-        let time = self.time(elapsed);
+        let time = self.time(elapsed)?;
         let path = self.checkpoint_path.clone();
         let index = self.stats.saves;
         let record = Record::Save { index, time, path: path.display().to_string() };
@@ -527,7 +533,7 @@ impl LiveSession {
         // A frame computed but never shown still happened: the log keeps it
         // (else the world could not be replayed), at the end's time.
         self.displayed(elapsed)?;
-        let time = self.time(elapsed);
+        let time = self.time(elapsed)?;
         self.record(Record::End { time })?;
         self.save(elapsed)?;
         let mut saved = None;

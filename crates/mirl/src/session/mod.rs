@@ -83,7 +83,17 @@ pub enum SessionError {
     InferNeedsAnyPreference,
     #[error("the learner thread stopped: {0}")]
     LearnerGone(String),
+    #[error(
+        "a time of {0} s cannot be logged: a session's times are finite seconds, 0 to {max:e} \
+         (the front end's clock went wrong)",
+        max = MAX_SESSION_SECONDS
+    )]
+    BadTime(f64),
 }
+
+/// The largest time a session logs, seconds (about 31 years): beyond it a
+/// front end's clock is broken, and the log would lose precision.
+pub const MAX_SESSION_SECONDS: f64 = 1e9;
 
 /// Tells the robot in `world` it wants `told` (its descriptor) from the
 /// next episode on; the rewards stay the task's.
