@@ -170,6 +170,45 @@ impl Browser {
         }
     }
 
+    /// Whether element `id` is seen: laid out with a size, and neither it
+    /// nor a parent hidden by its computed style (not by attributes).
+    async fn visible(&mut self, id: &str) -> bool {
+        self.eval(&format!(
+            "(() => {{ const e = document.getElementById('{id}'); if (!e) return false; \
+             const s = getComputedStyle(e); if (s.display === 'none' || s.visibility === 'hidden') \
+             return false; const r = e.getBoundingClientRect(); return r.width > 0 && r.height > 0; }})()"
+        ))
+        .await
+            == json!(true)
+    }
+
+    /// Which of `ids` are seen, as `id=true/false` (for messages).
+    async fn seen(&mut self, ids: &[&str]) -> Vec<(String, bool)> {
+        let mut out = Vec::new();
+        for id in ids {
+            out.push(((*id).to_string(), self.visible(id).await));
+        }
+        out
+    }
+
+    /// Types `text` as a person would: key presses for ASCII (so the
+    /// page's key handler sees n, y and space), the input method's text for
+    /// the rest (é, —).
+    async fn type_text(&mut self, text: &str) {
+        for ch in text.chars() {
+            if ch == ' ' {
+                self.key(" ", "Space", 32).await;
+            } else if ch.is_ascii_alphabetic() {
+                let upper = ch.to_ascii_uppercase();
+                self.key(&ch.to_string(), &format!("Key{upper}"), u32::from(upper)).await;
+            } else if ch.is_ascii_graphic() {
+                self.key(&ch.to_string(), "", 0).await;
+            } else {
+                self.call("Input.insertText", json!({"text": ch.to_string()})).await;
+            }
+        }
+    }
+
     async fn screenshot(&mut self, path: &Path) {
         let shot = self.call("Page.captureScreenshot", json!({"format": "png"})).await;
         let bytes = base64(shot["data"].as_str().unwrap());
@@ -295,6 +334,26 @@ text = "Anything to tell us?"
 kind = "text"
 "#;
 
+/// The teaching screen's parts: seen in the session only.
+const TEACHING: [&str; 6] = ["approve", "disapprove", "pause", "board", "timeRow", "finish"];
+
+/// Asserts the stage box is seen and no part of the teaching screen is.
+async fn only_the_stage_is_seen(page: &mut Browser, stage: &str) {
+    assert!(page.visible("stage").await, "{stage}: the stage's box is seen");
+    let seen = page.seen(&TEACHING).await;
+    assert!(seen.iter().all(|(_, v)| !v), "{stage}: {seen:?}");
+}
+
+/// Asserts the teaching screen is seen and the stage box is not.
+async fn only_teaching_is_seen(page: &mut Browser) {
+    assert!(!page.visible("stage").await, "the session: no stage box");
+    let seen = page.seen(&TEACHING).await;
+    assert!(seen.iter().all(|(_, v)| *v), "the session: {seen:?}");
+}
+
+/// A person's comment with n, y, spaces, a dash and an accent.
+const COMMENT: &str = "nothing, yes it learnt — é";
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chromium() {
     let dir = scratch("browser-one");
@@ -308,14 +367,34 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     let folder = out.join("participants").join(&id);
     let mut page = Browser::open(&dir.join("profile"), 1024, 768).await;
     page.call("Page.navigate", json!({"url": link})).await;
-    // Consent first: nothing is recorded before it.
+    // Consent first: nothing is recorded before it, and the teaching
+    // screen is not seen (issue 24: `main {display: grid}` beat `hidden`).
     page.until("document.body.innerText.includes('CONSENT-TEXT')").await;
     assert!(!folder.join("feedback.jsonl").exists(), "no session before consent");
+    only_the_stage_is_seen(&mut page, "consent").await;
+    // y and space there are not teaching: no error, nothing sent.
+    page.key("y", "KeyY", 89).await;
+    page.key(" ", "Space", 32).await;
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    assert_eq!(page.eval("document.getElementById('stageStatus').textContent").await, json!(""));
+    page.screenshot(&shots().join("mirl-serve-desktop-consent.png")).await;
     page.click("stage-iagree").await;
     page.until("document.body.innerText.includes('INSTRUCTIONS-TEXT')").await;
     assert!(!folder.join("feedback.jsonl").exists(), "no session before the start");
+    only_the_stage_is_seen(&mut page, "instructions").await;
+    page.screenshot(&shots().join("mirl-serve-desktop-instructions.png")).await;
     page.click("stage-start").await;
-    page.until("document.getElementById('status').textContent.startsWith('Connected')").await;
+    page.until("stage === 'session' && frame !== null").await;
+    only_teaching_is_seen(&mut page).await;
+    // Words a participant knows.
+    let text = page.eval("document.getElementById('teach').innerText").await;
+    let text = text.as_str().unwrap();
+    for word in ["Round", "Your answers so far", "Robot speed", "Time left"] {
+        assert!(text.contains(word), "{word} in {text}");
+    }
+    for jargon in ["Episode", "signals", "steps a second"] {
+        assert!(!text.contains(jargon), "{jargon} in {text}");
+    }
     // Frames arrive and are drawn: the step on screen moves on.
     page.until(
         "typeof frame === 'object' && frame !== null && frame.step !== null && frame.step > 2",
@@ -342,21 +421,26 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
         page.key(" ", "Space", 32).await;
         page.until("paused === true && lastShown === frame.frame").await;
     }
-    page.screenshot(&shots().join("mirl-serve-desktop.png")).await;
+    page.screenshot(&shots().join("mirl-serve-desktop-session.png")).await;
     page.eval("window.confirm = () => true").await;
     page.click("finish").await;
     // The questionnaire: a bad answer is refused, then answered.
     page.until("document.getElementById('questions') !== null").await;
+    only_the_stage_is_seen(&mut page, "questionnaire").await;
     page.click("stage-send").await;
     page.until("document.getElementById('stageStatus').textContent.includes('please answer')")
         .await;
-    page.eval(
-        "document.querySelector('input[name=fun][value=\"4\"]').checked = true; \
-               document.querySelector('textarea[name=comment]').value = 'it learnt'; true",
-    )
-    .await;
+    page.click("answer-fun-4").await;
+    // Typed, key by key: n, y and space are the comment's, not signals
+    // (issue 24: stored as "othig,esitleart").
+    page.click("answer-comment").await;
+    page.type_text(COMMENT).await;
+    assert_eq!(page.eval("document.getElementById('answer-comment').value").await, json!(COMMENT));
+    page.screenshot(&shots().join("mirl-serve-desktop-questionnaire.png")).await;
     page.click("stage-send").await;
     page.until("document.body.innerText.includes('Everything is saved')").await;
+    only_the_stage_is_seen(&mut page, "done").await;
+    page.screenshot(&shots().join("mirl-serve-desktop-done.png")).await;
 
     // The participant's log: four signals, approve, disapprove, approve,
     // disapprove, each credited to the step that was on screen.
@@ -372,7 +456,8 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     let answers: Value =
         serde_json::from_str(&std::fs::read_to_string(folder.join("answers.json")).unwrap())
             .unwrap();
-    assert_eq!(answers, json!({"fun": "4", "comment": "it learnt"}));
+    assert_eq!(answers, json!({"fun": "4", "comment": COMMENT}));
+    assert_eq!(log.signals().count(), 4, "typing the comment sent no signal");
     let progress: Value =
         serde_json::from_str(&std::fs::read_to_string(folder.join("progress.json")).unwrap())
             .unwrap();
@@ -454,4 +539,169 @@ async fn two_browsers_at_once_never_see_each_others_sessions() {
     wrong.push(if last == '0' { '1' } else { '0' });
     a.call("Page.navigate", json!({"url": wrong})).await;
     a.until("document.body.innerText.includes('No such participant')").await;
+}
+
+/// A study of `minutes` with one condition and a comment question.
+fn short_study(minutes: f64) -> String {
+    format!(
+        "[study]\ntitle = \"Teach a robot\"\nconsent = \"CONSENT-TEXT\"\n\
+         instructions = \"INSTRUCTIONS-TEXT\"\nminutes = {minutes}\n\
+         [[study.conditions]]\nname = \"only\"\nmodel = \"model/pretrain.safetensors\"\npace = 0.3\n\
+         [[study.questions]]\nid = \"comment\"\ntext = \"Anything to tell us?\"\nkind = \"text\"\n"
+    )
+}
+
+/// Frames the page drew in `ms` milliseconds.
+async fn frames_in(page: &mut Browser, ms: u64) -> u64 {
+    let before = page.eval("frame.frame").await.as_u64().unwrap();
+    tokio::time::sleep(Duration::from_millis(ms)).await;
+    page.eval("frame.frame").await.as_u64().unwrap() - before
+}
+
+/// Consents and starts; waits for the robot on screen.
+async fn consent_and_start(page: &mut Browser) {
+    page.until("document.getElementById('stage-iagree') !== null").await;
+    page.click("stage-iagree").await;
+    page.until("document.getElementById('stage-start') !== null").await;
+    page.click("stage-start").await;
+    page.until("stage === 'session' && frame !== null && lastShown > 0").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_a_phone_each_stage_is_read_from_its_top_and_a_long_comment_arrives() {
+    // Issue 24: after "I am done" (below the fold) the questionnaire
+    // opened above the view; 500 x "é" fitted the box but not the server's
+    // message limit, and every answer was lost without a word.
+    let dir = scratch("browser-phone");
+    model(&dir);
+    std::fs::write(dir.join("study.toml"), short_study(5.0)).unwrap();
+    let out = dir.join("run");
+    let study = dir.join("study.toml");
+    let served = serve(&["--study", study.to_str().unwrap()], &out, 1);
+    let folder = out.join("participants").join(&served.links[0].0);
+    let mut page = Browser::open(&dir.join("profile"), 390, 844).await;
+    page.call("Page.navigate", json!({"url": served.url(0)})).await;
+    page.until("document.getElementById('stage-iagree') !== null").await;
+    only_the_stage_is_seen(&mut page, "consent").await;
+    page.screenshot(&shots().join("mirl-serve-phone-consent.png")).await;
+    consent_and_start(&mut page).await;
+    only_teaching_is_seen(&mut page).await;
+    assert_eq!(
+        page.eval("document.documentElement.scrollWidth <= window.innerWidth").await,
+        json!(true),
+        "no sideways scrolling"
+    );
+    page.screenshot(&shots().join("mirl-serve-phone-session.png")).await;
+    // "I am done" is below the fold: scrolled to, pressed.
+    let below = page
+        .eval("document.getElementById('finish').getBoundingClientRect().top > window.innerHeight")
+        .await;
+    assert_eq!(below, json!(true), "the phone's fold is above the button");
+    page.eval("document.getElementById('finish').scrollIntoView(); window.confirm = () => true")
+        .await;
+    page.click("finish").await;
+    page.until("document.getElementById('questions') !== null").await;
+    // The questionnaire is in view from its heading; nothing in view says
+    // the study is over.
+    let top = page
+        .eval(
+            "(() => { const r = document.querySelector('#stage h1').getBoundingClientRect(); \
+               return r.top >= 0 && r.bottom <= window.innerHeight; })()",
+        )
+        .await;
+    assert_eq!(top, json!(true), "the heading is in view");
+    assert_eq!(page.eval("window.scrollY").await, json!(0));
+    only_the_stage_is_seen(&mut page, "questionnaire").await;
+    let seen = page.eval("document.body.innerText").await;
+    assert!(!seen.as_str().unwrap().contains("close this page"), "{seen}");
+    page.screenshot(&shots().join("mirl-serve-phone-questionnaire.png")).await;
+    // 500 accented letters: the page's box takes them, the server too.
+    let long = "é".repeat(500);
+    page.click("answer-comment").await;
+    page.call("Input.insertText", json!({"text": long})).await;
+    page.until("document.getElementById('count-comment').textContent.startsWith('500 of 500')")
+        .await;
+    page.click("stage-send").await;
+    page.until("document.body.innerText.includes('Everything is saved')").await;
+    only_the_stage_is_seen(&mut page, "done").await;
+    page.screenshot(&shots().join("mirl-serve-phone-done.png")).await;
+    let answers: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("answers.json")).unwrap())
+            .unwrap();
+    assert_eq!(answers["comment"], json!(long));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_speed_slider_the_pause_clock_and_a_second_tab_do_what_they_say() {
+    // Issue 24: the slider ran backwards; "Time left" ran on while paused
+    // and "Go on" then ended the session; a second tab took the session
+    // over and the first still said "Connected." with its presses dropped.
+    let dir = scratch("browser-controls");
+    model(&dir);
+    std::fs::write(dir.join("study.toml"), short_study(1.0)).unwrap();
+    let out = dir.join("run");
+    let study = dir.join("study.toml");
+    let served = serve(&["--study", study.to_str().unwrap()], &out, 1);
+    let status_url = format!("/r/{}/status.json", served.researcher);
+    let minutes = || -> f64 {
+        let status: Value = serde_json::from_str(&http_get(&served.address, &status_url)).unwrap();
+        status["participants"][0]["minutes"].as_f64().unwrap()
+    };
+    let mut page = Browser::open(&dir.join("profile"), 1024, 768).await;
+    page.call("Page.navigate", json!({"url": served.url(0)})).await;
+    consent_and_start(&mut page).await;
+    // The slider: right is fast, left is slow, as the robot moves.
+    let slide = "(v) => { const s = document.getElementById('pace'); s.value = v; \
+                 s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); return true; }";
+    page.eval(&format!("({slide})(100)")).await;
+    page.until("document.getElementById('paceText').textContent === '10 moves a second'").await;
+    let fast = frames_in(&mut page, 1500).await;
+    page.eval(&format!("({slide})(0)")).await;
+    page.until("document.getElementById('paceText').textContent === 'one move every 5.0 s'").await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let slow = frames_in(&mut page, 1500).await;
+    assert!(fast >= 6 && slow <= 1, "right end {fast} frames in 1.5 s, left end {slow}");
+    page.eval(&format!("({slide})(60)")).await;
+    // Paused, the clock stops on the page and on the server alike.
+    page.click("pause").await;
+    page.until("paused === true").await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let shown = page.eval("document.getElementById('timeLeft').textContent").await;
+    let server = minutes();
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let later = page.eval("document.getElementById('timeLeft').textContent").await;
+    assert_eq!(shown, later, "the page's clock stops while paused");
+    assert!(later.as_str().unwrap().ends_with("(paused)"), "{later}");
+    assert!((minutes() - server).abs() < 1e-9, "the server's clock stops while paused");
+    let page_left = |text: &Value| {
+        let t = text.as_str().unwrap().split(' ').next().unwrap().to_string();
+        let (m, s) = t.split_once(':').unwrap();
+        m.parse::<f64>().unwrap() * 60.0 + s.parse::<f64>().unwrap()
+    };
+    let server_left = 60.0 - server * 60.0;
+    assert!((page_left(&later) - server_left).abs() <= 1.5, "{later} against {server_left:.1} s");
+    page.click("pause").await;
+    page.until("paused === false").await;
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    let going = page.eval("document.getElementById('timeLeft').textContent").await;
+    assert!(page_left(&going) <= page_left(&later) - 1.0, "{going} after {later}");
+    assert_eq!(page.eval("stage").await, json!("session"), "going on did not end it");
+    page.screenshot(&shots().join("mirl-serve-desktop-controls.png")).await;
+    // A second tab: the first is told, and stops.
+    let mut second = Browser::open(&dir.join("profile-2"), 1024, 768).await;
+    second.call("Page.navigate", json!({"url": served.url(0)})).await;
+    second.until("stage === 'session' && frame !== null && lastShown > 0").await;
+    page.until("document.getElementById('banner').textContent.includes('another tab')").await;
+    assert!(page.visible("banner").await, "the first tab shows it");
+    page.until("socket.readyState === WebSocket.CLOSED").await;
+    page.screenshot(&shots().join("mirl-serve-desktop-replaced.png")).await;
+    let log_path = out.join("participants").join(&served.links[0].0).join("feedback.jsonl");
+    let kept = || FeedbackLog::load(&log_path).unwrap().signals().count();
+    second.key("y", "KeyY", 89).await;
+    second.until("document.getElementById('signals').textContent === '1'").await;
+    let before = kept();
+    page.key("y", "KeyY", 89).await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert_eq!(kept(), before, "the replaced tab records nothing");
+    assert_eq!(page.eval("socket.readyState === WebSocket.CLOSED").await, json!(true));
 }

@@ -332,8 +332,19 @@ fn bench_serve_measures_delivery_and_acknowledgement_and_loses_nothing() {
     assert_eq!(lines[2]["bench"], "serve");
 }
 
+/// The next message that is a reply of `kinds`, skipping frames (not drawn).
+async fn reply(socket: &mut Socket, kinds: &[&str]) -> Value {
+    loop {
+        let m = next_json(socket).await;
+        if kinds.iter().any(|k| m["type"] == *k) {
+            return m;
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn floods_and_oversized_messages_are_refused_and_the_session_goes_on() {
+    // Issue 24: a message over 1 KiB dropped the connection with no word.
     let dir = scratch("serve-flood");
     let model = model(&dir);
     let out = dir.join("run");
@@ -341,37 +352,227 @@ async fn floods_and_oversized_messages_are_refused_and_the_session_goes_on() {
     let token = served.links[0].1.clone();
     let mut socket = join(&served.address, &token).await;
     send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    // Paused after a frame is drawn (so no frame waits on a dropped `shown`).
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "frame", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "pause", "paused": true})).await;
+    until(&mut socket, "state", &mut clock, &mut shown).await;
     // 200 pauses at once: the burst passes, the rest are refused by name.
     for _ in 0..200 {
-        send(&mut socket, json!({"type": "pause", "paused": false})).await;
+        send(&mut socket, json!({"type": "pause", "paused": true})).await;
     }
-    let (mut clock, mut shown) = (0.0, Vec::new());
     let refused = until(&mut socket, "error", &mut clock, &mut shown).await;
     assert!(refused["message"].as_str().unwrap().contains("too many messages"), "{refused}");
-    // A message over 1 KiB ends that connection, not the session.
+    // A message over 1 KiB is refused by name, and the connection stays.
+    tokio::time::sleep(Duration::from_secs(3)).await;
     let big = json!({"type": "signal", "value": 1, "t": 1.0, "pad": "x".repeat(4096)});
-    let _ = socket.send(Message::Text(big.to_string().into())).await;
-    let closed = tokio::time::timeout(Duration::from_secs(10), async {
-        loop {
-            match socket.next().await {
-                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => return,
-                Some(Ok(_)) => {}
+    send(&mut socket, big).await;
+    let e = loop {
+        let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+        if !e["message"].as_str().unwrap().contains("too many") {
+            break e;
+        }
+    };
+    assert!(e["message"].as_str().unwrap().contains("over the limit of 1024"), "{e}");
+    send(&mut socket, json!({"type": "pause", "paused": false})).await;
+    let state = loop {
+        let state = until(&mut socket, "state", &mut clock, &mut shown).await;
+        if state["paused"] == false {
+            break state;
+        }
+    };
+    assert_eq!(state["paused"], false, "the same connection goes on");
+    until(&mut socket, "frame", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "signal", "value": 1, "t": clock})).await;
+    assert_eq!(until(&mut socket, "ack", &mut clock, &mut shown).await["signal"], 1);
+    // Over what the websocket reads at all: an error, then the connection
+    // closes (a close frame, 1009, unless the unread rest of the message
+    // makes the socket reset first).
+    let huge = json!({"type": "signal", "value": 1, "t": 1.0, "pad": "x".repeat(200_000)});
+    let _ = socket.send(Message::Text(huge.to_string().into())).await;
+    let (mut told, mut code) = (false, None);
+    let ended = tokio::time::timeout(Duration::from_secs(10), async {
+        while let Some(Ok(m)) = socket.next().await {
+            match m {
+                Message::Text(t) if t.as_str().contains("could not read a message") => told = true,
+                Message::Close(frame) => {
+                    code = frame.map(|f| u16::from(f.code));
+                    return;
+                }
+                _ => {}
             }
         }
     })
     .await;
-    assert!(closed.is_ok(), "the oversized message closed the connection");
+    assert!(told, "the page was told why");
+    assert!(ended.is_ok(), "the connection closed");
+    assert!(code.is_none_or(|c| c == 1009), "{code:?}");
     let log = FeedbackLog::load(&out.join("participants/p-001/feedback.jsonl")).unwrap();
-    assert_eq!(log.signals().count(), 0, "nothing of it was recorded");
+    assert_eq!(log.signals().count(), 1, "only the signal that was acked");
     // The participant reconnects and goes on.
-    tokio::time::sleep(Duration::from_secs(2)).await;
     let mut socket = join(&served.address, &token).await;
     send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
     let (mut clock, mut shown) = (0.0, Vec::new());
     until(&mut socket, "frame", &mut clock, &mut shown).await;
     send(&mut socket, json!({"type": "signal", "value": 1, "t": clock})).await;
     let ack = until(&mut socket, "ack", &mut clock, &mut shown).await;
-    assert_eq!(ack["signal"], 1);
+    assert_eq!(ack["signal"], 2);
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_rate_limit_is_the_participants_over_all_their_connections() {
+    // Issue 24: it reset on every connection (34 reconnects x 60 messages
+    // gave 2,006 of 2,040 through).
+    let dir = scratch("serve-rate");
+    let model = model(&dir);
+    let served = serve(&model, &dir.join("run"), 1, &[]);
+    let token = served.links[0].1.clone();
+    let start = std::time::Instant::now();
+    let (mut passed, mut sent) = (0, 0);
+    for _ in 0..10 {
+        let mut socket = join(&served.address, &token).await;
+        for _ in 0..60 {
+            send(&mut socket, json!({"type": "pause", "paused": true})).await;
+        }
+        sent += 60;
+        for _ in 0..60 {
+            if reply(&mut socket, &["state", "error"]).await["type"] == "state" {
+                passed += 1;
+            }
+        }
+    }
+    let most = 60.0 + 30.0 * start.elapsed().as_secs_f64();
+    assert!(f64::from(passed) <= most + 1.0, "{passed} of {sent} passed; at most {most:.0}");
+    assert!(passed >= 60, "the first burst passes: {passed}");
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// A small generator of page times (splitmix64), so the fuzz is the same
+/// every run.
+struct Times(u64);
+
+impl Times {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// A time as JSON text: sane, huge, backwards, negative, not a number.
+    fn any(&mut self, sane: f64) -> String {
+        match self.next() % 10 {
+            0 => "1e9".into(),
+            1 => "1e300".into(),
+            2 => "1.7e308".into(),
+            3 => "-5".into(),
+            4 => "\"NaN\"".into(),
+            5 => "null".into(),
+            6 => format!("{}", sane - 30.0),
+            7 => format!("{}", sane + 60.0),
+            _ => format!("{sane}"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_time_a_page_sends_makes_a_log_unreadable() {
+    // Issue 24: one signal at t = 1e9 ended a study session at once, t =
+    // 1e300 put every later record there, and two connections at 1.7e308
+    // pushed the log's times to null: `mirl replay` failed after.
+    let dir = scratch("serve-times");
+    let model = model(&dir);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\npace = 0.1\n";
+    let (served, out) = serve_study(&dir, &model, body, 1);
+    let token = served.links[0].1.clone();
+    let start = std::time::Instant::now();
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "start"})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    // A time far ahead of the server's clock is refused, and not logged.
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    send(&mut socket, json!({"type": "signal", "value": 1, "t": 1e9})).await;
+    let e = reply(&mut socket, &["error"]).await;
+    assert!(e["message"].as_str().unwrap().contains("ahead of the server's clock"), "{e}");
+    // Out of order: 5 s, then 1 s (refused, by name), then 5.2 s.
+    tokio::time::sleep(Duration::from_millis(5300)).await;
+    send(&mut socket, json!({"type": "signal", "value": 1, "t": 5.0})).await;
+    reply(&mut socket, &["ack"]).await;
+    send(&mut socket, json!({"type": "signal", "value": -1, "t": 1.0})).await;
+    let e = reply(&mut socket, &["error"]).await;
+    assert!(e["message"].as_str().unwrap().contains("before the last one"), "{e}");
+    send(&mut socket, json!({"type": "signal", "value": -1, "t": 5.2})).await;
+    reply(&mut socket, &["ack"]).await;
+    drop(socket);
+    // Three connections at once, each sending times of every kind.
+    let mut tasks = Vec::new();
+    for c in 0..3u64 {
+        let (address, token) = (served.address.clone(), token.clone());
+        tasks.push(tokio::spawn(async move {
+            let mut times = Times(c);
+            let mut socket = join(&address, &token).await;
+            let zero = std::time::Instant::now();
+            let hello = times.any(0.0);
+            let text = format!("{{\"type\":\"hello\",\"t\":{hello}}}");
+            let _ = socket.send(Message::Text(text.into())).await;
+            for i in 0..40u64 {
+                let sane = zero.elapsed().as_secs_f64();
+                let t = times.any(sane);
+                let text = if i % 2 == 0 {
+                    format!("{{\"type\":\"signal\",\"value\":1,\"t\":{t}}}")
+                } else {
+                    format!("{{\"type\":\"shown\",\"frame\":{i},\"t\":{t}}}")
+                };
+                if socket.send(Message::Text(text.into())).await.is_err() {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }));
+    }
+    for t in tasks {
+        t.await.unwrap();
+    }
+    // Finish from a well-behaved page; the log reads and replays.
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "frame", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "finish"})).await;
+    until(&mut socket, "finished", &mut clock, &mut shown).await;
+    let wall = start.elapsed().as_secs_f64();
+    let log_path = out.join("participants/p-001/feedback.jsonl");
+    let log = FeedbackLog::load(&log_path).unwrap();
+    let times: Vec<f64> = log.records.iter().filter_map(Record::time).collect();
+    assert!(times.iter().all(|t| t.is_finite()), "{times:?}");
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "times go forward: {times:?}");
+    // Each connection's times are held within 2 s of the server's clock,
+    // and each reconnection skips a credit window (4 s): far under 1e9.
+    let last = times.last().copied().unwrap();
+    assert!(last < wall + 5.0 * 8.0, "the log's last time {last} after {wall:.1} s");
+    let progress: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("participants/p-001/progress.json")).unwrap(),
+    )
+    .unwrap();
+    let used = progress["used_seconds"].as_f64().unwrap();
+    assert!(used <= wall, "the time limit's count is the server's: {used} after {wall}");
+    let replay = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .arg("replay")
+        .arg(&log_path)
+        .output()
+        .unwrap();
+    assert!(replay.status.success(), "{}", String::from_utf8_lossy(&replay.stderr));
     drop(served);
     std::fs::remove_dir_all(dir).ok();
 }
@@ -394,7 +595,7 @@ async fn a_study_session_ends_at_its_time_limit_and_out_of_turn_messages_are_ref
     // Teaching before consent is refused, and nothing is recorded.
     send(&mut socket, json!({"type": "signal", "value": 1, "t": 0.1})).await;
     let e = until(&mut socket, "error", &mut clock, &mut shown).await;
-    assert!(e["message"].as_str().unwrap().contains("not possible now"), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("consent form first"), "{e}");
     assert!(!out.join("participants/p-001/feedback.jsonl").exists());
     send(&mut socket, json!({"type": "consent", "agree": true})).await;
     assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "instructions");
@@ -528,6 +729,238 @@ async fn a_participant_who_dropped_out_gives_their_condition_to_the_next() {
     // One who is still here holds their place: the third gets b.
     let _third = consent(served.links[2].1.clone()).await;
     assert_eq!(condition(&served.links[2].0), 1);
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// The status line and headers of a GET, lower-cased names.
+fn http_head(address: &str, path: &str) -> Vec<(String, String)> {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(address).unwrap();
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut reply = String::new();
+    stream.read_to_string(&mut reply).unwrap();
+    let head = reply.split("\r\n\r\n").next().unwrap().to_string();
+    head.lines()
+        .skip(1)
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_lowercase(), v.trim().to_string()))
+        .collect()
+}
+
+/// The body of a GET.
+fn http_body(address: &str, path: &str) -> String {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(address).unwrap();
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut reply = Vec::new();
+    stream.read_to_end(&mut reply).unwrap();
+    let at = reply.windows(4).position(|w| w == b"\r\n\r\n").unwrap() + 4;
+    String::from_utf8_lossy(&reply[at..]).to_string()
+}
+
+#[cfg(unix)]
+#[test]
+fn the_links_file_is_private_and_pages_may_not_be_framed() {
+    // Issue 24: participants.json was 0644 (every token readable by any
+    // local user), and no page said it may not be framed.
+    use std::os::unix::fs::PermissionsExt as _;
+    let dir = scratch("serve-secrets");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let registry = out.join("participants.json");
+    let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    {
+        let served = serve(&model, &out, 1, &[]);
+        assert_eq!(mode(&registry), 0o600);
+        let token = &served.links[0].1;
+        for path in [format!("/p/{token}"), format!("/r/{}", served.researcher)] {
+            let headers = http_head(&served.address, &path);
+            let get = |name: &str| {
+                headers.iter().find(|(k, _)| k == name).map(|(_, v)| v.clone()).unwrap_or_default()
+            };
+            assert_eq!(get("x-frame-options"), "DENY", "{path}");
+            let policy = get("content-security-policy");
+            for part in ["frame-ancestors 'none'", "script-src 'sha256-", "default-src 'none'"] {
+                assert!(policy.contains(part), "{path}: {policy}");
+            }
+        }
+    }
+    // Written by an older mirl at 0644: made private at the next start.
+    std::fs::set_permissions(&registry, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let _served = serve(&model, &out, 1, &[]);
+    assert_eq!(mode(&registry), 0o600);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_second_server_on_a_folder_and_a_folder_it_cannot_write_are_refused_at_start() {
+    // Issue 24: a second server on the same --out started; a read-only
+    // --out was found only when a participant consented.
+    let dir = scratch("serve-lock");
+    let model = model(&dir);
+    let out = dir.join("run");
+    let _first = serve(&model, &out, 1, &[]);
+    let second = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["serve", "--port", "0", "--model", model.to_str().unwrap(), "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!second.status.success());
+    let said = String::from_utf8_lossy(&second.stderr);
+    assert!(said.contains("another mirl serve is running on"), "{said}");
+    // A folder where participants' folders cannot be made (a file is in
+    // the way: root may write anywhere, so no read-only mode is used).
+    let blocked = dir.join("blocked");
+    std::fs::create_dir_all(&blocked).unwrap();
+    std::fs::write(blocked.join("participants"), "in the way").unwrap();
+    let refused = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["serve", "--port", "0", "--model", model.to_str().unwrap(), "--out"])
+        .arg(&blocked)
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let said = String::from_utf8_lossy(&refused.stderr);
+    assert!(said.contains("cannot write in") && said.contains("participants"), "{said}");
+    assert!(!said.contains("checkpoint"), "{said}");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[cfg(unix)]
+#[test]
+fn a_closed_output_pipe_does_not_stop_the_server() {
+    // Issue 24: `mirl serve ... | head -2` panicked on the broken pipe.
+    use std::io::{BufRead, BufReader};
+    let dir = scratch("serve-pipe");
+    let model = model(&dir);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(repo())
+        .args(["serve", "--port", "0", "--participants", "3", "--model"])
+        .arg(&model)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    let address = first.rsplit("http://").next().unwrap().to_string();
+    drop(lines);
+    // It still serves; SIGTERM makes it print (to the closed pipe) and stop.
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(http_status(&address, "/"), 200);
+    let term = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(term.success());
+    let done = child.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&done.stderr);
+    assert!(done.status.success(), "{:?}: {said}", done.status);
+    assert!(!said.contains("panicked"), "{said}");
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
+    // Issue 24: after a restart, signals, steps and minutes showed 0 until
+    // each participant came back; those who had finished stayed at 0.
+    let dir = scratch("serve-researcher");
+    let model = model(&dir);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
+                [[study.conditions]]\nname = \"calm\"\nmodel = {model}\npace = 0.1\n\
+                [[study.questions]]\nid = \"comment\"\ntext = \"Anything?\"\nkind = \"text\"\n";
+    let (mut served, out) = serve_study(&dir, &model, body, 2);
+    let (id, token) = served.links[0].clone();
+    let mut socket = join(&served.address, &token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "start"})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    for value in [1, -1, 1] {
+        until(&mut socket, "frame", &mut clock, &mut shown).await;
+        send(&mut socket, json!({"type": "signal", "value": value, "t": clock})).await;
+        until(&mut socket, "ack", &mut clock, &mut shown).await;
+    }
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    send(&mut socket, json!({"type": "finish"})).await;
+    until(&mut socket, "finished", &mut clock, &mut shown).await;
+    assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "questionnaire");
+    let comment = "a, \"quoted\"\nline";
+    send(&mut socket, json!({"type": "answers", "answers": {"comment": comment}})).await;
+    assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "done");
+    drop(socket);
+    let researcher = served.researcher.clone();
+    let before: Value =
+        serde_json::from_str(&http_body(&served.address, &format!("/r/{researcher}/status.json")))
+            .unwrap();
+    let row = |o: &Value| o["participants"][0].clone();
+    assert_eq!(row(&before)["signals"], 3);
+    // Killed twice, restarted twice: the row is the same, from the logs.
+    for _ in 0..2 {
+        served.child.kill().unwrap();
+        served.child.wait().unwrap();
+        let study = dir.join("study.toml");
+        served = serve(&model, &out, 2, &["--study", study.to_str().unwrap()]);
+        let after: Value = serde_json::from_str(&http_body(
+            &served.address,
+            &format!("/r/{researcher}/status.json"),
+        ))
+        .unwrap();
+        let (b, a) = (row(&before), row(&after));
+        for field in ["stage", "condition", "signals", "steps", "answers", "link"] {
+            assert_eq!(a[field], b[field], "{field}: {a} against {b}");
+        }
+        assert!((a["minutes"].as_f64().unwrap() - b["minutes"].as_f64().unwrap()).abs() < 1e-9);
+        assert!(a["minutes"].as_f64().unwrap() > 0.0, "{a}");
+        assert!(a["last_active"].as_u64().is_some(), "{a}");
+        assert_eq!(a["link"], format!("/p/{token}"));
+        assert_eq!(row(&after)["condition"], "calm");
+    }
+    // The table as CSV, quoted where it must be; the archive holds the
+    // study file and the table.
+    let csv = http_body(&served.address, &format!("/r/{researcher}/participants.csv"));
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("participant,link,stage,condition"), "{header}");
+    assert!(header.ends_with("answer_comment"), "{header}");
+    assert!(csv.contains(&format!("{id},/p/{token},done,calm,false,3,")), "{csv}");
+    assert!(csv.contains("\"a, \"\"quoted\"\"\nline\""), "{csv}");
+    let progress =
+        std::fs::read_to_string(out.join("participants").join(&id).join("progress.json")).unwrap();
+    assert!(progress.contains("\"condition_name\": \"calm\""), "{progress}");
+    let tar = Command::new("tar")
+        .arg("-tf")
+        .arg("-")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let bytes = {
+        use std::io::{Read, Write};
+        let mut stream = std::net::TcpStream::connect(&served.address).unwrap();
+        write!(
+            stream,
+            "GET /r/{researcher}/logs.tar HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut reply = Vec::new();
+        stream.read_to_end(&mut reply).unwrap();
+        let at = reply.windows(4).position(|w| w == b"\r\n\r\n").unwrap() + 4;
+        reply[at..].to_vec()
+    };
+    let mut tar = tar;
+    {
+        use std::io::Write;
+        tar.stdin.take().unwrap().write_all(&bytes).unwrap();
+    }
+    let names = String::from_utf8(tar.wait_with_output().unwrap().stdout).unwrap();
+    for name in ["study.toml", "participants.csv", "participants/p-001/answers.json"] {
+        assert!(names.lines().any(|l| l == name), "{name} not in {names}");
+    }
     drop(served);
     std::fs::remove_dir_all(dir).ok();
 }

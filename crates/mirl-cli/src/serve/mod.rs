@@ -19,6 +19,22 @@
 //! and resumes each session from its log. SIGTERM (or Ctrl-C) saves every
 //! session and exits.
 
+/// A line to stdout; a closed pipe (`mirl serve | head`) is not an error.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+/// A line to stderr, likewise.
+macro_rules! warn {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 pub mod bench;
 mod participant;
 mod protocol;
@@ -35,7 +51,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use axum::Router;
-use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Path as UrlPath, State};
 use axum::http::{StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
@@ -47,8 +63,8 @@ use mirl::session::SessionOptions;
 use mirl::streams::Stream;
 use serde::{Deserialize, Serialize};
 
-use self::participant::{Begin, Inbound, Plan, Setup, Status};
-use self::protocol::{FromPage, MAX_MESSAGE_BYTES, RateLimit};
+use self::participant::{Begin, Inbound, Outgoing, Plan, Setup, Status};
+use self::protocol::{FromPage, MAX_MESSAGE_BYTES, RateLimit, ToPage};
 use self::study::{Progress, Study};
 
 /// The page, compiled in.
@@ -93,6 +109,8 @@ struct Participant {
     inbox: Mutex<Option<Sender<Inbound>>>,
     /// What the researcher's page shows of them.
     status: Arc<Mutex<Status>>,
+    /// Their messages' rate limit, over all their connections.
+    limit: Mutex<RateLimit>,
 }
 
 /// A robot participants teach: a model, its config and the learner.
@@ -221,7 +239,19 @@ pub fn serve(args: ServeArgs) -> Result<()> {
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("could not make the run folder {}", args.out.display()))?;
+    // One server per folder, and a folder it can write (found now, not
+    // when the first participant consents).
+    let _lock = lock(&args.out)?;
+    writable(&args.out.join("participants"))?;
     let registry = registry(&args.out, args.participants)?;
+    // The study as run, beside its data (the archive holds it).
+    if let Some(path) = &args.study {
+        let text = std::fs::read(path)
+            .with_context(|| format!("could not read the study {}", path.display()))?;
+        let copy = args.out.join("study.toml");
+        mirl::checkpoint::write_atomically(&copy, &text)
+            .with_context(|| format!("could not keep a copy of the study in {}", copy.display()))?;
+    }
     let participants: Vec<Arc<Participant>> = registry
         .participants
         .iter()
@@ -234,6 +264,7 @@ pub fn serve(args: ServeArgs) -> Result<()> {
                 dir,
                 inbox: Mutex::new(None),
                 status: Arc::new(Mutex::new(Status::default())),
+                limit: Mutex::new(RateLimit::new(0.0)),
             })
         })
         .collect();
@@ -242,14 +273,10 @@ pub fn serve(args: ServeArgs) -> Result<()> {
     let started = Instant::now();
     for p in &participants {
         let progress = Progress::read(&p.dir).map_err(anyhow::Error::msg)?;
-        if let Ok(mut status) = p.status.lock() {
-            status.stage = Some(progress.stage);
-            status.condition_index = progress.condition;
-            status.last_seen = Some(started);
-            status.condition = progress
-                .condition
-                .and_then(|c| study.as_ref().and_then(|s| s.conditions.get(c)))
-                .map(|c| c.name.clone());
+        let mut status = Status::from_folder(&p.dir, &progress, study.as_deref());
+        status.last_seen = Some(started);
+        if let Ok(mut shared) = p.status.lock() {
+            *shared = status;
         }
     }
     let roster = Arc::new(participant::Roster {
@@ -276,12 +303,90 @@ pub fn serve(args: ServeArgs) -> Result<()> {
     runtime.block_on(listen(server, &registry, SocketAddr::new(args.address, args.port)))
 }
 
+/// Holds `out/serve.lock` while the server runs: a second server on the
+/// same folder is refused (two would write the same logs).
+fn lock(out: &Path) -> Result<std::fs::File> {
+    let path = out.join("serve.lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("could not open {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "another mirl serve is running on {} (it holds {}): stop it first, or give this one \
+             another --out",
+            out.display(),
+            path.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("could not lock {}", path.display()))
+        }
+    }
+}
+
+/// Makes `dir` and checks a file can be written there.
+fn writable(dir: &Path) -> Result<()> {
+    let probe = dir.join(".mirl-serve-write-test");
+    std::fs::create_dir_all(dir)
+        .and_then(|()| std::fs::write(&probe, b"ok"))
+        .and_then(|()| std::fs::remove_file(&probe))
+        .with_context(|| {
+            format!(
+                "cannot write in {}: participants' logs go there; give --out a folder you can \
+                 write to",
+                dir.display()
+            )
+        })
+}
+
+/// Writes `text` to `path` atomically, readable by its owner only (0600):
+/// it holds secrets.
+fn write_secret(path: &Path, text: &[u8]) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(".participants.json.tmp-{}", std::process::id()));
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt as _;
+        options.mode(0o600);
+    }
+    let result = options.open(&tmp).and_then(|mut file| {
+        file.write_all(text)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
 /// Reads the folder's registry, or writes a new one with `count` participants.
 fn registry(out: &Path, count: usize) -> Result<Registry> {
     let path = out.join("participants.json");
     if path.exists() {
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("could not read {}", path.display()))?;
+        // Written by an older mirl, it may be readable by every user.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt as _;
+            let mode = std::fs::metadata(&path).map(|m| m.permissions().mode() & 0o777)?;
+            if mode & 0o077 != 0 {
+                std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+                    .with_context(|| format!("could not make {} private", path.display()))?;
+                warn!(
+                    "mirl serve: {} was readable by others (mode {mode:o}); it holds every \
+                     link's secret, so it is now 0600",
+                    path.display()
+                );
+            }
+        }
         let registry: Registry = serde_json::from_str(&text).with_context(|| {
             format!("{} is not a participants list written by mirl serve", path.display())
         })?;
@@ -316,7 +421,7 @@ fn registry(out: &Path, count: usize) -> Result<Registry> {
     }
     let registry = Registry { researcher: new_token()?, participants };
     let text = serde_json::to_string_pretty(&registry)?;
-    mirl::checkpoint::write_atomically(&path, text.as_bytes())
+    write_secret(&path, text.as_bytes())
         .with_context(|| format!("could not write {}", path.display()))?;
     Ok(registry)
 }
@@ -352,6 +457,7 @@ async fn listen(server: Arc<Server>, registry: &Registry, address: SocketAddr) -
         .route("/r/{token}", get(researcher::page))
         .route("/r/{token}/status.json", get(researcher::status))
         .route("/r/{token}/logs.tar", get(researcher::archive))
+        .route("/r/{token}/participants.csv", get(researcher::table))
         .with_state(server.clone());
     let listener = tokio::net::TcpListener::bind(address)
         .await
@@ -362,12 +468,12 @@ async fn listen(server: Arc<Server>, registry: &Registry, address: SocketAddr) -
     } else {
         local.to_string()
     };
-    println!("mirl serve: listening on http://{local}");
+    say!("mirl serve: listening on http://{local}");
     for e in &registry.participants {
-        println!("  {}: http://{host}/p/{}", e.id, e.token);
+        say!("  {}: http://{host}/p/{}", e.id, e.token);
     }
-    println!("  researcher: http://{host}/r/{}", registry.researcher);
-    println!("Stop with Ctrl-C (or SIGTERM): every session is saved.");
+    say!("  researcher: http://{host}/r/{}", registry.researcher);
+    say!("Stop with Ctrl-C (or SIGTERM): every session is saved.");
     use std::io::Write as _;
     let _ = std::io::stdout().flush();
     axum::serve(listener, app)
@@ -416,11 +522,11 @@ fn shut_down(server: &Server) {
     for (id, answer) in waiting {
         match answer.recv_timeout(Duration::from_secs(60)) {
             Ok(Ok(())) => saved += 1,
-            Ok(Err(e)) => eprintln!("mirl serve: {id}: {e}"),
-            Err(_) => eprintln!("mirl serve: {id}: its session did not answer within 60 s"),
+            Ok(Err(e)) => warn!("mirl serve: {id}: {e}"),
+            Err(_) => warn!("mirl serve: {id}: its session did not answer within 60 s"),
         }
     }
-    println!("mirl serve: stopped; {saved} session(s) saved.");
+    say!("mirl serve: stopped; {saved} session(s) saved.");
 }
 
 async fn home() -> Html<&'static str> {
@@ -438,15 +544,64 @@ async fn page(State(server): State<Arc<Server>>, UrlPath(token): UrlPath<String>
     if server.participant(&token).is_none() {
         return not_found();
     }
-    (
+    html_page(PAGE)
+}
+
+/// A page of ours with its safety headers: not cached, no referrer, not
+/// framed by another site, and only its own script and connections (the
+/// content security policy allows the inline script by its hash).
+fn html_page(page: &'static str) -> Response {
+    let policy = content_policy(page);
+    let mut response = (
         [
             (header::CONTENT_TYPE, "text/html; charset=utf-8"),
             (header::CACHE_CONTROL, "no-store"),
             (header::REFERRER_POLICY, "no-referrer"),
+            (header::X_FRAME_OPTIONS, "DENY"),
+            (header::X_CONTENT_TYPE_OPTIONS, "nosniff"),
         ],
-        PAGE,
+        page,
     )
-        .into_response()
+        .into_response();
+    if let Ok(value) = header::HeaderValue::from_str(&policy) {
+        response.headers_mut().insert(header::CONTENT_SECURITY_POLICY, value);
+    }
+    response
+}
+
+/// The content security policy of `page`: its inline scripts by sha256.
+fn content_policy(page: &str) -> String {
+    let mut scripts = String::new();
+    let mut rest = page;
+    while let Some(start) = rest.find("<script>") {
+        let body = &rest[start + "<script>".len()..];
+        let Some(end) = body.find("</script>") else { break };
+        let digest = mirl::feedback_log::sha256(&body.as_bytes()[..end]);
+        scripts.push_str(&format!(" 'sha256-{}'", base64(&digest)));
+        rest = &body[end..];
+    }
+    format!(
+        "default-src 'none'; script-src{scripts}; style-src 'unsafe-inline'; connect-src 'self'; \
+         img-src 'self' data:; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
+    )
+}
+
+/// Standard base64 with padding (for the policy's hashes).
+fn base64(bytes: &[u8]) -> String {
+    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::new();
+    for chunk in bytes.chunks(3) {
+        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let n = u32::from(b[0]) << 16 | u32::from(b[1]) << 8 | u32::from(b[2]);
+        for i in 0..4 {
+            if i <= chunk.len() {
+                out.push(char::from(ALPHABET[(n >> (18 - 6 * i) & 63) as usize]));
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
 }
 
 async fn socket(
@@ -462,45 +617,101 @@ async fn socket(
             .into_response();
     };
     let conn = server.connections.fetch_add(1, Ordering::Relaxed);
-    let started = server.started;
+    let limits = Limits {
+        largest: server.study.as_ref().map_or(MAX_MESSAGE_BYTES, |s| s.max_answers_bytes()),
+        started: server.started,
+    };
+    let transport = protocol::transport_limit(limits.largest);
     upgrade
-        .max_message_size(MAX_MESSAGE_BYTES)
-        .max_frame_size(MAX_MESSAGE_BYTES)
-        .on_upgrade(move |ws| connection(ws, inbox, conn, started))
+        .max_message_size(transport)
+        .max_frame_size(transport)
+        .on_upgrade(move |ws| connection(ws, p, inbox, conn, limits))
 }
 
-/// One page's connection: its messages in, the session's out.
-async fn connection(ws: WebSocket, inbox: Sender<Inbound>, conn: u64, started: Instant) {
+/// What a connection holds its page's messages to.
+#[derive(Clone, Copy)]
+struct Limits {
+    /// The largest message taken (answers may be this large; others 1 KiB).
+    largest: usize,
+    /// The server's start (the rate limit's clock).
+    started: Instant,
+}
+
+/// One page's connection: its messages in, the session's out. It ends
+/// when the page closes, or when the session lets go of it (another page
+/// took over, or the server stops): then the page gets a close frame.
+async fn connection(
+    ws: WebSocket,
+    participant: Arc<Participant>,
+    inbox: Sender<Inbound>,
+    conn: u64,
+    limits: Limits,
+) {
     let (mut sink, mut stream) = ws.split();
-    let (out, mut outgoing) = tokio::sync::mpsc::unbounded_channel::<String>();
+    let (out, mut outgoing) = tokio::sync::mpsc::unbounded_channel::<Outgoing>();
+    // The connection's own word to its page (a message too large to read)
+    // goes through a weak sender, so the writer ends when the session
+    // drops the strong one.
+    let own = out.downgrade();
     if inbox.send(Inbound::Connected { conn, out }).is_err() {
         return;
     }
-    let writer = tokio::spawn(async move {
-        while let Some(text) = outgoing.recv().await {
-            if sink.send(Message::Text(text.into())).await.is_err() {
-                break;
+    let mut writer = tokio::spawn(async move {
+        let reason = loop {
+            match outgoing.recv().await {
+                Some(Outgoing::Text(text)) => {
+                    if sink.send(Message::Text(text.into())).await.is_err() {
+                        return;
+                    }
+                }
+                Some(Outgoing::Close { code, reason }) => break Some((code, reason)),
+                None => break None,
             }
-        }
+        };
+        let (code, reason) = reason.unwrap_or((1000, "the session went on elsewhere".into()));
+        let frame = CloseFrame { code, reason: reason.into() };
+        let _ = sink.send(Message::Close(Some(frame))).await;
+        let _ = sink.close().await;
     });
-    let mut limit = RateLimit::new(0.0);
-    while let Some(Ok(message)) = stream.next().await {
+    let refuse = |why: String| {
+        let _ = inbox.send(Inbound::Refused { conn, why });
+    };
+    loop {
+        let message = tokio::select! {
+            _ = &mut writer => break,
+            message = stream.next() => message,
+        };
         let text = match message {
-            Message::Text(text) => text,
-            Message::Close(_) => break,
-            Message::Binary(_) => {
-                let why = "send text (JSON) messages, not binary ones".to_string();
-                let _ = inbox.send(Inbound::Refused { conn, why });
+            Some(Ok(Message::Text(text))) => text,
+            Some(Ok(Message::Close(_))) | None => break,
+            Some(Ok(Message::Binary(_))) => {
+                refuse("send text (JSON) messages, not binary ones".into());
                 continue;
             }
-            _ => continue,
+            Some(Ok(_)) => continue,
+            Some(Err(e)) => {
+                // Unreadable (over the transport's limit, or not websocket):
+                // the page is told, and the connection closes.
+                if let Some(own) = own.upgrade() {
+                    let message = format!("the connection could not read a message ({e})");
+                    let _ = own.send(Outgoing::Text(ToPage::Error { message }.to_text()));
+                    let reason = "message too large or unreadable".into();
+                    let _ = own.send(Outgoing::Close { code: 1009, reason });
+                }
+                let _ = tokio::time::timeout(Duration::from_secs(2), &mut writer).await;
+                break;
+            }
         };
-        if !limit.allow(started.elapsed().as_secs_f64()) {
-            let why = "too many messages: this one was dropped".to_string();
-            let _ = inbox.send(Inbound::Refused { conn, why });
+        let allowed = participant
+            .limit
+            .lock()
+            .map(|mut l| l.allow(limits.started.elapsed().as_secs_f64()))
+            .unwrap_or(false);
+        if !allowed {
+            refuse("too many messages: this one was dropped".into());
             continue;
         }
-        let inbound = match FromPage::parse(text.as_str()) {
+        let inbound = match FromPage::parse_within(text.as_str(), limits.largest) {
             Ok(message) => Inbound::Message { conn, message },
             Err(why) => Inbound::Refused { conn, why },
         };
@@ -510,4 +721,25 @@ async fn connection(ws: WebSocket, inbox: Sender<Inbound>, conn: u64, started: I
     }
     let _ = inbox.send(Inbound::Disconnected { conn });
     writer.abort();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_policy_names_each_inline_script_by_its_hash() {
+        // sha256 of nothing, in base64 (as every CSP reference gives it).
+        assert_eq!(
+            base64(&mirl::feedback_log::sha256(b"")),
+            "47DEQpj8HBSa+/TImW+5JCeuQeRkm5NMpJWZG3hSuFU="
+        );
+        assert_eq!(base64(b"ab"), "YWI=");
+        assert_eq!(base64(b"a"), "YQ==");
+        let policy = content_policy("<p><script></script><script>x()</script>");
+        let empty = base64(&mirl::feedback_log::sha256(b""));
+        let x = base64(&mirl::feedback_log::sha256(b"x()"));
+        assert!(policy.contains(&format!("script-src 'sha256-{empty}' 'sha256-{x}';")), "{policy}");
+        assert!(content_policy(PAGE).contains("'sha256-"), "the page's script is allowed");
+    }
 }

@@ -19,13 +19,25 @@ use std::time::{Duration, Instant};
 use mirl::session::{LiveSession, Notice, SessionError, SessionOptions, Shown};
 use tokio::sync::mpsc::UnboundedSender;
 
-use super::protocol::{DEFAULT_PACE, FromPage, ToPage};
+use super::protocol::{
+    DEFAULT_PACE, FromPage, OUT_OF_ORDER_TOLERANCE, PAGE_CLOCK_TOLERANCE, ToPage,
+};
 use super::study::{Holder, Progress, Stage, Study, balanced, holding};
+
+/// What goes to a page's connection.
+#[derive(Debug)]
+pub enum Outgoing {
+    /// A message (JSON text).
+    Text(String),
+    /// A close frame: the connection ends.
+    Close { code: u16, reason: String },
+}
 
 /// What a participant's thread is told.
 pub enum Inbound {
-    /// A page connected; what to send it goes to `out`.
-    Connected { conn: u64, out: UnboundedSender<String> },
+    /// A page connected; what to send it goes to `out` (dropping it closes
+    /// the connection).
+    Connected { conn: u64, out: UnboundedSender<Outgoing> },
     /// The page of connection `conn` sent this.
     Message { conn: u64, message: FromPage },
     /// A message of `conn`'s was refused before it got here (too large,
@@ -50,7 +62,7 @@ pub enum Begin {
 pub type Plan = Arc<dyn Fn(Option<usize>) -> Result<(Begin, f64), String> + Send + Sync>;
 
 /// What the researcher's page shows of a participant, kept current by
-/// their thread.
+/// their thread; at the server's start, read from their folder.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct Status {
     pub stage: Option<Stage>,
@@ -58,8 +70,15 @@ pub struct Status {
     pub connected: bool,
     pub signals: u64,
     pub steps: u64,
-    /// Minutes of the session so far (the page's clock).
+    /// Minutes of teaching so far (the time limit's count).
     pub minutes: f64,
+    /// When they were last active (a page of theirs connected), Unix
+    /// seconds; at the start, their log's last change.
+    pub last_active: Option<u64>,
+    /// What went wrong with their session, if anything did.
+    pub error: Option<String>,
+    /// Their questionnaire's answers, once sent.
+    pub answers: Option<std::collections::BTreeMap<String, String>>,
     /// Their condition's index (for the balance).
     #[serde(skip)]
     pub condition_index: Option<usize>,
@@ -69,7 +88,53 @@ pub struct Status {
     pub last_seen: Option<Instant>,
 }
 
+/// Seconds since the Unix epoch, now.
+pub fn unix_now() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs())
+}
+
 impl Status {
+    /// What a participant's folder says of them: their progress, their
+    /// log's counts and their answers (a restarted server shows them at
+    /// once, not when they come back). A file that does not read is named
+    /// in `error`.
+    pub fn from_folder(dir: &std::path::Path, progress: &Progress, study: Option<&Study>) -> Self {
+        let mut status = Status {
+            stage: Some(progress.stage),
+            condition_index: progress.condition,
+            condition: progress
+                .condition
+                .and_then(|c| study.and_then(|s| s.conditions.get(c)))
+                .map(|c| c.name.clone()),
+            minutes: progress.used_seconds / 60.0,
+            ..Status::default()
+        };
+        let log = dir.join("feedback.jsonl");
+        if log.exists() {
+            match mirl::feedback_log::FeedbackLog::load(&log) {
+                Ok(read) => {
+                    let mut stats = mirl::session::SessionStats::default();
+                    read.records.iter().for_each(|r| stats.count(r));
+                    (status.signals, status.steps) = (stats.signals(), stats.steps);
+                }
+                Err(e) => status.error = Some(format!("the log does not read: {e}")),
+            }
+            status.last_active = std::fs::metadata(&log)
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map(|d| d.as_secs());
+        }
+        let answers = dir.join("answers.json");
+        if let Ok(text) = std::fs::read_to_string(&answers) {
+            match serde_json::from_str(&text) {
+                Ok(read) => status.answers = Some(read),
+                Err(e) => status.error = Some(format!("{} does not read: {e}", answers.display())),
+            }
+        }
+        status
+    }
+
     /// How the balance sees them (none before they have a condition).
     pub fn holder(&self) -> Option<Holder> {
         Some(Holder {
@@ -123,16 +188,19 @@ pub struct Setup {
 
 /// Runs participant `setup.id` until the server shuts down.
 pub fn drive(setup: Setup, inbox: Receiver<Inbound>) {
+    let status = setup.status.clone();
     let mut driver = match Driver::new(setup) {
         Ok(driver) => driver,
         Err((id, why)) => {
-            eprintln!("mirl serve: participant {id}: {why}");
+            if let Ok(mut status) = status.lock() {
+                status.error = Some(why.clone());
+            }
+            warn!("mirl serve: participant {id}: {why}");
             return refuse_all(&id, &why, &inbox);
         }
     };
     loop {
-        let wait = driver.time_to_next().min(Duration::from_millis(50));
-        match inbox.recv_timeout(wait) {
+        match inbox.recv_timeout(driver.wait()) {
             Ok(Inbound::Shutdown { done }) => {
                 let _ = done.send(driver.shut_down());
                 return;
@@ -154,11 +222,11 @@ fn refuse_all(id: &str, why: &str, inbox: &Receiver<Inbound>) {
     let message = ToPage::Error {
         message: format!("your session could not start ({why}); please tell the researcher"),
     };
-    let mut pages: Vec<UnboundedSender<String>> = Vec::new();
+    let mut pages: Vec<UnboundedSender<Outgoing>> = Vec::new();
     while let Ok(inbound) = inbox.recv() {
         match inbound {
             Inbound::Connected { out, .. } => {
-                let _ = out.send(message.to_text());
+                let _ = out.send(Outgoing::Text(message.to_text()));
                 pages.push(out);
             }
             Inbound::Shutdown { done } => {
@@ -172,22 +240,84 @@ fn refuse_all(id: &str, why: &str, inbox: &Receiver<Inbound>) {
 
 struct Connection {
     id: u64,
-    out: UnboundedSender<String>,
+    out: UnboundedSender<Outgoing>,
     /// The session's time (the front end's clock) this connection's page
-    /// time `page_zero` maps to.
+    /// time `anchor.0` maps to.
     base: f64,
-    page_zero: Option<f64>,
+    /// The first page time the page sent, and when it arrived: the page's
+    /// clock is held to the server's from there.
+    anchor: Option<(f64, Instant)>,
     /// The latest page time the page sent, and when it arrived: where the
     /// page's clock stood when its connection ended.
     last_heard: Option<(f64, Instant)>,
+    /// Whether the page has drawn the robot (the time limit's clock runs
+    /// from then).
+    drawn: bool,
 }
 
 impl Connection {
     /// The session time of the page's clock now, from the last time it sent.
     fn now(&self) -> Option<f64> {
         let (t, at) = self.last_heard?;
-        let zero = self.page_zero.unwrap_or(t);
+        let zero = self.anchor.map_or(t, |a| a.0);
         Some(self.base + (t - zero).max(0.0) + at.elapsed().as_secs_f64())
+    }
+
+    /// Page time `t` held to the server's clock: anchors the connection on
+    /// its first time; refused ahead of the server's clock since then, or
+    /// before the anchor, by more than [`PAGE_CLOCK_TOLERANCE`]. The
+    /// session's time for it, unchecked against the log.
+    fn held(&mut self, t: f64) -> Result<f64, String> {
+        let (zero, at) = *self.anchor.get_or_insert((t, Instant::now()));
+        let server = zero + at.elapsed().as_secs_f64();
+        if t > server + PAGE_CLOCK_TOLERANCE {
+            return Err(format!(
+                "a time of {t:.3} s on the page's clock is {:.1} s ahead of the server's clock \
+                 for this page ({server:.3} s): it was not recorded",
+                t - server
+            ));
+        }
+        if t < zero - PAGE_CLOCK_TOLERANCE {
+            return Err(format!(
+                "a time of {t:.3} s on the page's clock is before this page's first time \
+                 ({zero:.3} s): it was not recorded"
+            ));
+        }
+        self.last_heard = Some((t, Instant::now()));
+        Ok(self.base + (t - zero).max(0.0))
+    }
+}
+
+/// The time limit's clock: seconds of teaching, running only while the
+/// robot is on a page and not paused. The server's clock, so no page's
+/// time can move it; the page is told what is left and shows it.
+#[derive(Debug, Clone, Copy)]
+struct Stopwatch {
+    /// Seconds counted up to `since`.
+    counted: f64,
+    /// When it last started, while running.
+    since: Option<Instant>,
+}
+
+impl Stopwatch {
+    fn new(counted: f64) -> Self {
+        Self { counted, since: None }
+    }
+
+    fn seconds(&self) -> f64 {
+        self.counted + self.since.map_or(0.0, |t| t.elapsed().as_secs_f64())
+    }
+
+    /// Starts or stops it.
+    fn run(&mut self, running: bool) {
+        match (running, self.since) {
+            (true, None) => self.since = Some(Instant::now()),
+            (false, Some(t)) => {
+                self.counted += t.elapsed().as_secs_f64();
+                self.since = None;
+            }
+            _ => {}
+        }
     }
 }
 
@@ -196,16 +326,15 @@ struct Driver {
     setup: Setup,
     stage: Stage,
     condition: Option<usize>,
-    /// Session seconds used before this thread began (from `progress.json`).
-    used_before: f64,
-    /// Seconds the session's timeline skipped at reconnections (the credit
-    /// gap) and then went past: not the participant's time.
-    gaps: f64,
-    /// The last reconnection's skip: the time it put the timeline at, and
-    /// the seconds skipped. Counted in `gaps` only once something was
-    /// recorded after it; a connection that recorded nothing leaves the
-    /// timeline there, so the next skips no further.
-    skip: Option<(f64, f64)>,
+    /// Seconds of teaching used (the time limit's count), from
+    /// `progress.json` on.
+    clock: Stopwatch,
+    /// Where the last reconnection put the session's timeline (a credit
+    /// window on). A connection that recorded nothing leaves it there, so
+    /// the next skips no further.
+    skip: Option<f64>,
+    /// Whether the session ended at the time limit.
+    time_up: bool,
     saved_progress_at: Instant,
     session: Option<LiveSession>,
     connection: Option<Connection>,
@@ -233,15 +362,15 @@ impl Driver {
         let id = setup.id.clone();
         let progress = match &setup.study {
             Some(_) => Progress::read(&setup.dir).map_err(|e| (id.clone(), e))?,
-            None => Progress { stage: Stage::Session, condition: None, used_seconds: 0.0 },
+            None => Progress::at(Stage::Session),
         };
         let mut driver = Self {
             id: id.clone(),
             stage: progress.stage,
             condition: progress.condition,
-            used_before: progress.used_seconds,
-            gaps: 0.0,
+            clock: Stopwatch::new(progress.used_seconds),
             skip: None,
+            time_up: false,
             saved_progress_at: Instant::now(),
             setup,
             session: None,
@@ -284,19 +413,40 @@ impl Driver {
 
     /// Seconds of the session the participant has used.
     fn used(&self) -> f64 {
-        let now = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
-        let skipped = match self.skip {
-            Some((to, gap)) if now >= to => gap,
-            _ => 0.0,
-        };
-        self.used_before + (now - self.gaps - skipped).max(0.0)
+        self.clock.seconds()
+    }
+
+    /// Seconds of the time limit left (none without a study).
+    fn time_left(&self) -> Option<f64> {
+        let study = self.setup.study.as_ref()?;
+        Some((study.minutes * 60.0 - self.used()).max(0.0))
+    }
+
+    /// Runs the time limit's clock while the robot is on a page (drawn
+    /// there), going.
+    fn run_clock(&mut self) {
+        let running = self.stage == Stage::Session
+            && self.session.is_some()
+            && self.connection.as_ref().is_some_and(|c| c.drawn)
+            && !self.paused
+            && self.broken.is_none();
+        self.clock.run(running);
+    }
+
+    /// What `progress.json` says of them at `stage`.
+    fn progress(&self, stage: Stage, used_seconds: f64) -> Progress {
+        let name = self
+            .condition
+            .and_then(|c| self.setup.study.as_ref().and_then(|s| s.conditions.get(c)))
+            .map(|c| c.name.clone());
+        Progress { stage, condition: self.condition, condition_name: name, used_seconds }
     }
 
     /// Moves to `stage`, on disk first (a restart finds them there).
     fn enter(&mut self, stage: Stage) -> Result<(), String> {
         if self.setup.study.is_some() {
             let used_seconds = self.used();
-            Progress { stage, condition: self.condition, used_seconds }.write(&self.setup.dir)?;
+            self.progress(stage, used_seconds).write(&self.setup.dir)?;
             self.saved_progress_at = Instant::now();
         }
         self.stage = stage;
@@ -307,7 +457,6 @@ impl Driver {
     fn send_stage(&self) {
         let Some(study) = &self.setup.study else { return };
         let limit = study.minutes * 60.0;
-        let used = self.used();
         self.send(&ToPage::Stage {
             stage: self.stage,
             title: study.title.clone(),
@@ -319,7 +468,10 @@ impl Driver {
                 Vec::new()
             },
             limit_seconds: Some(limit),
-            remaining_seconds: Some((limit - used).max(0.0)),
+            remaining_seconds: self.time_left(),
+            max_answer_chars: super::study::MAX_ANSWER_CHARS,
+            max_answers_bytes: study.max_answers_bytes(),
+            time_up: self.time_up,
         });
     }
 
@@ -335,6 +487,10 @@ impl Driver {
         status.condition_index = self.condition;
         if status.connected {
             status.last_seen = Some(Instant::now());
+            status.last_active = Some(unix_now());
+        }
+        if let Some(why) = &self.broken {
+            status.error = Some(why.clone());
         }
         if let Some(session) = &self.session {
             status.signals = session.stats().signals();
@@ -345,35 +501,49 @@ impl Driver {
 
     fn send(&self, message: &ToPage) {
         if let Some(c) = &self.connection {
-            let _ = c.out.send(message.to_text());
+            let _ = c.out.send(Outgoing::Text(message.to_text()));
         }
     }
 
     fn send_to(&self, conn: u64, message: &ToPage) {
         if let Some(c) = self.connection.as_ref().filter(|c| c.id == conn) {
-            let _ = c.out.send(message.to_text());
+            let _ = c.out.send(Outgoing::Text(message.to_text()));
         }
     }
 
-    /// The session's time for page time `t` on the current connection.
-    fn time(&mut self, t: f64) -> f64 {
-        match &mut self.connection {
-            Some(c) => {
-                let zero = *c.page_zero.get_or_insert(t);
-                c.last_heard = Some((t, Instant::now()));
-                c.base + (t - zero).max(0.0)
-            }
-            None => self.session.as_ref().map_or(0.0, LiveSession::elapsed),
+    /// The session's time for page time `t` on the current connection,
+    /// held to the server's clock and to the log's order; the error says
+    /// why it was refused (nothing is recorded then).
+    fn time(&mut self, t: f64) -> Result<f64, String> {
+        let last = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
+        let Some(c) = &mut self.connection else { return Ok(last) };
+        let time = c.held(t)?;
+        if time < last - OUT_OF_ORDER_TOLERANCE {
+            return Err(format!(
+                "a time of {t:.3} s on the page's clock comes {:.3} s before the last one \
+                 recorded: times go forward, so it was not recorded",
+                last - time
+            ));
         }
+        Ok(time)
     }
 
-    fn time_to_next(&self) -> Duration {
-        self.next_due.saturating_duration_since(Instant::now())
+    /// How long the thread may sleep for want of a message: till the next
+    /// frame while teaching, a second on other stages, and 5 s with no page
+    /// (an idle participant costs no CPU; the learner's news waits).
+    fn wait(&self) -> Duration {
+        if self.connection.is_none() {
+            Duration::from_secs(5)
+        } else if self.stage == Stage::Session && self.session.is_some() {
+            self.next_due.saturating_duration_since(Instant::now()).min(Duration::from_millis(50))
+        } else {
+            Duration::from_secs(1)
+        }
     }
 
     fn fail(&mut self, e: &SessionError) {
         let why = e.to_string();
-        eprintln!("mirl serve: participant {}: {why}", self.id);
+        warn!("mirl serve: participant {}: {why}", self.id);
         self.send(&ToPage::Error {
             message: format!(
                 "the session stopped ({why}); everything up to here is kept: please tell the \
@@ -410,7 +580,7 @@ impl Driver {
         }
     }
 
-    fn connected(&mut self, conn: u64, out: UnboundedSender<String>) {
+    fn connected(&mut self, conn: u64, out: UnboundedSender<Outgoing>) {
         // A later connection replaces an earlier one (the page reloaded, or
         // opened twice: the newest wins, the older one hears no more).
         // Its timeline goes on a credit window later (no signal of the new
@@ -418,19 +588,22 @@ impl Driver {
         // nothing leaves the timeline where the last skip put it.
         let elapsed = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
         let base = match self.skip {
-            Some((to, _)) if elapsed < to => to,
-            skip => {
-                if let Some((_, gap)) = skip {
-                    // The timeline went past the last skip: it is spent.
-                    self.gaps += gap;
-                }
+            Some(to) if elapsed < to => to,
+            _ => {
                 let gap = if self.session.is_some() { self.credit_gap } else { 0.0 };
-                self.skip = self.session.is_some().then_some((elapsed + gap, gap));
-                elapsed + self.credit_gap
+                self.skip = self.session.is_some().then_some(elapsed + gap);
+                elapsed + gap
             }
         };
-        let connection = Connection { id: conn, out, base, page_zero: None, last_heard: None };
-        self.connection = Some(connection);
+        let connection =
+            Connection { id: conn, out, base, anchor: None, last_heard: None, drawn: false };
+        if let Some(old) = self.connection.replace(connection) {
+            // The older page is told, then closed (dropping its sender).
+            let message = "This study is now open in another tab or window, so this page has \
+                           stopped. Go on there, or reload this page to go on here."
+                .to_string();
+            let _ = old.out.send(Outgoing::Text(ToPage::Replaced { message }.to_text()));
+        }
         if let Some(finished) = &self.finished {
             self.send(finished);
             self.send_stage();
@@ -477,8 +650,15 @@ impl Driver {
             self.send(&ToPage::Error { message });
             return Ok(());
         }
-        let wrong_stage = |what: &str, stage: Stage| ToPage::Error {
-            message: format!("{what} is not possible now (the study is at {stage:?})"),
+        let wrong_stage = |stage: Stage| ToPage::Error {
+            message: match stage {
+                Stage::Consent => "Please read and answer the consent form first.",
+                Stage::Instructions => "The robot starts when you press Start.",
+                Stage::Session => "That is not possible while you teach the robot.",
+                Stage::Questionnaire => "The teaching is over: please answer the questions.",
+                Stage::Done => "The study is over: thank you. You can close this page.",
+            }
+            .to_string(),
         };
         match (&message, self.stage) {
             (FromPage::Hello { .. }, _) => {}
@@ -486,12 +666,12 @@ impl Driver {
             | (FromPage::Start, Stage::Instructions)
             | (FromPage::Answers { .. }, Stage::Questionnaire) => {}
             (FromPage::Consent { .. } | FromPage::Start | FromPage::Answers { .. }, stage) => {
-                self.send(&wrong_stage("that", stage));
+                self.send(&wrong_stage(stage));
                 return Ok(());
             }
             (_, Stage::Session) if self.session.is_some() => {}
             (_, stage) => {
-                self.send(&wrong_stage("teaching", stage));
+                self.send(&wrong_stage(stage));
                 return Ok(());
             }
         }
@@ -504,35 +684,49 @@ impl Driver {
                     // The session's timeline starts with the first time the page gives.
                     let base = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
                     if let Some(c) = &mut self.connection {
-                        (c.base, c.page_zero) = (base, None);
+                        (c.base, c.anchor) = (base, None);
                     }
                     self.send_welcome();
                 }
             }
             FromPage::Answers { answers } => self.answers(&answers),
             FromPage::Hello { t } => {
-                if let Some(c) = &mut self.connection {
-                    c.page_zero.get_or_insert(t);
-                    c.last_heard = Some((t, Instant::now()));
+                if let Err(message) = self.connection.as_mut().map_or(Ok(0.0), |c| c.held(t)) {
+                    self.send(&ToPage::Error { message });
                 }
             }
             FromPage::Shown { frame, t, received } => {
                 if self.in_flight.as_ref().is_some_and(|(id, _)| *id == frame) {
+                    let time = match self.time(t) {
+                        Ok(time) => time,
+                        Err(message) => {
+                            self.send(&ToPage::Error { message });
+                            return Ok(());
+                        }
+                    };
                     self.delays.round_trip.push(self.sent_at.elapsed().as_secs_f64());
                     if let Some(r) = received {
                         self.delays.display.push((t - r).max(0.0));
                     }
-                    let time = self.time(t);
                     if let Some(session) = &mut self.session {
                         session.displayed(time)?;
                     }
                     self.in_flight = None;
+                    if let Some(c) = &mut self.connection {
+                        c.drawn = true;
+                    }
                     self.next_due = Instant::now() + Duration::from_secs_f64(self.pace);
                     self.send_belief();
                 }
             }
             FromPage::Signal { value, t } => {
-                let time = self.time(t);
+                let time = match self.time(t) {
+                    Ok(time) => time,
+                    Err(message) => {
+                        self.send(&ToPage::Error { message });
+                        return Ok(());
+                    }
+                };
                 if let Some(session) = &mut self.session {
                     session.signal(f32::from(value), time)?;
                     // On disk now: the page may count it as kept.
@@ -542,15 +736,21 @@ impl Driver {
             }
             FromPage::Pace { seconds } => {
                 self.pace = seconds;
-                self.send(&ToPage::State { pace: self.pace, paused: self.paused });
+                self.send_state();
             }
             FromPage::Pause { paused } => {
                 self.paused = paused;
-                self.send(&ToPage::State { pace: self.pace, paused: self.paused });
+                self.run_clock();
+                self.send_state();
             }
             FromPage::Finish => self.finish()?,
         }
         Ok(())
+    }
+
+    fn send_state(&self) {
+        let (pace, paused, time_left) = (self.pace, self.paused, self.time_left());
+        self.send(&ToPage::State { pace, paused, time_left });
     }
 
     fn consent(&mut self, agree: bool) {
@@ -590,6 +790,9 @@ impl Driver {
             self.send(&ToPage::Error { message: format!("your answers could not be saved: {e}") });
             return;
         }
+        if let Ok(mut status) = self.setup.status.lock() {
+            status.answers = Some(answers.clone());
+        }
         if let Err(e) = self.enter(Stage::Done) {
             self.send(&ToPage::Error { message: e });
         }
@@ -604,23 +807,28 @@ impl Driver {
         if let Err(e) =
             mirl::checkpoint::write_atomically(&dir.join("delays.json"), text.as_bytes())
         {
-            eprintln!("mirl serve: participant {}: could not write delays.json: {e}", self.id);
+            warn!("mirl serve: participant {}: could not write delays.json: {e}", self.id);
         }
     }
 
     fn finish(&mut self) -> Result<(), SessionError> {
         self.write_delays();
-        // The time used is the session's: keep it once the session is gone.
-        (self.used_before, self.gaps, self.skip) = (self.used(), 0.0, None);
+        self.clock.run(false);
+        self.skip = None;
         let Some(session) = self.session.take() else { return Ok(()) };
         let elapsed = session.elapsed();
         let finished = session.finish(elapsed)?;
         let s = &finished.stats;
-        let message =
-            ToPage::Finished { steps: s.steps, episodes: s.episodes, signals: s.signals() };
+        let message = ToPage::Finished {
+            steps: s.steps,
+            episodes: s.episodes,
+            signals: s.signals(),
+            time_up: self.time_up,
+        };
         if let Ok(mut status) = self.setup.status.lock() {
             status.signals = s.signals();
             status.steps = s.steps;
+            status.minutes = self.clock.seconds() / 60.0;
         }
         self.send(&message);
         self.finished = Some(message);
@@ -641,6 +849,7 @@ impl Driver {
 
     /// Shows the next frame when one is due; passes on the learner's news.
     fn tick(&mut self) {
+        self.run_clock();
         if self.broken.is_some() {
             return;
         }
@@ -664,14 +873,14 @@ impl Driver {
         let limit = self.setup.study.as_ref().map(|s| s.minutes * 60.0);
         let used = self.used();
         if limit.is_some() && self.saved_progress_at.elapsed() > Duration::from_secs(10) {
-            let progress =
-                Progress { stage: self.stage, condition: self.condition, used_seconds: used };
+            let progress = self.progress(self.stage, used);
             if let Err(e) = progress.write(&self.setup.dir) {
-                eprintln!("mirl serve: participant {}: {e}", self.id);
+                warn!("mirl serve: participant {}: {e}", self.id);
             }
             self.saved_progress_at = Instant::now();
         }
         if limit.is_some_and(|limit| used >= limit) {
+            self.time_up = true;
             if let Err(e) = self.finish() {
                 self.fail(&e);
             }
@@ -687,6 +896,7 @@ impl Driver {
     }
 
     fn next_frame(&mut self) -> Result<(), SessionError> {
+        let time_left = self.time_left();
         let Some(session) = &mut self.session else { return Ok(()) };
         let shown = session.prepare()?;
         let (episode, step, picked) = match shown {
@@ -723,6 +933,7 @@ impl Driver {
             collected,
             collected_total,
             signals: stats.signals(),
+            time_left,
         };
         self.send(&frame);
         self.in_flight = Some((self.frames, frame));
@@ -735,7 +946,7 @@ impl Driver {
         self.write_delays();
         if self.setup.study.is_some() && self.session.is_some() {
             let used_seconds = self.used();
-            let progress = Progress { stage: self.stage, condition: self.condition, used_seconds };
+            let progress = self.progress(self.stage, used_seconds);
             progress.write(&self.setup.dir)?;
         }
         let Some(session) = &mut self.session else { return Ok(()) };
@@ -809,4 +1020,46 @@ fn css_colour(kind: usize) -> String {
         _ => "#dddddd",
     }
     .to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn connection() -> Connection {
+        let (out, _) = tokio::sync::mpsc::unbounded_channel();
+        Connection { id: 0, out, base: 50.0, anchor: None, last_heard: None, drawn: false }
+    }
+
+    #[test]
+    fn a_page_time_is_held_to_the_servers_clock_from_its_first() {
+        let mut c = connection();
+        // The first time anchors: page time 100 is session time 50.
+        assert_eq!(c.held(100.0), Ok(50.0));
+        // Within the tolerance ahead (the server's clock has hardly moved).
+        assert!((c.held(101.5).unwrap() - 51.5).abs() < 1e-12);
+        let ahead = c.held(100.0 + PAGE_CLOCK_TOLERANCE + 0.5).unwrap_err();
+        assert!(ahead.contains("ahead of the server's clock"), "{ahead}");
+        assert!(c.held(1e9).is_err());
+        // Before the anchor: a little is taken (at the anchor), more is not.
+        assert_eq!(c.held(99.0), Ok(50.0));
+        let before = c.held(100.0 - PAGE_CLOCK_TOLERANCE - 0.5).unwrap_err();
+        assert!(before.contains("before this page's first time"), "{before}");
+        // What was refused did not move where the page's clock stands.
+        assert_eq!(c.last_heard.map(|h| h.0), Some(99.0));
+    }
+
+    #[test]
+    fn the_time_limits_clock_counts_only_while_it_runs() {
+        let mut clock = Stopwatch::new(10.0);
+        assert_eq!(clock.seconds(), 10.0);
+        clock.run(true);
+        std::thread::sleep(Duration::from_millis(30));
+        clock.run(true);
+        clock.run(false);
+        let counted = clock.seconds();
+        assert!((10.03..10.5).contains(&counted), "{counted}");
+        std::thread::sleep(Duration::from_millis(30));
+        assert_eq!(clock.seconds(), counted, "stopped, it stays");
+    }
 }

@@ -2,16 +2,45 @@
 //!
 //! Every message is one JSON object with a `type`. The page's are parsed
 //! strictly (unknown types and fields refused) and checked for range; a
-//! message that fails gets an `error` reply and the session goes on. Times
-//! are seconds on the page's clock (`performance.now()` since the page
-//! loaded): the server maps them onto the session's timeline, so credit
-//! goes by when the person saw a step and when they pressed, not by when
-//! the messages arrived.
+//! message that fails gets an `error` reply and the session goes on, on the
+//! same connection (one over [`MAX_MESSAGE_BYTES`] too, unless it is over
+//! the transport's limit, [`transport_limit`]: then an error and a close
+//! frame, code 1009). The rate limit is the participant's, over all their
+//! connections.
+//!
+//! Times are seconds on the page's clock (`performance.now()` since the
+//! page loaded): the server maps them onto the session's timeline, so
+//! credit goes by when the person saw a step and when they pressed, not by
+//! when the messages arrived. The page's clock is held to the server's: the
+//! first time a connection sends anchors it, and a later time more than
+//! [`PAGE_CLOCK_TOLERANCE`] ahead of the server's clock since then (or
+//! before the anchor by as much) is refused with an error and not logged. A
+//! time before the last one logged is refused when it is more than
+//! [`OUT_OF_ORDER_TOLERANCE`] earlier; within it (a key press handled just
+//! after a frame was reported drawn) it is logged at the last time, so the
+//! log's times never go back.
 
 use serde::{Deserialize, Serialize};
 
-/// The largest message the server reads, in bytes.
+/// The largest message the server takes, in bytes (the questionnaire's
+/// answers may be larger: [`super::study::Study::max_answers_bytes`]).
 pub const MAX_MESSAGE_BYTES: usize = 1024;
+/// The largest page time taken, seconds (a page open for 31 years).
+pub const MAX_PAGE_TIME: f64 = 1e9;
+/// How far a page's clock may run ahead of the server's, or before its
+/// anchor, seconds (the network's delay on the anchoring message, and
+/// some).
+pub const PAGE_CLOCK_TOLERANCE: f64 = 2.0;
+/// How far before the last logged time a page time is still logged (at
+/// the last time), seconds.
+pub const OUT_OF_ORDER_TOLERANCE: f64 = 0.5;
+
+/// The largest message the websocket reads at all: `largest` (what the
+/// session takes) and a margin to read a message that is too large and
+/// answer it, at least 64 KiB.
+pub fn transport_limit(largest: usize) -> usize {
+    largest.max(MAX_MESSAGE_BYTES).saturating_add(1024).max(64 * 1024)
+}
 /// Messages a connection may send per second, sustained.
 pub const MESSAGES_PER_SECOND: f64 = 30.0;
 /// And in one burst.
@@ -53,6 +82,27 @@ pub enum FromPage {
 }
 
 impl FromPage {
+    /// Parses and checks one message of at most [`MAX_MESSAGE_BYTES`]
+    /// (answers: at most `answers_bytes`); the error says what was wrong.
+    pub fn parse_within(text: &str, answers_bytes: usize) -> Result<Self, String> {
+        let too_large = |limit: usize| {
+            format!(
+                "that message was {} bytes, over the limit of {limit}: it was dropped, and the \
+                 session goes on",
+                text.len()
+            )
+        };
+        let largest = answers_bytes.max(MAX_MESSAGE_BYTES);
+        if text.len() > largest {
+            return Err(too_large(largest));
+        }
+        let message = Self::parse(text)?;
+        if text.len() > MAX_MESSAGE_BYTES && !matches!(message, FromPage::Answers { .. }) {
+            return Err(too_large(MAX_MESSAGE_BYTES));
+        }
+        Ok(message)
+    }
+
     /// Parses and checks one message; the error says what was wrong.
     pub fn parse(text: &str) -> Result<Self, String> {
         let message: Self = serde_json::from_str(text).map_err(|e| {
@@ -61,15 +111,17 @@ impl FromPage {
                  hello, shown, signal, pace, pause, finish, consent, start or answers"
             )
         })?;
-        let time_ok = |t: f64| t.is_finite() && t >= 0.0;
+        let time_ok = |t: f64| t.is_finite() && (0.0..=MAX_PAGE_TIME).contains(&t);
         match &message {
-            FromPage::Shown { received: Some(r), .. } if !time_ok(*r) => {
-                Err(format!("\"received\" must be seconds on the page's clock, not {r}"))
-            }
+            FromPage::Shown { received: Some(r), .. } if !time_ok(*r) => Err(format!(
+                "\"received\" must be seconds on the page's clock, 0 to {MAX_PAGE_TIME:e}, not {r}"
+            )),
             FromPage::Hello { t } | FromPage::Shown { t, .. } | FromPage::Signal { t, .. }
                 if !time_ok(*t) =>
             {
-                Err(format!("\"t\" must be seconds on the page's clock, 0 or more, not {t}"))
+                Err(format!(
+                    "\"t\" must be seconds on the page's clock, 0 to {MAX_PAGE_TIME:e}, not {t}"
+                ))
             }
             FromPage::Signal { value, .. } if *value != 1 && *value != -1 => {
                 Err(format!("a signal's \"value\" is 1 (approve) or -1 (disapprove), not {value}"))
@@ -100,6 +152,12 @@ pub enum ToPage {
         /// The session's time limit, seconds, and what is left of it.
         limit_seconds: Option<f64>,
         remaining_seconds: Option<f64>,
+        /// The longest text answer, characters (stage `questionnaire`).
+        max_answer_chars: usize,
+        /// The largest answers message the server takes, bytes.
+        max_answers_bytes: usize,
+        /// Whether the session ended at its time limit.
+        time_up: bool,
     },
     /// The world's fixed parts, once per connection.
     Welcome {
@@ -130,20 +188,26 @@ pub enum ToPage {
         /// Over the session.
         collected_total: Vec<u64>,
         signals: u64,
+        /// Seconds of the time limit left, as the server counts them (none
+        /// without a limit); the clock runs while frames come.
+        time_left: Option<f64>,
     },
     /// Signal number `signal` is on disk.
     Ack { signal: u64 },
     /// What an `infer` robot believes: per type the chance it is liked and
     /// the mean weight, and what it is told this episode.
     Belief { liked: Vec<f64>, mean: Vec<f64>, told: Option<Vec<f32>> },
-    /// Pace or pause changed.
-    State { pace: f64, paused: bool },
+    /// Pace or pause changed (the time limit's clock stops while paused).
+    State { pace: f64, paused: bool, time_left: Option<f64> },
+    /// Another page (a second tab, or a reload elsewhere) took over the
+    /// session: this one is told, then closed.
+    Replaced { message: String },
     /// A line to show the person.
     Notice { text: String },
     /// A message was refused; the session goes on.
     Error { message: String },
-    /// The session is over.
-    Finished { steps: u64, episodes: u64, signals: u64 },
+    /// The session is over (`time_up`: at its time limit).
+    Finished { steps: u64, episodes: u64, signals: u64, time_up: bool },
 }
 
 impl ToPage {
@@ -195,7 +259,8 @@ mod tests {
         assert_eq!(FromPage::parse(r#"{"type":"finish"}"#), Ok(FromPage::Finish));
         for (bad, says) in [
             (r#"{"type":"signal","value":3,"t":1}"#, "\"value\" is 1"),
-            (r#"{"type":"signal","value":1,"t":-1}"#, "0 or more"),
+            (r#"{"type":"signal","value":1,"t":-1}"#, "0 to 1e9"),
+            (r#"{"type":"signal","value":1,"t":1e300}"#, "0 to 1e9"),
             (r#"{"type":"shown","frame":1,"t":1e400}"#, "could not read"),
             (r#"{"type":"pace","seconds":0.01}"#, "between 0.1 and 5"),
             (r#"{"type":"shown","frame":1,"t":2,"received":-3}"#, "\"received\""),

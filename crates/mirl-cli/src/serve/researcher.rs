@@ -1,6 +1,8 @@
-//! The researcher's page, behind its token: who is taking part, how far
-//! they are, their signals per minute, and every participant's folder (log,
-//! robot, answers, delays) as one archive.
+//! The researcher's page, behind its token: who is taking part (with their
+//! links), how far they are, their condition by name, signals per minute,
+//! last activity, what went wrong, their answers; the same as CSV; and
+//! every participant's folder (log, robot, answers, delays) with the study
+//! file as one archive. The page says when it loses the server.
 
 use std::sync::Arc;
 
@@ -28,6 +30,8 @@ fn refused() -> Response {
 #[derive(Serialize)]
 struct Row {
     id: String,
+    /// The participant's link, from the server's root (`/p/<token>`).
+    link: String,
     #[serde(flatten)]
     status: Status,
     signals_per_minute: Option<f64>,
@@ -42,6 +46,8 @@ struct Overview {
     /// Those who hold a place in the balance: finished, or still in the
     /// study and not away longer than the study's `drop_after_minutes`.
     holding: Vec<usize>,
+    /// The questionnaire's question ids.
+    questions: Vec<String>,
 }
 
 fn overview(server: &Server) -> Overview {
@@ -52,7 +58,8 @@ fn overview(server: &Server) -> Overview {
             let status = p.status.lock().map(|s| s.clone()).unwrap_or_default();
             let signals_per_minute =
                 (status.minutes > 0.0).then(|| status.signals as f64 / status.minutes);
-            Row { id: p.entry.id.clone(), status, signals_per_minute }
+            let link = format!("/p/{}", p.entry.token);
+            Row { id: p.entry.id.clone(), link, status, signals_per_minute }
         })
         .collect();
     let conditions: Vec<String> = server
@@ -62,7 +69,87 @@ fn overview(server: &Server) -> Overview {
         .unwrap_or_default();
     let assigned = server.roster.assigned(conditions.len());
     let holding = server.study.as_ref().map(|s| server.roster.holding(s)).unwrap_or_default();
-    Overview { participants, conditions, assigned, holding }
+    let questions =
+        server.study.as_ref().map(|s| s.questions.iter().map(|q| q.id.clone()).collect());
+    Overview {
+        participants,
+        conditions,
+        assigned,
+        holding,
+        questions: questions.unwrap_or_default(),
+    }
+}
+
+/// One field of a CSV row, quoted when it must be (RFC 4180).
+fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+/// The overview as CSV: one row per participant, one column per answer.
+fn csv(overview: &Overview) -> String {
+    let mut header: Vec<String> = [
+        "participant",
+        "link",
+        "stage",
+        "condition",
+        "connected",
+        "signals",
+        "steps",
+        "minutes",
+        "signals_per_minute",
+        "last_active_unix",
+        "error",
+    ]
+    .iter()
+    .map(|h| (*h).to_string())
+    .collect();
+    header.extend(overview.questions.iter().map(|q| format!("answer_{q}")));
+    let mut out = header.join(",") + "\n";
+    for row in &overview.participants {
+        let s = &row.status;
+        let stage = s.stage.map(|st| format!("{st:?}").to_lowercase()).unwrap_or_default();
+        let mut fields = vec![
+            row.id.clone(),
+            row.link.clone(),
+            stage,
+            s.condition.clone().unwrap_or_default(),
+            s.connected.to_string(),
+            s.signals.to_string(),
+            s.steps.to_string(),
+            format!("{:.3}", s.minutes),
+            row.signals_per_minute.map(|r| format!("{r:.3}")).unwrap_or_default(),
+            s.last_active.map(|t| t.to_string()).unwrap_or_default(),
+            s.error.clone().unwrap_or_default(),
+        ];
+        for q in &overview.questions {
+            fields.push(s.answers.as_ref().and_then(|a| a.get(q)).cloned().unwrap_or_default());
+        }
+        out += &fields.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(",");
+        out.push('\n');
+    }
+    out
+}
+
+pub(super) async fn table(
+    State(server): State<Arc<Server>>,
+    UrlPath(token): UrlPath<String>,
+) -> Response {
+    if !allowed(&server, &token) {
+        return refused();
+    }
+    (
+        [
+            (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
+            (header::CACHE_CONTROL, "no-store"),
+            (header::CONTENT_DISPOSITION, "attachment; filename=\"participants.csv\""),
+        ],
+        csv(&overview(&server)),
+    )
+        .into_response()
 }
 
 pub(super) async fn status(
@@ -84,15 +171,7 @@ pub(super) async fn page(
     if !allowed(&server, &token) {
         return refused();
     }
-    (
-        [
-            (header::CONTENT_TYPE, "text/html; charset=utf-8"),
-            (header::CACHE_CONTROL, "no-store"),
-            (header::REFERRER_POLICY, "no-referrer"),
-        ],
-        PAGE,
-    )
-        .into_response()
+    super::html_page(PAGE)
 }
 
 /// Every participant's folder, as `participants/<id>/...` in one tar file.
@@ -104,9 +183,20 @@ pub(super) async fn archive(
         return refused();
     }
     let dir = server.out.join("participants");
+    let study = server.out.join("study.toml");
+    let table = csv(&overview(&server));
     let built = tokio::task::spawn_blocking(move || -> std::io::Result<Vec<u8>> {
         let mut tar = tar::Builder::new(Vec::new());
         tar.follow_symlinks(false);
+        if study.is_file() {
+            tar.append_path_with_name(&study, "study.toml")?;
+        }
+        let mut header = tar::Header::new_gnu();
+        header.set_size(table.len() as u64);
+        header.set_mode(0o644);
+        header.set_mtime(super::participant::unix_now());
+        header.set_cksum();
+        tar.append_data(&mut header, "participants.csv", table.as_bytes())?;
         if dir.is_dir() {
             tar.append_dir_all("participants", &dir)?;
         }
@@ -134,36 +224,66 @@ const PAGE: &str = r#"<!doctype html>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>mirl study: researcher</title>
 <style>
+ [hidden] { display: none !important; }
  body { font-family: system-ui, sans-serif; margin: 16px; background: #16181d; color: #e8e8e8; }
- table { border-collapse: collapse; } td, th { padding: 4px 10px; border-bottom: 1px solid #333; text-align: left; }
+ table { border-collapse: collapse; } td, th { padding: 4px 10px; border-bottom: 1px solid #333; text-align: left; vertical-align: top; }
  a { color: #7aa2ff; }
+ #lost { background: #5c2b28; padding: 8px 12px; border-radius: 6px; }
+ .error { color: #ff8a80; }
+ .answers { max-width: 28em; white-space: pre-wrap; }
 </style></head><body>
 <h1>Participants</h1>
-<p><a id="download" href="">Download every log (tar)</a></p>
+<p id="lost" role="alert" hidden></p>
+<p><a id="download" href="">Download every log (tar)</a> · <a id="csv" href="">Download this table (CSV)</a></p>
 <p id="assigned"></p>
-<table><thead><tr><th>participant</th><th>stage</th><th>condition</th><th>connected</th>
-<th>signals</th><th>steps</th><th>minutes</th><th>signals / min</th></tr></thead>
+<table><thead><tr><th>participant</th><th>link</th><th>stage</th><th>condition</th><th>connected</th>
+<th>signals</th><th>steps</th><th>minutes</th><th>signals / min</th><th>last active</th><th>problem</th><th>answers</th></tr></thead>
 <tbody id="rows"></tbody></table>
 <script>
 "use strict";
 const base = location.pathname;
 document.getElementById("download").href = base + "/logs.tar";
-async function refresh() {
-  const r = await fetch(base + "/status.json", { cache: "no-store" });
-  const o = await r.json();
+document.getElementById("csv").href = base + "/participants.csv";
+let lastGood = null;
+function ago(unix) {
+  if (unix === null || unix === undefined) return "–";
+  const s = Math.max(0, Date.now() / 1000 - unix);
+  return s < 60 ? "just now" : s < 3600 ? `${Math.floor(s / 60)} min ago` : new Date(unix * 1000).toLocaleString();
+}
+function show(o) {
   const rows = document.getElementById("rows");
   rows.replaceChildren();
   for (const p of o.participants) {
     const tr = document.createElement("tr");
-    const cells = [p.id, p.stage ?? "not started", p.condition ?? "–", p.connected ? "yes" : "no",
-      p.signals, p.steps, p.minutes.toFixed(1), p.signals_per_minute === null ? "–" : p.signals_per_minute.toFixed(1)];
-    for (const c of cells) { const td = document.createElement("td"); td.textContent = c; tr.append(td); }
+    const cell = (text, className) => { const td = document.createElement("td"); td.textContent = text; if (className) td.className = className; tr.append(td); return td; };
+    cell(p.id);
+    const link = document.createElement("a"); link.href = location.origin + p.link; link.textContent = "link";
+    cell("").append(link);
+    cell(p.stage ?? "not started"); cell(p.condition ?? "–"); cell(p.connected ? "yes" : "no");
+    cell(p.signals); cell(p.steps); cell(p.minutes.toFixed(1));
+    cell(p.signals_per_minute === null ? "–" : p.signals_per_minute.toFixed(1));
+    cell(ago(p.last_active));
+    cell(p.error ? "⚠ " + p.error : "", p.error ? "error" : "");
+    cell(p.answers ? Object.entries(p.answers).map(([k, v]) => `${k}: ${v}`).join("\n") : "–", "answers");
     rows.append(tr);
   }
   document.getElementById("assigned").textContent = o.conditions.length
     ? "Assigned: " + o.conditions.map((c, i) => `${c} ${o.assigned[i]}`).join(", ")
       + "; holding a place (finished, or in the study and not away too long): "
       + o.conditions.map((c, i) => `${c} ${o.holding[i]}`).join(", ") : "";
+}
+async function refresh() {
+  const lost = document.getElementById("lost");
+  try {
+    const r = await fetch(base + "/status.json", { cache: "no-store" });
+    if (!r.ok) throw new Error(`the server answered ${r.status}`);
+    const o = await r.json();
+    lastGood = new Date(); lost.hidden = true; show(o);
+  } catch (e) {
+    lost.textContent = "Lost contact with the server" + (lastGood ? ` at ${lastGood.toLocaleTimeString()}` : "")
+      + ": the table below is as it was then. Is mirl serve still running?";
+    lost.hidden = false;
+  }
 }
 refresh(); setInterval(refresh, 2000);
 </script></body></html>

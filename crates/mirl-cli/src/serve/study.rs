@@ -176,6 +176,20 @@ impl Study {
         Ok(())
     }
 
+    /// The largest answers message a page can send for this study's
+    /// questions, in bytes: every text answer at its longest, each
+    /// character at its longest in JSON (6 bytes, `\u001f`), a scale answer
+    /// at 1 byte, and the JSON around them. The server takes a message
+    /// this large, so answers that pass the page's limits always arrive.
+    pub fn max_answers_bytes(&self) -> usize {
+        let answer = |q: &Question| match q.kind {
+            QuestionKind::Scale => 1,
+            QuestionKind::Text => 6 * MAX_ANSWER_CHARS,
+        };
+        let fields: usize = self.questions.iter().map(|q| q.id.len() + answer(q) + 6).sum();
+        super::protocol::MAX_MESSAGE_BYTES + fields
+    }
+
     /// Checks a participant's answers: every question answered, in range.
     pub fn check_answers(
         &self,
@@ -228,6 +242,9 @@ pub struct Progress {
     pub stage: Stage,
     /// Their condition (index into the study's), once they consented.
     pub condition: Option<usize>,
+    /// Its name in the study file (for whoever reads the folder).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub condition_name: Option<String>,
     /// Seconds of the session used so far (the time limit's count; kept
     /// every few seconds, so a killed server may forget the last of it).
     #[serde(default)]
@@ -235,15 +252,18 @@ pub struct Progress {
 }
 
 impl Progress {
+    /// At `stage`, with no condition and no time used.
+    pub fn at(stage: Stage) -> Self {
+        Self { stage, condition: None, condition_name: None, used_seconds: 0.0 }
+    }
+
     /// A participant's progress, from their folder (a new one starts at consent).
     pub fn read(dir: &Path) -> Result<Self, String> {
         let path = dir.join("progress.json");
         match std::fs::read_to_string(&path) {
             Ok(text) => serde_json::from_str(&text)
                 .map_err(|e| format!("{} is unreadable ({e})", path.display())),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                Ok(Self { stage: Stage::Consent, condition: None, used_seconds: 0.0 })
-            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::at(Stage::Consent)),
             Err(e) => Err(format!("could not read {}: {e}", path.display())),
         }
     }
@@ -371,6 +391,13 @@ mod tests {
             s.check_answers(&answers(&[("fun", "6"), ("why", "")])).unwrap_err().contains("1 to 5")
         );
         assert!(s.check_answers(&answers(&[("fun", "3")])).unwrap_err().contains("Why?"));
+        // The largest answers fit the server's limit, in any script.
+        for worst in ["\u{1f}", "é", "\u{1f600}", "\"", "x"] {
+            let text = worst.repeat(MAX_ANSWER_CHARS);
+            let message =
+                serde_json::json!({"type": "answers", "answers": {"fun": "5", "why": text}});
+            assert!(message.to_string().len() <= s.max_answers_bytes(), "{worst:?}");
+        }
         let long = "x".repeat(MAX_ANSWER_CHARS + 1);
         assert!(s.check_answers(&answers(&[("fun", "3"), ("why", &long)])).is_err());
         let extra = answers(&[("fun", "3"), ("why", ""), ("../x", "1")]);
