@@ -375,6 +375,10 @@ enum BenchCommand {
         /// Seconds per level.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// Participants of the idle level (connect, draw a frame, go; then
+        /// the idle server's CPU and `status.json` time); 0 skips it.
+        #[arg(long, default_value_t = 300)]
+        idle: usize,
     },
     /// Env steps per second of A2C training (one thread), and the time of one update.
     Train {
@@ -523,12 +527,13 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench {
-            what: BenchCommand::Serve { model, participants, max_participants, seconds },
+            what: BenchCommand::Serve { model, participants, max_participants, seconds, idle },
         } => serve::bench::bench_serve(serve::bench::BenchServeArgs {
             model,
             participants,
             max_participants,
             seconds,
+            idle,
         }),
         Command::Bench {
             what: BenchCommand::Train { config, view, first_layer, seconds, repeats },

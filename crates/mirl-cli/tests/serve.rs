@@ -310,13 +310,15 @@ fn bench_serve_measures_delivery_and_acknowledgement_and_loses_nothing() {
             "3",
             "--seconds",
             "3",
+            "--idle",
+            "20",
         ])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     let lines: Vec<Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert_eq!(lines.len(), 3, "{text}");
+    assert_eq!(lines.len(), 4, "{text}");
     let level = &lines[0];
     assert_eq!(level["participants"], 3);
     assert!(level["step_delivery"]["count"].as_u64().unwrap() > 10, "{level}");
@@ -329,7 +331,20 @@ fn bench_serve_measures_delivery_and_acknowledgement_and_loses_nothing() {
     assert_eq!(fault["fault"], "kill -9");
     assert_eq!(fault["signals_lost"], 0, "{fault}");
     assert_eq!(fault["resume_first_frame"]["count"], 3, "{fault}");
-    assert_eq!(lines[2]["bench"], "serve");
+    // Idle (issue 24): participants who came and went cost no CPU, and
+    // sockets piled onto one link are closed as each is replaced (300
+    // left 300 descriptors open before).
+    let idle = &lines[2];
+    assert_eq!(idle["level"], "idle");
+    assert_eq!(idle["participants"], 20);
+    assert!(idle["idle_cpu_share"].as_f64().unwrap() <= 0.05, "{idle}");
+    assert!(idle["status_json"]["max_ms"].as_f64().unwrap() <= 1000.0, "{idle}");
+    let (before, after) = (
+        idle["descriptors"].as_u64().unwrap(),
+        idle["descriptors_after_one_link"].as_u64().unwrap(),
+    );
+    assert!(after <= before + 5, "replaced sockets are closed: {before} then {after}");
+    assert_eq!(lines[3]["bench"], "serve");
 }
 
 /// The next message that is a reply of `kinds`, skipping frames (not drawn).

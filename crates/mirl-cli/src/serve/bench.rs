@@ -20,6 +20,14 @@
 //! the same folder, and every participant reconnects: signals acknowledged
 //! against signals in the logs, the restart time, and the time from a
 //! reconnection to the resumed session's first frame.
+//!
+//! Last the idle level: `--idle` participants (300) each connect, draw a
+//! frame and go. Then, with nobody connected, the server's CPU share over
+//! a few seconds (target: at most 0.02 of a core) and the time of the
+//! researcher's `status.json` (target: at most 100 ms); then 300 sockets
+//! opened on one participant's link, each replacing the last: the
+//! descriptors and memory the server holds after (a replaced socket is
+//! closed).
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader};
@@ -46,6 +54,8 @@ pub struct BenchServeArgs {
     pub participants: usize,
     pub max_participants: usize,
     pub seconds: f64,
+    /// Participants of the idle level (0: none).
+    pub idle: usize,
 }
 
 /// Median, 95th percentile and worst, in milliseconds.
@@ -95,6 +105,7 @@ pub fn bench_serve(args: BenchServeArgs) -> Result<()> {
         args.seconds.is_finite() && (2.0..=600.0).contains(&args.seconds),
         "--seconds must be between 2 and 600"
     );
+    anyhow::ensure!(args.idle <= 2000, "--idle must be 0 (none) to 2000 participants");
     let dir = std::env::temp_dir().join(format!("mirl-bench-serve-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).context("could not make a scratch folder")?;
@@ -132,11 +143,20 @@ pub fn bench_serve(args: BenchServeArgs) -> Result<()> {
         (args.seconds / 2.0).max(2.0),
     ))?;
     println!("{}", serde_json::to_string(&fault)?);
+    let idle = if args.idle > 0 {
+        let idle = runtime.block_on(idle_level(&model, &dir.join("idle"), args.idle))?;
+        println!("{}", serde_json::to_string(&idle)?);
+        Some(idle)
+    } else {
+        None
+    };
     let summary = json!({
         "bench": "serve",
         "levels": levels.len(),
         "p95_passes_100ms_at": passed_at,
         "checked_up_to": n,
+        "idle_cpu_within_0_02": idle.as_ref().map(|i| i.idle_cpu_share <= IDLE_CPU_TARGET),
+        "status_json_within_100ms": idle.as_ref().map(|i| i.status_json.max_ms <= STATUS_MS_TARGET),
     });
     println!("{summary}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -169,13 +189,138 @@ fn cpu_seconds(pid: u32) -> Option<f64> {
     Some(ticks / 100.0)
 }
 
+/// The idle level's targets: a core's share, and milliseconds.
+const IDLE_CPU_TARGET: f64 = 0.02;
+const STATUS_MS_TARGET: f64 = 100.0;
+
+/// What the idle level measured.
+#[derive(Debug, Clone, Serialize)]
+struct Idle {
+    level: &'static str,
+    /// Participants who connected, drew a frame and went.
+    participants: usize,
+    /// Seconds the idle server was watched.
+    seconds: f64,
+    /// Its CPU seconds per wall second then.
+    idle_cpu_share: f64,
+    /// The researcher's `status.json`, 10 GETs while idle.
+    status_json: Latency,
+    threads: Option<u64>,
+    descriptors: Option<u64>,
+    rss_mb: Option<f64>,
+    /// Sockets opened on one link, each replacing the one before.
+    one_link_sockets: usize,
+    /// The server's descriptors and memory after them (each still open on
+    /// the client's side).
+    descriptors_after_one_link: Option<u64>,
+    rss_mb_after_one_link: Option<f64>,
+}
+
+/// A field of `/proc/<pid>/status` (its first number).
+fn proc_status(pid: u32, field: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with(field))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn descriptors(pid: u32) -> Option<u64> {
+    Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64)
+}
+
+/// Seconds a GET of `path` took, the body read to its end.
+fn timed_get(address: &str, path: &str) -> Result<f64> {
+    use std::io::{Read, Write};
+    let start = Instant::now();
+    let mut stream = std::net::TcpStream::connect(address)?;
+    stream.set_read_timeout(Some(Duration::from_secs(30)))?;
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n")?;
+    let mut reply = Vec::new();
+    stream.read_to_end(&mut reply)?;
+    anyhow::ensure!(reply.starts_with(b"HTTP/1.1 200"), "GET {path} did not answer 200");
+    Ok(start.elapsed().as_secs_f64())
+}
+
+/// `n` participants connect, draw a frame and go; the idle server is
+/// watched; then sockets pile onto one link.
+async fn idle_level(model: &Path, out: &Path, n: usize) -> Result<Idle> {
+    let (mut child, address, tokens, researcher) = start_server(model, out, n)?;
+    let pid = child.id();
+    let visits: Vec<_> = tokens
+        .iter()
+        .map(|token| {
+            let url = format!("ws://{address}/ws/{token}");
+            tokio::spawn(async move {
+                let (mut socket, _) = tokio_tungstenite::connect_async(url).await?;
+                let hello = json!({"type": "hello", "t": 0.0}).to_string();
+                socket.send(Message::Text(hello.into())).await?;
+                while let Some(message) = socket.next().await {
+                    if let Message::Text(text) = message?
+                        && let Ok(m) = serde_json::from_str::<Value>(text.as_str())
+                        && m["type"] == "frame"
+                    {
+                        let shown = json!({"type": "shown", "frame": m["frame"], "t": 0.05});
+                        socket.send(Message::Text(shown.to_string().into())).await?;
+                        break;
+                    }
+                }
+                let _ = socket.close(None).await;
+                Ok::<(), anyhow::Error>(())
+            })
+        })
+        .collect();
+    for v in visits {
+        v.await.context("a participant failed")??;
+    }
+    // Settle (the learners take in what was shown), then watch.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (cpu_before, start) = (cpu_seconds(pid).unwrap_or(0.0), Instant::now());
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let seconds = start.elapsed().as_secs_f64();
+    let idle_cpu_share = (cpu_seconds(pid).unwrap_or(cpu_before) - cpu_before) / seconds;
+    let status_path = format!("/r/{researcher}/status.json");
+    let mut times = Vec::new();
+    for _ in 0..10 {
+        let (address, path) = (address.clone(), status_path.clone());
+        times.push(tokio::task::spawn_blocking(move || timed_get(&address, &path)).await??);
+    }
+    let (threads, fds) = (proc_status(pid, "Threads:").map(|t| t as u64), descriptors(pid));
+    let rss_mb = proc_status(pid, "VmRSS:").map(|kb| kb / 1024.0);
+    // Sockets on one link, each kept open by this side.
+    let one_link = 300;
+    let mut kept = Vec::with_capacity(one_link);
+    let url = format!("ws://{address}/ws/{}", tokens[0]);
+    for _ in 0..one_link {
+        let (socket, _) = tokio_tungstenite::connect_async(url.as_str()).await?;
+        kept.push(socket);
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let descriptors_after_one_link = descriptors(pid);
+    let rss_mb_after_one_link = proc_status(pid, "VmRSS:").map(|kb| kb / 1024.0);
+    drop(kept);
+    let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+    let _ = child.wait();
+    Ok(Idle {
+        level: "idle",
+        participants: n,
+        seconds,
+        idle_cpu_share,
+        status_json: latency(times),
+        threads,
+        descriptors: fds,
+        rss_mb,
+        one_link_sockets: one_link,
+        descriptors_after_one_link,
+        rss_mb_after_one_link,
+    })
+}
+
 /// Starts `mirl serve` with `n` participants on `out`: the child, its
-/// address and the participants' tokens.
+/// address, the participants' tokens and the researcher's.
 fn start_server(
     model: &Path,
     out: &Path,
     n: usize,
-) -> Result<(std::process::Child, String, Vec<String>)> {
+) -> Result<(std::process::Child, String, Vec<String>, String)> {
     let exe = std::env::current_exe().context("could not find this binary")?;
     let mut child = Command::new(exe)
         .args(["serve", "--port", "0", "--participants", &n.to_string(), "--model"])
@@ -201,8 +346,9 @@ fn start_server(
         let token = line.rsplit('/').next().unwrap_or_default().to_string();
         tokens.push(token);
     }
+    let researcher = next().rsplit('/').next().unwrap_or_default().to_string();
     std::thread::spawn(move || for _ in lines {});
-    Ok((child, address, tokens))
+    Ok((child, address, tokens, researcher))
 }
 
 fn logged_signals(out: &Path, n: usize) -> u64 {
@@ -217,7 +363,7 @@ fn logged_signals(out: &Path, n: usize) -> u64 {
 }
 
 async fn run_level(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<Level> {
-    let (mut child, address, tokens) = start_server(model, out, n)?;
+    let (mut child, address, tokens, _) = start_server(model, out, n)?;
     let pid = child.id();
     let cpu_before = cpu_seconds(pid).unwrap_or(0.0);
     let start = Instant::now();
@@ -273,7 +419,7 @@ struct Fault {
 /// while they do; then it is started again on the same folder and every
 /// participant reconnects.
 async fn kill_and_restart(model: &Path, out: &Path, n: usize, seconds: f64) -> Result<Fault> {
-    let (mut child, address, tokens) = start_server(model, out, n)?;
+    let (mut child, address, tokens, _) = start_server(model, out, n)?;
     let clients: Vec<_> = tokens
         .iter()
         .enumerate()
@@ -290,7 +436,7 @@ async fn kill_and_restart(model: &Path, out: &Path, n: usize, seconds: f64) -> R
     }
     let logged = logged_signals(out, n);
     let start = Instant::now();
-    let (mut child, address, tokens) = start_server(model, out, n)?;
+    let (mut child, address, tokens, _) = start_server(model, out, n)?;
     let restart_ms = start.elapsed().as_secs_f64() * 1e3;
     let resumes: Vec<_> = tokens
         .into_iter()
