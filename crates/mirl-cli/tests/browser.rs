@@ -621,6 +621,17 @@ async fn on_a_phone_each_stage_is_read_from_its_top_and_a_long_comment_arrives()
     page.call("Input.insertText", json!({"text": long})).await;
     page.until("document.getElementById('count-comment').textContent.startsWith('500 of 500')")
         .await;
+    // The connection drops before sending: the page says so, reconnects,
+    // and what was typed stays (issue 24: after "finished" it never
+    // reconnected, and a lost message was lost without a word).
+    page.eval("socket.close(); true").await;
+    page.until("document.getElementById('banner').textContent.includes('not sent yet')").await;
+    page.until("document.getElementById('banner').hidden === true").await;
+    assert_eq!(
+        page.eval("document.getElementById('answer-comment').value").await,
+        json!(long),
+        "the typed answer survives the reconnection"
+    );
     page.click("stage-send").await;
     page.until("document.body.innerText.includes('Everything is saved')").await;
     only_the_stage_is_seen(&mut page, "done").await;
@@ -704,4 +715,20 @@ async fn the_speed_slider_the_pause_clock_and_a_second_tab_do_what_they_say() {
     tokio::time::sleep(Duration::from_millis(1500)).await;
     assert_eq!(kept(), before, "the replaced tab records nothing");
     assert_eq!(page.eval("socket.readyState === WebSocket.CLOSED").await, json!(true));
+    // The researcher's page: the participant by condition name, with their
+    // link; when the server dies, it says so.
+    let researcher = format!("http://{}/r/{}", served.address, served.researcher);
+    page.call("Page.navigate", json!({"url": researcher})).await;
+    page.until("document.getElementById('rows').children.length === 1").await;
+    let row = page.eval("document.getElementById('rows').innerText").await;
+    assert!(row.as_str().unwrap().contains("only"), "{row}");
+    let link = page.eval("document.querySelector('#rows a').href").await;
+    assert_eq!(link, json!(served.url(0)));
+    assert!(!page.visible("lost").await);
+    let mut served = served;
+    served.child.kill().unwrap();
+    served.child.wait().unwrap();
+    page.until("document.getElementById('lost').hidden === false").await;
+    assert!(page.visible("lost").await, "it says it lost the server");
+    page.screenshot(&shots().join("mirl-serve-desktop-researcher-lost.png")).await;
 }

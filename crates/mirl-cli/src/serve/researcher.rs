@@ -231,14 +231,15 @@ const PAGE: &str = r#"<!doctype html>
  #lost { background: #5c2b28; padding: 8px 12px; border-radius: 6px; }
  .error { color: #ff8a80; }
  .answers { max-width: 28em; white-space: pre-wrap; }
+ .wide { overflow-x: auto; }
 </style></head><body>
 <h1>Participants</h1>
 <p id="lost" role="alert" hidden></p>
 <p><a id="download" href="">Download every log (tar)</a> · <a id="csv" href="">Download this table (CSV)</a></p>
 <p id="assigned"></p>
-<table><thead><tr><th>participant</th><th>link</th><th>stage</th><th>condition</th><th>connected</th>
+<div class="wide"><table><thead><tr><th>participant</th><th>link</th><th>stage</th><th>condition</th><th>connected</th>
 <th>signals</th><th>steps</th><th>minutes</th><th>signals / min</th><th>last active</th><th>problem</th><th>answers</th></tr></thead>
-<tbody id="rows"></tbody></table>
+<tbody id="rows"></tbody></table></div>
 <script>
 "use strict";
 const base = location.pathname;
