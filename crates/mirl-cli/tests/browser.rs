@@ -17,6 +17,11 @@ use tokio_tungstenite::tungstenite::Message;
 
 use support::{model, scratch, serve};
 
+/// The body of a GET, as text.
+fn http_get(address: &str, path: &str) -> String {
+    support::http_get(address, path).text()
+}
+
 /// Where the screenshots go: cargo's scratch folder for tests (`target/tmp`).
 fn shots() -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
@@ -215,47 +220,6 @@ impl Browser {
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "a PNG");
         std::fs::write(path, bytes).unwrap();
     }
-}
-
-/// A GET whose body is `Content-Length` long (DevTools keeps the
-/// connection open, so reading to the end would wait for ever).
-fn http_get(address: &str, path: &str) -> String {
-    use std::io::{Read, Write};
-    let stream = std::net::TcpStream::connect(address).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let mut reader = BufReader::new(stream);
-    write!(reader.get_mut(), "GET {path} HTTP/1.1\r\nHost: {address}\r\n\r\n").unwrap();
-    let mut length = 0;
-    loop {
-        let mut line = String::new();
-        reader.read_line(&mut line).unwrap();
-        let line = line.trim_end();
-        if line.is_empty() {
-            break;
-        }
-        if let Some((name, value)) = line.split_once(':')
-            && name.eq_ignore_ascii_case("content-length")
-        {
-            length = value.trim().parse().unwrap();
-        }
-    }
-    let mut body = vec![0; length];
-    reader.read_exact(&mut body).unwrap();
-    String::from_utf8(body).unwrap()
-}
-
-/// The body of a GET, as bytes (Content-Length long).
-fn http_get_bytes(address: &str, path: &str) -> Vec<u8> {
-    use std::io::{Read, Write};
-    let stream = std::net::TcpStream::connect(address).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let mut reader = BufReader::new(stream);
-    write!(reader.get_mut(), "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n")
-        .unwrap();
-    let mut all = Vec::new();
-    reader.read_to_end(&mut all).unwrap();
-    let at = all.windows(4).position(|w| w == b"\r\n\r\n").unwrap() + 4;
-    all[at..].to_vec()
 }
 
 /// The file names in a tar archive (ustar headers, 512-byte blocks).
@@ -473,7 +437,7 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     assert_eq!(status["participants"][0]["signals"], 4);
     assert_eq!(status["participants"][1]["stage"], "consent");
     assert_eq!(status["assigned"], json!([1, 0]));
-    let tar = http_get_bytes(&address, &format!("/r/{researcher}/logs.tar"));
+    let tar = support::http_get(&address, &format!("/r/{researcher}/logs.tar")).body;
     let names = tar_names(&tar);
     for file in ["feedback.jsonl", "personalised.safetensors", "answers.json", "delays.json"] {
         let want = format!("participants/{id}/{file}");

@@ -12,7 +12,11 @@ use mirl::feedback_log::{FeedbackLog, Record};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-use support::{Served, model, repo, scratch};
+use support::{Served, http_get, model, repo, scratch};
+
+fn http_status(address: &str, path: &str) -> u16 {
+    http_get(address, path).status
+}
 
 /// Starts `mirl serve` for `model` (and `extra` arguments).
 fn serve(model: &Path, out: &Path, participants: usize, extra: &[&str]) -> Served {
@@ -62,6 +66,20 @@ async fn send(socket: &mut Socket, message: Value) {
     socket.send(Message::Text(message.to_string().into())).await.unwrap();
 }
 
+/// Joins as the participant of `token` in a study, agrees and starts: the
+/// socket, the page's clock and the frames drawn so far.
+async fn into_session(address: &str, token: &str) -> (Socket, f64, Vec<(u64, f64)>) {
+    let mut socket = join(address, token).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "start"})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    (socket, clock, shown)
+}
+
 /// Waits for a message of `kind`, answering frames as a page would at page
 /// time `*clock` (which moves 0.1 s a frame); returns it.
 async fn until(
@@ -82,15 +100,6 @@ async fn until(
             return m;
         }
     }
-}
-
-fn http_status(address: &str, path: &str) -> u16 {
-    use std::io::{Read, Write};
-    let mut stream = std::net::TcpStream::connect(address).unwrap();
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut reply = String::new();
-    stream.read_to_string(&mut reply).unwrap();
-    reply.split_whitespace().nth(1).unwrap().parse().unwrap()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -506,14 +515,7 @@ async fn no_time_a_page_sends_makes_a_log_unreadable() {
     let (served, out) = serve_study(&dir, &model, body, 1);
     let token = served.links[0].1.clone();
     let start = std::time::Instant::now();
-    let mut socket = join(&served.address, &token).await;
-    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
-    let (mut clock, mut shown) = (0.0, Vec::new());
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "consent", "agree": true})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "start"})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    let (mut socket, _, _) = into_session(&served.address, &token).await;
     // A time far ahead of the server's clock is refused, and not logged.
     send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
     send(&mut socket, json!({"type": "signal", "value": 1, "t": 1e9})).await;
@@ -644,14 +646,7 @@ async fn a_dropped_page_ends_its_step_s_display_and_reconnecting_gives_back_no_t
                 [[study.conditions]]\nname = \"only\"\nmodel = {model}\npace = 0.1\n";
     let (served, out) = serve_study(&dir, &model, body, 1);
     let token = served.links[0].1.clone();
-    let mut socket = join(&served.address, &token).await;
-    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
-    let (mut clock, mut shown) = (0.0, Vec::new());
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "consent", "agree": true})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "start"})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    let (mut socket, mut clock, mut shown) = into_session(&served.address, &token).await;
     for _ in 0..10 {
         until(&mut socket, "frame", &mut clock, &mut shown).await;
     }
@@ -748,32 +743,6 @@ async fn a_participant_who_dropped_out_gives_their_condition_to_the_next() {
     std::fs::remove_dir_all(dir).ok();
 }
 
-/// The status line and headers of a GET, lower-cased names.
-fn http_head(address: &str, path: &str) -> Vec<(String, String)> {
-    use std::io::{Read, Write};
-    let mut stream = std::net::TcpStream::connect(address).unwrap();
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut reply = String::new();
-    stream.read_to_string(&mut reply).unwrap();
-    let head = reply.split("\r\n\r\n").next().unwrap().to_string();
-    head.lines()
-        .skip(1)
-        .filter_map(|l| l.split_once(':'))
-        .map(|(k, v)| (k.trim().to_lowercase(), v.trim().to_string()))
-        .collect()
-}
-
-/// The body of a GET.
-fn http_body(address: &str, path: &str) -> String {
-    use std::io::{Read, Write};
-    let mut stream = std::net::TcpStream::connect(address).unwrap();
-    write!(stream, "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
-    let mut reply = Vec::new();
-    stream.read_to_end(&mut reply).unwrap();
-    let at = reply.windows(4).position(|w| w == b"\r\n\r\n").unwrap() + 4;
-    String::from_utf8_lossy(&reply[at..]).to_string()
-}
-
 #[cfg(unix)]
 #[test]
 fn the_links_file_is_private_and_pages_may_not_be_framed() {
@@ -790,12 +759,9 @@ fn the_links_file_is_private_and_pages_may_not_be_framed() {
         assert_eq!(mode(&registry), 0o600);
         let token = &served.links[0].1;
         for path in [format!("/p/{token}"), format!("/r/{}", served.researcher)] {
-            let headers = http_head(&served.address, &path);
-            let get = |name: &str| {
-                headers.iter().find(|(k, _)| k == name).map(|(_, v)| v.clone()).unwrap_or_default()
-            };
-            assert_eq!(get("x-frame-options"), "DENY", "{path}");
-            let policy = get("content-security-policy");
+            let reply = http_get(&served.address, &path);
+            assert_eq!(reply.header("x-frame-options"), "DENY", "{path}");
+            let policy = reply.header("content-security-policy");
             for part in ["frame-ancestors 'none'", "script-src 'sha256-", "default-src 'none'"] {
                 assert!(policy.contains(part), "{path}: {policy}");
             }
@@ -887,14 +853,7 @@ async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
                 [[study.questions]]\nid = \"comment\"\ntext = \"Anything?\"\nkind = \"text\"\n";
     let (mut served, out) = serve_study(&dir, &model, body, 2);
     let (id, token) = served.links[0].clone();
-    let mut socket = join(&served.address, &token).await;
-    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
-    let (mut clock, mut shown) = (0.0, Vec::new());
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "consent", "agree": true})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "start"})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    let (mut socket, mut clock, mut shown) = into_session(&served.address, &token).await;
     for value in [1, -1, 1] {
         until(&mut socket, "frame", &mut clock, &mut shown).await;
         send(&mut socket, json!({"type": "signal", "value": value, "t": clock})).await;
@@ -909,9 +868,10 @@ async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
     assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "done");
     drop(socket);
     let researcher = served.researcher.clone();
-    let before: Value =
-        serde_json::from_str(&http_body(&served.address, &format!("/r/{researcher}/status.json")))
-            .unwrap();
+    let before: Value = serde_json::from_str(
+        &http_get(&served.address, &format!("/r/{researcher}/status.json")).text(),
+    )
+    .unwrap();
     let row = |o: &Value| o["participants"][0].clone();
     assert_eq!(row(&before)["signals"], 3);
     // Killed twice, restarted twice: the row is the same, from the logs.
@@ -920,10 +880,9 @@ async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
         served.child.wait().unwrap();
         let study = dir.join("study.toml");
         served = serve(&model, &out, 2, &["--study", study.to_str().unwrap()]);
-        let after: Value = serde_json::from_str(&http_body(
-            &served.address,
-            &format!("/r/{researcher}/status.json"),
-        ))
+        let after: Value = serde_json::from_str(
+            &http_get(&served.address, &format!("/r/{researcher}/status.json")).text(),
+        )
         .unwrap();
         let (b, a) = (row(&before), row(&after));
         for field in ["stage", "condition", "signals", "steps", "answers", "link"] {
@@ -937,7 +896,7 @@ async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
     }
     // The table as CSV, quoted where it must be; the archive holds the
     // study file and the table.
-    let csv = http_body(&served.address, &format!("/r/{researcher}/participants.csv"));
+    let csv = http_get(&served.address, &format!("/r/{researcher}/participants.csv")).text();
     let mut lines = csv.lines();
     let header = lines.next().unwrap();
     assert!(header.starts_with("participant,link,stage,condition"), "{header}");
@@ -954,19 +913,7 @@ async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let bytes = {
-        use std::io::{Read, Write};
-        let mut stream = std::net::TcpStream::connect(&served.address).unwrap();
-        write!(
-            stream,
-            "GET /r/{researcher}/logs.tar HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
-        )
-        .unwrap();
-        let mut reply = Vec::new();
-        stream.read_to_end(&mut reply).unwrap();
-        let at = reply.windows(4).position(|w| w == b"\r\n\r\n").unwrap() + 4;
-        reply[at..].to_vec()
-    };
+    let bytes = http_get(&served.address, &format!("/r/{researcher}/logs.tar")).body;
     let mut tar = tar;
     {
         use std::io::Write;

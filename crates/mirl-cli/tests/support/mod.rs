@@ -94,3 +94,61 @@ pub fn serve(args: &[&str], out: &Path, participants: usize) -> Served {
     });
     Served { child, address, links, researcher, later }
 }
+
+/// What a GET answered.
+pub struct Reply {
+    pub status: u16,
+    /// Header names lower-cased.
+    pub headers: Vec<(String, String)>,
+    pub body: Vec<u8>,
+}
+
+impl Reply {
+    /// A header's value (empty when absent).
+    pub fn header(&self, name: &str) -> String {
+        self.headers.iter().find(|(k, _)| k == name).map(|(_, v)| v.clone()).unwrap_or_default()
+    }
+
+    pub fn text(&self) -> String {
+        String::from_utf8_lossy(&self.body).to_string()
+    }
+}
+
+/// A GET of `path` at `address`: the body is `Content-Length` long when
+/// the reply says so (DevTools keeps its connection open), else read to
+/// the end.
+pub fn http_get(address: &str, path: &str) -> Reply {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let stream = std::net::TcpStream::connect(address).unwrap();
+    stream.set_read_timeout(Some(std::time::Duration::from_secs(10))).unwrap();
+    let mut reader = BufReader::new(stream);
+    write!(reader.get_mut(), "GET {path} HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n")
+        .unwrap();
+    let mut status_line = String::new();
+    reader.read_line(&mut status_line).unwrap();
+    let status = status_line.split_whitespace().nth(1).unwrap().parse().unwrap();
+    let mut headers = Vec::new();
+    loop {
+        let mut line = String::new();
+        reader.read_line(&mut line).unwrap();
+        let line = line.trim_end();
+        if line.is_empty() {
+            break;
+        }
+        if let Some((name, value)) = line.split_once(':') {
+            headers.push((name.trim().to_lowercase(), value.trim().to_string()));
+        }
+    }
+    let length = headers.iter().find(|(k, _)| k == "content-length").map(|(_, v)| v.parse());
+    let mut body = Vec::new();
+    match length {
+        Some(Ok(n)) => {
+            body.resize(n, 0);
+            reader.read_exact(&mut body).unwrap();
+        }
+        _ => {
+            reader.read_to_end(&mut body).unwrap();
+        }
+    }
+    Reply { status, headers, body }
+}
