@@ -1,4 +1,5 @@
-//! The long-running commands: `reproduce`, the single phases and `eval`.
+//! The long-running commands: `reproduce`, `report`, the single phases,
+//! `eval`, the studies (`exp`) and `config`, each with its flags.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -50,6 +51,239 @@ pub struct Placement {
 impl Placement {
     fn dir(&self, out: &Path, name: &str) -> PathBuf {
         self.run_dir.clone().unwrap_or_else(|| run_folder(out, name))
+    }
+}
+
+/// `--config`: a run's config.
+#[derive(clap::Args)]
+pub struct ConfigArg {
+    /// The run's TOML config (default: the built-in `paper` config, which
+    /// `configs/paper.toml` spells out and `mirl config show` prints).
+    #[arg(long, short)]
+    pub config: Option<PathBuf>,
+}
+
+impl ConfigArg {
+    /// The config given, or the built-in default (the spec's `paper`
+    /// configuration) so the binary works from any folder.
+    pub fn load(&self) -> Result<Config> {
+        load_or_default(self.config.as_deref())
+    }
+}
+
+fn load_or_default(path: Option<&Path>) -> Result<Config> {
+    Ok(match path {
+        Some(path) => Config::load(path)?,
+        None => Config::default(),
+    })
+}
+
+/// Where a run goes, and which share of its seeds this process runs.
+#[derive(clap::Args)]
+pub struct ShardArgs {
+    /// The run folder itself (instead of a new one under --out); needed with --shard.
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Run only shard I of N (0-based: 0/3, 1/3, 2/3): every N-th seed, into
+    /// --run-dir, which the shards share; `mirl report` merges them.
+    #[arg(long, value_name = "I/N", requires = "run_dir")]
+    pub shard: Option<String>,
+}
+
+impl ShardArgs {
+    fn parse(&self) -> Result<Placement> {
+        let shard = self.shard.as_deref().map(parse_shard).transpose()?;
+        Ok(Placement { run_dir: self.run_dir.clone(), shard })
+    }
+}
+
+/// What every long run shares: where it goes, its shard, and its bars.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Folder under which the run folder is made.
+    #[arg(long, default_value = "runs")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub shard: ShardArgs,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `mirl reproduce`.
+#[derive(clap::Args)]
+pub struct ReproduceArgs {
+    #[command(flatten)]
+    pub config: ConfigArg,
+    /// Run this many seeds instead of the config's.
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+impl ReproduceArgs {
+    pub fn run(&self) -> Result<()> {
+        let mut config = self.config.load()?;
+        if let Some(n) = self.seeds {
+            config.experiment.seeds = n;
+            config.validate().map_err(|e| anyhow::anyhow!("--seeds: {e}"))?;
+        }
+        reproduce(&config, &self.run.out, &self.run.shard.parse()?, self.run.quiet)
+    }
+}
+
+/// `mirl pretrain`, `finetune` and `baseline`.
+#[derive(clap::Args)]
+pub struct PhaseArgs {
+    #[command(flatten)]
+    pub config: ConfigArg,
+    /// The run's seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Folder for the metrics CSV and the checkpoint.
+    #[arg(long, default_value = "runs/single")]
+    pub out: PathBuf,
+}
+
+impl PhaseArgs {
+    pub fn run(&self, phase: Phase, model: Option<&Path>) -> Result<()> {
+        single_phase(&self.config.load()?, phase, self.seed, &self.out, model)
+    }
+}
+
+/// `mirl eval`.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// The config (default: the one the checkpoint was trained with).
+    #[arg(long, short)]
+    pub config: Option<PathBuf>,
+    /// The checkpoint.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// `personalisation` (d = 0), `pretraining` (each task, descriptor shown) or
+    /// `held-out` (random preference profiles the robot is told: for a robot
+    /// pre-trained with `pretrain_tasks = { any-preference = ... }`).
+    #[arg(long, default_value = "personalisation")]
+    pub tasks: String,
+    /// Held-out profiles to draw (with `--tasks held-out`).
+    #[arg(long, default_value_t = 50)]
+    pub profiles: usize,
+    /// Episodes (default: the config's eval_episodes).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// The most probable action instead of sampling.
+    #[arg(long)]
+    pub greedy: bool,
+    /// Seed of the evaluation episodes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Score the robot by these weights, one per fruit type (`0,1,0`: a
+    /// person who likes only the second type), instead of what it was
+    /// taught (a personalised `infer` checkpoint's inferred preference)
+    /// or the config's personalisation task.
+    #[arg(long, value_name = "W1,W2,...", allow_hyphen_values = true)]
+    pub weights: Option<String>,
+}
+
+impl EvalArgs {
+    pub fn run(&self) -> Result<()> {
+        let config = config_for(&self.model, self.config.as_deref())?;
+        let weights = self.weights.as_deref().map(parse_weights).transpose()?;
+        let options = EvalOptions {
+            tasks: self.tasks.clone(),
+            profiles: self.profiles,
+            episodes: self.episodes,
+            greedy: self.greedy,
+            seed: self.seed,
+            weights,
+        };
+        eval(&config, &self.model, &options)
+    }
+}
+
+/// `mirl exp ...`.
+#[derive(clap::Subcommand)]
+pub enum ExpCommand {
+    /// Print the experiments mirl can run.
+    List,
+    /// Personalising by inference: a robot for any preference learns what a simulated
+    /// person likes from their signals (% of oracle against signals and minutes).
+    Personalise {
+        /// The study's config: its [personalise] section, and pretrain_tasks set to
+        /// any-preference (configs/personalise.toml).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// Take each seed's robot from an earlier run (`DIR/seed-<s>/pretrain.safetensors`)
+        /// instead of pre-training it (sets the config's `personalise.pretrained`).
+        #[arg(long)]
+        pretrained: Option<PathBuf>,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+    /// The cost of personalisation: learners x starts x simulated people.
+    Teachers {
+        /// The study's config, its [teachers] section (default: the built-in
+        /// config, which `configs/teachers.toml` spells out).
+        #[arg(long, short)]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        run: RunArgs,
+    },
+}
+
+impl ExpCommand {
+    pub fn run(&self) -> Result<()> {
+        match self {
+            ExpCommand::List => {
+                for (name, about) in mirl::experiment::REGISTRY {
+                    println!("{name:<10} {about}");
+                }
+                Ok(())
+            }
+            ExpCommand::Teachers { config, run } => teachers(
+                &load_or_default(config.as_deref())?,
+                &run.out,
+                &run.shard.parse()?,
+                run.quiet,
+            ),
+            ExpCommand::Personalise { config, pretrained, run } => {
+                let mut config = Config::load(config)?;
+                if pretrained.is_some() {
+                    // Into the run's config.toml: where its robots came from.
+                    config.personalise.pretrained.clone_from(pretrained);
+                }
+                personalise_study(&config, &run.out, &run.shard.parse()?, run.quiet)
+            }
+        }
+    }
+}
+
+/// `mirl config ...`.
+#[derive(clap::Subcommand)]
+pub enum ConfigCommand {
+    /// Say whether a config is valid, and if not, what to fix.
+    Check {
+        /// The TOML file.
+        path: PathBuf,
+    },
+    /// Print a config with every default filled in.
+    Show {
+        #[command(flatten)]
+        config: ConfigArg,
+    },
+}
+
+impl ConfigCommand {
+    pub fn run(&self) -> Result<()> {
+        match self {
+            ConfigCommand::Check { path } => {
+                Config::load(path)?;
+                println!("{}: ok", path.display());
+            }
+            ConfigCommand::Show { config } => print!("{}", config.load()?.to_toml()),
+        }
+        Ok(())
     }
 }
 
@@ -227,7 +461,12 @@ pub fn code_version() -> String {
     )
 }
 
-pub fn personalise(config: &Config, out: &Path, placement: &Placement, quiet: bool) -> Result<()> {
+pub fn personalise_study(
+    config: &Config,
+    out: &Path,
+    placement: &Placement,
+    quiet: bool,
+) -> Result<()> {
     use mirl::experiment::personalise as study;
     let p = &config.personalise;
     let dir = placement.dir(out, "personalise");

@@ -48,13 +48,24 @@ const PACE: f64 = 0.25;
 /// Mean seconds between a participant's presses.
 const PRESS_EVERY: f64 = 1.5;
 
-/// What `mirl bench serve` was asked.
-pub struct BenchServeArgs {
+/// `mirl bench serve`: its flags.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The robot they teach (default: an untrained network of the built-in config).
+    #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Participants at the first level.
+    #[arg(long, default_value_t = 20)]
     pub participants: usize,
+    /// The most participants tried.
+    #[arg(long, default_value_t = 640)]
     pub max_participants: usize,
+    /// Seconds per level.
+    #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
-    /// Participants of the idle level (0: none).
+    /// Participants of the idle level (connect, draw a frame, go; then
+    /// the idle server's CPU and `status.json` time); 0 skips it.
+    #[arg(long, default_value_t = 300)]
     pub idle: usize,
 }
 
@@ -96,7 +107,7 @@ struct ClientStats {
 }
 
 /// Runs the benchmark; prints one JSON line per level, then a summary line.
-pub fn bench_serve(args: BenchServeArgs) -> Result<()> {
+pub fn bench_serve(args: Args) -> Result<()> {
     anyhow::ensure!(
         (1..=2000).contains(&args.participants) && args.max_participants >= args.participants,
         "--participants must be 1 to 2000 and at most --max-participants"

@@ -58,7 +58,7 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use futures_util::{SinkExt, StreamExt};
 use mirl::Learner;
-use mirl::config::{Config, PretrainTasks};
+use mirl::config::Config;
 use mirl::session::SessionOptions;
 use mirl::streams::Stream;
 use serde::{Deserialize, Serialize};
@@ -70,17 +70,41 @@ use self::study::{Progress, Study};
 /// The page, compiled in.
 const PAGE: &str = include_str!("page.html");
 
-/// What `mirl serve` was asked.
-pub struct ServeArgs {
+/// `mirl serve`: its flags.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The pre-trained checkpoint every participant starts from (without --study).
+    #[arg(long, required_unless_present = "study")]
     pub model: Option<PathBuf>,
+    /// A study: consent, instructions, conditions (each with its model), a time limit
+    /// and a questionnaire (see the README's example).
+    #[arg(long)]
     pub study: Option<PathBuf>,
+    /// The sessions' config (default: the one the checkpoint was trained with).
+    #[arg(long, short)]
     pub config: Option<PathBuf>,
+    /// How the robots learn (as for `mirl teach`; default: `infer` for a robot
+    /// pre-trained for any preference, else `a2c`).
+    #[arg(long, value_name = "a2c|tamer|infer")]
     pub learner: Option<Learner>,
+    /// The run folder: participants.json (their links) and participants/<id>/.
+    /// Serving an existing folder again resumes its sessions.
+    #[arg(long, default_value = "runs/serve")]
     pub out: PathBuf,
+    /// The address to listen on. Anything but loopback also needs --allow-remote.
+    #[arg(long, default_value = "127.0.0.1")]
     pub address: IpAddr,
+    /// The port (0: any free one; the links printed say which).
+    #[arg(long, default_value_t = 8000)]
     pub port: u16,
+    /// Allow an address other machines can reach.
+    #[arg(long)]
     pub allow_remote: bool,
+    /// Participants to make links for (a new run folder only).
+    #[arg(long, default_value_t = 1)]
     pub participants: usize,
+    /// Seed of every participant's episodes and learner.
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
 
@@ -202,7 +226,7 @@ impl Server {
 }
 
 /// Runs `mirl serve` until SIGTERM or Ctrl-C.
-pub fn serve(args: ServeArgs) -> Result<()> {
+pub fn serve(args: Args) -> Result<()> {
     if !args.address.is_loopback() && !args.allow_remote {
         bail!(
             "--address {} would let other machines connect; mirl serve listens on 127.0.0.1 \
@@ -217,10 +241,7 @@ pub fn serve(args: ServeArgs) -> Result<()> {
     };
     let robot = |model: &Path, learner: Option<Learner>, config: Option<&Path>| -> Result<Robot> {
         let config = crate::runs::config_for(model, config)?;
-        let learner = learner.or(args.learner).unwrap_or(match config.experiment.pretrain_tasks {
-            PretrainTasks::AnyPreference(_) => Learner::Infer,
-            PretrainTasks::OneHot => Learner::A2c,
-        });
+        let learner = learner.or(args.learner).unwrap_or(config.default_learner());
         let model = std::fs::canonicalize(model)
             .with_context(|| format!("could not find the model {}", model.display()))?;
         Ok(Robot { model, config, learner })

@@ -13,7 +13,6 @@ use std::time::{Duration, Instant};
 use anyhow::{Result, bail};
 use mirl::Learner;
 use mirl::checkpoint;
-use mirl::config::PretrainTasks;
 use mirl::feedback_log::FeedbackLog;
 use mirl::feedback_log::short_hash;
 use mirl::session::{Finished, LiveSession, SessionOptions};
@@ -22,20 +21,56 @@ use ratatui::crossterm::event::{self, Event, KeyEventKind};
 
 use self::app::App;
 
-/// What `mirl teach` was asked for.
-pub struct TeachArgs {
+/// `mirl teach`: its flags.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The pre-trained checkpoint to start from (make one with `mirl pretrain`).
+    #[arg(long, required_unless_present = "resume")]
     pub model: Option<PathBuf>,
+    /// The session's config (default: the one the checkpoint was trained with).
+    #[arg(long, short, conflicts_with = "resume")]
     pub config: Option<PathBuf>,
-    /// None: `infer` for a robot pre-trained for any preference, else `a2c`.
+    /// How the robot learns from you: `infer` (infers what you like, for a robot
+    /// pre-trained for any preference, as configs/universal.toml; the default for
+    /// such a robot: the personalise study measures it best), `a2c` (fine-tunes the
+    /// pre-trained policy, the paper's method; the default for the paper's robots) or
+    /// `tamer` (Deep TAMER: learns to predict your signals).
+    #[arg(long, conflicts_with = "resume", value_name = "a2c|tamer|infer")]
     pub learner: Option<Learner>,
+    /// Steps per second at the start (←/→ change it while running).
+    #[arg(long, default_value_t = 4.0)]
     pub speed: f64,
+    /// The feedback log to write (default: runs/teach/session-<time>/feedback.jsonl).
+    #[arg(long, conflicts_with = "resume")]
     pub log: Option<PathBuf>,
+    /// Where the personalised checkpoint goes (default: beside the log).
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Seed of the episodes and of the learner.
+    #[arg(long, default_value_t = 0, conflicts_with = "resume")]
     pub seed: u64,
+    /// Continue the interrupted (or finished) session of this feedback log.
+    #[arg(long)]
     pub resume: Option<PathBuf>,
 }
 
-pub fn teach(args: TeachArgs) -> Result<()> {
+/// `mirl replay`: its flags.
+#[derive(clap::Args)]
+pub struct ReplayArgs {
+    /// The feedback log.
+    pub log: PathBuf,
+    /// The pre-trained checkpoint (default: the path in the log's header; its hash must match).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Replay into this learner instead of the session's.
+    #[arg(long, value_name = "a2c|tamer|infer")]
+    pub learner: Option<Learner>,
+    /// Where the checkpoint goes (default: beside the log, `.replay-<learner>.safetensors`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+pub fn teach(args: Args) -> Result<()> {
     anyhow::ensure!(
         (app::MIN_SPEED..=app::MAX_SPEED).contains(&args.speed),
         "--speed must be between {} and {} steps per second",
@@ -60,10 +95,7 @@ pub fn teach(args: TeachArgs) -> Result<()> {
                 );
             };
             let config = crate::runs::config_for(&model, args.config.as_deref())?;
-            let learner = args.learner.unwrap_or(match config.experiment.pretrain_tasks {
-                PretrainTasks::AnyPreference(_) => Learner::Infer,
-                PretrainTasks::OneHot => Learner::A2c,
-            });
+            let learner = args.learner.unwrap_or(config.default_learner());
             let (log_path, checkpoint_path) = match (&args.log, &args.out) {
                 (Some(log), out) => {
                     (log.clone(), out.clone().unwrap_or_else(|| log.with_extension("safetensors")))
@@ -168,12 +200,9 @@ fn print_finished(finished: &Finished, names: &[String]) {
 }
 
 /// `mirl replay`: re-runs a log's learning and checks it against the session's saves.
-pub fn replay(
-    log_path: &Path,
-    model: Option<&Path>,
-    learner: Option<Learner>,
-    out: Option<&Path>,
-) -> Result<()> {
+pub fn replay(args: &ReplayArgs) -> Result<()> {
+    let (log_path, model, learner, out) =
+        (args.log.as_path(), args.model.as_deref(), args.learner, args.out.as_deref());
     let log = FeedbackLog::load(log_path)?;
     for warning in &log.warnings {
         eprintln!("warning: {warning}");

@@ -91,6 +91,16 @@ pub struct Config {
 }
 
 impl Config {
+    /// The learner a session of this config's robot uses unless told
+    /// another: `infer` for a robot pre-trained for any preference (the
+    /// personalise study measures it best), else `a2c` (the paper's).
+    pub fn default_learner(&self) -> crate::learner::Learner {
+        match self.experiment.pretrain_tasks {
+            PretrainTasks::AnyPreference(_) => crate::learner::Learner::Infer,
+            PretrainTasks::OneHot => crate::learner::Learner::A2c,
+        }
+    }
+
     /// Parses TOML text; `origin` names it in error messages.
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self, ConfigError> {
         let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {

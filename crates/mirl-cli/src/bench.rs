@@ -1,0 +1,138 @@
+//! `mirl bench ...`: throughput of the env, the session learners, A2C
+//! training and `mirl serve`; each prints JSON lines.
+
+use anyhow::Result;
+use clap::ValueEnum;
+use mirl::nn::FirstLayer;
+use mirl_env::ObservationKind;
+
+use crate::runs::ConfigArg;
+
+/// `mirl bench ...`.
+#[derive(clap::Subcommand)]
+pub enum BenchCommand {
+    /// What each session learner computes per record (signal, step, episode), in
+    /// microseconds: how long one holds the learner thread.
+    Signal {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Signals of the attentive simulated person in the timed session.
+        #[arg(long, default_value_t = 300)]
+        signals: u64,
+    },
+    /// Steps per second of one env (grid and egocentric) and of the vectorised env.
+    Env {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Copies in the vectorised env.
+        #[arg(long, default_value_t = 16)]
+        copies: usize,
+        /// Seconds timed per repeat.
+        #[arg(long, default_value_t = 1.0)]
+        seconds: f64,
+        /// Timed repeats per figure (the median is reported, with min and max).
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
+    /// Simulated participants against `mirl serve` on loopback: step delivery and signal
+    /// acknowledgement latency, signals lost, the server's CPU share; participants double
+    /// until a p95 passes 100 ms; then a kill -9 and an idle level.
+    Serve(crate::serve::bench::Args),
+    /// Env steps per second of A2C training (one thread), and the time of one update.
+    Train {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// The views to measure.
+        #[arg(long, value_enum, default_value_t = Views::Both)]
+        view: Views,
+        /// The first layers to measure.
+        #[arg(long, value_enum, default_value_t = Layers::Both)]
+        first_layer: Layers,
+        /// Seconds timed per repeat (each trains from the same start, seed 0).
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Timed repeats (the median is reported, with min and max).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
+}
+
+/// `--view` of `mirl bench train`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Views {
+    Grid,
+    Egocentric,
+    Both,
+}
+
+/// `--first-layer` of `mirl bench train`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Layers {
+    Dense,
+    Sparse,
+    Both,
+}
+
+impl Views {
+    fn kinds(self) -> Vec<ObservationKind> {
+        match self {
+            Views::Grid => vec![ObservationKind::Grid],
+            Views::Egocentric => vec![ObservationKind::Egocentric],
+            Views::Both => vec![ObservationKind::Grid, ObservationKind::Egocentric],
+        }
+    }
+}
+
+impl Layers {
+    fn kinds(self) -> Vec<FirstLayer> {
+        match self {
+            Layers::Dense => vec![FirstLayer::Dense],
+            Layers::Sparse => vec![FirstLayer::Sparse],
+            Layers::Both => vec![FirstLayer::Dense, FirstLayer::Sparse],
+        }
+    }
+}
+
+fn check_bench_args(seconds: f64, repeats: usize) -> Result<()> {
+    anyhow::ensure!(
+        seconds > 0.0 && seconds.is_finite(),
+        "--seconds must be a positive number of seconds"
+    );
+    anyhow::ensure!(repeats >= 1, "--repeats must be at least 1");
+    Ok(())
+}
+
+impl BenchCommand {
+    pub fn run(self) -> Result<()> {
+        match self {
+            BenchCommand::Env { config, copies, seconds, repeats } => {
+                check_bench_args(seconds, repeats)?;
+                let report =
+                    mirl::bench::env_throughput(&config.load()?.world, copies, seconds, repeats)?;
+                println!("{}", serde_json::to_string(&report)?);
+            }
+            BenchCommand::Signal { config, signals } => {
+                anyhow::ensure!(signals > 0, "--signals must be at least 1");
+                let report = mirl::bench::signal_compute(&config.load()?, signals)?;
+                println!("{}", serde_json::to_string(&report)?);
+            }
+            BenchCommand::Serve(args) => crate::serve::bench::bench_serve(args)?,
+            BenchCommand::Train { config, view, first_layer, seconds, repeats } => {
+                check_bench_args(seconds, repeats)?;
+                let config = config.load()?;
+                let report = mirl::bench::train_matrix(
+                    &config.world,
+                    &config.a2c,
+                    &view.kinds(),
+                    &first_layer.kinds(),
+                    seconds,
+                    repeats,
+                )
+                .map_err(anyhow::Error::msg)?;
+                eprint!("{}", report.table());
+                println!("{}", serde_json::to_string(&report)?);
+            }
+        }
+        Ok(())
+    }
+}
