@@ -590,3 +590,29 @@ fn a_time_a_log_cannot_hold_is_refused_and_the_log_still_reads() {
     assert!(log.records.iter().filter_map(|r| r.time()).all(f64::is_finite));
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn the_counts_on_screen_are_the_logs_once_the_frame_is_displayed() {
+    // What `mirl serve` draws beside a frame before it is recorded: the
+    // frame's own step and pick counted, a new episode's picks at zero.
+    let dir = tempdir("on-screen");
+    let model = model(&dir, &config(), 1);
+    let mut session =
+        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+    let (mut t, mut episodes, mut picks) = (0.0, 0, 0);
+    for _ in 0..300 {
+        let shown = session.prepare().unwrap();
+        let on_screen = session.stats_on_screen();
+        match shown {
+            Shown::Episode { .. } => episodes += 1,
+            Shown::Step { picked: Some(_), .. } => picks += 1,
+            Shown::Step { .. } => {}
+        }
+        t += 0.25;
+        session.displayed(t).unwrap();
+        assert_eq!(session.stats(), &on_screen);
+    }
+    assert!(episodes >= 2 && picks >= 1, "{episodes} episodes, {picks} picks");
+    session.finish(t).unwrap();
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -36,9 +36,12 @@ macro_rules! warn {
 }
 
 pub mod bench;
+mod clock;
+mod error;
 mod participant;
 mod protocol;
 mod researcher;
+mod stages;
 mod study;
 
 use std::collections::HashMap;
@@ -63,6 +66,7 @@ use mirl::session::SessionOptions;
 use mirl::streams::Stream;
 use serde::{Deserialize, Serialize};
 
+use self::error::ServeError;
 use self::participant::{Begin, Inbound, Outgoing, Plan, Setup, Status};
 use self::protocol::{FromPage, MAX_MESSAGE_BYTES, RateLimit, ToPage};
 use self::study::{Progress, Study};
@@ -189,7 +193,8 @@ impl Server {
         let (robots, study, dir, index, seed) =
             (self.robots.clone(), self.study.clone(), p.dir.clone(), p.index, self.seed);
         Arc::new(move |condition: Option<usize>| {
-            let robot = robots.get(condition.unwrap_or(0)).ok_or("no such condition")?;
+            let c = condition.unwrap_or(0);
+            let robot = robots.get(c).ok_or(ServeError::NoCondition(c))?;
             let mut config = robot.config.clone();
             if let (Some(study), Some(c)) = (&study, condition)
                 && let Some(credit) = study.conditions.get(c).and_then(|c| c.credit)
@@ -293,7 +298,7 @@ pub fn serve(args: Args) -> Result<()> {
     // participant not seen since counts as seen at the restart).
     let started = Instant::now();
     for p in &participants {
-        let progress = Progress::read(&p.dir).map_err(anyhow::Error::msg)?;
+        let progress = Progress::read(&p.dir)?;
         let mut status = Status::from_folder(&p.dir, &progress, study.as_deref());
         status.last_seen = Some(started);
         if let Ok(mut shared) = p.status.lock() {
@@ -639,7 +644,7 @@ async fn socket(
     };
     let conn = server.connections.fetch_add(1, Ordering::Relaxed);
     let limits = Limits {
-        largest: server.study.as_ref().map_or(MAX_MESSAGE_BYTES, |s| s.max_answers_bytes()),
+        largest: server.study.as_deref().map_or(MAX_MESSAGE_BYTES, protocol::answers_limit),
         started: server.started,
     };
     let transport = protocol::transport_limit(limits.largest);

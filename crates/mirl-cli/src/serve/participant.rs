@@ -19,10 +19,11 @@ use std::time::{Duration, Instant};
 use mirl::session::{LiveSession, Notice, SessionError, SessionOptions, Shown};
 use tokio::sync::mpsc::UnboundedSender;
 
-use super::protocol::{
-    DEFAULT_PACE, FromPage, OUT_OF_ORDER_TOLERANCE, PAGE_CLOCK_TOLERANCE, ToPage,
-};
-use super::study::{Holder, Progress, Stage, Study, balanced, holding};
+use super::clock::{PageClock, Stopwatch};
+use super::error::ServeError;
+use super::protocol::{FromPage, OUT_OF_ORDER_TOLERANCE, ToPage};
+use super::stages;
+use super::study::{DEFAULT_PACE, Holder, Progress, Stage, Study, balanced, holding};
 
 /// What goes to a page's connection.
 #[derive(Debug)]
@@ -46,7 +47,7 @@ pub enum Inbound {
     /// Connection `conn` closed.
     Disconnected { conn: u64 },
     /// Save the session and stop; answer on `done` when the checkpoint is written.
-    Shutdown { done: Sender<Result<(), String>> },
+    Shutdown { done: Sender<Result<(), ServeError>> },
 }
 
 /// How the participant's session begins: anew, or from their log.
@@ -59,7 +60,7 @@ pub enum Begin {
 
 /// How a participant's session is made once they start: for their
 /// condition (none without a study), anew or resumed from their log.
-pub type Plan = Arc<dyn Fn(Option<usize>) -> Result<(Begin, f64), String> + Send + Sync>;
+pub type Plan = Arc<dyn Fn(Option<usize>) -> Result<(Begin, f64), ServeError> + Send + Sync>;
 
 /// What the researcher's page shows of a participant, kept current by
 /// their thread; at the server's start, read from their folder.
@@ -188,10 +189,11 @@ pub struct Setup {
 
 /// Runs participant `setup.id` until the server shuts down.
 pub fn drive(setup: Setup, inbox: Receiver<Inbound>) {
-    let status = setup.status.clone();
+    let (status, id) = (setup.status.clone(), setup.id.clone());
     let mut driver = match Driver::new(setup) {
         Ok(driver) => driver,
-        Err((id, why)) => {
+        Err(why) => {
+            let why = why.to_string();
             if let Ok(mut status) = status.lock() {
                 status.error = Some(why.clone());
             }
@@ -230,7 +232,7 @@ fn refuse_all(id: &str, why: &str, inbox: &Receiver<Inbound>) {
                 pages.push(out);
             }
             Inbound::Shutdown { done } => {
-                let _ = done.send(Err(format!("participant {id}: {why}")));
+                let _ = done.send(Err(ServeError::Save(format!("participant {id}: {why}"))));
                 return;
             }
             _ => {}
@@ -241,84 +243,11 @@ fn refuse_all(id: &str, why: &str, inbox: &Receiver<Inbound>) {
 struct Connection {
     id: u64,
     out: UnboundedSender<Outgoing>,
-    /// The session's time (the front end's clock) this connection's page
-    /// time `anchor.0` maps to.
-    base: f64,
-    /// The first page time the page sent, and when it arrived: the page's
-    /// clock is held to the server's from there.
-    anchor: Option<(f64, Instant)>,
-    /// The latest page time the page sent, and when it arrived: where the
-    /// page's clock stood when its connection ended.
-    last_heard: Option<(f64, Instant)>,
+    /// Its page's clock, held to the server's.
+    clock: PageClock,
     /// Whether the page has drawn the robot (the time limit's clock runs
     /// from then).
     drawn: bool,
-}
-
-impl Connection {
-    /// The session time of the page's clock now, from the last time it sent.
-    fn now(&self) -> Option<f64> {
-        let (t, at) = self.last_heard?;
-        let zero = self.anchor.map_or(t, |a| a.0);
-        Some(self.base + (t - zero).max(0.0) + at.elapsed().as_secs_f64())
-    }
-
-    /// Page time `t` held to the server's clock: anchors the connection on
-    /// its first time; refused ahead of the server's clock since then, or
-    /// before the anchor, by more than [`PAGE_CLOCK_TOLERANCE`]. The
-    /// session's time for it, unchecked against the log.
-    fn held(&mut self, t: f64) -> Result<f64, String> {
-        let (zero, at) = *self.anchor.get_or_insert((t, Instant::now()));
-        let server = zero + at.elapsed().as_secs_f64();
-        if t > server + PAGE_CLOCK_TOLERANCE {
-            return Err(format!(
-                "a time of {t:.3} s on the page's clock is {:.1} s ahead of the server's clock \
-                 for this page ({server:.3} s): it was not recorded",
-                t - server
-            ));
-        }
-        if t < zero - PAGE_CLOCK_TOLERANCE {
-            return Err(format!(
-                "a time of {t:.3} s on the page's clock is before this page's first time \
-                 ({zero:.3} s): it was not recorded"
-            ));
-        }
-        self.last_heard = Some((t, Instant::now()));
-        Ok(self.base + (t - zero).max(0.0))
-    }
-}
-
-/// The time limit's clock: seconds of teaching, running only while the
-/// robot is on a page and not paused. The server's clock, so no page's
-/// time can move it; the page is told what is left and shows it.
-#[derive(Debug, Clone, Copy)]
-struct Stopwatch {
-    /// Seconds counted up to `since`.
-    counted: f64,
-    /// When it last started, while running.
-    since: Option<Instant>,
-}
-
-impl Stopwatch {
-    fn new(counted: f64) -> Self {
-        Self { counted, since: None }
-    }
-
-    fn seconds(&self) -> f64 {
-        self.counted + self.since.map_or(0.0, |t| t.elapsed().as_secs_f64())
-    }
-
-    /// Starts or stops it.
-    fn run(&mut self, running: bool) {
-        match (running, self.since) {
-            (true, None) => self.since = Some(Instant::now()),
-            (false, Some(t)) => {
-                self.counted += t.elapsed().as_secs_f64();
-                self.since = None;
-            }
-            _ => {}
-        }
-    }
 }
 
 struct Driver {
@@ -358,10 +287,10 @@ struct Driver {
 impl Driver {
     /// The participant where they left off: a session under way resumes
     /// from its log at once (its learner catches up before they return).
-    fn new(setup: Setup) -> Result<Self, (String, String)> {
+    fn new(setup: Setup) -> Result<Self, ServeError> {
         let id = setup.id.clone();
         let progress = match &setup.study {
-            Some(_) => Progress::read(&setup.dir).map_err(|e| (id.clone(), e))?,
+            Some(_) => Progress::read(&setup.dir)?,
             None => Progress::at(Stage::Session),
         };
         let mut driver = Self {
@@ -390,14 +319,14 @@ impl Driver {
             driver.pace = study.conditions.get(c).map_or(DEFAULT_PACE, |c| c.pace);
         }
         if driver.stage == Stage::Session {
-            driver.begin_session().map_err(|e| (id, e))?;
+            driver.begin_session()?;
         }
         driver.publish();
         Ok(driver)
     }
 
     /// Makes (or resumes) the session of the participant's condition.
-    fn begin_session(&mut self) -> Result<(), String> {
+    fn begin_session(&mut self) -> Result<(), ServeError> {
         let (begin, gap) = (self.setup.plan)(self.condition)?;
         let session = match begin {
             Begin::Start(options) => LiveSession::start(*options),
@@ -405,7 +334,7 @@ impl Driver {
                 LiveSession::resume(&log, Some(&model), Some(&checkpoint), Duration::ZERO)
             }
         }
-        .map_err(|e| format!("the session could not start: {e}"))?;
+        .map_err(|e| ServeError::Start(Box::new(e)))?;
         self.credit_gap = gap;
         self.session = Some(session);
         Ok(())
@@ -443,7 +372,7 @@ impl Driver {
     }
 
     /// Moves to `stage`, on disk first (a restart finds them there).
-    fn enter(&mut self, stage: Stage) -> Result<(), String> {
+    fn enter(&mut self, stage: Stage) -> Result<(), ServeError> {
         if self.setup.study.is_some() {
             let used_seconds = self.used();
             self.progress(stage, used_seconds).write(&self.setup.dir)?;
@@ -470,7 +399,7 @@ impl Driver {
             limit_seconds: Some(limit),
             remaining_seconds: self.time_left(),
             max_answer_chars: super::study::MAX_ANSWER_CHARS,
-            max_answers_bytes: study.max_answers_bytes(),
+            max_answers_bytes: super::protocol::answers_limit(study),
             time_up: self.time_up,
         });
     }
@@ -517,7 +446,7 @@ impl Driver {
     fn time(&mut self, t: f64) -> Result<f64, String> {
         let last = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
         let Some(c) = &mut self.connection else { return Ok(last) };
-        let time = c.held(t)?;
+        let time = c.clock.held(t)?;
         if time < last - OUT_OF_ORDER_TOLERANCE {
             return Err(format!(
                 "a time of {t:.3} s on the page's clock comes {:.3} s before the last one \
@@ -560,7 +489,7 @@ impl Driver {
                 if let Some(c) = self.connection.take_if(|c| c.id == conn) {
                     // The page stopped showing the robot now: the step on
                     // its screen leaves it (no credit through the gap).
-                    let now = c.now();
+                    let now = c.clock.now();
                     if let (Some(session), Some(now)) = (&mut self.session, now)
                         && let Err(e) = session.hidden(now)
                     {
@@ -595,8 +524,7 @@ impl Driver {
                 elapsed + gap
             }
         };
-        let connection =
-            Connection { id: conn, out, base, anchor: None, last_heard: None, drawn: false };
+        let connection = Connection { id: conn, out, clock: PageClock::new(base), drawn: false };
         if let Some(old) = self.connection.replace(connection) {
             // The older page is told, then closed (dropping its sender).
             let message = "This study is now open in another tab or window, so this page has \
@@ -650,48 +578,30 @@ impl Driver {
             self.send(&ToPage::Error { message });
             return Ok(());
         }
-        let wrong_stage = |stage: Stage| ToPage::Error {
-            message: match stage {
-                Stage::Consent => "Please read and answer the consent form first.",
-                Stage::Instructions => "The robot starts when you press Start.",
-                Stage::Session => "That is not possible while you teach the robot.",
-                Stage::Questionnaire => "The teaching is over: please answer the questions.",
-                Stage::Done => "The study is over: thank you. You can close this page.",
-            }
-            .to_string(),
-        };
-        match (&message, self.stage) {
-            (FromPage::Hello { .. }, _) => {}
-            (FromPage::Consent { .. }, Stage::Consent)
-            | (FromPage::Start, Stage::Instructions)
-            | (FromPage::Answers { .. }, Stage::Questionnaire) => {}
-            (FromPage::Consent { .. } | FromPage::Start | FromPage::Answers { .. }, stage) => {
-                self.send(&wrong_stage(stage));
-                return Ok(());
-            }
-            (_, Stage::Session) if self.session.is_some() => {}
-            (_, stage) => {
-                self.send(&wrong_stage(stage));
-                return Ok(());
-            }
+        if let Err(words) = stages::admits(self.stage, self.session.is_some(), &message) {
+            self.send(&ToPage::Error { message: words.to_string() });
+            return Ok(());
         }
         match message {
             FromPage::Consent { agree } => self.consent(agree),
             FromPage::Start => {
-                if let Err(e) = self.begin_session().and_then(|()| self.enter(Stage::Session)) {
-                    self.send(&ToPage::Error { message: e });
+                if let Err(e) =
+                    self.begin_session().and_then(|()| self.enter(stages::after(self.stage, true)))
+                {
+                    self.send(&ToPage::Error { message: e.to_string() });
                 } else {
                     // The session's timeline starts with the first time the page gives.
                     let base = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
                     if let Some(c) = &mut self.connection {
-                        (c.base, c.anchor) = (base, None);
+                        c.clock = PageClock::new(base);
                     }
                     self.send_welcome();
                 }
             }
             FromPage::Answers { answers } => self.answers(&answers),
             FromPage::Hello { t } => {
-                if let Err(message) = self.connection.as_mut().map_or(Ok(0.0), |c| c.held(t)) {
+                if let Err(message) = self.connection.as_mut().map_or(Ok(0.0), |c| c.clock.held(t))
+                {
                     self.send(&ToPage::Error { message });
                 }
             }
@@ -769,11 +679,11 @@ impl Driver {
         if let Some(c) = study.conditions.get(condition) {
             self.pace = c.pace;
         }
-        match self.enter(Stage::Instructions) {
+        match self.enter(stages::after(Stage::Consent, true)) {
             Ok(()) => self.publish(),
             Err(e) => {
                 self.condition = None;
-                self.send(&ToPage::Error { message: e });
+                self.send(&ToPage::Error { message: e.to_string() });
             }
         }
     }
@@ -793,8 +703,8 @@ impl Driver {
         if let Ok(mut status) = self.setup.status.lock() {
             status.answers = Some(answers.clone());
         }
-        if let Err(e) = self.enter(Stage::Done) {
-            self.send(&ToPage::Error { message: e });
+        if let Err(e) = self.enter(stages::after(Stage::Questionnaire, true)) {
+            self.send(&ToPage::Error { message: e.to_string() });
         }
     }
 
@@ -832,9 +742,9 @@ impl Driver {
         }
         self.send(&message);
         self.finished = Some(message);
-        let next = if self.setup.study.is_some() { Stage::Questionnaire } else { Stage::Done };
+        let next = stages::after(Stage::Session, self.setup.study.is_some());
         if let Err(e) = self.enter(next) {
-            self.send(&ToPage::Error { message: e });
+            self.send(&ToPage::Error { message: e.to_string() });
         }
         Ok(())
     }
@@ -899,39 +809,24 @@ impl Driver {
         let time_left = self.time_left();
         let Some(session) = &mut self.session else { return Ok(()) };
         let shown = session.prepare()?;
-        let (episode, step, picked) = match shown {
-            Shown::Episode { index } => (index, None, None),
-            Shown::Step { index, picked, .. } => {
-                (session.stats().episodes.saturating_sub(1), Some(index), picked)
-            }
+        let (step, picked) = match shown {
+            Shown::Episode { .. } => (None, None),
+            Shown::Step { index, picked, .. } => (Some(index), picked),
         };
         let world = session.world();
         let agent = world.agent();
-        let stats = session.stats();
-        // The step is not counted yet (it is recorded once drawn): add its pick.
-        let mut collected = stats.episode_picks.clone();
-        let mut collected_total = stats.picks.clone();
-        if matches!(shown, Shown::Episode { .. }) {
-            collected.iter_mut().for_each(|c| *c = 0);
-        }
-        if let Some(k) = picked {
-            if let Some(c) = collected.get_mut(k) {
-                *c += 1;
-            }
-            if let Some(c) = collected_total.get_mut(k) {
-                *c += 1;
-            }
-        }
+        // Counted as the person will see them, the frame's own step included.
+        let stats = session.stats_on_screen();
         self.frames += 1;
         let frame = ToPage::Frame {
             frame: self.frames,
-            episode,
+            episode: stats.episodes.saturating_sub(1),
             step,
             robot: [agent.x(), agent.y()],
             fruits: world.fruits().map(|(c, k)| [c.x(), c.y(), k as u32]).collect(),
             picked,
-            collected,
-            collected_total,
+            collected: stats.episode_picks.clone(),
+            collected_total: stats.picks.clone(),
             signals: stats.signals(),
             time_left,
         };
@@ -942,7 +837,7 @@ impl Driver {
     }
 
     /// Saves the checkpoint (the log is already on disk) and waits for it.
-    fn shut_down(&mut self) -> Result<(), String> {
+    fn shut_down(&mut self) -> Result<(), ServeError> {
         self.write_delays();
         if self.setup.study.is_some() && self.session.is_some() {
             let used_seconds = self.used();
@@ -951,10 +846,10 @@ impl Driver {
         }
         let Some(session) = &mut self.session else { return Ok(()) };
         let elapsed = session.elapsed();
-        session.save(elapsed).map_err(|e| e.to_string())?;
+        session.save(elapsed)?;
         let deadline = Instant::now() + Duration::from_secs(30);
         while Instant::now() < deadline {
-            for notice in session.poll().map_err(|e| e.to_string())? {
+            for notice in session.poll()? {
                 match notice {
                     Notice::Saved { .. } => {
                         self.send(&ToPage::Notice {
@@ -962,13 +857,15 @@ impl Driver {
                         });
                         return Ok(());
                     }
-                    Notice::SaveFailed(e) | Notice::LearnerFailed(e) => return Err(e),
+                    Notice::SaveFailed(e) | Notice::LearnerFailed(e) => {
+                        return Err(ServeError::Save(e));
+                    }
                     Notice::Warning(_) => {}
                 }
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        Err(format!("participant {}: the checkpoint was not written within 30 s", self.id))
+        Err(ServeError::SaveTimedOut(self.id.clone()))
     }
 }
 
@@ -1020,46 +917,4 @@ fn css_colour(kind: usize) -> String {
         _ => "#dddddd",
     }
     .to_string()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn connection() -> Connection {
-        let (out, _) = tokio::sync::mpsc::unbounded_channel();
-        Connection { id: 0, out, base: 50.0, anchor: None, last_heard: None, drawn: false }
-    }
-
-    #[test]
-    fn a_page_time_is_held_to_the_servers_clock_from_its_first() {
-        let mut c = connection();
-        // The first time anchors: page time 100 is session time 50.
-        assert_eq!(c.held(100.0), Ok(50.0));
-        // Within the tolerance ahead (the server's clock has hardly moved).
-        assert!((c.held(101.5).unwrap() - 51.5).abs() < 1e-12);
-        let ahead = c.held(100.0 + PAGE_CLOCK_TOLERANCE + 0.5).unwrap_err();
-        assert!(ahead.contains("ahead of the server's clock"), "{ahead}");
-        assert!(c.held(1e9).is_err());
-        // Before the anchor: a little is taken (at the anchor), more is not.
-        assert_eq!(c.held(99.0), Ok(50.0));
-        let before = c.held(100.0 - PAGE_CLOCK_TOLERANCE - 0.5).unwrap_err();
-        assert!(before.contains("before this page's first time"), "{before}");
-        // What was refused did not move where the page's clock stands.
-        assert_eq!(c.last_heard.map(|h| h.0), Some(99.0));
-    }
-
-    #[test]
-    fn the_time_limits_clock_counts_only_while_it_runs() {
-        let mut clock = Stopwatch::new(10.0);
-        assert_eq!(clock.seconds(), 10.0);
-        clock.run(true);
-        std::thread::sleep(Duration::from_millis(30));
-        clock.run(true);
-        clock.run(false);
-        let counted = clock.seconds();
-        assert!((10.03..10.5).contains(&counted), "{counted}");
-        std::thread::sleep(Duration::from_millis(30));
-        assert_eq!(clock.seconds(), counted, "stopped, it stays");
-    }
 }

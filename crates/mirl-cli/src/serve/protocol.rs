@@ -22,6 +22,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::study::{MAX_PACE, MIN_PACE};
+
 /// The largest message the server takes, in bytes (the questionnaire's
 /// answers may be larger: [`super::study::Study::max_answers_bytes`]).
 pub const MAX_MESSAGE_BYTES: usize = 1024;
@@ -35,6 +37,13 @@ pub const PAGE_CLOCK_TOLERANCE: f64 = 2.0;
 /// the last time), seconds.
 pub const OUT_OF_ORDER_TOLERANCE: f64 = 0.5;
 
+/// The largest answers message taken in `study`: a full questionnaire's
+/// ([`super::study::Study::max_answers_bytes`]), and never under the
+/// limit of every other message.
+pub fn answers_limit(study: &super::study::Study) -> usize {
+    study.max_answers_bytes().max(MAX_MESSAGE_BYTES)
+}
+
 /// The largest message the websocket reads at all: `largest` (what the
 /// session takes) and a margin to read a message that is too large and
 /// answer it, at least 64 KiB.
@@ -45,12 +54,6 @@ pub fn transport_limit(largest: usize) -> usize {
 pub const MESSAGES_PER_SECOND: f64 = 30.0;
 /// And in one burst.
 pub const MESSAGE_BURST: f64 = 60.0;
-/// The robot's pace, seconds per step: bounds and default.
-pub const MIN_PACE: f64 = 0.1;
-/// The slowest pace.
-pub const MAX_PACE: f64 = 5.0;
-/// The pace a session starts at.
-pub const DEFAULT_PACE: f64 = 0.5;
 
 /// What the page sends.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -20,7 +20,15 @@ use mirl::Learner;
 use mirl::credit::CreditWindow;
 use serde::{Deserialize, Serialize};
 
-use super::protocol::{MAX_PACE, MIN_PACE};
+use super::error::ServeError;
+
+/// The robot's pace, seconds per step (the page shows it as moves a
+/// second): the fastest.
+pub const MIN_PACE: f64 = 0.1;
+/// The slowest pace.
+pub const MAX_PACE: f64 = 5.0;
+/// The pace a session starts at.
+pub const DEFAULT_PACE: f64 = 0.5;
 
 /// The longest answer kept, in characters.
 pub const MAX_ANSWER_CHARS: usize = 500;
@@ -83,7 +91,7 @@ fn default_drop_after() -> f64 {
 }
 
 fn default_pace() -> f64 {
-    super::protocol::DEFAULT_PACE
+    DEFAULT_PACE
 }
 
 /// A question of the end questionnaire.
@@ -179,15 +187,16 @@ impl Study {
     /// The largest answers message a page can send for this study's
     /// questions, in bytes: every text answer at its longest, each
     /// character at its longest in JSON (6 bytes, `\u001f`), a scale answer
-    /// at 1 byte, and the JSON around them. The server takes a message
-    /// this large, so answers that pass the page's limits always arrive.
+    /// at 1 byte, and the JSON around them (64 bytes). The server takes a
+    /// message this large, so answers that pass the page's limits always
+    /// arrive.
     pub fn max_answers_bytes(&self) -> usize {
         let answer = |q: &Question| match q.kind {
             QuestionKind::Scale => 1,
             QuestionKind::Text => 6 * MAX_ANSWER_CHARS,
         };
         let fields: usize = self.questions.iter().map(|q| q.id.len() + answer(q) + 6).sum();
-        super::protocol::MAX_MESSAGE_BYTES + fields
+        64 + fields
     }
 
     /// Checks a participant's answers: every question answered, in range.
@@ -258,23 +267,25 @@ impl Progress {
     }
 
     /// A participant's progress, from their folder (a new one starts at consent).
-    pub fn read(dir: &Path) -> Result<Self, String> {
+    pub fn read(dir: &Path) -> Result<Self, ServeError> {
         let path = dir.join("progress.json");
         match std::fs::read_to_string(&path) {
             Ok(text) => serde_json::from_str(&text)
-                .map_err(|e| format!("{} is unreadable ({e})", path.display())),
+                .map_err(|e| ServeError::Unreadable { path, reason: e.to_string() }),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::at(Stage::Consent)),
-            Err(e) => Err(format!("could not read {}: {e}", path.display())),
+            Err(reason) => Err(ServeError::Read { path, reason }),
         }
     }
 
     /// Writes it, atomically.
-    pub fn write(&self, dir: &Path) -> Result<(), String> {
+    pub fn write(&self, dir: &Path) -> Result<(), ServeError> {
         std::fs::create_dir_all(dir)
-            .map_err(|e| format!("could not make {}: {e}", dir.display()))?;
-        let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
-        mirl::checkpoint::write_atomically(&dir.join("progress.json"), text.as_bytes())
-            .map_err(|e| e.to_string())
+            .map_err(|reason| ServeError::Folder { path: dir.to_path_buf(), reason })?;
+        let path = dir.join("progress.json");
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| ServeError::Write { path: path.clone(), reason: e.to_string() })?;
+        mirl::checkpoint::write_atomically(&path, text.as_bytes())
+            .map_err(|e| ServeError::Write { path, reason: e.to_string() })
     }
 }
 

@@ -411,6 +411,33 @@ impl LiveSession {
         Ok(shown)
     }
 
+    /// The session's counts as the person sees them once the prepared
+    /// frame is on screen: its step and pick counted, a new episode's
+    /// picks at zero (a front end draws these beside the frame; the log
+    /// counts them once the frame is displayed).
+    pub fn stats_on_screen(&self) -> SessionStats {
+        let mut stats = self.stats.clone();
+        let shown = match &self.pending {
+            Some(Pending::Episode { index, layout, told }) => Some(Record::Episode {
+                index: *index,
+                time: self.last_time,
+                layout: layout.clone(),
+                told: told.clone(),
+            }),
+            Some(Pending::Step { index, action, picked, .. }) => Some(Record::Step {
+                index: *index,
+                action: *action,
+                time: self.last_time,
+                picked: *picked,
+            }),
+            None => None,
+        };
+        if let Some(record) = shown {
+            stats.count(&record);
+        }
+        stats
+    }
+
     /// Records the prepared frame as displayed at `elapsed` (the front
     /// end's clock, like every time here); false when nothing was waiting.
     pub fn displayed(&mut self, elapsed: f64) -> Result<bool, SessionError> {

@@ -1,0 +1,131 @@
+//! The two clocks of a participant's session: their page's (its times
+//! held to the server's, so no page can put a time in the log that the
+//! log cannot hold) and the time limit's (the server's, counting teaching
+//! only).
+
+use std::time::Instant;
+
+use super::protocol::PAGE_CLOCK_TOLERANCE;
+
+/// A page's clock on one connection, mapped onto the session's timeline.
+#[derive(Debug, Clone)]
+pub struct PageClock {
+    /// The session's time (the front end's clock) the page time
+    /// `anchor.0` maps to.
+    base: f64,
+    /// The first page time the page sent, and when it arrived: the page's
+    /// clock is held to the server's from there.
+    anchor: Option<(f64, Instant)>,
+    /// The latest page time the page sent, and when it arrived: where the
+    /// page's clock stood when its connection ended.
+    last_heard: Option<(f64, Instant)>,
+}
+
+impl PageClock {
+    /// A page whose first time will map to session time `base`.
+    pub fn new(base: f64) -> Self {
+        Self { base, anchor: None, last_heard: None }
+    }
+
+    /// The session time of the page's clock now, from the last time it sent.
+    pub fn now(&self) -> Option<f64> {
+        let (t, at) = self.last_heard?;
+        let zero = self.anchor.map_or(t, |a| a.0);
+        Some(self.base + (t - zero).max(0.0) + at.elapsed().as_secs_f64())
+    }
+
+    /// Page time `t` held to the server's clock: anchors the connection on
+    /// its first time; refused ahead of the server's clock since then, or
+    /// before the anchor, by more than [`PAGE_CLOCK_TOLERANCE`]. The
+    /// session's time for it, unchecked against the log.
+    pub fn held(&mut self, t: f64) -> Result<f64, String> {
+        let (zero, at) = *self.anchor.get_or_insert((t, Instant::now()));
+        let server = zero + at.elapsed().as_secs_f64();
+        if t > server + PAGE_CLOCK_TOLERANCE {
+            return Err(format!(
+                "a time of {t:.3} s on the page's clock is {:.1} s ahead of the server's clock \
+                 for this page ({server:.3} s): it was not recorded",
+                t - server
+            ));
+        }
+        if t < zero - PAGE_CLOCK_TOLERANCE {
+            return Err(format!(
+                "a time of {t:.3} s on the page's clock is before this page's first time \
+                 ({zero:.3} s): it was not recorded"
+            ));
+        }
+        self.last_heard = Some((t, Instant::now()));
+        Ok(self.base + (t - zero).max(0.0))
+    }
+}
+
+/// The time limit's clock: seconds of teaching, running only while the
+/// robot is on a page and not paused. The server's clock, so no page's
+/// time can move it; the page is told what is left and shows it.
+#[derive(Debug, Clone, Copy)]
+pub struct Stopwatch {
+    /// Seconds counted up to `since`.
+    counted: f64,
+    /// When it last started, while running.
+    since: Option<Instant>,
+}
+
+impl Stopwatch {
+    pub fn new(counted: f64) -> Self {
+        Self { counted, since: None }
+    }
+
+    pub fn seconds(&self) -> f64 {
+        self.counted + self.since.map_or(0.0, |t| t.elapsed().as_secs_f64())
+    }
+
+    /// Starts or stops it.
+    pub fn run(&mut self, running: bool) {
+        match (running, self.since) {
+            (true, None) => self.since = Some(Instant::now()),
+            (false, Some(t)) => {
+                self.counted += t.elapsed().as_secs_f64();
+                self.since = None;
+            }
+            _ => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn a_page_time_is_held_to_the_servers_clock_from_its_first() {
+        let mut c = PageClock::new(50.0);
+        // The first time anchors: page time 100 is session time 50.
+        assert_eq!(c.held(100.0), Ok(50.0));
+        // Within the tolerance ahead (the server's clock has hardly moved).
+        assert!((c.held(101.5).unwrap() - 51.5).abs() < 1e-12);
+        let ahead = c.held(100.0 + PAGE_CLOCK_TOLERANCE + 0.5).unwrap_err();
+        assert!(ahead.contains("ahead of the server's clock"), "{ahead}");
+        assert!(c.held(1e9).is_err());
+        // Before the anchor: a little is taken (at the anchor), more is not.
+        assert_eq!(c.held(99.0), Ok(50.0));
+        let before = c.held(100.0 - PAGE_CLOCK_TOLERANCE - 0.5).unwrap_err();
+        assert!(before.contains("before this page's first time"), "{before}");
+        // What was refused did not move where the page's clock stands.
+        assert_eq!(c.last_heard.map(|h| h.0), Some(99.0));
+    }
+
+    #[test]
+    fn the_time_limits_clock_counts_only_while_it_runs() {
+        let mut clock = Stopwatch::new(10.0);
+        assert_eq!(clock.seconds(), 10.0);
+        clock.run(true);
+        std::thread::sleep(Duration::from_millis(30));
+        clock.run(true);
+        clock.run(false);
+        let counted = clock.seconds();
+        assert!((10.03..10.5).contains(&counted), "{counted}");
+        std::thread::sleep(Duration::from_millis(30));
+        assert_eq!(clock.seconds(), counted, "stopped, it stays");
+    }
+}

@@ -1,0 +1,46 @@
+//! What goes wrong in `mirl serve` below the command: each error names the
+//! file or participant it is about, and what to do.
+
+use std::path::PathBuf;
+
+use mirl::session::SessionError;
+use thiserror::Error;
+
+/// An error of a participant's session or of the files of the study.
+#[derive(Debug, Error)]
+pub enum ServeError {
+    #[error("could not make {path}: {reason}")]
+    Folder { path: PathBuf, reason: std::io::Error },
+
+    #[error("could not read {path}: {reason}")]
+    Read { path: PathBuf, reason: std::io::Error },
+
+    #[error(
+        "{path} is unreadable ({reason}); restore it from a copy, or remove it to start that participant again"
+    )]
+    Unreadable { path: PathBuf, reason: String },
+
+    #[error("could not write {path}: {reason}")]
+    Write { path: PathBuf, reason: String },
+
+    #[error("the study has no condition {0}: the study file changed under a running study")]
+    NoCondition(usize),
+
+    #[error("the session could not start: {0}")]
+    Start(Box<SessionError>),
+
+    #[error("the session stopped: {0}")]
+    Session(Box<SessionError>),
+
+    #[error("the robot could not be saved: {0}")]
+    Save(String),
+
+    #[error("participant {0}: the checkpoint was not written within 30 s")]
+    SaveTimedOut(String),
+}
+
+impl From<SessionError> for ServeError {
+    fn from(e: SessionError) -> Self {
+        ServeError::Session(Box::new(e))
+    }
+}
