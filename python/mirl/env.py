@@ -201,7 +201,7 @@ def check_seed(seed: Any) -> Optional[int]:
 
 
 class FruitPicking(gym.Env):
-    """The Fruit-Picking world of the MIRL paper (`shared/spec/fruit-picking.md`).
+    """The Fruit-Picking world of the MIRL paper (`docs/spec/fruit-picking.md`).
 
     A robot on a grid picks fruit of K types. Actions: `Discrete(5)` (0 up,
     1 down, 2 left, 3 right, 4 pick). Observations: float32 `Box`, the

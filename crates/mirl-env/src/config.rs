@@ -1,6 +1,6 @@
 //! The world's configuration: every field of the spec's world table.
 //!
-//! Defaults are the `paper` configuration of `shared/spec/fruit-picking.md`,
+//! Defaults are the `paper` configuration of `docs/spec/fruit-picking.md`,
 //! so an empty `[world]` table is the paper's world. Unknown fields are
 //! rejected (a typo must not silently fall back to a default), and
 //! [`WorldConfig::validate`] checks everything serde cannot.

@@ -1,4 +1,4 @@
-//! The Fruit-Picking world of the MIRL paper, as `shared/spec/fruit-picking.md`
+//! The Fruit-Picking world of the MIRL paper, as `docs/spec/fruit-picking.md`
 //! defines it: a gridworld in which a robot picks fruit of K types, the
 //! tasks that say what each pick is worth, and a vectorised env for
 //! on-policy learners.

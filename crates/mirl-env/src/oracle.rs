@@ -8,7 +8,7 @@
 //! (truncated). So a dynamic programme over (the set of fruits picked, the
 //! last one) gives the least time to each such state, and the best of
 //! `sum of w over the set + step_reward x steps` over the reachable states
-//! is the optimum, exactly (`shared/spec/personalisation.md`). Its cost is
+//! is the optimum, exactly (`docs/spec/personalisation.md`). Its cost is
 //! 2^n x n^2 for n fruits worth considering: with `step_reward >= 0` a
 //! fruit of weight <= 0 never is, so n is the number of liked fruits; with
 //! a negative step reward every fruit counts (picking one may end the

@@ -2,7 +2,7 @@
 //!
 //! ## Description
 //! A robot walks a W x H grid and picks fruit. What a pick is worth depends
-//! on the current [`Task`]. Everything the spec (`shared/spec/fruit-picking.md`)
+//! on the current [`Task`]. Everything the spec (`docs/spec/fruit-picking.md`)
 //! fixes is here and nothing else: no learning, no UI.
 //!
 //! ## Action space

@@ -1,5 +1,5 @@
 //! Contract tests in the spirit of Gymnasium's env checker: each test is one
-//! named promise of `shared/spec/fruit-picking.md` or of the `Env` seam.
+//! named promise of `docs/spec/fruit-picking.md` or of the `Env` seam.
 
 use mirl_env::{
     Action, Cell, Env, EnvError, FruitWorld, Layout, ObservationKind, Task, TaskSet, TasksConfig,

@@ -1,5 +1,5 @@
 //! Replays every golden trajectory of the spec (written by an independent
-//! implementation of `shared/spec/fruit-picking.md`) and matches every field:
+//! implementation of `docs/spec/fruit-picking.md`) and matches every field:
 //! rewards (to 1e-6), terminated, truncated, the type picked, the robot's
 //! cell and the non-zero entries of the observation after every step.
 

@@ -1,6 +1,6 @@
 //! The oracle against exhaustive search over every action sequence on
 //! small worlds (the real dynamics, by stepping the world), and against the
-//! reference values of `shared/spec/personalisation.md`.
+//! reference values of `docs/spec/personalisation.md`.
 
 use std::collections::HashMap;
 
@@ -253,7 +253,7 @@ fn mean_oracle(config: &WorldConfig, weights: &[f32], episodes: u64) -> (f64, f6
 
 #[test]
 fn the_spec_s_reference_values() {
-    // shared/spec/personalisation.md, "The ceiling".
+    // docs/spec/personalisation.md, "The ceiling".
     let paper = WorldConfig::default();
     let every = |w: &[f32], c: &WorldConfig| mean_oracle(c, w, 200);
     let (_, lo, hi) = every(&[0.6, 0.3, 0.1], &paper);

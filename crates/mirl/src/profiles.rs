@@ -1,5 +1,5 @@
 //! Preference profiles: what a (simulated) person wants, one weight per
-//! fruit type (`shared/spec/personalisation.md`'s profiles).
+//! fruit type (`docs/spec/personalisation.md`'s profiles).
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;

@@ -15,7 +15,7 @@ pub enum PretrainTasks {
     OneHot,
     /// A robot for any preference: each episode's weights drawn per type
     /// from a range (`{ any-preference = { low = -1.0, high = 1.0 } }`), and
-    /// the descriptor is those weights (`shared/spec/personalisation.md`).
+    /// the descriptor is those weights (`docs/spec/personalisation.md`).
     AnyPreference(WeightRange),
 }
 

@@ -1,6 +1,6 @@
 //! The `[personalise]` section: the study of personalising a robot for any
 //! preference by inference, measured in a person's signals
-//! (`shared/spec/personalisation.md`).
+//! (`docs/spec/personalisation.md`).
 
 use std::path::PathBuf;
 

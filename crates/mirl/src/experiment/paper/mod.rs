@@ -209,7 +209,7 @@ pub struct Aggregate {
     /// Fruits picked per episode (stochastic), per robot.
     pub picks_per_episode: PerRobot<Option<MeanCi>>,
     /// Mean return as a share of the oracle's on the same episodes
-    /// (stochastic), per robot: `shared/spec/personalisation.md`'s "% of oracle".
+    /// (stochastic), per robot: `docs/spec/personalisation.md`'s "% of oracle".
     pub oracle_fraction: PerRobot<Option<MeanCi>>,
     /// The oracle's mean return on the evaluation episodes (the same for
     /// every robot of a seed: they see the same episodes).

@@ -1,5 +1,5 @@
 //! What a row of the `personalise` study says about its runs: the spec's
-//! metrics (`shared/spec/personalisation.md`, "What to report"), each
+//! metrics (`docs/spec/personalisation.md`, "What to report"), each
 //! computed one way everywhere.
 //!
 //! - A run's value after n signals is its checkpoint at n; a run that never
