@@ -350,7 +350,7 @@ pub fn reproduce(config: &Config, out: &Path, placement: &Placement, quiet: bool
 /// `mirl report RUN_DIR`: the results of a run folder's seeds, merged
 /// (the paper experiment's, or a study's).
 pub fn report(run_dir: &Path) -> Result<()> {
-    use mirl::experiment::shard::{Study, study_of};
+    use mirl::experiment::{Study, study_of};
     match study_of(run_dir) {
         Study::Paper => {
             let (_, results) = paper::report(run_dir)?;

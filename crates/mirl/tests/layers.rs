@@ -72,3 +72,123 @@ fn every_module_uses_only_the_modules_below_it() {
     }
     assert!(upward.is_empty(), "arrows that point up:\n{}", upward.join("\n"));
 }
+
+/// `super::name` paths used outside the file's tests (the sibling modules
+/// a module reaches through its parent).
+fn super_uses(text: &str) -> Vec<String> {
+    let before_tests = text.split("#[cfg(test)]").next().unwrap_or("");
+    // Code only: comments (doc links among them) name modules without using them.
+    let code: String = before_tests
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("//"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let code = code.as_str();
+    let mut uses = Vec::new();
+    for (i, _) in code.match_indices("super::") {
+        // `super::super::` reaches further up: not a sibling.
+        if code[..i].ends_with("super::") {
+            continue;
+        }
+        let rest = &code[i + "super::".len()..];
+        let mut names: Vec<String> = Vec::new();
+        if let Some(group) = rest.strip_prefix('{') {
+            // `use super::{a, b::c, D}`: each first segment.
+            let inner = group.split('}').next().unwrap_or("");
+            names.extend(inner.split(',').map(|part| {
+                part.trim().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect()
+            }));
+        } else {
+            names.push(rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect());
+        }
+        for name in names {
+            if !name.is_empty() && !uses.contains(&name) {
+                uses.push(name);
+            }
+        }
+    }
+    uses
+}
+
+/// Modules in the same folder that reach each other through `super::`, in
+/// a circle (issue 25: `shard` and the studies did; `crate::` paths alone
+/// missed it). Each folder's modules are its `.rs` files and its folders
+/// with a `mod.rs`; `x/mod.rs` speaks for `x`.
+fn sibling_circles(root: &Path) -> Vec<String> {
+    use std::collections::BTreeMap;
+    let mut files = Vec::new();
+    rust_files(root, &mut files);
+    // (namespace folder, module) -> modules of that folder it uses.
+    let mut edges: BTreeMap<(PathBuf, String), Vec<String>> = BTreeMap::new();
+    let module_of = |file: &Path| -> Option<(PathBuf, String)> {
+        let parent = file.parent()?;
+        let stem = file.file_stem()?.to_str()?.to_string();
+        if stem == "mod" {
+            let name = parent.file_name()?.to_str()?.to_string();
+            Some((parent.parent()?.to_path_buf(), name))
+        } else if stem == "lib" || stem == "main" {
+            None
+        } else {
+            Some((parent.to_path_buf(), stem))
+        }
+    };
+    let is_module = |folder: &Path, name: &str| {
+        folder.join(format!("{name}.rs")).is_file() || folder.join(name).join("mod.rs").is_file()
+    };
+    for file in &files {
+        let Some((folder, module)) = module_of(file) else { continue };
+        let text = std::fs::read_to_string(file).unwrap();
+        let used: Vec<String> = super_uses(&text)
+            .into_iter()
+            .filter(|n| *n != module && is_module(&folder, n))
+            .collect();
+        edges.entry((folder, module)).or_default().extend(used);
+    }
+    // A circle: a path from a module back to itself.
+    let mut circles = Vec::new();
+    for ((folder, start), _) in &edges {
+        let mut stack = vec![(start.clone(), vec![start.clone()])];
+        while let Some((at, path)) = stack.pop() {
+            for next in edges.get(&(folder.clone(), at.clone())).into_iter().flatten() {
+                if next == start {
+                    let shown = folder.strip_prefix(root).unwrap_or(folder).display().to_string();
+                    circles.push(format!("{shown}: {} -> {start}", path.join(" -> ")));
+                } else if !path.contains(next) {
+                    let mut longer = path.clone();
+                    longer.push(next.clone());
+                    stack.push((next.clone(), longer));
+                }
+            }
+        }
+    }
+    circles
+}
+
+#[test]
+fn no_two_modules_of_a_folder_reach_each_other_through_super() {
+    let crates = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut circles = Vec::new();
+    for name in ["mirl-env", "mirl", "mirl-cli", "mirl-py"] {
+        let root = crates.join(name).join("src");
+        if root.is_dir() {
+            circles.extend(sibling_circles(&root).into_iter().map(|c| format!("{name}/src/{c}")));
+        }
+    }
+    assert!(circles.is_empty(), "modules in a circle:\n{}", circles.join("\n"));
+}
+
+#[test]
+fn a_circle_through_super_is_found() {
+    // Two modules of one folder that use each other, as shard and the
+    // studies did before issue 25.
+    let dir = std::env::temp_dir().join(format!("mirl-layers-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("exp/study")).unwrap();
+    std::fs::write(dir.join("exp/mod.rs"), "pub mod shard; pub mod study;").unwrap();
+    std::fs::write(dir.join("exp/shard.rs"), "fn f() { super::study::RECORD; }").unwrap();
+    std::fs::write(dir.join("exp/study/mod.rs"), "use super::{shard::{self, Shard}, Error};")
+        .unwrap();
+    let circles = sibling_circles(&dir);
+    assert!(circles.iter().any(|c| c.contains("shard -> study -> shard")), "{circles:?}");
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -167,35 +167,6 @@ pub fn in_study_order<T>(
         .collect()
 }
 
-/// Which study a run folder holds, by the records its seeds left.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Study {
-    /// `mirl reproduce`.
-    Paper,
-    /// `mirl exp teachers`.
-    Teachers,
-    /// `mirl exp personalise`.
-    Personalise,
-}
-
-/// The study of `run_dir` (`paper` unless a seed folder holds another's record).
-pub fn study_of(run_dir: &Path) -> Study {
-    let has = |name: &str| {
-        std::fs::read_dir(run_dir)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .any(|e| e.path().join(name).is_file())
-    };
-    if has(super::personalise::RECORD) {
-        Study::Personalise
-    } else if has(super::teachers::RECORD) {
-        Study::Teachers
-    } else {
-        Study::Paper
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
