@@ -146,7 +146,7 @@ fn sibling_circles(root: &Path) -> Vec<String> {
     }
     // A circle: a path from a module back to itself.
     let mut circles = Vec::new();
-    for ((folder, start), _) in &edges {
+    for (folder, start) in edges.keys() {
         let mut stack = vec![(start.clone(), vec![start.clone()])];
         while let Some((at, path)) = stack.pop() {
             for next in edges.get(&(folder.clone(), at.clone())).into_iter().flatten() {
