@@ -89,19 +89,27 @@ impl RolloutBuffer {
     }
 }
 
-/// One vectorised step waiting for its feedback to be final.
+/// One vectorised step waiting for its feedback to be final (a session's
+/// steps have one copy).
 #[derive(Debug, Clone)]
-pub(crate) struct HeldStep {
-    pub(crate) observations: Vec<f32>,
-    pub(crate) actions: Vec<u8>,
-    pub(crate) values: Vec<f32>,
-    pub(crate) rewards: Vec<f32>,
-    pub(crate) dones: Vec<bool>,
-    pub(crate) ready: Vec<bool>,
+pub struct HeldStep {
+    /// The observation the step left, per copy.
+    pub observations: Vec<f32>,
+    /// The action taken, per copy.
+    pub actions: Vec<u8>,
+    /// The value estimate of the observation, per copy.
+    pub values: Vec<f32>,
+    /// The reward so far, per copy.
+    pub rewards: Vec<f32>,
+    /// Whether the episode ended with it, per copy.
+    pub dones: Vec<bool>,
+    /// Whether its reward is final, per copy.
+    pub ready: Vec<bool>,
 }
 
 impl HeldStep {
-    pub(crate) fn new(copies: usize, obs_len: usize) -> Self {
+    /// `copies` steps of observations `obs_len` long, all zero.
+    pub fn new(copies: usize, obs_len: usize) -> Self {
         Self {
             observations: vec![0.0; copies * obs_len],
             actions: vec![0; copies],

@@ -6,18 +6,17 @@ use std::path::{Path, PathBuf};
 use mirl_env::{Env, FruitWorld};
 use serde::Serialize;
 
+use super::rules::{self, Rule, ShownStep};
 use super::{Policy, SessionError};
-use crate::a2c::{A2c, A2cConfig, LrSchedule};
+use crate::a2c::LrSchedule;
 use crate::checkpoint::{self, CheckpointMeta};
-use crate::config::{Config, PretrainTasks, SessionConfig};
+use crate::config::{Config, SessionConfig};
 use crate::credit::CreditWindow;
 use crate::feedback_log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256, sha256_hex};
-use crate::infer::{Posterior, credit_picks};
+use crate::infer::Posterior;
 use crate::learner::Learner;
-use crate::nn::{ActorCritic, FusedMlp};
+use crate::nn::FusedMlp;
 use crate::rollout::HeldStep;
-use crate::streams::Stream;
-use crate::tamer::DeepTamer;
 
 /// What a session has shown and received so far.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -80,31 +79,6 @@ impl SessionStats {
     }
 }
 
-/// A step that was shown, while a signal may still reach it or until it
-/// is learnt from.
-#[derive(Debug, Clone)]
-struct ShownStep {
-    index: u64,
-    /// Observation, action, value and done of the step (one copy).
-    held: HeldStep,
-    /// The fruit type it picked.
-    picked: Option<usize>,
-    /// Its credited feedback so far.
-    credited: f64,
-    /// `infer`: the share of its pick no signal has taken (1: none spoke of it).
-    unjudged: f64,
-    shown_at: f64,
-    shown_until: Option<f64>,
-}
-
-/// The update rule.
-enum Rule {
-    A2c(Box<A2c<FusedMlp>>),
-    Tamer(Box<DeepTamer>),
-    /// The network stays as pre-trained; the posterior over w learns.
-    Infer(Box<(FusedMlp, Posterior)>),
-}
-
 /// Feeds a session's records, in order, to its learner.
 ///
 /// Each record is checked against the world it replays (indices, a step's
@@ -121,13 +95,14 @@ pub struct SessionLearner {
     path: PathBuf,
     config: Config,
     config_toml: String,
-    kind: Learner,
+    /// The built-in learner it runs (none: a rule given from outside).
+    kind: Option<Learner>,
     learner_seed: u64,
     world: FruitWorld,
     obs: Vec<f32>,
     window: CreditWindow,
     shown: VecDeque<ShownStep>,
-    rule: Rule,
+    rule: Box<dyn Rule>,
     now: f64,
     ended: bool,
     records: usize,
@@ -162,7 +137,7 @@ impl SessionLearner {
         config_toml: String,
         kind: Learner,
         learner_seed: u64,
-        mut net: FusedMlp,
+        net: FusedMlp,
         version: u32,
     ) -> Result<Self, SessionError> {
         let expected = config.network_shape();
@@ -172,34 +147,38 @@ impl SessionLearner {
                 expected: format!("{expected:?}"),
             });
         }
-        let rule = match kind {
-            Learner::A2c => {
-                let a2c = A2cConfig { copies: 1, ..config.a2c.clone() };
-                Rule::A2c(Box::new(A2c::new(a2c, net, learner_seed)))
-            }
-            Learner::Tamer => {
-                // H(s, a) is a new quantity: a fresh head on the pre-trained layers.
-                let head_seed = if version == 1 {
-                    learner_seed
-                } else {
-                    Stream::SessionTamerHead.seed(learner_seed)
-                };
-                net.reinitialise_actor_head(head_seed, 0.01);
-                let tamer = DeepTamer::new(config.session.tamer.clone(), net, learner_seed)
-                    .map_err(|e| e.within("session"))?;
-                Rule::Tamer(Box::new(tamer))
-            }
-            Learner::Infer => {
-                if !matches!(config.experiment.pretrain_tasks, PretrainTasks::AnyPreference(_)) {
-                    return Err(SessionError::InferNeedsAnyPreference);
-                }
-                let k = config.world.fruit_type_count();
-                let seed = Stream::SessionPosterior.seed(learner_seed);
-                let posterior = Posterior::new(config.session.infer, k, seed)
-                    .map_err(|e| e.within("session.infer"))?;
-                Rule::Infer(Box::new((net, posterior)))
-            }
-        };
+        let rule = rules::for_learner(kind, &config, net, learner_seed, version)?;
+        Self::around(path, config, config_toml, Some(kind), learner_seed, rule)
+    }
+
+    /// A learner for a new session of `config` whose learning is `rule`:
+    /// a learner of one's own, not one of the built-in three (its name is
+    /// `rule.name()`). The network must have the config's shape.
+    pub fn with_rule(
+        path: &Path,
+        config: Config,
+        config_toml: String,
+        learner_seed: u64,
+        rule: Box<dyn Rule>,
+    ) -> Result<Self, SessionError> {
+        let expected = config.network_shape();
+        if *rule.network().shape() != expected {
+            return Err(SessionError::ShapeMismatch {
+                found: format!("{:?}", rule.network().shape()),
+                expected: format!("{expected:?}"),
+            });
+        }
+        Self::around(path, config, config_toml, None, learner_seed, rule)
+    }
+
+    fn around(
+        path: &Path,
+        config: Config,
+        config_toml: String,
+        kind: Option<Learner>,
+        learner_seed: u64,
+        rule: Box<dyn Rule>,
+    ) -> Result<Self, SessionError> {
         let task = config.tasks.personalisation(&config.world)?;
         let world = FruitWorld::new(&config.world, &task)?;
         let obs = vec![0.0; world.observation_len()];
@@ -344,9 +323,7 @@ impl SessionLearner {
         let mut held = HeldStep::new(1, self.obs.len());
         held.observations.copy_from_slice(&self.obs);
         held.actions[0] = action;
-        if let Rule::A2c(a2c) = &mut self.rule {
-            held.values[0] = a2c.model_mut().forward(&self.obs).1[0];
-        }
+        held.values[0] = self.rule.value(&self.obs);
         let step = self
             .world
             .step(usize::from(action), &mut self.obs)
@@ -358,21 +335,7 @@ impl SessionLearner {
             )));
         }
         held.dones[0] = step.done();
-        match &mut self.rule {
-            Rule::A2c(a2c) if step.truncated => {
-                // Truncation is not the task's end: bootstrap as A2C does.
-                let gamma = a2c.config().gamma;
-                held.rewards[0] = gamma * a2c.model_mut().forward(&self.obs).1[0];
-            }
-            Rule::A2c(_) | Rule::Infer(_) => {}
-            Rule::Tamer(tamer) => {
-                if (index + 1).is_multiple_of(tamer.config().replay_every as u64)
-                    && tamer.learn_replay().is_some()
-                {
-                    self.updates += 1;
-                }
-            }
-        }
+        self.updates += self.rule.stepped(index, &mut held, &self.obs, step.truncated);
         self.shown.push_back(ShownStep {
             index,
             held,
@@ -390,49 +353,7 @@ impl SessionLearner {
             time,
             self.shown.iter().map(|s| (s.index, s.shown_at, s.shown_until.unwrap_or(time))),
         );
-        let first = self.shown.front().map_or(0, |s| s.index);
-        match &mut self.rule {
-            Rule::A2c(_) => {
-                for c in credits {
-                    if let Some(s) = self.shown.get_mut((c.step - first) as usize) {
-                        s.credited += f64::from(value) * c.weight;
-                    }
-                }
-            }
-            Rule::Tamer(tamer) => {
-                tamer.begin_credit();
-                for c in credits {
-                    if let Some(s) = self.shown.get((c.step - first) as usize) {
-                        tamer.credit(
-                            &s.held.observations,
-                            s.held.actions[0],
-                            value,
-                            c.weight as f32,
-                        );
-                    }
-                }
-                if tamer.learn_credited().is_some() {
-                    self.updates += 1;
-                }
-            }
-            Rule::Infer(infer) => {
-                // A signal is about one of the picks it credits (a person
-                // judging picks says nothing of moves), each pick judged once.
-                let once = infer.1.config().credit_once;
-                let picks = credit_picks(
-                    once,
-                    self.shown.iter_mut().filter_map(|s| {
-                        let c = credits.iter().find(|c| c.step == s.index)?;
-                        // Marks it as spoken about (a silence model reads the others).
-                        s.credited += c.weight;
-                        Some((s.picked?, c.weight, &mut s.unjudged))
-                    }),
-                );
-                if infer.1.observe(value > 0.0, &picks) {
-                    self.updates += 1;
-                }
-            }
-        }
+        self.updates += self.rule.signal(value, &credits, &mut self.shown);
     }
 
     /// Marks the steps whose credit is final and learns from them.
@@ -440,69 +361,22 @@ impl SessionLearner {
         let (now, ended, window) = (self.now, self.ended, self.window);
         let is_final =
             |s: &ShownStep| s.shown_until.is_some_and(|u| ended || now >= window.closes_at(u));
-        match &mut self.rule {
-            Rule::A2c(a2c) => {
-                for s in self.shown.iter_mut().filter(|s| !s.held.ready[0]) {
-                    if !is_final(s) {
-                        break;
-                    }
-                    s.held.rewards[0] += s.credited as f32;
-                    s.held.ready[0] = true;
-                }
-                let n = a2c.config().n_steps;
-                while self.shown.len() > n && self.shown.iter().take(n).all(|s| s.held.ready[0]) {
-                    a2c.learn_from_held(
-                        self.shown.iter().map(|s| &s.held),
-                        self.stats.steps,
-                        u64::MAX,
-                    );
-                    self.shown.drain(..n);
-                    self.updates += 1;
-                }
-            }
-            Rule::Tamer(_) => {
-                while self.shown.front().is_some_and(is_final) {
-                    self.shown.pop_front();
-                }
-            }
-            Rule::Infer(infer) => {
-                while let Some(s) = self.shown.front().filter(|s| is_final(s)) {
-                    // A pick no signal spoke about: silence.
-                    if let Some(kind) = s.picked.filter(|_| s.credited == 0.0)
-                        && infer.1.observe_silence(kind)
-                    {
-                        self.updates += 1;
-                    }
-                    self.shown.pop_front();
-                }
-            }
-        }
+        self.updates += self.rule.release(&mut self.shown, &is_final, self.stats.steps);
     }
 
     /// The network as it is now.
     pub fn network(&self) -> &FusedMlp {
-        match &self.rule {
-            Rule::A2c(a2c) => a2c.model(),
-            Rule::Tamer(tamer) => tamer.network(),
-            Rule::Infer(infer) => &infer.0,
-        }
+        self.rule.network()
     }
 
     /// What an `infer` learner believes the person likes; none for the others.
     pub fn belief(&self) -> Option<&Posterior> {
-        match &self.rule {
-            Rule::Infer(infer) => Some(&infer.1),
-            _ => None,
-        }
+        self.rule.belief()
     }
 
     /// How the robot acts now.
     pub fn policy(&self) -> Policy {
-        let temperature = match &self.rule {
-            Rule::A2c(_) | Rule::Infer(_) => 1.0,
-            Rule::Tamer(tamer) => tamer.config().temperature,
-        };
-        Policy::new(self.network().clone(), temperature, self.updates)
+        Policy::new(self.network().clone(), self.rule.temperature(), self.updates)
     }
 
     /// The personalised checkpoint's bytes (the same state, the same bytes).
@@ -522,13 +396,13 @@ impl SessionLearner {
         Ok(checkpoint::to_bytes(path, self.network(), &meta)?)
     }
 
-    /// `a2c`, `tamer` or `infer`.
-    pub fn kind_name(&self) -> &'static str {
-        self.kind.name()
+    /// `a2c`, `tamer`, `infer`, or the name of a rule given from outside.
+    pub fn kind_name(&self) -> &str {
+        self.rule.name()
     }
 
-    /// The learner.
-    pub fn kind(&self) -> Learner {
+    /// The built-in learner (none for a rule given from outside).
+    pub fn kind(&self) -> Option<Learner> {
         self.kind
     }
 

@@ -228,7 +228,7 @@ impl LiveSession {
             options.checkpoint_path,
             0,
             options.learner_delay,
-        );
+        )?;
         session.lockstep = lockstep;
         Ok(session)
     }
@@ -277,7 +277,7 @@ impl LiveSession {
             checkpoint_path,
             resumes as u64 + 1,
             learner_delay,
-        );
+        )?;
         session.log.append(&resumed)?;
         session.notices.extend(read.warnings.into_iter().map(Notice::Warning));
         Ok(session)
@@ -291,9 +291,12 @@ impl LiveSession {
         checkpoint_path: PathBuf,
         part: u64,
         delay: Duration,
-    ) -> Self {
+    ) -> Result<Self, SessionError> {
+        // A live session runs a built-in learner (its log names it).
+        let kind = learner.kind().ok_or_else(|| crate::learner::UnknownLearner {
+            name: learner.kind_name().to_string(),
+        })?;
         let world = learner.world().clone();
-        let kind = learner.kind();
         let obs = world.observation();
         let policy = learner.policy();
         let rng = Pcg64Mcg::seed_from_u64(Stream::SessionActing(part).seed(learner.learner_seed()));
@@ -311,7 +314,7 @@ impl LiveSession {
             .ok();
         let learner_failed =
             thread.is_none().then(|| "the learner thread could not be started".to_string());
-        Self {
+        Ok(Self {
             kind,
             lockstep: false,
             log,
@@ -336,7 +339,7 @@ impl LiveSession {
             notices: Vec::new(),
             pending: None,
             on_screen: false,
-        }
+        })
     }
 
     /// The log's time for front-end time `elapsed`: never before the last

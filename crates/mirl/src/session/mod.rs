@@ -23,6 +23,7 @@
 //!   learners a person would meet.
 
 mod learner;
+pub mod rules;
 mod live;
 mod simulated;
 

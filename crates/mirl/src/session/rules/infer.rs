@@ -1,0 +1,85 @@
+//! `infer`: the network stays as pre-trained; a posterior over the
+//! person's weights w learns from each signal whose window credits a pick,
+//! and from the silence after a pick no signal spoke of.
+
+use std::collections::VecDeque;
+
+use super::{Rule, ShownStep};
+use crate::config::{Config, PretrainTasks};
+use crate::credit::Credit;
+use crate::infer::{Posterior, credit_picks};
+use crate::nn::FusedMlp;
+use crate::rollout::HeldStep;
+use crate::session::SessionError;
+use crate::streams::Stream;
+
+pub struct InferRule {
+    net: FusedMlp,
+    posterior: Posterior,
+}
+
+impl InferRule {
+    pub fn new(config: &Config, net: FusedMlp, learner_seed: u64) -> Result<Self, SessionError> {
+        if !matches!(config.experiment.pretrain_tasks, PretrainTasks::AnyPreference(_)) {
+            return Err(SessionError::InferNeedsAnyPreference);
+        }
+        let k = config.world.fruit_type_count();
+        let seed = Stream::SessionPosterior.seed(learner_seed);
+        let posterior =
+            Posterior::new(config.session.infer, k, seed).map_err(|e| e.within("session.infer"))?;
+        Ok(Self { net, posterior })
+    }
+}
+
+impl Rule for InferRule {
+    fn name(&self) -> &str {
+        "infer"
+    }
+
+    fn stepped(&mut self, _: u64, _: &mut HeldStep, _: &[f32], _: bool) -> u64 {
+        0
+    }
+
+    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut VecDeque<ShownStep>) -> u64 {
+        // A signal is about one of the picks it credits (a person judging
+        // picks says nothing of moves), each pick judged once.
+        let once = self.posterior.config().credit_once;
+        let picks = credit_picks(
+            once,
+            shown.iter_mut().filter_map(|s| {
+                let c = credits.iter().find(|c| c.step == s.index)?;
+                // Marks it as spoken about (a silence model reads the others).
+                s.credited += c.weight;
+                Some((s.picked?, c.weight, &mut s.unjudged))
+            }),
+        );
+        u64::from(self.posterior.observe(value > 0.0, &picks))
+    }
+
+    fn release(
+        &mut self,
+        shown: &mut VecDeque<ShownStep>,
+        is_final: &dyn Fn(&ShownStep) -> bool,
+        _steps: u64,
+    ) -> u64 {
+        let mut updates = 0;
+        while let Some(s) = shown.front().filter(|s| is_final(s)) {
+            // A pick no signal spoke about: silence.
+            if let Some(kind) = s.picked.filter(|_| s.credited == 0.0)
+                && self.posterior.observe_silence(kind)
+            {
+                updates += 1;
+            }
+            shown.pop_front();
+        }
+        updates
+    }
+
+    fn network(&self) -> &FusedMlp {
+        &self.net
+    }
+
+    fn belief(&self) -> Option<&Posterior> {
+        Some(&self.posterior)
+    }
+}
