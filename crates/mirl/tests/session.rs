@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use mirl::Learner;
-use mirl::checkpoint::{self, CheckpointMeta};
+use mirl::checkpoint;
 use mirl::feedback_log::{FeedbackLog, LogError, Record, file_sha256};
 use mirl::nn::FusedMlp;
 use mirl::session::{LiveSession, SessionError, SessionOptions, Shown, logged_model, replay};
@@ -26,15 +26,7 @@ fn tempdir(name: &str) -> PathBuf {
 /// A "pre-trained" model: a fresh network saved as a checkpoint.
 fn model(dir: &Path, config: &Config, seed: u64) -> PathBuf {
     let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, seed).unwrap();
-    let meta = CheckpointMeta {
-        phase: "pretrain".into(),
-        env_steps: 0,
-        seed,
-        shape: config.network_shape(),
-        observation: "grid".into(),
-        config_toml: config.to_toml(),
-        preference: None,
-    };
+    let meta = config.checkpoint_meta("pretrain", 0, seed);
     let path = dir.join(format!("model-{seed}.safetensors"));
     checkpoint::save(&path, &net, &meta).unwrap();
     path

@@ -178,15 +178,7 @@ pub fn bench_serve(args: Args) -> Result<()> {
 fn fresh_model(dir: &Path) -> Result<PathBuf> {
     let config = mirl::Config::default();
     let net = mirl::nn::FusedMlp::new(config.network_shape(), config.a2c.optimizer, 0)?;
-    let meta = mirl::checkpoint::CheckpointMeta {
-        phase: "pretrain".into(),
-        env_steps: 0,
-        seed: 0,
-        shape: config.network_shape(),
-        observation: "grid".into(),
-        config_toml: config.to_toml(),
-        preference: None,
-    };
+    let meta = config.checkpoint_meta("pretrain", 0, 0);
     let path = dir.join("robot.safetensors");
     mirl::checkpoint::save(&path, &net, &meta)?;
     Ok(path)

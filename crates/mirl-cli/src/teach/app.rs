@@ -479,7 +479,7 @@ mod tests {
     use super::*;
     use mirl::Config;
     use mirl::Learner;
-    use mirl::checkpoint::{self, CheckpointMeta};
+    use mirl::checkpoint;
     use mirl::feedback_log::{FeedbackLog, Record};
     use mirl::nn::FusedMlp;
     use mirl::session::SessionOptions;
@@ -504,15 +504,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 5).unwrap();
         let model = dir.join("model.safetensors");
-        let meta = CheckpointMeta {
-            phase: "pretrain".into(),
-            env_steps: 0,
-            seed: 5,
-            shape: config.network_shape(),
-            observation: "grid".into(),
-            config_toml: config.to_toml(),
-            preference: None,
-        };
+        let meta = config.checkpoint_meta("pretrain", 0, 5);
         checkpoint::save(&model, &net, &meta).unwrap();
         let session = LiveSession::start(SessionOptions {
             config,

@@ -91,6 +91,26 @@ pub struct Config {
 }
 
 impl Config {
+    /// What a checkpoint of this config's network says about itself,
+    /// written by `phase` after `env_steps` of seed `seed` (no preference:
+    /// set it for a robot told what it wants).
+    pub fn checkpoint_meta(
+        &self,
+        phase: impl Into<String>,
+        env_steps: u64,
+        seed: u64,
+    ) -> crate::checkpoint::CheckpointMeta {
+        crate::checkpoint::CheckpointMeta {
+            phase: phase.into(),
+            env_steps,
+            seed,
+            shape: self.network_shape(),
+            observation: format!("{:?}", self.world.observation).to_lowercase(),
+            config_toml: self.to_toml(),
+            preference: None,
+        }
+    }
+
     /// The learner a session of this config's robot uses unless told
     /// another: `infer` for a robot pre-trained for any preference (the
     /// personalise study measures it best), else `a2c` (the paper's).

@@ -203,13 +203,8 @@ pub fn write_phase(
     write_file(&dir.join(format!("{}.csv", phase.name())), metrics_csv(log))?;
     write_file(&dir.join(format!("{}-timing.csv", phase.name())), timing_csv(log))?;
     let meta = CheckpointMeta {
-        phase: phase.name().into(),
-        env_steps: log.env_steps,
-        seed,
         shape: net.shape().clone(),
-        observation: format!("{:?}", config.world.observation).to_lowercase(),
-        config_toml: config.to_toml(),
-        preference: None,
+        ..config.checkpoint_meta(phase.name(), log.env_steps, seed)
     };
     checkpoint::save(&dir.join(format!("{}.safetensors", phase.name())), net, &meta)?;
     Ok(())

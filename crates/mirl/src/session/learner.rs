@@ -381,17 +381,16 @@ impl SessionLearner {
 
     /// The personalised checkpoint's bytes (the same state, the same bytes).
     pub fn checkpoint_bytes(&self, path: &Path) -> Result<Vec<u8>, SessionError> {
+        let phase = format!("teach-{}", self.kind_name());
         let meta = CheckpointMeta {
-            phase: format!("teach-{}", self.kind_name()),
-            env_steps: self.stats.steps,
-            seed: self.learner_seed,
             shape: self.network().shape().clone(),
-            observation: format!("{:?}", self.config.world.observation).to_lowercase(),
+            // The log's config, as it wrote it.
             config_toml: self.config_toml.clone(),
             // The posterior mean: what the personalised robot is to be told.
             preference: self
                 .belief()
                 .map(|belief| belief.mean().iter().map(|&w| w as f32).collect()),
+            ..self.config.checkpoint_meta(phase, self.stats.steps, self.learner_seed)
         };
         Ok(checkpoint::to_bytes(path, self.network(), &meta)?)
     }

@@ -7,7 +7,7 @@
 use std::path::Path;
 
 use mirl::Config;
-use mirl::checkpoint::{self, CheckpointMeta};
+use mirl::checkpoint;
 use mirl::config::memory;
 use mirl::experiment::Silent;
 use mirl::experiment::phase::{Phase, fresh_network, train_phase};
@@ -160,15 +160,7 @@ pub fn small_config() -> Config {
 pub fn seeds(dir: &Path) -> (Vec<u8>, String) {
     let config = small_config();
     let net = fresh_network(&config, 0, Phase::Pretrain).expect("the default network");
-    let meta = CheckpointMeta {
-        phase: "pretrain".into(),
-        env_steps: 0,
-        seed: 0,
-        shape: config.network_shape(),
-        observation: "grid".into(),
-        config_toml: config.to_toml(),
-        preference: None,
-    };
+    let meta = config.checkpoint_meta("pretrain", 0, 0);
     let path = dir.join("seed.safetensors");
     let bytes = checkpoint::to_bytes(&path, &net, &meta).expect("checkpoint bytes");
     let log = dir.join("seed.jsonl");
