@@ -69,7 +69,7 @@ use serde::{Deserialize, Serialize};
 use self::error::ServeError;
 use self::participant::{Begin, Inbound, Outgoing, Plan, Setup, Status};
 use self::protocol::{FromPage, MAX_MESSAGE_BYTES, RateLimit, ToPage};
-use self::study::{Progress, Study};
+use self::study::{Study, StudyProgress};
 
 /// The page, compiled in.
 const PAGE: &str = include_str!("page.html");
@@ -298,7 +298,7 @@ pub fn serve(args: Args) -> Result<()> {
     // participant not seen since counts as seen at the restart).
     let started = Instant::now();
     for p in &participants {
-        let progress = Progress::read(&p.dir)?;
+        let progress = StudyProgress::read(&p.dir)?;
         let mut status = Status::from_folder(&p.dir, &progress, study.as_deref());
         status.last_seen = Some(started);
         if let Ok(mut shared) = p.status.lock() {

@@ -23,7 +23,7 @@ use super::clock::{PageClock, Stopwatch};
 use super::error::ServeError;
 use super::protocol::{FromPage, OUT_OF_ORDER_TOLERANCE, ToPage};
 use super::stages;
-use super::study::{DEFAULT_PACE, Holder, Progress, Stage, Study, balanced, holding};
+use super::study::{DEFAULT_PACE, Holder, Stage, Study, StudyProgress, balanced, holding};
 
 /// What goes to a page's connection.
 #[derive(Debug)]
@@ -99,7 +99,11 @@ impl Status {
     /// log's counts and their answers (a restarted server shows them at
     /// once, not when they come back). A file that does not read is named
     /// in `error`.
-    pub fn from_folder(dir: &std::path::Path, progress: &Progress, study: Option<&Study>) -> Self {
+    pub fn from_folder(
+        dir: &std::path::Path,
+        progress: &StudyProgress,
+        study: Option<&Study>,
+    ) -> Self {
         let mut status = Status {
             stage: Some(progress.stage),
             condition_index: progress.condition,
@@ -290,8 +294,8 @@ impl Driver {
     fn new(setup: Setup) -> Result<Self, ServeError> {
         let id = setup.id.clone();
         let progress = match &setup.study {
-            Some(_) => Progress::read(&setup.dir)?,
-            None => Progress::at(Stage::Session),
+            Some(_) => StudyProgress::read(&setup.dir)?,
+            None => StudyProgress::at(Stage::Session),
         };
         let mut driver = Self {
             id: id.clone(),
@@ -363,12 +367,12 @@ impl Driver {
     }
 
     /// What `progress.json` says of them at `stage`.
-    fn progress(&self, stage: Stage, used_seconds: f64) -> Progress {
+    fn progress(&self, stage: Stage, used_seconds: f64) -> StudyProgress {
         let name = self
             .condition
             .and_then(|c| self.setup.study.as_ref().and_then(|s| s.conditions.get(c)))
             .map(|c| c.name.clone());
-        Progress { stage, condition: self.condition, condition_name: name, used_seconds }
+        StudyProgress { stage, condition: self.condition, condition_name: name, used_seconds }
     }
 
     /// Moves to `stage`, on disk first (a restart finds them there).

@@ -246,7 +246,7 @@ pub enum Stage {
 
 /// `progress.json` in a participant's folder.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Progress {
+pub struct StudyProgress {
     /// Where they are.
     pub stage: Stage,
     /// Their condition (index into the study's), once they consented.
@@ -260,7 +260,7 @@ pub struct Progress {
     pub used_seconds: f64,
 }
 
-impl Progress {
+impl StudyProgress {
     /// At `stage`, with no condition and no time used.
     pub fn at(stage: Stage) -> Self {
         Self { stage, condition: None, condition_name: None, used_seconds: 0.0 }
