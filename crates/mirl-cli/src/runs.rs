@@ -10,8 +10,11 @@ use mirl::checkpoint;
 use mirl::config::PretrainTasks;
 use mirl::eval::PolicyMode;
 use mirl::experiment::paper;
+use mirl::experiment::personalise::Personalise;
 use mirl::experiment::phase::{self, Phase};
 use mirl::experiment::shard::Shard;
+use mirl::experiment::study::{self, Running, Study as _};
+use mirl::experiment::teachers::Teachers;
 use mirl::experiment::{Silent, timestamp};
 use mirl_env::WeightRange;
 
@@ -350,22 +353,22 @@ pub fn reproduce(config: &Config, out: &Path, placement: &Placement, quiet: bool
 /// `mirl report RUN_DIR`: the results of a run folder's seeds, merged
 /// (the paper experiment's, or a study's).
 pub fn report(run_dir: &Path) -> Result<()> {
-    use mirl::experiment::{Study, study_of};
+    use mirl::experiment::{StudyKind, study_of};
     match study_of(run_dir) {
-        Study::Paper => {
+        StudyKind::Paper => {
             let (_, results) = paper::report(run_dir)?;
             println!("Results of {} seeds in {}:", results.per_seed.len(), run_dir.display());
             print_results(run_dir, &results);
         }
-        Study::Teachers => {
-            let (_, results) = mirl::experiment::teachers::report(run_dir)?;
+        StudyKind::Teachers => {
+            let (_, results) = study::report::<Teachers>(run_dir)?;
             println!("The teachers study, {} runs, in {}:", results.runs.len(), run_dir.display());
             for file in ["teachers.md", "teachers.json", "fig_signals.png"] {
                 println!("  {}", run_dir.join(file).display());
             }
         }
-        Study::Personalise => {
-            let (_, results) = mirl::experiment::personalise::report(run_dir)?;
+        StudyKind::Personalise => {
+            let (_, results) = study::report::<Personalise>(run_dir)?;
             println!(
                 "The personalise study, {} runs, in {}:",
                 results.runs.len(),
@@ -415,7 +418,7 @@ fn print_results(dir: &Path, results: &paper::Results) {
 
 pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool) -> Result<()> {
     let t = &config.teachers;
-    let dir = placement.dir(out, "teachers");
+    let dir = placement.dir(out, Teachers::NAME);
     if let Some(shard) = placement.shard {
         return run_shard(
             "mirl exp teachers",
@@ -423,8 +426,11 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
             shard,
             t.pretrain_steps,
             quiet,
-            |shard, bars| mirl::experiment::teachers::run_shard(config, &dir, shard, bars),
-            |shard| mirl::experiment::teachers::shard_seeds(config, shard),
+            |shard, bars| {
+                let running = Running { code: &code_version(), progress: bars };
+                study::run_shard::<Teachers>(config, &dir, shard, &running)
+            },
+            |shard| study::shard_seeds::<Teachers>(config, shard),
         );
     }
     let runs = t.learners.len() * t.starts.len() * t.presets.len() * t.seeds;
@@ -437,7 +443,8 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
     );
     let start = Instant::now();
     let bars = Bars::new(t.seeds as u64 * t.pretrain_steps, quiet);
-    let results = mirl::experiment::teachers::run(config, &dir, &bars);
+    let code = code_version();
+    let results = study::run::<Teachers>(config, &dir, &Running { code: &code, progress: &bars });
     bars.finish();
     let results = results.with_context(|| format!("the study in {} stopped", dir.display()))?;
     println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());
@@ -467,9 +474,8 @@ pub fn personalise_study(
     placement: &Placement,
     quiet: bool,
 ) -> Result<()> {
-    use mirl::experiment::personalise as study;
     let p = &config.personalise;
-    let dir = placement.dir(out, "personalise");
+    let dir = placement.dir(out, Personalise::NAME);
     let code = code_version();
     let pretrained = p.pretrained.as_deref();
     if let Some(shard) = placement.shard {
@@ -480,8 +486,11 @@ pub fn personalise_study(
             shard,
             steps,
             quiet,
-            |shard, bars| study::run_shard(config, &dir, shard, &code, bars),
-            |shard| study::shard_seeds(config, shard),
+            |shard, bars| {
+                let running = Running { code: &code, progress: bars };
+                study::run_shard::<Personalise>(config, &dir, shard, &running)
+            },
+            |shard| study::shard_seeds::<Personalise>(config, shard),
         );
     }
     match pretrained {
@@ -503,7 +512,8 @@ pub fn personalise_study(
         if pretrained.is_some() { 0 } else { p.seeds as u64 * config.experiment.pretrain_steps },
         quiet,
     );
-    let results = study::run(config, &dir, &code, &bars);
+    let results =
+        study::run::<Personalise>(config, &dir, &Running { code: &code, progress: &bars });
     bars.finish();
     let results = results.with_context(|| format!("the study in {} stopped", dir.display()))?;
     println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());

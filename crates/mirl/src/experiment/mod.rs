@@ -7,6 +7,7 @@ pub mod paper;
 pub mod personalise;
 pub mod phase;
 pub mod shard;
+pub mod study;
 pub mod teachers;
 
 use std::path::{Path, PathBuf};
@@ -38,7 +39,7 @@ pub const REGISTRY: &[(&str, &str)] = &[
 
 /// Which study a run folder holds, by the records its seeds left.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Study {
+pub enum StudyKind {
     /// `mirl reproduce`.
     Paper,
     /// `mirl exp teachers`.
@@ -48,7 +49,7 @@ pub enum Study {
 }
 
 /// The study of `run_dir` (`paper` unless a seed folder holds another's record).
-pub fn study_of(run_dir: &Path) -> Study {
+pub fn study_of(run_dir: &Path) -> StudyKind {
     let has = |name: &str| {
         std::fs::read_dir(run_dir)
             .into_iter()
@@ -57,11 +58,11 @@ pub fn study_of(run_dir: &Path) -> Study {
             .any(|e| e.path().join(name).is_file())
     };
     if has(personalise::RECORD) {
-        Study::Personalise
+        StudyKind::Personalise
     } else if has(teachers::RECORD) {
-        Study::Teachers
+        StudyKind::Teachers
     } else {
-        Study::Paper
+        StudyKind::Paper
     }
 }
 

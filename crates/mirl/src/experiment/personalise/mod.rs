@@ -37,7 +37,8 @@ use serde::{Deserialize, Serialize};
 
 use self::measure::{Estimate, THRESHOLD, bootstrap, quantile};
 use super::phase::{Phase, fresh_network, train_phase, write_phase};
-use super::shard::{self, Shard};
+use super::shard;
+use super::study::{Running, Study};
 use super::{ExperimentError, Progress, parallel_map, write_file};
 use crate::a2c::LrSchedule;
 use crate::checkpoint;
@@ -489,20 +490,6 @@ pub fn config_sha256(config: &Config) -> String {
     sha256_hex(config.to_toml().as_bytes())
 }
 
-/// Runs the study into `dir` (a new folder, or one that holds this same
-/// config): every seed, then the report. `code` names the code that runs
-/// it, for the records.
-pub fn run(
-    config: &Config,
-    dir: &Path,
-    code: &str,
-    progress: &dyn Progress,
-) -> Result<PersonaliseResults, ExperimentError> {
-    shard::share_config(dir, config, Shard::ALL)?;
-    let records = run_seeds(config, dir, &study_seeds(config), code, progress)?;
-    finish(config, dir, records)
-}
-
 /// The name of a seed's record in its folder.
 pub const RECORD: &str = "personalise-runs.json";
 
@@ -520,9 +507,38 @@ pub struct SeedRecord {
     pub runs: Vec<RunResult>,
 }
 
-fn study_seeds(config: &Config) -> Vec<u64> {
-    let p = &config.personalise;
-    (0..p.seeds as u64).map(|i| p.first_seed + i).collect()
+/// Personalising by inference (`mirl exp personalise`).
+pub struct Personalise;
+
+impl Study for Personalise {
+    const NAME: &'static str = "personalise";
+    const RECORD: &'static str = RECORD;
+    type Record = SeedRecord;
+    type Results = PersonaliseResults;
+
+    fn seeds(config: &Config) -> Vec<u64> {
+        let p = &config.personalise;
+        (0..p.seeds as u64).map(|i| p.first_seed + i).collect()
+    }
+
+    fn run_seeds(
+        config: &Config,
+        dir: &Path,
+        seeds: &[u64],
+        running: &Running,
+    ) -> Result<Vec<SeedRecord>, ExperimentError> {
+        run_seeds(config, dir, seeds, running.code, running.progress)
+    }
+
+    /// Refuses records made by another config or other code, and names
+    /// every run it expected and did not find.
+    fn finish(
+        config: &Config,
+        dir: &Path,
+        records: Vec<SeedRecord>,
+    ) -> Result<PersonaliseResults, ExperimentError> {
+        finish(config, dir, records)
+    }
 }
 
 /// The study's runs of `seeds`, in its order: method, person, seed,
@@ -550,36 +566,6 @@ fn jobs(config: &Config, seeds: &[u64], per_seed: &[Vec<Profile>]) -> Vec<Job> {
         }
     }
     jobs
-}
-
-/// The seeds of shard `shard` of the study.
-pub fn shard_seeds(config: &Config, shard: Shard) -> Result<Vec<u64>, ExperimentError> {
-    shard.seeds(&study_seeds(config))
-}
-
-/// Runs shard `shard` of the study's seeds into `dir`, which the shards
-/// share; `mirl report` writes the study's files once all have finished.
-pub fn run_shard(
-    config: &Config,
-    dir: &Path,
-    shard: Shard,
-    code: &str,
-    progress: &dyn Progress,
-) -> Result<Vec<u64>, ExperimentError> {
-    let seeds = shard_seeds(config, shard)?;
-    shard::share_config(dir, config, shard)?;
-    run_seeds(config, dir, &seeds, code, progress)?;
-    Ok(seeds)
-}
-
-/// Merges the seeds' records of a personalise run folder into the files
-/// one process writes; refuses records made by another config or other
-/// code, and names every run it expected and did not find.
-pub fn report(dir: &Path) -> Result<(Config, PersonaliseResults), ExperimentError> {
-    let config = shard::run_config(dir)?;
-    let records = shard::read_records(dir, &study_seeds(&config), RECORD)?;
-    let results = finish(&config, dir, records)?;
-    Ok((config, results))
 }
 
 /// Runs every job of `seeds` and their robots told the truth; leaves and
@@ -978,7 +964,7 @@ fn median_of(
 fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
     let p = &config.personalise;
     let grid = p.checkpoints.signals();
-    let seeds = study_seeds(config);
+    let seeds = Personalise::seeds(config);
     let mut rows = Vec::new();
     for method in methods(config) {
         for person in people(config, method) {

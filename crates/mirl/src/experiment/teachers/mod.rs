@@ -18,7 +18,8 @@ use mirl_env::{TaskSet, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use super::phase::{Phase, evaluate_on, fresh_network, metrics_csv, train_phase};
-use super::shard::{self, Shard};
+use super::shard;
+use super::study::{Running, Study};
 use super::{ExperimentError, Progress, parallel_map, write_file};
 use crate::a2c::A2c;
 use crate::config::{Config, Start};
@@ -199,23 +200,42 @@ fn ci(values: impl Iterator<Item = Option<f64>>) -> Option<MeanCi> {
     mean_ci(&values.flatten().collect::<Vec<_>>())
 }
 
-/// Runs the study into `dir`.
-pub fn run(
-    config: &Config,
-    dir: &Path,
-    progress: &dyn Progress,
-) -> Result<TeachersResults, ExperimentError> {
-    write_file(&dir.join("config.toml"), config.to_toml())?;
-    let runs = run_seeds(config, dir, &study_seeds(config), progress)?;
-    finish(config, dir, runs)
-}
+/// The cost of personalisation (`mirl exp teachers`).
+pub struct Teachers;
 
 /// The name of a seed's record in its folder: its runs, in the study's order.
 pub const RECORD: &str = "teachers-runs.json";
 
-fn study_seeds(config: &Config) -> Vec<u64> {
-    let t = &config.teachers;
-    (0..t.seeds as u64).map(|i| t.first_seed + i).collect()
+impl Study for Teachers {
+    const NAME: &'static str = "teachers";
+    const RECORD: &'static str = RECORD;
+    type Record = Vec<RunResult>;
+    type Results = TeachersResults;
+
+    fn seeds(config: &Config) -> Vec<u64> {
+        let t = &config.teachers;
+        (0..t.seeds as u64).map(|i| t.first_seed + i).collect()
+    }
+
+    fn run_seeds(
+        config: &Config,
+        dir: &Path,
+        seeds: &[u64],
+        running: &Running,
+    ) -> Result<Vec<Vec<RunResult>>, ExperimentError> {
+        run_seeds(config, dir, seeds, running.progress)
+    }
+
+    fn finish(
+        config: &Config,
+        dir: &Path,
+        per_seed: Vec<Vec<RunResult>>,
+    ) -> Result<TeachersResults, ExperimentError> {
+        let seeds = Self::seeds(config);
+        let job_seeds = jobs(config, &seeds).into_iter().map(|j| j.seed);
+        let runs = shard::in_study_order(dir, RECORD, &seeds, per_seed, job_seeds)?;
+        finish(config, dir, runs)
+    }
 }
 
 /// The study's runs, in its order: learner, start, preset, then seed.
@@ -234,45 +254,14 @@ fn jobs(config: &Config, seeds: &[u64]) -> Vec<Job> {
     jobs
 }
 
-/// The seeds of shard `shard` of the study.
-pub fn shard_seeds(config: &Config, shard: Shard) -> Result<Vec<u64>, ExperimentError> {
-    shard.seeds(&study_seeds(config))
-}
-
-/// Runs shard `shard` of the study's seeds into `dir`, which the shards
-/// share; `mirl report` writes the study's files once all have finished.
-pub fn run_shard(
-    config: &Config,
-    dir: &Path,
-    shard: Shard,
-    progress: &dyn Progress,
-) -> Result<Vec<u64>, ExperimentError> {
-    let seeds = shard_seeds(config, shard)?;
-    shard::share_config(dir, config, shard)?;
-    run_seeds(config, dir, &seeds, progress)?;
-    Ok(seeds)
-}
-
-/// Merges the seeds' records of a teachers run folder into the files one
-/// process writes, byte for byte.
-pub fn report(dir: &Path) -> Result<(Config, TeachersResults), ExperimentError> {
-    let config = shard::run_config(dir)?;
-    let seeds = study_seeds(&config);
-    let per_seed: Vec<Vec<RunResult>> = shard::read_records(dir, &seeds, RECORD)?;
-    let job_seeds = jobs(&config, &seeds).into_iter().map(|j| j.seed);
-    let runs = shard::in_study_order(dir, RECORD, &seeds, per_seed, job_seeds)?;
-    let results = finish(&config, dir, runs)?;
-    Ok((config, results))
-}
-
 /// Runs every job of `seeds` (pre-training them first), leaving each
-/// seed's record; the runs, in the study's order.
+/// seed's record (its runs, in the study's order); the records.
 fn run_seeds(
     config: &Config,
     dir: &Path,
     seeds: &[u64],
     progress: &dyn Progress,
-) -> Result<Vec<RunResult>, ExperimentError> {
+) -> Result<Vec<Vec<RunResult>>, ExperimentError> {
     let t = &config.teachers;
     let needs_pretraining = t.starts.contains(&Start::Pretrained);
     let mut pre_config = config.clone();
@@ -291,11 +280,13 @@ fn run_seeds(
         let index = seeds.iter().position(|s| *s == job.seed).unwrap_or(0);
         run_one(config, *job, &pretrained[index], dir)
     })?;
+    let mut records = Vec::with_capacity(seeds.len());
     for &seed in seeds {
-        let own: Vec<&RunResult> = runs.iter().filter(|r| r.seed == seed).collect();
+        let own: Vec<RunResult> = runs.iter().filter(|r| r.seed == seed).cloned().collect();
         shard::write_record(dir, seed, RECORD, &own)?;
+        records.push(own);
     }
-    Ok(runs)
+    Ok(records)
 }
 
 /// The study's rows, files and figure from its runs (in the study's order).
@@ -305,7 +296,7 @@ fn finish(
     runs: Vec<RunResult>,
 ) -> Result<TeachersResults, ExperimentError> {
     let t = &config.teachers;
-    let seeds = study_seeds(config);
+    let seeds = Teachers::seeds(config);
     let jobs = jobs(config, &seeds);
     let rows = jobs
         .chunks(seeds.len())
