@@ -19,7 +19,7 @@ use crate::nn::{
     ActorCritic, FirstLayer, FusedMlp, LossWeights, MlpShape, OptimizerConfig, UpdateBatch,
     UpdateStats,
 };
-use crate::person::SimulatedPerson;
+use crate::person::Person;
 use crate::policy::{sample_action, uniform_f32};
 use crate::rollout::{HeldStep, RolloutBuffer};
 use crate::teacher::{Teacher, Transition};
@@ -351,10 +351,10 @@ impl<M: ActorCritic> A2c<M> {
     /// learnt from only once its reward is final (the window has closed), so
     /// rollouts are held back by `max_delay / step_seconds` steps; their
     /// values come from collection time. Counts the signals in the log.
-    pub fn train_from_people<T: Teacher>(
+    pub fn train_from_people<P: Person>(
         &mut self,
         env: &mut VecEnv,
-        people: &mut [SimulatedPerson<T>],
+        people: &mut [P],
         feedback: FeedbackOptions,
         options: TrainOptions,
         progress: &mut dyn FnMut(u64),

@@ -186,6 +186,40 @@ pub struct Signal {
     pub about_step: u64,
 }
 
+/// A simulated person: how they judge what they see, when they answer and
+/// how they err. The learning loops (the session's, A2C's and Deep
+/// TAMER's from people, the studies') take any; [`SimulatedPerson`] (a
+/// [`Teacher`] with [`HumanFaults`]) is the one the presets make. A new
+/// person model is a type that implements this.
+pub trait Person {
+    /// Whether they look at the world before each step (then
+    /// [`Person::before_step`] is called with it).
+    fn watches_world(&self) -> bool {
+        false
+    }
+
+    /// Shows them copy `copy`'s world just before the step they will judge.
+    fn before_step(&mut self, _copy: usize, _world: &mirl_env::FruitWorld) {}
+
+    /// They watch step `index` (on screen from `index` × their step's
+    /// seconds) and may react to it: the signal, and when it comes.
+    fn watch(&mut self, index: u64, step: &Transition) -> Option<Signal>;
+}
+
+impl<T: Teacher> Person for SimulatedPerson<T> {
+    fn watches_world(&self) -> bool {
+        self.judge.watches_world()
+    }
+
+    fn before_step(&mut self, copy: usize, world: &mirl_env::FruitWorld) {
+        SimulatedPerson::before_step(self, copy, world);
+    }
+
+    fn watch(&mut self, index: u64, step: &Transition) -> Option<Signal> {
+        SimulatedPerson::watch(self, index, step)
+    }
+}
+
 /// A [`Teacher`] with human faults: silent, wrong or late at the rates of
 /// its [`HumanFaults`], every draw from its own seeded stream.
 #[derive(Debug, Clone)]
@@ -232,8 +266,8 @@ impl<T: Teacher> SimulatedPerson<T> {
 }
 
 /// Shows every copy's person its copy's world, just before the next step.
-pub fn show_worlds<T: Teacher>(people: &mut [SimulatedPerson<T>], env: &mirl_env::VecEnv) {
-    if !people.first().is_some_and(|p| p.judge.watches_world()) {
+pub fn show_worlds<P: Person>(people: &mut [P], env: &mirl_env::VecEnv) {
+    if !people.first().is_some_and(|p| p.watches_world()) {
         return;
     }
     for (i, person) in people.iter_mut().enumerate() {

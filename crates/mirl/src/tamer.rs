@@ -19,9 +19,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::field::{FieldError, at_least_one, positive};
 use crate::nn::{ActorCritic, FusedMlp, UpdateStats};
-use crate::person::SimulatedPerson;
+use crate::person::Person;
 use crate::policy::act;
-use crate::teacher::Teacher;
 use crate::train_log::{RowLogger, TrainError, TrainLog, TrainOptions};
 use crate::watching::{Audience, FeedbackOptions};
 
@@ -244,10 +243,10 @@ impl DeepTamer {
     }
 
     /// Learns from one simulated person per copy for `options.budget` env steps.
-    pub fn train<T: Teacher>(
+    pub fn train<P: Person>(
         &mut self,
         env: &mut VecEnv,
-        people: &mut [SimulatedPerson<T>],
+        people: &mut [P],
         feedback: FeedbackOptions,
         options: TrainOptions,
         progress: &mut dyn FnMut(u64),

@@ -13,8 +13,8 @@
 use mirl_env::VecEnv;
 
 use crate::credit::CreditWindow;
-use crate::person::{Signal, SimulatedPerson};
-use crate::teacher::{Teacher, Transition};
+use crate::person::{Person, Signal};
+use crate::teacher::Transition;
 
 /// How feedback from simulated people is timed and credited.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,17 +27,17 @@ pub struct FeedbackOptions {
 
 /// One simulated person per environment copy, and the signals they have
 /// drawn that are not yet due.
-pub struct Audience<'p, T: Teacher> {
-    people: &'p mut [SimulatedPerson<T>],
+pub struct Audience<'p, P: Person> {
+    people: &'p mut [P],
     step_seconds: f64,
     shown: u64,
     pending: Vec<(usize, Signal)>,
     signals: u64,
 }
 
-impl<'p, T: Teacher> Audience<'p, T> {
+impl<'p, P: Person> Audience<'p, P> {
     /// `people[i]` watches copy i; each step is on screen for `step_seconds`.
-    pub fn new(people: &'p mut [SimulatedPerson<T>], step_seconds: f64) -> Self {
+    pub fn new(people: &'p mut [P], step_seconds: f64) -> Self {
         Self { people, step_seconds, shown: 0, pending: Vec::new(), signals: 0 }
     }
 
@@ -91,7 +91,9 @@ impl<'p, T: Teacher> Audience<'p, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::person::SimulatedPerson;
     use crate::person::{Delay, HumanFaults};
+    use crate::teacher::Teacher;
     use mirl_env::{TaskSet, WorldConfig};
 
     /// Approves every step.

@@ -11,9 +11,9 @@ use rand_pcg::Pcg64Mcg;
 use super::{SessionError, SessionLearner};
 use crate::feedback_log::Record;
 use crate::infer::Exploration;
-use crate::person::SimulatedPerson;
+use crate::person::Person;
 use crate::streams::Stream;
-use crate::teacher::{Teacher, Transition};
+use crate::teacher::Transition;
 
 /// The clock and seeds of a simulated session.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,15 +49,12 @@ pub struct SessionPoint {
 /// it returns whether to go on, and may hand a new person to judge from
 /// then on (a person who changes their mind). Ends the session at the end.
 /// Returns the records fed, if the clock says to keep them.
-pub fn simulate<T: Teacher>(
+pub fn simulate<P: Person>(
     learner: &mut SessionLearner,
-    mut person: SimulatedPerson<T>,
+    mut person: P,
     clock: SimulatedClock,
     exploration: Exploration,
-    mut after: impl FnMut(
-        &SessionLearner,
-        SessionPoint,
-    ) -> Result<(bool, Option<SimulatedPerson<T>>), SessionError>,
+    mut after: impl FnMut(&SessionLearner, SessionPoint) -> Result<(bool, Option<P>), SessionError>,
 ) -> Result<Vec<Record>, SessionError> {
     let mut kept = Vec::new();
     let mut feed = |learner: &mut SessionLearner, record: Record| {
@@ -144,6 +141,7 @@ mod tests {
     use crate::learner::Learner;
     use crate::nn::FusedMlp;
     use crate::person::Preset;
+    use crate::person::SimulatedPerson;
     use crate::teacher::BinaryTeacher;
     use std::path::Path;
 

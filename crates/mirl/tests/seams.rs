@@ -1,7 +1,9 @@
-//! The learner seam (issue 25): a learner of one's own, written here in one
-//! file against `mirl::session::rules::Rule`, is taught by a simulated
-//! person through the session's own loop (the one the studies measure
-//! with) and its session replays from the records bit for bit.
+//! The seams a newcomer adds to (issue 25), each shown by a toy written
+//! here: a learner of one's own (`mirl::session::rules::Rule`), taught by
+//! a simulated person through the session's own loop (the one the studies
+//! measure with), whose session replays from the records bit for bit; and
+//! a person model of one's own (`mirl::person::Person`) teaching a
+//! built-in learner through the same loop.
 
 use std::collections::VecDeque;
 use std::path::Path;
@@ -10,11 +12,11 @@ use mirl::config::Config;
 use mirl::credit::Credit;
 use mirl::infer::Exploration;
 use mirl::nn::FusedMlp;
-use mirl::person::{Preset, SimulatedPerson};
+use mirl::person::{Person, Preset, Signal, SimulatedPerson};
 use mirl::rollout::HeldStep;
 use mirl::session::rules::{Rule, ShownStep};
 use mirl::session::{SessionLearner, SimulatedClock, simulate};
-use mirl::teacher::BinaryTeacher;
+use mirl::teacher::{BinaryTeacher, Transition};
 
 /// A toy learner: it keeps the pre-trained network and a tally of the
 /// credit each step got, one update per signal that credited any step and
@@ -111,4 +113,48 @@ fn a_learner_of_ones_own_is_taught_through_the_sessions_loop_and_replays() {
     assert_eq!(replayed.stats(), taught.stats());
     let path = Path::new("toy.safetensors");
     assert_eq!(replayed.checkpoint_bytes(path).unwrap(), taught.checkpoint_bytes(path).unwrap());
+}
+
+/// A toy person: approves every pick of the first type and disapproves
+/// every other pick, half a second after the step (each step on screen a
+/// quarter second), and says nothing of moves.
+struct LikesTheFirst;
+
+impl Person for LikesTheFirst {
+    fn watch(&mut self, index: u64, step: &Transition) -> Option<Signal> {
+        let kind = step.picked?;
+        let value = if kind == 0 { 1.0 } else { -1.0 };
+        Some(Signal { value, time: index as f64 * 0.25 + 0.5, about_step: index })
+    }
+}
+
+#[test]
+fn a_person_model_of_ones_own_teaches_a_built_in_learner_through_the_sessions_loop() {
+    let mut config = Config::default();
+    config.experiment.pretrain_tasks =
+        mirl::config::PretrainTasks::AnyPreference(mirl_env::WeightRange::default());
+    let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 1).unwrap();
+    let toml = config.to_toml();
+    let mut learner =
+        SessionLearner::new(Path::new("toy-person"), config, toml, mirl::Learner::Infer, 2, net)
+            .unwrap();
+    let clock = SimulatedClock {
+        step_seconds: 0.25,
+        max_steps: 20_000,
+        env_seed: 5,
+        acting_seed: 6,
+        keep_records: false,
+    };
+    simulate(&mut learner, LikesTheFirst, clock, Exploration::Thompson, |_, point| {
+        Ok((point.signals < 40, None))
+    })
+    .unwrap();
+    let stats = learner.stats();
+    assert!(stats.approvals > 0 && stats.disapprovals > 0, "{stats:?}");
+    assert_eq!(stats.signals(), 40);
+    // What it believes is what the toy person does: the first type liked,
+    // the others not.
+    let mean = learner.belief().unwrap().mean();
+    assert!(mean[0] > mean[1] && mean[0] > mean[2], "{mean:?}");
+    assert!(mean[0] > 0.0, "{mean:?}");
 }
