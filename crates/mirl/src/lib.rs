@@ -1,10 +1,26 @@
 //! MIRL: multi-task pre-training and personalisation from evaluative
-//! feedback, on the Fruit-Picking world of `mirl-env`.
+//! feedback, on the Fruit-Picking world of `mirl-env`. It knows nothing of
+//! terminals or HTTP: the `mirl` binary and the Python package are its
+//! front ends.
 //!
-//! This crate owns what a run is made of: its configuration and the
-//! measurements of `mirl bench` today; the agents, teachers and experiments
-//! as they land. It knows nothing of terminals or HTTP: the `mirl` binary
-//! is the only front end.
+//! A map, bottom up (as the modules are declared below):
+//! - the engine: [`nn`] (the actor-critic network and its kernels),
+//!   [`rollout`], [`policy`], [`metrics`], [`streams`] (every random
+//!   stream, named), [`profiles`];
+//! - people: [`credit`] (the TAMER credit window), [`teacher`] (what a
+//!   judge makes of a step), [`person`] (the [`person::Person`] seam: when
+//!   and how wrongly they say it), [`watching`];
+//! - learners: [`a2c`], [`tamer`], [`infer`] (a posterior over the
+//!   person's weights), [`learner`] (their names), [`checkpoint`],
+//!   [`config`], [`eval`] (and the oracle), [`personalise`] (the inference
+//!   run the personalise study's `infer` rows use);
+//! - sessions: [`feedback_log`], [`session`] (a session is its log; the
+//!   [`session::rules::Rule`] seam is what a learner does with it;
+//!   [`session::LiveSession`] is what a front end holds);
+//! - on top: [`bench`], and [`experiment`] (the paper's experiment and the
+//!   studies, the [`experiment::study::Study`] seam, shards and reports).
+//!
+//! The contracts it implements are in the repository's `docs/`.
 
 // Each module uses only those listed above it (tests/layers.rs checks it;
 // rustfmt.toml keeps rustfmt from sorting the list).
