@@ -17,7 +17,7 @@
 //! - sessions: [`feedback_log`], [`session`] (a session is its log; the
 //!   [`session::rules::Rule`] seam is what a learner does with it;
 //!   [`session::LiveSession`] is what a front end holds);
-//! - on top: [`bench`], and [`experiment`] (the paper's experiment and the
+//! - on top: [`bench`](mod@bench), and [`experiment`] (the paper's experiment and the
 //!   studies, the [`experiment::study::Study`] seam, shards and reports).
 //!
 //! The contracts it implements are in the repository's `docs/`.
