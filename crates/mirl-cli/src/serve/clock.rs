@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use super::protocol::PAGE_CLOCK_TOLERANCE;
+use super::protocol::{MAX_PAGE_LEAD, PAGE_CLOCK_TOLERANCE};
 
 /// A page's clock on one connection, mapped onto the session's timeline.
 #[derive(Debug, Clone)]
@@ -19,12 +19,15 @@ pub struct PageClock {
     /// The latest page time the page sent, and when it arrived: where the
     /// page's clock stood when its connection ended.
     last_heard: Option<(f64, Instant)>,
+    /// How far ahead of the anchor's reckoning the page's clock has been
+    /// found (the anchoring message's delay on the network), seconds.
+    lead: f64,
 }
 
 impl PageClock {
     /// A page whose first time will map to session time `base`.
     pub fn new(base: f64) -> Self {
-        Self { base, anchor: None, last_heard: None }
+        Self { base, anchor: None, last_heard: None, lead: 0.0 }
     }
 
     /// The session time of the page's clock now, from the last time it sent.
@@ -35,13 +38,14 @@ impl PageClock {
     }
 
     /// Page time `t` held to the server's clock: anchors the connection on
-    /// its first time; refused ahead of the server's clock since then, or
-    /// before the anchor, by more than [`PAGE_CLOCK_TOLERANCE`]. The
-    /// session's time for it, unchecked against the log.
+    /// its first time; refused ahead of the server's clock since then by
+    /// more than [`PAGE_CLOCK_TOLERANCE`] beyond the lead found so far (at
+    /// most [`MAX_PAGE_LEAD`] in all), or before the anchor by more than
+    /// the tolerance. The session's time for it, unchecked against the log.
     pub fn held(&mut self, t: f64) -> Result<f64, String> {
         let (zero, at) = *self.anchor.get_or_insert((t, Instant::now()));
-        let server = zero + at.elapsed().as_secs_f64();
-        if t > server + PAGE_CLOCK_TOLERANCE {
+        let server = zero + at.elapsed().as_secs_f64() + self.lead;
+        if t > server + PAGE_CLOCK_TOLERANCE || t - server + self.lead > MAX_PAGE_LEAD {
             return Err(format!(
                 "a time of {t:.3} s on the page's clock is {:.1} s ahead of the server's clock \
                  for this page ({server:.3} s): it was not recorded",
@@ -54,6 +58,7 @@ impl PageClock {
                  ({zero:.3} s): it was not recorded"
             ));
         }
+        self.lead = (self.lead + (t - server).max(0.0)).min(MAX_PAGE_LEAD);
         self.last_heard = Some((t, Instant::now()));
         Ok(self.base + (t - zero).max(0.0))
     }
@@ -104,7 +109,8 @@ mod tests {
         assert_eq!(c.held(100.0), Ok(50.0));
         // Within the tolerance ahead (the server's clock has hardly moved).
         assert!((c.held(101.5).unwrap() - 51.5).abs() < 1e-12);
-        let ahead = c.held(100.0 + PAGE_CLOCK_TOLERANCE + 0.5).unwrap_err();
+        // 1.5 s ahead is the page's lead now; more than the tolerance past it is refused.
+        let ahead = c.held(101.5 + PAGE_CLOCK_TOLERANCE + 0.5).unwrap_err();
         assert!(ahead.contains("ahead of the server's clock"), "{ahead}");
         assert!(c.held(1e9).is_err());
         // Before the anchor: a little is taken (at the anchor), more is not.
@@ -113,6 +119,31 @@ mod tests {
         assert!(before.contains("before this page's first time"), "{before}");
         // What was refused did not move where the page's clock stands.
         assert_eq!(c.last_heard.map(|h| h.0), Some(99.0));
+    }
+
+    #[test]
+    fn a_late_first_message_lets_the_page_lead_but_only_so_far() {
+        // The anchoring message took 5 s on the way: the page's clock is
+        // found 1.5 s ahead, then 3 s, then 4.5 s (each within the
+        // tolerance of the last), and is held there.
+        let mut c = PageClock::new(0.0);
+        assert_eq!(c.held(100.0), Ok(0.0));
+        for t in [101.5, 103.0, 104.5] {
+            assert!(c.held(t).is_ok(), "{t}");
+        }
+        assert!(c.held(104.5 + PAGE_CLOCK_TOLERANCE + 0.5).is_err(), "a jump past the tolerance");
+        // Ratcheting by the tolerance each time stops at MAX_PAGE_LEAD.
+        let mut t = 104.5;
+        let mut taken = Vec::new();
+        for _ in 0..20 {
+            t += PAGE_CLOCK_TOLERANCE * 0.9;
+            if c.held(t).is_ok() {
+                taken.push(t);
+            }
+        }
+        let furthest = taken.last().copied().unwrap_or(104.5);
+        assert!(furthest <= 100.0 + MAX_PAGE_LEAD + 0.5, "{furthest}");
+        assert!(c.held(100.0 + MAX_PAGE_LEAD + PAGE_CLOCK_TOLERANCE + 1.0).is_err());
     }
 
     #[test]

@@ -14,7 +14,11 @@
 //! when the messages arrived. The page's clock is held to the server's: the
 //! first time a connection sends anchors it, and a later time more than
 //! [`PAGE_CLOCK_TOLERANCE`] ahead of the server's clock since then (or
-//! before the anchor by as much) is refused with an error and not logged. A
+//! before the anchor by as much) is refused with an error and not logged.
+//! The anchoring message may have been slow on its way, so the page's clock
+//! may be found ahead of the anchor's reckoning: by up to [`MAX_PAGE_LEAD`]
+//! in all, each time by at most the tolerance beyond the lead found so far.
+//! A
 //! time before the last one logged is refused when it is more than
 //! [`OUT_OF_ORDER_TOLERANCE`] earlier; within it (a key press handled just
 //! after a frame was reported drawn) it is logged at the last time, so the
@@ -33,6 +37,9 @@ pub const MAX_PAGE_TIME: f64 = 1e9;
 /// anchor, seconds (the network's delay on the anchoring message, and
 /// some).
 pub const PAGE_CLOCK_TOLERANCE: f64 = 2.0;
+/// How far ahead of the anchor's reckoning a page's clock may be found in
+/// all, seconds (a first message up to this late on a slow network).
+pub const MAX_PAGE_LEAD: f64 = 10.0;
 /// How far before the last logged time a page time is still logged (at
 /// the last time), seconds.
 pub const OUT_OF_ORDER_TOLERANCE: f64 = 0.5;
