@@ -695,7 +695,7 @@ impl Driver {
     fn answers(&mut self, answers: &std::collections::BTreeMap<String, String>) {
         let Some(study) = self.setup.study.clone() else { return };
         if let Err(e) = study.check_answers(answers) {
-            self.send(&ToPage::Error { message: e });
+            self.send(&ToPage::Error { message: e.to_string() });
             return;
         }
         let text = serde_json::to_string_pretty(answers).unwrap_or_default();

@@ -203,29 +203,42 @@ impl Study {
     pub fn check_answers(
         &self,
         answers: &std::collections::BTreeMap<String, String>,
-    ) -> Result<(), String> {
+    ) -> Result<(), AnswerProblem> {
         if let Some(extra) = answers.keys().find(|k| self.questions.iter().all(|q| &q.id != *k)) {
-            return Err(format!("there is no question {extra:?}"));
+            return Err(AnswerProblem::NoSuchQuestion(extra.clone()));
         }
         for q in &self.questions {
             let Some(a) = answers.get(&q.id) else {
-                return Err(format!("please answer \"{}\"", q.text));
+                return Err(AnswerProblem::Unanswered(q.text.clone()));
             };
             match q.kind {
                 QuestionKind::Scale if !matches!(a.as_str(), "1" | "2" | "3" | "4" | "5") => {
-                    return Err(format!("\"{}\" is answered 1 to 5, not {a:?}", q.text));
+                    return Err(AnswerProblem::OffTheScale {
+                        question: q.text.clone(),
+                        answer: a.clone(),
+                    });
                 }
                 QuestionKind::Text if a.chars().count() > MAX_ANSWER_CHARS => {
-                    return Err(format!(
-                        "the answer to \"{}\" is longer than {MAX_ANSWER_CHARS} characters",
-                        q.text
-                    ));
+                    return Err(AnswerProblem::TooLong(q.text.clone()));
                 }
                 _ => {}
             }
         }
         Ok(())
     }
+}
+
+/// What is wrong with a participant's answers, in words for them.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AnswerProblem {
+    #[error("there is no question {0:?}")]
+    NoSuchQuestion(String),
+    #[error("please answer \"{0}\"")]
+    Unanswered(String),
+    #[error("\"{question}\" is answered 1 to 5, not {answer:?}")]
+    OffTheScale { question: String, answer: String },
+    #[error("the answer to \"{0}\" is longer than {MAX_ANSWER_CHARS} characters")]
+    TooLong(String),
 }
 
 /// Where a participant is in the study.
@@ -399,9 +412,14 @@ mod tests {
         };
         assert!(s.check_answers(&answers(&[("fun", "4"), ("why", "nice")])).is_ok());
         assert!(
-            s.check_answers(&answers(&[("fun", "6"), ("why", "")])).unwrap_err().contains("1 to 5")
+            s.check_answers(&answers(&[("fun", "6"), ("why", "")]))
+                .unwrap_err()
+                .to_string()
+                .contains("1 to 5")
         );
-        assert!(s.check_answers(&answers(&[("fun", "3")])).unwrap_err().contains("Why?"));
+        assert!(
+            s.check_answers(&answers(&[("fun", "3")])).unwrap_err().to_string().contains("Why?")
+        );
         // The largest answers fit the server's limit, in any script.
         for worst in ["\u{1f}", "é", "\u{1f600}", "\"", "x"] {
             let text = worst.repeat(MAX_ANSWER_CHARS);
@@ -412,7 +430,7 @@ mod tests {
         let long = "x".repeat(MAX_ANSWER_CHARS + 1);
         assert!(s.check_answers(&answers(&[("fun", "3"), ("why", &long)])).is_err());
         let extra = answers(&[("fun", "3"), ("why", ""), ("../x", "1")]);
-        assert!(s.check_answers(&extra).unwrap_err().contains("no question"));
+        assert!(s.check_answers(&extra).unwrap_err().to_string().contains("no question"));
     }
 
     #[test]
