@@ -5,7 +5,6 @@
 //! a person model of one's own (`mirl::person::Person`) teaching a
 //! built-in learner through the same loop.
 
-use std::collections::VecDeque;
 use std::path::Path;
 
 use mirl::config::Config;
@@ -14,7 +13,7 @@ use mirl::infer::Exploration;
 use mirl::nn::FusedMlp;
 use mirl::person::{Person, Preset, Signal, SimulatedPerson};
 use mirl::rollout::HeldStep;
-use mirl::session::rules::{Rule, ShownStep};
+use mirl::session::rules::{IsFinal, Rule, ShownSteps, let_go_final};
 use mirl::session::{SessionLearner, SimulatedClock, simulate};
 use mirl::teacher::{BinaryTeacher, Transition};
 
@@ -36,7 +35,7 @@ impl Rule for Tally {
         0
     }
 
-    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut VecDeque<ShownStep>) -> u64 {
+    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut ShownSteps) -> u64 {
         let first = shown.front().map_or(0, |s| s.index);
         for c in credits {
             if let Some(s) = shown.get_mut((c.step - first) as usize) {
@@ -46,22 +45,15 @@ impl Rule for Tally {
         u64::from(!credits.is_empty())
     }
 
-    fn release(
-        &mut self,
-        shown: &mut VecDeque<ShownStep>,
-        is_final: &dyn Fn(&ShownStep) -> bool,
-        _steps: u64,
-    ) -> u64 {
-        let mut updates = 0;
-        while let Some(s) = shown.front().filter(|s| is_final(s)) {
-            if s.credited != 0.0 {
-                self.credited += s.credited;
-                self.released += 1;
-                updates += 1;
+    fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, _steps: u64) -> u64 {
+        let_go_final(shown, is_final, |s| {
+            if s.credited == 0.0 {
+                return 0;
             }
-            shown.pop_front();
-        }
-        updates
+            self.credited += s.credited;
+            self.released += 1;
+            1
+        })
     }
 
     fn network(&self) -> &FusedMlp {

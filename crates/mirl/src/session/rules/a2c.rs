@@ -2,9 +2,7 @@
 //! A2C learns from `n_steps` steps as soon as their credit is final and
 //! the next step's value is known.
 
-use std::collections::VecDeque;
-
-use super::{Rule, ShownStep};
+use super::{IsFinal, Rule, ShownSteps};
 use crate::a2c::{A2c, A2cConfig};
 use crate::config::Config;
 use crate::credit::Credit;
@@ -38,7 +36,7 @@ impl Rule for A2cRule {
         0
     }
 
-    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut VecDeque<ShownStep>) -> u64 {
+    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut ShownSteps) -> u64 {
         let first = shown.front().map_or(0, |s| s.index);
         for c in credits {
             if let Some(s) = shown.get_mut((c.step - first) as usize) {
@@ -48,12 +46,7 @@ impl Rule for A2cRule {
         0
     }
 
-    fn release(
-        &mut self,
-        shown: &mut VecDeque<ShownStep>,
-        is_final: &dyn Fn(&ShownStep) -> bool,
-        steps: u64,
-    ) -> u64 {
+    fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, steps: u64) -> u64 {
         for s in shown.iter_mut().filter(|s| !s.held.ready[0]) {
             if !is_final(s) {
                 break;

@@ -2,9 +2,7 @@
 //! person's weights w learns from each signal whose window credits a pick,
 //! and from the silence after a pick no signal spoke of.
 
-use std::collections::VecDeque;
-
-use super::{Rule, ShownStep};
+use super::{IsFinal, Rule, ShownSteps};
 use crate::config::{Config, PretrainTasks};
 use crate::credit::Credit;
 use crate::infer::{Posterior, credit_picks};
@@ -40,7 +38,7 @@ impl Rule for InferRule {
         0
     }
 
-    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut VecDeque<ShownStep>) -> u64 {
+    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut ShownSteps) -> u64 {
         // A signal is about one of the picks it credits (a person judging
         // picks says nothing of moves), each pick judged once.
         let once = self.posterior.config().credit_once;
@@ -56,23 +54,12 @@ impl Rule for InferRule {
         u64::from(self.posterior.observe(value > 0.0, &picks))
     }
 
-    fn release(
-        &mut self,
-        shown: &mut VecDeque<ShownStep>,
-        is_final: &dyn Fn(&ShownStep) -> bool,
-        _steps: u64,
-    ) -> u64 {
-        let mut updates = 0;
-        while let Some(s) = shown.front().filter(|s| is_final(s)) {
-            // A pick no signal spoke about: silence.
-            if let Some(kind) = s.picked.filter(|_| s.credited == 0.0)
-                && self.posterior.observe_silence(kind)
-            {
-                updates += 1;
-            }
-            shown.pop_front();
-        }
-        updates
+    fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, _steps: u64) -> u64 {
+        // A pick no signal spoke about: silence.
+        super::let_go_final(shown, is_final, |s| {
+            let silent = s.picked.filter(|_| s.credited == 0.0);
+            u64::from(silent.is_some_and(|kind| self.posterior.observe_silence(kind)))
+        })
     }
 
     fn network(&self) -> &FusedMlp {

@@ -39,6 +39,27 @@ pub struct ShownStep {
     pub shown_until: Option<f64>,
 }
 
+/// The steps on screen or still in reach of a signal, oldest first.
+pub type ShownSteps = VecDeque<ShownStep>;
+
+/// Whether a shown step's credit is final (no signal can reach it now).
+pub type IsFinal<'a> = &'a dyn Fn(&ShownStep) -> bool;
+
+/// Lets go of the final steps at the front of `shown`, after `each` has
+/// seen each of them; the updates `each` made.
+pub fn let_go_final(
+    shown: &mut ShownSteps,
+    is_final: IsFinal,
+    mut each: impl FnMut(&ShownStep) -> u64,
+) -> u64 {
+    let mut updates = 0;
+    while let Some(s) = shown.front().filter(|s| is_final(s)) {
+        updates += each(s);
+        shown.pop_front();
+    }
+    updates
+}
+
 /// What a learner does with a session. Each method says whether (or how
 /// often) the network or belief changed, which the session counts as
 /// updates (the policy's version).
@@ -60,17 +81,12 @@ pub trait Rule: Send {
     /// A signal of `value` at the session's time, credited over the shown
     /// steps by `credits` (each names a step of `shown` by its index).
     /// Returns the updates made.
-    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut VecDeque<ShownStep>) -> u64;
+    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut ShownSteps) -> u64;
 
     /// Learns from the steps at the front of `shown` whose credit is final
     /// (`is_final`) and lets them go; `steps` shown so far. Returns the
     /// updates made.
-    fn release(
-        &mut self,
-        shown: &mut VecDeque<ShownStep>,
-        is_final: &dyn Fn(&ShownStep) -> bool,
-        steps: u64,
-    ) -> u64;
+    fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, steps: u64) -> u64;
 
     /// The network as it is now.
     fn network(&self) -> &FusedMlp;

@@ -3,9 +3,7 @@
 //! credited steps when it arrives, and one on a replay minibatch every
 //! `replay_every` steps shown.
 
-use std::collections::VecDeque;
-
-use super::{Rule, ShownStep};
+use super::{IsFinal, Rule, ShownSteps};
 use crate::config::Config;
 use crate::credit::Credit;
 use crate::nn::FusedMlp;
@@ -43,7 +41,7 @@ impl Rule for TamerRule {
         u64::from((index + 1).is_multiple_of(every) && self.0.learn_replay().is_some())
     }
 
-    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut VecDeque<ShownStep>) -> u64 {
+    fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut ShownSteps) -> u64 {
         let first = shown.front().map_or(0, |s| s.index);
         self.0.begin_credit();
         for c in credits {
@@ -54,16 +52,8 @@ impl Rule for TamerRule {
         u64::from(self.0.learn_credited().is_some())
     }
 
-    fn release(
-        &mut self,
-        shown: &mut VecDeque<ShownStep>,
-        is_final: &dyn Fn(&ShownStep) -> bool,
-        _steps: u64,
-    ) -> u64 {
-        while shown.front().is_some_and(is_final) {
-            shown.pop_front();
-        }
-        0
+    fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, _steps: u64) -> u64 {
+        super::let_go_final(shown, is_final, |_| 0)
     }
 
     fn network(&self) -> &FusedMlp {
