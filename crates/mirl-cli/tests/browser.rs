@@ -282,11 +282,11 @@ minutes = 5.0
 [[study.conditions]]
 name = "steady"
 model = "model/pretrain.safetensors"
-pace = 0.5
+speed = 2.0
 [[study.conditions]]
 name = "brisk"
 model = "model/pretrain.safetensors"
-pace = 0.3
+pace = 0.3  # the older spelling (seconds a step) still reads
 credit = { min_delay = 0.1, max_delay = 2.0 }
 [[study.questions]]
 id = "fun"
@@ -510,7 +510,7 @@ fn short_study(minutes: f64) -> String {
     format!(
         "[study]\ntitle = \"Teach a robot\"\nconsent = \"CONSENT-TEXT\"\n\
          instructions = \"INSTRUCTIONS-TEXT\"\nminutes = {minutes}\n\
-         [[study.conditions]]\nname = \"only\"\nmodel = \"model/pretrain.safetensors\"\npace = 0.3\n\
+         [[study.conditions]]\nname = \"only\"\nmodel = \"model/pretrain.safetensors\"\nspeed = 3.0\n\
          [[study.questions]]\nid = \"comment\"\ntext = \"Anything to tell us?\"\nkind = \"text\"\n"
     )
 }
@@ -626,13 +626,13 @@ async fn the_speed_slider_the_pause_clock_and_a_second_tab_do_what_they_say() {
     page.call("Page.navigate", json!({"url": served.url(0)})).await;
     consent_and_start(&mut page).await;
     // The slider: right is fast, left is slow, as the robot moves.
-    let slide = "(v) => { const s = document.getElementById('pace'); s.value = v; \
+    let slide = "(v) => { const s = document.getElementById('speed'); s.value = v; \
                  s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); return true; }";
     page.eval(&format!("({slide})(100)")).await;
-    page.until("document.getElementById('paceText').textContent === '10 moves a second'").await;
+    page.until("document.getElementById('speedText').textContent === '10 moves a second'").await;
     let fast = frames_in(&mut page, 1500).await;
     page.eval(&format!("({slide})(0)")).await;
-    page.until("document.getElementById('paceText').textContent === 'one move every 5.0 s'").await;
+    page.until("document.getElementById('speedText').textContent === 'one move every 5.0 s'").await;
     tokio::time::sleep(Duration::from_millis(300)).await;
     let slow = frames_in(&mut page, 1500).await;
     assert!(fast >= 6 && slow <= 1, "right end {fast} frames in 1.5 s, left end {slow}");

@@ -122,7 +122,7 @@ async fn a_participant_teaches_in_the_page_and_every_signal_is_kept_at_the_page_
     assert_eq!(welcome["participant"], id);
     let mut clock = 100.0;
     let mut shown = Vec::new();
-    send(&mut socket, json!({"type": "pace", "seconds": 0.1})).await;
+    send(&mut socket, json!({"type": "speed", "steps_per_second": 10.0})).await;
     until(&mut socket, "state", &mut clock, &mut shown).await;
     // Approve 40 ms after each of 12 frames is drawn; a bad message and a
     // signal out of range on the way get errors and change nothing.
@@ -217,7 +217,7 @@ async fn a_page_that_drops_pauses_its_robot_and_a_restarted_server_resumes_the_s
     let mut socket = join(&served.address, &token).await;
     send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
     let (mut clock, mut shown) = (0.0, Vec::new());
-    send(&mut socket, json!({"type": "pace", "seconds": 0.1})).await;
+    send(&mut socket, json!({"type": "speed", "steps_per_second": 10.0})).await;
     for _ in 0..5 {
         until(&mut socket, "frame", &mut clock, &mut shown).await;
         send(&mut socket, json!({"type": "signal", "value": 1, "t": clock + 0.01})).await;
@@ -264,7 +264,7 @@ async fn sigterm_saves_every_session_and_reports_the_pages_delays() {
     for (_, token) in served.links.clone() {
         let mut socket = join(&served.address, &token).await;
         send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
-        send(&mut socket, json!({"type": "pace", "seconds": 0.1})).await;
+        send(&mut socket, json!({"type": "speed", "steps_per_second": 10.0})).await;
         for _ in 0..4 {
             let frame = until(&mut socket, "frame", &mut clock, &mut shown).await;
             assert!(frame["robot"].is_array());
@@ -511,7 +511,7 @@ async fn no_time_a_page_sends_makes_a_log_unreadable() {
     let dir = scratch("serve-times");
     let model = model(&dir);
     let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
-                [[study.conditions]]\nname = \"only\"\nmodel = {model}\npace = 0.1\n";
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\nspeed = 10.0\n";
     let (served, out) = serve_study(&dir, &model, body, 1);
     let token = served.links[0].1.clone();
     let start = std::time::Instant::now();
@@ -599,7 +599,7 @@ async fn a_study_session_ends_at_its_time_limit_and_out_of_turn_messages_are_ref
     let dir = scratch("serve-limit");
     let model = model(&dir);
     let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 0.05\n\
-                [[study.conditions]]\nname = \"only\"\nmodel = {model}\npace = 0.1\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\nspeed = 10.0\n\
                 [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n";
     let (served, out) = serve_study(&dir, &model, body, 1);
     let token = served.links[0].1.clone();
@@ -643,7 +643,7 @@ async fn a_dropped_page_ends_its_step_s_display_and_reconnecting_gives_back_no_t
     let dir = scratch("serve-reconnect");
     let model = model(&dir);
     let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
-                [[study.conditions]]\nname = \"only\"\nmodel = {model}\npace = 0.1\n";
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\nspeed = 10.0\n";
     let (served, out) = serve_study(&dir, &model, body, 1);
     let token = served.links[0].1.clone();
     let (mut socket, mut clock, mut shown) = into_session(&served.address, &token).await;
@@ -849,7 +849,7 @@ async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
     let dir = scratch("serve-researcher");
     let model = model(&dir);
     let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1.0\n\
-                [[study.conditions]]\nname = \"calm\"\nmodel = {model}\npace = 0.1\n\
+                [[study.conditions]]\nname = \"calm\"\nmodel = {model}\nspeed = 10.0\n\
                 [[study.questions]]\nid = \"comment\"\ntext = \"Anything?\"\nkind = \"text\"\n";
     let (mut served, out) = serve_study(&dir, &model, body, 2);
     let (id, token) = served.links[0].clone();

@@ -43,8 +43,10 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-/// The robots' pace: 4 steps a second.
-const PACE: f64 = 0.25;
+/// The robots' speed: 4 steps a second.
+const SPEED: f64 = 4.0;
+/// Seconds a step at that speed.
+const PACE: f64 = 1.0 / SPEED;
 /// Mean seconds between a participant's presses.
 const PRESS_EVERY: f64 = 1.5;
 
@@ -497,7 +499,7 @@ async fn client(
     let clock = |t: Instant| t.duration_since(start).as_secs_f64();
     let send = |v: Value| Message::Text(v.to_string().into());
     socket.send(send(json!({"type": "hello", "t": 0.0}))).await?;
-    socket.send(send(json!({"type": "pace", "seconds": PACE}))).await?;
+    socket.send(send(json!({"type": "speed", "steps_per_second": SPEED}))).await?;
     let mut stats = ClientStats::default();
     let mut last_shown: Option<Instant> = None;
     let mut frames = 0u64;
@@ -515,7 +517,7 @@ async fn client(
                 match m["type"].as_str() {
                     Some("frame") => {
                         frames += 1;
-                        // The first frames come before the pace is set.
+                        // The first frames come before the speed is set.
                         if let Some(t0) = last_shown.filter(|_| frames > 2) {
                             stats.delivery.push((now - t0).as_secs_f64() - PACE);
                         }

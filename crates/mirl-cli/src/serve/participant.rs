@@ -23,7 +23,7 @@ use super::clock::{PageClock, Stopwatch};
 use super::error::ServeError;
 use super::protocol::{FromPage, OUT_OF_ORDER_TOLERANCE, ToPage};
 use super::stages;
-use super::study::{DEFAULT_PACE, Holder, Stage, Study, StudyProgress, balanced, holding};
+use super::study::{DEFAULT_SPEED, Holder, Stage, Study, StudyProgress, balanced, holding};
 
 /// What goes to a page's connection.
 #[derive(Debug)]
@@ -273,7 +273,8 @@ struct Driver {
     connection: Option<Connection>,
     credit_gap: f64,
     paused: bool,
-    pace: f64,
+    /// Steps a second.
+    speed: f64,
     /// The frame sent and not yet drawn, and when it was sent.
     in_flight: Option<(u64, ToPage)>,
     sent_at: Instant,
@@ -310,7 +311,7 @@ impl Driver {
             connection: None,
             credit_gap: 0.0,
             paused: false,
-            pace: DEFAULT_PACE,
+            speed: DEFAULT_SPEED,
             in_flight: None,
             sent_at: Instant::now(),
             delays: Delays::default(),
@@ -320,7 +321,8 @@ impl Driver {
             finished: None,
         };
         if let (Some(study), Some(c)) = (&driver.setup.study, driver.condition) {
-            driver.pace = study.conditions.get(c).map_or(DEFAULT_PACE, |c| c.pace);
+            driver.speed =
+                study.conditions.get(c).map_or(DEFAULT_SPEED, super::study::Condition::speed);
         }
         if driver.stage == Stage::Session {
             driver.begin_session()?;
@@ -566,7 +568,7 @@ impl Driver {
             walls,
             fruit_types: config.fruit_types.clone(),
             colours: (0..config.fruit_types.len()).map(css_colour).collect(),
-            pace: self.pace,
+            speed: self.speed,
             paused: self.paused,
         });
         self.send_belief();
@@ -629,7 +631,7 @@ impl Driver {
                     if let Some(c) = &mut self.connection {
                         c.drawn = true;
                     }
-                    self.next_due = Instant::now() + Duration::from_secs_f64(self.pace);
+                    self.next_due = Instant::now() + Duration::from_secs_f64(1.0 / self.speed);
                     self.send_belief();
                 }
             }
@@ -648,8 +650,8 @@ impl Driver {
                     self.send(&ToPage::Ack { signal });
                 }
             }
-            FromPage::Pace { seconds } => {
-                self.pace = seconds;
+            FromPage::Speed { steps_per_second } => {
+                self.speed = steps_per_second;
                 self.send_state();
             }
             FromPage::Pause { paused } => {
@@ -663,8 +665,8 @@ impl Driver {
     }
 
     fn send_state(&self) {
-        let (pace, paused, time_left) = (self.pace, self.paused, self.time_left());
-        self.send(&ToPage::State { pace, paused, time_left });
+        let (speed, paused, time_left) = (self.speed, self.paused, self.time_left());
+        self.send(&ToPage::State { speed, paused, time_left });
     }
 
     fn consent(&mut self, agree: bool) {
@@ -681,7 +683,7 @@ impl Driver {
         let condition = balanced(&roster.holding(&study));
         self.condition = Some(condition);
         if let Some(c) = study.conditions.get(condition) {
-            self.pace = c.pace;
+            self.speed = c.speed();
         }
         match self.enter(stages::after(Stage::Consent, true)) {
             Ok(()) => self.publish(),

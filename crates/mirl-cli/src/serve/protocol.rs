@@ -26,7 +26,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::study::{MAX_PACE, MIN_PACE};
+use super::study::{MAX_SPEED, MIN_SPEED};
 
 /// The largest message the server takes, in bytes (the questionnaire's
 /// answers may be larger: [`super::study::Study::max_answers_bytes`]).
@@ -77,8 +77,8 @@ pub enum FromPage {
     },
     /// The person approved (`value` 1) or disapproved (-1) at `t`.
     Signal { value: i8, t: f64 },
-    /// Seconds per step from now on.
-    Pace { seconds: f64 },
+    /// Steps a second from now on.
+    Speed { steps_per_second: f64 },
     /// Stop or go on.
     Pause { paused: bool },
     /// The person is done: the session ends and its robot is saved.
@@ -118,7 +118,7 @@ impl FromPage {
         let message: Self = serde_json::from_str(text).map_err(|e| {
             format!(
                 "could not read the message ({e}); send one JSON object with a \"type\" of \
-                 hello, shown, signal, pace, pause, finish, consent, start or answers"
+                 hello, shown, signal, speed, pause, finish, consent, start or answers"
             )
         })?;
         let time_ok = |t: f64| t.is_finite() && (0.0..=MAX_PAGE_TIME).contains(&t);
@@ -136,9 +136,11 @@ impl FromPage {
             FromPage::Signal { value, .. } if *value != 1 && *value != -1 => {
                 Err(format!("a signal's \"value\" is 1 (approve) or -1 (disapprove), not {value}"))
             }
-            FromPage::Pace { seconds } if !(MIN_PACE..=MAX_PACE).contains(seconds) => Err(format!(
-                "the pace must be between {MIN_PACE} and {MAX_PACE} seconds per step, not {seconds}"
-            )),
+            FromPage::Speed { steps_per_second: v } if !(MIN_SPEED..=MAX_SPEED).contains(v) => {
+                Err(format!(
+                    "the speed must be between {MIN_SPEED} and {MAX_SPEED} steps a second, not {v}"
+                ))
+            }
             _ => Ok(message),
         }
     }
@@ -179,7 +181,8 @@ pub enum ToPage {
         fruit_types: Vec<String>,
         /// A CSS colour per type (the terminal's palette).
         colours: Vec<String>,
-        pace: f64,
+        /// Steps a second.
+        speed: f64,
         paused: bool,
     },
     /// Something to draw; the page answers `shown` with its id.
@@ -207,8 +210,9 @@ pub enum ToPage {
     /// What an `infer` robot believes: per type the chance it is liked and
     /// the mean weight, and what it is told this episode.
     Belief { liked: Vec<f64>, mean: Vec<f64>, told: Option<Vec<f32>> },
-    /// Pace or pause changed (the time limit's clock stops while paused).
-    State { pace: f64, paused: bool, time_left: Option<f64> },
+    /// Speed (steps a second) or pause changed (the time limit's clock
+    /// stops while paused).
+    State { speed: f64, paused: bool, time_left: Option<f64> },
     /// Another page (a second tab, or a reload elsewhere) took over the
     /// session: this one is told, then closed.
     Replaced { message: String },
@@ -272,7 +276,7 @@ mod tests {
             (r#"{"type":"signal","value":1,"t":-1}"#, "0 to 1e9"),
             (r#"{"type":"signal","value":1,"t":1e300}"#, "0 to 1e9"),
             (r#"{"type":"shown","frame":1,"t":1e400}"#, "could not read"),
-            (r#"{"type":"pace","seconds":0.01}"#, "between 0.1 and 5"),
+            (r#"{"type":"speed","steps_per_second":50}"#, "between 0.2 and 10"),
             (r#"{"type":"shown","frame":1,"t":2,"received":-3}"#, "\"received\""),
             (r#"{"type":"open","path":"/etc/passwd"}"#, "could not read"),
             (r#"{"type":"signal","value":1,"t":1,"extra":0}"#, "could not read"),
@@ -290,7 +294,7 @@ mod tests {
             r#"{"type":"signal","value":1,"t":2.5}"#,
             r#"{"type":"shown","frame":18446744073709551615,"t":0,"received":1}"#,
             r#"{"type":"answers","answers":{"fun":"4","why":"\u00e9"}}"#,
-            r#"{"type":"pace","seconds":0.5}"#,
+            r#"{"type":"speed","steps_per_second":2}"#,
         ];
         let mut tried = 0;
         for text in valid {

@@ -60,7 +60,7 @@ mod tests {
             FromPage::Signal { value: 1, t: 0.0 },
             FromPage::Shown { frame: 1, t: 0.0, received: None },
             FromPage::Pause { paused: true },
-            FromPage::Pace { seconds: 0.5 },
+            FromPage::Speed { steps_per_second: 2.0 },
             FromPage::Finish,
         ]
     }

@@ -3,7 +3,7 @@
 //!
 //! A participant sees, in order: the consent text (no session exists
 //! before they agree), the instructions, the session (its condition's
-//! robot, learner, pace and credit window, for at most the time limit), the
+//! robot, learner, speed and credit window, for at most the time limit), the
 //! questionnaire, and thanks. Conditions are assigned in balanced order: a
 //! participant who consents gets the condition fewest hold (the first such
 //! in the file's order), counting those who finished their session and
@@ -22,13 +22,13 @@ use serde::{Deserialize, Serialize};
 
 use super::error::ServeError;
 
-/// The robot's pace, seconds per step (the page shows it as moves a
-/// second): the fastest.
-pub const MIN_PACE: f64 = 0.1;
-/// The slowest pace.
-pub const MAX_PACE: f64 = 5.0;
-/// The pace a session starts at.
-pub const DEFAULT_PACE: f64 = 0.5;
+/// The robot's speed, steps (moves) a second, as the terminal's `--speed`
+/// and the page's slider say it: the slowest.
+pub const MIN_SPEED: f64 = 0.2;
+/// The fastest.
+pub const MAX_SPEED: f64 = 10.0;
+/// The speed a session starts at.
+pub const DEFAULT_SPEED: f64 = 2.0;
 
 /// The longest answer kept, in characters.
 pub const MAX_ANSWER_CHARS: usize = 500;
@@ -79,8 +79,12 @@ pub struct Condition {
     #[serde(default)]
     pub learner: Option<Learner>,
     /// Seconds per step at the start (the participant may change it).
-    #[serde(default = "default_pace")]
-    pub pace: f64,
+    #[serde(default)]
+    pub speed: Option<f64>,
+    /// The older spelling: seconds a step (`pace = 0.5` is `speed = 2.0`);
+    /// read from study files written before `speed`.
+    #[serde(default)]
+    pub pace: Option<f64>,
     /// The credit window (default: the model's config's `session.credit`).
     #[serde(default)]
     pub credit: Option<CreditWindow>,
@@ -90,8 +94,11 @@ fn default_drop_after() -> f64 {
     15.0
 }
 
-fn default_pace() -> f64 {
-    DEFAULT_PACE
+impl Condition {
+    /// Steps a second at the start: `speed`, or `1 / pace`, or the default.
+    pub fn speed(&self) -> f64 {
+        self.speed.or(self.pace.map(|p| 1.0 / p)).unwrap_or(DEFAULT_SPEED)
+    }
 }
 
 /// A question of the end questionnaire.
@@ -152,11 +159,17 @@ impl Study {
             if c.name.trim().is_empty() || self.conditions[..i].iter().any(|o| o.name == c.name) {
                 bail!("study.conditions[{i}].name must be non-empty and unique, not {:?}", c.name);
             }
-            if !(MIN_PACE..=MAX_PACE).contains(&c.pace) {
+            if c.speed.is_some() && c.pace.is_some() {
                 bail!(
-                    "study.conditions[{i}].pace must be between {MIN_PACE} and {MAX_PACE} \
-                     seconds per step, not {}",
-                    c.pace
+                    "study.conditions[{i}] gives both speed and pace: keep speed (steps a \
+                     second; pace = 0.5 is speed = 2)"
+                );
+            }
+            if !(MIN_SPEED..=MAX_SPEED).contains(&c.speed()) {
+                bail!(
+                    "study.conditions[{i}].speed must be between {MIN_SPEED} and {MAX_SPEED} \
+                     steps a second, not {}",
+                    c.speed()
                 );
             }
             if let Some(w) = &c.credit {
@@ -448,6 +461,25 @@ mod tests {
     }
 
     #[test]
+    fn a_conditions_speed_is_steps_a_second_and_the_older_pace_still_reads() {
+        let condition = |extra: &str| -> Condition {
+            toml::from_str(&format!("name = \"c\"\nmodel = \"m\"\n{extra}")).unwrap()
+        };
+        assert_eq!(condition("speed = 4.0").speed(), 4.0);
+        assert_eq!(condition("pace = 0.5").speed(), 2.0, "seconds a step, as before");
+        assert_eq!(condition("").speed(), DEFAULT_SPEED);
+        let mut s = study(Vec::new());
+        s.conditions.push(Condition {
+            model: PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"),
+            ..condition("speed = 2.0\npace = 0.5")
+        });
+        assert!(s.check().unwrap_err().to_string().contains("both speed and pace"));
+        s.conditions[0].pace = None;
+        s.conditions[0].speed = Some(50.0);
+        assert!(s.check().unwrap_err().to_string().contains("between 0.2 and 10 steps a second"));
+    }
+
+    #[test]
     fn a_study_without_conditions_or_with_bad_ids_is_refused() {
         let s = study(Vec::new());
         assert!(s.check().unwrap_err().to_string().contains("conditions is empty"));
@@ -457,7 +489,8 @@ mod tests {
             name: "c".into(),
             model: PathBuf::from("Cargo.toml"),
             learner: None,
-            pace: 0.5,
+            speed: Some(2.0),
+            pace: None,
             credit: None,
         });
         assert!(s.check().unwrap_err().to_string().contains("questions[0].id"));
