@@ -20,7 +20,11 @@ use mirl::eval::PolicyMode;
 use mirl::experiment::phase::{evaluate_on, evaluate_personalised};
 use mirl::person::{Preset, SimulatedPerson};
 use mirl::session::{LiveSession, SessionOptions, Shown};
+use mirl::streams::Stream;
 use mirl::teacher::{BinaryTeacher, Transition};
+
+/// The session's seed (as `mirl teach --seed`): every stream derives from it.
+const SEED: u64 = 0;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -61,16 +65,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         model_path: model.clone(),
         log_path: dir.join("feedback.jsonl"),
         checkpoint_path: dir.join("personalised.safetensors"),
-        env_seed: 11,
-        learner_seed: 12,
+        env_seed: Stream::SessionEnv.seed(SEED),
+        learner_seed: Stream::SessionLearner.seed(SEED),
         learner_delay: Duration::ZERO,
         lockstep: true,
     })?;
-    let judge = BinaryTeacher::new(&config.tasks.preferences, 13);
+    let judge = BinaryTeacher::new(&config.tasks.preferences, Stream::SimulatedJudge.seed(SEED));
     let judge = if judge_moves { judge.judging_moves() } else { judge };
     let mut faults = preset.faults();
     faults.step_seconds = 1.0 / speed;
-    let mut person = SimulatedPerson::new(judge, faults, 14)?;
+    let mut person = SimulatedPerson::new(judge, faults, Stream::SimulatedFaults.seed(SEED))?;
 
     let started = Instant::now();
     let period = 1.0 / speed;

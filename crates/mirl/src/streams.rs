@@ -102,6 +102,11 @@ pub enum Stream {
     PythonActing,
     /// The random robot of `mirl demo`, from the demo's seed.
     DemoActions,
+    /// The judge of a simulated person in a live session (the
+    /// `simulated_session` example), from the session's seed.
+    SimulatedJudge,
+    /// That person's faults (silence, flips, delays), likewise.
+    SimulatedFaults,
     /// Held-out preference profiles (drawn once, from the evaluation's seed).
     HeldOutProfiles,
     /// Evaluation episodes of a robot told each held-out profile.
@@ -217,6 +222,8 @@ impl Stream {
             Stream::BenchServePresses(n) => packed(10, n as usize, 2),
             Stream::PythonActing => packed(11, 0, 0),
             Stream::DemoActions => Masked(0xDE70),
+            Stream::SimulatedJudge => packed(12, 0, 0),
+            Stream::SimulatedFaults => packed(12, 0, 1),
             Stream::HeldOutProfiles => packed(6, 0, 0),
             Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),
             Stream::InferPosterior => packed(8, 0, 0),
@@ -404,6 +411,9 @@ mod tests {
         // (The learner's own draws, Deep TAMER's replay minibatches, use
         // the learner seed itself: the `learner` entry.)
         streams.push(("tamer head".into(), Stream::SessionTamerHead.seed(learner)));
+        // A simulated person at the keyboard (the example), from the session's seed.
+        streams.push(("judge".into(), Stream::SimulatedJudge.seed(seed)));
+        streams.push(("faults".into(), Stream::SimulatedFaults.seed(seed)));
         assert_distinct(&streams);
     }
 
