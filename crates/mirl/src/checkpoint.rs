@@ -164,12 +164,33 @@ fn canonical_header(data: &[u8]) -> Result<Vec<u8>, String> {
 /// Writes `data` to a temporary file beside `path`, syncs it, and renames
 /// it over `path`: readers see the old file or the new one, never half.
 pub fn write_atomically(path: &Path, data: &[u8]) -> Result<(), CheckpointError> {
+    write_atomically_as(path, data, None)
+}
+
+/// [`write_atomically`], the file readable by its owner only (mode 0600
+/// on Unix) from the moment it exists: for secrets.
+pub fn write_privately(path: &Path, data: &[u8]) -> Result<(), CheckpointError> {
+    write_atomically_as(path, data, Some(0o600))
+}
+
+fn write_atomically_as(path: &Path, data: &[u8], mode: Option<u32>) -> Result<(), CheckpointError> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).map_err(io("create the folder of", path))?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let result = (|| {
-        let mut file = std::fs::File::create(&tmp)?;
+        let mut options = std::fs::OpenOptions::new();
+        options.write(true).create(true).truncate(true);
+        #[cfg(unix)]
+        if let Some(mode) = mode {
+            use std::os::unix::fs::OpenOptionsExt as _;
+            // The mode is set only on creation: no stale file of another's.
+            let _ = std::fs::remove_file(&tmp);
+            options.mode(mode);
+        }
+        #[cfg(not(unix))]
+        let _ = mode;
+        let mut file = options.open(&tmp)?;
         file.write_all(data)?;
         file.sync_all()?;
         std::fs::rename(&tmp, path)

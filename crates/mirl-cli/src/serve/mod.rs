@@ -73,6 +73,8 @@ use self::study::{Study, StudyProgress};
 
 /// The page, compiled in.
 const PAGE: &str = include_str!("page.html");
+/// Its content security policy, hashed once.
+static PAGE_POLICY: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| content_policy(PAGE));
 
 /// `mirl serve`: its flags.
 #[derive(clap::Args)]
@@ -368,30 +370,6 @@ fn writable(dir: &Path) -> Result<()> {
         })
 }
 
-/// Writes `text` to `path` atomically, readable by its owner only (0600):
-/// it holds secrets.
-fn write_secret(path: &Path, text: &[u8]) -> std::io::Result<()> {
-    use std::io::Write as _;
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let tmp = dir.join(format!(".participants.json.tmp-{}", std::process::id()));
-    let mut options = std::fs::OpenOptions::new();
-    options.write(true).create(true).truncate(true);
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::OpenOptionsExt as _;
-        options.mode(0o600);
-    }
-    let result = options.open(&tmp).and_then(|mut file| {
-        file.write_all(text)?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, path)
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
-
 /// Reads the folder's registry, or writes a new one with `count` participants.
 fn registry(out: &Path, count: usize) -> Result<Registry> {
     let path = out.join("participants.json");
@@ -447,8 +425,8 @@ fn registry(out: &Path, count: usize) -> Result<Registry> {
     }
     let registry = Registry { researcher: new_token()?, participants };
     let text = serde_json::to_string_pretty(&registry)?;
-    write_secret(&path, text.as_bytes())
-        .with_context(|| format!("could not write {}", path.display()))?;
+    // Every link's secret: readable by the server's user only.
+    mirl::checkpoint::write_privately(&path, text.as_bytes())?;
     Ok(registry)
 }
 
@@ -570,14 +548,13 @@ async fn page(State(server): State<Arc<Server>>, UrlPath(token): UrlPath<String>
     if server.participant(&token).is_none() {
         return not_found();
     }
-    html_page(PAGE)
+    html_page(PAGE, &PAGE_POLICY)
 }
 
 /// A page of ours with its safety headers: not cached, no referrer, not
-/// framed by another site, and only its own script and connections (the
-/// content security policy allows the inline script by its hash).
-fn html_page(page: &'static str) -> Response {
-    let policy = content_policy(page);
+/// framed by another site, and only its own script and connections
+/// (`policy`, its [`content_policy`], allows the inline script by its hash).
+fn html_page(page: &'static str, policy: &str) -> Response {
     let mut response = (
         [
             (header::CONTENT_TYPE, "text/html; charset=utf-8"),
@@ -589,7 +566,7 @@ fn html_page(page: &'static str) -> Response {
         page,
     )
         .into_response();
-    if let Ok(value) = header::HeaderValue::from_str(&policy) {
+    if let Ok(value) = header::HeaderValue::from_str(policy) {
         response.headers_mut().insert(header::CONTENT_SECURITY_POLICY, value);
     }
     response

@@ -171,7 +171,7 @@ pub(super) async fn page(
     if !allowed(&server, &token) {
         return refused();
     }
-    super::html_page(PAGE)
+    super::html_page(PAGE, &PAGE_POLICY)
 }
 
 /// Every participant's folder, as `participants/<id>/...` in one tar file.
@@ -218,6 +218,10 @@ pub(super) async fn archive(
             .into_response(),
     }
 }
+
+/// Its content security policy, hashed once.
+static PAGE_POLICY: std::sync::LazyLock<String> =
+    std::sync::LazyLock::new(|| super::content_policy(PAGE));
 
 const PAGE: &str = r#"<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
