@@ -44,8 +44,10 @@ impl PageClock {
     /// the tolerance. The session's time for it, unchecked against the log.
     pub fn held(&mut self, t: f64) -> Result<f64, String> {
         let (zero, at) = *self.anchor.get_or_insert((t, Instant::now()));
-        let server = zero + at.elapsed().as_secs_f64() + self.lead;
-        if t > server + PAGE_CLOCK_TOLERANCE || t - server + self.lead > MAX_PAGE_LEAD {
+        // How far the page's clock is ahead of the anchor's reckoning.
+        let ahead = t - (zero + at.elapsed().as_secs_f64());
+        if ahead > self.lead + PAGE_CLOCK_TOLERANCE || ahead > MAX_PAGE_LEAD {
+            let server = t - ahead + self.lead;
             return Err(format!(
                 "a time of {t:.3} s on the page's clock is {:.1} s ahead of the server's clock \
                  for this page ({server:.3} s): it was not recorded",
@@ -58,7 +60,7 @@ impl PageClock {
                  ({zero:.3} s): it was not recorded"
             ));
         }
-        self.lead = (self.lead + (t - server).max(0.0)).min(MAX_PAGE_LEAD);
+        self.lead = self.lead.max(ahead).min(MAX_PAGE_LEAD);
         self.last_heard = Some((t, Instant::now()));
         Ok(self.base + (t - zero).max(0.0))
     }

@@ -37,6 +37,9 @@ pub enum ServeError {
 
     #[error("participant {0}: the checkpoint was not written within 30 s")]
     SaveTimedOut(String),
+
+    #[error("participant {id}: the session never started ({why}), so nothing was saved")]
+    NeverStarted { id: String, why: String },
 }
 
 impl From<SessionError> for ServeError {

@@ -107,10 +107,7 @@ impl Status {
         let mut status = Status {
             stage: Some(progress.stage),
             condition_index: progress.condition,
-            condition: progress
-                .condition
-                .and_then(|c| study.and_then(|s| s.conditions.get(c)))
-                .map(|c| c.name.clone()),
+            condition: study.and_then(|s| s.condition_name(progress.condition)),
             minutes: progress.used_seconds / 60.0,
             ..Status::default()
         };
@@ -236,7 +233,8 @@ fn refuse_all(id: &str, why: &str, inbox: &Receiver<Inbound>) {
                 pages.push(out);
             }
             Inbound::Shutdown { done } => {
-                let _ = done.send(Err(ServeError::Save(format!("participant {id}: {why}"))));
+                let why = why.to_string();
+                let _ = done.send(Err(ServeError::NeverStarted { id: id.to_string(), why }));
                 return;
             }
             _ => {}
@@ -370,11 +368,13 @@ impl Driver {
 
     /// What `progress.json` says of them at `stage`.
     fn progress(&self, stage: Stage, used_seconds: f64) -> StudyProgress {
-        let name = self
-            .condition
-            .and_then(|c| self.setup.study.as_ref().and_then(|s| s.conditions.get(c)))
-            .map(|c| c.name.clone());
-        StudyProgress { stage, condition: self.condition, condition_name: name, used_seconds }
+        let condition_name = self.condition_name();
+        StudyProgress { stage, condition: self.condition, condition_name, used_seconds }
+    }
+
+    /// The name of their condition, once they have one.
+    fn condition_name(&self) -> Option<String> {
+        self.setup.study.as_ref()?.condition_name(self.condition)
     }
 
     /// Moves to `stage`, on disk first (a restart finds them there).
@@ -414,10 +414,7 @@ impl Driver {
     fn publish(&self) {
         let Ok(mut status) = self.setup.status.lock() else { return };
         status.stage = Some(self.stage);
-        status.condition = self
-            .condition
-            .and_then(|c| self.setup.study.as_ref().and_then(|s| s.conditions.get(c)))
-            .map(|c| c.name.clone());
+        status.condition = self.condition_name();
         status.connected = self.connection.is_some();
         status.condition_index = self.condition;
         if status.connected {
@@ -447,20 +444,22 @@ impl Driver {
     }
 
     /// The session's time for page time `t` on the current connection,
-    /// held to the server's clock and to the log's order; the error says
-    /// why it was refused (nothing is recorded then).
-    fn time(&mut self, t: f64) -> Result<f64, String> {
+    /// held to the server's clock and to the log's order; none when it was
+    /// refused (the page is told why, and nothing is recorded).
+    fn time(&mut self, t: f64) -> Option<f64> {
         let last = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
-        let Some(c) = &mut self.connection else { return Ok(last) };
-        let time = c.clock.held(t)?;
-        if time < last - OUT_OF_ORDER_TOLERANCE {
-            return Err(format!(
+        let Some(c) = &mut self.connection else { return Some(last) };
+        let refused = match c.clock.held(t) {
+            Ok(time) if time >= last - OUT_OF_ORDER_TOLERANCE => return Some(time),
+            Ok(time) => format!(
                 "a time of {t:.3} s on the page's clock comes {:.3} s before the last one \
                  recorded: times go forward, so it was not recorded",
                 last - time
-            ));
-        }
-        Ok(time)
+            ),
+            Err(why) => why,
+        };
+        self.send(&ToPage::Error { message: refused });
+        None
     }
 
     /// How long the thread may sleep for want of a message: till the next
@@ -613,13 +612,7 @@ impl Driver {
             }
             FromPage::Shown { frame, t, received } => {
                 if self.in_flight.as_ref().is_some_and(|(id, _)| *id == frame) {
-                    let time = match self.time(t) {
-                        Ok(time) => time,
-                        Err(message) => {
-                            self.send(&ToPage::Error { message });
-                            return Ok(());
-                        }
-                    };
+                    let Some(time) = self.time(t) else { return Ok(()) };
                     self.delays.round_trip.push(self.sent_at.elapsed().as_secs_f64());
                     if let Some(r) = received {
                         self.delays.display.push((t - r).max(0.0));
@@ -636,13 +629,7 @@ impl Driver {
                 }
             }
             FromPage::Signal { value, t } => {
-                let time = match self.time(t) {
-                    Ok(time) => time,
-                    Err(message) => {
-                        self.send(&ToPage::Error { message });
-                        return Ok(());
-                    }
-                };
+                let Some(time) = self.time(t) else { return Ok(()) };
                 if let Some(session) = &mut self.session {
                     session.signal(f32::from(value), time)?;
                     // On disk now: the page may count it as kept.

@@ -55,7 +55,7 @@ pub fn answers_limit(study: &super::study::Study) -> usize {
 /// session takes) and a margin to read a message that is too large and
 /// answer it, at least 64 KiB.
 pub fn transport_limit(largest: usize) -> usize {
-    largest.max(MAX_MESSAGE_BYTES).saturating_add(1024).max(64 * 1024)
+    largest.saturating_add(1024).max(64 * 1024)
 }
 /// Messages a connection may send per second, sustained.
 pub const MESSAGES_PER_SECOND: f64 = 30.0;

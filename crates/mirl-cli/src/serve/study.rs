@@ -212,6 +212,12 @@ impl Study {
         64 + fields
     }
 
+    /// The name of condition `condition` (none before one is given, or for
+    /// an index the study does not have).
+    pub fn condition_name(&self, condition: Option<usize>) -> Option<String> {
+        Some(self.conditions.get(condition?)?.name.clone())
+    }
+
     /// Checks a participant's answers: every question answered, in range.
     pub fn check_answers(
         &self,
