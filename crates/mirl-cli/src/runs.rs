@@ -13,7 +13,7 @@ use mirl::experiment::paper;
 use mirl::experiment::personalise::Personalise;
 use mirl::experiment::phase::{self, Phase};
 use mirl::experiment::shard::Shard;
-use mirl::experiment::study::{self, Running, Study as _};
+use mirl::experiment::study::{self, Running, Study};
 use mirl::experiment::teachers::Teachers;
 use mirl::experiment::{Silent, timestamp};
 use mirl_env::WeightRange;
@@ -317,6 +317,29 @@ fn run_shard(
     Ok(())
 }
 
+/// Runs one shard of study `S` (`mirl exp <name> --shard`).
+fn run_study_shard<S: Study>(
+    config: &Config,
+    dir: &Path,
+    shard: (usize, usize),
+    steps_per_seed: u64,
+    quiet: bool,
+) -> Result<()> {
+    let code = code_version();
+    run_shard(
+        &format!("mirl exp {}", S::NAME),
+        dir,
+        shard,
+        steps_per_seed,
+        quiet,
+        |shard, bars| {
+            let running = Running { code: &code, progress: bars };
+            study::run_shard::<S>(config, dir, shard, &running)
+        },
+        |shard| study::shard_seeds::<S>(config, shard),
+    )
+}
+
 pub fn reproduce(config: &Config, out: &Path, placement: &Placement, quiet: bool) -> Result<()> {
     let exp = &config.experiment;
     let dir = placement.dir(out, &exp.name);
@@ -420,18 +443,7 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
     let t = &config.teachers;
     let dir = placement.dir(out, Teachers::NAME);
     if let Some(shard) = placement.shard {
-        return run_shard(
-            "mirl exp teachers",
-            &dir,
-            shard,
-            t.pretrain_steps,
-            quiet,
-            |shard, bars| {
-                let running = Running { code: &code_version(), progress: bars };
-                study::run_shard::<Teachers>(config, &dir, shard, &running)
-            },
-            |shard| study::shard_seeds::<Teachers>(config, shard),
-        );
+        return run_study_shard::<Teachers>(config, &dir, shard, t.pretrain_steps, quiet);
     }
     let runs = t.learners.len() * t.starts.len() * t.presets.len() * t.seeds;
     println!(
@@ -476,23 +488,12 @@ pub fn personalise_study(
 ) -> Result<()> {
     let p = &config.personalise;
     let dir = placement.dir(out, Personalise::NAME);
-    let code = code_version();
     let pretrained = p.pretrained.as_deref();
     if let Some(shard) = placement.shard {
         let steps = if pretrained.is_some() { 0 } else { config.experiment.pretrain_steps };
-        return run_shard(
-            "mirl exp personalise",
-            &dir,
-            shard,
-            steps,
-            quiet,
-            |shard, bars| {
-                let running = Running { code: &code, progress: bars };
-                study::run_shard::<Personalise>(config, &dir, shard, &running)
-            },
-            |shard| study::shard_seeds::<Personalise>(config, shard),
-        );
+        return run_study_shard::<Personalise>(config, &dir, shard, steps, quiet);
     }
+    let code = code_version();
     match pretrained {
         Some(from) => println!(
             "mirl exp personalise: {} seeds' robots from {}, into {}",

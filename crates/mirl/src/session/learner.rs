@@ -140,13 +140,7 @@ impl SessionLearner {
         net: FusedMlp,
         version: u32,
     ) -> Result<Self, SessionError> {
-        let expected = config.network_shape();
-        if *net.shape() != expected {
-            return Err(SessionError::ShapeMismatch {
-                found: format!("{:?}", net.shape()),
-                expected: format!("{expected:?}"),
-            });
-        }
+        fits(&config, &net)?;
         let rule = rules::for_learner(kind, &config, net, learner_seed, version)?;
         Self::around(path, config, config_toml, Some(kind), learner_seed, rule)
     }
@@ -161,13 +155,7 @@ impl SessionLearner {
         learner_seed: u64,
         rule: Box<dyn Rule>,
     ) -> Result<Self, SessionError> {
-        let expected = config.network_shape();
-        if *rule.network().shape() != expected {
-            return Err(SessionError::ShapeMismatch {
-                found: format!("{:?}", rule.network().shape()),
-                expected: format!("{expected:?}"),
-            });
-        }
+        fits(&config, rule.network())?;
         Self::around(path, config, config_toml, None, learner_seed, rule)
     }
 
@@ -434,6 +422,18 @@ impl SessionLearner {
     pub fn learner_seed(&self) -> u64 {
         self.learner_seed
     }
+}
+
+/// Refuses a network whose shape is not the one `config` asks for.
+fn fits(config: &Config, net: &FusedMlp) -> Result<(), SessionError> {
+    let expected = config.network_shape();
+    if *net.shape() == expected {
+        return Ok(());
+    }
+    Err(SessionError::ShapeMismatch {
+        found: format!("{:?}", net.shape()),
+        expected: format!("{expected:?}"),
+    })
 }
 
 /// One checkpoint the session saved, against the replay's.
