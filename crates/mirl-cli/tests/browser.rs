@@ -329,7 +329,7 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     let (address, links) = (served.address.clone(), served.links.clone());
     let (id, link) = (links[0].0.clone(), served.url(0));
     let folder = out.join("participants").join(&id);
-    let mut page = Browser::open(&dir.join("profile"), 1024, 768).await;
+    let mut page = Browser::open(&dir.join("profile"), 1280, 800).await;
     page.call("Page.navigate", json!({"url": link})).await;
     // Consent first: nothing is recorded before it, and the teaching
     // screen is not seen (issue 24: `main {display: grid}` beat `hidden`).
@@ -447,7 +447,7 @@ async fn a_participant_consents_teaches_with_keys_and_buttons_and_answers_in_chr
     let wrong = format!("/r/{}/status.json", "0".repeat(32));
     assert!(http_get(&address, &wrong).contains("No such page"));
     // The second participant to consent gets the other condition.
-    let mut second = Browser::open(&dir.join("profile-2"), 1024, 768).await;
+    let mut second = Browser::open(&dir.join("profile-2"), 1280, 800).await;
     second.call("Page.navigate", json!({"url": served.url(1)})).await;
     second.until("document.getElementById('stage-iagree') !== null").await;
     second.click("stage-iagree").await;
@@ -468,7 +468,7 @@ async fn two_browsers_at_once_never_see_each_others_sessions() {
     let served = serve(&["--model", model.to_str().unwrap()], &out, 2);
     let links = served.links.clone();
     // One desktop-sized, one phone-sized.
-    let mut a = Browser::open(&dir.join("profile-a"), 1024, 768).await;
+    let mut a = Browser::open(&dir.join("profile-a"), 1280, 800).await;
     let mut b = Browser::open(&dir.join("profile-b"), 390, 844).await;
     a.call("Page.navigate", json!({"url": served.url(0)})).await;
     b.call("Page.navigate", json!({"url": served.url(1)})).await;
@@ -548,7 +548,12 @@ async fn on_a_phone_each_stage_is_read_from_its_top_and_a_long_comment_arrives()
     page.until("document.getElementById('stage-iagree') !== null").await;
     only_the_stage_is_seen(&mut page, "consent").await;
     page.screenshot(&shots().join("mirl-serve-phone-consent.png")).await;
-    consent_and_start(&mut page).await;
+    page.click("stage-iagree").await;
+    page.until("document.getElementById('stage-start') !== null").await;
+    only_the_stage_is_seen(&mut page, "instructions").await;
+    page.screenshot(&shots().join("mirl-serve-phone-instructions.png")).await;
+    page.click("stage-start").await;
+    page.until("stage === 'session' && frame !== null && lastShown > 0").await;
     only_teaching_is_seen(&mut page).await;
     assert_eq!(
         page.eval("document.documentElement.scrollWidth <= window.innerWidth").await,
@@ -622,7 +627,7 @@ async fn the_speed_slider_the_pause_clock_and_a_second_tab_do_what_they_say() {
         let status: Value = serde_json::from_str(&http_get(&served.address, &status_url)).unwrap();
         status["participants"][0]["minutes"].as_f64().unwrap()
     };
-    let mut page = Browser::open(&dir.join("profile"), 1024, 768).await;
+    let mut page = Browser::open(&dir.join("profile"), 1280, 800).await;
     page.call("Page.navigate", json!({"url": served.url(0)})).await;
     consent_and_start(&mut page).await;
     // The slider: right is fast, left is slow, as the robot moves.
@@ -663,7 +668,7 @@ async fn the_speed_slider_the_pause_clock_and_a_second_tab_do_what_they_say() {
     assert_eq!(page.eval("stage").await, json!("session"), "going on did not end it");
     page.screenshot(&shots().join("mirl-serve-desktop-controls.png")).await;
     // A second tab: the first is told, and stops.
-    let mut second = Browser::open(&dir.join("profile-2"), 1024, 768).await;
+    let mut second = Browser::open(&dir.join("profile-2"), 1280, 800).await;
     second.call("Page.navigate", json!({"url": served.url(0)})).await;
     second.until("stage === 'session' && frame !== null && lastShown > 0").await;
     page.until("document.getElementById('banner').textContent.includes('another tab')").await;
