@@ -554,7 +554,7 @@ fn eval_scores_a_personalised_robot_by_what_it_was_taught_or_by_weights() {
     // inferred preference, or a person's own with --weights, and it says which.
     let out = scratch("eval-taught");
     let (_, _, finished) =
-        scripted_session(&out, "configs/personalise-smoke.toml", mirl::Learner::Infer, 1, 600);
+        scripted_session(&out, "configs/personalise-smoke.toml", mirl::Learner::INFER, 1, 600);
     let checkpoint = out.join("personalised.safetensors");
     let (mean, _) = finished.belief.unwrap();
     assert!(mean[1] > 0.0 && mean[0] < 0.0 && mean[2] < 0.0, "{mean:?}");
@@ -589,7 +589,7 @@ fn eval_scores_a_personalised_robot_by_what_it_was_taught_or_by_weights() {
 #[test]
 fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
     let out = scratch("replay");
-    let (log, model, _) = scripted_session(&out, "configs/smoke.toml", mirl::Learner::A2c, 0, 300);
+    let (log, model, _) = scripted_session(&out, "configs/smoke.toml", mirl::Learner::A2C, 0, 300);
     let run = mirl(&["replay", log.to_str().unwrap(), "--model", model.to_str().unwrap()]);
     let stdout = text(&run.stdout);
     assert!(run.status.success(), "{}{stdout}", text(&run.stderr));

@@ -1,5 +1,5 @@
 //! Personalise a robot for any preference by inference, taught by
-//! simulated people, and measure it in signals, with the `personalise`
+//! simulated people through the session's own loop (`TaughtRun`), and measure it in signals, with the `personalise`
 //! study's settings and metrics:
 //!
 //! ```sh
@@ -23,12 +23,13 @@
 use std::path::PathBuf;
 
 use mirl::Config;
+use mirl::Learner;
 use mirl::checkpoint;
 use mirl::config::PersonaliseConfig;
 use mirl::experiment::personalise::measure::{self, THRESHOLD};
-use mirl::person::Preset;
-use mirl::personalise::{Checkpoint, Exploration, InferOptions, personalise};
+use mirl::person::{PersonSpec, Preset};
 use mirl::streams::Stream;
+use mirl::taught::{Checkpoint, Exploration, InferOptions, TaughtRun};
 use mirl_env::WeightRange;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -43,6 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let preset = Preset::ALL.into_iter().find(|p| p.name() == person).ok_or_else(|| {
         format!("no preset {person:?}: use ideal, attentive, sparse, inconsistent or late")
     })?;
+    let person = PersonSpec::Preset(preset);
     let random: usize = args.get(2).map_or(Ok(20), |a| a.parse())?;
     let exploration = match args.get(3).map_or("thompson", String::as_str) {
         "thompson" => Exploration::Thompson,
@@ -78,10 +80,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         change_of_mind: None,
     };
     println!(
-        "{} taught by an `{person}` person ({exploration:?}; the posterior assumes a flip rate \
+        "{} taught by an `{}` person ({exploration:?}; the posterior assumes a flip rate \
          of {}, the person's is {}), credit window {}-{} s, steps shown every {} s; % of oracle \
          told the posterior mean:",
         model.display(),
+        preset.name(),
         study.infer.flip,
         preset.faults().flip_probability,
         study.credit.min_delay,
@@ -106,9 +109,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let run_seed =
             Stream::PersonaliseRun { method: 0, person: 0, profile: i, repeat: 0 }.seed(seed);
-        let mut net = net.clone();
-        let run = personalise(&config.world, &mut net, w, preset.faults(), &options, run_seed)?
-            .at_signals;
+        let taught = TaughtRun {
+            config: &config,
+            learner: Learner::INFER,
+            weights: w,
+            person: &person,
+            options: &options,
+        };
+        let run = taught.checkpoints(net.clone(), run_seed)?.at_signals;
         let cells: Vec<String> = shown.iter().map(|&n| cell(measure::carried(&run, n))).collect();
         let stays = measure::sustained_from(&run, &grid, THRESHOLD);
         println!(
@@ -152,16 +160,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let run_seed =
             Stream::PersonaliseRun { method: 0, person: 0, profile: profiles.len(), repeat: 0 }
                 .seed(seed);
-        let mut net = net.clone();
-        let run = personalise(
-            &config.world,
-            &mut net,
-            &[0.6, 0.3, 0.1],
-            preset.faults(),
-            &options,
-            run_seed,
-        )?
-        .at_signals;
+        let taught = TaughtRun {
+            config: &config,
+            learner: Learner::INFER,
+            weights: &[0.6, 0.3, 0.1],
+            person: &person,
+            options: &options,
+        };
+        let run = taught.checkpoints(net.clone(), run_seed)?.at_signals;
         let trace: Vec<String> = [40u64, 80, 95, 113, 135, 160, 226, 320]
             .iter()
             .map(|&n| format!("{n}:{}", cell(measure::carried(&run, n)).trim()))

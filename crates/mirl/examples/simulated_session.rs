@@ -32,9 +32,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let model = PathBuf::from(args.first().ok_or(usage)?);
     let minutes: f64 = args.get(1).ok_or(usage)?.parse()?;
     let learner = match args.get(2).map(String::as_str) {
-        None | Some("a2c") => Learner::A2c,
-        Some("tamer") => Learner::Tamer,
-        Some("infer") => Learner::Infer,
+        None | Some("a2c") => Learner::A2C,
+        Some("tamer") => Learner::TAMER,
+        Some("infer") => Learner::INFER,
         Some(other) => return Err(format!("unknown learner {other}: {usage}").into()),
     };
     let preset = match args.get(3) {
@@ -105,7 +105,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (mut before, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
     let (mut after, after_meta) =
         checkpoint::load(&finished.checkpoint, &config.network_shape(), config.a2c.optimizer)?;
-    let mode = if learner == Learner::Tamer { PolicyMode::Greedy } else { PolicyMode::Stochastic };
+    let mode = if learner == Learner::TAMER { PolicyMode::Greedy } else { PolicyMode::Stochastic };
     let mut eval_config = config.clone();
     eval_config.experiment.eval_episodes = 2000;
     let (b, a) = match &after_meta.preference {

@@ -1,35 +1,64 @@
-//! The learners that personalise a robot from a person's feedback.
+//! The learners that personalise a robot from a person's feedback, by name.
+//!
+//! A learner is its name: `a2c`, `tamer`, `infer`, or one registered by a
+//! crate of its own (`mirl::session::rules::register`, which gives the
+//! name its learning rule). Configs, logs and the command line name
+//! learners; a name this process does not know is refused where it is
+//! read, with the names it does know.
 
 use std::fmt;
 use std::str::FromStr;
+use std::sync::RwLock;
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
-/// Which learner personalises the robot.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Learner {
-    /// A2C whose reward is the credited feedback (the paper's method).
-    A2c,
-    /// Deep TAMER.
-    Tamer,
-    /// Inference of what the person likes: a posterior over their weights
-    /// w, for a robot pre-trained for any preference (issue 10).
-    Infer,
-}
+/// Which learner personalises the robot (a name this process knows).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Learner(&'static str);
+
+/// Names registered beside the built-in ones, in the order registered.
+static REGISTERED: RwLock<Vec<&'static str>> = RwLock::new(Vec::new());
 
 impl Learner {
-    /// Every learner, in order.
-    pub const ALL: [Learner; 3] = [Learner::A2c, Learner::Tamer, Learner::Infer];
+    /// A2C whose reward is the credited feedback (the paper's method).
+    pub const A2C: Learner = Learner("a2c");
+    /// Deep TAMER.
+    pub const TAMER: Learner = Learner("tamer");
+    /// Inference of what the person likes: a posterior over their weights
+    /// w, for a robot pre-trained for any preference (issue 10).
+    pub const INFER: Learner = Learner("infer");
+    /// The built-in learners, in order (each has its rule in
+    /// `session/rules/`).
+    pub const BUILT_IN: [Learner; 3] = [Learner::A2C, Learner::TAMER, Learner::INFER];
 
-    /// Its name in configs, logs and files: `a2c`, `tamer` or `infer`.
+    /// Its name in configs, logs and files.
     pub fn name(self) -> &'static str {
-        match self {
-            Learner::A2c => "a2c",
-            Learner::Tamer => "tamer",
-            Learner::Infer => "infer",
+        self.0
+    }
+
+    /// Whether it is one of the built-in three.
+    pub fn is_built_in(self) -> bool {
+        Learner::BUILT_IN.contains(&self)
+    }
+
+    /// Every learner this process knows: the built-in ones, then those
+    /// registered.
+    pub fn known() -> Vec<Learner> {
+        let registered = REGISTERED.read().unwrap_or_else(std::sync::PoisonError::into_inner);
+        Learner::BUILT_IN.into_iter().chain(registered.iter().map(|&n| Learner(n))).collect()
+    }
+
+    /// Makes `name` known as a learner (the session's rule registry calls
+    /// this when a rule is registered). A name known already is refused.
+    pub(crate) fn register(name: &'static str) -> Result<Learner, LearnerTaken> {
+        let mut registered = REGISTERED.write().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let taken = Learner::BUILT_IN.iter().any(|l| l.0 == name) || registered.contains(&name);
+        if taken || name.is_empty() {
+            return Err(LearnerTaken { name: name.to_string() });
         }
+        registered.push(name);
+        Ok(Learner(name))
     }
 }
 
@@ -39,10 +68,33 @@ impl fmt::Display for Learner {
     }
 }
 
-/// A learner's name this mirl does not know.
+/// A learner's name this process does not know.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("no learner {name:?}: this mirl knows a2c, tamer and infer")]
+#[error("no learner {name:?}: this mirl knows {known}")]
 pub struct UnknownLearner {
+    /// The name given.
+    pub name: String,
+    /// The names known, as a list in words.
+    pub known: String,
+}
+
+impl UnknownLearner {
+    /// `name` is not a learner this process knows.
+    pub fn new(name: &str) -> Self {
+        let names: Vec<&str> = Learner::known().into_iter().map(Learner::name).collect();
+        let known = match names.split_last() {
+            Some((last, rest)) if !rest.is_empty() => format!("{} and {last}", rest.join(", ")),
+            Some((last, _)) => (*last).to_string(),
+            None => String::new(),
+        };
+        Self { name: name.to_string(), known }
+    }
+}
+
+/// A name registered twice (or empty).
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("a learner is named {name:?} already (or the name is empty): give yours another name")]
+pub struct LearnerTaken {
     /// The name given.
     pub name: String,
 }
@@ -51,10 +103,23 @@ impl FromStr for Learner {
     type Err = UnknownLearner;
 
     fn from_str(name: &str) -> Result<Self, Self::Err> {
-        Learner::ALL
+        Learner::known()
             .into_iter()
             .find(|l| l.name() == name)
-            .ok_or_else(|| UnknownLearner { name: name.to_string() })
+            .ok_or_else(|| UnknownLearner::new(name))
+    }
+}
+
+impl Serialize for Learner {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.0)
+    }
+}
+
+impl<'de> Deserialize<'de> for Learner {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        name.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -64,11 +129,26 @@ mod tests {
 
     #[test]
     fn names_parse_back() {
-        for l in Learner::ALL {
+        for l in Learner::BUILT_IN {
             assert_eq!(l.name().parse::<Learner>(), Ok(l));
+            assert!(l.is_built_in());
         }
-        assert!(
-            "Tamer".parse::<Learner>().unwrap_err().to_string().contains("a2c, tamer and infer")
-        );
+        let unknown = "Tamer".parse::<Learner>().unwrap_err().to_string();
+        assert!(unknown.contains("knows a2c, tamer, infer"), "{unknown}");
+    }
+
+    #[test]
+    fn a_registered_name_parses_and_a_taken_one_is_refused() {
+        let toy = Learner::register("learner-test-toy").unwrap();
+        assert_eq!("learner-test-toy".parse::<Learner>(), Ok(toy));
+        assert!(!toy.is_built_in());
+        assert!(Learner::known().contains(&toy));
+        assert!(Learner::register("learner-test-toy").is_err());
+        assert!(Learner::register("tamer").is_err());
+        assert!(Learner::register("").is_err());
+        let json = serde_json::to_string(&toy).unwrap();
+        assert_eq!(json, "\"learner-test-toy\"");
+        assert_eq!(serde_json::from_str::<Learner>(&json).unwrap(), toy);
+        assert!(serde_json::from_str::<Learner>("\"nobody\"").is_err());
     }
 }

@@ -12,11 +12,12 @@
 //!   and how wrongly they say it), [`watching`];
 //! - learners: [`a2c`], [`tamer`], [`infer`] (a posterior over the
 //!   person's weights), [`learner`] (their names), [`checkpoint`],
-//!   [`config`], [`eval`] (and the oracle), [`personalise`] (the inference
-//!   run the personalise study's `infer` rows use);
+//!   [`config`], [`eval`] (and the oracle);
 //! - sessions: [`feedback_log`], [`session`] (a session is its log; the
 //!   [`session::rules::Rule`] seam is what a learner does with it;
-//!   [`session::LiveSession`] is what a front end holds);
+//!   [`session::LiveSession`] is what a front end holds), [`taught`] (a
+//!   simulated person teaching a session, measured at checkpoints: how the
+//!   personalise study measures every row);
 //! - on top: [`bench`](mod@bench), and [`experiment`] (the paper's experiment and the
 //!   studies, the [`experiment::study::Study`] seam, shards and reports).
 //!
@@ -47,11 +48,11 @@ pub mod learner;
 pub mod checkpoint;
 pub mod config;
 pub mod eval;
-pub mod personalise;
 // On top: live sessions and their logs, then the studies (which simulate
 // sessions) and benchmarks.
 pub mod feedback_log;
 pub mod session;
+pub mod taught;
 pub mod bench;
 pub mod experiment;
 

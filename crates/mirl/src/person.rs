@@ -13,9 +13,11 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
+use std::sync::{PoisonError, RwLock};
+
 use crate::credit::{CreditWindow, MAX_DELAY_SECONDS};
 use crate::field::{FieldError, positive, probability};
-use crate::teacher::{Teacher, Transition};
+use crate::teacher::{BinaryTeacher, Teacher, Transition};
 
 /// A reaction delay, in seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -95,11 +97,14 @@ impl Preset {
     }
 }
 
-/// A simulated person of a study: a named preset, or faults of your own.
+/// A simulated person of a study: a named preset, or faults of your own
+/// (and, if you like, a person model other than the binary judge).
 ///
 /// In TOML either a preset's name, `"sparse"`, or a table:
 /// `{ name = "mine", faults = { feedback_probability = 0.3, flip_probability = 0.1,
-/// delay = { kind = "uniform", min = 0.2, max = 2.0 }, step_seconds = 0.25 } }`.
+/// delay = { kind = "uniform", min = 0.2, max = 2.0 }, step_seconds = 0.25 } }`,
+/// with `model = "..."` for a [`PersonModel`] registered beside mirl's
+/// (`binary`, the default, is the paper's judge with those faults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum PersonSpec {
@@ -109,9 +114,20 @@ pub enum PersonSpec {
     Custom {
         /// The name in results.
         name: String,
+        /// The person model (how they judge what they see).
+        #[serde(default = "binary_model", skip_serializing_if = "is_binary_model")]
+        model: String,
         /// The faults.
         faults: HumanFaults,
     },
+}
+
+fn binary_model() -> String {
+    BINARY.name.to_string()
+}
+
+fn is_binary_model(model: &str) -> bool {
+    model == BINARY.name
 }
 
 impl PersonSpec {
@@ -129,6 +145,149 @@ impl PersonSpec {
             PersonSpec::Preset(p) => p.faults(),
             PersonSpec::Custom { faults, .. } => *faults,
         }
+    }
+
+    /// The name of its person model (`binary` for a preset).
+    pub fn model_name(&self) -> &str {
+        match self {
+            PersonSpec::Preset(_) => BINARY.name,
+            PersonSpec::Custom { model, .. } => model,
+        }
+    }
+
+    /// This person, wanting `weights`, every draw from the seeds of `seed`.
+    pub fn build(
+        &self,
+        weights: &[f32],
+        seed: PersonSeeds,
+    ) -> Result<Box<dyn Person>, PersonError> {
+        let model = PersonModel::named(self.model_name())?;
+        let faults = self.faults();
+        Ok((model.build)(PersonSeed { weights, faults, seeds: seed })?)
+    }
+}
+
+/// The seeds of a simulated person's draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PersonSeeds {
+    /// Of their judgement.
+    pub judge: u64,
+    /// Of their faults (silence, slips, delays).
+    pub faults: u64,
+    /// Whether they judge moves too (the teachers study's `judge_moves`;
+    /// a model that has no moves to judge may ignore it).
+    pub judge_moves: bool,
+}
+
+/// What a person model builds a person from.
+#[derive(Debug, Clone, Copy)]
+pub struct PersonSeed<'a> {
+    /// What the person wants.
+    pub weights: &'a [f32],
+    /// Their faults, and the pace steps are shown at.
+    pub faults: HumanFaults,
+    /// The seeds of their draws.
+    pub seeds: PersonSeeds,
+}
+
+/// A kind of simulated person: how they judge what they see. `binary` is
+/// mirl's (the paper's judge with a preset's faults); a model of one's own
+/// is a type implementing [`Person`], a `PersonModel` that builds it and
+/// one call of [`PersonModel::register`], after which a study's person
+/// table may name it (`model = "..."`).
+#[derive(Clone, Copy)]
+pub struct PersonModel {
+    /// Its name in configs.
+    pub name: &'static str,
+    /// One line on how it judges.
+    pub about: &'static str,
+    /// A person of it.
+    pub build: fn(PersonSeed) -> Result<Box<dyn Person>, FieldError>,
+}
+
+impl std::fmt::Debug for PersonModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PersonModel").field("name", &self.name).finish_non_exhaustive()
+    }
+}
+
+/// The paper's judge (the `binary` teacher of the person's weights), with
+/// the person's faults.
+pub const BINARY: PersonModel = PersonModel {
+    name: "binary",
+    about: "approves a pick of a type by how much it is liked (the paper's judge), with faults",
+    build: |seed| {
+        let judge = BinaryTeacher::new(seed.weights, seed.seeds.judge);
+        let judge = if seed.seeds.judge_moves { judge.judging_moves() } else { judge };
+        Ok(Box::new(SimulatedPerson::new(judge, seed.faults, seed.seeds.faults)?))
+    },
+};
+
+/// The person models registered beside [`BINARY`].
+static REGISTERED_MODELS: RwLock<Vec<PersonModel>> = RwLock::new(Vec::new());
+
+impl PersonModel {
+    /// Every model this process knows: [`BINARY`], then those registered.
+    pub fn known() -> Vec<PersonModel> {
+        let registered = REGISTERED_MODELS.read().unwrap_or_else(PoisonError::into_inner);
+        std::iter::once(BINARY).chain(registered.iter().copied()).collect()
+    }
+
+    /// The model named `name`.
+    pub fn named(name: &str) -> Result<PersonModel, PersonError> {
+        let known = Self::known();
+        known.iter().find(|m| m.name == name).copied().ok_or_else(|| {
+            let names: Vec<&str> = known.iter().map(|m| m.name).collect();
+            PersonError::UnknownModel { name: name.to_string(), known: names.join(", ") }
+        })
+    }
+
+    /// Makes this model known by its name in this process. A name taken
+    /// already is refused.
+    pub fn register(self) -> Result<(), PersonError> {
+        let mut registered = REGISTERED_MODELS.write().unwrap_or_else(PoisonError::into_inner);
+        let taken = self.name == BINARY.name || registered.iter().any(|m| m.name == self.name);
+        if taken || self.name.is_empty() {
+            return Err(PersonError::ModelTaken { name: self.name.to_string() });
+        }
+        registered.push(self);
+        Ok(())
+    }
+}
+
+/// A person that could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PersonError {
+    /// The model's name is not known.
+    #[error("no person model {name:?}: this mirl knows {known}")]
+    UnknownModel {
+        /// The name given.
+        name: String,
+        /// The models known.
+        known: String,
+    },
+    /// Registered twice (or with no name).
+    #[error("a person model is named {name:?} already (or the name is empty): give yours another")]
+    ModelTaken {
+        /// The name given.
+        name: String,
+    },
+    /// The model refused its settings.
+    #[error(transparent)]
+    Settings(#[from] FieldError),
+}
+
+impl<P: Person + ?Sized> Person for Box<P> {
+    fn watches_world(&self) -> bool {
+        (**self).watches_world()
+    }
+
+    fn before_step(&mut self, copy: usize, world: &mirl_env::FruitWorld) {
+        (**self).before_step(copy, world);
+    }
+
+    fn watch(&mut self, index: u64, step: &Transition) -> Option<Signal> {
+        (**self).watch(index, step)
     }
 }
 
@@ -164,6 +323,13 @@ pub fn validate_people(people: &[PersonSpec], credit: &CreditWindow) -> Result<(
         credit
             .steps_in_reach(person.faults().step_seconds)
             .map_err(|e| e.within(&format!("{field}.faults")))?;
+        if let Err(e) = PersonModel::named(person.model_name()) {
+            return Err(FieldError::new(
+                format!("{field}.model"),
+                e.to_string(),
+                person.model_name(),
+            ));
+        }
         if people[..i].iter().any(|p| p.name() == person.name()) {
             return Err(FieldError::new(
                 field,

@@ -113,7 +113,7 @@ fn replay_reproduces_the_session(learner: Learner) {
     assert_ne!(start.parameters(), end.parameters());
     assert_eq!(
         meta.phase,
-        format!("teach-{}", if learner == Learner::A2c { "a2c" } else { "tamer" })
+        format!("teach-{}", if learner == Learner::A2C { "a2c" } else { "tamer" })
     );
     // The log holds every step and signal, in time order.
     let log = FeedbackLog::load(&finished.log).unwrap();
@@ -125,12 +125,12 @@ fn replay_reproduces_the_session(learner: Learner) {
 
 #[test]
 fn replay_reproduces_an_a2c_session_bit_for_bit() {
-    replay_reproduces_the_session(Learner::A2c);
+    replay_reproduces_the_session(Learner::A2C);
 }
 
 #[test]
 fn replay_reproduces_a_tamer_session_bit_for_bit() {
-    replay_reproduces_the_session(Learner::Tamer);
+    replay_reproduces_the_session(Learner::TAMER);
 }
 
 #[test]
@@ -138,11 +138,11 @@ fn a_log_replays_into_the_other_learner() {
     let dir = tempdir("other-learner");
     let model = model(&dir, &config(), 1);
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO)).unwrap();
     let t = teach(&mut session, 0.0, 200, None);
     let finished = session.finish(t).unwrap();
     let (a2c, _) = replayed_bytes(&finished.log, &model, None);
-    let (tamer, _) = replayed_bytes(&finished.log, &model, Some(Learner::Tamer));
+    let (tamer, _) = replayed_bytes(&finished.log, &model, Some(Learner::TAMER));
     assert_ne!(a2c, tamer);
     std::fs::remove_dir_all(dir).ok();
 }
@@ -153,7 +153,7 @@ fn a_slow_learner_never_holds_up_the_session_or_loses_a_signal() {
     let model = model(&dir, &config(), 1);
     // 8 ms per record: the learner falls ~5 s behind over 300 steps.
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::from_millis(8)))
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::from_millis(8)))
             .unwrap();
     let began = Instant::now();
     let mut worst = Duration::ZERO;
@@ -194,7 +194,7 @@ fn a_killed_session_resumes_and_still_replays_bit_for_bit() {
     let dir = tempdir("resume");
     let model = model(&dir, &config(), 2);
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO)).unwrap();
     let t = teach(&mut session, 0.0, 130, None);
     session.signal(1.0, t + 0.2).unwrap();
     // Killed: no end, no save; and the process died mid-way through a line.
@@ -234,7 +234,7 @@ fn bad_logs_and_other_models_get_clear_errors() {
     let model = model(&dir, &config, 1);
     let other = self::model(&dir, &config, 9);
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO)).unwrap();
     let t = teach(&mut session, 0.0, 60, None);
     let finished = session.finish(t).unwrap();
     let log_path = finished.log.clone();
@@ -247,7 +247,7 @@ fn bad_logs_and_other_models_get_clear_errors() {
     assert!(err.to_string().contains("another model"), "{err}");
 
     // A new session never overwrites a log.
-    let err = LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO))
+    let err = LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO))
         .err()
         .expect("an existing log is not overwritten");
     assert!(err.to_string().contains("never overwrites"), "{err}");
@@ -300,7 +300,7 @@ fn a_lockstep_session_is_deterministic() {
         std::fs::remove_dir_all(dir).ok();
         (header.config_toml, body.join("\n"), finished.sha256, finished.updates)
     };
-    for learner in [Learner::A2c, Learner::Tamer] {
+    for learner in [Learner::A2C, Learner::TAMER] {
         let first = run(&format!("lockstep-a-{learner:?}"), learner);
         let second = run(&format!("lockstep-b-{learner:?}"), learner);
         assert!(first.3 > 0);
@@ -321,7 +321,7 @@ fn a_version_1_log_still_loads_resumes_and_replays() {
     let config = config();
     let model = model(&dir, &config, 1);
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO)).unwrap();
     let t = teach(&mut session, 0.0, 200, None);
     let finished = session.finish(t + 1.0).unwrap();
     let text = std::fs::read_to_string(&finished.log).unwrap();
@@ -364,7 +364,7 @@ fn replay_reproduces_an_infer_session_bit_for_bit() {
     let model = model(&dir, &config, 1);
     let options = SessionOptions {
         config: config.clone(),
-        ..options(&dir, Learner::Infer, model.clone(), Duration::ZERO)
+        ..options(&dir, Learner::INFER, model.clone(), Duration::ZERO)
     };
     let mut session = LiveSession::start(options).unwrap();
     assert!(session.belief().is_some_and(|b| b.signals() == 0));
@@ -407,7 +407,7 @@ fn replay_reproduces_an_infer_session_bit_for_bit() {
     let preference = meta.preference.unwrap();
     assert_eq!(preference, mean.iter().map(|&w| w as f32).collect::<Vec<_>>());
     // The log replays into a2c too (the robot's observations included what it was told).
-    let (a2c, _) = replayed_bytes(&finished.log, &model, Some(Learner::A2c));
+    let (a2c, _) = replayed_bytes(&finished.log, &model, Some(Learner::A2C));
     assert_ne!(a2c, bytes);
     std::fs::remove_dir_all(dir).ok();
 }
@@ -423,7 +423,7 @@ fn a_version_3_infer_log_replays_as_it_ran() {
     let model = model(&dir, &config, 1);
     let options = SessionOptions {
         config: config.clone(),
-        ..options(&dir, Learner::Infer, model.clone(), Duration::ZERO)
+        ..options(&dir, Learner::INFER, model.clone(), Duration::ZERO)
     };
     let mut session = LiveSession::start(options).unwrap();
     let t = teach(&mut session, 0.0, 400, None);
@@ -461,7 +461,7 @@ fn a_version_3_infer_log_replays_as_it_ran() {
 fn infer_needs_a_robot_pre_trained_for_any_preference() {
     let dir = tempdir("infer-one-hot");
     let model = model(&dir, &config(), 1);
-    let refused = LiveSession::start(options(&dir, Learner::Infer, model, Duration::ZERO));
+    let refused = LiveSession::start(options(&dir, Learner::INFER, model, Duration::ZERO));
     let error = refused.err().unwrap();
     assert!(matches!(error, SessionError::InferNeedsAnyPreference), "{error}");
     assert!(error.to_string().contains("any-preference"), "{error}");
@@ -474,7 +474,7 @@ fn an_infer_session_resumes_with_its_belief_and_replays_bit_for_bit() {
     let config = any_preference_config();
     let model = model(&dir, &config, 2);
     let options =
-        SessionOptions { config, ..options(&dir, Learner::Infer, model.clone(), Duration::ZERO) };
+        SessionOptions { config, ..options(&dir, Learner::INFER, model.clone(), Duration::ZERO) };
     let mut session = LiveSession::start(options).unwrap();
     let t = teach(&mut session, 0.0, 200, None);
     drop(session); // killed: no end, no save
@@ -502,7 +502,7 @@ fn a_frame_is_recorded_when_it_was_displayed_not_when_it_was_computed() {
     let config = config();
     let model = model(&dir, &config, 1);
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO)).unwrap();
     // Nothing computed yet: nothing to record as displayed.
     assert!(!session.displayed(0.1).unwrap());
     let mut t = 0.0;
@@ -570,7 +570,7 @@ fn a_time_a_log_cannot_hold_is_refused_and_the_log_still_reads() {
     let dir = tempdir("bad-time");
     let model = model(&dir, &config(), 1);
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO)).unwrap();
     let t = teach(&mut session, 0.0, 20, None);
     for bad in [f64::NAN, f64::INFINITY, 1.7e308, 2e9] {
         let e = session.signal(1.0, bad).unwrap_err();
@@ -590,7 +590,7 @@ fn the_counts_on_screen_are_the_logs_once_the_frame_is_displayed() {
     let dir = tempdir("on-screen");
     let model = model(&dir, &config(), 1);
     let mut session =
-        LiveSession::start(options(&dir, Learner::A2c, model.clone(), Duration::ZERO)).unwrap();
+        LiveSession::start(options(&dir, Learner::A2C, model.clone(), Duration::ZERO)).unwrap();
     let (mut t, mut episodes, mut picks) = (0.0, 0, 0);
     for _ in 0..300 {
         let shown = session.prepare().unwrap();

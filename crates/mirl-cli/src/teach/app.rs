@@ -551,7 +551,7 @@ mod tests {
 
     #[test]
     fn a_scripted_person_teaches_through_the_screen() {
-        let (dir, model, mut app) = setup("scripted", Learner::A2c);
+        let (dir, model, mut app) = setup("scripted", Learner::A2C);
         let mut terminal = Terminal::new(TestBackend::new(100, 30)).unwrap();
         // 4 steps a second: 8 things shown in the first 2 s.
         assert_eq!(run(&mut app, &mut terminal, 0.0, 2.0), 8);
@@ -626,7 +626,7 @@ mod tests {
         let mut config = smoke();
         config.experiment.pretrain_tasks =
             mirl::config::PretrainTasks::AnyPreference(mirl_env::WeightRange::default());
-        let (dir, _, mut app) = setup_with("infer", Learner::Infer, config);
+        let (dir, _, mut app) = setup_with("infer", Learner::INFER, config);
         let mut terminal = Terminal::new(TestBackend::new(100, 40)).unwrap();
         run(&mut app, &mut terminal, 0.0, 0.5);
         let text = screen(&terminal);
@@ -670,7 +670,7 @@ mod tests {
 
     #[test]
     fn a_small_terminal_is_told_what_size_is_needed() {
-        let (dir, _, mut app) = setup("small", Learner::A2c);
+        let (dir, _, mut app) = setup("small", Learner::A2C);
         let mut terminal = Terminal::new(TestBackend::new(40, 10)).unwrap();
         app.tick(0.0).unwrap();
         terminal.draw(|f| app.draw(f, 0.0)).unwrap();
@@ -705,7 +705,7 @@ mod tests {
 
     #[test]
     fn the_pace_stays_within_bounds() {
-        let (dir, _, mut app) = setup("pace", Learner::Tamer);
+        let (dir, _, mut app) = setup("pace", Learner::TAMER);
         for i in 0..20 {
             app.key(press(KeyCode::Left), f64::from(i) * 0.01).unwrap();
         }

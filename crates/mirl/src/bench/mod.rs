@@ -455,7 +455,7 @@ pub fn signal_compute(
     }
     let toml = config.to_toml();
     let mut learners = Vec::new();
-    for kind in Learner::ALL {
+    for kind in Learner::BUILT_IN {
         let fresh = || -> Result<SessionLearner, crate::session::SessionError> {
             let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 0)?;
             let path = std::path::Path::new("bench");

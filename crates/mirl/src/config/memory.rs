@@ -266,7 +266,7 @@ fn personalise_runs(config: &Config) -> f64 {
         .learners
         .iter()
         .map(|&l| {
-            if l == Learner::Infer {
+            if l == Learner::INFER {
                 p.explorations.len() * p.presets.len()
             } else {
                 p.fine_tuning_presets.len()

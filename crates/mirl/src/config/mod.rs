@@ -116,8 +116,8 @@ impl Config {
     /// personalise study measures it best), else `a2c` (the paper's).
     pub fn default_learner(&self) -> crate::learner::Learner {
         match self.experiment.pretrain_tasks {
-            PretrainTasks::AnyPreference(_) => crate::learner::Learner::Infer,
-            PretrainTasks::OneHot => crate::learner::Learner::A2c,
+            PretrainTasks::AnyPreference(_) => crate::learner::Learner::INFER,
+            PretrainTasks::OneHot => crate::learner::Learner::A2C,
         }
     }
 

@@ -73,7 +73,7 @@ pub struct PersonaliseConfig {
 impl Default for PersonaliseConfig {
     fn default() -> Self {
         Self {
-            learners: vec![Learner::Infer, Learner::A2c, Learner::Tamer],
+            learners: vec![Learner::INFER, Learner::A2C, Learner::TAMER],
             explorations: vec![Exploration::Thompson, Exploration::Exploit],
             presets: Preset::ALL.iter().map(|&p| PersonSpec::Preset(p)).collect(),
             fine_tuning_presets: vec![PersonSpec::Preset(Preset::Attentive)],
@@ -156,7 +156,7 @@ impl PersonaliseConfig {
         seeds_fit(self.first_seed, self.seeds)?;
         self.credit.validate().map_err(|e| e.within("credit"))?;
         validate_people(&self.presets, &self.credit)?;
-        if self.learners.iter().any(|&l| l != Learner::Infer) {
+        if self.learners.iter().any(|&l| l != Learner::INFER) {
             not_empty("fine_tuning_presets", &self.fine_tuning_presets)?;
             validate_people(&self.fine_tuning_presets, &self.credit)
                 .map_err(|e| rename(e, "presets", "fine_tuning_presets"))?;

@@ -68,7 +68,7 @@ pub struct TeachersConfig {
 impl Default for TeachersConfig {
     fn default() -> Self {
         Self {
-            learners: vec![Learner::A2c, Learner::Tamer],
+            learners: vec![Learner::A2C, Learner::TAMER],
             starts: vec![Start::Pretrained, Start::Scratch],
             presets: Preset::ALL.iter().map(|&p| PersonSpec::Preset(p)).collect(),
             judge_moves: false,
@@ -91,11 +91,12 @@ impl TeachersConfig {
     /// Checks every field; the error names it relative to the section.
     pub fn validate(&self) -> Result<(), FieldError> {
         not_empty("learners", &self.learners)?;
-        if self.learners.contains(&Learner::Infer) {
+        if self.learners.iter().any(|l| ![Learner::A2C, Learner::TAMER].contains(l)) {
             return Err(FieldError::new(
                 "learners",
-                "a2c or tamer: the infer learner needs a robot pre-trained for any preference, \
-                 and `mirl exp personalise` is its study",
+                "a2c or tamer: this study trains them on many people at once, by loops of their \
+                 own; the infer learner (it needs a robot pre-trained for any preference) and \
+                 learners registered beside mirl's run in `mirl exp personalise`",
                 &self.learners,
             ));
         }
@@ -124,7 +125,7 @@ mod tests {
     use crate::person::{Delay, HumanFaults};
 
     fn with_person(faults: HumanFaults) -> TeachersConfig {
-        let presets = vec![PersonSpec::Custom { name: "p".into(), faults }];
+        let presets = vec![PersonSpec::Custom { name: "p".into(), model: "binary".into(), faults }];
         TeachersConfig { presets, ..TeachersConfig::default() }
     }
 

@@ -82,6 +82,10 @@ pub enum ExperimentError {
     Train(#[from] TrainError),
     #[error(transparent)]
     Session(#[from] crate::session::SessionError),
+    #[error(transparent)]
+    Taught(#[from] crate::taught::TaughtError),
+    #[error(transparent)]
+    Person(#[from] crate::person::PersonError),
     #[error("cannot write the results as JSON: {0}")]
     Results(#[from] serde_json::Error),
     #[error("cannot draw {path}: {reason}")]

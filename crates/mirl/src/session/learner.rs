@@ -95,8 +95,8 @@ pub struct SessionLearner {
     path: PathBuf,
     config: Config,
     config_toml: String,
-    /// The built-in learner it runs (none: a rule given from outside).
-    kind: Option<Learner>,
+    /// The learner it runs.
+    kind: Learner,
     learner_seed: u64,
     world: FruitWorld,
     obs: Vec<f32>,
@@ -121,11 +121,6 @@ impl SessionLearner {
         learner_seed: u64,
         net: FusedMlp,
     ) -> Result<Self, SessionError> {
-        // Only a2c fine-tuning reads the schedule (a pre-trained robot's
-        // config may say `linear`: the other learners do not care).
-        if kind == Learner::A2c && config.a2c.lr_schedule == LrSchedule::Linear {
-            return Err(SessionError::LinearSchedule);
-        }
         Self::with_rules(path, config, config_toml, kind, learner_seed, net, LOG_VERSION)
     }
 
@@ -142,28 +137,15 @@ impl SessionLearner {
     ) -> Result<Self, SessionError> {
         fits(&config, &net)?;
         let rule = rules::for_learner(kind, &config, net, learner_seed, version)?;
-        Self::around(path, config, config_toml, Some(kind), learner_seed, rule)
-    }
-
-    /// A learner for a new session of `config` whose learning is `rule`:
-    /// a learner of one's own, not one of the built-in three (its name is
-    /// `rule.name()`). The network must have the config's shape.
-    pub fn with_rule(
-        path: &Path,
-        config: Config,
-        config_toml: String,
-        learner_seed: u64,
-        rule: Box<dyn Rule>,
-    ) -> Result<Self, SessionError> {
         fits(&config, rule.network())?;
-        Self::around(path, config, config_toml, None, learner_seed, rule)
+        Self::around(path, config, config_toml, kind, learner_seed, rule)
     }
 
     fn around(
         path: &Path,
         config: Config,
         config_toml: String,
-        kind: Option<Learner>,
+        kind: Learner,
         learner_seed: u64,
         rule: Box<dyn Rule>,
     ) -> Result<Self, SessionError> {
@@ -383,13 +365,13 @@ impl SessionLearner {
         Ok(checkpoint::to_bytes(path, self.network(), &meta)?)
     }
 
-    /// `a2c`, `tamer`, `infer`, or the name of a rule given from outside.
+    /// `a2c`, `tamer`, `infer`, or the name of a learner registered.
     pub fn kind_name(&self) -> &str {
-        self.rule.name()
+        self.kind.name()
     }
 
-    /// The built-in learner (none for a rule given from outside).
-    pub fn kind(&self) -> Option<Learner> {
+    /// The learner it runs.
+    pub fn kind(&self) -> Learner {
         self.kind
     }
 
@@ -533,7 +515,7 @@ mod tests {
         let config = Config::default();
         let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 1).unwrap();
         let toml = config.to_toml();
-        SessionLearner::new(Path::new("t.jsonl"), config, toml, Learner::A2c, 2, net).unwrap()
+        SessionLearner::new(Path::new("t.jsonl"), config, toml, Learner::A2C, 2, net).unwrap()
     }
 
     fn ready(l: &SessionLearner) -> Vec<bool> {
@@ -640,7 +622,7 @@ mod tests {
         // A new session refuses `linear` outright.
         let net = FusedMlp::new(config.network_shape(), config.a2c.optimizer, 1).unwrap();
         let toml = config.to_toml();
-        let refused = SessionLearner::new(Path::new("n.jsonl"), config, toml, Learner::A2c, 2, net);
+        let refused = SessionLearner::new(Path::new("n.jsonl"), config, toml, Learner::A2C, 2, net);
         assert!(matches!(refused, Err(SessionError::LinearSchedule)));
     }
 }

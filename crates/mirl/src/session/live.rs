@@ -292,10 +292,7 @@ impl LiveSession {
         part: u64,
         delay: Duration,
     ) -> Result<Self, SessionError> {
-        // A live session runs a built-in learner (its log names it).
-        let kind = learner.kind().ok_or_else(|| crate::learner::UnknownLearner {
-            name: learner.kind_name().to_string(),
-        })?;
+        let kind = learner.kind();
         let world = learner.world().clone();
         let obs = world.observation();
         let policy = learner.policy();
@@ -469,7 +466,7 @@ impl LiveSession {
     /// What an `infer` robot is told this episode: a draw from the latest
     /// posterior (Thompson) or its mean. None for the other learners.
     fn tell(&mut self) -> Result<Option<Vec<f32>>, SessionError> {
-        if self.kind != Learner::Infer {
+        if self.kind != Learner::INFER {
             return Ok(None);
         }
         if self.lockstep {

@@ -193,7 +193,7 @@ mod tests {
 
     #[test]
     fn a_simulated_person_teaches_each_learner_through_its_records() {
-        for kind in [Learner::A2c, Learner::Tamer, Learner::Infer] {
+        for kind in [Learner::A2C, Learner::TAMER, Learner::INFER] {
             let (points, l) = run(kind, None);
             // It stops where told, after signals 1, 2, ..., 60 in order.
             assert_eq!(points.len(), 60, "{kind}");
@@ -203,18 +203,49 @@ mod tests {
             assert!(l.updates() > 0, "{kind}");
         }
         // The infer learner has learnt what the person likes.
-        let (_, l) = run(Learner::Infer, None);
+        let (_, l) = run(Learner::INFER, None);
         let liked = l.belief().unwrap().liked();
         assert!(liked[0] > 0.9 && liked[2] < 0.2, "{liked:?}");
         // Same seeds, same run.
-        assert_eq!(run(Learner::A2c, None).0, run(Learner::A2c, None).0);
+        assert_eq!(run(Learner::A2C, None).0, run(Learner::A2C, None).0);
+    }
+
+    #[test]
+    fn an_infer_robot_is_told_a_draw_or_the_mean_as_exploration_says() {
+        let told = |exploration| {
+            let mut l = learner(Learner::INFER);
+            let prior_mean: Vec<f32> =
+                l.belief().unwrap().mean().iter().map(|&v| v as f32).collect();
+            let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
+            let person = SimulatedPerson::new(judge, Preset::Ideal.faults(), 4).unwrap();
+            let clock = SimulatedClock { keep_records: true, ..test_clock() };
+            let records =
+                simulate(&mut l, person, clock, exploration, |_, p| Ok((p.signals < 30, None)))
+                    .unwrap();
+            let told: Vec<Vec<f32>> = records
+                .iter()
+                .filter_map(|r| match r {
+                    Record::Episode { told, .. } => told.clone(),
+                    _ => None,
+                })
+                .collect();
+            (prior_mean, told)
+        };
+        let (prior_mean, exploit) = told(Exploration::Exploit);
+        let (_, thompson) = told(Exploration::Thompson);
+        assert!(exploit.len() > 3 && thompson.len() > 3, "{} {}", exploit.len(), thompson.len());
+        // Exploiting, the first episode is told the prior's mean; drawing,
+        // a particle, and another one each episode.
+        assert_eq!(exploit[0], prior_mean);
+        assert_ne!(thompson[0], prior_mean);
+        assert!(thompson.windows(2).all(|w| w[0] != w[1]));
     }
 
     #[test]
     fn a_silence_model_reads_the_picks_no_signal_spoke_about() {
         // The sparse person says nothing about most picks.
         let silence = crate::infer::Silence { after_approval: 0.7, after_disapproval: 0.6 };
-        let mut l = learner_with(Learner::Infer, Some(silence));
+        let mut l = learner_with(Learner::INFER, Some(silence));
         let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
         let person = SimulatedPerson::new(judge, Preset::Sparse.faults(), 4).unwrap();
         let clock = test_clock();
@@ -223,17 +254,17 @@ mod tests {
         let belief = l.belief().unwrap();
         assert!(belief.silences() > 10, "{}", belief.silences());
         // Without the model the same session reads none.
-        let (_, plain) = run(Learner::Infer, None);
+        let (_, plain) = run(Learner::INFER, None);
         assert_eq!(plain.belief().unwrap().silences(), 0);
     }
 
     #[test]
     fn a_new_person_takes_over_where_asked() {
-        let (_, l) = run(Learner::Infer, Some(20));
+        let (_, l) = run(Learner::INFER, Some(20));
         let liked = l.belief().unwrap().liked();
         // 20 signals one way, 40 the other: blueberries now look liked
         // more than before, strawberries less.
-        let (_, fixed) = run(Learner::Infer, None);
+        let (_, fixed) = run(Learner::INFER, None);
         let before = fixed.belief().unwrap().liked();
         assert!(liked[2] > before[2] && liked[0] < before[0], "{liked:?} vs {before:?}");
     }

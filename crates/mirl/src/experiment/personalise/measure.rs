@@ -21,7 +21,7 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::personalise::Checkpoint;
+use crate::taught::Checkpoint;
 
 /// The share of the oracle that counts as personalised.
 pub const THRESHOLD: f64 = 0.9;

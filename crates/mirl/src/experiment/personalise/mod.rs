@@ -9,12 +9,12 @@
 //! (the spec's `paper`, `dislike`, held-out random ones, and
 //! `changes-mind`) and each repeat, one person teaches it and the robot is
 //! evaluated against the oracle of the person's weights at every
-//! checkpoint of the grid (every signal up to 40, then geometric). `infer`
-//! runs in [`crate::personalise::personalise`] and is evaluated told the
-//! posterior mean, beside the exact planner told the same mean; `a2c` and
-//! `tamer` learn as in `mirl teach` ([`crate::session::simulate`] feeds a
-//! simulated person's records to the session's learner) with the robot
-//! told the prior's mean, as it knows nothing of the person.
+//! checkpoint of the grid (every signal up to 40, then geometric). Every
+//! row learns as in `mirl teach`: [`crate::taught::TaughtRun`] feeds a
+//! simulated person's records to the session's learner on a scripted
+//! clock. `infer` is evaluated told the posterior mean, beside the exact
+//! planner told the same mean; `a2c` and `tamer` with the robot told the
+//! prior's mean, as it knows nothing of the person.
 //!
 //! Every run draws from a seed of its own ([`Stream::PersonaliseRun`]: the
 //! robot, the learner, the person, the profile and the repeat), so no two
@@ -40,7 +40,6 @@ use super::phase::{Phase, fresh_network, train_phase, write_phase};
 use super::shard;
 use super::study::{Running, Study};
 use super::{ExperimentError, Progress, parallel_map, write_file};
-use crate::a2c::LrSchedule;
 use crate::checkpoint;
 use crate::config::{Config, PretrainTasks};
 use crate::eval::PolicyMode;
@@ -49,13 +48,9 @@ use crate::field::FieldError;
 use crate::infer::Exploration;
 use crate::learner::Learner;
 use crate::nn::FusedMlp;
-use crate::person::{PersonSpec, SimulatedPerson};
-use crate::personalise::{
-    Checkpoint, InferOptions, Judged, LastEvaluation, Measured, Schedule, personalise,
-};
-use crate::session::{SessionError, SessionLearner, SimulatedClock, simulate};
+use crate::person::PersonSpec;
 use crate::streams::Stream;
-use crate::teacher::BinaryTeacher;
+use crate::taught::{Checkpoint, InferOptions, Judged, Measured, TaughtRun};
 
 /// The weights the `changes-mind` person switches to (the spec's example).
 pub const CHANGED_MIND: [f32; 3] = [0.1, 0.3, 0.6];
@@ -97,18 +92,19 @@ impl Method {
     /// Its name in tables and figures.
     pub fn label(&self) -> String {
         match (self.learner, self.exploration) {
-            (Learner::Infer, Some(Exploration::Thompson)) => "infer, Thompson".into(),
-            (Learner::Infer, Some(Exploration::Exploit)) => "infer, exploit the mean".into(),
-            (Learner::Infer, None) => "infer".into(),
-            (Learner::A2c, _) => "a2c fine-tuning (paper)".into(),
-            (Learner::Tamer, _) => "Deep TAMER".into(),
+            (Learner::INFER, Some(Exploration::Thompson)) => "infer, Thompson".into(),
+            (Learner::INFER, Some(Exploration::Exploit)) => "infer, exploit the mean".into(),
+            (Learner::INFER, None) => "infer".into(),
+            (Learner::A2C, _) => "a2c fine-tuning (paper)".into(),
+            (Learner::TAMER, _) => "Deep TAMER".into(),
+            (learner, _) => learner.name().into(),
         }
     }
 
     /// Its name in CSV files: `infer-thompson`, `infer-exploit`, `a2c`, `tamer`.
     pub fn slug(&self) -> String {
         match self.exploration {
-            Some(e) if self.learner == Learner::Infer => {
+            Some(e) if self.learner == Learner::INFER => {
                 format!("infer-{}", if e == Exploration::Thompson { "thompson" } else { "exploit" })
             }
             _ => self.learner.name().to_string(),
@@ -117,7 +113,7 @@ impl Method {
 
     /// Whether it has a belief a planner can be told (`infer`).
     pub fn infers(&self) -> bool {
-        self.learner == Learner::Infer
+        self.learner == Learner::INFER
     }
 }
 
@@ -126,7 +122,7 @@ fn methods(config: &Config) -> Vec<Method> {
     let p = &config.personalise;
     let mut out = Vec::new();
     for &learner in &p.learners {
-        if learner == Learner::Infer {
+        if learner == Learner::INFER {
             out.extend(p.explorations.iter().map(|&e| Method { learner, exploration: Some(e) }));
         } else {
             out.push(Method { learner, exploration: None });
@@ -598,23 +594,14 @@ fn run_seeds(
             eval_copies: config.a2c.copies,
             change_of_mind: profile.change.clone(),
         };
-        let person = &job.person;
-        let mut net = robots[s].net.clone();
-        let measured = match job.method.learner {
-            Learner::Infer => personalise(
-                &config.world,
-                &mut net,
-                &profile.weights,
-                person.faults(),
-                &options,
-                run_seed,
-            )?,
-            learner => {
-                let weights = &profile.weights;
-                let run = SessionRun { config, learner, weights, person, options: &options };
-                run.checkpoints(net, run_seed)?
-            }
+        let run = TaughtRun {
+            config,
+            learner: job.method.learner,
+            weights: &profile.weights,
+            person: &job.person,
+            options: &options,
         };
+        let measured = run.checkpoints(robots[s].net.clone(), run_seed)?;
         let result = run_result(job, profile, measured, &grid);
         let finished = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
         progress.runs_done(finished, jobs.len());
@@ -1031,106 +1018,13 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
     rows
 }
 
-/// A person teaching the `a2c` or `tamer` learner of a live session, as
-/// `mirl teach` would run it (the `[session]` settings, the study's credit
-/// window, a constant learning rate: a session has no end to decay to), the
-/// robot told the prior's mean throughout.
-struct SessionRun<'a> {
-    config: &'a Config,
-    learner: Learner,
-    weights: &'a [f32],
-    person: &'a PersonSpec,
-    options: &'a InferOptions,
-}
-
-impl SessionRun<'_> {
-    /// The robot at each of the study's checkpoints, every draw from the
-    /// run seed `seed` (the person's streams as an `infer` run's). A
-    /// network that has not changed since the last checkpoint (nor what
-    /// the person wants) keeps that evaluation.
-    fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Measured, ExperimentError> {
-        let p = &self.config.personalise;
-        let mut config = self.config.clone();
-        config.session.credit = p.credit;
-        config.a2c.lr_schedule = LrSchedule::Constant;
-        config.tasks.preferences = self.weights.to_vec();
-        let prior = p.infer.prior;
-        let told = vec![(prior.low + prior.high) / 2.0; config.world.fruit_type_count()];
-        let toml = config.to_toml();
-        let learner_seed = Stream::InferPosterior.seed(seed);
-        let path = Path::new("personalise");
-        let mut session = SessionLearner::new(path, config, toml, self.learner, learner_seed, net)?;
-        let faults = self.person.faults();
-        let judge = BinaryTeacher::new(self.weights, Stream::InferJudge.seed(seed));
-        let person = SimulatedPerson::new(judge, faults, Stream::InferFaults.seed(seed))?;
-        let clock = SimulatedClock {
-            step_seconds: faults.step_seconds,
-            max_steps: p.max_steps,
-            env_seed: Stream::InferEnv.seed(seed),
-            acting_seed: Stream::InferActing.seed(seed),
-            keep_records: false,
-        };
-        let mode = if self.learner == Learner::Tamer {
-            PolicyMode::Greedy
-        } else {
-            PolicyMode::Stochastic
-        };
-        let world = &self.config.world;
-        let mut wants = self.weights.to_vec();
-        let step_seconds = faults.step_seconds;
-        let mut last = LastEvaluation::default();
-        let mut measure = |net: &FusedMlp, version: u64, wants: &[f32], signals, steps| {
-            last.get_or(version, wants, signals, steps, step_seconds, || {
-                let judged = Judged { world, weights: wants, told: &told, mode };
-                judged.checkpoint(
-                    &mut net.clone(),
-                    self.options,
-                    seed,
-                    signals,
-                    steps,
-                    step_seconds,
-                )
-            })
-        };
-        let mut schedule = Schedule::new(self.options, step_seconds);
-        let start = session.updates();
-        schedule.due(0, 0, |g, s| measure(session.network(), start, &wants, g, s))?;
-        let mut failed = None;
-        simulate(&mut session, person, clock, Exploration::Thompson, |learner, point| {
-            let mut changed = None;
-            if let Some((after, new)) = &self.options.change_of_mind
-                && point.signal
-                && point.signals == *after
-            {
-                wants.clone_from(new);
-                let judge = BinaryTeacher::new(&wants, Stream::InferJudgeChanged.seed(seed));
-                let faults_seed = Stream::InferFaultsChanged.seed(seed);
-                changed = Some(SimulatedPerson::new(judge, faults, faults_seed)?);
-            }
-            let (network, version) = (learner.network(), learner.updates());
-            if let Err(e) = schedule
-                .due(point.signals, point.steps, |g, s| measure(network, version, &wants, g, s))
-            {
-                failed = Some(e);
-                return Ok::<_, SessionError>((false, None));
-            }
-            Ok((schedule.pending(), changed))
-        })?;
-        match failed {
-            Some(e) => Err(e.into()),
-            None => Ok(schedule.measured),
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::credit::CreditWindow;
     use crate::infer::InferConfig;
-    use crate::nn::{MlpShape, OptimizerConfig};
+    use crate::nn::OptimizerConfig;
     use crate::person::Preset;
-    use mirl_env::WorldConfig;
 
     #[test]
     fn two_profiles_a_person_approves_alike_get_runs_of_their_own() {
@@ -1138,10 +1032,8 @@ mod tests {
         // strawberry always, an apple half the time, a blueberry never, for
         // both. Seeded by the robot alone (as before issue 23), their runs
         // are one run twice; seeded by their own streams, they differ.
-        let world =
-            WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
-        let shape = MlpShape { obs_len: world.observation_len(), hidden: vec![16], actions: 5 };
-        let net = FusedMlp::new(shape, OptimizerConfig::default(), 3).unwrap();
+        let config = crate::taught::tests::tiny_config();
+        let net = FusedMlp::new(config.network_shape(), OptimizerConfig::default(), 3).unwrap();
         let options = InferOptions {
             infer: InferConfig { particles: 256, ..InferConfig::default() },
             window: CreditWindow::default(),
@@ -1158,10 +1050,16 @@ mod tests {
             let p = |w: &[f32]| crate::infer::approval_probability(w, k);
             assert!((p(&a) - p(&b)).abs() < 1e-6);
         }
-        let faults = Preset::Attentive.faults();
+        let person = PersonSpec::Preset(Preset::Attentive);
         let run = |w: &[f32], seed: u64| {
-            let measured =
-                personalise(&world, &mut net.clone(), w, faults, &options, seed).unwrap();
+            let run = TaughtRun {
+                config: &config,
+                learner: Learner::INFER,
+                weights: w,
+                person: &person,
+                options: &options,
+            };
+            let measured = run.checkpoints(net.clone(), seed).unwrap();
             // What the person and the posterior did: when each signal came, what it believed.
             let trace: Vec<(u64, Vec<f64>)> =
                 measured.at_signals.iter().map(|c| (c.steps, c.believed.clone())).collect();
@@ -1171,7 +1069,7 @@ mod tests {
         let robot = 4;
         assert_eq!(run(&a, robot), run(&b, robot), "the old seeding replays one run");
         let job = |profile| Job {
-            method: Method { learner: Learner::Infer, exploration: Some(Exploration::Thompson) },
+            method: Method { learner: Learner::INFER, exploration: Some(Exploration::Thompson) },
             method_index: 0,
             person: PersonSpec::Preset(Preset::Attentive),
             person_index: 1,

@@ -28,10 +28,9 @@ use crate::field::FieldError;
 use crate::learner::Learner;
 use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
 use crate::nn::FusedMlp;
-use crate::person::SimulatedPerson;
+use crate::person::PersonSeeds;
 use crate::streams::Stream;
 use crate::tamer::DeepTamer;
-use crate::teacher::BinaryTeacher;
 use crate::train_log::{TrainLog, TrainOptions};
 use crate::watching::FeedbackOptions;
 
@@ -131,11 +130,12 @@ fn run_one(
     let mut env = VecEnv::new(&config.world, tasks, copies, env_seed)?;
     let mut people = (0..copies)
         .map(|copy| {
-            let judge_seed = Stream::StudyJudge { person: p, copy }.seed(job.seed);
-            let judge = BinaryTeacher::new(&config.tasks.preferences, judge_seed);
-            let judge = if t.judge_moves { judge.judging_moves() } else { judge };
-            let faults_seed = Stream::StudyFaults { person: p, copy }.seed(job.seed);
-            SimulatedPerson::new(judge, person.faults(), faults_seed)
+            let seeds = PersonSeeds {
+                judge: Stream::StudyJudge { person: p, copy }.seed(job.seed),
+                faults: Stream::StudyFaults { person: p, copy }.seed(job.seed),
+                judge_moves: t.judge_moves,
+            };
+            person.build(&config.tasks.preferences, seeds)
         })
         .collect::<Result<Vec<_>, _>>()?;
     let feedback = FeedbackOptions { window: t.credit, step_seconds: person.faults().step_seconds };
@@ -152,17 +152,13 @@ fn run_one(
     };
     let learner_seed = Stream::StudyLearner { person: p }.seed(job.seed);
     let (mut net, log): (FusedMlp, TrainLog) = match job.learner {
-        Learner::A2c => {
+        Learner::A2C => {
             let mut a2c = A2c::new(config.a2c.clone(), net, learner_seed);
             let log =
                 a2c.train_from_people(&mut env, &mut people, feedback, options, &mut |_| {})?;
             (a2c.into_model(), log)
         }
-        Learner::Infer => {
-            // Refused by `TeachersConfig::validate`.
-            return Err(FieldError::new("teachers.learners", "a2c or tamer", "infer").into());
-        }
-        Learner::Tamer => {
+        Learner::TAMER => {
             if job.start == Start::Pretrained {
                 let head_seed = Stream::StudyTamerHead { person: p }.seed(job.seed);
                 net.reinitialise_actor_head(head_seed, 0.01);
@@ -170,6 +166,10 @@ fn run_one(
             let mut tamer = DeepTamer::new(t.tamer.clone(), net, learner_seed)?;
             let log = tamer.train(&mut env, &mut people, feedback, options, &mut |_| {})?;
             (tamer.into_network(), log)
+        }
+        other => {
+            // Refused by `TeachersConfig::validate`.
+            return Err(FieldError::new("teachers.learners", "a2c or tamer", other).into());
         }
     };
     let name =

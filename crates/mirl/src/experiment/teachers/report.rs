@@ -147,7 +147,7 @@ where
         .draw()
         .map_err(|e| e.to_string())?;
     for (i, row) in r.rows.iter().enumerate() {
-        let colour = if row.learner == Learner::A2c {
+        let colour = if row.learner == Learner::A2C {
             RGBColor(230, 120, 20)
         } else {
             RGBColor(40, 100, 200)

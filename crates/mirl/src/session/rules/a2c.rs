@@ -2,12 +2,26 @@
 //! A2C learns from `n_steps` steps as soon as their credit is final and
 //! the next step's value is known.
 
-use super::{IsFinal, Rule, ShownSteps};
-use crate::a2c::{A2c, A2cConfig};
+use super::{IsFinal, Rule, RuleEntry, ShownSteps};
+use crate::a2c::{A2c, A2cConfig, LrSchedule};
 use crate::config::Config;
 use crate::credit::Credit;
 use crate::nn::{ActorCritic, FusedMlp};
 use crate::rollout::HeldStep;
+use crate::session::SessionError;
+
+pub const ENTRY: RuleEntry = RuleEntry {
+    name: "a2c",
+    about: "A2C whose reward is the credited feedback (the paper's method)",
+    build: |seed| {
+        // Only a2c fine-tuning reads the schedule (a pre-trained robot's
+        // config may say `linear`: the other learners do not care).
+        if seed.config.a2c.lr_schedule == LrSchedule::Linear {
+            return Err(SessionError::LinearSchedule);
+        }
+        Ok(Box::new(A2cRule::new(seed.config, seed.net, seed.learner_seed)))
+    },
+};
 
 pub struct A2cRule(A2c<FusedMlp>);
 
@@ -19,10 +33,6 @@ impl A2cRule {
 }
 
 impl Rule for A2cRule {
-    fn name(&self) -> &str {
-        "a2c"
-    }
-
     fn value(&mut self, obs: &[f32]) -> f32 {
         self.0.model_mut().forward(obs).1[0]
     }

@@ -2,7 +2,7 @@
 //! person's weights w learns from each signal whose window credits a pick,
 //! and from the silence after a pick no signal spoke of.
 
-use super::{IsFinal, Rule, ShownSteps};
+use super::{IsFinal, Rule, RuleEntry, ShownSteps};
 use crate::config::{Config, PretrainTasks};
 use crate::credit::Credit;
 use crate::infer::{Posterior, credit_picks};
@@ -10,6 +10,12 @@ use crate::nn::FusedMlp;
 use crate::rollout::HeldStep;
 use crate::session::SessionError;
 use crate::streams::Stream;
+
+pub const ENTRY: RuleEntry = RuleEntry {
+    name: "infer",
+    about: "a posterior over the person's weights, for a robot pre-trained for any preference",
+    build: |seed| Ok(Box::new(InferRule::new(seed.config, seed.net, seed.learner_seed)?)),
+};
 
 pub struct InferRule {
     net: FusedMlp,
@@ -30,10 +36,6 @@ impl InferRule {
 }
 
 impl Rule for InferRule {
-    fn name(&self) -> &str {
-        "infer"
-    }
-
     fn stepped(&mut self, _: u64, _: &mut HeldStep, _: &[f32], _: bool) -> u64 {
         0
     }

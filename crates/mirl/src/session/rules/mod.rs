@@ -1,22 +1,24 @@
 //! A session's learning rules: what a learner makes of the steps a person
 //! saw and the signals they gave. The session ([`super::SessionLearner`])
 //! keeps the steps, when each was on screen and the credit window; a
-//! [`Rule`] learns. `a2c`, `tamer` and `infer` are one file each here; a
-//! new learner is one more file and one line in [`for_learner`] (or, from
-//! outside the crate, a `Box<dyn Rule>` given to
-//! [`super::SessionLearner::with_rule`]).
+//! [`Rule`] learns. `a2c`, `tamer` and `infer` are one file each here,
+//! listed in [`BUILT_IN`]; a learner of one's own (from outside the crate)
+//! is a file with a [`RuleEntry`] and one call of [`register`], after
+//! which its name works wherever a learner is named: a session, its log's
+//! replay, a study's config.
 
 mod a2c;
 mod infer;
 mod tamer;
 
 use std::collections::VecDeque;
+use std::sync::RwLock;
 
 use super::SessionError;
 use crate::config::Config;
 use crate::credit::Credit;
 use crate::infer::Posterior;
-use crate::learner::Learner;
+use crate::learner::{Learner, LearnerTaken, UnknownLearner};
 use crate::nn::FusedMlp;
 use crate::rollout::HeldStep;
 
@@ -64,9 +66,6 @@ pub fn let_go_final(
 /// often) the network or belief changed, which the session counts as
 /// updates (the policy's version).
 pub trait Rule: Send {
-    /// Its name in logs and checkpoints (`a2c`, `tamer`, `infer`, ...).
-    fn name(&self) -> &str;
-
     /// The value of the state `obs` a step is about to leave (`a2c`
     /// bootstraps from it; the others need none).
     fn value(&mut self, _obs: &[f32]) -> f32 {
@@ -103,18 +102,85 @@ pub trait Rule: Send {
     }
 }
 
-/// The rule of a built-in learner for a session of `config`, from the
-/// pre-trained `net`, as log format `version` ran it.
+/// What a rule is built from: the session's config, the pre-trained
+/// network, the learner's seed and the log format the session follows.
+pub struct RuleSeed<'a> {
+    /// The session's config (its `[session]` settings among them).
+    pub config: &'a Config,
+    /// The pre-trained network (its shape is the config's).
+    pub net: FusedMlp,
+    /// The seed every draw of the rule comes from.
+    pub learner_seed: u64,
+    /// The log format the session follows (see `feedback_log::LOG_VERSION`).
+    pub version: u32,
+}
+
+/// A learner: its name and how its rule is built.
+#[derive(Clone, Copy)]
+pub struct RuleEntry {
+    /// Its name in configs, logs and on the command line.
+    pub name: &'static str,
+    /// One line on what it does (`mirl teach --help` and errors list it).
+    pub about: &'static str,
+    /// Its rule for a session.
+    pub build: fn(RuleSeed) -> Result<Box<dyn Rule>, SessionError>,
+}
+
+impl std::fmt::Debug for RuleEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RuleEntry").field("name", &self.name).finish_non_exhaustive()
+    }
+}
+
+/// The built-in learners' rules, one line each.
+pub const BUILT_IN: [RuleEntry; 3] = [a2c::ENTRY, tamer::ENTRY, infer::ENTRY];
+
+/// The rules registered from outside the crate.
+static REGISTERED: RwLock<Vec<RuleEntry>> = RwLock::new(Vec::new());
+
+/// Registers a learner of one's own: from now on, in this process, its
+/// name is a [`Learner`] (in a config, on a log, in a study) and a session
+/// of it learns by its rule. A name taken already is refused.
+pub fn register(entry: RuleEntry) -> Result<Learner, LearnerTaken> {
+    let learner = Learner::register(entry.name)?;
+    REGISTERED.write().unwrap_or_else(std::sync::PoisonError::into_inner).push(entry);
+    Ok(learner)
+}
+
+/// The entry of the learner named `learner`.
+pub fn entry(learner: Learner) -> Result<RuleEntry, UnknownLearner> {
+    let registered = REGISTERED.read().unwrap_or_else(std::sync::PoisonError::into_inner);
+    BUILT_IN
+        .iter()
+        .chain(registered.iter())
+        .find(|e| e.name == learner.name())
+        .copied()
+        .ok_or_else(|| UnknownLearner::new(learner.name()))
+}
+
+/// The rule of `learner` for a session of `config`, from the pre-trained
+/// `net`, as log format `version` runs it.
 pub fn for_learner(
-    kind: Learner,
+    learner: Learner,
     config: &Config,
     net: FusedMlp,
     learner_seed: u64,
     version: u32,
 ) -> Result<Box<dyn Rule>, SessionError> {
-    Ok(match kind {
-        Learner::A2c => Box::new(a2c::A2cRule::new(config, net, learner_seed)),
-        Learner::Tamer => Box::new(tamer::TamerRule::new(config, net, learner_seed, version)?),
-        Learner::Infer => Box::new(infer::InferRule::new(config, net, learner_seed)?),
-    })
+    (entry(learner)?.build)(RuleSeed { config, net, learner_seed, version })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_built_in_learner_has_its_rule_by_its_name() {
+        let names: Vec<&str> = BUILT_IN.iter().map(|e| e.name).collect();
+        let learners: Vec<&str> = Learner::BUILT_IN.iter().map(|l| l.name()).collect();
+        assert_eq!(names, learners);
+        for l in Learner::BUILT_IN {
+            assert_eq!(entry(l).unwrap().name, l.name());
+        }
+    }
 }

@@ -3,7 +3,7 @@
 //! credited steps when it arrives, and one on a replay minibatch every
 //! `replay_every` steps shown.
 
-use super::{IsFinal, Rule, ShownSteps};
+use super::{IsFinal, Rule, RuleEntry, ShownSteps};
 use crate::config::Config;
 use crate::credit::Credit;
 use crate::nn::FusedMlp;
@@ -11,6 +11,15 @@ use crate::rollout::HeldStep;
 use crate::session::SessionError;
 use crate::streams::Stream;
 use crate::tamer::DeepTamer;
+
+pub const ENTRY: RuleEntry = RuleEntry {
+    name: "tamer",
+    about: "Deep TAMER: a fresh head learns to predict the signals; the robot takes its best action",
+    build: |seed| {
+        let rule = TamerRule::new(seed.config, seed.net, seed.learner_seed, seed.version)?;
+        Ok(Box::new(rule))
+    },
+};
 
 pub struct TamerRule(DeepTamer);
 
@@ -32,10 +41,6 @@ impl TamerRule {
 }
 
 impl Rule for TamerRule {
-    fn name(&self) -> &str {
-        "tamer"
-    }
-
     fn stepped(&mut self, index: u64, _held: &mut HeldStep, _obs: &[f32], _truncated: bool) -> u64 {
         let every = self.0.config().replay_every as u64;
         u64::from((index + 1).is_multiple_of(every) && self.0.learn_replay().is_some())

@@ -1,43 +1,56 @@
-//! Personalising a robot for any preference by inference, against a
-//! simulated person, measured in the person's signals and minutes.
+//! A robot taught by a simulated person through a session's own loop,
+//! measured in the person's signals and minutes at set checkpoints.
 //!
-//! The robot was pre-trained for any preference it is told
-//! (`pretrain_tasks = { any-preference = .. }`). A simulated person with
-//! weights w watches it at their pace, one step every `step_seconds`, and
-//! signals as the `binary` teacher does, with their preset's faults. Each
-//! signal, once its time has come, is credited over the steps on screen in
-//! its window, and the picks among them update the [`Posterior`]. The robot
-//! acts, episode by episode, for a w drawn from the posterior (Thompson
-//! sampling: it tries what it is unsure of) or for the posterior mean (it
-//! exploits its guess). At set numbers of signals the robot told the
-//! posterior mean is evaluated against the oracle of the person's own w,
-//! and so is the exact planner told the same mean (what the inference
-//! alone is worth, with no robot in the way). The belief changes only at a
-//! signal that credits a pick, so a checkpoint whose posterior mean is the
-//! previous one's takes that evaluation as it is.
+//! [`TaughtRun`] is how every row of the `personalise` study is measured:
+//! it builds the [`SessionLearner`] that `mirl teach` and `mirl serve`
+//! build (`infer`, `a2c` or `tamer`), and [`simulate`] plays a simulated
+//! person into it on a scripted clock, one step every `step_seconds`. An
+//! `infer` robot acts, episode by episode, for a w drawn from its
+//! posterior (Thompson sampling: it tries what it is unsure of) or for the
+//! posterior mean (it exploits its guess), and is evaluated told the
+//! posterior mean, beside the exact planner told the same mean (what the
+//! inference alone is worth, with no robot in the way). `a2c` and `tamer`
+//! robots are told the prior's mean throughout: they know nothing of the
+//! person. At each checkpoint the robot is evaluated against the oracle of
+//! the person's own w; a checkpoint at which the learner has not changed
+//! (nor what the person wants) takes the last evaluation as it is.
 //!
-//! Every draw of a run (the person, the posterior, the episodes, the
-//! acting, the evaluation) comes from its run seed through
-//! [`Stream`]: the study gives each run a seed of its own.
+//! Every draw of a run (the person, the learner, the episodes, the acting,
+//! the evaluation) comes from its run seed through [`Stream`]: the study
+//! gives each run a seed of its own.
 
-use std::collections::VecDeque;
+use std::path::Path;
 
-use mirl_env::{Env, EnvError, FruitWorld, Task, TaskSet, WorldConfig};
-use rand::SeedableRng;
-use rand_pcg::Pcg64Mcg;
+use mirl_env::{EnvError, Task, TaskSet, WorldConfig};
 use serde::Serialize;
 
+use crate::a2c::LrSchedule;
+use crate::config::Config;
 use crate::credit::CreditWindow;
 use crate::eval::{PolicyMode, evaluate_with_planner, oracle_fraction};
 pub use crate::infer::Exploration;
-use crate::infer::{InferConfig, Posterior, credit_picks};
+use crate::infer::InferConfig;
+use crate::learner::Learner;
 use crate::metrics::total_variation;
 use crate::nn::{ActorCritic, FusedMlp};
-use crate::person::{HumanFaults, SimulatedPerson};
-use crate::policy::act;
+use crate::person::{PersonError, PersonSeeds, PersonSpec};
+use crate::session::{SessionError, SessionLearner, SimulatedClock, simulate};
 use crate::streams::Stream;
-use crate::teacher::{BinaryTeacher, Transition};
 use crate::train_log::TrainError;
+
+/// Why a taught run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TaughtError {
+    /// The session refused a setting or a record.
+    #[error(transparent)]
+    Session(#[from] SessionError),
+    /// An evaluation failed.
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    /// The simulated person could not be made.
+    #[error(transparent)]
+    Person(#[from] PersonError),
+}
 
 /// The settings of one run.
 #[derive(Debug, Clone, PartialEq)]
@@ -155,108 +168,120 @@ impl<'a> Schedule<'a> {
     }
 }
 
-/// One simulated person teaching `net` by inference, every draw from the
-/// run seed `seed`.
-pub fn personalise(
-    world_config: &WorldConfig,
-    net: &mut FusedMlp,
-    weights: &[f32],
-    faults: HumanFaults,
-    options: &InferOptions,
-    seed: u64,
-) -> Result<Measured, TrainError> {
-    let k = world_config.fruit_type_count();
-    let step_seconds = faults.step_seconds;
-    let reach = options.window.steps_in_reach(step_seconds)? as u64;
-    let mut posterior = Posterior::new(options.infer, k, Stream::InferPosterior.seed(seed))?;
-    let judge = BinaryTeacher::new(weights, Stream::InferJudge.seed(seed));
-    let mut person = SimulatedPerson::new(judge, faults, Stream::InferFaults.seed(seed))?;
-    // What the person wants now: `weights`, until they change their mind.
-    let mut wants: Vec<f32> = weights.to_vec();
-    let mut world = FruitWorld::new(world_config, &person_task(weights, weights.to_vec(), k)?)?;
-    let mut obs = vec![0.0; world.observation_len()];
-    let env_seed = Stream::InferEnv.seed(seed);
-    let mut rng = Pcg64Mcg::seed_from_u64(Stream::InferActing.seed(seed));
-    let mut scratch = Vec::new();
-    let (mut shown, mut episodes, mut given) = (0u64, 0u64, 0u64);
-    // (step, type, the share of it no signal has taken) of the picks a
-    // signal may still reach.
-    let mut picks: VecDeque<(u64, usize, f64)> = VecDeque::new();
-    let mut pending = Vec::new();
-    let mut schedule = Schedule::new(options, step_seconds);
-    let mut last = LastEvaluation::default();
-    let mut measure =
-        |given: u64, shown: u64, wants: &[f32], posterior: &Posterior, net: &mut FusedMlp| {
-            let mean = posterior.mean();
-            last.get_or(mean.clone(), wants, given, shown, step_seconds, || {
-                let at = At { seed, signals: given, steps: shown, step_seconds };
-                checkpoint(world_config, net, wants, posterior, mean, options, at)
+/// A simulated person `person` with weights `weights` teaching the
+/// learner `learner` of a live session, as `mirl teach` would run it: the
+/// config's `[session]` with the run's posterior (`options.infer`) and
+/// credit window (`options.window`), and a constant learning rate (a
+/// session has no end to decay to).
+#[derive(Debug, Clone, Copy)]
+pub struct TaughtRun<'a> {
+    /// The robot's config (its world, network and `[session]`).
+    pub config: &'a Config,
+    /// The learner the person teaches.
+    pub learner: Learner,
+    /// What the person wants (until they change their mind).
+    pub weights: &'a [f32],
+    /// The person (their model, how they err, their pace).
+    pub person: &'a PersonSpec,
+    /// The run's settings and checkpoints.
+    pub options: &'a InferOptions,
+}
+
+impl TaughtRun<'_> {
+    /// The robot `net` taught, at each of the checkpoints, every draw from
+    /// the run seed `seed`.
+    pub fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Measured, TaughtError> {
+        let options = self.options;
+        let mut config = self.config.clone();
+        config.session.credit = options.window;
+        config.session.infer = options.infer;
+        config.a2c.lr_schedule = LrSchedule::Constant;
+        config.tasks.preferences = self.weights.to_vec();
+        let prior = options.infer.prior;
+        let k = config.world.fruit_type_count();
+        let prior_mean = vec![(prior.low + prior.high) / 2.0; k];
+        let toml = config.to_toml();
+        let learner_seed = Stream::InferPosterior.seed(seed);
+        let path = Path::new("taught");
+        let mut session = SessionLearner::new(path, config, toml, self.learner, learner_seed, net)?;
+        let faults = self.person.faults();
+        let seeds = |judge: Stream, faults: Stream| PersonSeeds {
+            judge: judge.seed(seed),
+            faults: faults.seed(seed),
+            judge_moves: false,
+        };
+        let first = seeds(Stream::InferJudge, Stream::InferFaults);
+        let person = self.person.build(self.weights, first)?;
+        let clock = SimulatedClock {
+            step_seconds: faults.step_seconds,
+            max_steps: options.max_steps,
+            env_seed: Stream::InferEnv.seed(seed),
+            acting_seed: Stream::InferActing.seed(seed),
+            keep_records: false,
+        };
+        // Deep TAMER's robot takes its best action; the others sample.
+        let mode = if self.learner == Learner::TAMER {
+            PolicyMode::Greedy
+        } else {
+            PolicyMode::Stochastic
+        };
+        let world = &self.config.world;
+        let mut wants = self.weights.to_vec();
+        let step_seconds = faults.step_seconds;
+        let mut last = LastEvaluation::default();
+        // An `infer` robot is told its belief's mean; the others the prior's.
+        let mut measure = |learner: &SessionLearner, wants: &[f32], signals, steps| {
+            let belief = learner.belief();
+            let believed = belief.map(|b| b.mean());
+            let told: Vec<f32> = believed
+                .as_ref()
+                .map_or_else(|| prior_mean.clone(), |m| m.iter().map(|&v| v as f32).collect());
+            last.get_or(learner.updates(), wants, signals, steps, step_seconds, || {
+                let judged = Judged { world, weights: wants, told: &told, mode };
+                let mut net = learner.network().clone();
+                let mut c =
+                    judged.checkpoint(&mut net, options, seed, signals, steps, step_seconds)?;
+                if let (Some(b), Some(m)) = (belief, believed.clone()) {
+                    c.believed = m;
+                    c.liked = b.liked();
+                }
+                Ok::<_, TrainError>(c)
             })
         };
-    schedule.due(0, 0, |g, s| measure(g, s, &wants, &posterior, net))?;
-    while shown < options.max_steps && schedule.pending() {
-        if world.needs_reset() {
-            let told: Vec<f32> = match options.exploration {
-                Exploration::Thompson => posterior.sample(),
-                Exploration::Exploit => posterior.mean().iter().map(|&v| v as f32).collect(),
-            };
-            world.set_task(&person_task(&wants, told, k)?)?;
-            world.reset(Some(Stream::SessionEpisode(episodes).seed(env_seed)), &mut obs)?;
-            episodes += 1;
-        }
-        let (outputs, _) = net.forward(&obs);
-        let action = act(outputs, 1.0, &mut rng, &mut scratch);
-        let step = world.step(action, &mut obs)?;
-        let seen = Transition {
-            copy: 0,
-            action,
-            picked: step.picked,
-            env_reward: step.reward,
-            moved_to: None,
-        };
-        if let Some(signal) = person.watch(shown, &seen) {
-            pending.push(signal);
-        }
-        if let Some(kind) = step.picked {
-            picks.push_back((shown, kind, 1.0));
-        }
-        shown += 1;
-        let now = shown as f64 * step_seconds;
-        let mut due: Vec<_> = pending.iter().copied().filter(|s| s.time <= now).collect();
-        pending.retain(|s| s.time > now);
-        due.sort_by(|a, b| a.time.total_cmp(&b.time));
-        for signal in due {
-            let window = options.window.credit_uniform(signal.time, step_seconds, shown);
-            let in_window = picks.iter_mut().filter_map(|(step, kind, left)| {
-                let c = window.iter().find(|c| c.step == *step)?;
-                Some((*kind, c.weight, left))
-            });
-            let credited = credit_picks(options.infer.credit_once, in_window);
-            posterior.observe(signal.value > 0.0, &credited);
-            given += 1;
+        let mut schedule = Schedule::new(options, step_seconds);
+        schedule.due(0, 0, |g, s| measure(&session, &wants, g, s))?;
+        let mut failed = None;
+        simulate(&mut session, person, clock, options.exploration, |learner, point| {
+            let mut changed = None;
             if let Some((after, new)) = &options.change_of_mind
-                && given == *after
+                && point.signal
+                && point.signals == *after
             {
                 // From now on the person judges by their new weights; the
                 // signals already drawn were about the old ones.
                 wants.clone_from(new);
-                let judge = BinaryTeacher::new(&wants, Stream::InferJudgeChanged.seed(seed));
-                person =
-                    SimulatedPerson::new(judge, faults, Stream::InferFaultsChanged.seed(seed))?;
+                let changed_seeds = seeds(Stream::InferJudgeChanged, Stream::InferFaultsChanged);
+                match self.person.build(&wants, changed_seeds) {
+                    Ok(person) => changed = Some(person),
+                    Err(e) => {
+                        failed = Some(TaughtError::from(e));
+                        return Ok((false, None));
+                    }
+                }
             }
-            schedule.due(given, shown, |g, s| measure(g, s, &wants, &posterior, net))?;
-        }
-        schedule.due(given, shown, |g, s| measure(g, s, &wants, &posterior, net))?;
-        // Picks no later signal can reach; one that none credited was
-        // met with silence (evidence only with a silence model).
-        while let Some(&(_, kind, left)) = picks.front().filter(|p| p.0 + reach < shown) {
-            if left == 1.0 {
-                posterior.observe_silence(kind);
+            if let Err(e) =
+                schedule.due(point.signals, point.steps, |g, s| measure(learner, &wants, g, s))
+            {
+                failed = Some(e.into());
+                return Ok::<_, SessionError>((false, None));
             }
-            picks.pop_front();
+            Ok((schedule.pending(), changed))
+        })?;
+        match failed {
+            Some(e) => Err(e),
+            None => Ok(schedule.measured),
         }
     }
-    Ok(schedule.measured)
 }
 
 /// The person's task as the robot is shown it: rewards `weights`, told `descriptor`.
@@ -323,35 +348,6 @@ impl<K: PartialEq> LastEvaluation<K> {
     }
 }
 
-/// Where in a run a checkpoint is: the run seed, the signals given, the
-/// steps shown and each step's seconds.
-#[derive(Debug, Clone, Copy)]
-struct At {
-    seed: u64,
-    signals: u64,
-    steps: u64,
-    step_seconds: f64,
-}
-
-/// The robot told the posterior mean `believed`, evaluated on the person's
-/// own weights.
-fn checkpoint(
-    world: &WorldConfig,
-    net: &mut FusedMlp,
-    weights: &[f32],
-    posterior: &Posterior,
-    believed: Vec<f64>,
-    options: &InferOptions,
-    at: At,
-) -> Result<Checkpoint, TrainError> {
-    let told: Vec<f32> = believed.iter().map(|&v| v as f32).collect();
-    let judged = Judged { world, weights, told: &told, mode: PolicyMode::Stochastic };
-    let mut c = judged.checkpoint(net, options, at.seed, at.signals, at.steps, at.step_seconds)?;
-    c.believed = believed;
-    c.liked = posterior.liked();
-    Ok(c)
-}
-
 /// A robot judged on a person's own weights, told `told`.
 #[derive(Debug, Clone, Copy)]
 pub struct Judged<'a> {
@@ -411,13 +407,26 @@ impl Judged<'_> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
-    use crate::nn::{MlpShape, OptimizerConfig};
+    use crate::config::PretrainTasks;
+    use crate::nn::OptimizerConfig;
     use crate::person::Preset;
 
     fn run(w: &[f32], exploration: Exploration) -> Vec<Checkpoint> {
         run_with(w, exploration, None, InferConfig { particles: 512, ..InferConfig::default() })
+    }
+
+    /// A 4x4 world of one fruit a type, a network of 16 hidden units, a
+    /// robot for any preference.
+    pub(crate) fn tiny_config() -> Config {
+        let world =
+            WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
+        let mut config = Config { world, ..Config::default() };
+        config.a2c.hidden = vec![16];
+        config.experiment.pretrain_tasks =
+            PretrainTasks::AnyPreference(mirl_env::WeightRange::default());
+        config
     }
 
     fn run_with(
@@ -426,10 +435,8 @@ mod tests {
         change_of_mind: Option<(u64, Vec<f32>)>,
         infer: InferConfig,
     ) -> Vec<Checkpoint> {
-        let world =
-            WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
-        let shape = MlpShape { obs_len: world.observation_len(), hidden: vec![16], actions: 5 };
-        let mut net = FusedMlp::new(shape, OptimizerConfig::default(), 3).unwrap();
+        let config = tiny_config();
+        let net = FusedMlp::new(config.network_shape(), OptimizerConfig::default(), 3).unwrap();
         let options = InferOptions {
             infer,
             window: CreditWindow::default(),
@@ -441,7 +448,15 @@ mod tests {
             eval_copies: 4,
             change_of_mind,
         };
-        let measured = personalise(&world, &mut net, w, Preset::Ideal.faults(), &options, 7);
+        let person = PersonSpec::Preset(Preset::Ideal);
+        let run = TaughtRun {
+            config: &config,
+            learner: Learner::INFER,
+            weights: w,
+            person: &person,
+            options: &options,
+        };
+        let measured = run.checkpoints(net, 7);
         let Measured { at_signals, at_minutes } = measured.unwrap();
         // Half a minute at 4 steps a second: 120 steps.
         assert_eq!(at_minutes.len(), 1);
@@ -461,7 +476,8 @@ mod tests {
         let last = a.last().unwrap();
         assert!(last.liked[0] > 0.8 && last.liked[1] < 0.3, "{:?}", last.liked);
         assert_eq!(a, run(&w, Exploration::Thompson));
-        assert_ne!(a, run(&w, Exploration::Exploit));
+        // (What each way of acting tells the robot is tested with the
+        // session's loop: a random network acts alike told either.)
     }
 
     #[test]
