@@ -29,7 +29,7 @@ use mirl::config::PersonaliseConfig;
 use mirl::experiment::personalise::measure::{self, THRESHOLD};
 use mirl::person::{PersonSpec, Preset};
 use mirl::streams::Stream;
-use mirl::taught::{Checkpoint, Exploration, InferOptions, TaughtRun};
+use mirl::taught::{Checkpoint, Exploration, TaughtRun};
 use mirl_env::WeightRange;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -53,7 +53,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let seed: u64 = args.get(4).map_or(Ok(0), |a| a.parse())?;
     let (meta, _) = checkpoint::read(&model)?;
-    let config = Config::from_toml(&meta.config_toml, &model)?;
+    let mut config = Config::from_toml(&meta.config_toml, &model)?;
     let (net, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
     let k = config.world.fruit_type_count();
     let mut profiles: Vec<(String, Vec<f32>)> = Vec::new();
@@ -66,19 +66,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         profiles.push((format!("random-{i}"), w));
     }
-    let study = PersonaliseConfig::default();
+    // The study's settings (the minutes aside: this prints signals).
+    config.personalise = PersonaliseConfig { minutes: Vec::new(), ..PersonaliseConfig::default() };
+    let study = config.personalise.clone();
     let grid = study.checkpoints.signals();
-    let options = InferOptions {
-        infer: study.infer,
-        window: study.credit,
-        exploration,
-        checkpoints: grid.clone(),
-        minutes: Vec::new(),
-        max_steps: study.max_steps,
-        eval_episodes: study.eval_episodes,
-        eval_copies: config.a2c.copies,
-        change_of_mind: None,
-    };
     println!(
         "{} taught by an `{}` person ({exploration:?}; the posterior assumes a flip rate \
          of {}, the person's is {}), credit window {}-{} s, steps shown every {} s; % of oracle \
@@ -114,7 +105,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             learner: Learner::INFER,
             weights: w,
             person: &person,
-            options: &options,
+            exploration,
+            change_of_mind: None,
         };
         let run = taught.checkpoints(net.clone(), run_seed)?.at_signals;
         let cells: Vec<String> = shown.iter().map(|&n| cell(measure::carried(&run, n))).collect();
@@ -155,8 +147,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     if k == 3 {
         let after = study.change_after;
-        let options =
-            InferOptions { change_of_mind: Some((after, vec![0.1, 0.3, 0.6])), ..options.clone() };
+        let change = (after, vec![0.1, 0.3, 0.6]);
         let run_seed =
             Stream::PersonaliseRun { method: 0, person: 0, profile: profiles.len(), repeat: 0 }
                 .seed(seed);
@@ -165,7 +156,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             learner: Learner::INFER,
             weights: &[0.6, 0.3, 0.1],
             person: &person,
-            options: &options,
+            exploration,
+            change_of_mind: Some(&change),
         };
         let run = taught.checkpoints(net.clone(), run_seed)?.at_signals;
         let trace: Vec<String> = [40u64, 80, 95, 113, 135, 160, 226, 320]

@@ -26,10 +26,8 @@ use serde::Serialize;
 
 use crate::a2c::LrSchedule;
 use crate::config::Config;
-use crate::credit::CreditWindow;
 use crate::eval::{PolicyMode, evaluate_with_planner, oracle_fraction};
 pub use crate::infer::Exploration;
-use crate::infer::InferConfig;
 use crate::learner::Learner;
 use crate::metrics::total_variation;
 use crate::nn::{ActorCritic, FusedMlp};
@@ -50,30 +48,6 @@ pub enum TaughtError {
     /// The simulated person could not be made.
     #[error(transparent)]
     Person(#[from] PersonError),
-}
-
-/// The settings of one run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct InferOptions {
-    /// The posterior.
-    pub infer: InferConfig,
-    /// Which steps a signal is credited to.
-    pub window: CreditWindow,
-    /// How the robot acts while it learns.
-    pub exploration: Exploration,
-    /// Signals after which the robot is evaluated (0: before any).
-    pub checkpoints: Vec<u64>,
-    /// Minutes of the person's time after which it is evaluated too.
-    pub minutes: Vec<f64>,
-    /// The most steps the person watches.
-    pub max_steps: u64,
-    /// Evaluation episodes at each checkpoint.
-    pub eval_episodes: usize,
-    /// Environment copies of the evaluation.
-    pub eval_copies: usize,
-    /// A person who changes their mind: after this many signals they want
-    /// these weights instead (the spec's `changes-mind` profile).
-    pub change_of_mind: Option<(u64, Vec<f32>)>,
 }
 
 /// The robot at one checkpoint.
@@ -110,16 +84,17 @@ pub struct Checkpoint {
 /// of the minute checkpoints.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Measured {
-    /// At `options.checkpoints` signals (those reached within `max_steps`).
+    /// At the study's checkpoints, in signals (those reached within `max_steps`).
     pub at_signals: Vec<Checkpoint>,
-    /// At `options.minutes` of the person's time (those reached).
+    /// At the study's minutes of the person's time (those reached).
     pub at_minutes: Vec<Checkpoint>,
 }
 
 /// The checkpoints of a run still to come, signals and minutes.
 #[derive(Debug)]
-pub struct Schedule<'a> {
-    options: &'a InferOptions,
+pub struct Schedule {
+    signals: Vec<u64>,
+    minutes: Vec<f64>,
     step_seconds: f64,
     next_signal: usize,
     next_minute: usize,
@@ -127,11 +102,13 @@ pub struct Schedule<'a> {
     pub measured: Measured,
 }
 
-impl<'a> Schedule<'a> {
-    /// The schedule of `options` for a person watching a step every `step_seconds`.
-    pub fn new(options: &'a InferOptions, step_seconds: f64) -> Self {
+impl Schedule {
+    /// Checkpoints after `signals` signals and `minutes` of the person's
+    /// time, for a person watching a step every `step_seconds`.
+    pub fn new(signals: Vec<u64>, minutes: Vec<f64>, step_seconds: f64) -> Self {
         Self {
-            options,
+            signals,
+            minutes,
             step_seconds,
             next_signal: 0,
             next_minute: 0,
@@ -141,8 +118,7 @@ impl<'a> Schedule<'a> {
 
     /// Whether a checkpoint is still to come.
     pub fn pending(&self) -> bool {
-        self.next_signal < self.options.checkpoints.len()
-            || self.next_minute < self.options.minutes.len()
+        self.next_signal < self.signals.len() || self.next_minute < self.minutes.len()
     }
 
     /// Measures (with `measure`) every checkpoint due at `signals` given
@@ -153,12 +129,12 @@ impl<'a> Schedule<'a> {
         steps: u64,
         mut measure: impl FnMut(u64, u64) -> Result<Checkpoint, E>,
     ) -> Result<(), E> {
-        let checkpoints = &self.options.checkpoints;
+        let checkpoints = &self.signals;
         while self.next_signal < checkpoints.len() && checkpoints[self.next_signal] <= signals {
             self.measured.at_signals.push(measure(signals, steps)?);
             self.next_signal += 1;
         }
-        let minutes = &self.options.minutes;
+        let minutes = &self.minutes;
         let watched = steps as f64 * self.step_seconds / 60.0;
         while self.next_minute < minutes.len() && minutes[self.next_minute] <= watched {
             self.measured.at_minutes.push(measure(signals, steps)?);
@@ -170,12 +146,15 @@ impl<'a> Schedule<'a> {
 
 /// A simulated person `person` with weights `weights` teaching the
 /// learner `learner` of a live session, as `mirl teach` would run it: the
-/// config's `[session]` with the run's posterior (`options.infer`) and
-/// credit window (`options.window`), and a constant learning rate (a
-/// session has no end to decay to).
+/// config's `[session]` with the study's posterior and credit window
+/// (`[personalise]`'s `infer` and `credit`, which are `[session]`'s unless
+/// the study overrides them), and a constant learning rate (a session has
+/// no end to decay to). The robot is evaluated at `[personalise]`'s
+/// checkpoints and minutes, over its `eval_episodes`.
 #[derive(Debug, Clone, Copy)]
 pub struct TaughtRun<'a> {
-    /// The robot's config (its world, network and `[session]`).
+    /// The robot's config (its world, network and `[session]`) and the
+    /// study's settings (`[personalise]`).
     pub config: &'a Config,
     /// The learner the person teaches.
     pub learner: Learner,
@@ -183,21 +162,24 @@ pub struct TaughtRun<'a> {
     pub weights: &'a [f32],
     /// The person (their model, how they err, their pace).
     pub person: &'a PersonSpec,
-    /// The run's settings and checkpoints.
-    pub options: &'a InferOptions,
+    /// How an `infer` robot acts while it learns.
+    pub exploration: Exploration,
+    /// A person who changes their mind: after this many signals they want
+    /// these weights instead (the spec's `changes-mind` profile).
+    pub change_of_mind: Option<&'a (u64, Vec<f32>)>,
 }
 
 impl TaughtRun<'_> {
     /// The robot `net` taught, at each of the checkpoints, every draw from
     /// the run seed `seed`.
     pub fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Measured, TaughtError> {
-        let options = self.options;
+        let study = &self.config.personalise;
         let mut config = self.config.clone();
-        config.session.credit = options.window;
-        config.session.infer = options.infer;
+        config.session.credit = study.credit;
+        config.session.infer = study.infer;
         config.a2c.lr_schedule = LrSchedule::Constant;
         config.tasks.preferences = self.weights.to_vec();
-        let prior = options.infer.prior;
+        let prior = study.infer.prior;
         let k = config.world.fruit_type_count();
         let prior_mean = vec![(prior.low + prior.high) / 2.0; k];
         let toml = config.to_toml();
@@ -214,7 +196,7 @@ impl TaughtRun<'_> {
         let person = self.person.build(self.weights, first)?;
         let clock = SimulatedClock {
             step_seconds: faults.step_seconds,
-            max_steps: options.max_steps,
+            max_steps: study.max_steps,
             env_seed: Stream::InferEnv.seed(seed),
             acting_seed: Stream::InferActing.seed(seed),
             keep_records: false,
@@ -225,6 +207,7 @@ impl TaughtRun<'_> {
         } else {
             PolicyMode::Stochastic
         };
+        let (episodes, copies) = (study.eval_episodes, self.config.a2c.copies);
         let world = &self.config.world;
         let mut wants = self.weights.to_vec();
         let step_seconds = faults.step_seconds;
@@ -237,10 +220,9 @@ impl TaughtRun<'_> {
                 .as_ref()
                 .map_or_else(|| prior_mean.clone(), |m| m.iter().map(|&v| v as f32).collect());
             last.get_or(learner.updates(), wants, signals, steps, step_seconds, || {
-                let judged = Judged { world, weights: wants, told: &told, mode };
+                let judged = Judged { world, weights: wants, told: &told, mode, episodes, copies };
                 let mut net = learner.network().clone();
-                let mut c =
-                    judged.checkpoint(&mut net, options, seed, signals, steps, step_seconds)?;
+                let mut c = judged.checkpoint(&mut net, seed, signals, steps, step_seconds)?;
                 if let (Some(b), Some(m)) = (belief, believed.clone()) {
                     c.believed = m;
                     c.liked = b.liked();
@@ -248,12 +230,13 @@ impl TaughtRun<'_> {
                 Ok::<_, TrainError>(c)
             })
         };
-        let mut schedule = Schedule::new(options, step_seconds);
+        let mut schedule =
+            Schedule::new(study.checkpoints.signals(), study.minutes.clone(), step_seconds);
         schedule.due(0, 0, |g, s| measure(&session, &wants, g, s))?;
         let mut failed = None;
-        simulate(&mut session, person, clock, options.exploration, |learner, point| {
+        simulate(&mut session, person, clock, self.exploration, |learner, point| {
             let mut changed = None;
-            if let Some((after, new)) = &options.change_of_mind
+            if let Some((after, new)) = self.change_of_mind
                 && point.signal
                 && point.signals == *after
             {
@@ -359,16 +342,19 @@ pub struct Judged<'a> {
     pub told: &'a [f32],
     /// How it acts.
     pub mode: PolicyMode,
+    /// Evaluation episodes.
+    pub episodes: usize,
+    /// Environment copies they are played on.
+    pub copies: usize,
 }
 
 impl Judged<'_> {
-    /// The robot over `options.eval_episodes` episodes (from the evaluation
-    /// stream of the run seeded `seed`) against the oracle on the same
-    /// episodes, as a checkpoint at `signals` and `steps` (no belief).
+    /// The robot over `episodes` episodes (from the evaluation stream of
+    /// the run seeded `seed`) against the oracle on the same episodes, as
+    /// a checkpoint at `signals` and `steps` (no belief).
     pub fn checkpoint(
         &self,
         net: &mut FusedMlp,
-        options: &InferOptions,
         seed: u64,
         signals: u64,
         steps: u64,
@@ -380,8 +366,8 @@ impl Judged<'_> {
             net as &mut dyn ActorCritic,
             self.world,
             &tasks,
-            options.eval_copies.max(1),
-            options.eval_episodes,
+            self.copies.max(1),
+            self.episodes,
             self.mode,
             Stream::InferEval.seed(seed),
         )?;
@@ -409,7 +395,8 @@ impl Judged<'_> {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::config::PretrainTasks;
+    use crate::config::{Checkpoints, PretrainTasks};
+    use crate::infer::InferConfig;
     use crate::nn::OptimizerConfig;
     use crate::person::Preset;
 
@@ -435,26 +422,27 @@ pub(crate) mod tests {
         change_of_mind: Option<(u64, Vec<f32>)>,
         infer: InferConfig,
     ) -> Vec<Checkpoint> {
-        let config = tiny_config();
+        let mut config = tiny_config();
         let net = FusedMlp::new(config.network_shape(), OptimizerConfig::default(), 3).unwrap();
-        let options = InferOptions {
-            infer,
-            window: CreditWindow::default(),
-            exploration,
-            checkpoints: if change_of_mind.is_some() { vec![0, 5, 20, 80] } else { vec![0, 5, 20] },
-            minutes: vec![0.5],
-            max_steps: 40_000,
-            eval_episodes: 32,
-            eval_copies: 4,
-            change_of_mind,
-        };
+        let study = &mut config.personalise;
+        study.infer = infer;
+        study.checkpoints = Checkpoints::List(if change_of_mind.is_some() {
+            vec![0, 5, 20, 80]
+        } else {
+            vec![0, 5, 20]
+        });
+        study.minutes = vec![0.5];
+        study.max_steps = 40_000;
+        study.eval_episodes = 32;
+        config.a2c.copies = 4;
         let person = PersonSpec::Preset(Preset::Ideal);
         let run = TaughtRun {
             config: &config,
             learner: Learner::INFER,
             weights: w,
             person: &person,
-            options: &options,
+            exploration,
+            change_of_mind: change_of_mind.as_ref(),
         };
         let measured = run.checkpoints(net, 7);
         let Measured { at_signals, at_minutes } = measured.unwrap();

@@ -121,16 +121,46 @@ impl Config {
         }
     }
 
-    /// Parses TOML text; `origin` names it in error messages.
+    /// Parses TOML text; `origin` names it in error messages. A study's
+    /// learner settings it does not give are `[session]`'s (see
+    /// [`Config::inherit_from_session`]).
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self, ConfigError> {
-        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let parse_error = |e: toml::de::Error| ConfigError::Parse {
             path: origin.to_path_buf(),
             message: e.to_string(),
-        })?;
+        };
+        let mut config: Config = toml::from_str(text).map_err(parse_error)?;
+        let table: toml::Table = toml::from_str(text).map_err(parse_error)?;
+        config.inherit_from_session(&table);
         config
             .validate()
             .map_err(|problem| ConfigError::Invalid { path: origin.to_path_buf(), problem })?;
         Ok(config)
+    }
+
+    /// `[session]` is the one home of the learners' settings: the credit
+    /// window, Deep TAMER's and the posterior's. A study section holds
+    /// only its overrides: each of `teachers.{credit, tamer}` and
+    /// `personalise.{credit, infer}` that the file (`table`) does not give
+    /// is `[session]`'s. A run folder's `config.toml` is written resolved,
+    /// every study's value in its section, so it says what ran.
+    pub fn inherit_from_session(&mut self, table: &toml::Table) {
+        let given = |section: &str, key: &str| {
+            table.get(section).and_then(toml::Value::as_table).is_some_and(|t| t.contains_key(key))
+        };
+        let session = &self.session;
+        if !given("teachers", "credit") {
+            self.teachers.credit = session.credit;
+        }
+        if !given("teachers", "tamer") {
+            self.teachers.tamer = session.tamer.clone();
+        }
+        if !given("personalise", "credit") {
+            self.personalise.credit = session.credit;
+        }
+        if !given("personalise", "infer") {
+            self.personalise.infer = session.infer;
+        }
     }
 
     /// Reads and checks a TOML config file.
@@ -263,6 +293,27 @@ mod tests {
     #[test]
     fn round_trips_through_toml() {
         let config = Config::default();
+        assert_eq!(Config::from_toml(&config.to_toml(), Path::new("t")).unwrap(), config);
+    }
+
+    #[test]
+    fn a_study_takes_the_sessions_learner_settings_it_does_not_override() {
+        let text = "[session.credit]\nmin_delay = 0.5\nmax_delay = 3.0\n\
+                    [session.infer]\nflip = 0.2\n\
+                    [session.tamer]\nbatch_size = 8\n";
+        let config = Config::from_toml(text, Path::new("x.toml")).unwrap();
+        let session = &config.session;
+        assert_eq!((session.credit.min_delay, session.infer.flip), (0.5, 0.2));
+        assert_eq!(config.teachers.credit, session.credit);
+        assert_eq!(config.teachers.tamer, session.tamer);
+        assert_eq!(config.personalise.credit, session.credit);
+        assert_eq!(config.personalise.infer, session.infer);
+        // A study's own value stands.
+        let own = format!("{text}[personalise.credit]\nmin_delay = 0.3\nmax_delay = 2.0\n");
+        let config = Config::from_toml(&own, Path::new("x.toml")).unwrap();
+        assert_eq!(config.personalise.credit.min_delay, 0.3);
+        assert_eq!(config.teachers.credit.min_delay, 0.5);
+        // Written resolved, the file reads back the same.
         assert_eq!(Config::from_toml(&config.to_toml(), Path::new("t")).unwrap(), config);
     }
 }

@@ -62,9 +62,9 @@ pub struct PersonaliseConfig {
     pub max_steps: u64,
     /// Evaluation episodes at each checkpoint.
     pub eval_episodes: usize,
-    /// The posterior.
+    /// The posterior (`[session]`'s unless given here).
     pub infer: InferConfig,
-    /// Which steps a signal is credited to.
+    /// Which steps a signal is credited to (`[session]`'s unless given here).
     pub credit: CreditWindow,
     /// Runs in parallel; 0 means one per core.
     pub workers: usize,

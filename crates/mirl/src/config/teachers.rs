@@ -57,9 +57,9 @@ pub struct TeachersConfig {
     pub eval_episodes: usize,
     /// A metrics row every this many env steps.
     pub log_every: u64,
-    /// TAMER's credit window.
+    /// TAMER's credit window (`[session]`'s unless given here).
     pub credit: CreditWindow,
-    /// Deep TAMER's settings.
+    /// Deep TAMER's settings (`[session]`'s unless given here).
     pub tamer: TamerConfig,
     /// Runs in parallel; 0 means one per core.
     pub workers: usize,

@@ -50,7 +50,7 @@ use crate::learner::Learner;
 use crate::nn::FusedMlp;
 use crate::person::PersonSpec;
 use crate::streams::Stream;
-use crate::taught::{Checkpoint, InferOptions, Judged, Measured, TaughtRun};
+use crate::taught::{Checkpoint, Judged, Measured, TaughtRun};
 
 /// The weights the `changes-mind` person switches to (the spec's example).
 pub const CHANGED_MIND: [f32; 3] = [0.1, 0.3, 0.6];
@@ -583,23 +583,13 @@ fn run_seeds(
         let s = job.seed_index;
         let profile = &per_seed[s][job.profile];
         let run_seed = job.run_seed(profile.index);
-        let options = InferOptions {
-            infer: p.infer,
-            window: p.credit,
-            exploration: job.method.exploration.unwrap_or_default(),
-            checkpoints: grid.clone(),
-            minutes: p.minutes.clone(),
-            max_steps: p.max_steps,
-            eval_episodes: p.eval_episodes,
-            eval_copies: config.a2c.copies,
-            change_of_mind: profile.change.clone(),
-        };
         let run = TaughtRun {
             config,
             learner: job.method.learner,
             weights: &profile.weights,
             person: &job.person,
-            options: &options,
+            exploration: job.method.exploration.unwrap_or_default(),
+            change_of_mind: profile.change.as_ref(),
         };
         let measured = run.checkpoints(robots[s].net.clone(), run_seed)?;
         let result = run_result(job, profile, measured, &grid);
@@ -792,17 +782,6 @@ fn told_truth(
     per_seed: &[Vec<Profile>],
 ) -> Result<Vec<ToldTruth>, ExperimentError> {
     let p = &config.personalise;
-    let options = InferOptions {
-        infer: p.infer,
-        window: p.credit,
-        exploration: Exploration::Exploit,
-        checkpoints: Vec::new(),
-        minutes: Vec::new(),
-        max_steps: 0,
-        eval_episodes: p.eval_episodes,
-        eval_copies: config.a2c.copies,
-        change_of_mind: None,
-    };
     let jobs: Vec<(usize, usize)> = (0..seeds.len())
         .flat_map(|s| {
             let profiles = &per_seed[s];
@@ -812,11 +791,17 @@ fn told_truth(
     let evals = parallel_map(&jobs, p.workers, |&(s, i)| {
         let profile = &per_seed[s][i];
         let weights = &profile.weights;
-        let judged =
-            Judged { world: &config.world, weights, told: weights, mode: PolicyMode::Stochastic };
+        let judged = Judged {
+            world: &config.world,
+            weights,
+            told: weights,
+            mode: PolicyMode::Stochastic,
+            episodes: p.eval_episodes,
+            copies: config.a2c.copies,
+        };
         let mut net = robots[s].net.clone();
         let eval_seed = Stream::PersonaliseToldTruth { profile: profile.index }.seed(seeds[s]);
-        let c = judged.checkpoint(&mut net, &options, eval_seed, 0, 0, 0.0)?;
+        let c = judged.checkpoint(&mut net, eval_seed, 0, 0, 0.0)?;
         Ok::<_, ExperimentError>(ProfileEval {
             name: profile.name.clone(),
             robot_return: c.robot_return,
@@ -1021,7 +1006,7 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::credit::CreditWindow;
+    use crate::config::Checkpoints;
     use crate::infer::InferConfig;
     use crate::nn::OptimizerConfig;
     use crate::person::Preset;
@@ -1032,19 +1017,15 @@ mod tests {
         // strawberry always, an apple half the time, a blueberry never, for
         // both. Seeded by the robot alone (as before issue 23), their runs
         // are one run twice; seeded by their own streams, they differ.
-        let config = crate::taught::tests::tiny_config();
+        let mut config = crate::taught::tests::tiny_config();
         let net = FusedMlp::new(config.network_shape(), OptimizerConfig::default(), 3).unwrap();
-        let options = InferOptions {
-            infer: InferConfig { particles: 256, ..InferConfig::default() },
-            window: CreditWindow::default(),
-            exploration: Exploration::Thompson,
-            checkpoints: (0..=12).collect(),
-            minutes: Vec::new(),
-            max_steps: 20_000,
-            eval_episodes: 8,
-            eval_copies: 4,
-            change_of_mind: None,
-        };
+        let study = &mut config.personalise;
+        study.infer = InferConfig { particles: 256, ..InferConfig::default() };
+        study.checkpoints = Checkpoints::List((0..=12).collect());
+        study.minutes = Vec::new();
+        study.max_steps = 20_000;
+        study.eval_episodes = 8;
+        config.a2c.copies = 4;
         let (a, b) = ([1.0f32, 0.5, -1.0], [0.8f32, 0.4, -0.2]);
         for k in 0..3 {
             let p = |w: &[f32]| crate::infer::approval_probability(w, k);
@@ -1057,7 +1038,8 @@ mod tests {
                 learner: Learner::INFER,
                 weights: w,
                 person: &person,
-                options: &options,
+                exploration: Exploration::Thompson,
+                change_of_mind: None,
             };
             let measured = run.checkpoints(net.clone(), seed).unwrap();
             // What the person and the posterior did: when each signal came, what it believed.
