@@ -8,17 +8,24 @@
 
 use std::fmt;
 use std::str::FromStr;
-use std::sync::RwLock;
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
+
+use crate::registry::{NameTaken, Named, Registry};
 
 /// Which learner personalises the robot (a name this process knows).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Learner(&'static str);
 
-/// Names registered beside the built-in ones, in the order registered.
-static REGISTERED: RwLock<Vec<&'static str>> = RwLock::new(Vec::new());
+/// The learners' names: the built-in ones, then those registered.
+static LEARNERS: Registry<Learner> = Registry::new(&Learner::BUILT_IN);
+
+impl Named for Learner {
+    fn name(&self) -> &'static str {
+        Learner::name(*self)
+    }
+}
 
 impl Learner {
     /// A2C whose reward is the credited feedback (the paper's method).
@@ -45,19 +52,13 @@ impl Learner {
     /// Every learner this process knows: the built-in ones, then those
     /// registered.
     pub fn known() -> Vec<Learner> {
-        let registered = REGISTERED.read().unwrap_or_else(std::sync::PoisonError::into_inner);
-        Learner::BUILT_IN.into_iter().chain(registered.iter().map(|&n| Learner(n))).collect()
+        LEARNERS.known()
     }
 
     /// Makes `name` known as a learner (the session's rule registry calls
     /// this when a rule is registered). A name known already is refused.
-    pub(crate) fn register(name: &'static str) -> Result<Learner, LearnerTaken> {
-        let mut registered = REGISTERED.write().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let taken = Learner::BUILT_IN.iter().any(|l| l.0 == name) || registered.contains(&name);
-        if taken || name.is_empty() {
-            return Err(LearnerTaken { name: name.to_string() });
-        }
-        registered.push(name);
+    pub(crate) fn register(name: &'static str) -> Result<Learner, NameTaken> {
+        LEARNERS.add(Learner(name))?;
         Ok(Learner(name))
     }
 }
@@ -81,22 +82,8 @@ pub struct UnknownLearner {
 impl UnknownLearner {
     /// `name` is not a learner this process knows.
     pub fn new(name: &str) -> Self {
-        let names: Vec<&str> = Learner::known().into_iter().map(Learner::name).collect();
-        let known = match names.split_last() {
-            Some((last, rest)) if !rest.is_empty() => format!("{} and {last}", rest.join(", ")),
-            Some((last, _)) => (*last).to_string(),
-            None => String::new(),
-        };
-        Self { name: name.to_string(), known }
+        Self { name: name.to_string(), known: LEARNERS.names() }
     }
-}
-
-/// A name registered twice (or empty).
-#[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("a learner is named {name:?} already (or the name is empty): give yours another name")]
-pub struct LearnerTaken {
-    /// The name given.
-    pub name: String,
 }
 
 impl FromStr for Learner {

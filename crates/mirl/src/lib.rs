@@ -4,7 +4,8 @@
 //! front ends.
 //!
 //! A map, bottom up (as the modules are declared below):
-//! - the engine: [`nn`] (the actor-critic network and its kernels),
+//! - the engine: [`registry`] (the named parts a crate of one's own adds
+//!   to), [`nn`] (the actor-critic network and its kernels),
 //!   [`rollout`], [`policy`], [`metrics`], [`streams`] (every random
 //!   stream, named), [`profiles`];
 //! - people: [`credit`] (the TAMER credit window), [`teacher`] (what a
@@ -27,6 +28,7 @@
 // rustfmt.toml keeps rustfmt from sorting the list).
 // Below everything: the parts every layer uses.
 pub mod field;
+pub mod registry;
 pub mod metrics;
 pub mod nn;
 pub mod phase;

@@ -13,10 +13,9 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use std::sync::{PoisonError, RwLock};
-
 use crate::credit::{CreditWindow, MAX_DELAY_SECONDS};
 use crate::field::{FieldError, positive, probability};
+use crate::registry::{NameTaken, Named, Registry};
 use crate::teacher::{BinaryTeacher, Teacher, Transition};
 
 /// A reaction delay, in seconds.
@@ -223,35 +222,33 @@ pub const BINARY: PersonModel = PersonModel {
     },
 };
 
-/// The person models registered beside [`BINARY`].
-static REGISTERED_MODELS: RwLock<Vec<PersonModel>> = RwLock::new(Vec::new());
+/// The person models: [`BINARY`], then those registered.
+static MODELS: Registry<PersonModel> = Registry::new(&[BINARY]);
+
+impl Named for PersonModel {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+}
 
 impl PersonModel {
     /// Every model this process knows: [`BINARY`], then those registered.
     pub fn known() -> Vec<PersonModel> {
-        let registered = REGISTERED_MODELS.read().unwrap_or_else(PoisonError::into_inner);
-        std::iter::once(BINARY).chain(registered.iter().copied()).collect()
+        MODELS.known()
     }
 
     /// The model named `name`.
     pub fn named(name: &str) -> Result<PersonModel, PersonError> {
-        let known = Self::known();
-        known.iter().find(|m| m.name == name).copied().ok_or_else(|| {
-            let names: Vec<&str> = known.iter().map(|m| m.name).collect();
-            PersonError::UnknownModel { name: name.to_string(), known: names.join(", ") }
+        MODELS.find(name).ok_or_else(|| PersonError::UnknownModel {
+            name: name.to_string(),
+            known: MODELS.names(),
         })
     }
 
     /// Makes this model known by its name in this process. A name taken
     /// already is refused.
-    pub fn register(self) -> Result<(), PersonError> {
-        let mut registered = REGISTERED_MODELS.write().unwrap_or_else(PoisonError::into_inner);
-        let taken = self.name == BINARY.name || registered.iter().any(|m| m.name == self.name);
-        if taken || self.name.is_empty() {
-            return Err(PersonError::ModelTaken { name: self.name.to_string() });
-        }
-        registered.push(self);
-        Ok(())
+    pub fn register(self) -> Result<(), NameTaken> {
+        MODELS.add(self)
     }
 }
 
@@ -265,12 +262,6 @@ pub enum PersonError {
         name: String,
         /// The models known.
         known: String,
-    },
-    /// Registered twice (or with no name).
-    #[error("a person model is named {name:?} already (or the name is empty): give yours another")]
-    ModelTaken {
-        /// The name given.
-        name: String,
     },
     /// The model refused its settings.
     #[error(transparent)]

@@ -12,14 +12,14 @@ mod infer;
 mod tamer;
 
 use std::collections::VecDeque;
-use std::sync::RwLock;
 
 use super::SessionError;
 use crate::config::Config;
 use crate::credit::Credit;
 use crate::infer::Posterior;
-use crate::learner::{Learner, LearnerTaken, UnknownLearner};
+use crate::learner::{Learner, UnknownLearner};
 use crate::nn::FusedMlp;
+use crate::registry::{NameTaken, Named, Registry};
 use crate::rollout::HeldStep;
 
 /// A step that was shown, while a signal may still reach it or until its
@@ -135,27 +135,27 @@ impl std::fmt::Debug for RuleEntry {
 /// The built-in learners' rules, one line each.
 pub const BUILT_IN: [RuleEntry; 3] = [a2c::ENTRY, tamer::ENTRY, infer::ENTRY];
 
-/// The rules registered from outside the crate.
-static REGISTERED: RwLock<Vec<RuleEntry>> = RwLock::new(Vec::new());
+/// The learners' rules: the built-in ones, then those registered.
+static RULES: Registry<RuleEntry> = Registry::new(&BUILT_IN);
+
+impl Named for RuleEntry {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+}
 
 /// Registers a learner of one's own: from now on, in this process, its
 /// name is a [`Learner`] (in a config, on a log, in a study) and a session
 /// of it learns by its rule. A name taken already is refused.
-pub fn register(entry: RuleEntry) -> Result<Learner, LearnerTaken> {
+pub fn register(entry: RuleEntry) -> Result<Learner, NameTaken> {
     let learner = Learner::register(entry.name)?;
-    REGISTERED.write().unwrap_or_else(std::sync::PoisonError::into_inner).push(entry);
+    RULES.add(entry)?;
     Ok(learner)
 }
 
-/// The entry of the learner named `learner`.
+/// The entry of the learner `learner`.
 pub fn entry(learner: Learner) -> Result<RuleEntry, UnknownLearner> {
-    let registered = REGISTERED.read().unwrap_or_else(std::sync::PoisonError::into_inner);
-    BUILT_IN
-        .iter()
-        .chain(registered.iter())
-        .find(|e| e.name == learner.name())
-        .copied()
-        .ok_or_else(|| UnknownLearner::new(learner.name()))
+    RULES.find(learner.name()).ok_or_else(|| UnknownLearner::new(learner.name()))
 }
 
 /// The rule of `learner` for a session of `config`, from the pre-trained
