@@ -208,7 +208,8 @@ impl EvalArgs {
 /// `mirl exp ...`.
 #[derive(clap::Subcommand)]
 pub enum ExpCommand {
-    /// Print the experiments mirl can run.
+    /// Print the experiments mirl can run, then the learners and the person models
+    /// a study's config can name.
     List,
     /// Personalising by inference: a robot for any preference learns what a simulated
     /// person likes from their signals (% of oracle against signals and minutes).
@@ -241,6 +242,17 @@ impl ExpCommand {
             ExpCommand::List => {
                 for (name, about) in mirl::experiment::REGISTRY {
                     println!("{name:<10} {about}");
+                }
+                println!("\nLearners (a study's `learners`, `mirl teach --learner`):");
+                for learner in mirl::Learner::known() {
+                    let about = mirl::session::rules::entry(learner).map_or("", |e| e.about);
+                    println!("  {:<8} {about}", learner.name());
+                }
+                println!(
+                    "\nPerson models (`model` in a study's person table; presets are binary):"
+                );
+                for model in mirl::person::PersonModel::known() {
+                    println!("  {:<8} {}", model.name, model.about);
                 }
                 Ok(())
             }

@@ -455,9 +455,13 @@ fn the_personalise_study_writes_every_file_and_reuses_robots() {
 }
 
 #[test]
-fn exp_list_names_the_paper_experiment() {
+fn exp_list_names_the_paper_experiment_then_the_learners_and_person_models() {
     let out = mirl(&["exp", "list"]);
-    assert!(text(&out.stdout).starts_with("paper"));
+    let listed = text(&out.stdout);
+    assert!(listed.starts_with("paper"), "{listed}");
+    for line in ["  a2c ", "  tamer ", "  infer ", "  binary "] {
+        assert!(listed.contains(line), "{line:?} not in {listed}");
+    }
 }
 
 #[test]

@@ -198,7 +198,7 @@ pub struct PersonSeed<'a> {
 pub struct PersonModel {
     /// Its name in configs.
     pub name: &'static str,
-    /// One line on how it judges.
+    /// One line on how it judges (`mirl exp list` prints it).
     pub about: &'static str,
     /// A person of it.
     pub build: fn(PersonSeed) -> Result<Box<dyn Person>, FieldError>,

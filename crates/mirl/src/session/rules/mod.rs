@@ -120,7 +120,7 @@ pub struct RuleSeed<'a> {
 pub struct RuleEntry {
     /// Its name in configs, logs and on the command line.
     pub name: &'static str,
-    /// One line on what it does (`mirl teach --help` and errors list it).
+    /// One line on what it does (`mirl exp list` prints it).
     pub about: &'static str,
     /// Its rule for a session.
     pub build: fn(RuleSeed) -> Result<Box<dyn Rule>, SessionError>,
