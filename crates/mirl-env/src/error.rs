@@ -138,4 +138,13 @@ pub enum EnvError {
          oracle"
     )]
     OracleTooManyFruits { fruits: usize, limit: usize },
+
+    #[error(
+        "the heuristic planners plan over at most {limit} fruits worth picking, and this \
+         episode has {fruits}: use fewer fruits (world.fruits_per_type)"
+    )]
+    PlannerTooManyFruits { fruits: usize, limit: usize },
+
+    #[error("a planner was given {problem}: give one weight per fruit type")]
+    PlannerInput { problem: String },
 }

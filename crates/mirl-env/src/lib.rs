@@ -23,6 +23,7 @@ mod env;
 mod error;
 mod observation;
 pub mod oracle;
+pub mod planner;
 pub mod render;
 mod task;
 mod vec_env;

@@ -93,34 +93,128 @@ pub fn optimal_plan_of(world: &FruitWorld) -> Result<OraclePlan, EnvError> {
     plan_checked(world.config(), &world.task().weights, &world.layout())
 }
 
+/// An episode as a problem of which fruits to pick in what order: the
+/// fruits worth considering, the steps to each from the start and between
+/// them (the shortest path around the walls, plus the pick), and what a
+/// set of picks ending at a time returns. The exact programme and the
+/// heuristic planners ([`crate::planner`]) read it alike, so a plan is
+/// valued by one rule whoever made it.
+pub(crate) struct PickProblem<'a> {
+    config: &'a WorldConfig,
+    weights: &'a [f32],
+    layout: &'a Layout,
+    /// Fruits worth considering, as indices into the layout.
+    pub relevant: Vec<usize>,
+    /// Steps from the start to pick each relevant fruit.
+    pub to_fruit: Vec<u32>,
+    /// Steps from picking relevant fruit a to picking b.
+    pub between: Vec<Vec<u32>>,
+    starts_on_fruit: bool,
+    lone_pick_end: Vec<u32>,
+}
+
+impl<'a> PickProblem<'a> {
+    /// The problem of `layout` in `config` with pick rewards `weights`
+    /// (one per type). With `step_reward >= 0` a fruit of weight <= 0 is
+    /// never worth a pick; with a negative one every fruit is (picking one
+    /// may end the episode sooner).
+    pub fn new(config: &'a WorldConfig, weights: &'a [f32], layout: &'a Layout) -> Self {
+        let step_reward = f64::from(config.step_reward);
+        let weight = |i: usize| f64::from(weights[layout.fruits[i].1]);
+        let relevant: Vec<usize> =
+            (0..layout.fruits.len()).filter(|&i| step_reward < 0.0 || weight(i) > 0.0).collect();
+        let n = relevant.len();
+        let from_agent = distances(config, layout.agent);
+        let from_fruit: Vec<Vec<u32>> =
+            relevant.iter().map(|&i| distances(config, layout.fruits[i].0)).collect();
+        let index = |cell: Cell| cell.1 as usize * config.width + cell.0 as usize;
+        let cost = |d: u32| d.saturating_add(1); // walk there, then pick
+        let to_fruit: Vec<u32> =
+            relevant.iter().map(|&i| cost(from_agent[index(layout.fruits[i].0)])).collect();
+        let between: Vec<Vec<u32>> = (0..n)
+            .map(|a| {
+                (0..n).map(|b| cost(from_fruit[a][index(layout.fruits[relevant[b]].0)])).collect()
+            })
+            .collect();
+        // With a positive step reward a plan that ends the episode does best
+        // to end it as late as it may: it waits (a pick on an empty cell, or
+        // a move into the border or a wall, does nothing) before its last
+        // pick. It can wait as long as it likes once it has picked a fruit
+        // (it stands on that emptied cell) or if it starts on an empty cell,
+        // as every reset places it. A plan of one pick from a fruit's cell
+        // (an explicit layout) ends at the latest step that pick can be made
+        // without picking another fruit first (`latest_lone_pick`).
+        let starts_on_fruit = layout.fruits.iter().any(|&(c, _)| c == layout.agent);
+        let lone_pick_end = if starts_on_fruit && step_reward > 0.0 {
+            latest_lone_pick(config, layout, &relevant)
+        } else {
+            Vec::new()
+        };
+        Self {
+            config,
+            weights,
+            layout,
+            relevant,
+            to_fruit,
+            between,
+            starts_on_fruit,
+            lone_pick_end,
+        }
+    }
+
+    /// The weight of relevant fruit `j`.
+    pub fn weight(&self, j: usize) -> f64 {
+        f64::from(self.weights[self.layout.fruits[self.relevant[j]].1])
+    }
+
+    /// The episode's length.
+    pub fn max_steps(&self) -> u32 {
+        self.config.max_steps
+    }
+
+    /// The most picks before the basket is full.
+    pub fn capacity(&self) -> usize {
+        self.config.capacity.map_or(usize::MAX, |c| c as usize)
+    }
+
+    /// What picking `picked` fruits worth `gained` in all, the last of them
+    /// relevant fruit `last` at step `t`, returns: (value, whether the
+    /// episode terminates, its steps).
+    pub fn value_of(&self, picked: usize, gained: f64, last: usize, t: u32) -> (f64, bool, u32) {
+        let step_reward = f64::from(self.config.step_reward);
+        let max_steps = self.config.max_steps;
+        let terminated = picked == self.layout.fruits.len() || picked >= self.capacity();
+        let steps = if !terminated {
+            max_steps
+        } else if step_reward <= 0.0 {
+            t
+        } else if picked >= 2 || !self.starts_on_fruit {
+            max_steps
+        } else {
+            self.lone_pick_end[last].max(t)
+        };
+        (gained + step_reward * f64::from(steps), terminated, steps)
+    }
+
+    /// The value of picking nothing: the episode runs to `max_steps`.
+    pub fn value_of_nothing(&self) -> f64 {
+        f64::from(self.config.step_reward) * f64::from(self.config.max_steps)
+    }
+}
+
 fn plan_checked(
     config: &WorldConfig,
     weights: &[f32],
     layout: &Layout,
 ) -> Result<OraclePlan, EnvError> {
-    let step_reward = f64::from(config.step_reward);
-    let weight = |i: usize| f64::from(weights[layout.fruits[i].1]);
-    // Fruits worth considering, as indices into the layout.
-    let relevant: Vec<usize> =
-        (0..layout.fruits.len()).filter(|&i| step_reward < 0.0 || weight(i) > 0.0).collect();
-    let n = relevant.len();
+    let problem = PickProblem::new(config, weights, layout);
+    let n = problem.relevant.len();
     if n > MAX_ORACLE_FRUITS {
         return Err(EnvError::OracleTooManyFruits { fruits: n, limit: MAX_ORACLE_FRUITS });
     }
     let max_steps = config.max_steps;
-    let capacity = config.capacity.map_or(usize::MAX, |c| c as usize);
-    let total = layout.fruits.len();
-    // Shortest paths from the robot's cell and from each relevant fruit.
-    let from_agent = distances(config, layout.agent);
-    let from_fruit: Vec<Vec<u32>> =
-        relevant.iter().map(|&i| distances(config, layout.fruits[i].0)).collect();
-    let index = |cell: Cell| cell.1 as usize * config.width + cell.0 as usize;
-    let cost = |d: u32| d.saturating_add(1); // walk there, then pick
-    let to_fruit: Vec<u32> =
-        relevant.iter().map(|&i| cost(from_agent[index(layout.fruits[i].0)])).collect();
-    let between: Vec<Vec<u32>> = (0..n)
-        .map(|a| (0..n).map(|b| cost(from_fruit[a][index(layout.fruits[relevant[b]].0)])).collect())
-        .collect();
+    let capacity = problem.capacity();
+    let (relevant, to_fruit, between) = (&problem.relevant, &problem.to_fruit, &problem.between);
     // time[mask * n + last]: least steps to have picked `mask`, `last` last.
     const NEVER: u32 = u32::MAX;
     let states = 1usize << n;
@@ -130,37 +224,12 @@ fn plan_checked(
             time[(1 << j) * n + j] = to_fruit[j];
         }
     }
-    // With a positive step reward a plan that ends the episode does best to
-    // end it as late as it may: it waits (a pick on an empty cell, or a move
-    // into the border or a wall, does nothing) before its last pick. It can
-    // wait as long as it likes once it has picked a fruit (it stands on that
-    // emptied cell) or if it starts on an empty cell, as every reset places
-    // it. A plan of one pick from a fruit's cell (an explicit layout) ends
-    // at the latest step that pick can be made without picking another
-    // fruit first (`latest_lone_pick`).
-    let starts_on_fruit = layout.fruits.iter().any(|&(c, _)| c == layout.agent);
-    let lone_pick_end: Vec<u32> = if starts_on_fruit && step_reward > 0.0 {
-        latest_lone_pick(config, layout, &relevant)
-    } else {
-        Vec::new()
-    };
     let value_of = |mask: usize, last: usize, t: u32| {
-        let picked = mask.count_ones() as usize;
-        let gained: f64 = (0..n).filter(|b| mask >> b & 1 == 1).map(|b| weight(relevant[b])).sum();
-        let terminated = picked == total || picked >= capacity;
-        let steps = if !terminated {
-            max_steps
-        } else if step_reward <= 0.0 {
-            t
-        } else if picked >= 2 || !starts_on_fruit {
-            max_steps
-        } else {
-            lone_pick_end[last].max(t)
-        };
-        (gained + step_reward * f64::from(steps), terminated, steps)
+        let gained: f64 = (0..n).filter(|b| mask >> b & 1 == 1).map(|b| problem.weight(b)).sum();
+        problem.value_of(mask.count_ones() as usize, gained, last, t)
     };
     // No pick at all: the episode runs to max_steps.
-    let mut best = (step_reward * f64::from(max_steps), 0usize, usize::MAX, false, max_steps);
+    let mut best = (problem.value_of_nothing(), 0usize, usize::MAX, false, max_steps);
     for mask in 1..states {
         let picked = mask.count_ones() as usize;
         for last in 0..n {
