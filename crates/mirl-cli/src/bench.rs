@@ -38,6 +38,22 @@ pub enum BenchCommand {
     /// acknowledgement latency, signals lost, the server's CPU share; participants double
     /// until a p95 passes 100 ms; then a kill -9 and an idle level.
     Serve(crate::serve::bench::Args),
+    /// The heuristic planners (greedy by weight per step, beam search over orders of
+    /// picks) against the exact oracle where it can plan (the config's world), else
+    /// against each other: % of the reference and microseconds to plan an episode.
+    Planners {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Episodes planned (a layout and a held-out profile each).
+        #[arg(long, default_value_t = 200)]
+        episodes: usize,
+        /// Partial orders the beam search keeps at each depth.
+        #[arg(long, default_value_t = 64)]
+        width: usize,
+        /// Seed of the layouts and profiles.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Env steps per second of A2C training (one thread), and the time of one update.
     Train {
         #[command(flatten)]
@@ -117,6 +133,14 @@ impl BenchCommand {
                 println!("{}", serde_json::to_string(&report)?);
             }
             BenchCommand::Serve(args) => crate::serve::bench::bench_serve(args)?,
+            BenchCommand::Planners { config, episodes, width, seed } => {
+                anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+                anyhow::ensure!(width > 0, "--width must be at least 1");
+                let config = config.load()?;
+                let report = mirl::bench::planners::planners(&config.world, episodes, width, seed)?;
+                eprint!("{}", report.table());
+                println!("{}", serde_json::to_string(&report)?);
+            }
             BenchCommand::Train { config, view, first_layer, seconds, repeats } => {
                 check_bench_args(seconds, repeats)?;
                 let config = config.load()?;

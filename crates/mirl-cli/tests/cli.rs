@@ -95,6 +95,35 @@ fn bench_env_prints_one_json_line() {
 }
 
 #[test]
+fn bench_planners_measures_against_the_oracle_or_past_its_reach_the_better_heuristic() {
+    for (config, reference, planners) in [
+        ("configs/paper.toml", "oracle", vec!["oracle", "greedy", "beam-8"]),
+        ("configs/beyond-oracle.toml", "better heuristic", vec!["greedy", "beam-8"]),
+    ] {
+        let args = ["bench", "planners", "--config", config, "--episodes", "6", "--width", "8"];
+        let out = mirl(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let report: serde_json::Value = serde_json::from_str(&text(&out.stdout)).unwrap();
+        assert_eq!(report["reference"], reference, "{config}");
+        let names: Vec<&str> = report["planners"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["planner"].as_str().unwrap())
+            .collect();
+        assert_eq!(names, planners, "{config}");
+        for p in report["planners"].as_array().unwrap() {
+            let percent = p["percent_of_reference"].as_f64().unwrap();
+            assert!(percent > 0.0 && percent <= 100.0 + 1e-9, "{config}: {p}");
+        }
+        assert!(text(&out.stderr).contains("% of ref"), "the table for people");
+    }
+    let out = mirl(&["bench", "planners", "--width", "0"]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("--width must be at least 1"), "{}", text(&out.stderr));
+}
+
+#[test]
 fn a_run_that_cannot_fit_the_address_space_limit_is_refused_before_it_starts() {
     // Issue 23: 64 workers and 10^6 particles passed `config check` with an
     // estimate of 46.6 MiB, then aborted under a 1 GiB limit ("memory

@@ -98,6 +98,9 @@ pub enum Stream {
     ServeLearner(u64),
     /// `mirl bench serve`: simulated participant `n`'s press times and values.
     BenchServePresses(u64),
+    /// `mirl bench planners`: the episodes' layouts (one world, reset in
+    /// turn), from the bench's seed.
+    BenchPlannerEpisodes,
     /// `mirl.Robot`'s action sampling in Python, from the seed it is loaded with.
     PythonActing,
     /// The random robot of `mirl demo`, from the demo's seed.
@@ -220,6 +223,7 @@ impl Stream {
             Stream::ServeEnv(n) => packed(10, n as usize, 0),
             Stream::ServeLearner(n) => packed(10, n as usize, 1),
             Stream::BenchServePresses(n) => packed(10, n as usize, 2),
+            Stream::BenchPlannerEpisodes => packed(13, 0, 0),
             Stream::PythonActing => packed(11, 0, 0),
             Stream::DemoActions => Masked(0xDE70),
             Stream::SimulatedJudge => packed(12, 0, 0),
@@ -414,6 +418,8 @@ mod tests {
         // A simulated person at the keyboard (the example), from the session's seed.
         streams.push(("judge".into(), Stream::SimulatedJudge.seed(seed)));
         streams.push(("faults".into(), Stream::SimulatedFaults.seed(seed)));
+        // And `mirl bench planners`' episodes, from a seed given alike.
+        streams.push(("planner episodes".into(), Stream::BenchPlannerEpisodes.seed(seed)));
         assert_distinct(&streams);
     }
 

@@ -17,6 +17,7 @@ use crate::field::FieldError;
 use crate::nn::FirstLayer;
 
 pub mod cost;
+pub mod planners;
 
 /// Why a benchmark could not run.
 #[derive(Debug, Error)]

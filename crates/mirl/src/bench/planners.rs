@@ -1,0 +1,175 @@
+//! `mirl bench planners`: the heuristic planners against the exact oracle
+//! where it can plan, and against each other past its reach: the value of
+//! their plans and the time each takes to plan an episode.
+//!
+//! Each episode is a layout of the world (from [`Stream::BenchPlannerEpisodes`])
+//! and a held-out preference profile; profiles that like nothing are left
+//! out (their optimum is to pick nothing). Values are ratios of means:
+//! the sum of a planner's plan values over the sum of the reference's, the
+//! reference being the oracle when every episode is within its reach, else
+//! the better heuristic of each episode.
+
+use std::time::Instant;
+
+use mirl_env::oracle::{OraclePlan, optimal_plan};
+use mirl_env::planner::{beam_plan, greedy_plan};
+use mirl_env::{Env, EnvError, FruitWorld, Task, WeightRange, WorldConfig};
+use serde::Serialize;
+
+use super::BenchError;
+use crate::streams::Stream;
+
+/// One planner over the bench's episodes.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlannerFigures {
+    /// `oracle`, `greedy` or `beam-<width>`.
+    pub planner: String,
+    /// Σ its plan values / Σ the reference's, in %.
+    pub percent_of_reference: f64,
+    /// Episodes whose plan is at least the reference's (within 1e-9).
+    pub at_reference: usize,
+    /// Median microseconds to plan one episode (from its start).
+    pub median_micros: f64,
+    /// The slowest plan, microseconds.
+    pub max_micros: f64,
+}
+
+/// The report of `mirl bench planners`.
+#[derive(Debug, Clone, Serialize)]
+pub struct PlannerBench {
+    /// Episodes planned (profiles that like nothing left out).
+    pub episodes: usize,
+    /// `oracle` or `better heuristic`.
+    pub reference: &'static str,
+    /// The most fruits worth picking in an episode.
+    pub max_relevant_fruits: usize,
+    /// Each planner.
+    pub planners: Vec<PlannerFigures>,
+}
+
+type Planner<'a> =
+    (String, Box<dyn Fn(&[f32], &mirl_env::Layout) -> Result<OraclePlan, EnvError> + 'a>);
+
+/// Plans `episodes` episodes of `world` (layouts and profiles from `seed`)
+/// with the oracle (if every episode is within its reach), the greedy
+/// planner and the beam search of `width`.
+pub fn planners(
+    world: &WorldConfig,
+    episodes: usize,
+    width: usize,
+    seed: u64,
+) -> Result<PlannerBench, BenchError> {
+    let k = world.fruit_type_count();
+    let profiles: Vec<Vec<f32>> =
+        crate::profiles::held_out(WeightRange::default(), k, episodes, seed)
+            .into_iter()
+            .filter(|w| w.iter().any(|&v| v > 0.0))
+            .collect();
+    let task = Task::new("bench", vec![1.0; k], vec![0.0; k], k)?;
+    let mut env = FruitWorld::new(world, &task)?;
+    let mut obs = vec![0.0; env.observation_len()];
+    env.reset(Some(Stream::BenchPlannerEpisodes.seed(seed)), &mut obs)?;
+    let mut layouts = Vec::with_capacity(profiles.len());
+    for _ in &profiles {
+        layouts.push(env.layout());
+        env.reset(None, &mut obs)?;
+    }
+    let max_relevant = profiles
+        .iter()
+        .zip(&layouts)
+        .map(|(w, l)| l.fruits.iter().filter(|f| w[f.1] > 0.0 || world.step_reward < 0.0).count())
+        .max()
+        .unwrap_or(0);
+    let within_oracle = max_relevant <= mirl_env::oracle::MAX_ORACLE_FRUITS;
+    let mut all: Vec<Planner> = Vec::new();
+    if within_oracle {
+        all.push(("oracle".into(), Box::new(|w, l| optimal_plan(world, w, l))));
+    }
+    all.push(("greedy".into(), Box::new(|w, l| greedy_plan(world, w, l))));
+    all.push((format!("beam-{width}"), Box::new(move |w, l| beam_plan(world, w, l, width))));
+    // values[p][e], micros[p][e]
+    let mut values = vec![Vec::new(); all.len()];
+    let mut micros = vec![Vec::new(); all.len()];
+    for (w, layout) in profiles.iter().zip(&layouts) {
+        for (p, (_, plan)) in all.iter().enumerate() {
+            let start = Instant::now();
+            let value = plan(w, layout)?.value;
+            micros[p].push(start.elapsed().as_secs_f64() * 1e6);
+            values[p].push(value);
+        }
+    }
+    let reference: Vec<f64> = (0..profiles.len())
+        .map(|e| {
+            if within_oracle {
+                values[0][e]
+            } else {
+                values.iter().map(|v| v[e]).fold(f64::NEG_INFINITY, f64::max)
+            }
+        })
+        .collect();
+    let total: f64 = reference.iter().sum();
+    let planners = all
+        .iter()
+        .enumerate()
+        .map(|(p, (name, _))| {
+            let mut times = micros[p].clone();
+            times.sort_by(f64::total_cmp);
+            PlannerFigures {
+                planner: name.clone(),
+                percent_of_reference: 100.0 * values[p].iter().sum::<f64>() / total,
+                at_reference: (0..reference.len())
+                    .filter(|&e| values[p][e] + 1e-9 >= reference[e])
+                    .count(),
+                median_micros: times.get(times.len() / 2).copied().unwrap_or(f64::NAN),
+                max_micros: times.last().copied().unwrap_or(f64::NAN),
+            }
+        })
+        .collect();
+    Ok(PlannerBench {
+        episodes: profiles.len(),
+        reference: if within_oracle { "oracle" } else { "better heuristic" },
+        max_relevant_fruits: max_relevant,
+        planners,
+    })
+}
+
+impl PlannerBench {
+    /// The report as a table for people.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{} episodes (at most {} fruits worth picking), against the {}:\n",
+            self.episodes, self.max_relevant_fruits, self.reference
+        );
+        out.push_str(&format!(
+            "{:<10} {:>10} {:>14} {:>14} {:>12}\n",
+            "planner", "% of ref", "at reference", "median µs", "max µs"
+        ));
+        for p in &self.planners {
+            out.push_str(&format!(
+                "{:<10} {:>10.2} {:>14} {:>14.1} {:>12.1}\n",
+                p.planner, p.percent_of_reference, p.at_reference, p.median_micros, p.max_micros
+            ));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn against_the_oracle_it_is_the_reference_and_no_heuristic_beats_it() {
+        let world = WorldConfig::default();
+        let bench = planners(&world, 30, 16, 5).unwrap();
+        assert_eq!(bench.reference, "oracle");
+        let oracle = &bench.planners[0];
+        assert_eq!(oracle.planner, "oracle");
+        assert!((oracle.percent_of_reference - 100.0).abs() < 1e-9);
+        assert_eq!(oracle.at_reference, bench.episodes);
+        for p in &bench.planners[1..] {
+            assert!(p.percent_of_reference <= 100.0 + 1e-9, "{p:?}");
+            assert!(p.percent_of_reference > 50.0, "{p:?}");
+        }
+    }
+}
