@@ -340,7 +340,7 @@ fn latest_lone_pick(config: &WorldConfig, layout: &Layout, relevant: &[usize]) -
 }
 
 /// Steps from `from` to every cell around the walls (`u32::MAX`: unreachable).
-fn distances(config: &WorldConfig, from: Cell) -> Vec<u32> {
+pub(crate) fn distances(config: &WorldConfig, from: Cell) -> Vec<u32> {
     let (w, h) = (config.width, config.height);
     let mut wall = vec![false; w * h];
     for c in &config.walls {

@@ -13,10 +13,11 @@
 
 use std::collections::HashMap;
 
-use crate::config::WorldConfig;
-use crate::env::Layout;
+use crate::config::{Cell, WorldConfig};
+use crate::env::{Action, Layout};
 use crate::error::EnvError;
-use crate::oracle::{OraclePlan, PickProblem};
+use crate::oracle::{OraclePlan, PickProblem, distances, optimal_plan};
+use crate::world::FruitWorld;
 
 /// The most fruits worth picking a heuristic plans over.
 pub const MAX_PLANNED_FRUITS: usize = 128;
@@ -175,11 +176,104 @@ pub fn beam_plan(
     Ok(best.into_plan(&problem))
 }
 
+/// Who plans an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Planner {
+    /// The exact programme (at most [`crate::oracle::MAX_ORACLE_FRUITS`] fruits worth picking).
+    Oracle,
+    /// [`greedy_plan`].
+    Greedy,
+    /// [`beam_plan`] of this width.
+    Beam(usize),
+}
+
+impl Planner {
+    /// Its plan of `layout` in `config` with pick rewards `weights`.
+    pub fn plan(
+        self,
+        config: &WorldConfig,
+        weights: &[f32],
+        layout: &Layout,
+    ) -> Result<OraclePlan, EnvError> {
+        match self {
+            Planner::Oracle => optimal_plan(config, weights, layout),
+            Planner::Greedy => greedy_plan(config, weights, layout),
+            Planner::Beam(width) => beam_plan(config, weights, layout, width),
+        }
+    }
+}
+
+/// What `planner` would do now in `world`'s episode, for pick rewards
+/// `weights`: it plans from the state as it is (the fruits left, the steps
+/// left, the room left in the basket) and takes a step along a shortest
+/// path to the plan's first pick (the first of up, down, left, right that
+/// gets nearer), or picks when the robot is on it. With no pick worth
+/// making it does nothing (a pick on an empty cell; a step to an empty
+/// one if the robot stands on a fruit). The action an imitation learner
+/// is taught (the oracle as teacher), and how a planner acts in a world.
+/// It does not wait on purpose, so with a positive step reward a plan
+/// that ends the episode early may return less than planned.
+pub fn next_action(
+    world: &FruitWorld,
+    weights: &[f32],
+    planner: Planner,
+) -> Result<Action, EnvError> {
+    let episode = world.episode();
+    let config = world.config();
+    let picked: u32 = episode.picks.iter().sum();
+    let left = WorldConfig {
+        max_steps: config.max_steps.saturating_sub(episode.length).max(1),
+        capacity: config.capacity.map(|c| c.saturating_sub(picked).max(1)),
+        ..config.clone()
+    };
+    let layout = world.layout();
+    let plan = planner.plan(&left, weights, &layout)?;
+    let agent = layout.agent;
+    let Some(&first) = plan.picks.first() else {
+        return Ok(idle(world, agent));
+    };
+    let target = layout.fruits[first].0;
+    if target == agent {
+        return Ok(Action::Pick);
+    }
+    let to_target = distances(config, target);
+    let index = |c: Cell| c.1 as usize * config.width + c.0 as usize;
+    let here = to_target[index(agent)];
+    Ok(neighbours(config, agent)
+        .into_iter()
+        .find(|&(_, cell)| cell.is_some_and(|c| to_target[index(c)] < here))
+        .map_or(Action::Pick, |(action, _)| action))
+}
+
+/// The cells a move from `at` leads to, in action order (none: the border).
+fn neighbours(config: &WorldConfig, at: Cell) -> [(Action, Option<Cell>); 4] {
+    let (x, y) = (at.0, at.1);
+    let (w, h) = (config.width as u32, config.height as u32);
+    [
+        (Action::Up, (y > 0).then(|| Cell(x, y - 1))),
+        (Action::Down, (y + 1 < h).then(|| Cell(x, y + 1))),
+        (Action::Left, (x > 0).then(|| Cell(x - 1, y))),
+        (Action::Right, (x + 1 < w).then(|| Cell(x + 1, y))),
+    ]
+}
+
+/// An action that picks nothing: a pick on an empty cell, else a step to
+/// an empty cell (or into the border or a wall, which stays put).
+fn idle(world: &FruitWorld, at: Cell) -> Action {
+    if world.fruit_at(at.0, at.1).is_none() {
+        return Action::Pick;
+    }
+    neighbours(world.config(), at)
+        .into_iter()
+        .find(|&(_, cell)| {
+            cell.is_none_or(|c| world.is_wall(c.0, c.1) || world.fruit_at(c.0, c.1).is_none())
+        })
+        .map_or(Action::Pick, |(action, _)| action)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Cell;
-    use crate::oracle::optimal_plan;
     use rand::{RngExt, SeedableRng};
     use rand_pcg::Pcg64Mcg;
 
@@ -268,5 +362,50 @@ mod tests {
         let layout = Layout { agent: Cell(0, 0), fruits: vec![(Cell(1, 1), 2)] };
         let err = greedy_plan(&config, &[1.0, 0.5], &layout).unwrap_err().to_string();
         assert!(err.contains("2 weights for 3 fruit types"), "{err}");
+    }
+
+    #[test]
+    fn acting_by_the_oracle_step_by_step_returns_its_plan() {
+        // The labels an imitation learner is taught: followed from the
+        // start, replanning every step, they earn what the oracle planned.
+        use crate::env::Env;
+        use crate::task::Task;
+        let mut rng = Pcg64Mcg::seed_from_u64(17);
+        for (config, _) in worlds() {
+            let k = config.fruit_type_count();
+            for episode in 0..15 {
+                let weights: Vec<f32> = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let task = Task::new("t", weights.clone(), vec![0.0; k], k).unwrap();
+                let mut world = FruitWorld::new(&config, &task).unwrap();
+                let mut obs = vec![0.0; world.observation_len()];
+                world.reset(Some(episode), &mut obs).unwrap();
+                let planned = optimal_plan(&config, &weights, &world.layout()).unwrap().value;
+                let mut earned = 0.0f64;
+                loop {
+                    let action = next_action(&world, &weights, Planner::Oracle).unwrap();
+                    let step = world.step(action.index(), &mut obs).unwrap();
+                    earned += f64::from(step.reward);
+                    if step.done() {
+                        break;
+                    }
+                }
+                assert!(
+                    (earned - planned).abs() < 1e-4,
+                    "{config:?} {weights:?}: earned {earned}, planned {planned}"
+                );
+                // And the heuristics act too, never above it.
+                world.reset(Some(episode), &mut obs).unwrap();
+                let mut greedy = 0.0f64;
+                loop {
+                    let action = next_action(&world, &weights, Planner::Beam(8)).unwrap();
+                    let step = world.step(action.index(), &mut obs).unwrap();
+                    greedy += f64::from(step.reward);
+                    if step.done() {
+                        break;
+                    }
+                }
+                assert!(greedy <= planned + 1e-4, "{greedy} > {planned}");
+            }
+        }
     }
 }
