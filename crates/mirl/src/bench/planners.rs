@@ -1,6 +1,7 @@
 //! `mirl bench planners`: the heuristic planners against the exact oracle
 //! where it can plan, and against each other past its reach: the value of
-//! their plans and the time each takes to plan an episode.
+//! their plans, the time each takes to plan an episode, and what acting by
+//! each (replanning every step) earns and costs a step.
 //!
 //! Each episode is a layout of the world (from [`Stream::BenchPlannerEpisodes`])
 //! and a held-out preference profile; profiles that like nothing are left
@@ -11,9 +12,8 @@
 
 use std::time::Instant;
 
-use mirl_env::oracle::{OraclePlan, optimal_plan};
-use mirl_env::planner::{beam_plan, greedy_plan};
-use mirl_env::{Env, EnvError, FruitWorld, Task, WeightRange, WorldConfig};
+use mirl_env::planner::{Planner, next_action};
+use mirl_env::{Env, FruitWorld, Task, WeightRange, WorldConfig};
 use serde::Serialize;
 
 use super::BenchError;
@@ -32,6 +32,13 @@ pub struct PlannerFigures {
     pub median_micros: f64,
     /// The slowest plan, microseconds.
     pub max_micros: f64,
+    /// Acting by it (replanning from the state at every step, as
+    /// `planner::next_action` does): Σ the returns earned / Σ the
+    /// reference's plan values, in %.
+    pub acting_percent_of_reference: f64,
+    /// Median microseconds a step when acting by it: what labelling one
+    /// visited state costs an imitation learner.
+    pub acting_median_micros_per_step: f64,
 }
 
 /// The report of `mirl bench planners`.
@@ -46,9 +53,6 @@ pub struct PlannerBench {
     /// Each planner.
     pub planners: Vec<PlannerFigures>,
 }
-
-type Planner<'a> =
-    (String, Box<dyn Fn(&[f32], &mirl_env::Layout) -> Result<OraclePlan, EnvError> + 'a>);
 
 /// Plans `episodes` episodes of `world` (layouts and profiles from `seed`)
 /// with the oracle (if every episode is within its reach), the greedy
@@ -81,21 +85,38 @@ pub fn planners(
         .max()
         .unwrap_or(0);
     let within_oracle = max_relevant <= mirl_env::oracle::MAX_ORACLE_FRUITS;
-    let mut all: Vec<Planner> = Vec::new();
+    let mut all: Vec<(String, Planner)> = Vec::new();
     if within_oracle {
-        all.push(("oracle".into(), Box::new(|w, l| optimal_plan(world, w, l))));
+        all.push(("oracle".into(), Planner::Oracle));
     }
-    all.push(("greedy".into(), Box::new(|w, l| greedy_plan(world, w, l))));
-    all.push((format!("beam-{width}"), Box::new(move |w, l| beam_plan(world, w, l, width))));
-    // values[p][e], micros[p][e]
+    all.push(("greedy".into(), Planner::Greedy));
+    all.push((format!("beam-{width}"), Planner::Beam(width)));
+    // values[p][e], micros[p][e]; acting: returns[p][e], micros a step[p][..]
     let mut values = vec![Vec::new(); all.len()];
     let mut micros = vec![Vec::new(); all.len()];
+    let mut returns = vec![Vec::new(); all.len()];
+    let mut step_micros = vec![Vec::new(); all.len()];
     for (w, layout) in profiles.iter().zip(&layouts) {
-        for (p, (_, plan)) in all.iter().enumerate() {
+        for (p, &(_, planner)) in all.iter().enumerate() {
             let start = Instant::now();
-            let value = plan(w, layout)?.value;
+            let value = planner.plan(world, w, layout)?.value;
             micros[p].push(start.elapsed().as_secs_f64() * 1e6);
             values[p].push(value);
+            let task = Task::new("bench", w.clone(), vec![0.0; k], k)?;
+            let mut acting = FruitWorld::new(world, &task)?;
+            acting.reset_to(layout, &mut obs)?;
+            let mut earned = 0.0;
+            loop {
+                let start = Instant::now();
+                let action = next_action(&acting, w, planner)?;
+                step_micros[p].push(start.elapsed().as_secs_f64() * 1e6);
+                let step = acting.step(action.index(), &mut obs)?;
+                earned += f64::from(step.reward);
+                if step.done() {
+                    break;
+                }
+            }
+            returns[p].push(earned);
         }
     }
     let reference: Vec<f64> = (0..profiles.len())
@@ -114,6 +135,8 @@ pub fn planners(
         .map(|(p, (name, _))| {
             let mut times = micros[p].clone();
             times.sort_by(f64::total_cmp);
+            let mut per_step = step_micros[p].clone();
+            per_step.sort_by(f64::total_cmp);
             PlannerFigures {
                 planner: name.clone(),
                 percent_of_reference: 100.0 * values[p].iter().sum::<f64>() / total,
@@ -122,6 +145,11 @@ pub fn planners(
                     .count(),
                 median_micros: times.get(times.len() / 2).copied().unwrap_or(f64::NAN),
                 max_micros: times.last().copied().unwrap_or(f64::NAN),
+                acting_percent_of_reference: 100.0 * returns[p].iter().sum::<f64>() / total,
+                acting_median_micros_per_step: per_step
+                    .get(per_step.len() / 2)
+                    .copied()
+                    .unwrap_or(f64::NAN),
             }
         })
         .collect();
@@ -141,13 +169,25 @@ impl PlannerBench {
             self.episodes, self.max_relevant_fruits, self.reference
         );
         out.push_str(&format!(
-            "{:<10} {:>10} {:>14} {:>14} {:>12}\n",
-            "planner", "% of ref", "at reference", "median µs", "max µs"
+            "{:<10} {:>10} {:>13} {:>11} {:>10} | {:>14} {:>12}\n",
+            "planner",
+            "% of ref",
+            "at reference",
+            "median µs",
+            "max µs",
+            "acting: % ref",
+            "µs a step"
         ));
         for p in &self.planners {
             out.push_str(&format!(
-                "{:<10} {:>10.2} {:>14} {:>14.1} {:>12.1}\n",
-                p.planner, p.percent_of_reference, p.at_reference, p.median_micros, p.max_micros
+                "{:<10} {:>10.2} {:>13} {:>11.1} {:>10.1} | {:>14.2} {:>12.1}\n",
+                p.planner,
+                p.percent_of_reference,
+                p.at_reference,
+                p.median_micros,
+                p.max_micros,
+                p.acting_percent_of_reference,
+                p.acting_median_micros_per_step
             ));
         }
         out
@@ -167,9 +207,13 @@ mod tests {
         assert_eq!(oracle.planner, "oracle");
         assert!((oracle.percent_of_reference - 100.0).abs() < 1e-9);
         assert_eq!(oracle.at_reference, bench.episodes);
+        // Acting by the oracle earns its plans (the world's step reward is 0).
+        assert!((oracle.acting_percent_of_reference - 100.0).abs() < 1e-3, "{oracle:?}");
         for p in &bench.planners[1..] {
             assert!(p.percent_of_reference <= 100.0 + 1e-9, "{p:?}");
             assert!(p.percent_of_reference > 50.0, "{p:?}");
+            assert!(p.acting_percent_of_reference <= 100.0 + 1e-3, "{p:?}");
+            assert!(p.acting_median_micros_per_step > 0.0, "{p:?}");
         }
     }
 }
