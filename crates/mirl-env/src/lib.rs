@@ -19,6 +19,7 @@
 //! ```
 
 mod config;
+pub mod entities;
 mod env;
 mod error;
 mod observation;
