@@ -16,6 +16,7 @@ mod matmul;
 mod mlp;
 pub mod optim;
 mod sparse;
+pub mod sets;
 
 pub use mlp::{FusedMlp, MlpShape};
 pub use optim::{Optimizer, OptimizerConfig};
