@@ -12,7 +12,8 @@
 //!   judge makes of a step), [`person`] (the [`person::Person`] seam: when
 //!   and how wrongly they say it), [`watching`];
 //! - learners: [`a2c`], [`tamer`], [`infer`] (a posterior over the
-//!   person's weights), [`learner`] (their names), [`checkpoint`],
+//!   person's weights), [`distill`] (a robot for any preference taught by
+//!   the planner, DAgger), [`learner`] (their names), [`checkpoint`],
 //!   [`config`], [`eval`] (and the oracle);
 //! - sessions: [`feedback_log`], [`session`] (a session is its log; the
 //!   [`session::rules::Rule`] seam is what a learner does with it;
@@ -46,6 +47,7 @@ pub mod watching;
 pub mod a2c;
 pub mod tamer;
 pub mod infer;
+pub mod distill;
 pub mod learner;
 pub mod checkpoint;
 pub mod config;

@@ -101,6 +101,17 @@ pub enum Stream {
     /// `mirl bench planners`: the episodes' layouts (one world, reset in
     /// turn), from the bench's seed.
     BenchPlannerEpisodes,
+    /// A distilled robot's first weights, from the distillation's seed.
+    DistillNetwork,
+    /// Distillation's episodes: the preferences drawn, the layouts, and
+    /// whether a step follows the planner; from its seed.
+    DistillEpisodes,
+    /// The layouts a distilled robot is evaluated on, told profile
+    /// `profile`'s weights, from the evaluation's seed.
+    DistillEval {
+        /// The profile's index.
+        profile: usize,
+    },
     /// `mirl.Robot`'s action sampling in Python, from the seed it is loaded with.
     PythonActing,
     /// The random robot of `mirl demo`, from the demo's seed.
@@ -224,6 +235,9 @@ impl Stream {
             Stream::ServeLearner(n) => packed(10, n as usize, 1),
             Stream::BenchServePresses(n) => packed(10, n as usize, 2),
             Stream::BenchPlannerEpisodes => packed(13, 0, 0),
+            Stream::DistillNetwork => packed(14, 0, 0),
+            Stream::DistillEpisodes => packed(14, 0, 1),
+            Stream::DistillEval { profile } => packed(15, 0, profile),
             Stream::PythonActing => packed(11, 0, 0),
             Stream::DemoActions => Masked(0xDE70),
             Stream::SimulatedJudge => packed(12, 0, 0),
@@ -420,6 +434,14 @@ mod tests {
         streams.push(("faults".into(), Stream::SimulatedFaults.seed(seed)));
         // And `mirl bench planners`' episodes, from a seed given alike.
         streams.push(("planner episodes".into(), Stream::BenchPlannerEpisodes.seed(seed)));
+        streams.push(("distill network".into(), Stream::DistillNetwork.seed(seed)));
+        streams.push(("distill episodes".into(), Stream::DistillEpisodes.seed(seed)));
+        for profile in 0..50 {
+            streams.push((
+                format!("distill eval {profile}"),
+                Stream::DistillEval { profile }.seed(seed),
+            ));
+        }
         assert_distinct(&streams);
     }
 
