@@ -2,10 +2,12 @@
 //! it told the truth on held-out profiles:
 //!
 //! ```sh
-//! cargo run --release -p mirl --example distill -- CONFIG [ROUNDS] [STATES_A_ROUND] [EPOCHS] [PROFILES] [SEED]
+//! cargo run --release -p mirl --example distill -- CONFIG [ROUNDS] [STATES_A_ROUND] [EPOCHS] [PROFILES] [SEED] [EVAL_CONFIG]
 //! ```
 //!
-//! CONFIG's `[world]` is the world. Prints each round (states kept, loss,
+//! CONFIG's `[world]` is the world it learns in; EVAL_CONFIG's (default
+//! CONFIG's) the one it is measured in: another size or number of types
+//! measures it zero-shot. Prints each round (states kept, loss,
 //! agreement with the planner, seconds), then % of the oracle (or of the
 //! beam search past its reach) told each profile's true weights: pooled
 //! (ratio of means), the median profile and the mean over profiles.
@@ -19,7 +21,10 @@ use mirl_env::WeightRange;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(path) = args.first().map(PathBuf::from) else {
-        return Err("usage: distill CONFIG [ROUNDS] [STATES] [EPOCHS] [PROFILES] [SEED]".into());
+        return Err(
+            "usage: distill CONFIG [ROUNDS] [STATES] [EPOCHS] [PROFILES] [SEED] [EVAL_CONFIG]"
+                .into(),
+        );
     };
     let number = |i: usize, default: usize| args.get(i).map_or(Ok(default), |a| a.parse());
     let config = Config::load(&path)?;
@@ -41,7 +46,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             r.seconds
         );
     })?;
-    let k = config.world.fruit_type_count();
+    let eval_world = match args.get(6) {
+        Some(other) => Config::load(&PathBuf::from(other))?.world,
+        None => config.world.clone(),
+    };
+    let k = eval_world.fruit_type_count();
     let profiles: Vec<Vec<f32>> =
         mirl::profiles::held_out(WeightRange::default(), k, profiles_n, seed + 1)
             .into_iter()
