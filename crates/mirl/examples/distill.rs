@@ -5,8 +5,8 @@
 //! cargo run --release -p mirl --example distill -- CONFIG [ROUNDS] [STATES_A_ROUND] [EPOCHS] [PROFILES] [SEED] [EVAL_CONFIG]
 //! ```
 //!
-//! CONFIG's `[world]` is the world it learns in; EVAL_CONFIG's (default
-//! CONFIG's) the one it is measured in: another size or number of types
+//! CONFIG's `[world]` is the world it learns in, and it is measured there;
+//! and in EVAL_CONFIG's, if given: another size or number of types
 //! measures it zero-shot. Prints each round (states kept, loss,
 //! agreement with the planner, seconds), then % of the oracle (or of the
 //! beam search past its reach) told each profile's true weights: pooled
@@ -46,27 +46,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             r.seconds
         );
     })?;
-    let eval_world = match args.get(6) {
-        Some(other) => Config::load(&PathBuf::from(other))?.world,
-        None => config.world.clone(),
-    };
-    let k = eval_world.fruit_type_count();
-    let profiles: Vec<Vec<f32>> =
-        mirl::profiles::held_out(WeightRange::default(), k, profiles_n, seed + 1)
-            .into_iter()
-            .filter(|w| w.iter().any(|&v| v > 0.0))
-            .collect();
-    let start = std::time::Instant::now();
-    let (pooled, per) =
-        told_truth(&net, &config.world, distill_config.view, &profiles, 20, 64, seed)?;
-    let mut sorted: Vec<f64> = per.iter().copied().filter(|v| v.is_finite()).collect();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
-    let mean = sorted.iter().sum::<f64>() / sorted.len().max(1) as f64;
-    println!(
-        "told the truth, {} profiles x 20 episodes: pooled {pooled:.1} %, median profile {median:.1} %, mean over profiles {mean:.1} % ({:.0} s)",
-        profiles.len(),
-        start.elapsed().as_secs_f64()
-    );
+    let mut worlds = vec![(path.display().to_string(), config.world.clone())];
+    if let Some(other) = args.get(6) {
+        worlds.push((other.clone(), Config::load(&PathBuf::from(other))?.world));
+    }
+    for (name, world) in worlds {
+        let k = world.fruit_type_count();
+        let profiles: Vec<Vec<f32>> =
+            mirl::profiles::held_out(WeightRange::default(), k, profiles_n, seed + 1)
+                .into_iter()
+                .filter(|w| w.iter().any(|&v| v > 0.0))
+                .collect();
+        let start = std::time::Instant::now();
+        let view = distill_config.view;
+        let (pooled, per) = told_truth(&net, &world, view, &profiles, 20, 64, seed)?;
+        let mut sorted: Vec<f64> = per.iter().copied().filter(|v| v.is_finite()).collect();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted.get(sorted.len() / 2).copied().unwrap_or(f64::NAN);
+        let mean = sorted.iter().sum::<f64>() / sorted.len().max(1) as f64;
+        println!(
+            "{name}: told the truth, {} profiles x 20 episodes: pooled {pooled:.1} %, median \
+             profile {median:.1} %, mean over profiles {mean:.1} % ({:.0} s)",
+            profiles.len(),
+            start.elapsed().as_secs_f64()
+        );
+    }
     Ok(())
 }
