@@ -2,13 +2,15 @@
 //! it told the truth on held-out profiles:
 //!
 //! ```sh
-//! cargo run --release -p mirl --example distill -- CONFIG [ROUNDS] [STATES_A_ROUND] [EPOCHS] [PROFILES] [SEED] [EVAL_CONFIG]
+//! cargo run --release -p mirl --example distill -- CONFIG [ROUNDS] [STATES_A_ROUND] [EPOCHS] [PROFILES] [SEED] [EVAL_CONFIG] [sum|sum-max]
 //! ```
 //!
 //! CONFIG's `[world]` is the world it learns in, and it is measured there;
 //! and in EVAL_CONFIG's, if given: another size or number of types
-//! measures it zero-shot. Prints each round (states kept, loss,
-//! agreement with the planner, seconds), then % of the oracle (or of the
+//! measures it zero-shot (`-`: none). The last argument pools the
+//! entities by their sum (the default) or by sum and maximum. Prints each
+//! round (states kept, loss, agreement with the planner, seconds), then %
+//! of the oracle (or of the
 //! beam search past its reach) told each profile's true weights: pooled
 //! (ratio of means), the median profile and the mean over profiles.
 
@@ -22,7 +24,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(path) = args.first().map(PathBuf::from) else {
         return Err(
-            "usage: distill CONFIG [ROUNDS] [STATES] [EPOCHS] [PROFILES] [SEED] [EVAL_CONFIG]"
+            "usage: distill CONFIG [ROUNDS] [STATES] [EPOCHS] [PROFILES] [SEED] [EVAL_CONFIG] [sum|sum-max]"
                 .into(),
         );
     };
@@ -32,6 +34,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         rounds: number(1, 4)?,
         states_per_round: number(2, 20_000)?,
         epochs: number(3, 3)?,
+        max_pool: match args.get(7).map(String::as_str) {
+            None | Some("sum") => false,
+            Some("sum-max") => true,
+            Some(other) => return Err(format!("{other:?}: pool by sum or sum-max").into()),
+        },
         ..DistillConfig::default()
     };
     let profiles_n = number(4, 50)?;
@@ -47,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
     })?;
     let mut worlds = vec![(path.display().to_string(), config.world.clone())];
-    if let Some(other) = args.get(6) {
+    if let Some(other) = args.get(6).filter(|a| *a != "-") {
         worlds.push((other.clone(), Config::load(&PathBuf::from(other))?.world));
     }
     for (name, world) in worlds {

@@ -50,6 +50,12 @@ pub struct DistillConfig {
     pub view: EntityView,
     /// The beam's width where the oracle cannot plan.
     pub beam_width: usize,
+    /// Pool the entities by sum and maximum (else by sum alone). Side by
+    /// side on seed 0 the maximum helped in the paper's world (98.3 % of
+    /// the oracle pooled against 95.3 %) and not in the larger one (91.8
+    /// against 92.8) or zero-shot (76.2 against 80.3), so the sum stays
+    /// the default until more seeds say otherwise.
+    pub max_pool: bool,
 }
 
 impl Default for DistillConfig {
@@ -66,6 +72,7 @@ impl Default for DistillConfig {
             rho: vec![128],
             view: EntityView::default(),
             beam_width: 64,
+            max_pool: false,
         }
     }
 }
@@ -102,6 +109,7 @@ fn shape(config: &DistillConfig) -> SetShape {
         phi: config.phi.clone(),
         rho: config.rho.clone(),
         actions: mirl_env::Action::COUNT,
+        max_pool: config.max_pool,
     }
 }
 

@@ -25,6 +25,10 @@ pub struct SetShape {
     pub rho: Vec<usize>,
     /// Action logits (the value is one more output).
     pub actions: usize,
+    /// Pool by the sum and the maximum (each of φ's outputs over the
+    /// entities, side by side), not by the sum alone: a maximum can single
+    /// out the one fruit to go for, which a sum blurs.
+    pub max_pool: bool,
 }
 
 /// One dense layer: where its weights (`out x inp`, row-major) and biases sit.
@@ -53,6 +57,8 @@ pub struct SetCache {
     phi: Vec<Vec<Vec<f32>>>,
     /// ρ's activations layer by layer (its input first: pooled ++ context).
     rho: Vec<Vec<f32>>,
+    /// Per pooled output, the entity whose value is the maximum (max pooling).
+    argmax: Vec<Option<usize>>,
     /// The outputs: logits then the value.
     pub out: Vec<f32>,
 }
@@ -76,7 +82,8 @@ impl SetNet {
             inp = w;
         }
         let mut rho = Vec::new();
-        let mut inp = shape.phi[shape.phi.len() - 1] + shape.context;
+        let pooled = shape.phi[shape.phi.len() - 1] * if shape.max_pool { 2 } else { 1 };
+        let mut inp = pooled + shape.context;
         for &w in &shape.rho {
             rho.push(layer(inp, w));
             inp = w;
@@ -114,18 +121,30 @@ impl SetNet {
         debug_assert_eq!(context.len(), self.shape.context);
         let pooled_len = self.shape.phi[self.shape.phi.len() - 1];
         let mut pooled = vec![0.0f32; pooled_len];
+        let mut max = vec![0.0f32; pooled_len];
+        cache.argmax.clear();
+        cache.argmax.resize(pooled_len, None);
         cache.phi.clear();
-        for entity in entities.chunks_exact(e) {
+        for (n, entity) in entities.chunks_exact(e).enumerate() {
             let mut acts = vec![entity.to_vec()];
             for d in &self.phi {
                 let next =
                     dense_relu(&self.params, d, acts.last().map_or(&[][..], Vec::as_slice), true);
                 acts.push(next);
             }
-            for (p, v) in pooled.iter_mut().zip(acts.last().map_or(&[][..], Vec::as_slice)) {
-                *p += v;
+            let out = acts.last().map_or(&[][..], Vec::as_slice);
+            for (j, &v) in out.iter().enumerate() {
+                pooled[j] += v;
+                // With no entity the maximum is 0, as φ's ReLU outputs' floor.
+                if cache.argmax[j].is_none() || v > max[j] {
+                    max[j] = v;
+                    cache.argmax[j] = Some(n);
+                }
             }
             cache.phi.push(acts);
+        }
+        if self.shape.max_pool {
+            pooled.extend_from_slice(&max);
         }
         let mut input = pooled;
         input.extend_from_slice(context);
@@ -160,11 +179,21 @@ impl SetNet {
                 }
             }
         }
-        // The pooled part of ρ's input: each entity's φ output got it all.
+        // The pooled part of ρ's input: each entity's φ output got all of
+        // the sum's gradient, and the maximum's where it was the maximum.
         let pooled_len = self.shape.phi[self.shape.phi.len() - 1];
-        let d_pooled = &delta[..pooled_len];
-        for acts in &cache.phi {
-            let mut delta = d_pooled.to_vec();
+        let d_input = delta;
+        let d_sum = &d_input[..pooled_len];
+        for (n, acts) in cache.phi.iter().enumerate() {
+            let mut delta = d_sum.to_vec();
+            if self.shape.max_pool {
+                let d_max = &d_input[pooled_len..2 * pooled_len];
+                for (j, g) in delta.iter_mut().enumerate() {
+                    if cache.argmax[j] == Some(n) {
+                        *g += d_max[j];
+                    }
+                }
+            }
             for (j, d) in self.phi.iter().enumerate().rev() {
                 // φ's layers are all ReLU: acts[j + 1] is this layer's output.
                 for (g, &a) in delta.iter_mut().zip(&acts[j + 1]) {
@@ -228,11 +257,14 @@ pub fn cross_entropy(logits: &[f32], label: usize) -> (f32, Vec<f32>) {
 mod tests {
     use super::*;
 
+    fn net_pooling(max_pool: bool) -> SetNet {
+        let shape =
+            SetShape { entity: 4, context: 3, phi: vec![6, 5], rho: vec![7], actions: 5, max_pool };
+        SetNet::new(shape, 9)
+    }
+
     fn net() -> SetNet {
-        SetNet::new(
-            SetShape { entity: 4, context: 3, phi: vec![6, 5], rho: vec![7], actions: 5 },
-            9,
-        )
+        net_pooling(true)
     }
 
     /// A loss of every output: cross-entropy of label 2, plus half the
@@ -249,7 +281,12 @@ mod tests {
 
     #[test]
     fn the_gradient_is_the_finite_difference_of_the_loss() {
-        let mut net = net();
+        for max_pool in [false, true] {
+            gradient_check(net_pooling(max_pool));
+        }
+    }
+
+    fn gradient_check(mut net: SetNet) {
         // Biases a little positive, so that few ReLUs sit at their kink
         // (a step of 1e-2 crossed one; 1e-3 crosses none here).
         for d in net.phi.clone().iter().chain(net.rho.clone().iter()) {
