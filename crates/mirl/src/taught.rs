@@ -92,20 +92,20 @@ pub struct Measured {
 
 /// The checkpoints of a run still to come, signals and minutes.
 #[derive(Debug)]
-pub struct Schedule {
+struct Schedule {
     signals: Vec<u64>,
     minutes: Vec<f64>,
     step_seconds: f64,
     next_signal: usize,
     next_minute: usize,
     /// What was measured so far.
-    pub measured: Measured,
+    measured: Measured,
 }
 
 impl Schedule {
     /// Checkpoints after `signals` signals and `minutes` of the person's
     /// time, for a person watching a step every `step_seconds`.
-    pub fn new(signals: Vec<u64>, minutes: Vec<f64>, step_seconds: f64) -> Self {
+    fn new(signals: Vec<u64>, minutes: Vec<f64>, step_seconds: f64) -> Self {
         Self {
             signals,
             minutes,
@@ -117,13 +117,13 @@ impl Schedule {
     }
 
     /// Whether a checkpoint is still to come.
-    pub fn pending(&self) -> bool {
+    fn pending(&self) -> bool {
         self.next_signal < self.signals.len() || self.next_minute < self.minutes.len()
     }
 
     /// Measures (with `measure`) every checkpoint due at `signals` given
     /// and `steps` shown, signal checkpoints first.
-    pub fn due<E>(
+    fn due<E>(
         &mut self,
         signals: u64,
         steps: u64,
@@ -214,16 +214,16 @@ impl TaughtRun<'_> {
         let mut last = LastEvaluation::default();
         // An `infer` robot is told its belief's mean; the others the prior's.
         let mut measure = |learner: &SessionLearner, wants: &[f32], signals, steps| {
-            let belief = learner.belief();
-            let believed = belief.map(|b| b.mean());
-            let told: Vec<f32> = believed
-                .as_ref()
-                .map_or_else(|| prior_mean.clone(), |m| m.iter().map(|&v| v as f32).collect());
             last.get_or(learner.updates(), wants, signals, steps, step_seconds, || {
+                let belief = learner.belief();
+                let believed = belief.map(|b| b.mean());
+                let told: Vec<f32> = believed
+                    .as_ref()
+                    .map_or_else(|| prior_mean.clone(), |m| m.iter().map(|&v| v as f32).collect());
                 let judged = Judged { world, weights: wants, told: &told, mode, episodes, copies };
                 let mut net = learner.network().clone();
                 let mut c = judged.checkpoint(&mut net, seed, signals, steps, step_seconds)?;
-                if let (Some(b), Some(m)) = (belief, believed.clone()) {
+                if let (Some(b), Some(m)) = (belief, believed) {
                     c.believed = m;
                     c.liked = b.liked();
                 }
@@ -291,42 +291,37 @@ impl Checkpoint {
     }
 }
 
-/// A run's last evaluation and what it was made for: `K` (the posterior
-/// mean the robot was told, or its network's version) and what the person
-/// wanted. A checkpoint where both are unchanged takes it again instead of
-/// evaluating the same robot on the same episodes.
-#[derive(Debug)]
-pub struct LastEvaluation<K> {
-    last: Option<(K, Vec<f32>, Checkpoint)>,
+/// A run's last evaluation and what it was made for: the learner's
+/// version (its updates so far: the network and belief change only with
+/// them) and what the person wanted. A checkpoint where both are unchanged
+/// takes it again instead of evaluating the same robot on the same
+/// episodes.
+#[derive(Debug, Default)]
+struct LastEvaluation {
+    last: Option<(u64, Vec<f32>, Checkpoint)>,
 }
 
-impl<K> Default for LastEvaluation<K> {
-    fn default() -> Self {
-        Self { last: None }
-    }
-}
-
-impl<K: PartialEq> LastEvaluation<K> {
-    /// The checkpoint at `signals` and `steps` of the robot `key` for a
-    /// person who wants `wants`: the last evaluation again if it was of
-    /// the same, else `evaluate`'s.
-    pub fn get_or<E>(
+impl LastEvaluation {
+    /// The checkpoint at `signals` and `steps` of the learner at `version`
+    /// for a person who wants `wants`: the last evaluation again if it was
+    /// of the same, else `evaluate`'s.
+    fn get_or<E>(
         &mut self,
-        key: K,
+        version: u64,
         wants: &[f32],
         signals: u64,
         steps: u64,
         step_seconds: f64,
         evaluate: impl FnOnce() -> Result<Checkpoint, E>,
     ) -> Result<Checkpoint, E> {
-        if let Some((k, w, c)) = &self.last
-            && *k == key
+        if let Some((v, w, c)) = &self.last
+            && *v == version
             && w == wants
         {
             return Ok(c.again(signals, steps, step_seconds));
         }
         let c = evaluate()?;
-        self.last = Some((key, wants.to_vec(), c.clone()));
+        self.last = Some((version, wants.to_vec(), c.clone()));
         Ok(c)
     }
 }
