@@ -93,6 +93,18 @@ pub fn optimal_plan_of(world: &FruitWorld) -> Result<OraclePlan, EnvError> {
     plan_checked(world.config(), &world.task().weights, &world.layout())
 }
 
+/// The fruits of `layout` worth considering for a pick, as indices into
+/// its fruits: with `step_reward >= 0` those whose weight is positive (one
+/// of weight <= 0 is never worth a pick), with a negative one every fruit
+/// (picking one may end the episode sooner). The oracle plans exactly over
+/// at most [`MAX_ORACLE_FRUITS`] of them.
+pub fn worth_picking(config: &WorldConfig, weights: &[f32], layout: &Layout) -> Vec<usize> {
+    let negative_steps = config.step_reward < 0.0;
+    (0..layout.fruits.len())
+        .filter(|&i| negative_steps || weights.get(layout.fruits[i].1).is_some_and(|&w| w > 0.0))
+        .collect()
+}
+
 /// An episode as a problem of which fruits to pick in what order: the
 /// fruits worth considering, the steps to each from the start and between
 /// them (the shortest path around the walls, plus the pick), and what a
@@ -120,9 +132,7 @@ impl<'a> PickProblem<'a> {
     /// may end the episode sooner).
     pub fn new(config: &'a WorldConfig, weights: &'a [f32], layout: &'a Layout) -> Self {
         let step_reward = f64::from(config.step_reward);
-        let weight = |i: usize| f64::from(weights[layout.fruits[i].1]);
-        let relevant: Vec<usize> =
-            (0..layout.fruits.len()).filter(|&i| step_reward < 0.0 || weight(i) > 0.0).collect();
+        let relevant = worth_picking(config, weights, layout);
         let n = relevant.len();
         let from_agent = distances(config, layout.agent);
         let from_fruit: Vec<Vec<u32>> =

@@ -185,6 +185,9 @@ pub enum Planner {
     Greedy,
     /// [`beam_plan`] of this width.
     Beam(usize),
+    /// The oracle where it can plan the episode (or the state), else the
+    /// beam search of this width.
+    OracleElseBeam(usize),
 }
 
 impl Planner {
@@ -199,6 +202,12 @@ impl Planner {
             Planner::Oracle => optimal_plan(config, weights, layout),
             Planner::Greedy => greedy_plan(config, weights, layout),
             Planner::Beam(width) => beam_plan(config, weights, layout, width),
+            Planner::OracleElseBeam(width) => match optimal_plan(config, weights, layout) {
+                Err(EnvError::OracleTooManyFruits { .. }) => {
+                    beam_plan(config, weights, layout, width)
+                }
+                exact => exact,
+            },
         }
     }
 }

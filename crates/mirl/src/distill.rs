@@ -13,7 +13,6 @@
 //! DAgger's robot recover from them.
 
 use mirl_env::entities::{EPISODE_FEATURES, Entities, EntityView, FRUIT_FEATURES};
-use mirl_env::oracle::{MAX_ORACLE_FRUITS, optimal_plan};
 use mirl_env::planner::{Planner, next_action};
 use mirl_env::{Env, EnvError, FruitWorld, Task, WeightRange, WorldConfig};
 use rand::{RngExt, SeedableRng};
@@ -113,16 +112,6 @@ fn shape(config: &DistillConfig) -> SetShape {
     }
 }
 
-/// Who labels a state of `world`: the oracle if it can plan the episode,
-/// else the beam.
-fn teacher(world: &WorldConfig, config: &DistillConfig) -> Planner {
-    if world.fruit_type_count() * world.fruits_per_type <= MAX_ORACLE_FRUITS {
-        Planner::Oracle
-    } else {
-        Planner::Beam(config.beam_width)
-    }
-}
-
 /// The most likely action of `net` in the state `entities` describes.
 pub fn greedy_action(net: &SetNet, entities: &Entities, cache: &mut SetCache) -> usize {
     let mut context = entities.walls.clone();
@@ -146,7 +135,8 @@ pub fn distill(
     let adam = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 };
     let mut optimizer = Optimizer::new(adam, net.params.len());
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::DistillEpisodes.seed(seed));
-    let teacher = teacher(world, config);
+    // Who labels a state: the oracle, or the beam where it cannot plan.
+    let teacher = Planner::OracleElseBeam(config.beam_width);
     let task = Task::new("distill", vec![1.0; k], vec![0.0; k], k)?;
     let mut env = FruitWorld::new(world, &task)?;
     let mut obs = vec![0.0; env.observation_len()];
@@ -263,10 +253,7 @@ pub fn told_truth(
             let first = (e == 0).then(|| Stream::DistillEval { profile: p }.seed(seed));
             env.reset(first, &mut obs)?;
             let layout = env.layout();
-            best += match optimal_plan(world, w, &layout) {
-                Ok(plan) => plan.value,
-                Err(_) => mirl_env::planner::beam_plan(world, w, &layout, beam_width)?.value,
-            };
+            best += Planner::OracleElseBeam(beam_width).plan(world, w, &layout)?.value;
             loop {
                 view.encode(&env, w, &mut entities);
                 let action = greedy_action(net, &entities, &mut cache);

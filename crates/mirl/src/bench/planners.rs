@@ -81,7 +81,7 @@ pub fn planners(
     let max_relevant = profiles
         .iter()
         .zip(&layouts)
-        .map(|(w, l)| l.fruits.iter().filter(|f| w[f.1] > 0.0 || world.step_reward < 0.0).count())
+        .map(|(w, l)| mirl_env::oracle::worth_picking(world, w, l).len())
         .max()
         .unwrap_or(0);
     let within_oracle = max_relevant <= mirl_env::oracle::MAX_ORACLE_FRUITS;
