@@ -112,12 +112,22 @@ fn shape(config: &DistillConfig) -> SetShape {
     }
 }
 
-/// The most likely action of `net` in the state `entities` describes.
-pub fn greedy_action(net: &SetNet, entities: &Entities, cache: &mut SetCache) -> usize {
+/// The network's context for the state `entities` describes: the walls
+/// view, then the episode's numbers.
+fn context(entities: &Entities) -> Vec<f32> {
     let mut context = entities.walls.clone();
     context.extend_from_slice(&entities.episode);
-    let (logits, _) = net.forward(&entities.fruits, &context, cache);
+    context
+}
+
+/// The index of the largest logit.
+fn most_likely(logits: &[f32]) -> usize {
     (0..logits.len()).max_by(|&a, &b| logits[a].total_cmp(&logits[b])).unwrap_or(0)
+}
+
+/// The most likely action of `net` in the state `entities` describes.
+pub fn greedy_action(net: &SetNet, entities: &Entities, cache: &mut SetCache) -> usize {
+    most_likely(&net.forward(&entities.fruits, &context(entities), cache).0)
 }
 
 /// Distils a robot for any preference in `world`, every draw from `seed`;
@@ -159,12 +169,11 @@ pub fn distill(
             loop {
                 config.view.encode(&env, &w, &mut entities);
                 let label = next_action(&env, &w, teacher)?.index();
-                let mut context = entities.walls.clone();
-                context.extend_from_slice(&entities.episode);
+                let context = context(&entities);
                 let action = if rng.random::<f64>() < beta {
                     label
                 } else {
-                    greedy_action(&net, &entities, &mut cache)
+                    most_likely(&net.forward(&entities.fruits, &context, &mut cache).0)
                 };
                 data.push(Labelled { fruits: entities.fruits.clone(), context, action: label });
                 collected += 1;
@@ -207,14 +216,13 @@ fn train(
         (loss, agree) = (0.0, 0);
         for batch in order.chunks(config.batch.max(1)) {
             grads.fill(0.0);
+            let scale = 1.0 / batch.len() as f32;
             for &i in batch {
                 let s = &data[i];
                 let (logits, _) = net.forward(&s.fruits, &s.context, &mut cache);
                 let (l, mut d_out) = cross_entropy(&logits, s.action);
-                let best = (0..logits.len()).max_by(|&a, &b| logits[a].total_cmp(&logits[b]));
-                agree += usize::from(best == Some(s.action));
+                agree += usize::from(most_likely(&logits) == s.action);
                 loss += f64::from(l);
-                let scale = 1.0 / batch.len() as f32;
                 d_out.iter_mut().for_each(|g| *g *= scale);
                 d_out.push(0.0); // the value head is not trained here
                 net.backward(&cache, &d_out, &mut grads);
