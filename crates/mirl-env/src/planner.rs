@@ -373,6 +373,21 @@ mod tests {
         assert!(err.contains("2 weights for 3 fruit types"), "{err}");
     }
 
+    /// The return of acting by `planner` from `world`'s state to the episode's end.
+    fn act(world: &mut FruitWorld, weights: &[f32], planner: Planner) -> f64 {
+        use crate::env::Env;
+        let mut obs = vec![0.0; world.observation_len()];
+        let mut earned = 0.0f64;
+        loop {
+            let action = next_action(world, weights, planner).unwrap();
+            let step = world.step(action.index(), &mut obs).unwrap();
+            earned += f64::from(step.reward);
+            if step.done() {
+                return earned;
+            }
+        }
+    }
+
     #[test]
     fn acting_by_the_oracle_step_by_step_returns_its_plan() {
         // The labels an imitation learner is taught: followed from the
@@ -389,30 +404,14 @@ mod tests {
                 let mut obs = vec![0.0; world.observation_len()];
                 world.reset(Some(episode), &mut obs).unwrap();
                 let planned = optimal_plan(&config, &weights, &world.layout()).unwrap().value;
-                let mut earned = 0.0f64;
-                loop {
-                    let action = next_action(&world, &weights, Planner::Oracle).unwrap();
-                    let step = world.step(action.index(), &mut obs).unwrap();
-                    earned += f64::from(step.reward);
-                    if step.done() {
-                        break;
-                    }
-                }
+                let earned = act(&mut world, &weights, Planner::Oracle);
                 assert!(
                     (earned - planned).abs() < 1e-4,
                     "{config:?} {weights:?}: earned {earned}, planned {planned}"
                 );
                 // And the heuristics act too, never above it.
                 world.reset(Some(episode), &mut obs).unwrap();
-                let mut greedy = 0.0f64;
-                loop {
-                    let action = next_action(&world, &weights, Planner::Beam(8)).unwrap();
-                    let step = world.step(action.index(), &mut obs).unwrap();
-                    greedy += f64::from(step.reward);
-                    if step.done() {
-                        break;
-                    }
-                }
+                let greedy = act(&mut world, &weights, Planner::Beam(8));
                 assert!(greedy <= planned + 1e-4, "{greedy} > {planned}");
             }
         }
