@@ -11,8 +11,8 @@
 //! over the entities (a sum, attention) then serves any world and any
 //! number of types.
 
-use crate::config::{Cell, WorldConfig};
-use crate::oracle::distances;
+use crate::config::WorldConfig;
+use crate::planner::Moves;
 use crate::world::FruitWorld;
 
 /// Numbers per fruit: x and y offset from the robot (cells, over the
@@ -50,6 +50,11 @@ pub struct Entities {
     pub walls: Vec<f32>,
     /// [`EPISODE_FEATURES`] numbers.
     pub episode: Vec<f32>,
+    /// Per fruit, the action index that steps toward it (or picks it):
+    /// what a robot that chooses a fruit to go for does.
+    pub moves: Vec<usize>,
+    /// The action index that does nothing (a robot that goes for no fruit).
+    pub idle: usize,
 }
 
 impl Entities {
@@ -76,11 +81,13 @@ impl EntityView {
         let steps_left = config.max_steps.saturating_sub(episode.length);
         let scale = config.width.max(config.height).max(1) as f32;
         let length = config.max_steps.max(1) as f32;
-        let from_agent = distances(config, agent);
-        let index = |c: Cell| c.1 as usize * config.width + c.0 as usize;
+        let moves = Moves::new(world);
         out.fruits.clear();
+        out.moves.clear();
+        out.idle = moves.idle().index();
         for (cell, kind) in world.fruits() {
-            let path = from_agent[index(cell)];
+            out.moves.push(moves.toward_cell(cell).index());
+            let path = moves.path_to(cell);
             let reachable = path != u32::MAX && path.saturating_add(1) <= steps_left;
             out.fruits.extend_from_slice(&[
                 (cell.0 as f32 - agent.0 as f32) / scale,
@@ -123,7 +130,8 @@ fn fruit_total(config: &WorldConfig) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{Env, Layout};
+    use crate::config::Cell;
+    use crate::env::{Action, Env, Layout};
     use crate::task::Task;
 
     fn world(config: &WorldConfig, layout: &Layout) -> FruitWorld {
@@ -168,6 +176,24 @@ mod tests {
         // In the corner: the border above and to the left is blocked.
         assert_eq!(out.walls, [1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0]);
         assert_eq!(out.episode, [1.0, 1.0, 1.0]);
+        // Toward the strawberry: down (the wall is to the right); the apple:
+        // down first (down before right); the blueberry: down. On no fruit,
+        // doing nothing is a pick.
+        let (down, pick) = (Action::Down.index(), Action::Pick.index());
+        assert_eq!(out.moves, [down, down, down]);
+        assert_eq!(out.idle, pick);
+        // From (3, 0), on the other side of the wall:
+        let layout = Layout {
+            agent: Cell(3, 0),
+            fruits: vec![(Cell(3, 0), 0), (Cell(4, 1), 1), (Cell(0, 0), 2)],
+        };
+        let world = super::tests::world(&config, &layout);
+        EntityView { wall_radius: 1 }.encode(&world, &[0.6, 0.3, -0.2], &mut out);
+        // The strawberry under the robot: pick; the apple at (4, 1): down
+        // first; the blueberry at (0, 0), round the wall's foot: down.
+        assert_eq!(out.moves, [pick, down, down]);
+        // Doing nothing on a fruit: a step up into the border.
+        assert_eq!(out.idle, Action::Up.index());
     }
 
     #[test]

@@ -213,20 +213,32 @@ impl Planner {
 }
 
 /// What `planner` would do now in `world`'s episode, for pick rewards
-/// `weights`: it plans from the state as it is (the fruits left, the steps
-/// left, the room left in the basket) and takes a step along a shortest
-/// path to the plan's first pick (the first of up, down, left, right that
-/// gets nearer), or picks when the robot is on it. With no pick worth
-/// making it does nothing (a pick on an empty cell; a step to an empty
-/// one if the robot stands on a fruit). The action an imitation learner
-/// is taught (the oracle as teacher), and how a planner acts in a world.
-/// It does not wait on purpose, so with a positive step reward a plan
-/// that ends the episode early may return less than planned.
+/// `weights`: it plans from the state as it is ([`next_target`]) and takes
+/// a step along a shortest path to the plan's first pick, or picks when the
+/// robot is on it ([`Moves::toward`]). With no pick worth making it does
+/// nothing ([`Moves::idle`]). The action an imitation learner is taught
+/// (the oracle as teacher), and how a planner acts in a world. It does not
+/// wait on purpose, so with a positive step reward a plan that ends the
+/// episode early may return less than planned.
 pub fn next_action(
     world: &FruitWorld,
     weights: &[f32],
     planner: Planner,
 ) -> Result<Action, EnvError> {
+    let target = next_target(world, weights, planner)?;
+    let moves = Moves::new(world);
+    Ok(target.map_or(moves.idle(), |t| moves.toward(t)))
+}
+
+/// The fruit `planner` would go for first now in `world`'s episode (its
+/// index among [`FruitWorld::fruits`]), planning from the state as it is:
+/// the fruits left, the steps left, the room left in the basket. `None`:
+/// no pick is worth making.
+pub fn next_target(
+    world: &FruitWorld,
+    weights: &[f32],
+    planner: Planner,
+) -> Result<Option<usize>, EnvError> {
     let episode = world.episode();
     let config = world.config();
     let picked: u32 = episode.picks.iter().sum();
@@ -235,23 +247,78 @@ pub fn next_action(
         capacity: config.capacity.map(|c| c.saturating_sub(picked).max(1)),
         ..config.clone()
     };
-    let layout = world.layout();
-    let plan = planner.plan(&left, weights, &layout)?;
-    let agent = layout.agent;
-    let Some(&first) = plan.picks.first() else {
-        return Ok(idle(world, agent));
-    };
-    let target = layout.fruits[first].0;
-    if target == agent {
-        return Ok(Action::Pick);
+    let plan = planner.plan(&left, weights, &world.layout())?;
+    Ok(plan.picks.first().copied())
+}
+
+/// How the robot moves toward each fruit from where it stands: the first
+/// of up, down, left, right that gets nearer along the walls' shortest
+/// paths, or a pick on the fruit's own cell. One breadth-first search from
+/// each open neighbour serves every fruit.
+#[derive(Debug, Clone)]
+pub struct Moves {
+    agent: Cell,
+    width: usize,
+    /// Path lengths from the robot, and from each neighbour (none: the
+    /// border or a wall), in action order.
+    here: Vec<u32>,
+    next: [(Action, Option<Vec<u32>>); 4],
+    /// The fruits' cells, in the world's order.
+    targets: Vec<Cell>,
+    /// What doing nothing is here.
+    idle: Action,
+}
+
+impl Moves {
+    /// The moves from the robot's cell in `world` now.
+    pub fn new(world: &FruitWorld) -> Self {
+        let config = world.config();
+        let agent = world.agent();
+        let next = neighbours(config, agent).map(|(action, cell)| {
+            let open = cell.filter(|c| !world.is_wall(c.0, c.1));
+            (action, open.map(|c| distances(config, c)))
+        });
+        Self {
+            agent,
+            width: config.width,
+            here: distances(config, agent),
+            next,
+            targets: world.fruits().map(|(cell, _)| cell).collect(),
+            idle: idle(world, agent),
+        }
     }
-    let to_target = distances(config, target);
-    let index = |c: Cell| c.1 as usize * config.width + c.0 as usize;
-    let here = to_target[index(agent)];
-    Ok(neighbours(config, agent)
-        .into_iter()
-        .find(|&(_, cell)| cell.is_some_and(|c| to_target[index(c)] < here))
-        .map_or(Action::Pick, |(action, _)| action))
+
+    /// The step toward the fruit at `cell` (a pick on the robot's own
+    /// cell; a pick, which does nothing, if it cannot be reached).
+    pub fn toward_cell(&self, cell: Cell) -> Action {
+        if cell == self.agent {
+            return Action::Pick;
+        }
+        let i = cell.1 as usize * self.width + cell.0 as usize;
+        let here = self.here[i];
+        self.next
+            .iter()
+            .find(|(_, d)| d.as_ref().is_some_and(|d| d[i] < here))
+            .map_or(Action::Pick, |(action, _)| *action)
+    }
+
+    /// The path's length from the robot to `cell` around the walls
+    /// (`u32::MAX`: it cannot be reached).
+    pub fn path_to(&self, cell: Cell) -> u32 {
+        self.here.get(cell.1 as usize * self.width + cell.0 as usize).copied().unwrap_or(u32::MAX)
+    }
+
+    /// The step toward the `target`th of the fruits the world had when
+    /// these moves were read (a pick if there is no such fruit).
+    pub fn toward(&self, target: usize) -> Action {
+        self.targets.get(target).map_or(Action::Pick, |&c| self.toward_cell(c))
+    }
+
+    /// An action that picks nothing: a pick on an empty cell, else a step
+    /// to an empty cell (or into the border or a wall, which stays put).
+    pub fn idle(&self) -> Action {
+        self.idle
+    }
 }
 
 /// The cells a move from `at` leads to, in action order (none: the border).
@@ -266,8 +333,7 @@ fn neighbours(config: &WorldConfig, at: Cell) -> [(Action, Option<Cell>); 4] {
     ]
 }
 
-/// An action that picks nothing: a pick on an empty cell, else a step to
-/// an empty cell (or into the border or a wall, which stays put).
+/// See [`Moves::idle`].
 fn idle(world: &FruitWorld, at: Cell) -> Action {
     if world.fruit_at(at.0, at.1).is_none() {
         return Action::Pick;

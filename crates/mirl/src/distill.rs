@@ -13,13 +13,13 @@
 //! DAgger's robot recover from them.
 
 use mirl_env::entities::{EPISODE_FEATURES, Entities, EntityView, FRUIT_FEATURES};
-use mirl_env::planner::{Planner, next_action};
+use mirl_env::planner::{Planner, next_action, next_target};
 use mirl_env::{Env, EnvError, FruitWorld, Task, WeightRange, WorldConfig};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 
-use crate::nn::sets::{SetCache, SetNet, SetShape, cross_entropy};
+use crate::nn::sets::{SetBatch, SetCache, SetHead, SetNet, SetShape, cross_entropy};
 use crate::nn::{Optimizer, OptimizerConfig};
 use crate::streams::Stream;
 
@@ -55,6 +55,10 @@ pub struct DistillConfig {
     /// against 92.8) or zero-shot (76.2 against 80.3), so the sum stays
     /// the default until more seeds say otherwise.
     pub max_pool: bool,
+    /// What the network outputs: action logits (it learns the planner's
+    /// action), or a score per fruit (it learns the planner's next fruit,
+    /// and steps toward it).
+    pub head: SetHead,
 }
 
 impl Default for DistillConfig {
@@ -72,6 +76,7 @@ impl Default for DistillConfig {
             view: EntityView::default(),
             beam_width: 64,
             max_pool: false,
+            head: SetHead::Targets { psi: vec![64] },
         }
     }
 }
@@ -109,6 +114,7 @@ fn shape(config: &DistillConfig) -> SetShape {
         rho: config.rho.clone(),
         actions: mirl_env::Action::COUNT,
         max_pool: config.max_pool,
+        head: config.head.clone(),
     }
 }
 
@@ -125,9 +131,35 @@ fn most_likely(logits: &[f32]) -> usize {
     (0..logits.len()).max_by(|&a, &b| logits[a].total_cmp(&logits[b])).unwrap_or(0)
 }
 
-/// The most likely action of `net` in the state `entities` describes.
+/// The most likely action of `net` in the state `entities` describes: its
+/// largest logit, or a step toward the fruit of the largest score.
 pub fn greedy_action(net: &SetNet, entities: &Entities, cache: &mut SetCache) -> usize {
-    most_likely(&net.forward(&entities.fruits, &context(entities), cache).0)
+    let outputs = net.forward(&entities.fruits, &context(entities), cache).0;
+    action_of(net, entities, most_likely(&outputs))
+}
+
+/// The action that output `choice` of `net` stands for in `entities`' state.
+fn action_of(net: &SetNet, entities: &Entities, choice: usize) -> usize {
+    match net.shape().head {
+        SetHead::Actions => choice,
+        SetHead::Targets { .. } => entities.moves.get(choice).copied().unwrap_or(entities.idle),
+    }
+}
+
+/// What `net` is taught in `world`'s state now: the planner's action, or
+/// its next fruit (the fruits' count for none).
+fn label(
+    net: &SetNet,
+    world: &FruitWorld,
+    weights: &[f32],
+    planner: Planner,
+) -> Result<usize, EnvError> {
+    Ok(match net.shape().head {
+        SetHead::Actions => next_action(world, weights, planner)?.index(),
+        SetHead::Targets { .. } => {
+            next_target(world, weights, planner)?.unwrap_or(world.fruits_left())
+        }
+    })
 }
 
 /// Distils a robot for any preference in `world`, every draw from `seed`;
@@ -168,13 +200,14 @@ pub fn distill(
             env.reset(Some(rng.random()), &mut obs)?;
             loop {
                 config.view.encode(&env, &w, &mut entities);
-                let label = next_action(&env, &w, teacher)?.index();
+                let label = label(&net, &env, &w, teacher)?;
                 let context = context(&entities);
-                let action = if rng.random::<f64>() < beta {
+                let choice = if rng.random::<f64>() < beta {
                     label
                 } else {
                     most_likely(&net.forward(&entities.fruits, &context, &mut cache).0)
                 };
+                let action = action_of(&net, &entities, choice);
                 data.push(Labelled { fruits: entities.fruits.clone(), context, action: label });
                 collected += 1;
                 if env.step(action, &mut obs)?.done() || collected >= config.states_per_round {
@@ -208,6 +241,8 @@ fn train(
     let mut order: Vec<usize> = (0..data.len()).collect();
     let mut grads = vec![0.0f32; net.params.len()];
     let mut cache = SetCache::default();
+    let (mut entities, mut counts, mut contexts) = (Vec::new(), Vec::new(), Vec::new());
+    let mut d_out = Vec::new();
     let (mut loss, mut agree) = (0.0f64, 0usize);
     for _ in 0..config.epochs.max(1) {
         for i in (1..order.len()).rev() {
@@ -215,18 +250,32 @@ fn train(
         }
         (loss, agree) = (0.0, 0);
         for batch in order.chunks(config.batch.max(1)) {
-            grads.fill(0.0);
-            let scale = 1.0 / batch.len() as f32;
+            entities.clear();
+            counts.clear();
+            contexts.clear();
             for &i in batch {
                 let s = &data[i];
-                let (logits, _) = net.forward(&s.fruits, &s.context, &mut cache);
-                let (l, mut d_out) = cross_entropy(&logits, s.action);
-                agree += usize::from(most_likely(&logits) == s.action);
-                loss += f64::from(l);
-                d_out.iter_mut().for_each(|g| *g *= scale);
-                d_out.push(0.0); // the value head is not trained here
-                net.backward(&cache, &d_out, &mut grads);
+                entities.extend_from_slice(&s.fruits);
+                counts.push(s.fruits.len() / FRUIT_FEATURES);
+                contexts.extend_from_slice(&s.context);
             }
+            net.forward_batch(
+                SetBatch { entities: &entities, counts: &counts, contexts: &contexts },
+                &mut cache,
+            );
+            let scale = 1.0 / batch.len() as f32;
+            d_out.clear();
+            for (b, &i) in batch.iter().enumerate() {
+                let outputs = cache.outputs(b);
+                let choices = &outputs[..outputs.len() - 1];
+                let (l, grad) = cross_entropy(choices, data[i].action);
+                agree += usize::from(most_likely(choices) == data[i].action);
+                loss += f64::from(l);
+                d_out.extend(grad.iter().map(|g| g * scale));
+                d_out.push(0.0); // the value head is not trained here
+            }
+            grads.fill(0.0);
+            net.backward(&cache, &d_out, &mut grads);
             optimizer.step(&mut net.params, &grads, config.lr);
         }
     }
