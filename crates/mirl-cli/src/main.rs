@@ -1,11 +1,12 @@
 //! `mirl`: the command line. Dispatch only: each command's flags and code
-//! live in its own module (`runs`, `teach`, `serve`, `demo`, `bench`).
+//! live in its own module (`runs`, `set_robot`, `teach`, `serve`, `demo`, `bench`).
 
 mod bench;
 mod demo;
 mod progress;
 mod runs;
 mod serve;
+mod set_robot;
 mod teach;
 
 use std::path::PathBuf;
@@ -36,8 +37,10 @@ enum Command {
         /// The run folder the shards shared.
         run_dir: PathBuf,
     },
-    /// Multi-task pre-training alone: writes <out>/pretrain.{csv,safetensors}.
-    Pretrain(runs::PhaseArgs),
+    /// Pre-train a robot alone: the paper's multi-task A2C (writes
+    /// <out>/pretrain.{csv,safetensors}), or `--recipe distill`: a set robot for any
+    /// preference, any world size and number of types, taught by the planner.
+    Pretrain(runs::PretrainArgs),
     /// Fine-tune a pre-trained checkpoint from the simulated teacher.
     Finetune {
         #[command(flatten)]
@@ -92,7 +95,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Reproduce(args) => args.run(),
         Command::Report { run_dir } => runs::report(&run_dir),
-        Command::Pretrain(args) => args.run(Phase::Pretrain, None),
+        Command::Pretrain(args) => args.run(),
         Command::Finetune { run, model } => run.run(Phase::Finetune, Some(&model)),
         Command::Baseline(args) => args.run(Phase::Baseline, None),
         Command::Eval(args) => args.run(),

@@ -155,6 +155,42 @@ impl PhaseArgs {
     }
 }
 
+/// How `mirl pretrain` makes its robot.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Recipe {
+    /// The paper's multi-task A2C over the config's `pretrain_tasks`.
+    A2c,
+    /// DAgger from the planner into a set robot (the config's `[distill]`).
+    Distill,
+}
+
+/// `mirl pretrain`.
+#[derive(clap::Args)]
+pub struct PretrainArgs {
+    #[command(flatten)]
+    pub phase: PhaseArgs,
+    /// `a2c`: the paper's multi-task A2C; `distill`: a set robot taught by the planner.
+    #[arg(long, value_enum, default_value = "a2c")]
+    pub recipe: Recipe,
+    /// No progress bar (`--recipe distill`).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl PretrainArgs {
+    pub fn run(&self) -> Result<()> {
+        match self.recipe {
+            Recipe::A2c => self.phase.run(Phase::Pretrain, None),
+            Recipe::Distill => crate::set_robot::pretrain(
+                &self.phase.config.load()?,
+                self.phase.seed,
+                &self.phase.out,
+                self.quiet,
+            ),
+        }
+    }
+}
+
 /// `mirl eval`.
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -191,8 +227,23 @@ pub struct EvalArgs {
 
 impl EvalArgs {
     pub fn run(&self) -> Result<()> {
-        let config = config_for(&self.model, self.config.as_deref())?;
         let weights = self.weights.as_deref().map(parse_weights).transpose()?;
+        if checkpoint::format_of(&self.model)? == mirl::set_robot::FORMAT_NAME {
+            anyhow::ensure!(
+                self.tasks == "personalisation" || self.tasks == "held-out",
+                "--tasks {}: a set robot is measured on held-out profiles (or --weights)",
+                self.tasks
+            );
+            let options = crate::set_robot::SetEval {
+                config: self.config.as_deref(),
+                profiles: self.profiles,
+                episodes: self.episodes,
+                seed: self.seed,
+                weights,
+            };
+            return crate::set_robot::eval(&self.model, &options);
+        }
+        let config = config_for(&self.model, self.config.as_deref())?;
         let options = EvalOptions {
             tasks: self.tasks.clone(),
             profiles: self.profiles,

@@ -710,3 +710,68 @@ fn teach_says_what_it_needs() {
     assert!(text(&run.stderr).contains("--speed must be between"), "{}", text(&run.stderr));
     std::fs::remove_dir_all(out).ok();
 }
+
+#[test]
+fn a_distilled_set_robot_is_made_measured_in_any_world_and_refused_where_it_cannot_go() {
+    let out = scratch("set-robot");
+    let config = out.join("distill-smoke.toml");
+    let paper = std::fs::read_to_string(repo().join("configs/paper.toml")).unwrap();
+    let small =
+        "\n[distill]\nrounds = 2\nstates_per_round = 1500\neval_profiles = 4\neval_episodes = 2\n";
+    std::fs::write(&config, format!("{paper}{small}")).unwrap();
+    let pre = mirl(&[
+        "pretrain",
+        "--recipe",
+        "distill",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(pre.status.success(), "{}", text(&pre.stderr));
+    let said = text(&pre.stdout);
+    // Each round says how near the oracle it is.
+    assert!(said.contains("round 1: 3000 states") && said.contains("% of the oracle"), "{said}");
+    let model = out.join("pretrain.safetensors");
+    let rounds = std::fs::read_to_string(out.join("pretrain-rounds.csv")).unwrap();
+    assert_eq!(rounds.lines().count(), 3, "a header and a row a round: {rounds}");
+    // In its own world, then zero-shot in a larger one with more types.
+    let ev =
+        mirl(&["eval", "--model", model.to_str().unwrap(), "--profiles", "5", "--episodes", "3"]);
+    assert!(ev.status.success(), "{}", text(&ev.stderr));
+    let shown = text(&ev.stdout);
+    assert!(shown.contains("one it was trained on") && shown.contains("pooled"), "{shown}");
+    let unseen = repo().join("configs/unseen-16x16.toml");
+    let ev = mirl(&[
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--config",
+        unseen.to_str().unwrap(),
+        "--profiles",
+        "3",
+        "--episodes",
+        "2",
+    ]);
+    assert!(ev.status.success(), "{}", text(&ev.stderr));
+    let shown = text(&ev.stdout);
+    assert!(
+        shown.contains("zero-shot") && shown.contains("fruit types 6 (trained on 3 to 3)"),
+        "{shown}"
+    );
+    // One person's weights, checked against the world's types.
+    let ev = mirl(&["eval", "--model", model.to_str().unwrap(), "--weights", "0.6,0.3"]);
+    assert!(text(&ev.stderr).contains("this world has 3 fruit types"), "{}", text(&ev.stderr));
+    // A command that takes a network robot names what the file is.
+    let ft = mirl(&[
+        "finetune",
+        "--config",
+        config.to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(!ft.status.success());
+    assert!(text(&ft.stderr).contains("it is a set robot"), "{}", text(&ft.stderr));
+    std::fs::remove_dir_all(out).ok();
+}

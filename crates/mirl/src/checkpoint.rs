@@ -19,6 +19,8 @@ use crate::nn::{ActorCritic, FusedMlp, MlpShape, OptimizerConfig, Tensor};
 /// The checkpoint format this build writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
 const FORMAT_NAME: &str = "mirl-actor-critic";
+/// The format of a set robot's file (the `set_robot` module reads it).
+pub const SET_ROBOT_FORMAT: &str = "mirl-set-robot";
 
 /// Why a checkpoint could not be written or used.
 #[derive(Debug, Error)]
@@ -96,16 +98,6 @@ pub fn to_bytes(
     model: &dyn ActorCritic,
     meta: &CheckpointMeta,
 ) -> Result<Vec<u8>, CheckpointError> {
-    let tensors = model.tensors();
-    let bytes: Vec<Vec<u8>> =
-        tensors.iter().map(|t| t.data.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
-    let mut views = Vec::with_capacity(tensors.len());
-    for (t, b) in tensors.iter().zip(&bytes) {
-        let view = TensorView::new(Dtype::F32, t.shape.clone(), b).map_err(|e| {
-            CheckpointError::Tensors { path: path.to_path_buf(), problem: e.to_string() }
-        })?;
-        views.push((t.name.clone(), view));
-    }
     let mut info = HashMap::from([
         ("format".to_string(), FORMAT_NAME.to_string()),
         ("format_version".to_string(), FORMAT_VERSION.to_string()),
@@ -121,6 +113,25 @@ pub fn to_bytes(
     ]);
     if let Some(preference) = &meta.preference {
         info.insert("preference".into(), serde_json::to_string(preference).unwrap_or_default());
+    }
+    serialize(path, &model.tensors(), info)
+}
+
+/// `tensors` and the metadata `info` as a safetensors file's bytes, the
+/// header's keys sorted. `path` only names the file in errors.
+pub(crate) fn serialize(
+    path: &Path,
+    tensors: &[Tensor],
+    info: HashMap<String, String>,
+) -> Result<Vec<u8>, CheckpointError> {
+    let bytes: Vec<Vec<u8>> =
+        tensors.iter().map(|t| t.data.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
+    let mut views = Vec::with_capacity(tensors.len());
+    for (t, b) in tensors.iter().zip(&bytes) {
+        let view = TensorView::new(Dtype::F32, t.shape.clone(), b).map_err(|e| {
+            CheckpointError::Tensors { path: path.to_path_buf(), problem: e.to_string() }
+        })?;
+        views.push((t.name.clone(), view));
     }
     let data = safetensors::serialize(views, Some(info)).map_err(|e| CheckpointError::Tensors {
         path: path.to_path_buf(),
@@ -201,7 +212,7 @@ fn write_atomically_as(path: &Path, data: &[u8], mode: Option<u32>) -> Result<()
     result.map_err(io("write", path))
 }
 
-fn meta_field<'a>(
+pub(crate) fn meta_field<'a>(
     path: &Path,
     info: &'a HashMap<String, String>,
     key: &'static str,
@@ -213,7 +224,7 @@ fn meta_field<'a>(
     })
 }
 
-fn parse_field<T: std::str::FromStr>(
+pub(crate) fn parse_field<T: std::str::FromStr>(
     path: &Path,
     info: &HashMap<String, String>,
     key: &'static str,
@@ -226,8 +237,11 @@ fn parse_field<T: std::str::FromStr>(
     })
 }
 
-/// Reads a checkpoint's metadata and tensors, checking format and version.
-pub fn read(path: &Path) -> Result<(CheckpointMeta, Vec<Tensor>), CheckpointError> {
+/// A checkpoint file's metadata and tensors (sorted by name), read as
+/// they are: nothing checked but that it is a safetensors file of F32.
+pub(crate) fn read_raw(
+    path: &Path,
+) -> Result<(HashMap<String, String>, Vec<Tensor>), CheckpointError> {
     let bytes = std::fs::read(path).map_err(io("read the checkpoint", path))?;
     let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
         path: path.to_path_buf(),
@@ -236,22 +250,75 @@ pub fn read(path: &Path) -> Result<(CheckpointMeta, Vec<Tensor>), CheckpointErro
     let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
     let file = SafeTensors::deserialize(&bytes).map_err(corrupt)?;
     let info = header.metadata().clone().unwrap_or_default();
-    let format = meta_field(path, &info, "format")?;
-    if format != FORMAT_NAME {
+    let mut tensors = Vec::new();
+    for (name, view) in file.tensors() {
+        if view.dtype() != Dtype::F32 {
+            return Err(CheckpointError::Tensors {
+                path: path.to_path_buf(),
+                problem: format!("tensor {name} is {:?}, mirl stores F32", view.dtype()),
+            });
+        }
+        let data = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        tensors.push(Tensor { name, shape: view.shape().to_vec(), data });
+    }
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok((info, tensors))
+}
+
+/// Checks that `info` is of the checkpoint format `name` at `version`. A
+/// file of mirl's other format says so, and what takes it.
+pub(crate) fn check_format(
+    path: &Path,
+    info: &HashMap<String, String>,
+    name: &str,
+    version: u32,
+) -> Result<(), CheckpointError> {
+    let format = meta_field(path, info, "format")?;
+    if format != name {
+        let hint = match format {
+            SET_ROBOT_FORMAT => {
+                ": it is a set robot (`mirl pretrain --recipe distill`), which `mirl eval` \
+                 takes; teaching and serving take a network robot for now"
+            }
+            FORMAT_NAME => ": it is a network robot (`mirl pretrain`)",
+            _ => "",
+        };
         return Err(CheckpointError::Metadata {
             path: path.to_path_buf(),
             key: "format",
-            problem: format!("{format:?}, not {FORMAT_NAME:?}"),
+            problem: format!("{format:?}, not {name:?}{hint}"),
         });
     }
-    let version: u32 = parse_field(path, &info, "format_version")?;
-    if version != FORMAT_VERSION {
+    let found: u32 = parse_field(path, info, "format_version")?;
+    if found != version {
         return Err(CheckpointError::Version {
             path: path.to_path_buf(),
-            found: version,
-            supported: FORMAT_VERSION,
+            found,
+            supported: version,
         });
     }
+    Ok(())
+}
+
+/// The checkpoint format a file says it is (`mirl-actor-critic`, `mirl-set-robot`).
+pub fn format_of(path: &Path) -> Result<String, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(io("read the checkpoint", path))?;
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let info = header.metadata().clone().unwrap_or_default();
+    Ok(meta_field(path, &info, "format")?.to_string())
+}
+
+/// Reads a checkpoint's metadata and tensors, checking format and version.
+pub fn read(path: &Path) -> Result<(CheckpointMeta, Vec<Tensor>), CheckpointError> {
+    let (info, tensors) = read_raw(path)?;
+    check_format(path, &info, FORMAT_NAME, FORMAT_VERSION)?;
     let hidden_text = meta_field(path, &info, "hidden")?;
     let hidden: Vec<usize> =
         serde_json::from_str(hidden_text).map_err(|_| CheckpointError::Metadata {
@@ -281,22 +348,6 @@ pub fn read(path: &Path) -> Result<(CheckpointMeta, Vec<Tensor>), CheckpointErro
             }
         },
     };
-    let mut tensors = Vec::new();
-    for (name, view) in file.tensors() {
-        if view.dtype() != Dtype::F32 {
-            return Err(CheckpointError::Tensors {
-                path: path.to_path_buf(),
-                problem: format!("tensor {name} is {:?}, mirl stores F32", view.dtype()),
-            });
-        }
-        let data = view
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        tensors.push(Tensor { name, shape: view.shape().to_vec(), data });
-    }
-    tensors.sort_by(|a, b| a.name.cmp(&b.name));
     Ok((meta, tensors))
 }
 

@@ -17,14 +17,20 @@ use mirl_env::planner::{Planner, next_action, next_target};
 use mirl_env::{Env, EnvError, FruitWorld, Task, WeightRange, WorldConfig};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+use crate::field::{FieldError, at_least_one, not_empty, positive, probability};
 
 use crate::nn::sets::{SetBatch, SetCache, SetHead, SetNet, SetShape, cross_entropy};
 use crate::nn::{Optimizer, OptimizerConfig};
+use crate::policy::greedy_action;
+use crate::set_robot::{ActScratch, SetRobot, TrainedOn, fill_context};
 use crate::streams::Stream;
 
-/// How a robot is distilled.
-#[derive(Debug, Clone, PartialEq)]
+/// The `[distill]` section: how `mirl pretrain --recipe distill` makes a
+/// robot for any preference.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DistillConfig {
     /// The preferences drawn per episode (each type's weight uniform in it).
     pub weights: WeightRange,
@@ -36,7 +42,11 @@ pub struct DistillConfig {
     pub epochs: usize,
     /// States per gradient step.
     pub batch: usize,
-    /// Adam's learning rate.
+    /// Adam's learning rate. In the large world, seeds 0-2, 3e-4 beat
+    /// 1e-3 on every seed (pooled 97.4, 98.3, 96.9 % of the oracle against
+    /// 97.2, 98.0, 96.1; the mean over profiles 98.3, 98.4, 97.1 against
+    /// 98.0, 97.9, 95.2), as did 3e-4 with 8 epochs (97.2, 97.4, 97.6)
+    /// at 1.6 times the time.
     pub lr: f32,
     /// The chance a round's episode follows the planner at a step:
     /// `beta_decay^round`.
@@ -45,39 +55,219 @@ pub struct DistillConfig {
     pub phi: Vec<usize>,
     /// ρ's hidden widths.
     pub rho: Vec<usize>,
-    /// The walls view around the robot.
-    pub view: EntityView,
+    /// What the network outputs: `targets`, a score per fruit (it learns
+    /// the planner's next fruit, and steps toward it), or `actions`, five
+    /// logits (it learns the planner's action).
+    pub head: HeadKind,
+    /// ψ's hidden widths (the per-fruit scorer of `targets`).
+    pub psi: Vec<usize>,
+    /// Pool the entities by sum and maximum (else by sum alone). Side by
+    /// side on seed 0, with the `actions` head, the maximum helped in the
+    /// paper's world (98.3 % of the oracle pooled against 95.3 %) and not
+    /// in the larger one (91.8 against 92.8) or zero-shot (76.2 against
+    /// 80.3), so the sum is the default.
+    pub max_pool: bool,
+    /// The walls view reaches this many cells each way from the robot.
+    pub wall_radius: u32,
     /// The beam's width where the oracle cannot plan.
     pub beam_width: usize,
-    /// Pool the entities by sum and maximum (else by sum alone). Side by
-    /// side on seed 0 the maximum helped in the paper's world (98.3 % of
-    /// the oracle pooled against 95.3 %) and not in the larger one (91.8
-    /// against 92.8) or zero-shot (76.2 against 80.3), so the sum stays
-    /// the default until more seeds say otherwise.
-    pub max_pool: bool,
-    /// What the network outputs: action logits (it learns the planner's
-    /// action), or a score per fruit (it learns the planner's next fruit,
-    /// and steps toward it).
-    pub head: SetHead,
+    /// Held-out profiles `mirl pretrain` measures the robot on after each
+    /// round (told the truth, against the oracle; 0: none).
+    pub eval_profiles: usize,
+    /// Episodes per profile of that measurement.
+    pub eval_episodes: usize,
+    /// A curriculum: a new world drawn from these ranges each episode, so
+    /// that one robot serves them all (none: the config's `[world]` alone).
+    pub worlds: Option<WorldRange>,
+}
+
+/// Ranges a world is drawn from: its side (square), fruit types, fruits a
+/// type, wall segments and steps (per cell of its side), each uniform in
+/// its range; the rest (rewards, basket) is the config's `[world]`'s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldRange {
+    /// Cells a side, `[low, high]`.
+    pub size: [usize; 2],
+    /// Fruit types.
+    pub types: [usize; 2],
+    /// Fruits of each type.
+    pub fruits_per_type: [usize; 2],
+    /// Straight wall segments, each 2 to half the side long.
+    pub walls: [usize; 2],
+    /// Steps an episode, per cell of the side (the paper's 8x8 world has
+    /// 40 steps: 5).
+    pub steps_per_side: [f32; 2],
+}
+
+impl WorldRange {
+    /// Checks the ranges: ordered, and every world they draw valid.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for (field, [low, high]) in [
+            ("worlds.size", self.size),
+            ("worlds.types", self.types),
+            ("worlds.fruits_per_type", self.fruits_per_type),
+            ("worlds.walls", self.walls),
+        ] {
+            if low > high || (field != "worlds.walls" && low == 0) {
+                return Err(FieldError::new(
+                    field,
+                    "[low, high] with 1 <= low <= high",
+                    [low, high],
+                ));
+            }
+        }
+        let [low, high] = self.steps_per_side;
+        if !(low.is_finite() && high.is_finite() && 0.0 < low && low <= high) {
+            return Err(FieldError::new(
+                "worlds.steps_per_side",
+                "[low, high] with 0 < low <= high",
+                self.steps_per_side,
+            ));
+        }
+        if self.size[0] < 3 || self.size[1] > 32 {
+            return Err(FieldError::new("worlds.size", "sides of 3 to 32 cells", self.size));
+        }
+        // The most fruits, the most wall cells and the robot must fit the
+        // smallest world.
+        let walls = self.walls[1] * (self.size[0] / 2).max(2);
+        let fruits = self.types[1] * self.fruits_per_type[1];
+        if fruits + walls + 1 > self.size[0] * self.size[0] {
+            return Err(FieldError::new(
+                "worlds",
+                "room in the smallest world for the most fruits, walls and the robot",
+                format!("{fruits} fruits and up to {walls} wall cells in {0}x{0}", self.size[0]),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The worlds it draws, as a robot's file records them.
+    pub fn trained_on(&self) -> TrainedOn {
+        let steps = |side: usize, per: f32| ((side as f32 * per).round() as u32).max(1);
+        TrainedOn {
+            width: (self.size[0], self.size[1]),
+            height: (self.size[0], self.size[1]),
+            types: (self.types[0], self.types[1]),
+            fruits_per_type: (self.fruits_per_type[0], self.fruits_per_type[1]),
+            max_steps: (
+                steps(self.size[0], self.steps_per_side[0]),
+                steps(self.size[1], self.steps_per_side[1]),
+            ),
+            walls: self.walls[1] > 0,
+        }
+    }
+
+    /// A world drawn by `rng`, `base`'s rewards and basket.
+    pub fn draw(&self, base: &WorldConfig, rng: &mut Pcg64Mcg) -> WorldConfig {
+        let mut pick = |[low, high]: [usize; 2]| rng.random_range(low..=high);
+        let side = pick(self.size);
+        let types = pick(self.types);
+        let fruits_per_type = pick(self.fruits_per_type);
+        let segments = pick(self.walls);
+        let [low, high] = self.steps_per_side;
+        let per = low + (high - low) * rng.random::<f32>();
+        let mut walls: Vec<mirl_env::Cell> = Vec::new();
+        for _ in 0..segments {
+            let length = rng.random_range(2..=(side / 2).max(2));
+            let across = rng.random::<bool>();
+            let (x, y) = (rng.random_range(0..side), rng.random_range(0..side));
+            for i in 0..length {
+                let (cx, cy) = if across { (x + i, y) } else { (x, y + i) };
+                let cell = mirl_env::Cell(cx as u32, cy as u32);
+                if cx < side && cy < side && !walls.contains(&cell) {
+                    walls.push(cell);
+                }
+            }
+        }
+        WorldConfig {
+            width: side,
+            height: side,
+            fruit_types: (0..types).map(|t| format!("type-{t}")).collect(),
+            fruits_per_type,
+            max_steps: ((side as f32 * per).round() as u32).max(1),
+            walls,
+            ..base.clone()
+        }
+    }
+}
+
+/// What a distilled network outputs (see [`DistillConfig::head`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HeadKind {
+    /// Five action logits.
+    Actions,
+    /// A score per fruit and one for none.
+    Targets,
 }
 
 impl Default for DistillConfig {
     fn default() -> Self {
         Self {
             weights: WeightRange::default(),
-            rounds: 4,
+            rounds: 8,
             states_per_round: 20_000,
-            epochs: 3,
+            epochs: 5,
             batch: 128,
-            lr: 1e-3,
+            lr: 3e-4,
             beta_decay: 0.5,
             phi: vec![64, 64],
             rho: vec![128],
-            view: EntityView::default(),
-            beam_width: 64,
+            head: HeadKind::Targets,
+            psi: vec![64],
             max_pool: false,
-            head: SetHead::Targets { psi: vec![64] },
+            wall_radius: EntityView::default().wall_radius,
+            beam_width: 64,
+            eval_profiles: 20,
+            eval_episodes: 10,
+            worlds: None,
         }
+    }
+}
+
+impl DistillConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if self.weights.check().is_err() {
+            return Err(FieldError::new(
+                "weights",
+                "must have finite bounds, low <= high",
+                self.weights,
+            ));
+        }
+        for (field, value) in [
+            ("rounds", self.rounds),
+            ("states_per_round", self.states_per_round),
+            ("epochs", self.epochs),
+            ("batch", self.batch),
+            ("beam_width", self.beam_width),
+        ] {
+            at_least_one(field, value as u64)?;
+        }
+        if self.eval_profiles > 0 {
+            at_least_one("eval_episodes", self.eval_episodes as u64)?;
+        }
+        positive("lr", self.lr)?;
+        probability("beta_decay", self.beta_decay)?;
+        for (field, widths) in [("phi", &self.phi), ("rho", &self.rho), ("psi", &self.psi)] {
+            if widths.contains(&0) || widths.iter().any(|&w| w > 4096) {
+                return Err(FieldError::new(field, "layer widths of 1 to 4096", widths));
+            }
+        }
+        not_empty("phi", &self.phi)?;
+        if let Some(worlds) = &self.worlds {
+            worlds.validate()?;
+        }
+        if self.wall_radius > 8 {
+            return Err(FieldError::new("wall_radius", "at most 8 cells", self.wall_radius));
+        }
+        Ok(())
+    }
+
+    /// The walls view.
+    pub fn view(&self) -> EntityView {
+        EntityView { wall_radius: self.wall_radius }
     }
 }
 
@@ -100,6 +290,8 @@ pub struct RoundReport {
     pub loss: f64,
     /// The share of the last epoch's states whose most likely action is the label.
     pub agreement: f64,
+    /// % of the oracle told the truth on the held-out profiles, after it.
+    pub told_truth: Option<f64>,
     /// Seconds since the start.
     pub seconds: f64,
 }
@@ -109,40 +301,15 @@ pub struct RoundReport {
 fn shape(config: &DistillConfig) -> SetShape {
     SetShape {
         entity: FRUIT_FEATURES,
-        context: config.view.wall_cells() + EPISODE_FEATURES,
+        context: config.view().wall_cells() + EPISODE_FEATURES,
         phi: config.phi.clone(),
         rho: config.rho.clone(),
         actions: mirl_env::Action::COUNT,
         max_pool: config.max_pool,
-        head: config.head.clone(),
-    }
-}
-
-/// The network's context for the state `entities` describes: the walls
-/// view, then the episode's numbers.
-fn context(entities: &Entities) -> Vec<f32> {
-    let mut context = entities.walls.clone();
-    context.extend_from_slice(&entities.episode);
-    context
-}
-
-/// The index of the largest logit.
-fn most_likely(logits: &[f32]) -> usize {
-    (0..logits.len()).max_by(|&a, &b| logits[a].total_cmp(&logits[b])).unwrap_or(0)
-}
-
-/// The most likely action of `net` in the state `entities` describes: its
-/// largest logit, or a step toward the fruit of the largest score.
-pub fn greedy_action(net: &SetNet, entities: &Entities, cache: &mut SetCache) -> usize {
-    let outputs = net.forward(&entities.fruits, &context(entities), cache).0;
-    action_of(net, entities, most_likely(&outputs))
-}
-
-/// The action that output `choice` of `net` stands for in `entities`' state.
-fn action_of(net: &SetNet, entities: &Entities, choice: usize) -> usize {
-    match net.shape().head {
-        SetHead::Actions => choice,
-        SetHead::Targets { .. } => entities.moves.get(choice).copied().unwrap_or(entities.idle),
+        head: match config.head {
+            HeadKind::Actions => SetHead::Actions,
+            HeadKind::Targets => SetHead::Targets { psi: config.psi.clone() },
+        },
     }
 }
 
@@ -162,71 +329,125 @@ fn label(
     })
 }
 
-/// Distils a robot for any preference in `world`, every draw from `seed`;
-/// `progress` hears of each round.
+/// The action that output `choice` of `net` stands for in `entities`' state.
+fn action_of(net: &SetNet, entities: &Entities, choice: usize) -> usize {
+    match net.shape().head {
+        SetHead::Actions => choice,
+        SetHead::Targets { .. } => entities.moves.get(choice).copied().unwrap_or(entities.idle),
+    }
+}
+
+/// Where a distilled robot learns: one world, or a new world drawn from
+/// `config.worlds` each episode.
+fn episode_world(world: &WorldConfig, config: &DistillConfig, rng: &mut Pcg64Mcg) -> WorldConfig {
+    match &config.worlds {
+        None => world.clone(),
+        Some(range) => range.draw(world, rng),
+    }
+}
+
+/// Distils a robot for any preference in `world` (or in the worlds of
+/// `config.worlds`, around `world`'s rewards), every draw from `seed`;
+/// `progress` hears of each round, with the robot's % of the oracle on
+/// `config.eval_profiles` held-out profiles in `world` when asked for.
+/// `config_toml` is the config it is recorded as made from.
 pub fn distill(
     world: &WorldConfig,
     config: &DistillConfig,
     seed: u64,
+    config_toml: String,
     mut progress: impl FnMut(&RoundReport),
-) -> Result<(SetNet, Vec<RoundReport>), EnvError> {
+) -> Result<(SetRobot, Vec<RoundReport>), EnvError> {
     config.weights.check()?;
     let start = std::time::Instant::now();
-    let k = world.fruit_type_count();
-    let mut net = SetNet::new(shape(config), Stream::DistillNetwork.seed(seed));
+    let mut robot = SetRobot {
+        net: SetNet::new(shape(config), Stream::DistillNetwork.seed(seed)),
+        view: config.view(),
+        trained_on: config
+            .worlds
+            .as_ref()
+            .map_or_else(|| TrainedOn::world(world), WorldRange::trained_on),
+        recipe: "distill".into(),
+        seed,
+        experience: 0,
+        config_toml,
+    };
     let adam = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 };
-    let mut optimizer = Optimizer::new(adam, net.params.len());
+    let mut optimizer = Optimizer::new(adam, robot.net.params.len());
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::DistillEpisodes.seed(seed));
     // Who labels a state: the oracle, or the beam where it cannot plan.
     let teacher = Planner::OracleElseBeam(config.beam_width);
-    let task = Task::new("distill", vec![1.0; k], vec![0.0; k], k)?;
-    let mut env = FruitWorld::new(world, &task)?;
-    let mut obs = vec![0.0; env.observation_len()];
     let mut data: Vec<Labelled> = Vec::new();
     let mut entities = Entities::default();
     let mut cache = SetCache::default();
+    let mut context = Vec::new();
     let mut reports = Vec::new();
     for round in 0..config.rounds {
         let beta = config.beta_decay.powi(round as i32);
         let mut collected = 0;
         while collected < config.states_per_round {
+            let here = episode_world(world, config, &mut rng);
+            let k = here.fruit_type_count();
             let w: Vec<f32> = (0..k)
                 .map(|_| {
                     config.weights.low
                         + (config.weights.high - config.weights.low) * rng.random::<f32>()
                 })
                 .collect();
-            env.set_task(&Task::new("distill", w.clone(), w.clone(), k)?)?;
+            let mut env = FruitWorld::new(&here, &Task::new("distill", w.clone(), w.clone(), k)?)?;
+            let mut obs = vec![0.0; env.observation_len()];
             env.reset(Some(rng.random()), &mut obs)?;
             loop {
-                config.view.encode(&env, &w, &mut entities);
-                let label = label(&net, &env, &w, teacher)?;
-                let context = context(&entities);
+                robot.view.encode(&env, &w, &mut entities);
+                let label = label(&robot.net, &env, &w, teacher)?;
                 let choice = if rng.random::<f64>() < beta {
                     label
                 } else {
-                    most_likely(&net.forward(&entities.fruits, &context, &mut cache).0)
+                    fill_context(&entities, &mut context);
+                    greedy_action(&robot.net.forward(&entities.fruits, &context, &mut cache).0)
                 };
-                let action = action_of(&net, &entities, choice);
-                data.push(Labelled { fruits: entities.fruits.clone(), context, action: label });
+                let action = action_of(&robot.net, &entities, choice);
+                fill_context(&entities, &mut context);
+                data.push(Labelled {
+                    fruits: entities.fruits.clone(),
+                    context: context.clone(),
+                    action: label,
+                });
                 collected += 1;
                 if env.step(action, &mut obs)?.done() || collected >= config.states_per_round {
                     break;
                 }
             }
         }
-        let (loss, agreement) = train(&mut net, &mut optimizer, &data, config, &mut rng);
+        robot.experience = data.len() as u64;
+        let (loss, agreement) = train(&mut robot.net, &mut optimizer, &data, config, &mut rng);
+        let told_truth = if config.eval_profiles == 0 {
+            None
+        } else {
+            let (profiles, episodes) = (config.eval_profiles, config.eval_episodes);
+            let measured = measure_told_truth(
+                &robot,
+                world,
+                config.weights,
+                profiles,
+                episodes,
+                config.beam_width,
+                seed,
+            )?;
+            Some(measured.pooled)
+        };
         let report = RoundReport {
             round,
             states: data.len(),
             loss,
             agreement,
+            told_truth,
             seconds: start.elapsed().as_secs_f64(),
         };
         progress(&report);
         reports.push(report);
     }
-    Ok((net, reports))
+    Ok((robot, reports))
 }
 
 /// `config.epochs` passes of minibatch Adam on the cross-entropy of every
@@ -269,7 +490,7 @@ fn train(
                 let outputs = cache.outputs(b);
                 let choices = &outputs[..outputs.len() - 1];
                 let (l, grad) = cross_entropy(choices, data[i].action);
-                agree += usize::from(most_likely(choices) == data[i].action);
+                agree += usize::from(greedy_action(choices) == data[i].action);
                 loss += f64::from(l);
                 d_out.extend(grad.iter().map(|g| g * scale));
                 d_out.push(0.0); // the value head is not trained here
@@ -288,17 +509,15 @@ fn train(
 /// oracle's reach) on the same layouts: (Σ returns / Σ reference, in %;
 /// the per-profile % in order).
 pub fn told_truth(
-    net: &SetNet,
+    robot: &SetRobot,
     world: &WorldConfig,
-    view: EntityView,
     profiles: &[Vec<f32>],
     episodes: usize,
     beam_width: usize,
     seed: u64,
 ) -> Result<(f64, Vec<f64>), EnvError> {
     let k = world.fruit_type_count();
-    let mut entities = Entities::default();
-    let mut cache = SetCache::default();
+    let mut scratch = ActScratch::default();
     let (mut earned_all, mut best_all) = (0.0, 0.0);
     let mut per_profile = Vec::new();
     for (p, w) in profiles.iter().enumerate() {
@@ -312,8 +531,7 @@ pub fn told_truth(
             let layout = env.layout();
             best += Planner::OracleElseBeam(beam_width).plan(world, w, &layout)?.value;
             loop {
-                view.encode(&env, w, &mut entities);
-                let action = greedy_action(net, &entities, &mut cache);
+                let action = robot.act(&env, w, &mut scratch);
                 let step = env.step(action, &mut obs)?;
                 earned += f64::from(step.reward);
                 if step.done() {
@@ -328,13 +546,77 @@ pub fn told_truth(
     Ok((100.0 * earned_all / best_all, per_profile))
 }
 
+/// A robot's % of the oracle told the truth, over held-out profiles.
+#[derive(Debug, Clone, Serialize)]
+pub struct TruthSummary {
+    /// The profiles measured (those with a weight above 0: a person who
+    /// likes nothing has no oracle return to be a share of).
+    pub profiles: usize,
+    /// Episodes a profile.
+    pub episodes: usize,
+    /// Σ returns over Σ the oracle's, in %.
+    pub pooled: f64,
+    /// The median profile's %.
+    pub median: f64,
+    /// The mean of the profiles' %.
+    pub mean: f64,
+    /// The lowest profile's %.
+    pub lowest: f64,
+}
+
+/// [`told_truth`] over `profiles` held-out profiles of `world`'s types
+/// (drawn from `seed`'s own stream, each weight in `weights`), summarised.
+pub fn measure_told_truth(
+    robot: &SetRobot,
+    world: &WorldConfig,
+    weights: WeightRange,
+    profiles: usize,
+    episodes: usize,
+    beam_width: usize,
+    seed: u64,
+) -> Result<TruthSummary, EnvError> {
+    let drawn: Vec<Vec<f32>> =
+        crate::profiles::held_out(weights, world.fruit_type_count(), profiles, seed)
+            .into_iter()
+            .filter(|w| w.iter().any(|&v| v > 0.0))
+            .collect();
+    let (pooled, per) = told_truth(robot, world, &drawn, episodes, beam_width, seed)?;
+    let mut sorted: Vec<f64> = per.into_iter().filter(|v| v.is_finite()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    let median = match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => sorted[n / 2],
+        _ => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
+    };
+    Ok(TruthSummary {
+        profiles: n,
+        episodes,
+        pooled,
+        median,
+        mean: sorted.iter().sum::<f64>() / n.max(1) as f64,
+        lowest: sorted.first().copied().unwrap_or(f64::NAN),
+    })
+}
+
+/// The rounds as CSV: `round,states,loss,agreement,told_truth,seconds`.
+pub fn rounds_csv(reports: &[RoundReport]) -> String {
+    let mut out = String::from("round,states,loss,agreement,told_truth,seconds\n");
+    for r in reports {
+        let told = r.told_truth.map_or(String::new(), |t| format!("{t:.3}"));
+        out.push_str(&format!(
+            "{},{},{:.5},{:.5},{told},{:.2}\n",
+            r.round, r.states, r.loss, r.agreement, r.seconds
+        ));
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_distilled_robot_acts_for_the_preference_it_is_told() {
-        // A small world and budget: a few seconds.
+    fn small() -> (WorldConfig, DistillConfig) {
         let world = WorldConfig {
             width: 5,
             height: 5,
@@ -348,29 +630,110 @@ mod tests {
             epochs: 4,
             phi: vec![32, 32],
             rho: vec![64],
+            psi: vec![32],
+            eval_profiles: 4,
+            eval_episodes: 4,
             ..DistillConfig::default()
         };
-        let (net, reports) = distill(&world, &config, 1, |_| {}).unwrap();
+        (world, config)
+    }
+
+    #[test]
+    fn a_distilled_robot_acts_for_the_preference_it_is_told() {
+        // A small world and budget: under a second.
+        let (world, config) = small();
+        let (robot, reports) = distill(&world, &config, 1, String::new(), |_| {}).unwrap();
         assert_eq!(reports.len(), 3);
         assert!(reports.windows(2).all(|r| r[1].states > r[0].states));
+        assert!(reports.iter().all(|r| r.told_truth.is_some()), "each round is measured");
         assert!(reports[2].agreement > 0.6, "{reports:?}");
         let profiles = crate::profiles::held_out(WeightRange::default(), 3, 12, 5)
             .into_iter()
             .filter(|w| w.iter().any(|&v| v > 0.0))
             .collect::<Vec<_>>();
-        let (trained, _) = told_truth(&net, &world, config.view, &profiles, 10, 16, 2).unwrap();
-        let untrained = SetNet::new(shape(&config), 99);
-        let (random, _) =
-            told_truth(&untrained, &world, config.view, &profiles, 10, 16, 2).unwrap();
-        // Two seconds on 9,000 states: far from the planner yet (the
-        // example's minutes get 95 % in the paper's world), far above an
-        // untrained robot.
+        let (trained, _) = told_truth(&robot, &world, &profiles, 10, 16, 2).unwrap();
+        let untrained = SetRobot { net: SetNet::new(shape(&config), 99), ..robot.clone() };
+        let (random, _) = told_truth(&untrained, &world, &profiles, 10, 16, 2).unwrap();
+        // 9,000 states: near the planner already (the paper's world gets
+        // 99 % in a minute), far above an untrained robot.
         assert!(
-            trained > 20.0 && trained > random + 15.0,
+            trained > 60.0 && trained > random + 30.0,
             "distilled {trained} %, untrained {random} %"
         );
         // Same seed, same robot.
-        let (again, _) = distill(&world, &config, 1, |_| {}).unwrap();
-        assert_eq!(again.params, net.params);
+        let (again, _) = distill(&world, &config, 1, String::new(), |_| {}).unwrap();
+        assert_eq!(again.net.params, robot.net.params);
+        assert_eq!(robot.trained_on, TrainedOn::world(&world));
+    }
+
+    #[test]
+    fn a_curriculum_draws_valid_worlds_in_its_ranges_and_records_them() {
+        let range = WorldRange {
+            size: [5, 9],
+            types: [2, 5],
+            fruits_per_type: [1, 3],
+            walls: [0, 3],
+            steps_per_side: [3.0, 5.0],
+        };
+        range.validate().unwrap();
+        let mut rng = Pcg64Mcg::seed_from_u64(3);
+        let base = WorldConfig::default();
+        let (mut sides, mut types, mut walled) = (Vec::new(), Vec::new(), 0);
+        for _ in 0..300 {
+            let world = range.draw(&base, &mut rng);
+            world.validate().unwrap();
+            assert!(range.trained_on().outside(&world).is_empty(), "{world:?}");
+            sides.push(world.width);
+            types.push(world.fruit_type_count());
+            walled += usize::from(!world.walls.is_empty());
+        }
+        // Every end of each range is drawn.
+        for (values, [low, high]) in [(sides, range.size), (types, range.types)] {
+            assert!(values.contains(&low) && values.contains(&high));
+        }
+        assert!(walled > 100 && walled < 300, "{walled} of 300 with walls");
+        // A world past a range is named with it.
+        let big = WorldConfig { width: 16, height: 16, max_steps: 40, ..base };
+        let outside = range.trained_on().outside(&big);
+        assert_eq!(outside, ["width 16 (trained on 5 to 9)", "height 16 (trained on 5 to 9)"]);
+        // Ranges a world cannot hold are refused.
+        let crowded = WorldRange { size: [3, 4], types: [4, 5], ..range };
+        assert!(crowded.validate().is_err());
+        let backwards = WorldRange { types: [5, 2], ..range };
+        assert!(backwards.validate().unwrap_err().to_string().contains("worlds.types"));
+    }
+
+    #[test]
+    fn a_robot_file_reads_back_the_same_robot_and_refuses_what_is_not_one() {
+        let (world, config) = small();
+        let config = DistillConfig { rounds: 1, states_per_round: 500, ..config };
+        let (robot, _) = distill(&world, &config, 4, "[world]\n".into(), |_| {}).unwrap();
+        let dir = std::env::temp_dir().join(format!("mirl-set-robot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("robot.safetensors");
+        robot.save(&path).unwrap();
+        let back = SetRobot::load(&path).unwrap();
+        assert_eq!(back.net.params, robot.net.params);
+        assert_eq!(back.net.shape(), robot.net.shape());
+        assert_eq!((back.trained_on, back.view), (robot.trained_on, robot.view));
+        assert_eq!((back.seed, back.experience), (4, 500));
+        assert_eq!(back.config_toml, "[world]\n");
+        // The same robot, the same bytes.
+        assert_eq!(robot.to_bytes(&path).unwrap(), std::fs::read(&path).unwrap());
+        assert_eq!(crate::checkpoint::format_of(&path).unwrap(), crate::set_robot::FORMAT_NAME);
+        // A network robot's reader names what the file is.
+        let err = crate::checkpoint::read(&path).unwrap_err().to_string();
+        assert!(err.contains("set robot") && err.contains("mirl eval"), "{err}");
+        // A truncated file is refused, not read.
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let err = SetRobot::load(&path).unwrap_err().to_string();
+        assert!(err.contains("truncated or corrupted"), "{err}");
+        // Another walls view than its network's is refused.
+        let other = SetRobot { view: EntityView { wall_radius: 1 }, ..robot };
+        other.save(&path).unwrap();
+        let err = SetRobot::load(&path).unwrap_err().to_string();
+        assert!(err.contains("the context's numbers"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -47,9 +47,10 @@ pub mod watching;
 pub mod a2c;
 pub mod tamer;
 pub mod infer;
-pub mod distill;
 pub mod learner;
 pub mod checkpoint;
+pub mod set_robot;
+pub mod distill;
 pub mod config;
 pub mod eval;
 // On top: live sessions and their logs, then the studies (which simulate

@@ -88,6 +88,9 @@ pub struct Config {
     pub session: SessionConfig,
     /// The `personalise` study: personalising by inference, in signals.
     pub personalise: PersonaliseConfig,
+    /// `mirl pretrain --recipe distill`: a set robot for any preference,
+    /// taught by the planner.
+    pub distill: crate::distill::DistillConfig,
 }
 
 impl Config {
@@ -179,6 +182,7 @@ impl Config {
         self.teachers.validate().map_err(|e| e.within("teachers"))?;
         self.session.validate().map_err(|e| e.within("session"))?;
         self.personalise.validate().map_err(|e| e.within("personalise"))?;
+        self.distill.validate().map_err(|e| e.within("distill"))?;
         let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
         let jobs = memory::estimate(self, cores).jobs;
         self.check_memory(memory::memory_limit(jobs))

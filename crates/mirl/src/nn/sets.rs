@@ -23,12 +23,13 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
 
 use super::linalg::{MatMut, MatRef};
 use super::matmul::matmul;
 
 /// The sizes of a set network.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SetShape {
     /// Numbers per entity.
     pub entity: usize,
@@ -49,7 +50,8 @@ pub struct SetShape {
 }
 
 /// What a set network outputs.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum SetHead {
     /// `actions` logits, then the value.
     #[default]

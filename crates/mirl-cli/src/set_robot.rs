@@ -1,0 +1,173 @@
+//! Set robots on the command line: `mirl pretrain --recipe distill` makes
+//! one (a progress bar over its rounds, each round's % of the oracle
+//! printed), and `mirl eval` measures one told the truth in any world.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use mirl::Config;
+use mirl::distill::{self, TruthSummary, measure_told_truth};
+use mirl::set_robot::SetRobot;
+
+/// `mirl pretrain --recipe distill`: distils a set robot from the planner
+/// in `config`'s world (or its `[distill.worlds]`), and writes
+/// `<out>/pretrain.safetensors` and `<out>/pretrain-rounds.csv`.
+pub fn pretrain(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<()> {
+    let d = &config.distill;
+    let bar = ProgressBar::new(d.rounds as u64);
+    if quiet {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        ProgressStyle::with_template(
+            "   distill [{bar:40.cyan/blue}] {pos}/{len} rounds  {msg}  ETA {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let where_ = match &d.worlds {
+        Some(w) => format!(
+            "worlds of {}-{} cells a side, {}-{} types, {}-{} wall segments",
+            w.size[0], w.size[1], w.types[0], w.types[1], w.walls[0], w.walls[1]
+        ),
+        None => format!(
+            "{}x{}, {} types",
+            config.world.width,
+            config.world.height,
+            config.world.fruit_type_count()
+        ),
+    };
+    // Lines above the bar (printed also when it is hidden).
+    let say = |line: String| bar.suspend(|| println!("{line}"));
+    say(format!(
+        "distilling a set robot for any preference in {where_}: {} rounds of {} labelled states",
+        d.rounds, d.states_per_round
+    ));
+    let (robot, reports) = distill::distill(&config.world, d, seed, config.to_toml(), |r| {
+        let told = r.told_truth.map_or(String::new(), |t| format!(", {t:.1} % of the oracle"));
+        let line = format!(
+            "round {}: {} states, agreement with the planner {:.1} %{told} ({:.0} s)",
+            r.round,
+            r.states,
+            100.0 * r.agreement,
+            r.seconds
+        );
+        bar.set_message(r.told_truth.map_or(String::new(), |t| format!("{t:.1} % of the oracle")));
+        bar.inc(1);
+        say(line);
+    })
+    .with_context(|| "distillation stopped")?;
+    bar.finish_and_clear();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let model = out.join("pretrain.safetensors");
+    robot.save(&model)?;
+    let csv = out.join("pretrain-rounds.csv");
+    mirl::checkpoint::write_atomically(&csv, distill::rounds_csv(&reports).as_bytes())?;
+    if d.eval_profiles > 0 {
+        println!(
+            "(% of the oracle: told each of {} held-out profiles' weights, {} episodes each, pooled)",
+            d.eval_profiles, d.eval_episodes
+        );
+    }
+    println!("wrote {} and {}", model.display(), csv.display());
+    println!("evaluate it with: mirl eval --model {}", model.display());
+    Ok(())
+}
+
+/// What `mirl eval` measures a set robot by.
+pub struct SetEval<'a> {
+    /// A config whose world it is measured in (default: the one it was made from).
+    pub config: Option<&'a Path>,
+    /// Held-out profiles.
+    pub profiles: usize,
+    /// Episodes a profile.
+    pub episodes: Option<usize>,
+    /// The profiles' and layouts' seed.
+    pub seed: u64,
+    /// One person's weights instead of held-out profiles.
+    pub weights: Option<Vec<f32>>,
+}
+
+/// `mirl eval` of a set robot: told the truth against the oracle, on
+/// held-out profiles (or one person's `--weights`), in its world or another.
+pub fn eval(model: &Path, options: &SetEval<'_>) -> Result<()> {
+    let robot = SetRobot::load(model)?;
+    let config = match options.config {
+        Some(path) => Config::load(path)?,
+        None => Config::from_toml(&robot.config_toml, model).with_context(|| {
+            format!("the config stored in {} does not load; pass --config", model.display())
+        })?,
+    };
+    let world = &config.world;
+    let k = world.fruit_type_count();
+    anyhow::ensure!(options.profiles > 0, "--profiles must be at least 1");
+    let episodes = options.episodes.unwrap_or(20);
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    println!(
+        "set robot {} ({}, seed {}, {} labelled states)",
+        model.display(),
+        robot.recipe,
+        robot.seed,
+        robot.experience
+    );
+    let outside = robot.trained_on.outside(world);
+    if outside.is_empty() {
+        println!("world {}x{}, {k} types: one it was trained on", world.width, world.height);
+    } else {
+        println!(
+            "world {}x{}, {k} types: zero-shot, outside what it was trained on: {}",
+            world.width,
+            world.height,
+            outside.join(", ")
+        );
+    }
+    let beam = config.distill.beam_width;
+    let summary = match &options.weights {
+        Some(w) => {
+            anyhow::ensure!(
+                w.len() == k,
+                "--weights has {} weights; this world has {k} fruit types ({})",
+                w.len(),
+                world.fruit_types.join(", ")
+            );
+            anyhow::ensure!(
+                w.iter().any(|&v| v > 0.0),
+                "--weights likes nothing: the oracle's return is 0, so there is no share of it \
+                 to measure; give some type a weight above 0"
+            );
+            let (pooled, _) = distill::told_truth(
+                &robot,
+                world,
+                std::slice::from_ref(w),
+                episodes,
+                beam,
+                options.seed,
+            )?;
+            println!(
+                "told your --weights: {pooled:.1} % of the oracle's return over {episodes} episodes"
+            );
+            return Ok(());
+        }
+        None => measure_told_truth(
+            &robot,
+            world,
+            config.distill.weights,
+            options.profiles,
+            episodes,
+            beam,
+            options.seed,
+        )?,
+    };
+    print_summary(&summary);
+    Ok(())
+}
+
+fn print_summary(s: &TruthSummary) {
+    println!(
+        "told the truth, {} held-out profiles x {} episodes, % of the oracle (past its reach, of \
+         the beam search): pooled {:.1} %, median profile {:.1} %, mean over profiles {:.1} %, \
+         lowest {:.1} %",
+        s.profiles, s.episodes, s.pooled, s.median, s.mean, s.lowest
+    );
+}
