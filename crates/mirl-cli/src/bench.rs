@@ -53,6 +53,25 @@ pub enum BenchCommand {
         /// Seed of the layouts and profiles.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// A set robot (`mirl pretrain --recipe distill`) to act in the same episodes.
+        #[arg(long)]
+        robot: Option<std::path::PathBuf>,
+    },
+    /// A set robot's distillation (the config's `[distill]`, no evaluation): labelled
+    /// states a second, states through the network a second in training, and the
+    /// training's GFLOP/s against this core's measured peak.
+    Distill {
+        #[command(flatten)]
+        config: ConfigArg,
+        /// Rounds (default: the config's).
+        #[arg(long)]
+        rounds: Option<usize>,
+        /// Labelled states a round (default: the config's).
+        #[arg(long)]
+        states: Option<usize>,
+        /// The distillation's seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// Env steps per second of A2C training (one thread), and the time of one update.
     Train {
@@ -133,13 +152,44 @@ impl BenchCommand {
                 println!("{}", serde_json::to_string(&report)?);
             }
             BenchCommand::Serve(args) => crate::serve::bench::bench_serve(args)?,
-            BenchCommand::Planners { config, episodes, width, seed } => {
+            BenchCommand::Planners { config, episodes, width, seed, robot } => {
                 anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
                 anyhow::ensure!(width > 0, "--width must be at least 1");
                 let config = config.load()?;
-                let report = mirl::bench::planners::planners(&config.world, episodes, width, seed)?;
+                let robot = robot.as_deref().map(mirl::set_robot::SetRobot::load).transpose()?;
+                let report = mirl::bench::planners::planners(
+                    &config.world,
+                    episodes,
+                    width,
+                    seed,
+                    robot.as_ref(),
+                )?;
                 eprint!("{}", report.table());
                 println!("{}", serde_json::to_string(&report)?);
+            }
+            BenchCommand::Distill { config, rounds, states, seed } => {
+                let mut config = config.load()?;
+                let d = &mut config.distill;
+                d.rounds = rounds.unwrap_or(d.rounds);
+                d.states_per_round = states.unwrap_or(d.states_per_round);
+                d.eval_profiles = 0;
+                d.validate().map_err(|e| anyhow::anyhow!("--rounds/--states: {e}"))?;
+                let (_, reports) = mirl::distill::distill(
+                    &config.world,
+                    &config.distill,
+                    seed,
+                    String::new(),
+                    |_| {},
+                )?;
+                let speed = mirl::distill::DistillSpeed::of(&reports);
+                let peak = mirl::bench::cost::measure_peak(1.0);
+                let share = 100.0 * speed.train_gflops / peak.fma_gflops.max(1e-9);
+                let report = serde_json::json!({
+                    "speed": speed,
+                    "peak": peak,
+                    "train_percent_of_fma_peak": share,
+                });
+                println!("{report}");
             }
             BenchCommand::Train { config, view, first_layer, seconds, repeats } => {
                 check_bench_args(seconds, repeats)?;

@@ -70,6 +70,17 @@ pub fn pretrain(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<(
             d.eval_profiles, d.eval_episodes
         );
     }
+    let speed = distill::DistillSpeed::of(&reports);
+    println!(
+        "labelling: {} states in {:.1} s ({:.0} a second); training: {:.1} s, {:.0} states \
+         through the network a second, {:.1} GFLOP/s of matrix products",
+        speed.states,
+        speed.label_seconds,
+        speed.states_per_second,
+        speed.train_seconds,
+        speed.passes_per_second,
+        speed.train_gflops
+    );
     println!("wrote {} and {}", model.display(), csv.display());
     println!("evaluate it with: mirl eval --model {}", model.display());
     Ok(())

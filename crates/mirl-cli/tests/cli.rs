@@ -773,5 +773,21 @@ fn a_distilled_set_robot_is_made_measured_in_any_world_and_refused_where_it_cann
     ]);
     assert!(!ft.status.success());
     assert!(text(&ft.stderr).contains("it is a set robot"), "{}", text(&ft.stderr));
+    // The speed of a distillation, against the core's peak.
+    let bench = mirl(&[
+        "bench",
+        "distill",
+        "--config",
+        config.to_str().unwrap(),
+        "--rounds",
+        "1",
+        "--states",
+        "300",
+    ]);
+    assert!(bench.status.success(), "{}", text(&bench.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&bench.stdout).unwrap();
+    assert_eq!(report["speed"]["states"], 300);
+    assert!(report["speed"]["train_gflops"].as_f64().unwrap() > 0.0, "{report}");
+    assert!(report["train_percent_of_fma_peak"].as_f64().unwrap() > 0.0, "{report}");
     std::fs::remove_dir_all(out).ok();
 }

@@ -292,6 +292,17 @@ pub struct RoundReport {
     pub agreement: f64,
     /// % of the oracle told the truth on the held-out profiles, after it.
     pub told_truth: Option<f64>,
+    /// Seconds of this round spent playing and labelling its states (the
+    /// planner's share is most of it).
+    pub label_seconds: f64,
+    /// Seconds of this round spent training.
+    pub train_seconds: f64,
+    /// States passed through the network in training this round
+    /// (`epochs` x the states kept).
+    pub state_passes: u64,
+    /// The matrix products' operations of that training
+    /// ([`SetNet::training_flops`] of each state passed).
+    pub train_flops: u64,
     /// Seconds since the start.
     pub seconds: f64,
 }
@@ -385,6 +396,7 @@ pub fn distill(
     for round in 0..config.rounds {
         let beta = config.beta_decay.powi(round as i32);
         let mut collected = 0;
+        let labelling = std::time::Instant::now();
         while collected < config.states_per_round {
             let here = episode_world(world, config, &mut rng);
             let k = here.fruit_type_count();
@@ -420,7 +432,13 @@ pub fn distill(
             }
         }
         robot.experience = data.len() as u64;
+        let label_seconds = labelling.elapsed().as_secs_f64();
+        let training = std::time::Instant::now();
         let (loss, agreement) = train(&mut robot.net, &mut optimizer, &data, config, &mut rng);
+        let train_seconds = training.elapsed().as_secs_f64();
+        let epochs = config.epochs.max(1) as u64;
+        let per_pass: u64 =
+            data.iter().map(|s| robot.net.training_flops(s.fruits.len() / FRUIT_FEATURES)).sum();
         let told_truth = if config.eval_profiles == 0 {
             None
         } else {
@@ -442,6 +460,10 @@ pub fn distill(
             loss,
             agreement,
             told_truth,
+            label_seconds,
+            train_seconds,
+            state_passes: epochs * data.len() as u64,
+            train_flops: epochs * per_pass,
             seconds: start.elapsed().as_secs_f64(),
         };
         progress(&report);
@@ -599,17 +621,66 @@ pub fn measure_told_truth(
     })
 }
 
-/// The rounds as CSV: `round,states,loss,agreement,told_truth,seconds`.
+/// The rounds as CSV: `round,states,loss,agreement,told_truth,seconds,
+/// label_seconds,train_seconds,state_passes,train_gflop`.
 pub fn rounds_csv(reports: &[RoundReport]) -> String {
-    let mut out = String::from("round,states,loss,agreement,told_truth,seconds\n");
+    let mut out = String::from(
+        "round,states,loss,agreement,told_truth,seconds,label_seconds,train_seconds,state_passes,train_gflop\n",
+    );
     for r in reports {
         let told = r.told_truth.map_or(String::new(), |t| format!("{t:.3}"));
         out.push_str(&format!(
-            "{},{},{:.5},{:.5},{told},{:.2}\n",
-            r.round, r.states, r.loss, r.agreement, r.seconds
+            "{},{},{:.5},{:.5},{told},{:.2},{:.2},{:.2},{},{:.1}\n",
+            r.round,
+            r.states,
+            r.loss,
+            r.agreement,
+            r.seconds,
+            r.label_seconds,
+            r.train_seconds,
+            r.state_passes,
+            r.train_flops as f64 / 1e9
         ));
     }
     out
+}
+
+/// What a distillation's rounds computed, in all: labelled states per
+/// second of labelling, state passes per second of training, and the
+/// training's operations per second (GFLOP/s of the matrix products).
+#[derive(Debug, Clone, Serialize)]
+pub struct DistillSpeed {
+    /// States labelled.
+    pub states: u64,
+    /// Seconds labelling them (playing, encoding, the planner).
+    pub label_seconds: f64,
+    /// Labelled states a second.
+    pub states_per_second: f64,
+    /// Seconds training.
+    pub train_seconds: f64,
+    /// States through the network a second in training.
+    pub passes_per_second: f64,
+    /// GFLOP/s of the training's matrix products.
+    pub train_gflops: f64,
+}
+
+impl DistillSpeed {
+    /// The totals of `reports`.
+    pub fn of(reports: &[RoundReport]) -> Self {
+        let label_seconds: f64 = reports.iter().map(|r| r.label_seconds).sum();
+        let train_seconds: f64 = reports.iter().map(|r| r.train_seconds).sum();
+        let states = reports.last().map_or(0, |r| r.states as u64);
+        let passes: u64 = reports.iter().map(|r| r.state_passes).sum();
+        let flops: u64 = reports.iter().map(|r| r.train_flops).sum();
+        Self {
+            states,
+            label_seconds,
+            states_per_second: states as f64 / label_seconds.max(1e-9),
+            train_seconds,
+            passes_per_second: passes as f64 / train_seconds.max(1e-9),
+            train_gflops: flops as f64 / 1e9 / train_seconds.max(1e-9),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -8,7 +8,9 @@
 //! out (their optimum is to pick nothing). Values are ratios of means:
 //! the sum of a planner's plan values over the sum of the reference's, the
 //! reference being the oracle when every episode is within its reach, else
-//! the better heuristic of each episode.
+//! the better heuristic of each episode. A set robot, if given, acts in
+//! the same episodes told the same profiles (a row of acting figures
+//! only: it makes no plan).
 
 use std::time::Instant;
 
@@ -17,6 +19,7 @@ use mirl_env::{Env, FruitWorld, Task, WeightRange, WorldConfig};
 use serde::Serialize;
 
 use super::BenchError;
+use crate::set_robot::{ActScratch, SetRobot};
 use crate::streams::Stream;
 
 /// One planner over the bench's episodes.
@@ -56,12 +59,13 @@ pub struct PlannerBench {
 
 /// Plans `episodes` episodes of `world` (layouts and profiles from `seed`)
 /// with the oracle (if every episode is within its reach), the greedy
-/// planner and the beam search of `width`.
+/// planner and the beam search of `width`; `robot` acts in them too.
 pub fn planners(
     world: &WorldConfig,
     episodes: usize,
     width: usize,
     seed: u64,
+    robot: Option<&SetRobot>,
 ) -> Result<PlannerBench, BenchError> {
     let k = world.fruit_type_count();
     let profiles: Vec<Vec<f32>> =
@@ -102,21 +106,22 @@ pub fn planners(
             let value = planner.plan(world, w, layout)?.value;
             micros[p].push(start.elapsed().as_secs_f64() * 1e6);
             values[p].push(value);
-            let task = Task::new("bench", w.clone(), vec![0.0; k], k)?;
-            let mut acting = FruitWorld::new(world, &task)?;
-            acting.reset_to(layout, &mut obs)?;
-            let mut earned = 0.0;
-            loop {
-                let start = Instant::now();
-                let action = next_action(&acting, w, planner)?;
-                step_micros[p].push(start.elapsed().as_secs_f64() * 1e6);
-                let step = acting.step(action.index(), &mut obs)?;
-                earned += f64::from(step.reward);
-                if step.done() {
-                    break;
-                }
-            }
+            let earned = play(world, w, layout, &mut step_micros[p], |acting| {
+                Ok(next_action(acting, w, planner)?.index())
+            })?;
             returns[p].push(earned);
+        }
+    }
+    // The robot: acting only.
+    let mut robot_returns = Vec::new();
+    let mut robot_micros = Vec::new();
+    if let Some(robot) = robot {
+        let mut scratch = ActScratch::default();
+        for (w, layout) in profiles.iter().zip(&layouts) {
+            let earned = play(world, w, layout, &mut robot_micros, |acting| {
+                Ok(robot.act(acting, w, &mut scratch))
+            })?;
+            robot_returns.push(earned);
         }
     }
     let reference: Vec<f64> = (0..profiles.len())
@@ -129,7 +134,7 @@ pub fn planners(
         })
         .collect();
     let total: f64 = reference.iter().sum();
-    let planners = all
+    let mut planners: Vec<PlannerFigures> = all
         .iter()
         .enumerate()
         .map(|(p, (name, _))| {
@@ -153,12 +158,54 @@ pub fn planners(
             }
         })
         .collect();
+    if robot.is_some() {
+        robot_micros.sort_by(f64::total_cmp);
+        planners.push(PlannerFigures {
+            planner: "set robot".into(),
+            percent_of_reference: f64::NAN,
+            at_reference: 0,
+            median_micros: f64::NAN,
+            max_micros: f64::NAN,
+            acting_percent_of_reference: 100.0 * robot_returns.iter().sum::<f64>() / total,
+            acting_median_micros_per_step: robot_micros
+                .get(robot_micros.len() / 2)
+                .copied()
+                .unwrap_or(f64::NAN),
+        });
+    }
     Ok(PlannerBench {
         episodes: profiles.len(),
         reference: if within_oracle { "oracle" } else { "better heuristic" },
         max_relevant_fruits: max_relevant,
         planners,
     })
+}
+
+/// Plays `layout` to its end told `weights`, each action `choose`n (its
+/// time in microseconds pushed to `micros`); the return earned.
+fn play(
+    world: &WorldConfig,
+    weights: &[f32],
+    layout: &mirl_env::Layout,
+    micros: &mut Vec<f64>,
+    mut choose: impl FnMut(&FruitWorld) -> Result<usize, BenchError>,
+) -> Result<f64, BenchError> {
+    let k = world.fruit_type_count();
+    let task = Task::new("bench", weights.to_vec(), vec![0.0; k], k)?;
+    let mut acting = FruitWorld::new(world, &task)?;
+    let mut obs = vec![0.0; acting.observation_len()];
+    acting.reset_to(layout, &mut obs)?;
+    let mut earned = 0.0;
+    loop {
+        let start = Instant::now();
+        let action = choose(&acting)?;
+        micros.push(start.elapsed().as_secs_f64() * 1e6);
+        let step = acting.step(action, &mut obs)?;
+        earned += f64::from(step.reward);
+        if step.done() {
+            return Ok(earned);
+        }
+    }
 }
 
 impl PlannerBench {
@@ -178,14 +225,19 @@ impl PlannerBench {
             "acting: % ref",
             "µs a step"
         ));
+        let or_dash = |v: f64, digits: usize| {
+            if v.is_finite() { format!("{v:.digits$}") } else { "—".into() }
+        };
         for p in &self.planners {
+            // A robot makes no plan: its plan columns are dashes.
+            let planned = p.percent_of_reference.is_finite();
             out.push_str(&format!(
-                "{:<10} {:>10.2} {:>13} {:>11.1} {:>10.1} | {:>14.2} {:>12.1}\n",
+                "{:<10} {:>10} {:>13} {:>11} {:>10} | {:>14.2} {:>12.1}\n",
                 p.planner,
-                p.percent_of_reference,
-                p.at_reference,
-                p.median_micros,
-                p.max_micros,
+                or_dash(p.percent_of_reference, 2),
+                if planned { p.at_reference.to_string() } else { "—".into() },
+                or_dash(p.median_micros, 1),
+                or_dash(p.max_micros, 1),
                 p.acting_percent_of_reference,
                 p.acting_median_micros_per_step
             ));
@@ -201,7 +253,27 @@ mod tests {
     #[test]
     fn against_the_oracle_it_is_the_reference_and_no_heuristic_beats_it() {
         let world = WorldConfig::default();
-        let bench = planners(&world, 30, 16, 5).unwrap();
+        let config = crate::distill::DistillConfig {
+            rounds: 2,
+            states_per_round: 3_000,
+            lr: 1e-3,
+            eval_profiles: 0,
+            ..crate::distill::DistillConfig::default()
+        };
+        let (robot, _) =
+            crate::distill::distill(&world, &config, 2, String::new(), |_| {}).unwrap();
+        let bench = planners(&world, 30, 16, 5, Some(&robot)).unwrap();
+        // The robot acts in the same episodes, its row last, without plans.
+        let row = bench.planners.last().unwrap();
+        assert_eq!(row.planner, "set robot");
+        assert!(row.percent_of_reference.is_nan() && row.acting_median_micros_per_step > 0.0);
+        assert!(
+            row.acting_percent_of_reference > 50.0
+                && row.acting_percent_of_reference <= 100.0 + 1e-3,
+            "{row:?}"
+        );
+        assert!(bench.table().contains("set robot"));
+        let bench = planners(&world, 30, 16, 5, None).unwrap();
         assert_eq!(bench.reference, "oracle");
         let oracle = &bench.planners[0];
         assert_eq!(oracle.planner, "oracle");

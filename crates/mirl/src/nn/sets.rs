@@ -200,6 +200,33 @@ impl SetNet {
         &self.shape
     }
 
+    /// The floating-point operations of one state's forward pass with
+    /// `entities` entities: two a multiply-add of its matrix products
+    /// (biases, ReLUs and pooling left out).
+    pub fn forward_flops(&self, entities: usize) -> u64 {
+        let macs = |d: &Dense| (d.inp * d.out) as u64;
+        let n = entities as u64;
+        let phi: u64 = self.phi.iter().map(macs).sum();
+        let rho: u64 = self.rho.iter().map(macs).sum();
+        let psi = match self.psi.split_first() {
+            None => 0,
+            Some((first, rest)) => {
+                // The split first layer: the entity's half a fruit, the state's once.
+                let p = self.pooled_len() as u64;
+                let own = p * first.out as u64;
+                n * own + (macs(first) - own) + n * rest.iter().map(macs).sum::<u64>()
+            }
+        };
+        2 * (n * phi + rho + psi)
+    }
+
+    /// A training step's operations for one state (its forward pass, and the
+    /// backward's two products a layer: the weights' gradient and the
+    /// input's): three times [`Self::forward_flops`].
+    pub fn training_flops(&self, entities: usize) -> u64 {
+        3 * self.forward_flops(entities)
+    }
+
     fn pooled_len(&self) -> usize {
         self.shape.phi[self.shape.phi.len() - 1]
     }
@@ -617,6 +644,18 @@ mod tests {
                 assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "parameter {i}: {a} against {b}");
             }
         }
+    }
+
+    #[test]
+    fn its_operations_are_counted_by_hand() {
+        // Two entities. φ: 4x6 + 6x5 = 54 a fruit; ρ: (5 + 3) x 7 + 7 x 2
+        // = 70; ψ: 5 x 4 a fruit, 7 x 4 once, 4 x 1 a fruit: 2 x 20 + 28 + 2
+        // x 4 = 76. 2 x 54 + 70 + 76 = 254 multiply-adds.
+        let net = net_with(false, SetHead::Targets { psi: vec![4] });
+        assert_eq!(net.forward_flops(2), 2 * 254);
+        assert_eq!(net.training_flops(2), 6 * 254);
+        // Action logits: ρ's top is 7 x 6 and no ψ: 2 x 54 + 56 + 42 = 206.
+        assert_eq!(net_pooling(false).forward_flops(2), 2 * 206);
     }
 
     #[test]
