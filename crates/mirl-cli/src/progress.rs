@@ -35,6 +35,11 @@ impl Bars {
         Self { multi, total, seeds: Mutex::new(HashMap::new()), runs: Mutex::new(None) }
     }
 
+    /// Prints `line` above the bars (also when they are hidden).
+    pub fn println(&self, line: &str) {
+        self.multi.suspend(|| println!("{line}"));
+    }
+
     /// Closes every bar.
     pub fn finish(&self) {
         self.total.finish();

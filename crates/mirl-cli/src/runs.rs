@@ -15,7 +15,7 @@ use mirl::experiment::phase::{self, Phase};
 use mirl::experiment::shard::Shard;
 use mirl::experiment::study::{self, Running, Study};
 use mirl::experiment::teachers::Teachers;
-use mirl::experiment::{Silent, timestamp};
+use mirl::experiment::timestamp;
 use mirl_env::WeightRange;
 
 use crate::progress::Bars;
@@ -147,11 +147,14 @@ pub struct PhaseArgs {
     /// Folder for the metrics CSV and the checkpoint.
     #[arg(long, default_value = "runs/single")]
     pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl PhaseArgs {
     pub fn run(&self, phase: Phase, model: Option<&Path>) -> Result<()> {
-        single_phase(&self.config.load()?, phase, self.seed, &self.out, model)
+        single_phase(&self.config.load()?, phase, self.seed, &self.out, model, self.quiet)
     }
 }
 
@@ -172,9 +175,6 @@ pub struct PretrainArgs {
     /// `a2c`: the paper's multi-task A2C; `distill`: a set robot taught by the planner.
     #[arg(long, value_enum, default_value = "a2c")]
     pub recipe: Recipe,
-    /// No progress bar (`--recipe distill`).
-    #[arg(long)]
-    pub quiet: bool,
 }
 
 impl PretrainArgs {
@@ -185,7 +185,7 @@ impl PretrainArgs {
                 &self.phase.config.load()?,
                 self.phase.seed,
                 &self.phase.out,
-                self.quiet,
+                self.phase.quiet,
             ),
         }
     }
@@ -629,6 +629,7 @@ pub fn single_phase(
     seed: u64,
     out: &Path,
     model: Option<&Path>,
+    quiet: bool,
 ) -> Result<()> {
     let net = match (phase, model) {
         (Phase::Finetune, Some(path)) => {
@@ -647,7 +648,20 @@ pub fn single_phase(
         _ => phase::fresh_network(config, seed, phase)?,
     };
     let start = Instant::now();
-    let (net, log) = phase::train_phase(config, net, seed, phase, &Silent)?;
+    let budget = match phase {
+        Phase::Pretrain => config.experiment.pretrain_steps,
+        Phase::Finetune | Phase::Baseline => config.experiment.personalise_steps,
+    };
+    let bars = Bars::new(budget, quiet);
+    let mut watch = HeldOutWatch::new(config, phase, seed, &bars);
+    let trained = phase::train_phase_watched(config, net, seed, phase, &bars, &mut |steps, net| {
+        watch.see(steps, net);
+    });
+    bars.finish();
+    if let Some(problem) = watch.problem {
+        println!("warning: the held-out evaluation during training stopped: {problem}");
+    }
+    let (net, log) = trained?;
     phase::write_phase(out, config, &net, &log, seed, phase)?;
     let secs = start.elapsed().as_secs_f64();
     println!(
@@ -667,6 +681,66 @@ pub fn single_phase(
     println!("wrote {}/{}.csv and {}.safetensors", out.display(), phase.name(), phase.name());
     println!("evaluate it with: mirl eval --model {}/{}.safetensors", out.display(), phase.name());
     Ok(())
+}
+
+/// A robot pre-trained for any preference, measured as it learns: every
+/// tenth of the budget, told each of 20 held-out profiles (10 episodes
+/// each, on the evaluation's own streams: training is not changed), its %
+/// of the oracle, printed above the bar.
+struct HeldOutWatch<'a> {
+    config: Option<Config>,
+    profiles: Vec<Vec<f32>>,
+    seed: u64,
+    every: u64,
+    next: u64,
+    bars: &'a Bars,
+    problem: Option<String>,
+}
+
+impl<'a> HeldOutWatch<'a> {
+    const PROFILES: usize = 20;
+
+    fn new(config: &Config, phase: Phase, seed: u64, bars: &'a Bars) -> Self {
+        let range = match (phase, config.experiment.pretrain_tasks) {
+            (Phase::Pretrain, PretrainTasks::AnyPreference(range)) => Some(range),
+            _ => None,
+        };
+        let k = config.world.fruit_type_count();
+        let profiles =
+            range.map_or_else(Vec::new, |r| mirl::profiles::held_out(r, k, Self::PROFILES, seed));
+        let mut config = range.map(|_| config.clone());
+        if let Some(c) = &mut config {
+            c.experiment.eval_episodes = 10 * Self::PROFILES;
+        }
+        let every = (config.as_ref().map_or(0, |c| c.experiment.pretrain_steps) / 10).max(1);
+        Self { config, profiles, seed, every, next: every, bars, problem: None }
+    }
+
+    fn see(&mut self, steps: u64, net: &mirl::nn::FusedMlp) {
+        let Some(config) = &self.config else { return };
+        if steps < self.next || self.problem.is_some() {
+            return;
+        }
+        while self.next <= steps {
+            self.next += self.every;
+        }
+        let mut net = net.clone();
+        let mode = PolicyMode::Stochastic;
+        match phase::evaluate_told(config, &mut net, self.seed, &self.profiles, mode) {
+            Ok(report) => {
+                let share = report.oracle.as_ref().and_then(|o| o.fraction);
+                let said = share.map_or_else(
+                    || "the oracle's mean is not positive".to_string(),
+                    |f| format!("{:.1} % of the oracle", 100.0 * f),
+                );
+                self.bars.println(&format!(
+                    "  at {steps} steps: {said}, told {} held-out profiles (10 episodes each)",
+                    self.profiles.len()
+                ));
+            }
+            Err(e) => self.problem = Some(e.to_string()),
+        }
+    }
 }
 
 /// The config at `config` if one is given, else the one `model` was

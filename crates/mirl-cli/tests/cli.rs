@@ -348,6 +348,10 @@ fn a_robot_for_any_preference_is_evaluated_on_held_out_profiles() {
     let pre =
         mirl(&["pretrain", "--config", config.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(pre.status.success(), "{}", text(&pre.stderr));
+    // As it learns, it is measured on held-out profiles: every tenth of the budget.
+    let said = text(&pre.stdout);
+    let measured = said.matches("% of the oracle, told 20 held-out profiles").count();
+    assert!((9..=11).contains(&measured), "{measured} measurements: {said}");
     let model = out.join("pretrain.safetensors");
     let ev = mirl(&[
         "eval",

@@ -286,13 +286,14 @@ impl<M: ActorCritic> A2c<M> {
     }
 
     /// Trains for `options.budget` env steps on `env`, rewarded by `teacher`.
-    /// `progress` is told the steps taken so far after every update.
+    /// `progress` is told the steps taken so far, and shown the network,
+    /// after every update.
     pub fn train(
         &mut self,
         env: &mut VecEnv,
         teacher: &mut dyn Teacher,
         options: TrainOptions,
-        progress: &mut dyn FnMut(u64),
+        progress: &mut dyn FnMut(u64, &M),
     ) -> Result<TrainLog, EnvError> {
         self.check_env(env);
         let copies = self.config.copies;
@@ -335,7 +336,7 @@ impl<M: ActorCritic> A2c<M> {
             let last_values = self.model.values(env.observations());
             self.last_values.copy_from_slice(last_values);
             let stats = self.learn(steps, options.budget, true);
-            progress(steps);
+            progress(steps, &self.model);
             if !rows_log.record(&stats, steps, &mut log) {
                 break;
             }

@@ -35,7 +35,7 @@ fn a2c_learns_the_corridor() {
         evaluate(&mut eval_net, &world, &tasks, 16, 400, PolicyMode::Stochastic, 9).unwrap();
     let mut learner = A2c::new(config, net, 3);
     let options = TrainOptions { budget: 150_000, log_every: 10_000, window: 100 };
-    let log = learner.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+    let log = learner.train(&mut env, &mut TaskReward, options, &mut |_, _| {}).unwrap();
     assert!(log.diverged.is_none());
     let mut net = learner.into_model();
     let greedy = evaluate(&mut net, &world, &tasks, 16, 400, PolicyMode::Greedy, 9).unwrap();
@@ -58,7 +58,7 @@ fn training_is_deterministic() {
         let net = config.network(env.observation_len(), Action::COUNT, 6).unwrap();
         let mut learner = A2c::new(config, net, 7);
         let options = TrainOptions { budget: 8_000, log_every: 800, window: 20 };
-        let log = learner.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+        let log = learner.train(&mut env, &mut TaskReward, options, &mut |_, _| {}).unwrap();
         (learner.into_model().parameters().to_vec(), format!("{:?}", log.rows))
     };
     assert_eq!(run(), run());
@@ -79,14 +79,14 @@ fn a_learner_starts_with_fresh_optimiser_state() {
     let net = config.network(env.observation_len(), Action::COUNT, 2).unwrap();
     let options = TrainOptions { budget: 2_000, log_every: 1_000, window: 20 };
     let mut trained = A2c::new(config.clone(), net, 3);
-    trained.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+    trained.train(&mut env, &mut TaskReward, options, &mut |_, _| {}).unwrap();
     let used = trained.into_model();
     let mut reset = used.clone();
     reset.reset_optimizer();
     let after = |net: mirl::nn::FusedMlp| {
         let mut env = VecEnv::new(&world, tasks.clone(), config.copies, 5).unwrap();
         let mut a2c = A2c::new(config.clone(), net, 6);
-        a2c.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+        a2c.train(&mut env, &mut TaskReward, options, &mut |_, _| {}).unwrap();
         a2c.into_model().parameters().to_vec()
     };
     assert!(after(used.clone()) == after(reset.clone()), "A2C kept the optimiser state");
@@ -328,7 +328,7 @@ fn sparse_and_dense_first_layers_learn_alike_across_seeds() {
             let net = config.network(env.observation_len(), Action::COUNT, 20 + seed).unwrap();
             let mut learner = A2c::new(config, net, 30 + seed);
             let options = TrainOptions { budget, log_every: 20_000, window: 100 };
-            let log = learner.train(&mut env, &mut TaskReward, options, &mut |_| {}).unwrap();
+            let log = learner.train(&mut env, &mut TaskReward, options, &mut |_, _| {}).unwrap();
             assert!(log.diverged.is_none());
             for (i, fifth) in fifths.iter_mut().enumerate() {
                 let (from, to) = (budget * i as u64 / 5, budget * (i as u64 + 1) / 5);

@@ -322,7 +322,7 @@ pub fn train_throughput(
         let mut steps = 0u64;
         while start.elapsed().as_secs_f64() < seconds {
             let options = TrainOptions { budget: chunk, log_every: chunk, window: 100 };
-            let log = learner.train(&mut env, &mut TaskReward, options, &mut |_| {})?;
+            let log = learner.train(&mut env, &mut TaskReward, options, &mut |_, _| {})?;
             steps += log.env_steps;
         }
         runs.push(steps as f64 / start.elapsed().as_secs_f64());

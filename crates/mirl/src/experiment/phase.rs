@@ -65,6 +65,20 @@ pub fn train_phase(
     phase: Phase,
     progress: &dyn Progress,
 ) -> Result<(FusedMlp, TrainLog), ExperimentError> {
+    train_phase_watched(config, net, seed, phase, progress, &mut |_, _| {})
+}
+
+/// [`train_phase`], `watch` shown the network and its steps after every
+/// update (to evaluate it as it learns: on streams of its own, so that
+/// watching changes nothing of the training).
+pub fn train_phase_watched(
+    config: &Config,
+    net: FusedMlp,
+    seed: u64,
+    phase: Phase,
+    progress: &dyn Progress,
+    watch: &mut dyn FnMut(u64, &FusedMlp),
+) -> Result<(FusedMlp, TrainLog), ExperimentError> {
     let (tasks, mut teacher) = tasks_and_teacher(config, phase)?;
     // Fine-tuning and baseline see the same episodes and sampling streams:
     // only the starting network differs. The learner starts the phase with
@@ -84,11 +98,12 @@ pub fn train_phase(
         window: config.experiment.smoothing_window,
     };
     let mut last = 0;
-    let log = learner.train(&mut env, teacher.as_mut(), options, &mut |steps| {
+    let log = learner.train(&mut env, teacher.as_mut(), options, &mut |steps, net| {
         if steps >= last + 20_000 || steps >= budget {
             last = steps;
             progress.advanced(seed, phase, steps);
         }
+        watch(steps, net);
     })?;
     Ok((learner.into_model(), log))
 }
@@ -208,4 +223,33 @@ pub fn write_phase(
     };
     checkpoint::save(&dir.join(format!("{}.safetensors", phase.name())), net, &meta)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::Silent;
+    use crate::nn::ActorCritic;
+
+    #[test]
+    fn watching_a_robot_learn_changes_nothing_of_its_training() {
+        let mut config = Config::default();
+        config.experiment.pretrain_steps = 3_000;
+        config.experiment.pretrain_tasks =
+            crate::config::PretrainTasks::AnyPreference(mirl_env::WeightRange::default());
+        config.experiment.eval_episodes = 20;
+        let fresh = || fresh_network(&config, 3, Phase::Pretrain).unwrap();
+        let (plain, _) = train_phase(&config, fresh(), 3, Phase::Pretrain, &Silent).unwrap();
+        let profiles = crate::profiles::held_out(mirl_env::WeightRange::default(), 3, 2, 3);
+        let mut evaluations = 0;
+        let (watched, _) =
+            train_phase_watched(&config, fresh(), 3, Phase::Pretrain, &Silent, &mut |_, net| {
+                let mut net = net.clone();
+                evaluate_told(&config, &mut net, 3, &profiles, PolicyMode::Stochastic).unwrap();
+                evaluations += 1;
+            })
+            .unwrap();
+        assert!(evaluations > 5, "{evaluations} evaluations");
+        assert_eq!(plain.tensors(), watched.tensors(), "the same network, bit for bit");
+    }
 }
