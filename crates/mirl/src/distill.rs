@@ -251,8 +251,12 @@ impl DistillConfig {
         positive("lr", self.lr)?;
         probability("beta_decay", self.beta_decay)?;
         for (field, widths) in [("phi", &self.phi), ("rho", &self.rho), ("psi", &self.psi)] {
-            if widths.contains(&0) || widths.iter().any(|&w| w > 4096) {
-                return Err(FieldError::new(field, "layer widths of 1 to 4096", widths));
+            if widths.len() > 8 || widths.contains(&0) || widths.iter().any(|&w| w > 4096) {
+                return Err(FieldError::new(
+                    field,
+                    "at most 8 layers, each 1 to 4096 wide",
+                    widths,
+                ));
             }
         }
         not_empty("phi", &self.phi)?;
@@ -738,6 +742,25 @@ mod tests {
     }
 
     #[test]
+    fn a_bad_distill_section_names_its_field() {
+        let bad = |config: DistillConfig| config.validate().unwrap_err().to_string();
+        let base = DistillConfig::default();
+        assert!(bad(DistillConfig { phi: vec![64, 0], ..base.clone() }).contains("phi"));
+        assert!(
+            bad(DistillConfig { psi: vec![8; 9], ..base.clone() }).contains("at most 8 layers")
+        );
+        assert!(bad(DistillConfig { rounds: 0, ..base.clone() }).contains("rounds"));
+        assert!(bad(DistillConfig { lr: f32::NAN, ..base.clone() }).contains("lr"));
+        assert!(bad(DistillConfig { beta_decay: 1.5, ..base.clone() }).contains("beta_decay"));
+        let text = "[distill]\nrounds = 2\nhead = \"actions\"\n";
+        let config = crate::Config::from_toml(text, std::path::Path::new("t.toml")).unwrap();
+        assert_eq!((config.distill.rounds, config.distill.head), (2, HeadKind::Actions));
+        let typo = "[distill]\nround = 2\n";
+        assert!(crate::Config::from_toml(typo, std::path::Path::new("t.toml")).is_err());
+        base.validate().unwrap();
+    }
+
+    #[test]
     fn a_curriculum_draws_valid_worlds_in_its_ranges_and_records_them() {
         let range = WorldRange {
             size: [5, 9],
@@ -800,6 +823,12 @@ mod tests {
         std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
         let err = SetRobot::load(&path).unwrap_err().to_string();
         assert!(err.contains("truncated or corrupted"), "{err}");
+        // Sizes past what mirl makes are refused before they are allocated.
+        let shape = SetShape { phi: vec![5000], ..robot.net.shape().clone() };
+        let wide = SetRobot { net: SetNet::new(shape, 0), ..robot.clone() };
+        wide.save(&path).unwrap();
+        let err = SetRobot::load(&path).unwrap_err().to_string();
+        assert!(err.contains("1 to 4096 a layer"), "{err}");
         // Another walls view than its network's is refused.
         let other = SetRobot { view: EntityView { wall_radius: 1 }, ..robot };
         other.save(&path).unwrap();

@@ -28,6 +28,11 @@ use crate::policy::greedy_action;
 pub const FORMAT_NAME: &str = crate::checkpoint::SET_ROBOT_FORMAT;
 /// The version this build writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
+/// The widest layer a robot's file may ask for (as `[distill]` allows):
+/// a file's sizes are checked before anything is allocated for them.
+const MAX_WIDTH: usize = 4096;
+/// The most layers each of φ, ρ and ψ may have in a robot's file.
+const MAX_LAYERS: usize = 8;
 
 /// The worlds a robot was trained on: each number's range over them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -204,12 +209,22 @@ impl SetRobot {
         if shape.actions != mirl_env::Action::COUNT {
             return Err(mismatch("the actions", shape.actions, mirl_env::Action::COUNT));
         }
-        if shape.phi.is_empty() || [&shape.phi, &shape.rho].iter().any(|w| w.contains(&0)) {
+        let psi = match &shape.head {
+            SetHead::Actions => &[][..],
+            SetHead::Targets { psi } => psi.as_slice(),
+        };
+        let widths = [shape.phi.as_slice(), shape.rho.as_slice(), psi];
+        if shape.phi.is_empty()
+            || widths
+                .iter()
+                .any(|w| w.len() > MAX_LAYERS || w.iter().any(|&v| v == 0 || v > MAX_WIDTH))
+        {
             return Err(CheckpointError::Metadata {
                 path: path.to_path_buf(),
                 key: "shape",
                 problem: format!(
-                    "layer widths {:?} / {:?} are not a network",
+                    "layer widths {:?} / {:?} / {psi:?} are not a network mirl makes (1 to \
+                     {MAX_WIDTH} a layer, at most {MAX_LAYERS} layers a part)",
                     shape.phi, shape.rho
                 ),
             });
