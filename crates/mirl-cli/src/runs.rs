@@ -648,11 +648,7 @@ pub fn single_phase(
         _ => phase::fresh_network(config, seed, phase)?,
     };
     let start = Instant::now();
-    let budget = match phase {
-        Phase::Pretrain => config.experiment.pretrain_steps,
-        Phase::Finetune | Phase::Baseline => config.experiment.personalise_steps,
-    };
-    let bars = Bars::new(budget, quiet);
+    let bars = Bars::new(phase::budget(config, phase), quiet);
     let mut watch = HeldOutWatch::new(config, phase, seed, &bars);
     let trained = phase::train_phase_watched(config, net, seed, phase, &bars, &mut |steps, net| {
         watch.see(steps, net);

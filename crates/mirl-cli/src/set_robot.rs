@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use mirl::Config;
-use mirl::distill::{self, TruthSummary, measure_told_truth};
+use mirl::distill::{self, measure_told_truth};
 use mirl::set_robot::SetRobot;
 
 /// `mirl pretrain --recipe distill`: distils a set robot from the planner
@@ -134,51 +134,39 @@ pub fn eval(model: &Path, options: &SetEval<'_>) -> Result<()> {
         );
     }
     let beam = config.distill.beam_width;
-    let summary = match &options.weights {
-        Some(w) => {
-            anyhow::ensure!(
-                w.len() == k,
-                "--weights has {} weights; this world has {k} fruit types ({})",
-                w.len(),
-                world.fruit_types.join(", ")
-            );
-            anyhow::ensure!(
-                w.iter().any(|&v| v > 0.0),
-                "--weights likes nothing: the oracle's return is 0, so there is no share of it \
-                 to measure; give some type a weight above 0"
-            );
-            let (pooled, _) = distill::told_truth(
-                &robot,
-                world,
-                std::slice::from_ref(w),
-                episodes,
-                beam,
-                options.seed,
-            )?;
-            println!(
-                "told your --weights: {pooled:.1} % of the oracle's return over {episodes} episodes"
-            );
-            return Ok(());
-        }
-        None => measure_told_truth(
-            &robot,
-            world,
-            config.distill.weights,
-            options.profiles,
-            episodes,
-            beam,
-            options.seed,
-        )?,
-    };
-    print_summary(&summary);
-    Ok(())
-}
-
-fn print_summary(s: &TruthSummary) {
+    if let Some(w) = &options.weights {
+        anyhow::ensure!(
+            w.len() == k,
+            "--weights has {} weights; this world has {k} fruit types ({})",
+            w.len(),
+            world.fruit_types.join(", ")
+        );
+        anyhow::ensure!(
+            w.iter().any(|&v| v > 0.0),
+            "--weights likes nothing: the oracle's return is 0, so there is no share of it \
+             to measure; give some type a weight above 0"
+        );
+        let one = std::slice::from_ref(w);
+        let (pooled, _) = distill::told_truth(&robot, world, one, episodes, beam, options.seed)?;
+        println!(
+            "told your --weights: {pooled:.1} % of the oracle's return over {episodes} episodes"
+        );
+        return Ok(());
+    }
+    let s = measure_told_truth(
+        &robot,
+        world,
+        config.distill.weights,
+        options.profiles,
+        episodes,
+        beam,
+        options.seed,
+    )?;
     println!(
         "told the truth, {} held-out profiles x {} episodes, % of the oracle (past its reach, of \
          the beam search): pooled {:.1} %, median profile {:.1} %, mean over profiles {:.1} %, \
          lowest {:.1} %",
         s.profiles, s.episodes, s.pooled, s.median, s.mean, s.lowest
     );
+    Ok(())
 }

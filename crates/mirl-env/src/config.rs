@@ -100,6 +100,11 @@ impl WorldConfig {
         self.fruit_types.len()
     }
 
+    /// The fruits an episode begins with: K x fruits_per_type.
+    pub fn fruit_total(&self) -> usize {
+        self.fruit_type_count() * self.fruits_per_type
+    }
+
     /// The number of cells, W x H.
     pub fn cell_count(&self) -> usize {
         self.width.saturating_mul(self.height)

@@ -11,7 +11,6 @@
 //! over the entities (a sum, attention) then serves any world and any
 //! number of types.
 
-use crate::config::WorldConfig;
 use crate::planner::Moves;
 use crate::world::FruitWorld;
 
@@ -112,7 +111,7 @@ impl EntityView {
         let picked: u32 = episode.picks.iter().sum();
         let room =
             config.capacity.map_or(1.0, |c| c.saturating_sub(picked) as f32 / c.max(1) as f32);
-        let total = fruit_total(config).max(1) as f32;
+        let total = config.fruit_total().max(1) as f32;
         out.episode.clear();
         out.episode.extend_from_slice(&[
             steps_left as f32 / length,
@@ -122,15 +121,10 @@ impl EntityView {
     }
 }
 
-/// The fruits an episode of `config` begins with.
-fn fruit_total(config: &WorldConfig) -> usize {
-    config.fruit_type_count() * config.fruits_per_type
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Cell;
+    use crate::config::{Cell, WorldConfig};
     use crate::env::{Action, Env, Layout};
     use crate::task::Task;
 
@@ -217,7 +211,7 @@ mod tests {
             world.reset(Some(3), &mut obs).unwrap();
             let mut out = Entities::default();
             view.encode(&world, &vec![0.5; k], &mut out);
-            assert_eq!(out.fruit_count(), fruit_total(&config), "one entity a fruit");
+            assert_eq!(out.fruit_count(), config.fruit_total(), "one entity a fruit");
             assert_eq!(out.fruits.len(), FRUIT_FEATURES * out.fruit_count());
             assert_eq!(out.walls.len(), view.wall_cells());
             assert_eq!(out.episode.len(), EPISODE_FEATURES);

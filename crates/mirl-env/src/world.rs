@@ -81,7 +81,7 @@ impl FruitWorld {
         }
         let free_cells: Vec<u32> = (0..(w * h) as u32).filter(|&c| !wall[c as usize]).collect();
         let encoder = Encoder::new(config, &wall);
-        let fruit_count = config.fruit_type_count() * config.fruits_per_type;
+        let fruit_count = config.fruit_total();
         Ok(Self {
             config: config.clone(),
             width: w,
@@ -302,7 +302,7 @@ impl Env for FruitWorld {
         // It starts from the sorted list every time, so a seed alone fixes the
         // episode whatever came before.
         self.shuffle.copy_from_slice(&self.free_cells);
-        let fruit_count = self.config.fruit_type_count() * self.config.fruits_per_type;
+        let fruit_count = self.config.fruit_total();
         let n = self.shuffle.len();
         for i in 0..=fruit_count {
             let j = self.rng.random_range(i..n);

@@ -243,13 +243,8 @@ pub(crate) fn read_raw(
     path: &Path,
 ) -> Result<(HashMap<String, String>, Vec<Tensor>), CheckpointError> {
     let bytes = std::fs::read(path).map_err(io("read the checkpoint", path))?;
-    let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    };
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
-    let file = SafeTensors::deserialize(&bytes).map_err(corrupt)?;
-    let info = header.metadata().clone().unwrap_or_default();
+    let info = metadata(path, &bytes)?;
+    let file = SafeTensors::deserialize(&bytes).map_err(|e| corrupt(path, e))?;
     let mut tensors = Vec::new();
     for (name, view) in file.tensors() {
         if view.dtype() != Dtype::F32 {
@@ -307,12 +302,18 @@ pub(crate) fn check_format(
 /// The checkpoint format a file says it is (`mirl-actor-critic`, `mirl-set-robot`).
 pub fn format_of(path: &Path) -> Result<String, CheckpointError> {
     let bytes = std::fs::read(path).map_err(io("read the checkpoint", path))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Corrupt {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    let info = header.metadata().clone().unwrap_or_default();
+    let info = metadata(path, &bytes)?;
     Ok(meta_field(path, &info, "format")?.to_string())
+}
+
+/// The metadata of a safetensors file's `bytes` (read from `path`).
+fn metadata(path: &Path, bytes: &[u8]) -> Result<HashMap<String, String>, CheckpointError> {
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| corrupt(path, e))?;
+    Ok(header.metadata().clone().unwrap_or_default())
+}
+
+fn corrupt(path: &Path, e: safetensors::SafeTensorError) -> CheckpointError {
+    CheckpointError::Corrupt { path: path.to_path_buf(), reason: e.to_string() }
 }
 
 /// Reads a checkpoint's metadata and tensors, checking format and version.

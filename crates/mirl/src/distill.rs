@@ -24,7 +24,7 @@ use crate::field::{FieldError, at_least_one, not_empty, positive, probability};
 use crate::nn::sets::{SetBatch, SetCache, SetHead, SetNet, SetShape, cross_entropy};
 use crate::nn::{Optimizer, OptimizerConfig};
 use crate::policy::greedy_action;
-use crate::set_robot::{ActScratch, SetRobot, TrainedOn, fill_context};
+use crate::set_robot::{ActScratch, SetRobot, TrainedOn, action_of, fill_context};
 use crate::streams::Stream;
 
 /// The `[distill]` section: how `mirl pretrain --recipe distill` makes a
@@ -344,14 +344,6 @@ fn label(
     })
 }
 
-/// The action that output `choice` of `net` stands for in `entities`' state.
-fn action_of(net: &SetNet, entities: &Entities, choice: usize) -> usize {
-    match net.shape().head {
-        SetHead::Actions => choice,
-        SetHead::Targets { .. } => entities.moves.get(choice).copied().unwrap_or(entities.idle),
-    }
-}
-
 /// Where a distilled robot learns: one world, or a new world drawn from
 /// `config.worlds` each episode.
 fn episode_world(world: &WorldConfig, config: &DistillConfig, rng: &mut Pcg64Mcg) -> WorldConfig {
@@ -415,15 +407,14 @@ pub fn distill(
             env.reset(Some(rng.random()), &mut obs)?;
             loop {
                 robot.view.encode(&env, &w, &mut entities);
+                fill_context(&entities, &mut context);
                 let label = label(&robot.net, &env, &w, teacher)?;
                 let choice = if rng.random::<f64>() < beta {
                     label
                 } else {
-                    fill_context(&entities, &mut context);
                     greedy_action(&robot.net.forward(&entities.fruits, &context, &mut cache).0)
                 };
                 let action = action_of(&robot.net, &entities, choice);
-                fill_context(&entities, &mut context);
                 data.push(Labelled {
                     fruits: entities.fruits.clone(),
                     context: context.clone(),
@@ -607,21 +598,15 @@ pub fn measure_told_truth(
             .filter(|w| w.iter().any(|&v| v > 0.0))
             .collect();
     let (pooled, per) = told_truth(robot, world, &drawn, episodes, beam_width, seed)?;
-    let mut sorted: Vec<f64> = per.into_iter().filter(|v| v.is_finite()).collect();
-    sorted.sort_by(f64::total_cmp);
-    let n = sorted.len();
-    let median = match n {
-        0 => f64::NAN,
-        _ if n % 2 == 1 => sorted[n / 2],
-        _ => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
-    };
+    let measured: Vec<f64> = per.into_iter().filter(|v| v.is_finite()).collect();
+    let n = measured.len();
     Ok(TruthSummary {
         profiles: n,
         episodes,
         pooled,
-        median,
-        mean: sorted.iter().sum::<f64>() / n.max(1) as f64,
-        lowest: sorted.first().copied().unwrap_or(f64::NAN),
+        median: crate::metrics::quantile(&measured, 0.5),
+        mean: measured.iter().sum::<f64>() / n.max(1) as f64,
+        lowest: measured.iter().copied().reduce(f64::min).unwrap_or(f64::NAN),
     })
 }
 

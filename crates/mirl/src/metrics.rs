@@ -142,6 +142,27 @@ pub fn mean_ci(values: &[f64]) -> Option<MeanCi> {
     Some(MeanCi { mean, half_width: t * (var / n as f64).sqrt(), n })
 }
 
+/// The type-7 sample quantile `q` of `values` (+∞: not reached; NaN left
+/// out): linear between the two nearest order statistics, +∞ where either
+/// is +∞ and the weight on it is not zero; NaN for no values.
+pub fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| !v.is_nan()).collect();
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted.sort_by(f64::total_cmp);
+    let h = (sorted.len() - 1) as f64 * q.clamp(0.0, 1.0);
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    let frac = h - lo as f64;
+    if frac == 0.0 {
+        return sorted[lo];
+    }
+    if sorted[hi].is_infinite() || sorted[lo].is_infinite() {
+        return f64::INFINITY;
+    }
+    sorted[lo] + frac * (sorted[hi] - sorted[lo])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

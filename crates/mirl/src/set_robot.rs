@@ -136,11 +136,7 @@ impl SetRobot {
     ) -> usize {
         fill_context(entities, context);
         let (outputs, _) = self.net.forward(&entities.fruits, context, cache);
-        let best = greedy_action(&outputs);
-        match self.net.shape().head {
-            SetHead::Actions => best,
-            SetHead::Targets { .. } => entities.moves.get(best).copied().unwrap_or(entities.idle),
-        }
+        action_of(&self.net, entities, greedy_action(&outputs))
     }
 
     /// Writes it to `path`, atomically.
@@ -264,6 +260,16 @@ impl SetRobot {
 /// A value as the metadata's JSON.
 fn json<T: Serialize>(value: &T) -> String {
     serde_json::to_string(value).unwrap_or_default()
+}
+
+/// The action that output `choice` of `net` stands for in `entities`'
+/// state: the action itself, or a step toward the fruit of that index
+/// (none past the fruits: doing nothing).
+pub(crate) fn action_of(net: &SetNet, entities: &Entities, choice: usize) -> usize {
+    match net.shape().head {
+        SetHead::Actions => choice,
+        SetHead::Targets { .. } => entities.moves.get(choice).copied().unwrap_or(entities.idle),
+    }
 }
 
 /// The network's context for the state `entities` describes: the walls

@@ -57,6 +57,14 @@ fn tasks_and_teacher(
     })
 }
 
+/// The env steps `phase` trains for under `config`.
+pub fn budget(config: &Config, phase: Phase) -> u64 {
+    match phase {
+        Phase::Pretrain => config.experiment.pretrain_steps,
+        Phase::Finetune | Phase::Baseline => config.experiment.personalise_steps,
+    }
+}
+
 /// Trains `net` for one phase of `seed`.
 pub fn train_phase(
     config: &Config,
@@ -87,10 +95,7 @@ pub fn train_phase_watched(
     let mut env = VecEnv::new(&config.world, tasks, config.a2c.copies, env_seed)?;
     let sampling = Stream::PhaseSampling(phase).seed(seed);
     let mut learner = A2c::new(config.a2c.clone(), net, sampling);
-    let budget = match phase {
-        Phase::Pretrain => config.experiment.pretrain_steps,
-        Phase::Finetune | Phase::Baseline => config.experiment.personalise_steps,
-    };
+    let budget = budget(config, phase);
     progress.phase_started(seed, phase, budget);
     let options = TrainOptions {
         budget,

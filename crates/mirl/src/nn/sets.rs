@@ -337,8 +337,6 @@ impl SetNet {
         let (wa, wb) = self.params[d0.w..d0.b].split_at(p * d0.out);
         cache.psi.resize_with(self.psi.len(), Vec::new);
         let mut z = std::mem::take(&mut cache.psi[0]);
-        z.clear();
-        z.resize(n * d0.out, 0.0);
         let h = &cache.phi[self.phi.len()];
         product(MatRef::new(h, n, p), MatRef::new(wa, p, d0.out), &mut z);
         let mut gz = vec![0.0; states * d0.out];
