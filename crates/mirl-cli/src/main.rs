@@ -39,7 +39,8 @@ enum Command {
     },
     /// Pre-train a robot alone: the paper's multi-task A2C (writes
     /// <out>/pretrain.{csv,safetensors}), or `--recipe distill`: a set robot for any
-    /// preference, any world size and number of types, taught by the planner.
+    /// preference, any world size and number of types, taught by the planner, or
+    /// `--recipe ppo`: the same set robot by PPO from reward alone.
     Pretrain(runs::PretrainArgs),
     /// Fine-tune a pre-trained checkpoint from the simulated teacher.
     Finetune {

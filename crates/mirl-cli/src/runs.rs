@@ -165,6 +165,9 @@ pub enum Recipe {
     A2c,
     /// DAgger from the planner into a set robot (the config's `[distill]`).
     Distill,
+    /// PPO from reward alone into the same set network (`[set_ppo]`; its
+    /// sizes are `[distill]`'s).
+    Ppo,
 }
 
 /// `mirl pretrain`.
@@ -172,7 +175,8 @@ pub enum Recipe {
 pub struct PretrainArgs {
     #[command(flatten)]
     pub phase: PhaseArgs,
-    /// `a2c`: the paper's multi-task A2C; `distill`: a set robot taught by the planner.
+    /// `a2c`: the paper's multi-task A2C; `distill`: a set robot taught by the
+    /// planner; `ppo`: the same set robot by PPO from reward alone.
     #[arg(long, value_enum, default_value = "a2c")]
     pub recipe: Recipe,
 }
@@ -182,6 +186,12 @@ impl PretrainArgs {
         match self.recipe {
             Recipe::A2c => self.phase.run(Phase::Pretrain, None),
             Recipe::Distill => crate::set_robot::pretrain(
+                &self.phase.config.load()?,
+                self.phase.seed,
+                &self.phase.out,
+                self.phase.quiet,
+            ),
+            Recipe::Ppo => crate::set_robot::pretrain_ppo(
                 &self.phase.config.load()?,
                 self.phase.seed,
                 &self.phase.out,
@@ -552,8 +562,11 @@ pub fn personalise_study(
     let p = &config.personalise;
     let dir = placement.dir(out, Personalise::NAME);
     let pretrained = p.pretrained.as_deref();
+    // A2C's env steps are what a progress bar counts; a distilled robot's
+    // rounds are not steps (each seed says when it is done).
+    let distils = p.recipe == mirl::config::Recipe::Distill;
+    let steps = if pretrained.is_some() || distils { 0 } else { config.experiment.pretrain_steps };
     if let Some(shard) = placement.shard {
-        let steps = if pretrained.is_some() { 0 } else { config.experiment.pretrain_steps };
         return run_study_shard::<Personalise>(config, &dir, shard, steps, quiet);
     }
     let code = code_version();
@@ -564,6 +577,14 @@ pub fn personalise_study(
             from.display(),
             dir.display()
         ),
+        None if distils => println!(
+            "mirl exp personalise: distilling {} seeds' set robots from the planner ({} rounds \
+             of {} labelled states), into {}",
+            p.seeds,
+            config.distill.rounds,
+            config.distill.states_per_round,
+            dir.display()
+        ),
         None => println!(
             "mirl exp personalise: pre-training {} seeds x {} steps for any preference, into {}",
             p.seeds,
@@ -572,10 +593,7 @@ pub fn personalise_study(
         ),
     }
     let start = Instant::now();
-    let bars = Bars::new(
-        if pretrained.is_some() { 0 } else { p.seeds as u64 * config.experiment.pretrain_steps },
-        quiet,
-    );
+    let bars = Bars::new(p.seeds as u64 * steps, quiet);
     let results =
         study::run::<Personalise>(config, &dir, &Running { code: &code, progress: &bars });
     bars.finish();
@@ -745,9 +763,18 @@ pub fn config_for(model: &Path, config: Option<&Path>) -> Result<Config> {
     if let Some(path) = config {
         return Ok(Config::load(path)?);
     }
-    let (meta, _) = checkpoint::read(model)?;
-    Config::from_toml(&meta.config_toml, model)
+    let stored = mirl::robot::Robot::stored_config_toml(model)?;
+    Config::from_toml(&stored, model)
         .with_context(|| format!("the config stored in {} does not load", model.display()))
+}
+
+/// The learner a session of the robot at `model` runs unless told: `infer`
+/// for a set robot (nothing else teaches one), else the config's default.
+pub fn default_learner(model: &Path, config: &Config) -> Result<mirl::Learner> {
+    if checkpoint::format_of(model)? == mirl::set_robot::FORMAT_NAME {
+        return Ok(mirl::Learner::INFER);
+    }
+    Ok(config.default_learner())
 }
 
 /// `--weights W1,W2,...`: one finite weight per fruit type.

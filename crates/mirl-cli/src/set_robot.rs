@@ -86,6 +86,69 @@ pub fn pretrain(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<(
     Ok(())
 }
 
+/// `mirl pretrain --recipe ppo`: trains a set robot by PPO from reward
+/// alone (`[set_ppo]`, the network `[distill]`'s), and writes
+/// `<out>/pretrain.safetensors` and `<out>/pretrain-ppo.csv` (each
+/// measurement: steps, seconds, % of the oracle told the truth).
+pub fn pretrain_ppo(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<()> {
+    let p = &config.set_ppo;
+    let bar = ProgressBar::new(p.steps);
+    if quiet {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        ProgressStyle::with_template(
+            "   ppo [{bar:40.cyan/blue}] {human_pos}/{human_len} steps  {msg}  ETA {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let say = |line: String| bar.suspend(|| println!("{line}"));
+    say(format!(
+        "PPO from reward alone into a set robot for any preference: {} steps, {} worlds x {} \
+         steps a rollout",
+        p.steps, p.envs, p.horizon
+    ));
+    let (robot, reports) =
+        mirl::set_ppo::train(&config.world, &config.distill, p, seed, config.to_toml(), |r| {
+            let told = r.told_truth.map_or(String::new(), |t| format!(", {t:.1} % of the oracle"));
+            bar.set_position(r.steps);
+            bar.set_message(
+                r.told_truth.map_or(String::new(), |t| format!("{t:.1} % of the oracle")),
+            );
+            say(format!(
+                "{} steps: episode return {:.3}, entropy {:.2}{told} ({:.0} s)",
+                r.steps, r.episode_return, r.entropy, r.seconds
+            ));
+        })
+        .with_context(|| "PPO stopped")?;
+    bar.finish_and_clear();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let model = out.join("pretrain.safetensors");
+    robot.save(&model)?;
+    let csv = out.join("pretrain-ppo.csv");
+    let mut text = String::from("steps,seconds,train_seconds,episode_return,entropy,told_truth\n");
+    for r in &reports {
+        let told = r.told_truth.map_or(String::new(), |t| format!("{t}"));
+        text.push_str(&format!(
+            "{},{},{},{},{},{told}\n",
+            r.steps, r.seconds, r.train_seconds, r.episode_return, r.entropy
+        ));
+    }
+    mirl::checkpoint::write_atomically(&csv, text.as_bytes())?;
+    if let Some(last) = reports.last() {
+        println!(
+            "{} env steps in {:.1} s of training ({:.0} a second)",
+            last.steps,
+            last.train_seconds,
+            last.steps as f64 / last.train_seconds.max(1e-9)
+        );
+    }
+    println!("wrote {} and {}", model.display(), csv.display());
+    println!("evaluate it with: mirl eval --model {}", model.display());
+    Ok(())
+}
+
 /// What `mirl eval` measures a set robot by.
 pub struct SetEval<'a> {
     /// A config whose world it is measured in (default: the one it was made from).
@@ -115,8 +178,9 @@ pub fn eval(model: &Path, options: &SetEval<'_>) -> Result<()> {
     anyhow::ensure!(options.profiles > 0, "--profiles must be at least 1");
     let episodes = options.episodes.unwrap_or(20);
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    let learned_from = if robot.recipe == "ppo" { "env steps" } else { "labelled states" };
     println!(
-        "set robot {} ({}, seed {}, {} labelled states)",
+        "set robot {} ({}, seed {}, {} {learned_from})",
         model.display(),
         robot.recipe,
         robot.seed,
@@ -134,6 +198,43 @@ pub fn eval(model: &Path, options: &SetEval<'_>) -> Result<()> {
         );
     }
     let beam = config.distill.beam_width;
+    if let Some(told) = &robot.preference {
+        // A personalised robot: told what it inferred, scored under the
+        // person's weights (--weights, else the config's task).
+        anyhow::ensure!(
+            told.len() == k,
+            "{} was personalised for {} fruit types; this world has {k}",
+            model.display(),
+            told.len()
+        );
+        let (weights, by) = match &options.weights {
+            Some(w) => (w.clone(), "your --weights"),
+            None => (
+                config.tasks.personalisation(world)?.weights,
+                "the config's personalisation task (tasks.preferences)",
+            ),
+        };
+        anyhow::ensure!(
+            weights.len() == k,
+            "--weights has {} weights; this world has {k} fruit types ({})",
+            weights.len(),
+            world.fruit_types.join(", ")
+        );
+        let (earned, best) =
+            distill::told_scored(&robot, world, told, &weights, episodes, beam, options.seed)?;
+        let share = if best > 0.0 {
+            format!("{:.1} % of the oracle's return", 100.0 * earned / best)
+        } else {
+            "no share of the oracle (it likes nothing)".into()
+        };
+        println!(
+            "personalised: told the preference it was taught {told:?} (inferred in its \
+             session), scored under {by} {weights:?}: {share} over {episodes} episodes \
+             (mean return {:.3})",
+            earned / episodes as f64
+        );
+        return Ok(());
+    }
     if let Some(w) = &options.weights {
         anyhow::ensure!(
             w.len() == k,

@@ -380,6 +380,65 @@ fn a_robot_for_any_preference_is_evaluated_on_held_out_profiles() {
 }
 
 #[test]
+fn the_personalise_study_distils_set_robots_and_infer_personalises_them() {
+    let out = scratch("personalise-set");
+    let run = mirl(&[
+        "exp",
+        "personalise",
+        "--config",
+        "configs/personalise-set-smoke.toml",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    assert!(text(&run.stdout).contains("distilling 2 seeds' set robots"), "{}", text(&run.stdout));
+    let first = only_run_folder(&out);
+    for file in ["personalise.md", "seed-0/pretrain.safetensors", "seed-1/pretrain-rounds.csv"] {
+        assert!(first.join(file).is_file(), "{file} missing");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(first.join("personalise.json")).unwrap())
+            .unwrap();
+    let pretraining = json["pretraining"].as_array().unwrap();
+    assert!(pretraining.iter().all(|p| p["robot"] == "set" && p["steps"] == 9000), "{json}");
+    // Told the truth, a distilled robot is near the oracle; the rows are infer's.
+    let told = json["told_truth_overall"]["ratio"]["value"].as_f64().unwrap();
+    assert!(told > 0.8, "told the truth: {told}");
+    assert_eq!(json["rows"].as_array().unwrap().len(), 4);
+    let md = std::fs::read_to_string(first.join("personalise.md")).unwrap();
+    assert!(md.contains("| 0 | set | 9000 |"), "{md}");
+    // The study's robot is a file `mirl eval` takes.
+    let model = first.join("seed-0/pretrain.safetensors");
+    let ev =
+        mirl(&["eval", "--model", model.to_str().unwrap(), "--profiles", "4", "--episodes", "4"]);
+    assert!(ev.status.success(), "{}", text(&ev.stderr));
+    assert!(text(&ev.stdout).contains("one it was trained on"), "{}", text(&ev.stdout));
+    // Fine-tuning a set robot is refused before anything runs, by name.
+    let bad = std::env::temp_dir().join(format!("mirl-set-bad-{}.toml", std::process::id()));
+    let config =
+        std::fs::read_to_string(repo().join("configs/personalise-set-smoke.toml")).unwrap();
+    std::fs::write(
+        &bad,
+        config.replace("learners = [\"infer\"]", "learners = [\"infer\", \"a2c\"]"),
+    )
+    .unwrap();
+    let refused = mirl(&[
+        "exp",
+        "personalise",
+        "--config",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    let err = text(&refused.stderr);
+    assert!(err.contains("learners") && err.contains("set robot"), "{err}");
+    std::fs::remove_file(bad).ok();
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
 fn the_personalise_study_writes_every_file_and_reuses_robots() {
     let out = scratch("personalise");
     let dir = out.to_str().unwrap();

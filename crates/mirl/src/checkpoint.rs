@@ -276,8 +276,9 @@ pub(crate) fn check_format(
     if format != name {
         let hint = match format {
             SET_ROBOT_FORMAT => {
-                ": it is a set robot (`mirl pretrain --recipe distill`), which `mirl eval` \
-                 takes; teaching and serving take a network robot for now"
+                ": it is a set robot (`mirl pretrain --recipe distill`), which `mirl eval`, \
+                 `mirl teach` and `mirl serve` take with the `infer` learner; fine-tuning \
+                 (`a2c`, `tamer`, `mirl finetune`) takes a network robot"
             }
             FORMAT_NAME => ": it is a network robot (`mirl pretrain`)",
             _ => "",

@@ -313,7 +313,7 @@ pub struct RoundReport {
 
 /// The network's input for a world: entities and the context (walls view
 /// then the episode's numbers).
-fn shape(config: &DistillConfig) -> SetShape {
+pub(crate) fn set_shape(config: &DistillConfig) -> SetShape {
     SetShape {
         entity: FRUIT_FEATURES,
         context: config.view().wall_cells() + EPISODE_FEATURES,
@@ -346,7 +346,11 @@ fn label(
 
 /// Where a distilled robot learns: one world, or a new world drawn from
 /// `config.worlds` each episode.
-fn episode_world(world: &WorldConfig, config: &DistillConfig, rng: &mut Pcg64Mcg) -> WorldConfig {
+pub(crate) fn episode_world(
+    world: &WorldConfig,
+    config: &DistillConfig,
+    rng: &mut Pcg64Mcg,
+) -> WorldConfig {
     match &config.worlds {
         None => world.clone(),
         Some(range) => range.draw(world, rng),
@@ -368,7 +372,7 @@ pub fn distill(
     config.weights.check()?;
     let start = std::time::Instant::now();
     let mut robot = SetRobot {
-        net: SetNet::new(shape(config), Stream::DistillNetwork.seed(seed)),
+        net: SetNet::new(set_shape(config), Stream::DistillNetwork.seed(seed)),
         view: config.view(),
         trained_on: config
             .worlds
@@ -378,6 +382,7 @@ pub fn distill(
         seed,
         experience: 0,
         config_toml,
+        preference: None,
     };
     let adam = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 };
     let mut optimizer = Optimizer::new(adam, robot.net.params.len());
@@ -533,34 +538,51 @@ pub fn told_truth(
     beam_width: usize,
     seed: u64,
 ) -> Result<(f64, Vec<f64>), EnvError> {
-    let k = world.fruit_type_count();
-    let mut scratch = ActScratch::default();
     let (mut earned_all, mut best_all) = (0.0, 0.0);
     let mut per_profile = Vec::new();
     for (p, w) in profiles.iter().enumerate() {
-        let mut env = FruitWorld::new(world, &Task::new("told", w.clone(), w.clone(), k)?)?;
-        let mut obs = vec![0.0; env.observation_len()];
-        let (mut earned, mut best) = (0.0, 0.0);
-        for e in 0..episodes {
-            // The profile's layouts: its stream's first, then on in turn.
-            let first = (e == 0).then(|| Stream::DistillEval { profile: p }.seed(seed));
-            env.reset(first, &mut obs)?;
-            let layout = env.layout();
-            best += Planner::OracleElseBeam(beam_width).plan(world, w, &layout)?.value;
-            loop {
-                let action = robot.act(&env, w, &mut scratch);
-                let step = env.step(action, &mut obs)?;
-                earned += f64::from(step.reward);
-                if step.done() {
-                    break;
-                }
-            }
-        }
+        let seed = Stream::DistillEval { profile: p }.seed(seed);
+        let (earned, best) = told_scored(robot, world, w, w, episodes, beam_width, seed)?;
         per_profile.push(if best > 0.0 { 100.0 * earned / best } else { f64::NAN });
         earned_all += earned;
         best_all += best;
     }
     Ok((100.0 * earned_all / best_all, per_profile))
+}
+
+/// `robot` told `told`, over `episodes` episodes of `world` (the first
+/// laid out from `seed`, then on in turn), scored under `weights`: its
+/// total return, and the oracle's (past its reach, the beam search's) for
+/// `weights` on the same layouts. Told the truth, `told` is `weights`; a
+/// personalised robot is told what it inferred.
+pub fn told_scored(
+    robot: &SetRobot,
+    world: &WorldConfig,
+    told: &[f32],
+    weights: &[f32],
+    episodes: usize,
+    beam_width: usize,
+    seed: u64,
+) -> Result<(f64, f64), EnvError> {
+    let k = world.fruit_type_count();
+    let mut scratch = ActScratch::default();
+    let mut env = FruitWorld::new(world, &Task::new("told", weights.to_vec(), told.to_vec(), k)?)?;
+    let mut obs = vec![0.0; env.observation_len()];
+    let (mut earned, mut best) = (0.0, 0.0);
+    for e in 0..episodes {
+        env.reset((e == 0).then_some(seed), &mut obs)?;
+        let layout = env.layout();
+        best += Planner::OracleElseBeam(beam_width).plan(world, weights, &layout)?.value;
+        loop {
+            let action = robot.act(&env, told, &mut scratch);
+            let step = env.step(action, &mut obs)?;
+            earned += f64::from(step.reward);
+            if step.done() {
+                break;
+            }
+        }
+    }
+    Ok((earned, best))
 }
 
 /// A robot's % of the oracle told the truth, over held-out profiles.
@@ -712,7 +734,7 @@ mod tests {
             .filter(|w| w.iter().any(|&v| v > 0.0))
             .collect::<Vec<_>>();
         let (trained, _) = told_truth(&robot, &world, &profiles, 10, 16, 2).unwrap();
-        let untrained = SetRobot { net: SetNet::new(shape(&config), 99), ..robot.clone() };
+        let untrained = SetRobot { net: SetNet::new(set_shape(&config), 99), ..robot.clone() };
         let (random, _) = told_truth(&untrained, &world, &profiles, 10, 16, 2).unwrap();
         // 9,000 states: near the planner already (the paper's world gets
         // 99 % in a minute), far above an untrained robot.

@@ -3,7 +3,9 @@
 //! The episodes are split evenly over the environment copies (the first
 //! `N mod copies` copies run one more), each copy's extra episodes are
 //! ignored, and the robot acts either by sampling its policy (stochastic)
-//! or by taking its most probable action (greedy).
+//! or by taking its most probable action (greedy). A set robot
+//! ([`Robot::Set`]) always takes its most probable action, told each
+//! copy's task descriptor.
 
 use mirl_env::{EnvError, TaskSet, VecEnv, WorldConfig};
 use rand::SeedableRng;
@@ -13,6 +15,8 @@ use serde::{Deserialize, Serialize};
 use crate::metrics::distribution;
 use crate::nn::ActorCritic;
 use crate::policy::{greedy_action, sample_action, uniform_f32};
+use crate::robot::Robot;
+use crate::set_robot::ActScratch;
 use crate::streams::Stream;
 
 /// How the robot chooses its actions in evaluation.
@@ -146,14 +150,15 @@ pub fn evaluate(
     mode: PolicyMode,
     seed: u64,
 ) -> Result<EvalReport, EnvError> {
-    evaluate_inner(model, world, tasks, copies, episodes, mode, seed, false)
+    evaluate_inner(Acting::Network(model), world, tasks, copies, episodes, mode, seed, false)
 }
 
-/// [`evaluate`], and the exact planner told what the robot is told (each
-/// task's descriptor read as weights) on the same episodes, scored under
-/// the task's weights: [`OracleSummary::told_plan_return`].
+/// [`evaluate`] of a robot of either kind, and the exact planner told what
+/// the robot is told (each task's descriptor read as weights) on the same
+/// episodes, scored under the task's weights:
+/// [`OracleSummary::told_plan_return`].
 pub fn evaluate_with_planner(
-    model: &mut dyn ActorCritic,
+    robot: &mut Robot,
     world: &WorldConfig,
     tasks: &TaskSet,
     copies: usize,
@@ -161,12 +166,57 @@ pub fn evaluate_with_planner(
     mode: PolicyMode,
     seed: u64,
 ) -> Result<EvalReport, EnvError> {
-    evaluate_inner(model, world, tasks, copies, episodes, mode, seed, true)
+    let acting = match robot {
+        Robot::Network(net) => Acting::Network(net.as_mut()),
+        Robot::Set(robot) => Acting::Set(robot),
+    };
+    evaluate_inner(acting, world, tasks, copies, episodes, mode, seed, true)
+}
+
+/// What acts in an evaluation.
+enum Acting<'a> {
+    /// A network's outputs, sampled or taken at their best.
+    Network(&'a mut dyn ActorCritic),
+    /// A set robot's choice, told each copy's descriptor.
+    Set(&'a crate::set_robot::SetRobot),
+}
+
+impl Acting<'_> {
+    /// Every copy's next action into `actions`.
+    fn act(
+        &mut self,
+        env: &VecEnv,
+        mode: PolicyMode,
+        rng: &mut Pcg64Mcg,
+        scratch: &mut ActScratch,
+        actions: &mut [usize],
+    ) {
+        match self {
+            Acting::Network(model) => {
+                let a = model.action_count();
+                let (logits, _) = model.forward(env.observations());
+                for (i, action) in actions.iter_mut().enumerate() {
+                    let row = &logits[i * a..(i + 1) * a];
+                    *action = match mode {
+                        PolicyMode::Greedy => greedy_action(row),
+                        PolicyMode::Stochastic => sample_action(row, uniform_f32(rng)),
+                    };
+                }
+            }
+            Acting::Set(robot) => {
+                for (i, action) in actions.iter_mut().enumerate() {
+                    if let Some(world) = env.world(i) {
+                        *action = robot.act(world, &world.task().descriptor, scratch);
+                    }
+                }
+            }
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
 fn evaluate_inner(
-    model: &mut dyn ActorCritic,
+    mut acting: Acting,
     world: &WorldConfig,
     tasks: &TaskSet,
     copies: usize,
@@ -184,7 +234,7 @@ fn evaluate_inner(
     let mut remaining = episodes;
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::EvalSampling.seed(seed));
     let mut actions = vec![0usize; copies];
-    let a = model.action_count();
+    let mut scratch = ActScratch::default();
     let t = tasks.len();
     let (mut returns, mut counts) = (vec![0.0f64; t], vec![0u64; t]);
     let mut picks = vec![vec![0u64; k]; t];
@@ -197,14 +247,7 @@ fn evaluate_inner(
     let mut oracle_picks = vec![0u64; k];
     let mut finished: Vec<usize> = Vec::with_capacity(copies);
     while remaining > 0 {
-        let (logits, _) = model.forward(env.observations());
-        for (i, action) in actions.iter_mut().enumerate() {
-            let row = &logits[i * a..(i + 1) * a];
-            *action = match mode {
-                PolicyMode::Greedy => greedy_action(row),
-                PolicyMode::Stochastic => sample_action(row, uniform_f32(&mut rng)),
-            };
-        }
+        acting.act(&env, mode, &mut rng, &mut scratch, &mut actions);
         env.step(&actions)?;
         finished.clear();
         env.drain_episodes(|e| {
@@ -318,7 +361,7 @@ mod tests {
             let task = mirl_env::Task::new("user", vec![0.6, 0.3, -0.5], told, 3).unwrap();
             let tasks = TaskSet::single(task, 3).unwrap();
             let report = evaluate_with_planner(
-                &mut net.clone(),
+                &mut Robot::from(net.clone()),
                 &world,
                 &tasks,
                 4,

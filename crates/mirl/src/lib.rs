@@ -13,7 +13,9 @@
 //!   and how wrongly they say it), [`watching`];
 //! - learners: [`a2c`], [`tamer`], [`infer`] (a posterior over the
 //!   person's weights), [`distill`] (a robot for any preference taught by
-//!   the planner, DAgger), [`learner`] (their names), [`checkpoint`],
+//!   the planner, DAgger), [`set_ppo`] (the same network by PPO, from
+//!   reward alone), [`robot`] (a session's robot, either kind),
+//!   [`learner`] (their names), [`checkpoint`],
 //!   [`config`], [`eval`] (and the oracle);
 //! - sessions: [`feedback_log`], [`session`] (a session is its log; the
 //!   [`session::rules::Rule`] seam is what a learner does with it;
@@ -50,7 +52,9 @@ pub mod infer;
 pub mod learner;
 pub mod checkpoint;
 pub mod set_robot;
+pub mod robot;
 pub mod distill;
+pub mod set_ppo;
 pub mod config;
 pub mod eval;
 // On top: live sessions and their logs, then the studies (which simulate

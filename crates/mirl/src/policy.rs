@@ -1,10 +1,9 @@
 //! How a robot chooses its action from its network's outputs: sampling a
 //! softmax (at a temperature) with one uniform draw, or the best action.
-//! A2C, Deep TAMER, evaluation and live sessions all act through here.
+//! A2C, Deep TAMER, evaluation and live sessions all act through here
+//! (a session's robot, of either kind, through `robot::Policy`).
 
 use rand::Rng;
-
-use crate::nn::{ActorCritic, FusedMlp};
 
 /// A uniform draw in [0, 1) with 24 random bits, as action sampling uses it.
 pub fn uniform_f32(rng: &mut impl Rng) -> f32 {
@@ -65,35 +64,6 @@ pub fn act(outputs: &[f32], temperature: f32, rng: &mut impl Rng, scratch: &mut 
     scratch.clear();
     scratch.extend(outputs.iter().map(|v| (v - max) / temperature));
     sample_action(scratch, u)
-}
-
-/// How the robot acts: a softmax over the network's action outputs (the
-/// actor's logits for `a2c`, H(s, a) / temperature for `tamer`).
-#[derive(Debug, Clone)]
-pub struct Policy {
-    net: FusedMlp,
-    temperature: f32,
-    version: u64,
-    scratch: Vec<f32>,
-}
-
-impl Policy {
-    /// A policy of `net` at `temperature` (1 samples the actor as A2C
-    /// does; 0 takes the best action).
-    pub fn new(net: FusedMlp, temperature: f32, version: u64) -> Self {
-        Self { net, temperature, version, scratch: Vec::new() }
-    }
-
-    /// How many updates the network had when this policy was taken.
-    pub fn version(&self) -> u64 {
-        self.version
-    }
-
-    /// Samples an action for one observation.
-    pub fn act(&mut self, obs: &[f32], rng: &mut impl Rng) -> usize {
-        let (outputs, _) = self.net.forward(obs);
-        act(outputs, self.temperature, rng, &mut self.scratch)
-    }
 }
 
 #[cfg(test)]

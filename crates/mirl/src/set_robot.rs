@@ -106,8 +106,13 @@ pub struct SetRobot {
     pub seed: u64,
     /// The labelled states (distillation) or environment steps it learned from.
     pub experience: u64,
-    /// The config it was made from, as TOML.
+    /// The config it was made from, as TOML (a personalised robot's: the
+    /// session's).
     pub config_toml: String,
+    /// What it is to be told the person wants, one weight per type, when it
+    /// was personalised (`teach-infer`: the posterior mean); none for a
+    /// robot as pre-trained.
+    pub preference: Option<Vec<f32>>,
 }
 
 /// What acting keeps between steps.
@@ -146,7 +151,7 @@ impl SetRobot {
 
     /// The bytes [`Self::save`] writes (the same robot, the same bytes).
     pub fn to_bytes(&self, path: &Path) -> Result<Vec<u8>, CheckpointError> {
-        let info = HashMap::from([
+        let mut info = HashMap::from([
             ("format".to_string(), FORMAT_NAME.to_string()),
             ("format_version".to_string(), FORMAT_VERSION.to_string()),
             ("mirl_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
@@ -158,6 +163,9 @@ impl SetRobot {
             ("trained_on".to_string(), json(&self.trained_on)),
             ("config".to_string(), self.config_toml.clone()),
         ]);
+        if let Some(preference) = &self.preference {
+            info.insert("preference".to_string(), json(preference));
+        }
         let params = Tensor {
             name: "params".into(),
             shape: vec![self.net.params.len()],
@@ -253,6 +261,13 @@ impl SetRobot {
             seed: parse_field(path, &info, "seed")?,
             experience: parse_field(path, &info, "experience")?,
             config_toml: meta_field(path, &info, "config")?.to_string(),
+            preference: match info.get("preference") {
+                None => None,
+                Some(_) => Some(
+                    serde_json::from_value(from_json("preference")?)
+                        .map_err(|e| bad("preference", e))?,
+                ),
+            },
         })
     }
 }

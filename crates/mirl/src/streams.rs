@@ -112,6 +112,11 @@ pub enum Stream {
         /// The profile's index.
         profile: usize,
     },
+    /// A PPO-trained set robot's first weights, from its seed.
+    SetPpoNetwork,
+    /// PPO's episodes (preferences, layouts, worlds), its action sampling
+    /// and its minibatches, from its seed.
+    SetPpoEpisodes,
     /// `mirl.Robot`'s action sampling in Python, from the seed it is loaded with.
     PythonActing,
     /// The random robot of `mirl demo`, from the demo's seed.
@@ -238,6 +243,8 @@ impl Stream {
             Stream::DistillNetwork => packed(14, 0, 0),
             Stream::DistillEpisodes => packed(14, 0, 1),
             Stream::DistillEval { profile } => packed(15, 0, profile),
+            Stream::SetPpoNetwork => packed(16, 0, 0),
+            Stream::SetPpoEpisodes => packed(16, 0, 1),
             Stream::PythonActing => packed(11, 0, 0),
             Stream::DemoActions => Masked(0xDE70),
             Stream::SimulatedJudge => packed(12, 0, 0),
@@ -436,6 +443,8 @@ mod tests {
         streams.push(("planner episodes".into(), Stream::BenchPlannerEpisodes.seed(seed)));
         streams.push(("distill network".into(), Stream::DistillNetwork.seed(seed)));
         streams.push(("distill episodes".into(), Stream::DistillEpisodes.seed(seed)));
+        streams.push(("set ppo network".into(), Stream::SetPpoNetwork.seed(seed)));
+        streams.push(("set ppo episodes".into(), Stream::SetPpoEpisodes.seed(seed)));
         for profile in 0..50 {
             streams.push((
                 format!("distill eval {profile}"),

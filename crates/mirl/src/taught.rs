@@ -30,8 +30,8 @@ use crate::eval::{PolicyMode, evaluate_with_planner, oracle_fraction};
 pub use crate::infer::Exploration;
 use crate::learner::Learner;
 use crate::metrics::total_variation;
-use crate::nn::{ActorCritic, FusedMlp};
 use crate::person::{PersonError, PersonSeeds, PersonSpec};
+use crate::robot::Robot;
 use crate::session::{SessionError, SessionLearner, SimulatedClock, simulate};
 use crate::streams::Stream;
 use crate::train_log::TrainError;
@@ -170,9 +170,9 @@ pub struct TaughtRun<'a> {
 }
 
 impl TaughtRun<'_> {
-    /// The robot `net` taught, at each of the checkpoints, every draw from
-    /// the run seed `seed`.
-    pub fn checkpoints(&self, net: FusedMlp, seed: u64) -> Result<Measured, TaughtError> {
+    /// The robot `robot` (a network or a set robot) taught, at each of the
+    /// checkpoints, every draw from the run seed `seed`.
+    pub fn checkpoints(&self, robot: impl Into<Robot>, seed: u64) -> Result<Measured, TaughtError> {
         let study = &self.config.personalise;
         let mut config = self.config.clone();
         config.session.credit = study.credit;
@@ -185,7 +185,8 @@ impl TaughtRun<'_> {
         let toml = config.to_toml();
         let learner_seed = Stream::InferPosterior.seed(seed);
         let path = Path::new("taught");
-        let mut session = SessionLearner::new(path, config, toml, self.learner, learner_seed, net)?;
+        let mut session =
+            SessionLearner::new(path, config, toml, self.learner, learner_seed, robot.into())?;
         let faults = self.person.faults();
         let seeds = |judge: Stream, faults: Stream| PersonSeeds {
             judge: judge.seed(seed),
@@ -221,8 +222,8 @@ impl TaughtRun<'_> {
                     .as_ref()
                     .map_or_else(|| prior_mean.clone(), |m| m.iter().map(|&v| v as f32).collect());
                 let judged = Judged { world, weights: wants, told: &told, mode, episodes, copies };
-                let mut net = learner.network().clone();
-                let mut c = judged.checkpoint(&mut net, seed, signals, steps, step_seconds)?;
+                let mut robot = learner.robot().cloned();
+                let mut c = judged.checkpoint(&mut robot, seed, signals, steps, step_seconds)?;
                 if let (Some(b), Some(m)) = (belief, believed) {
                     c.believed = m;
                     c.liked = b.liked();
@@ -349,7 +350,7 @@ impl Judged<'_> {
     /// a checkpoint at `signals` and `steps` (no belief).
     pub fn checkpoint(
         &self,
-        net: &mut FusedMlp,
+        robot: &mut Robot,
         seed: u64,
         signals: u64,
         steps: u64,
@@ -358,7 +359,7 @@ impl Judged<'_> {
         let k = self.world.fruit_type_count();
         let tasks = TaskSet::single(person_task(self.weights, self.told.to_vec(), k)?, k)?;
         let report = evaluate_with_planner(
-            net as &mut dyn ActorCritic,
+            robot,
             self.world,
             &tasks,
             self.copies.max(1),
@@ -392,7 +393,7 @@ pub(crate) mod tests {
     use super::*;
     use crate::config::{Checkpoints, PretrainTasks};
     use crate::infer::InferConfig;
-    use crate::nn::OptimizerConfig;
+    use crate::nn::{FusedMlp, OptimizerConfig};
     use crate::person::Preset;
 
     fn run(w: &[f32], exploration: Exploration) -> Vec<Checkpoint> {

@@ -340,7 +340,7 @@ fn a_version_1_log_still_loads_resumes_and_replays() {
     let (saved, _) =
         checkpoint::load(&finished.checkpoint, &config.network_shape(), config.a2c.optimizer)
             .unwrap();
-    assert!(learner.network().parameters() == saved.parameters(), "v1 replay differs");
+    assert!(learner.network().unwrap().parameters() == saved.parameters(), "v1 replay differs");
     // It resumes, appending to the version-1 log.
     let mut resumed = LiveSession::resume(&old, Some(&model), None, Duration::ZERO).unwrap();
     let t = teach(&mut resumed, 0.0, 20, None);

@@ -248,7 +248,10 @@ pub fn serve(args: Args) -> Result<()> {
     };
     let robot = |model: &Path, learner: Option<Learner>, config: Option<&Path>| -> Result<Robot> {
         let config = crate::runs::config_for(model, config)?;
-        let learner = learner.or(args.learner).unwrap_or(config.default_learner());
+        let learner = match learner.or(args.learner) {
+            Some(learner) => learner,
+            None => crate::runs::default_learner(model, &config)?,
+        };
         let model = std::fs::canonicalize(model)
             .with_context(|| format!("could not find the model {}", model.display()))?;
         Ok(Robot { model, config, learner })

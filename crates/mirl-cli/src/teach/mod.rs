@@ -95,7 +95,10 @@ pub fn teach(args: Args) -> Result<()> {
                 );
             };
             let config = crate::runs::config_for(&model, args.config.as_deref())?;
-            let learner = args.learner.unwrap_or(config.default_learner());
+            let learner = match args.learner {
+                Some(learner) => learner,
+                None => crate::runs::default_learner(&model, &config)?,
+            };
             let (log_path, checkpoint_path) = match (&args.log, &args.out) {
                 (Some(log), out) => {
                     (log.clone(), out.clone().unwrap_or_else(|| log.with_extension("safetensors")))

@@ -14,7 +14,7 @@ mod session;
 mod teachers;
 
 pub use experiment::{ExperimentConfig, PretrainTasks};
-pub use personalise::{CheckpointGrid, Checkpoints, PersonaliseConfig};
+pub use personalise::{CheckpointGrid, Checkpoints, PersonaliseConfig, Recipe};
 pub use session::SessionConfig;
 pub use teachers::{Start, TeachersConfig};
 
@@ -91,6 +91,9 @@ pub struct Config {
     /// `mirl pretrain --recipe distill`: a set robot for any preference,
     /// taught by the planner.
     pub distill: crate::distill::DistillConfig,
+    /// `mirl pretrain --recipe ppo`: the same set network by PPO from
+    /// reward alone (its sizes are `[distill]`'s).
+    pub set_ppo: crate::set_ppo::SetPpoConfig,
 }
 
 impl Config {
@@ -183,6 +186,7 @@ impl Config {
         self.session.validate().map_err(|e| e.within("session"))?;
         self.personalise.validate().map_err(|e| e.within("personalise"))?;
         self.distill.validate().map_err(|e| e.within("distill"))?;
+        self.set_ppo.validate().map_err(|e| e.within("set_ppo"))?;
         let cores = std::thread::available_parallelism().map(usize::from).unwrap_or(1);
         let jobs = memory::estimate(self, cores).jobs;
         self.check_memory(memory::memory_limit(jobs))

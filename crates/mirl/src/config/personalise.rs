@@ -68,6 +68,22 @@ pub struct PersonaliseConfig {
     pub credit: CreditWindow,
     /// Runs in parallel; 0 means one per core.
     pub workers: usize,
+    /// How each seed's robot is pre-trained here (without `pretrained`):
+    /// `a2c`, a network robot by `[experiment]`'s pre-training phase, or
+    /// `distill`, a set robot taught by the planner (`[distill]`), which
+    /// the `infer` learner alone personalises.
+    pub recipe: Recipe,
+}
+
+/// How the personalise study pre-trains its robots.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Recipe {
+    /// A network robot, by A2C with drawn preferences.
+    #[default]
+    A2c,
+    /// A set robot, distilled from the planner.
+    Distill,
 }
 
 impl Default for PersonaliseConfig {
@@ -91,6 +107,7 @@ impl Default for PersonaliseConfig {
             infer: InferConfig::default(),
             credit: CreditWindow::default(),
             workers: 0,
+            recipe: Recipe::A2c,
         }
     }
 }
@@ -154,6 +171,18 @@ impl PersonaliseConfig {
             ));
         }
         seeds_fit(self.first_seed, self.seeds)?;
+        if self.recipe == Recipe::Distill
+            && let Some(l) = self.learners.iter().find(|&&l| l != Learner::INFER)
+        {
+            return Err(FieldError::new(
+                "learners",
+                format!(
+                    "must be [\"infer\"] with recipe = \"distill\": `{l}` fine-tunes a network \
+                     robot, and a set robot is personalised by inference alone"
+                ),
+                l,
+            ));
+        }
         self.credit.validate().map_err(|e| e.within("credit"))?;
         validate_people(&self.presets, &self.credit)?;
         if self.learners.iter().any(|&l| l != Learner::INFER) {

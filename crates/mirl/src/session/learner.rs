@@ -16,7 +16,9 @@ use crate::feedback_log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256,
 use crate::infer::Posterior;
 use crate::learner::Learner;
 use crate::nn::FusedMlp;
+use crate::robot::{Robot, RobotRef};
 use crate::rollout::HeldStep;
+use crate::set_robot::SetRobot;
 
 /// What a session has shown and received so far.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -112,16 +114,18 @@ pub struct SessionLearner {
 
 impl SessionLearner {
     /// A learner for a new session of `config` (its TOML is `config_toml`)
-    /// starting from the pre-trained `net`. `path` names the log in errors.
+    /// starting from the pre-trained `robot` (a network or a set robot).
+    /// `path` names the log in errors.
     pub fn new(
         path: &Path,
         config: Config,
         config_toml: String,
         kind: Learner,
         learner_seed: u64,
-        net: FusedMlp,
+        robot: impl Into<Robot>,
     ) -> Result<Self, SessionError> {
-        Self::with_rules(path, config, config_toml, kind, learner_seed, net, LOG_VERSION)
+        let robot = robot.into();
+        Self::with_rules(path, config, config_toml, kind, learner_seed, robot, LOG_VERSION)
     }
 
     /// A learner that follows the rules of log format `version` (see
@@ -132,12 +136,12 @@ impl SessionLearner {
         config_toml: String,
         kind: Learner,
         learner_seed: u64,
-        net: FusedMlp,
+        robot: Robot,
         version: u32,
     ) -> Result<Self, SessionError> {
-        fits(&config, &net)?;
-        let rule = rules::for_learner(kind, &config, net, learner_seed, version)?;
-        fits(&config, rule.network())?;
+        fits(&config, robot.as_ref())?;
+        let rule = rules::for_learner(kind, &config, robot, learner_seed, version)?;
+        fits(&config, rule.robot())?;
         Self::around(path, config, config_toml, kind, learner_seed, rule)
     }
 
@@ -176,16 +180,17 @@ impl SessionLearner {
     pub fn from_header(
         path: &Path,
         header: &Header,
-        net: FusedMlp,
+        robot: impl Into<Robot>,
         learner: Option<Learner>,
     ) -> Result<Self, SessionError> {
+        let robot = robot.into();
         let config = logged_config(path, header)?;
         let kind = match learner {
             Some(kind) => kind,
             None => header.learner.parse()?,
         };
         let toml = header.config_toml.clone();
-        Self::with_rules(path, config, toml, kind, header.learner_seed, net, header.version)
+        Self::with_rules(path, config, toml, kind, header.learner_seed, robot, header.version)
     }
 
     fn inconsistent(&self, problem: String) -> SessionError {
@@ -334,9 +339,14 @@ impl SessionLearner {
         self.updates += self.rule.release(&mut self.shown, &is_final, self.stats.steps);
     }
 
-    /// The network as it is now.
-    pub fn network(&self) -> &FusedMlp {
-        self.rule.network()
+    /// The robot as it is now.
+    pub fn robot(&self) -> RobotRef<'_> {
+        self.rule.robot()
+    }
+
+    /// The network as it is now, for a network robot.
+    pub fn network(&self) -> Option<&FusedMlp> {
+        self.robot().network()
     }
 
     /// What an `infer` learner believes the person likes; none for the others.
@@ -346,23 +356,37 @@ impl SessionLearner {
 
     /// How the robot acts now.
     pub fn policy(&self) -> Policy {
-        Policy::new(self.network().clone(), self.rule.temperature(), self.updates)
+        Policy::new(self.robot().cloned(), self.rule.temperature(), self.updates)
     }
 
-    /// The personalised checkpoint's bytes (the same state, the same bytes).
+    /// The personalised checkpoint's bytes (the same state, the same
+    /// bytes): a network checkpoint, or a set robot's file, with the
+    /// posterior mean as the preference it is to be told (`infer`).
     pub fn checkpoint_bytes(&self, path: &Path) -> Result<Vec<u8>, SessionError> {
+        // The posterior mean: what the personalised robot is to be told.
+        let preference =
+            self.belief().map(|belief| belief.mean().iter().map(|&w| w as f32).collect());
+        let net = match self.robot() {
+            RobotRef::Network(net) => net,
+            RobotRef::Set(robot) => {
+                let personalised = SetRobot {
+                    // The log's config, as it wrote it: the world it served.
+                    config_toml: self.config_toml.clone(),
+                    preference,
+                    ..robot.clone()
+                };
+                return Ok(personalised.to_bytes(path)?);
+            }
+        };
         let phase = format!("teach-{}", self.kind_name());
         let meta = CheckpointMeta {
-            shape: self.network().shape().clone(),
+            shape: net.shape().clone(),
             // The log's config, as it wrote it.
             config_toml: self.config_toml.clone(),
-            // The posterior mean: what the personalised robot is to be told.
-            preference: self
-                .belief()
-                .map(|belief| belief.mean().iter().map(|&w| w as f32).collect()),
+            preference,
             ..self.config.checkpoint_meta(phase, self.stats.steps, self.learner_seed)
         };
-        Ok(checkpoint::to_bytes(path, self.network(), &meta)?)
+        Ok(checkpoint::to_bytes(path, net, &meta)?)
     }
 
     /// `a2c`, `tamer`, `infer`, or the name of a learner registered.
@@ -406,8 +430,12 @@ impl SessionLearner {
     }
 }
 
-/// Refuses a network whose shape is not the one `config` asks for.
-fn fits(config: &Config, net: &FusedMlp) -> Result<(), SessionError> {
+/// Refuses a network whose shape is not the one `config` asks for (a set
+/// robot fits any world).
+fn fits(config: &Config, robot: RobotRef) -> Result<(), SessionError> {
+    let RobotRef::Network(net) = robot else {
+        return Ok(());
+    };
     let expected = config.network_shape();
     if *net.shape() == expected {
         return Ok(());
@@ -458,29 +486,28 @@ pub fn logged_config(path: &Path, header: &Header) -> Result<Config, SessionErro
     Ok(config)
 }
 
-/// The pre-trained network the session of `log` started from: `model`, or
-/// the checkpoint its header names, whose hash must be the logged one.
+/// The pre-trained robot the session of `log` started from: `model`, or
+/// the file its header names, whose hash must be the logged one.
 pub fn logged_model(
     log_path: &Path,
     log: &FeedbackLog,
     model: Option<&Path>,
-) -> Result<FusedMlp, SessionError> {
+) -> Result<Robot, SessionError> {
     let model = model.map_or_else(|| PathBuf::from(&log.header.model_path), Path::to_path_buf);
     log.check_model(log_path, &file_sha256(&model)?)?;
     let config = logged_config(log_path, &log.header)?;
-    let (net, _) = checkpoint::load(&model, &config.network_shape(), config.a2c.optimizer)?;
-    Ok(net)
+    Ok(Robot::load(&model, &config.network_shape(), config.a2c.optimizer)?.robot)
 }
 
-/// Re-runs the learning of a log from the pre-trained `net` (with the
+/// Re-runs the learning of a log from the pre-trained `robot` (with the
 /// logged learner, or `learner`), checking each save against the session's.
 pub fn replay(
     path: &Path,
     log: &FeedbackLog,
-    net: FusedMlp,
+    robot: impl Into<Robot>,
     learner: Option<Learner>,
 ) -> Result<(SessionLearner, Vec<SaveCheck>), SessionError> {
-    let mut session = SessionLearner::from_header(path, &log.header, net, learner)?;
+    let mut session = SessionLearner::from_header(path, &log.header, robot, learner)?;
     let mut checks: Vec<(u64, SaveCheck)> = Vec::new();
     for record in &log.records {
         session.feed(record)?;

@@ -11,13 +11,14 @@ use rand_pcg::Pcg64Mcg;
 
 use super::learner::{SessionLearner, SessionStats, logged_model};
 use super::{Policy, SessionError};
-use crate::checkpoint::{self, write_atomically};
+use crate::checkpoint::write_atomically;
 use crate::config::Config;
 use crate::feedback_log::{
     FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record, file_sha256, sha256_hex,
 };
 use crate::infer::{Exploration, Posterior};
 use crate::learner::Learner;
+use crate::robot::Robot;
 use crate::streams::Stream;
 
 /// How to start a new session.
@@ -193,8 +194,8 @@ impl LiveSession {
     /// Starts a new session: writes the log's header, loads the model.
     pub fn start(options: SessionOptions) -> Result<Self, SessionError> {
         let config = &options.config;
-        let (net, _) =
-            checkpoint::load(&options.model_path, &config.network_shape(), config.a2c.optimizer)?;
+        let robot =
+            Robot::load(&options.model_path, &config.network_shape(), config.a2c.optimizer)?.robot;
         let config_toml = options.config.to_toml();
         let header = Header {
             format: LOG_FORMAT.into(),
@@ -212,7 +213,7 @@ impl LiveSession {
             config_toml,
             options.learner,
             options.learner_seed,
-            net,
+            robot,
         )?;
         if let Some(dir) = options.log_path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
@@ -395,7 +396,7 @@ impl LiveSession {
             if self.lockstep {
                 self.sync()?;
             }
-            let action = self.policy.act(&self.obs, &mut self.rng);
+            let action = self.policy.act(&self.world, &self.obs, &mut self.rng);
             let step = self.world.step(action, &mut self.obs)?;
             // One of the world's five actions.
             let action = action as u8;

@@ -27,7 +27,7 @@ pub mod rules;
 mod live;
 mod simulated;
 
-pub use crate::policy::Policy;
+pub use crate::robot::Policy;
 pub use learner::{SaveCheck, SessionLearner, SessionStats, logged_config, logged_model, replay};
 pub use live::{Finished, LiveSession, Notice, SessionOptions, Shown};
 pub use simulated::{SessionPoint, SimulatedClock, simulate};
@@ -82,6 +82,8 @@ pub enum SessionError {
          pre-train one, or teach this robot with --learner a2c or tamer"
     )]
     InferNeedsAnyPreference,
+    #[error(transparent)]
+    NeedsNetwork(#[from] crate::robot::NeedsNetwork),
     #[error("the learner thread stopped: {0}")]
     LearnerGone(String),
     #[error(

@@ -108,7 +108,7 @@ pub fn simulate<P: Person>(
             continue;
         }
         person.before_step(0, &world);
-        let action = policy.act(&obs, &mut acting);
+        let action = policy.act(&world, &obs, &mut acting);
         let step = world.step(action, &mut obs)?;
         let record =
             Record::Step { index: shown, action: action as u8, time: t, picked: step.picked };

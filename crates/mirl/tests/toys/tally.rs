@@ -1,21 +1,21 @@
-//! A toy learner, the whole of it: it keeps the pre-trained network and a
+//! A toy learner, the whole of it: it keeps the pre-trained robot and a
 //! tally of the credit each step got, one update per signal that credited
 //! any step and one per step let go with credit. `ENTRY` is what
 //! registering it takes (`mirl::session::rules::register(tally::ENTRY)`).
 
 use mirl::credit::Credit;
-use mirl::nn::FusedMlp;
+use mirl::robot::{Robot, RobotRef};
 use mirl::rollout::HeldStep;
 use mirl::session::rules::{IsFinal, Rule, RuleEntry, ShownSteps, let_go_final};
 
 pub const ENTRY: RuleEntry = RuleEntry {
     name: "tally",
-    about: "keeps the network; tallies the credit each step got",
-    build: |seed| Ok(Box::new(Tally { net: seed.net, credited: 0.0, released: 0 })),
+    about: "keeps the robot; tallies the credit each step got",
+    build: |seed| Ok(Box::new(Tally { robot: seed.robot, credited: 0.0, released: 0 })),
 };
 
 struct Tally {
-    net: FusedMlp,
+    robot: Robot,
     credited: f64,
     released: u64,
 }
@@ -46,7 +46,7 @@ impl Rule for Tally {
         })
     }
 
-    fn network(&self) -> &FusedMlp {
-        &self.net
+    fn robot(&self) -> RobotRef<'_> {
+        self.robot.as_ref()
     }
 }

@@ -2,7 +2,9 @@
 //! personalise a robot pre-trained for any preference?
 //!
 //! Per seed a robot is pre-trained with drawn preferences (or taken from an
-//! earlier run: `pretrained` in the config, `--pretrained DIR`). Then for
+//! earlier run: `pretrained` in the config, `--pretrained DIR`): a network
+//! robot by A2C, or with `recipe = "distill"` a set robot taught by the
+//! planner ([`crate::distill`]; `infer` alone personalises it). Then for
 //! each learner (`infer` once per way of acting while it learns: Thompson
 //! sampling, exploiting the posterior mean; the paper's `a2c` fine-tuning;
 //! Deep TAMER), each simulated person (the presets' faults), each profile
@@ -40,15 +42,15 @@ use super::phase::{Phase, fresh_network, train_phase, write_phase};
 use super::shard;
 use super::study::{Running, Study};
 use super::{ExperimentError, Progress, parallel_map, write_file};
-use crate::checkpoint;
-use crate::config::{Config, PretrainTasks};
+use crate::config::{Config, PretrainTasks, Recipe};
+use crate::distill;
 use crate::eval::PolicyMode;
 use crate::feedback_log::{file_sha256, sha256_hex, short_hash};
 use crate::field::FieldError;
 use crate::infer::Exploration;
 use crate::learner::Learner;
-use crate::nn::FusedMlp;
 use crate::person::PersonSpec;
+use crate::robot::Robot;
 use crate::streams::Stream;
 use crate::taught::{Checkpoint, Judged, Measured, TaughtRun};
 
@@ -61,10 +63,26 @@ pub struct Pretraining {
     /// The seed.
     pub seed: u64,
     /// Env steps of pre-training (as its checkpoint says, when taken from
-    /// an earlier run).
+    /// an earlier run); a set robot's labelled states.
     pub steps: u64,
+    /// What robot it is: `network` (A2C) or `set` (distilled), as `robot_kind` names them.
+    #[serde(default = "network_kind")]
+    pub robot: String,
     /// Its wall-clock seconds (0 when taken from an earlier run).
     pub seconds: f64,
+}
+
+/// Records written before set robots were network robots.
+fn network_kind() -> String {
+    "network".into()
+}
+
+/// How a study's record names a robot's kind.
+fn robot_kind(robot: &Robot) -> &'static str {
+    match robot {
+        Robot::Network(_) => "network",
+        Robot::Set(_) => "set",
+    }
 }
 
 /// What made a seed's record: the merge refuses records that differ.
@@ -409,19 +427,43 @@ fn profiles(config: &Config, seed: u64) -> Vec<Profile> {
 }
 
 /// A seed's robot, and what it is.
-struct Robot {
-    net: FusedMlp,
+struct SeedRobot {
+    robot: Robot,
     pretraining: Pretraining,
     sha256: String,
 }
 
-/// Each seed's robot: pre-trained here, or read from `pretrained/seed-<s>/`.
+/// Each seed's robot: pre-trained here, or read from `pretrained/seed-<s>/`
+/// (a network robot or a set robot, by what its file says).
 fn robots(
     config: &Config,
     dir: &Path,
     seeds: &[u64],
     progress: &dyn Progress,
-) -> Result<Vec<Robot>, ExperimentError> {
+) -> Result<Vec<SeedRobot>, ExperimentError> {
+    let robots = robots_of(config, dir, seeds, progress)?;
+    let fine_tunes = config.personalise.learners.iter().find(|&&l| l != Learner::INFER);
+    if let (Some(learner), Some(r)) =
+        (fine_tunes, robots.iter().find(|r| matches!(r.robot, Robot::Set(_))))
+    {
+        return Err(ExperimentError::Read {
+            path: config.personalise.pretrained.clone().unwrap_or_default(),
+            reason: format!(
+                "seed {}'s robot is a set robot, which `{learner}` cannot fine-tune: set \
+                 personalise.learners = [\"infer\"] for set robots",
+                r.pretraining.seed
+            ),
+        });
+    }
+    Ok(robots)
+}
+
+fn robots_of(
+    config: &Config,
+    dir: &Path,
+    seeds: &[u64],
+    progress: &dyn Progress,
+) -> Result<Vec<SeedRobot>, ExperimentError> {
     let sha256 = |path: &Path| {
         file_sha256(path)
             .map_err(|e| ExperimentError::Read { path: path.to_path_buf(), reason: e.to_string() })
@@ -432,13 +474,41 @@ fn robots(
             .map(|&seed| {
                 let path = from.join(format!("seed-{seed}/pretrain.safetensors"));
                 let sha256 = sha256(&path)?;
-                let (net, meta) =
-                    checkpoint::load(&path, &config.network_shape(), config.a2c.optimizer)?;
-                told_its_weights(&path, &meta.config_toml)?;
-                let pretraining = Pretraining { seed, steps: meta.env_steps, seconds: 0.0 };
-                Ok(Robot { net, pretraining, sha256 })
+                let loaded = Robot::load(&path, &config.network_shape(), config.a2c.optimizer)?;
+                let steps = match (&loaded.robot, &loaded.meta) {
+                    (Robot::Set(robot), _) => robot.experience,
+                    (Robot::Network(_), Some(meta)) => {
+                        told_its_weights(&path, &meta.config_toml)?;
+                        meta.env_steps
+                    }
+                    (Robot::Network(_), None) => 0,
+                };
+                let robot = robot_kind(&loaded.robot).into();
+                let pretraining = Pretraining { seed, steps, seconds: 0.0, robot };
+                Ok(SeedRobot { robot: loaded.robot, pretraining, sha256 })
             })
             .collect();
+    }
+    if config.personalise.recipe == Recipe::Distill {
+        return parallel_map(seeds, config.personalise.workers, |&seed| {
+            let start = Instant::now();
+            let (robot, reports) =
+                distill::distill(&config.world, &config.distill, seed, config.to_toml(), |_| {})?;
+            let seconds = start.elapsed().as_secs_f64();
+            let folder = dir.join(format!("seed-{seed}"));
+            let model = folder.join("pretrain.safetensors");
+            std::fs::create_dir_all(&folder).map_err(|e| ExperimentError::Read {
+                path: folder.clone(),
+                reason: format!("cannot create it: {e}"),
+            })?;
+            robot.save(&model)?;
+            write_file(&folder.join("pretrain-rounds.csv"), distill::rounds_csv(&reports))?;
+            let sha256 = sha256(&model)?;
+            progress.seed_finished(seed);
+            let steps = robot.experience;
+            let pretraining = Pretraining { seed, steps, seconds, robot: "set".into() };
+            Ok(SeedRobot { robot: robot.into(), pretraining, sha256 })
+        });
     }
     if config.experiment.pretrain_tasks == PretrainTasks::OneHot {
         return Err(FieldError::new(
@@ -458,7 +528,9 @@ fn robots(
         write_phase(&folder, config, &net, &log, seed, Phase::Pretrain)?;
         let sha256 = sha256(&folder.join("pretrain.safetensors"))?;
         progress.seed_finished(seed);
-        Ok(Robot { net, pretraining: Pretraining { seed, steps: log.env_steps, seconds }, sha256 })
+        let pretraining =
+            Pretraining { seed, steps: log.env_steps, seconds, robot: network_kind() };
+        Ok(SeedRobot { robot: net.into(), pretraining, sha256 })
     })
 }
 
@@ -591,7 +663,7 @@ fn run_seeds(
             exploration: job.method.exploration.unwrap_or_default(),
             change_of_mind: profile.change.as_ref(),
         };
-        let measured = run.checkpoints(robots[s].net.clone(), run_seed)?;
+        let measured = run.checkpoints(robots[s].robot.clone(), run_seed)?;
         let result = run_result(job, profile, measured, &grid);
         let finished = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
         progress.runs_done(finished, jobs.len());
@@ -777,7 +849,7 @@ fn finish(
 /// `infer` rows are (sampling), on episodes of the robot and profile's own.
 fn told_truth(
     config: &Config,
-    robots: &[Robot],
+    robots: &[SeedRobot],
     seeds: &[u64],
     per_seed: &[Vec<Profile>],
 ) -> Result<Vec<ToldTruth>, ExperimentError> {
@@ -799,9 +871,9 @@ fn told_truth(
             episodes: p.eval_episodes,
             copies: config.a2c.copies,
         };
-        let mut net = robots[s].net.clone();
+        let mut robot = robots[s].robot.clone();
         let eval_seed = Stream::PersonaliseToldTruth { profile: profile.index }.seed(seeds[s]);
-        let c = judged.checkpoint(&mut net, eval_seed, 0, 0, 0.0)?;
+        let c = judged.checkpoint(&mut robot, eval_seed, 0, 0, 0.0)?;
         Ok::<_, ExperimentError>(ProfileEval {
             name: profile.name.clone(),
             robot_return: c.robot_return,
@@ -1008,7 +1080,7 @@ mod tests {
     use super::*;
     use crate::config::Checkpoints;
     use crate::infer::InferConfig;
-    use crate::nn::OptimizerConfig;
+    use crate::nn::{FusedMlp, OptimizerConfig};
     use crate::person::Preset;
 
     #[test]

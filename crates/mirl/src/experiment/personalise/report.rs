@@ -81,9 +81,19 @@ fn header(out: &mut String, r: &PersonaliseResults, config: &Config) {
         ),
         Checkpoints::List(list) => format!("after {list:?} signals"),
     };
+    let fine_tuners = if p.learners.iter().any(|&l| l != crate::learner::Learner::INFER) {
+        format!(
+            " `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a \
+             constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep \
+             TAMER greedy).",
+            p.fine_tuning_presets.iter().map(|s| s.name()).collect::<Vec<_>>().join(", ")
+        )
+    } else {
+        String::new()
+    };
     let _ = writeln!(
         out,
-        "# mirl exp personalise: personalising in signals\n\n{} robots (seeds), each pre-trained for any preference; per robot, learner, person, profile and repeat ({} repeat(s)) one run with random streams of its own: a simulated person (binary teacher, the preset's faults) teaches the robot, which is evaluated {when}, on {} evaluation episodes a checkpoint. Profiles: {}. Credit window {}-{} s. `infer`: {} particles, assumed flip {}, change hazard (`forget`) {}, refresh {}; evaluated told the posterior mean. `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep TAMER greedy).\n",
+        "# mirl exp personalise: personalising in signals\n\n{} robots (seeds), each pre-trained for any preference; per robot, learner, person, profile and repeat ({} repeat(s)) one run with random streams of its own: a simulated person (binary teacher, the preset's faults) teaches the robot, which is evaluated {when}, on {} evaluation episodes a checkpoint. Profiles: {}. Credit window {}-{} s. `infer`: {} particles, assumed flip {}, change hazard (`forget`) {}, refresh {}; evaluated told the posterior mean.{}\n",
         r.pretraining.len(),
         p.repeats,
         p.eval_episodes,
@@ -94,7 +104,7 @@ fn header(out: &mut String, r: &PersonaliseResults, config: &Config) {
         p.infer.flip,
         p.infer.forget,
         p.infer.refresh,
-        p.fine_tuning_presets.iter().map(|s| s.name()).collect::<Vec<_>>().join(", "),
+        fine_tuners,
     );
     let _ = writeln!(
         out,
@@ -110,7 +120,9 @@ fn header(out: &mut String, r: &PersonaliseResults, config: &Config) {
 
 fn pretraining(out: &mut String, r: &PersonaliseResults) {
     out.push_str(
-        "## Pre-training\n\n| seed | env steps | seconds | robot sha256 |\n|---|---|---|---|\n",
+        "## Pre-training\n\nA network robot learns from env steps (A2C); a set robot from labelled \
+         states (distilled from the planner, issue 26).\n\n| seed | robot | env steps or \
+         labelled states | seconds | robot sha256 |\n|---|---|---|---|---|\n",
     );
     for t in &r.pretraining {
         let seconds = if t.seconds > 0.0 {
@@ -119,7 +131,14 @@ fn pretraining(out: &mut String, r: &PersonaliseResults) {
             "— (an earlier run's robot)".into()
         };
         let sha = r.provenance.robots.iter().find(|(s, _)| *s == t.seed).map_or("—", |(_, h)| h);
-        let _ = writeln!(out, "| {} | {} | {seconds} | `{}` |", t.seed, t.steps, short_hash(sha));
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {seconds} | `{}` |",
+            t.seed,
+            t.robot,
+            t.steps,
+            short_hash(sha)
+        );
     }
 }
 

@@ -7,6 +7,7 @@ use crate::a2c::{A2c, A2cConfig, LrSchedule};
 use crate::config::Config;
 use crate::credit::Credit;
 use crate::nn::{ActorCritic, FusedMlp};
+use crate::robot::RobotRef;
 use crate::rollout::HeldStep;
 use crate::session::SessionError;
 
@@ -19,7 +20,8 @@ pub const ENTRY: RuleEntry = RuleEntry {
         if seed.config.a2c.lr_schedule == LrSchedule::Linear {
             return Err(SessionError::LinearSchedule);
         }
-        Ok(Box::new(A2cRule::new(seed.config, seed.net, seed.learner_seed)))
+        let net = seed.robot.network_for("a2c")?;
+        Ok(Box::new(A2cRule::new(seed.config, net, seed.learner_seed)))
     },
 };
 
@@ -74,7 +76,7 @@ impl Rule for A2cRule {
         updates
     }
 
-    fn network(&self) -> &FusedMlp {
-        self.0.model()
+    fn robot(&self) -> RobotRef<'_> {
+        RobotRef::Network(self.0.model())
     }
 }

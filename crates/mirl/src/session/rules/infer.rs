@@ -1,12 +1,13 @@
-//! `infer`: the network stays as pre-trained; a posterior over the
-//! person's weights w learns from each signal whose window credits a pick,
-//! and from the silence after a pick no signal spoke of.
+//! `infer`: the robot stays as pre-trained (a network robot or a set
+//! robot, either for any preference); a posterior over the person's weights
+//! w learns from each signal whose window credits a pick, and from the
+//! silence after a pick no signal spoke of.
 
 use super::{IsFinal, Rule, RuleEntry, ShownSteps};
 use crate::config::{Config, PretrainTasks};
 use crate::credit::Credit;
 use crate::infer::{Posterior, credit_picks};
-use crate::nn::FusedMlp;
+use crate::robot::{Robot, RobotRef};
 use crate::rollout::HeldStep;
 use crate::session::SessionError;
 use crate::streams::Stream;
@@ -14,24 +15,27 @@ use crate::streams::Stream;
 pub const ENTRY: RuleEntry = RuleEntry {
     name: "infer",
     about: "a posterior over the person's weights, for a robot pre-trained for any preference",
-    build: |seed| Ok(Box::new(InferRule::new(seed.config, seed.net, seed.learner_seed)?)),
+    build: |seed| Ok(Box::new(InferRule::new(seed.config, seed.robot, seed.learner_seed)?)),
 };
 
 pub struct InferRule {
-    net: FusedMlp,
+    robot: Robot,
     posterior: Posterior,
 }
 
 impl InferRule {
-    pub fn new(config: &Config, net: FusedMlp, learner_seed: u64) -> Result<Self, SessionError> {
-        if !matches!(config.experiment.pretrain_tasks, PretrainTasks::AnyPreference(_)) {
+    pub fn new(config: &Config, robot: Robot, learner_seed: u64) -> Result<Self, SessionError> {
+        // A set robot is made for any preference whatever the config says;
+        // a network robot only if it was pre-trained so.
+        let any = matches!(config.experiment.pretrain_tasks, PretrainTasks::AnyPreference(_));
+        if !any && matches!(robot, Robot::Network(_)) {
             return Err(SessionError::InferNeedsAnyPreference);
         }
         let k = config.world.fruit_type_count();
         let seed = Stream::SessionPosterior.seed(learner_seed);
         let posterior =
             Posterior::new(config.session.infer, k, seed).map_err(|e| e.within("session.infer"))?;
-        Ok(Self { net, posterior })
+        Ok(Self { robot, posterior })
     }
 }
 
@@ -64,8 +68,8 @@ impl Rule for InferRule {
         })
     }
 
-    fn network(&self) -> &FusedMlp {
-        &self.net
+    fn robot(&self) -> RobotRef<'_> {
+        self.robot.as_ref()
     }
 
     fn belief(&self) -> Option<&Posterior> {

@@ -18,8 +18,8 @@ use crate::config::Config;
 use crate::credit::Credit;
 use crate::infer::Posterior;
 use crate::learner::{Learner, UnknownLearner};
-use crate::nn::FusedMlp;
 use crate::registry::{NameTaken, Named, Registry};
+use crate::robot::{Robot, RobotRef};
 use crate::rollout::HeldStep;
 
 /// A step that was shown, while a signal may still reach it or until its
@@ -87,8 +87,9 @@ pub trait Rule: Send {
     /// updates made.
     fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, steps: u64) -> u64;
 
-    /// The network as it is now.
-    fn network(&self) -> &FusedMlp;
+    /// The robot as it is now (a learner that fine-tunes holds a network
+    /// robot; `infer` holds either kind).
+    fn robot(&self) -> RobotRef<'_>;
 
     /// What it believes the person likes (`infer`'s posterior); none for
     /// a learner that keeps no belief.
@@ -103,12 +104,14 @@ pub trait Rule: Send {
 }
 
 /// What a rule is built from: the session's config, the pre-trained
-/// network, the learner's seed and the log format the session follows.
+/// robot, the learner's seed and the log format the session follows.
 pub struct RuleSeed<'a> {
     /// The session's config (its `[session]` settings among them).
     pub config: &'a Config,
-    /// The pre-trained network (its shape is the config's).
-    pub net: FusedMlp,
+    /// The pre-trained robot (a network robot's shape is the config's). A
+    /// learner that fine-tunes a network takes it by
+    /// [`Robot::network_for`], which refuses a set robot by name.
+    pub robot: Robot,
     /// The seed every draw of the rule comes from.
     pub learner_seed: u64,
     /// The log format the session follows (see `feedback_log::LOG_VERSION`).
@@ -159,15 +162,15 @@ pub fn entry(learner: Learner) -> Result<RuleEntry, UnknownLearner> {
 }
 
 /// The rule of `learner` for a session of `config`, from the pre-trained
-/// `net`, as log format `version` runs it.
+/// `robot`, as log format `version` runs it.
 pub fn for_learner(
     learner: Learner,
     config: &Config,
-    net: FusedMlp,
+    robot: Robot,
     learner_seed: u64,
     version: u32,
 ) -> Result<Box<dyn Rule>, SessionError> {
-    (entry(learner)?.build)(RuleSeed { config, net, learner_seed, version })
+    (entry(learner)?.build)(RuleSeed { config, robot, learner_seed, version })
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@ use super::{IsFinal, Rule, RuleEntry, ShownSteps};
 use crate::config::Config;
 use crate::credit::Credit;
 use crate::nn::FusedMlp;
+use crate::robot::RobotRef;
 use crate::rollout::HeldStep;
 use crate::session::SessionError;
 use crate::streams::Stream;
@@ -16,7 +17,8 @@ pub const ENTRY: RuleEntry = RuleEntry {
     name: "tamer",
     about: "Deep TAMER: a fresh head learns to predict the signals; the robot takes its best action",
     build: |seed| {
-        let rule = TamerRule::new(seed.config, seed.net, seed.learner_seed, seed.version)?;
+        let net = seed.robot.network_for("tamer")?;
+        let rule = TamerRule::new(seed.config, net, seed.learner_seed, seed.version)?;
         Ok(Box::new(rule))
     },
 };
@@ -61,8 +63,8 @@ impl Rule for TamerRule {
         super::let_go_final(shown, is_final, |_| 0)
     }
 
-    fn network(&self) -> &FusedMlp {
-        self.0.network()
+    fn robot(&self) -> RobotRef<'_> {
+        RobotRef::Network(self.0.network())
     }
 
     fn temperature(&self) -> f32 {
