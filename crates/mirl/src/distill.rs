@@ -344,6 +344,31 @@ fn label(
     })
 }
 
+/// A robot of `net` (fresh) that `recipe` will train from `seed` in
+/// `world` (or `config.worlds`), read through `config`'s walls view.
+pub(crate) fn untrained_robot(
+    world: &WorldConfig,
+    config: &DistillConfig,
+    net: SetNet,
+    recipe: &str,
+    seed: u64,
+    config_toml: String,
+) -> SetRobot {
+    SetRobot {
+        net,
+        view: config.view(),
+        trained_on: config
+            .worlds
+            .as_ref()
+            .map_or_else(|| TrainedOn::world(world), WorldRange::trained_on),
+        recipe: recipe.into(),
+        seed,
+        experience: 0,
+        config_toml,
+        preference: None,
+    }
+}
+
 /// Where a distilled robot learns: one world, or a new world drawn from
 /// `config.worlds` each episode.
 pub(crate) fn episode_world(
@@ -371,19 +396,8 @@ pub fn distill(
 ) -> Result<(SetRobot, Vec<RoundReport>), EnvError> {
     config.weights.check()?;
     let start = std::time::Instant::now();
-    let mut robot = SetRobot {
-        net: SetNet::new(set_shape(config), Stream::DistillNetwork.seed(seed)),
-        view: config.view(),
-        trained_on: config
-            .worlds
-            .as_ref()
-            .map_or_else(|| TrainedOn::world(world), WorldRange::trained_on),
-        recipe: "distill".into(),
-        seed,
-        experience: 0,
-        config_toml,
-        preference: None,
-    };
+    let net = SetNet::new(set_shape(config), Stream::DistillNetwork.seed(seed));
+    let mut robot = untrained_robot(world, config, net, "distill", seed, config_toml);
     let adam = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8 };
     let mut optimizer = Optimizer::new(adam, robot.net.params.len());
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::DistillEpisodes.seed(seed));

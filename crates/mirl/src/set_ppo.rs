@@ -22,12 +22,14 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::distill::{DistillConfig, episode_world, measure_told_truth, set_shape};
+use crate::distill::{
+    DistillConfig, episode_world, measure_told_truth, set_shape, untrained_robot,
+};
 use crate::field::{FieldError, at_least_one, positive, probability};
 use crate::nn::sets::{SetBatch, SetCache, SetNet};
 use crate::nn::{Optimizer, OptimizerConfig};
 use crate::policy::{sample_action, uniform_f32};
-use crate::set_robot::{SetRobot, TrainedOn, action_of, fill_context};
+use crate::set_robot::{SetRobot, action_of, fill_context};
 use crate::streams::Stream;
 use mirl_env::entities::{Entities, FRUIT_FEATURES};
 
@@ -167,6 +169,37 @@ struct Lane {
     episode_return: f64,
 }
 
+/// Every world's state now, as one batch for the network.
+#[derive(Debug, Default)]
+struct LaneStates {
+    fruits: Vec<f32>,
+    starts: Vec<usize>,
+    counts: Vec<usize>,
+    contexts: Vec<f32>,
+}
+
+impl LaneStates {
+    /// Reads each lane's state as `robot` does (`context` a buffer).
+    fn fill(&mut self, robot: &SetRobot, lanes: &mut [Lane], context: &mut Vec<f32>) {
+        self.fruits.clear();
+        self.starts.clear();
+        self.counts.clear();
+        self.contexts.clear();
+        for lane in lanes {
+            robot.view.encode(&lane.env, &lane.weights, &mut lane.entities);
+            fill_context(&lane.entities, context);
+            self.starts.push(self.fruits.len());
+            self.fruits.extend_from_slice(&lane.entities.fruits);
+            self.counts.push(lane.entities.fruit_count());
+            self.contexts.extend_from_slice(context);
+        }
+    }
+
+    fn batch(&self) -> SetBatch<'_> {
+        SetBatch { entities: &self.fruits, counts: &self.counts, contexts: &self.contexts }
+    }
+}
+
 /// Log-softmax of `logits` (stable), into `out`.
 fn log_softmax(logits: &[f32], out: &mut Vec<f32>) {
     let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -235,19 +268,8 @@ pub fn train(
     distill.weights.check()?;
     let start = std::time::Instant::now();
     let shape = set_shape(distill);
-    let mut robot = SetRobot {
-        net: SetNet::new(shape, Stream::SetPpoNetwork.seed(seed)),
-        view: distill.view(),
-        trained_on: distill
-            .worlds
-            .as_ref()
-            .map_or_else(|| TrainedOn::world(world), crate::distill::WorldRange::trained_on),
-        recipe: "ppo".into(),
-        seed,
-        experience: 0,
-        config_toml,
-        preference: None,
-    };
+    let net = SetNet::new(shape, Stream::SetPpoNetwork.seed(seed));
+    let mut robot = untrained_robot(world, distill, net, "ppo", seed, config_toml);
     let adam = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-5 };
     let mut optimizer = Optimizer::new(adam, robot.net.params.len());
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::SetPpoEpisodes.seed(seed));
@@ -260,37 +282,22 @@ pub fn train(
     let mut reports = Vec::new();
     let (mut steps, mut next_eval, mut train_seconds) = (0u64, config.eval_every, 0.0f64);
     let (mut finished_returns, mut finished) = (0.0f64, 0u64);
-    let mut batch_counts = Vec::new();
-    let mut batch_contexts = Vec::new();
-    let mut batch_fruits = Vec::new();
+    let mut states = LaneStates::default();
     while steps < config.steps {
         let training = std::time::Instant::now();
         rollout.clear();
         let mut entropy_sum = 0.0f64;
         for _ in 0..config.horizon {
             // Every world's state, one batch through the network.
-            batch_fruits.clear();
-            batch_counts.clear();
-            batch_contexts.clear();
-            for lane in &mut lanes {
-                robot.view.encode(&lane.env, &lane.weights, &mut lane.entities);
-                fill_context(&lane.entities, &mut context);
+            states.fill(&robot, &mut lanes, &mut context);
+            for (count, state) in states.counts.iter().zip(0..) {
                 rollout.starts.push(rollout.fruits.len());
-                rollout.fruits.extend_from_slice(&lane.entities.fruits);
-                rollout.counts.push(lane.entities.fruit_count());
-                rollout.contexts.extend_from_slice(&context);
-                batch_fruits.extend_from_slice(&lane.entities.fruits);
-                batch_counts.push(lane.entities.fruit_count());
-                batch_contexts.extend_from_slice(&context);
+                let at = states.starts[state];
+                rollout.fruits.extend_from_slice(&states.fruits[at..at + count * FRUIT_FEATURES]);
+                rollout.counts.push(*count);
             }
-            robot.net.forward_batch(
-                SetBatch {
-                    entities: &batch_fruits,
-                    counts: &batch_counts,
-                    contexts: &batch_contexts,
-                },
-                &mut cache,
-            );
+            rollout.contexts.extend_from_slice(&states.contexts);
+            robot.net.forward_batch(states.batch(), &mut cache);
             for (b, lane) in lanes.iter_mut().enumerate() {
                 let outputs = cache.outputs(b);
                 let (scores, value) = outputs.split_at(outputs.len() - 1);
@@ -314,20 +321,8 @@ pub fn train(
         }
         steps += (config.horizon * config.envs) as u64;
         // The values of the states the worlds are left in.
-        batch_fruits.clear();
-        batch_counts.clear();
-        batch_contexts.clear();
-        for lane in &mut lanes {
-            robot.view.encode(&lane.env, &lane.weights, &mut lane.entities);
-            fill_context(&lane.entities, &mut context);
-            batch_fruits.extend_from_slice(&lane.entities.fruits);
-            batch_counts.push(lane.entities.fruit_count());
-            batch_contexts.extend_from_slice(&context);
-        }
-        robot.net.forward_batch(
-            SetBatch { entities: &batch_fruits, counts: &batch_counts, contexts: &batch_contexts },
-            &mut cache,
-        );
+        states.fill(&robot, &mut lanes, &mut context);
+        robot.net.forward_batch(states.batch(), &mut cache);
         let last: Vec<f32> =
             (0..lanes.len()).map(|b| *cache.outputs(b).last().unwrap_or(&0.0)).collect();
         let (advantages, returns) = gae(
