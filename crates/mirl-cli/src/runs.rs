@@ -238,7 +238,7 @@ pub struct EvalArgs {
 impl EvalArgs {
     pub fn run(&self) -> Result<()> {
         let weights = self.weights.as_deref().map(parse_weights).transpose()?;
-        if checkpoint::format_of(&self.model)? == mirl::set_robot::FORMAT_NAME {
+        if checkpoint::is_set_robot(&self.model)? {
             anyhow::ensure!(
                 self.tasks == "personalisation" || self.tasks == "held-out",
                 "--tasks {}: a set robot is measured on held-out profiles (or --weights)",
@@ -771,7 +771,7 @@ pub fn config_for(model: &Path, config: Option<&Path>) -> Result<Config> {
 /// The learner a session of the robot at `model` runs unless told: `infer`
 /// for a set robot (nothing else teaches one), else the config's default.
 pub fn default_learner(model: &Path, config: &Config) -> Result<mirl::Learner> {
-    if checkpoint::format_of(model)? == mirl::set_robot::FORMAT_NAME {
+    if checkpoint::is_set_robot(model)? {
         return Ok(mirl::Learner::INFER);
     }
     Ok(config.default_learner())

@@ -307,6 +307,12 @@ pub fn format_of(path: &Path) -> Result<String, CheckpointError> {
     Ok(meta_field(path, &info, "format")?.to_string())
 }
 
+/// Whether the file at `path` is a set robot's (`mirl-set-robot`), not a
+/// network robot's: what every reader of either kind asks first.
+pub fn is_set_robot(path: &Path) -> Result<bool, CheckpointError> {
+    Ok(format_of(path)? == SET_ROBOT_FORMAT)
+}
+
 /// The metadata of a safetensors file's `bytes` (read from `path`).
 fn metadata(path: &Path, bytes: &[u8]) -> Result<HashMap<String, String>, CheckpointError> {
     let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| corrupt(path, e))?;

@@ -371,15 +371,32 @@ pub(crate) fn untrained_robot(
 
 /// Where a distilled robot learns: one world, or a new world drawn from
 /// `config.worlds` each episode.
-pub(crate) fn episode_world(
-    world: &WorldConfig,
-    config: &DistillConfig,
-    rng: &mut Pcg64Mcg,
-) -> WorldConfig {
+fn episode_world(world: &WorldConfig, config: &DistillConfig, rng: &mut Pcg64Mcg) -> WorldConfig {
     match &config.worlds {
         None => world.clone(),
         Some(range) => range.draw(world, rng),
     }
+}
+
+/// A training episode of a robot for any preference (distillation's and
+/// PPO's): its world ([`episode_world`]), a preference with each weight
+/// uniform in `config.weights` (the rewards, and what the robot is told),
+/// and its layout, all drawn from `rng` in that order; reset, with its
+/// observation buffer. `name` names the task.
+pub(crate) fn any_preference_episode(
+    world: &WorldConfig,
+    config: &DistillConfig,
+    name: &str,
+    rng: &mut Pcg64Mcg,
+) -> Result<(FruitWorld, Vec<f32>, Vec<f32>), EnvError> {
+    let here = episode_world(world, config, rng);
+    let k = here.fruit_type_count();
+    let (low, high) = (config.weights.low, config.weights.high);
+    let w: Vec<f32> = (0..k).map(|_| low + (high - low) * rng.random::<f32>()).collect();
+    let mut env = FruitWorld::new(&here, &Task::new(name, w.clone(), w.clone(), k)?)?;
+    let mut obs = vec![0.0; env.observation_len()];
+    env.reset(Some(rng.random()), &mut obs)?;
+    Ok((env, obs, w))
 }
 
 /// Distils a robot for any preference in `world` (or in the worlds of
@@ -413,17 +430,7 @@ pub fn distill(
         let mut collected = 0;
         let labelling = std::time::Instant::now();
         while collected < config.states_per_round {
-            let here = episode_world(world, config, &mut rng);
-            let k = here.fruit_type_count();
-            let w: Vec<f32> = (0..k)
-                .map(|_| {
-                    config.weights.low
-                        + (config.weights.high - config.weights.low) * rng.random::<f32>()
-                })
-                .collect();
-            let mut env = FruitWorld::new(&here, &Task::new("distill", w.clone(), w.clone(), k)?)?;
-            let mut obs = vec![0.0; env.observation_len()];
-            env.reset(Some(rng.random()), &mut obs)?;
+            let (mut env, mut obs, w) = any_preference_episode(world, config, "distill", &mut rng)?;
             loop {
                 robot.view.encode(&env, &w, &mut entities);
                 fill_context(&entities, &mut context);

@@ -11,7 +11,7 @@
 
 use std::path::Path;
 
-use mirl_env::{FruitWorld, WorldConfig};
+use mirl_env::FruitWorld;
 use rand::Rng;
 
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta};
@@ -84,7 +84,7 @@ impl Robot {
         shape: &MlpShape,
         optimizer: OptimizerConfig,
     ) -> Result<LoadedRobot, CheckpointError> {
-        if checkpoint::format_of(path)? == checkpoint::SET_ROBOT_FORMAT {
+        if checkpoint::is_set_robot(path)? {
             let robot = SetRobot::load(path)?;
             return Ok(LoadedRobot { robot: Robot::Set(Box::new(robot)), meta: None });
         }
@@ -113,26 +113,10 @@ impl Robot {
         }
     }
 
-    /// The set robot, for a set robot.
-    pub fn set_robot(&self) -> Option<&SetRobot> {
-        match self {
-            Robot::Set(robot) => Some(robot),
-            Robot::Network(_) => None,
-        }
-    }
-
-    /// "a network robot" or "a set robot", for messages.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            Robot::Network(_) => "a network robot",
-            Robot::Set(_) => "a set robot",
-        }
-    }
-
     /// The config a robot's file at `path` stores (the one it was made
     /// from, or a personalised robot's session's), as TOML, of either kind.
     pub fn stored_config_toml(path: &Path) -> Result<String, CheckpointError> {
-        if checkpoint::format_of(path)? == checkpoint::SET_ROBOT_FORMAT {
+        if checkpoint::is_set_robot(path)? {
             return Ok(SetRobot::load(path)?.config_toml);
         }
         Ok(checkpoint::read(path)?.0.config_toml)
@@ -142,16 +126,6 @@ impl Robot {
     /// `learner` (which fine-tunes a network) cannot teach it.
     pub fn network_for(self, learner: &str) -> Result<FusedMlp, NeedsNetwork> {
         self.into_network().ok_or_else(|| NeedsNetwork { learner: learner.to_string() })
-    }
-
-    /// What of `world` lies outside what the robot was trained on (a set
-    /// robot's file says; a network robot's sizes were checked on load, so
-    /// none).
-    pub fn outside(&self, world: &WorldConfig) -> Vec<String> {
-        match self {
-            Robot::Network(_) => Vec::new(),
-            Robot::Set(robot) => robot.trained_on.outside(world),
-        }
     }
 }
 

@@ -17,13 +17,13 @@
 //! The robot chooses a fruit to go for (or none), as a distilled one does,
 //! and the policy is the softmax over those scores.
 
-use mirl_env::{Env, EnvError, FruitWorld, Task, WorldConfig};
+use mirl_env::{Env, EnvError, FruitWorld, WorldConfig};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
 use crate::distill::{
-    DistillConfig, episode_world, measure_told_truth, set_shape, untrained_robot,
+    DistillConfig, any_preference_episode, measure_told_truth, set_shape, untrained_robot,
 };
 use crate::field::{FieldError, at_least_one, positive, probability};
 use crate::nn::sets::{SetBatch, SetCache, SetNet};
@@ -239,18 +239,9 @@ pub fn gae(
     (advantages, returns)
 }
 
-/// Draws a preference for an episode in `world` (each weight uniform in `d.weights`).
-fn draw_weights(k: usize, d: &DistillConfig, rng: &mut Pcg64Mcg) -> Vec<f32> {
-    (0..k).map(|_| d.weights.low + (d.weights.high - d.weights.low) * rng.random::<f32>()).collect()
-}
-
+/// A lane on a fresh episode ([`any_preference_episode`]).
 fn new_lane(world: &WorldConfig, d: &DistillConfig, rng: &mut Pcg64Mcg) -> Result<Lane, EnvError> {
-    let here = episode_world(world, d, rng);
-    let k = here.fruit_type_count();
-    let weights = draw_weights(k, d, rng);
-    let mut env = FruitWorld::new(&here, &Task::new("ppo", weights.clone(), weights.clone(), k)?)?;
-    let mut obs = vec![0.0; env.observation_len()];
-    env.reset(Some(rng.random()), &mut obs)?;
+    let (env, obs, weights) = any_preference_episode(world, d, "ppo", rng)?;
     Ok(Lane { env, obs, weights, entities: Entities::default(), episode_return: 0.0 })
 }
 
@@ -290,12 +281,10 @@ pub fn train(
         for _ in 0..config.horizon {
             // Every world's state, one batch through the network.
             states.fill(&robot, &mut lanes, &mut context);
-            for (count, state) in states.counts.iter().zip(0..) {
-                rollout.starts.push(rollout.fruits.len());
-                let at = states.starts[state];
-                rollout.fruits.extend_from_slice(&states.fruits[at..at + count * FRUIT_FEATURES]);
-                rollout.counts.push(*count);
-            }
+            let base = rollout.fruits.len();
+            rollout.starts.extend(states.starts.iter().map(|at| base + at));
+            rollout.fruits.extend_from_slice(&states.fruits);
+            rollout.counts.extend_from_slice(&states.counts);
             rollout.contexts.extend_from_slice(&states.contexts);
             robot.net.forward_batch(states.batch(), &mut cache);
             for (b, lane) in lanes.iter_mut().enumerate() {

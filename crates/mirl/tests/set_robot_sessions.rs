@@ -94,7 +94,8 @@ fn either_kind_of_robot_file_loads_as_a_robot() {
     assert_eq!(Robot::stored_config_toml(&model).unwrap(), config.to_toml());
     // Outside its world it says what differs.
     let big = WorldConfig { width: 9, ..config.world.clone() };
-    assert_eq!(loaded.robot.outside(&big), vec!["width 9 (trained on 5 to 5)".to_string()]);
+    let Robot::Set(set) = &loaded.robot else { unreachable!("loaded as a set robot above") };
+    assert_eq!(set.trained_on.outside(&big), vec!["width 9 (trained on 5 to 5)".to_string()]);
     std::fs::remove_dir_all(dir).ok();
 }
 

@@ -433,6 +433,16 @@ struct SeedRobot {
     sha256: String,
 }
 
+impl SeedRobot {
+    /// Seed `seed`'s `robot`, pre-trained on `steps` (env steps or labelled
+    /// states) in `seconds` (0: an earlier run's), its file's hash `sha256`;
+    /// its record names its kind.
+    fn new(robot: Robot, seed: u64, steps: u64, seconds: f64, sha256: String) -> Self {
+        let kind = robot_kind(&robot).into();
+        Self { robot, pretraining: Pretraining { seed, steps, seconds, robot: kind }, sha256 }
+    }
+}
+
 /// Each seed's robot: pre-trained here, or read from `pretrained/seed-<s>/`
 /// (a network robot or a set robot, by what its file says).
 fn robots(
@@ -483,9 +493,7 @@ fn robots_of(
                     }
                     (Robot::Network(_), None) => 0,
                 };
-                let robot = robot_kind(&loaded.robot).into();
-                let pretraining = Pretraining { seed, steps, seconds: 0.0, robot };
-                Ok(SeedRobot { robot: loaded.robot, pretraining, sha256 })
+                Ok(SeedRobot::new(loaded.robot, seed, steps, 0.0, sha256))
             })
             .collect();
     }
@@ -506,8 +514,7 @@ fn robots_of(
             let sha256 = sha256(&model)?;
             progress.seed_finished(seed);
             let steps = robot.experience;
-            let pretraining = Pretraining { seed, steps, seconds, robot: "set".into() };
-            Ok(SeedRobot { robot: robot.into(), pretraining, sha256 })
+            Ok(SeedRobot::new(robot.into(), seed, steps, seconds, sha256))
         });
     }
     if config.experiment.pretrain_tasks == PretrainTasks::OneHot {
@@ -528,9 +535,7 @@ fn robots_of(
         write_phase(&folder, config, &net, &log, seed, Phase::Pretrain)?;
         let sha256 = sha256(&folder.join("pretrain.safetensors"))?;
         progress.seed_finished(seed);
-        let pretraining =
-            Pretraining { seed, steps: log.env_steps, seconds, robot: network_kind() };
-        Ok(SeedRobot { robot: net.into(), pretraining, sha256 })
+        Ok(SeedRobot::new(net.into(), seed, log.env_steps, seconds, sha256))
     })
 }
 
