@@ -179,10 +179,21 @@ pub struct PretrainArgs {
     /// planner; `ppo`: the same set robot by PPO from reward alone.
     #[arg(long, value_enum, default_value = "a2c")]
     pub recipe: Recipe,
+    /// With `--recipe ppo`: start from this set robot (RL after
+    /// distillation) instead of an untrained network; `[set_ppo]`'s
+    /// `value_warmup` steps train its value alone first.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
 }
 
 impl PretrainArgs {
     pub fn run(&self) -> Result<()> {
+        if self.init.is_some() && self.recipe != Recipe::Ppo {
+            anyhow::bail!(
+                "--init starts PPO from a set robot: use it with --recipe ppo (distillation \
+                 and A2C start from an untrained network)"
+            );
+        }
         match self.recipe {
             Recipe::A2c => self.phase.run(Phase::Pretrain, None),
             Recipe::Distill => crate::set_robot::pretrain(
@@ -195,6 +206,7 @@ impl PretrainArgs {
                 &self.phase.config.load()?,
                 self.phase.seed,
                 &self.phase.out,
+                self.init.as_deref(),
                 self.phase.quiet,
             ),
         }

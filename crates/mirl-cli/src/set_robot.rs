@@ -89,9 +89,22 @@ pub fn pretrain(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<(
 /// `mirl pretrain --recipe ppo`: trains a set robot by PPO from reward
 /// alone (`[set_ppo]`, the network `[distill]`'s), and writes
 /// `<out>/pretrain.safetensors` and `<out>/pretrain-ppo.csv` (each
-/// measurement: steps, seconds, % of the oracle told the truth).
-pub fn pretrain_ppo(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<()> {
+/// measurement: steps, seconds, % of the oracle told the truth); from the
+/// set robot `init` where given (RL after distillation).
+pub fn pretrain_ppo(
+    config: &Config,
+    seed: u64,
+    out: &Path,
+    init: Option<&Path>,
+    quiet: bool,
+) -> Result<()> {
     let p = &config.set_ppo;
+    let init = match init {
+        None => None,
+        Some(path) => Some(SetRobot::load(path).with_context(|| {
+            format!("--init {} is not a set robot PPO can start from", path.display())
+        })?),
+    };
     let bar = ProgressBar::new(p.steps);
     if quiet {
         bar.set_draw_target(ProgressDrawTarget::hidden());
@@ -104,13 +117,21 @@ pub fn pretrain_ppo(config: &Config, seed: u64, out: &Path, quiet: bool) -> Resu
         .progress_chars("=> "),
     );
     let say = |line: String| bar.suspend(|| println!("{line}"));
+    let from = match &init {
+        None => "an untrained network".to_string(),
+        Some(robot) => format!(
+            "the {} robot of seed {} ({} steps training its value alone first)",
+            robot.recipe, robot.seed, p.value_warmup
+        ),
+    };
     say(format!(
-        "PPO from reward alone into a set robot for any preference: {} steps, {} worlds x {} \
-         steps a rollout",
+        "PPO from reward alone into a set robot for any preference, from {from}: {} steps, {} \
+         worlds x {} steps a rollout",
         p.steps, p.envs, p.horizon
     ));
+    let toml = config.to_toml();
     let (robot, reports) =
-        mirl::set_ppo::train(&config.world, &config.distill, p, seed, config.to_toml(), |r| {
+        mirl::set_ppo::train(&config.world, &config.distill, p, seed, toml, init, |r| {
             let told = r.told_truth.map_or(String::new(), |t| format!(", {t:.1} % of the oracle"));
             bar.set_position(r.steps);
             bar.set_message(
@@ -178,7 +199,7 @@ pub fn eval(model: &Path, options: &SetEval<'_>) -> Result<()> {
     anyhow::ensure!(options.profiles > 0, "--profiles must be at least 1");
     let episodes = options.episodes.unwrap_or(20);
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
-    let learned_from = if robot.recipe == "ppo" { "env steps" } else { "labelled states" };
+    let learned_from = if robot.recipe.ends_with("ppo") { "env steps" } else { "labelled states" };
     println!(
         "set robot {} ({}, seed {}, {} {learned_from})",
         model.display(),

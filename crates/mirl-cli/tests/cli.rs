@@ -683,6 +683,86 @@ fn eval_scores_a_personalised_robot_by_what_it_was_taught_or_by_weights() {
 }
 
 #[test]
+fn ppo_from_a_robot_is_asked_of_ppo_alone_and_of_a_set_robot() {
+    let wrong = mirl(&["pretrain", "--recipe", "distill", "--init", "robot.safetensors"]);
+    assert!(!wrong.status.success());
+    assert!(text(&wrong.stderr).contains("use it with --recipe ppo"), "{}", text(&wrong.stderr));
+    let missing = mirl(&["pretrain", "--recipe", "ppo", "--init", "nowhere.safetensors"]);
+    assert!(!missing.status.success());
+    let err = text(&missing.stderr);
+    assert!(err.contains("--init nowhere.safetensors is not a set robot"), "{err}");
+}
+
+#[test]
+fn eval_tells_a_personalised_set_robot_what_it_was_taught_and_scores_it() {
+    // A set robot distilled by the CLI, taught "only apples" in a session
+    // of infer; `mirl eval` of its personalised file tells it the inferred
+    // preference and scores it under --weights (or the config's task).
+    use mirl::session::{LiveSession, SessionOptions, Shown};
+    let out = scratch("eval-set-taught");
+    let config_path = "configs/personalise-set-smoke.toml";
+    let pre = mirl(&[
+        "pretrain",
+        "--recipe",
+        "distill",
+        "--config",
+        config_path,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(pre.status.success(), "{}", text(&pre.stderr));
+    let model = out.join("pretrain.safetensors");
+    let checkpoint = out.join("personalised.safetensors");
+    let mut session = LiveSession::start(SessionOptions {
+        config: mirl::Config::load(&repo().join(config_path)).unwrap(),
+        learner: mirl::Learner::INFER,
+        model_path: model.clone(),
+        log_path: out.join("feedback.jsonl"),
+        checkpoint_path: checkpoint.clone(),
+        env_seed: 1,
+        learner_seed: 2,
+        learner_delay: std::time::Duration::ZERO,
+        lockstep: true,
+    })
+    .unwrap();
+    let mut t = 0.0;
+    for _ in 0..600 {
+        t += 0.25;
+        if let Shown::Step { picked: Some(kind), .. } = session.advance(t).unwrap() {
+            session.signal(if kind == 1 { 1.0 } else { -1.0 }, t + 0.4).unwrap();
+        }
+    }
+    let finished = session.finish(t + 0.5).unwrap();
+    let (mean, _) = finished.belief.unwrap();
+    assert!(mean[1] > 0.0 && mean[0] < 0.0 && mean[2] < 0.0, "{mean:?}");
+    let file = checkpoint.to_str().unwrap();
+    let apples = mirl(&["eval", "--model", file, "--episodes", "16", "--weights", "-1,1,-1"]);
+    let stdout = text(&apples.stdout);
+    assert!(apples.status.success(), "{}", text(&apples.stderr));
+    assert!(stdout.contains("told the preference it was taught"), "{stdout}");
+    assert!(stdout.contains("scored under your --weights [-1.0, 1.0, -1.0]"), "{stdout}");
+    // Taught apples, it earns most of what the oracle earns for apples.
+    let share: f64 = stdout
+        .split(" % of the oracle's return")
+        .next()
+        .and_then(|before| before.split_whitespace().last())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no share in {stdout}"));
+    assert!(share > 80.0, "{stdout}");
+    // Without --weights, the config's task scores it.
+    let task = mirl(&["eval", "--model", file, "--episodes", "16"]);
+    assert!(
+        text(&task.stdout).contains("the config's personalisation task"),
+        "{}",
+        text(&task.stdout)
+    );
+    let wrong = mirl(&["eval", "--model", file, "--weights", "1,2"]);
+    assert!(!wrong.status.success() && text(&wrong.stderr).contains("has 2 weights"));
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
 fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
     let out = scratch("replay");
     let (log, model, _) = scripted_session(&out, "configs/smoke.toml", mirl::Learner::A2C, 0, 300);

@@ -20,6 +20,17 @@ use crate::world::FruitWorld;
 /// its weight under the told preference, and whether the robot is on it.
 pub const FRUIT_FEATURES: usize = 6;
 
+/// Numbers per fruit that [`EntityView::neighbours`] adds: what the other
+/// fruits near it are worth (each liked fruit's told weight, halved every
+/// [`NEIGHBOUR_HALF_LIVES`] cells it lies from this one, summed). A fruit
+/// in a cluster of liked ones is worth going for first, which a sum over
+/// the entities cannot tell from each fruit alone.
+pub const NEIGHBOUR_FEATURES: usize = 2;
+
+/// The distances (cells, by rows and columns) over which a neighbour's
+/// worth halves, one per neighbour feature: close by, and the region.
+pub const NEIGHBOUR_HALF_LIVES: [f32; NEIGHBOUR_FEATURES] = [2.0, 6.0];
+
 /// Numbers about the episode: the share of its steps left, the share of
 /// the basket's room left (1 without a basket), and the fruits left over
 /// the fruits it began with.
@@ -31,20 +42,25 @@ pub struct EntityView {
     /// The walls view reaches this many cells each way from the robot
     /// (`(2r + 1)^2` cells: 1 for a wall or past the border, else 0).
     pub wall_radius: u32,
+    /// Each fruit also reads what the liked fruits near it are worth
+    /// ([`NEIGHBOUR_FEATURES`] more numbers a fruit).
+    pub neighbours: bool,
 }
 
 impl Default for EntityView {
     fn default() -> Self {
-        Self { wall_radius: 2 }
+        Self { wall_radius: 2, neighbours: false }
     }
 }
 
 /// One state as entities.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Entities {
-    /// [`FRUIT_FEATURES`] numbers per fruit left, fruit after fruit (in the
-    /// world's order).
+    /// [`EntityView::fruit_features`] numbers per fruit left, fruit after
+    /// fruit (in the world's order).
     pub fruits: Vec<f32>,
+    /// Numbers per fruit in `fruits`.
+    pub per_fruit: usize,
     /// The walls around the robot, row by row from the top left.
     pub walls: Vec<f32>,
     /// [`EPISODE_FEATURES`] numbers.
@@ -59,11 +75,16 @@ pub struct Entities {
 impl Entities {
     /// The fruits left (entities).
     pub fn fruit_count(&self) -> usize {
-        self.fruits.len() / FRUIT_FEATURES
+        self.fruits.len() / self.per_fruit.max(1)
     }
 }
 
 impl EntityView {
+    /// Numbers per fruit.
+    pub fn fruit_features(&self) -> usize {
+        FRUIT_FEATURES + if self.neighbours { NEIGHBOUR_FEATURES } else { 0 }
+    }
+
     /// Cells in the walls view.
     pub fn wall_cells(&self) -> usize {
         let side = 2 * self.wall_radius as usize + 1;
@@ -83,7 +104,17 @@ impl EntityView {
         let moves = Moves::new(world);
         out.fruits.clear();
         out.moves.clear();
+        out.per_fruit = self.fruit_features();
         out.idle = moves.idle().index();
+        // A neighbour's share of its worth at each distance, once a state.
+        let reach = config.width + config.height;
+        let halving: Vec<[f32; NEIGHBOUR_FEATURES]> = if self.neighbours {
+            (0..=reach)
+                .map(|d| NEIGHBOUR_HALF_LIVES.map(|half| (-(d as f32) / half).exp2()))
+                .collect()
+        } else {
+            Vec::new()
+        };
         for (cell, kind) in world.fruits() {
             out.moves.push(moves.toward_cell(cell).index());
             let path = moves.path_to(cell);
@@ -96,6 +127,21 @@ impl EntityView {
                 told.get(kind).copied().unwrap_or(0.0),
                 f32::from(u8::from(cell == agent)),
             ]);
+            if self.neighbours {
+                let mut near = [0.0f32; NEIGHBOUR_FEATURES];
+                for (other, other_kind) in world.fruits() {
+                    let worth = told.get(other_kind).copied().unwrap_or(0.0);
+                    if other == cell || worth <= 0.0 {
+                        continue;
+                    }
+                    let d = (cell.0.abs_diff(other.0) + cell.1.abs_diff(other.1)) as usize;
+                    let share = halving[d.min(reach)];
+                    for (sum, part) in near.iter_mut().zip(share) {
+                        *sum += worth * part;
+                    }
+                }
+                out.fruits.extend_from_slice(&near);
+            }
         }
         out.walls.clear();
         let r = i64::from(self.wall_radius);
@@ -157,7 +203,11 @@ mod tests {
         };
         let world = world(&config, &layout);
         let mut out = Entities::default();
-        EntityView { wall_radius: 1 }.encode(&world, &[0.6, 0.3, -0.2], &mut out);
+        EntityView { wall_radius: 1, neighbours: false }.encode(
+            &world,
+            &[0.6, 0.3, -0.2],
+            &mut out,
+        );
         assert_eq!(out.fruit_count(), 3);
         let fruit = |i: usize| &out.fruits[i * FRUIT_FEATURES..(i + 1) * FRUIT_FEATURES];
         // The strawberry: +4 columns (over 5), 12 steps away (over 10), not
@@ -182,12 +232,71 @@ mod tests {
             fruits: vec![(Cell(3, 0), 0), (Cell(4, 1), 1), (Cell(0, 0), 2)],
         };
         let world = super::tests::world(&config, &layout);
-        EntityView { wall_radius: 1 }.encode(&world, &[0.6, 0.3, -0.2], &mut out);
+        EntityView { wall_radius: 1, neighbours: false }.encode(
+            &world,
+            &[0.6, 0.3, -0.2],
+            &mut out,
+        );
         // The strawberry under the robot: pick; the apple at (4, 1): down
         // first; the blueberry at (0, 0), round the wall's foot: down.
         assert_eq!(out.moves, [pick, down, down]);
         // Doing nothing on a fruit: a step up into the border.
         assert_eq!(out.idle, Action::Up.index());
+    }
+
+    #[test]
+    fn neighbour_features_by_hand() {
+        // The first state above, each fruit also reading its liked
+        // neighbours: strawberry (4, 0) 0.6, apple (1, 1) 0.3, blueberry
+        // (0, 4) -0.2 (disliked: no one's neighbour). Distances by rows and
+        // columns: strawberry-apple 4, strawberry-blueberry 8, apple-blueberry 4.
+        let config = WorldConfig {
+            width: 5,
+            height: 5,
+            fruits_per_type: 1,
+            max_steps: 10,
+            ..WorldConfig::default()
+        };
+        let layout = Layout {
+            agent: Cell(0, 0),
+            fruits: vec![(Cell(4, 0), 0), (Cell(1, 1), 1), (Cell(0, 4), 2)],
+        };
+        let world = world(&config, &layout);
+        let view = EntityView { wall_radius: 1, neighbours: true };
+        assert_eq!(view.fruit_features(), FRUIT_FEATURES + NEIGHBOUR_FEATURES);
+        let mut out = Entities::default();
+        view.encode(&world, &[0.6, 0.3, -0.2], &mut out);
+        assert_eq!(out.fruit_count(), 3);
+        let near = |i: usize| {
+            let at = i * view.fruit_features() + FRUIT_FEATURES;
+            [out.fruits[at], out.fruits[at + 1]]
+        };
+        // Half-lives 2 and 6 cells: 2^(-4/2) = 0.25, 2^(-4/6) = 0.629961,
+        // 2^(-8/2) = 0.0625, 2^(-8/6) = 0.396850.
+        let expected = [
+            [0.3 * 0.25, 0.3 * 0.629961],
+            [0.6 * 0.25, 0.6 * 0.629961],
+            [0.6 * 0.0625 + 0.3 * 0.25, 0.6 * 0.396850 + 0.3 * 0.629961],
+        ];
+        for (i, want) in expected.iter().enumerate() {
+            for (got, want) in near(i).iter().zip(want) {
+                assert!((got - want).abs() < 1e-5, "fruit {i}: {got} against {want}");
+            }
+        }
+        // The first six numbers are those without neighbours.
+        let mut plain = Entities::default();
+        EntityView { wall_radius: 1, neighbours: false }.encode(
+            &world,
+            &[0.6, 0.3, -0.2],
+            &mut plain,
+        );
+        for i in 0..3 {
+            let at = i * view.fruit_features();
+            assert_eq!(
+                &out.fruits[at..at + FRUIT_FEATURES],
+                &plain.fruits[i * FRUIT_FEATURES..(i + 1) * FRUIT_FEATURES]
+            );
+        }
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! visit the states the robot's own mistakes lead to, which is what makes
 //! DAgger's robot recover from them.
 
-use mirl_env::entities::{EPISODE_FEATURES, Entities, EntityView, FRUIT_FEATURES};
+use mirl_env::entities::{EPISODE_FEATURES, Entities, EntityView};
 use mirl_env::planner::{Planner, next_action, next_target};
 use mirl_env::{Env, EnvError, FruitWorld, Task, WeightRange, WorldConfig};
 use rand::{RngExt, SeedableRng};
@@ -69,6 +69,15 @@ pub struct DistillConfig {
     pub max_pool: bool,
     /// The walls view reaches this many cells each way from the robot.
     pub wall_radius: u32,
+    /// Each fruit also reads what the liked fruits near it are worth
+    /// ([`mirl_env::entities::NEIGHBOUR_FEATURES`] more numbers a fruit):
+    /// the clusters that an order of picks, not one fruit, is worth. Side
+    /// by side (8 rounds, `mirl eval`, 50 profiles, pooled): the large
+    /// world's seeds 0-4 97.8, 97.9, 98.0, 97.8, 98.2 % against 97.4,
+    /// 97.5, 96.8, 97.6, 97.3 without; the paper's seeds 0-2 99.9, 100.0,
+    /// 99.6 against 99.6, 97.8, 99.1; past the oracle's reach 98.1 % of
+    /// the better heuristic against 96.0. So it is the default.
+    pub neighbours: bool,
     /// The beam's width where the oracle cannot plan.
     pub beam_width: usize,
     /// Held-out profiles `mirl pretrain` measures the robot on after each
@@ -218,6 +227,7 @@ impl Default for DistillConfig {
             psi: vec![64],
             max_pool: false,
             wall_radius: EntityView::default().wall_radius,
+            neighbours: true,
             beam_width: 64,
             eval_profiles: 20,
             eval_episodes: 10,
@@ -271,7 +281,7 @@ impl DistillConfig {
 
     /// The walls view.
     pub fn view(&self) -> EntityView {
-        EntityView { wall_radius: self.wall_radius }
+        EntityView { wall_radius: self.wall_radius, neighbours: self.neighbours }
     }
 }
 
@@ -315,7 +325,7 @@ pub struct RoundReport {
 /// then the episode's numbers).
 pub(crate) fn set_shape(config: &DistillConfig) -> SetShape {
     SetShape {
-        entity: FRUIT_FEATURES,
+        entity: config.view().fruit_features(),
         context: config.view().wall_cells() + EPISODE_FEATURES,
         phi: config.phi.clone(),
         rho: config.rho.clone(),
@@ -458,8 +468,9 @@ pub fn distill(
         let (loss, agreement) = train(&mut robot.net, &mut optimizer, &data, config, &mut rng);
         let train_seconds = training.elapsed().as_secs_f64();
         let epochs = config.epochs.max(1) as u64;
+        let per_fruit = robot.net.shape().entity;
         let per_pass: u64 =
-            data.iter().map(|s| robot.net.training_flops(s.fruits.len() / FRUIT_FEATURES)).sum();
+            data.iter().map(|s| robot.net.training_flops(s.fruits.len() / per_fruit)).sum();
         let told_truth = if config.eval_profiles == 0 {
             None
         } else {
@@ -520,7 +531,7 @@ fn train(
             for &i in batch {
                 let s = &data[i];
                 entities.extend_from_slice(&s.fruits);
-                counts.push(s.fruits.len() / FRUIT_FEATURES);
+                counts.push(s.fruits.len() / net.shape().entity);
                 contexts.extend_from_slice(&s.context);
             }
             net.forward_batch(
@@ -858,10 +869,44 @@ mod tests {
         let err = SetRobot::load(&path).unwrap_err().to_string();
         assert!(err.contains("1 to 4096 a layer"), "{err}");
         // Another walls view than its network's is refused.
-        let other = SetRobot { view: EntityView { wall_radius: 1 }, ..robot };
+        let other = SetRobot { view: EntityView { wall_radius: 1, ..robot.view }, ..robot };
         other.save(&path).unwrap();
         let err = SetRobot::load(&path).unwrap_err().to_string();
         assert!(err.contains("the context's numbers"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_robot_reading_neighbours_learns_keeps_them_in_its_file_and_repeats() {
+        let (world, config) = small();
+        let config = DistillConfig { neighbours: true, ..config };
+        let (robot, reports) = distill(&world, &config, 1, String::new(), |_| {}).unwrap();
+        assert_eq!(robot.net.shape().entity, robot.view.fruit_features());
+        assert!(robot.view.neighbours);
+        assert!(reports[2].agreement > 0.6, "{reports:?}");
+        let (again, _) = distill(&world, &config, 1, String::new(), |_| {}).unwrap();
+        assert_eq!(again.net.params, robot.net.params);
+        let dir = std::env::temp_dir().join(format!("mirl-set-neighbours-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("robot.safetensors");
+        robot.save(&path).unwrap();
+        let back = SetRobot::load(&path).unwrap();
+        assert_eq!((back.view, back.net.params.clone()), (robot.view, robot.net.params.clone()));
+        // A file that says it reads plain fruits, of a network that reads
+        // neighbours, is refused by name.
+        let plain = SetRobot { view: EntityView { neighbours: false, ..robot.view }, ..robot };
+        plain.save(&path).unwrap();
+        let err = SetRobot::load(&path).unwrap_err().to_string();
+        assert!(err.contains("the numbers per fruit"), "{err}");
+        // A robot without neighbours writes no key for them: its file is
+        // what builds before them wrote, and read.
+        let config =
+            DistillConfig { neighbours: false, rounds: 1, states_per_round: 200, ..config };
+        let (plain, _) = distill(&world, &config, 1, String::new(), |_| {}).unwrap();
+        plain.save(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert!(!bytes.windows(10).any(|w| w == b"neighbours"));
+        assert!(!SetRobot::load(&path).unwrap().view.neighbours);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -31,7 +31,7 @@ use crate::nn::{Optimizer, OptimizerConfig};
 use crate::policy::{sample_action, uniform_f32};
 use crate::set_robot::{SetRobot, action_of, fill_context};
 use crate::streams::Stream;
-use mirl_env::entities::{Entities, FRUIT_FEATURES};
+use mirl_env::entities::Entities;
 
 /// The `[set_ppo]` section: `mirl pretrain --recipe ppo`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -64,6 +64,13 @@ pub struct SetPpoConfig {
     /// Measure the robot told the truth every this many environment steps
     /// (`[distill]`'s `eval_profiles` x `eval_episodes`; 0: at the end only).
     pub eval_every: u64,
+    /// Environment steps at the start in which only the value output's own
+    /// weights are trained (the policy, and every layer it shares with the
+    /// value, stay as they are): for a run that starts from a distilled
+    /// robot (`mirl pretrain --recipe ppo --init`), whose value the
+    /// planner's labels never taught, so that its first advantages are not
+    /// noise that undoes the policy.
+    pub value_warmup: u64,
 }
 
 impl Default for SetPpoConfig {
@@ -82,6 +89,7 @@ impl Default for SetPpoConfig {
             lr: 3e-4,
             max_grad_norm: 0.5,
             eval_every: 200_000,
+            value_warmup: 0,
         }
     }
 }
@@ -254,13 +262,25 @@ pub fn train(
     config: &SetPpoConfig,
     seed: u64,
     config_toml: String,
+    init: Option<SetRobot>,
     mut progress: impl FnMut(&PpoReport),
 ) -> Result<(SetRobot, Vec<PpoReport>), EnvError> {
     distill.weights.check()?;
     let start = std::time::Instant::now();
-    let shape = set_shape(distill);
-    let net = SetNet::new(shape, Stream::SetPpoNetwork.seed(seed));
-    let mut robot = untrained_robot(world, distill, net, "ppo", seed, config_toml);
+    let mut robot = match init {
+        // RL after distillation: the robot's own network and view, and its
+        // recipe named after both.
+        Some(from) => {
+            let recipe = format!("{}+ppo", from.recipe);
+            let mut robot = untrained_robot(world, distill, from.net, &recipe, seed, config_toml);
+            robot.view = from.view;
+            robot
+        }
+        None => {
+            let net = SetNet::new(set_shape(distill), Stream::SetPpoNetwork.seed(seed));
+            untrained_robot(world, distill, net, "ppo", seed, config_toml)
+        }
+    };
     let adam = OptimizerConfig::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-5 };
     let mut optimizer = Optimizer::new(adam, robot.net.params.len());
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::SetPpoEpisodes.seed(seed));
@@ -322,7 +342,16 @@ pub fn train(
             config.gamma,
             config.gae_lambda,
         );
-        update(&mut robot.net, &mut optimizer, &rollout, &advantages, &returns, config, &mut rng);
+        let policy_too = steps > config.value_warmup;
+        update(
+            &mut robot.net,
+            &mut optimizer,
+            &rollout,
+            (&advantages, &returns),
+            policy_too,
+            config,
+            &mut rng,
+        );
         robot.experience = steps;
         train_seconds += training.elapsed().as_secs_f64();
         let entropy = entropy_sum / rollout.choices.len().max(1) as f64;
@@ -362,16 +391,21 @@ pub fn train(
 }
 
 /// `config.epochs` passes of shuffled minibatches of PPO's loss over the
-/// rollout.
+/// rollout (the value's alone unless `policy_too`).
 fn update(
     net: &mut SetNet,
     optimizer: &mut Optimizer,
     rollout: &Rollout,
-    advantages: &[f32],
-    returns: &[f32],
+    (advantages, returns): (&[f32], &[f32]),
+    policy_too: bool,
     config: &SetPpoConfig,
     rng: &mut Pcg64Mcg,
 ) {
+    let ent_coef = if policy_too { config.ent_coef } else { 0.0 };
+    // Before the policy trains, the value output's own weights alone move
+    // (the layers it shares with the policy stay as they are).
+    let value_only: Vec<usize> = if policy_too { Vec::new() } else { net.value_params() };
+    let mut kept = Vec::new();
     let n = rollout.choices.len();
     let mut order: Vec<usize> = (0..n).collect();
     let mut grads = vec![0.0f32; net.params.len()];
@@ -380,6 +414,7 @@ fn update(
     let mut d_out = Vec::new();
     let mut logp = Vec::new();
     let context_len = net.shape().context;
+    let per_fruit = net.shape().entity;
     for _ in 0..config.epochs {
         for i in (1..n).rev() {
             order.swap(i, rng.random_range(0..=i));
@@ -390,9 +425,7 @@ fn update(
             contexts.clear();
             for &i in batch {
                 let at = rollout.starts[i];
-                fruits.extend_from_slice(
-                    &rollout.fruits[at..at + rollout.counts[i] * FRUIT_FEATURES],
-                );
+                fruits.extend_from_slice(&rollout.fruits[at..at + rollout.counts[i] * per_fruit]);
                 counts.push(rollout.counts[i]);
                 contexts
                     .extend_from_slice(&rollout.contexts[i * context_len..(i + 1) * context_len]);
@@ -420,19 +453,27 @@ fn update(
                 // unclipped term is the smaller one.
                 let active = !((adv > 0.0 && ratio > 1.0 + config.clip)
                     || (adv < 0.0 && ratio < 1.0 - config.clip));
-                let g = if active { -ratio * adv } else { 0.0 };
+                let g = if active && policy_too { -ratio * adv } else { 0.0 };
                 let entropy: f32 = -logp.iter().map(|&l| l.exp() * l).sum::<f32>();
                 for (j, &l) in logp.iter().enumerate() {
                     let p = l.exp();
                     // d(-r A)/dz = -r A (1[j = choice] - p); d(-c H)/dz = c p (log p + H).
                     let policy = g * (f32::from(u8::from(j == choice)) - p);
-                    let bonus = config.ent_coef * p * (l + entropy);
+                    let bonus = ent_coef * p * (l + entropy);
                     d_out.push((policy + bonus) * scale);
                 }
                 d_out.push(config.vf_coef * (value[0] - returns[i]) * scale);
             }
             grads.fill(0.0);
             net.backward(&cache, &d_out, &mut grads);
+            if !policy_too {
+                kept.clear();
+                kept.extend(value_only.iter().map(|&i| grads[i]));
+                grads.fill(0.0);
+                for (&i, &g) in value_only.iter().zip(&kept) {
+                    grads[i] = g;
+                }
+            }
             let norm = grads.iter().map(|g| g * g).sum::<f32>().sqrt();
             if norm > config.max_grad_norm {
                 let s = config.max_grad_norm / norm;
@@ -495,7 +536,8 @@ mod tests {
             eval_every: 20_480,
             ..SetPpoConfig::default()
         };
-        let (robot, reports) = train(&world, &distill, &config, 3, String::new(), |_| {}).unwrap();
+        let (robot, reports) =
+            train(&world, &distill, &config, 3, String::new(), None, |_| {}).unwrap();
         assert_eq!(reports.len(), 2);
         assert_eq!(robot.experience, 40_960);
         let untrained =
@@ -504,8 +546,56 @@ mod tests {
             measure_told_truth(&untrained, &world, distill.weights, 8, 5, 16, 3).unwrap().pooled;
         let after = reports[1].told_truth.unwrap();
         assert!(after > before + 15.0, "PPO {after} % against untrained {before} %");
-        let (again, _) = train(&world, &distill, &config, 3, String::new(), |_| {}).unwrap();
+        let (again, _) = train(&world, &distill, &config, 3, String::new(), None, |_| {}).unwrap();
         assert_eq!(again.net.params, robot.net.params);
+    }
+
+    #[test]
+    fn ppo_after_distillation_warms_the_value_alone_then_trains_the_policy() {
+        let world = WorldConfig {
+            width: 5,
+            height: 5,
+            fruits_per_type: 2,
+            max_steps: 20,
+            ..WorldConfig::default()
+        };
+        let distill = DistillConfig {
+            rounds: 2,
+            states_per_round: 2_000,
+            phi: vec![32, 32],
+            rho: vec![64],
+            psi: vec![32],
+            eval_profiles: 0,
+            ..DistillConfig::default()
+        };
+        let (taught, _) =
+            crate::distill::distill(&world, &distill, 5, String::new(), |_| {}).unwrap();
+        // Warm-up only: the value's own weights move, nothing else.
+        let warm = SetPpoConfig {
+            steps: 2_048,
+            envs: 16,
+            horizon: 64,
+            minibatch: 256,
+            eval_every: 0,
+            value_warmup: 2_048,
+            ..SetPpoConfig::default()
+        };
+        let (warmed, _) =
+            train(&world, &distill, &warm, 5, String::new(), Some(taught.clone()), |_| {}).unwrap();
+        assert_eq!(warmed.recipe, "distill+ppo");
+        let value = taught.net.value_params();
+        let moved: Vec<usize> = (0..taught.net.params.len())
+            .filter(|&i| taught.net.params[i] != warmed.net.params[i])
+            .collect();
+        assert!(!moved.is_empty() && moved.iter().all(|i| value.contains(i)), "{moved:?}");
+        // Past the warm-up the policy trains too (its layers move).
+        let on = SetPpoConfig { steps: 4_096, ..warm };
+        let (tuned, _) =
+            train(&world, &distill, &on, 5, String::new(), Some(taught.clone()), |_| {}).unwrap();
+        let policy_moved = (0..taught.net.params.len())
+            .any(|i| !value.contains(&i) && taught.net.params[i] != tuned.net.params[i]);
+        assert!(policy_moved);
+        assert_eq!(tuned.view, taught.view);
     }
 
     #[test]

@@ -13,7 +13,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use mirl_env::entities::{EPISODE_FEATURES, Entities, EntityView, FRUIT_FEATURES};
+use mirl_env::entities::{EPISODE_FEATURES, Entities, EntityView};
 use mirl_env::{FruitWorld, WorldConfig};
 use serde::{Deserialize, Serialize};
 
@@ -163,6 +163,9 @@ impl SetRobot {
             ("trained_on".to_string(), json(&self.trained_on)),
             ("config".to_string(), self.config_toml.clone()),
         ]);
+        if self.view.neighbours {
+            info.insert("neighbours".to_string(), "true".to_string());
+        }
         if let Some(preference) = &self.preference {
             info.insert("preference".to_string(), json(preference));
         }
@@ -196,15 +199,22 @@ impl SetRobot {
             serde_json::from_value(from_json("shape")?).map_err(|e| bad("shape", e))?;
         let trained_on: TrainedOn =
             serde_json::from_value(from_json("trained_on")?).map_err(|e| bad("trained_on", e))?;
-        let view = EntityView { wall_radius: parse_field(path, &info, "wall_radius")? };
+        let view = EntityView {
+            wall_radius: parse_field(path, &info, "wall_radius")?,
+            // Optional: files from before neighbour features have none.
+            neighbours: match info.get("neighbours") {
+                None => false,
+                Some(_) => parse_field(path, &info, "neighbours")?,
+            },
+        };
         let mismatch = |what, found: usize, expected: usize| CheckpointError::Mismatch {
             path: path.to_path_buf(),
             what,
             found: found.to_string(),
             expected: format!("{expected} (this mirl reads the world so; train it again)"),
         };
-        if shape.entity != FRUIT_FEATURES {
-            return Err(mismatch("the numbers per fruit", shape.entity, FRUIT_FEATURES));
+        if shape.entity != view.fruit_features() {
+            return Err(mismatch("the numbers per fruit", shape.entity, view.fruit_features()));
         }
         let context = view.wall_cells() + EPISODE_FEATURES;
         if shape.context != context {

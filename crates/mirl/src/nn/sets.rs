@@ -195,6 +195,14 @@ impl SetNet {
         Self { shape, phi, rho, psi, params }
     }
 
+    /// Where the value output's own weights and bias sit in
+    /// [`Self::params`] (the last column of ρ's last layer): what changes,
+    /// and nothing else, when only the value is trained on a fixed policy.
+    pub fn value_params(&self) -> Vec<usize> {
+        let Some(d) = self.rho.last() else { return Vec::new() };
+        (0..d.inp).map(|i| d.w + i * d.out + d.out - 1).chain([d.b + d.out - 1]).collect()
+    }
+
     /// Its sizes.
     pub fn shape(&self) -> &SetShape {
         &self.shape
