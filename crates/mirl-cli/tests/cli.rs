@@ -439,6 +439,56 @@ fn the_personalise_study_distils_set_robots_and_infer_personalises_them() {
 }
 
 #[test]
+fn the_personalise_study_runs_people_who_are_not_the_model() {
+    let out = scratch("people");
+    let run = mirl(&[
+        "exp",
+        "personalise",
+        "--config",
+        "configs/people-smoke.toml",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let first = only_run_folder(&out);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(first.join("personalise.json")).unwrap())
+            .unwrap();
+    let people: Vec<&str> =
+        json["rows"].as_array().unwrap().iter().filter_map(|r| r["person"].as_str()).collect();
+    for person in ["graded", "judges-moves", "positive-bias", "tiring", "varied-delay"] {
+        assert_eq!(people.iter().filter(|&&p| p == person).count(), 2, "{person}: {people:?}");
+    }
+    let md = std::fs::read_to_string(first.join("personalise.md")).unwrap();
+    assert!(md.contains("| infer, Thompson | judges-moves |"), "{md}");
+    // A person model's setting that is not one is refused by its path.
+    let bad = std::env::temp_dir().join(format!("mirl-people-bad-{}.toml", std::process::id()));
+    let config = std::fs::read_to_string(repo().join("configs/people-smoke.toml")).unwrap();
+    let custom = "{ name = \"w\", model = \"graded\", params = { temp = 1.0 }, faults = { \
+                  feedback_probability = 0.8, flip_probability = 0.05, delay = { kind = \
+                  \"fixed\", seconds = 0.5 }, step_seconds = 0.25 } }";
+    std::fs::write(
+        &bad,
+        config.replace("\"varied-delay\"]", &format!("\"varied-delay\", {custom}]")),
+    )
+    .unwrap();
+    let refused = mirl(&[
+        "exp",
+        "personalise",
+        "--config",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    let err = text(&refused.stderr);
+    assert!(err.contains("personalise.presets[5].params") && err.contains("`temp`"), "{err}");
+    std::fs::remove_file(bad).ok();
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
 fn the_personalise_study_writes_every_file_and_reuses_robots() {
     let out = scratch("personalise");
     let dir = out.to_str().unwrap();

@@ -123,6 +123,8 @@ mod tests {
 #[derive(Debug, Clone)]
 pub struct BinaryTeacher {
     approve: Vec<f64>,
+    /// The chance a disapproval it means is pressed (else it stays silent).
+    voiced_disapproval: f64,
     /// Preference rank of each type (0 = most preferred).
     rank: Vec<usize>,
     judge_moves: bool,
@@ -148,11 +150,28 @@ impl BinaryTeacher {
         }
         Self {
             approve,
+            voiced_disapproval: 1.0,
             rank,
             judge_moves: false,
             aims: Vec::new(),
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(seed),
         }
+    }
+
+    /// The same teacher approving a pick of type k with probability
+    /// `approve[k]` instead (a person whose judgement is not the paper's
+    /// rule: [`crate::person::GRADED`], [`crate::person::POSITIVE_BIAS`]).
+    pub fn approving(mut self, approve: Vec<f64>) -> Self {
+        self.approve = approve.into_iter().map(|p| p.clamp(0.0, 1.0)).collect();
+        self
+    }
+
+    /// The same teacher pressing a disapproval it means only with
+    /// probability `rate` (silent otherwise): a person who disapproves
+    /// rarely.
+    pub fn voicing_disapproval(mut self, rate: f64) -> Self {
+        self.voiced_disapproval = rate.clamp(0.0, 1.0);
+        self
     }
 
     /// The same teacher, also judging moves (see the type's documentation).
@@ -175,7 +194,15 @@ impl Teacher for BinaryTeacher {
         use rand::RngExt;
         if let Some(kind) = step.picked {
             let p = self.approve.get(kind).copied().unwrap_or(0.0);
-            return Some(if self.rng.random_bool(p) { 1.0 } else { -1.0 });
+            if self.rng.random_bool(p) {
+                return Some(1.0);
+            }
+            // A draw only for a person who holds disapprovals back, so the
+            // paper's judge draws as it always has.
+            if self.voiced_disapproval < 1.0 && !self.rng.random_bool(self.voiced_disapproval) {
+                return None;
+            }
+            return Some(-1.0);
         }
         if !self.judge_moves || step.action == mirl_env::Action::Pick.index() {
             return None;

@@ -117,6 +117,7 @@ mod tests {
             flip_probability: 0.0,
             delay: Delay::Fixed { seconds: 0.6 },
             step_seconds: 0.25,
+            tires_minutes: None,
         };
         let mut people = vec![SimulatedPerson::new(Always, faults, 1).unwrap()];
         let mut audience = Audience::new(&mut people, 0.25);

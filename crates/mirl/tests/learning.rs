@@ -283,6 +283,7 @@ mod deep_tamer {
             flip_probability: 0.0,
             delay: Delay::Fixed { seconds: 3.0 },
             step_seconds: 0.25,
+            tires_minutes: None,
         };
         let mut people = vec![SimulatedPerson::new(ApprovesAll, faults, 4).unwrap()];
         let mut learner = mirl::a2c::A2c::new(config, net, 3);

@@ -125,7 +125,12 @@ mod tests {
     use crate::person::{Delay, HumanFaults};
 
     fn with_person(faults: HumanFaults) -> TeachersConfig {
-        let presets = vec![PersonSpec::Custom { name: "p".into(), model: "binary".into(), faults }];
+        let presets = vec![PersonSpec::Custom {
+            name: "p".into(),
+            model: "binary".into(),
+            params: Default::default(),
+            faults,
+        }];
         TeachersConfig { presets, ..TeachersConfig::default() }
     }
 
@@ -136,6 +141,7 @@ mod tests {
             flip_probability: 0.0,
             delay: Delay::Fixed { seconds: 0.3 },
             step_seconds: 1e-6,
+            tires_minutes: None,
         };
         // 4 s of window at a step a microsecond: 4M steps kept per copy.
         let e = with_person(quick).validate().unwrap_err();
