@@ -148,21 +148,26 @@ pub fn pretrain_ppo(
     let model = out.join("pretrain.safetensors");
     robot.save(&model)?;
     let csv = out.join("pretrain-ppo.csv");
-    let mut text = String::from("steps,seconds,train_seconds,episode_return,entropy,told_truth\n");
+    let mut text =
+        String::from("steps,seconds,train_seconds,episode_return,entropy,told_truth,flops\n");
     for r in &reports {
         let told = r.told_truth.map_or(String::new(), |t| format!("{t}"));
         text.push_str(&format!(
-            "{},{},{},{},{},{told}\n",
-            r.steps, r.seconds, r.train_seconds, r.episode_return, r.entropy
+            "{},{},{},{},{},{told},{}\n",
+            r.steps, r.seconds, r.train_seconds, r.episode_return, r.entropy, r.flops
         ));
     }
     mirl::checkpoint::write_atomically(&csv, text.as_bytes())?;
     if let Some(last) = reports.last() {
+        let seconds = last.train_seconds.max(1e-9);
         println!(
-            "{} env steps in {:.1} s of training ({:.0} a second)",
+            "{} env steps in {:.1} s of training ({:.0} a second); the network's matrix \
+             products {:.1} GFLOP/s ({:.0} kFLOP an env step)",
             last.steps,
             last.train_seconds,
-            last.steps as f64 / last.train_seconds.max(1e-9)
+            last.steps as f64 / seconds,
+            last.flops as f64 / seconds / 1e9,
+            last.flops as f64 / last.steps.max(1) as f64 / 1e3,
         );
     }
     println!("wrote {} and {}", model.display(), csv.display());

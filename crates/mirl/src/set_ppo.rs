@@ -138,6 +138,10 @@ pub struct PpoReport {
     pub entropy: f64,
     /// Told the truth on held-out profiles: % of the oracle, pooled.
     pub told_truth: Option<f64>,
+    /// The network's matrix-product operations so far: the rollouts'
+    /// forward passes ([`SetNet::forward_flops`]) and the updates'
+    /// training steps ([`SetNet::training_flops`]); measurements left out.
+    pub flops: u64,
 }
 
 /// A rollout's state, as the update reads it back.
@@ -293,6 +297,7 @@ pub fn train(
     let mut reports = Vec::new();
     let (mut steps, mut next_eval, mut train_seconds) = (0u64, config.eval_every, 0.0f64);
     let (mut finished_returns, mut finished) = (0.0f64, 0u64);
+    let mut flops = 0u64;
     let mut states = LaneStates::default();
     while steps < config.steps {
         let training = std::time::Instant::now();
@@ -342,6 +347,11 @@ pub fn train(
             config.gamma,
             config.gae_lambda,
         );
+        // The rollout's states each went forward once (and the bootstrap's),
+        // and each goes forward and back once an epoch.
+        let per_state: u64 = rollout.counts.iter().map(|&n| robot.net.forward_flops(n)).sum();
+        let bootstrap: u64 = states.counts.iter().map(|&n| robot.net.forward_flops(n)).sum();
+        flops += per_state * (1 + 3 * config.epochs as u64) + bootstrap;
         let policy_too = steps > config.value_warmup;
         update(
             &mut robot.net,
@@ -381,6 +391,7 @@ pub fn train(
                 episode_return: if finished > 0 { finished_returns / finished as f64 } else { 0.0 },
                 entropy,
                 told_truth,
+                flops,
             };
             (finished_returns, finished) = (0.0, 0);
             progress(&report);
@@ -540,6 +551,13 @@ mod tests {
             train(&world, &distill, &config, 3, String::new(), None, |_| {}).unwrap();
         assert_eq!(reports.len(), 2);
         assert_eq!(robot.experience, 40_960);
+        // Each state forward once and forward-and-back once an epoch: at
+        // least 13 forward passes of a state with no fruit left, at most of
+        // one with all 6 fruits, per env step (the bootstraps beside them).
+        let per_step = reports[1].flops as f64 / reports[1].steps as f64;
+        let pass = |n| robot.net.forward_flops(n) as f64;
+        assert!(per_step > 13.0 * pass(0) && per_step < 14.0 * pass(6), "{per_step}");
+        assert!(reports[1].flops > reports[0].flops);
         let untrained =
             SetRobot { net: SetNet::new(robot.net.shape().clone(), 99), ..robot.clone() };
         let before =

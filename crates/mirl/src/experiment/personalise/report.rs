@@ -93,7 +93,7 @@ fn header(out: &mut String, r: &PersonaliseResults, config: &Config) {
     };
     let _ = writeln!(
         out,
-        "# mirl exp personalise: personalising in signals\n\n{} robots (seeds), each pre-trained for any preference; per robot, learner, person, profile and repeat ({} repeat(s)) one run with random streams of its own: a simulated person (binary teacher, the preset's faults) teaches the robot, which is evaluated {when}, on {} evaluation episodes a checkpoint. Profiles: {}. Credit window {}-{} s. `infer`: {} particles, assumed flip {}, change hazard (`forget`) {}, refresh {}; evaluated told the posterior mean.{}\n",
+        "# mirl exp personalise: personalising in signals\n\n{} robots (seeds), each pre-trained for any preference; per robot, learner, person, profile and repeat ({} repeat(s)) one run with random streams of its own: a simulated person (their person model and faults, docs/people.md: `binary` is the paper's judge, the learner's own model) teaches the robot, which is evaluated {when}, on {} evaluation episodes a checkpoint. Profiles: {}. Credit window {}-{} s. `infer`: {} particles, assumed flip {}, change hazard (`forget`) {}, refresh {}; evaluated told the posterior mean.{}\n",
         r.pretraining.len(),
         p.repeats,
         p.eval_episodes,
