@@ -206,6 +206,32 @@ fn only_run_folder(out: &Path) -> PathBuf {
     dirs.pop().unwrap()
 }
 
+/// `mirl exp personalise --config CONFIG --out OUT --quiet`, which must
+/// succeed: its run folder, its `personalise.json` and what it printed.
+fn personalise_study(config: &str, out: &Path) -> (PathBuf, serde_json::Value, String) {
+    let run = mirl(&[
+        "exp",
+        "personalise",
+        "--config",
+        config,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let first = only_run_folder(out);
+    let json = std::fs::read_to_string(first.join("personalise.json")).unwrap();
+    (first, serde_json::from_str(&json).unwrap(), text(&run.stdout))
+}
+
+/// `mirl exp personalise` of a config it must refuse: what it says.
+fn refused_study(config: &Path, out: &Path) -> String {
+    let args = ["exp", "personalise", "--config", config.to_str().unwrap(), "--out"];
+    let refused = mirl(&[&args[..], &[out.to_str().unwrap()]].concat());
+    assert!(!refused.status.success());
+    text(&refused.stderr)
+}
+
 #[test]
 fn reproduce_smoke_writes_every_file_and_is_deterministic() {
     let config = mirl::Config::load(&repo().join("configs/smoke.toml")).unwrap();
@@ -382,24 +408,11 @@ fn a_robot_for_any_preference_is_evaluated_on_held_out_profiles() {
 #[test]
 fn the_personalise_study_distils_set_robots_and_infer_personalises_them() {
     let out = scratch("personalise-set");
-    let run = mirl(&[
-        "exp",
-        "personalise",
-        "--config",
-        "configs/personalise-set-smoke.toml",
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
-    assert!(text(&run.stdout).contains("distilling 2 seeds' set robots"), "{}", text(&run.stdout));
-    let first = only_run_folder(&out);
+    let (first, json, stdout) = personalise_study("configs/personalise-set-smoke.toml", &out);
+    assert!(stdout.contains("distilling 2 seeds' set robots"), "{stdout}");
     for file in ["personalise.md", "seed-0/pretrain.safetensors", "seed-1/pretrain-rounds.csv"] {
         assert!(first.join(file).is_file(), "{file} missing");
     }
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(first.join("personalise.json")).unwrap())
-            .unwrap();
     let pretraining = json["pretraining"].as_array().unwrap();
     assert!(pretraining.iter().all(|p| p["robot"] == "set" && p["steps"] == 9000), "{json}");
     // Told the truth, a distilled robot is near the oracle; the rows are infer's.
@@ -423,16 +436,7 @@ fn the_personalise_study_distils_set_robots_and_infer_personalises_them() {
         config.replace("learners = [\"infer\"]", "learners = [\"infer\", \"a2c\"]"),
     )
     .unwrap();
-    let refused = mirl(&[
-        "exp",
-        "personalise",
-        "--config",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!refused.status.success());
-    let err = text(&refused.stderr);
+    let err = refused_study(&bad, &out);
     assert!(err.contains("learners") && err.contains("set robot"), "{err}");
     std::fs::remove_file(bad).ok();
     std::fs::remove_dir_all(out).ok();
@@ -441,20 +445,7 @@ fn the_personalise_study_distils_set_robots_and_infer_personalises_them() {
 #[test]
 fn the_personalise_study_runs_people_who_are_not_the_model() {
     let out = scratch("people");
-    let run = mirl(&[
-        "exp",
-        "personalise",
-        "--config",
-        "configs/people-smoke.toml",
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
-    let first = only_run_folder(&out);
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(first.join("personalise.json")).unwrap())
-            .unwrap();
+    let (first, json, _) = personalise_study("configs/people-smoke.toml", &out);
     let people: Vec<&str> =
         json["rows"].as_array().unwrap().iter().filter_map(|r| r["person"].as_str()).collect();
     for person in ["graded", "judges-moves", "positive-bias", "tiring", "varied-delay"] {
@@ -473,16 +464,7 @@ fn the_personalise_study_runs_people_who_are_not_the_model() {
         config.replace("\"varied-delay\"]", &format!("\"varied-delay\", {custom}]")),
     )
     .unwrap();
-    let refused = mirl(&[
-        "exp",
-        "personalise",
-        "--config",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!refused.status.success());
-    let err = text(&refused.stderr);
+    let err = refused_study(&bad, &out);
     assert!(err.contains("personalise.presets[5].params") && err.contains("`temp`"), "{err}");
     std::fs::remove_file(bad).ok();
     std::fs::remove_dir_all(out).ok();

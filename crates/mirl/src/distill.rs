@@ -727,10 +727,11 @@ impl DistillSpeed {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn small() -> (WorldConfig, DistillConfig) {
+    /// A 5x5 world and a small network and budget (under a second).
+    pub(crate) fn small() -> (WorldConfig, DistillConfig) {
         let world = WorldConfig {
             width: 5,
             height: 5,

@@ -522,31 +522,16 @@ mod tests {
         }
     }
 
+    /// Rollouts of 16 worlds x 64 steps, minibatches of 256.
+    fn small_ppo(steps: u64) -> SetPpoConfig {
+        SetPpoConfig { steps, envs: 16, horizon: 64, minibatch: 256, ..SetPpoConfig::default() }
+    }
+
     #[test]
     fn ppo_learns_from_reward_alone_and_repeats_bit_for_bit() {
-        let world = WorldConfig {
-            width: 5,
-            height: 5,
-            fruits_per_type: 2,
-            max_steps: 20,
-            ..WorldConfig::default()
-        };
-        let distill = DistillConfig {
-            phi: vec![32, 32],
-            rho: vec![64],
-            psi: vec![32],
-            eval_profiles: 8,
-            eval_episodes: 5,
-            ..DistillConfig::default()
-        };
-        let config = SetPpoConfig {
-            steps: 40_960,
-            envs: 16,
-            horizon: 64,
-            minibatch: 256,
-            eval_every: 20_480,
-            ..SetPpoConfig::default()
-        };
+        let (world, distill) = crate::distill::tests::small();
+        let distill = DistillConfig { eval_profiles: 8, eval_episodes: 5, ..distill };
+        let config = SetPpoConfig { eval_every: 20_480, ..small_ppo(40_960) };
         let (robot, reports) =
             train(&world, &distill, &config, 3, String::new(), None, |_| {}).unwrap();
         assert_eq!(reports.len(), 2);
@@ -570,34 +555,13 @@ mod tests {
 
     #[test]
     fn ppo_after_distillation_warms_the_value_alone_then_trains_the_policy() {
-        let world = WorldConfig {
-            width: 5,
-            height: 5,
-            fruits_per_type: 2,
-            max_steps: 20,
-            ..WorldConfig::default()
-        };
-        let distill = DistillConfig {
-            rounds: 2,
-            states_per_round: 2_000,
-            phi: vec![32, 32],
-            rho: vec![64],
-            psi: vec![32],
-            eval_profiles: 0,
-            ..DistillConfig::default()
-        };
+        let (world, distill) = crate::distill::tests::small();
+        let distill =
+            DistillConfig { rounds: 2, states_per_round: 2_000, eval_profiles: 0, ..distill };
         let (taught, _) =
             crate::distill::distill(&world, &distill, 5, String::new(), |_| {}).unwrap();
         // Warm-up only: the value's own weights move, nothing else.
-        let warm = SetPpoConfig {
-            steps: 2_048,
-            envs: 16,
-            horizon: 64,
-            minibatch: 256,
-            eval_every: 0,
-            value_warmup: 2_048,
-            ..SetPpoConfig::default()
-        };
+        let warm = SetPpoConfig { eval_every: 0, value_warmup: 2_048, ..small_ppo(2_048) };
         let (warmed, _) =
             train(&world, &distill, &warm, 5, String::new(), Some(taught.clone()), |_| {}).unwrap();
         assert_eq!(warmed.recipe, "distill+ppo");
