@@ -321,11 +321,17 @@ impl ExpCommand {
                     let about = mirl::session::rules::entry(learner).map_or("", |e| e.about);
                     println!("  {:<8} {about}", learner.name());
                 }
-                println!(
-                    "\nPerson models (`model` in a study's person table; presets are binary):"
-                );
-                for model in mirl::person::PersonModel::known() {
-                    println!("  {:<8} {}", model.name, model.about);
+                println!("\nPerson models (`model` in a study's person table; docs/people.md):");
+                let models = mirl::person::PersonModel::known();
+                let width = models.iter().map(|m| m.name.len()).max().unwrap_or(8);
+                for model in &models {
+                    println!("  {:<width$} {}", model.name, model.about);
+                }
+                println!("\nPresets (a study's `presets`, by name):");
+                let presets =
+                    mirl::person::Preset::ALL.iter().chain(&mirl::person::Preset::NOT_THE_MODEL);
+                for preset in presets {
+                    println!("  {:<width$} model {}", preset.name(), preset.model().0);
                 }
                 Ok(())
             }

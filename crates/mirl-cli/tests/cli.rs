@@ -583,7 +583,11 @@ fn exp_list_names_the_paper_experiment_then_the_learners_and_person_models() {
     let out = mirl(&["exp", "list"]);
     let listed = text(&out.stdout);
     assert!(listed.starts_with("paper"), "{listed}");
-    for line in ["  a2c ", "  tamer ", "  infer ", "  binary "] {
+    for line in ["  a2c ", "  tamer ", "  infer ", "  binary ", "  graded ", "  judges-moves "] {
+        assert!(listed.contains(line), "{line:?} not in {listed}");
+    }
+    // Every preset by name, with its model.
+    for line in ["  attentive     model binary", "  positive-bias model positive-bias"] {
         assert!(listed.contains(line), "{line:?} not in {listed}");
     }
 }

@@ -352,7 +352,8 @@ impl Default for GradedParams {
 /// 98 %; nothing liked or disliked, half the time.
 pub const GRADED: PersonModel = PersonModel {
     name: "graded",
-    about: "approves a pick with a probability rising smoothly with how much its type is liked             (a logistic; params: temperature), with faults",
+    about: "approves a pick with a probability rising smoothly with how much its type is liked \
+            (a logistic; params: temperature), with faults",
     build: |seed| {
         let GradedParams { temperature } = seed.params()?;
         positive("params.temperature", temperature)?;
@@ -391,7 +392,8 @@ impl Default for BiasParams {
 /// time and disapproved 21 %; a disliked type approved half the time.
 pub const POSITIVE_BIAS: PersonModel = PersonModel {
     name: "positive-bias",
-    about: "approves readily and disapproves rarely for the same weights (params: bias), with             faults",
+    about: "approves readily and disapproves rarely for the same weights (params: bias), \
+            with faults",
     build: |seed| {
         let BiasParams { bias } = seed.params()?;
         probability("params.bias", bias)?;
@@ -407,7 +409,8 @@ pub const POSITIVE_BIAS: PersonModel = PersonModel {
 /// away from it disapproved ([`BinaryTeacher::judging_moves`]).
 pub const JUDGES_MOVES: PersonModel = PersonModel {
     name: "judges-moves",
-    about: "the paper's judge, who also approves a step toward the fruit they want next and             disapproves one away from it, with faults",
+    about: "the paper's judge, who also approves a step toward the fruit they want next \
+            and disapproves one away from it, with faults",
     build: |seed| {
         seed.params::<NoParams>()?;
         let judge = BinaryTeacher::new(seed.weights, seed.seeds.judge).judging_moves();
