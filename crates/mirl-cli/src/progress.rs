@@ -7,6 +7,24 @@ use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use mirl::experiment::Progress;
 use mirl::experiment::phase::Phase;
 
+/// The project's bar style from an indicatif template (the default bar if
+/// the template does not parse).
+pub fn style(template: &str) -> ProgressStyle {
+    ProgressStyle::with_template(template)
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ")
+}
+
+/// One bar of `len` in `template`'s style, hidden when `quiet`.
+pub fn single(len: u64, template: &str, quiet: bool) -> ProgressBar {
+    let bar = ProgressBar::new(len);
+    if quiet {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(style(template));
+    bar
+}
+
 /// indicatif bars behind the library's [`Progress`] trait.
 pub struct Bars {
     multi: MultiProgress,
@@ -24,13 +42,9 @@ impl Bars {
             multi.set_draw_target(ProgressDrawTarget::hidden());
         }
         let total = multi.add(ProgressBar::new(total_steps));
-        total.set_style(
-            ProgressStyle::with_template(
-                "{prefix:>10} [{bar:40.cyan/blue}] {percent:>3}%  {human_pos}/{human_len} steps  {per_sec}  ETA {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
+        total.set_style(style(
+            "{prefix:>10} [{bar:40.cyan/blue}] {percent:>3}%  {human_pos}/{human_len} steps  {per_sec}  ETA {eta}",
+        ));
         total.set_prefix("all seeds");
         Self { multi, total, seeds: Mutex::new(HashMap::new()), runs: Mutex::new(None) }
     }
@@ -60,11 +74,7 @@ impl Progress for Bars {
         let Ok(mut seeds) = self.seeds.lock() else { return };
         let (bar, _) = seeds.entry(seed).or_insert_with(|| {
             let bar = self.multi.add(ProgressBar::new(budget));
-            bar.set_style(
-                ProgressStyle::with_template("{prefix:>10} [{bar:40}] {percent:>3}%  {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar())
-                    .progress_chars("=> "),
-            );
+            bar.set_style(style("{prefix:>10} [{bar:40}] {percent:>3}%  {msg}"));
             bar.set_prefix(format!("seed {seed}"));
             (bar, 0)
         });
@@ -95,13 +105,7 @@ impl Progress for Bars {
         let Ok(mut runs) = self.runs.lock() else { return };
         let bar = runs.get_or_insert_with(|| {
             let bar = self.multi.add(ProgressBar::new(total as u64));
-            bar.set_style(
-                ProgressStyle::with_template(
-                    "{prefix:>10} [{bar:40.green}] {pos}/{len} runs  ETA {eta}",
-                )
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-            );
+            bar.set_style(style("{prefix:>10} [{bar:40.green}] {pos}/{len} runs  ETA {eta}"));
             bar.set_prefix("runs");
             bar
         });

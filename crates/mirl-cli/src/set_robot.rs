@@ -5,7 +5,6 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use mirl::Config;
 use mirl::distill::{self, measure_told_truth};
 use mirl::set_robot::SetRobot;
@@ -15,17 +14,8 @@ use mirl::set_robot::SetRobot;
 /// `<out>/pretrain.safetensors` and `<out>/pretrain-rounds.csv`.
 pub fn pretrain(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<()> {
     let d = &config.distill;
-    let bar = ProgressBar::new(d.rounds as u64);
-    if quiet {
-        bar.set_draw_target(ProgressDrawTarget::hidden());
-    }
-    bar.set_style(
-        ProgressStyle::with_template(
-            "   distill [{bar:40.cyan/blue}] {pos}/{len} rounds  {msg}  ETA {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
+    let template = "   distill [{bar:40.cyan/blue}] {pos}/{len} rounds  {msg}  ETA {eta}";
+    let bar = crate::progress::single(d.rounds as u64, template, quiet);
     let where_ = match &d.worlds {
         Some(w) => format!(
             "worlds of {}-{} cells a side, {}-{} types, {}-{} wall segments",
@@ -105,17 +95,8 @@ pub fn pretrain_ppo(
             format!("--init {} is not a set robot PPO can start from", path.display())
         })?),
     };
-    let bar = ProgressBar::new(p.steps);
-    if quiet {
-        bar.set_draw_target(ProgressDrawTarget::hidden());
-    }
-    bar.set_style(
-        ProgressStyle::with_template(
-            "   ppo [{bar:40.cyan/blue}] {human_pos}/{human_len} steps  {msg}  ETA {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
+    let template = "   ppo [{bar:40.cyan/blue}] {human_pos}/{human_len} steps  {msg}  ETA {eta}";
+    let bar = crate::progress::single(p.steps, template, quiet);
     let say = |line: String| bar.suspend(|| println!("{line}"));
     let from = match &init {
         None => "an untrained network".to_string(),
