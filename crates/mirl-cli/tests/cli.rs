@@ -224,10 +224,17 @@ fn personalise_study(config: &str, out: &Path) -> (PathBuf, serde_json::Value, S
     (first, serde_json::from_str(&json).unwrap(), text(&run.stdout))
 }
 
-/// `mirl exp personalise` of a config it must refuse: what it says.
-fn refused_study(config: &Path, out: &Path) -> String {
-    let args = ["exp", "personalise", "--config", config.to_str().unwrap(), "--out"];
+/// `mirl exp personalise` of the repository's `config` with `from`
+/// replaced by `to`, which it must refuse: what it says.
+fn refused_study(config: &str, (from, to): (&str, &str), out: &Path) -> String {
+    let text_of = std::fs::read_to_string(repo().join(config)).unwrap();
+    assert!(text_of.contains(from), "{config} has no {from:?} to replace");
+    let name = Path::new(config).file_stem().unwrap().to_string_lossy();
+    let bad = std::env::temp_dir().join(format!("mirl-bad-{name}-{}.toml", std::process::id()));
+    std::fs::write(&bad, text_of.replace(from, to)).unwrap();
+    let args = ["exp", "personalise", "--config", bad.to_str().unwrap(), "--out"];
     let refused = mirl(&[&args[..], &[out.to_str().unwrap()]].concat());
+    std::fs::remove_file(&bad).ok();
     assert!(!refused.status.success());
     text(&refused.stderr)
 }
@@ -428,17 +435,9 @@ fn the_personalise_study_distils_set_robots_and_infer_personalises_them() {
     assert!(ev.status.success(), "{}", text(&ev.stderr));
     assert!(text(&ev.stdout).contains("one it was trained on"), "{}", text(&ev.stdout));
     // Fine-tuning a set robot is refused before anything runs, by name.
-    let bad = std::env::temp_dir().join(format!("mirl-set-bad-{}.toml", std::process::id()));
-    let config =
-        std::fs::read_to_string(repo().join("configs/personalise-set-smoke.toml")).unwrap();
-    std::fs::write(
-        &bad,
-        config.replace("learners = [\"infer\"]", "learners = [\"infer\", \"a2c\"]"),
-    )
-    .unwrap();
-    let err = refused_study(&bad, &out);
+    let a2c_too = ("learners = [\"infer\"]", "learners = [\"infer\", \"a2c\"]");
+    let err = refused_study("configs/personalise-set-smoke.toml", a2c_too, &out);
     assert!(err.contains("learners") && err.contains("set robot"), "{err}");
-    std::fs::remove_file(bad).ok();
     std::fs::remove_dir_all(out).ok();
 }
 
@@ -454,19 +453,12 @@ fn the_personalise_study_runs_people_who_are_not_the_model() {
     let md = std::fs::read_to_string(first.join("personalise.md")).unwrap();
     assert!(md.contains("| infer, Thompson | judges-moves |"), "{md}");
     // A person model's setting that is not one is refused by its path.
-    let bad = std::env::temp_dir().join(format!("mirl-people-bad-{}.toml", std::process::id()));
-    let config = std::fs::read_to_string(repo().join("configs/people-smoke.toml")).unwrap();
     let custom = "{ name = \"w\", model = \"graded\", params = { temp = 1.0 }, faults = { \
                   feedback_probability = 0.8, flip_probability = 0.05, delay = { kind = \
                   \"fixed\", seconds = 0.5 }, step_seconds = 0.25 } }";
-    std::fs::write(
-        &bad,
-        config.replace("\"varied-delay\"]", &format!("\"varied-delay\", {custom}]")),
-    )
-    .unwrap();
-    let err = refused_study(&bad, &out);
+    let added = format!("\"varied-delay\", {custom}]");
+    let err = refused_study("configs/people-smoke.toml", ("\"varied-delay\"]", &added), &out);
     assert!(err.contains("personalise.presets[5].params") && err.contains("`temp`"), "{err}");
-    std::fs::remove_file(bad).ok();
     std::fs::remove_dir_all(out).ok();
 }
 

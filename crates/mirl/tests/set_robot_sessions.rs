@@ -9,8 +9,8 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use mirl::Learner;
-use mirl::config::{Checkpoints, PretrainTasks};
-use mirl::distill::{DistillConfig, distill};
+use mirl::config::Checkpoints;
+use mirl::distill::distill;
 use mirl::feedback_log::FeedbackLog;
 use mirl::infer::{Exploration, InferConfig};
 use mirl::person::{PersonSpec, Preset};
@@ -19,38 +19,22 @@ use mirl::session::{LiveSession, SessionError, SessionOptions, Shown, logged_mod
 use mirl::set_robot::SetRobot;
 use mirl::taught::TaughtRun;
 use mirl::{Config, nn::MlpShape};
-use mirl_env::{WeightRange, WorldConfig};
+use mirl_env::WorldConfig;
 
-/// A 5x5 world of two fruits a type, for any preference.
+/// `configs/personalise-set-smoke.toml`: a 5x5 world of two fruits a type,
+/// for any preference, and a small `[distill]` (the CLI's tests use it too).
 fn config() -> Config {
-    let world = WorldConfig {
-        width: 5,
-        height: 5,
-        fruits_per_type: 2,
-        max_steps: 20,
-        ..WorldConfig::default()
-    };
-    let mut config = Config { world, ..Config::default() };
-    config.experiment.pretrain_tasks = PretrainTasks::AnyPreference(WeightRange::default());
-    config
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/personalise-set-smoke.toml");
+    Config::load(&path).unwrap()
 }
 
 /// A small robot distilled there (under a second), once for the file.
 fn robot() -> &'static SetRobot {
     static ROBOT: OnceLock<SetRobot> = OnceLock::new();
     ROBOT.get_or_init(|| {
-        let d = DistillConfig {
-            rounds: 3,
-            states_per_round: 3_000,
-            epochs: 4,
-            phi: vec![32, 32],
-            rho: vec![64],
-            psi: vec![32],
-            eval_profiles: 0,
-            ..DistillConfig::default()
-        };
         let config = config();
-        distill(&config.world, &d, 1, config.to_toml(), |_| {}).unwrap().0
+        distill(&config.world, &config.distill, 1, config.to_toml(), |_| {}).unwrap().0
     })
 }
 
