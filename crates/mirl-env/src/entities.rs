@@ -31,6 +31,19 @@ pub const NEIGHBOUR_FEATURES: usize = 2;
 /// worth halves, one per neighbour feature: close by, and the region.
 pub const NEIGHBOUR_HALF_LIVES: [f32; NEIGHBOUR_FEATURES] = [2.0, 6.0];
 
+/// A neighbour's share of its worth `d` cells away, one per half-life:
+/// `2^(-d / half)`, from a table computed once for the distances of worlds
+/// up to 64 cells a side.
+fn neighbour_share(d: u32) -> [f32; NEIGHBOUR_FEATURES] {
+    const TABLED: usize = 128;
+    static TABLE: std::sync::LazyLock<Vec<[f32; NEIGHBOUR_FEATURES]>> =
+        std::sync::LazyLock::new(|| (0..TABLED as u32).map(share_at).collect());
+    fn share_at(d: u32) -> [f32; NEIGHBOUR_FEATURES] {
+        NEIGHBOUR_HALF_LIVES.map(|half| (-(d as f32) / half).exp2())
+    }
+    TABLE.get(d as usize).copied().unwrap_or_else(|| share_at(d))
+}
+
 /// Numbers about the episode: the share of its steps left, the share of
 /// the basket's room left (1 without a basket), and the fruits left over
 /// the fruits it began with.
@@ -106,15 +119,6 @@ impl EntityView {
         out.moves.clear();
         out.per_fruit = self.fruit_features();
         out.idle = moves.idle().index();
-        // A neighbour's share of its worth at each distance, once a state.
-        let reach = config.width + config.height;
-        let halving: Vec<[f32; NEIGHBOUR_FEATURES]> = if self.neighbours {
-            (0..=reach)
-                .map(|d| NEIGHBOUR_HALF_LIVES.map(|half| (-(d as f32) / half).exp2()))
-                .collect()
-        } else {
-            Vec::new()
-        };
         for (cell, kind) in world.fruits() {
             out.moves.push(moves.toward_cell(cell).index());
             let path = moves.path_to(cell);
@@ -134,9 +138,8 @@ impl EntityView {
                     if other == cell || worth <= 0.0 {
                         continue;
                     }
-                    let d = (cell.0.abs_diff(other.0) + cell.1.abs_diff(other.1)) as usize;
-                    let share = halving[d.min(reach)];
-                    for (sum, part) in near.iter_mut().zip(share) {
+                    let d = cell.0.abs_diff(other.0) + cell.1.abs_diff(other.1);
+                    for (sum, part) in near.iter_mut().zip(neighbour_share(d)) {
                         *sum += worth * part;
                     }
                 }

@@ -893,6 +893,14 @@ pub(crate) mod tests {
         robot.save(&path).unwrap();
         let back = SetRobot::load(&path).unwrap();
         assert_eq!((back.view, back.net.params.clone()), (robot.view, robot.net.params.clone()));
+        // A value that is neither true nor false is named as such.
+        let bytes = std::fs::read(&path).unwrap();
+        let at = bytes.windows(19).position(|w| w == b"\"neighbours\":\"true\"").unwrap();
+        let mut bad = bytes.clone();
+        bad[at + 14..at + 18].copy_from_slice(b"yes!");
+        std::fs::write(&path, &bad).unwrap();
+        let err = SetRobot::load(&path).unwrap_err().to_string();
+        assert!(err.contains("neighbours") && err.contains("not true or false"), "{err}");
         // A file that says it reads plain fruits, of a network that reads
         // neighbours, is refused by name.
         let plain = SetRobot { view: EntityView { neighbours: false, ..robot.view }, ..robot };

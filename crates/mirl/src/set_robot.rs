@@ -202,9 +202,16 @@ impl SetRobot {
         let view = EntityView {
             wall_radius: parse_field(path, &info, "wall_radius")?,
             // Optional: files from before neighbour features have none.
-            neighbours: match info.get("neighbours") {
-                None => false,
-                Some(_) => parse_field(path, &info, "neighbours")?,
+            neighbours: match info.get("neighbours").map(String::as_str) {
+                None | Some("false") => false,
+                Some("true") => true,
+                Some(other) => {
+                    return Err(CheckpointError::Metadata {
+                        path: path.to_path_buf(),
+                        key: "neighbours",
+                        problem: format!("{other:?}, not true or false"),
+                    });
+                }
             },
         };
         let mismatch = |what, found: usize, expected: usize| CheckpointError::Mismatch {
