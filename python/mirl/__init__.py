@@ -7,12 +7,13 @@ its native vector form, and mirl's trained robots.
     envs = gym.make_vec("mirl/FruitPicking-v0", num_envs=256,
                         vectorization_mode="vector_entry_point")
     robot = mirl.Robot.load("pretrain.safetensors")
+    action = robot.act(obs)          # a set robot (--recipe distill): robot.act(env)
 """
 
 from gymnasium.envs.registration import register, registry
 
 from .env import ACTIONS, WORLD_FIELDS, EgocentricFruitPicking, FruitPicking, oracle, world_config
-from .robot import Robot
+from .robot import Robot, SetRobot
 from .vector import FruitPickingVector
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "FruitPicking",
     "FruitPickingVector",
     "Robot",
+    "SetRobot",
     "oracle",
     "world_config",
 ]

@@ -319,13 +319,18 @@ class FruitPicking(gym.Env):
         `reset(options={"layout": ...})` takes)."""
         return json.loads(self._core.layout(0))
 
-    def oracle(self, weights: Optional[Sequence[float]] = None) -> dict:
+    def oracle(
+        self, weights: Optional[Sequence[float]] = None, beam_width: Optional[int] = None
+    ) -> dict:
         """The best any robot can do in this episode, planned exactly from
         its start (call it right after `reset`): `value` (the optimal
         return), `picks` (indices into the layout's fruits, in order),
         `steps`, `terminated`. `weights` plans for other pick rewards than
-        the episode's."""
-        return plan_dict(self._core.oracle(0, weights_list(weights)))
+        the episode's. Past the exact planner's reach (more than 16 fruits
+        worth picking) it raises ValueError, unless `beam_width` is given:
+        then the beam search over orders of picks of that width plans it
+        (what `mirl eval` scores a set robot against there)."""
+        return plan_dict(self._core.oracle(0, weights_list(weights), beam_width))
 
 
 class EgocentricFruitPicking(FruitPicking):
@@ -337,9 +342,14 @@ class EgocentricFruitPicking(FruitPicking):
         super().__init__(**kwargs)
 
 
-def oracle(layout: dict, weights: Sequence[float], **world: Any) -> dict:
+def oracle(
+    layout: dict, weights: Sequence[float], beam_width: Optional[int] = None, **world: Any
+) -> dict:
     """The optimal plan of an episode of the world `world` (FruitPicking's
-    keywords) from `layout`, with pick rewards `weights`."""
+    keywords) from `layout`, with pick rewards `weights` (past the exact
+    planner's reach, the beam search of `beam_width`, as
+    `FruitPicking.oracle` says)."""
     config = world.pop("config", None)
     world_json = json.dumps(world_config(config, **world))
-    return plan_dict(_core.oracle(world_json, weights_list(weights), json.dumps(_plain(layout))))
+    layout = json.dumps(_plain(layout))
+    return plan_dict(_core.oracle(world_json, weights_list(weights), layout, beam_width))

@@ -1,21 +1,23 @@
 """`Robot`: a mirl checkpoint (from `mirl pretrain`, `mirl teach`, a
-study) acting on observations, from Python.
+study) acting on observations, from Python; `SetRobot`: a robot for any
+preference that reads the world as entities, acting on the env itself.
 
 The network and its arithmetic are mirl's own, so a robot acts from Python
 exactly as it does in `mirl eval` (python/tests checks it, action for
-action). `Robot.evaluate` runs mirl's evaluation through the Python env.
+action). `evaluate` runs mirl's evaluation through the Python env.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
 from . import _core
 from .env import FruitPicking
+from .vector import FruitPickingVector
 
 
 class Robot:
@@ -25,11 +27,17 @@ class Robot:
         self._core = core
 
     @classmethod
-    def load(cls, path: str | os.PathLike, seed: int = 0) -> "Robot":
+    def load(cls, path: str | os.PathLike, seed: int = 0) -> "Robot | SetRobot":
         """Loads the checkpoint at `path` (a `.safetensors` file mirl
-        wrote); `seed` seeds the sampling of `act`. A missing file raises
+        wrote); `seed` seeds the sampling of `act`. A robot for any
+        preference that reads the world as entities (`mirl pretrain
+        --recipe distill` or `ppo`) loads as a `SetRobot`, which acts on
+        the env rather than on an observation. A missing file raises
         FileNotFoundError, one that is not a mirl checkpoint ValueError."""
-        return cls(_core.Robot(os.fspath(path), seed))
+        path = os.fspath(path)
+        if _core.is_set_robot(path):
+            return SetRobot(_core.SetRobot(path))
+        return cls(_core.Robot(path, seed))
 
     @property
     def world(self) -> dict:
@@ -152,4 +160,135 @@ class Robot:
             "distribution": (picks / n_picks).tolist() if n_picks else [0.0] * k,
             "oracle_mean_return": float(np.mean(oracle)),
             "returns": returns,
+        }
+
+
+class SetRobot:
+    """A robot for any preference, in any world: it reads the world as
+    entities (each fruit's offset, path distance and told worth, and the
+    walls near it), so it is not tied to one world's size or number of
+    types. It acts on an env (`mirl.FruitPicking` or
+    `mirl.FruitPickingVector`), not on an observation vector. `Robot.load`
+    returns one for a set robot's file."""
+
+    def __init__(self, core: "_core.SetRobot"):
+        self._core = core
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "SetRobot":
+        """Loads a set robot's file (`mirl pretrain --recipe distill|ppo`)."""
+        return cls(_core.SetRobot(os.fspath(path)))
+
+    @property
+    def world(self) -> dict:
+        """The world of the config it was made from: `mirl.FruitPicking(**robot.world)`."""
+        return json.loads(self._core.world_json)
+
+    @property
+    def trained_on(self) -> dict:
+        """The worlds it was trained on: each number's `[low, high]` range
+        (`width`, `height`, `types`, `fruits_per_type`, `max_steps`) and
+        whether some had `walls`."""
+        return json.loads(self._core.trained_on_json)
+
+    def outside(self, world: dict) -> list:
+        """What of `world` (FruitPicking's keywords, as `robot.world`) lies
+        outside the worlds it was trained on, one sentence each; empty for
+        one of them. It still acts there (zero-shot)."""
+        from .env import world_config
+
+        return list(self._core.outside(json.dumps(world_config(None, **world))))
+
+    @property
+    def recipe(self) -> str:
+        """The recipe that made it: `distill`, `ppo` or `distill+ppo`."""
+        return self._core.recipe
+
+    @property
+    def run_seed(self) -> int:
+        """The recipe's seed."""
+        return self._core.run_seed
+
+    @property
+    def experience(self) -> int:
+        """The labelled states (distillation) or env steps (PPO) it learned from."""
+        return self._core.experience
+
+    @property
+    def preference(self) -> Optional[list]:
+        """The preference a `teach` session saved with it (told by default
+        when acting), or None."""
+        p = self._core.preference
+        return None if p is None else list(p)
+
+    @property
+    def beam_width(self) -> int:
+        """The width of the beam search it is scored against past the exact planner's reach."""
+        return self._core.beam_width
+
+    @property
+    def config_toml(self) -> str:
+        """The whole config it was made from."""
+        return self._core.config_toml
+
+    def act(self, env: Union[FruitPicking, FruitPickingVector], w: Optional[Sequence[float]] = None):
+        """Its action in `env` now: an int for a `FruitPicking`, an int64
+        array (one per copy) for a `FruitPickingVector`. It takes the most
+        likely action. `w` tells it the person's preference, one weight per
+        type; by default the preference saved with it, else the env's
+        descriptor."""
+        worlds = getattr(env, "_core", None)
+        if not isinstance(worlds, _core.Worlds):
+            raise TypeError(
+                f"a set robot acts on the env, not on {type(env).__name__}: pass the "
+                "mirl.FruitPicking (or FruitPickingVector) itself, robot.act(env), since it "
+                "reads the world's fruits, not an observation vector"
+            )
+        actions = self._core.act(worlds, Robot._w(w))
+        return int(actions[0]) if isinstance(env, FruitPicking) else actions
+
+    def evaluate(
+        self,
+        weights: Sequence[float],
+        episodes: int = 20,
+        seed: int = 0,
+        world: Optional[dict] = None,
+        told: Optional[Sequence[float]] = None,
+    ) -> dict:
+        """Runs it for `episodes` episodes of `world` (default: its own)
+        in the Python env, scored under `weights`, against the oracle (past
+        its reach, the beam search) on the same episodes: `percent_of_oracle`,
+        `mean_return`, `oracle_mean_return`, `returns`, `picks`. It is told
+        `told` (default: the preference saved with it, else the truth,
+        `weights`). The episodes start from the layouts of `mirl eval
+        --weights W --episodes N --seed S`, so the figure is its
+        (python/tests checks it)."""
+        if episodes < 1:
+            raise ValueError(f"episodes is {episodes}; evaluate at least one")
+        weights = [float(v) for v in weights]
+        if told is None:
+            told = self.preference if self.preference is not None else weights
+        env = FruitPicking(**(world or self.world), weights=weights, descriptor=told)
+        k = len(env.fruit_types)
+        returns, oracle = [], []
+        picks = np.zeros(k, dtype=np.int64)
+        layouts = _core.set_eval_layouts(json.dumps(env.world), seed, episodes)
+        for layout in layouts:
+            env.reset(options={"layout": json.loads(layout)})
+            oracle.append(env.oracle(beam_width=self.beam_width)["value"])
+            total, done = 0.0, False
+            while not done:
+                _, reward, terminated, truncated, info = env.step(self.act(env, told))
+                total += reward
+                done = terminated or truncated
+            returns.append(total)
+            picks += info["picks"]
+        best = float(np.sum(oracle))
+        return {
+            "episodes": episodes,
+            "percent_of_oracle": 100.0 * float(np.sum(returns)) / best if best > 0 else float("nan"),
+            "mean_return": float(np.mean(returns)),
+            "oracle_mean_return": float(np.mean(oracle)),
+            "returns": returns,
+            "picks": picks.tolist(),
         }

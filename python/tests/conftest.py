@@ -33,3 +33,15 @@ def smoke_robot(tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp("smoke")
     run_mirl("pretrain", "--config", "configs/smoke.toml", "--seed", "3", "--out", str(out))
     return out / "pretrain.safetensors"
+
+
+@pytest.fixture(scope="session")
+def set_robot(tmp_path_factory) -> pathlib.Path:
+    """A set robot distilled by `mirl pretrain --recipe distill` on
+    configs/personalise-set-smoke.toml (a 5x5 world, seconds)."""
+    out = tmp_path_factory.mktemp("set-smoke")
+    run_mirl(
+        "pretrain", "--recipe", "distill", "--config", "configs/personalise-set-smoke.toml",
+        "--seed", "1", "--out", str(out),
+    )
+    return out / "pretrain.safetensors"

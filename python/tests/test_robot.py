@@ -93,3 +93,68 @@ def test_bad_checkpoints_and_observations_are_clear_errors(smoke_robot, tmp_path
         robot.act(np.zeros((1, 1, 259), dtype=np.float32))
     with pytest.raises(ValueError, match="tasks 'held-out'"):
         robot.evaluate(tasks="held-out")
+
+
+def told_percent(printed):
+    found = re.search(r"told your --weights: ([\d.]+) % of the oracle's return", printed)
+    assert found, printed
+    return float(found.group(1))
+
+
+def test_a_set_robot_loads_and_scores_from_python_as_in_mirl_eval(set_robot):
+    robot = mirl.Robot.load(set_robot)
+    assert isinstance(robot, mirl.SetRobot) and robot.recipe == "distill"
+    assert robot.run_seed == 1 and robot.experience == 9000 and robot.preference is None
+    assert robot.trained_on["width"] == [5, 5] and robot.trained_on["types"] == [3, 3]
+    assert robot.outside(robot.world) == []
+    # Its own world, and zero-shot in the larger one (12x12, walls, 4 types).
+    large = mirl.world_config(REPO / "configs" / "personalise-large.toml")
+    assert "width 12 (trained on 5 to 5)" in robot.outside(large)
+    for weights, world, config in (
+        ([0.5, 0.4, 0.3], None, []),
+        ([0.5, 0.4, 0.3, -0.2], large, ["--config", "configs/personalise-large.toml"]),
+    ):
+        report = robot.evaluate(weights, episodes=30 if world is None else 10, seed=2, world=world)
+        printed = run_mirl(
+            "eval", "--model", str(set_robot), *config, "--seed", "2",
+            "--weights", ",".join(map(str, weights)), "--episodes", str(report["episodes"]),
+        )
+        assert round(report["percent_of_oracle"], 1) == told_percent(printed)
+        assert 50 < report["percent_of_oracle"] < 100, "a figure the match can miss"
+        assert len(report["returns"]) == report["episodes"] and sum(report["picks"]) > 0
+
+
+def test_a_set_robot_acts_on_one_env_or_many_and_names_what_it_needs(set_robot):
+    robot = mirl.SetRobot.load(set_robot)
+    vector = mirl.FruitPickingVector(num_envs=4, **robot.world, weights=[0.2, 1.0, -1.0],
+                                     descriptor=[0.2, 1.0, -1.0])
+    vector.reset(seed=5)
+    actions = robot.act(vector)
+    assert actions.dtype == np.int64 and actions.shape == (4,)
+    for i, action in enumerate(actions.tolist()):
+        one = mirl.FruitPicking(**robot.world, weights=[0.2, 1.0, -1.0], descriptor=[0.2, 1.0, -1.0])
+        one.reset(seed=5 + i)
+        assert robot.act(one) == action
+        # Told another preference it may act otherwise, and telling it the
+        # env's own descriptor is the same as the default.
+        assert robot.act(one, w=[0.2, 1.0, -1.0]) == action
+    with pytest.raises(TypeError, match="pass the mirl.FruitPicking"):
+        robot.act(np.zeros(10, dtype=np.float32))
+    with pytest.raises(ValueError, match="w has 2 entries but the world has 3 fruit types"):
+        robot.act(one, w=[1.0, 0.0])
+    with pytest.raises(ValueError, match="episodes is 0"):
+        robot.evaluate([1.0, 0.0, 0.0], episodes=0)
+
+
+def test_past_the_oracles_reach_the_beam_plans(tmp_path):
+    env = mirl.FruitPicking(width=10, height=10, fruits_per_type=7, max_steps=60,
+                            weights=[1.0, 0.5, 0.2], descriptor=[1.0, 0.5, 0.2])
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="fruits"):
+        env.oracle()
+    plan = env.oracle(beam_width=8)
+    assert plan["value"] > 0 and len(plan["picks"]) > 0
+    assert mirl.oracle(env.layout(), [1.0, 0.5, 0.2], beam_width=8, width=10, height=10,
+                       fruits_per_type=7, max_steps=60)["value"] == plan["value"]
+    with pytest.raises(ValueError, match="beam_width is 0"):
+        env.oracle(beam_width=0)

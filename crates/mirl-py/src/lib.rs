@@ -23,6 +23,8 @@ use mirl::checkpoint::{self, CheckpointError};
 use mirl::nn::{ActorCritic, FusedMlp};
 use mirl::policy::{greedy_action, sample_action, uniform_f32};
 use mirl::streams::Stream;
+use mirl_env::Env as _;
+use mirl_env::planner::Planner;
 use mirl_env::render::{Palette, render};
 use mirl_env::{Autoreset, EnvError, Layout, Task, TaskSet, VecEnv, WeightRange, WorldConfig};
 use numpy::ndarray::{ArrayView1, ArrayView2};
@@ -428,11 +430,15 @@ impl Worlds {
 
     /// The oracle of copy i's episode, planned from its start under its
     /// task's weights (or `weights`): (value, picks, steps, terminated).
-    #[pyo3(signature = (i, weights=None))]
+    /// With `beam_width`, an episode past the oracle's reach is planned by
+    /// the beam search of that width instead (as `mirl eval` scores a set
+    /// robot there).
+    #[pyo3(signature = (i, weights=None, beam_width=None))]
     fn oracle(
         &self,
         i: usize,
         weights: Option<Vec<f32>>,
+        beam_width: Option<usize>,
     ) -> PyResult<(f64, Vec<usize>, u32, bool)> {
         let world = self.copy(i)?;
         if world.episode().length > 0 {
@@ -442,23 +448,40 @@ impl Worlds {
             ));
         }
         let weights = weights.unwrap_or_else(|| world.task().weights.clone());
-        let plan = mirl_env::oracle::optimal_plan(world.config(), &weights, &world.layout())
-            .map_err(env_error)?;
-        Ok((plan.value, plan.picks, plan.steps, plan.terminated))
+        plan_tuple(world.config(), &weights, &world.layout(), beam_width)
     }
 }
 
 /// The oracle of an episode of world `world_json` from `layout_json` with
 /// pick rewards `weights`: (value, picks, steps, terminated).
+/// With `beam_width`, past the oracle's reach the beam search of that width.
 #[pyfunction]
+#[pyo3(signature = (world_json, weights, layout_json, beam_width=None))]
 fn oracle(
     world_json: &str,
     weights: Vec<f32>,
     layout_json: &str,
+    beam_width: Option<usize>,
 ) -> PyResult<(f64, Vec<usize>, u32, bool)> {
     let config = parse_world(world_json)?;
     let layout = parse_layout(layout_json)?;
-    let plan = mirl_env::oracle::optimal_plan(&config, &weights, &layout).map_err(env_error)?;
+    plan_tuple(&config, &weights, &layout, beam_width)
+}
+
+/// The plan of `layout` by the oracle, or (with `beam_width`) by the oracle
+/// where it can plan and the beam search of that width where it cannot.
+fn plan_tuple(
+    config: &WorldConfig,
+    weights: &[f32],
+    layout: &Layout,
+    beam_width: Option<usize>,
+) -> PyResult<(f64, Vec<usize>, u32, bool)> {
+    let plan = match beam_width {
+        None => mirl_env::oracle::optimal_plan(config, weights, layout),
+        Some(0) => return Err(value_error("beam_width is 0; give a width of at least 1")),
+        Some(width) => Planner::OracleElseBeam(width).plan(config, weights, layout),
+    }
+    .map_err(env_error)?;
     Ok((plan.value, plan.picks, plan.steps, plan.terminated))
 }
 
@@ -669,19 +692,7 @@ impl Robot {
         let k = self.config.world.fruit_type_count();
         let w = w.or_else(|| self.preference.clone());
         if let Some(w) = &w {
-            if w.len() != k {
-                return Err(env_error(EnvError::TaskLength {
-                    what: "w".into(),
-                    expected: k,
-                    got: w.len(),
-                }));
-            }
-            if let Some(bad) = w.iter().find(|v| !v.is_finite()) {
-                return Err(env_error(EnvError::NonFiniteNumber {
-                    field: "w".into(),
-                    value: *bad,
-                }));
-            }
+            check_weights("w", w, k)?;
         }
         self.told.clear();
         match obs.as_slice() {
@@ -699,6 +710,160 @@ impl Robot {
     }
 }
 
+/// A robot for any preference that reads the world as entities (a file of
+/// `mirl pretrain --recipe distill` or `ppo`): it acts on a world, not on
+/// an observation vector, so it takes the env's world itself.
+#[pyclass(module = "mirl._core", unsendable)]
+struct SetRobot {
+    robot: mirl::set_robot::SetRobot,
+    config: Config,
+    scratch: mirl::set_robot::ActScratch,
+}
+
+#[pymethods]
+impl SetRobot {
+    /// Loads `path`.
+    #[new]
+    fn new(path: std::path::PathBuf) -> PyResult<Self> {
+        let robot = mirl::set_robot::SetRobot::load(&path).map_err(checkpoint_error)?;
+        let config = Config::from_toml(&robot.config_toml, &path).map_err(value_error)?;
+        Ok(Self { robot, config, scratch: Default::default() })
+    }
+
+    /// The recipe that made it (`distill`, `ppo`, `distill+ppo`, ...).
+    #[getter]
+    fn recipe(&self) -> &str {
+        &self.robot.recipe
+    }
+
+    /// The recipe's seed.
+    #[getter]
+    fn run_seed(&self) -> u64 {
+        self.robot.seed
+    }
+
+    /// The labelled states (distillation) or env steps (PPO) it learned from.
+    #[getter]
+    fn experience(&self) -> u64 {
+        self.robot.experience
+    }
+
+    /// The preference a `teach` session saved with it, or None.
+    #[getter]
+    fn preference(&self) -> Option<Vec<f32>> {
+        self.robot.preference.clone()
+    }
+
+    /// The world of the config it was made from, as JSON.
+    #[getter]
+    fn world_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.config.world).map_err(value_error)
+    }
+
+    /// The worlds it was trained on, as JSON (each number's range).
+    #[getter]
+    fn trained_on_json(&self) -> PyResult<String> {
+        serde_json::to_string(&self.robot.trained_on).map_err(value_error)
+    }
+
+    /// The beam's width its config scores it with past the oracle's reach.
+    #[getter]
+    fn beam_width(&self) -> usize {
+        self.config.distill.beam_width
+    }
+
+    /// Its config, as TOML.
+    #[getter]
+    fn config_toml(&self) -> &str {
+        &self.robot.config_toml
+    }
+
+    /// What of the world `world_json` lies outside the worlds it was
+    /// trained on (empty: one of them).
+    fn outside(&self, world_json: &str) -> PyResult<Vec<String>> {
+        Ok(self.robot.trained_on.outside(&parse_world(world_json)?))
+    }
+
+    /// Its action in each copy of `worlds` (or in copy `i` alone), told
+    /// the person wants `w` (default: the preference saved with it, else
+    /// each copy's descriptor).
+    #[pyo3(signature = (worlds, w=None, i=None))]
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        worlds: PyRef<'py, Worlds>,
+        w: Option<Vec<f32>>,
+        i: Option<usize>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let k = worlds.config.fruit_type_count();
+        let w = w.or_else(|| self.robot.preference.clone());
+        if let Some(w) = &w {
+            check_weights("w", w, k)?;
+        }
+        let copies = match i {
+            Some(i) => i..i + 1,
+            None => 0..worlds.env.copies(),
+        };
+        let mut actions = Vec::with_capacity(copies.len());
+        for c in copies {
+            let world = worlds.copy(c)?;
+            let told = w.as_deref().unwrap_or(&world.task().descriptor);
+            actions.push(self.robot.act(world, told, &mut self.scratch) as i64);
+        }
+        Ok(PyArray1::from_vec(py, actions))
+    }
+}
+
+/// Checks that `w` has one finite number per fruit type (`k`).
+fn check_weights(what: &str, w: &[f32], k: usize) -> PyResult<()> {
+    if w.len() != k {
+        return Err(env_error(EnvError::TaskLength {
+            what: what.into(),
+            expected: k,
+            got: w.len(),
+        }));
+    }
+    match w.iter().find(|v| !v.is_finite()) {
+        Some(bad) => Err(env_error(EnvError::NonFiniteNumber { field: what.into(), value: *bad })),
+        None => Ok(()),
+    }
+}
+
+/// Whether `path` is a set robot's file (else a network robot's, or an
+/// error naming why it is neither).
+#[pyfunction]
+fn is_set_robot(path: std::path::PathBuf) -> PyResult<bool> {
+    checkpoint::is_set_robot(&path).map_err(checkpoint_error)
+}
+
+/// The starting layouts (as JSON) of the `episodes` episodes `mirl eval
+/// --seed SEED` scores a set robot on in the world `world_json` (with
+/// `--weights`, or its `profile`-th held-out profile): one world whose
+/// first episode is seeded from its stream, the rest following on. Only a
+/// reset draws from a world's generator, so these are the episodes
+/// whatever the robot does in them.
+#[pyfunction]
+#[pyo3(signature = (world_json, seed, episodes, profile=0))]
+fn set_eval_layouts(
+    world_json: &str,
+    seed: u64,
+    episodes: usize,
+    profile: usize,
+) -> PyResult<Vec<String>> {
+    let config = parse_world(world_json)?;
+    let k = config.fruit_type_count();
+    let task = Task::new("layouts", vec![0.0; k], vec![0.0; k], k).map_err(env_error)?;
+    let mut world = mirl_env::FruitWorld::new(&config, &task).map_err(env_error)?;
+    let mut obs = vec![0.0; world.observation_len()];
+    let seed = Stream::DistillEval { profile }.seed(seed);
+    (0..episodes)
+        .map(|e| {
+            world.reset((e == 0).then_some(seed), &mut obs).map_err(env_error)?;
+            serde_json::to_string(&world.layout()).map_err(value_error)
+        })
+        .collect()
+}
+
 /// Whether `path` is a mirl checkpoint that loads (the error's message if not).
 #[pyfunction]
 fn check_checkpoint(path: std::path::PathBuf) -> PyResult<()> {
@@ -709,6 +874,9 @@ fn check_checkpoint(path: std::path::PathBuf) -> PyResult<()> {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Worlds>()?;
     m.add_class::<Robot>()?;
+    m.add_class::<SetRobot>()?;
+    m.add_function(wrap_pyfunction!(is_set_robot, m)?)?;
+    m.add_function(wrap_pyfunction!(set_eval_layouts, m)?)?;
     m.add_function(wrap_pyfunction!(oracle, m)?)?;
     m.add_function(wrap_pyfunction!(eval_env_seed, m)?)?;
     m.add_function(wrap_pyfunction!(check_world, m)?)?;
