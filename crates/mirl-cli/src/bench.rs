@@ -56,6 +56,15 @@ pub enum BenchCommand {
         /// A set robot (`mirl pretrain --recipe distill`) to act in the same episodes.
         #[arg(long)]
         robot: Option<std::path::PathBuf>,
+        /// Also act by a rollout over this many candidate fruits a step (a
+        /// comma-separated list): the robot's top-scored ones (with
+        /// --robot), and the nearest ones without a robot.
+        #[arg(long, value_delimiter = ',', value_name = "M,...")]
+        rollout: Vec<usize>,
+        /// The rollouts' base policies: 0 greedy, else the beam search of
+        /// this width (a comma-separated list; every pair with --rollout).
+        #[arg(long, value_delimiter = ',', value_name = "W,...", default_value = "0")]
+        rollout_width: Vec<usize>,
     },
     /// A set robot's distillation (the config's `[distill]`, no evaluation): labelled
     /// states a second, states through the network a second in training, and the
@@ -152,9 +161,21 @@ impl BenchCommand {
                 println!("{}", serde_json::to_string(&report)?);
             }
             BenchCommand::Serve(args) => crate::serve::bench::bench_serve(args)?,
-            BenchCommand::Planners { config, episodes, width, seed, robot } => {
+            BenchCommand::Planners {
+                config,
+                episodes,
+                width,
+                seed,
+                robot,
+                rollout,
+                rollout_width,
+            } => {
                 anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
                 anyhow::ensure!(width > 0, "--width must be at least 1");
+                anyhow::ensure!(
+                    rollout.iter().all(|&m| m > 0),
+                    "--rollout {rollout:?}: each rollout needs at least 1 candidate"
+                );
                 let config = config.load()?;
                 let robot = robot.as_deref().map(mirl::set_robot::SetRobot::load).transpose()?;
                 let report = mirl::bench::planners::planners(
@@ -163,6 +184,10 @@ impl BenchCommand {
                     width,
                     seed,
                     robot.as_ref(),
+                    &rollout
+                        .iter()
+                        .flat_map(|&m| rollout_width.iter().map(move |&w| (m, w)))
+                        .collect::<Vec<_>>(),
                 )?;
                 eprint!("{}", report.table());
                 println!("{}", serde_json::to_string(&report)?);

@@ -245,6 +245,13 @@ pub struct EvalArgs {
     /// or the config's personalisation task.
     #[arg(long, value_name = "W1,W2,...", allow_hyphen_values = true)]
     pub weights: Option<String>,
+    /// A set robot acts with a rollout: each step its TOP best-scored
+    /// fruits are candidates, each valued by picking it first and going on
+    /// greedily (WIDTH 0, the default) or by a beam search of WIDTH on the
+    /// episode's path costs (past the exact planner's reach, `3,1`: 100.1 %
+    /// of the beam search's plan against 98.1 % alone).
+    #[arg(long, value_name = "TOP[,WIDTH]")]
+    pub rollout: Option<String>,
 }
 
 impl EvalArgs {
@@ -262,9 +269,16 @@ impl EvalArgs {
                 episodes: self.episodes,
                 seed: self.seed,
                 weights,
+                rollout: self.rollout.as_deref().map(parse_rollout).transpose()?,
             };
             return crate::set_robot::eval(&self.model, &options);
         }
+        anyhow::ensure!(
+            self.rollout.is_none(),
+            "--rollout: {} is a network robot, which chooses moves, not fruits; a rollout needs \
+             a set robot (mirl pretrain --recipe distill)",
+            self.model.display()
+        );
         let config = config_for(&self.model, self.config.as_deref())?;
         let options = EvalOptions {
             tasks: self.tasks.clone(),
@@ -806,6 +820,21 @@ pub fn parse_weights(text: &str) -> Result<Vec<f32>> {
             Ok(w)
         })
         .collect()
+}
+
+/// `--rollout TOP[,WIDTH]`.
+fn parse_rollout(text: &str) -> Result<mirl::set_robot::Rollout> {
+    let bad = || {
+        anyhow::anyhow!(
+            "--rollout {text:?}: write the candidates a step and, if you like, a beam's width \
+             (e.g. 3 or 3,1), each a whole number, at least 1 candidate"
+        )
+    };
+    let mut parts = text.split(',').map(|p| p.trim().parse::<usize>().map_err(|_| bad()));
+    let top = parts.next().ok_or_else(bad)??;
+    let width = parts.next().transpose()?.unwrap_or(0);
+    anyhow::ensure!(top > 0 && parts.next().is_none(), bad());
+    Ok(mirl::set_robot::Rollout { top, width })
 }
 
 /// What `mirl eval` evaluates, as its flags say.

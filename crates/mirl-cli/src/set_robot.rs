@@ -168,12 +168,14 @@ pub struct SetEval<'a> {
     pub seed: u64,
     /// One person's weights instead of held-out profiles.
     pub weights: Option<Vec<f32>>,
+    /// Acting with a rollout over its best-scored fruits.
+    pub rollout: Option<mirl::set_robot::Rollout>,
 }
 
 /// `mirl eval` of a set robot: told the truth against the oracle, on
 /// held-out profiles (or one person's `--weights`), in its world or another.
 pub fn eval(model: &Path, options: &SetEval<'_>) -> Result<()> {
-    let robot = SetRobot::load(model)?;
+    let robot = SetRobot { rollout: options.rollout, ..SetRobot::load(model)? };
     let config = match options.config {
         Some(path) => Config::load(path)?,
         None => Config::from_toml(&robot.config_toml, model).with_context(|| {
@@ -193,6 +195,14 @@ pub fn eval(model: &Path, options: &SetEval<'_>) -> Result<()> {
         robot.seed,
         robot.experience
     );
+    if let Some(r) = robot.rollout {
+        let base = if r.width == 0 { "greedy".into() } else { format!("a beam of {}", r.width) };
+        println!(
+            "acting with a rollout: each step its top {} fruits, each valued by picking it first \
+             and going on by {base}",
+            r.top
+        );
+    }
     let outside = robot.trained_on.outside(world);
     if outside.is_empty() {
         println!("world {}x{}, {k} types: one it was trained on", world.width, world.height);

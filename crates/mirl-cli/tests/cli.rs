@@ -365,6 +365,9 @@ fn single_phases_and_eval_chain_together() {
     let ev =
         mirl(&["eval", "--config", other.to_str().unwrap(), "--model", model.to_str().unwrap()]);
     assert!(text(&ev.stderr).contains("observation length"), "{}", text(&ev.stderr));
+    // A rollout needs a robot that chooses fruits.
+    let ev = mirl(&["eval", "--model", model.to_str().unwrap(), "--rollout", "3"]);
+    assert!(text(&ev.stderr).contains("a rollout needs a set robot"), "{}", text(&ev.stderr));
     std::fs::remove_dir_all(out).ok();
 }
 
@@ -931,6 +934,16 @@ fn a_distilled_set_robot_is_made_measured_in_any_world_and_refused_where_it_cann
         shown.contains("zero-shot") && shown.contains("fruit types 6 (trained on 3 to 3)"),
         "{shown}"
     );
+    // Acting with a rollout over its best fruits: said, and measured.
+    let m = model.to_str().unwrap();
+    let ev =
+        mirl(&["eval", "--model", m, "--rollout", "3,1", "--profiles", "3", "--episodes", "2"]);
+    assert!(ev.status.success(), "{}", text(&ev.stderr));
+    let shown = text(&ev.stdout);
+    assert!(shown.contains("its top 3 fruits") && shown.contains("a beam of 1"), "{shown}");
+    assert!(shown.contains("pooled"), "{shown}");
+    let ev = mirl(&["eval", "--model", m, "--rollout", "0,2"]);
+    assert!(text(&ev.stderr).contains("--rollout \"0,2\": write the candidates"), "{ev:?}");
     // One person's weights, checked against the world's types.
     let ev = mirl(&["eval", "--model", model.to_str().unwrap(), "--weights", "0.6,0.3"]);
     assert!(text(&ev.stderr).contains("this world has 3 fruit types"), "{}", text(&ev.stderr));

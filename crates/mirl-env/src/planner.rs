@@ -47,11 +47,17 @@ impl Best {
         Self { value: problem.value_of_nothing(), picks: Vec::new(), steps, terminated: false }
     }
 
+    /// The plan `p`.
+    fn of(problem: &PickProblem, p: &Partial) -> Self {
+        let (value, terminated, steps) = problem.value_of(p.picks.len(), p.gained, p.last, p.t);
+        Best { value, picks: p.picks.clone(), steps, terminated }
+    }
+
     /// Takes `p` if its value beats the best.
     fn consider(&mut self, problem: &PickProblem, p: &Partial) {
-        let (value, terminated, steps) = problem.value_of(p.picks.len(), p.gained, p.last, p.t);
+        let (value, _, _) = problem.value_of(p.picks.len(), p.gained, p.last, p.t);
         if value > self.value + 1e-9 {
-            *self = Best { value, picks: p.picks.clone(), steps, terminated };
+            *self = Best::of(problem, p);
         }
     }
 
@@ -119,8 +125,15 @@ pub fn greedy_plan(
 }
 
 fn greedy(problem: &PickProblem) -> Best {
-    let mut best = Best::nothing(problem);
-    let mut at = Partial { mask: 0, last: 0, t: 0, gained: 0.0, picks: Vec::new() };
+    greedy_from(problem, Partial { mask: 0, last: 0, t: 0, gained: 0.0, picks: Vec::new() })
+}
+
+/// [`greedy`] on from the partial order `at` (its plans extend it).
+fn greedy_from(problem: &PickProblem, mut at: Partial) -> Best {
+    // On from a partial order, its plans are those that begin with it,
+    // worse than picking nothing or not.
+    let mut best =
+        if at.picks.is_empty() { Best::nothing(problem) } else { Best::of(problem, &at) };
     loop {
         let score = |c: &Partial| problem.weight(c.last) / f64::from((c.t - at.t).max(1));
         let next = extend(problem, &at)
@@ -144,7 +157,14 @@ pub fn beam_plan(
     width: usize,
 ) -> Result<OraclePlan, EnvError> {
     let problem = checked(config, weights, layout)?;
-    let mut best = greedy(&problem);
+    let start = Partial { mask: 0, last: 0, t: 0, gained: 0.0, picks: Vec::new() };
+    Ok(beam(&problem, start, width).into_plan(&problem))
+}
+
+/// [`beam_plan`]'s search on from the partial order `start` (its plans
+/// extend it; the greedy plan on from it is a candidate too).
+fn beam(problem: &PickProblem, start: Partial, width: usize) -> Best {
+    let mut best = greedy_from(problem, start.clone());
     let greedy_gained: f64 = best.picks.iter().map(|&j| problem.weight(j)).sum();
     let greedy_time = best.picks.iter().enumerate().fold(0u32, |t, (i, &j)| {
         t + if i == 0 { problem.to_fruit[j] } else { problem.between[best.picks[i - 1]][j] }
@@ -152,13 +172,13 @@ pub fn beam_plan(
     let rate = if greedy_time > 0 { greedy_gained / f64::from(greedy_time) } else { 0.0 };
     let max_steps = problem.max_steps();
     let promise = |p: &Partial| p.gained + rate * f64::from(max_steps - p.t);
-    let mut beam = vec![Partial { mask: 0, last: 0, t: 0, gained: 0.0, picks: Vec::new() }];
+    let mut beam = vec![start];
     while !beam.is_empty() {
         // One child per (set, last fruit): the earliest.
         let mut children: HashMap<(u128, usize), Partial> = HashMap::new();
         for p in &beam {
-            for c in extend(&problem, p) {
-                best.consider(&problem, &c);
+            for c in extend(problem, p) {
+                best.consider(problem, &c);
                 let slot = children.entry((c.mask, c.last)).or_insert_with(|| c.clone());
                 if c.t < slot.t {
                     *slot = c;
@@ -173,7 +193,59 @@ pub fn beam_plan(
         next.truncate(width.max(1));
         beam = next;
     }
-    Ok(best.into_plan(&problem))
+    best
+}
+
+/// Of the fruits `candidates` (indices among [`FruitWorld::fruits`], best
+/// first), the one to go for now in `world`'s episode under `weights`: the
+/// one whose plan of picking it first and then going on is worth the most,
+/// planned from the state as it is (as [`next_target`] plans), going on
+/// greedily ([`greedy_plan`]'s rule) with `width` 0, else by the beam
+/// search of that width. The first candidate wins ties. A rollout
+/// (Bertsekas' rollout algorithm, the planner its base policy) over the
+/// candidates a robot proposes: the episode's path costs are computed once
+/// (most of its time), then each candidate's greedy rollout costs
+/// O(fruits²). `None`: no candidate is worth picking.
+pub fn rollout_target(
+    world: &FruitWorld,
+    weights: &[f32],
+    candidates: &[usize],
+    width: usize,
+) -> Result<Option<usize>, EnvError> {
+    let left = state_left(world);
+    let layout = world.layout();
+    let problem = checked(&left, weights, &layout)?;
+    let mut best: Option<(f64, usize)> = None;
+    for &candidate in candidates {
+        let Some(j) = problem.relevant.iter().position(|&i| i == candidate) else { continue };
+        let t = problem.to_fruit[j];
+        if t > problem.max_steps() || problem.capacity() == 0 {
+            continue;
+        }
+        let start = Partial { mask: 1 << j, last: j, t, gained: problem.weight(j), picks: vec![j] };
+        let value = if width == 0 {
+            greedy_from(&problem, start).value
+        } else {
+            beam(&problem, start, width).value
+        };
+        if best.is_none_or(|(v, _)| value > v + 1e-9) {
+            best = Some((value, candidate));
+        }
+    }
+    Ok(best.map(|(_, c)| c))
+}
+
+/// The world of what is left of `world`'s episode: its steps left and the
+/// room left in its basket (at least 1 of each, as a world needs).
+fn state_left(world: &FruitWorld) -> WorldConfig {
+    let episode = world.episode();
+    let config = world.config();
+    let picked: u32 = episode.picks.iter().sum();
+    WorldConfig {
+        max_steps: config.max_steps.saturating_sub(episode.length).max(1),
+        capacity: config.capacity.map(|c| c.saturating_sub(picked).max(1)),
+        ..config.clone()
+    }
 }
 
 /// Who plans an episode.
@@ -239,15 +311,7 @@ pub fn next_target(
     weights: &[f32],
     planner: Planner,
 ) -> Result<Option<usize>, EnvError> {
-    let episode = world.episode();
-    let config = world.config();
-    let picked: u32 = episode.picks.iter().sum();
-    let left = WorldConfig {
-        max_steps: config.max_steps.saturating_sub(episode.length).max(1),
-        capacity: config.capacity.map(|c| c.saturating_sub(picked).max(1)),
-        ..config.clone()
-    };
-    let plan = planner.plan(&left, weights, &world.layout())?;
+    let plan = planner.plan(&state_left(world), weights, &world.layout())?;
     Ok(plan.picks.first().copied())
 }
 
@@ -479,6 +543,87 @@ mod tests {
                 world.reset(Some(episode), &mut obs).unwrap();
                 let greedy = act(&mut world, &weights, Planner::Beam(8));
                 assert!(greedy <= planned + 1e-4, "{greedy} > {planned}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_rollout_goes_for_the_candidate_whose_plan_is_worth_most() {
+        // A row: the robot at x = 3, a half-liked fruit one step left, two
+        // liked ones two and three steps right, 5 steps. Left first earns
+        // 0.5 (the right ones are then out of time: 2 + 4 > 5); right first
+        // earns both liked ones (3 + 2 = 5 steps): 2.0.
+        use crate::task::Task;
+        let config = WorldConfig { width: 7, height: 2, max_steps: 5, ..WorldConfig::default() };
+        let weights = [1.0, 0.5, -1.0];
+        let task = Task::new("t", weights.to_vec(), vec![0.0; 3], 3).unwrap();
+        let mut world = FruitWorld::new(&config, &task).unwrap();
+        let layout = Layout {
+            agent: Cell(3, 0),
+            fruits: vec![(Cell(2, 0), 1), (Cell(5, 0), 0), (Cell(6, 0), 0), (Cell(3, 1), 2)],
+        };
+        let mut obs = vec![0.0; crate::env::Env::observation_len(&world)];
+        world.reset_to(&layout, &mut obs).unwrap();
+        let target = |candidates: &[usize], width| {
+            rollout_target(&world, &weights, candidates, width).unwrap()
+        };
+        for width in [0, 1, 4] {
+            // The better plan wins though the worse candidate comes first.
+            assert_eq!(target(&[0, 1], width), Some(1), "width {width}");
+            assert_eq!(target(&[0, 2], width), Some(2), "width {width}: 6 then 5 is worth 2.0 too");
+            // Only the candidates count: alone, the half-liked one is chosen.
+            assert_eq!(target(&[0], width), Some(0));
+            // A disliked fruit is never a candidate worth picking.
+            assert_eq!(target(&[3], width), None);
+            assert_eq!(target(&[3, 0], width), Some(0));
+            // Picking the far one first leaves time for it alone: 1.0 < 2.0.
+            assert_eq!(target(&[2, 1], width), Some(1));
+        }
+        // With time for every liked fruit in any order, the plans are worth
+        // the same: the first candidate (the robot's favourite) wins.
+        let config = WorldConfig { max_steps: 20, ..config };
+        let mut world = FruitWorld::new(&config, &task).unwrap();
+        world.reset_to(&layout, &mut obs).unwrap();
+        for width in [0, 4] {
+            assert_eq!(rollout_target(&world, &weights, &[2, 1, 0], width).unwrap(), Some(2));
+            assert_eq!(rollout_target(&world, &weights, &[0, 1], width).unwrap(), Some(0));
+        }
+    }
+
+    #[test]
+    fn a_search_on_from_a_first_pick_plans_orders_that_begin_with_it() {
+        // On from a first pick, the beam is worth at least that pick then
+        // greedy (beam() on from an empty order is beam_plan, which the
+        // tests above check against the oracle).
+        let mut rng = Pcg64Mcg::seed_from_u64(5);
+        for (config, fruits) in worlds() {
+            let k = config.fruit_type_count();
+            for _ in 0..20 {
+                let weights: Vec<f32> = (0..k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let layout = layout(&config, fruits, &mut rng);
+                let problem = checked(&config, &weights, &layout).unwrap();
+                for j in 0..problem.relevant.len() {
+                    let t = problem.to_fruit[j];
+                    if t > problem.max_steps() {
+                        continue;
+                    }
+                    let first = Partial {
+                        mask: 1 << j,
+                        last: j,
+                        t,
+                        gained: problem.weight(j),
+                        picks: vec![j],
+                    };
+                    let greedy = greedy_from(&problem, first.clone());
+                    let searched = beam(&problem, first.clone(), 4);
+                    assert!(searched.value + 1e-9 >= greedy.value);
+                    // A rollout's plans begin with its candidate, even one
+                    // worth less than picking nothing, and are worth at
+                    // least the candidate alone.
+                    assert_eq!(greedy.picks[0], j);
+                    assert_eq!(searched.picks[0], j);
+                    assert!(greedy.value + 1e-9 >= Best::of(&problem, &first).value);
+                }
             }
         }
     }

@@ -376,6 +376,7 @@ pub(crate) fn untrained_robot(
         experience: 0,
         config_toml,
         preference: None,
+        rollout: None,
     }
 }
 
@@ -729,6 +730,7 @@ impl DistillSpeed {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use crate::set_robot::Rollout;
 
     /// A 5x5 world and a small network and budget (under a second).
     pub(crate) fn small() -> (WorldConfig, DistillConfig) {
@@ -779,6 +781,31 @@ pub(crate) mod tests {
         let (again, _) = distill(&world, &config, 1, String::new(), |_| {}).unwrap();
         assert_eq!(again.net.params, robot.net.params);
         assert_eq!(robot.trained_on, TrainedOn::world(&world));
+        // Acting with a rollout: act() is then act_rolling_out(), at least
+        // as good here, and a file keeps no such choice.
+        let rolling = SetRobot { rollout: Some(Rollout { top: 3, width: 1 }), ..robot.clone() };
+        let (searched, _) = told_truth(&rolling, &world, &profiles, 10, 16, 2).unwrap();
+        assert!(searched + 0.5 >= trained, "rollout {searched} % against {trained} % alone");
+        let mut env = FruitWorld::new(
+            &world,
+            &Task::new("t", vec![1.0, -0.5, 0.3], vec![0.0; 3], 3).unwrap(),
+        )
+        .unwrap();
+        let mut obs = vec![0.0; env.observation_len()];
+        let (mut alone, mut scratch) = (0, ActScratch::default());
+        for e in 0..20 {
+            env.reset(Some(e), &mut obs).unwrap();
+            let told = [1.0, -0.5, 0.3];
+            let a = rolling.act(&env, &told, &mut scratch);
+            assert_eq!(a, rolling.act_rolling_out(&env, &told, 3, 1, &mut scratch).unwrap());
+            alone += usize::from(a != robot.act(&env, &told, &mut scratch));
+        }
+        assert!(alone > 0, "in 20 first states the rollout chose otherwise at least once");
+        let path =
+            std::env::temp_dir().join(format!("mirl-rollout-{}.safetensors", std::process::id()));
+        rolling.save(&path).unwrap();
+        assert_eq!(SetRobot::load(&path).unwrap().rollout, None);
+        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

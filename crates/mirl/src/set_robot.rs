@@ -113,6 +113,21 @@ pub struct SetRobot {
     /// was personalised (`teach-infer`: the posterior mean); none for a
     /// robot as pre-trained.
     pub preference: Option<Vec<f32>>,
+    /// How it acts: alone (none), or proposing fruits to a rollout
+    /// ([`Self::act_rolling_out`]). A choice of whoever runs it (`mirl eval
+    /// --rollout`), not part of the robot: its file does not keep it.
+    pub rollout: Option<Rollout>,
+}
+
+/// A rollout's settings: the robot's `top` best-scored fruits are the
+/// candidates, and each is valued by picking it first and going on
+/// greedily (`width` 0) or by the beam search of `width`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Rollout {
+    /// Candidates a step.
+    pub top: usize,
+    /// The base policy: 0 greedy, else a beam of this width.
+    pub width: usize,
 }
 
 /// What acting keeps between steps.
@@ -125,8 +140,16 @@ pub struct ActScratch {
 
 impl SetRobot {
     /// The action it takes in `world` now, told the person wants `told`
-    /// (one weight per type): its most likely one.
+    /// (one weight per type): its most likely one, or with [`Self::rollout`]
+    /// the rollout's choice among its best.
     pub fn act(&self, world: &FruitWorld, told: &[f32], scratch: &mut ActScratch) -> usize {
+        if let Some(Rollout { top, width }) = self.rollout {
+            // Where the search cannot plan (more than the planners' most
+            // fruits worth picking), the robot acts alone.
+            if let Ok(action) = self.act_rolling_out(world, told, top, width, scratch) {
+                return action;
+            }
+        }
         self.view.encode(world, told, &mut scratch.entities);
         self.choose(&scratch.entities, &mut scratch.context, &mut scratch.cache)
     }
@@ -142,6 +165,38 @@ impl SetRobot {
         fill_context(entities, context);
         let (outputs, _) = self.net.forward(&entities.fruits, context, cache);
         action_of(&self.net, entities, greedy_action(&outputs))
+    }
+
+    /// The action it takes in `world` now, told `told`, looking ahead: of
+    /// the `top` fruits it scores highest, it goes for the one whose plan of
+    /// picking it first and then going on greedily (`width` 0) or by the
+    /// beam search of `width` is worth the most under `told`
+    /// ([`mirl_env::planner::rollout_target`]). Where it would go
+    /// for no fruit, or none of its candidates is worth a pick, it acts as
+    /// [`Self::act`] does; so does a robot whose network chooses actions,
+    /// not fruits.
+    pub fn act_rolling_out(
+        &self,
+        world: &FruitWorld,
+        told: &[f32],
+        top: usize,
+        width: usize,
+        scratch: &mut ActScratch,
+    ) -> Result<usize, mirl_env::EnvError> {
+        let entities = &mut scratch.entities;
+        self.view.encode(world, told, entities);
+        fill_context(entities, &mut scratch.context);
+        let (outputs, _) = self.net.forward(&entities.fruits, &scratch.context, &mut scratch.cache);
+        let choice = greedy_action(&outputs);
+        let n = entities.moves.len();
+        if !matches!(self.net.shape().head, SetHead::Targets { .. }) || choice >= n {
+            return Ok(action_of(&self.net, entities, choice));
+        }
+        let mut ranked: Vec<usize> = (0..n).collect();
+        ranked.sort_by(|&a, &b| outputs[b].total_cmp(&outputs[a]).then(a.cmp(&b)));
+        ranked.truncate(top.max(1));
+        let target = mirl_env::planner::rollout_target(world, told, &ranked, width)?;
+        Ok(entities.moves[target.unwrap_or(choice)])
     }
 
     /// Writes it to `path`, atomically.
@@ -278,6 +333,7 @@ impl SetRobot {
             seed: parse_field(path, &info, "seed")?,
             experience: parse_field(path, &info, "experience")?,
             config_toml: meta_field(path, &info, "config")?.to_string(),
+            rollout: None,
             preference: match info.get("preference") {
                 None => None,
                 Some(_) => Some(

@@ -10,7 +10,10 @@
 //! reference being the oracle when every episode is within its reach, else
 //! the better heuristic of each episode. A set robot, if given, acts in
 //! the same episodes told the same profiles (a row of acting figures
-//! only: it makes no plan).
+//! only: it makes no plan), and so does each rollout asked for: the robot
+//! proposing its top-scored fruits and a short search on the episode's
+//! path costs choosing among them ([`SetRobot::act_rolling_out`]), and
+//! the same search over every fruit, without a robot.
 
 use std::time::Instant;
 
@@ -66,6 +69,7 @@ pub fn planners(
     width: usize,
     seed: u64,
     robot: Option<&SetRobot>,
+    rollouts: &[(usize, usize)],
 ) -> Result<PlannerBench, BenchError> {
     let k = world.fruit_type_count();
     let profiles: Vec<Vec<f32>> =
@@ -115,6 +119,7 @@ pub fn planners(
     // The robot: acting only.
     let mut robot_returns = Vec::new();
     let mut robot_micros = Vec::new();
+    let mut rolling: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     if let Some(robot) = robot {
         let mut scratch = ActScratch::default();
         for (w, layout) in profiles.iter().zip(&layouts) {
@@ -123,6 +128,34 @@ pub fn planners(
             })?;
             robot_returns.push(earned);
         }
+        for &(top, width) in rollouts {
+            let (mut earned_all, mut micros_all) = (Vec::new(), Vec::new());
+            for (w, layout) in profiles.iter().zip(&layouts) {
+                let earned = play(world, w, layout, &mut micros_all, |acting| {
+                    Ok(robot.act_rolling_out(acting, w, top, width, &mut scratch)?)
+                })?;
+                earned_all.push(earned);
+            }
+            rolling.push((
+                format!("robot top {top}, {}", rollout_name(width)),
+                earned_all,
+                micros_all,
+            ));
+        }
+    }
+    for &width in rollouts.iter().map(|(_, w)| w).collect::<std::collections::BTreeSet<_>>() {
+        // The rollout without a robot: every fruit a candidate.
+        let (mut earned_all, mut micros_all) = (Vec::new(), Vec::new());
+        for (w, layout) in profiles.iter().zip(&layouts) {
+            let earned = play(world, w, layout, &mut micros_all, |acting| {
+                let moves = mirl_env::planner::Moves::new(acting);
+                let all: Vec<usize> = (0..acting.fruits().count()).collect();
+                let target = mirl_env::planner::rollout_target(acting, w, &all, width)?;
+                Ok(target.map_or(moves.idle(), |t| moves.toward(t)).index())
+            })?;
+            earned_all.push(earned);
+        }
+        rolling.push((format!("every fruit, {}", rollout_name(width)), earned_all, micros_all));
     }
     let reference: Vec<f64> = (0..profiles.len())
         .map(|e| {
@@ -158,20 +191,26 @@ pub fn planners(
             }
         })
         .collect();
-    if robot.is_some() {
-        robot_micros.sort_by(f64::total_cmp);
-        planners.push(PlannerFigures {
-            planner: "set robot".into(),
+    let acting_only = |planner: String, returns: &[f64], micros: &mut Vec<f64>| {
+        micros.sort_by(f64::total_cmp);
+        PlannerFigures {
+            planner,
             percent_of_reference: f64::NAN,
             at_reference: 0,
             median_micros: f64::NAN,
             max_micros: f64::NAN,
-            acting_percent_of_reference: 100.0 * robot_returns.iter().sum::<f64>() / total,
-            acting_median_micros_per_step: robot_micros
-                .get(robot_micros.len() / 2)
+            acting_percent_of_reference: 100.0 * returns.iter().sum::<f64>() / total,
+            acting_median_micros_per_step: micros
+                .get(micros.len() / 2)
                 .copied()
                 .unwrap_or(f64::NAN),
-        });
+        }
+    };
+    if robot.is_some() {
+        planners.push(acting_only("set robot".into(), &robot_returns, &mut robot_micros));
+    }
+    for (name, returns, mut micros) in rolling {
+        planners.push(acting_only(name, &returns, &mut micros));
     }
     Ok(PlannerBench {
         episodes: profiles.len(),
@@ -179,6 +218,11 @@ pub fn planners(
         max_relevant_fruits: max_relevant,
         planners,
     })
+}
+
+/// A rollout's base policy, in a row's name.
+fn rollout_name(width: usize) -> String {
+    if width == 0 { "greedy rollout".into() } else { format!("beam-{width} rollout") }
 }
 
 /// Plays `layout` to its end told `weights`, each action `choose`n (its
@@ -262,10 +306,31 @@ mod tests {
         };
         let (robot, _) =
             crate::distill::distill(&world, &config, 2, String::new(), |_| {}).unwrap();
-        let bench = planners(&world, 30, 16, 5, Some(&robot)).unwrap();
-        // The robot acts in the same episodes, its row last, without plans.
-        let row = bench.planners.last().unwrap();
-        assert_eq!(row.planner, "set robot");
+        let bench = planners(&world, 30, 16, 5, Some(&robot), &[(2, 0), (3, 1)]).unwrap();
+        // The robot acts in the same episodes, without plans, then the
+        // robot rolling out, then the rollouts over every fruit; none
+        // beats the oracle.
+        let names: Vec<&str> = bench.planners.iter().map(|p| p.planner.as_str()).collect();
+        let rows = names.len();
+        assert_eq!(
+            names[rows - 5..],
+            [
+                "set robot",
+                "robot top 2, greedy rollout",
+                "robot top 3, beam-1 rollout",
+                "every fruit, greedy rollout",
+                "every fruit, beam-1 rollout"
+            ]
+        );
+        for p in &bench.planners[rows - 4..] {
+            assert!(p.percent_of_reference.is_nan() && p.acting_median_micros_per_step > 0.0);
+            assert!(
+                p.acting_percent_of_reference > 80.0
+                    && p.acting_percent_of_reference <= 100.0 + 1e-3,
+                "{p:?}"
+            );
+        }
+        let row = &bench.planners[rows - 5];
         assert!(row.percent_of_reference.is_nan() && row.acting_median_micros_per_step > 0.0);
         assert!(
             row.acting_percent_of_reference > 50.0
@@ -273,7 +338,7 @@ mod tests {
             "{row:?}"
         );
         assert!(bench.table().contains("set robot"));
-        let bench = planners(&world, 30, 16, 5, None).unwrap();
+        let bench = planners(&world, 30, 16, 5, None, &[]).unwrap();
         assert_eq!(bench.reference, "oracle");
         let oracle = &bench.planners[0];
         assert_eq!(oracle.planner, "oracle");
