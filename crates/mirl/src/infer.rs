@@ -67,6 +67,21 @@ pub struct InferConfig {
     /// person who is often wrong is recognised as such (their signals then
     /// count for less) rather than read as changing what they like.
     pub learn_flip: bool,
+    /// Learn the person's bias to approve: each particle also carries a
+    /// bias b, uniform in [0, [`MAX_BIAS`]) a priori, and reads a pick it
+    /// would approve with probability q as approved with `q + b (1 - q)`
+    /// (a person who approves readily, whatever they think, as people do),
+    /// so approvals of a type disliked are read as the person's leniency
+    /// rather than as a liking, once the signals show it.
+    pub learn_bias: bool,
+    /// Learn whether the person judges moves too: each particle also
+    /// carries whether its person does (even odds a priori). One who does
+    /// approves a step toward the nearest fruit of the type they like most
+    /// and disapproves one away from it, so a signal is about one of the
+    /// picks *or moves* it credits; one who does not judges picks only, and
+    /// a signal that credits no pick is a stray press to them. Off, moves
+    /// are never evidence (the paper's person judges picks).
+    pub learn_moves: bool,
     /// The jitter of a resampled particle, as a share of the prior's width.
     pub jitter: f64,
     /// The chance, at each signal, that the person's preference has changed
@@ -116,6 +131,8 @@ impl Default for InferConfig {
             prior: WeightRange::default(),
             flip: 0.05,
             learn_flip: false,
+            learn_bias: false,
+            learn_moves: false,
             jitter: 0.02,
             forget: 0.0,
             refresh: 0.05,
@@ -172,6 +189,25 @@ impl InferConfig {
 /// The largest flip rate a learnt one may take: at 0.5 a signal says nothing.
 pub const MAX_FLIP: f64 = 0.5;
 
+/// The largest bias to approve a learnt one may take: at 1 every pick is
+/// approved, and an approval says nothing.
+pub const MAX_BIAS: f64 = 0.8;
+
+/// A signal that credits nothing its person model judges is a stray press:
+/// approval and disapproval alike likely.
+const STRAY: f64 = 0.5;
+
+/// One credited move a signal may have been about.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CreditedMove {
+    /// Per fruit type: +1 if the move brought the robot nearer the nearest
+    /// fruit of that type (by rows and columns), -1 if further, 0 neither
+    /// (or none left).
+    pub toward: Vec<i8>,
+    /// Its credit.
+    pub weight: f64,
+}
+
 /// One credited pick a signal may have been about.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CreditedPick {
@@ -210,6 +246,77 @@ pub fn credit_picks<'a>(
     credited
 }
 
+/// What a credited step was.
+#[derive(Debug, Clone, Copy)]
+pub enum StepKind<'a> {
+    /// A pick of this fruit type.
+    Pick(usize),
+    /// A move, with what it went toward ([`CreditedMove::toward`]).
+    Move(&'a [i8]),
+}
+
+/// [`credit_picks`] over picks and moves alike (a person who judges moves
+/// judges each step once): the credited picks and the credited moves.
+pub fn credit_steps<'a>(
+    once: bool,
+    steps: impl IntoIterator<Item = (StepKind<'a>, f64, &'a mut f64)>,
+) -> (Vec<CreditedPick>, Vec<CreditedMove>) {
+    let mut steps: Vec<(StepKind<'a>, f64, &mut f64)> = steps.into_iter().collect();
+    let weight = |credit: f64, left: f64| if once { credit * left } else { credit };
+    let total: f64 = steps.iter().map(|(_, c, left)| weight(*c, **left)).sum();
+    let (mut picks, mut moves) = (Vec::new(), Vec::new());
+    for (kind, c, left) in &steps {
+        let weight = weight(*c, **left);
+        if weight <= 0.0 {
+            continue;
+        }
+        match kind {
+            StepKind::Pick(kind) => picks.push(CreditedPick { kind: *kind, weight }),
+            StepKind::Move(toward) => moves.push(CreditedMove { toward: toward.to_vec(), weight }),
+        }
+    }
+    if total > 0.0 {
+        for (_, c, left) in &mut steps {
+            let share = weight(*c, **left) / total;
+            **left *= 1.0 - share;
+        }
+    }
+    (picks, moves)
+}
+
+/// Per fruit type, whether a robot that moved `from` to `to` went toward
+/// the nearest fruit of that type among `fruits` (by rows and columns, the
+/// first on ties): +1 nearer, -1 further, 0 neither or none of that type
+/// ([`CreditedMove::toward`]).
+pub fn toward_types(
+    types: usize,
+    fruits: impl IntoIterator<Item = (mirl_env::Cell, usize)>,
+    from: mirl_env::Cell,
+    to: mirl_env::Cell,
+) -> Vec<i8> {
+    let distance = |a: mirl_env::Cell, b: mirl_env::Cell| a.0.abs_diff(b.0) + a.1.abs_diff(b.1);
+    let mut nearest: Vec<Option<(u32, mirl_env::Cell)>> = vec![None; types];
+    for (cell, kind) in fruits {
+        let d = distance(from, cell);
+        if let Some(slot) = nearest.get_mut(kind)
+            && slot.is_none_or(|(best, _)| d < best)
+        {
+            *slot = Some((d, cell));
+        }
+    }
+    nearest
+        .iter()
+        .map(|n| match n {
+            None => 0,
+            Some((before, cell)) => match distance(to, *cell).cmp(before) {
+                std::cmp::Ordering::Less => 1,
+                std::cmp::Ordering::Greater => -1,
+                std::cmp::Ordering::Equal => 0,
+            },
+        })
+        .collect()
+}
+
 /// The probability that a person with weights `w` approves a pick of `kind`
 /// (before slips): `max(w_k, 0) / max_j w_j`, 0 when nothing is liked.
 pub fn approval_probability(w: &[f32], kind: usize) -> f64 {
@@ -229,6 +336,11 @@ pub struct Posterior {
     points: Vec<f32>,
     /// Each particle's flip rate (all `config.flip` unless it is learnt).
     flips: Vec<f64>,
+    /// Each particle's bias to approve (all 0 unless it is learnt).
+    biases: Vec<f64>,
+    /// Whether each particle's person judges moves (all false unless it is
+    /// learnt).
+    judges_moves: Vec<bool>,
     /// Log-weights, one per particle.
     log_weights: Vec<f64>,
     rng: Pcg64Mcg,
@@ -244,19 +356,52 @@ pub struct Posterior {
 /// One piece of evidence, as the posterior read it.
 #[derive(Debug, Clone, PartialEq)]
 enum Evidence {
-    Signal { approve: bool, picks: Vec<CreditedPick> },
+    Signal { approve: bool, picks: Vec<CreditedPick>, moves: Vec<CreditedMove> },
     Silence { kind: usize },
 }
 
-/// The likelihood of a signal (`approve` or not) about one of `picks` for
-/// a person with weights `w` and flip rate `flip`.
-fn signal_likelihood(w: &[f32], flip: f64, approve: bool, picks: &[CreditedPick]) -> f64 {
-    let total: f64 = picks.iter().map(|p| p.weight).sum();
-    let approve_p: f64 = picks
-        .iter()
-        .map(|p| {
-            let q = approval_probability(w, p.kind);
-            p.weight / total * ((1.0 - flip) * q + flip * (1.0 - q))
+/// A particle's person: what they like, and how they judge.
+#[derive(Debug, Clone, Copy)]
+struct Judge<'a> {
+    w: &'a [f32],
+    flip: f64,
+    bias: f64,
+    judges_moves: bool,
+}
+
+/// The likelihood of a signal (`approve` or not) about one of `picks` or
+/// (for a person who judges moves) one of `moves`, by [`Judge`]: each
+/// credited item by its credit; a move by whether it went toward the
+/// nearest fruit of the type liked most (one that went neither way is not
+/// judged). Nothing judged: a stray press ([`STRAY`]).
+fn judged_likelihood(
+    judge: Judge<'_>,
+    approve: bool,
+    picks: &[CreditedPick],
+    moves: &[CreditedMove],
+) -> f64 {
+    let Judge { w, flip, bias, judges_moves } = judge;
+    let favourite = if judges_moves && w.iter().any(|&v| v > 0.0) {
+        (0..w.len()).max_by(|&a, &b| w[a].total_cmp(&w[b]).then(b.cmp(&a)))
+    } else {
+        None
+    };
+    // (credit, approval probability before slips) of each item judged.
+    let judged = || {
+        let judged_moves = moves.iter().filter_map(move |m| {
+            let toward = *m.toward.get(favourite?)?;
+            (toward != 0).then_some((m.weight, if toward > 0 { 1.0 } else { 0.0 }))
+        });
+        picks.iter().map(|p| (p.weight, approval_probability(w, p.kind))).chain(judged_moves)
+    };
+    let total: f64 = judged().map(|(weight, _)| weight).sum();
+    if total <= 0.0 {
+        return STRAY;
+    }
+    let approve_p: f64 = judged()
+        .map(|(weight, q)| {
+            let q = q + bias * (1.0 - q);
+            weight / total * ((1.0 - flip) * q + flip * (1.0 - q))
         })
         .sum();
     if approve { approve_p } else { 1.0 - approve_p }
@@ -312,12 +457,25 @@ impl Posterior {
         } else {
             vec![config.flip; config.particles]
         };
+        // And after the flip rates, so those are as they were without it.
+        let biases = if config.learn_bias {
+            (0..config.particles).map(|_| MAX_BIAS * rng.random::<f64>()).collect()
+        } else {
+            vec![0.0; config.particles]
+        };
+        let judges_moves = if config.learn_moves {
+            (0..config.particles).map(|_| rng.random_bool(0.5)).collect()
+        } else {
+            vec![false; config.particles]
+        };
         Ok(Self {
             log_weights: vec![0.0; config.particles],
             config,
             types,
             points,
             flips,
+            biases,
+            judges_moves,
             rng,
             signals: 0,
             silences: 0,
@@ -332,21 +490,47 @@ impl Posterior {
         &self.points[i * self.types..(i + 1) * self.types]
     }
 
+    /// Particle `i`'s person.
+    fn judge(&self, i: usize) -> Judge<'_> {
+        Judge {
+            w: self.point(i),
+            flip: self.flips[i],
+            bias: self.biases[i],
+            judges_moves: self.judges_moves[i],
+        }
+    }
+
     /// One signal (`approve` or not) about one of `picks` (credited
     /// picks in its window). Returns whether it was evidence (a pick was
     /// credited).
     pub fn observe(&mut self, approve: bool, picks: &[CreditedPick]) -> bool {
-        let total: f64 = picks.iter().map(|p| p.weight).sum();
+        self.observe_steps(approve, picks, &[])
+    }
+
+    /// One signal about one of `picks` or `moves` (the credited steps in
+    /// its window). Without `learn_moves` the moves are not read; with it a
+    /// signal that credits a move is evidence, a pick or not. Returns
+    /// whether it was evidence.
+    pub fn observe_steps(
+        &mut self,
+        approve: bool,
+        picks: &[CreditedPick],
+        moves: &[CreditedMove],
+    ) -> bool {
+        let moves = if self.config.learn_moves { moves } else { &[] };
+        let total: f64 = picks.iter().map(|p| p.weight).sum::<f64>()
+            + moves.iter().map(|m| m.weight).sum::<f64>();
         if total.is_nan() || total <= 0.0 {
             return false;
         }
         self.jump();
         for i in 0..self.config.particles {
-            let likelihood = signal_likelihood(self.point(i), self.flips[i], approve, picks);
+            let likelihood = judged_likelihood(self.judge(i), approve, picks, moves);
             self.log_weights[i] += likelihood.max(1e-300).ln();
         }
         if self.config.refresh > 0.0 {
-            self.recent.push(Evidence::Signal { approve, picks: picks.to_vec() });
+            let (picks, moves) = (picks.to_vec(), moves.to_vec());
+            self.recent.push(Evidence::Signal { approve, picks, moves });
         }
         self.signals += 1;
         if self.effective_size() < self.config.particles as f64 / 2.0 {
@@ -397,6 +581,12 @@ impl Posterior {
             if self.config.learn_flip {
                 self.flips[i] = MAX_FLIP * self.rng.random::<f64>();
             }
+            if self.config.learn_bias {
+                self.biases[i] = MAX_BIAS * self.rng.random::<f64>();
+            }
+            if self.config.learn_moves {
+                self.judges_moves[i] = self.rng.random_bool(0.5);
+            }
         }
     }
 
@@ -423,7 +613,7 @@ impl Posterior {
     /// instead ([`Posterior::fresh_start`]).
     fn resample(&mut self) {
         let n = self.config.particles;
-        let (fresh_points, fresh_flips) = self.fresh_start();
+        let (fresh_points, fresh_flips, fresh_biases, fresh_moves) = self.fresh_start();
         let fresh = fresh_flips.len();
         let start = self.rng.random::<f64>();
         let chosen = systematic(&self.weights(), n - fresh, start);
@@ -451,6 +641,23 @@ impl Posterior {
             flips.extend(fresh_flips);
             self.flips = flips;
         }
+        if self.config.learn_bias {
+            let scale = MAX_BIAS * self.config.jitter;
+            let mut biases: Vec<f64> = chosen
+                .iter()
+                .map(|&j| {
+                    let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
+                    (self.biases[j] + noise).clamp(0.0, MAX_BIAS - 1e-9)
+                })
+                .collect();
+            biases.extend(fresh_biases);
+            self.biases = biases;
+        }
+        if self.config.learn_moves {
+            let mut judges: Vec<bool> = chosen.iter().map(|&j| self.judges_moves[j]).collect();
+            judges.extend(fresh_moves);
+            self.judges_moves = judges;
+        }
         self.log_weights.fill(0.0);
         self.recent.clear();
         self.resamples += 1;
@@ -464,12 +671,12 @@ impl Posterior {
     /// well "changed to a fresh draw" does. Of the n particles, round(n x
     /// h Z_prior / (h Z_prior + (1 - h) Z_cloud)) start afresh, drawn from
     /// the prior draws by their likelihood of E. Returns their weights
-    /// (row-major) and flip rates.
-    fn fresh_start(&mut self) -> (Vec<f32>, Vec<f64>) {
+    /// (row-major), flip rates and biases.
+    fn fresh_start(&mut self) -> (Vec<f32>, Vec<f64>, Vec<f64>, Vec<bool>) {
         let h = self.config.refresh;
         let n = self.config.particles;
         if h <= 0.0 || self.recent.is_empty() {
-            return (Vec::new(), Vec::new());
+            return Default::default();
         }
         let range = self.config.prior;
         let candidates: Vec<f32> = (0..n * self.types)
@@ -480,14 +687,30 @@ impl Posterior {
         } else {
             vec![self.config.flip; n]
         };
+        let biases: Vec<f64> = if self.config.learn_bias {
+            (0..n).map(|_| MAX_BIAS * self.rng.random::<f64>()).collect()
+        } else {
+            vec![0.0; n]
+        };
+        let judges: Vec<bool> = if self.config.learn_moves {
+            (0..n).map(|_| self.rng.random_bool(0.5)).collect()
+        } else {
+            vec![false; n]
+        };
         let log_likelihood: Vec<f64> = (0..n)
             .map(|i| {
                 let w = &candidates[i * self.types..(i + 1) * self.types];
                 self.recent
                     .iter()
                     .map(|e| match e {
-                        Evidence::Signal { approve, picks } => {
-                            signal_likelihood(w, flips[i], *approve, picks)
+                        Evidence::Signal { approve, picks, moves } => {
+                            let judge = Judge {
+                                w,
+                                flip: flips[i],
+                                bias: biases[i],
+                                judges_moves: judges[i],
+                            };
+                            judged_likelihood(judge, *approve, picks, moves)
                         }
                         Evidence::Silence { kind } => match self.config.silence {
                             Some(silence) => silence_likelihood(w, silence, *kind),
@@ -505,7 +728,7 @@ impl Posterior {
         let changed = 1.0 / (1.0 + (-x).exp());
         let fresh = if changed.is_finite() { (changed * n as f64).round() as usize } else { 0 };
         if fresh == 0 {
-            return (Vec::new(), Vec::new());
+            return Default::default();
         }
         let max = log_likelihood.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let raw: Vec<f64> = log_likelihood.iter().map(|l| (l - max).exp()).collect();
@@ -514,7 +737,12 @@ impl Posterior {
         let chosen = systematic(&weights, fresh, self.rng.random::<f64>());
         let points =
             chosen.iter().flat_map(|&j| candidates[j * self.types..(j + 1) * self.types].to_vec());
-        (points.collect(), chosen.iter().map(|&j| flips[j]).collect())
+        (
+            points.collect(),
+            chosen.iter().map(|&j| flips[j]).collect(),
+            chosen.iter().map(|&j| biases[j]).collect(),
+            chosen.iter().map(|&j| judges[j]).collect(),
+        )
     }
 
     /// Particles started afresh at resamplings so far (a changed mind, as
@@ -535,6 +763,18 @@ impl Posterior {
     /// unless it is learnt).
     pub fn flip(&self) -> f64 {
         self.weights().iter().zip(&self.flips).map(|(w, f)| w * f).sum()
+    }
+
+    /// The posterior mean of the person's bias to approve (0 unless it is
+    /// learnt).
+    pub fn bias(&self) -> f64 {
+        self.weights().iter().zip(&self.biases).map(|(w, b)| w * b).sum()
+    }
+
+    /// The posterior probability that the person judges moves (0 unless
+    /// it is learnt).
+    pub fn judges_moves(&self) -> f64 {
+        self.weights().iter().zip(&self.judges_moves).map(|(w, &m)| if m { *w } else { 0.0 }).sum()
     }
 
     /// The posterior mean of w.
@@ -629,6 +869,141 @@ mod tests {
             posterior.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
         }
         posterior
+    }
+
+    #[test]
+    fn a_learnt_bias_reads_a_lenient_persons_approvals_of_a_dislike_as_leniency() {
+        // The positive-bias person (bias 0.5): a pick of a type whose
+        // approval probability is p is approved with p + 0.5 (1 - p), and
+        // a disapproval voiced half the time; so of the signals, a disliked
+        // type (p = 0) draws 2/3 approvals, the favourite all.
+        let w = [1.0f32, 0.4, -0.8];
+        let signal_about = |kind: usize, rng: &mut Pcg64Mcg| -> Option<bool> {
+            let p = approval_probability(&w, kind);
+            if rng.random_bool(p + 0.5 * (1.0 - p)) {
+                Some(true)
+            } else {
+                rng.random_bool(0.5).then_some(false)
+            }
+        };
+        let read = |learn_bias: bool, seed: u64| {
+            let config = InferConfig { learn_bias, ..InferConfig::default() };
+            let mut posterior = Posterior::new(config, 3, seed).unwrap();
+            let mut rng = Pcg64Mcg::seed_from_u64(seed + 100);
+            while posterior.signals() < 200 {
+                let kind = rng.random_range(0..3);
+                if let Some(approve) = signal_about(kind, &mut rng) {
+                    posterior.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
+                }
+            }
+            posterior
+        };
+        for seed in 0..3 {
+            let lenient = read(true, seed);
+            let strict = read(false, seed);
+            // Without a bias the dislike is read as liked (about 2/3 of the
+            // favourite); with one it is read as disliked, and the bias is
+            // learnt near what the signals show (approval floor 2/3).
+            assert!(strict.liked()[2] > 0.8, "seed {seed}: {:?}", strict.liked());
+            assert!(lenient.liked()[2] < 0.5, "seed {seed}: {:?}", lenient.liked());
+            assert!((lenient.bias() - 2.0 / 3.0).abs() < 0.15, "seed {seed}: {}", lenient.bias());
+            assert!(lenient.mean()[0] > lenient.mean()[2] + 0.5, "{:?}", lenient.mean());
+            assert_eq!(strict.bias(), 0.0);
+        }
+        // An unbiased person is read as one: the bias stays small.
+        let mut posterior =
+            Posterior::new(InferConfig { learn_bias: true, ..InferConfig::default() }, 3, 9)
+                .unwrap();
+        let mut rng = Pcg64Mcg::seed_from_u64(7);
+        for _ in 0..200 {
+            let kind = rng.random_range(0..3);
+            let approve = rng.random_bool(approval_probability(&w, kind));
+            posterior.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
+        }
+        assert!(posterior.bias() < 0.1, "{}", posterior.bias());
+        assert!(posterior.liked()[2] < 0.2, "{:?}", posterior.liked());
+    }
+
+    #[test]
+    fn a_move_goes_toward_a_type_by_its_nearest_fruit() {
+        use mirl_env::Cell;
+        // Robot (2, 2) -> (3, 2). Type 0: nearest (4, 2) (2 away; (0, 0)
+        // is 4), now 1 away: +1. Type 1: only (0, 2), 2 away, now 3: -1.
+        // Type 2: (3, 0) and (3, 4) tie at 3 (the first is nearest), both
+        // now 2: +1. Type 3: none left: 0. Type 4: (2, 4), 2 away, now 3: -1.
+        let fruits = [
+            (Cell(0, 0), 0),
+            (Cell(4, 2), 0),
+            (Cell(0, 2), 1),
+            (Cell(3, 0), 2),
+            (Cell(3, 4), 2),
+            (Cell(2, 4), 4),
+        ];
+        assert_eq!(toward_types(5, fruits, Cell(2, 2), Cell(3, 2)), vec![1, -1, 1, 0, -1]);
+        // Sideways of a fruit straight ahead is further: (2, 2) -> (2, 1)
+        // from (4, 2) is 3 against 2.
+        assert_eq!(toward_types(1, [(Cell(4, 2), 0)], Cell(2, 2), Cell(2, 1)), vec![-1]);
+    }
+
+    #[test]
+    fn each_step_is_judged_once_moves_and_picks_alike() {
+        // Two steps, a move and a pick, credited 0.25 and 0.75. The first
+        // signal takes its shares; a second one is read as about what is
+        // left: 0.25 x 0.75 of the move and 0.75 x 0.25 of the pick.
+        let toward = [1i8, -1];
+        let (mut move_left, mut pick_left) = (1.0, 1.0);
+        let (picks, moves) = credit_steps(
+            true,
+            [
+                (StepKind::Move(&toward), 0.25, &mut move_left),
+                (StepKind::Pick(1), 0.75, &mut pick_left),
+            ],
+        );
+        assert_eq!(picks, vec![CreditedPick { kind: 1, weight: 0.75 }]);
+        assert_eq!(moves, vec![CreditedMove { toward: vec![1, -1], weight: 0.25 }]);
+        assert!((move_left - 0.75).abs() < 1e-12 && (pick_left - 0.25).abs() < 1e-12);
+        let (picks, moves) = credit_steps(
+            true,
+            [
+                (StepKind::Move(&toward), 0.25, &mut move_left),
+                (StepKind::Pick(1), 0.75, &mut pick_left),
+            ],
+        );
+        assert!(
+            (picks[0].weight - 0.1875).abs() < 1e-12 && (moves[0].weight - 0.1875).abs() < 1e-12
+        );
+    }
+
+    #[test]
+    fn a_person_who_judges_moves_is_learnt_from_their_moves() {
+        // The person likes type 1 most (w = [0.2, 0.9, -0.5]) and judges
+        // moves: toward the nearest type-1 fruit approved, away
+        // disapproved. Only moves are credited, each toward some types and
+        // away from others at random.
+        let w = [0.2f32, 0.9, -0.5];
+        let read = |learn_moves: bool| {
+            let config = InferConfig { learn_moves, ..InferConfig::default() };
+            let mut posterior = Posterior::new(config, 3, 4).unwrap();
+            let mut rng = Pcg64Mcg::seed_from_u64(5);
+            let mut evidence = 0;
+            for _ in 0..60 {
+                let toward: Vec<i8> =
+                    (0..3).map(|_| if rng.random_bool(0.5) { 1 } else { -1 }).collect();
+                let approve = toward[1] > 0;
+                let moves = [CreditedMove { toward, weight: 1.0 }];
+                evidence += usize::from(posterior.observe_steps(approve, &[], &moves));
+            }
+            (posterior, evidence)
+        };
+        let (learnt, evidence) = read(true);
+        assert_eq!(evidence, 60);
+        assert!(learnt.judges_moves() > 0.95, "{}", learnt.judges_moves());
+        let mean = learnt.mean();
+        assert!(mean[1] > mean[0] && mean[1] > mean[2], "type 1 is the favourite: {mean:?}");
+        // Without learn_moves, moves are no evidence at all.
+        let (blind, evidence) = read(false);
+        assert_eq!((evidence, blind.signals()), (0, 0));
+        assert_eq!(blind.judges_moves(), 0.0);
     }
 
     #[test]

@@ -299,10 +299,19 @@ impl SessionLearner {
         held.observations.copy_from_slice(&self.obs);
         held.actions[0] = action;
         held.values[0] = self.rule.value(&self.obs);
+        let from = self.world.agent();
+        let fruits: Vec<(mirl_env::Cell, usize)> =
+            if picked.is_none() { self.world.fruits().collect() } else { Vec::new() };
         let step = self
             .world
             .step(usize::from(action), &mut self.obs)
             .map_err(|e| self.inconsistent(e.to_string()))?;
+        let to = self.world.agent();
+        let toward = if to != from && !fruits.is_empty() {
+            crate::infer::toward_types(self.world.config().fruit_type_count(), fruits, from, to)
+        } else {
+            Vec::new()
+        };
         if step.picked != picked {
             return Err(self.inconsistent(format!(
                 "step {index} picked {:?} here, but {picked:?} in the session",
@@ -317,6 +326,7 @@ impl SessionLearner {
             picked,
             credited: 0.0,
             unjudged: 1.0,
+            toward,
             shown_at: time,
             shown_until: None,
         });

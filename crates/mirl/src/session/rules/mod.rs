@@ -36,6 +36,10 @@ pub struct ShownStep {
     pub credited: f64,
     /// `infer`: the share of its pick no signal has taken (1: none spoke of it).
     pub unjudged: f64,
+    /// A move: per fruit type, whether it went toward the nearest fruit of
+    /// that type ([`crate::infer::toward_types`]); empty for a pick or a
+    /// step that did not move the robot.
+    pub toward: Vec<i8>,
     /// When it came on screen, and when it left (none: it is still there).
     pub shown_at: f64,
     pub shown_until: Option<f64>,
