@@ -976,11 +976,9 @@ mod tests {
 
     #[test]
     fn a_person_who_judges_moves_is_learnt_from_their_moves() {
-        // The person likes type 1 most (w = [0.2, 0.9, -0.5]) and judges
-        // moves: toward the nearest type-1 fruit approved, away
-        // disapproved. Only moves are credited, each toward some types and
-        // away from others at random.
-        let w = [0.2f32, 0.9, -0.5];
+        // The person likes type 1 most and judges moves: toward the
+        // nearest type-1 fruit approved, away disapproved. Only moves are
+        // credited, each toward some types and away from others at random.
         let read = |learn_moves: bool| {
             let config = InferConfig { learn_moves, ..InferConfig::default() };
             let mut posterior = Posterior::new(config, 3, 4).unwrap();
