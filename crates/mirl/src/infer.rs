@@ -71,8 +71,13 @@ pub struct InferConfig {
     /// bias b, uniform in [0, [`MAX_BIAS`]) a priori, and reads a pick it
     /// would approve with probability q as approved with `q + b (1 - q)`
     /// (a person who approves readily, whatever they think, as people do),
-    /// so approvals of a type disliked are read as the person's leniency
-    /// rather than as a liking, once the signals show it.
+    /// so approvals of a type disliked may be read as the person's
+    /// leniency rather than as a liking. Approvals alone cannot tell the
+    /// two apart (a lenient person's dislike and a plain one's small like
+    /// are approved as often), so which it reads is the prior's doing; in
+    /// the people study it lifted the positive-bias person (67.5 % of runs
+    /// at 90 % after 160 signals, from 25) and slowed the attentive one
+    /// (65 %, from 87.5). Off by default.
     pub learn_bias: bool,
     /// Learn whether the person judges moves too: each particle also
     /// carries whether its person does (even odds a priori). One who does

@@ -397,7 +397,8 @@ pub(crate) mod tests {
     use crate::person::Preset;
 
     fn run(w: &[f32], exploration: Exploration) -> Vec<Checkpoint> {
-        run_with(w, exploration, None, InferConfig { particles: 512, ..InferConfig::default() })
+        let infer = InferConfig { particles: 512, ..InferConfig::default() };
+        run_with(w, exploration, None, infer, Preset::Ideal)
     }
 
     /// A 4x4 world of one fruit a type, a network of 16 hidden units, a
@@ -417,6 +418,7 @@ pub(crate) mod tests {
         exploration: Exploration,
         change_of_mind: Option<(u64, Vec<f32>)>,
         infer: InferConfig,
+        person: Preset,
     ) -> Vec<Checkpoint> {
         let mut config = tiny_config();
         let net = FusedMlp::new(config.network_shape(), OptimizerConfig::default(), 3).unwrap();
@@ -431,7 +433,7 @@ pub(crate) mod tests {
         study.max_steps = 40_000;
         study.eval_episodes = 32;
         config.a2c.copies = 4;
-        let person = PersonSpec::Preset(Preset::Ideal);
+        let person = PersonSpec::Preset(person);
         let run = TaughtRun {
             config: &config,
             learner: Learner::INFER,
@@ -471,10 +473,30 @@ pub(crate) mod tests {
         let change = Some((20, vec![-0.5, 0.8, 0.3]));
         let infer =
             InferConfig { particles: 1024, forget: 0.05, refresh: 0.05, ..InferConfig::default() };
-        let run = run_with(&[0.8, -0.5, 0.3], Exploration::Thompson, change, infer);
+        let run = run_with(&[0.8, -0.5, 0.3], Exploration::Thompson, change, infer, Preset::Ideal);
         assert_eq!(run.iter().map(|c| c.signals).collect::<Vec<_>>(), [0, 5, 20, 80]);
         let (at_change, last) = (&run[2], &run[3]);
         assert!(at_change.liked[0] > 0.8 && at_change.liked[1] < 0.3, "{:?}", at_change.liked);
         assert!(last.liked[1] > 0.8 && last.liked[0] < 0.3, "{:?}", last.liked);
+    }
+
+    #[test]
+    fn a_person_who_judges_moves_teaches_by_moves_when_the_learner_reads_them() {
+        // Most of a move-judging person's signals are about moves; read
+        // (learn_moves), they say which type is the favourite sooner than
+        // the picks alone do.
+        let w = [0.8, -0.5, 0.3];
+        let read = |learn_moves: bool| {
+            let infer = InferConfig { particles: 512, learn_moves, ..InferConfig::default() };
+            run_with(&w, Exploration::Thompson, None, infer, Preset::JudgesMoves)
+        };
+        let (moves, picks) = (read(true), read(false));
+        let (m, p) = (&moves[1], &picks[1]);
+        assert_eq!((m.signals, p.signals), (5, 5));
+        let favourite = |c: &Checkpoint| {
+            (0..3).max_by(|&a, &b| c.believed[a].total_cmp(&c.believed[b])).unwrap()
+        };
+        assert_eq!(favourite(m), 0, "after 5 signals, mostly moves: {:?}", m.believed);
+        assert!(m.liked[0] > p.liked[0] + 0.1, "{:?} against {:?}", m.liked, p.liked);
     }
 }
