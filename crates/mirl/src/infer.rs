@@ -202,6 +202,13 @@ pub const MAX_BIAS: f64 = 0.8;
 /// approval and disapproval alike likely.
 const STRAY: f64 = 0.5;
 
+/// How often a person who judges moves is assumed to speak about a move
+/// they judge: a move no signal spoke of is then silence that halves the
+/// odds that they judge moves, and one spoken of (explained at about
+/// 0.95 against a stray press's 0.5) nearly doubles them. So a person who
+/// judges picks only is known as such within a few silent moves.
+const MOVE_FEEDBACK: f64 = 0.5;
+
 /// One credited move a signal may have been about.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CreditedMove {
@@ -560,6 +567,32 @@ impl Posterior {
             self.recent.push(Evidence::Silence { kind });
         }
         self.silences += 1;
+        if self.effective_size() < self.config.particles as f64 / 2.0 {
+            self.resample();
+        }
+        true
+    }
+
+    /// A move that no signal credited, once no signal can: with
+    /// `learn_moves`, silence a person who judges moves (and would judge
+    /// this one: it went toward or away from their favourite's nearest
+    /// fruit) keeps with probability 1 - [`MOVE_FEEDBACK`]; to one who
+    /// judges picks only it is no news. Returns whether it was evidence.
+    pub fn observe_silent_move(&mut self, toward: &[i8]) -> bool {
+        if !self.config.learn_moves || toward.iter().all(|&t| t == 0) {
+            return false;
+        }
+        let silent = (1.0 - MOVE_FEEDBACK).ln();
+        for i in 0..self.config.particles {
+            let w = self.point(i);
+            if !self.judges_moves[i] || !w.iter().any(|&v| v > 0.0) {
+                continue;
+            }
+            let favourite = (0..w.len()).max_by(|&a, &b| w[a].total_cmp(&w[b]).then(b.cmp(&a)));
+            if favourite.is_some_and(|f| toward.get(f).is_some_and(|&t| t != 0)) {
+                self.log_weights[i] += silent;
+            }
+        }
         if self.effective_size() < self.config.particles as f64 / 2.0 {
             self.resample();
         }
@@ -1003,9 +1036,24 @@ mod tests {
         assert!(learnt.judges_moves() > 0.95, "{}", learnt.judges_moves());
         let mean = learnt.mean();
         assert!(mean[1] > mean[0] && mean[1] > mean[2], "type 1 is the favourite: {mean:?}");
+        // Moves no signal spoke of say the person judges picks only: ten
+        // of them take the odds of every move-judging particle that likes
+        // something down 2^10; those that like nothing (1 in 8 of the
+        // prior) judge no move, so about 0.5/8 / (0.5/8 + 0.5) = 0.11 is
+        // left.
+        let config = InferConfig { learn_moves: true, ..InferConfig::default() };
+        let mut quiet = Posterior::new(config, 3, 4).unwrap();
+        assert!((quiet.judges_moves() - 0.5).abs() < 0.05);
+        for _ in 0..10 {
+            assert!(quiet.observe_silent_move(&[1, -1, 1]));
+        }
+        assert!((quiet.judges_moves() - 0.11).abs() < 0.02, "{}", quiet.judges_moves());
+        assert!(!quiet.observe_silent_move(&[0, 0, 0]), "a move toward nothing says nothing");
         // Without learn_moves, moves are no evidence at all.
         let (blind, evidence) = read(false);
         assert_eq!((evidence, blind.signals()), (0, 0));
+        let mut blind = blind;
+        assert!(!blind.observe_silent_move(&[1, -1, 1]));
         assert_eq!(blind.judges_moves(), 0.0);
     }
 

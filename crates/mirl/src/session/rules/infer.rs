@@ -81,8 +81,14 @@ impl Rule for InferRule {
     fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, _steps: u64) -> u64 {
         // A pick no signal spoke about: silence.
         super::let_go_final(shown, is_final, |s| {
-            let silent = s.picked.filter(|_| s.credited == 0.0);
-            u64::from(silent.is_some_and(|kind| self.posterior.observe_silence(kind)))
+            if s.credited != 0.0 {
+                return 0;
+            }
+            match s.picked {
+                Some(kind) => u64::from(self.posterior.observe_silence(kind)),
+                // A move no signal spoke of (read only with learn_moves).
+                None => u64::from(self.posterior.observe_silent_move(&s.toward)),
+            }
         })
     }
 
