@@ -122,6 +122,22 @@ def test_a_set_robot_loads_and_scores_from_python_as_in_mirl_eval(set_robot):
         assert round(report["percent_of_oracle"], 1) == told_percent(printed)
         assert 50 < report["percent_of_oracle"] < 100, "a figure the match can miss"
         assert len(report["returns"]) == report["episodes"] and sum(report["picks"]) > 0
+    # Acting with a rollout over its top 3 fruits: mirl eval --rollout's figure.
+    robot.rollout = (3, 1)
+    assert robot.rollout == (3, 1)
+    weights = [0.5, 0.4, 0.3, -0.2]
+    report = robot.evaluate(weights, episodes=10, seed=2, world=large)
+    printed = run_mirl(
+        "eval", "--model", str(set_robot), "--config", "configs/personalise-large.toml",
+        "--seed", "2", "--weights", ",".join(map(str, weights)), "--episodes", "10",
+        "--rollout", "3,1",
+    )
+    assert "its top 3 fruits" in printed
+    assert round(report["percent_of_oracle"], 1) == told_percent(printed)
+    robot.rollout = None
+    assert robot.rollout is None
+    with pytest.raises(ValueError, match="at least 1 candidate"):
+        robot.rollout = (0, 1)
 
 
 def test_a_set_robot_acts_on_one_env_or_many_and_names_what_it_needs(set_robot):

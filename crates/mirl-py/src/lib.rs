@@ -778,6 +778,27 @@ impl SetRobot {
         &self.robot.config_toml
     }
 
+    /// How it acts: None alone, or `(top, width)`, a rollout over its
+    /// `top` best-scored fruits going on greedily (width 0) or by a beam.
+    #[getter]
+    fn rollout(&self) -> Option<(usize, usize)> {
+        self.robot.rollout.map(|r| (r.top, r.width))
+    }
+
+    #[setter]
+    fn set_rollout(&mut self, rollout: Option<(usize, usize)>) -> PyResult<()> {
+        self.robot.rollout = match rollout {
+            None => None,
+            Some((0, _)) => {
+                return Err(value_error(
+                    "rollout (0, width): a rollout needs at least 1 candidate, e.g. (3, 1)",
+                ));
+            }
+            Some((top, width)) => Some(mirl::set_robot::Rollout { top, width }),
+        };
+        Ok(())
+    }
+
     /// What of the world `world_json` lies outside the worlds it was
     /// trained on (empty: one of them).
     fn outside(&self, world_json: &str) -> PyResult<Vec<String>> {
