@@ -58,7 +58,8 @@ pub enum BenchCommand {
         robot: Option<std::path::PathBuf>,
         /// Also act by a rollout over this many candidate fruits a step (a
         /// comma-separated list): the robot's top-scored ones (with
-        /// --robot), and the nearest ones without a robot.
+        /// --robot); and, once for each base width, over every fruit
+        /// without a robot.
         #[arg(long, value_delimiter = ',', value_name = "M,...")]
         rollout: Vec<usize>,
         /// The rollouts' base policies: 0 greedy, else the beam search of

@@ -218,8 +218,9 @@ pub fn rollout_target(
     let mut best: Option<(f64, usize)> = None;
     for &candidate in candidates {
         let Some(j) = problem.relevant.iter().position(|&i| i == candidate) else { continue };
+        // (The state's basket has room for one at least: `state_left`.)
         let t = problem.to_fruit[j];
-        if t > problem.max_steps() || problem.capacity() == 0 {
+        if t > problem.max_steps() {
             continue;
         }
         let start = Partial { mask: 1 << j, last: j, t, gained: problem.weight(j), picks: vec![j] };

@@ -162,9 +162,20 @@ impl SetRobot {
         context: &mut Vec<f32>,
         cache: &mut SetCache,
     ) -> usize {
-        fill_context(entities, context);
-        let (outputs, _) = self.net.forward(&entities.fruits, context, cache);
+        let outputs = self.scores(entities, context, cache);
         action_of(&self.net, entities, greedy_action(&outputs))
+    }
+
+    /// The network's outputs for the state `entities` describes: a score
+    /// per fruit then doing nothing (or per action, for an action head).
+    fn scores(
+        &self,
+        entities: &Entities,
+        context: &mut Vec<f32>,
+        cache: &mut SetCache,
+    ) -> Vec<f32> {
+        fill_context(entities, context);
+        self.net.forward(&entities.fruits, context, cache).0
     }
 
     /// The action it takes in `world` now, told `told`, looking ahead: of
@@ -185,8 +196,7 @@ impl SetRobot {
     ) -> Result<usize, mirl_env::EnvError> {
         let entities = &mut scratch.entities;
         self.view.encode(world, told, entities);
-        fill_context(entities, &mut scratch.context);
-        let (outputs, _) = self.net.forward(&entities.fruits, &scratch.context, &mut scratch.cache);
+        let outputs = self.scores(entities, &mut scratch.context, &mut scratch.cache);
         let choice = greedy_action(&outputs);
         let n = entities.moves.len();
         if !matches!(self.net.shape().head, SetHead::Targets { .. }) || choice >= n {

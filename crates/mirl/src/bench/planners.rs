@@ -120,42 +120,31 @@ pub fn planners(
     let mut robot_returns = Vec::new();
     let mut robot_micros = Vec::new();
     let mut rolling: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    let episodes: Vec<(&[f32], &mirl_env::Layout)> =
+        profiles.iter().map(Vec::as_slice).zip(&layouts).collect();
     if let Some(robot) = robot {
         let mut scratch = ActScratch::default();
-        for (w, layout) in profiles.iter().zip(&layouts) {
-            let earned = play(world, w, layout, &mut robot_micros, |acting| {
-                Ok(robot.act(acting, w, &mut scratch))
-            })?;
-            robot_returns.push(earned);
-        }
+        robot_returns = play_each(world, &episodes, &mut robot_micros, |acting, w| {
+            Ok(robot.act(acting, w, &mut scratch))
+        })?;
         for &(top, width) in rollouts {
-            let (mut earned_all, mut micros_all) = (Vec::new(), Vec::new());
-            for (w, layout) in profiles.iter().zip(&layouts) {
-                let earned = play(world, w, layout, &mut micros_all, |acting| {
-                    Ok(robot.act_rolling_out(acting, w, top, width, &mut scratch)?)
-                })?;
-                earned_all.push(earned);
-            }
-            rolling.push((
-                format!("robot top {top}, {}", rollout_name(width)),
-                earned_all,
-                micros_all,
-            ));
+            let mut micros = Vec::new();
+            let earned = play_each(world, &episodes, &mut micros, |acting, w| {
+                Ok(robot.act_rolling_out(acting, w, top, width, &mut scratch)?)
+            })?;
+            rolling.push((format!("robot top {top}, {}", rollout_name(width)), earned, micros));
         }
     }
     for &width in rollouts.iter().map(|(_, w)| w).collect::<std::collections::BTreeSet<_>>() {
         // The rollout without a robot: every fruit a candidate.
-        let (mut earned_all, mut micros_all) = (Vec::new(), Vec::new());
-        for (w, layout) in profiles.iter().zip(&layouts) {
-            let earned = play(world, w, layout, &mut micros_all, |acting| {
-                let moves = mirl_env::planner::Moves::new(acting);
-                let all: Vec<usize> = (0..acting.fruits().count()).collect();
-                let target = mirl_env::planner::rollout_target(acting, w, &all, width)?;
-                Ok(target.map_or(moves.idle(), |t| moves.toward(t)).index())
-            })?;
-            earned_all.push(earned);
-        }
-        rolling.push((format!("every fruit, {}", rollout_name(width)), earned_all, micros_all));
+        let mut micros = Vec::new();
+        let earned = play_each(world, &episodes, &mut micros, |acting, w| {
+            let moves = mirl_env::planner::Moves::new(acting);
+            let all: Vec<usize> = (0..acting.fruits().count()).collect();
+            let target = mirl_env::planner::rollout_target(acting, w, &all, width)?;
+            Ok(target.map_or(moves.idle(), |t| moves.toward(t)).index())
+        })?;
+        rolling.push((format!("every fruit, {}", rollout_name(width)), earned, micros));
     }
     let reference: Vec<f64> = (0..profiles.len())
         .map(|e| {
@@ -223,6 +212,20 @@ pub fn planners(
 /// A rollout's base policy, in a row's name.
 fn rollout_name(width: usize) -> String {
     if width == 0 { "greedy rollout".into() } else { format!("beam-{width} rollout") }
+}
+
+/// [`play`]s each of `episodes` (a profile and its layout) with `choose`,
+/// told the episode's profile: the returns earned.
+fn play_each(
+    world: &WorldConfig,
+    episodes: &[(&[f32], &mirl_env::Layout)],
+    micros: &mut Vec<f64>,
+    mut choose: impl FnMut(&FruitWorld, &[f32]) -> Result<usize, BenchError>,
+) -> Result<Vec<f64>, BenchError> {
+    episodes
+        .iter()
+        .map(|&(w, layout)| play(world, w, layout, micros, |acting| choose(acting, w)))
+        .collect()
 }
 
 /// Plays `layout` to its end told `weights`, each action `choose`n (its
