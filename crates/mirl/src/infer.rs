@@ -242,20 +242,8 @@ pub fn credit_picks<'a>(
     once: bool,
     picks: impl IntoIterator<Item = (usize, f64, &'a mut f64)>,
 ) -> Vec<CreditedPick> {
-    let mut picks: Vec<(usize, f64, &mut f64)> = picks.into_iter().collect();
-    let weight = |credit: f64, left: f64| if once { credit * left } else { credit };
-    let total: f64 = picks.iter().map(|(_, c, left)| weight(*c, **left)).sum();
-    let credited = picks
-        .iter()
-        .map(|(kind, c, left)| CreditedPick { kind: *kind, weight: weight(*c, **left) });
-    let credited: Vec<CreditedPick> = credited.filter(|p| p.weight > 0.0).collect();
-    if total > 0.0 {
-        for (_, c, left) in &mut picks {
-            let share = weight(*c, **left) / total;
-            **left *= 1.0 - share;
-        }
-    }
-    credited
+    let steps = picks.into_iter().map(|(kind, c, left)| (StepKind::Pick(kind), c, left));
+    credit_steps(once, steps).0
 }
 
 /// What a credited step was.
@@ -279,12 +267,14 @@ pub fn credit_steps<'a>(
     let (mut picks, mut moves) = (Vec::new(), Vec::new());
     for (kind, c, left) in &steps {
         let weight = weight(*c, **left);
-        if weight <= 0.0 {
-            continue;
-        }
-        match kind {
-            StepKind::Pick(kind) => picks.push(CreditedPick { kind: *kind, weight }),
-            StepKind::Move(toward) => moves.push(CreditedMove { toward: toward.to_vec(), weight }),
+        // (A NaN credit is no credit.)
+        if weight > 0.0 {
+            match kind {
+                StepKind::Pick(kind) => picks.push(CreditedPick { kind: *kind, weight }),
+                StepKind::Move(toward) => {
+                    moves.push(CreditedMove { toward: toward.to_vec(), weight })
+                }
+            }
         }
     }
     if total > 0.0 {
@@ -393,11 +383,7 @@ fn judged_likelihood(
     moves: &[CreditedMove],
 ) -> f64 {
     let Judge { w, flip, bias, judges_moves } = judge;
-    let favourite = if judges_moves && w.iter().any(|&v| v > 0.0) {
-        (0..w.len()).max_by(|&a, &b| w[a].total_cmp(&w[b]).then(b.cmp(&a)))
-    } else {
-        None
-    };
+    let favourite = if judges_moves { favourite(w) } else { None };
     // (credit, approval probability before slips) of each item judged.
     let judged = || {
         let judged_moves = moves.iter().filter_map(move |m| {
@@ -419,10 +405,66 @@ fn judged_likelihood(
     if approve { approve_p } else { 1.0 - approve_p }
 }
 
+/// The type a person with weights `w` likes most (the first on ties), whose
+/// nearest fruit a person who judges moves wants the robot to go for; none
+/// when nothing is liked.
+fn favourite(w: &[f32]) -> Option<usize> {
+    if !w.iter().any(|&v| v > 0.0) {
+        return None;
+    }
+    (0..w.len()).max_by(|&a, &b| w[a].total_cmp(&w[b]).then(b.cmp(&a)))
+}
+
 /// The likelihood that a person with weights `w` stayed silent about a pick of `kind`.
 fn silence_likelihood(w: &[f32], silence: Silence, kind: usize) -> f64 {
     let q = approval_probability(w, kind);
     q * silence.after_approval + (1.0 - q) * silence.after_disapproval
+}
+
+/// `n` persons drawn from the prior over how a person judges: their flip
+/// rates, biases to approve and whether they judge moves, each drawn only
+/// where `config` learns it (else the assumed value), all the flip rates
+/// first, so each draw is what it was before the next trait was added.
+fn prior_traits(
+    config: &InferConfig,
+    n: usize,
+    rng: &mut Pcg64Mcg,
+) -> (Vec<f64>, Vec<f64>, Vec<bool>) {
+    let flips = if config.learn_flip {
+        (0..n).map(|_| MAX_FLIP * rng.random::<f64>()).collect()
+    } else {
+        vec![config.flip; n]
+    };
+    let biases = if config.learn_bias {
+        (0..n).map(|_| MAX_BIAS * rng.random::<f64>()).collect()
+    } else {
+        vec![0.0; n]
+    };
+    let judges_moves = if config.learn_moves {
+        (0..n).map(|_| rng.random_bool(0.5)).collect()
+    } else {
+        vec![false; n]
+    };
+    (flips, biases, judges_moves)
+}
+
+/// The `chosen` particles' values of a trait in [0, `max`), each moved by a
+/// seeded jitter of `jitter` x `max` either way and kept in range.
+fn jittered(
+    values: &[f64],
+    chosen: &[usize],
+    max: f64,
+    jitter: f64,
+    rng: &mut Pcg64Mcg,
+) -> Vec<f64> {
+    let scale = max * jitter;
+    chosen
+        .iter()
+        .map(|&j| {
+            let noise = (rng.random::<f64>() - 0.5) * 2.0 * scale;
+            (values[j] + noise).clamp(0.0, max - 1e-9)
+        })
+        .collect()
 }
 
 /// ln of the mean of `exp(values)`.
@@ -464,22 +506,7 @@ impl Posterior {
             .map(|_| range.low + (range.high - range.low) * rng.random::<f32>())
             .collect();
         // Drawn after the weights, so the weights are those of an assumed flip.
-        let flips = if config.learn_flip {
-            (0..config.particles).map(|_| MAX_FLIP * rng.random::<f64>()).collect()
-        } else {
-            vec![config.flip; config.particles]
-        };
-        // And after the flip rates, so those are as they were without it.
-        let biases = if config.learn_bias {
-            (0..config.particles).map(|_| MAX_BIAS * rng.random::<f64>()).collect()
-        } else {
-            vec![0.0; config.particles]
-        };
-        let judges_moves = if config.learn_moves {
-            (0..config.particles).map(|_| rng.random_bool(0.5)).collect()
-        } else {
-            vec![false; config.particles]
-        };
+        let (flips, biases, judges_moves) = prior_traits(&config, config.particles, &mut rng);
         Ok(Self {
             log_weights: vec![0.0; config.particles],
             config,
@@ -584,12 +611,9 @@ impl Posterior {
         }
         let silent = (1.0 - MOVE_FEEDBACK).ln();
         for i in 0..self.config.particles {
-            let w = self.point(i);
-            if !self.judges_moves[i] || !w.iter().any(|&v| v > 0.0) {
-                continue;
-            }
-            let favourite = (0..w.len()).max_by(|&a, &b| w[a].total_cmp(&w[b]).then(b.cmp(&a)));
-            if favourite.is_some_and(|f| toward.get(f).is_some_and(|&t| t != 0)) {
+            let judged = self.judges_moves[i]
+                && favourite(self.point(i)).is_some_and(|f| toward.get(f).is_some_and(|&t| t != 0));
+            if judged {
                 self.log_weights[i] += silent;
             }
         }
@@ -667,29 +691,14 @@ impl Posterior {
         }
         points.extend(fresh_points);
         self.points = points;
+        let jitter = self.config.jitter;
         if self.config.learn_flip {
-            let scale = MAX_FLIP * self.config.jitter;
-            let mut flips: Vec<f64> = chosen
-                .iter()
-                .map(|&j| {
-                    let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
-                    (self.flips[j] + noise).clamp(0.0, MAX_FLIP - 1e-9)
-                })
-                .collect();
-            flips.extend(fresh_flips);
-            self.flips = flips;
+            self.flips = jittered(&self.flips, &chosen, MAX_FLIP, jitter, &mut self.rng);
+            self.flips.extend(fresh_flips);
         }
         if self.config.learn_bias {
-            let scale = MAX_BIAS * self.config.jitter;
-            let mut biases: Vec<f64> = chosen
-                .iter()
-                .map(|&j| {
-                    let noise = (self.rng.random::<f64>() - 0.5) * 2.0 * scale;
-                    (self.biases[j] + noise).clamp(0.0, MAX_BIAS - 1e-9)
-                })
-                .collect();
-            biases.extend(fresh_biases);
-            self.biases = biases;
+            self.biases = jittered(&self.biases, &chosen, MAX_BIAS, jitter, &mut self.rng);
+            self.biases.extend(fresh_biases);
         }
         if self.config.learn_moves {
             let mut judges: Vec<bool> = chosen.iter().map(|&j| self.judges_moves[j]).collect();
@@ -720,21 +729,7 @@ impl Posterior {
         let candidates: Vec<f32> = (0..n * self.types)
             .map(|_| range.low + (range.high - range.low) * self.rng.random::<f32>())
             .collect();
-        let flips: Vec<f64> = if self.config.learn_flip {
-            (0..n).map(|_| MAX_FLIP * self.rng.random::<f64>()).collect()
-        } else {
-            vec![self.config.flip; n]
-        };
-        let biases: Vec<f64> = if self.config.learn_bias {
-            (0..n).map(|_| MAX_BIAS * self.rng.random::<f64>()).collect()
-        } else {
-            vec![0.0; n]
-        };
-        let judges: Vec<bool> = if self.config.learn_moves {
-            (0..n).map(|_| self.rng.random_bool(0.5)).collect()
-        } else {
-            vec![false; n]
-        };
+        let (flips, biases, judges) = prior_traits(&self.config, n, &mut self.rng);
         let log_likelihood: Vec<f64> = (0..n)
             .map(|i| {
                 let w = &candidates[i * self.types..(i + 1) * self.types];
