@@ -300,8 +300,13 @@ impl SessionLearner {
         held.actions[0] = action;
         held.values[0] = self.rule.value(&self.obs);
         let from = self.world.agent();
-        let fruits: Vec<(mirl_env::Cell, usize)> =
-            if picked.is_none() { self.world.fruits().collect() } else { Vec::new() };
+        // What a move went toward, for a rule that reads it: the fruits
+        // before the step.
+        let fruits: Vec<(mirl_env::Cell, usize)> = if picked.is_none() && self.rule.reads_moves() {
+            self.world.fruits().collect()
+        } else {
+            Vec::new()
+        };
         let step = self
             .world
             .step(usize::from(action), &mut self.obs)

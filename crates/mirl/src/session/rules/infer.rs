@@ -40,6 +40,10 @@ impl InferRule {
 }
 
 impl Rule for InferRule {
+    fn reads_moves(&self) -> bool {
+        self.posterior.config().learn_moves
+    }
+
     fn stepped(&mut self, _: u64, _: &mut HeldStep, _: &[f32], _: bool) -> u64 {
         0
     }

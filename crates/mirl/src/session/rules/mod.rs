@@ -37,8 +37,9 @@ pub struct ShownStep {
     /// `infer`: the share of its pick no signal has taken (1: none spoke of it).
     pub unjudged: f64,
     /// A move: per fruit type, whether it went toward the nearest fruit of
-    /// that type ([`crate::infer::toward_types`]); empty for a pick or a
-    /// step that did not move the robot.
+    /// that type ([`crate::infer::toward_types`]); empty for a pick, a step
+    /// that did not move the robot, or a rule that does not read moves
+    /// ([`Rule::reads_moves`]).
     pub toward: Vec<i8>,
     /// When it came on screen, and when it left (none: it is still there).
     pub shown_at: f64,
@@ -74,6 +75,12 @@ pub trait Rule: Send {
     /// bootstraps from it; the others need none).
     fn value(&mut self, _obs: &[f32]) -> f32 {
         0.0
+    }
+
+    /// Whether it reads what each move went toward ([`ShownStep::toward`]);
+    /// the session works that out per step only for a rule that does.
+    fn reads_moves(&self) -> bool {
+        false
     }
 
     /// Step `index` was shown and the world is now at `obs` (`truncated`:
