@@ -16,7 +16,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from . import _core
-from .env import FruitPicking
+from .env import FruitPicking, world_config
 from .vector import FruitPickingVector
 
 
@@ -195,8 +195,6 @@ class SetRobot:
         """What of `world` (FruitPicking's keywords, as `robot.world`) lies
         outside the worlds it was trained on, one sentence each; empty for
         one of them. It still acts there (zero-shot)."""
-        from .env import world_config
-
         return list(self._core.outside(json.dumps(world_config(None, **world))))
 
     @property
