@@ -701,3 +701,84 @@ async fn the_speed_slider_the_pause_clock_and_a_second_tab_do_what_they_say() {
     assert!(page.visible("lost").await, "it says it lost the server");
     page.screenshot(&shots().join("mirl-serve-desktop-researcher-lost.png")).await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_a_phone_the_robot_says_what_it_would_reach_and_ends_when_it_has_learnt_enough() {
+    // A robot for any preference (the learner is `infer`); the person
+    // approves each strawberry picked and disapproves every other pick,
+    // with the keys; the study ends the session at "at least 70 %".
+    let dir = scratch("browser-enough");
+    support::any_preference_model(&dir);
+    let study = "[study]\ntitle = \"Teach a robot\"\nconsent = \"CONSENT-TEXT\"\n\
+         instructions = \"INSTRUCTIONS-TEXT\"\nminutes = 30\nstop_at_estimate = 0.7\n\
+         [[study.conditions]]\nname = \"only\"\nmodel = \"model/pretrain.safetensors\"\nspeed = 10.0\n\
+         [[study.questions]]\nid = \"comment\"\ntext = \"Anything to tell us?\"\nkind = \"text\"\n";
+    std::fs::write(dir.join("study.toml"), study).unwrap();
+    let out = dir.join("run");
+    let path = dir.join("study.toml");
+    let served = serve(&["--study", path.to_str().unwrap()], &out, 1);
+    let mut page = Browser::open(&dir.join("profile"), 390, 844).await;
+    page.call("Page.navigate", json!({"url": served.url(0)})).await;
+    consent_and_start(&mut page).await;
+    // The belief panel is seen; before any answer it says it does not know yet.
+    page.until("document.getElementById('stopEstimate').textContent !== ''").await;
+    assert!(page.visible("beliefPanel").await && page.visible("stopEstimate").await);
+    let said = page.eval("document.getElementById('stopEstimate').textContent").await;
+    assert!(said.as_str().unwrap().contains("not known until"), "{said}");
+    // Half a second after a pick is seen (the credit window starts 0.2 s back).
+    let (mut judged, mut due, mut shot) = (0, Vec::new(), false);
+    let started = Instant::now();
+    while page.eval("stage").await == json!("session") {
+        assert!(started.elapsed() < Duration::from_secs(240), "the session should have ended");
+        let picked =
+            page.eval("frame && frame.picked !== null ? [frame.frame, frame.picked] : null").await;
+        if let Some([Some(frame), kind]) = picked.as_array().map(|a| [a[0].as_u64(), a[1].as_u64()])
+            && frame > judged
+        {
+            judged = frame;
+            due.push((Instant::now() + Duration::from_millis(500), kind == Some(0)));
+        }
+        if let Some(&(at, liked)) = due.first()
+            && Instant::now() >= at
+        {
+            due.remove(0);
+            if liked {
+                page.key("y", "KeyY", 89).await;
+            } else {
+                page.key("n", "KeyN", 78).await;
+            }
+        }
+        if !shot
+            && page
+                .eval("document.getElementById('stopEstimate').textContent")
+                .await
+                .as_str()
+                .is_some_and(|t| t.contains("about"))
+        {
+            // Seen as the person sees it, beside the board.
+            assert!(page.visible("stopEstimate").await && page.visible("board").await);
+            page.screenshot(&shots().join("mirl-serve-phone-estimate.png")).await;
+            shot = true;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(shot, "the panel gave an estimate before the end");
+    // The session ended because it had learnt enough, and says so where it is read.
+    page.until("stage === 'questionnaire'").await;
+    let text = page.eval("document.getElementById('stage').innerText").await;
+    assert!(text.as_str().unwrap().contains("The robot has learnt enough from you."), "{text}");
+    assert!(page.visible("stage").await);
+    // What the panel last said: about some %, at least 70 % or more.
+    let said = page.eval("document.getElementById('stopEstimate').textContent").await;
+    let said = said.as_str().unwrap().to_string();
+    let at_least: f64 = said
+        .split("at least ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{said}"));
+    assert!(said.starts_with("If you stopped now: about ") && at_least >= 70.0, "{said}");
+    page.screenshot(&shots().join("mirl-serve-phone-learnt-enough.png")).await;
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -926,3 +926,63 @@ async fn the_researcher_sees_every_participant_from_the_logs_after_restarts() {
     drop(served);
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_infer_session_says_what_it_would_reach_and_a_study_may_end_it_there() {
+    // A robot for any preference (so the learner is `infer`), a person who
+    // approves each strawberry picked and disapproves every other pick,
+    // and a study that ends the session once the robot says it would reach
+    // at least 70 % of the best with 9 chances in 10.
+    let dir = scratch("serve-enough");
+    let model = support::any_preference_model(&dir);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 30\n\
+                stop_at_estimate = 0.7\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\nspeed = 10.0\n";
+    let (served, run) = serve_study(&dir, &model, body, 1);
+    let token = served.links[0].1.clone();
+    let (mut socket, mut clock, _) = into_session(&served.address, &token).await;
+    let mut due: Vec<(f64, i32)> = Vec::new();
+    let mut estimates = Vec::new();
+    let finished = loop {
+        let m = next_json(&mut socket).await;
+        match m["type"].as_str().unwrap() {
+            "frame" => {
+                clock += 0.1;
+                let frame = m["frame"].as_u64().unwrap();
+                send(&mut socket, json!({"type": "shown", "frame": frame, "t": clock})).await;
+                // Half a second after a pick, the person says what they think of it.
+                if let Some(kind) = m["picked"].as_u64() {
+                    due.push((clock + 0.5, if kind == 0 { 1 } else { -1 }));
+                }
+                for &(_, value) in due.iter().filter(|(t, _)| *t <= clock) {
+                    send(&mut socket, json!({"type": "signal", "value": value, "t": clock})).await;
+                }
+                due.retain(|(t, _)| *t > clock);
+                assert!(clock < 1200.0, "the session should have ended: {estimates:?}");
+            }
+            "belief" => estimates.push(m["estimate"].clone()),
+            "finished" => break m,
+            _ => {}
+        }
+    };
+    // Before it learnt from a signal it says nothing; at the end, at least 70 %.
+    assert!(estimates.first().is_some_and(Value::is_null), "{estimates:?}");
+    let last = estimates.iter().rev().find(|e| !e.is_null()).unwrap();
+    assert!(last["at_least"].as_f64().unwrap() >= 0.7, "{last}");
+    // It said less before (else it would have ended there).
+    let before = &estimates[..estimates.len() - 1];
+    assert!(before.iter().all(|e| e.is_null() || e["at_least"].as_f64() < Some(0.7)), "{before:?}");
+    assert!(last["median"].as_f64().unwrap() >= last["at_least"].as_f64().unwrap(), "{last}");
+    assert_eq!(finished["learnt_enough"], true, "{finished}");
+    assert_eq!(finished["time_up"], false, "{finished}");
+    // The researcher's table says it too.
+    let table =
+        support::http_get(&served.address, &format!("/r/{}/participants.csv", served.researcher))
+            .text();
+    assert!(table.lines().next().unwrap().contains("stop_estimate,stop_estimate_at_least"));
+    let row = table.lines().nth(1).unwrap();
+    assert!(row.contains(&format!("{:.4}", last["at_least"].as_f64().unwrap())), "{table}");
+    drop(served);
+    assert!(run.join("participants/p-001/feedback.jsonl").exists());
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -841,6 +841,25 @@ impl Posterior {
         self.particle_at(rng.random::<f64>())
     }
 
+    /// `m` w drawn from the posterior by `rng`, systematically: one
+    /// uniform offset, then evenly spaced points of the cumulative weight
+    /// (less variance than `m` independent draws, the same expectation).
+    pub fn draws(&self, m: usize, rng: &mut impl rand::Rng) -> Vec<Vec<f32>> {
+        let weights = self.weights();
+        let offset = rng.random::<f64>();
+        let mut out = Vec::with_capacity(m);
+        let (mut i, mut acc) = (0, weights.first().copied().unwrap_or(0.0));
+        for j in 0..m {
+            let u = (j as f64 + offset) / m as f64;
+            while u >= acc && i + 1 < weights.len() {
+                i += 1;
+                acc += weights[i];
+            }
+            out.push(self.point(i).to_vec());
+        }
+        out
+    }
+
     /// What the robot is told to want this episode: a draw by `rng`
     /// (Thompson) or the posterior mean (exploit).
     pub fn told(&self, exploration: Exploration, rng: &mut impl rand::Rng) -> Vec<f32> {

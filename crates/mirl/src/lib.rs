@@ -12,7 +12,8 @@
 //!   judge makes of a step), [`person`] (the [`person::Person`] seam: when
 //!   and how wrongly they say it), [`watching`];
 //! - learners: [`a2c`], [`tamer`], [`infer`] (a posterior over the
-//!   person's weights), [`distill`] (a robot for any preference taught by
+//!   person's weights), [`enough`] (the stop estimate: what it would reach
+//!   if teaching stopped now), [`distill`] (a robot for any preference taught by
 //!   the planner, DAgger), [`set_ppo`] (the same network by PPO, from
 //!   reward alone), [`robot`] (a session's robot, either kind),
 //!   [`learner`] (their names), [`checkpoint`],
@@ -49,6 +50,7 @@ pub mod watching;
 pub mod a2c;
 pub mod tamer;
 pub mod infer;
+pub mod enough;
 pub mod learner;
 pub mod checkpoint;
 pub mod set_robot;

@@ -98,6 +98,13 @@ pub enum Stream {
     ServeLearner(u64),
     /// `mirl bench serve`: simulated participant `n`'s press times and values.
     BenchServePresses(u64),
+    /// The stop estimate's episodes, from the run's (or session's learner) seed.
+    StopEstimateLayouts,
+    /// The stop estimate's draws from a posterior of `signals` signals.
+    StopEstimateDraws {
+        /// Signals the posterior has seen.
+        signals: u64,
+    },
     /// `mirl bench planners`: the episodes' layouts (one world, reset in
     /// turn), from the bench's seed.
     BenchPlannerEpisodes,
@@ -179,6 +186,14 @@ pub enum Stream {
     /// The `personalise` study: the bootstrap of the robots told the
     /// truth, from the study's first seed.
     PersonaliseToldTruthBootstrap,
+    /// The `personalise` study's bootstrap of the stop estimate's statistic
+    /// `statistic` of row `row` (one past the rows: every row), from `first_seed`.
+    PersonaliseCalibrationBootstrap {
+        /// The row.
+        row: usize,
+        /// The statistic.
+        statistic: usize,
+    },
 }
 
 /// Bits of a `personalise` run's parts in its packed stream: methods below
@@ -239,6 +254,8 @@ impl Stream {
             Stream::ServeEnv(n) => packed(10, n as usize, 0),
             Stream::ServeLearner(n) => packed(10, n as usize, 1),
             Stream::BenchServePresses(n) => packed(10, n as usize, 2),
+            Stream::StopEstimateLayouts => packed(17, 0, 0),
+            Stream::StopEstimateDraws { signals } => packed(17, (signals % MAX_PACKED) as usize, 1),
             Stream::BenchPlannerEpisodes => packed(13, 0, 0),
             Stream::DistillNetwork => packed(14, 0, 0),
             Stream::DistillEpisodes => packed(14, 0, 1),
@@ -276,6 +293,9 @@ impl Stream {
             Stream::PersonaliseToldTruth { profile } => packed(13, 0, profile),
             Stream::PersonaliseBootstrap { row, statistic } => packed(14, row, statistic),
             Stream::PersonaliseToldTruthBootstrap => packed(15, 0, 0),
+            Stream::PersonaliseCalibrationBootstrap { row, statistic } => {
+                packed(18, row, statistic)
+            }
         }
     }
 
@@ -337,6 +357,10 @@ mod tests {
             }
         }
         add(Stream::HeldOutProfiles);
+        add(Stream::StopEstimateLayouts);
+        for signals in [0, 1, 40] {
+            add(Stream::StopEstimateDraws { signals });
+        }
         for s in INFER {
             add(s);
         }

@@ -26,6 +26,7 @@ use serde::Serialize;
 
 use crate::a2c::LrSchedule;
 use crate::config::Config;
+use crate::enough::{StopEstimate, StopEstimator};
 use crate::eval::{PolicyMode, evaluate_with_planner, oracle_fraction};
 pub use crate::infer::Exploration;
 use crate::learner::Learner;
@@ -78,6 +79,10 @@ pub struct Checkpoint {
     pub believed: Vec<f64>,
     /// The posterior probability that each type is liked.
     pub liked: Vec<f64>,
+    /// What the robot estimated it would reach if teaching stopped here
+    /// ([`crate::enough`]; `infer` only, none when no draw likes anything).
+    #[serde(default)]
+    pub stop_estimate: Option<StopEstimate>,
 }
 
 /// What a run measured: the robot at each signal checkpoint and at each
@@ -213,6 +218,8 @@ impl TaughtRun<'_> {
         let mut wants = self.weights.to_vec();
         let step_seconds = faults.step_seconds;
         let mut last = LastEvaluation::default();
+        let estimator = StopEstimator::new(world, self.config.session.stop_estimate, seed)
+            .map_err(TrainError::from)?;
         // An `infer` robot is told its belief's mean; the others the prior's.
         let mut measure = |learner: &SessionLearner, wants: &[f32], signals, steps| {
             last.get_or(learner.updates(), wants, signals, steps, step_seconds, || {
@@ -227,6 +234,7 @@ impl TaughtRun<'_> {
                 if let (Some(b), Some(m)) = (belief, believed) {
                     c.believed = m;
                     c.liked = b.liked();
+                    c.stop_estimate = estimator.estimate(b)?;
                 }
                 Ok::<_, TrainError>(c)
             })
@@ -384,6 +392,7 @@ impl Judged<'_> {
             tv_to_oracle,
             believed: Vec::new(),
             liked: Vec::new(),
+            stop_estimate: None,
         })
     }
 }

@@ -78,6 +78,9 @@ pub struct Status {
     pub last_active: Option<u64>,
     /// What went wrong with their session, if anything did.
     pub error: Option<String>,
+    /// An `infer` robot's latest stop estimate: what it would reach if
+    /// teaching stopped now (none before its first, or for the others).
+    pub stop_estimate: Option<mirl::enough::StopEstimate>,
     /// Their questionnaire's answers, once sent.
     pub answers: Option<std::collections::BTreeMap<String, String>>,
     /// Their condition's index (for the balance).
@@ -266,6 +269,8 @@ struct Driver {
     skip: Option<f64>,
     /// Whether the session ended at the time limit.
     time_up: bool,
+    /// Whether the session ended at `study.stop_at_estimate`.
+    learnt_enough: bool,
     saved_progress_at: Instant,
     session: Option<LiveSession>,
     connection: Option<Connection>,
@@ -303,6 +308,7 @@ impl Driver {
             clock: Stopwatch::new(progress.used_seconds),
             skip: None,
             time_up: false,
+            learnt_enough: false,
             saved_progress_at: Instant::now(),
             setup,
             session: None,
@@ -407,6 +413,7 @@ impl Driver {
             max_answer_chars: super::study::MAX_ANSWER_CHARS,
             max_answers_bytes: super::protocol::answers_limit(study),
             time_up: self.time_up,
+            learnt_enough: self.learnt_enough,
         });
     }
 
@@ -428,6 +435,7 @@ impl Driver {
             status.signals = session.stats().signals();
             status.steps = session.stats().steps;
             status.minutes = self.used() / 60.0;
+            status.stop_estimate = session.stop_estimate().copied().or(status.stop_estimate);
         }
     }
 
@@ -720,6 +728,7 @@ impl Driver {
         self.skip = None;
         let Some(session) = self.session.take() else { return Ok(()) };
         let elapsed = session.elapsed();
+        let estimate = session.stop_estimate().copied();
         let finished = session.finish(elapsed)?;
         let s = &finished.stats;
         let message = ToPage::Finished {
@@ -727,11 +736,13 @@ impl Driver {
             episodes: s.episodes,
             signals: s.signals(),
             time_up: self.time_up,
+            learnt_enough: self.learnt_enough,
         };
         if let Ok(mut status) = self.setup.status.lock() {
             status.signals = s.signals();
             status.steps = s.steps;
             status.minutes = self.clock.seconds() / 60.0;
+            status.stop_estimate = estimate.or(status.stop_estimate);
         }
         self.send(&message);
         self.finished = Some(message);
@@ -746,7 +757,13 @@ impl Driver {
         let Some(session) = &self.session else { return };
         if let Some(belief) = session.belief() {
             let told = session.told().map(<[f32]>::to_vec);
-            self.send(&ToPage::Belief { liked: belief.liked(), mean: belief.mean(), told });
+            let estimate = session.stop_estimate().copied();
+            self.send(&ToPage::Belief {
+                liked: belief.liked(),
+                mean: belief.mean(),
+                told,
+                estimate,
+            });
         }
     }
 
@@ -782,8 +799,13 @@ impl Driver {
             }
             self.saved_progress_at = Instant::now();
         }
-        if limit.is_some_and(|limit| used >= limit) {
-            self.time_up = true;
+        let enough = self.setup.study.as_ref().and_then(|s| s.stop_at_estimate);
+        let estimate = self.session.as_ref().and_then(|s| s.stop_estimate());
+        self.learnt_enough = enough.zip(estimate).is_some_and(|(level, e)| e.at_least >= level);
+        if self.learnt_enough || limit.is_some_and(|limit| used >= limit) {
+            self.time_up = !self.learnt_enough;
+            // The page shows the estimate that ended it.
+            self.send_belief();
             if let Err(e) = self.finish() {
                 self.fail(&e);
             }

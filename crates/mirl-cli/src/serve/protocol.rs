@@ -24,6 +24,7 @@
 //! after a frame was reported drawn) it is logged at the last time, so the
 //! log's times never go back.
 
+use mirl::enough::StopEstimate;
 use serde::{Deserialize, Serialize};
 
 use super::study::{MAX_SPEED, MIN_SPEED};
@@ -170,6 +171,9 @@ pub enum ToPage {
         max_answers_bytes: usize,
         /// Whether the session ended at its time limit.
         time_up: bool,
+        /// Whether it ended because the robot estimated it had learnt
+        /// enough (`study.stop_at_estimate`).
+        learnt_enough: bool,
     },
     /// The world's fixed parts, once per connection.
     Welcome {
@@ -208,8 +212,15 @@ pub enum ToPage {
     /// Signal number `signal` is on disk.
     Ack { signal: u64 },
     /// What an `infer` robot believes: per type the chance it is liked and
-    /// the mean weight, and what it is told this episode.
-    Belief { liked: Vec<f64>, mean: Vec<f64>, told: Option<Vec<f32>> },
+    /// the mean weight, what it is told this episode, and what it
+    /// estimates it would reach if teaching stopped now (none before it
+    /// has learnt from a signal, or when it believes nothing is liked).
+    Belief {
+        liked: Vec<f64>,
+        mean: Vec<f64>,
+        told: Option<Vec<f32>>,
+        estimate: Option<StopEstimate>,
+    },
     /// Speed (steps a second) or pause changed (the time limit's clock
     /// stops while paused).
     State { speed: f64, paused: bool, time_left: Option<f64> },
@@ -220,8 +231,9 @@ pub enum ToPage {
     Notice { text: String },
     /// A message was refused; the session goes on.
     Error { message: String },
-    /// The session is over (`time_up`: at its time limit).
-    Finished { steps: u64, episodes: u64, signals: u64, time_up: bool },
+    /// The session is over (`time_up`: at its time limit; `learnt_enough`:
+    /// at `study.stop_at_estimate`).
+    Finished { steps: u64, episodes: u64, signals: u64, time_up: bool, learnt_enough: bool },
 }
 
 impl ToPage {

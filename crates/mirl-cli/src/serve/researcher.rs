@@ -101,6 +101,8 @@ fn csv(overview: &Overview) -> String {
         "steps",
         "minutes",
         "signals_per_minute",
+        "stop_estimate",
+        "stop_estimate_at_least",
         "last_active_unix",
         "error",
     ]
@@ -122,6 +124,8 @@ fn csv(overview: &Overview) -> String {
             s.steps.to_string(),
             format!("{:.3}", s.minutes),
             row.signals_per_minute.map(|r| format!("{r:.3}")).unwrap_or_default(),
+            s.stop_estimate.map(|e| format!("{:.4}", e.median)).unwrap_or_default(),
+            s.stop_estimate.map(|e| format!("{:.4}", e.at_least)).unwrap_or_default(),
             s.last_active.map(|t| t.to_string()).unwrap_or_default(),
             s.error.clone().unwrap_or_default(),
         ];
@@ -242,7 +246,7 @@ const PAGE: &str = r#"<!doctype html>
 <p><a id="download" href="">Download every log (tar)</a> · <a id="csv" href="">Download this table (CSV)</a></p>
 <p id="assigned"></p>
 <div class="wide"><table><thead><tr><th>participant</th><th>link</th><th>stage</th><th>condition</th><th>connected</th>
-<th>signals</th><th>steps</th><th>minutes</th><th>signals / min</th><th>last active</th><th>problem</th><th>answers</th></tr></thead>
+<th>signals</th><th>steps</th><th>minutes</th><th>signals / min</th><th title="what the robot estimates it would reach if teaching stopped now: about, at least (9 chances in 10)">if stopped now</th><th>last active</th><th>problem</th><th>answers</th></tr></thead>
 <tbody id="rows"></tbody></table></div>
 <script>
 "use strict";
@@ -267,6 +271,8 @@ function show(o) {
     cell(p.stage ?? "not started"); cell(p.condition ?? "–"); cell(p.connected ? "yes" : "no");
     cell(p.signals); cell(p.steps); cell(p.minutes.toFixed(1));
     cell(p.signals_per_minute === null ? "–" : p.signals_per_minute.toFixed(1));
+    const e = p.stop_estimate;
+    cell(e ? `about ${Math.round(100 * e.median)} %, at least ${Math.round(100 * e.at_least)} %` : "–", "estimate");
     cell(ago(p.last_active));
     cell(p.error ? "⚠ " + p.error : "", p.error ? "error" : "");
     cell(p.answers ? Object.entries(p.answers).map(([k, v]) => `${k}: ${v}`).join("\n") : "–", "answers");

@@ -64,6 +64,13 @@ pub struct Study {
     /// Asked at the end; the answers are kept beside the participant's log.
     #[serde(default)]
     pub questions: Vec<Question>,
+    /// End an `infer` session early, once the robot estimates it would
+    /// reach at least this share of the best it could do for the
+    /// participant with 9 chances in 10 (its stop estimate's lower bound,
+    /// `[session.stop_estimate]`), for example 0.9. None: only the time
+    /// limit ends a session.
+    #[serde(default)]
+    pub stop_at_estimate: Option<f64>,
 }
 
 /// One condition of the study.
@@ -150,6 +157,14 @@ impl Study {
             bail!(
                 "study.drop_after_minutes must be a positive number of minutes, not {}",
                 self.drop_after_minutes
+            );
+        }
+        if let Some(level) = self.stop_at_estimate
+            && !(level > 0.0 && level <= 1.0)
+        {
+            bail!(
+                "study.stop_at_estimate must be a share of the best in (0, 1], such as 0.9, not \
+                 {level}"
             );
         }
         if self.conditions.is_empty() {
@@ -417,6 +432,7 @@ mod tests {
             conditions: Vec::new(),
             drop_after_minutes: 15.0,
             questions,
+            stop_at_estimate: None,
         }
     }
 
@@ -500,5 +516,16 @@ mod tests {
             credit: None,
         });
         assert!(s.check().unwrap_err().to_string().contains("questions[0].id"));
+    }
+
+    #[test]
+    fn a_stop_level_outside_0_to_1_is_refused_by_name() {
+        for bad in [0.0, 1.5, f64::NAN] {
+            let s = Study { stop_at_estimate: Some(bad), ..study(Vec::new()) };
+            let e = s.check().unwrap_err().to_string();
+            assert!(e.contains("study.stop_at_estimate must be a share of the best"), "{e}");
+        }
+        let s = Study { stop_at_estimate: Some(0.9), ..study(Vec::new()) };
+        assert!(s.check().unwrap_err().to_string().contains("conditions is empty"));
     }
 }

@@ -241,8 +241,9 @@ impl App {
         let config = self.session.world().config();
         let grid_width = (config.width * 2 + 3).max(26) as u16;
         let types = config.fruit_types.len() as u16;
-        // The belief panel of an `infer` learner: a gap, a title, a legend, a line a type, the told line.
-        let belief_lines = if self.session.belief().is_some() { types + 4 } else { 0 };
+        // The belief panel of an `infer` learner: a gap, a title, a legend,
+        // a line a type, the told line, two of the stop estimate.
+        let belief_lines = if self.session.belief().is_some() { types + 6 } else { 0 };
         let height = (config.height as u16 + 5).max(24 + types + belief_lines);
         let area = frame.area();
         let panel = PANEL_WIDTH as u16;
@@ -390,7 +391,41 @@ impl App {
             format!(" told this episode: {told}"),
             Style::new().fg(Color::DarkGray),
         ));
+        lines.extend(self.stop_estimate_lines(belief.signals()));
         lines
+    }
+
+    /// What the robot estimates it would reach if teaching stopped now
+    /// (two lines, whatever it says, so the panel does not jump).
+    fn stop_estimate_lines(&self, signals: u64) -> [Line<'static>; 2] {
+        match self.session.stop_estimate() {
+            Some(e) => {
+                let colour = if e.at_least >= 0.9 { Color::Green } else { Color::Yellow };
+                [
+                    Line::from(vec![
+                        Span::raw(" If you stopped now: about "),
+                        Span::styled(
+                            format!("{:.0} %", 100.0 * e.median),
+                            Style::new().fg(colour).bold(),
+                        ),
+                        Span::raw(" of the best"),
+                    ]),
+                    Line::raw(format!(
+                        "  for you (at least {:.0} %, {:.0} chances in 10)",
+                        100.0 * e.at_least,
+                        10.0 * e.confidence
+                    )),
+                ]
+            }
+            None if signals > 0 => [
+                Line::raw(" If you stopped now: it believes you like"),
+                Line::raw("  nothing here, so it would pick nothing"),
+            ],
+            None => [
+                Line::raw(" If you stopped now: not known until it has"),
+                Line::raw("  learnt from a signal"),
+            ],
+        }
     }
 
     fn draw_panel(&mut self, frame: &mut Frame, area: Rect, now: f64) {
@@ -634,6 +669,7 @@ mod tests {
         assert!(text.contains("What it believes you like (0 signals used)"), "{text}");
         assert!(text.contains("chance it is liked"), "{text}");
         assert!(text.contains("told this episode: "), "{text}");
+        assert!(text.contains("If you stopped now: not known until it has"), "{text}");
         // A scripted person approves each strawberry the robot picks and
         // disapproves any other pick, half a second after it appears.
         let mut t = 0.5;
@@ -664,6 +700,15 @@ mod tests {
         assert!(strawberry.contains("liked") && !strawberry.contains("disliked"), "{text}");
         assert!(line("apple").is_some_and(|l| l.contains("disliked")), "{text}");
         assert!(text.contains("signals used)"), "{text}");
+        // The panel says what the learner estimated for that belief.
+        let estimate = *app.session().stop_estimate().unwrap_or_else(|| panic!("{text}"));
+        let said =
+            format!("If you stopped now: about {:.0} % of the best", 100.0 * estimate.median);
+        assert!(text.contains(&said), "{said:?} in {text}");
+        let bound = format!("(at least {:.0} %, 9 chances in 10)", 100.0 * estimate.at_least);
+        assert!(text.contains(&bound), "{bound:?} in {text}");
+        // Told strawberries are liked and the rest are not, it is sure of most of the best.
+        assert!(estimate.median > 0.5 && estimate.at_least <= estimate.median, "{estimate:?}");
         drop(app);
         std::fs::remove_dir_all(dir).ok();
     }

@@ -21,10 +21,20 @@ pub fn scratch(name: &str) -> PathBuf {
 
 /// A small pre-trained robot (the smoke config's budget) in `dir/model/`.
 pub fn model(dir: &Path) -> PathBuf {
+    pretrained(dir, "configs/smoke.toml")
+}
+
+/// A small robot pre-trained for any preference (the personalise smoke
+/// config's), whose sessions learn by `infer`, in `dir/model/`.
+pub fn any_preference_model(dir: &Path) -> PathBuf {
+    pretrained(dir, "configs/personalise-smoke.toml")
+}
+
+fn pretrained(dir: &Path, config: &str) -> PathBuf {
     let out = dir.join("model");
     let status = Command::new(env!("CARGO_BIN_EXE_mirl"))
         .current_dir(repo())
-        .args(["pretrain", "--config", "configs/smoke.toml", "--out"])
+        .args(["pretrain", "--quiet", "--config", config, "--out"])
         .arg(&out)
         .output()
         .unwrap();

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::credit::CreditWindow;
+use crate::enough::StopEstimateConfig;
 use crate::field::FieldError;
 use crate::infer::{Exploration, InferConfig};
 use crate::tamer::TamerConfig;
@@ -23,6 +24,9 @@ pub struct SessionConfig {
     /// for a w drawn from the posterior; the study measures it best) or
     /// `exploit` (for the posterior mean).
     pub exploration: Exploration,
+    /// How an `infer` robot estimates what it would reach if teaching
+    /// stopped now (the teaching panels show it; the studies measure it).
+    pub stop_estimate: StopEstimateConfig,
 }
 
 impl SessionConfig {
@@ -30,6 +34,7 @@ impl SessionConfig {
     pub fn validate(&self) -> Result<(), FieldError> {
         self.credit.validate().map_err(|e| e.within("credit"))?;
         self.tamer.validate().map_err(|e| e.within("tamer"))?;
-        self.infer.validate().map_err(|e| e.within("infer"))
+        self.infer.validate().map_err(|e| e.within("infer"))?;
+        self.stop_estimate.validate().map_err(|e| e.within("stop_estimate"))
     }
 }

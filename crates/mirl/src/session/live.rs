@@ -13,6 +13,7 @@ use super::learner::{SessionLearner, SessionStats, logged_model};
 use super::{Policy, SessionError};
 use crate::checkpoint::write_atomically;
 use crate::config::Config;
+use crate::enough::{StopEstimate, StopEstimator};
 use crate::feedback_log::{
     FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record, file_sha256, sha256_hex,
 };
@@ -115,8 +116,9 @@ enum ToLearner {
 }
 
 enum FromLearner {
-    /// The policy, and what an `infer` learner now believes.
-    Policy(Box<Policy>, Option<Box<Posterior>>),
+    /// The policy, what an `infer` learner now believes, and what it
+    /// estimates it would reach if teaching stopped now.
+    Policy(Box<Policy>, Option<Box<Posterior>>, Option<StopEstimate>),
     Saved(u64, PathBuf, Result<String, String>),
     Failed(String),
     Synced,
@@ -136,6 +138,8 @@ pub struct LiveSession {
     rng: Pcg64Mcg,
     /// What an `infer` learner last sent it believes (none for the others).
     belief: Option<Posterior>,
+    /// And what it estimated it would reach if teaching stopped then.
+    stop_estimate: Option<StopEstimate>,
     exploration: Exploration,
     /// The stream of an `infer` robot's Thompson draws.
     telling: Pcg64Mcg,
@@ -301,6 +305,11 @@ impl LiveSession {
         let telling =
             Pcg64Mcg::seed_from_u64(Stream::SessionTelling(part).seed(learner.learner_seed()));
         let belief = learner.belief().cloned();
+        // A resumed session's belief has signals already: estimate at once.
+        let stop_estimate = belief
+            .as_ref()
+            .filter(|b| b.signals() > 0)
+            .and_then(|b| stop_estimator(&learner)?.estimate(b).ok().flatten());
         let exploration = learner.config().session.exploration;
         let told = belief.as_ref().map(|_| world.task().descriptor.clone());
         let stats = learner.stats().clone();
@@ -321,6 +330,7 @@ impl LiveSession {
             policy,
             rng,
             belief,
+            stop_estimate,
             exploration,
             telling,
             told,
@@ -531,10 +541,11 @@ impl LiveSession {
     fn handle(&mut self, message: FromLearner) -> Result<(), SessionError> {
         match message {
             FromLearner::Synced => {}
-            FromLearner::Policy(policy, belief) => {
+            FromLearner::Policy(policy, belief, estimate) => {
                 self.policy = *policy;
                 if let Some(belief) = belief {
                     self.belief = Some(*belief);
+                    self.stop_estimate = estimate;
                 }
             }
             FromLearner::Saved(index, path, result) => {
@@ -637,6 +648,14 @@ impl LiveSession {
         self.belief.as_ref()
     }
 
+    /// What an `infer` robot estimated, with the belief it last sent, it
+    /// would reach if teaching stopped now ([`crate::enough`]; none before
+    /// its first update, for the other learners, or when it believes the
+    /// person likes nothing).
+    pub fn stop_estimate(&self) -> Option<&StopEstimate> {
+        self.stop_estimate.as_ref()
+    }
+
     /// What an `infer` robot was told it wants this episode.
     pub fn told(&self) -> Option<&[f32]> {
         self.told.as_deref()
@@ -663,6 +682,14 @@ impl LiveSession {
     }
 }
 
+/// An `infer` learner's stop estimator (its episodes and draws from the
+/// learner's seed); none for the other learners.
+fn stop_estimator(learner: &SessionLearner) -> Option<StopEstimator> {
+    learner.belief()?;
+    let config = learner.config();
+    StopEstimator::new(&config.world, config.session.stop_estimate, learner.learner_seed()).ok()
+}
+
 /// The learner thread: feeds records in order, sends a new policy after
 /// each update, writes checkpoints on request.
 fn learn(
@@ -672,16 +699,18 @@ fn learn(
     delay: Duration,
 ) {
     let mut failed = false;
+    let estimator = stop_estimator(&learner);
+    let feed = |learner: &mut SessionLearner, record: &Record, failed: &mut bool| {
+        feed(learner, record, &outbox, delay, estimator.as_ref(), failed);
+    };
     while let Ok(message) = inbox.recv() {
         match message {
-            ToLearner::Record(record) => {
-                feed(&mut learner, &record, &outbox, delay, &mut failed);
-            }
+            ToLearner::Record(record) => feed(&mut learner, &record, &mut failed),
             ToLearner::Sync => {
                 let _ = outbox.send(FromLearner::Synced);
             }
             ToLearner::Save(record, index, path) => {
-                feed(&mut learner, &record, &outbox, delay, &mut failed);
+                feed(&mut learner, &record, &mut failed);
                 let result = if failed {
                     Err("the learner stopped at an earlier record, so the checkpoint would be \
                          stale"
@@ -701,12 +730,15 @@ fn learn(
     }
 }
 
-/// Feeds one record on the learner thread; sends the new policy if it changed.
+/// Feeds one record on the learner thread; sends the new policy if it
+/// changed (with an `infer` learner's belief and, by `estimator`, its stop
+/// estimate).
 fn feed(
     learner: &mut SessionLearner,
     record: &Record,
     outbox: &Sender<FromLearner>,
     delay: Duration,
+    estimator: Option<&StopEstimator>,
     failed: &mut bool,
 ) {
     if *failed {
@@ -718,7 +750,10 @@ fn feed(
     match learner.feed(record) {
         Ok(true) => {
             let belief = learner.belief().cloned().map(Box::new);
-            let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy()), belief));
+            let estimate =
+                belief.as_deref().zip(estimator).and_then(|(b, e)| e.estimate(b).ok().flatten());
+            let policy = Box::new(learner.policy());
+            let _ = outbox.send(FromLearner::Policy(policy, belief, estimate));
         }
         Ok(false) => {}
         Err(e) => {

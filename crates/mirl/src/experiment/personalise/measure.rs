@@ -148,11 +148,11 @@ pub fn bootstrap<T>(clusters: &[Vec<T>], seed: u64, statistic: impl Fn(&[&T]) ->
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A hand-made run: its % of oracle at each checkpoint (oracle 2.0).
-    fn run(points: &[(u64, f64)]) -> Vec<Checkpoint> {
+    pub(crate) fn run(points: &[(u64, f64)]) -> Vec<Checkpoint> {
         points
             .iter()
             .map(|&(signals, fraction)| Checkpoint {
@@ -166,6 +166,7 @@ mod tests {
                 tv_to_oracle: None,
                 believed: vec![],
                 liked: vec![],
+                stop_estimate: None,
             })
             .collect()
     }

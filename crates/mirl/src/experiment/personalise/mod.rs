@@ -28,6 +28,7 @@
 //! of oracle is undefined) and named in the report, as is any run whose
 //! oracle is not positive.
 
+mod calibration;
 pub mod measure;
 mod report;
 
@@ -344,6 +345,8 @@ pub struct PersonaliseResults {
     pub runs: Vec<RunResult>,
     /// Per method and person.
     pub rows: Vec<Row>,
+    /// The stop estimate against the truth, per `infer` row and over all.
+    pub calibration: Vec<calibration::Calibration>,
 }
 
 #[derive(Debug, Clone)]
@@ -823,6 +826,10 @@ fn finish(
         why: "the oracle's mean return is not positive (or not planned) at a checkpoint".into(),
     }));
     let rows = rows(config, &runs);
+    let estimated: Vec<(Method, String)> =
+        rows.iter().filter(|r| r.method.infers()).map(|r| (r.method, r.person.clone())).collect();
+    let calibration =
+        calibration::calibrations(&runs, &estimated, &seeds, config.personalise.first_seed);
     let told_truth: Vec<ToldTruth> = records.iter().map(|r| r.told_truth.clone()).collect();
     let results = PersonaliseResults {
         experiment: "personalise",
@@ -841,12 +848,21 @@ fn finish(
         left_out,
         runs,
         rows,
+        calibration,
     };
     write_file(&dir.join("personalise.json"), serde_json::to_string_pretty(&results)?)?;
     write_file(&dir.join("personalise.md"), report::table(&results, config))?;
     write_file(&dir.join("personalise.csv"), report::curves_csv(&results))?;
     write_file(&dir.join("personalise-runs.csv"), report::runs_csv(&results))?;
     report::figure(&results, &dir.join("fig_personalise.png"), &dir.join("fig_personalise.svg"))?;
+    if !results.calibration.is_empty() {
+        write_file(&dir.join("stop-estimate.csv"), calibration::csv(&results.runs))?;
+        calibration::figure(
+            &results.runs,
+            &dir.join("fig_stop_estimate.png"),
+            &dir.join("fig_stop_estimate.svg"),
+        )?;
+    }
     Ok(results)
 }
 

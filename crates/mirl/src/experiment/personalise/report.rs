@@ -67,6 +67,7 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
     at_signals(&mut out, r, config);
     inference_and_robot(&mut out, r, config);
     collected(&mut out, r, config);
+    super::calibration::section(&mut out, &r.calibration);
     left_out(&mut out, r);
     how_to_read(&mut out, config);
     out
