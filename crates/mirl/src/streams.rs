@@ -135,6 +135,8 @@ pub enum Stream {
     SimulatedFaults,
     /// Held-out preference profiles (drawn once, from the evaluation's seed).
     HeldOutProfiles,
+    /// Profiles that like a type a little (the personalise study's `weak-<i>`).
+    WeakLikeProfiles,
     /// Evaluation episodes of a robot told each held-out profile.
     EvalProfilesEnv {
         /// The greedy policy (else sampling).
@@ -267,6 +269,7 @@ impl Stream {
             Stream::SimulatedJudge => packed(12, 0, 0),
             Stream::SimulatedFaults => packed(12, 0, 1),
             Stream::HeldOutProfiles => packed(6, 0, 0),
+            Stream::WeakLikeProfiles => packed(6, 0, 1),
             Stream::EvalProfilesEnv { greedy } => packed(7, 0, usize::from(greedy)),
             Stream::InferPosterior => packed(8, 0, 0),
             Stream::InferJudge => packed(8, 0, 1),
@@ -357,6 +360,7 @@ mod tests {
             }
         }
         add(Stream::HeldOutProfiles);
+        add(Stream::WeakLikeProfiles);
         add(Stream::StopEstimateLayouts);
         for signals in [0, 1, 40] {
             add(Stream::StopEstimateDraws { signals });

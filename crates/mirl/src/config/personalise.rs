@@ -34,6 +34,11 @@ pub struct PersonaliseConfig {
     pub fine_tuning_presets: Vec<PersonSpec>,
     /// Held-out random profiles per seed, besides `paper`, `dislike` and `changes-mind`.
     pub random_profiles: usize,
+    /// Profiles per seed that like some type a little (at most a quarter
+    /// of the favourite) worth a tenth of the liked weight or more
+    /// (`weak-<i>`; [`crate::profiles::likes_a_little`]): the paper's
+    /// blueberry's kind, which a posterior may decide early is disliked.
+    pub weak_like_profiles: usize,
     /// The `changes-mind` person switches from `paper` to (0.1, 0.3, 0.6)
     /// after this many signals (0: no such person).
     pub change_after: u64,
@@ -94,6 +99,7 @@ impl Default for PersonaliseConfig {
             presets: Preset::ALL.iter().map(|&p| PersonSpec::Preset(p)).collect(),
             fine_tuning_presets: vec![PersonSpec::Preset(Preset::Attentive)],
             random_profiles: 20,
+            weak_like_profiles: 0,
             change_after: 80,
             seeds: 5,
             first_seed: 0,
@@ -154,6 +160,13 @@ impl PersonaliseConfig {
         }
         at_least_one("max_steps", self.max_steps)?;
         at_least_one("eval_episodes", self.eval_episodes as u64)?;
+        if self.weak_like_profiles > 10_000 {
+            return Err(FieldError::new(
+                "weak_like_profiles",
+                "must be at most 10000",
+                self.weak_like_profiles,
+            ));
+        }
         if self.random_profiles > 10_000 {
             return Err(FieldError::new(
                 "random_profiles",

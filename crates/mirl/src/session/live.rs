@@ -1,7 +1,7 @@
 //! A live session: the robot, the log, and the learner on its own thread.
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -116,9 +116,12 @@ enum ToLearner {
 }
 
 enum FromLearner {
-    /// The policy, what an `infer` learner now believes, and what it
-    /// estimates it would reach if teaching stopped now.
-    Policy(Box<Policy>, Option<Box<Posterior>>, Option<StopEstimate>),
+    /// The policy, and what an `infer` learner now believes.
+    Policy(Box<Policy>, Option<Box<Posterior>>),
+    /// What an `infer` learner estimates, with the belief it sent last, it
+    /// would reach if teaching stopped now (made when no record waits, so
+    /// it never holds a new policy back).
+    Estimate(Option<StopEstimate>),
     Saved(u64, PathBuf, Result<String, String>),
     Failed(String),
     Synced,
@@ -541,11 +544,11 @@ impl LiveSession {
     fn handle(&mut self, message: FromLearner) -> Result<(), SessionError> {
         match message {
             FromLearner::Synced => {}
-            FromLearner::Policy(policy, belief, estimate) => {
+            FromLearner::Estimate(estimate) => self.stop_estimate = estimate,
+            FromLearner::Policy(policy, belief) => {
                 self.policy = *policy;
                 if let Some(belief) = belief {
                     self.belief = Some(*belief);
-                    self.stop_estimate = estimate;
                 }
             }
             FromLearner::Saved(index, path, result) => {
@@ -700,17 +703,37 @@ fn learn(
 ) {
     let mut failed = false;
     let estimator = stop_estimator(&learner);
-    let feed = |learner: &mut SessionLearner, record: &Record, failed: &mut bool| {
-        feed(learner, record, &outbox, delay, estimator.as_ref(), failed);
+    // Whether the belief changed since the last estimate.
+    let mut estimate_due = false;
+    let estimate = |learner: &SessionLearner, due: &mut bool| {
+        if let (true, Some(e), Some(b)) = (*due, &estimator, learner.belief()) {
+            let _ = outbox.send(FromLearner::Estimate(e.estimate(b).ok().flatten()));
+        }
+        *due = false;
     };
-    while let Ok(message) = inbox.recv() {
+    loop {
+        // Records first: the estimate waits until none does (or a sync asks).
+        let message = match inbox.try_recv() {
+            Ok(message) => message,
+            Err(TryRecvError::Disconnected) => break,
+            Err(TryRecvError::Empty) => {
+                estimate(&learner, &mut estimate_due);
+                match inbox.recv() {
+                    Ok(message) => message,
+                    Err(_) => break,
+                }
+            }
+        };
         match message {
-            ToLearner::Record(record) => feed(&mut learner, &record, &mut failed),
+            ToLearner::Record(record) => {
+                estimate_due |= feed(&mut learner, &record, &outbox, delay, &mut failed);
+            }
             ToLearner::Sync => {
+                estimate(&learner, &mut estimate_due);
                 let _ = outbox.send(FromLearner::Synced);
             }
             ToLearner::Save(record, index, path) => {
-                feed(&mut learner, &record, &mut failed);
+                estimate_due |= feed(&mut learner, &record, &outbox, delay, &mut failed);
                 let result = if failed {
                     Err("the learner stopped at an earlier record, so the checkpoint would be \
                          stale"
@@ -730,19 +753,17 @@ fn learn(
     }
 }
 
-/// Feeds one record on the learner thread; sends the new policy if it
-/// changed (with an `infer` learner's belief and, by `estimator`, its stop
-/// estimate).
+/// Feeds one record on the learner thread; sends the new policy (and an
+/// `infer` learner's belief) if it changed, and says whether it did.
 fn feed(
     learner: &mut SessionLearner,
     record: &Record,
     outbox: &Sender<FromLearner>,
     delay: Duration,
-    estimator: Option<&StopEstimator>,
     failed: &mut bool,
-) {
+) -> bool {
     if *failed {
-        return;
+        return false;
     }
     if !delay.is_zero() {
         std::thread::sleep(delay);
@@ -750,15 +771,14 @@ fn feed(
     match learner.feed(record) {
         Ok(true) => {
             let belief = learner.belief().cloned().map(Box::new);
-            let estimate =
-                belief.as_deref().zip(estimator).and_then(|(b, e)| e.estimate(b).ok().flatten());
-            let policy = Box::new(learner.policy());
-            let _ = outbox.send(FromLearner::Policy(policy, belief, estimate));
+            let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy()), belief));
+            true
         }
-        Ok(false) => {}
+        Ok(false) => false,
         Err(e) => {
             *failed = true;
             let _ = outbox.send(FromLearner::Failed(e.to_string()));
+            false
         }
     }
 }

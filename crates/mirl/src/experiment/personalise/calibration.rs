@@ -256,8 +256,9 @@ pub fn csv(runs: &[RunResult]) -> String {
 
 /// The calibration figure: left, the median estimate against the truth
 /// (binned means of the truth, per person, and the diagonal); right, per
-/// bin of the lower bound, the share of checkpoints whose truth reached
-/// it, against the promised 90 %. PNG and SVG.
+/// bin of the lower bound, the share of checkpoints whose truth was at
+/// least the bin's lower edge (what a bound in it promises), against the
+/// promised 90 %. PNG and SVG.
 pub fn figure(runs: &[RunResult], png: &Path, svg: &Path) -> Result<(), ExperimentError> {
     crate::experiment::figure::font_setup();
     draw(BitMapBackend::new(png, (1200, 560)).into_drawing_area(), runs)
@@ -277,11 +278,7 @@ fn bin(v: f64) -> usize {
 type Line = (String, Vec<(f64, f64, usize)>);
 
 /// Per person: (bin centre %, statistic %, count) of the bins with points.
-fn binned(
-    runs: &[RunResult],
-    x: impl Fn(&Pair) -> f64,
-    y: impl Fn(&[Pair]) -> f64,
-) -> Vec<Line> {
+fn binned(runs: &[RunResult], x: impl Fn(&Pair) -> f64, y: impl Fn(&[Pair]) -> f64) -> Vec<Line> {
     let mut people: Vec<String> = Vec::new();
     for r in runs {
         if !people.contains(&r.person) {
@@ -308,6 +305,19 @@ fn binned(
         .collect()
 }
 
+/// Per person, per bin of `x` with points: the share of its points for
+/// which `holds(point, the bin's lower edge)`.
+fn binned_by_edge(
+    runs: &[RunResult],
+    x: impl Fn(&Pair) -> f64,
+    holds: impl Fn(&Pair, f64) -> bool,
+) -> Vec<Line> {
+    binned(runs, &x, |b| {
+        let edge = b.first().map_or(0.0, |p| (bin(x(p)) as f64 / BINS as f64).max(0.0));
+        b.iter().filter(|p| holds(p, edge)).count() as f64 / b.len() as f64
+    })
+}
+
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     runs: &[RunResult],
@@ -322,11 +332,8 @@ where
         |p| p.median,
         |b| b.iter().map(|p| p.truth.clamp(-1.0, 1.1)).sum::<f64>() / b.len() as f64,
     );
-    let reached = binned(
-        runs,
-        |p| p.at_least,
-        |b| b.iter().filter(|p| p.truth >= p.at_least).count() as f64 / b.len() as f64,
-    );
+    // A bound in the bin [x, x + 10 %) says "at least x": how often the truth was.
+    let reached = binned_by_edge(runs, |p| p.at_least, |p, edge| p.truth >= edge);
     panel(
         &left,
         "median estimate against the truth",
@@ -337,9 +344,9 @@ where
     )?;
     panel(
         &right,
-        "lower bound: how often the truth reached it",
-        "\"at least\" % of oracle (bins of 10)",
-        "% of checkpoints whose truth reached it",
+        "\"at least x %\": how often the truth was",
+        "\"at least\" % of oracle (bins of 10, x its lower edge)",
+        "% of checkpoints whose truth was at least x",
         &reached,
         &[(0.0, 100.0 * LEVEL), (100.0, 100.0 * LEVEL)],
     )?;
@@ -410,7 +417,8 @@ mod tests {
     use crate::infer::Exploration;
     use crate::learner::Learner;
 
-    const METHOD: Method = Method { learner: Learner::INFER, exploration: Some(Exploration::Thompson) };
+    const METHOD: Method =
+        Method { learner: Learner::INFER, exploration: Some(Exploration::Thompson) };
 
     /// A run of robot `seed` whose checkpoints are (signals, truth, at_least, median).
     fn run(seed: u64, points: &[(u64, f64, f64, f64)]) -> RunResult {

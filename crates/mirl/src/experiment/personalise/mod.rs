@@ -256,6 +256,34 @@ pub struct Row {
     pub at_minutes: Vec<PointStats>,
     /// `changes-mind`: signals after the change until it stayed at 90 %, per run.
     pub back_after_change: Vec<Option<u64>>,
+    /// The same runs by the kind of profile they taught (`paper`,
+    /// `dislike`, `random`, `weak-like`).
+    #[serde(default)]
+    pub by_profile: Vec<ProfileGroup>,
+}
+
+/// A row's runs of one kind of profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProfileGroup {
+    /// `paper`, `dislike`, `random` (held out) or `weak-like`.
+    pub profiles: String,
+    /// Runs counted.
+    pub runs: usize,
+    /// Median signals from which they stay at 90 % or more.
+    pub sustained_90: Estimate,
+    /// Signals after which `share_at_90` is taken.
+    pub at: u64,
+    /// The share of runs at 90 % or more then.
+    pub share_at_90: Estimate,
+}
+
+/// The kind of profile a run's profile name is.
+fn profile_group(name: &str) -> &str {
+    match name.split_once('-') {
+        Some(("random", _)) => "random",
+        Some(("weak", _)) => "weak-like",
+        _ => name,
+    }
 }
 
 impl Row {
@@ -411,6 +439,10 @@ fn all_profiles(config: &Config, seed: u64) -> Vec<Profile> {
         crate::profiles::held_out(p.infer.prior, k, p.random_profiles, seed).into_iter().enumerate()
     {
         add(format!("random-{i}"), w, None);
+    }
+    let weak = crate::profiles::weak_like(p.infer.prior, k, p.weak_like_profiles, seed);
+    for (i, w) in weak.into_iter().enumerate() {
+        add(format!("weak-{i}"), w, None);
     }
     if k == 3 && p.change_after > 0 {
         let change = Some((p.change_after, CHANGED_MIND.to_vec()));
@@ -1079,6 +1111,48 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
                 })
                 .collect();
             let [sustained, first, minutes] = three(grid.len() + p.minutes.len());
+            // The share at the report's last share point (160 signals by default).
+            let share_at = report::share_points(config).last().copied().unwrap_or(0);
+            let share_j = grid.iter().position(|&n| n == share_at);
+            let mut groups: Vec<&str> = Vec::new();
+            for t in &tables {
+                let g = profile_group(&t.run.profile);
+                if !groups.contains(&g) {
+                    groups.push(g);
+                }
+            }
+            let by_profile = groups
+                .iter()
+                .enumerate()
+                .map(|(g, &name)| {
+                    let [median_seed, share_seed, _] = three(grid.len() + p.minutes.len() + 1 + g);
+                    let mine: Vec<Vec<&RunTable>> = clusters
+                        .iter()
+                        .map(|c| {
+                            c.iter()
+                                .copied()
+                                .filter(|t| profile_group(&t.run.profile) == name)
+                                .collect()
+                        })
+                        .filter(|c: &Vec<&RunTable>| !c.is_empty())
+                        .collect();
+                    let share = |s: &[&&RunTable]| {
+                        let Some(j) = share_j else { return f64::NAN };
+                        let at =
+                            s.iter().filter(|t| t.at[j].fraction().is_some_and(|f| f >= THRESHOLD));
+                        if s.is_empty() { f64::NAN } else { at.count() as f64 / s.len() as f64 }
+                    };
+                    ProfileGroup {
+                        profiles: name.to_string(),
+                        runs: mine.iter().map(Vec::len).sum(),
+                        sustained_90: median_of(&mine, median_seed, |r| {
+                            r.sustained_90.map(|n| n as f64)
+                        }),
+                        at: share_at,
+                        share_at_90: bootstrap(&mine, share_seed, share),
+                    }
+                })
+                .collect();
             rows.push(Row {
                 method,
                 person: person.name().to_string(),
@@ -1090,6 +1164,7 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
                 at_signals,
                 at_minutes,
                 back_after_change: changed.iter().map(|r| r.back_after_change).collect(),
+                by_profile,
             });
         }
     }
@@ -1103,6 +1178,38 @@ mod tests {
     use crate::infer::InferConfig;
     use crate::nn::{FusedMlp, OptimizerConfig};
     use crate::person::Preset;
+
+    #[test]
+    fn profiles_are_grouped_by_kind_and_weak_like_ones_are_drawn_when_asked() {
+        assert_eq!(profile_group("random-12"), "random");
+        assert_eq!(profile_group("weak-0"), "weak-like");
+        assert_eq!(profile_group("paper"), "paper");
+        assert_eq!(profile_group("changes-mind"), "changes-mind");
+        let mut config = Config::default();
+        config.personalise.random_profiles = 2;
+        config.personalise.weak_like_profiles = 3;
+        let names: Vec<String> = all_profiles(&config, 0).into_iter().map(|p| p.name).collect();
+        assert_eq!(
+            names,
+            [
+                "paper",
+                "dislike",
+                "random-0",
+                "random-1",
+                "weak-0",
+                "weak-1",
+                "weak-2",
+                "changes-mind"
+            ]
+        );
+        let weak: Vec<Profile> =
+            all_profiles(&config, 0).into_iter().filter(|p| p.name.starts_with("weak")).collect();
+        assert!(weak.iter().all(|p| crate::profiles::likes_a_little(&p.weights)));
+        // Without them, the profiles are those of before (the same names, the same draws).
+        config.personalise.weak_like_profiles = 0;
+        let before: Vec<String> = all_profiles(&config, 0).into_iter().map(|p| p.name).collect();
+        assert_eq!(before, ["paper", "dislike", "random-0", "random-1", "changes-mind"]);
+    }
 
     #[test]
     fn two_profiles_a_person_approves_alike_get_runs_of_their_own() {

@@ -67,6 +67,7 @@ pub fn table(r: &PersonaliseResults, config: &Config) -> String {
     at_signals(&mut out, r, config);
     inference_and_robot(&mut out, r, config);
     collected(&mut out, r, config);
+    by_profile(&mut out, r);
     super::calibration::section(&mut out, &r.calibration);
     left_out(&mut out, r);
     how_to_read(&mut out, config);
@@ -144,7 +145,7 @@ fn pretraining(out: &mut String, r: &PersonaliseResults) {
 }
 
 /// "after 40" and "after 160" if the grid has them, else the report's first two points.
-fn share_points(config: &Config) -> Vec<u64> {
+pub(super) fn share_points(config: &Config) -> Vec<u64> {
     let at = &config.personalise.report_at;
     let wanted: Vec<u64> = [40, 160].into_iter().filter(|n| at.contains(n)).collect();
     if wanted.is_empty() { at.iter().take(2).copied().collect() } else { wanted }
@@ -171,11 +172,23 @@ fn signals_to_90(out: &mut String, r: &PersonaliseResults, config: &Config) {
             .map(|&n| row.at(n).map_or_else(|| "—".into(), |p| pct_ci(&p.share_at_90)))
             .collect();
         let at_minutes: Vec<String> = row.at_minutes.iter().map(|p| pct_ci(&p.robot)).collect();
-        let back: Vec<String> = row
+        let mut back: Vec<String> = row
             .back_after_change
             .iter()
             .map(|b| b.map_or_else(|| "not reached".into(), |n| n.to_string()))
             .collect();
+        if back.len() > 1 {
+            // The median first ("not reached" counts as larger than any number).
+            let values: Vec<f64> = row
+                .back_after_change
+                .iter()
+                .map(|b| b.map_or(f64::INFINITY, |n| n as f64))
+                .collect();
+            let median = crate::metrics::quantile(&values, 0.5);
+            let median =
+                if median.is_finite() { format!("{median:.1}") } else { "not reached".into() };
+            back = vec![format!("median {median} ({})", back.join(", "))];
+        }
         let _ = writeln!(
             out,
             "| {} | {} | {} ({}) | {} | {} | {} | {} | {} | {} |",
@@ -291,6 +304,31 @@ fn collected(out: &mut String, r: &PersonaliseResults, config: &Config) {
             })
             .collect();
         let _ = writeln!(out, "- {}, {}: {} %", row.method.label(), row.person, mean.join(" / "));
+    }
+}
+
+/// Each row's runs by the kind of profile taught.
+fn by_profile(out: &mut String, r: &PersonaliseResults) {
+    let Some(at) = r.rows.iter().flat_map(|row| &row.by_profile).map(|g| g.at).next() else {
+        return;
+    };
+    let _ = writeln!(
+        out,
+        "\n## By profile\n\nEach row's runs by the kind of profile the person held: `paper` (0.6, 0.3, 0.1: its blueberry is liked a little), `dislike` (0.6, 0.3, -0.5), `random` (held out, drawn from the prior), `weak-like` (drawn from the prior and kept when a type is liked at most a quarter as much as the favourite yet worth a tenth of the liked weight or more). Medians and shares with 95 % bootstrap intervals over robots, then runs.\n\n| learner | person | profiles | runs | stays at ≥ 90 % from signal | runs at ≥ 90 % after {at} signals |\n|---|---|---|---:|---|---|"
+    );
+    for row in &r.rows {
+        for g in &row.by_profile {
+            let _ = writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} |",
+                row.method.label(),
+                row.person,
+                g.profiles,
+                g.runs,
+                count_ci(&g.sustained_90, 1),
+                pct_ci(&g.share_at_90),
+            );
+        }
     }
 }
 
