@@ -20,6 +20,7 @@ use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::measure::{Estimate, bootstrap, quantile};
+use super::report::{pct, pct_ci};
 use super::{Method, RunResult};
 use crate::experiment::ExperimentError;
 use crate::streams::Stream;
@@ -181,16 +182,6 @@ fn calibration(
     }
 }
 
-fn pct(e: &Estimate) -> String {
-    match e.value {
-        None => "—".into(),
-        Some(v) => {
-            let p = |x: Option<f64>| x.map_or_else(|| "—".into(), |x| format!("{:.1}", 100.0 * x));
-            format!("{:.1} ({}–{})", 100.0 * v, p(e.low), p(e.high))
-        }
-    }
-}
-
 /// The report's section.
 pub fn section(out: &mut String, calibrations: &[Calibration]) {
     if calibrations.is_empty() {
@@ -219,13 +210,13 @@ pub fn section(out: &mut String, calibrations: &[Calibration]) {
             c.person,
             c.runs,
             c.checkpoints,
-            pct(&c.mae),
-            c.median_error.map_or_else(|| "—".into(), |v| format!("{:.1}", 100.0 * v)),
+            pct_ci(&c.mae),
+            pct(c.median_error),
             c.said,
-            pct(&c.held),
+            pct_ci(&c.held),
             c.stopped,
             c.signals_to_stop.map_or_else(|| "—".into(), |v| format!("{v:.1}")),
-            pct(&c.held_at_stop),
+            pct_ci(&c.held_at_stop),
         );
     }
     out.push_str("\nThe figure `fig_stop_estimate.png` plots the estimate against the truth.\n");
@@ -399,15 +390,7 @@ where
             }))
             .map_err(|e| e.to_string())?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 12))
-        .draw()
-        .map_err(|e| e.to_string())?;
-    Ok(())
+    crate::experiment::figure::legend(&mut chart, 12)
 }
 
 #[cfg(test)]
@@ -474,6 +457,17 @@ mod tests {
         plain.checkpoints[0].stop_estimate = None;
         let rows = vec![(METHOD, "attentive".to_string())];
         assert!(calibrations(&[plain], &rows, &[0], 0).is_empty());
+    }
+
+    #[test]
+    fn a_bound_is_held_to_its_bin_s_lower_edge() {
+        // Bounds of 0.93 and 0.97 say "at least 90 %": truths 0.91 and 0.89.
+        let runs = vec![run(0, &[(1, 0.91, 0.93, 1.0), (2, 0.89, 0.97, 1.0), (3, 0.5, 0.42, 0.6)])];
+        let lines = binned_by_edge(&runs, |p| p.at_least, |p, edge| p.truth >= edge);
+        assert_eq!(lines.len(), 1);
+        let (person, points) = &lines[0];
+        assert_eq!(person, "attentive");
+        assert_eq!(points, &vec![(45.0, 100.0, 1), (95.0, 50.0, 2)]);
     }
 
     #[test]

@@ -16,12 +16,12 @@ use crate::experiment::ExperimentError;
 use crate::feedback_log::short_hash;
 
 /// A fraction as a percentage, `—` when undefined.
-fn pct(v: Option<f64>) -> String {
+pub(super) fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "—".into(), |v| format!("{:.1}", 100.0 * v))
 }
 
 /// A fraction with its interval: `93.1 (91.0–95.2)`.
-fn pct_ci(e: &Estimate) -> String {
+pub(super) fn pct_ci(e: &Estimate) -> String {
     match e.value {
         None => "—".into(),
         Some(v) => format!("{:.1} ({}–{})", 100.0 * v, pct(e.low), pct(e.high)),
@@ -519,13 +519,6 @@ where
             ))
             .map_err(|e| e.to_string())?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    crate::experiment::figure::legend(&mut chart, 13)?;
     root.present().map_err(|e| e.to_string())
 }
