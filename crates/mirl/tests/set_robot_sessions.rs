@@ -120,6 +120,9 @@ fn an_infer_session_tells_a_set_robot_and_replays_bit_for_bit() {
     assert!(finished.stats.signals() > 10, "{:?}", finished.stats);
     assert!(liked[0] > liked[1] && liked[0] > liked[2], "{liked:?}");
     assert!(mean[0] > mean[1] && mean[0] > mean[2], "{mean:?}");
+    // Its last word on what the robot now reaches for the person.
+    let estimate = finished.stop_estimate.expect("an infer session ends with a stop estimate");
+    assert!(estimate.at_least <= estimate.median && estimate.median <= 1.0, "{estimate:?}");
     // The personalised file is the set robot plus the posterior mean.
     let personalised = SetRobot::load(&finished.checkpoint).unwrap();
     assert_eq!(personalised.net.params, robot().net.params);

@@ -188,6 +188,17 @@ fn print_finished(finished: &Finished, names: &[String]) {
             .collect();
         println!("What it believes you like: {}.", parts.join("; "));
     }
+    if let Some(e) = &finished.stop_estimate {
+        println!(
+            "It estimates it now does about {:.0} % of the best it could for you (at least {:.0} %, \
+             {:.0} chances in 10); `mirl eval --model {} --weights W1,W2,...` with your own weights \
+             measures it.",
+            100.0 * e.median,
+            100.0 * e.at_least,
+            10.0 * e.confidence,
+            finished.checkpoint.display()
+        );
+    }
     println!(
         "Saved the personalised robot to {} (sha256 {}).",
         finished.checkpoint.display(),

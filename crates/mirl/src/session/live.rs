@@ -105,6 +105,8 @@ pub struct Finished {
     /// An `infer` learner's final belief: the posterior mean of w (what the
     /// checkpoint tells the robot) and the probability each type is liked.
     pub belief: Option<(Vec<f64>, Vec<f64>)>,
+    /// And what it estimated, at the end, the robot reaches for the person.
+    pub stop_estimate: Option<StopEstimate>,
 }
 
 enum ToLearner {
@@ -597,6 +599,10 @@ impl LiveSession {
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
+        // Its last estimate, made once nothing was left to learn from.
+        while let Ok(message) = self.from_learner.try_recv() {
+            self.handle(message)?;
+        }
         let Some((checkpoint, sha256)) = saved else {
             let why = failure
                 .or(self.learner_failed.clone())
@@ -615,6 +621,7 @@ impl LiveSession {
             updates: self.policy.version(),
             stats: self.stats.clone(),
             belief: self.belief.as_ref().map(|b| (b.mean(), b.liked())),
+            stop_estimate: self.stop_estimate,
         })
     }
 
