@@ -49,6 +49,23 @@ pub enum Exploration {
     Thompson,
     /// Each episode, for the posterior mean.
     Exploit,
+    /// Each episode, for each type the posterior's upper `1 - 1/(n + 2)`
+    /// quantile of its weight after n signals (Bayes-UCB, Kaufmann, Cappé
+    /// and Garivier 2012): a type not yet ruled out is tried until the
+    /// evidence rules it out, so a type liked a little keeps being shown
+    /// rather than dropped on a few disapprovals.
+    Optimistic,
+}
+
+impl Exploration {
+    /// Its name in configs and CSV files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Exploration::Thompson => "thompson",
+            Exploration::Exploit => "exploit",
+            Exploration::Optimistic => "optimistic",
+        }
+    }
 }
 
 /// The posterior's settings.
@@ -866,7 +883,33 @@ impl Posterior {
         match exploration {
             Exploration::Thompson => self.sample_with(rng),
             Exploration::Exploit => self.mean().iter().map(|&w| w as f32).collect(),
+            Exploration::Optimistic => {
+                let level = 1.0 - 1.0 / (self.signals as f64 + 2.0);
+                self.upper_quantiles(level)
+            }
         }
+    }
+
+    /// Per type, the posterior's `level` quantile of its weight: the least
+    /// particle value whose cumulative weight reaches `level`.
+    pub fn upper_quantiles(&self, level: f64) -> Vec<f32> {
+        let weights = self.weights();
+        (0..self.types)
+            .map(|k| {
+                let mut values: Vec<(f32, f64)> =
+                    weights.iter().enumerate().map(|(i, &w)| (self.point(i)[k], w)).collect();
+                values.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let mut acc = 0.0;
+                values
+                    .iter()
+                    .find(|(_, w)| {
+                        acc += w;
+                        acc >= level
+                    })
+                    .or(values.last())
+                    .map_or(0.0, |v| v.0)
+            })
+            .collect()
     }
 
     /// The particle at cumulative weight `u` in [0, 1).
@@ -921,6 +964,20 @@ mod tests {
             posterior.observe(approve, &[CreditedPick { kind, weight: 1.0 }]);
         }
         posterior
+    }
+
+    #[test]
+    fn optimism_tells_each_type_its_upper_quantile() {
+        let config = InferConfig { particles: 4096, ..InferConfig::default() };
+        let belief = Posterior::new(config, 3, 4).unwrap();
+        // The prior is uniform on [-1, 1]: its 0.95 quantile is 0.9, its median 0.
+        let high = belief.upper_quantiles(0.95);
+        assert!(high.iter().all(|&q| (q - 0.9).abs() < 0.03), "{high:?}");
+        let mut rng = Pcg64Mcg::seed_from_u64(0);
+        // No signal yet: the level is 1 - 1/2, the median.
+        let told = belief.told(Exploration::Optimistic, &mut rng);
+        assert!(told.iter().all(|&q| q.abs() < 0.05), "{told:?}");
+        assert_eq!(Exploration::Optimistic.name(), "optimistic");
     }
 
     #[test]

@@ -113,6 +113,7 @@ impl Method {
         match (self.learner, self.exploration) {
             (Learner::INFER, Some(Exploration::Thompson)) => "infer, Thompson".into(),
             (Learner::INFER, Some(Exploration::Exploit)) => "infer, exploit the mean".into(),
+            (Learner::INFER, Some(Exploration::Optimistic)) => "infer, optimistic".into(),
             (Learner::INFER, None) => "infer".into(),
             (Learner::A2C, _) => "a2c fine-tuning (paper)".into(),
             (Learner::TAMER, _) => "Deep TAMER".into(),
@@ -124,7 +125,7 @@ impl Method {
     pub fn slug(&self) -> String {
         match self.exploration {
             Some(e) if self.learner == Learner::INFER => {
-                format!("infer-{}", if e == Exploration::Thompson { "thompson" } else { "exploit" })
+                format!("infer-{}", e.name())
             }
             _ => self.learner.name().to_string(),
         }
