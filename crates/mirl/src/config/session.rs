@@ -21,8 +21,9 @@ pub struct SessionConfig {
     /// The posterior of `--learner infer`.
     pub infer: InferConfig,
     /// How an `infer` robot acts while it learns: `thompson` (each episode
-    /// for a w drawn from the posterior; the study measures it best) or
-    /// `exploit` (for the posterior mean).
+    /// for a w drawn from the posterior; the study measures it best),
+    /// `exploit` (for the posterior mean) or `optimistic` (per type the
+    /// posterior's upper quantile, Bayes-UCB).
     pub exploration: Exploration,
     /// How an `infer` robot estimates what it would reach if teaching
     /// stopped now (the teaching panels show it; the studies measure it).
