@@ -19,8 +19,7 @@ use std::path::Path;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::measure::{Estimate, bootstrap, quantile};
-use super::report::{pct, pct_ci};
+use super::measure::{Estimate, bootstrap, pct, pct_ci, quantile};
 use super::{Method, RunResult};
 use crate::experiment::ExperimentError;
 use crate::streams::Stream;

@@ -105,6 +105,19 @@ pub struct Estimate {
     pub high: Option<f64>,
 }
 
+/// A fraction as a percentage, `—` for none.
+pub fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".into(), |v| format!("{:.1}", 100.0 * v))
+}
+
+/// A fraction with its interval: `93.1 (91.0–95.2)`.
+pub fn pct_ci(e: &Estimate) -> String {
+    match e.value {
+        None => "—".into(),
+        Some(v) => format!("{:.1} ({}–{})", 100.0 * v, pct(e.low), pct(e.high)),
+    }
+}
+
 fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }

@@ -8,25 +8,12 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::measure::{Estimate, RESAMPLES, THRESHOLD};
+use super::measure::{Estimate, RESAMPLES, THRESHOLD, pct, pct_ci};
 use super::{PersonaliseResults, PointStats, Row};
 use crate::config::Checkpoints;
 use crate::config::Config;
 use crate::experiment::ExperimentError;
 use crate::feedback_log::short_hash;
-
-/// A fraction as a percentage, `—` when undefined.
-pub(super) fn pct(v: Option<f64>) -> String {
-    v.map_or_else(|| "—".into(), |v| format!("{:.1}", 100.0 * v))
-}
-
-/// A fraction with its interval: `93.1 (91.0–95.2)`.
-pub(super) fn pct_ci(e: &Estimate) -> String {
-    match e.value {
-        None => "—".into(),
-        Some(v) => format!("{:.1} ({}–{})", 100.0 * v, pct(e.low), pct(e.high)),
-    }
-}
 
 /// A median count or time with its interval; none is "not reached".
 fn count_ci(e: &Estimate, digits: usize) -> String {
