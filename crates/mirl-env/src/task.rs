@@ -6,6 +6,7 @@
 //! preferences as weights and an all-zero descriptor, because the robot is
 //! not told what the user wants.
 
+use rand::RngExt;
 use serde::{Deserialize, Serialize};
 
 use crate::config::WorldConfig;
@@ -144,6 +145,11 @@ impl WeightRange {
         } else {
             Err(EnvError::BadWeightRange { low: self.low, high: self.high })
         }
+    }
+
+    /// A weight drawn uniformly from the range by `rng` (one `f32` draw).
+    pub fn draw(&self, rng: &mut impl rand::Rng) -> f32 {
+        self.low + (self.high - self.low) * rng.random::<f32>()
     }
 }
 

@@ -227,7 +227,7 @@ impl VecEnv {
             // This episode's person: weights drawn per type, and told.
             let rng = &mut self.task_rngs[i];
             for w in &mut self.drawn.weights {
-                *w = range.low + (range.high - range.low) * rng.random::<f32>();
+                *w = range.draw(rng);
             }
             self.drawn.descriptor.clone_from(&self.drawn.weights);
             self.worlds[i].set_task(&self.drawn)?;

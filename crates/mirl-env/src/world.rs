@@ -108,6 +108,26 @@ impl FruitWorld {
         })
     }
 
+    /// The starting layouts of `episodes` episodes of `config` played one
+    /// after another in one world whose first reset is seeded `seed`: only
+    /// a reset draws from a world's generator, so these are the episodes
+    /// whatever is done in them.
+    pub fn starting_layouts(
+        config: &WorldConfig,
+        seed: u64,
+        episodes: usize,
+    ) -> Result<Vec<Layout>, EnvError> {
+        let k = config.fruit_type_count();
+        let mut world = Self::new(config, &Task::new("layouts", vec![0.0; k], vec![0.0; k], k)?)?;
+        let mut obs = vec![0.0; world.observation_len()];
+        (0..episodes)
+            .map(|e| {
+                world.reset((e == 0).then_some(seed), &mut obs)?;
+                Ok(world.layout())
+            })
+            .collect()
+    }
+
     /// The configuration this world was built from.
     pub fn config(&self) -> &WorldConfig {
         &self.config

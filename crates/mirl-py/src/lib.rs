@@ -23,7 +23,6 @@ use mirl::checkpoint::{self, CheckpointError};
 use mirl::nn::{ActorCritic, FusedMlp};
 use mirl::policy::{greedy_action, sample_action, uniform_f32};
 use mirl::streams::Stream;
-use mirl_env::Env as _;
 use mirl_env::planner::Planner;
 use mirl_env::render::{Palette, render};
 use mirl_env::{Autoreset, EnvError, Layout, Task, TaskSet, VecEnv, WeightRange, WorldConfig};
@@ -872,16 +871,11 @@ fn set_eval_layouts(
     profile: usize,
 ) -> PyResult<Vec<String>> {
     let config = parse_world(world_json)?;
-    let k = config.fruit_type_count();
-    let task = Task::new("layouts", vec![0.0; k], vec![0.0; k], k).map_err(env_error)?;
-    let mut world = mirl_env::FruitWorld::new(&config, &task).map_err(env_error)?;
-    let mut obs = vec![0.0; world.observation_len()];
     let seed = Stream::DistillEval { profile }.seed(seed);
-    (0..episodes)
-        .map(|e| {
-            world.reset((e == 0).then_some(seed), &mut obs).map_err(env_error)?;
-            serde_json::to_string(&world.layout()).map_err(value_error)
-        })
+    mirl_env::FruitWorld::starting_layouts(&config, seed, episodes)
+        .map_err(env_error)?
+        .iter()
+        .map(|layout| serde_json::to_string(layout).map_err(value_error))
         .collect()
 }
 

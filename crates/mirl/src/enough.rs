@@ -25,7 +25,7 @@
 //! so far, so the same belief gives the same estimate.
 
 use mirl_env::planner::Planner;
-use mirl_env::{Env, EnvError, FruitWorld, Layout, Task, WorldConfig};
+use mirl_env::{EnvError, FruitWorld, Layout, WorldConfig};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -102,17 +102,8 @@ impl StopEstimator {
         config: StopEstimateConfig,
         seed: u64,
     ) -> Result<Self, EnvError> {
-        let k = world.fruit_type_count();
-        let task = Task::new("stop estimate", vec![0.0; k], vec![0.0; k], k)?;
-        let mut env = FruitWorld::new(world, &task)?;
-        let mut obs = vec![0.0; env.observation_len()];
         let first = Stream::StopEstimateLayouts.seed(seed);
-        let layouts = (0..config.layouts)
-            .map(|e| {
-                env.reset((e == 0).then_some(first), &mut obs)?;
-                Ok(env.layout())
-            })
-            .collect::<Result<_, EnvError>>()?;
+        let layouts = FruitWorld::starting_layouts(world, first, config.layouts)?;
         Ok(Self { config, world: world.clone(), layouts, seed })
     }
 

@@ -519,9 +519,7 @@ impl Posterior {
         config.validate()?;
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let range = config.prior;
-        let points = (0..config.particles * types)
-            .map(|_| range.low + (range.high - range.low) * rng.random::<f32>())
-            .collect();
+        let points = (0..config.particles * types).map(|_| range.draw(&mut rng)).collect();
         // Drawn after the weights, so the weights are those of an assumed flip.
         let (flips, biases, judges_moves) = prior_traits(&config, config.particles, &mut rng);
         Ok(Self {
@@ -654,8 +652,7 @@ impl Posterior {
                 continue;
             }
             for k in 0..self.types {
-                self.points[i * self.types + k] =
-                    range.low + (range.high - range.low) * self.rng.random::<f32>();
+                self.points[i * self.types + k] = range.draw(&mut self.rng);
             }
             if self.config.learn_flip {
                 self.flips[i] = MAX_FLIP * self.rng.random::<f64>();
@@ -743,9 +740,7 @@ impl Posterior {
             return Default::default();
         }
         let range = self.config.prior;
-        let candidates: Vec<f32> = (0..n * self.types)
-            .map(|_| range.low + (range.high - range.low) * self.rng.random::<f32>())
-            .collect();
+        let candidates: Vec<f32> = (0..n * self.types).map(|_| range.draw(&mut self.rng)).collect();
         let (flips, biases, judges) = prior_traits(&self.config, n, &mut self.rng);
         let log_likelihood: Vec<f64> = (0..n)
             .map(|i| {

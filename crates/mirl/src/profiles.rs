@@ -1,7 +1,7 @@
 //! Preference profiles: what a (simulated) person wants, one weight per
 //! fruit type (`docs/spec/personalisation.md`'s profiles).
 
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
 use mirl_env::WeightRange;
@@ -13,11 +13,7 @@ use crate::streams::Stream;
 /// drawn weights uses other streams, so it never sees these vectors.
 pub fn held_out(range: WeightRange, types: usize, n: usize, seed: u64) -> Vec<Vec<f32>> {
     let mut rng = Pcg64Mcg::seed_from_u64(Stream::HeldOutProfiles.seed(seed));
-    (0..n)
-        .map(|_| {
-            (0..types).map(|_| range.low + (range.high - range.low) * rng.random::<f32>()).collect()
-        })
-        .collect()
+    (0..n).map(|_| (0..types).map(|_| range.draw(&mut rng)).collect()).collect()
 }
 
 /// A type liked "a little": approved by the paper's judge at most this
@@ -48,9 +44,7 @@ pub fn weak_like(range: WeightRange, types: usize, n: usize, seed: u64) -> Vec<V
         if out.len() == n {
             break;
         }
-        let w: Vec<f32> = (0..types)
-            .map(|_| range.low + (range.high - range.low) * rng.random::<f32>())
-            .collect();
+        let w: Vec<f32> = (0..types).map(|_| range.draw(&mut rng)).collect();
         if likes_a_little(&w) {
             out.push(w);
         }

@@ -310,11 +310,14 @@ impl LiveSession {
         let telling =
             Pcg64Mcg::seed_from_u64(Stream::SessionTelling(part).seed(learner.learner_seed()));
         let belief = learner.belief().cloned();
-        // A resumed session's belief has signals already: estimate at once.
+        // One estimator, the learner thread's; a resumed session's belief
+        // has signals already, so it estimates at once.
+        let estimator = stop_estimator(&learner);
         let stop_estimate = belief
             .as_ref()
             .filter(|b| b.signals() > 0)
-            .and_then(|b| stop_estimator(&learner)?.estimate(b).ok().flatten());
+            .zip(estimator.as_ref())
+            .and_then(|(b, e)| e.estimate(b).ok().flatten());
         let exploration = learner.config().session.exploration;
         let told = belief.as_ref().map(|_| world.task().descriptor.clone());
         let stats = learner.stats().clone();
@@ -322,7 +325,7 @@ impl LiveSession {
         let (outbox, from_learner) = channel();
         let thread = std::thread::Builder::new()
             .name("mirl-learner".into())
-            .spawn(move || learn(learner, inbox, outbox, delay))
+            .spawn(move || learn(learner, estimator, inbox, outbox, delay))
             .ok();
         let learner_failed =
             thread.is_none().then(|| "the learner thread could not be started".to_string());
@@ -701,15 +704,16 @@ fn stop_estimator(learner: &SessionLearner) -> Option<StopEstimator> {
 }
 
 /// The learner thread: feeds records in order, sends a new policy after
-/// each update, writes checkpoints on request.
+/// each update (and, with an `infer` learner's `estimator`, a stop estimate
+/// when no record waits), writes checkpoints on request.
 fn learn(
     mut learner: SessionLearner,
+    estimator: Option<StopEstimator>,
     inbox: Receiver<ToLearner>,
     outbox: Sender<FromLearner>,
     delay: Duration,
 ) {
     let mut failed = false;
-    let estimator = stop_estimator(&learner);
     // Whether the belief changed since the last estimate.
     let mut estimate_due = false;
     let estimate = |learner: &SessionLearner, due: &mut bool| {

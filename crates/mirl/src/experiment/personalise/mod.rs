@@ -1007,6 +1007,12 @@ impl<'a> RunTable<'a> {
     }
 }
 
+/// The share of `sample`'s checkpoints at 90 % of the oracle or more (NaN for none).
+fn share_at_90(sample: &[&&Checkpoint]) -> f64 {
+    let at = sample.iter().filter(|c| c.fraction().is_some_and(|f| f >= THRESHOLD)).count();
+    if sample.is_empty() { f64::NAN } else { at as f64 / sample.len() as f64 }
+}
+
 /// Statistics of one checkpoint over `clusters` of runs' values there.
 fn point_stats(
     clusters: &[Vec<&Checkpoint>],
@@ -1018,10 +1024,6 @@ fn point_stats(
 ) -> PointStats {
     let fractions: Vec<f64> = clusters.iter().flatten().filter_map(|c| c.fraction()).collect();
     let all: Vec<&Checkpoint> = clusters.iter().flatten().copied().collect();
-    let share = |sample: &[&&Checkpoint]| {
-        let at = sample.iter().filter(|c| c.fraction().is_some_and(|f| f >= THRESHOLD)).count();
-        if sample.is_empty() { f64::NAN } else { at as f64 / sample.len() as f64 }
-    };
     let tv: Vec<f64> = all.iter().filter_map(|c| c.tv_to_oracle).collect();
     PointStats {
         signals,
@@ -1036,7 +1038,7 @@ fn point_stats(
         }),
         run_median: finite(quantile(&fractions, 0.5)),
         run_p10: finite(quantile(&fractions, 0.1)),
-        share_at_90: bootstrap(clusters, share_seed, share),
+        share_at_90: bootstrap(clusters, share_seed, share_at_90),
         planner: planner.then(|| {
             bootstrap(clusters, planner_seed, |s| {
                 measure::planner_ratio_of_means(s.iter().copied().copied())
@@ -1137,11 +1139,12 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
                         })
                         .filter(|c: &Vec<&RunTable>| !c.is_empty())
                         .collect();
-                    let share = |s: &[&&RunTable]| {
-                        let Some(j) = share_j else { return f64::NAN };
-                        let at =
-                            s.iter().filter(|t| t.at[j].fraction().is_some_and(|f| f >= THRESHOLD));
-                        if s.is_empty() { f64::NAN } else { at.count() as f64 / s.len() as f64 }
+                    // Its runs' checkpoints at `share_at` (none off the grid: undefined).
+                    let at_share: Vec<Vec<&Checkpoint>> = match share_j {
+                        Some(j) => {
+                            mine.iter().map(|c| c.iter().map(|t| t.at[j]).collect()).collect()
+                        }
+                        None => Vec::new(),
                     };
                     ProfileGroup {
                         profiles: name.to_string(),
@@ -1150,7 +1153,7 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
                             r.sustained_90.map(|n| n as f64)
                         }),
                         at: share_at,
-                        share_at_90: bootstrap(&mine, share_seed, share),
+                        share_at_90: bootstrap(&at_share, share_seed, share_at_90),
                     }
                 })
                 .collect();
