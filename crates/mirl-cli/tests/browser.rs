@@ -758,6 +758,12 @@ async fn on_a_phone_the_robot_says_what_it_would_reach_and_ends_when_it_has_lear
             // Seen as the person sees it, beside the board.
             assert!(page.visible("stopEstimate").await && page.visible("board").await);
             page.screenshot(&shots().join("mirl-serve-phone-estimate.png")).await;
+            // And on a desktop's screen, beside the board, then back to the phone.
+            let size = |w: u32, h: u32| json!({"width": w, "height": h, "deviceScaleFactor": 1, "mobile": w < 600});
+            page.call("Emulation.setDeviceMetricsOverride", size(1280, 800)).await;
+            assert!(page.visible("stopEstimate").await && page.visible("board").await);
+            page.screenshot(&shots().join("mirl-serve-desktop-estimate.png")).await;
+            page.call("Emulation.setDeviceMetricsOverride", size(390, 844)).await;
             shot = true;
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
