@@ -788,3 +788,96 @@ async fn on_a_phone_the_robot_says_what_it_would_reach_and_ends_when_it_has_lear
     drop(served);
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// Picks option `index` (0: "choose…") of the select `id` with the keys a
+/// person uses: focus it, then the down arrow.
+async fn choose(page: &mut Browser, id: &str, index: usize) {
+    page.eval(&format!("document.getElementById('{id}').focus(); true")).await;
+    for _ in 0..index {
+        page.key("ArrowDown", "ArrowDown", 40).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_a_phone_a_participant_says_what_they_like_before_teaching_and_at_the_end() {
+    // Issue 28: the study's analysis scores each robot against what its
+    // participant said they wanted.
+    let dir = scratch("browser-stated");
+    model(&dir);
+    let study = short_study(0.05) + "[study.stated]\n";
+    std::fs::write(dir.join("study.toml"), study).unwrap();
+    let out = dir.join("run");
+    let study = dir.join("study.toml");
+    let served = serve(&["--study", study.to_str().unwrap()], &out, 1);
+    let folder = out.join("participants").join(&served.links[0].0);
+    let mut page = Browser::open(&dir.join("profile"), 390, 844).await;
+    page.call("Page.navigate", json!({"url": served.url(0)})).await;
+    page.until("document.getElementById('stage-iagree') !== null").await;
+    assert!(!page.visible("stated").await, "not asked before consent");
+    page.click("stage-iagree").await;
+    page.until("document.getElementById('stage-start') !== null").await;
+    only_the_stage_is_seen(&mut page, "instructions").await;
+    let fruit = ["stated-0", "stated-1", "stated-2"];
+    let seen = page.seen(&fruit).await;
+    assert!(page.visible("stated").await && seen.iter().all(|(_, v)| *v), "{seen:?}");
+    let text = page.eval("document.getElementById('stated').innerText").await;
+    for words in ["How much do you like each fruit?", "strawberry", "apple", "blueberry"] {
+        assert!(text.as_str().unwrap().contains(words), "{words} in {text}");
+    }
+    // Start before saying: the page asks, and nothing begins.
+    page.click("stage-start").await;
+    page.until(
+        "document.getElementById('stageStatus').textContent === \
+         'Please say how much you like strawberry.'",
+    )
+    .await;
+    assert!(!folder.join("stated.json").exists() && !folder.join("feedback.jsonl").exists());
+    // Strawberries a lot, apples a little, blueberries not at all.
+    choose(&mut page, "stated-0", 5).await;
+    choose(&mut page, "stated-1", 4).await;
+    choose(&mut page, "stated-2", 1).await;
+    let chosen =
+        page.eval("[0, 1, 2].map(i => document.getElementById(`stated-${i}`).value)").await;
+    assert_eq!(chosen, json!(["like a lot", "like a little", "dislike a lot"]));
+    assert_eq!(
+        page.eval("document.documentElement.scrollWidth <= window.innerWidth").await,
+        json!(true),
+        "no sideways scrolling"
+    );
+    page.screenshot(&shots().join("mirl-serve-phone-stated.png")).await;
+    page.click("stage-start").await;
+    page.until("stage === 'session' && frame !== null && lastShown > 0").await;
+    only_teaching_is_seen(&mut page).await;
+    assert!(!page.visible("stated").await, "not asked while teaching");
+    // The time is up (3 s): the questionnaire asks again, nothing chosen.
+    page.until("document.getElementById('questions') !== null").await;
+    only_the_stage_is_seen(&mut page, "questionnaire").await;
+    assert!(page.visible("stated-0").await, "asked again at the end");
+    let blank = page.eval("[0, 1, 2].map(i => document.getElementById(`stated-${i}`).value)").await;
+    assert_eq!(blank, json!(["", "", ""]), "not filled in from the start");
+    page.click("answer-comment").await;
+    page.type_text("ok").await;
+    choose(&mut page, "stated-0", 4).await;
+    choose(&mut page, "stated-1", 4).await;
+    page.click("stage-send").await;
+    page.until(
+        "document.getElementById('stageStatus').textContent === \
+         'Please say how much you like blueberry.'",
+    )
+    .await;
+    choose(&mut page, "stated-2", 2).await;
+    page.screenshot(&shots().join("mirl-serve-phone-stated-after.png")).await;
+    page.click("stage-send").await;
+    page.until("document.body.innerText.includes('Everything is saved')").await;
+    let record: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("stated.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["fruit_types"], json!(["strawberry", "apple", "blueberry"]));
+    assert_eq!(record["before"]["labels"], json!(["like a lot", "like a little", "dislike a lot"]));
+    assert_eq!(record["before"]["weights"], json!([1.0, 0.5, -1.0]));
+    assert_eq!(record["after"]["weights"], json!([0.5, 0.5, -0.5]));
+    let answers: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("answers.json")).unwrap())
+            .unwrap();
+    assert_eq!(answers, json!({"comment": "ok"}));
+}

@@ -986,3 +986,124 @@ async fn an_infer_session_says_what_it_would_reach_and_a_study_may_end_it_there(
     assert!(run.join("participants/p-001/feedback.jsonl").exists());
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_asks_what_each_participant_likes_before_and_after_and_keeps_it() {
+    // Issue 28: the analysis scores each robot against what its
+    // participant said they wanted, so the study asks it (a scale of its
+    // own here), refuses what is not on it, and keeps it before moving on.
+    let dir = scratch("serve-stated");
+    let model = model(&dir);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 0.05\n\
+                [study.stated]\ntext = \"HOW-MUCH\"\n\
+                scale = [{ label = \"no\", weight = -1.0 }, { label = \"meh\", weight = 0.25 }, \
+                { label = \"yes\", weight = 1.0 }]\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\nspeed = 10.0\n\
+                [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n";
+    let (served, out) = serve_study(&dir, &model, body, 1);
+    let folder = out.join("participants/p-001");
+    let mut socket = join(&served.address, &served.links[0].1).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    let consent = until(&mut socket, "stage", &mut clock, &mut shown).await;
+    assert!(consent["stated"].is_null(), "not asked at consent: {consent}");
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    let instructions = until(&mut socket, "stage", &mut clock, &mut shown).await;
+    let form = &instructions["stated"];
+    assert_eq!(form["text"], "HOW-MUCH");
+    assert_eq!(form["fruit_types"], json!(["strawberry", "apple", "blueberry"]));
+    assert_eq!(form["labels"], json!(["no", "meh", "yes"]));
+    // Not given, one type missing, off the scale, a fruit not here: each
+    // refused by name, no session begun.
+    let stated = |pairs: &[(&str, &str)]| -> Value {
+        pairs.iter().map(|(k, v)| ((*k).to_string(), json!(v))).collect()
+    };
+    let all = stated(&[("strawberry", "yes"), ("apple", "meh"), ("blueberry", "no")]);
+    for (bad, says) in [
+        (json!({"type": "start"}), "please say how much you like each fruit"),
+        (
+            json!({"type": "start", "stated": stated(&[("strawberry", "yes"), ("apple", "meh")])}),
+            "please say how much you like blueberry",
+        ),
+        (
+            json!({"type": "start", "stated": stated(&[("strawberry", "yes"), ("apple", "meh"), ("blueberry", "a lot")])}),
+            "not \"a lot\"",
+        ),
+        (
+            json!({"type": "start", "stated": stated(&[("strawberry", "yes"), ("apple", "meh"), ("blueberry", "no"), ("kiwi", "yes")])}),
+            "no fruit \"kiwi\"",
+        ),
+    ] {
+        send(&mut socket, bad).await;
+        let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+        assert!(e["message"].as_str().unwrap().contains(says), "{e}");
+        assert!(!folder.join("stated.json").exists() && !folder.join("feedback.jsonl").exists());
+    }
+    send(&mut socket, json!({"type": "start", "stated": all})).await;
+    let session = until(&mut socket, "stage", &mut clock, &mut shown).await;
+    assert_eq!((&session["stage"], &session["stated"]), (&json!("session"), &Value::Null));
+    let record: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("stated.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["before"]["labels"], json!(["yes", "meh", "no"]));
+    assert_eq!(record["before"]["weights"], json!([1.0, 0.25, -1.0]));
+    assert!(record["after"].is_null());
+    until(&mut socket, "finished", &mut clock, &mut shown).await;
+    let questionnaire = until(&mut socket, "stage", &mut clock, &mut shown).await;
+    assert_eq!(questionnaire["stage"], "questionnaire");
+    assert_eq!(questionnaire["stated"]["labels"], json!(["no", "meh", "yes"]), "asked again");
+    // The answers without the stated preferences are refused, and kept nowhere.
+    send(&mut socket, json!({"type": "answers", "answers": {"fun": "3"}})).await;
+    let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+    assert!(e["message"].as_str().unwrap().contains("how much you like each fruit"), "{e}");
+    assert!(!folder.join("answers.json").exists());
+    let after = stated(&[("strawberry", "meh"), ("apple", "yes"), ("blueberry", "no")]);
+    send(&mut socket, json!({"type": "answers", "answers": {"fun": "3"}, "stated": after})).await;
+    assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "done");
+    let record: Value =
+        serde_json::from_str(&std::fs::read_to_string(folder.join("stated.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["before"]["weights"], json!([1.0, 0.25, -1.0]), "the first kept");
+    assert_eq!(record["after"]["weights"], json!([0.25, 1.0, -1.0]));
+    assert_eq!(record["fruit_types"], json!(["strawberry", "apple", "blueberry"]));
+    // The researcher's table has both.
+    let table =
+        support::http_get(&served.address, &format!("/r/{}/participants.csv", served.researcher))
+            .text();
+    assert!(table.lines().next().unwrap().contains("stated_before,stated_after"), "{table}");
+    let row = table.lines().nth(1).unwrap();
+    assert!(row.contains("strawberry: yes (1); apple: meh (0.25); blueberry: no (-1)"), "{row}");
+    assert!(row.contains("strawberry: meh (0.25); apple: yes (1)"), "{row}");
+    drop(served);
+    // A restarted server reads it back for the researcher.
+    let again = serve(&model, &out, 1, &["--study", dir.join("study.toml").to_str().unwrap()]);
+    let status: Value = serde_json::from_str(
+        &http_get(&again.address, &format!("/r/{}/status.json", again.researcher)).text(),
+    )
+    .unwrap();
+    assert_eq!(status["participants"][0]["stated"]["after"]["labels"], json!(["meh", "yes", "no"]));
+    drop(again);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_that_asks_no_stated_preferences_refuses_them() {
+    let dir = scratch("serve-unasked");
+    let model = model(&dir);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 1\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\n";
+    let (served, out) = serve_study(&dir, &model, body, 1);
+    let mut socket = join(&served.address, &served.links[0].1).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    let instructions = until(&mut socket, "stage", &mut clock, &mut shown).await;
+    assert!(instructions["stated"].is_null(), "{instructions}");
+    send(&mut socket, json!({"type": "start", "stated": {"apple": "like a lot"}})).await;
+    let e = until(&mut socket, "error", &mut clock, &mut shown).await;
+    assert!(e["message"].as_str().unwrap().contains("asks nothing of how much you like"), "{e}");
+    assert!(!out.join("participants/p-001/stated.json").exists());
+    drop(served);
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -159,6 +159,8 @@ struct Server {
     out: PathBuf,
     /// One robot per condition (one in all without a study).
     robots: Vec<Robot>,
+    /// Each robot's world's fruit types.
+    fruit_types: Arc<Vec<Vec<String>>>,
     study: Option<Arc<Study>>,
     roster: Arc<participant::Roster>,
     seed: u64,
@@ -181,6 +183,7 @@ impl Server {
             roster: self.roster.clone(),
             plan: self.plan(p),
             status: p.status.clone(),
+            fruit_types: self.fruit_types.clone(),
         };
         std::thread::Builder::new()
             .name(format!("mirl-{}", p.entry.id))
@@ -319,6 +322,7 @@ pub fn serve(args: Args) -> Result<()> {
         participants,
         researcher: registry.researcher.clone(),
         out: args.out.clone(),
+        fruit_types: Arc::new(robots.iter().map(|r| r.config.world.fruit_types.clone()).collect()),
         robots,
         study,
         roster,
@@ -624,7 +628,10 @@ async fn socket(
     };
     let conn = server.connections.fetch_add(1, Ordering::Relaxed);
     let limits = Limits {
-        largest: server.study.as_deref().map_or(MAX_MESSAGE_BYTES, protocol::answers_limit),
+        largest: server
+            .study
+            .as_deref()
+            .map_or(MAX_MESSAGE_BYTES, |s| protocol::answers_limit(s, &server.fruit_types)),
         started: server.started,
     };
     let transport = protocol::transport_limit(limits.largest);

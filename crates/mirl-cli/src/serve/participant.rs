@@ -21,9 +21,11 @@ use tokio::sync::mpsc::UnboundedSender;
 
 use super::clock::{PageClock, Stopwatch};
 use super::error::ServeError;
-use super::protocol::{FromPage, OUT_OF_ORDER_TOLERANCE, ToPage};
+use super::protocol::{FromPage, OUT_OF_ORDER_TOLERANCE, StatedForm, ToPage};
 use super::stages;
-use super::study::{DEFAULT_SPEED, Holder, Stage, Study, StudyProgress, balanced, holding};
+use super::study::{
+    DEFAULT_SPEED, Holder, Stage, Stated, StatedRecord, Study, StudyProgress, balanced, holding,
+};
 
 /// What goes to a page's connection.
 #[derive(Debug)]
@@ -83,6 +85,8 @@ pub struct Status {
     pub stop_estimate: Option<mirl::enough::StopEstimate>,
     /// Their questionnaire's answers, once sent.
     pub answers: Option<std::collections::BTreeMap<String, String>>,
+    /// How much they said they like each fruit type, once they did.
+    pub stated: Option<StatedRecord>,
     /// Their condition's index (for the balance).
     #[serde(skip)]
     pub condition_index: Option<usize>,
@@ -137,6 +141,10 @@ impl Status {
                 Err(e) => status.error = Some(format!("{} does not read: {e}", answers.display())),
             }
         }
+        match StatedRecord::read(dir) {
+            Ok(stated) => status.stated = stated,
+            Err(e) => status.error = Some(e.to_string()),
+        }
         status
     }
 
@@ -189,6 +197,8 @@ pub struct Setup {
     pub roster: Arc<Roster>,
     pub plan: Plan,
     pub status: Arc<Mutex<Status>>,
+    /// Each condition's fruit types (one entry without a study).
+    pub fruit_types: Arc<Vec<Vec<String>>>,
 }
 
 /// Runs participant `setup.id` until the server shuts down.
@@ -408,13 +418,82 @@ impl Driver {
             } else {
                 Vec::new()
             },
+            stated: self.stated_form(study),
             limit_seconds: Some(limit),
             remaining_seconds: self.time_left(),
             max_answer_chars: super::study::MAX_ANSWER_CHARS,
-            max_answers_bytes: super::protocol::answers_limit(study),
+            max_answers_bytes: super::protocol::answers_limit(study, &self.setup.fruit_types),
             time_up: self.time_up,
             learnt_enough: self.learnt_enough,
         });
+    }
+
+    /// Their condition's fruit types (none before they have one).
+    fn fruit_types(&self) -> Option<&[String]> {
+        self.setup.fruit_types.get(self.condition?).map(Vec::as_slice)
+    }
+
+    /// The stated-preference question, at the stages that ask it (the
+    /// instructions and the questionnaire) when the study does.
+    fn stated_form(&self, study: &Study) -> Option<StatedForm> {
+        let stated = study.stated.as_ref()?;
+        if !matches!(self.stage, Stage::Instructions | Stage::Questionnaire) {
+            return None;
+        }
+        let fruit_types = self.fruit_types()?.to_vec();
+        Some(StatedForm {
+            text: stated.text.clone(),
+            colours: (0..fruit_types.len()).map(css_colour).collect(),
+            fruit_types,
+            labels: stated.scale.iter().map(|p| p.label.clone()).collect(),
+        })
+    }
+
+    /// Checks the stated preferences a start (`after` false) or the
+    /// answers (`after` true) carried and keeps them in `stated.json`
+    /// before anything else moves on; false when they were refused or
+    /// could not be kept (the page is told why, and the stage stays).
+    fn keep_stated(
+        &mut self,
+        stated: Option<&std::collections::BTreeMap<String, String>>,
+        after: bool,
+    ) -> bool {
+        let Some(study) = self.setup.study.clone() else { return true };
+        let types = self.fruit_types().map(<[String]>::to_vec).unwrap_or_default();
+        let weights = match study.check_stated(&types, stated) {
+            Ok(None) => return true,
+            Ok(Some(weights)) => weights,
+            Err(e) => {
+                self.send(&ToPage::Error { message: e.to_string() });
+                return false;
+            }
+        };
+        let labels =
+            types.iter().map(|t| stated.and_then(|s| s.get(t)).cloned().unwrap_or_default());
+        let given = Stated { labels: labels.collect(), weights };
+        let mut record = match StatedRecord::read(&self.setup.dir) {
+            Ok(Some(record)) if record.fruit_types == types => record,
+            Ok(_) => StatedRecord { fruit_types: types, before: None, after: None },
+            Err(e) => {
+                self.send(&ToPage::Error {
+                    message: format!("your answers could not be saved: {e}"),
+                });
+                return false;
+            }
+        };
+        if after {
+            record.after = Some(given);
+        } else {
+            record.before = Some(given);
+        }
+        if let Err(e) = record.write(&self.setup.dir) {
+            self.send(&ToPage::Error { message: format!("your answers could not be saved: {e}") });
+            return false;
+        }
+        if let Ok(mut status) = self.setup.status.lock() {
+            status.stated = Some(record);
+        }
+        true
     }
 
     /// Tells the researcher's page where this participant is.
@@ -597,7 +676,10 @@ impl Driver {
         }
         match message {
             FromPage::Consent { agree } => self.consent(agree),
-            FromPage::Start => {
+            FromPage::Start { stated } => {
+                if !self.keep_stated(stated.as_ref(), false) {
+                    return Ok(());
+                }
                 if let Err(e) =
                     self.begin_session().and_then(|()| self.enter(stages::after(self.stage, true)))
                 {
@@ -611,7 +693,7 @@ impl Driver {
                     self.send_welcome();
                 }
             }
-            FromPage::Answers { answers } => self.answers(&answers),
+            FromPage::Answers { answers, stated } => self.answers(&answers, stated.as_ref()),
             FromPage::Hello { t } => {
                 if let Err(message) = self.connection.as_mut().map_or(Ok(0.0), |c| c.clock.held(t))
                 {
@@ -689,10 +771,17 @@ impl Driver {
         }
     }
 
-    fn answers(&mut self, answers: &std::collections::BTreeMap<String, String>) {
+    fn answers(
+        &mut self,
+        answers: &std::collections::BTreeMap<String, String>,
+        stated: Option<&std::collections::BTreeMap<String, String>>,
+    ) {
         let Some(study) = self.setup.study.clone() else { return };
         if let Err(e) = study.check_answers(answers) {
             self.send(&ToPage::Error { message: e.to_string() });
+            return;
+        }
+        if !self.keep_stated(stated, true) {
             return;
         }
         let text = serde_json::to_string_pretty(answers).unwrap_or_default();

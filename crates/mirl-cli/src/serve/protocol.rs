@@ -45,11 +45,12 @@ pub const MAX_PAGE_LEAD: f64 = 10.0;
 /// the last time), seconds.
 pub const OUT_OF_ORDER_TOLERANCE: f64 = 0.5;
 
-/// The largest answers message taken in `study`: a full questionnaire's
+/// The largest answers (or start) message taken in `study`, whose
+/// conditions' fruit types are `fruit_types`: a full questionnaire's
 /// ([`super::study::Study::max_answers_bytes`]), and never under the
 /// limit of every other message.
-pub fn answers_limit(study: &super::study::Study) -> usize {
-    study.max_answers_bytes().max(MAX_MESSAGE_BYTES)
+pub fn answers_limit(study: &super::study::Study, fruit_types: &[Vec<String>]) -> usize {
+    study.max_answers_bytes(fruit_types).max(MAX_MESSAGE_BYTES)
 }
 
 /// The largest message the websocket reads at all: `largest` (what the
@@ -86,10 +87,20 @@ pub enum FromPage {
     Finish,
     /// The participant agrees (or not) to the study's consent text.
     Consent { agree: bool },
-    /// The participant has read the instructions: the robot starts.
-    Start,
-    /// The questionnaire's answers, by question id.
-    Answers { answers: std::collections::BTreeMap<String, String> },
+    /// The participant has read the instructions: the robot starts. With
+    /// `[study.stated]`, how much they like each fruit type before
+    /// teaching (type name -> scale label).
+    Start {
+        #[serde(default)]
+        stated: Option<std::collections::BTreeMap<String, String>>,
+    },
+    /// The questionnaire's answers, by question id; with `[study.stated]`,
+    /// how much they like each fruit type at the end.
+    Answers {
+        answers: std::collections::BTreeMap<String, String>,
+        #[serde(default)]
+        stated: Option<std::collections::BTreeMap<String, String>>,
+    },
 }
 
 impl FromPage {
@@ -108,7 +119,8 @@ impl FromPage {
             return Err(too_large(largest));
         }
         let message = Self::parse(text)?;
-        if text.len() > MAX_MESSAGE_BYTES && !matches!(message, FromPage::Answers { .. }) {
+        let answering = matches!(message, FromPage::Answers { .. } | FromPage::Start { .. });
+        if text.len() > MAX_MESSAGE_BYTES && !answering {
             return Err(too_large(MAX_MESSAGE_BYTES));
         }
         Ok(message)
@@ -147,6 +159,19 @@ impl FromPage {
     }
 }
 
+/// The stated-preference question as a page shows it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StatedForm {
+    /// The question.
+    pub text: String,
+    /// The participant's condition's fruit types, in order.
+    pub fruit_types: Vec<String>,
+    /// A CSS colour per type (the board's).
+    pub colours: Vec<String>,
+    /// The scale's labels, in order.
+    pub labels: Vec<String>,
+}
+
 /// What the server sends.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -162,6 +187,9 @@ pub enum ToPage {
         instructions: Option<String>,
         /// The questionnaire (stage `questionnaire`).
         questions: Vec<super::study::Question>,
+        /// How much they like each fruit type, asked at the instructions
+        /// and the questionnaire when the study asks it.
+        stated: Option<StatedForm>,
         /// The session's time limit, seconds, and what is left of it.
         limit_seconds: Option<f64>,
         remaining_seconds: Option<f64>,
@@ -283,6 +311,14 @@ mod tests {
             Ok(FromPage::Signal { value: 1, t: 2.5 })
         );
         assert_eq!(FromPage::parse(r#"{"type":"finish"}"#), Ok(FromPage::Finish));
+        // A start without stated preferences (a study that asks none, or a
+        // page of before issue 28), and one with them.
+        assert_eq!(FromPage::parse(r#"{"type":"start"}"#), Ok(FromPage::Start { stated: None }));
+        let stated = [("apple".to_string(), "like a lot".to_string())].into_iter().collect();
+        assert_eq!(
+            FromPage::parse(r#"{"type":"start","stated":{"apple":"like a lot"}}"#),
+            Ok(FromPage::Start { stated: Some(stated) })
+        );
         for (bad, says) in [
             (r#"{"type":"signal","value":3,"t":1}"#, "\"value\" is 1"),
             (r#"{"type":"signal","value":1,"t":-1}"#, "0 to 1e9"),

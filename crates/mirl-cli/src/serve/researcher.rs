@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use super::Server;
 use super::participant::Status;
+use super::study::StatedRecord;
 
 /// Compares without stopping at the first difference.
 fn same(a: &str, b: &str) -> bool {
@@ -89,6 +90,22 @@ fn csv_field(text: &str) -> String {
     }
 }
 
+/// A participant's stated preferences before teaching (or `after`), as
+/// `type: label (weight)` joined by `; `; empty before they gave them.
+fn stated_words(record: Option<&StatedRecord>, after: bool) -> String {
+    let Some(record) = record else { return String::new() };
+    let Some(given) = (if after { &record.after } else { &record.before }) else {
+        return String::new();
+    };
+    record
+        .fruit_types
+        .iter()
+        .zip(given.labels.iter().zip(&given.weights))
+        .map(|(kind, (label, weight))| format!("{kind}: {label} ({weight})"))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
 /// The overview as CSV: one row per participant, one column per answer.
 fn csv(overview: &Overview) -> String {
     let mut header: Vec<String> = [
@@ -105,6 +122,8 @@ fn csv(overview: &Overview) -> String {
         "stop_estimate_at_least",
         "last_active_unix",
         "error",
+        "stated_before",
+        "stated_after",
     ]
     .iter()
     .map(|h| (*h).to_string())
@@ -128,6 +147,8 @@ fn csv(overview: &Overview) -> String {
             s.stop_estimate.map(|e| format!("{:.4}", e.at_least)).unwrap_or_default(),
             s.last_active.map(|t| t.to_string()).unwrap_or_default(),
             s.error.clone().unwrap_or_default(),
+            stated_words(s.stated.as_ref(), false),
+            stated_words(s.stated.as_ref(), true),
         ];
         for q in &overview.questions {
             fields.push(s.answers.as_ref().and_then(|a| a.get(q)).cloned().unwrap_or_default());
@@ -246,7 +267,7 @@ const PAGE: &str = r#"<!doctype html>
 <p><a id="download" href="">Download every log (tar)</a> · <a id="csv" href="">Download this table (CSV)</a></p>
 <p id="assigned"></p>
 <div class="wide"><table><thead><tr><th>participant</th><th>link</th><th>stage</th><th>condition</th><th>connected</th>
-<th>signals</th><th>steps</th><th>minutes</th><th>signals / min</th><th title="what the robot estimates it would reach if teaching stopped now: about, at least (9 chances in 10)">if stopped now</th><th>last active</th><th>problem</th><th>answers</th></tr></thead>
+<th>signals</th><th>steps</th><th>minutes</th><th>signals / min</th><th title="what the robot estimates it would reach if teaching stopped now: about, at least (9 chances in 10)">if stopped now</th><th>last active</th><th>problem</th><th title="how much they said they like each fruit, before teaching and at the end">stated</th><th>answers</th></tr></thead>
 <tbody id="rows"></tbody></table></div>
 <script>
 "use strict";
@@ -275,6 +296,8 @@ function show(o) {
     cell(e ? `about ${Math.round(100 * e.median)} %, at least ${Math.round(100 * e.at_least)} %` : "–", "estimate");
     cell(ago(p.last_active));
     cell(p.error ? "⚠ " + p.error : "", p.error ? "error" : "");
+    const said = (given) => given ? p.stated.fruit_types.map((k, i) => `${k}: ${given.labels[i]}`).join(", ") : "–";
+    cell(p.stated ? `before: ${said(p.stated.before)}\nafter: ${said(p.stated.after)}` : "–", "answers");
     cell(p.answers ? Object.entries(p.answers).map(([k, v]) => `${k}: ${v}`).join("\n") : "–", "answers");
     rows.append(tr);
   }

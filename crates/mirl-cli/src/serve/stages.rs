@@ -13,9 +13,9 @@ pub fn admits(stage: Stage, teaching: bool, message: &FromPage) -> Result<(), &'
     let ok = match (message, stage) {
         (FromPage::Hello { .. }, _) => true,
         (FromPage::Consent { .. }, Stage::Consent)
-        | (FromPage::Start, Stage::Instructions)
+        | (FromPage::Start { .. }, Stage::Instructions)
         | (FromPage::Answers { .. }, Stage::Questionnaire) => true,
-        (FromPage::Consent { .. } | FromPage::Start | FromPage::Answers { .. }, _) => false,
+        (FromPage::Consent { .. } | FromPage::Start { .. } | FromPage::Answers { .. }, _) => false,
         (_, Stage::Session) => teaching,
         _ => false,
     };
@@ -55,8 +55,8 @@ mod tests {
         vec![
             FromPage::Hello { t: 0.0 },
             FromPage::Consent { agree: true },
-            FromPage::Start,
-            FromPage::Answers { answers: Default::default() },
+            FromPage::Start { stated: None },
+            FromPage::Answers { answers: Default::default(), stated: None },
             FromPage::Signal { value: 1, t: 0.0 },
             FromPage::Shown { frame: 1, t: 0.0, received: None },
             FromPage::Pause { paused: true },

@@ -71,6 +71,128 @@ pub struct Study {
     /// limit ends a session.
     #[serde(default)]
     pub stop_at_estimate: Option<f64>,
+    /// Ask each participant, before teaching and again at the end, how
+    /// much they like each fruit type (`[study.stated]`): what `mirl study
+    /// report` scores their robot against. None: not asked.
+    #[serde(default)]
+    pub stated: Option<StatedPreferences>,
+}
+
+/// The stated-preference question: per fruit type, a point of a scale,
+/// each point a weight in [-1, 1] (the study file's rule).
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StatedPreferences {
+    /// The question, above the fruit types.
+    #[serde(default = "default_stated_text")]
+    pub text: String,
+    /// The scale's points, in the order shown.
+    #[serde(default = "default_scale")]
+    pub scale: Vec<ScalePoint>,
+}
+
+/// One point of the stated-preference scale.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScalePoint {
+    /// What the participant reads and picks.
+    pub label: String,
+    /// The weight it stands for, in [-1, 1].
+    pub weight: f32,
+}
+
+/// The most points a scale may have.
+pub const MAX_SCALE_POINTS: usize = 11;
+/// The longest label of a scale point, in characters.
+pub const MAX_LABEL_CHARS: usize = 60;
+
+fn default_stated_text() -> String {
+    "How much do you like each fruit?".to_string()
+}
+
+fn default_scale() -> Vec<ScalePoint> {
+    [
+        ("dislike a lot", -1.0),
+        ("dislike a little", -0.5),
+        ("neither like nor dislike", 0.0),
+        ("like a little", 0.5),
+        ("like a lot", 1.0),
+    ]
+    .into_iter()
+    .map(|(label, weight)| ScalePoint { label: label.to_string(), weight })
+    .collect()
+}
+
+impl Default for StatedPreferences {
+    fn default() -> Self {
+        Self { text: default_stated_text(), scale: default_scale() }
+    }
+}
+
+impl StatedPreferences {
+    /// The scale has 2 to [`MAX_SCALE_POINTS`] points, each with a label
+    /// of its own (1 to [`MAX_LABEL_CHARS`] characters) and a weight in
+    /// [-1, 1]; the error names the field.
+    pub fn check(&self) -> Result<()> {
+        if self.text.trim().is_empty() {
+            bail!("study.stated.text is empty: give the question participants read");
+        }
+        if !(2..=MAX_SCALE_POINTS).contains(&self.scale.len()) {
+            bail!(
+                "study.stated.scale has {} points: give 2 to {MAX_SCALE_POINTS} (such as 5, from \
+                 \"dislike a lot\" to \"like a lot\")",
+                self.scale.len()
+            );
+        }
+        for (i, point) in self.scale.iter().enumerate() {
+            let chars = point.label.trim().chars().count();
+            if chars == 0
+                || point.label.chars().count() > MAX_LABEL_CHARS
+                || self.scale[..i].iter().any(|o| o.label == point.label)
+            {
+                bail!(
+                    "study.stated.scale[{i}].label must be unique and 1 to {MAX_LABEL_CHARS} \
+                     characters, not {:?}",
+                    point.label
+                );
+            }
+            if !(point.weight.is_finite() && (-1.0..=1.0).contains(&point.weight)) {
+                bail!(
+                    "study.stated.scale[{i}].weight must be a weight in [-1, 1], not {}",
+                    point.weight
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// The weight of `label`, none when the scale has no such point.
+    pub fn weight_of(&self, label: &str) -> Option<f32> {
+        self.scale.iter().find(|p| p.label == label).map(|p| p.weight)
+    }
+
+    /// Checks a participant's stated preferences (type name -> scale
+    /// label) against the condition's `fruit_types`: every type rated, on
+    /// the scale, and nothing else. Returns the weights, in type order.
+    pub fn weights(
+        &self,
+        fruit_types: &[String],
+        stated: &std::collections::BTreeMap<String, String>,
+    ) -> Result<Vec<f32>, AnswerProblem> {
+        if let Some(extra) = stated.keys().find(|k| !fruit_types.contains(k)) {
+            return Err(AnswerProblem::NoSuchFruit(extra.clone()));
+        }
+        fruit_types
+            .iter()
+            .map(|kind| {
+                let label = stated.get(kind).ok_or_else(|| AnswerProblem::Unrated(kind.clone()))?;
+                self.weight_of(label).ok_or_else(|| AnswerProblem::OffTheStatedScale {
+                    fruit: kind.clone(),
+                    answer: label.clone(),
+                })
+            })
+            .collect()
+    }
 }
 
 /// One condition of the study.
@@ -167,6 +289,9 @@ impl Study {
                  {level}"
             );
         }
+        if let Some(stated) = &self.stated {
+            stated.check()?;
+        }
         if self.conditions.is_empty() {
             bail!("study.conditions is empty: give at least one [[study.conditions]]");
         }
@@ -215,22 +340,48 @@ impl Study {
     /// The largest answers message a page can send for this study's
     /// questions, in bytes: every text answer at its longest, each
     /// character at its longest in JSON (6 bytes, `\u001f`), a scale answer
-    /// at 1 byte, and the JSON around them (64 bytes). The server takes a
-    /// message this large, so answers that pass the page's limits always
-    /// arrive.
-    pub fn max_answers_bytes(&self) -> usize {
+    /// at 1 byte, and the JSON around them (64 bytes); with stated
+    /// preferences, every fruit type of the condition whose types (of
+    /// `fruit_types`, per condition) are longest rated with the longest
+    /// label. The server takes a message this large, so answers that pass
+    /// the page's limits always arrive.
+    pub fn max_answers_bytes(&self, fruit_types: &[Vec<String>]) -> usize {
         let answer = |q: &Question| match q.kind {
             QuestionKind::Scale => 1,
             QuestionKind::Text => 6 * MAX_ANSWER_CHARS,
         };
         let fields: usize = self.questions.iter().map(|q| q.id.len() + answer(q) + 6).sum();
-        64 + fields
+        let stated = self.stated.as_ref().map_or(0, |s| {
+            let label = s.scale.iter().map(|p| p.label.chars().count()).max().unwrap_or(0);
+            let rated = |types: &Vec<String>| -> usize {
+                types.iter().map(|t| 6 * (t.chars().count() + label) + 6).sum()
+            };
+            16 + fruit_types.iter().map(rated).max().unwrap_or(0)
+        });
+        64 + fields + stated
     }
 
     /// The name of condition `condition` (none before one is given, or for
     /// an index the study does not have).
     pub fn condition_name(&self, condition: Option<usize>) -> Option<String> {
         Some(self.conditions.get(condition?)?.name.clone())
+    }
+
+    /// Checks the stated preferences a start or the answers carried
+    /// against the study (`fruit_types`: the participant's condition's):
+    /// the weights, in type order, when the study asks them; none when it
+    /// does not and none came.
+    pub fn check_stated(
+        &self,
+        fruit_types: &[String],
+        stated: Option<&std::collections::BTreeMap<String, String>>,
+    ) -> Result<Option<Vec<f32>>, AnswerProblem> {
+        match (&self.stated, stated) {
+            (None, None) => Ok(None),
+            (None, Some(_)) => Err(AnswerProblem::NotAsked),
+            (Some(_), None) => Err(AnswerProblem::StatedMissing),
+            (Some(asked), Some(given)) => asked.weights(fruit_types, given).map(Some),
+        }
     }
 
     /// Checks a participant's answers: every question answered, in range.
@@ -273,6 +424,64 @@ pub enum AnswerProblem {
     OffTheScale { question: String, answer: String },
     #[error("the answer to \"{0}\" is longer than {MAX_ANSWER_CHARS} characters")]
     TooLong(String),
+    #[error("please say how much you like {0}")]
+    Unrated(String),
+    #[error("there is no fruit {0:?} here")]
+    NoSuchFruit(String),
+    #[error("how much you like {fruit} is one of the choices shown, not {answer:?}")]
+    OffTheStatedScale { fruit: String, answer: String },
+    #[error("this study asks nothing of how much you like each fruit")]
+    NotAsked,
+    #[error("please say how much you like each fruit")]
+    StatedMissing,
+}
+
+/// `stated.json` in a participant's folder: how much they said they like
+/// each fruit type, before teaching and at the end (each written before
+/// the stage that follows it begins, so a restart never loses it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatedRecord {
+    /// Their condition's fruit types, the order of every list below.
+    pub fruit_types: Vec<String>,
+    /// Before teaching.
+    pub before: Option<Stated>,
+    /// At the end, with the questionnaire.
+    pub after: Option<Stated>,
+}
+
+/// One set of stated preferences.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stated {
+    /// The scale's label picked, per type.
+    pub labels: Vec<String>,
+    /// Its weight, per type (the study file's rule).
+    pub weights: Vec<f32>,
+}
+
+impl StatedRecord {
+    /// The name of the file in a participant's folder.
+    pub const FILE: &'static str = "stated.json";
+
+    /// What the folder `dir` holds (none before the first answer).
+    pub fn read(dir: &Path) -> Result<Option<Self>, ServeError> {
+        let path = dir.join(Self::FILE);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => serde_json::from_str(&text)
+                .map(Some)
+                .map_err(|e| ServeError::Unreadable { path, reason: e.to_string() }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(reason) => Err(ServeError::Read { path, reason }),
+        }
+    }
+
+    /// Writes it, atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), ServeError> {
+        let path = dir.join(Self::FILE);
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| ServeError::Write { path: path.clone(), reason: e.to_string() })?;
+        mirl::checkpoint::write_atomically(&path, text.as_bytes())
+            .map_err(|e| ServeError::Write { path, reason: e.to_string() })
+    }
 }
 
 /// Where a participant is in the study.
@@ -433,6 +642,7 @@ mod tests {
             drop_after_minutes: 15.0,
             questions,
             stop_at_estimate: None,
+            stated: None,
         }
     }
 
@@ -460,7 +670,7 @@ mod tests {
             let text = worst.repeat(MAX_ANSWER_CHARS);
             let message =
                 serde_json::json!({"type": "answers", "answers": {"fun": "5", "why": text}});
-            assert!(message.to_string().len() <= s.max_answers_bytes(), "{worst:?}");
+            assert!(message.to_string().len() <= s.max_answers_bytes(&[]), "{worst:?}");
         }
         let long = "x".repeat(MAX_ANSWER_CHARS + 1);
         assert!(s.check_answers(&answers(&[("fun", "3"), ("why", &long)])).is_err());
@@ -475,6 +685,7 @@ mod tests {
         let mut study = file.study;
         assert_eq!(study.conditions.len(), 2);
         assert_eq!(study.questions.len(), 3);
+        assert_eq!(study.stated, Some(StatedPreferences::default()), "the defaults, spelt out");
         // Its models are made by `mirl pretrain`; any file stands in here.
         for c in &mut study.conditions {
             c.model = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml");
@@ -527,5 +738,81 @@ mod tests {
         }
         let s = Study { stop_at_estimate: Some(0.9), ..study(Vec::new()) };
         assert!(s.check().unwrap_err().to_string().contains("conditions is empty"));
+    }
+
+    #[test]
+    fn a_stated_scale_is_checked_by_name_and_maps_labels_to_weights() {
+        let stated: StatedPreferences = toml::from_str("").unwrap();
+        assert_eq!(stated, StatedPreferences::default());
+        stated.check().unwrap();
+        assert_eq!(stated.weight_of("like a little"), Some(0.5));
+        assert_eq!(stated.weight_of("love"), None);
+        let point = |label: &str, weight: f32| ScalePoint { label: label.into(), weight };
+        for (scale, says) in [
+            (vec![point("yes", 1.0)], "has 1 points"),
+            (vec![point("no", -1.0), point("no", 1.0)], "scale[1].label must be unique"),
+            (vec![point("", -1.0), point("yes", 1.0)], "scale[0].label"),
+            (
+                vec![point("no", -1.5), point("yes", 1.0)],
+                "scale[0].weight must be a weight in [-1, 1]",
+            ),
+            (vec![point("no", f32::NAN), point("yes", 1.0)], "scale[0].weight"),
+            (vec![point("no", -1.0), point(&"x".repeat(61), 1.0)], "scale[1].label"),
+        ] {
+            let e =
+                StatedPreferences { scale, ..StatedPreferences::default() }.check().unwrap_err();
+            assert!(e.to_string().contains(says), "{e}");
+        }
+        // A study file's section reads, and a bad one is refused at load.
+        let mut s = study(Vec::new());
+        s.stated = Some(StatedPreferences { scale: vec![point("x", 2.0)], ..Default::default() });
+        assert!(s.check().unwrap_err().to_string().contains("study.stated.scale has 1 points"));
+    }
+
+    #[test]
+    fn stated_preferences_are_checked_against_the_conditions_fruit() {
+        let types: Vec<String> = ["strawberry", "apple"].map(String::from).to_vec();
+        let given = |pairs: &[(&str, &str)]| -> std::collections::BTreeMap<String, String> {
+            pairs.iter().map(|(k, v)| ((*k).to_string(), (*v).to_string())).collect()
+        };
+        let mut s = study(Vec::new());
+        assert_eq!(s.check_stated(&types, None), Ok(None));
+        let both = given(&[("strawberry", "like a lot"), ("apple", "dislike a little")]);
+        assert_eq!(s.check_stated(&types, Some(&both)), Err(AnswerProblem::NotAsked));
+        s.stated = Some(StatedPreferences::default());
+        assert_eq!(s.check_stated(&types, Some(&both)), Ok(Some(vec![1.0, -0.5])));
+        assert_eq!(s.check_stated(&types, None), Err(AnswerProblem::StatedMissing));
+        let one = given(&[("apple", "like a lot")]);
+        assert_eq!(
+            s.check_stated(&types, Some(&one)),
+            Err(AnswerProblem::Unrated("strawberry".into()))
+        );
+        let off = given(&[("strawberry", "love"), ("apple", "like a lot")]);
+        assert!(matches!(
+            s.check_stated(&types, Some(&off)),
+            Err(AnswerProblem::OffTheStatedScale { .. })
+        ));
+        let extra =
+            given(&[("strawberry", "like a lot"), ("apple", "like a lot"), ("../x", "like a lot")]);
+        assert_eq!(
+            s.check_stated(&types, Some(&extra)),
+            Err(AnswerProblem::NoSuchFruit("../x".into()))
+        );
+        // The largest answers with stated preferences fit the server's
+        // limit: every type rated with the longest label, the worst script.
+        let long = StatedPreferences {
+            scale: vec![
+                ScalePoint { label: "\u{1f}".repeat(MAX_LABEL_CHARS), weight: -1.0 },
+                ScalePoint { label: "y".into(), weight: 1.0 },
+            ],
+            ..Default::default()
+        };
+        s.stated = Some(long.clone());
+        let types: Vec<String> = vec!["\u{1f}".repeat(30), "é".repeat(12)];
+        let stated: serde_json::Map<String, serde_json::Value> =
+            types.iter().map(|t| (t.clone(), long.scale[0].label.clone().into())).collect();
+        let message = serde_json::json!({"type": "answers", "answers": {}, "stated": stated});
+        let limit = s.max_answers_bytes(&[vec!["a".into()], types]);
+        assert!(message.to_string().len() <= limit, "{} > {limit}", message.to_string().len());
     }
 }
