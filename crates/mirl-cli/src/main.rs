@@ -1,5 +1,5 @@
 //! `mirl`: the command line. Dispatch only: each command's flags and code
-//! live in its own module (`runs`, `set_robot`, `teach`, `serve`, `demo`, `bench`).
+//! live in its own module (`runs`, `set_robot`, `teach`, `serve`, `study`, `demo`, `bench`).
 
 mod bench;
 mod demo;
@@ -7,6 +7,7 @@ mod progress;
 mod runs;
 mod serve;
 mod set_robot;
+mod study;
 mod teach;
 
 use std::path::PathBuf;
@@ -60,6 +61,11 @@ enum Command {
     /// Teach in the browser: serve many participants at once, each with an unguessable link,
     /// their own session, log and personalised robot under --out.
     Serve(serve::Args),
+    /// A study with people, after `mirl serve`: its analysis.
+    Study {
+        #[command(subcommand)]
+        what: study::StudyCommand,
+    },
     /// Re-run the learning of a feedback log: rebuilds the session's checkpoint bit for bit,
     /// or feeds the same feedback to another learner.
     Replay(teach::ReplayArgs),
@@ -102,6 +108,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Eval(args) => args.run(),
         Command::Teach(args) => teach::teach(args),
         Command::Serve(args) => serve::serve(args),
+        Command::Study { what } => what.run(),
         Command::Replay(args) => teach::replay(&args),
         Command::Exp { what } => what.run(),
         Command::Demo(args) => args.run(),

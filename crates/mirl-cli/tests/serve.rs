@@ -1107,3 +1107,128 @@ async fn a_study_that_asks_no_stated_preferences_refuses_them() {
     drop(served);
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// `mirl` with `args`: its stdout, asserting it succeeded.
+fn mirl_ok(args: &[&str]) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_mirl")).args(args).output().unwrap();
+    assert!(out.status.success(), "mirl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_names_who_did_not_finish()
+ {
+    // Issue 28: one participant teaches and answers, one consents and
+    // never starts, one never opens their link, one's log is damaged.
+    let dir = scratch("serve-report");
+    // A robot for any preference: the learner is `infer`, its belief scored too.
+    let model = support::any_preference_model(&dir);
+    let body = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 0.3\n\
+                [study.stated]\n\
+                [[study.conditions]]\nname = \"only\"\nmodel = {model}\nspeed = 10.0\n\
+                [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n";
+    let (served, out) = serve_study(&dir, &model, body, 4);
+    let stated =
+        json!({"strawberry": "like a lot", "apple": "like a little", "blueberry": "dislike a lot"});
+    let mut socket = join(&served.address, &served.links[0].1).await;
+    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock, mut shown) = (0.0, Vec::new());
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "consent", "agree": true})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    send(&mut socket, json!({"type": "start", "stated": stated})).await;
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    // Half a second after each pick: a strawberry approved, any other
+    // disapproved; until the time is up.
+    let mut due: Vec<(f64, i32)> = Vec::new();
+    loop {
+        let m = next_json(&mut socket).await;
+        if m["type"] == "finished" {
+            break;
+        }
+        if m["type"] == "frame" {
+            clock += 0.1;
+            let frame = m["frame"].as_u64().unwrap();
+            send(&mut socket, json!({"type": "shown", "frame": frame, "t": clock})).await;
+            if let Some(kind) = m["picked"].as_u64() {
+                due.push((clock + 0.5, if kind == 0 { 1 } else { -1 }));
+            }
+            for &(_, value) in due.iter().filter(|(t, _)| *t <= clock) {
+                send(&mut socket, json!({"type": "signal", "value": value, "t": clock})).await;
+            }
+            due.retain(|(t, _)| *t > clock);
+        }
+    }
+    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    let after = json!({"strawberry": "like a lot", "apple": "neither like nor dislike", "blueberry": "dislike a little"});
+    send(&mut socket, json!({"type": "answers", "answers": {"fun": "4"}, "stated": after})).await;
+    assert_eq!(until(&mut socket, "stage", &mut clock, &mut shown).await["stage"], "done");
+    let mut second = join(&served.address, &served.links[1].1).await;
+    send(&mut second, json!({"type": "hello", "t": 0.0})).await;
+    until(&mut second, "stage", &mut clock, &mut shown).await;
+    send(&mut second, json!({"type": "consent", "agree": true})).await;
+    until(&mut second, "stage", &mut clock, &mut shown).await;
+    drop(served);
+    let folders = out.join("participants");
+    // The fourth's log: a copy of the first's, cut in its header.
+    let fourth = folders.join("p-004");
+    std::fs::create_dir_all(&fourth).unwrap();
+    let first = folders.join("p-001");
+    std::fs::copy(first.join("progress.json"), fourth.join("progress.json")).unwrap();
+    std::fs::write(fourth.join("feedback.jsonl"), "{\"version\": 4, \"con").unwrap();
+
+    let said = mirl_ok(&["study", "report", out.to_str().unwrap(), "--episodes", "6", "--quiet"]);
+    // The one who never opened their link has no folder and no condition:
+    // reported all the same.
+    assert!(said.contains("only: 3 participants, 1 scored"), "{said}");
+    assert!(said.contains("p-003 (never consented)"), "{said}");
+    let report = out.join("report");
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    for words in ["finished", "consented, never started", "never consented", "damaged: "] {
+        assert!(md.contains(words), "{words} in\n{md}");
+    }
+    let csv = std::fs::read_to_string(report.join("participants.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 5, "a header and every participant: {csv}");
+    assert!(rows[0].ends_with("answer_fun"), "{}", rows[0]);
+    let header: Vec<&str> = rows[0].split(',').collect();
+    let first_row: Vec<&str> = rows[1].split(',').collect();
+    let column = |name: &str| first_row[header.iter().position(|h| *h == name).unwrap()];
+    assert_eq!(column("outcome"), "finished");
+    let signals: u64 = column("signals").parse().unwrap();
+    assert!(signals >= 1, "{}", rows[1]);
+    assert_eq!(column("stated_before"), "1 0.5 -1");
+    assert_eq!(column("stated_after"), "1 0 -0.5");
+    assert_eq!(column("scored_by"), "after");
+    assert_eq!(column("answer_fun"), "4");
+    // Its end is the saved robot, scored as `mirl eval --weights` scores it.
+    let end: f64 = column("oracle_fraction_end").parse().unwrap();
+    let eval = mirl_ok(&[
+        "eval",
+        "--model",
+        first.join("personalised.safetensors").to_str().unwrap(),
+        "--weights",
+        "1,0,-0.5",
+        "--episodes",
+        "6",
+    ]);
+    assert!(eval.contains(&format!("reaches {:.1} % of it", 100.0 * end)), "{end} against\n{eval}");
+    // (The smoke robot is barely trained: told what it believes it may
+    // still pick nothing, and score 0 under the stated weights.)
+    assert!((0.0..=1.0).contains(&end), "{}", rows[1]);
+    // After 0, 10, 20, 40, 80 and at the end; 80 never reached.
+    let points = std::fs::read_to_string(report.join("checkpoints.csv")).unwrap();
+    let mine: Vec<&str> = points.lines().filter(|l| l.starts_with("p-001,")).collect();
+    assert_eq!(mine.len(), 6, "{points}");
+    assert!(mine[4].ends_with(",80,"), "{points}");
+    assert!(!mine[0].ends_with(','), "scored before any signal: {points}");
+    // What it believed, against what they said: a rank correlation and the signs.
+    assert_eq!(column("learner"), "infer");
+    assert_eq!(column("inferred").split(' ').count(), 3, "{}", rows[1]);
+    assert!(!column("rank_correlation").is_empty(), "{}", rows[1]);
+    assert_eq!(column("signs_stated"), "2", "apple's 0 is neither: {}", rows[1]);
+    assert!(report.join("fig_study.png").exists() && report.join("fig_study.svg").exists());
+    if std::env::var_os("MIRL_KEEP").is_none() {
+        std::fs::remove_dir_all(dir).ok();
+    }
+}

@@ -20,7 +20,8 @@
 //!   [`config`], [`eval`] (and the oracle);
 //! - sessions: [`feedback_log`], [`session`] (a session is its log; the
 //!   [`session::rules::Rule`] seam is what a learner does with it;
-//!   [`session::LiveSession`] is what a front end holds), [`taught`] (a
+//!   [`session::LiveSession`] is what a front end holds), [`study_folder`]
+//!   (a study participant's files, as `mirl serve` writes them), [`taught`] (a
 //!   simulated person teaching a session, measured at checkpoints: how the
 //!   personalise study measures every row);
 //! - on top: [`bench`](mod@bench), and [`experiment`] (the paper's experiment and the
@@ -63,6 +64,7 @@ pub mod eval;
 // sessions) and benchmarks.
 pub mod feedback_log;
 pub mod session;
+pub mod study_folder;
 pub mod taught;
 pub mod bench;
 pub mod experiment;

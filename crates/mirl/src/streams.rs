@@ -196,6 +196,20 @@ pub enum Stream {
         /// The statistic.
         statistic: usize,
     },
+    /// `mirl study report`'s bootstrap of statistic `statistic` of
+    /// condition `condition` (over its participants).
+    StudyReportBootstrap {
+        /// The condition, in the order first met.
+        condition: usize,
+        /// The statistic.
+        statistic: usize,
+    },
+    /// `mirl study report`'s permutation test of the conditions' pair
+    /// `pair` (in the report's order).
+    StudyReportPermutation {
+        /// The pair.
+        pair: usize,
+    },
 }
 
 /// Bits of a `personalise` run's parts in its packed stream: methods below
@@ -299,6 +313,10 @@ impl Stream {
             Stream::PersonaliseCalibrationBootstrap { row, statistic } => {
                 packed(18, row, statistic)
             }
+            Stream::StudyReportBootstrap { condition, statistic } => {
+                packed(19, condition, statistic)
+            }
+            Stream::StudyReportPermutation { pair } => packed(20, pair, 0),
         }
     }
 
@@ -370,6 +388,12 @@ mod tests {
         }
         for greedy in [false, true] {
             add(Stream::EvalProfilesEnv { greedy });
+        }
+        for condition in 0..3 {
+            for statistic in 0..9 {
+                add(Stream::StudyReportBootstrap { condition, statistic });
+            }
+            add(Stream::StudyReportPermutation { pair: condition });
         }
         for person in 0..people {
             add(Stream::StudyEnv { person });

@@ -42,6 +42,18 @@ pub enum ServeError {
     NeverStarted { id: String, why: String },
 }
 
+impl From<mirl::study_folder::FolderError> for ServeError {
+    fn from(e: mirl::study_folder::FolderError) -> Self {
+        use mirl::study_folder::FolderError;
+        match e {
+            FolderError::Folder { path, reason } => ServeError::Folder { path, reason },
+            FolderError::Read { path, reason } => ServeError::Read { path, reason },
+            FolderError::Unreadable { path, reason } => ServeError::Unreadable { path, reason },
+            FolderError::Write { path, reason } => ServeError::Write { path, reason },
+        }
+    }
+}
+
 impl From<SessionError> for ServeError {
     fn from(e: SessionError) -> Self {
         ServeError::Session(Box::new(e))

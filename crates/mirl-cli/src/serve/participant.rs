@@ -17,6 +17,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mirl::session::{LiveSession, Notice, SessionError, SessionOptions, Shown};
+use mirl::study_folder::{DelayReport, Spread};
 use tokio::sync::mpsc::UnboundedSender;
 
 use super::clock::{PageClock, Stopwatch};
@@ -803,10 +804,7 @@ impl Driver {
         let Some(session) = &self.session else { return };
         let Some(dir) = session.log_path().parent() else { return };
         let report = self.delays.report();
-        let text = serde_json::to_string_pretty(&report).unwrap_or_default();
-        if let Err(e) =
-            mirl::checkpoint::write_atomically(&dir.join("delays.json"), text.as_bytes())
-        {
+        if let Err(e) = report.write(dir) {
             warn!("mirl serve: participant {}: could not write delays.json: {e}", self.id);
         }
     }
@@ -978,24 +976,6 @@ impl Driver {
 struct Delays {
     round_trip: Vec<f64>,
     display: Vec<f64>,
-}
-
-/// Median, 95th percentile and worst, in milliseconds.
-#[derive(Debug, Clone, serde::Serialize)]
-struct Spread {
-    frames: usize,
-    median_ms: f64,
-    p95_ms: f64,
-    max_ms: f64,
-}
-
-#[derive(Debug, Clone, serde::Serialize)]
-struct DelayReport {
-    /// Server sends a frame → the page's `shown` arrives (network both
-    /// ways and drawing).
-    round_trip: Option<Spread>,
-    /// The page receives a frame → it is on screen (page clock).
-    display: Option<Spread>,
 }
 
 impl Delays {

@@ -20,7 +20,7 @@ use mirl::Learner;
 use mirl::credit::CreditWindow;
 use serde::{Deserialize, Serialize};
 
-use super::error::ServeError;
+pub use mirl::study_folder::{Stage, Stated, StatedRecord, StudyProgress};
 
 /// The robot's speed, steps (moves) a second, as the terminal's `--speed`
 /// and the page's slider say it: the slowest.
@@ -434,115 +434,6 @@ pub enum AnswerProblem {
     NotAsked,
     #[error("please say how much you like each fruit")]
     StatedMissing,
-}
-
-/// `stated.json` in a participant's folder: how much they said they like
-/// each fruit type, before teaching and at the end (each written before
-/// the stage that follows it begins, so a restart never loses it).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StatedRecord {
-    /// Their condition's fruit types, the order of every list below.
-    pub fruit_types: Vec<String>,
-    /// Before teaching.
-    pub before: Option<Stated>,
-    /// At the end, with the questionnaire.
-    pub after: Option<Stated>,
-}
-
-/// One set of stated preferences.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Stated {
-    /// The scale's label picked, per type.
-    pub labels: Vec<String>,
-    /// Its weight, per type (the study file's rule).
-    pub weights: Vec<f32>,
-}
-
-impl StatedRecord {
-    /// The name of the file in a participant's folder.
-    pub const FILE: &'static str = "stated.json";
-
-    /// What the folder `dir` holds (none before the first answer).
-    pub fn read(dir: &Path) -> Result<Option<Self>, ServeError> {
-        let path = dir.join(Self::FILE);
-        match std::fs::read_to_string(&path) {
-            Ok(text) => serde_json::from_str(&text)
-                .map(Some)
-                .map_err(|e| ServeError::Unreadable { path, reason: e.to_string() }),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(reason) => Err(ServeError::Read { path, reason }),
-        }
-    }
-
-    /// Writes it, atomically.
-    pub fn write(&self, dir: &Path) -> Result<(), ServeError> {
-        let path = dir.join(Self::FILE);
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| ServeError::Write { path: path.clone(), reason: e.to_string() })?;
-        mirl::checkpoint::write_atomically(&path, text.as_bytes())
-            .map_err(|e| ServeError::Write { path, reason: e.to_string() })
-    }
-}
-
-/// Where a participant is in the study.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Stage {
-    /// Has not agreed yet.
-    Consent,
-    /// Agreed; reading the instructions.
-    Instructions,
-    /// Teaching.
-    Session,
-    /// The session is over; answering the questionnaire.
-    Questionnaire,
-    /// All done.
-    Done,
-}
-
-/// `progress.json` in a participant's folder.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct StudyProgress {
-    /// Where they are.
-    pub stage: Stage,
-    /// Their condition (index into the study's), once they consented.
-    pub condition: Option<usize>,
-    /// Its name in the study file (for whoever reads the folder).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub condition_name: Option<String>,
-    /// Seconds of the session used so far (the time limit's count; kept
-    /// every few seconds, so a killed server may forget the last of it).
-    #[serde(default)]
-    pub used_seconds: f64,
-}
-
-impl StudyProgress {
-    /// At `stage`, with no condition and no time used.
-    pub fn at(stage: Stage) -> Self {
-        Self { stage, condition: None, condition_name: None, used_seconds: 0.0 }
-    }
-
-    /// A participant's progress, from their folder (a new one starts at consent).
-    pub fn read(dir: &Path) -> Result<Self, ServeError> {
-        let path = dir.join("progress.json");
-        match std::fs::read_to_string(&path) {
-            Ok(text) => serde_json::from_str(&text)
-                .map_err(|e| ServeError::Unreadable { path, reason: e.to_string() }),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Self::at(Stage::Consent)),
-            Err(reason) => Err(ServeError::Read { path, reason }),
-        }
-    }
-
-    /// Writes it, atomically.
-    pub fn write(&self, dir: &Path) -> Result<(), ServeError> {
-        std::fs::create_dir_all(dir)
-            .map_err(|reason| ServeError::Folder { path: dir.to_path_buf(), reason })?;
-        let path = dir.join("progress.json");
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| ServeError::Write { path: path.clone(), reason: e.to_string() })?;
-        mirl::checkpoint::write_atomically(&path, text.as_bytes())
-            .map_err(|e| ServeError::Write { path, reason: e.to_string() })
-    }
 }
 
 /// A participant who has a condition, as the balance sees them.

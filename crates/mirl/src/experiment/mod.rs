@@ -8,6 +8,7 @@ pub mod personalise;
 pub mod phase;
 pub mod shard;
 pub mod study;
+pub mod study_report;
 pub mod teachers;
 
 use std::path::{Path, PathBuf};
