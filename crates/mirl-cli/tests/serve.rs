@@ -1232,3 +1232,93 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
         std::fs::remove_dir_all(dir).ok();
     }
 }
+
+#[test]
+fn a_rehearsal_runs_simulated_participants_through_the_server_into_a_report() {
+    // Issue 28: the whole chain before anyone is invited. Six simulated
+    // participants in two conditions (two paces), each states their true
+    // weights, teaches, answers; then the report, scored as `mirl eval`.
+    let dir = scratch("serve-rehearsal");
+    let model = support::any_preference_model(&dir);
+    let study = format!(
+        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 5\n\
+         [study.stated]\n\
+         [[study.conditions]]\nname = \"quick\"\nmodel = {m:?}\nspeed = 10.0\n\
+         [[study.conditions]]\nname = \"slow\"\nmodel = {m:?}\nspeed = 5.0\n\
+         [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n",
+        m = model.display().to_string()
+    );
+    std::fs::write(dir.join("study.toml"), study).unwrap();
+    let out = dir.join("run");
+    let said = mirl_ok(&[
+        "study",
+        "rehearse",
+        "--study",
+        dir.join("study.toml").to_str().unwrap(),
+        "--participants",
+        "6",
+        "--out",
+        out.to_str().unwrap(),
+        "--people",
+        "attentive,graded",
+        "--minutes",
+        "0.1",
+        "--episodes",
+        "6",
+        "--quiet",
+    ]);
+    assert!(said.contains("rehearsal: 6 participants (attentive, graded)"), "{said}");
+    assert!(said.contains("quick: 3 participants, 3 scored"), "{said}");
+    assert!(said.contains("slow: 3 participants, 3 scored"), "{said}");
+    assert!(said.contains("participants per condition"), "{said}");
+    // What each stated is who they were.
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("rehearsal.json")).unwrap())
+            .unwrap();
+    let people = truth["participants"].as_array().unwrap();
+    assert_eq!(people.len(), 6);
+    assert_eq!(
+        (&people[0]["person"], &people[1]["person"]),
+        (&json!("attentive"), &json!("graded"))
+    );
+    for p in people {
+        let id = p["id"].as_str().unwrap();
+        let folder = out.join("participants").join(id);
+        let stated: Value =
+            serde_json::from_str(&std::fs::read_to_string(folder.join("stated.json")).unwrap())
+                .unwrap();
+        assert_eq!(stated["before"]["weights"], p["weights"], "{id}");
+        assert_eq!(stated["after"]["weights"], p["weights"], "{id}");
+        let progress: Value =
+            serde_json::from_str(&std::fs::read_to_string(folder.join("progress.json")).unwrap())
+                .unwrap();
+        assert_eq!(progress["stage"], "done", "{id}");
+    }
+    // The report's end for the first two equals `mirl eval`'s.
+    let csv = std::fs::read_to_string(out.join("report/participants.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
+    let col = |name: &str| rows[0].iter().position(|h| *h == name).unwrap();
+    assert_eq!(rows.len(), 7, "{csv}");
+    for row in &rows[1..3] {
+        assert_eq!(row[col("outcome")], "finished", "{row:?}");
+        let weights = row[col("stated_after")].replace(' ', ",");
+        let end: f64 = row[col("oracle_fraction_end")].parse().unwrap();
+        let eval = mirl_ok(&[
+            "eval",
+            "--model",
+            out.join("participants")
+                .join(row[0])
+                .join("personalised.safetensors")
+                .to_str()
+                .unwrap(),
+            &format!("--weights={weights}"),
+            "--episodes",
+            "6",
+        ]);
+        assert!(eval.contains(&format!("reaches {:.1} % of it", 100.0 * end)), "{end}:\n{eval}");
+    }
+    let md = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(md.contains("## Participants needed (from this rehearsal)"), "{md}");
+    assert!(out.join("report/fig_study.png").exists());
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -204,6 +204,19 @@ pub enum Stream {
         /// The statistic.
         statistic: usize,
     },
+    /// `mirl study rehearse`'s simulated participant `participant`: part 0
+    /// their weights, 1 their judgement, 2 their faults, 3 their answers.
+    RehearsalParticipant {
+        /// Their index.
+        participant: usize,
+        /// Which draw.
+        part: usize,
+    },
+    /// `mirl study rehearse`'s power estimate of the conditions' pair `pair`.
+    RehearsalPower {
+        /// The pair.
+        pair: usize,
+    },
     /// `mirl study report`'s permutation test of the conditions' pair
     /// `pair` (in the report's order).
     StudyReportPermutation {
@@ -317,6 +330,8 @@ impl Stream {
                 packed(19, condition, statistic)
             }
             Stream::StudyReportPermutation { pair } => packed(20, pair, 0),
+            Stream::RehearsalParticipant { participant, part } => packed(21, participant, part),
+            Stream::RehearsalPower { pair } => packed(22, pair, 0),
         }
     }
 
@@ -394,6 +409,12 @@ mod tests {
                 add(Stream::StudyReportBootstrap { condition, statistic });
             }
             add(Stream::StudyReportPermutation { pair: condition });
+            add(Stream::RehearsalPower { pair: condition });
+        }
+        for participant in 0..people {
+            for part in 0..4 {
+                add(Stream::RehearsalParticipant { participant, part });
+            }
         }
         for person in 0..people {
             add(Stream::StudyEnv { person });

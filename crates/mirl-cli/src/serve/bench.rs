@@ -319,17 +319,27 @@ async fn idle_level(model: &Path, out: &Path, n: usize) -> Result<Idle> {
     })
 }
 
-/// Starts `mirl serve` with `n` participants on `out`: the child, its
-/// address, the participants' tokens and the researcher's.
+/// Starts `mirl serve --model MODEL` with `n` participants on `out`.
 fn start_server(
     model: &Path,
     out: &Path,
     n: usize,
 ) -> Result<(std::process::Child, String, Vec<String>, String)> {
+    start_serving(&["--model".as_ref(), model.as_os_str()], out, n)
+}
+
+/// Starts `mirl serve ARGS` with `n` participants on `out` (a child on
+/// loopback, any free port): the child, its address, the participants'
+/// tokens and the researcher's.
+pub(crate) fn start_serving(
+    args: &[&std::ffi::OsStr],
+    out: &Path,
+    n: usize,
+) -> Result<(std::process::Child, String, Vec<String>, String)> {
     let exe = std::env::current_exe().context("could not find this binary")?;
     let mut child = Command::new(exe)
-        .args(["serve", "--port", "0", "--participants", &n.to_string(), "--model"])
-        .arg(model)
+        .args(["serve", "--port", "0", "--participants", &n.to_string()])
+        .args(args)
         .arg("--out")
         .arg(out)
         .stdout(Stdio::piped())

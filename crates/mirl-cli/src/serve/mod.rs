@@ -42,7 +42,7 @@ mod participant;
 mod protocol;
 mod researcher;
 mod stages;
-mod study;
+pub(crate) mod study;
 
 use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};

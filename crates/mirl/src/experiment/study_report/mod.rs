@@ -35,7 +35,7 @@ use crate::session::{SessionLearner, logged_model};
 use crate::streams::Stream;
 use crate::study_folder::{DelayReport, Stage, StatedRecord, StudyProgress};
 
-pub use stats::{hedges_g, permutation_p, rank_correlation};
+pub use stats::{hedges_g, participants_for, permutation_p, power_curve, rank_correlation};
 pub use write::write_report;
 
 /// How the report is made.

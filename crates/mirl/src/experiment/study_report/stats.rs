@@ -2,8 +2,8 @@
 //! against a case computed by hand): a mean, Spearman's rank correlation
 //! with ties, a permutation test and Hedges' g.
 
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
 /// The mean (NaN when empty).
@@ -84,6 +84,48 @@ pub fn hedges_g(a: &[f64], b: &[f64]) -> Option<f64> {
     Some((ma - mb) / pooled * correction)
 }
 
+/// Power by resampling: for each size n of `sizes`, the share of `trials`
+/// simulated studies (n participants per condition, drawn with
+/// replacement from `a` and from `b`) whose permutation test
+/// (`permutations` relabellings) finds p at most `alpha`. Seeded.
+pub fn power_curve(
+    a: &[f64],
+    b: &[f64],
+    sizes: &[usize],
+    alpha: f64,
+    trials: usize,
+    permutations: usize,
+    seed: u64,
+) -> Vec<(usize, f64)> {
+    if a.is_empty() || b.is_empty() {
+        return Vec::new();
+    }
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    sizes
+        .iter()
+        .map(|&n| {
+            let mut detected = 0;
+            for _ in 0..trials {
+                let draw = |xs: &[f64], rng: &mut Pcg64Mcg| -> Vec<f64> {
+                    (0..n).map(|_| xs[rng.random_range(0..xs.len())]).collect()
+                };
+                let (x, y) = (draw(a, &mut rng), draw(b, &mut rng));
+                let test_seed = rng.random::<u64>();
+                if permutation_p(&x, &y, permutations, test_seed) <= alpha {
+                    detected += 1;
+                }
+            }
+            (n, detected as f64 / trials as f64)
+        })
+        .collect()
+}
+
+/// The fewest participants per condition whose power reaches `target`
+/// on `curve` (none when no size of it does).
+pub fn participants_for(curve: &[(usize, f64)], target: f64) -> Option<usize> {
+    curve.iter().find(|(_, power)| *power >= target).map(|(n, _)| *n)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -115,6 +157,26 @@ mod tests {
         let p = permutation_p(&clear, &far, 5_000, 1);
         assert!((p - 1.0 / 5_001.0).abs() < 1e-12, "no relabelling is as extreme: {p}");
         assert_eq!(permutation_p(&clear, &far, 5_000, 1), p, "seeded");
+    }
+
+    #[test]
+    fn power_grows_with_participants_and_a_null_difference_stays_near_alpha() {
+        // Conditions 0.5 apart with sd about 0.3: a few participants miss
+        // it, many find it.
+        let a: Vec<f64> = (0..10).map(|i| 0.3 + 0.06 * f64::from(i)).collect();
+        let b: Vec<f64> = a.iter().map(|x| x + 0.25).collect();
+        let sizes = [2, 4, 8, 16, 32];
+        let curve = power_curve(&a, &b, &sizes, 0.05, 200, 199, 3);
+        assert_eq!(curve.len(), 5);
+        assert!(curve[0].1 < 0.2, "{curve:?}");
+        assert!(curve[4].1 > 0.95, "{curve:?}");
+        assert!(curve.windows(2).all(|w| w[1].1 >= w[0].1 - 0.08), "{curve:?}");
+        let n = participants_for(&curve, 0.8).unwrap();
+        assert!((4..=32).contains(&n), "{n} {curve:?}");
+        // No difference: about alpha of the studies find one.
+        let null = power_curve(&a, &a, &[16], 0.05, 400, 199, 4);
+        assert!(null[0].1 < 0.12, "{null:?}");
+        assert_eq!(participants_for(&null, 0.8), None);
     }
 
     #[test]

@@ -1,0 +1,176 @@
+//! `mirl study`: what a study with people leaves, turned into results.
+//! `report` reads a `mirl serve --out` folder and writes its analysis
+//! (mirl::experiment::study_report); `rehearse` runs a study through the
+//! real server with simulated participants first ([`rehearse`]).
+
+mod rehearse;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use clap::Subcommand;
+use mirl::experiment::study_report::{self, ReportOptions};
+
+#[derive(Subcommand)]
+pub enum StudyCommand {
+    /// From a study's folder (`mirl serve --out DIR`) to its results: per
+    /// participant, their robot's % of the oracle under what they said they
+    /// like after 0, 10, 20, 40 and 80 signals and at the end (rebuilt from
+    /// their log), their inferred against their stated weights, their answers;
+    /// per condition, means with 95 % intervals and a permutation test of the
+    /// difference. Writes report.md, participants.csv, checkpoints.csv and
+    /// fig_study.png.
+    Report {
+        /// The study's folder.
+        dir: PathBuf,
+        /// Where the report goes (default: DIR/report).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Signals after which each robot is scored, comma-separated.
+        #[arg(long, default_value = "0,10,20,40,80", value_delimiter = ',')]
+        at: Vec<u64>,
+        /// Evaluation episodes a score (default: as `mirl eval`: the config's
+        /// eval_episodes for a network, 20 for a set robot).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Seed of the evaluation episodes (as `mirl eval --seed`).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Permutations of the test between conditions.
+        #[arg(long, default_value_t = 10_000)]
+        permutations: usize,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// A study run through the real server (`mirl serve --study`, on
+    /// loopback) by simulated participants: each opens their link, consents,
+    /// states their true weights (points of the study's scale), teaches
+    /// with timed presses from a person model, answers the questionnaire.
+    /// Then its report (`mirl study report`) and, between conditions, the
+    /// participants per condition a study needs to detect the difference
+    /// measured at 80 % power (by resampling the rehearsal's participants).
+    Rehearse {
+        /// The study file (it must ask stated preferences: `[study.stated]`).
+        #[arg(long)]
+        study: PathBuf,
+        /// Simulated participants.
+        #[arg(long, default_value_t = 20)]
+        participants: usize,
+        /// A new folder for the study's data (as `mirl serve --out`).
+        #[arg(long)]
+        out: PathBuf,
+        /// Their person models (preset names), taken in turn.
+        #[arg(long, default_value = "attentive", value_delimiter = ',')]
+        people: Vec<String>,
+        /// Each session's time limit, minutes (default: the study's).
+        #[arg(long)]
+        minutes: Option<f64>,
+        /// Seed of the participants' weights, judgements and answers.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Evaluation episodes of a score in the report (as `mirl study report`).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+impl StudyCommand {
+    pub fn run(&self) -> Result<()> {
+        match self {
+            StudyCommand::Rehearse {
+                study,
+                participants,
+                out,
+                people,
+                minutes,
+                seed,
+                episodes,
+                quiet,
+            } => rehearse::rehearse(&rehearse::Options {
+                study,
+                participants: *participants,
+                out,
+                people,
+                minutes: *minutes,
+                seed: *seed,
+                episodes: *episodes,
+                quiet: *quiet,
+            }),
+            StudyCommand::Report { dir, out, at, episodes, seed, permutations, quiet } => {
+                anyhow::ensure!(*permutations > 0, "--permutations must be at least 1");
+                anyhow::ensure!(episodes.is_none_or(|n| n > 0), "--episodes must be at least 1");
+                let options = ReportOptions {
+                    at: at.clone(),
+                    episodes: *episodes,
+                    seed: *seed,
+                    permutations: *permutations,
+                };
+                report(dir, out.as_deref(), &options, *quiet).map(|_| ())
+            }
+        }
+    }
+}
+
+/// The report of the study in `dir`, written to `out` (default
+/// `dir/report`) and summed up on stdout.
+fn report(
+    dir: &Path,
+    out: Option<&Path>,
+    options: &ReportOptions,
+    quiet: bool,
+) -> Result<study_report::StudyReport> {
+    let folders = study_report::participant_count(dir)?;
+    let bar = crate::progress::single(
+        folders as u64,
+        "{spinner} scoring participants {pos}/{len} [{elapsed}] {msg}",
+        quiet,
+    );
+    let started = std::time::Instant::now();
+    let report = study_report::analyse(dir, options, &|id| {
+        bar.set_message(id.to_string());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let out = out.map_or_else(|| dir.join("report"), Path::to_path_buf);
+    study_report::write_report(&report, &out)?;
+    for c in &report.conditions {
+        let end = c.at.last().and_then(|(_, e, _)| e.value);
+        println!(
+            "{}: {} participants, {} scored; mean % of oracle at the end {}",
+            c.name,
+            c.participants,
+            c.scored,
+            end.map_or_else(|| "—".into(), |v| format!("{:.1}", 100.0 * v))
+        );
+    }
+    for c in &report.comparisons {
+        println!(
+            "{} - {}: {:+.1} points, p = {:.4} (permutation), Hedges' g {}",
+            c.a,
+            c.b,
+            100.0 * c.difference,
+            c.p,
+            c.hedges_g.map_or_else(|| "—".into(), |g| format!("{g:.2}"))
+        );
+    }
+    let unscored: Vec<String> = report
+        .participants
+        .iter()
+        .filter(|p| p.end().is_none())
+        .map(|p| format!("{} ({})", p.id, p.outcome.words()))
+        .collect();
+    if !unscored.is_empty() {
+        println!("not scored: {}", unscored.join("; "));
+    }
+    println!(
+        "{} participants in {:.1} s; the report is in {}",
+        report.participants.len(),
+        started.elapsed().as_secs_f64(),
+        out.join("report.md").display()
+    );
+    Ok(report)
+}
