@@ -1243,30 +1243,38 @@ fn a_rehearsal_runs_simulated_participants_through_the_server_into_a_report() {
     let study = format!(
         "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 5\n\
          [study.stated]\n\
-         [[study.conditions]]\nname = \"quick\"\nmodel = {m:?}\nspeed = 10.0\n\
-         [[study.conditions]]\nname = \"slow\"\nmodel = {m:?}\nspeed = 5.0\n\
-         [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n",
-        m = model.display().to_string()
+         [[study.conditions]]\nname = \"quick\"\nmodel = \"model/pretrain.safetensors\"\nspeed = 10.0\n\
+         [[study.conditions]]\nname = \"slow\"\nmodel = \"model/pretrain.safetensors\"\nspeed = 5.0\n\
+         [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n"
     );
+    assert!(model.ends_with("model/pretrain.safetensors"));
     std::fs::write(dir.join("study.toml"), study).unwrap();
     let out = dir.join("run");
-    let said = mirl_ok(&[
-        "study",
-        "rehearse",
-        "--study",
-        dir.join("study.toml").to_str().unwrap(),
-        "--participants",
-        "6",
-        "--out",
-        out.to_str().unwrap(),
-        "--people",
-        "attentive,graded",
-        "--minutes",
-        "0.1",
-        "--episodes",
-        "6",
-        "--quiet",
-    ]);
+    // Relative paths, from the study's folder: the study's models are
+    // found from the study file, wherever the rehearsal's copy of it is.
+    let run = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .current_dir(&dir)
+        .args([
+            "study",
+            "rehearse",
+            "--study",
+            "study.toml",
+            "--participants",
+            "6",
+            "--out",
+            "run",
+            "--people",
+            "attentive,graded",
+            "--minutes",
+            "0.1",
+            "--episodes",
+            "6",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let said = String::from_utf8_lossy(&run.stdout).into_owned();
     assert!(said.contains("rehearsal: 6 participants (attentive, graded)"), "{said}");
     assert!(said.contains("quick: 3 participants, 3 scored"), "{said}");
     assert!(said.contains("slow: 3 participants, 3 scored"), "{said}");

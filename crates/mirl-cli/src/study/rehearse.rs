@@ -293,6 +293,11 @@ pub fn write_study(study: &Study, minutes: Option<f64>, path: &Path) -> Result<P
     if let Some(m) = minutes {
         study.minutes = m;
     }
+    // The copy lives elsewhere: its models by absolute paths.
+    for c in &mut study.conditions {
+        c.model = std::fs::canonicalize(&c.model)
+            .with_context(|| format!("could not find the model {}", c.model.display()))?;
+    }
     let text = toml::to_string(&File { study: &study }).context("could not write the study")?;
     mirl::checkpoint::write_atomically(path, text.as_bytes())
         .with_context(|| format!("could not write {}", path.display()))?;
