@@ -1240,13 +1240,11 @@ fn a_rehearsal_runs_simulated_participants_through_the_server_into_a_report() {
     // weights, teaches, answers; then the report, scored as `mirl eval`.
     let dir = scratch("serve-rehearsal");
     let model = support::any_preference_model(&dir);
-    let study = format!(
-        "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 5\n\
+    let study = "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 5\n\
          [study.stated]\n\
          [[study.conditions]]\nname = \"quick\"\nmodel = \"model/pretrain.safetensors\"\nspeed = 10.0\n\
          [[study.conditions]]\nname = \"slow\"\nmodel = \"model/pretrain.safetensors\"\nspeed = 5.0\n\
-         [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n"
-    );
+         [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n";
     assert!(model.ends_with("model/pretrain.safetensors"));
     std::fs::write(dir.join("study.toml"), study).unwrap();
     let out = dir.join("run");
@@ -1327,6 +1325,14 @@ fn a_rehearsal_runs_simulated_participants_through_the_server_into_a_report() {
     }
     let md = std::fs::read_to_string(out.join("report/report.md")).unwrap();
     assert!(md.contains("## Participants needed (from this rehearsal)"), "{md}");
+    // Each participant's twin, a person spec a study's config can take.
+    assert!(said.contains("twins: mean absolute error of the share judged"), "{said}");
+    assert!(md.contains("## Teacher twins against who they were"), "{md}");
+    let twins: Vec<_> = std::fs::read_dir(out.join("report/twins")).unwrap().collect();
+    assert!(!twins.is_empty(), "a twin for each who gave a signal");
+    let twin = std::fs::read_to_string(out.join("report/twins/p-001.toml")).unwrap();
+    let spec: mirl::person::PersonSpec = toml::from_str(&twin).unwrap();
+    assert_eq!(spec.name(), "twin-p-001", "{twin}");
     assert!(out.join("report/fig_study.png").exists());
     std::fs::remove_dir_all(dir).ok();
 }

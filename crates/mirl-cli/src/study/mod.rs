@@ -43,6 +43,17 @@ pub enum StudyCommand {
         #[arg(long)]
         quiet: bool,
     },
+    /// Teacher twins: from each participant's log and stated weights, a
+    /// simulated person like them (delay, share of picks judged, flip rate,
+    /// bias to approve, whether they judge moves), written as a person spec
+    /// (`DIR/report/twins/<id>.toml`) a study's `presets` can take.
+    Twin {
+        /// The study's folder.
+        dir: PathBuf,
+        /// Only this participant (default: every one with a log and stated weights).
+        #[arg(long)]
+        participant: Option<String>,
+    },
     /// A study run through the real server (`mirl serve --study`, on
     /// loopback) by simulated participants: each opens their link, consents,
     /// states their true weights (points of the study's scale), teaches
@@ -81,6 +92,14 @@ pub enum StudyCommand {
 impl StudyCommand {
     pub fn run(&self) -> Result<()> {
         match self {
+            StudyCommand::Twin { dir, participant } => {
+                let fits = twins(dir, participant.as_deref())?;
+                for (id, fit) in &fits {
+                    println!("{id}: {}", describe(fit));
+                }
+                println!("twins in {}", dir.join("report/twins").display());
+                Ok(())
+            }
             StudyCommand::Rehearse {
                 study,
                 participants,
@@ -173,4 +192,60 @@ fn report(
         out.join("report.md").display()
     );
     Ok(report)
+}
+
+/// The fitted twins of the study in `dir` (or of one participant), each
+/// written to `dir/report/twins/<id>.toml`.
+pub(crate) fn twins(
+    dir: &Path,
+    only: Option<&str>,
+) -> Result<Vec<(String, mirl::experiment::study_report::twin::TwinFit)>> {
+    use anyhow::Context;
+    let out = dir.join("report/twins");
+    let mut fits = Vec::new();
+    for folder in study_report::participant_folders(dir)? {
+        let id = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if only.is_some_and(|o| o != id) {
+            continue;
+        }
+        let Some(fit) = study_report::twin::fit_folder(&folder)? else { continue };
+        std::fs::create_dir_all(&out)
+            .with_context(|| format!("could not make {}", out.display()))?;
+        let spec = fit.spec(&format!("twin-{id}"));
+        let text = format!(
+            "# The twin of {id} (mirl study twin): {}\n{}",
+            describe(&fit),
+            toml::to_string(&spec).context("could not write a twin")?
+        );
+        let path = out.join(format!("{id}.toml"));
+        mirl::checkpoint::write_atomically(&path, text.as_bytes())
+            .with_context(|| format!("could not write {}", path.display()))?;
+        fits.push((id, fit));
+    }
+    if let Some(id) = only {
+        anyhow::ensure!(
+            !fits.is_empty(),
+            "{id}: no such participant with a log and stated weights in {}",
+            dir.display()
+        );
+    }
+    Ok(fits)
+}
+
+/// A twin's parameters in words.
+pub(crate) fn describe(fit: &mirl::experiment::study_report::twin::TwinFit) -> String {
+    let or =
+        |v: Option<f64>, digits: usize| v.map_or_else(|| "—".into(), |v| format!("{v:.digits$}"));
+    format!(
+        "{} signals over {} picks; delay median {} s (sigma {}); judges {} of the favourite's \
+         picks; flips {}; bias to approve {}; {}",
+        fit.signals,
+        fit.picks,
+        or(fit.delay_median, 2),
+        or(fit.delay_sigma, 2),
+        or(fit.feedback_probability, 2),
+        or(fit.flip_probability, 3),
+        or(fit.bias, 2),
+        if fit.judges_moves { "judges moves" } else { "judges picks" }
+    )
 }

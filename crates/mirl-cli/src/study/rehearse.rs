@@ -446,7 +446,90 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
         ..Default::default()
     };
     let report = super::report(options.out, None, &report_options, options.quiet)?;
-    power(&report, &options.out.join("report"), options.seed)
+    power(&report, &options.out.join("report"), options.seed)?;
+    twin_errors(&who, options.out)
+}
+
+/// The median delay a delay stands for.
+fn median_delay(delay: mirl::person::Delay) -> f64 {
+    match delay {
+        mirl::person::Delay::Fixed { seconds } => seconds,
+        mirl::person::Delay::Uniform { min, max } => (min + max) / 2.0,
+        mirl::person::Delay::LogNormal { median, .. } => median,
+    }
+}
+
+/// Each participant's twin against who they were: the errors of its
+/// parameters, in `report/twins.md` (appended to `report.md`) and on stdout.
+fn twin_errors(who: &[Participant], out: &Path) -> Result<()> {
+    let fits = super::twins(out, None)?;
+    let mut md = String::from(
+        "\n## Teacher twins against who they were\n\nEach participant's twin (`mirl study twin`, \
+         `report/twins/<id>.toml`) fitted from their log and stated weights, against the \
+         simulated person they were (a uniform delay's median is its middle; a person \
+         without a bias has 0).\n\n| participant | person | share judged (true) | flip (true) \
+         | delay median s (true) | bias (true) | judges moves (true) |\n|---|---|---|---|---|---|---|\n",
+    );
+    let mut errors: [Vec<f64>; 4] = Default::default();
+    for (id, fit) in &fits {
+        let Some(p) = who.iter().find(|p| format!("p-{:03}", p.index + 1) == *id) else {
+            continue;
+        };
+        let faults = p.person.faults();
+        let bias = if p.person.model_name() == "positive-bias" {
+            p.person.params().get("bias").and_then(toml::Value::as_float).unwrap_or(0.5)
+        } else {
+            0.0
+        };
+        let truth = [
+            faults.feedback_probability,
+            faults.flip_probability,
+            median_delay(faults.delay),
+            bias,
+        ];
+        let got = [fit.feedback_probability, fit.flip_probability, fit.delay_median, fit.bias];
+        let mut cells = Vec::new();
+        for (i, (g, t)) in got.iter().zip(truth).enumerate() {
+            if let Some(g) = g {
+                errors[i].push((g - t).abs());
+            }
+            cells.push(format!("{} ({t:.2})", g.map_or_else(|| "—".into(), |g| format!("{g:.2}"))));
+        }
+        let moves = p.person.model_name() == "judges-moves";
+        md += &format!(
+            "| {id} | {} | {} | {} ({moves}) |\n",
+            p.person.name(),
+            cells.join(" | "),
+            fit.judges_moves
+        );
+    }
+    let mean = |e: &[f64]| {
+        if e.is_empty() {
+            "—".to_string()
+        } else {
+            format!("{:.3}", e.iter().sum::<f64>() / e.len() as f64)
+        }
+    };
+    let summary = format!(
+        "twins: mean absolute error of the share judged {}, the flip rate {}, the median delay {} s, \
+         the bias {} (over {} participants)",
+        mean(&errors[0]),
+        mean(&errors[1]),
+        mean(&errors[2]),
+        mean(&errors[3]),
+        fits.len()
+    );
+    println!("{summary}");
+    md += &format!("\n{summary}.\n");
+    let dir = out.join("report");
+    std::fs::write(dir.join("twins.md"), &md)
+        .with_context(|| format!("could not write {}", dir.join("twins.md").display()))?;
+    let path = dir.join("report.md");
+    let mut text = std::fs::read_to_string(&path).unwrap_or_default();
+    text += &md;
+    mirl::checkpoint::write_atomically(&path, text.as_bytes())
+        .with_context(|| format!("could not write {}", path.display()))?;
+    Ok(())
 }
 
 /// Participants per condition at 80 % power, per pair of conditions, by

@@ -18,6 +18,7 @@
 //! only the rows with a score enter a condition's means.
 
 mod stats;
+pub mod twin;
 mod write;
 
 use std::collections::BTreeMap;
@@ -189,7 +190,7 @@ pub struct StudyReport {
 /// `participants.json` lists (a participant who never opened their link
 /// has none yet, and is still reported), then any other folder under
 /// `dir/participants`, by name.
-fn participant_folders(dir: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
+pub fn participant_folders(dir: &Path) -> Result<Vec<PathBuf>, ExperimentError> {
     let root = dir.join("participants");
     let registry = dir.join("participants.json");
     let listed: Vec<String> = match std::fs::read_to_string(&registry) {
