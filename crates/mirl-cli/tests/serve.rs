@@ -1127,7 +1127,7 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
                 [study.stated]\n\
                 [[study.conditions]]\nname = \"only\"\nmodel = {model}\nspeed = 10.0\n\
                 [[study.questions]]\nid = \"fun\"\ntext = \"Fun?\"\nkind = \"scale\"\n";
-    let (served, out) = serve_study(&dir, &model, body, 4);
+    let (served, out) = serve_study(&dir, &model, body, 5);
     let stated =
         json!({"strawberry": "like a lot", "apple": "like a little", "blueberry": "dislike a lot"});
     let mut socket = join(&served.address, &served.links[0].1).await;
@@ -1168,6 +1168,21 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
     until(&mut second, "stage", &mut clock, &mut shown).await;
     send(&mut second, json!({"type": "consent", "agree": true})).await;
     until(&mut second, "stage", &mut clock, &mut shown).await;
+    // The fifth starts teaching, gives a signal, and closes the page.
+    let mut fifth = join(&served.address, &served.links[4].1).await;
+    send(&mut fifth, json!({"type": "hello", "t": 0.0})).await;
+    let (mut clock5, mut shown5) = (0.0, Vec::new());
+    until(&mut fifth, "stage", &mut clock5, &mut shown5).await;
+    send(&mut fifth, json!({"type": "consent", "agree": true})).await;
+    until(&mut fifth, "stage", &mut clock5, &mut shown5).await;
+    send(&mut fifth, json!({"type": "start", "stated": stated})).await;
+    for _ in 0..8 {
+        until(&mut fifth, "frame", &mut clock5, &mut shown5).await;
+    }
+    send(&mut fifth, json!({"type": "signal", "value": 1, "t": clock5})).await;
+    until(&mut fifth, "ack", &mut clock5, &mut shown5).await;
+    drop(fifth);
+    tokio::time::sleep(Duration::from_millis(300)).await;
     drop(served);
     let folders = out.join("participants");
     // The fourth's log: a copy of the first's, cut in its header.
@@ -1180,16 +1195,25 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
     let said = mirl_ok(&["study", "report", out.to_str().unwrap(), "--episodes", "6", "--quiet"]);
     // The one who never opened their link has no folder and no condition:
     // reported all the same.
-    assert!(said.contains("only: 3 participants, 1 scored"), "{said}");
+    // The one who left mid-session is scored by what they said before
+    // teaching, as far as their log went.
+    assert!(said.contains("only: 4 participants, 2 scored"), "{said}");
     assert!(said.contains("p-003 (never consented)"), "{said}");
     let report = out.join("report");
     let md = std::fs::read_to_string(report.join("report.md")).unwrap();
-    for words in ["finished", "consented, never started", "never consented", "damaged: "] {
+    for words in [
+        "finished",
+        "consented, never started",
+        "never consented",
+        "damaged: ",
+        "left during the session",
+    ] {
         assert!(md.contains(words), "{words} in\n{md}");
     }
     let csv = std::fs::read_to_string(report.join("participants.csv")).unwrap();
     let rows: Vec<&str> = csv.lines().collect();
-    assert_eq!(rows.len(), 5, "a header and every participant: {csv}");
+    assert_eq!(rows.len(), 6, "a header and every participant: {csv}");
+    assert!(rows[5].starts_with("p-005,only,session,left during the session,infer,1,"), "{csv}");
     assert!(rows[0].ends_with("answer_fun"), "{}", rows[0]);
     let header: Vec<&str> = rows[0].split(',').collect();
     let first_row: Vec<&str> = rows[1].split(',').collect();
