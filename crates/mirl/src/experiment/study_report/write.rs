@@ -210,7 +210,7 @@ fn markdown(report: &StudyReport) -> String {
     let _ = writeln!(
         md,
         "\nThe figure `fig_study.png` plots each participant's % of the oracle against signals, a \
-         panel per condition. `participants.csv` has a row per participant (with the \
+         panel per condition (the end at their last signal; below -100 % drawn at -100). `participants.csv` has a row per participant (with the \
          questionnaire's answers), `checkpoints.csv` one per participant and report point."
     );
     md
@@ -268,7 +268,8 @@ fn line(p: &ParticipantResult) -> Vec<(f64, f64)> {
         .iter()
         .filter_map(|q| {
             let x = q.signals.unwrap_or(p.signals).min(p.signals) as f64;
-            Some((x, 100.0 * q.fraction?))
+            // Below -100 % drawn at the axis (the figure's floor).
+            Some((x, (100.0 * q.fraction?).max(-100.0)))
         })
         .collect()
 }
