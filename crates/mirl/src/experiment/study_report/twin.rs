@@ -352,6 +352,7 @@ mod tests {
         for (model, bias) in [("positive-bias", Some(0.3)), ("binary", None)] {
             let truth = custom(model, bias, faults);
             let fit = fit(&session(&truth, &weights, 12_000, 5), &weights);
+            println!("{model}: {fit:?}");
             let near = |got: Option<f64>, want: f64, within: f64| {
                 let got = got.unwrap();
                 assert!((got - want).abs() <= within, "{model}: {got} against {want}: {fit:?}");
