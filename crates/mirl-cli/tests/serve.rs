@@ -1251,6 +1251,20 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
     assert_eq!(column("inferred").split(' ').count(), 3, "{}", rows[1]);
     assert!(!column("rank_correlation").is_empty(), "{}", rows[1]);
     assert_eq!(column("signs_stated"), "2", "apple's 0 is neither: {}", rows[1]);
+    // The types on which they disagree are named: those of the two whose
+    // inferred sign is not the stated one.
+    let inferred: Vec<f64> = column("inferred").split(' ').map(|v| v.parse().unwrap()).collect();
+    let mut disagree = Vec::new();
+    for (k, (name, stated)) in
+        [("strawberry", 1.0), ("apple", 0.0), ("blueberry", -0.5)].iter().enumerate()
+    {
+        if *stated != 0.0 && (inferred[k] > 0.0) != (*stated > 0.0) {
+            disagree.push(*name);
+        }
+    }
+    assert_eq!(column("signs_disagree"), disagree.join(" "), "{}", rows[1]);
+    let agree: usize = column("signs_agree").parse().unwrap();
+    assert_eq!(agree, 2 - disagree.len());
     assert!(report.join("fig_study.png").exists() && report.join("fig_study.svg").exists());
     if std::env::var_os("MIRL_KEEP").is_none() {
         std::fs::remove_dir_all(dir).ok();
@@ -1324,12 +1338,12 @@ fn a_rehearsal_runs_simulated_participants_through_the_server_into_a_report() {
                 .unwrap();
         assert_eq!(progress["stage"], "done", "{id}");
     }
-    // The report's end for the first two equals `mirl eval`'s.
+    // The report's end for every participant equals `mirl eval`'s.
     let csv = std::fs::read_to_string(out.join("report/participants.csv")).unwrap();
     let rows: Vec<Vec<&str>> = csv.lines().map(|l| l.split(',').collect()).collect();
     let col = |name: &str| rows[0].iter().position(|h| *h == name).unwrap();
     assert_eq!(rows.len(), 7, "{csv}");
-    for row in &rows[1..3] {
+    for row in &rows[1..] {
         assert_eq!(row[col("outcome")], "finished", "{row:?}");
         let weights = row[col("stated_after")].replace(' ', ",");
         let end: f64 = row[col("oracle_fraction_end")].parse().unwrap();
@@ -1358,5 +1372,45 @@ fn a_rehearsal_runs_simulated_participants_through_the_server_into_a_report() {
     let spec: mirl::person::PersonSpec = toml::from_str(&twin).unwrap();
     assert_eq!(spec.name(), "twin-p-001", "{twin}");
     assert!(out.join("report/fig_study.png").exists());
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_that_asks_what_they_like_keeps_the_robots_belief_from_the_page_unless_told() {
+    // Issue 28: the participant is not shown the robot's belief before
+    // they state what they like at the end.
+    let dir = scratch("serve-no-belief");
+    let model = support::any_preference_model(&dir);
+    let stated =
+        json!({"strawberry": "like a lot", "apple": "like a little", "blueberry": "dislike a lot"});
+    for show in [false, true] {
+        let body = format!(
+            "[study]\ntitle = \"t\"\nconsent = \"ok?\"\ninstructions = \"go\"\nminutes = 5\n\
+             [study.stated]\nshow_belief = {show}\n\
+             [[study.conditions]]\nname = \"only\"\nmodel = {{model}}\nspeed = 10.0\n"
+        );
+        let run = dir.join(format!("show-{show}"));
+        std::fs::create_dir_all(&run).unwrap();
+        let (served, _) = serve_study(&run, &model, &body, 1);
+        let mut socket = join(&served.address, &served.links[0].1).await;
+        send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
+        let (mut clock, mut shown) = (0.0, Vec::new());
+        until(&mut socket, "stage", &mut clock, &mut shown).await;
+        send(&mut socket, json!({"type": "consent", "agree": true})).await;
+        until(&mut socket, "stage", &mut clock, &mut shown).await;
+        send(&mut socket, json!({"type": "start", "stated": stated})).await;
+        let mut kinds = Vec::new();
+        for _ in 0..40 {
+            let m = next_json(&mut socket).await;
+            if m["type"] == "frame" {
+                clock += 0.1;
+                let frame = m["frame"].as_u64().unwrap();
+                send(&mut socket, json!({"type": "shown", "frame": frame, "t": clock})).await;
+            }
+            kinds.push(m["type"].as_str().unwrap().to_string());
+        }
+        assert_eq!(kinds.iter().any(|k| k == "belief"), show, "show_belief = {show}: {kinds:?}");
+        drop(served);
+    }
     std::fs::remove_dir_all(dir).ok();
 }

@@ -842,6 +842,11 @@ impl Driver {
 
     fn send_belief(&self) {
         let Some(session) = &self.session else { return };
+        // A study that asks what they like keeps the robot's guess from them.
+        let stated = self.setup.study.as_ref().and_then(|s| s.stated.as_ref());
+        if stated.is_some_and(|s| !s.show_belief) {
+            return;
+        }
         if let Some(belief) = session.belief() {
             let told = session.told().map(<[f32]>::to_vec);
             let estimate = session.stop_estimate().copied();

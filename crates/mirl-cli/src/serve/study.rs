@@ -89,6 +89,12 @@ pub struct StatedPreferences {
     /// The scale's points, in the order shown.
     #[serde(default = "default_scale")]
     pub scale: Vec<ScalePoint>,
+    /// Whether the page shows an `infer` robot's belief (what it thinks
+    /// they like, and what it would reach if they stopped) while they
+    /// teach. Off by default: what they state at the end is then theirs,
+    /// not an echo of the robot's.
+    #[serde(default)]
+    pub show_belief: bool,
 }
 
 /// One point of the stated-preference scale.
@@ -125,7 +131,7 @@ fn default_scale() -> Vec<ScalePoint> {
 
 impl Default for StatedPreferences {
     fn default() -> Self {
-        Self { text: default_stated_text(), scale: default_scale() }
+        Self { text: default_stated_text(), scale: default_scale(), show_belief: false }
     }
 }
 

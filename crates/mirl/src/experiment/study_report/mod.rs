@@ -134,6 +134,8 @@ pub struct ParticipantResult {
     /// Types stated liked or disliked (not 0) on whose sign the inferred
     /// weights agree, of those.
     pub signs_agree: Option<(usize, usize)>,
+    /// Those types (stated liked or disliked) on whose sign they disagree.
+    pub signs_disagree: Vec<String>,
     pub answers: BTreeMap<String, String>,
 }
 
@@ -393,6 +395,7 @@ fn participant(folder: &Path, options: &ReportOptions) -> ParticipantResult {
         inferred: None,
         rank_correlation: None,
         signs_agree: None,
+        signs_disagree: Vec::new(),
         answers,
     };
     let log = folder.join("feedback.jsonl");

@@ -64,6 +64,7 @@ fn participants_csv(report: &StudyReport) -> String {
         "rank_correlation",
         "signs_agree",
         "signs_stated",
+        "signs_disagree",
     ]
     .map(String::from)
     .to_vec();
@@ -95,6 +96,7 @@ fn participants_csv(report: &StudyReport) -> String {
             opt(p.rank_correlation, 4),
             p.signs_agree.map(|a| a.0.to_string()).unwrap_or_default(),
             p.signs_agree.map(|a| a.1.to_string()).unwrap_or_default(),
+            p.signs_disagree.join(" "),
         ];
         row.extend(report.questions.iter().map(|q| p.answers.get(q).cloned().unwrap_or_default()));
         out += &row.iter().map(|f| field(f)).collect::<Vec<_>>().join(",");
@@ -242,7 +244,16 @@ fn participant_row(p: &ParticipantResult) -> String {
         stated,
         inferred,
         p.rank_correlation.map_or_else(|| "—".into(), |r| format!("{r:.2}")),
-        p.signs_agree.map_or_else(|| "—".into(), |(a, n)| format!("{a} of {n}")),
+        p.signs_agree.map_or_else(
+            || "—".into(),
+            |(a, n)| {
+                if p.signs_disagree.is_empty() {
+                    format!("{a} of {n}")
+                } else {
+                    format!("{a} of {n} (not {})", p.signs_disagree.join(", "))
+                }
+            }
+        ),
         if points.is_empty() { "—".into() } else { points.join(", ") }
     )
 }
