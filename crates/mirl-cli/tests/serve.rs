@@ -69,13 +69,23 @@ async fn send(socket: &mut Socket, message: Value) {
 /// Joins as the participant of `token` in a study, agrees and starts: the
 /// socket, the page's clock and the frames drawn so far.
 async fn into_session(address: &str, token: &str) -> (Socket, f64, Vec<(u64, f64)>) {
+    into_session_with(address, token, json!({"type": "start"})).await
+}
+
+/// [`into_session`], starting with the message `start` (stated
+/// preferences with it, say).
+async fn into_session_with(
+    address: &str,
+    token: &str,
+    start: Value,
+) -> (Socket, f64, Vec<(u64, f64)>) {
     let mut socket = join(address, token).await;
     send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
     let (mut clock, mut shown) = (0.0, Vec::new());
     until(&mut socket, "stage", &mut clock, &mut shown).await;
     send(&mut socket, json!({"type": "consent", "agree": true})).await;
     until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "start"})).await;
+    send(&mut socket, start).await;
     until(&mut socket, "stage", &mut clock, &mut shown).await;
     (socket, clock, shown)
 }
@@ -1130,14 +1140,9 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
     let (served, out) = serve_study(&dir, &model, body, 5);
     let stated =
         json!({"strawberry": "like a lot", "apple": "like a little", "blueberry": "dislike a lot"});
-    let mut socket = join(&served.address, &served.links[0].1).await;
-    send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
-    let (mut clock, mut shown) = (0.0, Vec::new());
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "consent", "agree": true})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
-    send(&mut socket, json!({"type": "start", "stated": stated})).await;
-    until(&mut socket, "stage", &mut clock, &mut shown).await;
+    let start = json!({"type": "start", "stated": stated});
+    let (mut socket, mut clock, mut shown) =
+        into_session_with(&served.address, &served.links[0].1, start).await;
     // Half a second after each pick: a strawberry approved, any other
     // disapproved; until the time is up.
     let mut due: Vec<(f64, i32)> = Vec::new();
@@ -1169,13 +1174,9 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
     send(&mut second, json!({"type": "consent", "agree": true})).await;
     until(&mut second, "stage", &mut clock, &mut shown).await;
     // The fifth starts teaching, gives a signal, and closes the page.
-    let mut fifth = join(&served.address, &served.links[4].1).await;
-    send(&mut fifth, json!({"type": "hello", "t": 0.0})).await;
-    let (mut clock5, mut shown5) = (0.0, Vec::new());
-    until(&mut fifth, "stage", &mut clock5, &mut shown5).await;
-    send(&mut fifth, json!({"type": "consent", "agree": true})).await;
-    until(&mut fifth, "stage", &mut clock5, &mut shown5).await;
-    send(&mut fifth, json!({"type": "start", "stated": stated})).await;
+    let start = json!({"type": "start", "stated": stated});
+    let (mut fifth, mut clock5, mut shown5) =
+        into_session_with(&served.address, &served.links[4].1, start).await;
     for _ in 0..8 {
         until(&mut fifth, "frame", &mut clock5, &mut shown5).await;
     }
@@ -1392,13 +1393,9 @@ async fn a_study_that_asks_what_they_like_keeps_the_robots_belief_from_the_page_
         let run = dir.join(format!("show-{show}"));
         std::fs::create_dir_all(&run).unwrap();
         let (served, _) = serve_study(&run, &model, &body, 1);
-        let mut socket = join(&served.address, &served.links[0].1).await;
-        send(&mut socket, json!({"type": "hello", "t": 0.0})).await;
-        let (mut clock, mut shown) = (0.0, Vec::new());
-        until(&mut socket, "stage", &mut clock, &mut shown).await;
-        send(&mut socket, json!({"type": "consent", "agree": true})).await;
-        until(&mut socket, "stage", &mut clock, &mut shown).await;
-        send(&mut socket, json!({"type": "start", "stated": stated})).await;
+        let start = json!({"type": "start", "stated": stated});
+        let (mut socket, mut clock, _) =
+            into_session_with(&served.address, &served.links[0].1, start).await;
         let mut kinds = Vec::new();
         for _ in 0..40 {
             let m = next_json(&mut socket).await;

@@ -94,6 +94,9 @@ pub struct ClientReport {
     pub frames: u64,
     /// Errors the server sent back (none expected).
     pub errors: Vec<String>,
+    /// Teaching messages refused because they crossed the session's end
+    /// on the wire (a real page's do too): counted, not failures.
+    pub late: u64,
 }
 
 /// A rehearsal client: the participant of `token` goes through the study
@@ -123,6 +126,8 @@ pub async fn client(
     let mut stated = Some(stated).filter(|_| study.stated.is_some());
     let mut world: Option<(WorldConfig, FruitWorld)> = None;
     let mut report = ClientReport::default();
+    // Whether the session ended (the server's `finished`).
+    let mut over = false;
     // Signals due: (page time, value).
     let mut due: Vec<(f64, f32)> = Vec::new();
     socket.send(text(json!({"type": "hello", "t": 0.0}))).await?;
@@ -185,6 +190,7 @@ pub async fn client(
                 let task = Task::new("rehearsal", who.weights.clone(), who.weights.clone(), k)?;
                 world = Some((config.clone(), FruitWorld::new(&config, &task)?));
             }
+            "frame" if over => {}
             "frame" => {
                 report.frames += 1;
                 let frame = m["frame"].as_u64().unwrap_or(0);
@@ -232,6 +238,11 @@ pub async fn client(
                     person.before_step(0, w);
                 }
             }
+            "finished" => {
+                over = true;
+                due.clear();
+            }
+            "error" if over => report.late += 1,
             "error" => report.errors.push(m["message"].as_str().unwrap_or_default().to_string()),
             _ => {}
         }
