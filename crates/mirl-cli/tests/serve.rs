@@ -112,6 +112,28 @@ async fn until(
     }
 }
 
+/// Answers frame `m` as a page would (drawn at `*clock`, 0.1 s a frame)
+/// and as a person who, half a second after each pick, approves a
+/// strawberry and disapproves anything else (`due`: their signals not yet
+/// given).
+async fn judge_strawberries(
+    socket: &mut Socket,
+    m: &Value,
+    clock: &mut f64,
+    due: &mut Vec<(f64, i32)>,
+) {
+    *clock += 0.1;
+    let frame = m["frame"].as_u64().unwrap();
+    send(socket, json!({"type": "shown", "frame": frame, "t": *clock})).await;
+    if let Some(kind) = m["picked"].as_u64() {
+        due.push((*clock + 0.5, if kind == 0 { 1 } else { -1 }));
+    }
+    for &(_, value) in due.iter().filter(|(t, _)| *t <= *clock) {
+        send(socket, json!({"type": "signal", "value": value, "t": *clock})).await;
+    }
+    due.retain(|(t, _)| *t > *clock);
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_participant_teaches_in_the_page_and_every_signal_is_kept_at_the_page_time() {
     let dir = scratch("serve-teach");
@@ -957,17 +979,8 @@ async fn an_infer_session_says_what_it_would_reach_and_a_study_may_end_it_there(
         let m = next_json(&mut socket).await;
         match m["type"].as_str().unwrap() {
             "frame" => {
-                clock += 0.1;
-                let frame = m["frame"].as_u64().unwrap();
-                send(&mut socket, json!({"type": "shown", "frame": frame, "t": clock})).await;
                 // Half a second after a pick, the person says what they think of it.
-                if let Some(kind) = m["picked"].as_u64() {
-                    due.push((clock + 0.5, if kind == 0 { 1 } else { -1 }));
-                }
-                for &(_, value) in due.iter().filter(|(t, _)| *t <= clock) {
-                    send(&mut socket, json!({"type": "signal", "value": value, "t": clock})).await;
-                }
-                due.retain(|(t, _)| *t > clock);
+                judge_strawberries(&mut socket, &m, &mut clock, &mut due).await;
                 assert!(clock < 1200.0, "the session should have ended: {estimates:?}");
             }
             "belief" => estimates.push(m["estimate"].clone()),
@@ -1152,16 +1165,7 @@ async fn the_study_report_scores_each_robot_by_what_its_participant_said_and_nam
             break;
         }
         if m["type"] == "frame" {
-            clock += 0.1;
-            let frame = m["frame"].as_u64().unwrap();
-            send(&mut socket, json!({"type": "shown", "frame": frame, "t": clock})).await;
-            if let Some(kind) = m["picked"].as_u64() {
-                due.push((clock + 0.5, if kind == 0 { 1 } else { -1 }));
-            }
-            for &(_, value) in due.iter().filter(|(t, _)| *t <= clock) {
-                send(&mut socket, json!({"type": "signal", "value": value, "t": clock})).await;
-            }
-            due.retain(|(t, _)| *t > clock);
+            judge_strawberries(&mut socket, &m, &mut clock, &mut due).await;
         }
     }
     until(&mut socket, "stage", &mut clock, &mut shown).await;
