@@ -10,11 +10,18 @@ its native vector form, and mirl's trained robots.
     action = robot.act(obs)          # a set robot (--recipe distill): robot.act(env)
 """
 
+from importlib.metadata import PackageNotFoundError, version
+
 from gymnasium.envs.registration import register, registry
 
 from .env import ACTIONS, WORLD_FIELDS, EgocentricFruitPicking, FruitPicking, oracle, world_config
 from .robot import Robot, SetRobot
 from .vector import FruitPickingVector
+
+try:
+    __version__ = version("mirl")
+except PackageNotFoundError:  # run from a checkout without installing
+    __version__ = "0+unknown"
 
 __all__ = [
     "ACTIONS",

@@ -69,6 +69,42 @@ def rgb_frame(world: dict, layout: dict) -> np.ndarray:
     return frame
 
 
+# The world's fields by the kind of value each takes.
+_WHOLE_FIELDS = ("width", "height", "fruits_per_type", "max_steps", "capacity")
+_NUMBER_FIELDS = ("step_reward", "target_pick_reward", "wrong_pick_reward")
+_LARGEST_WHOLE = 2**32 - 1
+
+
+def _is_whole(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_field(name: str, value: Any) -> None:
+    """A keyword's value of the right kind, or an error that names the
+    keyword, what it takes and what it was given (mirl's own check then
+    says what is out of range for the world as a whole)."""
+    given = f"{name}={value!r}"
+    if name in _WHOLE_FIELDS:
+        if not _is_whole(value):
+            raise TypeError(f"{given}: expected a whole number such as 8, got {type(value).__name__}")
+        if not 0 <= value <= _LARGEST_WHOLE:
+            raise ValueError(f"{given}: expected a whole number from 0 to {_LARGEST_WHOLE}, got {value}")
+    elif name in _NUMBER_FIELDS:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+            raise TypeError(f"{given}: expected a number such as -0.1, got {type(value).__name__}")
+    elif name == "observation" and not isinstance(value, str):
+        raise TypeError(f"{given}: expected the name of a view, such as 'grid' or 'egocentric', got {type(value).__name__}")
+    elif name == "walls":
+        try:
+            cells = list(value)
+        except TypeError:
+            raise TypeError(f"{given}: expected a list of (x, y) cells, got {type(value).__name__}") from None
+        for cell in cells:
+            pair = list(cell) if isinstance(cell, (list, tuple, np.ndarray)) else None
+            if pair is None or len(pair) != 2 or not all(_is_whole(v) and v >= 0 for v in pair):
+                raise ValueError(f"{given}: each wall is an (x, y) pair of whole numbers from 0, got {cell!r}")
+
+
 def world_config(config: Optional[str | os.PathLike] = None, **fields: Any) -> dict:
     """The world as a dict of every field: the paper's defaults, then the
     `[world]` table of the mirl config file `config` if given, then
@@ -82,12 +118,13 @@ def world_config(config: Optional[str | os.PathLike] = None, **fields: Any) -> d
             raise TypeError(f"unknown world field {name!r}; the world's fields are {', '.join(WORLD_FIELDS)}")
         if value is None:
             continue
+        _check_field(name, value)
         if name == "fruit_types":
             if isinstance(value, str):
                 raise TypeError(f"fruit_types is a list of names, such as ['strawberry', 'apple'], not {value!r}")
             value = list(value)
         elif name == "walls":
-            value = [list(cell) for cell in value]
+            value = [[int(v) for v in cell] for cell in value]
         elif isinstance(value, np.generic):
             value = value.item()
         if isinstance(value, float) and not np.isfinite(value):
@@ -293,6 +330,11 @@ class FruitPicking(gym.Env):
         return np.asarray(weights, dtype=np.float32), np.asarray(descriptor, dtype=np.float32)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        """A new episode: `seed` fixes its layout and the task drawn;
+        `options={"layout": {...}}` starts from a layout of your own (see
+        `layout()`). Returns (observation, info)."""
+        if getattr(self, "_closed", False):
+            raise RuntimeError("this env is closed; make a new one (or do not close it) to reset it")
         seed = check_seed(seed)
         super().reset(seed=seed)
         layout = layout_json(options)
@@ -304,7 +346,21 @@ class FruitPicking(gym.Env):
         return self._obs.copy(), {"pick": -1, "picks": self._picks.copy()}
 
     def step(self, action):
+        """One step: `action` is 0-4 (up, down, left, right, pick; see
+        `ACTIONS`). Returns (observation, reward, terminated, truncated,
+        info), info's `pick` the type picked (-1 for none) and `picks` the
+        fruits picked this episode per type. Refuses a bool (True is not an
+        action) and a step after `close()`."""
+        if getattr(self, "_closed", False):
+            raise RuntimeError("this env is closed; make a new one (or do not close it) to step again")
+        if isinstance(action, (bool, np.bool_)):
+            raise TypeError(f"action={action!r}: an action is an integer 0-4 ({', '.join(ACTIONS)}), not a bool")
         return self._core.step_gym(action)
+
+    def close(self):
+        """Closes the env: stepping it again raises RuntimeError."""
+        self._closed = True
+        super().close()
 
     def render(self):
         if self.render_mode == "ansi":

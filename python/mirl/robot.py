@@ -26,6 +26,12 @@ class Robot:
     def __init__(self, core: "_core.Robot"):
         self._core = core
 
+    def __repr__(self) -> str:
+        return (
+            f"<mirl.Robot {self.phase}, {self.env_steps} env steps, observation of "
+            f"{self.observation_len}, preference {self.preference}>"
+        )
+
     @classmethod
     def load(cls, path: str | os.PathLike, seed: int = 0) -> "Robot | SetRobot":
         """Loads the checkpoint at `path` (a `.safetensors` file mirl

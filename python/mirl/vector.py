@@ -105,6 +105,11 @@ class FruitPickingVector(VectorEnv):
         return {"pick": self._pick.copy(), "_pick": self._mask, "picks": self._picks.copy(), "_picks": self._mask}
 
     def reset(self, *, seed: Optional[int | Sequence[Optional[int]]] = None, options: Optional[dict] = None):
+        """Every copy starts a new episode: `seed` an int (copy i seeded
+        seed + i), one seed (or None) per copy, or None. Returns
+        (observations, infos)."""
+        if getattr(self, "_closed", False):
+            raise RuntimeError("this vector env is closed; make a new one to reset it")
         n = self.num_envs
         first = None
         if seed is None:
@@ -127,8 +132,14 @@ class FruitPickingVector(VectorEnv):
         return obs, self._infos()
 
     def step(self, actions):
+        """One step of every copy: `actions` one integer 0-4 per copy.
+        Returns (observations, rewards, terminations, truncations, infos);
+        a finished copy restarts as `autoreset` says."""
+        if getattr(self, "_closed", False):
+            raise RuntimeError("this vector env is closed; make a new one to step again")
         actions = np.asarray(actions)
         if actions.dtype.kind not in "iu":
+            # bool too: True is not an action.
             raise TypeError(f"actions must be integers 0-4 ({', '.join(ACTIONS)}), not {actions.dtype} values")
         if actions.shape != (self.num_envs,):
             raise ValueError(
@@ -137,6 +148,10 @@ class FruitPickingVector(VectorEnv):
         self._core.step(np.ascontiguousarray(actions, dtype=np.int64))
         obs = self._obs.copy() if self.copy else self._obs
         return obs, self._rewards.copy(), self._terminated.copy(), self._truncated.copy(), self._infos()
+
+    def close_extras(self, **kwargs):
+        """Closes it: stepping or resetting again raises RuntimeError."""
+        self._closed = True
 
     def render(self):
         if self.render_mode == "ansi":

@@ -27,8 +27,16 @@ def raises(error, match, call, *args, **kwargs):
     "kwargs, error, match",
     [
         ({"width": 0}, ValueError, r"world.width and world.height must both be at least 1"),
-        ({"width": "8"}, TypeError, r"invalid type: string"),
-        ({"width": -3}, ValueError, r"world: invalid value: integer `-3`"),
+        ({"width": "8"}, TypeError, r"width='8': expected a whole number such as 8, got str"),
+        ({"width": -3}, ValueError, r"width=-3: expected a whole number from 0 to 4294967295, got -3"),
+        # Issue 29: these named internal JSON ("expected u32 at line 1 column 116").
+        ({"max_steps": -1}, ValueError, r"max_steps=-1: expected a whole number from 0"),
+        ({"capacity": -1}, ValueError, r"capacity=-1: expected a whole number from 0"),
+        ({"width": 8.5}, TypeError, r"width=8.5: expected a whole number such as 8, got float"),
+        ({"step_reward": "x"}, TypeError, r"step_reward='x': expected a number such as -0.1, got str"),
+        ({"walls": [(1,)]}, ValueError, r"walls=\[\(1,\)\]: each wall is an \(x, y\) pair of whole numbers from 0, got \(1,\)"),
+        ({"max_steps": True}, TypeError, r"max_steps=True: expected a whole number"),
+        ({"observation": 3}, TypeError, r"observation=3: expected the name of a view"),
         ({"fruit_types": []}, ValueError, r"world.fruit_types is empty"),
         ({"fruit_types": "apple"}, TypeError, r"list of names"),
         ({"fruit_types": ["a", "a"]}, ValueError, r"lists \"a\" twice"),
@@ -95,3 +103,28 @@ def test_the_core_refuses_what_python_would_not_catch():
     raises(TypeError, r"", worlds.step, np.zeros(2, dtype=np.float32))
     strided = np.zeros(4, dtype=np.int64)[::2]
     raises(ValueError, r"contiguous", worlds.step, strided)
+
+
+def test_a_bool_is_no_action_and_a_closed_env_refuses_to_step():
+    # Issue 29: step(True) was taken as action 1, and a closed env stepped on.
+    env = mirl.FruitPicking()
+    env.reset(seed=0)
+    raises(TypeError, r"action=True: an action is an integer 0-4", env.step, True)
+    raises(TypeError, r"an action is an integer", env.step, np.bool_(False))
+    env.step(1)
+    env.close()
+    raises(RuntimeError, r"this env is closed", env.step, 0)
+    raises(RuntimeError, r"this env is closed", env.reset, seed=0)
+    envs = mirl.FruitPickingVector(2)
+    envs.reset(seed=0)
+    raises(TypeError, r"actions must be integers", envs.step, np.array([True, False]))
+    envs.close()
+    raises(RuntimeError, r"vector env is closed", envs.step, np.array([0, 1]))
+
+
+def test_the_package_has_a_version_and_says_it_is_typed():
+    import importlib.resources
+    import re
+
+    assert re.match(r"\d+\.\d+", mirl.__version__), mirl.__version__
+    assert importlib.resources.files("mirl").joinpath("py.typed").is_file()

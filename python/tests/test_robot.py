@@ -174,3 +174,9 @@ def test_past_the_oracles_reach_the_beam_plans(tmp_path):
                        fruits_per_type=7, max_steps=60)["value"] == plan["value"]
     with pytest.raises(ValueError, match="beam_width is 0"):
         env.oracle(beam_width=0)
+
+
+def test_a_robot_says_what_it_is(smoke_robot):
+    robot = mirl.Robot.load(smoke_robot)
+    text = repr(robot)
+    assert text.startswith("<mirl.Robot pretrain, ") and "env steps" in text and "259" in text, text

@@ -46,7 +46,10 @@ fn env_error(e: EnvError) -> PyErr {
 /// serde's complaint about a JSON value: a value of the wrong type is a
 /// `TypeError`, anything else (unknown field, out of range) a `ValueError`.
 fn json_error(what: &str, e: serde_json::Error) -> PyErr {
-    let message = format!("{what}: {e}");
+    // Where in mirl's internal JSON it was says nothing to a Python caller.
+    let text = e.to_string();
+    let text = text.split(" at line ").next().unwrap_or(&text);
+    let message = format!("{what}: {text}");
     if message.contains("invalid type") {
         PyTypeError::new_err(message)
     } else {
@@ -129,7 +132,7 @@ fn check_seed(seed: Option<i128>) -> PyResult<Option<u64>> {
 
 /// N copies of the Fruit-Picking world (a `mirl_env::VecEnv`) and the
 /// buffers Python reads its results from.
-#[pyclass(module = "mirl._core", unsendable)]
+#[pyclass(module = "mirl._core")]
 struct Worlds {
     env: VecEnv,
     config: WorldConfig,
@@ -534,7 +537,7 @@ fn rust_env_bench(
 type LogitsAndValues<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>);
 
 /// A trained robot: a mirl checkpoint's network, acting on observations.
-#[pyclass(module = "mirl._core", unsendable)]
+#[pyclass(module = "mirl._core")]
 struct Robot {
     net: FusedMlp,
     config: Config,
@@ -712,7 +715,7 @@ impl Robot {
 /// A robot for any preference that reads the world as entities (a file of
 /// `mirl pretrain --recipe distill` or `ppo`): it acts on a world, not on
 /// an observation vector, so it takes the env's world itself.
-#[pyclass(module = "mirl._core", unsendable)]
+#[pyclass(module = "mirl._core")]
 struct SetRobot {
     robot: mirl::set_robot::SetRobot,
     config: Config,
