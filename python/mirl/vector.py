@@ -47,7 +47,11 @@ class FruitPickingVector(VectorEnv):
     """`num_envs` copies of `mirl.FruitPicking`, stepped together in Rust.
 
     Takes FruitPicking's keywords (the world's fields, the task, `config`),
-    plus `copy` (see the module). `reset(seed=s)` seeds copy i with s + i
+    plus `copy` (see the module) and `autoreset_mode`: Gymnasium's
+    NEXT_STEP (the default) or SAME_STEP (a finished copy restarts in the
+    step that ended it: its observation is the new episode's first, and
+    `infos["final_obs"]` / `infos["final_info"]` hold the ended one's last,
+    as `SyncVectorEnv` gives them). `reset(seed=s)` seeds copy i with s + i
     (a list gives each copy its own seed); `options={"layout": ...}`
     starts every copy from that layout.
     """
@@ -59,6 +63,7 @@ class FruitPickingVector(VectorEnv):
         num_envs: int = 1,
         *,
         copy: bool = True,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         weights: Optional[Sequence[float]] = None,
         descriptor: Optional[Sequence[float]] = None,
         weight_range: Optional[Tuple[float, float]] = None,
@@ -71,11 +76,22 @@ class FruitPickingVector(VectorEnv):
         if num_envs < 1:
             raise ValueError(f"num_envs is {num_envs}; a vector env needs at least one copy")
         check_render_mode(render_mode)
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            mode = None
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(
+                f"autoreset_mode={autoreset_mode!r}: FruitPickingVector takes AutoresetMode.NEXT_STEP "
+                "or AutoresetMode.SAME_STEP"
+            )
+        self.autoreset_mode = mode
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.world = world_config(config, **world)
         self._core = _core.Worlds(
             json.dumps(self.world),
             int(num_envs),
-            "next-step",
+            "same-step" if mode == AutoresetMode.SAME_STEP else "next-step",
             **task_arguments(weights, descriptor, weight_range),
         )
         self.num_envs = int(num_envs)
@@ -92,6 +108,7 @@ class FruitPickingVector(VectorEnv):
         self._truncated = self._core.truncated()
         self._pick = self._core.pick()
         self._picks = self._core.picks()
+        self._final_obs = self._core.final_observations()
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
         self._mask.setflags(write=False)
         self._seeded = False
@@ -145,9 +162,38 @@ class FruitPickingVector(VectorEnv):
             raise ValueError(
                 f"actions have shape {actions.shape}; give one action per copy, shape ({self.num_envs},)"
             )
+        same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        # Same-step: a copy that ends is reset at once, so its episode's
+        # picks are those before this step and this step's pick.
+        before = self._picks.copy() if same_step else None
         self._core.step(np.ascontiguousarray(actions, dtype=np.int64))
         obs = self._obs.copy() if self.copy else self._obs
-        return obs, self._rewards.copy(), self._terminated.copy(), self._truncated.copy(), self._infos()
+        infos = self._infos()
+        if same_step:
+            self._add_final(infos, before)
+        return obs, self._rewards.copy(), self._terminated.copy(), self._truncated.copy(), infos
+
+    def _add_final(self, infos: dict, before: np.ndarray) -> None:
+        """Same-step autoreset: for each copy whose episode ended, its last
+        observation and info (`final_obs`, `final_info`), and the new
+        episode's info in `pick` and `picks`, as SyncVectorEnv gives them."""
+        ended = self._terminated | self._truncated
+        if not ended.any():
+            return
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        pick = np.zeros(self.num_envs, dtype=np.int64)
+        picks = np.zeros_like(self._picks)
+        for i in np.flatnonzero(ended):
+            final_obs[i] = self._final_obs[i].copy()
+            pick[i] = self._pick[i]
+            picks[i] = before[i]
+            if self._pick[i] >= 0:
+                picks[i, self._pick[i]] += 1
+            infos["pick"][i] = -1
+            infos["picks"][i] = 0
+        infos["final_obs"], infos["_final_obs"] = final_obs, ended.copy()
+        infos["final_info"] = {"pick": pick, "_pick": ended.copy(), "picks": picks, "_picks": ended.copy()}
+        infos["_final_info"] = ended.copy()
 
     def close_extras(self, **kwargs):
         """Closes it: stepping or resetting again raises RuntimeError."""

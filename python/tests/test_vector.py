@@ -87,3 +87,26 @@ def test_actions_are_checked_before_any_copy_moves():
     reference = mirl.FruitPickingVector(3)
     reference.reset(seed=2)
     np.testing.assert_array_equal(again, reference.step(np.array([1, 1, 1]))[0])
+
+
+@pytest.mark.parametrize("kwargs", SETTINGS)
+def test_same_step_autoreset_is_sync_vector_env_s_exactly(kwargs):
+    # Issue 29: SAME_STEP could not be chosen from Python.
+    n = 5
+    mode = gym.vector.AutoresetMode.SAME_STEP
+    native = mirl.FruitPickingVector(n, autoreset_mode=mode, **kwargs)
+    sync = gym.vector.SyncVectorEnv([lambda: mirl.FruitPicking(**kwargs)] * n, autoreset_mode=mode)
+    assert native.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == mode
+    rng = np.random.default_rng(3)
+    assert_same(native.reset(seed=4), sync.reset(seed=4), "reset(seed=4)")
+    ends = 0
+    for t in range(300):
+        actions = rng.integers(0, 5, size=n)
+        a, b = native.step(actions), sync.step(actions)
+        assert_same(a, b, f"step {t}")
+        if np.any(a[2] | a[3]):
+            ends += 1
+            assert set(a[4]) >= {"final_obs", "_final_obs", "final_info", "_final_info"}, a[4].keys()
+    assert ends >= 5, "the walk crossed episode ends"
+    with pytest.raises(ValueError, match="takes AutoresetMode.NEXT_STEP or AutoresetMode.SAME_STEP"):
+        mirl.FruitPickingVector(2, autoreset_mode=gym.vector.AutoresetMode.DISABLED)

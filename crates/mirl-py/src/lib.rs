@@ -287,6 +287,18 @@ impl Worlds {
         unsafe { view(slf, data) }
     }
 
+    /// For copies whose episode ended in the last step (`same-step`
+    /// autoreset), their last observation, `(copies, obs_len)` float32,
+    /// read-only, updated in place (other rows hold stale data).
+    fn final_observations<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let this = slf.borrow();
+        let (n, d) = (this.env.copies(), this.env.observation_len());
+        let data =
+            ArrayView2::from_shape((n, d), this.env.final_observations()).map_err(value_error)?;
+        // SAFETY: the final-observation buffer is allocated once by VecEnv::new and never resized.
+        unsafe { view(slf, data) }
+    }
+
     /// The last step's rewards, `(copies,)` float64, read-only, updated in place.
     fn rewards<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let this = slf.borrow();
