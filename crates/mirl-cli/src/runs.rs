@@ -230,7 +230,10 @@ pub struct EvalArgs {
     /// Held-out profiles to draw (with `--tasks held-out`).
     #[arg(long, default_value_t = 50)]
     pub profiles: usize,
-    /// Episodes (default: the config's eval_episodes).
+    /// Episodes (default: the config's eval_episodes). A network robot's
+    /// episodes are played on the config's `a2c.copies` env copies at once,
+    /// so Python's `Robot.evaluate` (one copy) gives the same numbers only
+    /// when `a2c.copies = 1`.
     #[arg(long)]
     pub episodes: Option<usize>,
     /// The most probable action instead of sampling.
