@@ -84,7 +84,14 @@ def test_a_numpy_actor_critic_learns_the_task_well_above_random():
     learned_return, _ = mean_return(train())
     assert episodes > 200
     # Measured: random 0.33, learned 0.79 (1.5M env steps, ~3 s).
+    # The best any robot can do on such episodes (200 of them, exactly planned).
+    env = mirl.FruitPicking(**TASK)
+    oracle = []
+    for seed in range(200):
+        env.reset(seed=seed)
+        oracle.append(env.oracle()["value"])
+    best = float(np.mean(oracle))
     assert learned_return > 2.0 * random_return and learned_return > random_return + 0.3, (
-        random_return,
-        learned_return,
+        f"random {random_return:.3f}, learned {learned_return:.3f}: {100 * learned_return / best:.1f} % "
+        f"of the oracle's {best:.3f} (random {100 * random_return / best:.1f} %)"
     )
