@@ -2,20 +2,31 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import pathlib
 import subprocess
+import sys
 
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
+@functools.lru_cache(maxsize=None)
 def mirl_binary() -> pathlib.Path:
-    """The `mirl` binary: $MIRL_BIN, or the workspace's debug build (built here if missing)."""
+    """The `mirl` binary: $MIRL_BIN, or the workspace's debug build (built
+    once here, saying so, if $MIRL_BIN is not set)."""
     if os.environ.get("MIRL_BIN"):
         return pathlib.Path(os.environ["MIRL_BIN"])
     target = pathlib.Path(os.environ.get("CARGO_TARGET_DIR", REPO / "target"))
+    # Past pytest's capture: a first build takes minutes, and should say why.
+    print(
+        "\nconftest: building the mirl binary for the tests that train robots "
+        "(cargo build -p mirl-cli; set MIRL_BIN to a built one to skip this)",
+        file=sys.__stderr__,
+        flush=True,
+    )
     subprocess.run(["cargo", "build", "--quiet", "--locked", "-p", "mirl-cli"], cwd=REPO, check=True)
     return target / "debug" / "mirl"
 
