@@ -8,6 +8,7 @@ pick rewards `weights` and the `descriptor` the robot sees.
 
 from __future__ import annotations
 
+import copy
 import json
 import operator
 import os
@@ -308,15 +309,44 @@ class FruitPicking(gym.Env):
             walls=walls,
             observation=observation,
         )
-        self._core = _core.Worlds(
-            json.dumps(self.world), 1, "never", **task_arguments(weights, descriptor, weight_range)
-        )
+        self._task = task_arguments(weights, descriptor, weight_range)
+        self._connect()
         self.render_mode = render_mode
         self.observation_space = observation_space(self._core)
         self.action_space = spaces.Discrete(len(ACTIONS))
+        self._seeded = False
+        # What happened since the last seeded reset: enough to rebuild the
+        # Rust state bit for bit (pickling, deep copies).
+        self._history: list = []
+
+    def _connect(self) -> None:
+        """A fresh Rust world for `self.world` and the task, and views of its buffers."""
+        self._core = _core.Worlds(json.dumps(self.world), 1, "never", **self._task)
         self._obs = self._core.observations()[0]
         self._picks = self._core.picks()[0]
-        self._seeded = False
+
+    def __getstate__(self) -> dict:
+        """Everything but the Rust state, which `__setstate__` rebuilds by
+        replaying the resets and steps since the last seeded reset: a
+        restored env (pickled, deep-copied or copied) goes on bit for bit."""
+        state = self.__dict__.copy()
+        for name in ("_core", "_obs", "_picks"):
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._connect()
+        for entry in self._history:
+            if entry[0] == "reset":
+                self._core.reset([entry[1]], entry[2])
+            else:
+                self._core.step_gym(entry[1])
+
+    def __copy__(self) -> "FruitPicking":
+        """A deep copy: a copy that shared the Rust state would move the
+        original's robot when it stepped."""
+        return copy.deepcopy(self)
 
     @property
     def fruit_types(self) -> list:
@@ -342,6 +372,9 @@ class FruitPicking(gym.Env):
             # Never seeded: a seed from Gymnasium's generator (from the OS).
             seed = int(self.np_random.integers(2**63))
         self._core.reset([seed], layout)
+        if seed is not None:
+            self._history = []
+        self._history.append(("reset", seed, layout))
         self._seeded = True
         return self._obs.copy(), {"pick": -1, "picks": self._picks.copy()}
 
@@ -355,7 +388,9 @@ class FruitPicking(gym.Env):
             raise RuntimeError("this env is closed; make a new one (or do not close it) to step again")
         if isinstance(action, (bool, np.bool_)):
             raise TypeError(f"action={action!r}: an action is an integer 0-4 ({', '.join(ACTIONS)}), not a bool")
-        return self._core.step_gym(action)
+        result = self._core.step_gym(action)
+        self._history.append(("step", int(action)))
+        return result
 
     def close(self):
         """Closes the env: stepping it again raises RuntimeError."""

@@ -18,6 +18,7 @@ do) anyway.
 
 from __future__ import annotations
 
+import copy as copy_module
 import json
 import os
 from typing import Any, Optional, Sequence, Tuple
@@ -76,10 +77,16 @@ class FruitPickingVector(VectorEnv):
         if num_envs < 1:
             raise ValueError(f"num_envs is {num_envs}; a vector env needs at least one copy")
         check_render_mode(render_mode)
-        try:
-            mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            mode = None
+        # The enum, its value ("SameStep") or its name in any case ("same_step").
+        mode = next(
+            (
+                m
+                for m in AutoresetMode
+                if autoreset_mode in (m, m.value)
+                or (isinstance(autoreset_mode, str) and autoreset_mode.upper() == m.name)
+            ),
+            None,
+        )
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
             raise ValueError(
                 f"autoreset_mode={autoreset_mode!r}: FruitPickingVector takes AutoresetMode.NEXT_STEP "
@@ -88,20 +95,29 @@ class FruitPickingVector(VectorEnv):
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.world = world_config(config, **world)
-        self._core = _core.Worlds(
-            json.dumps(self.world),
-            int(num_envs),
-            "same-step" if mode == AutoresetMode.SAME_STEP else "next-step",
-            **task_arguments(weights, descriptor, weight_range),
-        )
+        self._task = task_arguments(weights, descriptor, weight_range)
         self.num_envs = int(num_envs)
+        self._connect()
+        # What happened since the last reset that seeded every copy: enough
+        # to rebuild the Rust state bit for bit (pickling, deep copies).
+        self._history: list = []
         self.copy = bool(copy)
         self.render_mode = render_mode
         self.single_observation_space = observation_space(self._core)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.single_action_space = spaces.Discrete(len(ACTIONS))
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        # Views of the Rust buffers, made once (read-only, updated in place).
+        self._mask = np.ones(self.num_envs, dtype=np.bool_)
+        self._mask.setflags(write=False)
+        self._seeded = False
+
+    _VIEWS = ("_core", "_obs", "_rewards", "_terminated", "_truncated", "_pick", "_picks", "_final_obs")
+
+    def _connect(self) -> None:
+        """A fresh Rust `VecEnv` for `self.world` and the task, and views of
+        its buffers (made once, read-only, updated in place)."""
+        mode = "same-step" if self.autoreset_mode == AutoresetMode.SAME_STEP else "next-step"
+        self._core = _core.Worlds(json.dumps(self.world), self.num_envs, mode, **self._task)
         self._obs = self._core.observations()
         self._rewards = self._core.rewards()
         self._terminated = self._core.terminated()
@@ -109,9 +125,28 @@ class FruitPickingVector(VectorEnv):
         self._pick = self._core.pick()
         self._picks = self._core.picks()
         self._final_obs = self._core.final_observations()
-        self._mask = np.ones(self.num_envs, dtype=np.bool_)
-        self._mask.setflags(write=False)
-        self._seeded = False
+
+    def __getstate__(self) -> dict:
+        """Everything but the Rust state, which `__setstate__` rebuilds by
+        replaying the resets and steps since the last reset that seeded
+        every copy: a restored vector env goes on bit for bit."""
+        state = self.__dict__.copy()
+        for name in self._VIEWS:
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._connect()
+        for entry in self._history:
+            if entry[0] == "reset":
+                self._core.reset(entry[1], entry[2])
+            else:
+                self._core.step(np.asarray(entry[1], dtype=np.int64))
+
+    def __copy__(self) -> "FruitPickingVector":
+        """A deep copy (a shallow one would share the Rust state)."""
+        return copy_module.deepcopy(self)
 
     @property
     def fruit_types(self) -> list:
@@ -143,7 +178,11 @@ class FruitPickingVector(VectorEnv):
             # Copies never seeded take a seed from Gymnasium's generator.
             draws = self.np_random.integers(2**63, size=n)
             seeds = [int(draws[i]) if s is None else s for i, s in enumerate(seeds)]
-        self._core.reset(seeds, layout_json(options))
+        layout = layout_json(options)
+        self._core.reset(seeds, layout)
+        if all(s is not None for s in seeds):
+            self._history = []
+        self._history.append(("reset", list(seeds), layout))
         self._seeded = True
         obs = self._obs.copy() if self.copy else self._obs
         return obs, self._infos()
@@ -166,7 +205,9 @@ class FruitPickingVector(VectorEnv):
         # Same-step: a copy that ends is reset at once, so its episode's
         # picks are those before this step and this step's pick.
         before = self._picks.copy() if same_step else None
-        self._core.step(np.ascontiguousarray(actions, dtype=np.int64))
+        actions = np.ascontiguousarray(actions, dtype=np.int64)
+        self._core.step(actions)
+        self._history.append(("step", actions.tolist()))
         obs = self._obs.copy() if self.copy else self._obs
         infos = self._infos()
         if same_step:

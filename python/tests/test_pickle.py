@@ -1,0 +1,57 @@
+"""Envs pickle, deep-copy and copy, and a restored one goes on bit for bit
+(issue 29: nothing pickled, and `copy.copy` shared the Rust state)."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+from gymnasium.utils.env_checker import data_equivalence
+
+import mirl
+
+
+def walk(env, actions, reset_every=None):
+    """Steps `env` through `actions`, resetting (unseeded) when an episode
+    ends: what each step returned."""
+    out = []
+    for a in actions:
+        step = env.step(int(a))
+        out.append(step)
+        if step[2] or step[3]:
+            out.append(env.reset())
+    return out
+
+
+def test_an_env_restored_from_a_pickle_or_a_copy_goes_on_bit_for_bit():
+    rng = np.random.default_rng(0)
+    env = mirl.FruitPicking(weight_range=(-1.0, 1.0), max_steps=12)
+    env.reset(seed=7)
+    walk(env, rng.integers(0, 5, 40))  # two unseeded resets in: the streams went on
+    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env), copy.copy(env)]
+    before = env.layout()
+    # A step of a copy leaves the original where it was.
+    clones[2].step(4)
+    assert env.layout() == before
+    clones[2] = copy.copy(env)
+    future = rng.integers(0, 5, 60)
+    mine = walk(env, future)
+    for clone in clones:
+        assert data_equivalence(walk(clone, future), mine)
+        np.testing.assert_array_equal(clone.task[0], env.task[0])
+
+
+def test_a_vector_env_restored_from_a_pickle_goes_on_bit_for_bit():
+    rng = np.random.default_rng(1)
+    for mode in ("next_step", "same_step"):
+        envs = mirl.FruitPickingVector(4, autoreset_mode=mode, max_steps=9)
+        envs.reset(seed=3)
+        for _ in range(25):
+            envs.step(rng.integers(0, 5, 4))
+        clone, deep = pickle.loads(pickle.dumps(envs)), copy.deepcopy(envs)
+        for _ in range(30):
+            actions = rng.integers(0, 5, 4)
+            mine = envs.step(actions)
+            assert data_equivalence(clone.step(actions), mine)
+            assert data_equivalence(deep.step(actions), mine)
