@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -20,11 +21,37 @@ from .env import FruitPicking, world_config
 from .vector import FruitPickingVector
 
 
+def _load_from_bytes(data: bytes, load):
+    """`load(path)` of a checkpoint held as `data` (mirl loads files): a
+    temporary file, removed after."""
+    handle, path = tempfile.mkstemp(suffix=".safetensors")
+    try:
+        with os.fdopen(handle, "wb") as f:
+            f.write(data)
+        return load(path)
+    finally:
+        os.unlink(path)
+
+
 class Robot:
     """A trained robot. Load one with `Robot.load(path)`."""
 
-    def __init__(self, core: "_core.Robot"):
+    def __init__(self, core: "_core.Robot", checkpoint: Optional[bytes] = None, seed: int = 0):
         self._core = core
+        # The checkpoint's bytes and the seed: what it pickles as.
+        self._checkpoint = checkpoint
+        self._seed = seed
+
+    def __getstate__(self) -> dict:
+        """It pickles as its checkpoint's bytes and seed (a restored robot's
+        sampling starts again from the seed)."""
+        if self._checkpoint is None:
+            raise TypeError("this Robot was not loaded from a file (Robot.load), so it cannot pickle")
+        return {"checkpoint": self._checkpoint, "seed": self._seed}
+
+    def __setstate__(self, state: dict) -> None:
+        self._checkpoint, self._seed = state["checkpoint"], state["seed"]
+        self._core = _load_from_bytes(self._checkpoint, lambda p: _core.Robot(p, self._seed))
 
     def __repr__(self) -> str:
         return (
@@ -42,8 +69,10 @@ class Robot:
         FileNotFoundError, one that is not a mirl checkpoint ValueError."""
         path = os.fspath(path)
         if _core.is_set_robot(path):
-            return SetRobot(_core.SetRobot(path))
-        return cls(_core.Robot(path, seed))
+            return SetRobot.load(path)
+        core = _core.Robot(path, seed)
+        with open(path, "rb") as f:
+            return cls(core, f.read(), seed)
 
     @property
     def world(self) -> dict:
@@ -177,13 +206,28 @@ class SetRobot:
     `mirl.FruitPickingVector`), not on an observation vector. `Robot.load`
     returns one for a set robot's file."""
 
-    def __init__(self, core: "_core.SetRobot"):
+    def __init__(self, core: "_core.SetRobot", checkpoint: Optional[bytes] = None):
         self._core = core
+        self._checkpoint = checkpoint
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "SetRobot":
         """Loads a set robot's file (`mirl pretrain --recipe distill|ppo`)."""
-        return cls(_core.SetRobot(os.fspath(path)))
+        path = os.fspath(path)
+        core = _core.SetRobot(path)
+        with open(path, "rb") as f:
+            return cls(core, f.read())
+
+    def __getstate__(self) -> dict:
+        """It pickles as its file's bytes and its rollout setting."""
+        if self._checkpoint is None:
+            raise TypeError("this SetRobot was not loaded from a file (SetRobot.load), so it cannot pickle")
+        return {"checkpoint": self._checkpoint, "rollout": self.rollout}
+
+    def __setstate__(self, state: dict) -> None:
+        self._checkpoint = state["checkpoint"]
+        self._core = _load_from_bytes(self._checkpoint, _core.SetRobot)
+        self.rollout = state["rollout"]
 
     @property
     def world(self) -> dict:

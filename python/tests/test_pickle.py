@@ -55,3 +55,20 @@ def test_a_vector_env_restored_from_a_pickle_goes_on_bit_for_bit():
             mine = envs.step(actions)
             assert data_equivalence(clone.step(actions), mine)
             assert data_equivalence(deep.step(actions), mine)
+
+
+def test_robots_pickle_as_their_checkpoints(smoke_robot, set_robot):
+    robot = mirl.Robot.load(smoke_robot, seed=4)
+    obs, _ = mirl.FruitPicking(**robot.world).reset(seed=0)
+    back = pickle.loads(pickle.dumps(robot))
+    np.testing.assert_array_equal(back.policy(obs)[0], robot.policy(obs)[0])
+    fresh = mirl.Robot.load(smoke_robot, seed=4)
+    many = np.repeat(obs[None, :], 50, axis=0)
+    assert back.act(many).tolist() == fresh.act(many).tolist(), "its sampling starts again from its seed"
+    sets = mirl.Robot.load(set_robot)
+    sets.rollout = (2, 0)
+    again = copy.deepcopy(sets)
+    assert again.rollout == sets.rollout
+    env = mirl.FruitPicking(**sets.world)
+    env.reset(seed=1)
+    assert again.act(env) == sets.act(env)
