@@ -475,14 +475,9 @@ fn score(
     if let Some(inferred) = &result.inferred {
         let stated: Vec<f64> = weights.iter().map(|&w| f64::from(w)).collect();
         result.rank_correlation = rank_correlation(inferred, &stated);
-        let signed: Vec<(f64, f64)> = inferred
-            .iter()
-            .zip(&stated)
-            .filter(|(_, s)| **s != 0.0)
-            .map(|(i, s)| (*i, *s))
-            .collect();
-        let agree = signed.iter().filter(|(i, s)| (i > &0.0) == (s > &0.0)).count();
-        result.signs_agree = Some((agree, signed.len()));
+        let (agree, disagree) = signs(inferred, &stated, &result.fruit_types);
+        result.signs_agree = Some(agree);
+        result.signs_disagree = disagree;
     }
     let mut points = Vec::new();
     for &s in &at {
@@ -498,6 +493,29 @@ fn score(
     }
     result.points = points;
     Ok(())
+}
+
+/// Of the types `stated` liked or disliked (not 0): on how many the sign
+/// of `inferred` agrees, of how many, and the names (from `fruit_types`,
+/// else the index) of those on which it does not.
+fn signs(
+    inferred: &[f64],
+    stated: &[f64],
+    fruit_types: &[String],
+) -> ((usize, usize), Vec<String>) {
+    let signed: Vec<(usize, f64, f64)> = inferred
+        .iter()
+        .zip(stated)
+        .enumerate()
+        .filter(|(_, (_, s))| **s != 0.0)
+        .map(|(k, (i, s))| (k, *i, *s))
+        .collect();
+    let disagree: Vec<String> = signed
+        .iter()
+        .filter(|(_, i, s)| (*i > 0.0) != (*s > 0.0))
+        .map(|(k, ..)| fruit_types.get(*k).cloned().unwrap_or_else(|| k.to_string()))
+        .collect();
+    ((signed.len() - disagree.len(), signed.len()), disagree)
 }
 
 /// The session's robot now and what it is told: an `infer` robot its
@@ -550,5 +568,25 @@ pub fn score_told(
             )?;
             Ok((best > 0.0).then(|| earned / best))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_signs_are_counted_over_the_types_stated_liked_or_disliked_and_the_others_named() {
+        let names: Vec<String> =
+            ["strawberry", "apple", "blueberry", "banana"].map(String::from).to_vec();
+        // Strawberry agrees, apple (stated 0) is neither, blueberry and
+        // banana disagree (a dislike read as a like, a like read as one).
+        let (agree, disagree) = signs(&[0.5, 0.3, 0.2, -0.1], &[1.0, 0.0, -0.5, 0.5], &names);
+        assert_eq!(agree, (1, 3));
+        assert_eq!(disagree, ["blueberry", "banana"]);
+        // Nothing stated either way: nothing to agree on.
+        assert_eq!(signs(&[0.5, -0.5], &[0.0, 0.0], &names), ((0, 0), vec![]));
+        // A type the names do not cover is named by its index.
+        assert_eq!(signs(&[-1.0], &[1.0], &[]).1, ["0"]);
     }
 }
