@@ -27,6 +27,16 @@ pub enum FolderError {
     Write { path: PathBuf, reason: String },
 }
 
+/// One field of a CSV row, quoted when it must be (RFC 4180): the
+/// researcher's table and the study report's CSVs write their fields so.
+pub fn csv_field(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
 /// `dir/name` read as JSON; none when there is no such file.
 fn read_json<T: serde::de::DeserializeOwned>(
     dir: &Path,
@@ -223,5 +233,13 @@ mod tests {
         let e = StatedRecord::read(&dir).unwrap_err().to_string();
         assert!(e.contains("stated.json is unreadable") && e.contains("restore it"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_csv_field_is_quoted_only_when_it_must_be() {
+        assert_eq!(csv_field("plain"), "plain");
+        assert_eq!(csv_field("a, b"), "\"a, b\"");
+        assert_eq!(csv_field("say \"hi\""), "\"say \"\"hi\"\"\"");
+        assert_eq!(csv_field("two\nlines"), "\"two\nlines\"");
     }
 }

@@ -14,6 +14,7 @@ use serde::Serialize;
 use super::Server;
 use super::participant::Status;
 use super::study::StatedRecord;
+use mirl::study_folder::csv_field;
 
 /// Compares without stopping at the first difference.
 fn same(a: &str, b: &str) -> bool {
@@ -78,15 +79,6 @@ fn overview(server: &Server) -> Overview {
         assigned,
         holding,
         questions: questions.unwrap_or_default(),
-    }
-}
-
-/// One field of a CSV row, quoted when it must be (RFC 4180).
-fn csv_field(text: &str) -> String {
-    if text.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text.to_string()
     }
 }
 

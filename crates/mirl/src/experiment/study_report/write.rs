@@ -11,15 +11,7 @@ use plotters::prelude::*;
 use super::{ParticipantResult, Point, StudyReport};
 use crate::experiment::personalise::measure::{Estimate, pct, pct_ci};
 use crate::experiment::{ExperimentError, write_file};
-
-/// A CSV field, quoted when it must be.
-fn field(text: &str) -> String {
-    if text.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", text.replace('"', "\"\""))
-    } else {
-        text.to_string()
-    }
-}
+use crate::study_folder::csv_field;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(String::new, |v| format!("{v:.digits$}"))
@@ -99,7 +91,7 @@ fn participants_csv(report: &StudyReport) -> String {
             p.signs_disagree.join(" "),
         ];
         row.extend(report.questions.iter().map(|q| p.answers.get(q).cloned().unwrap_or_default()));
-        out += &row.iter().map(|f| field(f)).collect::<Vec<_>>().join(",");
+        out += &row.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(",");
         out.push('\n');
     }
     out
@@ -112,8 +104,8 @@ fn checkpoints_csv(report: &StudyReport) -> String {
             let _ = writeln!(
                 out,
                 "{},{},{},{}",
-                field(&p.id),
-                field(p.condition.as_deref().unwrap_or_default()),
+                csv_field(&p.id),
+                csv_field(p.condition.as_deref().unwrap_or_default()),
                 point_name(point),
                 opt(point.fraction, 4)
             );
