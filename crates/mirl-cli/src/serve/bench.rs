@@ -370,7 +370,7 @@ fn logged_signals(out: &Path, n: usize) -> u64 {
     (0..n)
         .filter_map(|i| {
             let log =
-                out.join("participants").join(format!("p-{:03}", i + 1)).join("feedback.jsonl");
+                out.join("participants").join(super::participant_id(i)).join("feedback.jsonl");
             mirl::feedback_log::FeedbackLog::load(&log).ok()
         })
         .map(|log| log.signals().count() as u64)

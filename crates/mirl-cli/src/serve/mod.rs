@@ -114,6 +114,11 @@ pub struct Args {
     pub seed: u64,
 }
 
+/// The id (and folder name) of the study's `index`-th participant: `p-001`, ...
+pub(crate) fn participant_id(index: usize) -> String {
+    format!("p-{:03}", index + 1)
+}
+
 /// `participants.json`: who may join, and where their data is.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Registry {
@@ -428,7 +433,7 @@ fn registry(out: &Path, count: usize) -> Result<Registry> {
     );
     let mut participants = Vec::with_capacity(count);
     for i in 0..count {
-        participants.push(Entry { id: format!("p-{:03}", i + 1), token: new_token()? });
+        participants.push(Entry { id: participant_id(i), token: new_token()? });
     }
     let registry = Registry { researcher: new_token()?, participants };
     let text = serde_json::to_string_pretty(&registry)?;

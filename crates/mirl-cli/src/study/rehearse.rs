@@ -41,6 +41,13 @@ pub struct Participant {
     pub weights: Vec<f32>,
 }
 
+impl Participant {
+    /// Their id in the study (`p-001`, ...), as the server names them.
+    pub fn id(&self) -> String {
+        crate::serve::participant_id(self.index)
+    }
+}
+
 /// The simulated participants of a rehearsal: participant i is person
 /// `people[i % people.len()]`, their weights drawn per type among the
 /// scale's points (their own stream), drawn again until they like
@@ -109,7 +116,7 @@ pub async fn client(
     worlds: Vec<WorldConfig>,
     seed: u64,
 ) -> Result<ClientReport> {
-    let id = format!("p-{:03}", who.index + 1);
+    let id = who.id();
     let (mut socket, _) = tokio_tungstenite::connect_async(format!("ws://{address}/ws/{token}"))
         .await
         .with_context(|| format!("{id} could not connect to {address}"))?;
@@ -122,9 +129,10 @@ pub async fn client(
     let step_seconds = who.person.faults().step_seconds;
     let mut answers_rng = Pcg64Mcg::seed_from_u64(stream(3));
     let scale = study.stated.clone().unwrap_or_default();
-    let stated: BTreeMap<String, String> = BTreeMap::new();
-    let mut stated = Some(stated).filter(|_| study.stated.is_some());
-    let mut world: Option<(WorldConfig, FruitWorld)> = None;
+    // What they stated with the instructions (when the form asked), said
+    // again with the questionnaire.
+    let mut stated: Option<BTreeMap<String, String>> = None;
+    let mut world: Option<FruitWorld> = None;
     let mut report = ClientReport::default();
     // Whether the session ended (the server's `finished`).
     let mut over = false;
@@ -155,10 +163,7 @@ pub async fn client(
             "stage" => match m["stage"].as_str().unwrap_or_default() {
                 "consent" => socket.send(text(json!({"type": "consent", "agree": true}))).await?,
                 "instructions" => {
-                    let given = stated_for(&m, &scale, &who.weights, &id)?;
-                    if let Some(s) = &mut stated {
-                        *s = given.clone();
-                    }
+                    stated = stated_for(&m, &scale, &who.weights, &id)?;
                     let start = match &stated {
                         Some(s) => json!({"type": "start", "stated": s}),
                         None => json!({"type": "start"}),
@@ -188,7 +193,7 @@ pub async fn client(
                     .with_context(|| format!("{id}: no condition's world is the one served"))?;
                 let k = config.fruit_type_count();
                 let task = Task::new("rehearsal", who.weights.clone(), who.weights.clone(), k)?;
-                world = Some((config.clone(), FruitWorld::new(&config, &task)?));
+                world = Some(FruitWorld::new(&config, &task)?);
             }
             "frame" if over => {}
             "frame" => {
@@ -214,7 +219,7 @@ pub async fn client(
                     }
                 }
                 // What they see now is the world before the next step.
-                if let (Some((config, w)), Some(agent)) = (&mut world, robot)
+                if let (Some(w), Some(agent)) = (&mut world, robot)
                     && person.watches_world()
                 {
                     let fruits = m["fruits"]
@@ -232,7 +237,8 @@ pub async fn client(
                         .unwrap_or_default();
                     let mut obs = vec![0.0; w.observation_len()];
                     let layout = Layout { agent, fruits };
-                    if config.walls.contains(&agent) || w.reset_to(&layout, &mut obs).is_err() {
+                    // A layout the world refuses (checked in full) shows nothing.
+                    if w.reset_to(&layout, &mut obs).is_err() {
                         continue;
                     }
                     person.before_step(0, w);
@@ -255,16 +261,16 @@ fn cell(v: &Value) -> Option<Cell> {
     Some(Cell(v.get(0)?.as_u64()? as u32, v.get(1)?.as_u64()? as u32))
 }
 
-/// What the participant states at a stage that asks (from its form: their
-/// true weights, each as its label).
+/// What the participant states at a stage whose form asks (their true
+/// weights, each as its label); none when it does not ask.
 fn stated_for(
     stage: &Value,
     scale: &StatedPreferences,
     weights: &[f32],
     id: &str,
-) -> Result<BTreeMap<String, String>> {
+) -> Result<Option<BTreeMap<String, String>>> {
     let Some(types) = stage["stated"]["fruit_types"].as_array() else {
-        return Ok(BTreeMap::new());
+        return Ok(None);
     };
     anyhow::ensure!(
         types.len() == weights.len(),
@@ -272,11 +278,13 @@ fn stated_for(
         types.len(),
         weights.len()
     );
-    Ok(types
-        .iter()
-        .zip(weights)
-        .map(|(t, &w)| (t.as_str().unwrap_or_default().to_string(), label_of(scale, w)))
-        .collect())
+    Ok(Some(
+        types
+            .iter()
+            .zip(weights)
+            .map(|(t, &w)| (t.as_str().unwrap_or_default().to_string(), label_of(scale, w)))
+            .collect(),
+    ))
 }
 
 /// A drawn answer to each question: a scale's 1 to 5, a text's few words.
@@ -382,7 +390,7 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
         .iter()
         .map(|p| {
             json!({
-                "id": format!("p-{:03}", p.index + 1),
+                "id": p.id(),
                 "person": p.person,
                 "weights": p.weights,
             })
@@ -439,7 +447,7 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
     for (p, r) in who.iter().zip(&results) {
         match r {
             Ok(r) if r.errors.is_empty() => {}
-            Ok(r) => failed.push(format!("p-{:03}: the server said {:?}", p.index + 1, r.errors)),
+            Ok(r) => failed.push(format!("{}: the server said {:?}", p.id(), r.errors)),
             Err(e) => failed.push(format!("{e:#}")),
         }
     }
@@ -483,7 +491,7 @@ fn twin_errors(who: &[Participant], out: &Path) -> Result<()> {
     );
     let mut errors: [Vec<f64>; 4] = Default::default();
     for (id, fit) in &fits {
-        let Some(p) = who.iter().find(|p| format!("p-{:03}", p.index + 1) == *id) else {
+        let Some(p) = who.iter().find(|p| p.id() == *id) else {
             continue;
         };
         let faults = p.person.faults();
