@@ -238,7 +238,34 @@ def check_seed(seed: Any) -> Optional[int]:
     return seed
 
 
-class FruitPicking(gym.Env):
+class Replayed:
+    """Pickling and copies of an env whose state is in Rust: everything but
+    the Rust state (the attributes named in `_VIEWS`) is kept, and
+    `__setstate__` rebuilds the Rust state (`_connect`) and replays
+    `_history`, the resets and steps since the last seeded reset
+    (`_replay` does one), so a restored env goes on bit for bit. A copy
+    is a deep copy: one that shared the Rust state would move the
+    original's robot when it stepped."""
+
+    _VIEWS: Tuple[str, ...] = ()
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for name in self._VIEWS:
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._connect()
+        for entry in self._history:
+            self._replay(entry)
+
+    def __copy__(self):
+        return copy.deepcopy(self)
+
+
+class FruitPicking(Replayed, gym.Env):
     """The Fruit-Picking world of the MIRL paper (`docs/spec/fruit-picking.md`).
 
     A robot on a grid picks fruit of K types. Actions: `Discrete(5)` (0 up,
@@ -325,28 +352,13 @@ class FruitPicking(gym.Env):
         self._obs = self._core.observations()[0]
         self._picks = self._core.picks()[0]
 
-    def __getstate__(self) -> dict:
-        """Everything but the Rust state, which `__setstate__` rebuilds by
-        replaying the resets and steps since the last seeded reset: a
-        restored env (pickled, deep-copied or copied) goes on bit for bit."""
-        state = self.__dict__.copy()
-        for name in ("_core", "_obs", "_picks"):
-            state.pop(name, None)
-        return state
+    _VIEWS = ("_core", "_obs", "_picks")
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._connect()
-        for entry in self._history:
-            if entry[0] == "reset":
-                self._core.reset([entry[1]], entry[2])
-            else:
-                self._core.step_gym(entry[1])
-
-    def __copy__(self) -> "FruitPicking":
-        """A deep copy: a copy that shared the Rust state would move the
-        original's robot when it stepped."""
-        return copy.deepcopy(self)
+    def _replay(self, entry: tuple) -> None:
+        if entry[0] == "reset":
+            self._core.reset([entry[1]], entry[2])
+        else:
+            self._core.step_gym(entry[1])
 
     @property
     def fruit_types(self) -> list:

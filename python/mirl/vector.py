@@ -18,7 +18,6 @@ do) anyway.
 
 from __future__ import annotations
 
-import copy as copy_module
 import json
 import os
 from typing import Any, Optional, Sequence, Tuple
@@ -32,6 +31,7 @@ from . import _core
 from .env import (
     ACTIONS,
     RENDER_MODES,
+    Replayed,
     check_render_mode,
     check_seed,
     layout_json,
@@ -44,7 +44,7 @@ from .env import (
 )
 
 
-class FruitPickingVector(VectorEnv):
+class FruitPickingVector(Replayed, VectorEnv):
     """`num_envs` copies of `mirl.FruitPicking`, stepped together in Rust.
 
     Takes FruitPicking's keywords (the world's fields, the task, `config`),
@@ -126,27 +126,11 @@ class FruitPickingVector(VectorEnv):
         self._picks = self._core.picks()
         self._final_obs = self._core.final_observations()
 
-    def __getstate__(self) -> dict:
-        """Everything but the Rust state, which `__setstate__` rebuilds by
-        replaying the resets and steps since the last reset that seeded
-        every copy: a restored vector env goes on bit for bit."""
-        state = self.__dict__.copy()
-        for name in self._VIEWS:
-            state.pop(name, None)
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._connect()
-        for entry in self._history:
-            if entry[0] == "reset":
-                self._core.reset(entry[1], entry[2])
-            else:
-                self._core.step(np.asarray(entry[1], dtype=np.int64))
-
-    def __copy__(self) -> "FruitPickingVector":
-        """A deep copy (a shallow one would share the Rust state)."""
-        return copy_module.deepcopy(self)
+    def _replay(self, entry: tuple) -> None:
+        if entry[0] == "reset":
+            self._core.reset(entry[1], entry[2])
+        else:
+            self._core.step(np.asarray(entry[1], dtype=np.int64))
 
     @property
     def fruit_types(self) -> list:
