@@ -105,13 +105,14 @@ impl Browser {
         let (socket, _) = tokio_tungstenite::connect_async(page).await.unwrap();
         let mut browser = Self { _process: Killed(child), socket, next_id: 0 };
         browser.call("Page.enable", json!({})).await;
+        browser.resize(width, height).await;
         browser
-            .call(
-                "Emulation.setDeviceMetricsOverride",
-                json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": width < 600}),
-            )
-            .await;
-        browser
+    }
+
+    /// A screen of `width` x `height` (a phone's below 600 wide).
+    async fn resize(&mut self, width: u32, height: u32) {
+        let metrics = json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": width < 600});
+        self.call("Emulation.setDeviceMetricsOverride", metrics).await;
     }
 
     async fn call(&mut self, method: &str, params: Value) -> Value {
@@ -759,11 +760,10 @@ async fn on_a_phone_the_robot_says_what_it_would_reach_and_ends_when_it_has_lear
             assert!(page.visible("stopEstimate").await && page.visible("board").await);
             page.screenshot(&shots().join("mirl-serve-phone-estimate.png")).await;
             // And on a desktop's screen, beside the board, then back to the phone.
-            let size = |w: u32, h: u32| json!({"width": w, "height": h, "deviceScaleFactor": 1, "mobile": w < 600});
-            page.call("Emulation.setDeviceMetricsOverride", size(1280, 800)).await;
+            page.resize(1280, 800).await;
             assert!(page.visible("stopEstimate").await && page.visible("board").await);
             page.screenshot(&shots().join("mirl-serve-desktop-estimate.png")).await;
-            page.call("Emulation.setDeviceMetricsOverride", size(390, 844)).await;
+            page.resize(390, 844).await;
             shot = true;
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
@@ -845,6 +845,16 @@ async fn on_a_phone_a_participant_says_what_they_like_before_teaching_and_at_the
         "no sideways scrolling"
     );
     page.screenshot(&shots().join("mirl-serve-phone-stated.png")).await;
+    // On a desktop's screen too: every choice seen, as chosen.
+    page.resize(1280, 800).await;
+    let seen = page.seen(&fruit).await;
+    assert!(page.visible("stated").await && seen.iter().all(|(_, v)| *v), "{seen:?}");
+    assert_eq!(
+        page.eval("[0, 1, 2].map(i => document.getElementById(`stated-${i}`).value)").await,
+        chosen
+    );
+    page.screenshot(&shots().join("mirl-serve-desktop-stated.png")).await;
+    page.resize(390, 844).await;
     page.click("stage-start").await;
     page.until("stage === 'session' && frame !== null && lastShown > 0").await;
     only_teaching_is_seen(&mut page).await;
