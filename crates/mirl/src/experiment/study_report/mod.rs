@@ -439,22 +439,23 @@ fn score(
     // (signals, robot, told) at each point reached, then the end.
     let mut snapshots: Vec<(Option<u64>, Robot, Vec<f32>)> = Vec::new();
     let mut next = 0;
+    // The robot at each point due now: `at[next..]` that equal the signals so far.
+    let mut due = |session: &SessionLearner, next: &mut usize| -> Result<(), ExperimentError> {
+        while *next < at.len() && at[*next] == session.stats().signals() {
+            let (robot, told) = snapshot(session)?;
+            snapshots.push((Some(at[*next]), robot, told));
+            *next += 1;
+        }
+        Ok(())
+    };
     for record in &log.records {
         if matches!(record, Record::Signal { .. }) {
-            while next < at.len() && at[next] == session.stats().signals() {
-                let (robot, told) = snapshot(&session)?;
-                snapshots.push((Some(at[next]), robot, told));
-                next += 1;
-            }
+            due(&session, &mut next)?;
         }
         session.feed(record)?;
     }
+    due(&session, &mut next)?;
     let total = session.stats().signals();
-    while next < at.len() && at[next] == total {
-        let (robot, told) = snapshot(&session)?;
-        snapshots.push((Some(at[next]), robot, told));
-        next += 1;
-    }
     let (robot, told) = snapshot(&session)?;
     snapshots.push((None, robot, told));
     result.signals = total;
