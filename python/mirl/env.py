@@ -9,6 +9,7 @@ pick rewards `weights` and the `descriptor` the robot sees.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import operator
 import os
@@ -265,7 +266,27 @@ class Replayed:
         return copy.deepcopy(self)
 
 
-class FruitPicking(Replayed, gym.Env):
+class SpecFromWorld:
+    """`spec.max_episode_steps` as the world's `max_steps`, where the env
+    truncates by itself. It is not registered (a registered limit would
+    make `gym.make` wrap the env in a `TimeLimit` of that many steps, and
+    cut short an env made with `max_steps=100`); `gym.make` hands the env
+    its spec, and the env fills the limit in from its own world."""
+
+    _spec = None
+
+    @property
+    def spec(self):
+        return self._spec
+
+    @spec.setter
+    def spec(self, spec) -> None:
+        if spec is not None and spec.max_episode_steps is None:
+            spec = dataclasses.replace(spec, max_episode_steps=self.world["max_steps"])
+        self._spec = spec
+
+
+class FruitPicking(SpecFromWorld, Replayed, gym.Env):
     """The Fruit-Picking world of the MIRL paper (`docs/spec/fruit-picking.md`).
 
     A robot on a grid picks fruit of K types. Actions: `Discrete(5)` (0 up,
@@ -289,6 +310,10 @@ class FruitPicking(Replayed, gym.Env):
 
     `render_mode`: `ansi` (the terminal's text) or `rgb_array` (an image,
     16 pixels a cell).
+
+    Rewards are the world's float32 values as their shortest decimal (a
+    pick worth 0.6 gives 0.6, not 0.6000000238418579); `oracle()`'s value
+    is the sum of its episode's rewards read so.
 
     `info` has `pick` (the type picked in this step, -1 for none) and
     `picks` (fruits picked per type so far in the episode, int64 (K,)):

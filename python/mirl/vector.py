@@ -32,6 +32,7 @@ from .env import (
     ACTIONS,
     RENDER_MODES,
     Replayed,
+    SpecFromWorld,
     check_render_mode,
     check_seed,
     layout_json,
@@ -44,7 +45,7 @@ from .env import (
 )
 
 
-class FruitPickingVector(Replayed, VectorEnv):
+class FruitPickingVector(SpecFromWorld, Replayed, VectorEnv):
     """`num_envs` copies of `mirl.FruitPicking`, stepped together in Rust.
 
     Takes FruitPicking's keywords (the world's fields, the task, `config`),

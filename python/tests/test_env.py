@@ -167,3 +167,48 @@ def test_the_oracle_plans_the_episode_from_its_start():
     env.step(3)
     with pytest.raises(ValueError, match="right after reset"):
         env.oracle()
+
+
+def test_rewards_and_the_oracle_read_as_written_not_as_float32_widened():
+    layout = {"agent": [0, 0], "fruits": [[[1, 0], 0], [[2, 0], 0], [[3, 0], 1]]}
+    env = mirl.FruitPicking(weights=[0.6, 0.3, 0.1])
+    env.reset(options={"layout": layout})
+    plan = env.oracle()
+    rewards = [env.step(a)[1] for a in (3, 4, 3, 4, 3, 4)]
+    # float(np.float32(0.6)) is 0.6000000238418579: the env gives 0.6.
+    assert rewards == [0.0, 0.6, 0.0, 0.6, 0.0, 0.3]
+    assert all(type(r) is float for r in rewards)
+    # All three fruits, then no fruit is left; the value is the sum of
+    # the rewards as Python reads them (not 1.5000000298...).
+    assert sorted(plan["picks"]) == [0, 1, 2] and plan["terminated"]
+    assert plan["value"] == 0.6 + 0.6 + 0.3 == sum(rewards)
+    assert mirl.oracle(layout, [0.6, 0.3, 0.1])["value"] == plan["value"]
+    # A step reward: the world sums a step's reward in float32, and the
+    # env gives that sum's shortest decimal (0.6 - 0.01 is 0.59000003 there).
+    env = mirl.FruitPicking(weights=[0.6, 0.3, 0.1], step_reward=-0.01)
+    env.reset(options={"layout": layout})
+    plan = env.oracle()
+    rewards = [env.step(a)[1] for a in (3, 4, 3, 4, 3, 4)]
+    assert rewards[0] == -0.01 and rewards[5] == float(str(np.float32(0.3) + np.float32(-0.01)))
+    assert rewards[1] == float(str(np.float32(0.6) + np.float32(-0.01))) == 0.59000003
+    assert plan["value"] == pytest.approx(sum(rewards), abs=1e-12)
+
+
+@pytest.mark.parametrize("max_steps", [None, 100])
+def test_the_spec_names_the_episode_limit_and_no_time_limit_cuts_it(max_steps):
+    kwargs = {} if max_steps is None else {"max_steps": max_steps}
+    limit = max_steps or 50
+    env = gym.make("mirl/FruitPicking-v0", **kwargs)
+    assert env.spec.max_episode_steps == limit
+    # The env truncates by itself: nothing wraps it at a registered 50.
+    for remade in (env, gym.make(env.spec)):
+        remade.reset(seed=0)
+        steps, truncated = 0, False
+        while not truncated:
+            _, _, terminated, truncated, _ = remade.step(0)  # up: never ends it early
+            assert not terminated
+            steps += 1
+        assert steps == limit, f"truncated after {steps} steps, not {limit}"
+    vec = gym.make_vec("mirl/FruitPicking-v0", num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+    assert vec.spec.max_episode_steps == limit
+    assert mirl.FruitPicking(**kwargs).spec is None, "made directly, there is no spec (as in Gymnasium)"

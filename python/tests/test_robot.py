@@ -54,7 +54,8 @@ def test_a_robot_loads_with_its_world_and_acts_on_one_or_many_observations(smoke
     robot = mirl.Robot.load(smoke_robot, seed=1)
     assert robot.phase == "pretrain" and robot.env_steps >= 40_000
     assert robot.observation_len == 259 and robot.preference is None
-    assert robot.preferences == pytest.approx([0.6, 0.3, 0.1])
+    # Exactly as written in its config, not float32 widened (0.6000000238...).
+    assert robot.preferences == [0.6, 0.3, 0.1]
     env = mirl.FruitPicking(**robot.world)
     obs, _ = env.reset(seed=0)
     action = robot.act(obs, greedy=True)

@@ -95,6 +95,18 @@ impl Default for WorldConfig {
 }
 
 impl WorldConfig {
+    /// The reward of one step: the step reward, plus the picked fruit's
+    /// weight `picked` if the step picked one (summed in f32, as the
+    /// world's step sums it).
+    #[inline]
+    pub fn step_reward_with(&self, picked: Option<f32>) -> f32 {
+        let mut reward = self.step_reward;
+        if let Some(weight) = picked {
+            reward += weight;
+        }
+        reward
+    }
+
     /// The number K of fruit types.
     pub fn fruit_type_count(&self) -> usize {
         self.fruit_types.len()

@@ -349,7 +349,6 @@ impl Env for FruitWorld {
         }
         let (x, y) = self.agent;
         let (w, h) = (self.width as u32, self.config.height as u32);
-        let mut reward = self.config.step_reward;
         let mut picked = None;
         let to = match action {
             0 if y > 0 => Some((x, y - 1)),
@@ -374,11 +373,11 @@ impl Env for FruitWorld {
                 self.remaining -= 1;
                 self.picked_total += 1;
                 self.picks[kind as usize] += 1;
-                reward += self.task.weights[kind as usize];
                 picked = Some(kind as usize);
                 self.encoder.picked(obs, kind, x, y);
             }
         }
+        let reward = self.config.step_reward_with(picked.map(|kind| self.task.weights[kind]));
         self.steps += 1;
         self.episode_return += f64::from(reward);
         let terminated =

@@ -57,6 +57,41 @@ fn json_error(what: &str, e: serde_json::Error) -> PyErr {
     }
 }
 
+/// An f32 as the float64 a Python user reads: the nearest float64 to the
+/// f32's shortest decimal, so a reward of 0.6 reads 0.6 and not
+/// 0.6000000238418579 (what widening its bits gives).
+fn decimal(x: f32) -> f64 {
+    // Display writes the shortest decimal that reads back as `x`.
+    x.to_string().parse().unwrap_or_else(|_| f64::from(x))
+}
+
+/// Each of `xs` by [`decimal`].
+fn decimals(xs: &[f32]) -> Vec<f64> {
+    xs.iter().copied().map(decimal).collect()
+}
+
+/// [`decimal`] for the few values a world's rewards take (the step reward,
+/// it plus each type's weight), kept so a step of many copies formats
+/// none of them again.
+#[derive(Default)]
+struct Decimals {
+    recent: [Option<(u32, f64)>; 16],
+    next: usize,
+}
+
+impl Decimals {
+    fn of(&mut self, x: f32) -> f64 {
+        let bits = x.to_bits();
+        if let Some((_, d)) = self.recent.iter().flatten().find(|(b, _)| *b == bits) {
+            return *d;
+        }
+        let d = decimal(x);
+        self.recent[self.next] = Some((bits, d));
+        self.next = (self.next + 1) % self.recent.len();
+        d
+    }
+}
+
 fn checkpoint_error(e: CheckpointError) -> PyErr {
     match &e {
         CheckpointError::Io { reason, .. } if reason.kind() == std::io::ErrorKind::NotFound => {
@@ -136,8 +171,11 @@ fn check_seed(seed: Option<i128>) -> PyResult<Option<u64>> {
 struct Worlds {
     env: VecEnv,
     config: WorldConfig,
-    /// Per copy: the last step's reward, as Gymnasium's float64.
+    /// Per copy: the last step's reward, as Gymnasium's float64 (the
+    /// f32's decimal, [`decimal`]).
     rewards: Vec<f64>,
+    /// The rewards' decimals seen lately.
+    decimals: Decimals,
     /// Per copy: the type picked in the last step, -1 for none.
     pick: Vec<i64>,
     /// Per copy and type: fruits picked so far in the copy's episode.
@@ -158,7 +196,7 @@ impl Worlds {
     fn refresh_copy(&mut self, i: usize) {
         let k = self.config.fruit_type_count();
         let env = &self.env;
-        self.rewards[i] = f64::from(env.rewards()[i]);
+        self.rewards[i] = self.decimals.of(env.rewards()[i]);
         self.pick[i] = env.picked()[i].map_or(-1, |kind| kind as i64);
         if let Some(world) = env.world(i) {
             for (out, &n) in self.picks[i * k..(i + 1) * k].iter_mut().zip(world.episode().picks) {
@@ -228,6 +266,7 @@ impl Worlds {
             env,
             config,
             rewards: vec![0.0; copies],
+            decimals: Decimals::default(),
             pick: vec![-1; copies],
             picks: vec![0; copies * k],
             actions: vec![0; copies],
@@ -430,12 +469,6 @@ impl Worlds {
         Ok((task.weights.clone(), task.descriptor.clone()))
     }
 
-    /// Copy i's episode so far: (return, length).
-    fn episode(&self, i: usize) -> PyResult<(f64, u32)> {
-        let episode = self.copy(i)?.episode();
-        Ok((episode.episode_return, episode.length))
-    }
-
     /// Copy i as text (`ansi`: with colours).
     #[pyo3(signature = (i, ansi=false))]
     fn render(&self, i: usize, ansi: bool) -> PyResult<String> {
@@ -496,7 +529,19 @@ fn plan_tuple(
         Some(width) => Planner::OracleElseBeam(width).plan(config, weights, layout),
     }
     .map_err(env_error)?;
-    Ok((plan.value, plan.picks, plan.steps, plan.terminated))
+    // The value as the sum of the rewards Python reads ([`decimal`]), so
+    // that it is the return of the plan's episode summed in Python.
+    let picking: f64 = plan
+        .picks
+        .iter()
+        .filter_map(|&i| layout.fruits.get(i))
+        .map(|&(_, k)| {
+            decimal(config.step_reward_with(Some(weights.get(k).copied().unwrap_or(0.0))))
+        })
+        .sum();
+    let other_steps = plan.steps.saturating_sub(plan.picks.len() as u32);
+    let value = picking + decimal(config.step_reward_with(None)) * f64::from(other_steps);
+    Ok((value, plan.picks, plan.steps, plan.terminated))
 }
 
 /// Checks a world config (JSON): the error names the field at fault.
@@ -607,8 +652,8 @@ impl Robot {
 
     /// The preference an `infer` session saved with it (told by default).
     #[getter]
-    fn preference(&self) -> Option<Vec<f32>> {
-        self.preference.clone()
+    fn preference(&self) -> Option<Vec<f64>> {
+        self.preference.as_deref().map(decimals)
     }
 
     /// The length of the observations it takes.
@@ -625,8 +670,8 @@ impl Robot {
 
     /// The user's preferences of its config (`tasks.preferences`).
     #[getter]
-    fn preferences(&self) -> Vec<f32> {
-        self.config.tasks.preferences.clone()
+    fn preferences(&self) -> Vec<f64> {
+        decimals(&self.config.tasks.preferences)
     }
 
     /// The run's whole config, as TOML.
@@ -764,8 +809,8 @@ impl SetRobot {
 
     /// The preference a `teach` session saved with it, or None.
     #[getter]
-    fn preference(&self) -> Option<Vec<f32>> {
-        self.robot.preference.clone()
+    fn preference(&self) -> Option<Vec<f64>> {
+        self.robot.preference.as_deref().map(decimals)
     }
 
     /// The world of the config it was made from, as JSON.
