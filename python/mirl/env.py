@@ -316,8 +316,8 @@ class FruitPicking(SpecFromWorld, Replayed, gym.Env):
     is the sum of its episode's rewards read so.
 
     `info` has `pick` (the type picked in this step, -1 for none) and
-    `picks` (fruits picked per type so far in the episode, int64 (K,)):
-    `np.eye(K)[pick]` is MO-Gymnasium's vector reward of a step.
+    `picks` (fruits picked per type so far in the episode, int64 (K,));
+    `mirl.FruitPickingMO` gives the vector reward of MO-Gymnasium.
 
     `reset(seed=s)` seeds the episodes (and the tasks they draw) exactly as
     copy 0 of mirl's VecEnv seeded s; `reset(options={"layout": {"agent":
