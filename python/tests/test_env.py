@@ -14,7 +14,14 @@ import mirl
 
 from conftest import REPO
 
-GOLDEN = REPO / "crates" / "mirl-env" / "tests" / "golden"
+
+def golden_files():
+    """The golden trajectories of the checkout (none without one: the test
+    that replays them is then deselected)."""
+    if REPO is None:
+        return []
+    golden = REPO / "crates" / "mirl-env" / "tests" / "golden"
+    return [golden / name for name in ("trajectories.jsonl", "trajectories-egocentric.jsonl")]
 
 
 @pytest.mark.parametrize("env_id", ["mirl/FruitPicking-v0", "mirl/FruitPickingEgocentric-v0"])
@@ -38,16 +45,17 @@ def test_the_registered_variants_differ_in_their_view():
 
 
 def golden_cases():
-    for name in ("trajectories.jsonl", "trajectories-egocentric.jsonl"):
-        for line in (GOLDEN / name).read_text().splitlines():
+    for path in golden_files():
+        for line in path.read_text().splitlines():
             case = json.loads(line)
-            yield pytest.param(case, id=f"{name.split('.')[0]}-{case['name']}")
+            yield pytest.param(case, id=f"{path.name.split('.')[0]}-{case['name']}")
 
 
 def nonzero(obs):
     return np.flatnonzero(obs).tolist()
 
 
+@pytest.mark.checkout
 @pytest.mark.parametrize("case", list(golden_cases()))
 def test_every_golden_trajectory_replays_step_for_step(case):
     env = mirl.FruitPicking(**case["config"], weights=case["task"]["w"], descriptor=case["task"]["d"])
