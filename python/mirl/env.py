@@ -239,28 +239,38 @@ def check_seed(seed: Any) -> Optional[int]:
     return seed
 
 
-class Replayed:
-    """Pickling and copies of an env whose state is in Rust: everything but
-    the Rust state (the attributes named in `_VIEWS`) is kept, and
-    `__setstate__` rebuilds the Rust state (`_connect`) and replays
-    `_history`, the resets and steps since the last seeded reset
-    (`_replay` does one), so a restored env goes on bit for bit. A copy
-    is a deep copy: one that shared the Rust state would move the
-    original's robot when it stepped."""
+class Saved:
+    """Pickling and copies of an env whose state is in Rust (`_core`): the
+    Rust state travels whole, as its bytes (every copy's world, RNG and
+    episode; `_core.Worlds.state`), the Python attributes beside it, and
+    the numpy views of its buffers (`_VIEWS`) are made again (`_views`);
+    a restored env goes on bit for bit, and a pickle's size does not grow
+    with the steps taken. A copy is a deep copy: one that shared the Rust
+    state would move the original's robot when it stepped."""
 
     _VIEWS: Tuple[str, ...] = ()
 
     def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        for name in self._VIEWS:
-            state.pop(name, None)
+        state = {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        state["_core"] = self._core.state()
         return state
 
     def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        core = _core.Worlds.from_state(state.pop("_core"))
         self.__dict__.update(state)
-        self._connect()
-        for entry in self._history:
-            self._replay(entry)
+        self._core = core
+        self._views()
+
+    def __deepcopy__(self, memo: dict):
+        twin = type(self).__new__(type(self))
+        memo[id(self)] = twin
+        for name, value in self.__dict__.items():
+            if name != "_core" and name not in self._VIEWS:
+                twin.__dict__[name] = copy.deepcopy(value, memo)
+        twin._core = self._core.duplicate()
+        twin._views()
+        return twin
 
     def __copy__(self):
         return copy.deepcopy(self)
@@ -286,7 +296,7 @@ class SpecFromWorld:
         self._spec = spec
 
 
-class FruitPicking(SpecFromWorld, Replayed, gym.Env):
+class FruitPicking(SpecFromWorld, Saved, gym.Env):
     """The Fruit-Picking world of the MIRL paper (`docs/spec/fruit-picking.md`).
 
     A robot on a grid picks fruit of K types. Actions: `Discrete(5)` (0 up,
@@ -362,28 +372,19 @@ class FruitPicking(SpecFromWorld, Replayed, gym.Env):
             observation=observation,
         )
         self._task = task_arguments(weights, descriptor, weight_range)
-        self._connect()
+        self._core = _core.Worlds(json.dumps(self.world), 1, "never", **self._task)
+        self._views()
         self.render_mode = render_mode
         self.observation_space = observation_space(self._core)
         self.action_space = spaces.Discrete(len(ACTIONS))
         self._seeded = False
-        # What happened since the last seeded reset: enough to rebuild the
-        # Rust state bit for bit (pickling, deep copies).
-        self._history: list = []
 
-    def _connect(self) -> None:
-        """A fresh Rust world for `self.world` and the task, and views of its buffers."""
-        self._core = _core.Worlds(json.dumps(self.world), 1, "never", **self._task)
+    _VIEWS = ("_obs", "_picks")
+
+    def _views(self) -> None:
+        """Views of the Rust world's buffers (made once, updated in place)."""
         self._obs = self._core.observations()[0]
         self._picks = self._core.picks()[0]
-
-    _VIEWS = ("_core", "_obs", "_picks")
-
-    def _replay(self, entry: tuple) -> None:
-        if entry[0] == "reset":
-            self._core.reset([entry[1]], entry[2])
-        else:
-            self._core.step_gym(entry[1])
 
     @property
     def fruit_types(self) -> list:
@@ -409,9 +410,6 @@ class FruitPicking(SpecFromWorld, Replayed, gym.Env):
             # Never seeded: a seed from Gymnasium's generator (from the OS).
             seed = int(self.np_random.integers(2**63))
         self._core.reset([seed], layout)
-        if seed is not None:
-            self._history = []
-        self._history.append(("reset", seed, layout))
         self._seeded = True
         return self._obs.copy(), {"pick": -1, "picks": self._picks.copy()}
 
@@ -425,9 +423,7 @@ class FruitPicking(SpecFromWorld, Replayed, gym.Env):
             raise RuntimeError("this env is closed; make a new one (or do not close it) to step again")
         if isinstance(action, (bool, np.bool_)):
             raise TypeError(f"action={action!r}: an action is an integer 0-4 ({', '.join(ACTIONS)}), not a bool")
-        result = self._core.step_gym(action)
-        self._history.append(("step", int(action)))
-        return result
+        return self._core.step_gym(action)
 
     def close(self):
         """Closes the env: stepping it again raises RuntimeError."""

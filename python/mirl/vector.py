@@ -31,7 +31,7 @@ from . import _core
 from .env import (
     ACTIONS,
     RENDER_MODES,
-    Replayed,
+    Saved,
     SpecFromWorld,
     check_render_mode,
     check_seed,
@@ -45,7 +45,7 @@ from .env import (
 )
 
 
-class FruitPickingVector(SpecFromWorld, Replayed, VectorEnv):
+class FruitPickingVector(SpecFromWorld, Saved, VectorEnv):
     """`num_envs` copies of `mirl.FruitPicking`, stepped together in Rust.
 
     Takes FruitPicking's keywords (the world's fields, the task, `config`),
@@ -98,10 +98,9 @@ class FruitPickingVector(SpecFromWorld, Replayed, VectorEnv):
         self.world = world_config(config, **world)
         self._task = task_arguments(weights, descriptor, weight_range)
         self.num_envs = int(num_envs)
-        self._connect()
-        # What happened since the last reset that seeded every copy: enough
-        # to rebuild the Rust state bit for bit (pickling, deep copies).
-        self._history: list = []
+        mode = "same-step" if self.autoreset_mode == AutoresetMode.SAME_STEP else "next-step"
+        self._core = _core.Worlds(json.dumps(self.world), self.num_envs, mode, **self._task)
+        self._views()
         self.copy = bool(copy)
         self.render_mode = render_mode
         self.single_observation_space = observation_space(self._core)
@@ -112,13 +111,11 @@ class FruitPickingVector(SpecFromWorld, Replayed, VectorEnv):
         self._mask.setflags(write=False)
         self._seeded = False
 
-    _VIEWS = ("_core", "_obs", "_rewards", "_terminated", "_truncated", "_pick", "_picks", "_final_obs")
+    _VIEWS = ("_obs", "_rewards", "_terminated", "_truncated", "_pick", "_picks", "_final_obs")
 
-    def _connect(self) -> None:
-        """A fresh Rust `VecEnv` for `self.world` and the task, and views of
-        its buffers (made once, read-only, updated in place)."""
-        mode = "same-step" if self.autoreset_mode == AutoresetMode.SAME_STEP else "next-step"
-        self._core = _core.Worlds(json.dumps(self.world), self.num_envs, mode, **self._task)
+    def _views(self) -> None:
+        """Views of the Rust `VecEnv`'s buffers (made once, read-only,
+        updated in place)."""
         self._obs = self._core.observations()
         self._rewards = self._core.rewards()
         self._terminated = self._core.terminated()
@@ -126,12 +123,6 @@ class FruitPickingVector(SpecFromWorld, Replayed, VectorEnv):
         self._pick = self._core.pick()
         self._picks = self._core.picks()
         self._final_obs = self._core.final_observations()
-
-    def _replay(self, entry: tuple) -> None:
-        if entry[0] == "reset":
-            self._core.reset(entry[1], entry[2])
-        else:
-            self._core.step(np.asarray(entry[1], dtype=np.int64))
 
     @property
     def fruit_types(self) -> list:
@@ -165,9 +156,6 @@ class FruitPickingVector(SpecFromWorld, Replayed, VectorEnv):
             seeds = [int(draws[i]) if s is None else s for i, s in enumerate(seeds)]
         layout = layout_json(options)
         self._core.reset(seeds, layout)
-        if all(s is not None for s in seeds):
-            self._history = []
-        self._history.append(("reset", list(seeds), layout))
         self._seeded = True
         obs = self._obs.copy() if self.copy else self._obs
         return obs, self._infos()
@@ -192,7 +180,6 @@ class FruitPickingVector(SpecFromWorld, Replayed, VectorEnv):
         before = self._picks.copy() if same_step else None
         actions = np.ascontiguousarray(actions, dtype=np.int64)
         self._core.step(actions)
-        self._history.append(("step", actions.tolist()))
         obs = self._obs.copy() if self.copy else self._obs
         infos = self._infos()
         if same_step:

@@ -7,6 +7,7 @@ import copy
 import pickle
 
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import data_equivalence
 
 import mirl
@@ -55,6 +56,28 @@ def test_a_vector_env_restored_from_a_pickle_goes_on_bit_for_bit():
             mine = envs.step(actions)
             assert data_equivalence(clone.step(actions), mine)
             assert data_equivalence(deep.step(actions), mine)
+
+
+def test_a_pickle_does_not_grow_with_the_steps_taken_and_a_damaged_one_is_refused():
+    env = mirl.FruitPicking()
+    env.reset(seed=0)
+    first = len(pickle.dumps(env))
+    walk(env, np.random.default_rng(2).integers(0, 5, 5000))  # ~100 unseeded resets
+    # The state is the world now, not the history (before: 5000 steps kept).
+    assert len(pickle.dumps(env)) < first * 1.1, (first, len(pickle.dumps(env)))
+    vec = mirl.FruitPickingVector(64)
+    vec.reset(seed=0)
+    small = len(pickle.dumps(vec))
+    for _ in range(200):
+        vec.step(np.zeros(64, dtype=np.int64))
+    assert len(pickle.dumps(vec)) < small * 1.1
+    state = env.__getstate__()
+    damaged = dict(state, _core=state["_core"].replace(b'"steps":', b'"steps":1', 1))
+    restored = mirl.FruitPicking.__new__(mirl.FruitPicking)
+    with pytest.raises(ValueError, match="checksum does not match.*make the env afresh"):
+        restored.__setstate__(damaged)
+    with pytest.raises(ValueError, match="not a saved mirl env state"):
+        restored.__setstate__(dict(state, _core=b"nonsense"))
 
 
 def test_robots_pickle_as_their_checkpoints(smoke_robot, set_robot):

@@ -133,6 +133,12 @@ pub enum EnvError {
     NoSuchCopy { copy: usize, copies: usize },
 
     #[error(
+        "a saved env state does not fit together ({reason}); it was damaged or made by \
+         another version of mirl: make the env afresh"
+    )]
+    DamagedState { reason: String },
+
+    #[error(
         "the oracle plans exactly over at most {limit} fruits worth picking, and this episode \
          has {fruits}: use fewer fruits (world.fruits_per_type) for studies that report % of \
          oracle"

@@ -7,10 +7,12 @@
 //! "outside or wall" plane is a fixed map shifted with the robot, so it is
 //! cut from a padded copy of the grid, one row at a time.
 
+use serde::{Deserialize, Serialize};
+
 use crate::config::{ObservationKind, WorldConfig};
 
 /// The fruits of an episode, one slot each, kept as parallel arrays.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub(crate) struct FruitSlots {
     pub x: Vec<u32>,
     pub y: Vec<u32>,
@@ -39,7 +41,7 @@ impl FruitSlots {
 }
 
 /// Where everything goes in the observation vector.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(crate) struct Encoder {
     kind: ObservationKind,
     width: usize,

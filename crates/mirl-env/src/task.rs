@@ -155,7 +155,7 @@ impl WeightRange {
 
 /// The tasks of a vectorised env's episodes: each episode draws one of a
 /// list uniformly at random, or (see [`WeightRange`]) draws its weights.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TaskSet {
     tasks: Vec<Task>,
     drawn: Option<WeightRange>,

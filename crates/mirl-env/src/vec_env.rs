@@ -17,12 +17,13 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
 
 use crate::config::WorldConfig;
 use crate::env::{Action, Env, Layout};
 use crate::error::EnvError;
 use crate::task::{Task, TaskSet};
-use crate::world::FruitWorld;
+use crate::world::{FruitWorld, state_holds};
 
 /// Derives an independent seed for stream `stream` of a run seeded `base`
 /// (SplitMix64's finaliser: nearby inputs give unrelated outputs).
@@ -42,7 +43,7 @@ fn copy_seeds(seed: u64, copy: usize) -> (u64, u64) {
 }
 
 /// When a copy whose episode ended starts its next one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum Autoreset {
     /// In the step that ended it: the copy's observation is already the new
     /// episode's, the ended one's last is in `final_observations`.
@@ -75,7 +76,7 @@ pub struct EpisodeSummary<'a> {
 }
 
 /// Finished episodes, kept as flat columns until drained.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct FinishedEpisodes {
     copy: Vec<u32>,
     task: Vec<u32>,
@@ -85,8 +86,10 @@ struct FinishedEpisodes {
     picks: Vec<u32>,
 }
 
-/// N copies of [`FruitWorld`] with a shared observation buffer.
-#[derive(Debug, Clone)]
+/// N copies of [`FruitWorld`] with a shared observation buffer. It
+/// serialises whole (every RNG's state included), so a saved env goes on
+/// bit for bit; [`VecEnv::check_state`] checks one read back.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct VecEnv {
     worlds: Vec<FruitWorld>,
     task_rngs: Vec<Pcg64Mcg>,
@@ -385,6 +388,50 @@ impl VecEnv {
     /// The task set.
     pub fn tasks(&self) -> &TaskSet {
         &self.tasks
+    }
+
+    /// Checks an env read back from a saved state (see
+    /// [`FruitWorld::check_state`]): every copy's world, one world config
+    /// for all, and every buffer one entry (or one observation) a copy, so
+    /// that stepping it cannot index out of bounds. A state saved by this
+    /// build always passes.
+    pub fn check_state(&self) -> Result<(), EnvError> {
+        let copies = self.worlds.len();
+        let first = self.worlds.first().ok_or(EnvError::NoCopies)?;
+        let config = first.config();
+        for (i, world) in self.worlds.iter().enumerate() {
+            world.check_state()?;
+            state_holds(world.config() == config, || format!("copy {i} has another world"))?;
+        }
+        self.tasks.check(self.types)?;
+        self.drawn.check(self.types)?;
+        let n = self.tasks.tasks().len();
+        let (k, d) = (config.fruit_type_count(), first.observation_len());
+        state_holds(self.types == k && self.obs_len == d, || {
+            "the observation is not the world's".into()
+        })?;
+        state_holds(
+            self.task_rngs.len() == copies
+                && self.task_of.len() == copies
+                && self.task_of.iter().all(|&t| t < n)
+                && [self.rewards.len(), self.terminated.len(), self.truncated.len()]
+                    .iter()
+                    .chain([self.picked.len(), self.pending.len()].iter())
+                    .all(|&len| len == copies)
+                && self.picked.iter().flatten().all(|&kind| kind < k)
+                && self.obs.len() == copies * d
+                && self.final_obs.len() == copies * d,
+            || format!("the buffers are not one a copy of {copies}"),
+        )?;
+        let f = &self.finished;
+        let e = f.copy.len();
+        state_holds(
+            [f.task.len(), f.episode_return.len(), f.length.len(), f.truncated.len()]
+                .iter()
+                .all(|&len| len == e)
+                && f.picks.len() == e * k,
+            || "the finished episodes' columns differ in length".into(),
+        )
     }
 
     /// Copy `i`'s world, to look at.

@@ -25,6 +25,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Cell, WorldConfig};
 use crate::env::{Action, Env, Layout, Step};
@@ -46,7 +47,9 @@ pub struct EpisodeView<'a> {
 }
 
 /// One Fruit-Picking world. See the module documentation for the dynamics.
-#[derive(Debug, Clone)]
+/// It serialises whole (its RNG's state included), so a saved world goes
+/// on bit for bit; [`FruitWorld::check_state`] checks one read back.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FruitWorld {
     config: WorldConfig,
     width: usize,
@@ -68,7 +71,76 @@ pub struct FruitWorld {
     encoder: Encoder,
 }
 
+/// A [`EnvError::DamagedState`] unless `holds`.
+pub(crate) fn state_holds(holds: bool, reason: impl FnOnce() -> String) -> Result<(), EnvError> {
+    if holds { Ok(()) } else { Err(EnvError::DamagedState { reason: reason() }) }
+}
+
 impl FruitWorld {
+    /// Checks a world read back from a saved state: everything it derives
+    /// from its config is what the config gives, and its episode (fruits,
+    /// cells, robot, counts) fits together, so that stepping it cannot
+    /// index out of bounds. A state saved by this build always passes.
+    pub fn check_state(&self) -> Result<(), EnvError> {
+        let fresh = FruitWorld::new(&self.config, &self.task)?;
+        let (w, h, k) = (self.config.width, self.config.height, self.config.fruit_type_count());
+        state_holds(
+            self.width == fresh.width
+                && self.wall == fresh.wall
+                && self.free_cells == fresh.free_cells
+                && self.encoder == fresh.encoder,
+            || "the grid is not its config's".into(),
+        )?;
+        let mut shuffled = self.shuffle.clone();
+        shuffled.sort_unstable();
+        state_holds(shuffled == self.free_cells, || {
+            "the cell shuffle is not of the free cells".into()
+        })?;
+        let f = &self.fruits;
+        let n = f.len();
+        state_holds(
+            f.y.len() == n
+                && f.kind.len() == n
+                && f.alive.len() == n
+                && n <= self.config.fruit_total(),
+            || format!("{n} fruit slots do not fit the world"),
+        )?;
+        state_holds(self.occupant.len() == w * h, || {
+            "the cells' occupants are not one a cell".into()
+        })?;
+        let mut alive = 0;
+        for s in 0..n {
+            let (x, y) = (f.x[s] as usize, f.y[s] as usize);
+            state_holds(x < w && y < h && (f.kind[s] as usize) < k, || {
+                format!("fruit {s} is off the grid or of no type")
+            })?;
+            if f.alive[s] {
+                alive += 1;
+                state_holds(self.occupant[y * w + x] == s as u32, || {
+                    format!("fruit {s} is not on its cell")
+                })?;
+            }
+        }
+        let occupied = self.occupant.iter().filter(|&&o| o != NO_FRUIT).count();
+        state_holds(
+            occupied == alive
+                && alive == self.remaining
+                && self.occupant.iter().all(|&o| o == NO_FRUIT || (o as usize) < n),
+            || format!("{occupied} cells hold fruit but {} fruits are left", self.remaining),
+        )?;
+        let (ax, ay) = (self.agent.0 as usize, self.agent.1 as usize);
+        state_holds(ax < w && ay < h && !self.wall[ay * w + ax], || {
+            "the robot is off the grid or in a wall".into()
+        })?;
+        state_holds(
+            self.picks.len() == k && self.picks.iter().sum::<u32>() == self.picked_total,
+            || "the picks per type do not add up".into(),
+        )?;
+        state_holds(self.steps <= self.config.max_steps, || {
+            format!("{} steps is past max_steps", self.steps)
+        })
+    }
+
     /// A world for a validated copy of `config`, with `task`. Call
     /// [`Env::reset`] (or [`FruitWorld::reset_to`]) before the first step.
     pub fn new(config: &WorldConfig, task: &Task) -> Result<Self, EnvError> {

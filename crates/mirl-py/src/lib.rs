@@ -65,6 +65,17 @@ fn decimal(x: f32) -> f64 {
     x.to_string().parse().unwrap_or_else(|_| f64::from(x))
 }
 
+/// What a saved env state starts with (then its checksum, then JSON).
+const STATE_HEADER: &str = "mirl env state v1";
+
+/// FNV-1a, 64 bits: the checksum of a saved env state (against damage,
+/// not against forgery: a pickle runs code anyway).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes
+        .iter()
+        .fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
 /// Each of `xs` by [`decimal`].
 fn decimals(xs: &[f32]) -> Vec<f64> {
     xs.iter().copied().map(decimal).collect()
@@ -73,7 +84,7 @@ fn decimals(xs: &[f32]) -> Vec<f64> {
 /// [`decimal`] for the few values a world's rewards take (the step reward,
 /// it plus each type's weight), kept so a step of many copies formats
 /// none of them again.
-#[derive(Default)]
+#[derive(Default, Clone)]
 struct Decimals {
     recent: [Option<(u32, f64)>; 16],
     next: usize,
@@ -168,6 +179,7 @@ fn check_seed(seed: Option<i128>) -> PyResult<Option<u64>> {
 /// N copies of the Fruit-Picking world (a `mirl_env::VecEnv`) and the
 /// buffers Python reads its results from.
 #[pyclass(module = "mirl._core")]
+#[derive(Clone)]
 struct Worlds {
     env: VecEnv,
     config: WorldConfig,
@@ -203,6 +215,23 @@ impl Worlds {
                 *out = i64::from(n);
             }
         }
+    }
+
+    /// Worlds around an env (its buffers filled from it).
+    fn around(env: VecEnv) -> PyResult<Self> {
+        let config = env.world(0).ok_or_else(|| env_error(EnvError::NoCopies))?.config().clone();
+        let (copies, k) = (env.copies(), config.fruit_type_count());
+        let mut worlds = Self {
+            env,
+            config,
+            rewards: vec![0.0; copies],
+            decimals: Decimals::default(),
+            pick: vec![-1; copies],
+            picks: vec![0; copies * k],
+            actions: vec![0; copies],
+        };
+        worlds.refresh();
+        Ok(worlds)
     }
 
     fn copy(&self, i: usize) -> PyResult<&mirl_env::FruitWorld> {
@@ -261,18 +290,47 @@ impl Worlds {
         }
         let tasks = task_set(&config, tasks, weights, descriptor, (low, high))?;
         let env = VecEnv::new(&config, tasks, copies, 0).map_err(env_error)?.with_autoreset(mode);
-        let k = config.fruit_type_count();
-        let mut worlds = Self {
-            env,
-            config,
-            rewards: vec![0.0; copies],
-            decimals: Decimals::default(),
-            pick: vec![-1; copies],
-            picks: vec![0; copies * k],
-            actions: vec![0; copies],
+        Self::around(env)
+    }
+
+    /// The whole state (every copy's world, RNGs and episode, the task
+    /// draws, the buffers) as bytes: a header with a checksum, then JSON.
+    /// `from_state` reads it back; the env then goes on bit for bit.
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyBytes>> {
+        let json = serde_json::to_vec(&self.env).map_err(value_error)?;
+        let mut bytes = format!("{STATE_HEADER} {:016x}\n", fnv1a(&json)).into_bytes();
+        bytes.extend_from_slice(&json);
+        Ok(pyo3::types::PyBytes::new(py, &bytes))
+    }
+
+    /// Worlds from `state`'s bytes: refused with a ValueError if they are
+    /// not a state, were damaged, or do not fit together.
+    #[staticmethod]
+    fn from_state(bytes: &[u8]) -> PyResult<Self> {
+        let damaged = |why: &str| {
+            value_error(format!(
+                "this is not a saved mirl env state ({why}); it was damaged or made by \
+                 another version of mirl: make the env afresh"
+            ))
         };
-        worlds.refresh();
-        Ok(worlds)
+        let split = bytes.iter().position(|&b| b == b'\n').ok_or_else(|| damaged("no header"))?;
+        let (header, json) = (&bytes[..split], &bytes[split + 1..]);
+        let header = std::str::from_utf8(header).map_err(|_| damaged("no header"))?;
+        let sum = header
+            .strip_prefix(STATE_HEADER)
+            .and_then(|rest| u64::from_str_radix(rest.trim(), 16).ok())
+            .ok_or_else(|| damaged("no header"))?;
+        if fnv1a(json) != sum {
+            return Err(damaged("its checksum does not match"));
+        }
+        let env: VecEnv = serde_json::from_slice(json).map_err(|e| damaged(&e.to_string()))?;
+        env.check_state().map_err(env_error)?;
+        Self::around(env)
+    }
+
+    /// A copy with a state of its own (what `copy.deepcopy` makes).
+    fn duplicate(&self) -> Self {
+        self.clone()
     }
 
     /// The number of copies.
@@ -417,6 +475,9 @@ impl Worlds {
             return Err(out_of_range(bad));
         }
         self.env.step(&self.actions).map_err(env_error)?;
+        // Python reads episodes from the steps; the env's own record of
+        // them would only grow (and be pickled).
+        self.env.drain_episodes(|_| ());
         self.refresh();
         Ok(())
     }
@@ -429,6 +490,9 @@ impl Worlds {
         }
         self.actions[0] = usize::try_from(action).map_err(|_| out_of_range(action))?;
         self.env.step(&self.actions).map_err(env_error)?;
+        // Python reads episodes from the steps; the env's own record of
+        // them would only grow (and be pickled).
+        self.env.drain_episodes(|_| ());
         self.refresh_copy(0);
         Ok((self.rewards[0], self.env.terminated()[0], self.env.truncated()[0], self.pick[0]))
     }
