@@ -261,6 +261,8 @@ class Saved:
         self.__dict__.update(state)
         self._core = core
         self._views()
+        if getattr(self, "_closed", False):
+            core.close()
 
     def __deepcopy__(self, memo: dict):
         twin = type(self).__new__(type(self))
@@ -270,6 +272,8 @@ class Saved:
                 twin.__dict__[name] = copy.deepcopy(value, memo)
         twin._core = self._core.duplicate()
         twin._views()
+        if getattr(twin, "_closed", False):
+            twin._core.close()
         return twin
 
     def __copy__(self):
@@ -418,16 +422,13 @@ class FruitPicking(SpecFromWorld, Saved, gym.Env):
         `ACTIONS`). Returns (observation, reward, terminated, truncated,
         info), info's `pick` the type picked (-1 for none) and `picks` the
         fruits picked this episode per type. Refuses a bool (True is not an
-        action) and a step after `close()`."""
-        if getattr(self, "_closed", False):
-            raise RuntimeError("this env is closed; make a new one (or do not close it) to step again")
-        if isinstance(action, (bool, np.bool_)):
-            raise TypeError(f"action={action!r}: an action is an integer 0-4 ({', '.join(ACTIONS)}), not a bool")
+        action) and a step after `close()` (both checked in Rust)."""
         return self._core.step_gym(action)
 
     def close(self):
         """Closes the env: stepping it again raises RuntimeError."""
         self._closed = True
+        self._core.close()
         super().close()
 
     def render(self):

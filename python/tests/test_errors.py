@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import copy
+import pickle
+
 import numpy as np
 import pytest
 
@@ -115,6 +118,8 @@ def test_a_bool_is_no_action_and_a_closed_env_refuses_to_step():
     env.close()
     raises(RuntimeError, r"this env is closed", env.step, 0)
     raises(RuntimeError, r"this env is closed", env.reset, seed=0)
+    for copied in (copy.deepcopy(env), pickle.loads(pickle.dumps(env))):
+        raises(RuntimeError, r"this env is closed", copied.step, 0)
     envs = mirl.FruitPickingVector(2)
     envs.reset(seed=0)
     raises(TypeError, r"actions must be integers", envs.step, np.array([True, False]))

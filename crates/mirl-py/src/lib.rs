@@ -188,6 +188,8 @@ struct Worlds {
     rewards: Vec<f64>,
     /// The rewards' decimals seen lately.
     decimals: Decimals,
+    /// Closed by `close`: `step_gym` refuses to step.
+    closed: bool,
     /// Per copy: the type picked in the last step, -1 for none.
     pick: Vec<i64>,
     /// Per copy and type: fruits picked so far in the copy's episode.
@@ -226,6 +228,7 @@ impl Worlds {
             config,
             rewards: vec![0.0; copies],
             decimals: Decimals::default(),
+            closed: false,
             pick: vec![-1; copies],
             picks: vec![0; copies * k],
             actions: vec![0; copies],
@@ -326,6 +329,11 @@ impl Worlds {
         let env: VecEnv = serde_json::from_slice(json).map_err(|e| damaged(&e.to_string()))?;
         env.check_state().map_err(env_error)?;
         Self::around(env)
+    }
+
+    /// Closes it: `step_gym` refuses to step from now on.
+    fn close(&mut self) {
+        self.closed = true;
     }
 
     /// A copy with a state of its own (what `copy.deepcopy` makes).
@@ -507,6 +515,19 @@ impl Worlds {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        // Checked here, not in Python: the single env's step is the one
+        // call whose overhead a Python frame's checks would double.
+        if self.closed {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err(
+                "this env is closed; make a new one (or do not close it) to step again",
+            ));
+        }
+        if action.is_instance_of::<pyo3::types::PyBool>() {
+            return Err(PyTypeError::new_err(format!(
+                "action={}: an action is an integer 0-4 (up, down, left, right, pick), not a bool",
+                action.repr().map(|r| r.to_string()).unwrap_or_default()
+            )));
+        }
         let action: i64 = action.extract().map_err(|_| {
             PyTypeError::new_err(format!(
                 "an action is an integer 0-4 (up, down, left, right, pick), not {} {}",
