@@ -133,7 +133,9 @@ impl FruitWorld {
             "the robot is off the grid or in a wall".into()
         })?;
         state_holds(
-            self.picks.len() == k && self.picks.iter().sum::<u32>() == self.picked_total,
+            self.picks.len() == k
+                && self.picks.iter().map(|&p| u64::from(p)).sum::<u64>()
+                    == u64::from(self.picked_total),
             || "the picks per type do not add up".into(),
         )?;
         state_holds(self.steps <= self.config.max_steps, || {

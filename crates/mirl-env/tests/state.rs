@@ -84,6 +84,8 @@ fn a_damaged_state_is_refused_by_name_before_it_can_panic() {
         ("occupant", serde_json::json!([0, 1]), "the cells' occupants are not one a cell"),
         ("wall", serde_json::json!(vec![false; 64]), "the grid is not its config's"),
         ("picks", serde_json::json!([1, 0, 0]), "the picks per type do not add up"),
+        // Summed in u32 this would overflow (a panic in a debug build).
+        ("picks", serde_json::json!([u32::MAX, 1, 0]), "the picks per type do not add up"),
         ("steps", serde_json::json!(51), "51 steps is past max_steps"),
     ];
     for (field, value, says) in refusals {
