@@ -259,10 +259,7 @@ class Saved:
         state = dict(state)
         core = _core.Worlds.from_state(state.pop("_core"))
         self.__dict__.update(state)
-        self._core = core
-        self._views()
-        if getattr(self, "_closed", False):
-            core.close()
+        self._adopt(core)
 
     def __deepcopy__(self, memo: dict):
         twin = type(self).__new__(type(self))
@@ -270,11 +267,16 @@ class Saved:
         for name, value in self.__dict__.items():
             if name != "_core" and name not in self._VIEWS:
                 twin.__dict__[name] = copy.deepcopy(value, memo)
-        twin._core = self._core.duplicate()
-        twin._views()
-        if getattr(twin, "_closed", False):
-            twin._core.close()
+        twin._adopt(self._core.duplicate())
         return twin
+
+    def _adopt(self, core: "_core.Worlds") -> None:
+        """Takes `core` as its Rust state (restored or duplicated): the
+        views of its buffers, and closed if this env was."""
+        self._core = core
+        self._views()
+        if getattr(self, "_closed", False):
+            core.close()
 
     def __copy__(self):
         return copy.deepcopy(self)
@@ -375,8 +377,8 @@ class FruitPicking(SpecFromWorld, Saved, gym.Env):
             walls=walls,
             observation=observation,
         )
-        self._task = task_arguments(weights, descriptor, weight_range)
-        self._core = _core.Worlds(json.dumps(self.world), 1, "never", **self._task)
+        task = task_arguments(weights, descriptor, weight_range)
+        self._core = _core.Worlds(json.dumps(self.world), 1, "never", **task)
         self._views()
         self.render_mode = render_mode
         self.observation_space = observation_space(self._core)

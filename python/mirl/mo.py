@@ -51,7 +51,8 @@ class FruitPickingMO(FruitPicking):
             high = np.append(high, np.float32(step_reward))
         self.reward_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self.reward_dim = int(low.shape[0])
-        self._step_reward = np.float32(step_reward)
+        # The step reward's entry, if it has one (None: only the types').
+        self._step_reward = np.float32(step_reward) if step_reward != 0.0 else None
 
     def step(self, action):
         """FruitPicking's step with the vector reward (see the module)."""
@@ -59,7 +60,7 @@ class FruitPickingMO(FruitPicking):
         reward = np.zeros(self.reward_dim, dtype=np.float32)
         if info["pick"] >= 0:
             reward[info["pick"]] = 1.0
-        if self.reward_dim > len(self.fruit_types):
+        if self._step_reward is not None:
             reward[-1] = self._step_reward
         return obs, reward, terminated, truncated, info
 

@@ -96,10 +96,10 @@ class FruitPickingVector(SpecFromWorld, Saved, VectorEnv):
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.world = world_config(config, **world)
-        self._task = task_arguments(weights, descriptor, weight_range)
+        task = task_arguments(weights, descriptor, weight_range)
         self.num_envs = int(num_envs)
-        mode = "same-step" if self.autoreset_mode == AutoresetMode.SAME_STEP else "next-step"
-        self._core = _core.Worlds(json.dumps(self.world), self.num_envs, mode, **self._task)
+        rust_mode = "same-step" if mode == AutoresetMode.SAME_STEP else "next-step"
+        self._core = _core.Worlds(json.dumps(self.world), self.num_envs, rust_mode, **task)
         self._views()
         self.copy = bool(copy)
         self.render_mode = render_mode
@@ -154,8 +154,7 @@ class FruitPickingVector(SpecFromWorld, Saved, VectorEnv):
             # Copies never seeded take a seed from Gymnasium's generator.
             draws = self.np_random.integers(2**63, size=n)
             seeds = [int(draws[i]) if s is None else s for i, s in enumerate(seeds)]
-        layout = layout_json(options)
-        self._core.reset(seeds, layout)
+        self._core.reset(seeds, layout_json(options))
         self._seeded = True
         obs = self._obs.copy() if self.copy else self._obs
         return obs, self._infos()

@@ -414,10 +414,15 @@ impl VecEnv {
             self.task_rngs.len() == copies
                 && self.task_of.len() == copies
                 && self.task_of.iter().all(|&t| t < n)
-                && [self.rewards.len(), self.terminated.len(), self.truncated.len()]
-                    .iter()
-                    .chain([self.picked.len(), self.pending.len()].iter())
-                    .all(|&len| len == copies)
+                && [
+                    self.rewards.len(),
+                    self.terminated.len(),
+                    self.truncated.len(),
+                    self.picked.len(),
+                    self.pending.len(),
+                ]
+                .iter()
+                .all(|&len| len == copies)
                 && self.picked.iter().flatten().all(|&kind| kind < k)
                 && self.obs.len() == copies * d
                 && self.final_obs.len() == copies * d,

@@ -65,6 +65,9 @@ fn decimal(x: f32) -> f64 {
     x.to_string().parse().unwrap_or_else(|_| f64::from(x))
 }
 
+/// What an action is, for the errors that refuse one.
+const AN_ACTION: &str = "an action is an integer 0-4 (up, down, left, right, pick)";
+
 /// What a saved env state starts with (then its checksum, then JSON).
 const STATE_HEADER: &str = "mirl env state v1";
 
@@ -235,6 +238,15 @@ impl Worlds {
         };
         worlds.refresh();
         Ok(worlds)
+    }
+
+    /// Steps every copy with `actions`.
+    fn step_actions(&mut self) -> PyResult<()> {
+        self.env.step(&self.actions).map_err(env_error)?;
+        // Python reads episodes from the steps; the env's own record of
+        // them would only grow (and be pickled).
+        self.env.drain_episodes(|_| ());
+        Ok(())
     }
 
     fn copy(&self, i: usize) -> PyResult<&mirl_env::FruitWorld> {
@@ -482,10 +494,7 @@ impl Worlds {
         if let Some(&bad) = slice.iter().find(|&&a| a < 0) {
             return Err(out_of_range(bad));
         }
-        self.env.step(&self.actions).map_err(env_error)?;
-        // Python reads episodes from the steps; the env's own record of
-        // them would only grow (and be pickled).
-        self.env.drain_episodes(|_| ());
+        self.step_actions()?;
         self.refresh();
         Ok(())
     }
@@ -497,10 +506,7 @@ impl Worlds {
             return Err(value_error("step_one is for a one-copy env; use step"));
         }
         self.actions[0] = usize::try_from(action).map_err(|_| out_of_range(action))?;
-        self.env.step(&self.actions).map_err(env_error)?;
-        // Python reads episodes from the steps; the env's own record of
-        // them would only grow (and be pickled).
-        self.env.drain_episodes(|_| ());
+        self.step_actions()?;
         self.refresh_copy(0);
         Ok((self.rewards[0], self.env.terminated()[0], self.env.truncated()[0], self.pick[0]))
     }
@@ -524,13 +530,13 @@ impl Worlds {
         }
         if action.is_instance_of::<pyo3::types::PyBool>() {
             return Err(PyTypeError::new_err(format!(
-                "action={}: an action is an integer 0-4 (up, down, left, right, pick), not a bool",
+                "action={}: {AN_ACTION}, not a bool",
                 action.repr().map(|r| r.to_string()).unwrap_or_default()
             )));
         }
         let action: i64 = action.extract().map_err(|_| {
             PyTypeError::new_err(format!(
-                "an action is an integer 0-4 (up, down, left, right, pick), not {} {}",
+                "{AN_ACTION}, not {} {}",
                 action.get_type().name().map(|n| n.to_string()).unwrap_or_default(),
                 action.repr().map(|r| r.to_string()).unwrap_or_default()
             ))

@@ -540,15 +540,19 @@ fn twin_errors(who: &[Participant], out: &Path) -> Result<()> {
     );
     println!("{summary}");
     md += &format!("\n{summary}.\n");
-    let dir = out.join("report");
-    std::fs::write(dir.join("twins.md"), &md)
-        .with_context(|| format!("could not write {}", dir.join("twins.md").display()))?;
+    write_beside_report(&out.join("report"), "twins.md", &md)
+}
+
+/// Writes `md` to `dir/name` and appends it to the report beside it
+/// (`dir/report.md`).
+fn write_beside_report(dir: &Path, name: &str, md: &str) -> Result<()> {
+    let file = dir.join(name);
+    std::fs::write(&file, md).with_context(|| format!("could not write {}", file.display()))?;
     let path = dir.join("report.md");
     let mut text = std::fs::read_to_string(&path).unwrap_or_default();
-    text += &md;
+    text += md;
     mirl::checkpoint::write_atomically(&path, text.as_bytes())
-        .with_context(|| format!("could not write {}", path.display()))?;
-    Ok(())
+        .with_context(|| format!("could not write {}", path.display()))
 }
 
 /// Participants per condition at 80 % power, per pair of conditions, by
@@ -618,14 +622,7 @@ fn power(
     if report.comparisons.is_empty() {
         md += "\nNo two conditions both have scored participants: nothing to compare.\n";
     }
-    std::fs::write(out.join("power.md"), &md)
-        .with_context(|| format!("could not write {}", out.join("power.md").display()))?;
-    let path = out.join("report.md");
-    let mut text = std::fs::read_to_string(&path).unwrap_or_default();
-    text += &md;
-    mirl::checkpoint::write_atomically(&path, text.as_bytes())
-        .with_context(|| format!("could not write {}", path.display()))?;
-    Ok(())
+    write_beside_report(out, "power.md", &md)
 }
 
 #[cfg(test)]
