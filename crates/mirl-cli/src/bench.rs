@@ -178,7 +178,8 @@ impl BenchCommand {
                     "--rollout {rollout:?}: each rollout needs at least 1 candidate"
                 );
                 let config = config.load()?;
-                let robot = robot.as_deref().map(mirl::set_robot::SetRobot::load).transpose()?;
+                let robot =
+                    robot.as_deref().map(mirl::robot::set_robot::SetRobot::load).transpose()?;
                 let report = mirl::bench::planners::planners(
                     &config.world,
                     episodes,
@@ -200,14 +201,14 @@ impl BenchCommand {
                 d.states_per_round = states.unwrap_or(d.states_per_round);
                 d.eval_profiles = 0;
                 d.validate().map_err(|e| anyhow::anyhow!("--rounds/--states: {e}"))?;
-                let (_, reports) = mirl::distill::distill(
+                let (_, reports) = mirl::learn::distill::distill(
                     &config.world,
                     &config.distill,
                     seed,
                     String::new(),
                     |_| {},
                 )?;
-                let speed = mirl::distill::DistillSpeed::of(&reports);
+                let speed = mirl::learn::distill::DistillSpeed::of(&reports);
                 let peak = mirl::bench::cost::measure_peak(1.0);
                 let share = 100.0 * speed.train_gflops / peak.fma_gflops.max(1e-9);
                 let report = serde_json::json!({

@@ -53,7 +53,7 @@ fn demo(config: &Config, seed: u64, task: &str, every_step: bool, no_colour: boo
     let mut world = FruitWorld::new(&config.world, &task)?;
     let mut obs = vec![0.0; world.observation_len()];
     world.reset(Some(seed), &mut obs)?;
-    let mut rng = Pcg64Mcg::seed_from_u64(mirl::streams::Stream::DemoActions.seed(seed));
+    let mut rng = Pcg64Mcg::seed_from_u64(mirl::base::streams::Stream::DemoActions.seed(seed));
     println!(
         "Task {:?}: pick rewards {:?}. A random robot, seed {seed}:\n",
         task.name, task.weights

@@ -6,9 +6,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use mirl::Config;
-use mirl::checkpoint;
 use mirl::config::PretrainTasks;
-use mirl::eval::PolicyMode;
 use mirl::experiment::paper;
 use mirl::experiment::personalise::Personalise;
 use mirl::experiment::phase::{self, Phase};
@@ -16,6 +14,8 @@ use mirl::experiment::shard::Shard;
 use mirl::experiment::study::{self, Running, Study};
 use mirl::experiment::teachers::Teachers;
 use mirl::experiment::timestamp;
+use mirl::robot::checkpoint;
+use mirl::robot::eval::PolicyMode;
 use mirl_env::WeightRange;
 
 use crate::progress::Bars;
@@ -339,14 +339,15 @@ impl ExpCommand {
                     println!("  {:<8} {about}", learner.name());
                 }
                 println!("\nPerson models (`model` in a study's person table; docs/people.md):");
-                let models = mirl::person::PersonModel::known();
+                let models = mirl::people::person::PersonModel::known();
                 let width = models.iter().map(|m| m.name.len()).max().unwrap_or(8);
                 for model in &models {
                     println!("  {:<width$} {}", model.name, model.about);
                 }
                 println!("\nPresets (a study's `presets`, by name):");
-                let presets =
-                    mirl::person::Preset::ALL.iter().chain(&mirl::person::Preset::NOT_THE_MODEL);
+                let presets = mirl::people::person::Preset::ALL
+                    .iter()
+                    .chain(&mirl::people::person::Preset::NOT_THE_MODEL);
                 for preset in presets {
                     println!("  {:<width$} model {}", preset.name(), preset.model().0);
                 }
@@ -579,7 +580,7 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
 pub fn code_version() -> String {
     let binary = std::env::current_exe()
         .and_then(std::fs::read)
-        .map_or_else(|_| "unknown".into(), |bytes| mirl::feedback_log::sha256_hex(&bytes));
+        .map_or_else(|_| "unknown".into(), |bytes| mirl::session::log::sha256_hex(&bytes));
     format!(
         "mirl {} ({}), binary sha256 {}",
         env!("CARGO_PKG_VERSION"),
@@ -755,8 +756,9 @@ impl<'a> HeldOutWatch<'a> {
             _ => None,
         };
         let k = config.world.fruit_type_count();
-        let profiles =
-            range.map_or_else(Vec::new, |r| mirl::profiles::held_out(r, k, Self::PROFILES, seed));
+        let profiles = range.map_or_else(Vec::new, |r| {
+            mirl::people::profiles::held_out(r, k, Self::PROFILES, seed)
+        });
         let mut config = range.map(|_| config.clone());
         if let Some(c) = &mut config {
             c.experiment.eval_episodes = 10 * Self::PROFILES;
@@ -826,7 +828,7 @@ pub fn parse_weights(text: &str) -> Result<Vec<f32>> {
 }
 
 /// `--rollout TOP[,WIDTH]`.
-fn parse_rollout(text: &str) -> Result<mirl::set_robot::Rollout> {
+fn parse_rollout(text: &str) -> Result<mirl::robot::set_robot::Rollout> {
     let bad = || {
         anyhow::anyhow!(
             "--rollout {text:?}: write the candidates a step and, if you like, a beam's width \
@@ -837,7 +839,7 @@ fn parse_rollout(text: &str) -> Result<mirl::set_robot::Rollout> {
     let top = parts.next().ok_or_else(bad)??;
     let width = parts.next().transpose()?.unwrap_or(0);
     anyhow::ensure!(top > 0 && parts.next().is_none(), bad());
-    Ok(mirl::set_robot::Rollout { top, width })
+    Ok(mirl::robot::set_robot::Rollout { top, width })
 }
 
 /// What `mirl eval` evaluates, as its flags say.
@@ -903,7 +905,7 @@ pub fn eval(config: &Config, model: &Path, options: &EvalOptions) -> Result<()> 
         }
     };
     let report = if held_out {
-        let drawn = mirl::profiles::held_out(range, k, profiles, seed);
+        let drawn = mirl::people::profiles::held_out(range, k, profiles, seed);
         phase::evaluate_told(&config, &mut net, seed, &drawn, mode)?
     } else if !personalisation {
         phase::evaluate_on(&config, &mut net, seed, false, mode)?
@@ -971,7 +973,7 @@ pub fn eval(config: &Config, model: &Path, options: &EvalOptions) -> Result<()> 
 
 /// The robot told each held-out profile: its return as % of the oracle's,
 /// per profile (those whose optimum is positive) and pooled.
-fn print_held_out(report: &mirl::eval::EvalReport, range: WeightRange) {
+fn print_held_out(report: &mirl::robot::eval::EvalReport, range: WeightRange) {
     let mut fractions: Vec<f64> =
         report.per_task.iter().filter_map(|t| t.oracle_fraction()).collect();
     fractions.sort_by(f64::total_cmp);

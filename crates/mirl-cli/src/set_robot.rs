@@ -6,8 +6,8 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use mirl::Config;
-use mirl::distill::{self, measure_told_truth};
-use mirl::set_robot::SetRobot;
+use mirl::learn::distill::{self, measure_told_truth};
+use mirl::robot::set_robot::SetRobot;
 
 /// `mirl pretrain --recipe distill`: distils a set robot from the planner
 /// in `config`'s world (or its `[distill.worlds]`), and writes
@@ -53,7 +53,7 @@ pub fn pretrain(config: &Config, seed: u64, out: &Path, quiet: bool) -> Result<(
     let model = out.join("pretrain.safetensors");
     robot.save(&model)?;
     let csv = out.join("pretrain-rounds.csv");
-    mirl::checkpoint::write_atomically(&csv, distill::rounds_csv(&reports).as_bytes())?;
+    mirl::robot::checkpoint::write_atomically(&csv, distill::rounds_csv(&reports).as_bytes())?;
     if d.eval_profiles > 0 {
         println!(
             "(% of the oracle: told each of {} held-out profiles' weights, {} episodes each, pooled)",
@@ -112,7 +112,7 @@ pub fn pretrain_ppo(
     ));
     let toml = config.to_toml();
     let (robot, reports) =
-        mirl::set_ppo::train(&config.world, &config.distill, p, seed, toml, init, |r| {
+        mirl::learn::set_ppo::train(&config.world, &config.distill, p, seed, toml, init, |r| {
             let told = r.told_truth.map_or(String::new(), |t| format!(", {t:.1} % of the oracle"));
             bar.set_position(r.steps);
             bar.set_message(
@@ -138,7 +138,7 @@ pub fn pretrain_ppo(
             r.steps, r.seconds, r.train_seconds, r.episode_return, r.entropy, r.flops
         ));
     }
-    mirl::checkpoint::write_atomically(&csv, text.as_bytes())?;
+    mirl::robot::checkpoint::write_atomically(&csv, text.as_bytes())?;
     if let Some(last) = reports.last() {
         let seconds = last.train_seconds.max(1e-9);
         println!(
@@ -169,7 +169,7 @@ pub struct SetEval<'a> {
     /// One person's weights instead of held-out profiles.
     pub weights: Option<Vec<f32>>,
     /// Acting with a rollout over its best-scored fruits.
-    pub rollout: Option<mirl::set_robot::Rollout>,
+    pub rollout: Option<mirl::robot::set_robot::Rollout>,
 }
 
 /// `mirl eval` of a set robot: told the truth against the oracle, on

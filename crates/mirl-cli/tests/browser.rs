@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 mod support;
 
 use futures_util::{SinkExt, StreamExt};
-use mirl::feedback_log::{FeedbackLog, Record};
+use mirl::session::log::{FeedbackLog, Record};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 

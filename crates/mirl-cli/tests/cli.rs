@@ -823,7 +823,7 @@ fn replay_rebuilds_a_sessions_checkpoint_and_refuses_bad_logs() {
         (
             "newer",
             original.replacen(
-                &format!("\"version\":{}", mirl::feedback_log::LOG_VERSION),
+                &format!("\"version\":{}", mirl::session::log::LOG_VERSION),
                 "\"version\":9",
                 1,
             ),

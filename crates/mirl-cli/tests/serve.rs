@@ -8,7 +8,7 @@ use std::time::Duration;
 mod support;
 
 use futures_util::{SinkExt, StreamExt};
-use mirl::feedback_log::{FeedbackLog, Record};
+use mirl::session::log::{FeedbackLog, Record};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -1374,7 +1374,7 @@ fn a_rehearsal_runs_simulated_participants_through_the_server_into_a_report() {
     let twins: Vec<_> = std::fs::read_dir(out.join("report/twins")).unwrap().collect();
     assert!(!twins.is_empty(), "a twin for each who gave a signal");
     let twin = std::fs::read_to_string(out.join("report/twins/p-001.toml")).unwrap();
-    let spec: mirl::person::PersonSpec = toml::from_str(&twin).unwrap();
+    let spec: mirl::people::person::PersonSpec = toml::from_str(&twin).unwrap();
     assert_eq!(spec.name(), "twin-p-001", "{twin}");
     assert!(out.join("report/fig_study.png").exists());
     std::fs::remove_dir_all(dir).ok();

@@ -19,10 +19,10 @@
 use std::path::Path;
 
 use mirl::Config;
-use mirl::checkpoint::{self, CheckpointError};
+use mirl::base::streams::Stream;
 use mirl::nn::{ActorCritic, FusedMlp};
-use mirl::policy::{greedy_action, sample_action, uniform_f32};
-use mirl::streams::Stream;
+use mirl::robot::checkpoint::{self, CheckpointError};
+use mirl::robot::policy::{greedy_action, sample_action, uniform_f32};
 use mirl_env::planner::Planner;
 use mirl_env::render::{Palette, render};
 use mirl_env::{Autoreset, EnvError, Layout, Task, TaskSet, VecEnv, WeightRange, WorldConfig};
@@ -773,7 +773,7 @@ impl Robot {
 
     /// Starts an evaluation whose episodes are seeded `env_seed` (see
     /// `eval_env_seed`): `act_batch(..., evaluation=True)` then samples as
-    /// `mirl::eval::evaluate` does (one uniform draw per observation, from
+    /// `mirl::robot::eval::evaluate` does (one uniform draw per observation, from
     /// its stream of that seed).
     fn start_evaluation(&mut self, env_seed: u64) {
         self.eval_rng = Pcg64Mcg::seed_from_u64(Stream::EvalSampling.seed(env_seed));
@@ -865,9 +865,9 @@ impl Robot {
 /// an observation vector, so it takes the env's world itself.
 #[pyclass(module = "mirl._core")]
 struct SetRobot {
-    robot: mirl::set_robot::SetRobot,
+    robot: mirl::robot::set_robot::SetRobot,
     config: Config,
-    scratch: mirl::set_robot::ActScratch,
+    scratch: mirl::robot::set_robot::ActScratch,
 }
 
 #[pymethods]
@@ -875,7 +875,7 @@ impl SetRobot {
     /// Loads `path`.
     #[new]
     fn new(path: std::path::PathBuf) -> PyResult<Self> {
-        let robot = mirl::set_robot::SetRobot::load(&path).map_err(checkpoint_error)?;
+        let robot = mirl::robot::set_robot::SetRobot::load(&path).map_err(checkpoint_error)?;
         let config = Config::from_toml(&robot.config_toml, &path).map_err(value_error)?;
         Ok(Self { robot, config, scratch: Default::default() })
     }
@@ -944,7 +944,7 @@ impl SetRobot {
                     "rollout (0, width): a rollout needs at least 1 candidate, e.g. (3, 1)",
                 ));
             }
-            Some((top, width)) => Some(mirl::set_robot::Rollout { top, width }),
+            Some((top, width)) => Some(mirl::robot::set_robot::Rollout { top, width }),
         };
         Ok(())
     }

@@ -24,12 +24,12 @@ use std::path::PathBuf;
 
 use mirl::Config;
 use mirl::Learner;
-use mirl::checkpoint;
+use mirl::base::streams::Stream;
 use mirl::config::PersonaliseConfig;
 use mirl::experiment::personalise::measure::{self, THRESHOLD};
-use mirl::person::{PersonSpec, Preset};
-use mirl::streams::Stream;
-use mirl::taught::{Checkpoint, Exploration, TaughtRun};
+use mirl::experiment::personalise::taught::{Checkpoint, Exploration, TaughtRun};
+use mirl::people::person::{PersonSpec, Preset};
+use mirl::robot::checkpoint;
 use mirl_env::WeightRange;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -61,8 +61,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         profiles.push(("paper".into(), vec![0.6, 0.3, 0.1]));
         profiles.push(("dislike".into(), vec![0.6, 0.3, -0.5]));
     }
-    for (i, w) in
-        mirl::profiles::held_out(WeightRange::default(), k, random, seed).into_iter().enumerate()
+    for (i, w) in mirl::people::profiles::held_out(WeightRange::default(), k, random, seed)
+        .into_iter()
+        .enumerate()
     {
         profiles.push((format!("random-{i}"), w));
     }

@@ -15,13 +15,13 @@ use std::time::{Duration, Instant};
 
 use mirl::Config;
 use mirl::Learner;
-use mirl::checkpoint;
-use mirl::eval::PolicyMode;
+use mirl::base::streams::Stream;
 use mirl::experiment::phase::{evaluate_on, evaluate_personalised};
-use mirl::person::{Preset, SimulatedPerson};
+use mirl::people::person::{Preset, SimulatedPerson};
+use mirl::people::teacher::{BinaryTeacher, Transition};
+use mirl::robot::checkpoint;
+use mirl::robot::eval::PolicyMode;
 use mirl::session::{LiveSession, SessionOptions, Shown};
-use mirl::streams::Stream;
-use mirl::teacher::{BinaryTeacher, Transition};
 
 /// The session's seed (as `mirl teach --seed`): every stream derives from it.
 const SEED: u64 = 0;
@@ -54,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(window) = args.get(6) {
         let (min, max) = window.split_once(',').ok_or(usage)?;
         config.session.credit =
-            mirl::credit::CreditWindow { min_delay: min.parse()?, max_delay: max.parse()? };
+            mirl::people::credit::CreditWindow { min_delay: min.parse()?, max_delay: max.parse()? };
         config.session.credit.validate()?;
     }
     let dir = std::env::temp_dir().join(format!("mirl-simulated-{}", std::process::id()));
@@ -125,7 +125,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             evaluate_on(&eval_config, &mut after, 0, true, mode)?,
         ),
     };
-    let show = |r: &mirl::eval::EvalReport| {
+    let show = |r: &mirl::robot::eval::EvalReport| {
         let d = &r.distribution;
         let oracle = r.oracle.as_ref().and_then(|o| o.fraction);
         format!(

@@ -1,7 +1,7 @@
 //! Checkpoints round-trip, and every broken one gets an error that names the problem.
 
-use mirl::checkpoint::{self, CheckpointError, CheckpointMeta};
 use mirl::nn::{FusedMlp, MlpShape, OptimizerConfig};
+use mirl::robot::checkpoint::{self, CheckpointError, CheckpointMeta};
 
 fn shape() -> MlpShape {
     MlpShape { obs_len: 10, hidden: vec![8, 8], actions: 5 }

@@ -46,7 +46,8 @@ fn crate_uses(text: &str) -> Vec<String> {
 #[test]
 fn every_module_uses_only_the_modules_below_it() {
     let order = declared_order();
-    assert!(order.len() > 10, "{order:?}");
+    // A handful of folders by concern, not a flat list of files.
+    assert!((5..=12).contains(&order.len()), "lib.rs declares {order:?}");
     let mut files = Vec::new();
     rust_files(&src(), &mut files);
     let mut upward = Vec::new();

@@ -1,9 +1,9 @@
 //! A2C must solve toy problems with known answers within small budgets.
 
-use mirl::a2c::{A2c, A2cConfig};
-use mirl::eval::{PolicyMode, evaluate};
-use mirl::teacher::TaskReward;
-use mirl::train_log::TrainOptions;
+use mirl::learn::a2c::{A2c, A2cConfig};
+use mirl::learn::train_log::TrainOptions;
+use mirl::people::teacher::TaskReward;
+use mirl::robot::eval::{PolicyMode, evaluate};
 use mirl_env::{Action, TaskSet, VecEnv, WorldConfig};
 
 /// A corridor: 1 x 6 cells, one fruit worth 1, a step costs 0.05. The
@@ -70,8 +70,8 @@ fn a_learner_starts_with_fresh_optimiser_state() {
     // that takes it over (fine-tuning, the teachers study's pre-trained
     // start) must begin as from a fresh optimiser, or "pre-trained vs
     // scratch" compares optimiser states too.
+    use mirl::learn::tamer::{DeepTamer, TamerConfig};
     use mirl::nn::ActorCritic;
-    use mirl::tamer::{DeepTamer, TamerConfig};
     let world = corridor();
     let tasks = TaskSet::pretraining(&world).unwrap();
     let config = A2cConfig::default();
@@ -102,13 +102,13 @@ fn a_learner_starts_with_fresh_optimiser_state() {
 
 mod from_people {
     use super::corridor;
-    use mirl::a2c::{A2c, A2cConfig};
-    use mirl::credit::CreditWindow;
-    use mirl::eval::{PolicyMode, evaluate};
-    use mirl::person::{Preset, SimulatedPerson};
-    use mirl::teacher::BinaryTeacher;
-    use mirl::train_log::TrainOptions;
-    use mirl::watching::FeedbackOptions;
+    use mirl::learn::a2c::{A2c, A2cConfig};
+    use mirl::learn::train_log::TrainOptions;
+    use mirl::people::credit::CreditWindow;
+    use mirl::people::person::{Preset, SimulatedPerson};
+    use mirl::people::teacher::BinaryTeacher;
+    use mirl::people::watching::FeedbackOptions;
+    use mirl::robot::eval::{PolicyMode, evaluate};
     use mirl_env::{Action, TaskSet, VecEnv};
 
     fn train(window: CreditWindow, budget: u64) -> (f64, u64, Vec<f32>) {
@@ -155,14 +155,14 @@ mod from_people {
 
 mod deep_tamer {
     use super::corridor;
-    use mirl::a2c::A2cConfig;
-    use mirl::credit::CreditWindow;
+    use mirl::learn::a2c::A2cConfig;
+    use mirl::learn::tamer::{DeepTamer, TamerConfig};
+    use mirl::learn::train_log::TrainOptions;
     use mirl::nn::{ActorCritic, FusedMlp, MlpShape, OptimizerConfig};
-    use mirl::person::{Preset, SimulatedPerson};
-    use mirl::tamer::{DeepTamer, TamerConfig};
-    use mirl::teacher::{Teacher, Transition};
-    use mirl::train_log::TrainOptions;
-    use mirl::watching::FeedbackOptions;
+    use mirl::people::credit::CreditWindow;
+    use mirl::people::person::{Preset, SimulatedPerson};
+    use mirl::people::teacher::{Teacher, Transition};
+    use mirl::people::watching::FeedbackOptions;
     use mirl_env::{Action, Cell, FruitWorld, Layout, Task, TaskSet, VecEnv};
 
     /// Approves a pick that finds a fruit, disapproves one that finds none,
@@ -255,11 +255,11 @@ mod deep_tamer {
     /// learner receives, over the signals given, is the share of each
     /// signal's window it credited.
     struct ApprovesAll;
-    impl mirl::teacher::Teacher for ApprovesAll {
+    impl mirl::people::teacher::Teacher for ApprovesAll {
         fn name(&self) -> &str {
             "approves-all"
         }
-        fn feedback(&mut self, _: &mirl::teacher::Transition) -> Option<f32> {
+        fn feedback(&mut self, _: &mirl::people::teacher::Transition) -> Option<f32> {
             Some(1.0)
         }
     }
@@ -272,7 +272,7 @@ mod deep_tamer {
         // drawn (right after step i), only 1.25 / 3.8 = 33 % of it reached
         // its steps; held until its time, all of it does (but for the
         // session's first and last seconds).
-        use mirl::person::{Delay, HumanFaults};
+        use mirl::people::person::{Delay, HumanFaults};
         let world = corridor();
         let tasks = TaskSet::pretraining(&world).unwrap();
         let config = A2cConfig { copies: 1, ..A2cConfig::default() };
@@ -286,7 +286,7 @@ mod deep_tamer {
             tires_minutes: None,
         };
         let mut people = vec![SimulatedPerson::new(ApprovesAll, faults, 4).unwrap()];
-        let mut learner = mirl::a2c::A2c::new(config, net, 3);
+        let mut learner = mirl::learn::a2c::A2c::new(config, net, 3);
         let feedback = FeedbackOptions { window: CreditWindow::default(), step_seconds: 0.25 };
         let options = TrainOptions { budget: 2_000, log_every: 1_000, window: 100 };
         let log = learner

@@ -18,20 +18,21 @@ use std::path::{Path, PathBuf};
 use std::sync::Once;
 use std::time::Duration;
 
+use mirl::Learner;
 use mirl::config::Config;
 use mirl::experiment::Silent;
 use mirl::experiment::personalise::Personalise;
 use mirl::experiment::study::{self, Running};
-use mirl::feedback_log::FeedbackLog;
-use mirl::infer::Exploration;
+use mirl::learn::infer::Exploration;
 use mirl::nn::FusedMlp;
-use mirl::person::{PersonSeeds, PersonSpec, Preset, SimulatedPerson};
+use mirl::people::person::{PersonSeeds, PersonSpec, Preset, SimulatedPerson};
+use mirl::people::teacher::BinaryTeacher;
+use mirl::robot::checkpoint;
+use mirl::session::log::FeedbackLog;
 use mirl::session::{
     LiveSession, SessionLearner, SessionOptions, Shown, SimulatedClock, logged_model, replay,
     rules, simulate,
 };
-use mirl::teacher::BinaryTeacher;
-use mirl::{Learner, checkpoint};
 
 /// The one line each toy takes (once per test process).
 fn register_the_toys() {

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use mirl::Learner;
-use mirl::checkpoint;
-use mirl::feedback_log::{FeedbackLog, LogError, Record, file_sha256};
 use mirl::nn::FusedMlp;
+use mirl::robot::checkpoint;
+use mirl::session::log::{FeedbackLog, LogError, Record, file_sha256};
 use mirl::session::{LiveSession, SessionError, SessionOptions, Shown, logged_model, replay};
 use mirl::{Config, ConfigError};
 

@@ -10,14 +10,14 @@ use std::time::Duration;
 
 use mirl::Learner;
 use mirl::config::Checkpoints;
-use mirl::distill::distill;
-use mirl::feedback_log::FeedbackLog;
-use mirl::infer::{Exploration, InferConfig};
-use mirl::person::{PersonSpec, Preset};
+use mirl::experiment::personalise::taught::TaughtRun;
+use mirl::learn::distill::distill;
+use mirl::learn::infer::{Exploration, InferConfig};
+use mirl::people::person::{PersonSpec, Preset};
 use mirl::robot::Robot;
+use mirl::robot::set_robot::SetRobot;
+use mirl::session::log::FeedbackLog;
 use mirl::session::{LiveSession, SessionError, SessionOptions, Shown, logged_model, replay};
-use mirl::set_robot::SetRobot;
-use mirl::taught::TaughtRun;
 use mirl::{Config, nn::MlpShape};
 use mirl_env::WorldConfig;
 

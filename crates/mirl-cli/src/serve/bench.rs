@@ -182,7 +182,7 @@ fn fresh_model(dir: &Path) -> Result<PathBuf> {
     let net = mirl::nn::FusedMlp::new(config.network_shape(), config.a2c.optimizer, 0)?;
     let meta = config.checkpoint_meta("pretrain", 0, 0);
     let path = dir.join("robot.safetensors");
-    mirl::checkpoint::save(&path, &net, &meta)?;
+    mirl::robot::checkpoint::save(&path, &net, &meta)?;
     Ok(path)
 }
 
@@ -371,7 +371,7 @@ fn logged_signals(out: &Path, n: usize) -> u64 {
         .filter_map(|i| {
             let log =
                 out.join("participants").join(super::participant_id(i)).join("feedback.jsonl");
-            mirl::feedback_log::FeedbackLog::load(&log).ok()
+            mirl::session::log::FeedbackLog::load(&log).ok()
         })
         .map(|log| log.signals().count() as u64)
         .sum()
@@ -503,7 +503,8 @@ async fn client(
     let (mut socket, _) = tokio_tungstenite::connect_async(format!("ws://{address}/ws/{token}"))
         .await
         .context("a client could not connect")?;
-    let mut rng = Pcg64Mcg::seed_from_u64(mirl::streams::Stream::BenchServePresses(seed).seed(0));
+    let mut rng =
+        Pcg64Mcg::seed_from_u64(mirl::base::streams::Stream::BenchServePresses(seed).seed(0));
     let start = Instant::now();
     let end = start + Duration::from_secs_f64(seconds);
     let clock = |t: Instant| t.duration_since(start).as_secs_f64();

@@ -7,9 +7,9 @@ use thiserror::Error;
 /// An error of a participant's session or of the files of the study.
 #[derive(Debug, Error)]
 pub enum ServeError {
-    /// A file of a participant's folder (`mirl::study_folder`).
+    /// A file of a participant's folder (`mirl::study::folder`).
     #[error(transparent)]
-    File(#[from] mirl::study_folder::FolderError),
+    File(#[from] mirl::study::folder::FolderError),
 
     #[error("the study has no condition {0}: the study file changed under a running study")]
     NoCondition(usize),

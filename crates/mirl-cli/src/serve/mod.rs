@@ -61,9 +61,9 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use futures_util::{SinkExt, StreamExt};
 use mirl::Learner;
+use mirl::base::streams::Stream;
 use mirl::config::Config;
 use mirl::session::SessionOptions;
-use mirl::streams::Stream;
 use serde::{Deserialize, Serialize};
 
 use self::error::ServeError;
@@ -288,7 +288,7 @@ pub fn serve(args: Args) -> Result<()> {
         let text = std::fs::read(path)
             .with_context(|| format!("could not read the study {}", path.display()))?;
         let copy = args.out.join("study.toml");
-        mirl::checkpoint::write_atomically(&copy, &text)
+        mirl::robot::checkpoint::write_atomically(&copy, &text)
             .with_context(|| format!("could not keep a copy of the study in {}", copy.display()))?;
     }
     let participants: Vec<Arc<Participant>> = registry
@@ -438,7 +438,7 @@ fn registry(out: &Path, count: usize) -> Result<Registry> {
     let registry = Registry { researcher: new_token()?, participants };
     let text = serde_json::to_string_pretty(&registry)?;
     // Every link's secret: readable by the server's user only.
-    mirl::checkpoint::write_privately(&path, text.as_bytes())?;
+    mirl::robot::checkpoint::write_privately(&path, text.as_bytes())?;
     Ok(registry)
 }
 
@@ -591,7 +591,7 @@ fn content_policy(page: &str) -> String {
     while let Some(start) = rest.find("<script>") {
         let body = &rest[start + "<script>".len()..];
         let Some(end) = body.find("</script>") else { break };
-        let digest = mirl::feedback_log::sha256(&body.as_bytes()[..end]);
+        let digest = mirl::session::log::sha256(&body.as_bytes()[..end]);
         scripts.push_str(&format!(" 'sha256-{}'", base64(&digest)));
         rest = &body[end..];
     }
@@ -749,14 +749,14 @@ mod tests {
     fn the_policy_names_each_inline_script_by_its_hash() {
         // sha256 of nothing, in base64 (as every CSP reference gives it).
         assert_eq!(
-            base64(&mirl::feedback_log::sha256(b"")),
+            base64(&mirl::session::log::sha256(b"")),
             "47DEQpj8HBSa+/TImW+5JCeuQeRkm5NMpJWZG3hSuFU="
         );
         assert_eq!(base64(b"ab"), "YWI=");
         assert_eq!(base64(b"a"), "YQ==");
         let policy = content_policy("<p><script></script><script>x()</script>");
-        let empty = base64(&mirl::feedback_log::sha256(b""));
-        let x = base64(&mirl::feedback_log::sha256(b"x()"));
+        let empty = base64(&mirl::session::log::sha256(b""));
+        let x = base64(&mirl::session::log::sha256(b"x()"));
         assert!(policy.contains(&format!("script-src 'sha256-{empty}' 'sha256-{x}';")), "{policy}");
         assert!(content_policy(PAGE).contains("'sha256-"), "the page's script is allowed");
     }

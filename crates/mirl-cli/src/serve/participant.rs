@@ -17,7 +17,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mirl::session::{LiveSession, Notice, SessionError, SessionOptions, Shown};
-use mirl::study_folder::{DelayReport, Spread};
+use mirl::study::folder::{DelayReport, Spread};
 use tokio::sync::mpsc::UnboundedSender;
 
 use super::clock::{PageClock, Stopwatch};
@@ -83,7 +83,7 @@ pub struct Status {
     pub error: Option<String>,
     /// An `infer` robot's latest stop estimate: what it would reach if
     /// teaching stopped now (none before its first, or for the others).
-    pub stop_estimate: Option<mirl::enough::StopEstimate>,
+    pub stop_estimate: Option<mirl::learn::stop_estimate::StopEstimate>,
     /// Their questionnaire's answers, once sent.
     pub answers: Option<std::collections::BTreeMap<String, String>>,
     /// How much they said they like each fruit type, once they did.
@@ -121,7 +121,7 @@ impl Status {
         };
         let log = dir.join("feedback.jsonl");
         if log.exists() {
-            match mirl::feedback_log::FeedbackLog::load(&log) {
+            match mirl::session::log::FeedbackLog::load(&log) {
                 Ok(read) => {
                     let mut stats = mirl::session::SessionStats::default();
                     read.records.iter().for_each(|r| stats.count(r));
@@ -787,7 +787,7 @@ impl Driver {
         }
         let text = serde_json::to_string_pretty(answers).unwrap_or_default();
         let path = self.setup.dir.join("answers.json");
-        if let Err(e) = mirl::checkpoint::write_atomically(&path, text.as_bytes()) {
+        if let Err(e) = mirl::robot::checkpoint::write_atomically(&path, text.as_bytes()) {
             self.send(&ToPage::Error { message: format!("your answers could not be saved: {e}") });
             return;
         }

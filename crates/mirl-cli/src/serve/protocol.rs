@@ -24,7 +24,7 @@
 //! after a frame was reported drawn) it is logged at the last time, so the
 //! log's times never go back.
 
-use mirl::enough::StopEstimate;
+use mirl::learn::stop_estimate::StopEstimate;
 use serde::{Deserialize, Serialize};
 
 use super::study::{MAX_SPEED, MIN_SPEED};

@@ -14,7 +14,7 @@ use serde::Serialize;
 use super::Server;
 use super::participant::Status;
 use super::study::StatedRecord;
-use mirl::study_folder::csv_field;
+use mirl::study::folder::csv_field;
 
 /// Compares without stopping at the first difference.
 fn same(a: &str, b: &str) -> bool {

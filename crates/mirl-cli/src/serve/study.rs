@@ -17,10 +17,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use mirl::Learner;
-use mirl::credit::CreditWindow;
+use mirl::people::credit::CreditWindow;
 use serde::{Deserialize, Serialize};
 
-pub use mirl::study_folder::{Stage, Stated, StatedRecord, StudyProgress};
+pub use mirl::study::folder::{Stage, Stated, StatedRecord, StudyProgress};
 
 /// The robot's speed, steps (moves) a second, as the terminal's `--speed`
 /// and the page's slider say it: the slowest.

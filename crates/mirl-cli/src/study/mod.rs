@@ -1,6 +1,6 @@
 //! `mirl study`: what a study with people leaves, turned into results.
 //! `report` reads a `mirl serve --out` folder and writes its analysis
-//! (mirl::experiment::study_report); `rehearse` runs a study through the
+//! (mirl::study::report); `rehearse` runs a study through the
 //! real server with simulated participants first ([`rehearse`]).
 
 mod rehearse;
@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use clap::Subcommand;
-use mirl::experiment::study_report::{self, ReportOptions};
+use mirl::study::report::{self, ReportOptions};
 
 #[derive(Subcommand)]
 pub enum StudyCommand {
@@ -141,21 +141,21 @@ fn report(
     out: Option<&Path>,
     options: &ReportOptions,
     quiet: bool,
-) -> Result<study_report::StudyReport> {
-    let folders = study_report::participant_count(dir)?;
+) -> Result<report::StudyReport> {
+    let folders = report::participant_count(dir)?;
     let bar = crate::progress::single(
         folders as u64,
         "{spinner} scoring participants {pos}/{len} [{elapsed}] {msg}",
         quiet,
     );
     let started = std::time::Instant::now();
-    let report = study_report::analyse(dir, options, &|id| {
+    let report = report::analyse(dir, options, &|id| {
         bar.set_message(id.to_string());
         bar.inc(1);
     })?;
     bar.finish_and_clear();
     let out = out.map_or_else(|| dir.join("report"), Path::to_path_buf);
-    study_report::write_report(&report, &out)?;
+    report::write_report(&report, &out)?;
     for c in &report.conditions {
         let end = c.at.last().and_then(|(_, e, _)| e.value);
         println!(
@@ -199,16 +199,16 @@ fn report(
 pub(crate) fn twins(
     dir: &Path,
     only: Option<&str>,
-) -> Result<Vec<(String, mirl::experiment::study_report::twin::TwinFit)>> {
+) -> Result<Vec<(String, report::twin::TwinFit)>> {
     use anyhow::Context;
     let out = dir.join("report/twins");
     let mut fits = Vec::new();
-    for folder in study_report::participant_folders(dir)? {
+    for folder in report::participant_folders(dir)? {
         let id = folder.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         if only.is_some_and(|o| o != id) {
             continue;
         }
-        let Some(fit) = study_report::twin::fit_folder(&folder)? else { continue };
+        let Some(fit) = report::twin::fit_folder(&folder)? else { continue };
         std::fs::create_dir_all(&out)
             .with_context(|| format!("could not make {}", out.display()))?;
         let spec = fit.spec(&format!("twin-{id}"));
@@ -218,7 +218,7 @@ pub(crate) fn twins(
             toml::to_string(&spec).context("could not write a twin")?
         );
         let path = out.join(format!("{id}.toml"));
-        mirl::checkpoint::write_atomically(&path, text.as_bytes())
+        mirl::robot::checkpoint::write_atomically(&path, text.as_bytes())
             .with_context(|| format!("could not write {}", path.display()))?;
         fits.push((id, fit));
     }
@@ -233,7 +233,7 @@ pub(crate) fn twins(
 }
 
 /// A twin's parameters in words.
-pub(crate) fn describe(fit: &mirl::experiment::study_report::twin::TwinFit) -> String {
+pub(crate) fn describe(fit: &report::twin::TwinFit) -> String {
     let or =
         |v: Option<f64>, digits: usize| v.map_or_else(|| "—".into(), |v| format!("{v:.digits$}"));
     format!(

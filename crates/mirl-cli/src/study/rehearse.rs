@@ -20,9 +20,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use futures_util::{SinkExt, StreamExt};
-use mirl::person::{Person, PersonSeeds, PersonSpec};
-use mirl::streams::Stream;
-use mirl::teacher::Transition;
+use mirl::base::streams::Stream;
+use mirl::people::person::{Person, PersonSeeds, PersonSpec};
+use mirl::people::teacher::Transition;
 use mirl_env::{Cell, Env, FruitWorld, Layout, Task, WorldConfig};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -318,7 +318,7 @@ pub fn write_study(study: &Study, minutes: Option<f64>, path: &Path) -> Result<P
             .with_context(|| format!("could not find the model {}", c.model.display()))?;
     }
     let text = toml::to_string(&File { study: &study }).context("could not write the study")?;
-    mirl::checkpoint::write_atomically(path, text.as_bytes())
+    mirl::robot::checkpoint::write_atomically(path, text.as_bytes())
         .with_context(|| format!("could not write {}", path.display()))?;
     Ok(path.to_path_buf())
 }
@@ -338,9 +338,9 @@ pub struct Options<'a> {
 /// A person model named on the command line.
 fn person(name: &str) -> Result<PersonSpec> {
     serde_json::from_value(json!(name)).map_err(|_| {
-        let known: Vec<&str> = mirl::person::Preset::ALL
+        let known: Vec<&str> = mirl::people::person::Preset::ALL
             .iter()
-            .chain(mirl::person::Preset::NOT_THE_MODEL.iter())
+            .chain(mirl::people::person::Preset::NOT_THE_MODEL.iter())
             .map(|p| p.name())
             .collect();
         anyhow::anyhow!("--people {name:?} is no person model; use one of {}", known.join(", "))
@@ -398,8 +398,11 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
         .collect();
     let truth =
         serde_json::to_string_pretty(&json!({ "seed": options.seed, "participants": truth }))?;
-    mirl::checkpoint::write_atomically(&options.out.join("rehearsal.json"), truth.as_bytes())
-        .context("could not write rehearsal.json")?;
+    mirl::robot::checkpoint::write_atomically(
+        &options.out.join("rehearsal.json"),
+        truth.as_bytes(),
+    )
+    .context("could not write rehearsal.json")?;
     let started = Instant::now();
     let (mut child, address, tokens, _) = crate::serve::bench::start_serving(
         &["--study".as_ref(), served.as_os_str()],
@@ -460,21 +463,19 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
         options.people.join(", "),
         options.study.display()
     );
-    let report_options = mirl::experiment::study_report::ReportOptions {
-        episodes: options.episodes,
-        ..Default::default()
-    };
+    let report_options =
+        mirl::study::report::ReportOptions { episodes: options.episodes, ..Default::default() };
     let report = super::report(options.out, None, &report_options, options.quiet)?;
     power(&report, &options.out.join("report"), options.seed)?;
     twin_errors(&who, options.out)
 }
 
 /// The median delay a delay stands for.
-fn median_delay(delay: mirl::person::Delay) -> f64 {
+fn median_delay(delay: mirl::people::person::Delay) -> f64 {
     match delay {
-        mirl::person::Delay::Fixed { seconds } => seconds,
-        mirl::person::Delay::Uniform { min, max } => (min + max) / 2.0,
-        mirl::person::Delay::LogNormal { median, .. } => median,
+        mirl::people::person::Delay::Fixed { seconds } => seconds,
+        mirl::people::person::Delay::Uniform { min, max } => (min + max) / 2.0,
+        mirl::people::person::Delay::LogNormal { median, .. } => median,
     }
 }
 
@@ -551,19 +552,15 @@ fn write_beside_report(dir: &Path, name: &str, md: &str) -> Result<()> {
     let path = dir.join("report.md");
     let mut text = std::fs::read_to_string(&path).unwrap_or_default();
     text += md;
-    mirl::checkpoint::write_atomically(&path, text.as_bytes())
+    mirl::robot::checkpoint::write_atomically(&path, text.as_bytes())
         .with_context(|| format!("could not write {}", path.display()))
 }
 
 /// Participants per condition at 80 % power, per pair of conditions, by
 /// resampling the rehearsal's; written to `power.md` beside the report
 /// and appended to `report.md`.
-fn power(
-    report: &mirl::experiment::study_report::StudyReport,
-    out: &Path,
-    seed: u64,
-) -> Result<()> {
-    use mirl::experiment::study_report::{participants_for, power_curve};
+fn power(report: &mirl::study::report::StudyReport, out: &Path, seed: u64) -> Result<()> {
+    use mirl::study::report::{participants_for, power_curve};
     const SIZES: [usize; 14] = [2, 3, 4, 5, 6, 8, 10, 12, 15, 20, 30, 50, 80, 120];
     /// Fewer scored participants a condition than this, and the estimate says it is rough.
     const FEWEST: usize = 8;
@@ -581,7 +578,7 @@ fn power(
                 .participants
                 .iter()
                 .filter(|p| p.condition.as_deref() == Some(name))
-                .filter_map(mirl::experiment::study_report::ParticipantResult::end)
+                .filter_map(mirl::study::report::ParticipantResult::end)
                 .collect()
         };
         let seed = Stream::RehearsalPower { pair }.seed(seed);

@@ -209,7 +209,7 @@ impl App {
                             || path.display().to_string(),
                             |n| n.to_string_lossy().into_owned()
                         ),
-                        mirl::feedback_log::short_hash(&sha256)
+                        mirl::session::log::short_hash(&sha256)
                     ),
                     Color::Green,
                 ),
@@ -514,10 +514,10 @@ mod tests {
     use super::*;
     use mirl::Config;
     use mirl::Learner;
-    use mirl::checkpoint;
-    use mirl::feedback_log::{FeedbackLog, Record};
     use mirl::nn::FusedMlp;
+    use mirl::robot::checkpoint;
     use mirl::session::SessionOptions;
+    use mirl::session::log::{FeedbackLog, Record};
     use ratatui::Terminal;
     use ratatui::backend::TestBackend;
     use ratatui::crossterm::event::KeyEventKind;

@@ -12,11 +12,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail};
 use mirl::Learner;
-use mirl::checkpoint;
-use mirl::feedback_log::FeedbackLog;
-use mirl::feedback_log::short_hash;
+use mirl::base::streams::Stream;
+use mirl::robot::checkpoint;
+use mirl::session::log::FeedbackLog;
+use mirl::session::log::short_hash;
 use mirl::session::{Finished, LiveSession, SessionOptions};
-use mirl::streams::Stream;
 use ratatui::crossterm::event::{self, Event, KeyEventKind};
 
 use self::app::App;
@@ -241,7 +241,7 @@ pub fn replay(args: &ReplayArgs) -> Result<()> {
         started.elapsed().as_secs_f64(),
         session.updates()
     );
-    println!("Wrote {} (sha256 {}).", out.display(), mirl::feedback_log::sha256_hex(&bytes));
+    println!("Wrote {} (sha256 {}).", out.display(), mirl::session::log::sha256_hex(&bytes));
     if other {
         println!(
             "The session learnt with {}; this replay used {kind}, so its saves are not compared.",

@@ -13,7 +13,7 @@ use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::field::FieldError;
+use crate::base::field_error::FieldError;
 use crate::nn::FirstLayer;
 
 pub mod cost;
@@ -172,7 +172,7 @@ mod tests {
     fn the_train_matrix_measures_each_view_with_each_first_layer() {
         let world =
             WorldConfig { width: 4, height: 4, fruits_per_type: 1, ..WorldConfig::default() };
-        let a2c = crate::a2c::A2cConfig { copies: 2, hidden: vec![8], ..Default::default() };
+        let a2c = crate::learn::a2c::A2cConfig { copies: 2, hidden: vec![8], ..Default::default() };
         let views = [ObservationKind::Grid, ObservationKind::Egocentric];
         let layers = [FirstLayer::Dense, FirstLayer::Sparse];
         let m = train_matrix(&world, &a2c, &views, &layers, 0.01, 1).unwrap();
@@ -272,7 +272,7 @@ impl TrainMatrix {
 /// of `layers`, and the core's peak.
 pub fn train_matrix(
     world: &WorldConfig,
-    a2c: &crate::a2c::A2cConfig,
+    a2c: &crate::learn::a2c::A2cConfig,
     views: &[ObservationKind],
     layers: &[FirstLayer],
     seconds: f64,
@@ -283,7 +283,7 @@ pub fn train_matrix(
     for &view in views {
         for &first_layer in layers {
             let world = WorldConfig { observation: view, ..world.clone() };
-            let a2c = crate::a2c::A2cConfig { first_layer, ..a2c.clone() };
+            let a2c = crate::learn::a2c::A2cConfig { first_layer, ..a2c.clone() };
             rows.push(train_throughput(&world, &a2c, seconds, repeats)?);
         }
     }
@@ -293,14 +293,14 @@ pub fn train_matrix(
 /// Measures A2C's training throughput on the pre-training tasks.
 pub fn train_throughput(
     world: &WorldConfig,
-    a2c: &crate::a2c::A2cConfig,
+    a2c: &crate::learn::a2c::A2cConfig,
     seconds: f64,
     repeats: usize,
 ) -> Result<TrainBench, BenchError> {
-    use crate::a2c::A2c;
+    use crate::learn::a2c::A2c;
+    use crate::learn::train_log::TrainOptions;
     use crate::nn::{ActorCritic, UpdateBatch};
-    use crate::teacher::TaskReward;
-    use crate::train_log::TrainOptions;
+    use crate::people::teacher::TaskReward;
     let tasks = TaskSet::pretraining(world)?;
     let fresh = || -> Result<_, BenchError> {
         let env = VecEnv::new(world, tasks.clone(), a2c.copies, 0)?;
@@ -441,15 +441,15 @@ pub fn signal_compute(
     signals: u64,
 ) -> Result<SignalBench, crate::session::SessionError> {
     use crate::config::PretrainTasks;
-    use crate::feedback_log::Record;
-    use crate::infer::Exploration;
-    use crate::learner::Learner;
+    use crate::learn::infer::Exploration;
+    use crate::learn::learner::Learner;
     use crate::nn::FusedMlp;
-    use crate::person::{Preset, SimulatedPerson};
+    use crate::people::person::{Preset, SimulatedPerson};
+    use crate::people::teacher::BinaryTeacher;
+    use crate::session::log::Record;
     use crate::session::{SessionLearner, SimulatedClock, simulate};
-    use crate::teacher::BinaryTeacher;
     let mut config = config.clone();
-    config.a2c.lr_schedule = crate::a2c::LrSchedule::Constant;
+    config.a2c.lr_schedule = crate::learn::a2c::LrSchedule::Constant;
     if config.experiment.pretrain_tasks == PretrainTasks::OneHot {
         // The compute is the same; `infer` only needs to be allowed.
         config.experiment.pretrain_tasks = PretrainTasks::AnyPreference(Default::default());

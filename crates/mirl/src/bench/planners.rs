@@ -22,8 +22,8 @@ use mirl_env::{Env, FruitWorld, Task, WeightRange, WorldConfig};
 use serde::Serialize;
 
 use super::BenchError;
-use crate::set_robot::{ActScratch, SetRobot};
-use crate::streams::Stream;
+use crate::base::streams::Stream;
+use crate::robot::set_robot::{ActScratch, SetRobot};
 
 /// One planner over the bench's episodes.
 #[derive(Debug, Clone, Serialize)]
@@ -73,7 +73,7 @@ pub fn planners(
 ) -> Result<PlannerBench, BenchError> {
     let k = world.fruit_type_count();
     let profiles: Vec<Vec<f32>> =
-        crate::profiles::held_out(WeightRange::default(), k, episodes, seed)
+        crate::people::profiles::held_out(WeightRange::default(), k, episodes, seed)
             .into_iter()
             .filter(|w| w.iter().any(|&v| v > 0.0))
             .collect();
@@ -300,15 +300,15 @@ mod tests {
     #[test]
     fn against_the_oracle_it_is_the_reference_and_no_heuristic_beats_it() {
         let world = WorldConfig::default();
-        let config = crate::distill::DistillConfig {
+        let config = crate::learn::distill::DistillConfig {
             rounds: 2,
             states_per_round: 3_000,
             lr: 1e-3,
             eval_profiles: 0,
-            ..crate::distill::DistillConfig::default()
+            ..crate::learn::distill::DistillConfig::default()
         };
         let (robot, _) =
-            crate::distill::distill(&world, &config, 2, String::new(), |_| {}).unwrap();
+            crate::learn::distill::distill(&world, &config, 2, String::new(), |_| {}).unwrap();
         let bench = planners(&world, 30, 16, 5, Some(&robot), &[(2, 0), (3, 1)]).unwrap();
         // The robot acts in the same episodes, without plans, then the
         // robot rolling out, then the rollouts over every fruit; none

@@ -3,7 +3,7 @@
 use mirl_env::WeightRange;
 use serde::{Deserialize, Serialize};
 
-use crate::field::{FieldError, at_least_one, non_negative, positive, seeds_fit};
+use crate::base::field_error::{FieldError, at_least_one, non_negative, positive, seeds_fit};
 
 /// Which tasks multi-task pre-training draws its episodes from.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]

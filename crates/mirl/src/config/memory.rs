@@ -14,8 +14,8 @@
 //! address-space limit (`ulimit -v`), whichever is smallest.
 
 use super::Config;
-use crate::credit::CreditWindow;
-use crate::person::PersonSpec;
+use crate::people::credit::CreditWindow;
+use crate::people::person::PersonSpec;
 
 /// The most a run may be estimated to use, whatever the machine: 8 GiB.
 pub const MEMORY_CAP_BYTES: u64 = 8 << 30;
@@ -260,7 +260,7 @@ fn personalise(config: &Config, cores: usize) -> MemoryEstimate {
 /// The `personalise` study's runs: learners (infer once per exploration)
 /// x their people x seeds x profiles x repeats.
 fn personalise_runs(config: &Config) -> f64 {
-    use crate::learner::Learner;
+    use crate::learn::learner::Learner;
     let p = &config.personalise;
     let people: usize = p
         .learners

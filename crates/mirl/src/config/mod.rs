@@ -22,8 +22,8 @@ use mirl_env::{Action, EnvError, TasksConfig, WorldConfig};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::a2c::A2cConfig;
-use crate::field::FieldError;
+use crate::base::field_error::FieldError;
+use crate::learn::a2c::A2cConfig;
 use crate::nn::MlpShape;
 
 /// Why a configuration could not be used.
@@ -90,10 +90,10 @@ pub struct Config {
     pub personalise: PersonaliseConfig,
     /// `mirl pretrain --recipe distill`: a set robot for any preference,
     /// taught by the planner.
-    pub distill: crate::distill::DistillConfig,
+    pub distill: crate::learn::distill::DistillConfig,
     /// `mirl pretrain --recipe ppo`: the same set network by PPO from
     /// reward alone (its sizes are `[distill]`'s).
-    pub set_ppo: crate::set_ppo::SetPpoConfig,
+    pub set_ppo: crate::learn::set_ppo::SetPpoConfig,
 }
 
 impl Config {
@@ -105,8 +105,8 @@ impl Config {
         phase: impl Into<String>,
         env_steps: u64,
         seed: u64,
-    ) -> crate::checkpoint::CheckpointMeta {
-        crate::checkpoint::CheckpointMeta {
+    ) -> crate::robot::checkpoint::CheckpointMeta {
+        crate::robot::checkpoint::CheckpointMeta {
             phase: phase.into(),
             env_steps,
             seed,
@@ -120,10 +120,10 @@ impl Config {
     /// The learner a session of this config's robot uses unless told
     /// another: `infer` for a robot pre-trained for any preference (the
     /// personalise study measures it best), else `a2c` (the paper's).
-    pub fn default_learner(&self) -> crate::learner::Learner {
+    pub fn default_learner(&self) -> crate::learn::learner::Learner {
         match self.experiment.pretrain_tasks {
-            PretrainTasks::AnyPreference(_) => crate::learner::Learner::INFER,
-            PretrainTasks::OneHot => crate::learner::Learner::A2C,
+            PretrainTasks::AnyPreference(_) => crate::learn::learner::Learner::INFER,
+            PretrainTasks::OneHot => crate::learn::learner::Learner::A2C,
         }
     }
 

@@ -6,12 +6,12 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::credit::CreditWindow;
-use crate::field::{FieldError, at_least_one, not_empty, seeds_fit};
-use crate::infer::{Exploration, InferConfig};
-use crate::learner::Learner;
-use crate::person::{PersonSpec, Preset, validate_people};
-use crate::streams::RUN_PART_LIMITS;
+use crate::base::field_error::{FieldError, at_least_one, not_empty, seeds_fit};
+use crate::base::streams::RUN_PART_LIMITS;
+use crate::learn::infer::{Exploration, InferConfig};
+use crate::learn::learner::Learner;
+use crate::people::credit::CreditWindow;
+use crate::people::person::{PersonSpec, Preset, validate_people};
 
 /// The `[personalise]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -36,7 +36,7 @@ pub struct PersonaliseConfig {
     pub random_profiles: usize,
     /// Profiles per seed that like some type a little (at most a quarter
     /// of the favourite) worth a tenth of the liked weight or more
-    /// (`weak-<i>`; [`crate::profiles::likes_a_little`]): the paper's
+    /// (`weak-<i>`; [`crate::people::profiles::likes_a_little`]): the paper's
     /// blueberry's kind, which a posterior may decide early is disliked.
     pub weak_like_profiles: usize,
     /// The `changes-mind` person switches from `paper` to (0.1, 0.3, 0.6)

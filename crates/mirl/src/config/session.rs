@@ -4,11 +4,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::credit::CreditWindow;
-use crate::enough::StopEstimateConfig;
-use crate::field::FieldError;
-use crate::infer::{Exploration, InferConfig};
-use crate::tamer::TamerConfig;
+use crate::base::field_error::FieldError;
+use crate::learn::infer::{Exploration, InferConfig};
+use crate::learn::stop_estimate::StopEstimateConfig;
+use crate::learn::tamer::TamerConfig;
+use crate::people::credit::CreditWindow;
 
 /// The `[session]` section.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]

@@ -2,11 +2,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::credit::CreditWindow;
-use crate::field::{FieldError, at_least_one, not_empty, seeds_fit};
-use crate::learner::Learner;
-use crate::person::{PersonSpec, Preset, validate_people};
-use crate::tamer::TamerConfig;
+use crate::base::field_error::{FieldError, at_least_one, not_empty, seeds_fit};
+use crate::learn::learner::Learner;
+use crate::learn::tamer::TamerConfig;
+use crate::people::credit::CreditWindow;
+use crate::people::person::{PersonSpec, Preset, validate_people};
 
 /// Where the robot starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -122,7 +122,7 @@ impl TeachersConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::person::{Delay, HumanFaults};
+    use crate::people::person::{Delay, HumanFaults};
 
     fn with_person(faults: HumanFaults) -> TeachersConfig {
         let presets = vec![PersonSpec::Custom {

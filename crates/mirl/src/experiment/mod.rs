@@ -8,16 +8,15 @@ pub mod personalise;
 pub mod phase;
 pub mod shard;
 pub mod study;
-pub mod study_report;
 pub mod teachers;
 
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::checkpoint::CheckpointError;
-use crate::field::FieldError;
-use crate::train_log::TrainError;
+use crate::base::field_error::FieldError;
+use crate::learn::train_log::TrainError;
+use crate::robot::checkpoint::CheckpointError;
 
 /// The experiments `mirl exp list` prints.
 pub const REGISTRY: &[(&str, &str)] = &[
@@ -84,9 +83,9 @@ pub enum ExperimentError {
     #[error(transparent)]
     Session(#[from] crate::session::SessionError),
     #[error(transparent)]
-    Taught(#[from] crate::taught::TaughtError),
+    Taught(#[from] crate::experiment::personalise::taught::TaughtError),
     #[error(transparent)]
-    Person(#[from] crate::person::PersonError),
+    Person(#[from] crate::people::person::PersonError),
     #[error("cannot write the results as JSON: {0}")]
     Results(#[from] serde_json::Error),
     #[error("cannot draw {path}: {reason}")]

@@ -7,7 +7,7 @@
 //! - `baseline`: the same as fine-tuning from a random network.
 //!
 //! Every random stream comes from the run's seed and the phase through
-//! [`crate::streams`], so a phase gives the same numbers alone as inside
+//! [`crate::base::streams`], so a phase gives the same numbers alone as inside
 //! `reproduce`.
 
 use std::fmt::Write as _;
@@ -16,15 +16,15 @@ use std::path::Path;
 use mirl_env::{Action, TaskSet, VecEnv};
 
 use super::{ExperimentError, Progress, write_file};
-use crate::a2c::A2c;
-use crate::checkpoint::{self, CheckpointMeta};
+pub use crate::base::phase::Phase;
+use crate::base::streams::Stream;
 use crate::config::{Config, PretrainTasks};
-use crate::eval::{EvalReport, PolicyMode, evaluate};
+use crate::learn::a2c::A2c;
+use crate::learn::train_log::{TrainLog, TrainOptions};
 use crate::nn::FusedMlp;
-pub use crate::phase::Phase;
-use crate::streams::Stream;
-use crate::teacher::{RewardTeacher, TaskReward, Teacher};
-use crate::train_log::{TrainLog, TrainOptions};
+use crate::people::teacher::{RewardTeacher, TaskReward, Teacher};
+use crate::robot::checkpoint::{self, CheckpointMeta};
+use crate::robot::eval::{EvalReport, PolicyMode, evaluate};
 
 /// A fresh network for `phase` of `seed`.
 pub fn fresh_network(
@@ -245,7 +245,7 @@ mod tests {
         config.experiment.eval_episodes = 20;
         let fresh = || fresh_network(&config, 3, Phase::Pretrain).unwrap();
         let (plain, _) = train_phase(&config, fresh(), 3, Phase::Pretrain, &Silent).unwrap();
-        let profiles = crate::profiles::held_out(mirl_env::WeightRange::default(), 3, 2, 3);
+        let profiles = crate::people::profiles::held_out(mirl_env::WeightRange::default(), 3, 2, 3);
         let mut evaluations = 0;
         let (watched, _) =
             train_phase_watched(&config, fresh(), 3, Phase::Pretrain, &Silent, &mut |_, net| {

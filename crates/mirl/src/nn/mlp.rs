@@ -17,7 +17,7 @@ use super::matmul::matmul;
 use super::optim::{Optimizer, OptimizerConfig};
 use super::sparse::SparseBatch;
 use super::{ActorCritic, FirstLayer, LossWeights, Tensor, UpdateBatch, UpdateStats};
-use crate::field::FieldError;
+use crate::base::field_error::FieldError;
 
 /// The sizes of an actor-critic MLP.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

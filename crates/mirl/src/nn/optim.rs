@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::field::{FieldError, positive};
+use crate::base::field_error::{FieldError, positive};
 
 /// Which optimiser, with its settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

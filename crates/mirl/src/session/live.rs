@@ -9,18 +9,18 @@ use mirl_env::{Env, FruitWorld};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
-use super::learner::{SessionLearner, SessionStats, logged_model};
+use super::learning::{SessionLearner, SessionStats, logged_model};
 use super::{Policy, SessionError};
-use crate::checkpoint::write_atomically;
+use crate::base::streams::Stream;
 use crate::config::Config;
-use crate::enough::{StopEstimate, StopEstimator};
-use crate::feedback_log::{
+use crate::learn::infer::{Exploration, Posterior};
+use crate::learn::learner::Learner;
+use crate::learn::stop_estimate::{StopEstimate, StopEstimator};
+use crate::robot::Robot;
+use crate::robot::checkpoint::write_atomically;
+use crate::session::log::{
     FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record, file_sha256, sha256_hex,
 };
-use crate::infer::{Exploration, Posterior};
-use crate::learner::Learner;
-use crate::robot::Robot;
-use crate::streams::Stream;
 
 /// How to start a new session.
 #[derive(Debug, Clone)]
@@ -662,7 +662,7 @@ impl LiveSession {
     }
 
     /// What an `infer` robot estimated, with the belief it last sent, it
-    /// would reach if teaching stopped now ([`crate::enough`]; none before
+    /// would reach if teaching stopped now ([`crate::learn::stop_estimate`]; none before
     /// its first update, for the other learners, or when it believes the
     /// person likes nothing).
     pub fn stop_estimate(&self) -> Option<&StopEstimate> {

@@ -22,13 +22,14 @@
 //!   [`SessionLearner`] on a scripted clock: how the studies measure the
 //!   learners a person would meet.
 
-mod learner;
+pub mod log;
+mod learning;
 pub mod rules;
 mod live;
 mod simulated;
 
 pub use crate::robot::Policy;
-pub use learner::{SaveCheck, SessionLearner, SessionStats, logged_config, logged_model, replay};
+pub use learning::{SaveCheck, SessionLearner, SessionStats, logged_config, logged_model, replay};
 pub use live::{Finished, LiveSession, Notice, SessionOptions, Shown};
 pub use simulated::{SessionPoint, SimulatedClock, simulate};
 
@@ -37,11 +38,11 @@ use std::path::PathBuf;
 use mirl_env::{EnvError, FruitWorld, Task};
 use thiserror::Error;
 
-use crate::checkpoint::CheckpointError;
+use crate::base::field_error::FieldError;
 use crate::config::ConfigError;
-use crate::feedback_log::LogError;
-use crate::field::FieldError;
-use crate::learner::UnknownLearner;
+use crate::learn::learner::UnknownLearner;
+use crate::robot::checkpoint::CheckpointError;
+use crate::session::log::LogError;
 
 /// What went wrong in a session or a replay.
 #[derive(Debug, Error)]

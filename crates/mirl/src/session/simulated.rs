@@ -9,11 +9,11 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
 use super::{SessionError, SessionLearner};
-use crate::feedback_log::Record;
-use crate::infer::Exploration;
-use crate::person::Person;
-use crate::streams::Stream;
-use crate::teacher::Transition;
+use crate::base::streams::Stream;
+use crate::learn::infer::Exploration;
+use crate::people::person::Person;
+use crate::people::teacher::Transition;
+use crate::session::log::Record;
 
 /// The clock and seeds of a simulated session.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -138,18 +138,21 @@ pub fn simulate<P: Person>(
 mod tests {
     use super::*;
     use crate::config::{Config, PretrainTasks};
-    use crate::learner::Learner;
+    use crate::learn::learner::Learner;
     use crate::nn::FusedMlp;
-    use crate::person::Preset;
-    use crate::person::SimulatedPerson;
-    use crate::teacher::BinaryTeacher;
+    use crate::people::person::Preset;
+    use crate::people::person::SimulatedPerson;
+    use crate::people::teacher::BinaryTeacher;
     use std::path::Path;
 
     fn learner(kind: Learner) -> SessionLearner {
         learner_with(kind, None)
     }
 
-    fn learner_with(kind: Learner, silence: Option<crate::infer::Silence>) -> SessionLearner {
+    fn learner_with(
+        kind: Learner,
+        silence: Option<crate::learn::infer::Silence>,
+    ) -> SessionLearner {
         let mut config = Config::default();
         config.session.infer.silence = silence;
         config.experiment.pretrain_tasks =
@@ -244,7 +247,7 @@ mod tests {
     #[test]
     fn a_silence_model_reads_the_picks_no_signal_spoke_about() {
         // The sparse person says nothing about most picks.
-        let silence = crate::infer::Silence { after_approval: 0.7, after_disapproval: 0.6 };
+        let silence = crate::learn::infer::Silence { after_approval: 0.7, after_disapproval: 0.6 };
         let mut l = learner_with(Learner::INFER, Some(silence));
         let judge = BinaryTeacher::new(&[0.9, 0.2, -0.6], 3);
         let person = SimulatedPerson::new(judge, Preset::Sparse.faults(), 4).unwrap();

@@ -7,11 +7,11 @@
 use std::path::Path;
 
 use mirl::Config;
-use mirl::checkpoint;
 use mirl::config::memory;
 use mirl::experiment::Silent;
 use mirl::experiment::phase::{Phase, fresh_network, train_phase};
-use mirl::feedback_log::{FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record};
+use mirl::robot::checkpoint;
+use mirl::session::log::{FeedbackLog, Header, LOG_FORMAT, LOG_VERSION, LogWriter, Record};
 use mirl_env::{Cell, Layout};
 use rand::{Rng, RngExt};
 

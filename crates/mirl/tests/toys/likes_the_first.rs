@@ -4,8 +4,8 @@
 //! a person who is not the learner's model). `MODEL` is what registering
 //! it takes (`MODEL.register()`).
 
-use mirl::person::{Person, PersonModel, Signal};
-use mirl::teacher::Transition;
+use mirl::people::person::{Person, PersonModel, Signal};
+use mirl::people::teacher::Transition;
 
 pub const MODEL: PersonModel = PersonModel {
     name: "likes-the-first",

@@ -3,9 +3,9 @@
 //! any step and one per step let go with credit. `ENTRY` is what
 //! registering it takes (`mirl::session::rules::register(tally::ENTRY)`).
 
-use mirl::credit::Credit;
+use mirl::learn::rollout::HeldStep;
+use mirl::people::credit::Credit;
 use mirl::robot::{Robot, RobotRef};
-use mirl::rollout::HeldStep;
 use mirl::session::rules::{IsFinal, Rule, RuleEntry, ShownSteps, let_go_final};
 
 pub const ENTRY: RuleEntry = RuleEntry {

@@ -17,10 +17,10 @@ mod report;
 use super::phase::{Phase, evaluate_on, fresh_network, train_phase, write_phase};
 use super::shard::{self, Shard};
 use super::{ExperimentError, Progress, write_file};
+use crate::base::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
 use crate::config::Config;
-use crate::eval::{EvalReport, PolicyMode};
-use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
-use crate::train_log::TrainLog;
+use crate::learn::train_log::TrainLog;
+use crate::robot::eval::{EvalReport, PolicyMode};
 
 /// The robots whose behaviour on the user's task the experiment compares.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -307,9 +307,9 @@ pub struct SeedRecord {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LogRecord {
     /// Every finished episode.
-    pub curve: crate::metrics::EpisodeCurve,
+    pub curve: crate::base::metrics::EpisodeCurve,
     /// The metrics rows.
-    pub rows: Vec<crate::train_log::MetricsRow>,
+    pub rows: Vec<crate::learn::train_log::MetricsRow>,
     /// Environment steps taken.
     pub env_steps: u64,
 }
@@ -476,7 +476,7 @@ fn mean_curve(logs: &[&TrainLog]) -> Vec<CurvePoint> {
 /// mean across seeds of the smoothed return reaches `threshold`, counting
 /// only steps where every seed's smoothed return is defined.
 fn first_mean_crossing(
-    curves: &[&crate::metrics::EpisodeCurve],
+    curves: &[&crate::base::metrics::EpisodeCurve],
     window: usize,
     threshold: f64,
     every: u64,
@@ -590,24 +590,25 @@ pub fn aggregate(config: &Config, seeds: &[(SeedResult, SeedLogs)]) -> Results {
         results.iter().filter_map(|r| oracle_of(r).map(|o| o.distribution)).collect();
     let oracle_distribution = mean_vec(&oracle_rows.iter().collect::<Vec<_>>());
     let k = config.world.fruit_type_count();
-    let per_task = |f: fn(&crate::eval::TaskEval) -> Option<f64>| -> Vec<(String, Option<MeanCi>)> {
-        (0..k)
-            .map(|j| {
-                let name = results
-                    .first()
-                    .and_then(|r| r.pretrained_on_tasks.stochastic.per_task.get(j))
-                    .map_or_else(|| format!("task {j}"), |t| t.task.clone());
-                (
-                    name,
-                    ci_of(
-                        results
-                            .iter()
-                            .map(|r| r.pretrained_on_tasks.stochastic.per_task.get(j).and_then(f)),
-                    ),
-                )
-            })
-            .collect()
-    };
+    let per_task =
+        |f: fn(&crate::robot::eval::TaskEval) -> Option<f64>| -> Vec<(String, Option<MeanCi>)> {
+            (0..k)
+                .map(|j| {
+                    let name = results
+                        .first()
+                        .and_then(|r| r.pretrained_on_tasks.stochastic.per_task.get(j))
+                        .map_or_else(|| format!("task {j}"), |t| t.task.clone());
+                    (
+                        name,
+                        ci_of(
+                            results.iter().map(|r| {
+                                r.pretrained_on_tasks.stochastic.per_task.get(j).and_then(f)
+                            }),
+                        ),
+                    )
+                })
+                .collect()
+        };
     let aggregate = Aggregate {
         seeds: results.len(),
         failed_seeds: results.iter().filter(|r| !r.failures.is_empty()).map(|r| r.seed).collect(),

@@ -8,8 +8,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::{CurvePoint, LevelSteps, Results, Robot, of_robot};
+use crate::base::metrics::MeanCi;
 use crate::experiment::ExperimentError;
-use crate::metrics::MeanCi;
 
 /// The aggregated curves, one row per phase and step.
 pub fn curves_csv(results: &Results) -> String {

@@ -1,5 +1,5 @@
 //! Is the stop estimate honest? Over a study's runs, what the robot said
-//! it would reach if teaching stopped ([`crate::enough`]) against what it
+//! it would reach if teaching stopped ([`crate::learn::stop_estimate`]) against what it
 //! then measured at the same checkpoint.
 //!
 //! Three questions, per person and over every person: how far the median
@@ -21,9 +21,9 @@ use serde::{Deserialize, Serialize};
 
 use super::measure::{Estimate, bootstrap, pct, pct_ci, quantile};
 use super::{Method, RunResult};
+use crate::base::streams::Stream;
 use crate::experiment::ExperimentError;
-use crate::streams::Stream;
-use crate::taught::Checkpoint;
+use crate::experiment::personalise::taught::Checkpoint;
 
 /// The level the robot's "at least" is held to.
 pub const LEVEL: f64 = 0.9;
@@ -395,9 +395,9 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::enough::StopEstimate;
-    use crate::infer::Exploration;
-    use crate::learner::Learner;
+    use crate::learn::infer::Exploration;
+    use crate::learn::learner::Learner;
+    use crate::learn::stop_estimate::StopEstimate;
 
     const METHOD: Method =
         Method { learner: Learner::INFER, exploration: Some(Exploration::Thompson) };

@@ -21,7 +21,7 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::taught::Checkpoint;
+use crate::experiment::personalise::taught::Checkpoint;
 
 /// The share of the oracle that counts as personalised.
 pub const THRESHOLD: f64 = 0.9;
@@ -91,7 +91,7 @@ fn ratio<'a>(
     if bottom > 0.0 { top / bottom } else { f64::NAN }
 }
 
-pub use crate::metrics::quantile;
+pub use crate::base::metrics::quantile;
 
 /// A statistic with its 95 % bootstrap interval. `None`: undefined, or for
 /// signals and minutes, not reached (the statistic was +∞).

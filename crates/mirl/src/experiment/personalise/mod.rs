@@ -4,7 +4,7 @@
 //! Per seed a robot is pre-trained with drawn preferences (or taken from an
 //! earlier run: `pretrained` in the config, `--pretrained DIR`): a network
 //! robot by A2C, or with `recipe = "distill"` a set robot taught by the
-//! planner ([`crate::distill`]; `infer` alone personalises it). Then for
+//! planner ([`crate::learn::distill`]; `infer` alone personalises it). Then for
 //! each learner (`infer` once per way of acting while it learns: Thompson
 //! sampling, exploiting the posterior mean; the paper's `a2c` fine-tuning;
 //! Deep TAMER), each simulated person (the presets' faults), each profile
@@ -12,7 +12,7 @@
 //! `changes-mind`) and each repeat, one person teaches it and the robot is
 //! evaluated against the oracle of the person's weights at every
 //! checkpoint of the grid (every signal up to 40, then geometric). Every
-//! row learns as in `mirl teach`: [`crate::taught::TaughtRun`] feeds a
+//! row learns as in `mirl teach`: [`crate::experiment::personalise::taught::TaughtRun`] feeds a
 //! simulated person's records to the session's learner on a scripted
 //! clock. `infer` is evaluated told the posterior mean, beside the exact
 //! planner told the same mean; `a2c` and `tamer` with the robot told the
@@ -31,6 +31,7 @@
 mod calibration;
 pub mod measure;
 mod report;
+pub mod taught;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -43,17 +44,17 @@ use super::phase::{Phase, fresh_network, train_phase, write_phase};
 use super::shard;
 use super::study::{Running, Study};
 use super::{ExperimentError, Progress, parallel_map, write_file};
+use crate::base::field_error::FieldError;
+use crate::base::streams::Stream;
 use crate::config::{Config, PretrainTasks, Recipe};
-use crate::distill;
-use crate::eval::PolicyMode;
-use crate::feedback_log::{file_sha256, sha256_hex, short_hash};
-use crate::field::FieldError;
-use crate::infer::Exploration;
-use crate::learner::Learner;
-use crate::person::PersonSpec;
+use crate::experiment::personalise::taught::{Checkpoint, Judged, Measured, TaughtRun};
+use crate::learn::distill;
+use crate::learn::infer::Exploration;
+use crate::learn::learner::Learner;
+use crate::people::person::PersonSpec;
 use crate::robot::Robot;
-use crate::streams::Stream;
-use crate::taught::{Checkpoint, Judged, Measured, TaughtRun};
+use crate::robot::eval::PolicyMode;
+use crate::session::log::{file_sha256, sha256_hex, short_hash};
 
 /// The weights the `changes-mind` person switches to (the spec's example).
 pub const CHANGED_MIND: [f32; 3] = [0.1, 0.3, 0.6];
@@ -316,7 +317,7 @@ pub struct ProfileEval {
 
 impl ProfileEval {
     fn fraction(&self) -> Option<f64> {
-        crate::eval::oracle_fraction(self.robot_return, self.oracle_return)
+        crate::robot::eval::oracle_fraction(self.robot_return, self.oracle_return)
     }
 }
 
@@ -436,12 +437,13 @@ fn all_profiles(config: &Config, seed: u64) -> Vec<Profile> {
         add("paper".into(), vec![0.6, 0.3, 0.1], None);
         add("dislike".into(), vec![0.6, 0.3, -0.5], None);
     }
-    for (i, w) in
-        crate::profiles::held_out(p.infer.prior, k, p.random_profiles, seed).into_iter().enumerate()
+    for (i, w) in crate::people::profiles::held_out(p.infer.prior, k, p.random_profiles, seed)
+        .into_iter()
+        .enumerate()
     {
         add(format!("random-{i}"), w, None);
     }
-    let weak = crate::profiles::weak_like(p.infer.prior, k, p.weak_like_profiles, seed);
+    let weak = crate::people::profiles::weak_like(p.infer.prior, k, p.weak_like_profiles, seed);
     for (i, w) in weak.into_iter().enumerate() {
         add(format!("weak-{i}"), w, None);
     }
@@ -961,7 +963,7 @@ pub(super) fn ratio_of_profiles<'a>(
             bottom += oracle;
         }
     }
-    crate::eval::oracle_fraction(top, Some(bottom))
+    crate::robot::eval::oracle_fraction(top, Some(bottom))
 }
 
 fn told_truth_summary(told: &[ToldTruth], config: &Config) -> ToldTruthSummary {
@@ -1179,9 +1181,9 @@ fn rows(config: &Config, runs: &[RunResult]) -> Vec<Row> {
 mod tests {
     use super::*;
     use crate::config::Checkpoints;
-    use crate::infer::InferConfig;
+    use crate::learn::infer::InferConfig;
     use crate::nn::{FusedMlp, OptimizerConfig};
-    use crate::person::Preset;
+    use crate::people::person::Preset;
 
     #[test]
     fn profiles_are_grouped_by_kind_and_weak_like_ones_are_drawn_when_asked() {
@@ -1208,7 +1210,7 @@ mod tests {
         );
         let weak: Vec<Profile> =
             all_profiles(&config, 0).into_iter().filter(|p| p.name.starts_with("weak")).collect();
-        assert!(weak.iter().all(|p| crate::profiles::likes_a_little(&p.weights)));
+        assert!(weak.iter().all(|p| crate::people::profiles::likes_a_little(&p.weights)));
         // Without them, the profiles are those of before (the same names, the same draws).
         config.personalise.weak_like_profiles = 0;
         let before: Vec<String> = all_profiles(&config, 0).into_iter().map(|p| p.name).collect();
@@ -1221,7 +1223,7 @@ mod tests {
         // strawberry always, an apple half the time, a blueberry never, for
         // both. Seeded by the robot alone (as before issue 23), their runs
         // are one run twice; seeded by their own streams, they differ.
-        let mut config = crate::taught::tests::tiny_config();
+        let mut config = crate::experiment::personalise::taught::tests::tiny_config();
         let net = FusedMlp::new(config.network_shape(), OptimizerConfig::default(), 3).unwrap();
         let study = &mut config.personalise;
         study.infer = InferConfig { particles: 256, ..InferConfig::default() };
@@ -1232,7 +1234,7 @@ mod tests {
         config.a2c.copies = 4;
         let (a, b) = ([1.0f32, 0.5, -1.0], [0.8f32, 0.4, -0.2]);
         for k in 0..3 {
-            let p = |w: &[f32]| crate::infer::approval_probability(w, k);
+            let p = |w: &[f32]| crate::learn::infer::approval_probability(w, k);
             assert!((p(&a) - p(&b)).abs() < 1e-6);
         }
         let person = PersonSpec::Preset(Preset::Attentive);

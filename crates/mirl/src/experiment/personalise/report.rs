@@ -13,7 +13,7 @@ use super::{PersonaliseResults, PointStats, Row};
 use crate::config::Checkpoints;
 use crate::config::Config;
 use crate::experiment::ExperimentError;
-use crate::feedback_log::short_hash;
+use crate::session::log::short_hash;
 
 /// A median count or time with its interval; none is "not reached".
 fn count_ci(e: &Estimate, digits: usize) -> String {
@@ -70,7 +70,7 @@ fn header(out: &mut String, r: &PersonaliseResults, config: &Config) {
         ),
         Checkpoints::List(list) => format!("after {list:?} signals"),
     };
-    let fine_tuners = if p.learners.iter().any(|&l| l != crate::learner::Learner::INFER) {
+    let fine_tuners = if p.learners.iter().any(|&l| l != crate::learn::learner::Learner::INFER) {
         format!(
             " `a2c` and `tamer` (taught by {}) learn as in `mirl teach` ([session] settings, a \
              constant learning rate) and are evaluated told the prior's mean (a2c sampling, Deep \
@@ -171,7 +171,7 @@ fn signals_to_90(out: &mut String, r: &PersonaliseResults, config: &Config) {
                 .iter()
                 .map(|b| b.map_or(f64::INFINITY, |n| n as f64))
                 .collect();
-            let median = crate::metrics::quantile(&values, 0.5);
+            let median = crate::base::metrics::quantile(&values, 0.5);
             let median =
                 if median.is_finite() { format!("{median:.1}") } else { "not reached".into() };
             back = vec![format!("median {median} ({})", back.join(", "))];

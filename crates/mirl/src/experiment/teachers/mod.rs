@@ -21,18 +21,18 @@ use super::phase::{Phase, evaluate_on, fresh_network, metrics_csv, train_phase};
 use super::shard;
 use super::study::{Running, Study};
 use super::{ExperimentError, Progress, parallel_map, write_file};
-use crate::a2c::A2c;
+use crate::base::field_error::FieldError;
+use crate::base::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
+use crate::base::streams::Stream;
 use crate::config::{Config, Start};
-use crate::eval::PolicyMode;
-use crate::field::FieldError;
-use crate::learner::Learner;
-use crate::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
+use crate::learn::a2c::A2c;
+use crate::learn::learner::Learner;
+use crate::learn::tamer::DeepTamer;
+use crate::learn::train_log::{TrainLog, TrainOptions};
 use crate::nn::FusedMlp;
-use crate::person::PersonSeeds;
-use crate::streams::Stream;
-use crate::tamer::DeepTamer;
-use crate::train_log::{TrainLog, TrainOptions};
-use crate::watching::FeedbackOptions;
+use crate::people::person::PersonSeeds;
+use crate::people::watching::FeedbackOptions;
+use crate::robot::eval::PolicyMode;
 
 pub use report::table;
 

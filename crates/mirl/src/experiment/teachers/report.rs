@@ -7,10 +7,10 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::TeachersResults;
+use crate::base::metrics::MeanCi;
 use crate::config::{Config, Start};
 use crate::experiment::ExperimentError;
-use crate::learner::Learner;
-use crate::metrics::MeanCi;
+use crate::learn::learner::Learner;
 
 fn show(c: &Option<MeanCi>, digits: usize) -> String {
     match c {

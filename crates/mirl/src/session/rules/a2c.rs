@@ -3,12 +3,12 @@
 //! the next step's value is known.
 
 use super::{IsFinal, Rule, RuleEntry, ShownSteps};
-use crate::a2c::{A2c, A2cConfig, LrSchedule};
 use crate::config::Config;
-use crate::credit::Credit;
+use crate::learn::a2c::{A2c, A2cConfig, LrSchedule};
+use crate::learn::rollout::HeldStep;
 use crate::nn::{ActorCritic, FusedMlp};
+use crate::people::credit::Credit;
 use crate::robot::RobotRef;
-use crate::rollout::HeldStep;
 use crate::session::SessionError;
 
 pub const ENTRY: RuleEntry = RuleEntry {

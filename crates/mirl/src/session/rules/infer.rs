@@ -4,13 +4,13 @@
 //! silence after a pick no signal spoke of.
 
 use super::{IsFinal, Rule, RuleEntry, ShownSteps};
+use crate::base::streams::Stream;
 use crate::config::{Config, PretrainTasks};
-use crate::credit::Credit;
-use crate::infer::{Posterior, StepKind, credit_picks, credit_steps};
+use crate::learn::infer::{Posterior, StepKind, credit_picks, credit_steps};
+use crate::learn::rollout::HeldStep;
+use crate::people::credit::Credit;
 use crate::robot::{Robot, RobotRef};
-use crate::rollout::HeldStep;
 use crate::session::SessionError;
-use crate::streams::Stream;
 
 pub const ENTRY: RuleEntry = RuleEntry {
     name: "infer",

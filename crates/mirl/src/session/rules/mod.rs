@@ -14,13 +14,13 @@ mod tamer;
 use std::collections::VecDeque;
 
 use super::SessionError;
+use crate::base::registry::{NameTaken, Named, Registry};
 use crate::config::Config;
-use crate::credit::Credit;
-use crate::infer::Posterior;
-use crate::learner::{Learner, UnknownLearner};
-use crate::registry::{NameTaken, Named, Registry};
+use crate::learn::infer::Posterior;
+use crate::learn::learner::{Learner, UnknownLearner};
+use crate::learn::rollout::HeldStep;
+use crate::people::credit::Credit;
 use crate::robot::{Robot, RobotRef};
-use crate::rollout::HeldStep;
 
 /// A step that was shown, while a signal may still reach it or until its
 /// rule lets it go.
@@ -37,7 +37,7 @@ pub struct ShownStep {
     /// `infer`: the share of its pick no signal has taken (1: none spoke of it).
     pub unjudged: f64,
     /// A move: per fruit type, whether it went toward the nearest fruit of
-    /// that type ([`crate::infer::toward_types`]); empty for a pick, a step
+    /// that type ([`crate::learn::infer::toward_types`]); empty for a pick, a step
     /// that did not move the robot, or a rule that does not read moves
     /// ([`Rule::reads_moves`]).
     pub toward: Vec<i8>,
@@ -125,7 +125,7 @@ pub struct RuleSeed<'a> {
     pub robot: Robot,
     /// The seed every draw of the rule comes from.
     pub learner_seed: u64,
-    /// The log format the session follows (see `feedback_log::LOG_VERSION`).
+    /// The log format the session follows (see `session::log::LOG_VERSION`).
     pub version: u32,
 }
 

@@ -4,14 +4,14 @@
 //! `replay_every` steps shown.
 
 use super::{IsFinal, Rule, RuleEntry, ShownSteps};
+use crate::base::streams::Stream;
 use crate::config::Config;
-use crate::credit::Credit;
+use crate::learn::rollout::HeldStep;
+use crate::learn::tamer::DeepTamer;
 use crate::nn::FusedMlp;
+use crate::people::credit::Credit;
 use crate::robot::RobotRef;
-use crate::rollout::HeldStep;
 use crate::session::SessionError;
-use crate::streams::Stream;
-use crate::tamer::DeepTamer;
 
 pub const ENTRY: RuleEntry = RuleEntry {
     name: "tamer",

@@ -23,8 +23,8 @@
 
 use serde::Serialize;
 
-use crate::feedback_log::Record;
-use crate::person::{Delay, HumanFaults, PersonSpec};
+use crate::people::person::{Delay, HumanFaults, PersonSpec};
+use crate::session::log::Record;
 
 /// The longest delay a signal is read as having, seconds.
 pub const MAX_DELAY: f64 = 5.0;
@@ -86,7 +86,7 @@ pub fn fit_folder(
     folder: &std::path::Path,
 ) -> Result<Option<TwinFit>, crate::experiment::ExperimentError> {
     let log = folder.join("feedback.jsonl");
-    let stated = crate::study_folder::StatedRecord::read(folder).map_err(|e| {
+    let stated = crate::study::folder::StatedRecord::read(folder).map_err(|e| {
         crate::experiment::ExperimentError::Read {
             path: folder.to_path_buf(),
             reason: e.to_string(),
@@ -95,7 +95,7 @@ pub fn fit_folder(
     let weights = stated.and_then(|s| s.after.or(s.before)).map(|s| s.weights);
     let (Some(weights), true) = (weights, log.exists()) else { return Ok(None) };
     let log =
-        crate::feedback_log::FeedbackLog::load(&log).map_err(crate::session::SessionError::from)?;
+        crate::session::log::FeedbackLog::load(&log).map_err(crate::session::SessionError::from)?;
     Ok(Some(fit(&log.records, &weights)))
 }
 
@@ -245,7 +245,7 @@ pub fn fit(records: &[Record], weights: &[f32]) -> TwinFit {
         picks: picks.len(),
         signals: said.len(),
         about_picks: about.round() as usize,
-        step_seconds: crate::metrics::quantile(&gaps, 0.5).clamp(0.0, 10.0),
+        step_seconds: crate::base::metrics::quantile(&gaps, 0.5).clamp(0.0, 10.0),
         delay_median: spoke.then_some(median),
         delay_sigma: spoke.then_some(sigma),
         feedback_probability: ratio(fav.0 + fav.1, favourite_picks).map(|p| p.min(1.0)),
@@ -263,7 +263,7 @@ impl TwinFit {
     pub fn spec(&self, name: &str) -> PersonSpec {
         // Four decimals: what the fit can tell, and a file a person reads.
         let round = |v: f64| (v * 1e4).round() / 1e4;
-        let attentive = crate::person::Preset::Attentive.faults();
+        let attentive = crate::people::person::Preset::Attentive.faults();
         let step_seconds =
             if self.step_seconds > 0.0 { self.step_seconds } else { attentive.step_seconds };
         let delay = match (self.delay_median, self.delay_sigma) {
@@ -299,8 +299,8 @@ impl TwinFit {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::person::PersonSeeds;
-    use crate::teacher::Transition;
+    use crate::people::person::PersonSeeds;
+    use crate::people::teacher::Transition;
     use rand::{RngExt, SeedableRng};
     use rand_pcg::Pcg64Mcg;
 

@@ -37,7 +37,7 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::field::{FieldError, at_least_one, probability};
+use crate::base::field_error::{FieldError, at_least_one, probability};
 use mirl_env::WeightRange;
 
 /// How the robot acts while it learns.
@@ -945,7 +945,7 @@ impl Posterior {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::credit::CreditWindow;
+    use crate::people::credit::CreditWindow;
 
     /// An ideal person with weights `w` signals about `n` picks of random
     /// types (the binary teacher: approve with probability p_k(w)).

@@ -6,9 +6,9 @@ use mirl_env::EnvError;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::field::FieldError;
+use crate::base::field_error::FieldError;
 
-use crate::metrics::EpisodeCurve;
+use crate::base::metrics::EpisodeCurve;
 use crate::nn::UpdateStats;
 
 /// An f64 as JSON: a number where it is finite, else `"NaN"`, `"inf"` or

@@ -6,7 +6,7 @@ use rand_pcg::Pcg64Mcg;
 
 use mirl_env::WeightRange;
 
-use crate::streams::Stream;
+use crate::base::streams::Stream;
 
 /// `n` profiles for `types` fruit types, each weight uniform in `range`,
 /// drawn from the run seed `seed` by their own stream: pre-training with

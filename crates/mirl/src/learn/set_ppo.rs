@@ -22,15 +22,15 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::distill::{
+use crate::base::field_error::{FieldError, at_least_one, positive, probability};
+use crate::base::streams::Stream;
+use crate::learn::distill::{
     DistillConfig, any_preference_episode, measure_told_truth, set_shape, untrained_robot,
 };
-use crate::field::{FieldError, at_least_one, positive, probability};
 use crate::nn::sets::{SetBatch, SetCache, SetNet};
 use crate::nn::{Optimizer, OptimizerConfig};
-use crate::policy::{sample_action, uniform_f32};
-use crate::set_robot::{SetRobot, action_of, fill_context};
-use crate::streams::Stream;
+use crate::robot::policy::{sample_action, uniform_f32};
+use crate::robot::set_robot::{SetRobot, action_of, fill_context};
 use mirl_env::entities::Entities;
 
 /// The `[set_ppo]` section: `mirl pretrain --recipe ppo`.
@@ -529,7 +529,7 @@ mod tests {
 
     #[test]
     fn ppo_learns_from_reward_alone_and_repeats_bit_for_bit() {
-        let (world, distill) = crate::distill::tests::small();
+        let (world, distill) = crate::learn::distill::tests::small();
         let distill = DistillConfig { eval_profiles: 8, eval_episodes: 5, ..distill };
         let config = SetPpoConfig { eval_every: 20_480, ..small_ppo(40_960) };
         let (robot, reports) =
@@ -555,11 +555,11 @@ mod tests {
 
     #[test]
     fn ppo_after_distillation_warms_the_value_alone_then_trains_the_policy() {
-        let (world, distill) = crate::distill::tests::small();
+        let (world, distill) = crate::learn::distill::tests::small();
         let distill =
             DistillConfig { rounds: 2, states_per_round: 2_000, eval_profiles: 0, ..distill };
         let (taught, _) =
-            crate::distill::distill(&world, &distill, 5, String::new(), |_| {}).unwrap();
+            crate::learn::distill::distill(&world, &distill, 5, String::new(), |_| {}).unwrap();
         // Warm-up only: the value's own weights move, nothing else.
         let warm = SetPpoConfig { eval_every: 0, value_warmup: 2_048, ..small_ppo(2_048) };
         let (warmed, _) =

@@ -16,7 +16,7 @@
 
 use mirl_env::derive_seed;
 
-use crate::phase::Phase;
+use crate::base::phase::Phase;
 
 /// Role bits of the `teachers` study's packed streams (see [`Stream::id`]).
 const ROLE_SHIFT: u32 = 48;

@@ -11,7 +11,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::field::FieldError;
+use crate::base::field_error::FieldError;
 
 /// The longest reaction delay a window may assume (s).
 pub const MAX_DELAY_SECONDS: f64 = 600.0;

@@ -9,15 +9,20 @@
 //! reads either by the format its file names, so sessions, studies and
 //! front ends take both without asking which.
 
+pub mod policy;
+pub mod checkpoint;
+pub mod set_robot;
+pub mod eval;
+
 use std::path::Path;
 
 use mirl_env::FruitWorld;
 use rand::Rng;
 
-use crate::checkpoint::{self, CheckpointError, CheckpointMeta};
 use crate::nn::{ActorCritic, FusedMlp, MlpShape, OptimizerConfig};
-use crate::policy::act;
-use crate::set_robot::{ActScratch, SetRobot};
+use crate::robot::checkpoint::{CheckpointError, CheckpointMeta};
+use crate::robot::policy::act;
+use crate::robot::set_robot::{ActScratch, SetRobot};
 
 /// A pre-trained robot: a network over observations, or a set robot.
 #[derive(Debug, Clone)]

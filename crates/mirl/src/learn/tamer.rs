@@ -17,12 +17,12 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::field::{FieldError, at_least_one, positive};
+use crate::base::field_error::{FieldError, at_least_one, positive};
+use crate::learn::train_log::{RowLogger, TrainError, TrainLog, TrainOptions};
 use crate::nn::{ActorCritic, FusedMlp, UpdateStats};
-use crate::person::Person;
-use crate::policy::act;
-use crate::train_log::{RowLogger, TrainError, TrainLog, TrainOptions};
-use crate::watching::{Audience, FeedbackOptions};
+use crate::people::person::Person;
+use crate::people::watching::{Audience, FeedbackOptions};
+use crate::robot::policy::act;
 
 /// Deep TAMER's settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -19,13 +19,13 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::field::{FieldError, at_least_one, not_empty, positive, probability};
+use crate::base::field_error::{FieldError, at_least_one, not_empty, positive, probability};
 
+use crate::base::streams::Stream;
 use crate::nn::sets::{SetBatch, SetCache, SetHead, SetNet, SetShape, cross_entropy};
 use crate::nn::{Optimizer, OptimizerConfig};
-use crate::policy::greedy_action;
-use crate::set_robot::{ActScratch, SetRobot, TrainedOn, action_of, fill_context};
-use crate::streams::Stream;
+use crate::robot::policy::greedy_action;
+use crate::robot::set_robot::{ActScratch, SetRobot, TrainedOn, action_of, fill_context};
 
 /// The `[distill]` section: how `mirl pretrain --recipe distill` makes a
 /// robot for any preference.
@@ -648,7 +648,7 @@ pub fn measure_told_truth(
     seed: u64,
 ) -> Result<TruthSummary, EnvError> {
     let drawn: Vec<Vec<f32>> =
-        crate::profiles::held_out(weights, world.fruit_type_count(), profiles, seed)
+        crate::people::profiles::held_out(weights, world.fruit_type_count(), profiles, seed)
             .into_iter()
             .filter(|w| w.iter().any(|&v| v > 0.0))
             .collect();
@@ -659,7 +659,7 @@ pub fn measure_told_truth(
         profiles: n,
         episodes,
         pooled,
-        median: crate::metrics::quantile(&measured, 0.5),
+        median: crate::base::metrics::quantile(&measured, 0.5),
         mean: measured.iter().sum::<f64>() / n.max(1) as f64,
         lowest: measured.iter().copied().reduce(f64::min).unwrap_or(f64::NAN),
     })
@@ -730,7 +730,7 @@ impl DistillSpeed {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::set_robot::Rollout;
+    use crate::robot::set_robot::Rollout;
 
     /// A 5x5 world and a small network and budget (under a second).
     pub(crate) fn small() -> (WorldConfig, DistillConfig) {
@@ -764,7 +764,7 @@ pub(crate) mod tests {
         assert!(reports.windows(2).all(|r| r[1].states > r[0].states));
         assert!(reports.iter().all(|r| r.told_truth.is_some()), "each round is measured");
         assert!(reports[2].agreement > 0.6, "{reports:?}");
-        let profiles = crate::profiles::held_out(WeightRange::default(), 3, 12, 5)
+        let profiles = crate::people::profiles::held_out(WeightRange::default(), 3, 12, 5)
             .into_iter()
             .filter(|w| w.iter().any(|&v| v > 0.0))
             .collect::<Vec<_>>();
@@ -881,9 +881,12 @@ pub(crate) mod tests {
         assert_eq!(back.config_toml, "[world]\n");
         // The same robot, the same bytes.
         assert_eq!(robot.to_bytes(&path).unwrap(), std::fs::read(&path).unwrap());
-        assert_eq!(crate::checkpoint::format_of(&path).unwrap(), crate::set_robot::FORMAT_NAME);
+        assert_eq!(
+            crate::robot::checkpoint::format_of(&path).unwrap(),
+            crate::robot::set_robot::FORMAT_NAME
+        );
         // A network robot's reader names what the file is.
-        let err = crate::checkpoint::read(&path).unwrap_err().to_string();
+        let err = crate::robot::checkpoint::read(&path).unwrap_err().to_string();
         assert!(err.contains("set robot") && err.contains("mirl eval"), "{err}");
         // A truncated file is refused, not read.
         let bytes = std::fs::read(&path).unwrap();

@@ -12,12 +12,12 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::metrics::distribution;
+use crate::base::metrics::distribution;
+use crate::base::streams::Stream;
 use crate::nn::ActorCritic;
-use crate::policy::{greedy_action, sample_action, uniform_f32};
 use crate::robot::Robot;
-use crate::set_robot::ActScratch;
-use crate::streams::Stream;
+use crate::robot::policy::{greedy_action, sample_action, uniform_f32};
+use crate::robot::set_robot::ActScratch;
 
 /// How the robot chooses its actions in evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -178,7 +178,7 @@ enum Acting<'a> {
     /// A network's outputs, sampled or taken at their best.
     Network(&'a mut dyn ActorCritic),
     /// A set robot's choice, told each copy's descriptor.
-    Set(&'a crate::set_robot::SetRobot),
+    Set(&'a crate::robot::set_robot::SetRobot),
 }
 
 impl Acting<'_> {

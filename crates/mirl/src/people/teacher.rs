@@ -119,7 +119,7 @@ mod tests {
 /// it, disapproves one that leads away, and says nothing about a move that
 /// was blocked or that ended the episode. Without it, moves get no signal.
 /// The faults of a real person (silence, mistakes, delay) are added by
-/// [`crate::person::SimulatedPerson`].
+/// [`crate::people::person::SimulatedPerson`].
 #[derive(Debug, Clone)]
 pub struct BinaryTeacher {
     approve: Vec<f64>,
@@ -160,7 +160,7 @@ impl BinaryTeacher {
 
     /// The same teacher approving a pick of type k with probability
     /// `approve[k]` instead (a person whose judgement is not the paper's
-    /// rule: [`crate::person::GRADED`], [`crate::person::POSITIVE_BIAS`]).
+    /// rule: [`crate::people::person::GRADED`], [`crate::people::person::POSITIVE_BIAS`]).
     pub fn approving(mut self, approve: Vec<f64>) -> Self {
         self.approve = approve.into_iter().map(|p| p.clamp(0.0, 1.0)).collect();
         self

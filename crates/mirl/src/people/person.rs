@@ -13,10 +13,10 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::credit::{CreditWindow, MAX_DELAY_SECONDS};
-use crate::field::{FieldError, positive, probability};
-use crate::registry::{NameTaken, Named, Registry};
-use crate::teacher::{BinaryTeacher, Teacher, Transition};
+use crate::base::field_error::{FieldError, positive, probability};
+use crate::base::registry::{NameTaken, Named, Registry};
+use crate::people::credit::{CreditWindow, MAX_DELAY_SECONDS};
+use crate::people::teacher::{BinaryTeacher, Teacher, Transition};
 
 /// A reaction delay, in seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -660,8 +660,8 @@ pub fn show_worlds<P: Person>(people: &mut [P], env: &mirl_env::VecEnv) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::credit::CreditWindow;
-    use crate::teacher::RewardTeacher;
+    use crate::people::credit::CreditWindow;
+    use crate::people::teacher::RewardTeacher;
 
     fn pick(kind: usize) -> Transition {
         Transition { copy: 0, action: 4, picked: Some(kind), env_reward: 0.0, moved_to: None }
@@ -874,7 +874,7 @@ mod tests {
     #[test]
     fn silent_judges_stay_silent_and_seeds_repeat() {
         let mut person = SimulatedPerson::new(
-            crate::teacher::BinaryTeacher::new(&[0.6, 0.3, 0.1], 1),
+            crate::people::teacher::BinaryTeacher::new(&[0.6, 0.3, 0.1], 1),
             Preset::Ideal.faults(),
             2,
         )

@@ -13,18 +13,18 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::credit::FeedbackLedger;
-use crate::field::{FieldError, at_least_one, non_negative, positive};
+use crate::base::field_error::{FieldError, at_least_one, non_negative, positive};
+use crate::learn::rollout::{HeldStep, RolloutBuffer};
+use crate::learn::train_log::{RowLogger, TrainError, TrainLog, TrainOptions};
 use crate::nn::{
     ActorCritic, FirstLayer, FusedMlp, LossWeights, MlpShape, OptimizerConfig, UpdateBatch,
     UpdateStats,
 };
-use crate::person::Person;
-use crate::policy::{sample_action, uniform_f32};
-use crate::rollout::{HeldStep, RolloutBuffer};
-use crate::teacher::{Teacher, Transition};
-use crate::train_log::{RowLogger, TrainError, TrainLog, TrainOptions};
-use crate::watching::{Audience, FeedbackOptions};
+use crate::people::credit::FeedbackLedger;
+use crate::people::person::Person;
+use crate::people::teacher::{Teacher, Transition};
+use crate::people::watching::{Audience, FeedbackOptions};
+use crate::robot::policy::{sample_action, uniform_f32};
 
 /// How the learning rate changes over a phase.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -26,15 +26,15 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+use crate::base::streams::Stream;
 use crate::config::Config;
-use crate::eval::PolicyMode;
 use crate::experiment::ExperimentError;
 use crate::experiment::personalise::measure::{Estimate, bootstrap};
-use crate::feedback_log::{FeedbackLog, Record};
 use crate::robot::Robot;
+use crate::robot::eval::PolicyMode;
+use crate::session::log::{FeedbackLog, Record};
 use crate::session::{SessionLearner, logged_model};
-use crate::streams::Stream;
-use crate::study_folder::{DelayReport, Stage, StatedRecord, StudyProgress};
+use crate::study::folder::{DelayReport, Stage, StatedRecord, StudyProgress};
 
 pub use stats::{hedges_g, participants_for, permutation_p, power_curve, rank_correlation};
 pub use write::write_report;
@@ -558,7 +558,7 @@ pub fn score_told(
         Robot::Set(set) => {
             let episodes = options.episodes.unwrap_or(SET_ROBOT_EPISODES);
             let beam = config.distill.beam_width;
-            let (earned, best) = crate::distill::told_scored(
+            let (earned, best) = crate::learn::distill::told_scored(
                 set,
                 &config.world,
                 told,

@@ -24,18 +24,18 @@ use std::path::Path;
 use mirl_env::{EnvError, Task, TaskSet, WorldConfig};
 use serde::Serialize;
 
-use crate::a2c::LrSchedule;
+use crate::base::metrics::total_variation;
+use crate::base::streams::Stream;
 use crate::config::Config;
-use crate::enough::{StopEstimate, StopEstimator};
-use crate::eval::{PolicyMode, evaluate_with_planner, oracle_fraction};
-pub use crate::infer::Exploration;
-use crate::learner::Learner;
-use crate::metrics::total_variation;
-use crate::person::{PersonError, PersonSeeds, PersonSpec};
+use crate::learn::a2c::LrSchedule;
+pub use crate::learn::infer::Exploration;
+use crate::learn::learner::Learner;
+use crate::learn::stop_estimate::{StopEstimate, StopEstimator};
+use crate::learn::train_log::TrainError;
+use crate::people::person::{PersonError, PersonSeeds, PersonSpec};
 use crate::robot::Robot;
+use crate::robot::eval::{PolicyMode, evaluate_with_planner, oracle_fraction};
 use crate::session::{SessionError, SessionLearner, SimulatedClock, simulate};
-use crate::streams::Stream;
-use crate::train_log::TrainError;
 
 /// Why a taught run stopped.
 #[derive(Debug, thiserror::Error)]
@@ -80,7 +80,7 @@ pub struct Checkpoint {
     /// The posterior probability that each type is liked.
     pub liked: Vec<f64>,
     /// What the robot estimated it would reach if teaching stopped here
-    /// ([`crate::enough`]; `infer` only, none when no draw likes anything).
+    /// ([`crate::learn::stop_estimate`]; `infer` only, none when no draw likes anything).
     #[serde(default)]
     pub stop_estimate: Option<StopEstimate>,
 }
@@ -401,9 +401,9 @@ impl Judged<'_> {
 pub(crate) mod tests {
     use super::*;
     use crate::config::{Checkpoints, PretrainTasks};
-    use crate::infer::InferConfig;
+    use crate::learn::infer::InferConfig;
     use crate::nn::{FusedMlp, OptimizerConfig};
-    use crate::person::Preset;
+    use crate::people::person::Preset;
 
     fn run(w: &[f32], exploration: Exploration) -> Vec<Checkpoint> {
         let infer = InferConfig { particles: 512, ..InferConfig::default() };

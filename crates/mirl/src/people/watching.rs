@@ -12,9 +12,9 @@
 
 use mirl_env::VecEnv;
 
-use crate::credit::CreditWindow;
-use crate::person::{Person, Signal};
-use crate::teacher::Transition;
+use crate::people::credit::CreditWindow;
+use crate::people::person::{Person, Signal};
+use crate::people::teacher::Transition;
 
 /// How feedback from simulated people is timed and credited.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,7 +43,7 @@ impl<'p, P: Person> Audience<'p, P> {
 
     /// Shows every person its copy's world, just before the next step.
     pub fn before_step(&mut self, env: &VecEnv) {
-        crate::person::show_worlds(self.people, env);
+        crate::people::person::show_worlds(self.people, env);
     }
 
     /// Every person watches the step its copy just took with `actions[i]`
@@ -91,9 +91,9 @@ impl<'p, P: Person> Audience<'p, P> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::person::SimulatedPerson;
-    use crate::person::{Delay, HumanFaults};
-    use crate::teacher::Teacher;
+    use crate::people::person::SimulatedPerson;
+    use crate::people::person::{Delay, HumanFaults};
+    use crate::people::teacher::Teacher;
     use mirl_env::{TaskSet, WorldConfig};
 
     /// Approves every step.

@@ -12,7 +12,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
-use crate::registry::{NameTaken, Named, Registry};
+use crate::base::registry::{NameTaken, Named, Registry};
 
 /// Which learner personalises the robot (a name this process knows).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

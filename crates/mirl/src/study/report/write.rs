@@ -11,7 +11,7 @@ use plotters::prelude::*;
 use super::{ParticipantResult, Point, StudyReport};
 use crate::experiment::personalise::measure::{Estimate, pct, pct_ci};
 use crate::experiment::{ExperimentError, write_file};
-use crate::study_folder::csv_field;
+use crate::study::folder::csv_field;
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(String::new, |v| format!("{v:.digits$}"))

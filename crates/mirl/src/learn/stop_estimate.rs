@@ -30,9 +30,9 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
-use crate::field::{FieldError, at_least_one};
-use crate::infer::Posterior;
-use crate::streams::Stream;
+use crate::base::field_error::{FieldError, at_least_one};
+use crate::base::streams::Stream;
+use crate::learn::infer::Posterior;
 
 /// The beam width of the planner past the oracle's reach.
 const BEAM_WIDTH: usize = 64;
@@ -170,7 +170,7 @@ fn summarise(fractions: &mut [f64], of: usize, confidence: f64) -> Option<StopEs
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::infer::InferConfig;
+    use crate::learn::infer::InferConfig;
     use mirl_env::{Cell, oracle::optimal_plan};
 
     fn world() -> WorldConfig {

@@ -8,17 +8,17 @@ use serde::Serialize;
 
 use super::rules::{self, Rule, ShownStep};
 use super::{Policy, SessionError};
-use crate::a2c::LrSchedule;
-use crate::checkpoint::{self, CheckpointMeta};
 use crate::config::{Config, SessionConfig};
-use crate::credit::CreditWindow;
-use crate::feedback_log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256, sha256_hex};
-use crate::infer::Posterior;
-use crate::learner::Learner;
+use crate::learn::a2c::LrSchedule;
+use crate::learn::infer::Posterior;
+use crate::learn::learner::Learner;
+use crate::learn::rollout::HeldStep;
 use crate::nn::FusedMlp;
+use crate::people::credit::CreditWindow;
+use crate::robot::checkpoint::{self, CheckpointMeta};
+use crate::robot::set_robot::SetRobot;
 use crate::robot::{Robot, RobotRef};
-use crate::rollout::HeldStep;
-use crate::set_robot::SetRobot;
+use crate::session::log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256, sha256_hex};
 
 /// What a session has shown and received so far.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -313,7 +313,12 @@ impl SessionLearner {
             .map_err(|e| self.inconsistent(e.to_string()))?;
         let to = self.world.agent();
         let toward = if to != from && !fruits.is_empty() {
-            crate::infer::toward_types(self.world.config().fruit_type_count(), fruits, from, to)
+            crate::learn::infer::toward_types(
+                self.world.config().fruit_type_count(),
+                fruits,
+                from,
+                to,
+            )
         } else {
             Vec::new()
         };
@@ -647,7 +652,7 @@ mod tests {
         let mut table: toml::Table = config.to_toml().parse().unwrap();
         table.remove("session");
         let header = Header {
-            format: crate::feedback_log::LOG_FORMAT.into(),
+            format: crate::session::log::LOG_FORMAT.into(),
             version: 1,
             model_sha256: String::new(),
             model_path: String::new(),

@@ -57,7 +57,7 @@ fn write_json<T: Serialize>(dir: &Path, name: &str, value: &T) -> Result<(), Fol
     let path = dir.join(name);
     let text = serde_json::to_string_pretty(value)
         .map_err(|e| FolderError::Write { path: path.clone(), reason: e.to_string() })?;
-    crate::checkpoint::write_atomically(&path, text.as_bytes())
+    crate::robot::checkpoint::write_atomically(&path, text.as_bytes())
         .map_err(|e| FolderError::Write { path, reason: e.to_string() })
 }
 

@@ -7,7 +7,7 @@
 //! trained on ([`TrainedOn`]), and a world outside them is served
 //! zero-shot, which `mirl eval` says. The file is a safetensors checkpoint
 //! of its own format (`mirl-set-robot`), written atomically like the
-//! network robots' ([`crate::checkpoint`]), with the network's sizes, the
+//! network robots' ([`crate::robot::checkpoint`]), with the network's sizes, the
 //! walls view, the recipe that made it and the config it was made from.
 
 use std::collections::HashMap;
@@ -17,15 +17,15 @@ use mirl_env::entities::{EPISODE_FEATURES, Entities, EntityView};
 use mirl_env::{FruitWorld, WorldConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{
-    CheckpointError, check_format, meta_field, parse_field, read_raw, serialize, write_atomically,
-};
 use crate::nn::Tensor;
 use crate::nn::sets::{SetCache, SetHead, SetNet, SetShape};
-use crate::policy::greedy_action;
+use crate::robot::checkpoint::{
+    CheckpointError, check_format, meta_field, parse_field, read_raw, serialize, write_atomically,
+};
+use crate::robot::policy::greedy_action;
 
 /// The file format's name.
-pub const FORMAT_NAME: &str = crate::checkpoint::SET_ROBOT_FORMAT;
+pub const FORMAT_NAME: &str = crate::robot::checkpoint::SET_ROBOT_FORMAT;
 /// The version this build writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
 /// The widest layer a robot's file may ask for (as `[distill]` allows):
