@@ -10,8 +10,8 @@ use mirl::config::PretrainTasks;
 use mirl::experiment::paper;
 use mirl::experiment::personalise::Personalise;
 use mirl::experiment::phase::{self, Phase};
+use mirl::experiment::runner::{self, Experiment, Running};
 use mirl::experiment::shard::Shard;
-use mirl::experiment::study::{self, Running, Study};
 use mirl::experiment::teachers::Teachers;
 use mirl::experiment::timestamp;
 use mirl::robot::checkpoint;
@@ -427,7 +427,7 @@ fn run_shard(
 }
 
 /// Runs one shard of study `S` (`mirl exp <name> --shard`).
-fn run_study_shard<S: Study>(
+fn run_experiment_shard<S: Experiment>(
     config: &Config,
     dir: &Path,
     shard: (usize, usize),
@@ -443,9 +443,9 @@ fn run_study_shard<S: Study>(
         quiet,
         |shard, bars| {
             let running = Running { code: &code, progress: bars };
-            study::run_shard::<S>(config, dir, shard, &running)
+            runner::run_shard::<S>(config, dir, shard, &running)
         },
-        |shard| study::shard_seeds::<S>(config, shard),
+        |shard| runner::shard_seeds::<S>(config, shard),
     )
 }
 
@@ -485,22 +485,22 @@ pub fn reproduce(config: &Config, out: &Path, placement: &Placement, quiet: bool
 /// `mirl report RUN_DIR`: the results of a run folder's seeds, merged
 /// (the paper experiment's, or a study's).
 pub fn report(run_dir: &Path) -> Result<()> {
-    use mirl::experiment::{StudyKind, study_of};
-    match study_of(run_dir) {
-        StudyKind::Paper => {
+    use mirl::experiment::{ExperimentKind, experiment_of};
+    match experiment_of(run_dir) {
+        ExperimentKind::Paper => {
             let (_, results) = paper::report(run_dir)?;
             println!("Results of {} seeds in {}:", results.per_seed.len(), run_dir.display());
             print_results(run_dir, &results);
         }
-        StudyKind::Teachers => {
-            let (_, results) = study::report::<Teachers>(run_dir)?;
+        ExperimentKind::Teachers => {
+            let (_, results) = runner::report::<Teachers>(run_dir)?;
             println!("The teachers study, {} runs, in {}:", results.runs.len(), run_dir.display());
             for file in ["teachers.md", "teachers.json", "fig_signals.png"] {
                 println!("  {}", run_dir.join(file).display());
             }
         }
-        StudyKind::Personalise => {
-            let (_, results) = study::report::<Personalise>(run_dir)?;
+        ExperimentKind::Personalise => {
+            let (_, results) = runner::report::<Personalise>(run_dir)?;
             println!(
                 "The personalise study, {} runs, in {}:",
                 results.runs.len(),
@@ -552,7 +552,7 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
     let t = &config.teachers;
     let dir = placement.dir(out, Teachers::NAME);
     if let Some(shard) = placement.shard {
-        return run_study_shard::<Teachers>(config, &dir, shard, t.pretrain_steps, quiet);
+        return run_experiment_shard::<Teachers>(config, &dir, shard, t.pretrain_steps, quiet);
     }
     let runs = t.learners.len() * t.starts.len() * t.presets.len() * t.seeds;
     println!(
@@ -565,7 +565,7 @@ pub fn teachers(config: &Config, out: &Path, placement: &Placement, quiet: bool)
     let start = Instant::now();
     let bars = Bars::new(t.seeds as u64 * t.pretrain_steps, quiet);
     let code = code_version();
-    let results = study::run::<Teachers>(config, &dir, &Running { code: &code, progress: &bars });
+    let results = runner::run::<Teachers>(config, &dir, &Running { code: &code, progress: &bars });
     bars.finish();
     let results = results.with_context(|| format!("the study in {} stopped", dir.display()))?;
     println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());
@@ -603,7 +603,7 @@ pub fn personalise_study(
     let distils = p.recipe == mirl::config::Recipe::Distill;
     let steps = if pretrained.is_some() || distils { 0 } else { config.experiment.pretrain_steps };
     if let Some(shard) = placement.shard {
-        return run_study_shard::<Personalise>(config, &dir, shard, steps, quiet);
+        return run_experiment_shard::<Personalise>(config, &dir, shard, steps, quiet);
     }
     let code = code_version();
     match pretrained {
@@ -631,7 +631,7 @@ pub fn personalise_study(
     let start = Instant::now();
     let bars = Bars::new(p.seeds as u64 * steps, quiet);
     let results =
-        study::run::<Personalise>(config, &dir, &Running { code: &code, progress: &bars });
+        runner::run::<Personalise>(config, &dir, &Running { code: &code, progress: &bars });
     bars.finish();
     let results = results.with_context(|| format!("the study in {} stopped", dir.display()))?;
     println!("\nDone in {:.1} s: {} runs.", start.elapsed().as_secs_f64(), results.runs.len());

@@ -19,7 +19,7 @@
 //!   is its log; the [`session::rules::Rule`] seam is what a learner does
 //!   with it; [`session::LiveSession`] is what a front end holds);
 //! - [`experiment`]: the paper's experiment and the simulated studies (the
-//!   [`experiment::study::Study`] seam, shards, reports);
+//!   [`experiment::runner::Experiment`] seam, shards, reports);
 //! - [`study`]: a study with people, as `mirl serve` runs it (its folder,
 //!   its report, teacher twins, statistics);
 //! - [`bench`](mod@bench): throughput measurements behind `mirl bench`.

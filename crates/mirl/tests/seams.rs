@@ -22,7 +22,7 @@ use mirl::Learner;
 use mirl::config::Config;
 use mirl::experiment::Silent;
 use mirl::experiment::personalise::Personalise;
-use mirl::experiment::study::{self, Running};
+use mirl::experiment::runner::{self, Running};
 use mirl::learn::infer::Exploration;
 use mirl::nn::FusedMlp;
 use mirl::people::person::{PersonSeeds, PersonSpec, Preset, SimulatedPerson};
@@ -209,7 +209,7 @@ fn a_registered_learner_and_person_model_run_in_a_study_by_their_names() {
     assert!(config.personalise.learners.contains(&tally()));
     let dir = tempdir("study");
     let running = Running { code: "seams test", progress: &Silent };
-    let results = study::run::<Personalise>(&config, &dir, &running).unwrap();
+    let results = runner::run::<Personalise>(&config, &dir, &running).unwrap();
     let rows: Vec<(String, String, usize)> =
         results.rows.iter().map(|r| (r.method.label(), r.person.clone(), r.runs)).collect();
     for (method, person) in [

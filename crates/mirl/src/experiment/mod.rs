@@ -1,4 +1,5 @@
-//! Experiments: one module per study, each `run(config, out_dir)`, listed in
+//! Experiments: one module per experiment of `mirl exp`, each an
+//! [`runner::Experiment`] (the paper's has a runner of its own), listed in
 //! [`REGISTRY`]. What they write (CSV, JSON) is the contract; the figures
 //! and the summary only read it.
 
@@ -6,8 +7,8 @@ pub(crate) mod figure;
 pub mod paper;
 pub mod personalise;
 pub mod phase;
+pub mod runner;
 pub mod shard;
-pub mod study;
 pub mod teachers;
 
 use std::path::{Path, PathBuf};
@@ -37,9 +38,9 @@ pub const REGISTRY: &[(&str, &str)] = &[
     ),
 ];
 
-/// Which study a run folder holds, by the records its seeds left.
+/// Which experiment a run folder holds, by the records its seeds left.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum StudyKind {
+pub enum ExperimentKind {
     /// `mirl reproduce`.
     Paper,
     /// `mirl exp teachers`.
@@ -48,8 +49,8 @@ pub enum StudyKind {
     Personalise,
 }
 
-/// The study of `run_dir` (`paper` unless a seed folder holds another's record).
-pub fn study_of(run_dir: &Path) -> StudyKind {
+/// The experiment of `run_dir` (`paper` unless a seed folder holds another's record).
+pub fn experiment_of(run_dir: &Path) -> ExperimentKind {
     let has = |name: &str| {
         std::fs::read_dir(run_dir)
             .into_iter()
@@ -58,11 +59,11 @@ pub fn study_of(run_dir: &Path) -> StudyKind {
             .any(|e| e.path().join(name).is_file())
     };
     if has(personalise::RECORD) {
-        StudyKind::Personalise
+        ExperimentKind::Personalise
     } else if has(teachers::RECORD) {
-        StudyKind::Teachers
+        ExperimentKind::Teachers
     } else {
-        StudyKind::Paper
+        ExperimentKind::Paper
     }
 }
 

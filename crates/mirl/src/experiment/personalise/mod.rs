@@ -42,7 +42,7 @@ use serde::{Deserialize, Serialize};
 use self::measure::{Estimate, THRESHOLD, bootstrap, quantile};
 use super::phase::{Phase, fresh_network, train_phase, write_phase};
 use super::shard;
-use super::study::{Running, Study};
+use super::runner::{Experiment, Running};
 use super::{ExperimentError, Progress, parallel_map, write_file};
 use crate::base::field_error::FieldError;
 use crate::base::streams::Stream;
@@ -345,7 +345,7 @@ pub struct LeftOut {
 
 /// What made the study's numbers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StudyProvenance {
+pub struct ExperimentProvenance {
     /// SHA-256 of its config.
     pub config_sha256: String,
     /// The code that ran its seeds.
@@ -362,7 +362,7 @@ pub struct PersonaliseResults {
     /// Always "personalise".
     pub experiment: &'static str,
     /// What made these numbers.
-    pub provenance: StudyProvenance,
+    pub provenance: ExperimentProvenance,
     /// Each seed's pre-training.
     pub pretraining: Vec<Pretraining>,
     /// Each seed's robot told the truth ("the robot").
@@ -621,7 +621,7 @@ pub struct SeedRecord {
 /// Personalising by inference (`mirl exp personalise`).
 pub struct Personalise;
 
-impl Study for Personalise {
+impl Experiment for Personalise {
     const NAME: &'static str = "personalise";
     const RECORD: &'static str = RECORD;
     type Record = SeedRecord;
@@ -868,7 +868,7 @@ fn finish(
     let told_truth: Vec<ToldTruth> = records.iter().map(|r| r.told_truth.clone()).collect();
     let results = PersonaliseResults {
         experiment: "personalise",
-        provenance: StudyProvenance {
+        provenance: ExperimentProvenance {
             config_sha256: config_hash,
             code: records.first().map(|r| r.provenance.code.clone()).unwrap_or_default(),
             robots: records

@@ -18,8 +18,8 @@ use mirl_env::{TaskSet, VecEnv};
 use serde::{Deserialize, Serialize};
 
 use super::phase::{Phase, evaluate_on, fresh_network, metrics_csv, train_phase};
+use super::runner::{Experiment, Running};
 use super::shard;
-use super::study::{Running, Study};
 use super::{ExperimentError, Progress, parallel_map, write_file};
 use crate::base::field_error::FieldError;
 use crate::base::metrics::{MeanCi, intended_distribution, mean_ci, total_variation};
@@ -206,7 +206,7 @@ pub struct Teachers;
 /// The name of a seed's record in its folder: its runs, in the study's order.
 pub const RECORD: &str = "teachers-runs.json";
 
-impl Study for Teachers {
+impl Experiment for Teachers {
     const NAME: &'static str = "teachers";
     const RECORD: &'static str = RECORD;
     type Record = Vec<RunResult>;

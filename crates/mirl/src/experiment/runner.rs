@@ -1,8 +1,9 @@
-//! The seam every multi-seed study fits: its seeds, what each seed leaves
-//! (its record), how it runs some seeds, and how it makes its files from
-//! the records. Running it whole, running a shard of its seeds and
-//! reporting a run folder are written once, here; a study is the four
-//! things that are its own.
+//! The seam every multi-seed experiment of `mirl exp` fits: its seeds,
+//! what each seed leaves (its record), how it runs some seeds, and how it
+//! makes its files from the records. Running it whole, running a shard of
+//! its seeds and reporting a run folder are written once, here; an
+//! experiment is the four things that are its own. (A study with people,
+//! as `mirl serve` runs it, is [`crate::study`].)
 
 use std::path::Path;
 
@@ -13,7 +14,7 @@ use super::shard::{self, Shard};
 use super::{ExperimentError, Progress};
 use crate::config::Config;
 
-/// What a study's seeds run with besides the config: the code that runs
+/// What an experiment's seeds run with besides the config: the code that runs
 /// them (for the records' provenance) and where progress goes.
 pub struct Running<'a> {
     /// The build (`mirl-cli`'s `code_version()`).
@@ -21,8 +22,8 @@ pub struct Running<'a> {
     pub progress: &'a dyn Progress,
 }
 
-/// A study of `mirl exp`.
-pub trait Study {
+/// An experiment of `mirl exp`.
+pub trait Experiment {
     /// Its name in `mirl exp`, and its run folders' (`<name>-<time>`).
     const NAME: &'static str;
     /// The name of the record each seed's folder holds.
@@ -53,8 +54,8 @@ pub trait Study {
     ) -> Result<Self::Results, ExperimentError>;
 }
 
-/// Runs study `S` whole into `dir`.
-pub fn run<S: Study>(
+/// Runs experiment `S` whole into `dir`.
+pub fn run<S: Experiment>(
     config: &Config,
     dir: &Path,
     running: &Running,
@@ -64,14 +65,17 @@ pub fn run<S: Study>(
     S::finish(config, dir, records)
 }
 
-/// The seeds of shard `shard` of study `S`.
-pub fn shard_seeds<S: Study>(config: &Config, shard: Shard) -> Result<Vec<u64>, ExperimentError> {
+/// The seeds of shard `shard` of experiment `S`.
+pub fn shard_seeds<S: Experiment>(
+    config: &Config,
+    shard: Shard,
+) -> Result<Vec<u64>, ExperimentError> {
     shard.seeds(&S::seeds(config))
 }
 
-/// Runs shard `shard` of study `S`'s seeds into `dir`, which the shards
-/// share; [`report`] writes the study's files once all have finished.
-pub fn run_shard<S: Study>(
+/// Runs shard `shard` of experiment `S`'s seeds into `dir`, which the shards
+/// share; [`report`] writes the experiment's files once all have finished.
+pub fn run_shard<S: Experiment>(
     config: &Config,
     dir: &Path,
     shard: Shard,
@@ -83,9 +87,9 @@ pub fn run_shard<S: Study>(
     Ok(seeds)
 }
 
-/// Merges the seeds' records of a run folder of study `S` into the files
+/// Merges the seeds' records of a run folder of experiment `S` into the files
 /// one process writes, byte for byte.
-pub fn report<S: Study>(dir: &Path) -> Result<(Config, S::Results), ExperimentError> {
+pub fn report<S: Experiment>(dir: &Path) -> Result<(Config, S::Results), ExperimentError> {
     let config = shard::run_config(dir)?;
     let records = shard::read_records(dir, &S::seeds(&config), S::RECORD)?;
     let results = S::finish(&config, dir, records)?;
