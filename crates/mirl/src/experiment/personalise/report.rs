@@ -244,7 +244,7 @@ fn inference_and_robot(out: &mut String, r: &PersonaliseResults, config: &Config
         "\n**The robot**: each robot told each profile's true weights (sampling, as `infer` is evaluated; `changes-mind` apart), on episodes of its own: what the robot loses when the inference is perfect. Neither part is an upper bound of the other: binary signals fix the weights only up to scale, and the robot acts differently for a scaled w, so a robot told the posterior mean can beat the robot told the truth.\n\n| seed | profiles | % of oracle told the truth (ratio of means) |\n|---|---|---|"
     );
     for c in &r.told_truth {
-        let ratio = super::ratio_of_profiles(&c.profiles);
+        let ratio = super::rows::ratio_of_profiles(&c.profiles);
         let _ = writeln!(out, "| {} | {} | {} |", c.seed, c.profiles.len(), pct(ratio));
     }
     let _ = writeln!(
