@@ -3,7 +3,7 @@
 //! makes its files from the records. Running it whole, running a shard of
 //! its seeds and reporting a run folder are written once, here; an
 //! experiment is the four things that are its own. (A study with people,
-//! as `mirl serve` runs it, is [`crate::study`].)
+//! as `mirl serve` runs it, is the `study` module.)
 
 use std::path::Path;
 

@@ -1,8 +1,8 @@
 //! The person model's likelihood of a signal or a silence, for one
 //! particle's person ([`Judge`]).
 
-use super::config::Silence;
-use super::credit::{CreditedMove, CreditedPick};
+use super::evidence::{CreditedMove, CreditedPick};
+use super::settings::Silence;
 
 /// A signal that credits nothing its person model judges is a stray press:
 /// approval and disapproval alike likely.

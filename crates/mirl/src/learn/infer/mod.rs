@@ -32,22 +32,23 @@
 //! to a fresh draw from the prior, keeping its weight (a particle filter
 //! of weights that may jump), so the posterior forgets old evidence at that
 //! rate whatever its resampling did.
-
 //!
-//! One file a step down the signal's way: [`config`] (what is assumed of
-//! the person), [`credit`] (what a signal may be about), [`likelihood`]
+//! One file a step down the signal's way: [`settings`] (what is assumed of
+//! the person), [`evidence`] (what a signal may be about), [`likelihood`]
 //! (how likely it is, for one particle's person), [`posterior`] (the cloud
 //! of particles).
 
-pub mod config;
-pub mod credit;
-mod likelihood;
+pub mod settings;
+pub mod evidence;
+pub mod likelihood;
 pub mod posterior;
 
-pub use config::{Exploration, InferConfig, MAX_BIAS, MAX_FLIP, Silence};
-pub use credit::{CreditedMove, CreditedPick, StepKind, credit_picks, credit_steps, toward_types};
+pub use evidence::{
+    CreditedMove, CreditedPick, StepKind, credit_picks, credit_steps, toward_types,
+};
 pub use likelihood::approval_probability;
 pub use posterior::Posterior;
+pub use settings::{Exploration, InferConfig, MAX_BIAS, MAX_FLIP, Silence};
 
 #[cfg(test)]
 mod tests;

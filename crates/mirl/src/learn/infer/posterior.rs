@@ -5,9 +5,9 @@
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
-use super::config::*;
-use super::credit::*;
+use super::evidence::*;
 use super::likelihood::*;
+use super::settings::*;
 use crate::base::field_error::FieldError;
 
 /// A weighted particle cloud over preference vectors.
