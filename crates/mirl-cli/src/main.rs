@@ -9,6 +9,7 @@ mod serve;
 mod set_robot;
 mod study;
 mod teach;
+mod written;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -42,7 +42,6 @@ mod participant;
 mod protocol;
 mod researcher;
 mod stages;
-pub(crate) mod study;
 
 use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -69,7 +68,7 @@ use serde::{Deserialize, Serialize};
 use self::error::ServeError;
 use self::participant::{Begin, Inbound, Outgoing, Plan, Setup, Status};
 use self::protocol::{FromPage, MAX_MESSAGE_BYTES, RateLimit, ToPage};
-use self::study::{Study, StudyProgress};
+use mirl::study::design::{Study, StudyProgress};
 
 /// The page, compiled in.
 const PAGE: &str = include_str!("page.html");
@@ -83,7 +82,7 @@ pub struct Args {
     #[arg(long, required_unless_present = "study")]
     pub model: Option<PathBuf>,
     /// A study: consent, instructions, conditions (each with its model), a time limit
-    /// and a questionnaire (see the README's example).
+    /// and a questionnaire (see docs/study.md's example).
     #[arg(long)]
     pub study: Option<PathBuf>,
     /// The sessions' config (default: the one the checkpoint was trained with).

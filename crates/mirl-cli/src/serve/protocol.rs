@@ -27,10 +27,10 @@
 use mirl::learn::stop_estimate::StopEstimate;
 use serde::{Deserialize, Serialize};
 
-use super::study::{MAX_SPEED, MIN_SPEED};
+use mirl::study::design::{MAX_SPEED, MIN_SPEED};
 
 /// The largest message the server takes, in bytes (the questionnaire's
-/// answers may be larger: [`super::study::Study::max_answers_bytes`]).
+/// answers may be larger: [`mirl::study::design::Study::max_answers_bytes`]).
 pub const MAX_MESSAGE_BYTES: usize = 1024;
 /// The largest page time taken, seconds (a page open for 31 years).
 pub const MAX_PAGE_TIME: f64 = 1e9;
@@ -47,9 +47,9 @@ pub const OUT_OF_ORDER_TOLERANCE: f64 = 0.5;
 
 /// The largest answers (or start) message taken in `study`, whose
 /// conditions' fruit types are `fruit_types`: a full questionnaire's
-/// ([`super::study::Study::max_answers_bytes`]), and never under the
+/// ([`mirl::study::design::Study::max_answers_bytes`]), and never under the
 /// limit of every other message.
-pub fn answers_limit(study: &super::study::Study, fruit_types: &[Vec<String>]) -> usize {
+pub fn answers_limit(study: &mirl::study::design::Study, fruit_types: &[Vec<String>]) -> usize {
     study.max_answers_bytes(fruit_types).max(MAX_MESSAGE_BYTES)
 }
 
@@ -179,14 +179,14 @@ pub enum ToPage {
     /// Where the participant is in the study, and what to show there
     /// (sent on connecting and at every change of stage).
     Stage {
-        stage: super::study::Stage,
+        stage: mirl::study::design::Stage,
         title: String,
         /// The consent text (stage `consent`).
         consent: Option<String>,
         /// The instructions (stage `instructions`).
         instructions: Option<String>,
         /// The questionnaire (stage `questionnaire`).
-        questions: Vec<super::study::Question>,
+        questions: Vec<mirl::study::design::Question>,
         /// How much they like each fruit type, asked at the instructions
         /// and the questionnaire when the study asks it.
         stated: Option<StatedForm>,

@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::Server;
 use super::participant::Status;
-use super::study::StatedRecord;
+use mirl::study::design::StatedRecord;
 use mirl::study::folder::csv_field;
 
 /// Compares without stopping at the first difference.

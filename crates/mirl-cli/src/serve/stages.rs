@@ -4,7 +4,7 @@
 //! thread ([`super::participant`]) acts on it.
 
 use super::protocol::FromPage;
-use super::study::Stage;
+use mirl::study::design::Stage;
 
 /// Whether `message` may be acted on at `stage` (`teaching`: the
 /// session is running); else what the participant reads (no internal

@@ -93,11 +93,13 @@ impl StudyCommand {
     pub fn run(&self) -> Result<()> {
         match self {
             StudyCommand::Twin { dir, participant } => {
+                let written = crate::written::Written::start();
                 let fits = twins(dir, participant.as_deref())?;
                 for (id, fit) in &fits {
                     println!("{id}: {}", describe(fit));
                 }
-                println!("twins in {}", dir.join("report/twins").display());
+                println!("wrote:");
+                written.print(&dir.join("report/twins"));
                 Ok(())
             }
             StudyCommand::Rehearse {
@@ -149,6 +151,7 @@ fn report(
         quiet,
     );
     let started = std::time::Instant::now();
+    let written = crate::written::Written::start();
     let report = report::analyse(dir, options, &|id| {
         bar.set_message(id.to_string());
         bar.inc(1);
@@ -186,11 +189,12 @@ fn report(
         println!("not scored: {}", unscored.join("; "));
     }
     println!(
-        "{} participants in {:.1} s; the report is in {}",
+        "{} participants in {:.1} s; the report is in {}:",
         report.participants.len(),
         started.elapsed().as_secs_f64(),
         out.join("report.md").display()
     );
+    written.print(&out);
     Ok(report)
 }
 

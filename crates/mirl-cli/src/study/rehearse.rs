@@ -29,7 +29,7 @@ use rand_pcg::Pcg64Mcg;
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
-use crate::serve::study::{Question, QuestionKind, StatedPreferences, Study};
+use mirl::study::design::{Question, QuestionKind, StatedPreferences, Study};
 
 /// Who takes part: their person model and true weights.
 #[derive(Debug, Clone)]
@@ -353,6 +353,7 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
     if let Some(m) = options.minutes {
         anyhow::ensure!(m.is_finite() && m > 0.0, "--minutes must be a positive number, not {m}");
     }
+    let written = crate::written::Written::start();
     let study = Study::load(options.study)?;
     let Some(scale) = study.stated.clone() else {
         bail!(
@@ -467,7 +468,10 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
         mirl::study::report::ReportOptions { episodes: options.episodes, ..Default::default() };
     let report = super::report(options.out, None, &report_options, options.quiet)?;
     power(&report, &options.out.join("report"), options.seed)?;
-    twin_errors(&who, options.out)
+    twin_errors(&who, options.out)?;
+    println!("wrote:");
+    written.print(options.out);
+    Ok(())
 }
 
 /// The median delay a delay stands for.
@@ -644,8 +648,8 @@ mod tests {
         // A scale with nothing liked cannot make a participant.
         let gloomy = StatedPreferences {
             scale: vec![
-                crate::serve::study::ScalePoint { label: "no".into(), weight: -1.0 },
-                crate::serve::study::ScalePoint { label: "meh".into(), weight: 0.0 },
+                mirl::study::design::ScalePoint { label: "no".into(), weight: -1.0 },
+                mirl::study::design::ScalePoint { label: "meh".into(), weight: 0.0 },
             ],
             ..Default::default()
         };
