@@ -193,3 +193,122 @@ fn a_circle_through_super_is_found() {
     assert!(circles.iter().any(|c| c.contains("shard -> study -> shard")), "{circles:?}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// Every `.rs` file of the workspace's crates (sources, tests, examples),
+/// as (path from `crates/`, lines).
+fn workspace_files() -> Vec<(String, usize)> {
+    let crates = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut out = Vec::new();
+    for name in ["mirl-env", "mirl", "mirl-cli", "mirl-py"] {
+        for part in ["src", "tests", "examples", "benches"] {
+            let dir = crates.join(name).join(part);
+            if !dir.is_dir() {
+                continue;
+            }
+            let mut files = Vec::new();
+            rust_files(&dir, &mut files);
+            for file in files {
+                let lines = std::fs::read_to_string(&file).unwrap().lines().count();
+                let shown = file.strip_prefix(&crates).unwrap().display().to_string();
+                out.push((shown, lines));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// About a screenful of concepts: a file over this many lines mixes
+/// concerns (issue 41), unless it is a numeric kernel of `nn/`.
+const MOST_LINES: usize = 600;
+
+/// The files still over [`MOST_LINES`], at most this long: each is to be
+/// split along its seams, and none may grow. Remove a line when its file
+/// is split; a file that is not listed may not pass the limit.
+const STILL_TOO_LONG: &[(&str, usize)] = &[
+    ("mirl-cli/src/serve/mod.rs", 763),
+    ("mirl-cli/src/study/rehearse.rs", 664),
+    ("mirl-cli/src/teach/app.rs", 765),
+    ("mirl-cli/tests/browser.rs", 893),
+    ("mirl-cli/tests/cli.rs", 977),
+    ("mirl-cli/tests/serve.rs", 1417),
+    ("mirl-env/src/planner.rs", 631),
+    ("mirl/src/experiment/paper/mod.rs", 754),
+    ("mirl/src/learn/distill.rs", 951),
+    ("mirl/src/session/learning.rs", 675),
+    ("mirl/src/session/live.rs", 795),
+    ("mirl/tests/session.rs", 610),
+];
+
+#[test]
+fn no_file_outside_the_numeric_kernels_is_over_600_lines_but_those_listed_and_none_grows() {
+    let mut problems = Vec::new();
+    for (file, lines) in workspace_files() {
+        if file.starts_with("mirl/src/nn/") {
+            continue;
+        }
+        match STILL_TOO_LONG.iter().find(|(f, _)| *f == file) {
+            Some((_, most)) if lines > *most => {
+                problems.push(format!("{file}: {lines} lines, more than the {most} it had"))
+            }
+            Some(_) => {}
+            None if lines > MOST_LINES => {
+                problems.push(format!("{file}: {lines} lines (at most {MOST_LINES}: split it)"))
+            }
+            None => {}
+        }
+    }
+    for (file, _) in STILL_TOO_LONG {
+        if !workspace_files().iter().any(|(f, l)| f == file && *l > MOST_LINES) {
+            problems.push(format!("{file} is no longer over {MOST_LINES} lines: drop its line"));
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
+/// Module names the library uses twice, each pair one concept seen from
+/// two layers: a learner (`learn/X`) and what it does in a session
+/// (`session/rules/X`); a phase's name (`base/phase`) and its training
+/// (`experiment/phase`); a config section and what reads it (`config/X`);
+/// each experiment's `report`.
+fn allowed_twice(name: &str, paths: &[String]) -> bool {
+    let pair = |a: &str, b: &str| {
+        paths.len() == 2 && paths.contains(&a.into()) && paths.contains(&b.into())
+    };
+    match name {
+        "a2c" | "tamer" | "infer" => {
+            pair(&format!("learn/{name}"), &format!("session/rules/{name}"))
+        }
+        "phase" => pair("base/phase", "experiment/phase"),
+        "experiment" | "session" | "personalise" | "teachers" => {
+            paths.len() == 2 && paths.contains(&format!("config/{name}"))
+        }
+        "report" => paths.iter().all(|p| p.ends_with("/report")),
+        _ => false,
+    }
+}
+
+#[test]
+fn no_two_modules_of_the_library_share_a_name_unless_one_is_the_others_seam() {
+    use std::collections::BTreeMap;
+    let mut files = Vec::new();
+    rust_files(&src(), &mut files);
+    let mut by_name: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for file in files {
+        let relative = file.strip_prefix(src()).unwrap().with_extension("");
+        let mut module = relative.display().to_string();
+        if let Some(folder) = module.strip_suffix("/mod") {
+            module = folder.to_string();
+        }
+        let name = module.rsplit('/').next().unwrap().to_string();
+        if name != "lib" && name != "tests" {
+            by_name.entry(name).or_default().push(module);
+        }
+    }
+    let clashes: Vec<String> = by_name
+        .iter()
+        .filter(|(name, paths)| paths.len() > 1 && !allowed_twice(name, paths))
+        .map(|(name, paths)| format!("{name}: {}", paths.join(", ")))
+        .collect();
+    assert!(clashes.is_empty(), "modules that share a name:\n{}", clashes.join("\n"));
+}
