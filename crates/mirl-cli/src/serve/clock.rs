@@ -1,11 +1,45 @@
 //! The two clocks of a participant's session: their page's (its times
 //! held to the server's, so no page can put a time in the log that the
 //! log cannot hold) and the time limit's (the server's, counting teaching
-//! only).
+//! only). The page's times are checked here and nowhere else: their range
+//! when a message is read ([`page_time_in_range`]), then against the
+//! server's clock and the log's order ([`PageClock::session_time`]).
+//!
+//! Times are seconds on the page's clock (`performance.now()` since the
+//! page loaded): the server maps them onto the session's timeline, so
+//! credit goes by when the person saw a step and when they pressed, not by
+//! when the messages arrived. The page's clock is held to the server's: the
+//! first time a connection sends anchors it, and a later time more than
+//! [`PAGE_CLOCK_TOLERANCE`] ahead of the server's clock since then (or
+//! before the anchor by as much) is refused with an error and not logged.
+//! The anchoring message may have been slow on its way, so the page's clock
+//! may be found ahead of the anchor's reckoning: by up to [`MAX_PAGE_LEAD`]
+//! in all, each time by at most the tolerance beyond the lead found so far.
+//! A time before the last one logged is refused when it is more than
+//! [`OUT_OF_ORDER_TOLERANCE`] earlier; within it (a key press handled just
+//! after a frame was reported drawn) it is logged at the last time, so the
+//! log's times never go back.
 
 use std::time::Instant;
 
-use super::protocol::{MAX_PAGE_LEAD, PAGE_CLOCK_TOLERANCE};
+/// The largest page time taken, seconds (a page open for 31 years).
+pub const MAX_PAGE_TIME: f64 = 1e9;
+/// How far a page's clock may run ahead of the server's, or before its
+/// anchor, seconds (the network's delay on the anchoring message, and
+/// some).
+pub const PAGE_CLOCK_TOLERANCE: f64 = 2.0;
+/// How far ahead of the anchor's reckoning a page's clock may be found in
+/// all, seconds (a first message up to this late on a slow network).
+pub const MAX_PAGE_LEAD: f64 = 10.0;
+/// How far before the last logged time a page time is still logged (at
+/// the last time), seconds.
+pub const OUT_OF_ORDER_TOLERANCE: f64 = 0.5;
+
+/// Whether `t` can be a time on a page's clock at all: finite, 0 to
+/// [`MAX_PAGE_TIME`] (a message's fields are refused otherwise).
+pub fn page_time_in_range(t: f64) -> bool {
+    t.is_finite() && (0.0..=MAX_PAGE_TIME).contains(&t)
+}
 
 /// A page's clock on one connection, mapped onto the session's timeline.
 #[derive(Debug, Clone)]
@@ -64,6 +98,22 @@ impl PageClock {
         self.last_heard = Some((t, Instant::now()));
         Ok(self.base + (t - zero).max(0.0))
     }
+
+    /// The session's time for page time `t`, [`held`](Self::held) to the
+    /// server's clock and to the log's order: refused when it comes more
+    /// than [`OUT_OF_ORDER_TOLERANCE`] before `last_logged`, the last time
+    /// the log holds (within it the session logs it at that time).
+    pub fn session_time(&mut self, t: f64, last_logged: f64) -> Result<f64, String> {
+        let time = self.held(t)?;
+        if time < last_logged - OUT_OF_ORDER_TOLERANCE {
+            return Err(format!(
+                "a time of {t:.3} s on the page's clock comes {:.3} s before the last one \
+                 recorded: times go forward, so it was not recorded",
+                last_logged - time
+            ));
+        }
+        Ok(time)
+    }
 }
 
 /// The time limit's clock: seconds of teaching, running only while the
@@ -102,6 +152,22 @@ impl Stopwatch {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_page_time_out_of_the_logs_order_is_refused_past_the_tolerance_only() {
+        let mut c = PageClock::new(50.0);
+        // Page time 100 anchors at session time 50.
+        assert_eq!(c.session_time(100.0, 0.0), Ok(50.0));
+        // 0.3 s before the last logged time: within the tolerance.
+        assert_eq!(c.session_time(100.0, 50.3), Ok(50.0));
+        // 0.6 s before it: refused, saying by how much.
+        let late = c.session_time(100.0, 50.6).unwrap_err();
+        assert!(late.contains("comes 0.600 s before the last one recorded"), "{late}");
+        // The range a message may carry at all.
+        assert!(page_time_in_range(0.0) && page_time_in_range(MAX_PAGE_TIME));
+        assert!(!page_time_in_range(-0.001) && !page_time_in_range(f64::NAN));
+        assert!(!page_time_in_range(MAX_PAGE_TIME * 2.0));
+    }
     use std::time::Duration;
 
     #[test]

@@ -9,41 +9,17 @@
 //! connections.
 //!
 //! Times are seconds on the page's clock (`performance.now()` since the
-//! page loaded): the server maps them onto the session's timeline, so
-//! credit goes by when the person saw a step and when they pressed, not by
-//! when the messages arrived. The page's clock is held to the server's: the
-//! first time a connection sends anchors it, and a later time more than
-//! [`PAGE_CLOCK_TOLERANCE`] ahead of the server's clock since then (or
-//! before the anchor by as much) is refused with an error and not logged.
-//! The anchoring message may have been slow on its way, so the page's clock
-//! may be found ahead of the anchor's reckoning: by up to [`MAX_PAGE_LEAD`]
-//! in all, each time by at most the tolerance beyond the lead found so far.
-//! A
-//! time before the last one logged is refused when it is more than
-//! [`OUT_OF_ORDER_TOLERANCE`] earlier; within it (a key press handled just
-//! after a frame was reported drawn) it is logged at the last time, so the
-//! log's times never go back.
+//! page loaded); [`super::clock`] checks them, in one place.
 
 use mirl::learn::stop_estimate::StopEstimate;
 use serde::{Deserialize, Serialize};
 
+use super::clock::{MAX_PAGE_TIME, page_time_in_range};
 use mirl::study::design::{MAX_SPEED, MIN_SPEED};
 
 /// The largest message the server takes, in bytes (the questionnaire's
 /// answers may be larger: [`mirl::study::design::Study::max_answers_bytes`]).
 pub const MAX_MESSAGE_BYTES: usize = 1024;
-/// The largest page time taken, seconds (a page open for 31 years).
-pub const MAX_PAGE_TIME: f64 = 1e9;
-/// How far a page's clock may run ahead of the server's, or before its
-/// anchor, seconds (the network's delay on the anchoring message, and
-/// some).
-pub const PAGE_CLOCK_TOLERANCE: f64 = 2.0;
-/// How far ahead of the anchor's reckoning a page's clock may be found in
-/// all, seconds (a first message up to this late on a slow network).
-pub const MAX_PAGE_LEAD: f64 = 10.0;
-/// How far before the last logged time a page time is still logged (at
-/// the last time), seconds.
-pub const OUT_OF_ORDER_TOLERANCE: f64 = 0.5;
 
 /// The largest answers (or start) message taken in `study`, whose
 /// conditions' fruit types are `fruit_types`: a full questionnaire's
@@ -134,7 +110,7 @@ impl FromPage {
                  hello, shown, signal, speed, pause, finish, consent, start or answers"
             )
         })?;
-        let time_ok = |t: f64| t.is_finite() && (0.0..=MAX_PAGE_TIME).contains(&t);
+        let time_ok = page_time_in_range;
         match &message {
             FromPage::Shown { received: Some(r), .. } if !time_ok(*r) => Err(format!(
                 "\"received\" must be seconds on the page's clock, 0 to {MAX_PAGE_TIME:e}, not {r}"

@@ -28,7 +28,7 @@ use tokio::sync::mpsc::UnboundedSender;
 
 use super::clock::{PageClock, Stopwatch};
 use super::error::ServeError;
-use super::protocol::{FromPage, OUT_OF_ORDER_TOLERANCE, ToPage};
+use super::protocol::{FromPage, ToPage};
 use super::stages;
 use mirl::study::design::{
     Condition, DEFAULT_SPEED, Holder, MAX_ANSWER_CHARS, Stage, StatedRecord, Study, StudyProgress,
@@ -294,17 +294,13 @@ impl Driver {
     fn time(&mut self, t: f64) -> Option<f64> {
         let last = self.session.as_ref().map_or(0.0, LiveSession::elapsed);
         let Some(c) = &mut self.connection else { return Some(last) };
-        let refused = match c.clock.held(t) {
-            Ok(time) if time >= last - OUT_OF_ORDER_TOLERANCE => return Some(time),
-            Ok(time) => format!(
-                "a time of {t:.3} s on the page's clock comes {:.3} s before the last one \
-                 recorded: times go forward, so it was not recorded",
-                last - time
-            ),
-            Err(why) => why,
-        };
-        self.send(&ToPage::Error { message: refused });
-        None
+        match c.clock.session_time(t, last) {
+            Ok(time) => Some(time),
+            Err(refused) => {
+                self.send(&ToPage::Error { message: refused });
+                None
+            }
+        }
     }
 
     /// How long the thread may sleep for want of a message: till the next
