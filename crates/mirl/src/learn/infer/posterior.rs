@@ -159,6 +159,33 @@ impl Posterior {
         }
     }
 
+    /// One signal (`approve` or not) about one of the steps it credits,
+    /// the whole way down from what was on screen: each step's kind, its
+    /// window credit and the share of it no signal has taken yet (which
+    /// this signal takes its part of). With `learn_moves` picks and moves
+    /// are read ([`credit_steps`], [`Posterior::observe_steps`]); without
+    /// it the moves are left out and the picks read alone ([`credit_picks`],
+    /// [`Posterior::observe`]). Returns whether it was evidence.
+    pub fn observe_credited<'a>(
+        &mut self,
+        approve: bool,
+        steps: impl IntoIterator<Item = (StepKind<'a>, f64, &'a mut f64)>,
+    ) -> bool {
+        let once = self.config.credit_once;
+        if self.config.learn_moves {
+            let (picks, moves) = credit_steps(once, steps);
+            return self.observe_steps(approve, &picks, &moves);
+        }
+        let picks = credit_picks(
+            once,
+            steps.into_iter().filter_map(|(kind, weight, unjudged)| match kind {
+                StepKind::Pick(kind) => Some((kind, weight, unjudged)),
+                StepKind::Move(_) => None,
+            }),
+        );
+        self.observe(approve, &picks)
+    }
+
     /// One signal (`approve` or not) about one of `picks` (credited
     /// picks in its window). Returns whether it was evidence (a pick was
     /// credited).

@@ -6,7 +6,7 @@
 use super::{IsFinal, Rule, RuleEntry, ShownSteps};
 use crate::base::streams::Stream;
 use crate::config::{Config, PretrainTasks};
-use crate::learn::infer::{Posterior, StepKind, credit_picks, credit_steps};
+use crate::learn::infer::{Posterior, StepKind};
 use crate::learn::rollout::HeldStep;
 use crate::people::credit::Credit;
 use crate::robot::{Robot, RobotRef};
@@ -49,37 +49,19 @@ impl Rule for InferRule {
     }
 
     fn signal(&mut self, value: f32, credits: &[Credit], shown: &mut ShownSteps) -> u64 {
-        // A signal is about one of the picks it credits (a person judging
-        // picks says nothing of moves), each pick judged once.
-        let config = self.posterior.config();
-        let once = config.credit_once;
-        if config.learn_moves {
-            // A person who may judge moves: each step judged once, moves too.
-            let (picks, moves) = credit_steps(
-                once,
-                shown.iter_mut().filter_map(|s| {
-                    let c = credits.iter().find(|c| c.step == s.index)?;
-                    s.credited += c.weight;
-                    let kind = match s.picked {
-                        Some(kind) => StepKind::Pick(kind),
-                        None if !s.toward.is_empty() => StepKind::Move(&s.toward),
-                        None => return None,
-                    };
-                    Some((kind, c.weight, &mut s.unjudged))
-                }),
-            );
-            return u64::from(self.posterior.observe_steps(value > 0.0, &picks, &moves));
-        }
-        let picks = credit_picks(
-            once,
-            shown.iter_mut().filter_map(|s| {
-                let c = credits.iter().find(|c| c.step == s.index)?;
-                // Marks it as spoken about (a silence model reads the others).
-                s.credited += c.weight;
-                Some((s.picked?, c.weight, &mut s.unjudged))
-            }),
-        );
-        u64::from(self.posterior.observe(value > 0.0, &picks))
+        // Each step on screen the signal credits, marked as spoken about (a
+        // silence model reads the others); the posterior reads it from here.
+        let steps = shown.iter_mut().filter_map(|s| {
+            let c = credits.iter().find(|c| c.step == s.index)?;
+            s.credited += c.weight;
+            let kind = match s.picked {
+                Some(kind) => StepKind::Pick(kind),
+                None if !s.toward.is_empty() => StepKind::Move(&s.toward),
+                None => return None,
+            };
+            Some((kind, c.weight, &mut s.unjudged))
+        });
+        u64::from(self.posterior.observe_credited(value > 0.0, steps))
     }
 
     fn release(&mut self, shown: &mut ShownSteps, is_final: IsFinal, _steps: u64) -> u64 {
