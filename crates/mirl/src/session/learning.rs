@@ -4,8 +4,8 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
 use mirl_env::{Env, FruitWorld};
-use serde::Serialize;
 
+use super::counts::SessionStats;
 use super::rules::{self, Rule, ShownStep};
 use super::{Policy, SessionError};
 use crate::config::{Config, SessionConfig};
@@ -18,68 +18,7 @@ use crate::people::credit::CreditWindow;
 use crate::robot::checkpoint::{self, CheckpointMeta};
 use crate::robot::set_robot::SetRobot;
 use crate::robot::{Robot, RobotRef};
-use crate::session::log::{FeedbackLog, Header, LOG_VERSION, Record, file_sha256, sha256_hex};
-
-/// What a session has shown and received so far.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct SessionStats {
-    /// Steps shown.
-    pub steps: u64,
-    /// Episodes begun.
-    pub episodes: u64,
-    /// Approvals given.
-    pub approvals: u64,
-    /// Disapprovals given.
-    pub disapprovals: u64,
-    /// Fruits picked, per type, over the whole session.
-    pub picks: Vec<u64>,
-    /// Fruits picked, per type, in the current episode.
-    pub episode_picks: Vec<u64>,
-    /// Saves asked for.
-    pub saves: u64,
-}
-
-impl SessionStats {
-    /// Stats of a session of a world with `types` fruit types.
-    pub fn new(types: usize) -> Self {
-        Self { picks: vec![0; types], episode_picks: vec![0; types], ..Self::default() }
-    }
-
-    /// Counts one record.
-    pub fn count(&mut self, record: &Record) {
-        match record {
-            Record::Episode { .. } => {
-                self.episodes += 1;
-                self.episode_picks.iter_mut().for_each(|p| *p = 0);
-            }
-            Record::Step { picked, .. } => {
-                self.steps += 1;
-                if let Some(k) = *picked {
-                    for picks in [&mut self.picks, &mut self.episode_picks] {
-                        if let Some(p) = picks.get_mut(k) {
-                            *p += 1;
-                        }
-                    }
-                }
-            }
-            Record::Signal { value, .. } if *value > 0.0 => self.approvals += 1,
-            Record::Signal { .. } => self.disapprovals += 1,
-            Record::Save { .. } => self.saves += 1,
-            _ => {}
-        }
-    }
-
-    /// Signals given.
-    pub fn signals(&self) -> u64 {
-        self.approvals + self.disapprovals
-    }
-
-    /// The share of each type among the fruits picked (zeros before any).
-    pub fn distribution(&self) -> Vec<f64> {
-        let total: u64 = self.picks.iter().sum();
-        self.picks.iter().map(|&p| if total == 0 { 0.0 } else { p as f64 / total as f64 }).collect()
-    }
-}
+use crate::session::log::{Header, LOG_VERSION, Record};
 
 /// Feeds a session's records, in order, to its learner.
 ///
@@ -466,26 +405,6 @@ fn fits(config: &Config, robot: RobotRef) -> Result<(), SessionError> {
     })
 }
 
-/// One checkpoint the session saved, against the replay's.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SaveCheck {
-    /// When it was saved.
-    pub time: f64,
-    /// Where.
-    pub path: String,
-    /// The hash the session wrote (none if it died before the save finished).
-    pub logged_sha256: Option<String>,
-    /// The hash of the replay's checkpoint at the same point.
-    pub replayed_sha256: String,
-}
-
-impl SaveCheck {
-    /// Whether the replay gave the session's checkpoint, bit for bit.
-    pub fn matches(&self) -> bool {
-        self.logged_sha256.as_deref() == Some(self.replayed_sha256.as_str())
-    }
-}
-
 /// The config a log's session ran with, read by its format version's
 /// rules: a version-1 log kept the credit window and Deep TAMER's settings
 /// under `[teachers]`, and ran a `linear` learning-rate schedule as
@@ -504,53 +423,6 @@ pub fn logged_config(path: &Path, header: &Header) -> Result<Config, SessionErro
         config.a2c.lr_schedule = LrSchedule::Constant;
     }
     Ok(config)
-}
-
-/// The pre-trained robot the session of `log` started from: `model`, or
-/// the file its header names, whose hash must be the logged one.
-pub fn logged_model(
-    log_path: &Path,
-    log: &FeedbackLog,
-    model: Option<&Path>,
-) -> Result<Robot, SessionError> {
-    let model = model.map_or_else(|| PathBuf::from(&log.header.model_path), Path::to_path_buf);
-    log.check_model(log_path, &file_sha256(&model)?)?;
-    let config = logged_config(log_path, &log.header)?;
-    Ok(Robot::load(&model, &config.network_shape(), config.a2c.optimizer)?.robot)
-}
-
-/// Re-runs the learning of a log from the pre-trained `robot` (with the
-/// logged learner, or `learner`), checking each save against the session's.
-pub fn replay(
-    path: &Path,
-    log: &FeedbackLog,
-    robot: impl Into<Robot>,
-    learner: Option<Learner>,
-) -> Result<(SessionLearner, Vec<SaveCheck>), SessionError> {
-    let mut session = SessionLearner::from_header(path, &log.header, robot, learner)?;
-    let mut checks: Vec<(u64, SaveCheck)> = Vec::new();
-    for record in &log.records {
-        session.feed(record)?;
-        match record {
-            Record::Save { index, time, path: saved_to } => {
-                let bytes = session.checkpoint_bytes(Path::new(saved_to))?;
-                let check = SaveCheck {
-                    time: *time,
-                    path: saved_to.clone(),
-                    logged_sha256: None,
-                    replayed_sha256: sha256_hex(&bytes),
-                };
-                checks.push((*index, check));
-            }
-            Record::Saved { index, sha256 } => {
-                if let Some((_, check)) = checks.iter_mut().find(|(i, _)| i == index) {
-                    check.logged_sha256 = Some(sha256.clone());
-                }
-            }
-            _ => {}
-        }
-    }
-    Ok((session, checks.into_iter().map(|(_, c)| c).collect()))
 }
 
 #[cfg(test)]

@@ -26,11 +26,15 @@ pub mod log;
 mod learning;
 pub mod rules;
 mod live;
+mod replay;
 mod simulated;
+mod counts;
 
 pub use crate::robot::Policy;
-pub use learning::{SaveCheck, SessionLearner, SessionStats, logged_config, logged_model, replay};
+pub use counts::SessionStats;
+pub use learning::{SessionLearner, logged_config};
 pub use live::{Finished, LiveSession, Notice, SessionOptions, Shown};
+pub use replay::{SaveCheck, logged_model, replay};
 pub use simulated::{SessionPoint, SimulatedClock, simulate};
 
 use std::path::PathBuf;

@@ -1,7 +1,12 @@
 //! A live session: the robot, the log, and the learner on its own thread.
 
+mod thread;
+mod view;
+
+use thread::{FromLearner, Pending, ToLearner, learn, stop_estimator};
+
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+use std::sync::mpsc::{Receiver, Sender, channel};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -9,7 +14,9 @@ use mirl_env::{Env, FruitWorld};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
-use super::learning::{SessionLearner, SessionStats, logged_model};
+use super::counts::SessionStats;
+use super::learning::SessionLearner;
+use super::replay::logged_model;
 use super::{Policy, SessionError};
 use crate::base::streams::Stream;
 use crate::config::Config;
@@ -109,26 +116,6 @@ pub struct Finished {
     pub stop_estimate: Option<StopEstimate>,
 }
 
-enum ToLearner {
-    Record(Record),
-    /// Answer with `Synced` once everything before has been handled.
-    Sync,
-    /// The save record (fed first: its time may make credit final), its number, the path.
-    Save(Record, u64, PathBuf),
-}
-
-enum FromLearner {
-    /// The policy, and what an `infer` learner now believes.
-    Policy(Box<Policy>, Option<Box<Posterior>>),
-    /// What an `infer` learner estimates, with the belief it sent last, it
-    /// would reach if teaching stopped now (made when no record waits, so
-    /// it never holds a new policy back).
-    Estimate(Option<StopEstimate>),
-    Saved(u64, PathBuf, Result<String, String>),
-    Failed(String),
-    Synced,
-}
-
 /// A session a front end drives: it calls [`LiveSession::advance`] at its
 /// pace, [`LiveSession::signal`] on a key press, [`LiveSession::poll`]
 /// every frame, [`LiveSession::finish`] at the end. Times are seconds since
@@ -168,35 +155,6 @@ pub struct LiveSession {
     /// Whether a displayed step (or episode start) is on screen, not yet
     /// ended by [`LiveSession::hidden`].
     on_screen: bool,
-}
-
-/// A computed frame, not yet on screen.
-#[derive(Debug, Clone)]
-enum Pending {
-    Episode { index: u64, layout: mirl_env::Layout, told: Option<Vec<f32>> },
-    Step { index: u64, action: u8, picked: Option<usize>, done: bool },
-}
-
-impl Pending {
-    fn shown(&self) -> Shown {
-        match *self {
-            Pending::Episode { index, .. } => Shown::Episode { index },
-            Pending::Step { index, action, picked, done } => {
-                Shown::Step { index, action: usize::from(action), picked, done }
-            }
-        }
-    }
-
-    fn record(self, time: f64) -> Record {
-        match self {
-            Pending::Episode { index, layout, told } => {
-                Record::Episode { index, time, layout, told }
-            }
-            Pending::Step { index, action, picked, .. } => {
-                Record::Step { index, action, time, picked }
-            }
-        }
-    }
 }
 
 impl LiveSession {
@@ -430,33 +388,6 @@ impl LiveSession {
         Ok(shown)
     }
 
-    /// The session's counts as the person sees them once the prepared
-    /// frame is on screen: its step and pick counted, a new episode's
-    /// picks at zero (a front end draws these beside the frame; the log
-    /// counts them once the frame is displayed).
-    pub fn stats_on_screen(&self) -> SessionStats {
-        let mut stats = self.stats.clone();
-        let shown = match &self.pending {
-            Some(Pending::Episode { index, layout, told }) => Some(Record::Episode {
-                index: *index,
-                time: self.last_time,
-                layout: layout.clone(),
-                told: told.clone(),
-            }),
-            Some(Pending::Step { index, action, picked, .. }) => Some(Record::Step {
-                index: *index,
-                action: *action,
-                time: self.last_time,
-                picked: *picked,
-            }),
-            None => None,
-        };
-        if let Some(record) = shown {
-            stats.count(&record);
-        }
-        stats
-    }
-
     /// Records the prepared frame as displayed at `elapsed` (the front
     /// end's clock, like every time here); false when nothing was waiting.
     pub fn displayed(&mut self, elapsed: f64) -> Result<bool, SessionError> {
@@ -626,170 +557,5 @@ impl LiveSession {
             belief: self.belief.as_ref().map(|b| (b.mean(), b.liked())),
             stop_estimate: self.stop_estimate,
         })
-    }
-
-    /// The learner.
-    pub fn learner(&self) -> Learner {
-        self.kind
-    }
-
-    /// The latest time recorded, on the front end's clock (as `elapsed`
-    /// is given): a front end whose clock restarts (a page reloaded) goes
-    /// on from here.
-    pub fn elapsed(&self) -> f64 {
-        self.last_time - self.offset
-    }
-
-    /// Whether a prepared frame waits to be displayed.
-    pub fn frame_pending(&self) -> bool {
-        self.pending.is_some()
-    }
-
-    /// The world on screen.
-    pub fn world(&self) -> &FruitWorld {
-        &self.world
-    }
-
-    /// What the session showed and received.
-    pub fn stats(&self) -> &SessionStats {
-        &self.stats
-    }
-
-    /// What an `infer` robot believes the person likes (the latest
-    /// posterior its learner sent); none for the other learners.
-    pub fn belief(&self) -> Option<&Posterior> {
-        self.belief.as_ref()
-    }
-
-    /// What an `infer` robot estimated, with the belief it last sent, it
-    /// would reach if teaching stopped now ([`crate::learn::stop_estimate`]; none before
-    /// its first update, for the other learners, or when it believes the
-    /// person likes nothing).
-    pub fn stop_estimate(&self) -> Option<&StopEstimate> {
-        self.stop_estimate.as_ref()
-    }
-
-    /// What an `infer` robot was told it wants this episode.
-    pub fn told(&self) -> Option<&[f32]> {
-        self.told.as_deref()
-    }
-
-    /// Updates in the policy the robot acts by.
-    pub fn policy_version(&self) -> u64 {
-        self.policy.version()
-    }
-
-    /// Why the learner stopped, if it did.
-    pub fn learner_failed(&self) -> Option<&str> {
-        self.learner_failed.as_deref()
-    }
-
-    /// The feedback log.
-    pub fn log_path(&self) -> &Path {
-        self.log.path()
-    }
-
-    /// Where the checkpoint goes.
-    pub fn checkpoint_path(&self) -> &Path {
-        &self.checkpoint_path
-    }
-}
-
-/// An `infer` learner's stop estimator (its episodes and draws from the
-/// learner's seed); none for the other learners.
-fn stop_estimator(learner: &SessionLearner) -> Option<StopEstimator> {
-    learner.belief()?;
-    let config = learner.config();
-    StopEstimator::new(&config.world, config.session.stop_estimate, learner.learner_seed()).ok()
-}
-
-/// The learner thread: feeds records in order, sends a new policy after
-/// each update (and, with an `infer` learner's `estimator`, a stop estimate
-/// when no record waits), writes checkpoints on request.
-fn learn(
-    mut learner: SessionLearner,
-    estimator: Option<StopEstimator>,
-    inbox: Receiver<ToLearner>,
-    outbox: Sender<FromLearner>,
-    delay: Duration,
-) {
-    let mut failed = false;
-    // Whether the belief changed since the last estimate.
-    let mut estimate_due = false;
-    let estimate = |learner: &SessionLearner, due: &mut bool| {
-        if let (true, Some(e), Some(b)) = (*due, &estimator, learner.belief()) {
-            let _ = outbox.send(FromLearner::Estimate(e.estimate(b).ok().flatten()));
-        }
-        *due = false;
-    };
-    loop {
-        // Records first: the estimate waits until none does (or a sync asks).
-        let message = match inbox.try_recv() {
-            Ok(message) => message,
-            Err(TryRecvError::Disconnected) => break,
-            Err(TryRecvError::Empty) => {
-                estimate(&learner, &mut estimate_due);
-                match inbox.recv() {
-                    Ok(message) => message,
-                    Err(_) => break,
-                }
-            }
-        };
-        match message {
-            ToLearner::Record(record) => {
-                estimate_due |= feed(&mut learner, &record, &outbox, delay, &mut failed);
-            }
-            ToLearner::Sync => {
-                estimate(&learner, &mut estimate_due);
-                let _ = outbox.send(FromLearner::Synced);
-            }
-            ToLearner::Save(record, index, path) => {
-                estimate_due |= feed(&mut learner, &record, &outbox, delay, &mut failed);
-                let result = if failed {
-                    Err("the learner stopped at an earlier record, so the checkpoint would be \
-                         stale"
-                        .to_string())
-                } else {
-                    learner
-                        .checkpoint_bytes(&path)
-                        .and_then(|bytes| {
-                            write_atomically(&path, &bytes)?;
-                            Ok(sha256_hex(&bytes))
-                        })
-                        .map_err(|e| e.to_string())
-                };
-                let _ = outbox.send(FromLearner::Saved(index, path, result));
-            }
-        }
-    }
-}
-
-/// Feeds one record on the learner thread; sends the new policy (and an
-/// `infer` learner's belief) if it changed, and says whether it did.
-fn feed(
-    learner: &mut SessionLearner,
-    record: &Record,
-    outbox: &Sender<FromLearner>,
-    delay: Duration,
-    failed: &mut bool,
-) -> bool {
-    if *failed {
-        return false;
-    }
-    if !delay.is_zero() {
-        std::thread::sleep(delay);
-    }
-    match learner.feed(record) {
-        Ok(true) => {
-            let belief = learner.belief().cloned().map(Box::new);
-            let _ = outbox.send(FromLearner::Policy(Box::new(learner.policy()), belief));
-            true
-        }
-        Ok(false) => false,
-        Err(e) => {
-            *failed = true;
-            let _ = outbox.send(FromLearner::Failed(e.to_string()));
-            false
-        }
     }
 }
