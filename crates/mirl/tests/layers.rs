@@ -63,6 +63,11 @@ fn every_module_uses_only_the_modules_below_it() {
             assert_eq!(module, "lib", "{} is not declared in lib.rs", relative.display());
             continue;
         };
+        // A module's tests in a file of their own (`#[cfg(test)] mod tests;`)
+        // may use anything, as tests inside a file may.
+        if file.file_name().is_some_and(|n| n == "tests.rs") {
+            continue;
+        }
         let text = std::fs::read_to_string(&file).unwrap();
         for used in crate_uses(&text) {
             let below = order.iter().position(|m| *m == used).is_some_and(|l| l <= level);
@@ -226,17 +231,13 @@ const MOST_LINES: usize = 600;
 /// split along its seams, and none may grow. Remove a line when its file
 /// is split; a file that is not listed may not pass the limit.
 const STILL_TOO_LONG: &[(&str, usize)] = &[
-    ("mirl-cli/src/serve/mod.rs", 763),
+    ("mirl-cli/src/serve/mod.rs", 762),
     ("mirl-cli/src/study/rehearse.rs", 664),
     ("mirl-cli/src/teach/app.rs", 765),
     ("mirl-cli/tests/browser.rs", 893),
     ("mirl-cli/tests/cli.rs", 977),
     ("mirl-cli/tests/serve.rs", 1417),
     ("mirl-env/src/planner.rs", 631),
-    ("mirl/src/experiment/paper/mod.rs", 754),
-    ("mirl/src/learn/distill.rs", 951),
-    ("mirl/src/session/learning.rs", 675),
-    ("mirl/src/session/live.rs", 795),
     ("mirl/tests/session.rs", 610),
 ];
 
@@ -270,7 +271,7 @@ fn no_file_outside_the_numeric_kernels_is_over_600_lines_but_those_listed_and_no
 /// two layers: a learner (`learn/X`) and what it does in a session
 /// (`session/rules/X`); a phase's name (`base/phase`) and its training
 /// (`experiment/phase`); a config section and what reads it (`config/X`);
-/// each experiment's `report`.
+/// each experiment's `report` and `schema` (what it writes).
 fn allowed_twice(name: &str, paths: &[String]) -> bool {
     let pair = |a: &str, b: &str| {
         paths.len() == 2 && paths.contains(&a.into()) && paths.contains(&b.into())
@@ -283,7 +284,7 @@ fn allowed_twice(name: &str, paths: &[String]) -> bool {
         "experiment" | "session" | "personalise" | "teachers" => {
             paths.len() == 2 && paths.contains(&format!("config/{name}"))
         }
-        "report" => paths.iter().all(|p| p.ends_with("/report")),
+        "report" | "schema" => paths.iter().all(|p| p.ends_with(&format!("/{name}"))),
         _ => false,
     }
 }
