@@ -188,7 +188,7 @@ pub(super) async fn page(
     if !allowed(&server, &token) {
         return refused();
     }
-    super::html_page(PAGE, &PAGE_POLICY)
+    super::routes::html_page(PAGE, &PAGE_POLICY)
 }
 
 /// Every participant's folder, as `participants/<id>/...` in one tar file.
@@ -238,7 +238,7 @@ pub(super) async fn archive(
 
 /// Its content security policy, hashed once.
 static PAGE_POLICY: std::sync::LazyLock<String> =
-    std::sync::LazyLock::new(|| super::content_policy(PAGE));
+    std::sync::LazyLock::new(|| super::routes::content_policy(PAGE));
 
 const PAGE: &str = r#"<!doctype html>
 <html lang="en"><head><meta charset="utf-8">
