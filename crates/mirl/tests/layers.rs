@@ -230,16 +230,7 @@ const MOST_LINES: usize = 600;
 /// The files still over [`MOST_LINES`], at most this long: each is to be
 /// split along its seams, and none may grow. Remove a line when its file
 /// is split; a file that is not listed may not pass the limit.
-const STILL_TOO_LONG: &[(&str, usize)] = &[
-    ("mirl-cli/src/serve/mod.rs", 762),
-    ("mirl-cli/src/study/rehearse.rs", 664),
-    ("mirl-cli/src/teach/app.rs", 765),
-    ("mirl-cli/tests/browser.rs", 893),
-    ("mirl-cli/tests/cli.rs", 977),
-    ("mirl-cli/tests/serve.rs", 1417),
-    ("mirl-env/src/planner.rs", 631),
-    ("mirl/tests/session.rs", 610),
-];
+const STILL_TOO_LONG: &[(&str, usize)] = &[];
 
 #[test]
 fn no_file_outside_the_numeric_kernels_is_over_600_lines_but_those_listed_and_none_grows() {
