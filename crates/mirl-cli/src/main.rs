@@ -89,8 +89,27 @@ enum Command {
     },
 }
 
+#[cfg(unix)]
+fn quiet_on_closed_pipe() {
+    // SAFETY: restores the default disposition of one signal before any
+    // thread starts; no handler runs Rust code.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(not(unix))]
+fn quiet_on_closed_pipe() {}
+
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    // A reader that stops early (`mirl exp list | head`) ends the command as
+    // it ends other Unix tools, by SIGPIPE, where println! would panic. The
+    // server is the exception: it outlives a closed pipe (tests/serve).
+    if !matches!(cli.command, Command::Serve(..)) {
+        quiet_on_closed_pipe();
+    }
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("error: {err:#}");

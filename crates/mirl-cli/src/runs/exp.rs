@@ -49,8 +49,10 @@ impl ExpCommand {
     pub fn run(&self) -> Result<()> {
         match self {
             ExpCommand::List => {
+                let width = mirl::experiment::REGISTRY.iter().map(|(n, _)| n.len()).max();
+                let width = width.unwrap_or(10);
                 for (name, about) in mirl::experiment::REGISTRY {
-                    println!("{name:<10} {about}");
+                    println!("{name:<width$} {about}");
                 }
                 println!("\nLearners (a study's `learners`, `mirl teach --learner`):");
                 for learner in mirl::Learner::known() {

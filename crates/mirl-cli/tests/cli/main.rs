@@ -340,3 +340,18 @@ fn single_phases_and_eval_chain_together() {
     assert!(text(&ev.stderr).contains("a rollout needs a set robot"), "{}", text(&ev.stderr));
     std::fs::remove_dir_all(out).ok();
 }
+
+#[test]
+fn a_reader_that_stops_early_ends_a_command_quietly() {
+    // `mirl exp list | head -1`: the pipe closes after the first line.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mirl"))
+        .args(["exp", "list"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = text(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
