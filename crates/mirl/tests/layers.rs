@@ -227,35 +227,14 @@ fn workspace_files() -> Vec<(String, usize)> {
 /// concerns (issue 41), unless it is a numeric kernel of `nn/`.
 const MOST_LINES: usize = 600;
 
-/// The files still over [`MOST_LINES`], at most this long: each is to be
-/// split along its seams, and none may grow. Remove a line when its file
-/// is split; a file that is not listed may not pass the limit.
-const STILL_TOO_LONG: &[(&str, usize)] = &[];
-
 #[test]
-fn no_file_outside_the_numeric_kernels_is_over_600_lines_but_those_listed_and_none_grows() {
-    let mut problems = Vec::new();
-    for (file, lines) in workspace_files() {
-        if file.starts_with("mirl/src/nn/") {
-            continue;
-        }
-        match STILL_TOO_LONG.iter().find(|(f, _)| *f == file) {
-            Some((_, most)) if lines > *most => {
-                problems.push(format!("{file}: {lines} lines, more than the {most} it had"))
-            }
-            Some(_) => {}
-            None if lines > MOST_LINES => {
-                problems.push(format!("{file}: {lines} lines (at most {MOST_LINES}: split it)"))
-            }
-            None => {}
-        }
-    }
-    for (file, _) in STILL_TOO_LONG {
-        if !workspace_files().iter().any(|(f, l)| f == file && *l > MOST_LINES) {
-            problems.push(format!("{file} is no longer over {MOST_LINES} lines: drop its line"));
-        }
-    }
-    assert!(problems.is_empty(), "{}", problems.join("\n"));
+fn no_file_outside_the_numeric_kernels_is_over_600_lines() {
+    let long: Vec<String> = workspace_files()
+        .into_iter()
+        .filter(|(file, lines)| !file.starts_with("mirl/src/nn/") && *lines > MOST_LINES)
+        .map(|(file, lines)| format!("{file}: {lines} lines (at most {MOST_LINES}: split it)"))
+        .collect();
+    assert!(long.is_empty(), "{}", long.join("\n"));
 }
 
 /// Module names the library uses twice, each pair one concept seen from

@@ -110,13 +110,12 @@ impl FromPage {
                  hello, shown, signal, speed, pause, finish, consent, start or answers"
             )
         })?;
-        let time_ok = page_time_in_range;
         match &message {
-            FromPage::Shown { received: Some(r), .. } if !time_ok(*r) => Err(format!(
+            FromPage::Shown { received: Some(r), .. } if !page_time_in_range(*r) => Err(format!(
                 "\"received\" must be seconds on the page's clock, 0 to {MAX_PAGE_TIME:e}, not {r}"
             )),
             FromPage::Hello { t } | FromPage::Shown { t, .. } | FromPage::Signal { t, .. }
-                if !time_ok(*t) =>
+                if !page_time_in_range(*t) =>
             {
                 Err(format!(
                     "\"t\" must be seconds on the page's clock, 0 to {MAX_PAGE_TIME:e}, not {t}"

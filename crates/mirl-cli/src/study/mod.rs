@@ -130,20 +130,24 @@ impl StudyCommand {
                     seed: *seed,
                     permutations: *permutations,
                 };
-                report(dir, out.as_deref(), &options, *quiet).map(|_| ())
+                let written = crate::written::Written::start();
+                let (_, out) = report(dir, out.as_deref(), &options, *quiet)?;
+                println!("wrote:");
+                written.print(&out);
+                Ok(())
             }
         }
     }
 }
 
 /// The report of the study in `dir`, written to `out` (default
-/// `dir/report`) and summed up on stdout.
+/// `dir/report`) and summed up on stdout; the report and its folder.
 fn report(
     dir: &Path,
     out: Option<&Path>,
     options: &ReportOptions,
     quiet: bool,
-) -> Result<report::StudyReport> {
+) -> Result<(report::StudyReport, PathBuf)> {
     let folders = report::participant_count(dir)?;
     let bar = crate::progress::single(
         folders as u64,
@@ -151,7 +155,6 @@ fn report(
         quiet,
     );
     let started = std::time::Instant::now();
-    let written = crate::written::Written::start();
     let report = report::analyse(dir, options, &|id| {
         bar.set_message(id.to_string());
         bar.inc(1);
@@ -189,13 +192,12 @@ fn report(
         println!("not scored: {}", unscored.join("; "));
     }
     println!(
-        "{} participants in {:.1} s; the report is in {}:",
+        "{} participants in {:.1} s; the report is in {}",
         report.participants.len(),
         started.elapsed().as_secs_f64(),
         out.join("report.md").display()
     );
-    written.print(&out);
-    Ok(report)
+    Ok((report, out))
 }
 
 /// The fitted twins of the study in `dir` (or of one participant), each

@@ -306,8 +306,8 @@ pub fn rehearse(options: &Options<'_>) -> Result<()> {
     );
     let report_options =
         mirl::study::report::ReportOptions { episodes: options.episodes, ..Default::default() };
-    let report = super::report(options.out, None, &report_options, options.quiet)?;
-    power(&report, &options.out.join("report"), options.seed)?;
+    let (report, report_dir) = super::report(options.out, None, &report_options, options.quiet)?;
+    power(&report, &report_dir, options.seed)?;
     twin_errors(&who, options.out)?;
     println!("wrote:");
     written.print(options.out);
